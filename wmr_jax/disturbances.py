@@ -1,0 +1,135 @@
+"""Unmodelled effects: wheel friction, slip/skid events, torque limits, sensing.
+
+Each is a small pytree; all are off at their defaults. Events use a smooth bump
+sin^2(pi (t - t0)/dur) on [t0, t0 + dur] so that the plant stays differentiable.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._util import float_dtype
+from .dynamics import Contact
+
+N_EVENTS = 4  # fixed number of slip and skid event slots
+
+
+class Friction(NamedTuple):
+    """Wheel/gearbox friction torque tau_f = viscous * thd + coulomb * tanh(thd / omega_c)."""
+
+    viscous: jax.Array  # (2,) N m s/rad, (right, left)
+    coulomb: jax.Array  # (2,) N m
+    omega_c: jax.Array  # () rad/s, smoothing of the Coulomb term
+
+    @classmethod
+    def off(cls):
+        dt = float_dtype()
+        return cls(jnp.zeros(2, dt), jnp.zeros(2, dt), jnp.asarray(0.05, dt))
+
+    @classmethod
+    def typical(cls):
+        """A plausible geared drive: 0.5 N m s/rad viscous, 0.6 N m Coulomb at the wheel."""
+        dt = float_dtype()
+        return cls(jnp.full(2, 0.5, dt), jnp.full(2, 0.6, dt), jnp.asarray(0.05, dt))
+
+
+def friction_torque(fr: Friction, eta):
+    return fr.viscous * eta + fr.coulomb * jnp.tanh(eta / fr.omega_c)
+
+
+class Slip(NamedTuple):
+    """Longitudinal slip events: the effective rolling radius drops to r (1 - kappa bump).
+
+    The wheel turns (and its encoder counts) while the robot moves less: the
+    'positional information stays the same' seen in the paper's experiment.
+    r_err is a constant relative wheel-radius error (right, left) of the true plant.
+    """
+
+    t0: jax.Array       # (N_EVENTS,) s
+    dur: jax.Array      # (N_EVENTS,) s
+    kappa_r: jax.Array  # (N_EVENTS,) slip ratio of the right wheel at the peak, in [0, 1)
+    kappa_l: jax.Array  # (N_EVENTS,)
+    r_err: jax.Array    # (2,)
+
+    @classmethod
+    def off(cls):
+        dt = float_dtype()
+        z = jnp.zeros(N_EVENTS, dt)
+        return cls(z, jnp.ones(N_EVENTS, dt), z, z, jnp.zeros(2, dt))
+
+
+class Skid(NamedTuple):
+    """Lateral skid events: a lateral velocity of the reference point (peak v, m/s)."""
+
+    t0: jax.Array   # (N_EVENTS,)
+    dur: jax.Array  # (N_EVENTS,)
+    v: jax.Array    # (N_EVENTS,) m/s
+
+    @classmethod
+    def off(cls):
+        dt = float_dtype()
+        z = jnp.zeros(N_EVENTS, dt)
+        return cls(z, jnp.ones(N_EVENTS, dt), z)
+
+
+class Sensing(NamedTuple):
+    """Measurement model: q_meas = quantise(q + noise), qd_meas = qd + noise."""
+
+    noise_q: jax.Array   # (5,) std of position noise [m, m, rad, rad, rad]
+    noise_qd: jax.Array  # (5,) std of velocity noise
+    quant_q: jax.Array   # (5,) quantisation step (0: none); encoders on the wheel angles
+
+    @classmethod
+    def ideal(cls):
+        z = jnp.zeros(5, float_dtype())
+        return cls(z, z, z)
+
+    @classmethod
+    def drishti(cls):
+        """Incremental encoders, 500 lines x4 through 91:1 -> 2 pi / 182000 rad at the wheel;
+        1 mm / 1 mrad pose noise, 0.01 rad/s wheel-rate noise."""
+        dt = float_dtype()
+        enc = 2.0 * jnp.pi / (500 * 4 * 91)
+        return cls(jnp.asarray([1e-3, 1e-3, 1e-3, 0.0, 0.0], dt),
+                   jnp.asarray([2e-3, 2e-3, 2e-3, 1e-2, 1e-2], dt),
+                   jnp.asarray([0.0, 0.0, 0.0, enc, enc], dt))
+
+
+def _bump(t, t0, dur):
+    """sin^2 bump on [t0, t0 + dur] and its time derivative."""
+    u = (t - t0) / dur
+    inside = (u > 0.0) & (u < 1.0)
+    b = jnp.where(inside, jnp.sin(jnp.pi * u) ** 2, 0.0)
+    db = jnp.where(inside, jnp.pi / dur * jnp.sin(2.0 * jnp.pi * u), 0.0)
+    return b, db
+
+
+def contact_at(r, slip: Slip, skid: Skid, t) -> Contact:
+    """The wheel-ground contact at time t for true wheel radius r."""
+    b, db = _bump(t, slip.t0, slip.dur)
+    fr = 1.0 - jnp.sum(slip.kappa_r * b)
+    fl = 1.0 - jnp.sum(slip.kappa_l * b)
+    r_r = r * (1.0 + slip.r_err[0])
+    r_l = r * (1.0 + slip.r_err[1])
+    bs, dbs = _bump(t, skid.t0, skid.dur)
+    return Contact(a_r=r_r * fr, a_l=r_l * fl,
+                   a_r_dot=-r_r * jnp.sum(slip.kappa_r * db),
+                   a_l_dot=-r_l * jnp.sum(slip.kappa_l * db),
+                   v_sk=jnp.sum(skid.v * bs), v_sk_dot=jnp.sum(skid.v * dbs))
+
+
+def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0)) -> Slip:
+    """n random slip events on random wheels, kappa and duration uniform in the ranges."""
+    if n > N_EVENTS:
+        raise ValueError(f"slip: at most {N_EVENTS} events, got {n}")
+    dt = float_dtype()
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    t0 = jax.random.uniform(k1, (n,), dt, 0.1 * t_final, 0.9 * t_final)
+    d = jax.random.uniform(k2, (n,), dt, *dur)
+    kap = jax.random.uniform(k3, (n,), dt, *kappa)
+    right = jax.random.bernoulli(k4, 0.5, (n,))
+    pad = lambda a, v: jnp.concatenate([a, jnp.full(N_EVENTS - n, v, dt)])
+    return Slip(pad(t0, 0.0), pad(d, 1.0), pad(jnp.where(right, kap, 0.0), 0.0),
+                pad(jnp.where(right, 0.0, kap), 0.0), jnp.zeros(2, dt))

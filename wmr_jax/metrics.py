@@ -1,0 +1,80 @@
+"""Tables I/II metrics, reduced inside the closed-loop scan.
+
+Errors are sampled at the controller instants t_1 .. t_N (after each hold interval).
+avg/max of |x|, |y| error and of the Euclidean path error, in mm; torque total variation
+sum_k |tau_k - tau_{k-1}| (chattering, N m) and control energy sum_k |tau_k|^2 td
+(N^2 m^2 s). Percentages are of the path's reference size (3 m circle diameter, 2.4 m
+lawn-mower span), added outside the compiled code.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from ._util import safe_norm2
+
+
+class Acc(NamedTuple):
+    n: object
+    sum_ex: object
+    max_ex: object
+    sum_ey: object
+    max_ey: object
+    sum_ep: object
+    max_ep: object
+    sum_ep2: object
+    tv: object
+    energy: object
+
+
+def init_acc(dtype) -> Acc:
+    z = jnp.zeros((), dtype)
+    return Acc(z, z, z, z, z, z, z, z, z, z)
+
+
+def update(acc: Acc, ex, ey, tau, tau_prev, td, weight, first):
+    """Accumulate one sample; ``weight`` is 1 inside the metrics window and 0 outside."""
+    ax, ay = jnp.abs(ex), jnp.abs(ey)
+    ep = safe_norm2(ex, ey)
+    dtau = jnp.where(first, 0.0, jnp.sum(jnp.abs(tau - tau_prev)))
+    return Acc(
+        n=acc.n + weight,
+        sum_ex=acc.sum_ex + weight * ax,
+        max_ex=jnp.maximum(acc.max_ex, weight * ax),
+        sum_ey=acc.sum_ey + weight * ay,
+        max_ey=jnp.maximum(acc.max_ey, weight * ay),
+        sum_ep=acc.sum_ep + weight * ep,
+        max_ep=jnp.maximum(acc.max_ep, weight * ep),
+        sum_ep2=acc.sum_ep2 + weight * ep * ep,
+        tv=acc.tv + weight * dtau,
+        energy=acc.energy + weight * jnp.sum(tau * tau) * td,
+    )
+
+
+KEYS = ("avg_x_err_mm", "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm", "avg_path_err_mm",
+        "max_path_err_mm", "rms_path_err_mm", "torque_tv", "control_energy")
+
+
+def finalize(acc: Acc) -> dict:
+    n = jnp.maximum(acc.n, 1.0)
+    return {
+        "avg_x_err_mm": 1e3 * acc.sum_ex / n,
+        "max_x_err_mm": 1e3 * acc.max_ex,
+        "avg_y_err_mm": 1e3 * acc.sum_ey / n,
+        "max_y_err_mm": 1e3 * acc.max_ey,
+        "avg_path_err_mm": 1e3 * acc.sum_ep / n,
+        "max_path_err_mm": 1e3 * acc.max_ep,
+        "rms_path_err_mm": 1e3 * jnp.sqrt(acc.sum_ep2 / n + 1e-30),
+        "torque_tv": acc.tv,
+        "control_energy": acc.energy,
+    }
+
+
+def with_percent(m: dict, size_m: float) -> dict:
+    """Add the Table I/II percentages: error in % of the reference size."""
+    out = dict(m)
+    for k in ("avg_x_err_mm", "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm",
+              "avg_path_err_mm", "max_path_err_mm"):
+        out[k.replace("_mm", "_pct")] = m[k] / (10.0 * size_m)
+    return out

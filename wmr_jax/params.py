@@ -1,0 +1,129 @@
+"""Robot parameters (eq. (9)): a frozen pytree with eager validation.
+
+Coordinates q = (x_c, y_c, phi, theta_r, theta_l); (x_c, y_c) is a fixed body point P at
+distance ``d`` ahead of the axle midpoint Q along the body x-axis (the tracked point).
+
+The kinetic energy is
+    T = 1/2 m (xd^2 + yd^2) + phid [K (xd sin phi - yd cos phi) + K_y (xd cos phi + yd sin phi)]
+        + 1/2 I phid^2 + 1/2 Iw (thd_r^2 + thd_l^2),
+which for K_y = 0 is exactly the paper's M and V. With the centre of mass G at body offset
+(g_x, g_y) from P: K = -m g_x, K_y = -m g_y, I = I_G + m (g_x^2 + g_y^2). A payload placed
+off the body x-axis makes K_y non-zero; the paper's model has no such term.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._util import as_float, is_concrete, _fmt
+
+_FIELDS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotParams:
+    """Rigid-body parameters of the differential-drive WMR (SI units).
+
+    m   total mass [kg] (chassis, wheels, rotors)
+    K   first moment coupling of eq. (9), K = m (d - x_G) [kg m] (x_G: COM ahead of axle)
+    I   yaw inertia about the reference point P [kg m^2]
+    Iw  wheel spin inertia incl. gearbox-reflected rotor inertia [kg m^2]
+    d   reference point P ahead of the axle midpoint [m]
+    b   axle length (wheel separation) [m]
+    r   wheel radius [m]
+    K_y lateral first moment, K_y = -m g_y [kg m]; 0 for a laterally centred robot
+    """
+
+    m: jax.Array
+    K: jax.Array
+    I: jax.Array
+    Iw: jax.Array
+    d: jax.Array
+    b: jax.Array
+    r: jax.Array
+    K_y: jax.Array = 0.0
+
+    def __post_init__(self):
+        for f in _FIELDS:
+            object.__setattr__(self, f, as_float(getattr(self, f), f"RobotParams.{f}"))
+        self.validate()
+
+    # -- validation -------------------------------------------------------------------
+    def validate(self) -> "RobotParams":
+        """Raise ValueError naming the field for NaN or non-physical values."""
+        vals = {f: getattr(self, f) for f in _FIELDS}
+        if not all(is_concrete(v) for v in vals.values()):
+            return self
+        arr = {f: np.asarray(v, dtype=float) for f, v in vals.items()}
+        for f in _FIELDS:
+            if not np.all(np.isfinite(arr[f])):
+                raise ValueError(f"RobotParams.{f} must be finite, got {_fmt(arr[f])}")
+        for f in ("m", "I", "Iw", "b", "r"):
+            if np.any(arr[f] <= 0):
+                raise ValueError(f"RobotParams.{f} must be positive, got {_fmt(arr[f])}")
+        if np.any(arr["d"] < 0):
+            raise ValueError(f"RobotParams.d must be non-negative, got {_fmt(arr['d'])}")
+        det = arr["m"] * arr["I"] - arr["K"] ** 2 - arr["K_y"] ** 2
+        if np.any(det <= 0):
+            raise ValueError(
+                "RobotParams: m*I must exceed K**2 + K_y**2 (positive-definite inertia), "
+                f"got m*I - K^2 - K_y^2 = {_fmt(det)}"
+            )
+        return self
+
+    # -- derived quantities about the axle midpoint Q -----------------------------------
+    @property
+    def J(self):
+        """Yaw inertia about the axle midpoint Q: I + m d^2 - 2 K d."""
+        return self.I + self.m * self.d**2 - 2.0 * self.K * self.d
+
+    @property
+    def mx(self):
+        """First moment of mass about Q along the body x-axis: m x_G = m d - K."""
+        return self.m * self.d - self.K
+
+    def replace(self, **kw) -> "RobotParams":
+        return dataclasses.replace(self, **kw)
+
+    @classmethod
+    def from_com(cls, *, m, x_com, y_com=0.0, I_com, Iw, d, b, r) -> "RobotParams":
+        """Build from a centre of mass at (x_com, y_com) ahead/left of the axle midpoint."""
+        gx, gy = x_com - d, y_com
+        return cls(m=m, K=-m * gx, I=I_com + m * (gx**2 + gy**2), Iw=Iw, d=d, b=b, r=r,
+                   K_y=-m * gy)
+
+    @classmethod
+    def drishti(cls) -> "RobotParams":
+        """CSIR-CMERI 'Drishti' as in the paper, with documented estimates.
+
+        From the paper: r = 0.096 m, b = 0.414 m, nominal mass 35 kg, two 90 W motors with
+        91:1 gearboxes, a caster 0.374 m behind the axle.
+        Estimates (the paper defers to its ref. [14]):
+        - COM 0.05 m behind the axle (inside the wheel/caster support triangle), centred;
+        - chassis yaw inertia about the COM from a 0.60 m x 0.50 m box of 35 kg:
+          35 (0.60^2 + 0.50^2) / 12 = 1.779 kg m^2;
+        - reference point P at d = 0.10 m ahead of the axle, so x_c, y_c are directly
+          actuated (MODEL.md section 4) -> K = m (d - x_G) = 5.25 kg m,
+          I = 1.779 + 35 * 0.15^2 = 2.567 kg m^2;
+        - Iw = solid 1.5 kg wheel (0.5 * 1.5 * 0.096^2 = 0.0069) + rotor 1.42e-5 kg m^2
+          reflected through 91:1 (1.42e-5 * 91^2 = 0.1176) = 0.1245 kg m^2.
+        """
+        return cls.from_com(m=35.0, x_com=-0.05, I_com=35.0 * (0.60**2 + 0.50**2) / 12.0,
+                            Iw=0.0069 + 1.42e-5 * 91.0**2, d=0.10, b=0.414, r=0.096)
+
+
+def _flatten(p: RobotParams):
+    return tuple(getattr(p, f) for f in _FIELDS), None
+
+
+def _unflatten(_, children) -> RobotParams:
+    obj = object.__new__(RobotParams)
+    for f, c in zip(_FIELDS, children):
+        object.__setattr__(obj, f, c)
+    return obj
+
+
+jax.tree_util.register_pytree_node(RobotParams, _flatten, _unflatten)

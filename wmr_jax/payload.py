@@ -1,0 +1,114 @@
+"""Payload profiles: how mass, COM and inertia change over time (a pytree).
+
+A payload is a set of point masses carried on the body, each present during
+[t_on, t_off), plus an optional |sin| mass profile (section IV of the paper).
+Positions (px, py) are in the body frame relative to the axle midpoint (forward, left).
+
+Time variation is quasi-static: the parameters change, the wheel rates (the generalized
+velocities eta) are continuous across a change; momentum is not re-balanced.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._util import float_dtype
+from .params import RobotParams
+
+N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batch
+
+
+class Payload(NamedTuple):
+    mass: jax.Array    # (N_ITEMS,) kg
+    px: jax.Array      # (N_ITEMS,) m, ahead of the axle midpoint
+    py: jax.Array      # (N_ITEMS,) m, left of the axle midpoint
+    t_on: jax.Array    # (N_ITEMS,) s
+    t_off: jax.Array   # (N_ITEMS,) s
+    sin_amp: jax.Array   # () kg, amplitude of the |sin| profile
+    sin_freq: jax.Array  # () Hz, m_p(t) = sin_amp |sin(2 pi sin_freq t)|
+    sin_px: jax.Array    # () m
+    sin_py: jax.Array    # () m
+
+
+def none() -> Payload:
+    """No payload at all."""
+    z = jnp.zeros(N_ITEMS, float_dtype())
+    s = jnp.zeros((), float_dtype())
+    return Payload(z, z, z, z, z, s, s, s, s)
+
+
+def sinusoid(amp: float = 10.0, freq: float = 0.05, px: float = -0.05, py: float = 0.0) -> Payload:
+    """Section IV: |sin| payload variation on top of the 35 kg nominal robot.
+
+    The paper's Fig. 2 is missing from the text; we choose amplitude 10 kg (0 to 29 % of the
+    nominal mass) and a |sin| period of 1/(2 freq) = 10 s, placed at the chassis COM
+    (0.05 m behind the axle) so that mass and inertia change but the COM barely moves.
+    """
+    dt = float_dtype()
+    return none()._replace(sin_amp=jnp.asarray(amp, dt), sin_freq=jnp.asarray(freq, dt),
+                           sin_px=jnp.asarray(px, dt), sin_py=jnp.asarray(py, dt))
+
+
+def items(mass, px, py, t_on, t_off) -> Payload:
+    """Point masses present during [t_on, t_off); pads to N_ITEMS slots."""
+    dt = float_dtype()
+    arrs = [jnp.asarray(a, dt).reshape(-1) for a in (mass, px, py, t_on, t_off)]
+    n = arrs[0].shape[0]
+    if n > N_ITEMS:
+        raise ValueError(f"payload: at most {N_ITEMS} items, got {n}")
+    if any(a.shape[0] != n for a in arrs):
+        raise ValueError("payload: mass, px, py, t_on, t_off must have the same length")
+    pad = lambda a: jnp.concatenate([a, jnp.zeros(N_ITEMS - n, dt)])
+    return none()._replace(mass=pad(arrs[0]), px=pad(arrs[1]), py=pad(arrs[2]),
+                           t_on=pad(arrs[3]), t_off=pad(arrs[4]))
+
+
+def experiment(key, t_final: float = 50.0, n_steps: int = 6, lrf_mass: float = 6.0,
+               step_mass: float = 3.0) -> Payload:
+    """Section V: a 6 kg laser range finder plus 3 kg added/removed at random places/times.
+
+    The LRF sits 0.15 m ahead of the axle. ``n_steps`` 3 kg masses are each put on at a
+    random time at a random place on the deck (px in [-0.30, 0.20] m, py in [-0.15, 0.15]
+    m) and taken off again 2-10 s later.
+    """
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    dt = float_dtype()
+    n = n_steps
+    t_on = jax.random.uniform(k1, (n,), dt, 0.05 * t_final, 0.85 * t_final)
+    hold = jax.random.uniform(k2, (n,), dt, 2.0, 10.0)
+    px = jax.random.uniform(k3, (n,), dt, -0.30, 0.20)
+    py = jax.random.uniform(k4, (n,), dt, -0.15, 0.15)
+    mass = jnp.concatenate([jnp.asarray([lrf_mass], dt), jnp.full((n,), step_mass, dt)])
+    return items(mass, jnp.concatenate([jnp.asarray([0.15], dt), px]),
+                 jnp.concatenate([jnp.zeros(1, dt), py]),
+                 jnp.concatenate([jnp.zeros(1, dt), t_on]),
+                 jnp.concatenate([jnp.full((1,), jnp.inf, dt), t_on + hold]))
+
+
+def masses_at(pl: Payload, t):
+    """Per-item masses present at time t: (N_ITEMS + 1,) with the |sin| mass last."""
+    on = (t >= pl.t_on) & (t < pl.t_off)
+    m_items = jnp.where(on, pl.mass, 0.0)
+    m_sin = pl.sin_amp * jnp.abs(jnp.sin(2.0 * jnp.pi * pl.sin_freq * t))
+    return m_items, m_sin
+
+
+def total_mass(pl: Payload, t):
+    m_items, m_sin = masses_at(pl, t)
+    return jnp.sum(m_items, axis=-1) + m_sin
+
+
+def apply(p: RobotParams, pl: Payload, t) -> RobotParams:
+    """Robot parameters with the payload present at time t (point masses, parallel axis)."""
+    m_items, m_sin = masses_at(pl, t)
+    mp = jnp.concatenate([m_items, m_sin[None]])
+    px = jnp.concatenate([pl.px, pl.sin_px[None]])
+    py = jnp.concatenate([pl.py, pl.sin_py[None]])
+    gx, gy = px - p.d, py  # position relative to the reference point P
+    return jax.tree_util.tree_unflatten(
+        jax.tree_util.tree_structure(p),
+        [p.m + jnp.sum(mp), p.K - jnp.sum(mp * gx), p.I + jnp.sum(mp * (gx**2 + gy**2)),
+         p.Iw, p.d, p.b, p.r, p.K_y - jnp.sum(mp * gy)],
+    )
