@@ -1,7 +1,8 @@
 """Unmodelled effects: wheel friction, slip/skid events, torque limits, sensing.
 
-Each is a small pytree; all are off at their defaults. Events use a smooth bump
-sin^2(pi (t - t0)/dur) on [t0, t0 + dur] so that the plant stays differentiable.
+Each is a small pytree; all are off at their defaults. Events use the smooth polynomial
+bump 16 u^2 (1 - u)^2, u = (t - t0)/dur on [0, 1] (C^1, peak 1 at mid-event, no
+transcendental functions on the hot path) so that the plant stays differentiable.
 """
 from __future__ import annotations
 
@@ -98,12 +99,10 @@ class Sensing(NamedTuple):
 
 
 def _bump(t, t0, dur):
-    """sin^2 bump on [t0, t0 + dur] and its time derivative."""
-    u = (t - t0) / dur
-    inside = (u > 0.0) & (u < 1.0)
-    b = jnp.where(inside, jnp.sin(jnp.pi * u) ** 2, 0.0)
-    db = jnp.where(inside, jnp.pi / dur * jnp.sin(2.0 * jnp.pi * u), 0.0)
-    return b, db
+    """Polynomial bump 16 u^2 (1-u)^2 on [t0, t0 + dur] and its time derivative."""
+    u = jnp.clip((t - t0) / dur, 0.0, 1.0)
+    v = u * (1.0 - u)
+    return 16.0 * v * v, 32.0 * v * (1.0 - 2.0 * u) / dur
 
 
 def contact_at(r, slip: Slip, skid: Skid, t) -> Contact:

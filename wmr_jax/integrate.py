@@ -21,6 +21,31 @@ def rk4_step(f, t, y, h):
     )
 
 
+def rk4_step_tv(f, y, h, a0, am, a1):
+    """RK4 step of dy/dt = f(y, a(t)) with the time-varying arguments a precomputed at the
+    step's start, midpoint and end (a is exogenous: it does not depend on y)."""
+    k1 = f(y, a0)
+    k2 = f(_axpy(0.5 * h, k1, y), am)
+    k3 = f(_axpy(0.5 * h, k2, y), am)
+    k4 = f(_axpy(h, k3, y), a1)
+    return jax.tree_util.tree_map(
+        lambda yi, a, b, c, d: yi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4
+    )
+
+
+def rk4_substeps_tv(f, y0, h, a_stages, substeps: int):
+    """``substeps`` RK4 steps with exogenous arguments ``a_stages`` sampled at the
+    2 substeps + 1 half-step times t0, t0 + h/2, ..., t0 + substeps h (leading axis)."""
+    take = lambda start: jax.tree_util.tree_map(lambda a: a[start::2][:substeps], a_stages)
+    xs = (take(0), take(1), jax.tree_util.tree_map(lambda a: a[2::2], a_stages))
+
+    def body(y, a):
+        return rk4_step_tv(f, y, h, *a), None
+
+    y, _ = lax.scan(body, y0, xs)
+    return y
+
+
 def rk4_substeps(f, t0, y0, h, substeps: int):
     """``substeps`` RK4 steps of size h from (t0, y0); returns y(t0 + substeps h)."""
 

@@ -1,6 +1,6 @@
 """The closed loop and the open-loop plant: pure functions over pytrees, in lax.scan.
 
-``rollout`` is the pure closed loop (one scenario, one set of gains): jit, vmap and grad
+``closed_loop`` is the pure closed loop (one scenario, one set of gains): jit, vmap and grad
 it freely. ``simulate`` is the convenience entry point: it samples the path, validates
 inputs eagerly, vmaps over batched scenarios and/or gains, and caches compiled functions.
 """
@@ -19,7 +19,7 @@ from ._util import as_float, check_positive_int, check_time_step, float_dtype, i
 from .controllers.base import Gains, Obs, RefSample
 from .disturbances import contact_at, friction_torque
 from .dynamics import Contact, constrained_accel, constraint_matrix, qdot, wheel_accel
-from .integrate import rk4_step, rk4_substeps
+from .integrate import rk4_substeps, rk4_substeps_tv
 from .metrics import finalize, init_acc, update, with_percent
 from .params import RobotParams
 from .paths import Path, Reference
@@ -58,11 +58,25 @@ class SimResult(NamedTuple):
 
 def plant_rhs(plant: RobotParams, scenario: Scenario, tau):
     """Right-hand side f(t, (q, eta)) of the true plant under a held torque."""
+    g = plant_rhs_tv(scenario, tau)
 
     def f(t, y):
-        q, eta = y
-        p = _payload.apply(plant, scenario.payload, t)
-        c = contact_at(plant.r, scenario.slip, scenario.skid, t)
+        return g(y, exogenous(plant, scenario, t))
+
+    return f
+
+
+def exogenous(plant: RobotParams, scenario: Scenario, t):
+    """The time-varying plant at time t: (parameters with payload, wheel contact)."""
+    return (_payload.apply(plant, scenario.payload, t),
+            contact_at(plant.r, scenario.slip, scenario.skid, t))
+
+
+def plant_rhs_tv(scenario: Scenario, tau):
+    """f((q, eta), (params_t, contact_t)) of the true plant under a held torque."""
+
+    def f(y, a):
+        (q, eta), (p, c) = y, a
         tau_net = tau - friction_torque(scenario.friction, eta)
         return qdot(p, c, q, eta), wheel_accel(p, c, eta, tau_net)
 
@@ -79,7 +93,7 @@ def _measure(scenario: Scenario, q, qd, k):
     return qm, qdm
 
 
-def rollout(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario: Scenario,
+def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario: Scenario,
             ref: Reference, q0, eta0, spec: Spec, div_bound=1.0, metrics_from=0.0) -> SimResult:
     """The closed loop for one scenario: controller every td (ZOH), RK4 substeps between.
 
@@ -108,7 +122,11 @@ def rollout(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario: Sc
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
         tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
-        q1, eta1 = rk4_substeps(plant_rhs(plant, scenario, tau), t, (q, eta), h, ns)
+        # the payload and contact depend on time only: evaluate them once, vectorised over
+        # the 2 ns + 1 RK4 stage times of this interval, instead of inside every stage
+        tt = t + (0.5 * h) * jnp.arange(2 * ns + 1, dtype=dt)
+        stages = jax.vmap(lambda s: exogenous(plant, scenario, s))(tt)
+        q1, eta1 = rk4_substeps_tv(plant_rhs_tv(scenario, tau), (q, eta), h, stages, ns)
         # divergence check at t_{k+1}
         ex, ey = q1[0] - ref.q[k + 1, 0], q1[1] - ref.q[k + 1, 1]
         finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(eta1)) & jnp.all(jnp.isfinite(tau))
@@ -153,7 +171,7 @@ def _batched(x, base_ndim):
 @functools.lru_cache(maxsize=64)
 def _compiled(spec: Spec, plant_b: bool, gains_b: bool, scen_b: bool):
     def one(plant, nominal, gains, scenario, ref, q0, eta0, div_bound, metrics_from):
-        return rollout(plant, nominal, gains, scenario, ref, q0, eta0, spec, div_bound, metrics_from)
+        return closed_loop(plant, nominal, gains, scenario, ref, q0, eta0, spec, div_bound, metrics_from)
 
     f = one
     if scen_b or plant_b:
