@@ -4,7 +4,7 @@ SMC and SMC-TD controllers of Roy et al., for gradient-based gain tuning.
 Pipeline: RobotParams, Path/Reference, Scenario and Gains are pytrees; dynamics,
 controllers and the closed loop are pure functions; ``simulate`` is the entry point.
 """
-from . import controllers, disturbances, dynamics, metrics, paths, payload, rollout, scenario
+from . import controllers, disturbances, dynamics, io, metrics, paths, payload, rollout, scenario
 from .controllers import Controller, Gains, gains
 from .params import RobotParams
 from .paths import Path, Reference, circle, figure8, lawnmower, planar
@@ -17,6 +17,6 @@ __version__ = "0.1.0"
 __all__ = [
     "RobotParams", "Gains", "gains", "Controller", "Path", "Reference", "Scenario", "Spec",
     "SimResult", "OpenLoopResult", "simulate", "simulate_open_loop", "closed_loop", "rollout", "circle",
-    "lawnmower", "figure8", "planar", "controllers", "disturbances", "dynamics", "metrics",
+    "lawnmower", "figure8", "planar", "controllers", "disturbances", "dynamics", "io", "metrics",
     "paths", "payload", "scenario", "OK", "NONFINITE", "ERROR_BOUND", "STATUS_NAMES",
 ]

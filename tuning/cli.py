@@ -1,0 +1,75 @@
+"""The ``wmr`` command. Each subcommand lives in ``tuning/commands/<name>.py`` and
+provides ``add_parser(subparsers)`` and ``run(args) -> int``.
+
+Errors in user input (ValueError, OSError) become one line on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+COMMANDS = {
+    "simulate": "tuning.commands.simulate",
+    "reproduce": "tuning.commands.reproduce",
+    "tune": "tuning.commands.tune",
+    "montecarlo": "tuning.commands.montecarlo",
+    "check-tdc": "tuning.commands.check_tdc",
+}
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports errors in one line and exits 2 (no usage dump)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser():
+    parser = _Parser(prog="wmr", description="wmr-jax: differentiable WMR simulator and gain tuner")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, modname in COMMANDS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as e:
+            if e.name == modname:
+                continue  # command not installed in this build
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def set_precision(dtype: str | None) -> None:
+    """Select float32/float64 before any JAX array is created."""
+    if dtype is None:
+        return
+    import jax
+
+    if dtype not in ("float32", "float64"):
+        raise ValueError(f"--dtype must be float32 or float64, got {dtype!r}")
+    jax.config.update("jax_enable_x64", dtype == "float64")
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        set_precision(getattr(args, "dtype", None))
+        return int(args.func(args) or 0)
+    except (ValueError, OSError, UsageError) as e:
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"wmr {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wmr {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Subcommands of ``wmr``; see tuning/cli.py."""
