@@ -1,0 +1,87 @@
+"""wmr check-tdc: check the paper's TDC conditions (27), (32), (36) over a batch of runs."""
+from __future__ import annotations
+
+import json
+import os
+
+from .common import PATHS, PAYLOADS, load_gains_arg, positive_float, positive_int
+
+
+def _nonneg_float(name):
+    def conv(s):
+        import argparse
+        import math
+
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
+        if not math.isfinite(v) or v < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be a non-negative number, got {s}")
+        return v
+    return conv
+
+
+def add_parser(sub):
+    p = sub.add_parser("check-tdc", help="check the TDC conditions (27), (32), (36) of the paper",
+                       description="Simulate a batch of scenarios and report the worst "
+                                   "||I - M^-1 M_hat|| (27) (printed 5x5 form and the reduced "
+                                   "2x2 form our allocation uses), the measured TDE error delta "
+                                   "per coordinate (32), and whether psi >= delta + gamma (36).")
+    p.add_argument("--path", choices=PATHS, default="circle")
+    p.add_argument("--gains", default="default", help="gains.json or 'default'")
+    p.add_argument("--payload", choices=PAYLOADS, default="paper",
+                   help="preset of scenario 0 (the default problem); further scenarios are "
+                        "drawn from the shared distribution")
+    p.add_argument("--scenarios", type=positive_int("--scenarios"), default=8,
+                   help="batch size (scenario 0 = the preset)")
+    p.add_argument("--distribution", default=None, help="TOML file of the scenario distribution")
+    p.add_argument("--gamma", type=_nonneg_float("--gamma"), default=0.0,
+                   help="required margin gamma of (36) [m/s^2, rad/s^2]")
+    p.add_argument("--nominal-mass", type=positive_float("--nominal-mass"), default=None,
+                   help="the controller's nominal mass [kg] (chassis scaled; default 35)")
+    p.add_argument("--controller", choices=("smctd", "tdc"), default="smctd")
+    p.add_argument("--alloc", choices=("weighted", "literal"), default="weighted")
+    p.add_argument("--sat", choices=("hard", "smooth"), default="hard")
+    p.add_argument("--td", type=positive_float("--td"), default=0.1, help="control period [s]")
+    p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
+    p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
+    p.add_argument("--skip", type=_nonneg_float("--skip"), default=0.0,
+                   help="ignore the TDE error during the first SKIP seconds")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dtype", choices=("float32", "float64"), default=None)
+    p.add_argument("--out", default=None,
+                   help="directory for check_tdc.json and check_tdc.png")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from wmr_jax import io
+    from tuning import scenarios, tdc_check
+
+    g = load_gains_arg(args.gains)
+    dist = scenarios.from_toml(args.distribution) if args.distribution else None
+    if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    rep = tdc_check.check(args.path, g, payload=args.payload, n_scenarios=args.scenarios,
+                          gamma=args.gamma, nominal_mass=args.nominal_mass, seed=args.seed,
+                          td=args.td, t_final=args.t_final, controller=args.controller,
+                          sat=args.sat, alloc=args.alloc, substeps=args.substeps,
+                          skip=args.skip, dist=dist, keep_runs=args.out is not None)
+    if args.out is not None:
+        os.makedirs(args.out, exist_ok=True)
+        fig = tdc_check.plot(rep)
+        png = os.path.join(args.out, "check_tdc.png")
+        tmp = os.path.join(args.out, ".tmp-check_tdc.png")
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, png)
+        rep.pop("_runs")
+        io.write_json(os.path.join(args.out, "check_tdc.json"), rep)
+    if args.json:
+        print(json.dumps(io._jsonable(rep)))
+    else:
+        print("\n".join(tdc_check.summary_lines(rep)))
+        if args.out is not None:
+            print(f"wrote {os.path.join(args.out, 'check_tdc.json')} and check_tdc.png")
+    return 0
