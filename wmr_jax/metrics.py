@@ -78,3 +78,29 @@ def with_percent(m: dict, size_m: float) -> dict:
               "avg_path_err_mm", "max_path_err_mm"):
         out[k.replace("_mm", "_pct")] = m[k] / (10.0 * size_m)
     return out
+
+
+def batch_summary(result) -> dict:
+    """Means of the metrics over the scenarios that did not diverge, with counts.
+
+    ``result`` is a ``SimResult`` whose status has the scenario axis last (shape (S,) or
+    (G, S)); an unbatched result counts as a batch of one. A diverged scenario's metrics
+    (accumulated up to its failure) are excluded from the means, never averaged in, and
+    counted instead: 'n_diverged', 'n_nonfinite', 'n_error_bound', 'n_scenarios'. Means
+    over a batch in which every scenario diverged are NaN. Traceable (jit/vmap-safe).
+    """
+    status = jnp.asarray(result.status)
+    if status.ndim == 0:
+        status = status[None]
+    ok = status == 0  # rollout.OK (not imported: rollout imports this module)
+    n_ok = jnp.sum(ok, axis=-1)
+    out = {}
+    for k, v in result.metrics.items():
+        v = jnp.reshape(jnp.asarray(v), status.shape)
+        total = jnp.sum(jnp.where(ok, v, 0.0), axis=-1)
+        out[k] = jnp.where(n_ok > 0, total / jnp.maximum(n_ok, 1), jnp.nan)
+    out["n_scenarios"] = jnp.full(n_ok.shape, status.shape[-1], jnp.int32)
+    out["n_diverged"] = jnp.sum(~ok, axis=-1).astype(jnp.int32)
+    out["n_nonfinite"] = jnp.sum(status == 1, axis=-1).astype(jnp.int32)
+    out["n_error_bound"] = jnp.sum(status == 2, axis=-1).astype(jnp.int32)
+    return out
