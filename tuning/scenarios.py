@@ -61,7 +61,7 @@ class Distribution:
         for name in ("payload_mass", "inertia_delta", "step_mass", "viscous", "coulomb", "noise_pos"):
             if getattr(self, name)[0] < 0:
                 raise ValueError(f"distribution {name} must be non-negative, got {getattr(self, name)!r}")
-        if not 0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0:
+        if not (0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0):
             raise ValueError(f"distribution slip_kappa must lie in [0, 1), got {self.slip_kappa!r}")
         if not (math.isfinite(self.t_final) and self.t_final > 0):
             raise ValueError(f"distribution t_final must be positive, got {self.t_final!r}")
@@ -72,7 +72,14 @@ def from_dict(d: dict) -> Distribution:
     unknown = sorted(set(d) - names)
     if unknown:
         raise ValueError(f"unknown distribution key(s): {', '.join(unknown)}")
-    kw = {k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in d.items()}
+    kw = {}
+    for k, v in d.items():
+        if isinstance(v, list):
+            try:
+                v = tuple(float(x) for x in v)
+            except (TypeError, ValueError):
+                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}") from None
+        kw[k] = v
     return Distribution(**kw)
 
 
@@ -99,8 +106,8 @@ def _u(key, n, rng):
 
 def sample(dist: Distribution, key, n: int, base_params: wmr_jax.RobotParams | None = None) -> Sample:
     """Draw n scenarios; the same (dist, key, n) always gives the same batch."""
-    if n < 1:
-        raise ValueError(f"number of scenarios must be >= 1, got {n}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"number of scenarios must be an integer >= 1, got {n!r}")
     base_params = wmr_jax.RobotParams.drishti() if base_params is None else base_params
     ks = jax.random.split(key, 16)
     dt = wmr_jax._util.float_dtype()

@@ -222,7 +222,7 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
     qref = np.asarray(res.ref.q).reshape(-1, t.shape[0], 5)[0]
     rows, runs = [], []
     worst_full, worst_red, worst_red_rad = -np.inf, -np.inf, -np.inf
-    delta_all = np.zeros(5)
+    delta_all = np.full(5, np.nan)
     for i in range(n_scenarios):
         p_i, sc_i = _one(params, i), _one(scen, i)
         q_i, qd_i, tau_i = res.q[i], res.qdot[i], res.tau[i]
@@ -236,8 +236,8 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
         status = int(res.status[i])
         f27, r27, rr27 = (float(c27[k].max()) for k in ("full_norm", "reduced_norm", "reduced_radius"))
         worst_full, worst_red, worst_red_rad = max(worst_full, f27), max(worst_red, r27), max(worst_red_rad, rr27)
-        if status == wmr_jax.OK:
-            delta_all = np.maximum(delta_all, np.nan_to_num(delta, nan=0.0))
+        # samples from before a divergence count too: they are what the estimate saw
+        delta_all = np.fmax(delta_all, delta)
         ok36 = [bool(delta[j] <= need[j]) for j in range(5)]
         row = {
             "index": i,
@@ -264,8 +264,8 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
     fail27 = [r["index"] for r in rows if not (r["holds_27_full"] and r["holds_27_reduced"])]
     fail36 = [r["index"] for r in rows if not all(r["holds_36"])]
     diverged = [r["index"] for r in rows if r["status"] != "ok"]
-    ok_rows = [r for r in rows if r["status"] == "ok"]
-    worst_delta_scen = [max(ok_rows, key=lambda r: r["delta"][j])["index"] if ok_rows else None
+    worst_delta_scen = [None if np.isnan(delta_all[j]) else
+                        max(rows, key=lambda r: np.nan_to_num(r["delta"][j], nan=-1.0))["index"]
                         for j in range(5)]
     report = {
         "path": pth.name, "controller": controller, "alloc": alloc, "sat": sat,
@@ -284,13 +284,14 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
                                     "H_hat the allocation's nominal reduced inertia"},
         },
         "delta": {"per_coordinate": delta_all.tolist(), "worst_scenario": worst_delta_scen,
-                  "what": "max_k |xi_{k+1} - xi_k| per coordinate over non-diverged scenarios, "
+                  "what": "max_k |xi_{k+1} - xi_k| per coordinate over all scenarios (samples "
+                          "before a divergence), "
                           "xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}"},
         "condition_36": {
             "psi": psi.tolist(),
             "margin": (need - delta_all).tolist(),
             "holds_per_coordinate": [bool(delta_all[j] <= need[j]) for j in range(5)],
-            "holds": bool(np.all(delta_all <= need)) and not diverged,
+            "holds": bool(np.all(delta_all <= need)),
         },
         "failing": {"condition_27": fail27, "condition_36": fail36, "diverged": diverged},
         "holds": not (fail27 or fail36 or diverged),
@@ -322,6 +323,9 @@ def summary_lines(rep: dict) -> list[str]:
         + ("" if c36["holds"] else "  (fails for " + ", ".join(
             c for c, ok in zip(rep["coords"], c36["holds_per_coordinate"]) if not ok) + ")"),
     ]
+    for r in rep["per_scenario"]:
+        if r["status"] != "ok":
+            lines.append(f"scenario {r['index']} diverged ({r['status']}) at t = {r['t_fail']:g} s")
     f = rep["failing"]
     for name, key in (("(27)", "condition_27"), ("(36)", "condition_36"), ("diverged", "diverged")):
         if f[key]:

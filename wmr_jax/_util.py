@@ -37,7 +37,10 @@ def as_float(x, name: str):
         )
     if dt is not None and not np.issubdtype(np.dtype(dt), np.number):
         raise ValueError(f"{name}: expected numbers, got dtype {dt}")
-    return jnp.asarray(x, dtype=float_dtype())
+    try:
+        return jnp.asarray(x, dtype=float_dtype())
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {x!r}") from None
 
 
 def check_finite_positive(name: str, value, *, allow_zero: bool = False) -> None:

@@ -9,9 +9,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import payload as _payload
-from ._util import float_dtype
+from ._util import _fmt, float_dtype, is_concrete
 from .disturbances import Friction, Sensing, Skid, Slip, random_slip
 
 
@@ -27,6 +28,51 @@ class Scenario(NamedTuple):
     @property
     def batch_shape(self):
         return self.tau_max.shape[:-1]
+
+
+def validate(sc: Scenario) -> Scenario:
+    """Eager checks of a (possibly batched) scenario; ValueError names the field.
+
+    Skipped for traced values. inf is allowed where it means 'none' (tau_max, t_off)."""
+    if not isinstance(sc, Scenario):
+        raise ValueError(f"scenario must be a wmr_jax.Scenario, got {type(sc).__name__}")
+    leaves = jax.tree_util.tree_leaves(sc)
+    if not all(is_concrete(x) for x in leaves):
+        return sc
+    a = lambda x: np.asarray(x, dtype=float)
+    checks = [
+        # name, value, allow inf, predicate, words
+        ("payload.mass", sc.payload.mass, False, lambda v: v >= 0, "non-negative"),
+        ("payload.px", sc.payload.px, False, None, ""),
+        ("payload.py", sc.payload.py, False, None, ""),
+        ("payload.t_on", sc.payload.t_on, True, None, ""),
+        ("payload.t_off", sc.payload.t_off, True, None, ""),
+        ("payload.sin_amp", sc.payload.sin_amp, False, lambda v: v >= 0, "non-negative"),
+        ("payload.sin_freq", sc.payload.sin_freq, False, lambda v: v >= 0, "non-negative"),
+        ("friction.viscous", sc.friction.viscous, False, lambda v: v >= 0, "non-negative"),
+        ("friction.coulomb", sc.friction.coulomb, False, lambda v: v >= 0, "non-negative"),
+        ("friction.omega_c", sc.friction.omega_c, False, lambda v: v > 0, "positive"),
+        ("slip.dur", sc.slip.dur, False, lambda v: v > 0, "positive"),
+        ("slip.kappa_r", sc.slip.kappa_r, False, lambda v: (v >= 0) & (v < 1), "in [0, 1)"),
+        ("slip.kappa_l", sc.slip.kappa_l, False, lambda v: (v >= 0) & (v < 1), "in [0, 1)"),
+        ("slip.r_err", sc.slip.r_err, False, lambda v: v > -1, "greater than -1"),
+        ("skid.dur", sc.skid.dur, False, lambda v: v > 0, "positive"),
+        ("skid.v", sc.skid.v, False, None, ""),
+        ("sensing.noise_q", sc.sensing.noise_q, False, lambda v: v >= 0, "non-negative"),
+        ("sensing.noise_qd", sc.sensing.noise_qd, False, lambda v: v >= 0, "non-negative"),
+        ("sensing.quant_q", sc.sensing.quant_q, False, lambda v: v >= 0, "non-negative"),
+        ("tau_max", sc.tau_max, True, lambda v: v > 0, "positive"),
+    ]
+    for name, v, allow_inf, pred, words in checks:
+        v = a(v)
+        if np.any(np.isnan(v)) or (not allow_inf and not np.all(np.isfinite(v))):
+            raise ValueError(f"scenario.{name} must be {'not NaN' if allow_inf else 'finite'}, "
+                             f"got {_fmt(v)}")
+        if pred is not None and not np.all(pred(v)):
+            raise ValueError(f"scenario.{name} must be {words}, got {_fmt(v)}")
+    if sc.tau_max.shape[-1:] != (2,):
+        raise ValueError(f"scenario.tau_max must have shape (2,) (or (batch, 2)), got {sc.tau_max.shape}")
+    return sc
 
 
 def nominal(seed: int = 0) -> Scenario:

@@ -56,7 +56,7 @@ def validate_gains(g: Gains) -> Gains:
     """Eager checks: shapes (..., 5), finite, lam > 0, eps > 0, psi >= 0, w >= 0."""
     for name in Gains._fields:
         v = getattr(g, name)
-        if not hasattr(v, "shape") or v.ndim < 1 or v.shape[-1] != 5:
+        if not hasattr(v, "shape") or v.ndim not in (1, 2) or v.shape[-1] != 5:
             raise ValueError(f"gains.{name} must have shape (5,) (or (batch, 5)), got "
                              f"{getattr(v, 'shape', type(v).__name__)}")
     if not all(is_concrete(getattr(g, f)) for f in Gains._fields):
