@@ -1,0 +1,172 @@
+"""Gradient-free tuners in the same harness: CMA-ES (the ``cma`` package), random search,
+and a grid over uniform (all-coordinates-equal) Lambda, psi, eps.
+
+Each step scores a population of candidates on the training batch in one vmapped call
+(population x scenarios closed loops) with the same smooth-saturation objective as the
+gradient tuners; the step's candidate is the best training point seen so far, which the
+harness scores on the held-out batch. Non-finite losses are replaced by a large finite
+value (counted) so they never steer the search.
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import objective as O
+from .optimize import StepInfo, _Holder, _arrays, _param_key
+
+BAD = 1e9   # loss given to a non-finite candidate
+
+
+@functools.lru_cache(maxsize=8)
+def _population_loss(spec, cfg, pkey, holder):
+    param = holder.param
+
+    def loss(z, arrays, data):
+        return O.gains_loss(arrays._replace(spec=spec), cfg, param.to_gains(z), data)
+
+    return jax.jit(jax.vmap(loss, in_axes=(0, None, None)))
+
+
+class _Population:
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self.arrays = _arrays(ctx)
+        self.n = ctx.train.n
+        self.f = _population_loss(ctx.problem.spec, ctx.cfg, _param_key(ctx.param), _Holder(ctx.param))
+        self.popsize = ctx.options.popsize or (4 + int(3 * math.log(ctx.param.dim)))
+
+    def score(self, Z):
+        Z = jnp.asarray(np.asarray(Z), self.ctx.train.scenario.tau_max.dtype)
+        f = np.asarray(self.f(Z, self.arrays, self.ctx.train), float)
+        bad = ~np.isfinite(f)
+        return np.where(bad, BAD, f), int(bad.sum())
+
+    def _best(self, state, Z, f):
+        i = int(np.argmin(f))
+        if f[i] < state["best_f"]:
+            state = dict(state, best_f=float(f[i]), best_z=np.asarray(Z[i], float))
+        return state
+
+    def _info(self, state, P, nonfinite):
+        tr = state["best_f"] if state["best_f"] < BAD else math.nan
+        return StepInfo(np.asarray(state["best_z"]), tr, math.nan, P * self.n, 0, nonfinite)
+
+
+class RandomSearch(_Population):
+    """Log-uniform draws inside the bounds; step k uses the key fold_in(seed, k)."""
+
+    name = "random"
+
+    def init(self, z0):
+        return {"best_z": np.asarray(z0, float), "best_f": math.inf}
+
+    def step(self, state, k):
+        key = jax.random.fold_in(jax.random.PRNGKey(self.ctx.seed + 7919), k)
+        Z = np.asarray(self.ctx.param.sample_z(key, self.popsize))
+        f, nf = self.score(Z)
+        state = self._best(state, Z, f)
+        return state, self._info(state, len(Z), nf)
+
+    def to_arrays(self, state):
+        return {"best_z": state["best_z"], "best_f": state["best_f"]}
+
+    def from_arrays(self, d, z0):
+        return {"best_z": np.asarray(d["best_z"], float), "best_f": float(d["best_f"])}
+
+
+class Grid(_Population):
+    """Uniform Lambda, psi, eps on log grids (cell midpoints inside the bounds), visited in a
+    seeded random order so a run cut short by the budget still covers the box."""
+
+    name = "grid"
+
+    def __init__(self, ctx):
+        super().__init__(ctx)
+        p, n = ctx.param, ctx.options.n_grid
+        axes = {}
+        for kind in ("lam", "psi", "eps"):
+            lo, hi = getattr(p.bounds, kind)
+            axes[kind] = lo * (hi / lo) ** ((np.arange(n) + 0.5) / n)
+        psis = axes["psi"] if p.controller != "tdc" else np.array([float(np.asarray(p._base().psi)[0])])
+        pts = [(a, b, c) for a in axes["lam"] for b in psis for c in axes["eps"]]
+        order = np.random.default_rng(ctx.seed).permutation(len(pts))
+        self.points = np.stack([p.uniform_z(*pts[i]) for i in order])
+
+    def init(self, z0):
+        return {"best_z": np.asarray(z0, float), "best_f": math.inf}
+
+    def step(self, state, k):
+        P = self.popsize
+        idx = (np.arange(k * P, (k + 1) * P)) % len(self.points)   # wraps once exhausted
+        Z = self.points[idx]
+        f, nf = self.score(Z)
+        state = self._best(state, Z, f)
+        return state, self._info(state, len(Z), nf)
+
+    to_arrays = RandomSearch.to_arrays
+    from_arrays = RandomSearch.from_arrays
+
+
+def _import_cma():
+    try:
+        import cma
+    except ImportError:
+        raise ValueError("method 'cma' needs the optional package 'cma': "
+                         "pip install 'wmr-jax[cma]' (or pip install cma)") from None
+    return cma
+
+
+class CMA(_Population):
+    """CMA-ES from the ``cma`` package in z space. Its state is a Python object, so a
+    checkpoint stores every generation's (solutions, losses) instead and a resume replays
+    ask/tell from the same seed, which rebuilds the identical state without simulating."""
+
+    name = "cma"
+
+    def __init__(self, ctx):
+        super().__init__(ctx)
+        self.cma = _import_cma()
+
+    def _new(self, z0):
+        opts = {"seed": self.ctx.seed + 1, "popsize": self.popsize, "verbose": -9,
+                "verb_log": 0, "verb_disp": 0, "tolx": 1e-12, "tolfun": 1e-12,
+                "tolflatfitness": 10**9, "tolstagnation": 10**9, "maxiter": 10**9}
+        return self.cma.CMAEvolutionStrategy(np.asarray(z0, float).tolist(), self.ctx.options.sigma0, opts)
+
+    def init(self, z0):
+        return {"es": self._new(z0), "X": [], "F": [], "best_z": np.asarray(z0, float),
+                "best_f": math.inf}
+
+    def step(self, state, k):
+        es = state["es"]
+        X = np.asarray(es.ask(), float)
+        f, nf = self.score(X)
+        es.tell(list(X), f.tolist())
+        state = self._best(dict(state, X=state["X"] + [X], F=state["F"] + [f]), X, f)
+        return state, self._info(state, len(X), nf)
+
+    def to_arrays(self, state):
+        D, P = self.ctx.param.dim, self.popsize
+        return {"X": np.asarray(state["X"], float).reshape(-1, P, D),
+                "F": np.asarray(state["F"], float).reshape(-1, P),
+                "best_z": state["best_z"], "best_f": state["best_f"]}
+
+    def from_arrays(self, d, z0):
+        try:
+            X, F = np.asarray(d["X"], float), np.asarray(d["F"], float)
+            st = self.init(z0)
+            for Xi, Fi in zip(X, F):
+                Xa = np.asarray(st["es"].ask(), float)
+                if Xa.shape != Xi.shape or not np.allclose(Xa, Xi, rtol=1e-9, atol=1e-12):
+                    raise ValueError("replayed CMA-ES generation differs from the checkpoint")
+                st["es"].tell(list(Xi), Fi.tolist())
+            st.update(X=list(X), F=list(F), best_z=np.asarray(d["best_z"], float),
+                      best_f=float(d["best_f"]))
+        except KeyError as e:
+            raise ValueError(f"checkpoint CMA-ES state is missing {e}") from None
+        return st

@@ -1,0 +1,101 @@
+"""wmr tune: tune the controller gains over seeded payload scenarios; before/after table."""
+from __future__ import annotations
+
+import argparse
+import os
+
+from .common import CONTROLLERS, PATHS, positive_float, positive_int
+
+METHODS = ("adam", "lbfgs", "cma", "random", "grid")
+
+
+def _nonneg_float(name):
+    def conv(s):
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
+        if not v >= 0 or v == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a non-negative number, got {s}")
+        return v
+    return conv
+
+
+def add_parser(sub):
+    p = sub.add_parser("tune", help="tune the gains over payload scenarios (the main job)")
+    p.add_argument("--path", choices=PATHS, default="circle")
+    p.add_argument("--controller", choices=CONTROLLERS, default="smctd")
+    p.add_argument("--payload", choices=("paper", "experiment", "none"), default="paper",
+                   help="scenario distribution (unmodelled effects on in all)")
+    p.add_argument("--scenarios", type=positive_int("--scenarios"), default=16,
+                   help="training scenarios (default 16)")
+    p.add_argument("--heldout", type=positive_int("--heldout"), default=32,
+                   help="held-out and test scenarios, each (default 32)")
+    p.add_argument("--steps", type=positive_int("--steps"), default=None,
+                   help="iterations (default: adam 120, lbfgs 40, cma/random/grid 60)")
+    p.add_argument("--method", choices=METHODS, default="adam")
+    p.add_argument("--seed", type=positive_int("--seed", minimum=0), default=0)
+    p.add_argument("--out", default="tune-out", help="output directory (default ./tune-out)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument("--t-final", type=positive_float("--t-final"), default=None,
+                   help="horizon [s] (default: the path's, 25.1 s for the circle)")
+    p.add_argument("--td", type=positive_float("--td"), default=0.1)
+    p.add_argument("--objective", choices=("mean", "max", "cvar"), default="mean",
+                   help="reduction over scenarios")
+    p.add_argument("--metric", choices=("avg", "rms", "max"), default="avg",
+                   help="per-scenario path error")
+    p.add_argument("--cvar-alpha", type=positive_float("--cvar-alpha"), default=0.2)
+    p.add_argument("--tv-weight", type=_nonneg_float("--tv-weight"), default=0.0,
+                   help="penalty on torque total variation [mm per N m]")
+    p.add_argument("--energy-weight", type=_nonneg_float("--energy-weight"), default=0.0,
+                   help="penalty on control energy [mm per N^2 m^2 s]")
+    p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
+    p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
+    p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
+    p.add_argument("--lr", type=positive_float("--lr"), default=None, help="Adam learning rate")
+    p.add_argument("--popsize", type=positive_int("--popsize"), default=None)
+    p.add_argument("--budget-s", type=positive_float("--budget-s"), default=None,
+                   help="wall-clock budget in seconds (stops early; not bit-for-bit resumable)")
+    p.add_argument("--eval-every", type=positive_int("--eval-every"), default=None)
+    p.add_argument("--patience", type=positive_int("--patience"), default=None)
+    p.add_argument("--checkpoint-every", type=positive_int("--checkpoint-every"), default=None)
+    p.add_argument("--dtype", choices=("float32", "float64"), default=None)
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print report.json instead of the table")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+
+    from .. import api
+    from ..parameterize import parse_bounds
+    from .common import load_gains_arg
+
+    if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise ValueError(f"--out {args.out!r} exists and is not a directory")
+    opts = {}
+    for a, k in (("lr", "lr"), ("popsize", "popsize"), ("budget_s", "budget_s"),
+                 ("eval_every", "eval_every"), ("patience", "patience"),
+                 ("checkpoint_every", "checkpoint_every")):
+        v = getattr(args, a)
+        if v is not None:
+            opts[k] = v
+    if args.cvar_alpha > 1:
+        raise ValueError(f"--cvar-alpha must be in (0, 1], got {args.cvar_alpha}")
+    res = api.tune(path=args.path, controller=args.controller, payload=args.payload,
+                   n_scenarios=args.scenarios, steps=args.steps, method=args.method,
+                   seed=args.seed, t_final=args.t_final, out=args.out, n_heldout=args.heldout,
+                   objective=args.objective, metric=args.metric, cvar_alpha=args.cvar_alpha,
+                   tv_weight=args.tv_weight, energy_weight=args.energy_weight,
+                   tune_w=args.tune_w, bounds=parse_bounds(args.bounds),
+                   init_gains=load_gains_arg(args.init), td=args.td, resume=args.resume,
+                   progress=not args.quiet, plots=not args.no_plots, **opts)
+    if args.json:
+        print(json.dumps(res.report))
+    else:
+        print(res.table)
+        print(f"wrote {os.path.join(args.out, 'gains.json')} (use: wmr simulate --gains ...), "
+              f"history.csv, report.json{'' if args.no_plots else ', loss.png, path_error.png'}")
+    return 0
