@@ -87,7 +87,7 @@ def load_gains(path: str) -> Gains:
             raise ValueError(f"gains file {path!r}: {k} must be numbers, got {d[k]!r}") from None
         if a.shape not in ((), (5,)):
             raise ValueError(f"gains file {path!r}: {k} must have 5 values, got shape {a.shape}")
-        kw[k] = a
+        kw[k] = a.tolist()  # plain floats: no float64 -> float32 warning when x64 is off
     try:
         return _make_gains(**kw)
     except ValueError as e:
