@@ -315,10 +315,10 @@ def summary_lines(rep: dict) -> list[str]:
         f"(27) reduced    max ||I - H^-1 H_hat||  = {c27['reduced_2x2']['worst_norm']:.4f}  "
         f"(spectral radius {c27['reduced_2x2']['worst_spectral_radius']:.4f})  "
         f"{yes(c27['reduced_2x2']['holds'])}",
-        f"{'':14s}" + "".join(f"{c:>10s}" for c in rep["coords"]),
-        f"{'delta (32)':14s}" + "".join(f"{x:10.4f}" for x in d["per_coordinate"]),
-        f"{'psi':14s}" + "".join(f"{x:10.4f}" for x in c36["psi"]),
-        f"{'margin (36)':14s}" + "".join(f"{x:10.4f}" for x in c36["margin"]),
+        f"{'':14s}" + "".join(f" {c:>9s}" for c in rep["coords"]),
+        f"{'delta (32)':14s}" + "".join(f" {x:9.4g}" for x in d["per_coordinate"]),
+        f"{'psi':14s}" + "".join(f" {x:9.4g}" for x in c36["psi"]),
+        f"{'margin (36)':14s}" + "".join(f" {x:9.4g}" for x in c36["margin"]),
         f"(36) psi >= delta + gamma: {yes(c36['holds'])}"
         + ("" if c36["holds"] else "  (fails for " + ", ".join(
             c for c, ok in zip(rep["coords"], c36["holds_per_coordinate"]) if not ok) + ")"),
@@ -327,9 +327,10 @@ def summary_lines(rep: dict) -> list[str]:
         if r["status"] != "ok":
             lines.append(f"scenario {r['index']} diverged ({r['status']}) at t = {r['t_fail']:g} s")
     f = rep["failing"]
-    for name, key in (("(27)", "condition_27"), ("(36)", "condition_36"), ("diverged", "diverged")):
+    for name, key in (("failing (27)", "condition_27"), ("failing (36)", "condition_36"),
+                      ("that diverged", "diverged")):
         if f[key]:
-            lines.append(f"scenarios failing {name}: {f[key]}")
+            lines.append(f"scenarios {name}: {f[key]}")
     lines.append("all conditions hold" if rep["holds"] else "some conditions FAIL")
     return lines
 
