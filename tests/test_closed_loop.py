@@ -148,3 +148,17 @@ def test_float32_default_and_no_silent_downcast():
             W.simulate_open_loop(W.RobotParams.drishti(), np.ones((3, 2)), 0.1)
     res = W.simulate("circle", "smctd", t_final=1.0, save=False)
     assert res.metrics["avg_path_err_mm"].dtype == jnp.float64
+
+
+@pytest.mark.parametrize("controller", ["smctd", "smc"])
+def test_weighted_allocation_removes_position_error_literal_does_not(controller):
+    """MODEL.md section 4: rows 4-5 of the 5-vector law see wheel-angle errors only, so a
+    5 cm offset of the tracked point is never corrected; the weighted allocation removes it."""
+    p = W.RobotParams.drishti()
+    ref = W.circle().sample(p, W.circle().t_final, 0.1)
+    q0 = ref.q[0].at[0].add(0.05)
+    kw = dict(scenario=S.nominal(), q0=q0, metrics_from=15.0, ref=ref)
+    weighted = W.simulate("circle", controller, alloc="weighted", **kw)
+    literal = W.simulate("circle", controller, alloc="literal", **kw)
+    assert float(weighted.metrics["max_path_err_mm"]) < 10.0
+    assert float(literal.metrics["max_path_err_mm"]) > 40.0
