@@ -15,6 +15,7 @@ nonholonomic robot can follow.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Callable, NamedTuple
 
@@ -47,7 +48,13 @@ class Path:
     refine: int = 10              # RK4 steps per controller sample for ODE paths
 
     def sample(self, params: RobotParams, t_final: float, td: float) -> Reference:
+        """The reference at the controller instants 0, td, ..., round(t_final/td) td.
+
+        Compiled once per (path, number of samples, td, dtype) and cached."""
         n = int(round(t_final / td))
+        return _sampler(self, n, float(td), jax.config.jax_enable_x64)(params)
+
+    def _sample(self, params: RobotParams, n: int, td: float) -> Reference:
         dt = float_dtype()
         t = jnp.arange(n + 1, dtype=dt) * jnp.asarray(td, dt)
         if self.fn is not None:
@@ -67,6 +74,11 @@ class Path:
         return Reference(t, z, zd, zdd)
 
 
+@functools.lru_cache(maxsize=128)
+def _sampler(path: Path, n: int, td: float, x64: bool):
+    return jax.jit(lambda params: path._sample(params, n, td))
+
+
 def _wheel_rates_to_q(p: RobotParams, phi, wr, wl):
     """qd = S(phi) (wr, wl): the constraint-consistent generalized velocity."""
     v = 0.5 * p.r * (wr + wl)
@@ -76,6 +88,7 @@ def _wheel_rates_to_q(p: RobotParams, phi, wr, wl):
 
 
 # ---------------------------------------------------------------------------------- circle
+@functools.lru_cache(maxsize=32)
 def circle(R: float = 1.5, omega: float = 0.25, literal: bool = False) -> Path:
     """Section IV.A circle: radius R, rate omega, start (R, R), counter-clockwise.
 
@@ -117,6 +130,7 @@ def square_wave(t, a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int
     return w
 
 
+@functools.lru_cache(maxsize=32)
 def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
               literal: bool = False) -> Path:
     """Section IV.B lawn mower: wheel rates are Fourier square waves, left delayed by T/2.
@@ -184,6 +198,7 @@ def planar(xy: Callable, *, name: str = "planar", size_m: float = 1.0, t_final: 
                 xy=lambda p, t: jnp.stack(xy(t)))
 
 
+@functools.lru_cache(maxsize=32)
 def figure8(A: float = 1.5, period: float = 40.0) -> Path:
     """Figure-eight (lemniscate of Gerono) through the origin: x = A sin(W t),
     y = (A/2) sin(2 W t), W = 2 pi / period; size 2A."""
