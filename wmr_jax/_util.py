@@ -94,3 +94,30 @@ def check_time_step(name: str, value) -> float:
     if not math.isfinite(v) or v <= 0:
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
     return v
+
+
+@jax.custom_vjp
+def finite_grad(x):
+    """Identity whose backward pass zeroes non-finite cotangents (any pytree).
+
+    For batches with per-scenario status codes: a run that blows up inside one control
+    step (status NONFINITE) is frozen in the forward pass, but reverse mode still meets
+    0 * inf = NaN inside that step, and the shared parameters' gradient (a sum over the
+    batch) turns NaN for every scenario. Apply this per scenario to the parameters being
+    differentiated, inside the vmapped function and on batched copies (broadcast them to
+    the batch first: on an unbatched closure the cotangent is already summed), so that
+    only the failed scenario's contribution is dropped:
+        vmap(lambda g, sc: closed_loop(plant, nom, finite_grad(g), sc, ...))(g_batched, scs)
+    """
+    return x
+
+
+def _finite_grad_fwd(x):
+    return x, None
+
+
+def _finite_grad_bwd(_, ct):
+    return (jax.tree_util.tree_map(lambda c: jnp.where(jnp.isfinite(c), c, jnp.zeros_like(c)), ct),)
+
+
+finite_grad.defvjp(_finite_grad_fwd, _finite_grad_bwd)
