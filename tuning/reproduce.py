@@ -366,9 +366,12 @@ def tables_md(results: dict, cfg: Config) -> str:
             L.append(f"| {p} | {s} | " + ", ".join(f"{x:.3g}" for x in g) + " |")
     L.append("")
     if "tuned_gains" in results:
-        L += ["## Tuned gains (fair comparison)", "", "| Controller | lam | psi / G | eps |", "|---|---|---|---|"]
-        for c, g in results["tuned_gains"].items():
-            L.append(f"| {c} | " + " | ".join(", ".join(f"{x:.3g}" for x in g[k]) for k in ("lam", "psi", "eps")) + " |")
+        L += ["## Tuned gains (fair comparison; (x, y, phi, theta_r, theta_l))", "",
+              "| Path | Controller | lam [1/s] | psi or G [m/s^2] | eps [m/s] |", "|---|---|---|---|---|"]
+        for p in PATHS:
+            for c, g in results["tuned_gains"][p].items():
+                L.append(f"| {p} | {c} | " + " | ".join(", ".join(f"{x:.3g}" for x in g[k])
+                                                   for k in ("lam", "psi", "eps")) + " |")
         L.append("")
     # ---- the check
     L += ["## Does SMC-TD beat SMC in average and maximum error on both paths?", ""]
@@ -477,7 +480,7 @@ def figures(runs: dict, cfg: Config, out_dir: str) -> list[str]:
     plt = _plt()
     written = []
     dpi = cfg.dpi
-    keys = [k for k in STYLE if k in runs["circle"]["traj"]["simulation"]]
+    keys = list(CONTROLLERS)  # the paper-setting comparison; tuned runs get their own figure
     lit = " (paper-literal)" if cfg.literal else ""
     C, Lw = runs["circle"], runs["lawnmower"]
     tC, tL = C["ref"]["t"], Lw["ref"]["t"]
@@ -605,26 +608,69 @@ def figures(runs: dict, cfg: Config, out_dir: str) -> list[str]:
     axs[0].legend(fontsize=7)
     fig.tight_layout()
     _save(fig, out_dir, "experiment_seeds.png", dpi, written)
+
+    if "smctd_tuned" in C["metrics"]["simulation"]:
+        _tuned_figure(runs, cfg, out_dir, written)
     return written
 
 
+def _tuned_figure(runs, cfg, out_dir, written):
+    """Average error, paper settings vs both controllers tuned, per path and study."""
+    plt = _plt()
+    fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.6))
+    ctrl = ("smc", "smc_bound", "smctd", "smc_tuned", "smctd_tuned")
+    for ax, study in zip(axs, STUDIES):
+        x = np.arange(len(PATHS))
+        width = 0.8 / len(ctrl)
+        for j, c in enumerate(ctrl):
+            vals = [runs[p]["metrics"][study][c]["avg_path_err_mm"] for p in PATHS]
+            ax.bar(x + (j - (len(ctrl) - 1) / 2) * width, vals, width, color=STYLE[c]["color"],
+                   label=STYLE[c]["label"], hatch="//" if "tuned" in c else None)
+        ax.set_yscale("log")
+        ax.set_xticks(x)
+        ax.set_xticklabels(PATHS)
+        ax.set_xlabel("reference path [-]")
+        ax.set_ylabel("avg path error [mm]")
+        ax.set_title(f"{study}{' (paper-literal)' if cfg.literal else ''}", fontsize=10)
+        ax.grid(True, alpha=0.3, axis="y")
+    axs[0].legend(fontsize=7)
+    fig.suptitle("Paper settings vs both controllers tuned with the same tuner", fontsize=10)
+    fig.tight_layout()
+    _save(fig, out_dir, "tuned_comparison.png", cfg.dpi, written)
+
+
 # -------------------------------------------------------------------------------- the study
-def _tuned_gains(cfg: Config, log):
-    """Tune SMC (lam, G, eps) and SMC-TD (lam, psi, eps) with the same tuner and budget."""
-    from tuning import tune  # noqa: F401  (raises ImportError when the tuner is absent)
+def _tuned_gains(cfg: Config, paths: dict, log, tune=None) -> tuple[dict, dict]:
+    """Tune SMC (lam, G, eps) and SMC-TD (lam, psi, eps) with the same tuner, budget and
+    training scenarios (the tuner's 'experiment' distribution), per path. Our evaluation
+    scenarios (the seeds of ``_scenarios``) are not among the tuner's draws."""
+    if tune is None:
+        from tuning import tune  # the gain tuner (tuning/api.py)
 
-    out = {}
-    for c in ("smc", "smctd"):
-        t0 = time.time()
-        res = tune(path="circle", controller=c, payload="experiment", n_scenarios=cfg.tune_scenarios,
-                   steps=cfg.tune_steps, method="adam", seed=cfg.seed, t_final=cfg.t_circle or 25.0, out=None)
-        out[c] = res.gains
-        log(f"  tuned {c} in {time.time() - t0:.1f} s")
-    return out
+    gains, info = {}, {}
+    for name, (_, t_final) in paths.items():
+        gains[name], info[name] = {}, {}
+        for c in ("smc", "smctd"):
+            t0 = time.time()
+            res = tune(path=name, controller=c, payload="experiment", n_scenarios=cfg.tune_scenarios,
+                       steps=cfg.tune_steps, method="adam", seed=cfg.seed, t_final=t_final, out=None,
+                       n_heldout=cfg.tune_scenarios, n_test=cfg.tune_scenarios, progress=False,
+                       plots=False)
+            gains[name][c] = res.gains
+            rep = res.report
+            info[name][c] = {"wall_s": time.time() - t0, "steps_done": rep["steps_done"],
+                             "tuner_test_default_avg_path_err_mm": rep["default"]["avg_path_err_mm"],
+                             "tuner_test_tuned_avg_path_err_mm": rep["tuned"]["avg_path_err_mm"]}
+            log(f"  tuned {c} on {name} in {info[name][c]['wall_s']:.1f} s "
+                f"(tuner's test scenarios: {rep['default']['avg_path_err_mm']:.1f} -> "
+                f"{rep['tuned']['avg_path_err_mm']:.1f} mm avg path error)")
+    return gains, info
 
 
-def reproduce(cfg: Config, out_dir: str, log=print) -> dict:
-    """Run everything, write figures, tables.md and results.json into ``out_dir``."""
+def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
+    """Run everything, write figures, tables.md and results.json into ``out_dir``.
+
+    ``tuner``: the tuning function for ``cfg.tuned`` (default ``tuning.tune``)."""
     import jax
 
     if not jax.config.jax_enable_x64:
@@ -632,15 +678,16 @@ def reproduce(cfg: Config, out_dir: str, log=print) -> dict:
     t_start = time.time()
     os.makedirs(out_dir, exist_ok=True)
     paths = _paths(cfg)
-    extra = None
+    extra, tune_info = None, None
     if cfg.tuned:
-        log("tuning SMC and SMC-TD with the same tuner and budget ...")
-        extra = _tuned_gains(cfg, log)
+        log(f"tuning SMC and SMC-TD with the same tuner and budget ({cfg.tune_steps} Adam steps, "
+            f"{cfg.tune_scenarios} training scenarios) ...")
+        extra, tune_info = _tuned_gains(cfg, paths, log, tuner)
     runs = {}
     timings = {}
     for name, (path, t_final) in paths.items():
         t0 = time.time()
-        runs[name] = run_path(cfg, name, path, t_final, extra)
+        runs[name] = run_path(cfg, name, path, t_final, None if extra is None else extra[name])
         timings[f"{name}_s"] = time.time() - t0
         log(f"  {name}: {t_final:g} s horizon, {1 + cfg.n_seeds} scenarios, {timings[f'{name}_s']:.1f} s")
     metrics = {p: dict(runs[p]["metrics"], size_m=runs[p]["size_m"]) for p in PATHS}
@@ -661,7 +708,8 @@ def reproduce(cfg: Config, out_dir: str, log=print) -> dict:
     if extra is not None:
         from wmr_jax.io import gains_to_dict
 
-        results["tuned_gains"] = {c: gains_to_dict(g) for c, g in extra.items()}
+        results["tuned_gains"] = {p: {c: gains_to_dict(g) for c, g in extra[p].items()} for p in PATHS}
+        results["tuning"] = tune_info
         results["check"]["smc_tuned"] = check(metrics, "smc_tuned", "smctd_tuned", n_seeds=cfg.n_seeds)
         results["ratios"]["smc_tuned"] = ratios(metrics, "smc_tuned", "smctd_tuned")
     t0 = time.time()
