@@ -123,25 +123,29 @@ def _finite(*xs):
     return functools.reduce(jnp.logical_and, [jnp.all(jnp.isfinite(x)) for x in xs])
 
 
+def _norm(g):
+    return jnp.sqrt(jnp.sum(g * g))
+
+
 def _select(ok, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(ok, x, y), a, b)
 
 
 # ----------------------------------------------------------------------------------- Adam
-def adam_transform(options: Options, steps: int):
-    """clip_by_global_norm -> Adam with linear warm-up and cosine decay."""
-    warm = min(options.warmup, max(steps - 1, 0))
+def adam_transform(lr: float, warmup: int, lr_end: float, clip_norm: float, steps: int):
+    """clip_by_global_norm -> Adam with linear warm-up and cosine decay to lr * lr_end."""
+    warm = min(warmup, max(steps - 1, 0))
     sched = optax.warmup_cosine_decay_schedule(
-        init_value=options.lr * 0.1, peak_value=options.lr, warmup_steps=warm,
-        decay_steps=max(steps, warm + 1), end_value=options.lr * options.lr_end)
-    return optax.chain(optax.clip_by_global_norm(options.clip_norm), optax.adam(sched))
+        init_value=lr * 0.1, peak_value=lr, warmup_steps=warm,
+        decay_steps=max(steps, warm + 1), end_value=lr * lr_end)
+    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(sched))
 
 
 @functools.lru_cache(maxsize=8)
-def _adam_step(spec, cfg, pkey, options, steps, param_holder):
+def _adam_step(spec, cfg, pkey, hyper, steps, param_holder):
     ctx_param = param_holder.param
     loss = lambda z, a, d: O.gains_loss(a._replace(spec=spec), cfg, ctx_param.to_gains(z), d)
-    opt = adam_transform(options, steps)
+    opt = adam_transform(*hyper, steps)
 
     @jax.jit
     def step(z, prev_z, opt_state, arrays, data):
@@ -154,7 +158,7 @@ def _adam_step(spec, cfg, pkey, options, steps, param_holder):
         z_out = jnp.where(ok, z_new, 0.5 * (z + prev_z))
         prev_out = jnp.where(ok, z, prev_z)
         state_out = _select(ok, new_state, opt_state)
-        return z_out, prev_out, state_out, v, optax.global_norm(g), ok
+        return z_out, prev_out, state_out, v, _norm(g), ok
 
     return opt, step
 
@@ -204,8 +208,10 @@ class Adam(_GradientMethod):
 
     def __init__(self, ctx: Context):
         super().__init__(ctx)
+        o = ctx.options
         self.opt, self._step = _adam_step(ctx.problem.spec, ctx.cfg, _param_key(ctx.param),
-                                          ctx.options, ctx.steps, _Holder(ctx.param))
+                                          (o.lr, o.warmup, o.lr_end, o.clip_norm), ctx.steps,
+                                          _Holder(ctx.param))
 
     def init(self, z0):
         z0 = jnp.asarray(z0)
@@ -243,7 +249,7 @@ def _lbfgs_step(spec, cfg, pkey, memory, ls_steps, param_holder):
         prev_out = jnp.where(ok, z, prev_z)
         # a failed step resets the curvature memory (its cached value/gradient are stale)
         state_out = _select(ok, new_state, opt.init(z_out))
-        return z_out, prev_out, state_out, v, optax.global_norm(g), ok, n_ls
+        return z_out, prev_out, state_out, v, _norm(g), ok, n_ls
 
     return opt, step
 
