@@ -121,7 +121,7 @@ def test_gradient_wrt_gains_matches_finite_differences():
     f = jax.jit(loss)
     for a in range(3):
         for i in (0, 1, 2, 3):
-            h = 1e-6
+            h = 1e-4  # central: truncation O(h^2) ~ 1e-8, well above round-off
             xp = list(x); xm = list(x)
             xp[a] = x[a].at[i].add(h); xm[a] = x[a].at[i].add(-h)
             fd = (f(*xp) - f(*xm)) / (2 * h)

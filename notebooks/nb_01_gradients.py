@@ -1,0 +1,126 @@
+NAME = "01_differentiating_the_tracking_cost.ipynb"
+CELLS = [
+"""md:# Differentiating the tracking cost
+
+The closed loop of `wmr_jax` (plant, SMC-TD controller, zero-order hold, RK4) is a pure JAX
+function, so `jax.grad` gives the exact derivative of a tracking cost with respect to the
+controller gains Λ, ψ, ε and to plant parameters such as the payload mass and its position.
+This notebook simulates the paper's circle, defines a cost, differentiates it, checks the
+gradient against finite differences, and shows what smooth versus hard saturation does to it.""",
+"""# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects short horizons.
+import os
+QUICK = os.environ.get("WMR_NOTEBOOK_QUICK") == "1"
+T_FINAL = 5.0 if QUICK else 25.0      # s
+N_SWEEP = 5 if QUICK else 41          # points in the saturation sweep""",
+"""import jax
+jax.config.update("jax_enable_x64", True)   # float64 for the finite-difference comparison
+import jax.numpy as jnp
+import numpy as np
+import matplotlib.pyplot as plt
+import wmr_jax as W
+from wmr_jax import scenario, payload""",
+"""md:## One run on the circle
+
+The section IV setting: Λ = 2 on all coordinates, t_d = 0.1 s, 35 kg nominal mass and the
+|sin| payload variation. `simulate` samples the constraint-consistent circle and returns
+the trajectory with the Tables I/II metrics.""",
+"""res = W.simulate("circle", "smctd", W.gains(), scenario.paper(), t_final=T_FINAL)
+e = np.asarray(res.q - res.ref.q)[:, :2] * 1e3
+fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+ax[0].plot(res.ref.q[:, 0], res.ref.q[:, 1], "k--", label="reference")
+ax[0].plot(res.q[:, 0], res.q[:, 1], label="SMC-TD")
+ax[0].set(xlabel="x [m]", ylabel="y [m]", aspect="equal"); ax[0].legend()
+ax[1].plot(res.t, np.hypot(e[:, 0], e[:, 1]))
+ax[1].set(xlabel="time [s]", ylabel="path error [mm]")
+print({k: round(float(v), 3) for k, v in res.metrics.items() if k.endswith("_mm")})""",
+"""md:## A differentiable cost
+
+`closed_loop` is the pure closed loop behind `simulate`. We fix the reference and the
+scenario, and make the mean path error (mm) a function of the three gain vectors. The
+smooth saturation (tanh) keeps the cost differentiable everywhere.""",
+"""p = W.RobotParams.drishti()
+ref = W.circle().sample(p, T_FINAL, 0.1)
+spec = W.Spec(controller="smctd", sat="smooth", td=0.1, substeps=10, save=False)
+sc = scenario.paper()
+
+def cost(lam, psi, eps, sc=sc, spec=spec):
+    g = W.gains()._replace(lam=lam, psi=psi, eps=eps)
+    out = W.closed_loop(p, p, g, sc, ref, ref.q[0], ref.qd[0, 3:5], spec)
+    return out.metrics["avg_path_err_mm"]
+
+x0 = (jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5))
+value_and_grad = jax.jit(jax.value_and_grad(cost, argnums=(0, 1, 2)))
+J0, (g_lam, g_psi, g_eps) = value_and_grad(*x0)
+print(f"cost {float(J0):.4f} mm")
+print("dJ/dLambda", np.round(np.asarray(g_lam), 5))
+print("dJ/dpsi   ", np.round(np.asarray(g_psi), 5))
+print("dJ/deps   ", np.round(np.asarray(g_eps), 5))""",
+"""md:## Check against central finite differences""",
+"""f = jax.jit(cost)
+rows = []
+for a, name in enumerate(["lam", "psi", "eps"]):
+    for i in range(5):
+        h = 1e-4   # central differences: truncation O(h^2), round-off O(1e-16 / h)
+        xp = list(x0); xm = list(x0)
+        xp[a] = x0[a].at[i].add(h); xm[a] = x0[a].at[i].add(-h)
+        fd = float((f(*xp) - f(*xm)) / (2 * h))
+        ad = float((g_lam, g_psi, g_eps)[a][i])
+        rows.append((name, i, ad, fd, abs(ad - fd) / max(abs(fd), 1e-12)))
+print(f"{'gain':5s}{'coord':>6s}{'autodiff':>14s}{'finite diff':>14s}{'rel err':>10s}")
+for r in rows:
+    print(f"{r[0]:5s}{r[1]:6d}{r[2]:14.6e}{r[3]:14.6e}{r[4]:10.1e}")
+worst = max(r[4] for r in rows if abs(r[3]) > 1e-6)
+print("worst relative error:", worst)
+assert worst < 1e-4""",
+"""md:## Sensitivity to the plant: payload mass and COM offset
+
+The payload is a pytree too: a point mass carried at (p_x, p_y) on the deck. Here a 6 kg
+load (the paper's laser range finder) sits 0.15 m ahead of the axle, and we differentiate
+the cost with respect to its mass and its position.""",
+"""def cost_payload(mass, px):
+    pl = payload.items([mass], [px], [0.0], [0.0], [jnp.inf])
+    return cost(*x0, sc=sc._replace(payload=pl))
+
+gm, gpx = jax.jit(jax.grad(cost_payload, argnums=(0, 1)))(6.0, 0.15)
+fcp = jax.jit(cost_payload)
+fd_m = (fcp(6.0 + 1e-5, 0.15) - fcp(6.0 - 1e-5, 0.15)) / 2e-5
+fd_px = (fcp(6.0, 0.15 + 1e-6) - fcp(6.0, 0.15 - 1e-6)) / 2e-6
+print(f"dJ/dmass = {float(gm):.6e} mm/kg   (finite difference {float(fd_m):.6e})")
+print(f"dJ/dpx   = {float(gpx):.6e} mm/m    (finite difference {float(fd_px):.6e})")""",
+"""fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+coords = ["x", "y", "phi", "theta_r", "theta_l"]
+w = 0.27
+for k, (gv, lab) in enumerate([(g_lam, "Lambda"), (g_psi, "psi"), (g_eps, "eps")]):
+    ax[0].bar(np.arange(5) + (k - 1) * w, np.asarray(gv), w, label=lab)
+ax[0].set_xticks(range(5), coords)
+ax[0].set(ylabel="dJ/dgain [mm per unit gain]", title="gain sensitivity"); ax[0].legend()
+ax[1].bar(["payload mass [per kg]", "payload p_x [per m]"], [float(gm), float(gpx)])
+ax[1].set(ylabel="dJ/dparameter [mm per unit]", title="plant sensitivity")
+fig.tight_layout()""",
+"""md:## Smooth versus hard saturation
+
+With the hard saturation of the paper the cost is only piecewise smooth in ε: autodiff
+returns the derivative of the branch it is on, and kinks appear where a sliding variable
+crosses the boundary layer. The smooth tanh makes the cost (and its gradient) smooth, which
+is what a gradient-based tuner needs; results are always reported with the hard sat.""",
+"""spec_hard = W.Spec(controller="smctd", sat="hard", td=0.1, substeps=10, save=False)
+eps_grid = np.linspace(0.05, 1.0, N_SWEEP)
+def sweep(sp):
+    J = jax.jit(lambda e: cost(x0[0], x0[1], jnp.full(5, e), spec=sp))
+    dJ = jax.jit(jax.grad(lambda e: cost(x0[0], x0[1], jnp.full(5, e), spec=sp)))
+    return np.array([float(J(e)) for e in eps_grid]), np.array([float(dJ(e)) for e in eps_grid])
+J_s, dJ_s = sweep(spec)
+J_h, dJ_h = sweep(spec_hard)
+fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+ax[0].plot(eps_grid, J_s, label="smooth (tanh)"); ax[0].plot(eps_grid, J_h, label="hard (clip)")
+ax[0].set(xlabel="eps (all coordinates)", ylabel="mean path error [mm]"); ax[0].legend()
+ax[1].plot(eps_grid, dJ_s, label="smooth"); ax[1].plot(eps_grid, dJ_h, label="hard")
+ax[1].set(xlabel="eps (all coordinates)", ylabel="dJ/deps [mm per unit]"); ax[1].legend()
+fig.tight_layout()
+print("gradients finite everywhere:", np.all(np.isfinite(dJ_s)), np.all(np.isfinite(dJ_h)))""",
+"""md:## Where to go next
+
+`notebooks/02_autotuning_gains.ipynb` uses these gradients to tune the gains over a batch
+of payload scenarios; `notebooks/03_monte_carlo_payload_study.ipynb` studies how the error
+spreads over many scenarios.""",
+]
