@@ -101,7 +101,7 @@ class Sample(NamedTuple):
 
 
 def _u(key, n, rng):
-    return jax.random.uniform(key, (n,), wmr_jax._util.float_dtype(), rng[0], rng[1])
+    return jax.random.uniform(key, (n,), jnp.float32, rng[0], rng[1]).astype(wmr_jax._util.float_dtype())
 
 
 def sample(dist: Distribution, key, n: int, base_params: wmr_jax.RobotParams | None = None) -> Sample:
@@ -125,7 +125,7 @@ def sample(dist: Distribution, key, n: int, base_params: wmr_jax.RobotParams | N
     slip_on = jax.random.bernoulli(ks[10], dist.slip_prob, (n,))
     kap = jnp.where(slip_on, _u(ks[11], n, dist.slip_kappa), 0.0)
     slip_t0 = _u(ks[12], n, (0.1 * T, 0.9 * T))
-    rerr = jax.random.uniform(ks[13], (n, 2), dt, *dist.wheel_radius_err)
+    rerr = jax.random.uniform(ks[13], (n, 2), jnp.float32, *dist.wheel_radius_err).astype(dt)
     noise = _u(ks[14], n, dist.noise_pos)
     noise_keys = jax.random.split(ks[15], n)
 

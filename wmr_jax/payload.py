@@ -76,10 +76,10 @@ def experiment(key, t_final: float = 50.0, n_steps: int = 6, lrf_mass: float = 6
     k1, k2, k3, k4 = jax.random.split(key, 4)
     dt = float_dtype()
     n = n_steps
-    t_on = jax.random.uniform(k1, (n,), dt, 0.05 * t_final, 0.85 * t_final)
-    hold = jax.random.uniform(k2, (n,), dt, 2.0, 10.0)
-    px = jax.random.uniform(k3, (n,), dt, -0.30, 0.20)
-    py = jax.random.uniform(k4, (n,), dt, -0.15, 0.15)
+    t_on = jax.random.uniform(k1, (n,), jnp.float32, 0.05 * t_final, 0.85 * t_final).astype(dt)
+    hold = jax.random.uniform(k2, (n,), jnp.float32, 2.0, 10.0).astype(dt)
+    px = jax.random.uniform(k3, (n,), jnp.float32, -0.30, 0.20).astype(dt)
+    py = jax.random.uniform(k4, (n,), jnp.float32, -0.15, 0.15).astype(dt)
     mass = jnp.concatenate([jnp.asarray([lrf_mass], dt), jnp.full((n,), step_mass, dt)])
     return items(mass, jnp.concatenate([jnp.asarray([0.15], dt), px]),
                  jnp.concatenate([jnp.zeros(1, dt), py]),

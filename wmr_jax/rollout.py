@@ -86,8 +86,8 @@ def plant_rhs_tv(scenario: Scenario, tau):
 def _measure(scenario: Scenario, q, qd, k):
     sn = scenario.sensing
     kq, kd = jax.random.split(jax.random.fold_in(scenario.key, k))
-    qm = q + sn.noise_q * jax.random.normal(kq, (5,), q.dtype)
-    qdm = qd + sn.noise_qd * jax.random.normal(kd, (5,), q.dtype)
+    qm = q + sn.noise_q * jax.random.normal(kq, (5,), jnp.float32).astype(q.dtype)
+    qdm = qd + sn.noise_qd * jax.random.normal(kd, (5,), jnp.float32).astype(q.dtype)
     step = jnp.where(sn.quant_q > 0, sn.quant_q, 1.0)
     qm = jnp.where(sn.quant_q > 0, jnp.round(qm / step) * step, qm)
     return qm, qdm
