@@ -56,6 +56,14 @@ def _check_outputs(out, seen):
             for c in R.CONTROLLERS:
                 m = res["metrics"][p][s][c]
                 assert all(k in m for k in R.METRIC_KEYS)
+    for p in R.PATHS:
+        assert set(res["ablation"][p]) == set(R.ABLATIONS)
+        for a in R.ABLATIONS:
+            assert set(res["ablation"][p][a]) >= set(R.CONTROLLERS)
+        # the 'full' ablation row is experiment seed 0 itself
+        for c in R.CONTROLLERS:
+            assert res["ablation"][p]["full"][c]["avg_path_err_mm"] == pytest.approx(
+                res["metrics"][p]["experiment"][c]["avg_path_err_mm"])
     assert res["paper"]["table1"]["smc"]["avg_x_err_mm"] == 49.4
     assert res["paper"]["table2"]["smctd"]["max_path_err_mm"] == 55.66
     for k in R.SMC_VARIANTS:
@@ -160,3 +168,9 @@ def test_tuned_plumbing_with_a_stub_tuner(tmp_path, labelled):
     assert "smc_tuned" in res["check"]
     assert res["tuned_gains"]["circle"]["smc"]["lam"] == [3.0] * 5
     assert "SMC-TD, tuned" in open(os.path.join(out, "tables.md")).read()
+    gains, _ = R.load_tuned(os.path.join(out, "results.json"))
+    assert np.allclose(np.asarray(gains["lawnmower"]["smctd"].eps), 0.3)
+    plain = tmp_path / "plain.json"
+    plain.write_text("{}")
+    with pytest.raises(ValueError, match="no tuned gains"):
+        R.load_tuned(str(plain))

@@ -76,6 +76,7 @@ class Config:
     dpi: int = 100
     tuned: bool = False
     tune_steps: int = 40
+    tuned_from: str | None = None   # results.json of an earlier --tuned run: reuse its gains
     tune_scenarios: int = 4
     seed: int = 0
 
@@ -159,12 +160,40 @@ def _paths(cfg: Config):
     return out
 
 
-def _scenarios(cfg: Config, t_final: float):
-    """[section IV |sin| payload] + [experiment analogue, seeds 0 .. n-1] (unbatched list)."""
+ABLATIONS = ("full", "no_friction", "no_slip", "no_payload", "ideal_sensing", "no_torque_limit",
+             "friction_only", "slip_only", "payload_only")
+
+
+def ablations(sc):
+    """The experiment scenario ``sc`` with one unmodelled effect removed, or only one kept."""
+    import jax.numpy as jnp
+
+    from wmr_jax import disturbances as D
+    from wmr_jax import payload as P
     from wmr_jax import scenario as S
 
-    return [S.paper(cfg.seed)] + [S.experiment(cfg.seed + i, t_final=t_final)
-                                  for i in range(cfg.n_seeds)]
+    ideal = S.nominal()._replace(key=sc.key)
+    return {
+        "full": sc,
+        "no_friction": sc._replace(friction=D.Friction.off()),
+        "no_slip": sc._replace(slip=D.Slip.off()),
+        "no_payload": sc._replace(payload=P.none()),
+        "ideal_sensing": sc._replace(sensing=D.Sensing.ideal()),
+        "no_torque_limit": sc._replace(tau_max=jnp.full_like(sc.tau_max, jnp.inf)),
+        "friction_only": ideal._replace(friction=sc.friction),
+        "slip_only": ideal._replace(slip=sc.slip),
+        "payload_only": ideal._replace(payload=sc.payload),
+    }
+
+
+def _scenarios(cfg: Config, t_final: float):
+    """[section IV |sin| payload] + [experiment analogue, seeds 0 .. n-1] + [ablations of
+    experiment seed 0] (an unbatched list; one batch, so one compiled function)."""
+    from wmr_jax import scenario as S
+
+    exp = [S.experiment(cfg.seed + i, t_final=t_final) for i in range(cfg.n_seeds)]
+    abl = ablations(exp[0])
+    return [S.paper(cfg.seed)] + exp + [abl[k] for k in ABLATIONS[1:]]
 
 
 def _gains(cfg: Config, psi):
@@ -216,7 +245,7 @@ def run_path(cfg: Config, name: str, path, t_final: float, extra_gains=None) -> 
     # SMC's switching gain from (23): G_i = eta + max |Delta_i|, per study
     delta = model_error(plant, nominal, scen, ref)
     G_sim = cfg.eta + delta[0]
-    G_exp = cfg.eta + np.max(delta[1:], axis=0)
+    G_exp = cfg.eta + np.max(delta[1:1 + cfg.n_seeds], axis=0)
     smc_g = [_gains(cfg, cfg.psi), _gains(cfg, G_sim), _gains(cfg, G_exp)]
     td_g = [_gains(cfg, cfg.psi)]
     if extra_gains:
@@ -246,6 +275,12 @@ def run_path(cfg: Config, name: str, path, t_final: float, extra_gains=None) -> 
         m0["seeds"]["lost_path"] = [s["lost_path"] for s in seeds]
         out["metrics"].setdefault("experiment", {})[key] = m0
         out["traj"].setdefault("experiment", {})[key] = _traj(res, gidx["experiment"], 1)
+        ab = out.setdefault("ablation", {})
+        for j, a in enumerate(ABLATIONS):
+            si = 1 if a == "full" else cfg.n_seeds + j
+            m = _metrics(res, gidx["experiment"], si)
+            ab.setdefault(a, {})[key] = {k: m[k] for k in ("avg_path_err_mm", "max_path_err_mm",
+                                                            "avg_x_err_mm", "avg_y_err_mm", "lost_path")}
     return out
 
 
@@ -373,6 +408,19 @@ def tables_md(results: dict, cfg: Config) -> str:
                 L.append(f"| {p} | {c} | " + " | ".join(", ".join(f"{x:.3g}" for x in g[k])
                                                    for k in ("lam", "psi", "eps")) + " |")
         L.append("")
+    # ---- ablation
+    L += ["## Why: the experiment analogue (seed 0) with one effect removed, or only one kept", "",
+          "Average path error [mm] (max in parentheses).", "",
+          "| Scenario | " + " | ".join(f"{label[c]}, {p}" for p in PATHS for c in CONTROLLERS) + " |",
+          "|" + "---|" * (1 + len(PATHS) * len(CONTROLLERS))]
+    for a in ABLATIONS:
+        cells = []
+        for p in PATHS:
+            for c in CONTROLLERS:
+                m = results["ablation"][p][a][c]
+                cells.append(f"{_fmt(m['avg_path_err_mm'], 1)} ({_fmt(m['max_path_err_mm'], 0)})")
+        L.append(f"| {a.replace('_', ' ')} | " + " | ".join(cells) + " |")
+    L.append("")
     # ---- the check
     L += ["## Does SMC-TD beat SMC in average and maximum error on both paths?", ""]
     for line in check_lines(results):
@@ -667,6 +715,23 @@ def _tuned_gains(cfg: Config, paths: dict, log, tune=None) -> tuple[dict, dict]:
     return gains, info
 
 
+def load_tuned(path: str) -> tuple[dict, dict]:
+    """The tuned gains (and tuning info) of an earlier ``--tuned`` run's results.json."""
+    import wmr_jax
+    from wmr_jax.io import read_json
+
+    d = read_json(path, "results file")
+    tg = d.get("tuned_gains") if isinstance(d, dict) else None
+    if not isinstance(tg, dict) or any(p not in tg for p in PATHS):
+        raise ValueError(f"results file {path!r} has no tuned gains (run with --tuned first)")
+    try:
+        gains = {p: {c: wmr_jax.gains(**{k: tg[p][c][k] for k in ("lam", "psi", "eps", "w")})
+                     for c in ("smc", "smctd")} for p in PATHS}
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"results file {path!r}: malformed tuned gains ({e})") from None
+    return gains, d.get("tuning", {})
+
+
 def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
     """Run everything, write figures, tables.md and results.json into ``out_dir``.
 
@@ -679,7 +744,10 @@ def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     paths = _paths(cfg)
     extra, tune_info = None, None
-    if cfg.tuned:
+    if cfg.tuned_from:
+        extra, tune_info = load_tuned(cfg.tuned_from)
+        log(f"tuned gains from {cfg.tuned_from}")
+    elif cfg.tuned:
         log(f"tuning SMC and SMC-TD with the same tuner and budget ({cfg.tune_steps} Adam steps, "
             f"{cfg.tune_scenarios} training scenarios) ...")
         extra, tune_info = _tuned_gains(cfg, paths, log, tuner)
@@ -702,6 +770,7 @@ def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
         },
         "metrics": metrics,
         "paper": {"table1": PAPER_TABLE1, "table2": PAPER_TABLE2, "ratios": PAPER_RATIOS},
+        "ablation": {p: runs[p]["ablation"] for p in PATHS},
     }
     results["check"] = {k: check(metrics, k, n_seeds=cfg.n_seeds) for k in SMC_VARIANTS}
     results["ratios"] = {k: ratios(metrics, k) for k in SMC_VARIANTS}

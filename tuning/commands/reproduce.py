@@ -14,7 +14,10 @@ def add_parser(sub):
                    help="experiment-analogue scenarios (default 8, --quick 2)")
     p.add_argument("--tuned", action="store_true",
                    help="also tune SMC and SMC-TD with the same tuner (fair comparison; not in --quick)")
-    p.add_argument("--tune-steps", type=positive_int("--tune-steps"), default=40)
+    p.add_argument("--tune-steps", type=positive_int("--tune-steps"), default=40,
+                   help="Adam steps per controller and path for --tuned")
+    p.add_argument("--tuned-gains", default=None, metavar="RESULTS_JSON",
+                   help="reuse the tuned gains of an earlier --tuned run (no tuning)")
     p.add_argument("--dpi", type=positive_int("--dpi", 30), default=None, help="figure resolution")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     p.set_defaults(func=run)
@@ -36,7 +39,8 @@ def run(args) -> int:
         if args.tuned:
             print("note: --tuned is off in --quick")
     else:
-        cfg = R.Config(tuned=args.tuned, tune_steps=args.tune_steps, **kw)
+        cfg = R.Config(tuned=args.tuned or bool(args.tuned_gains), tune_steps=args.tune_steps,
+                       tuned_from=args.tuned_gains, **kw)
     print(f"wmr reproduce -> {args.out} ({'quick, ' if cfg.quick else ''}"
           f"{'paper-literal' if cfg.literal else 'constraint-consistent'} references)")
     res = R.reproduce(cfg, args.out)
