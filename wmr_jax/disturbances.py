@@ -132,3 +132,46 @@ def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0
     pad = lambda a, v: jnp.concatenate([a, jnp.full(N_EVENTS - n, v, dt)])
     return Slip(pad(t0, 0.0), pad(d, 1.0), pad(jnp.where(right, kap, 0.0), 0.0),
                 pad(jnp.where(right, 0.0, kap), 0.0), jnp.zeros(2, dt))
+
+
+# ------------------------------------------------------------------ hot path (closed loop)
+class ContactCoeffs(NamedTuple):
+    """Time-independent part of ``contact_at`` (tuples of N_EVENTS scalars; see
+    payload.Coeffs for why)."""
+
+    r_r: jax.Array
+    r_l: jax.Array
+    slip_t0: tuple
+    slip_inv_dur: tuple
+    kappa_r: tuple
+    kappa_l: tuple
+    skid_t0: tuple
+    skid_inv_dur: tuple
+    skid_v: tuple
+
+
+def contact_coefficients(r, slip: Slip, skid: Skid) -> ContactCoeffs:
+    split = lambda a: tuple(a[i] for i in range(N_EVENTS))
+    return ContactCoeffs(r * (1.0 + slip.r_err[0]), r * (1.0 + slip.r_err[1]),
+                         split(slip.t0), split(1.0 / slip.dur), split(slip.kappa_r),
+                         split(slip.kappa_l), split(skid.t0), split(1.0 / skid.dur),
+                         split(skid.v))
+
+
+def contact_from(co: ContactCoeffs, t) -> Contact:
+    """``contact_at(r, slip, skid, t)`` from ``contact_coefficients``: equal to round-off."""
+
+    def bump(t0, inv):
+        u = jnp.clip((t - t0) * inv, 0.0, 1.0)
+        v = u * (1.0 - u)
+        return 16.0 * v * v, 32.0 * v * (1.0 - 2.0 * u) * inv
+
+    fr = fl = dfr = dfl = vs = dvs = 0.0
+    for i in range(N_EVENTS):
+        b, db = bump(co.slip_t0[i], co.slip_inv_dur[i])
+        fr, dfr = fr + co.kappa_r[i] * b, dfr + co.kappa_r[i] * db
+        fl, dfl = fl + co.kappa_l[i] * b, dfl + co.kappa_l[i] * db
+        b, db = bump(co.skid_t0[i], co.skid_inv_dur[i])
+        vs, dvs = vs + co.skid_v[i] * b, dvs + co.skid_v[i] * db
+    return Contact(a_r=co.r_r * (1.0 - fr), a_l=co.r_l * (1.0 - fl), a_r_dot=-co.r_r * dfr,
+                   a_l_dot=-co.r_l * dfl, v_sk=vs, v_sk_dot=dvs)

@@ -58,12 +58,71 @@ def body_velocity(p: RobotParams, c: Contact, eta):
     return v, w
 
 
+class Reduced(NamedTuple):
+    """The state-independent coefficients of the reduced dynamics at one instant.
+
+    They depend on the parameters and the contact only (on time, not on the state), so
+    the integrator can evaluate them once per RK4 stage time instead of in every
+    right-hand side. With eta = (thd_r, thd_l):
+        v = al . eta, w = be . eta,  v0 = ald . eta, w0 = bed . eta  (the vd, wd parts
+        not multiplied by etad), and Hinv = H^-1 = (S^T M S)^-1 as (i11, i12, i22).
+    """
+
+    al_r: jax.Array
+    al_l: jax.Array
+    be_r: jax.Array
+    be_l: jax.Array
+    ald_r: jax.Array
+    ald_l: jax.Array
+    bed_r: jax.Array
+    bed_l: jax.Array
+    m: jax.Array
+    mx: jax.Array
+    K_y: jax.Array
+    J: jax.Array
+    d: jax.Array
+    v_sk: jax.Array
+    v_sk_dot: jax.Array
+    i11: jax.Array
+    i12: jax.Array
+    i22: jax.Array
+
+
+def reduced(p: RobotParams, c: Contact) -> Reduced:
+    inv_b = 1.0 / p.b
+    al_r, al_l = 0.5 * c.a_r, 0.5 * c.a_l
+    be_r, be_l = c.a_r * inv_b, -c.a_l * inv_b
+    J, Ky = p.J, p.K_y
+    # H_ij = m al_i al_j + Ky (al_i be_j + be_i al_j) + J be_i be_j + Iw delta_ij
+    h11 = p.m * al_r * al_r + 2.0 * Ky * al_r * be_r + J * be_r * be_r + p.Iw
+    h22 = p.m * al_l * al_l + 2.0 * Ky * al_l * be_l + J * be_l * be_l + p.Iw
+    h12 = p.m * al_r * al_l + Ky * (al_r * be_l + be_r * al_l) + J * be_r * be_l
+    inv_det = 1.0 / (h11 * h22 - h12 * h12)
+    return Reduced(al_r, al_l, be_r, be_l, 0.5 * c.a_r_dot, 0.5 * c.a_l_dot,
+                   c.a_r_dot * inv_b, -c.a_l_dot * inv_b, p.m, p.mx, Ky, J, p.d,
+                   c.v_sk, c.v_sk_dot, h22 * inv_det, -h12 * inv_det, h11 * inv_det)
+
+
 def qdot(p: RobotParams, c: Contact, q, eta):
     """qd = S(q) eta + n(q) v_sk: generalized velocity satisfying A(q) qd = a exactly."""
-    v, w = body_velocity(p, c, eta)
+    return jnp.stack(qdot_parts(p, c, q, eta))
+
+
+def qdot_parts(p: RobotParams, c: Contact, q, eta):
+    """``qdot`` as a tuple of its five components; q, eta may be tuples of scalars."""
+    return reduced_qdot(reduced(p, c), q, eta)
+
+
+def reduced_qdot(R: Reduced, q, eta):
+    """``qdot`` from the coefficients ``reduced(p, c)`` (a tuple of five components).
+
+    With q, eta tuples of scalars, every component is a contiguous batch vector under
+    vmap: the form the integrator's hot path wants (no stack, no strided slices)."""
+    v = R.al_r * eta[0] + R.al_l * eta[1]
+    w = R.be_r * eta[0] + R.be_l * eta[1]
     s, co = jnp.sin(q[2]), jnp.cos(q[2])
-    lat = p.d * w + c.v_sk
-    return jnp.stack([v * co - lat * s, v * s + lat * co, w, eta[0], eta[1]])
+    lat = R.d * w + R.v_sk
+    return (v * co - lat * s, v * s + lat * co, w, eta[0], eta[1])
 
 
 def wheel_accel(p: RobotParams, c: Contact, eta, tau_net):
@@ -71,25 +130,29 @@ def wheel_accel(p: RobotParams, c: Contact, eta, tau_net):
 
     Independent of (x, y, phi): the robot's dynamics are invariant under planar motions.
     """
-    v, w = body_velocity(p, c, eta)
-    J, mx, Ky = p.J, p.mx, p.K_y
+    return jnp.stack(wheel_accel_parts(p, c, eta, tau_net))
+
+
+def wheel_accel_parts(p: RobotParams, c: Contact, eta, tau_net):
+    """``wheel_accel`` as a tuple (thdd_r, thdd_l); eta, tau_net may be tuples."""
+    return reduced_wheel_accel(reduced(p, c), eta, tau_net)
+
+
+def reduced_wheel_accel(R: Reduced, eta, tau_net):
+    """``wheel_accel`` from the coefficients ``reduced(p, c)``: etad = H^-1 (tau_net - S^T
+    (M c + V)), written out in the body frame (module docstring)."""
+    v = R.al_r * eta[0] + R.al_l * eta[1]
+    w = R.be_r * eta[0] + R.be_l * eta[1]
     # vd = al . etad + v0,  wd = be . etad + w0
-    al_r, al_l = 0.5 * c.a_r, 0.5 * c.a_l
-    be_r, be_l = c.a_r / p.b, -c.a_l / p.b
-    v0 = 0.5 * (c.a_r_dot * eta[0] + c.a_l_dot * eta[1])
-    w0 = (c.a_r_dot * eta[0] - c.a_l_dot * eta[1]) / p.b
-    f0 = -mx * w * w - p.m * w * c.v_sk
-    n0 = mx * (w * v + c.v_sk_dot) - Ky * w * c.v_sk
-    # H_ij = m al_i al_j + Ky (al_i be_j + be_i al_j) + J be_i be_j + Iw delta_ij
-    h11 = p.m * al_r * al_r + 2.0 * Ky * al_r * be_r + J * be_r * be_r + p.Iw
-    h22 = p.m * al_l * al_l + 2.0 * Ky * al_l * be_l + J * be_l * be_l + p.Iw
-    h12 = p.m * al_r * al_l + Ky * (al_r * be_l + be_r * al_l) + J * be_r * be_l
-    Ff0 = p.m * v0 + Ky * w0 + f0
-    Nq0 = J * w0 + Ky * v0 + n0
-    r1 = tau_net[0] - al_r * Ff0 - be_r * Nq0
-    r2 = tau_net[1] - al_l * Ff0 - be_l * Nq0
-    det = h11 * h22 - h12 * h12
-    return jnp.stack([(h22 * r1 - h12 * r2) / det, (h11 * r2 - h12 * r1) / det])
+    v0 = R.ald_r * eta[0] + R.ald_l * eta[1]
+    w0 = R.bed_r * eta[0] + R.bed_l * eta[1]
+    f0 = -R.mx * w * w - R.m * w * R.v_sk
+    n0 = R.mx * (w * v + R.v_sk_dot) - R.K_y * w * R.v_sk
+    Ff0 = R.m * v0 + R.K_y * w0 + f0
+    Nq0 = R.J * w0 + R.K_y * v0 + n0
+    r1 = tau_net[0] - R.al_r * Ff0 - R.be_r * Nq0
+    r2 = tau_net[1] - R.al_l * Ff0 - R.be_l * Nq0
+    return (R.i11 * r1 + R.i12 * r2, R.i12 * r1 + R.i22 * r2)
 
 
 def reduced_inertia(p: RobotParams, a_r=None, a_l=None):

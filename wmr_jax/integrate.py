@@ -46,6 +46,28 @@ def rk4_substeps_tv(f, y0, h, a_stages, substeps: int):
     return y
 
 
+def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1):
+    """``substeps`` RK4 steps of dy/dt = f(y, a(t)) where a = a_of(t) depends on time only.
+
+    a is evaluated once at each of the 2 substeps + 1 half-step times t0 + j h/2 (the
+    start value ``a0`` may be passed in when the caller has it); the end of one substep is
+    carried as the start of the next, so nothing is stacked or sliced in the hot loop and,
+    under vmap, every leaf stays a contiguous batch vector."""
+    half = 0.5 * h
+    dt = jnp.result_type(t0)
+    a0 = a_of(t0) if a0 is None else a0
+
+    def body(carry, i):
+        y, a_start = carry
+        j = (2 * i).astype(dt)
+        am = a_of(t0 + half * (j + 1.0))
+        a1 = a_of(t0 + half * (j + 2.0))
+        return (rk4_step_tv(f, y, h, a_start, am, a1), a1), None
+
+    (y, _), _ = lax.scan(body, (y0, a0), jnp.arange(substeps), unroll=unroll)
+    return y
+
+
 def rk4_substeps(f, t0, y0, h, substeps: int):
     """``substeps`` RK4 steps of size h from (t0, y0); returns y(t0 + substeps h)."""
 

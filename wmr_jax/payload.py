@@ -112,3 +112,49 @@ def apply(p: RobotParams, pl: Payload, t) -> RobotParams:
         [p.m + jnp.sum(mp), p.K - jnp.sum(mp * gx), p.I + jnp.sum(mp * (gx**2 + gy**2)),
          p.Iw, p.d, p.b, p.r, p.K_y - jnp.sum(mp * gy)],
     )
+
+
+# ------------------------------------------------------------------ hot path (closed loop)
+class Coeffs(NamedTuple):
+    """Time-independent part of ``apply``: each item's contribution to (m, K, I, K_y),
+    as tuples of N_ITEMS scalars so that under vmap every entry is a batch vector.
+
+    ``apply`` recomputes these at every call; the closed loop evaluates the payload at
+    21 RK4 stage times per control interval, so it precomputes them once per run."""
+
+    t_on: tuple
+    t_off: tuple
+    dm: tuple     # mass
+    dK: tuple     # -mass * gx   (gx = px - d)
+    dI: tuple     # mass * (gx^2 + gy^2)
+    dKy: tuple    # -mass * gy
+    sin_amp: jax.Array
+    sin_w: jax.Array   # 2 pi sin_freq
+    sin_dK: jax.Array  # per kg of |sin| mass
+    sin_dI: jax.Array
+    sin_dKy: jax.Array
+
+
+def coefficients(p: RobotParams, pl: Payload) -> Coeffs:
+    gx, gy = pl.px - p.d, pl.py
+    sgx, sgy = pl.sin_px - p.d, pl.sin_py
+    split = lambda a: tuple(a[i] for i in range(N_ITEMS))
+    return Coeffs(split(pl.t_on), split(pl.t_off), split(pl.mass), split(-pl.mass * gx),
+                  split(pl.mass * (gx * gx + gy * gy)), split(-pl.mass * gy),
+                  pl.sin_amp, 2.0 * jnp.pi * pl.sin_freq, -sgx, sgx * sgx + sgy * sgy, -sgy)
+
+
+def apply_coeffs(p: RobotParams, co: Coeffs, t) -> RobotParams:
+    """``apply(p, pl, t)`` from ``coefficients(p, pl)``: equal to round-off.
+
+    Written as unrolled elementwise sums over the item slots (no minor-axis reductions)."""
+    m_sin = co.sin_amp * jnp.abs(jnp.sin(co.sin_w * t))
+    m, K, I, Ky = p.m + m_sin, p.K + m_sin * co.sin_dK, p.I + m_sin * co.sin_dI, p.K_y + m_sin * co.sin_dKy
+    for i in range(N_ITEMS):
+        on = (t >= co.t_on[i]) & (t < co.t_off[i])
+        m = m + jnp.where(on, co.dm[i], 0.0)
+        K = K + jnp.where(on, co.dK[i], 0.0)
+        I = I + jnp.where(on, co.dI[i], 0.0)
+        Ky = Ky + jnp.where(on, co.dKy[i], 0.0)
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(p),
+                                        [m, K, I, p.Iw, p.d, p.b, p.r, Ky])

@@ -17,9 +17,10 @@ from . import controllers as _ctrl
 from . import payload as _payload
 from ._util import as_float, check_positive_int, check_time_step, float_dtype, is_concrete
 from .controllers.base import Gains, Obs, RefSample
-from .disturbances import contact_at, friction_torque
-from .dynamics import Contact, constrained_accel, constraint_matrix, qdot, wheel_accel
-from .integrate import rk4_substeps, rk4_substeps_tv
+from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
+from .dynamics import (Contact, constrained_accel, constraint_matrix, qdot, reduced,
+                       reduced_qdot, reduced_wheel_accel, wheel_accel)
+from .integrate import rk4_substeps, rk4_substeps_exo, rk4_substeps_tv
 from .metrics import finalize, init_acc, update, with_percent
 from .params import RobotParams
 from .paths import Path, Reference
@@ -83,6 +84,36 @@ def plant_rhs_tv(scenario: Scenario, tau):
     return f
 
 
+_UNROLL = 1  # unroll factor of the RK4 substep loop
+
+
+def _fast_plant(plant: RobotParams, scenario: Scenario):
+    """The hot path's (exo(t), rhs(tau)(y, a)): the same plant as ``exogenous`` and
+    ``plant_rhs_tv`` (equal to round-off), with the time-independent parts precomputed
+    once per run and the state y = (x, y, phi, theta_r, theta_l, thd_r, thd_l) a tuple of
+    scalars, so that a vmapped batch runs as contiguous elementwise vector code."""
+    pco = _payload.coefficients(plant, scenario.payload)
+    cco = contact_coefficients(plant.r, scenario.slip, scenario.skid)
+    fr = scenario.friction
+    vis, cou, inv_wc = (fr.viscous[0], fr.viscous[1]), (fr.coulomb[0], fr.coulomb[1]), 1.0 / fr.omega_c
+
+    def exo(t):
+        return reduced(_payload.apply_coeffs(plant, pco, t), contact_from(cco, t))
+
+    def rhs(tau):
+        tau_r, tau_l = tau[0], tau[1]
+
+        def f(y, R):
+            eta = y[5:]
+            tau_net = (tau_r - (vis[0] * eta[0] + cou[0] * jnp.tanh(eta[0] * inv_wc)),
+                       tau_l - (vis[1] * eta[1] + cou[1] * jnp.tanh(eta[1] * inv_wc)))
+            return reduced_qdot(R, y[:5], eta) + reduced_wheel_accel(R, eta, tau_net)
+
+        return f
+
+    return exo, rhs
+
+
 def _measure(scenario: Scenario, q, qd, k):
     sn = scenario.sensing
     kq, kd = jax.random.split(jax.random.fold_in(scenario.key, k))
@@ -111,22 +142,23 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
     qm0, qdm0 = _measure(scenario, q0, qd0, 0)
     tau0 = jnp.zeros(2, dt)
     cstate0 = ctrl.init(Obs(qm0, qdm0, tau0))
+    exo, rhs = _fast_plant(plant, scenario)
 
     def body(carry, k):
         q, eta, cstate, tau_prev, acc, status, t_fail = carry
         t = ref.t[k]
-        p = _payload.apply(plant, scenario.payload, t)
-        c = contact_at(plant.r, scenario.slip, scenario.skid, t)
-        qd = qdot(p, c, q, eta)
+        a_t = exo(t)
+        qd = jnp.stack(reduced_qdot(a_t, q, eta))
         qm, qdm = _measure(scenario, q, qd, k)
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
         tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
-        # the payload and contact depend on time only: evaluate them once, vectorised over
-        # the 2 ns + 1 RK4 stage times of this interval, instead of inside every stage
-        tt = t + (0.5 * h) * jnp.arange(2 * ns + 1, dtype=dt)
-        stages = jax.vmap(lambda s: exogenous(plant, scenario, s))(tt)
-        q1, eta1 = rk4_substeps_tv(plant_rhs_tv(scenario, tau), (q, eta), h, stages, ns)
+        # the payload and contact depend on time only: evaluate them once at each of the
+        # 2 ns + 1 RK4 stage times of this interval (the first is a_t above), from
+        # coefficients precomputed once per run; the state is a tuple of scalars
+        y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
+        y = rk4_substeps_exo(rhs(tau), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL)
+        q1, eta1 = jnp.stack(y[:5]), jnp.stack(y[5:])
         # divergence check at t_{k+1}
         ex, ey = q1[0] - ref.q[k + 1, 0], q1[1] - ref.q[k + 1, 1]
         finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(eta1)) & jnp.all(jnp.isfinite(tau))
