@@ -50,7 +50,7 @@ class Distribution:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if f.type == "tuple" or isinstance(v, tuple):
-                if len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
+                if not isinstance(v, tuple) or len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
                     raise ValueError(f"distribution {f.name} must be a finite (lo, hi) pair, got {v!r}")
                 if v[0] > v[1]:
                     raise ValueError(f"distribution {f.name}: lo > hi in {v!r}")
@@ -129,32 +129,97 @@ def sample(dist: Distribution, key, n: int, base_params: wmr_jax.RobotParams | N
     noise = _u(ks[14], n, dist.noise_pos)
     noise_keys = jax.random.split(ks[15], n)
 
+    d = dict(mass=mass, px=px, py=py, dI=dI, step_m=step_m, step_t0=step_t0, step_t1=step_t1,
+             visc=visc, coul=coul, kap=kap, slip_t0=slip_t0, rerr=rerr, noise=noise, key=noise_keys)
+    params, scen = jax.vmap(lambda x: _build(dist, base_params, x))(d)
+    return Sample(params, scen, {k: np.asarray(v) for k, v in _table(d).items()})
+
+
+def _table(d) -> dict:
+    return {"payload_mass": d["mass"], "payload_px": d["px"], "payload_py": d["py"],
+            "inertia_delta": d["dI"], "step_mass": d["step_m"], "viscous": d["visc"],
+            "coulomb": d["coul"], "slip_kappa": d["kap"], "wheel_radius_err_r": d["rerr"][..., 0],
+            "wheel_radius_err_l": d["rerr"][..., 1], "noise_pos": d["noise"]}
+
+
+TABLE_KEYS = ("payload_mass", "payload_px", "payload_py", "inertia_delta", "step_mass", "viscous",
+              "coulomb", "slip_kappa", "wheel_radius_err_r", "wheel_radius_err_l", "noise_pos")
+
+
+def _build(dist: Distribution, base_params: wmr_jax.RobotParams, x: dict):
+    """One (true plant params, Scenario) from the drawn values x (scalars, one scenario).
+
+    Slot 0 of the payload is the carried mass at (px, py); slot 1 the step mass at
+    (px, -py) during [step_t0, step_t1); slip event 0 is the slip event (right wheel)."""
+    dt = wmr_jax._util.float_dtype()
     base = S.paper() if dist.base == "paper" else S.nominal()
+    pl = base.payload._replace(
+        mass=base.payload.mass.at[0].set(x["mass"]).at[1].set(x["step_m"]),
+        px=base.payload.px.at[0].set(x["px"]).at[1].set(x["px"]),
+        py=base.payload.py.at[0].set(x["py"]).at[1].set(-x["py"]),
+        t_on=base.payload.t_on.at[0].set(0.0).at[1].set(x["step_t0"]),
+        t_off=base.payload.t_off.at[0].set(jnp.inf).at[1].set(x["step_t1"]),
+    )
+    fr = D.Friction(jnp.stack([x["visc"], x["visc"]]), jnp.stack([x["coul"], x["coul"]]),
+                    jnp.asarray(0.05, dt))
+    sl = D.Slip.off()
+    sl = sl._replace(t0=sl.t0.at[0].set(x["slip_t0"]), dur=sl.dur.at[0].set(0.6),
+                     kappa_r=sl.kappa_r.at[0].set(x["kap"]), r_err=x["rerr"])
+    z = jnp.zeros((), dt)
+    sn = D.Sensing(jnp.stack([x["noise"], x["noise"], x["noise"], z, z]),
+                   jnp.zeros(5, dt), jnp.zeros(5, dt))
+    scen = base._replace(payload=pl, friction=fr, slip=sl, sensing=sn, key=x["key"])
+    bp = base_params
+    params = jax.tree_util.tree_unflatten(
+        jax.tree_util.tree_structure(bp),
+        [bp.m, bp.K, bp.I + x["dI"], bp.Iw, bp.d, bp.b, bp.r, bp.K_y])
+    return params, scen
+
+
+def _draw_one(dist: Distribution, key) -> dict:
+    """All drawn values of one scenario from its own key (scalars)."""
+    ks = jax.random.split(key, 16)
+    dt = wmr_jax._util.float_dtype()
+    T = dist.t_final
+    u = lambda k, rng: jax.random.uniform(k, (), jnp.float32, rng[0], rng[1]).astype(dt)
+    step_on = jax.random.bernoulli(ks[4], dist.step_prob)
+    slip_on = jax.random.bernoulli(ks[10], dist.slip_prob)
+    step_t0 = u(ks[6], (0.1 * T, 0.6 * T))
+    return dict(
+        mass=u(ks[0], dist.payload_mass), px=u(ks[1], dist.payload_px),
+        py=u(ks[2], dist.payload_py), dI=u(ks[3], dist.inertia_delta),
+        step_m=jnp.where(step_on, u(ks[5], dist.step_mass), 0.0), step_t0=step_t0,
+        step_t1=step_t0 + u(ks[7], (0.1 * T, 0.3 * T)), visc=u(ks[8], dist.viscous),
+        coul=u(ks[9], dist.coulomb), kap=jnp.where(slip_on, u(ks[11], dist.slip_kappa), 0.0),
+        slip_t0=u(ks[12], (0.1 * T, 0.9 * T)),
+        rerr=jax.random.uniform(ks[13], (2,), jnp.float32, *dist.wheel_radius_err).astype(dt),
+        noise=u(ks[14], dist.noise_pos), key=ks[15])
+
+
+def sample_indexed(dist: Distribution, key, index, base_params: wmr_jax.RobotParams | None = None):
+    """Scenarios number ``index`` (an int array (n,)) of the infinite seeded sequence.
+
+    Scenario i depends on (dist, key, i) only (its key is fold_in(key, i)), so a study
+    split into chunks of any size, or over any number of devices, draws the same
+    scenarios. Traceable (jit/vmap/shard it). Returns (params, scenario, table) batched
+    along index; the table values are arrays, not numpy (unlike ``sample``).
+    Note: a different stream from ``sample(dist, key, n)``, which splits the key n ways.
+    """
+    base_params = wmr_jax.RobotParams.drishti() if base_params is None else base_params
 
     def one(i):
-        pl = base.payload._replace(
-            mass=base.payload.mass.at[0].set(mass[i]).at[1].set(step_m[i]),
-            px=base.payload.px.at[0].set(px[i]).at[1].set(px[i]),
-            py=base.payload.py.at[0].set(py[i]).at[1].set(-py[i]),
-            t_on=base.payload.t_on.at[0].set(0.0).at[1].set(step_t0[i]),
-            t_off=base.payload.t_off.at[0].set(jnp.inf).at[1].set(step_t1[i]),
-        )
-        fr = D.Friction(jnp.stack([visc[i], visc[i]]), jnp.stack([coul[i], coul[i]]),
-                        jnp.asarray(0.05, dt))
-        sl = D.Slip.off()
-        sl = sl._replace(t0=sl.t0.at[0].set(slip_t0[i]), dur=sl.dur.at[0].set(0.6),
-                         kappa_r=sl.kappa_r.at[0].set(kap[i]), r_err=rerr[i])
-        sn = D.Sensing(jnp.stack([noise[i], noise[i], noise[i], 0.0, 0.0]),
-                       jnp.zeros(5, dt), jnp.zeros(5, dt))
-        return base._replace(payload=pl, friction=fr, slip=sl, sensing=sn, key=noise_keys[i])
+        x = _draw_one(dist, jax.random.fold_in(key, i))
+        params, scen = _build(dist, base_params, x)
+        return params, scen, _table(x)
 
-    scen = jax.vmap(one)(jnp.arange(n))
-    leaves = [base_params.m, base_params.K, base_params.I + dI, base_params.Iw, base_params.d,
-              base_params.b, base_params.r, base_params.K_y]
-    leaves = [jnp.broadcast_to(x, (n,)) for x in leaves]
-    params = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(base_params), leaves)
-    table = {"payload_mass": mass, "payload_px": px, "payload_py": py, "inertia_delta": dI,
-             "step_mass": step_m, "viscous": visc, "coulomb": coul, "slip_kappa": kap,
-             "wheel_radius_err_r": rerr[:, 0], "wheel_radius_err_l": rerr[:, 1],
-             "noise_pos": noise}
-    return Sample(params, scen, {k: np.asarray(v) for k, v in table.items()})
+    return jax.vmap(one)(index)
+
+
+def shift(params: wmr_jax.RobotParams, scen: S.Scenario, *, mass=0.0, px=0.0, py=0.0, r=0.0):
+    """Shift the drawn carried payload (mass [kg], placement px/py [m]) and the true wheel
+    radius r [m] of a batch built by ``sample``/``sample_indexed`` (for sensitivities:
+    d/d shift at 0 is the derivative of a batch mean w.r.t. that parameter)."""
+    pl = scen.payload
+    pl = pl._replace(mass=pl.mass.at[..., 0].add(mass), px=pl.px.at[..., 0:2].add(px),
+                     py=pl.py.at[..., 0].add(py).at[..., 1].add(-py))
+    return params.replace(r=params.r + r), scen._replace(payload=pl)

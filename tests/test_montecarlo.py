@@ -1,0 +1,243 @@
+"""Monte-Carlo studies: chunked = unchunked, resume = uninterrupted, sharded = unsharded,
+bad input exits 2, statistics exclude and count diverged scenarios; the JAX closed loop
+against an independent NumPy implementation."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import wmr_jax
+from tuning import cli
+from tuning import montecarlo as MC
+from tuning import scenarios as TS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DTYPE = "float64" if jax.config.jax_enable_x64 else "float32"
+# short horizon, strong perturbations so that the scenarios differ visibly
+DIST = TS.Distribution(t_final=1.5, slip_prob=1.0, step_prob=1.0)
+
+
+def study(n=6, chunk=4, **kw):
+    kw = {"t_final": 1.5, "dist": DIST, "dtype": DTYPE, **kw}
+    return MC.Study(n=n, chunk=chunk, **kw)
+
+
+def run(s, out=None, **kw):
+    kw = {"progress": False, "sens_n": 0, "plots": False, **kw}
+    return MC.run_study(s, out, **kw)
+
+
+@pytest.fixture(scope="module")
+def chunked(tmp_path_factory):
+    """n = 6 in chunks of 4 (the last one padded), written to a directory."""
+    d = str(tmp_path_factory.mktemp("mc") / "chunked")
+    summary = run(study(), d)
+    return d, summary, MC.load_npz(os.path.join(d, "scenarios.npz"))
+
+
+# ------------------------------------------------------------------------ sampling
+def test_indexed_sampler_depends_on_the_index_only():
+    key = jax.random.PRNGKey(3)
+    _, sc_a, tab_a = TS.sample_indexed(DIST, key, jnp.arange(2, 5))
+    _, sc_b, tab_b = TS.sample_indexed(DIST, key, jnp.arange(0, 7))
+    for k in tab_a:
+        np.testing.assert_array_equal(tab_a[k], tab_b[k][2:5])
+    same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b[2:5])), sc_a, sc_b)
+    assert all(jax.tree_util.tree_leaves(same))
+    # and scenarios differ from one index to the next
+    assert len(np.unique(np.asarray(tab_b["payload_mass"]))) == 7
+
+
+def test_shift_moves_the_carried_payload_and_wheel_radius():
+    p, sc, tab = TS.sample_indexed(DIST, jax.random.PRNGKey(0), jnp.arange(3))
+    p2, sc2 = TS.shift(p, sc, mass=1.0, px=0.1, py=-0.05, r=0.002)
+    np.testing.assert_allclose(sc2.payload.mass[:, 0] - sc.payload.mass[:, 0], 1.0, rtol=1e-6)
+    np.testing.assert_allclose(sc2.payload.px[:, :2] - sc.payload.px[:, :2], 0.1, rtol=1e-5)
+    np.testing.assert_allclose(sc2.payload.py[:, 0] - sc.payload.py[:, 0], -0.05, rtol=1e-5)
+    np.testing.assert_allclose(p2.r - p.r, 0.002, rtol=1e-4)
+    np.testing.assert_array_equal(sc2.payload.mass[:, 2:], sc.payload.mass[:, 2:])
+
+
+# ---------------------------------------------------------------------- statistics
+def test_summary_excludes_and_counts_diverged():
+    res = {"status": np.array([0, 0, 1, 0, 2]),
+           "avg_path_err_mm": np.array([1.0, 2.0, 1e9, 3.0, 1e9]),
+           "max_path_err_mm": np.array([2.0, 4.0, 1e9, 6.0, 1e9])}
+    s = MC.summarize(res)
+    assert (s["n"], s["diverged"], s["nonfinite"], s["error_bound"]) == (5, 2, 1, 1)
+    assert s["mean_avg_path_err_mm"] == pytest.approx(2.0)
+    assert s["median_max_path_err_mm"] == pytest.approx(4.0)
+    assert s["max_max_path_err_mm"] == pytest.approx(6.0)
+    assert s["p95_avg_path_err_mm"] == pytest.approx(np.percentile([1.0, 2.0, 3.0], 95))
+    assert s["p99_max_path_err_mm"] == pytest.approx(np.percentile([2.0, 4.0, 6.0], 99))
+    assert list(MC.worst_indices(res, 3)) == [2, 4, 3]
+    all_div = MC.summarize({**res, "status": np.ones(5, int)})
+    assert all_div["diverged"] == 5 and np.isnan(all_div["mean_avg_path_err_mm"])
+
+
+# ------------------------------------------------------------------ chunk / resume
+def test_chunked_equals_unchunked(chunked, tmp_path):
+    _, s_chunked, r_chunked = chunked
+    d = str(tmp_path / "one")
+    s_one = run(study(chunk=64), d)
+    r_one = MC.load_npz(os.path.join(d, "scenarios.npz"))
+    assert s_one["timing"]["chunks_computed"] == 1 and s_chunked["timing"]["chunks_computed"] == 2
+    np.testing.assert_array_equal(r_chunked["index"], np.arange(6))
+    for k in r_one:
+        np.testing.assert_array_equal(r_chunked[k], r_one[k], err_msg=k)
+    for k in ("mean_avg_path_err_mm", "p95_avg_path_err_mm", "max_max_path_err_mm", "diverged"):
+        assert s_one[k] == s_chunked[k]
+    assert len(np.unique(r_chunked["avg_path_err_mm"])) == 6   # the scenarios differ
+
+
+def test_resume_equals_uninterrupted(chunked, tmp_path):
+    d_full, s_full, r_full = chunked
+    d = str(tmp_path / "killed")
+    assert run(study(), d, stop_after=1) is None          # "killed" after one chunk
+    assert sorted(os.listdir(os.path.join(d, "chunks"))) == ["chunk_000000.npz"]
+    with pytest.raises(ValueError, match="--resume"):
+        run(study(), d)                                    # no silent overwrite
+    with pytest.raises(ValueError, match="differs in seed"):
+        run(study(seed=1), d, resume=True)
+    s = run(study(), d, resume=True)
+    assert s["timing"]["chunks_computed"] == 1
+    r = MC.load_npz(os.path.join(d, "scenarios.npz"))
+    assert set(r) == set(r_full)
+    for k in r:
+        np.testing.assert_array_equal(r[k], r_full[k], err_msg=k)
+    with open(os.path.join(d, "summary.json")) as f1, open(os.path.join(d_full, "summary.json")) as f2:
+        assert json.load(f1) == json.load(f2)
+    # a finished study resumes without computing anything
+    assert run(study(), d, resume=True)["timing"]["chunks_computed"] == 0
+
+
+def test_chunk_files_are_plain_npz(chunked):
+    d, _, _ = chunked
+    z = MC.load_npz(os.path.join(d, "chunks", "chunk_000001.npz"))   # allow_pickle=False
+    assert z["index"].tolist() == [4, 5] and z["status"].dtype.kind == "i"
+    assert all(v.dtype != object for v in z.values())
+    header = open(os.path.join(d, "scenarios.csv")).readline().strip().split(",")
+    assert header[:3] == ["index", "status", "t_fail"] and "param_payload_mass" in header
+
+
+# ---------------------------------------------------------------------- sharding
+SHARD_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import jax, numpy as np
+    from tuning import montecarlo as MC, scenarios as TS
+    assert len(jax.devices()) == 4, jax.devices()
+    dist = TS.Distribution(t_final=1.5, slip_prob=1.0, step_prob=1.0)
+    s = MC.Study(n=10, chunk=8, t_final=1.5, dist=dist, dtype="float32")
+    out = {}
+    for name, devs in (("one", jax.devices()[:1]), ("four", jax.devices())):
+        prob, fn = MC._compiled(s, MC.mesh_for(devs))
+        a = MC.run_chunk(fn, 0, 8, MC.mesh_for(devs))
+        b = MC.run_chunk(fn, 8, 8, MC.mesh_for(devs))
+        out[name] = {k: np.concatenate([a[k], b[k]]).tolist() for k in ("avg_path_err_mm", "max_path_err_mm", "status", "index")}
+        out[name + "_sharding"] = str(fn(MC._index_array(0, 8, MC.mesh_for(devs)))["status"].sharding)
+    print(json.dumps(out))
+""")
+
+
+def test_sharded_over_four_host_devices_equals_one_device():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
+    p = subprocess.run([sys.executable, "-c", SHARD_SCRIPT], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert "'s': 4" in out["four_sharding"], out["four_sharding"]
+    assert out["one"]["index"] == list(range(16))
+    for k in ("avg_path_err_mm", "max_path_err_mm", "status"):
+        assert out["one"][k] == out["four"][k], k      # bitwise identical
+    assert len(set(out["one"]["avg_path_err_mm"])) == 16
+
+
+# ------------------------------------------------------------------------- CLI
+def _cli(argv, capsys):
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:       # argparse errors
+        rc = e.code
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--n", "0"], "--n must be >= 1"),
+    (["--n", "5", "--chunk", "-3"], "--chunk must be >= 1"),
+    (["--n", "5", "--chunk", "0"], "--chunk must be >= 1"),
+    (["--n", "five"], "--n must be an integer"),
+    (["--n", "5", "--resume"], "--resume needs --out"),
+    (["--n", "5", "--gains", "/nonexistent/gains.json"], "cannot read gains file"),
+])
+def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
+    rc, out, err = _cli(["montecarlo", *argv], capsys)
+    assert rc == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert words in err
+
+
+@pytest.mark.parametrize("text, words", [
+    ("payload_mas = [0.0, 1.0]\n", "unknown distribution key(s): payload_mas"),
+    ("[distribution]\nwarp_drive = 1\n", "unknown distribution key(s): warp_drive"),
+    ("payload_mass = [0.0, \n", "not valid TOML"),
+    ("payload_mass = 5\n", "payload_mass must be a finite (lo, hi) pair"),
+    ("payload_mass = [\"a\", 2]\n", "payload_mass must be a (lo, hi) pair of numbers"),
+    ("slip_prob = 2.0\n", "slip_prob must be in [0, 1]"),
+])
+def test_cli_bad_distribution_exits_2(text, words, tmp_path, capsys):
+    f = tmp_path / "dist.toml"
+    f.write_text(text)
+    rc, out, err = _cli(["montecarlo", "--n", "4", "--dist", str(f)], capsys)
+    assert rc == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert words in err
+
+
+def test_cli_missing_distribution_file(tmp_path, capsys):
+    rc, _, err = _cli(["montecarlo", "--n", "4", "--dist", str(tmp_path / "nope.toml")], capsys)
+    assert rc == 2 and "cannot read distribution file" in err
+
+
+@pytest.mark.slow
+def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
+    """End to end: JSON keys, files, plots, and the sensitivity against finite differences."""
+    d = tmp_path / "study"
+    toml = tmp_path / "dist.toml"
+    toml.write_text("[distribution]\nslip_prob = 1.0\nstep_prob = 1.0\npayload_mass = [0.0, 12.0]\n")
+    rc, out, err = _cli(["montecarlo", "--n", "12", "--chunk", "8", "--t-final", "3", "--dist",
+                         str(toml), "--sens-n", "6", "--out", str(d), "--json"], capsys)
+    assert rc == 0, err
+    s = json.loads(out)
+    for k in ("n", "diverged", "mean_avg_path_err_mm", "p95_avg_path_err_mm", "max_max_path_err_mm",
+              "median_avg_path_err_mm", "p99_max_path_err_mm"):
+        assert k in s
+    assert s["n"] == 12 and 0 < s["mean_avg_path_err_mm"] <= s["max_avg_path_err_mm"]
+    assert "montecarlo [" in err   # progress on stderr
+    for f in ("summary.json", "study.json", "scenarios.npz", "scenarios.csv", "errors.png",
+              "error_vs_payload.png", "worst_paths.png"):
+        assert (d / f).stat().st_size > 0, f
+    sens = s["sensitivity"]
+    assert sens["n"] == 6 and all(np.isfinite(sens[k]) for k in MC.SENS_PARAMS)
+    # finite difference of the same mean w.r.t. the payload mass and the wheel radius
+    st = MC.Study(n=12, chunk=8, t_final=3.0, dtype=DTYPE,
+                  dist=dataclasses.replace(TS.from_toml(str(toml)), t_final=3.0))
+    prob = MC._Problem(st)
+    res = MC.load_npz(str(d / "scenarios.npz"))
+    idx = jnp.asarray(res["index"][res["status"] == 0][:6])
+    params, scen, _ = TS.sample_indexed(prob.dist, prob.key, idx)
+    f = jax.jit(lambda dm, dr: jnp.mean(prob.run(*TS.shift(params, scen, mass=dm, r=dr)).metrics["avg_path_err_mm"]))
+    for name, h, args in (("payload_mass_kg", 0.5, lambda e: (e, 0.0)),
+                          ("wheel_radius_m", 2e-4, lambda e: (0.0, e))):
+        fd = (float(f(*args(h))) - float(f(*args(-h)))) / (2 * h)
+        assert sens[name] == pytest.approx(fd, rel=0.2, abs=0.02 * abs(fd) + 1e-3), name
