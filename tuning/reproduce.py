@@ -440,10 +440,10 @@ def _seed_mean(m: dict, keys, size_m) -> dict:
 
 def check_lines(results: dict) -> list[str]:
     lines = []
-    variants = [(k, CONTROLLERS[k]) for k in SMC_VARIANTS]
+    variants = [(k, CONTROLLERS[k], "smctd", "SMC-TD") for k in SMC_VARIANTS]
     if "smc_tuned" in results["check"]:
-        variants.append(("smc_tuned", "SMC, tuned (vs SMC-TD, tuned)"))
-    for key, lab in variants:
+        variants.append(("smc_tuned", "SMC, tuned", "smctd_tuned", "SMC-TD, tuned"))
+    for key, lab, td_key, td_lab in variants:
         for study in STUDIES:
             c = results["check"][key][study]
             failed = [k for k, v in c["items"].items() if not v]
@@ -451,14 +451,13 @@ def check_lines(results: dict) -> list[str]:
             extra = ""
             if "seeds_all_hold" in c:
                 extra = f"; all items hold in {c['seeds_all_hold']}/{c['n_seeds']} seeds"
-            td_key = "smctd_tuned" if key == "smc_tuned" else "smctd"
             lost = [p for p in PATHS if results["metrics"][p][study][key]["lost_path"]]
             lost_td = [p for p in PATHS if results["metrics"][p][study][td_key]["lost_path"]]
             if lost:
                 extra += f"; SMC lost the path (> 1 m) on {', '.join(lost)}"
             if lost_td:
                 extra += f"; SMC-TD lost the path (> 1 m) on {', '.join(lost_td)}"
-            lines.append(f"{study}, {lab} vs SMC-TD: {verdict}{extra}")
+            lines.append(f"{study}, {lab} vs {td_lab}: {verdict}{extra}")
     return lines
 
 
@@ -757,7 +756,7 @@ def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
         t0 = time.time()
         runs[name] = run_path(cfg, name, path, t_final, None if extra is None else extra[name])
         timings[f"{name}_s"] = time.time() - t0
-        log(f"  {name}: {t_final:g} s horizon, {1 + cfg.n_seeds} scenarios, {timings[f'{name}_s']:.1f} s")
+        log(f"  {name}: {t_final:g} s horizon, {1 + cfg.n_seeds + len(ABLATIONS) - 1} scenarios, {timings[f'{name}_s']:.1f} s")
     metrics = {p: dict(runs[p]["metrics"], size_m=runs[p]["size_m"]) for p in PATHS}
     results = {
         "settings": {
