@@ -116,13 +116,13 @@ def sample(dist: Distribution, key, n: int, base_params: wmr_jax.RobotParams | N
     px = _u(ks[1], n, dist.payload_px)
     py = _u(ks[2], n, dist.payload_py)
     dI = _u(ks[3], n, dist.inertia_delta)
-    step_on = jax.random.bernoulli(ks[4], dist.step_prob, (n,))
+    step_on = jax.random.bernoulli(ks[4], jnp.float32(dist.step_prob), (n,))
     step_m = jnp.where(step_on, _u(ks[5], n, dist.step_mass), 0.0)
     step_t0 = _u(ks[6], n, (0.1 * T, 0.6 * T))
     step_t1 = step_t0 + _u(ks[7], n, (0.1 * T, 0.3 * T))
     visc = _u(ks[8], n, dist.viscous)
     coul = _u(ks[9], n, dist.coulomb)
-    slip_on = jax.random.bernoulli(ks[10], dist.slip_prob, (n,))
+    slip_on = jax.random.bernoulli(ks[10], jnp.float32(dist.slip_prob), (n,))
     kap = jnp.where(slip_on, _u(ks[11], n, dist.slip_kappa), 0.0)
     slip_t0 = _u(ks[12], n, (0.1 * T, 0.9 * T))
     rerr = jax.random.uniform(ks[13], (n, 2), jnp.float32, *dist.wheel_radius_err).astype(dt)
@@ -182,8 +182,8 @@ def _draw_one(dist: Distribution, key) -> dict:
     dt = wmr_jax._util.float_dtype()
     T = dist.t_final
     u = lambda k, rng: jax.random.uniform(k, (), jnp.float32, rng[0], rng[1]).astype(dt)
-    step_on = jax.random.bernoulli(ks[4], dist.step_prob)
-    slip_on = jax.random.bernoulli(ks[10], dist.slip_prob)
+    step_on = jax.random.bernoulli(ks[4], jnp.float32(dist.step_prob))
+    slip_on = jax.random.bernoulli(ks[10], jnp.float32(dist.slip_prob))
     step_t0 = u(ks[6], (0.1 * T, 0.6 * T))
     return dict(
         mass=u(ks[0], dist.payload_mass), px=u(ks[1], dist.payload_px),

@@ -128,7 +128,7 @@ def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0
     t0 = jax.random.uniform(k1, (n,), jnp.float32, 0.1 * t_final, 0.9 * t_final).astype(dt)
     d = jax.random.uniform(k2, (n,), jnp.float32, *dur).astype(dt)
     kap = jax.random.uniform(k3, (n,), jnp.float32, *kappa).astype(dt)
-    right = jax.random.bernoulli(k4, 0.5, (n,))
+    right = jax.random.bernoulli(k4, jnp.float32(0.5), (n,))
     pad = lambda a, v: jnp.concatenate([a, jnp.full(N_EVENTS - n, v, dt)])
     return Slip(pad(t0, 0.0), pad(d, 1.0), pad(jnp.where(right, kap, 0.0), 0.0),
                 pad(jnp.where(right, 0.0, kap), 0.0), jnp.zeros(2, dt))
