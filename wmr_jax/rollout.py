@@ -24,7 +24,7 @@ from .integrate import rk4_substeps, rk4_substeps_exo, rk4_substeps_tv
 from .metrics import finalize, init_acc, update, with_percent
 from .params import RobotParams
 from .paths import Path, Reference
-from .scenario import Scenario, nominal as _nominal_scenario
+from .scenario import Scenario, nominal as _nominal_scenario, validate as _validate_scenario
 
 # status codes (per scenario)
 OK, NONFINITE, ERROR_BOUND = 0, 1, 2
@@ -235,16 +235,22 @@ def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gain
 
     if isinstance(path, str):
         path = _get_path(path, literal=literal)
+    if not isinstance(path, Path):
+        raise ValueError(f"path must be a wmr_jax.Path or a path name, got {type(path).__name__}")
     td = check_time_step("td", td)
     substeps = check_positive_int("substeps", substeps)
     t_final = path.t_final if t_final is None else check_time_step("t_final", t_final)
     if t_final < td:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     div_bound = check_time_step("div_bound", div_bound)
+    for name, p in (("params", params), ("nominal", nominal), ("gains", gains), ("scenario", scenario)):
+        want = {"gains": Gains, "scenario": Scenario}.get(name, RobotParams)
+        if p is not None and not isinstance(p, want):
+            raise ValueError(f"{name} must be a wmr_jax.{want.__name__}, got {type(p).__name__}")
     params = RobotParams.drishti() if params is None else params.validate()
     nominal = RobotParams.drishti() if nominal is None else nominal.validate()
     gains = _ctrl.gains() if gains is None else _ctrl.validate_gains(gains)
-    scenario = _nominal_scenario() if scenario is None else scenario
+    scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
     spec = Spec(controller, sat, alloc, td, substeps, save)
     _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
     if ref is None:
@@ -253,6 +259,9 @@ def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gain
     eta0 = ref.qd[0, 3:5] if eta0 is None else as_float(eta0, "eta0")
     if q0.shape != (5,) or eta0.shape != (2,):
         raise ValueError(f"q0 must have shape (5,) and eta0 shape (2,), got {q0.shape}, {eta0.shape}")
+    for name, v in (("q0", q0), ("eta0", eta0)):
+        if is_concrete(v) and not bool(jnp.all(jnp.isfinite(v))):
+            raise ValueError(f"{name} must be finite, got {v}")
     plant_b = _batched(params.m, 0)
     gains_b = _batched(gains.lam, 1)
     scen_b = _batched(scenario.tau_max, 1)
