@@ -69,6 +69,15 @@ API_CASES = [
     ("sat name", lambda: sim(sat="soft"), "soft"),
     ("alloc name", lambda: sim(alloc="pinv"), "pinv"),
     ("q0 shape", lambda: sim(q0=jnp.zeros(4)), "q0"),
+    ("q0 NaN", lambda: sim(q0=jnp.full(5, jnp.nan)), "q0 must be finite"),
+    ("eta0 inf", lambda: sim(eta0=jnp.asarray([jnp.inf, 0.0])), "eta0 must be finite"),
+    ("path not a Path", lambda: sim(path=3), "path must be"),
+    ("params not RobotParams", lambda: sim(params={"m": 35.0}), "params must be"),
+    ("gains not Gains", lambda: sim(gains=(2.0, 0.5, 0.5)), "gains must be"),
+    ("scenario not Scenario", lambda: sim(scenario="paper"), "scenario must be"),
+    ("scenario tau_max in simulate", lambda: bad_scenario(tau_max=jnp.zeros(2)), "scenario.tau_max"),
+    ("scenario omega_c in simulate", lambda: bad_scenario(friction=W.disturbances.Friction(
+        jnp.zeros(2), jnp.zeros(2), jnp.asarray(0.0))), "scenario.friction.omega_c"),
     ("eta0 shape", lambda: sim(eta0=jnp.zeros(3)), "eta0"),
     ("batched params vs scenarios", lambda: sim(
         params=jax.tree_util.tree_map(lambda x: jnp.stack([x, x, x]), P),
@@ -204,10 +213,19 @@ CLI_CASES = [
 ]
 # the commands other sessions add: include them when they exist
 OPTIONAL_CLI_CASES = [
-    ("tune gains truncated", ["tune", "--gains", "{trunc}"], "not valid JSON"),
+    ("tune init truncated", ["tune", "--init", "{trunc}", "--out", "{dir}"], "not valid JSON"),
     ("tune td zero", ["tune", "--td", "0"], "--td"),
-    ("montecarlo td zero", ["montecarlo", "--td", "0"], "--td"),
-    ("montecarlo gains truncated", ["montecarlo", "--gains", "{trunc}"], "not valid JSON"),
+    ("tune bounds lo > hi", ["tune", "--bounds", "lam=5:1", "--out", "{dir}"], "bounds.lam"),
+    ("tune bounds syntax", ["tune", "--bounds", "nonsense", "--out", "{dir}"], "--bounds"),
+    ("tune cvar-alpha zero", ["tune", "--cvar-alpha", "0"], "--cvar-alpha"),
+    ("tune method", ["tune", "--method", "sgd"], "sgd"),
+    ("montecarlo n zero", ["montecarlo", "--n", "0"], "--n"),
+    ("montecarlo no --n", ["montecarlo"], "--n"),
+    ("montecarlo gains truncated", ["montecarlo", "--n", "2", "--gains", "{trunc}"], "not valid JSON"),
+    ("montecarlo dist bad toml", ["montecarlo", "--n", "2", "--dist", "{badtoml}"], "not valid TOML"),
+    ("montecarlo dist unknown key", ["montecarlo", "--n", "2", "--dist", "{badkey}"], "mass"),
+    ("montecarlo td zero", ["montecarlo", "--n", "2", "--td", "0"], "--td"),
+    ("montecarlo t-final < td", ["montecarlo", "--n", "2", "--t-final", "0.05"], "--t-final"),
     ("reproduce seeds zero", ["reproduce", "--out", "{dir}", "--seeds", "0"], "--seeds"),
     ("reproduce dpi tiny", ["reproduce", "--out", "{dir}", "--dpi", "5"], "--dpi"),
     ("reproduce no --out", ["reproduce"], "--out"),
