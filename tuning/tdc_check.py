@@ -221,7 +221,7 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
     t = t.reshape(-1, t.shape[-1])[0]  # the time grid (batched outputs repeat it)
     qref = np.asarray(res.ref.q).reshape(-1, t.shape[0], 5)[0]
     rows, runs = [], []
-    worst_full, worst_red, worst_red_rad = -np.inf, -np.inf, -np.inf
+    worst_full, worst_red, worst_red_rad, worst_full_rad = -np.inf, -np.inf, -np.inf, -np.inf
     delta_all = np.full(5, np.nan)
     for i in range(n_scenarios):
         p_i, sc_i = _one(params, i), _one(scen, i)
@@ -234,8 +234,10 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
         err, mask = tde_error(xi, t, t_fail, skip)
         delta = err[mask].max(axis=0) if mask.any() else np.full(5, np.nan)
         status = int(res.status[i])
-        f27, r27, rr27 = (float(c27[k].max()) for k in ("full_norm", "reduced_norm", "reduced_radius"))
+        f27, fr27, r27, rr27 = (float(c27[k].max()) for k in
+                                ("full_norm", "full_radius", "reduced_norm", "reduced_radius"))
         worst_full, worst_red, worst_red_rad = max(worst_full, f27), max(worst_red, r27), max(worst_red_rad, rr27)
+        worst_full_rad = max(worst_full_rad, fr27)
         # samples from before a divergence count too: they are what the estimate saw
         delta_all = np.fmax(delta_all, delta)
         ok36 = [bool(delta[j] <= need[j]) for j in range(5)]
@@ -247,6 +249,7 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
             "avg_path_err_mm": float(res.metrics["avg_path_err_mm"][i]),
             "max_path_err_mm": float(res.metrics["max_path_err_mm"][i]),
             "cond27_full_norm": f27,
+            "cond27_full_radius": fr27,
             "cond27_reduced_norm": r27,
             "cond27_reduced_radius": rr27,
             "holds_27_full": f27 < 1.0,
@@ -275,7 +278,8 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
         "gains": {k: np.asarray(getattr(g, k), dtype=float).tolist() for k in g._fields},
         "coords": list(COORDS),
         "condition_27": {
-            "full_5x5": {"worst_norm": worst_full, "holds": worst_full < 1.0,
+            "full_5x5": {"worst_norm": worst_full, "worst_spectral_radius": worst_full_rad,
+                         "holds": worst_full < 1.0,
                          "what": "max over scenarios and samples of ||I - M^-1(q) M_hat(q)||_2, "
                                  "true M with payload at t"},
             "reduced_2x2": {"worst_norm": worst_red, "worst_spectral_radius": worst_red_rad,
@@ -311,6 +315,7 @@ def summary_lines(rep: dict) -> list[str]:
         f"{rep['payload']}, {rep['scenarios']} scenario(s), td {rep['td']} s, "
         f"{rep['t_final']:g} s, nominal {rep['nominal_mass_kg']:g} kg, gamma {rep['gamma']:g}",
         f"(27) full 5x5   max ||I - M^-1 M_hat||  = {c27['full_5x5']['worst_norm']:.4f}  "
+        f"(spectral radius {c27['full_5x5']['worst_spectral_radius']:.4f})  "
         f"{yes(c27['full_5x5']['holds'])}",
         f"(27) reduced    max ||I - H^-1 H_hat||  = {c27['reduced_2x2']['worst_norm']:.4f}  "
         f"(spectral radius {c27['reduced_2x2']['worst_spectral_radius']:.4f})  "
