@@ -36,6 +36,17 @@ def labelled(monkeypatch):
     return seen
 
 
+def _leaves(o, where="results"):
+    if isinstance(o, dict):
+        for k, v in o.items():
+            yield from _leaves(v, f"{where}.{k}")
+    elif isinstance(o, list):
+        for i, v in enumerate(o):
+            yield from _leaves(v, f"{where}[{i}]")
+    else:
+        yield where, o
+
+
 def _check_outputs(out, seen):
     for f in FIGURES:
         p = os.path.join(out, "figures", f)
@@ -47,6 +58,8 @@ def _check_outputs(out, seen):
         assert "[" in xl and "]" in xl, (name, xl)
         assert "[" in yl and "]" in yl, (name, yl)
     res = json.load(open(os.path.join(out, "results.json")))
+    strings = [w for w, v in _leaves(res) if isinstance(v, str) or v is None]
+    assert not strings, strings[:5]  # numbers (and booleans), not prose
     nums = list(R.finite_numbers(res))
     assert len(nums) > 200
     bad = [(w, v) for w, v in nums if not math.isfinite(v)]
@@ -174,3 +187,18 @@ def test_tuned_plumbing_with_a_stub_tuner(tmp_path, labelled):
     plain.write_text("{}")
     with pytest.raises(ValueError, match="no tuned gains"):
         R.load_tuned(str(plain))
+
+
+@pytest.mark.slow
+def test_full_run_reproduces_the_claim(tmp_path, x64):
+    """The default study (float64, full horizons): SMC-TD beats SMC in every item, both
+    studies, both SMC switching-gain rules, every experiment seed (about 1-2 min)."""
+    res = R.reproduce(R.Config(n_seeds=4), str(tmp_path / "full"), log=lambda *_: None)
+    for k in R.SMC_VARIANTS:
+        for s in R.STUDIES:
+            assert res["check"][k][s]["all"], (k, s, res["check"][k][s]["items"])
+        assert res["check"][k]["experiment"]["seeds_all_hold"] == 4
+    # section IV: errors of a few mm at most; the paper's settings keep SMC-TD under 2 mm
+    assert res["metrics"]["circle"]["simulation"]["smctd"]["max_x_err_mm"] < 2.0
+    # the experiment analogue: SMC with G = psi loses the circle (friction > G)
+    assert res["metrics"]["circle"]["experiment"]["smc"]["lost_path"]
