@@ -7,6 +7,7 @@ inputs eagerly, vmaps over batched scenarios and/or gains, and caches compiled f
 from __future__ import annotations
 
 import functools
+import math
 from typing import NamedTuple
 
 import jax
@@ -114,6 +115,38 @@ def _fast_plant(plant: RobotParams, scenario: Scenario):
     return exo, rhs
 
 
+_INNER_REMAT = False
+_NEST_MIN = 64  # horizons (control steps) above which the scan is nested for memory
+
+
+def _scan_remat(body, carry0, n: int):
+    """lax.scan of ``body`` over k = 0 .. n-1 with rematerialisation for reverse mode.
+
+    Short horizons: one checkpointed scan (reverse-mode memory O(n) carries, not
+    O(n * substeps)). Longer ones: blocks of ~sqrt(n) steps, both levels checkpointed,
+    so reverse mode stores ~2 sqrt(n) carries (one per block plus one block being
+    recomputed) for one extra forward pass. The last block is padded with masked steps
+    that leave the carry unchanged."""
+    if n <= _NEST_MIN:
+        return lax.scan(jax.checkpoint(body), carry0, jnp.arange(n))
+    blk = math.isqrt(n - 1) + 1
+    nb = -(-n // blk)
+    pad = nb * blk > n
+
+    def step(carry, k):
+        new, out = body(carry, jnp.minimum(k, n - 1) if pad else k)
+        if pad:
+            new = jax.tree_util.tree_map(lambda a, b: jnp.where(k < n, a, b), new, carry)
+        return new, out
+
+    def block(carry, ks):
+        return lax.scan(step if _INNER_REMAT is False else jax.checkpoint(step), carry, ks)
+
+    carry, outs = lax.scan(jax.checkpoint(block), carry0, jnp.arange(nb * blk).reshape(nb, blk))
+    outs = jax.tree_util.tree_map(lambda a: a.reshape((nb * blk,) + a.shape[2:])[:n], outs)
+    return carry, outs
+
+
 def _measure(scenario: Scenario, q, qd, k):
     sn = scenario.sensing
     kq, kd = jax.random.split(jax.random.fold_in(scenario.key, k))
@@ -184,8 +217,7 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
 
     carry0 = (q0, eta0, cstate0, tau0, init_acc(dt), jnp.asarray(OK, jnp.int32),
               jnp.asarray(jnp.inf, dt))
-    # remat the control step: reverse-mode memory is O(N) carries, not O(N * substeps)
-    carry, outs = lax.scan(jax.checkpoint(body), carry0, jnp.arange(n))
+    carry, outs = _scan_remat(body, carry0, n)
     _, _, _, _, acc, status, t_fail = carry
     res = SimResult(finalize(acc), status, t_fail)
     if spec.save:
