@@ -241,3 +241,33 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
                           ("wheel_radius_m", 2e-4, lambda e: (0.0, e))):
         fd = (float(f(*args(h))) - float(f(*args(-h)))) / (2 * h)
         assert sens[name] == pytest.approx(fd, rel=0.2, abs=0.02 * abs(fd) + 1e-3), name
+
+
+# ------------------------------------------------------- independent NumPy closed loop
+def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
+    """benchmarks/numpy_reference.py shares no code with wmr_jax: payload items, a slip
+    and a skid event, friction, encoder quantisation and torque limits, 3 s of SMC-TD."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import numpy_reference as NR
+
+    sc = wmr_jax.scenario.experiment(2, 3.0)
+    sc = sc._replace(sensing=sc.sensing._replace(noise_q=jnp.zeros_like(sc.sensing.noise_q),
+                                                 noise_qd=jnp.zeros_like(sc.sensing.noise_qd)),
+                     skid=sc.skid._replace(t0=sc.skid.t0.at[0].set(1.0), dur=sc.skid.dur.at[0].set(0.8),
+                                           v=sc.skid.v.at[0].set(0.05)),
+                     tau_max=jnp.full_like(sc.tau_max, 2.5))
+    assert float(jnp.max(sc.slip.kappa_r + sc.slip.kappa_l)) > 0
+    nom = wmr_jax.RobotParams.drishti()
+    r = wmr_jax.simulate("circle", "smctd", None, sc, t_final=3.0, sat="smooth")
+    g = wmr_jax.gains()
+    m, status, qs = NR.closed_loop(NR.params_dict(nom), NR.params_dict(nom),
+                                   {k: np.asarray(getattr(g, k)) for k in g._fields},
+                                   NR.scenario_dict(sc), r.ref.t, r.ref.q, r.ref.qd, r.ref.qdd, 0.1, 10)
+    assert status == int(r.status) == 0
+    scale = float(np.max(np.abs(qs)))
+    tol = 1e-10  # float64 (x64 fixture)
+    np.testing.assert_allclose(np.asarray(r.q), qs, rtol=0, atol=tol * scale)
+    assert float(r.metrics["avg_path_err_mm"]) == pytest.approx(m["avg_path_err_mm"], rel=10 * tol)
+    assert float(r.metrics["max_path_err_mm"]) == pytest.approx(m["max_path_err_mm"], rel=10 * tol)
+    # torque saturation was active at some point (the limit is exercised)
+    assert float(jnp.max(jnp.abs(r.tau))) == pytest.approx(2.5)

@@ -1,0 +1,174 @@
+"""Closed-loop throughput: python benchmarks/bench_closed_loop.py [--quick] [--devices N]
+
+SMC-TD, td = 0.1 s, 10 RK4 substeps, circle, paper payload (section IV |sin| profile).
+Prints one table:
+  forward substeps/s in float32 and float64 at batch 4096 (1 device and N host devices,
+  the batch sharded over a Mesh), compile time; value_and_grad of the mean path error
+  w.r.t. the gains and its share of the forward rate; the compiled temp memory of forward
+  and reverse mode against the horizon (memory_analysis()); the plain NumPy closed loop
+  (benchmarks/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
+
+XLA flags are set here, before JAX starts, and nowhere else: the CPU is split into N
+devices (default: all cores) with --xla_force_host_platform_device_count.
+Throughput in RK4 substeps per second = scenarios * control steps * substeps / wall time
+(best of a few runs, after compilation).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+ap.add_argument("--quick", action="store_true", help="smaller sweeps (about a minute or two)")
+ap.add_argument("--devices", type=int, default=os.cpu_count() or 1, help="host devices (default: cores)")
+ap.add_argument("--batch", type=int, default=4096)
+args = ap.parse_args()
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                           f" --xla_force_host_platform_device_count={args.devices}").strip()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import numpy_reference as NR  # noqa: E402
+import wmr_jax  # noqa: E402
+from wmr_jax import scenario as S  # noqa: E402
+
+TD, SUB = 0.1, 10
+REPEAT = 2 if args.quick else 3
+rows = []
+
+
+def row(what, value, note=""):
+    rows.append((what, value, note))
+    print(f"{what:58s} {value:>14s}  {note}", flush=True)
+
+
+def setup(batch, t_final, x64):
+    jax.config.update("jax_enable_x64", x64)
+    nominal = wmr_jax.RobotParams.drishti()
+    ref = wmr_jax.paths.get("circle").sample(nominal, t_final, TD)
+    sc = S.paper()
+    scb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), sc)
+    return nominal, ref, scb
+
+
+def batched(nominal, ref, save=False):
+    spec = wmr_jax.Spec("smctd", "smooth", "weighted", TD, SUB, save)
+    dt = ref.t.dtype
+
+    def one(gains, sc):
+        return wmr_jax.closed_loop(nominal, nominal, gains, sc, ref, ref.q[0], ref.qd[0, 3:5], spec,
+                                   jnp.asarray(1.0, dt), jnp.asarray(0.0, dt))
+
+    return jax.vmap(one, in_axes=(None, 0))
+
+
+def place(tree, mesh):
+    return jax.device_put(tree, NamedSharding(mesh, P("s")))
+
+
+def timed(f, *a):
+    best = float("inf")
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*a))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def forward(batch, t_final, x64, devices):
+    nominal, ref, scb = setup(batch, t_final, x64)
+    mesh = Mesh(np.array(devices), ("s",))
+    run = batched(nominal, ref)
+    f = jax.jit(lambda g, sc: run(g, sc).metrics["avg_path_err_mm"])
+    g = wmr_jax.gains()
+    scb = place(scb, mesh)
+    t0 = time.perf_counter()
+    c = f.lower(g, scb).compile()
+    t_comp = time.perf_counter() - t0
+    n = ref.t.shape[0] - 1
+    return batch * n * SUB / timed(c, g, scb), t_comp, c.memory_analysis()
+
+
+def grad(batch, t_final, x64, devices, only_memory=False):
+    nominal, ref, scb = setup(batch, t_final, x64)
+    mesh = Mesh(np.array(devices), ("s",))
+    run = batched(nominal, ref)
+
+    def loss(lam, sc):
+        return jnp.mean(run(wmr_jax.gains()._replace(lam=lam), sc).metrics["avg_path_err_mm"])
+
+    lam = wmr_jax.gains().lam
+    scb = place(scb, mesh)
+    t0 = time.perf_counter()
+    c = jax.jit(jax.value_and_grad(loss)).lower(lam, scb).compile()
+    t_comp = time.perf_counter() - t0
+    if only_memory:
+        return None, t_comp, c.memory_analysis()
+    n = ref.t.shape[0] - 1
+    return batch * n * SUB / timed(c, lam, scb), t_comp, c.memory_analysis()
+
+
+def mib(ma):
+    return f"{ma.temp_size_in_bytes / 2**20:.1f} MiB" if ma is not None else "n/a"
+
+
+def main():
+    B = args.batch if not args.quick else min(args.batch, 1024)
+    T = 25.0 if not args.quick else 10.0
+    all_dev, one_dev = jax.devices(), jax.devices()[:1]
+    nd = len(all_dev)
+    print(f"jax {jax.__version__}, {nd} host device(s) on {os.cpu_count()} cores; circle, "
+          f"paper payload, SMC-TD td={TD}, {SUB} substeps, horizon {T} s, batch {B}")
+    print(f"{'measurement':58s} {'value':>14s}  note")
+    fwd = {}
+    for x64, name in ((False, "float32"), (True, "float64")):
+        for devs, dn in ((one_dev, "1 device"), (all_dev, f"{nd} devices")):
+            if dn != "1 device" and nd == 1:
+                continue
+            rate, tc, _ = forward(B, T, x64, devs)
+            fwd[(name, dn)] = rate
+            row(f"forward {name}, batch {B}, {dn}", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
+    best_dn = f"{nd} devices" if nd > 1 else "1 device"
+    for x64, name in ((False, "float32"), (True, "float64")):
+        rate, tc, _ = grad(B, T, x64, all_dev)
+        row(f"value_and_grad(mean path err, gains.lam) {name}, {best_dn}", f"{rate / 1e6:.2f} M/s",
+            f"{100 * rate / fwd[(name, best_dn)]:.0f}% of forward; compile {tc:.1f} s")
+    # memory against horizon (compiled temp buffers, batch 256, float32)
+    for Th in ((25.0, 100.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0)):
+        _, _, mf = forward(256, Th, False, one_dev) if not args.quick else (None, None, None)
+        _, _, mg = grad(256, Th, False, one_dev, only_memory=True)
+        row(f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
+            mib(mg), f"reverse mode; forward {mib(mf)}")
+    # NumPy reference: per-scenario Python loop, float64
+    jax.config.update("jax_enable_x64", True)
+    nominal, ref, scb = setup(1, 2.0, True)
+    g = wmr_jax.gains()
+    gd = {k: np.asarray(getattr(g, k)) for k in g._fields}
+    scd = NR.scenario_dict(S.paper())
+    pd = NR.params_dict(nominal)
+    n_sc = 2
+    t0 = time.perf_counter()
+    for _ in range(n_sc):
+        NR.closed_loop(pd, pd, gd, scd, ref.t, ref.q, ref.qd, ref.qdd, TD, SUB)
+    np_rate = n_sc * (ref.t.shape[0] - 1) * SUB / (time.perf_counter() - t0)
+    row("NumPy reference (per-scenario loop, float64)", f"{np_rate / 1e3:.2f} k/s",
+        f"JAX f64 {best_dn} is {fwd[('float64', best_dn)] / np_rate:.0f}x, f32 "
+        f"{fwd[('float32', best_dn)] / np_rate:.0f}x faster")
+    # scaling with batch size and horizon (float32, all devices)
+    for b in ((1, 64, 1024, 4096) if args.quick else (1, 16, 256, 1024, 4096, 16384)):
+        b_eff = max(b, nd) if b % nd else b
+        rate, tc, _ = forward(b_eff, 5.0, False, all_dev if b_eff % nd == 0 else one_dev)
+        row(f"forward float32, batch {b_eff}, horizon 5 s", f"{rate / 1e6:.3f} M/s", f"compile {tc:.1f} s")
+    for Th in ((5.0, 50.0) if args.quick else (5.0, 25.0, 100.0)):
+        rate, tc, _ = forward(1024, Th, False, all_dev)
+        row(f"forward float32, batch 1024, horizon {Th:g} s", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
