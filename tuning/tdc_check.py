@@ -97,20 +97,20 @@ def _cond27_full_mats(plant, nominal, pl, t, q):
     return jax.vmap(one)(t, q)
 
 
+@jax.jit
+def _cond27_reduced_run(plant, sc, t, Hh):
+    """I - H^-1 H_hat along one trajectory: (T, 2, 2), H with the contact radii at t."""
+    def one(tk):
+        p = _payload.apply(plant, sc.payload, tk)
+        c = contact_at(plant.r, sc.slip, sc.skid, tk)
+        h11, h12, h22 = reduced_inertia(p, c.a_r, c.a_l)
+        H = jnp.array([[h11, h12], [h12, h22]])
+        return jnp.eye(2, dtype=H.dtype) - jnp.linalg.solve(H, Hh)
+    return jax.vmap(one)(t)
+
+
 def _cond27_reduced_mats(plant, nominal, sc, t, alloc):
-    Hh = _h_hat(nominal, alloc)
-
-    @jax.jit
-    def run(plant, sc, t, Hh):
-        def one(tk):
-            p = _payload.apply(plant, sc.payload, tk)
-            c = contact_at(plant.r, sc.slip, sc.skid, tk)
-            h11, h12, h22 = reduced_inertia(p, c.a_r, c.a_l)
-            H = jnp.array([[h11, h12], [h12, h22]])
-            return jnp.eye(2, dtype=H.dtype) - jnp.linalg.solve(H, Hh)
-        return jax.vmap(one)(t)
-
-    return run(plant, sc, t, Hh)
+    return _cond27_reduced_run(plant, sc, t, _h_hat(nominal, alloc))
 
 
 def cond27(plant, nominal, sc, t, q, alloc: str = "weighted") -> dict:
@@ -188,6 +188,7 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
           dist=None, keep_runs: bool = False) -> dict:
     """Simulate a batch and check (27), (32), (36). Returns a JSON-able report
     (``keep_runs`` adds the raw per-sample series under the key '_runs', not JSON-able)."""
+    # for 'tdc' the switching gain is zero, so (36) can only hold with delta = gamma = 0
     if controller not in ("smctd", "tdc"):
         raise ValueError(f"check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
                          f"got {controller!r}")
