@@ -143,8 +143,14 @@ def main():
     for Th in ((25.0, 100.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0)):
         _, _, mf = forward(256, Th, False, one_dev) if not args.quick else (None, None, None)
         _, _, mg = grad(256, Th, False, one_dev, only_memory=True)
+        nest = wmr_jax.rollout._NEST_MIN
+        wmr_jax.rollout._NEST_MIN = 10**9   # contrast: one checkpointed scan (O(N) memory)
+        try:
+            _, _, mflat = grad(256, Th, False, one_dev, only_memory=True)
+        finally:
+            wmr_jax.rollout._NEST_MIN = nest
         row(f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
-            mib(mg), f"reverse mode; forward {mib(mf)}")
+            mib(mg), f"reverse mode (sqrt(N) blocks); single-level remat {mib(mflat)}; forward {mib(mf)}")
     # NumPy reference: per-scenario Python loop, float64
     jax.config.update("jax_enable_x64", True)
     nominal, ref, scb = setup(1, 2.0, True)
@@ -162,9 +168,10 @@ def main():
         f"{fwd[('float32', best_dn)] / np_rate:.0f}x faster")
     # scaling with batch size and horizon (float32, all devices)
     for b in ((1, 64, 1024, 4096) if args.quick else (1, 16, 256, 1024, 4096, 16384)):
-        b_eff = max(b, nd) if b % nd else b
-        rate, tc, _ = forward(b_eff, 5.0, False, all_dev if b_eff % nd == 0 else one_dev)
-        row(f"forward float32, batch {b_eff}, horizon 5 s", f"{rate / 1e6:.3f} M/s", f"compile {tc:.1f} s")
+        devs = all_dev if b % nd == 0 else one_dev
+        rate, tc, _ = forward(b, 5.0, False, devs)
+        row(f"forward float32, batch {b}, horizon 5 s, {len(devs)} device(s)", f"{rate / 1e6:.3f} M/s",
+            f"compile {tc:.1f} s")
     for Th in ((5.0, 50.0) if args.quick else (5.0, 25.0, 100.0)):
         rate, tc, _ = forward(1024, Th, False, all_dev)
         row(f"forward float32, batch 1024, horizon {Th:g} s", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")

@@ -158,6 +158,15 @@ def _compiled(key_study: Study, mesh: Mesh):
     return prob, chunk_function(prob, mesh)
 
 
+@functools.lru_cache(maxsize=16)
+def _executable(key_study: Study, mesh: Mesh, size: int):
+    """The chunk function compiled ahead of time for chunks of ``size``: (prob, exe, s)."""
+    prob, fn = _compiled(key_study, mesh)
+    t0 = time.perf_counter()
+    exe = fn.lower(_index_array(0, size, mesh)).compile()
+    return prob, exe, time.perf_counter() - t0
+
+
 def _to_host(x) -> np.ndarray:
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
@@ -258,9 +267,10 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
         _prepare_dir(out_dir, config, resume, writer)
 
     t_start = time.perf_counter()
-    prob, fn = _compiled(dataclasses.replace(study, n=1, chunk=1), mesh)
+    prob, fn, t_compile = _executable(dataclasses.replace(study, n=1, chunk=1), mesh, size)
     bar = Progress(study.n, progress)
-    chunks, done, computed, t_compile = [], 0, 0, None
+    t_after_compile = time.perf_counter()
+    chunks, done, computed = [], 0, 0
     for c in range(n_chunks):
         start = c * size
         count = min(size, study.n - start)
@@ -269,10 +279,7 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
             if stop_after is not None and computed >= stop_after:
                 bar.close()
                 return None
-            t0 = time.perf_counter()
             full = run_chunk(fn, start, size, mesh)
-            if t_compile is None:
-                t_compile = time.perf_counter() - t0
             d = {k: v[:count] for k, v in full.items()}
             if out_dir is not None and writer:
                 save_npz(_chunk_path(out_dir, c), d)
@@ -281,18 +288,23 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
         done += count
         bar.update(done, f"(chunk {c + 1}/{n_chunks})")
     bar.close()
-    wall = time.perf_counter() - t_start
+    t_run = time.perf_counter() - t_after_compile
+    t0 = time.perf_counter()
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
     summary = summarize(res)
     summary["sensitivity"] = sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
     summary["worst"] = worst_indices(res, n_worst).tolist()
     summary["config"] = config
+    t_sens = time.perf_counter() - t0
     n_steps = prob.ref.t.shape[0] - 1
-    timing = {"wall_s": wall, "chunks_computed": computed, "first_chunk_s": t_compile,
-              "devices": n_dev, "chunk_padded": size,
-              "substeps_per_s": (computed * size * n_steps * study.substeps / wall) if computed else None}
+    t0 = time.perf_counter()
     if out_dir is not None and writer:
         write_outputs(out_dir, res, summary, prob, plots=plots, n_worst=n_worst)
+    timing = {"wall_s": time.perf_counter() - t_start, "compile_s": t_compile,
+              "chunks_s": t_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
+              "chunks_computed": computed, "devices": n_dev, "chunk_padded": size,
+              "substeps_per_s": (computed * size * n_steps * study.substeps / t_run) if computed else None}
+    if out_dir is not None and writer:
         wio.write_json(os.path.join(out_dir, "timing.json"), timing)
     summary = dict(summary)
     summary["timing"] = timing

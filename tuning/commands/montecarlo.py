@@ -100,7 +100,9 @@ def run(args) -> int:
         print(f"sensitivity of the mean avg path error over {sens['n']} scenarios: "
               + ", ".join(f"{k} {sens[k]:+.4g}" for k in MC.SENS_PARAMS) + " (mm per unit)")
     t = s["timing"]
-    print(f"{t['wall_s']:.1f} s on {t['devices']} device(s)"
+    print(f"{t['wall_s']:.1f} s on {t['devices']} device(s) (compile {t['compile_s']:.1f} s, "
+          f"chunks {t['chunks_s']:.1f} s, sensitivity {t['sensitivity_s']:.1f} s, "
+          f"files/plots {t['outputs_s']:.1f} s)"
           + (f", {t['substeps_per_s'] / 1e6:.2f} M substeps/s" if t["substeps_per_s"] else "")
           + (f"; results in {args.out}" if args.out else ""))
     return 0
