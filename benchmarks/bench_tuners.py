@@ -6,10 +6,11 @@
 Every method runs in the same harness (tuning.optimize.run) on the same training, held-out
 and test batches, with the same objective (smooth sat for tuning, hard sat for the
 held-out selection and the test report). Compilation is excluded: each method is first
-run for two steps to compile and to measure its time per step; then it gets ``steps =
-budget / time per step`` (so Adam's cosine schedule spans the budget) with the wall-clock
-budget as a hard cap, and early stopping off (patience = inf) so every method uses its
-whole budget. Timings on a shared machine are noisy: read the table as a ranking.
+run once to compile and for six steps to measure its time per step (which sets the
+held-out evaluation period to about 20 evaluations per budget); then it runs until the
+wall-clock budget is spent (held-out evaluations included), with early stopping off
+(patience = inf) so every method uses its whole budget. Adam's default step size is
+constant after warm-up, so its schedule does not depend on a planned step count. Timings on a shared machine are noisy: read the table as a ranking.
 """
 from __future__ import annotations
 
@@ -34,6 +35,8 @@ def main(argv=None):
     ap.add_argument("--json", default=None, help="also write the rows here")
     args = ap.parse_args(argv)
 
+    import numpy as np
+
     import tuning
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -47,12 +50,12 @@ def main(argv=None):
         t0 = time.perf_counter()
         tuning.tune(steps=1, eval_every=1, **kw)             # compile (excluded)
         t1 = time.perf_counter()
-        w = tuning.tune(steps=3, eval_every=100, **kw)       # time per step, compiled
-        per = max(w.history[-1, 4] - w.history[0, 4], 1e-3) / max(w.history.shape[0] - 1, 1)
-        steps = max(2, int(args.budget_s / per))
-        eval_every = max(1, steps // 20)
-        r = tuning.tune(steps=steps, eval_every=eval_every, patience=10**6,
+        w = tuning.tune(steps=6, eval_every=100, **kw)       # time per step, compiled
+        per = max(float(np.median(np.diff(w.history[:, 4]))), 1e-3)
+        eval_every = max(1, int(args.budget_s / per) // 20)   # ~20 held-out evaluations
+        r = tuning.tune(steps=10**6, eval_every=eval_every, patience=10**6,
                         budget_s=args.budget_s, **kw)
+        steps = int(args.budget_s / per)
         rep = r.report
         row = {"method": m, "steps": rep["steps_done"], "planned_steps": steps,
                "s_per_step": per, "compile_s": t1 - t0, "wall_s": rep["wall_clock_s"],

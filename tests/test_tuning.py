@@ -215,6 +215,16 @@ def test_random_and_grid_stay_in_bounds():
 
 
 @pytest.mark.slow
+def test_lbfgs_runs_and_counts_linesearch_rollouts():
+    res = api.tune(**SMALL, steps=3, method="lbfgs", eval_every=1, plots=False)
+    h = res.history
+    assert np.all(np.isfinite(h[:, 1]))
+    assert h[-1, 1] <= h[0, 1]                       # a line search never increases the loss
+    assert res.report["simulations"] >= 3 * 2        # >= one gradient per step
+    assert res.report["simulations"] == 2 * res.report["gradient_evaluations"]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["smc", "tdc"])
 def test_tune_other_controllers(controller):
     res = api.tune(**SMALL, controller=controller, steps=3, method="adam", eval_every=1, plots=False)
@@ -277,3 +287,12 @@ def test_api_rejects_bad_arguments():
                dict(payload="heavy"), dict(lr=-1.0), dict(bogus=1)):
         with pytest.raises(ValueError):
             api.tune(**dict(SMALL, **kw))
+
+
+@pytest.mark.slow
+def test_default_problem_improves_at_least_5x(tmp_path):
+    """The front door: circle, paper payload distribution, default budget (about 1-3 min)."""
+    res = api.tune(out=str(tmp_path), progress=False)
+    rep = res.report
+    assert rep["tuned"]["diverged"] == 0
+    assert rep["default"]["avg_path_err_mm"] >= 5.0 * rep["tuned"]["avg_path_err_mm"], rep

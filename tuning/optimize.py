@@ -42,8 +42,9 @@ class Options:
     """Hyperparameters of the tuners and the harness (all have working defaults)."""
 
     lr: float = 0.1               # Adam peak learning rate, in z (log-gain) units
+    spike: float = 1.5            # Adam rollback when train loss > spike x best (0: off)
     warmup: int = 5               # Adam linear warm-up steps
-    lr_end: float = 0.1           # cosine decay to lr * lr_end
+    lr_end: float = 1.0           # cosine decay to lr * lr_end (1: constant after warm-up)
     clip_norm: float = 100.0      # global-norm gradient clip (loss is in mm)
     lbfgs_memory: int = 10
     linesearch_steps: int = 12
@@ -51,7 +52,7 @@ class Options:
     sigma0: float = 0.5           # CMA-ES initial step in z
     n_grid: int = 7               # grid points per axis (lam, psi, eps uniform)
     eval_every: int = 5           # held-out evaluation period (steps)
-    patience: int = 6             # evaluations without improvement before stopping
+    patience: int = 12            # evaluations without improvement before stopping
     min_delta: float = 1e-3       # relative improvement that counts
     checkpoint_every: int = 5
     budget_s: float | None = None  # wall-clock budget (a run stopped by it is not resumable
@@ -63,6 +64,8 @@ class Options:
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"option {n} must be positive, got {v}")
+        if not (self.spike == 0 or self.spike > 1):
+            raise ValueError(f"option spike must be 0 (off) or > 1, got {self.spike}")
         if not 0 < self.lr_end <= 1:
             raise ValueError(f"option lr_end must be in (0, 1], got {self.lr_end}")
         for n in ("lbfgs_memory", "linesearch_steps", "eval_every", "patience",
@@ -127,33 +130,44 @@ def _norm(g):
     return jnp.sqrt(jnp.sum(g * g))
 
 
+def _strong(tree):
+    """Drop weak types so the state's avals are the same before and after a step (a
+    weakly typed scalar from init would otherwise retrace the step once)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
 def _select(ok, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(ok, x, y), a, b)
 
 
 # ----------------------------------------------------------------------------------- Adam
-def adam_transform(lr: float, warmup: int, lr_end: float, clip_norm: float, steps: int):
-    """clip_by_global_norm -> Adam with linear warm-up and cosine decay to lr * lr_end."""
+def adam_schedule(lr: float, warmup: int, lr_end: float, steps: int):
+    """Linear warm-up (from lr / 10) then cosine decay to lr * lr_end at the last step."""
     warm = min(warmup, max(steps - 1, 0))
-    sched = optax.warmup_cosine_decay_schedule(
+    return optax.warmup_cosine_decay_schedule(
         init_value=lr * 0.1, peak_value=lr, warmup_steps=warm,
         decay_steps=max(steps, warm + 1), end_value=lr * lr_end)
-    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(sched))
+
+
+def adam_transform(clip_norm: float):
+    """clip_by_global_norm -> Adam scaling; the scheduled step size is applied by the
+    caller (a traced argument, so the step count is not part of the compiled function)."""
+    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.scale_by_adam())
 
 
 @functools.lru_cache(maxsize=8)
-def _adam_step(spec, cfg, pkey, hyper, steps, param_holder):
+def _adam_step(spec, cfg, pkey, clip_norm, param_holder):
     ctx_param = param_holder.param
     loss = lambda z, a, d: O.gains_loss(a._replace(spec=spec), cfg, ctx_param.to_gains(z), d)
-    opt = adam_transform(*hyper, steps)
+    opt = adam_transform(clip_norm)
 
     @jax.jit
-    def step(z, prev_z, opt_state, arrays, data):
+    def step(z, prev_z, opt_state, lr, arrays, data):
         v, g = jax.value_and_grad(loss)(z, arrays, data)
         ok = _finite(v, g)
         g0 = jnp.where(ok, g, 0.0)
         upd, new_state = opt.update(g0, opt_state, z)
-        z_new = optax.apply_updates(z, upd)
+        z_new = z - lr * upd
         ok = ok & _finite(z_new)
         z_out = jnp.where(ok, z_new, 0.5 * (z + prev_z))
         prev_out = jnp.where(ok, z, prev_z)
@@ -200,29 +214,62 @@ class _GradientMethod:
             prev = jnp.asarray(d["prev_z"], z0.dtype).reshape(z0.shape)
         except (KeyError, ValueError, TypeError) as e:
             raise ValueError(f"checkpoint optimiser state does not match this run ({e})") from None
-        return z, prev, jax.tree_util.tree_unflatten(treedef, new)
+        return z, prev, _strong(jax.tree_util.tree_unflatten(treedef, new))
 
 
 class Adam(_GradientMethod):
+    """Adam with a divergence guard: if the training loss at the current iterate exceeds
+    ``spike`` x the best training loss seen, the iterate returns to that best point, the
+    step size is halved for the rest of the run and the moments are reset (counted as a
+    rollback). The optimum of these gains sits near the discrete-time stability edge
+    (large Lambda, psi / eps against t_d), where a fixed step size overshoots into a
+    region of much larger error and momentum keeps it there."""
+
     name = "adam"
 
     def __init__(self, ctx: Context):
         super().__init__(ctx)
         o = ctx.options
         self.opt, self._step = _adam_step(ctx.problem.spec, ctx.cfg, _param_key(ctx.param),
-                                          (o.lr, o.warmup, o.lr_end, o.clip_norm), ctx.steps,
-                                          _Holder(ctx.param))
+                                          o.clip_norm, _Holder(ctx.param))
+        self.schedule = adam_schedule(o.lr, o.warmup, o.lr_end, ctx.steps)
 
     def init(self, z0):
         z0 = jnp.asarray(z0)
-        return z0, z0, self.opt.init(z0)
+        guard = {"best_f": math.inf, "best_z": np.asarray(z0), "scale": 1.0, "rollbacks": 0}
+        return z0, z0, _strong(self.opt.init(z0)), guard
 
     def step(self, state, k):
-        z, prev, opt_state = state
-        z1, prev1, s1, v, gn, ok = self._step(z, prev, opt_state, self.arrays, self.ctx.train)
-        ok = bool(ok)
-        return (z1, prev1, s1), StepInfo(np.asarray(z), float(v) if ok else math.nan,
-                                         float(gn), self.n, 1, 0 if ok else 1)
+        z, prev, opt_state, guard = state
+        lr = jnp.asarray(float(self.schedule(k)) * guard["scale"], z.dtype)
+        z1, prev1, s1, v, gn, ok = self._step(z, prev, opt_state, lr, self.arrays, self.ctx.train)
+        ok, v = bool(ok), float(v)
+        guard = dict(guard)
+        spike = self.ctx.options.spike
+        if ok and spike and math.isfinite(guard["best_f"]) and v > spike * guard["best_f"]:
+            zb = jnp.asarray(guard["best_z"], z.dtype)
+            guard.update(scale=0.5 * guard["scale"], rollbacks=guard["rollbacks"] + 1)
+            z1, prev1, s1 = zb, zb, _strong(self.opt.init(zb))
+        elif ok and v < guard["best_f"]:
+            guard.update(best_f=v, best_z=np.asarray(z))
+        return (z1, prev1, s1, guard), StepInfo(np.asarray(z), v if ok else math.nan,
+                                                float(gn), self.n, 1, 0 if ok else 1)
+
+    def to_arrays(self, state):
+        d = super().to_arrays(state[:3])
+        g = state[3]
+        d.update(g_best_f=g["best_f"], g_best_z=g["best_z"], g_scale=g["scale"],
+                 g_rollbacks=g["rollbacks"])
+        return d
+
+    def from_arrays(self, d, z0):
+        z, prev, s = super().from_arrays(d, z0)
+        try:
+            g = {"best_f": float(d["g_best_f"]), "best_z": np.asarray(d["g_best_z"]),
+                 "scale": float(d["g_scale"]), "rollbacks": int(d["g_rollbacks"])}
+        except KeyError as e:
+            raise ValueError(f"checkpoint Adam state is missing {e}") from None
+        return z, prev, s, g
 
 
 # --------------------------------------------------------------------------------- L-BFGS
@@ -248,7 +295,7 @@ def _lbfgs_step(spec, cfg, pkey, memory, ls_steps, param_holder):
         z_out = jnp.where(ok, z_new, 0.5 * (z + prev_z))
         prev_out = jnp.where(ok, z, prev_z)
         # a failed step resets the curvature memory (its cached value/gradient are stale)
-        state_out = _select(ok, new_state, opt.init(z_out))
+        state_out = _select(ok, new_state, _strong(opt.init(z_out)))
         return z_out, prev_out, state_out, v, _norm(g), ok, n_ls
 
     return opt, step
@@ -265,7 +312,7 @@ class LBFGS(_GradientMethod):
 
     def init(self, z0):
         z0 = jnp.asarray(z0)
-        return z0, z0, self.opt.init(z0)
+        return z0, z0, _strong(self.opt.init(z0))
 
     def step(self, state, k):
         z, prev, opt_state = state

@@ -52,7 +52,7 @@ def add_parser(sub):
     p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
     p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
     p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
-    p.add_argument("--lr", type=positive_float("--lr"), default=None, help="Adam learning rate")
+    p.add_argument("--lr", type=positive_float("--lr"), default=None, help="Adam step size in log-gain units (default 0.1)")
     p.add_argument("--popsize", type=positive_int("--popsize"), default=None)
     p.add_argument("--budget-s", type=positive_float("--budget-s"), default=None,
                    help="wall-clock budget in seconds (stops early; not bit-for-bit resumable)")
