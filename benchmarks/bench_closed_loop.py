@@ -140,7 +140,7 @@ def main():
         row(f"value_and_grad(mean path err, gains.lam) {name}, {best_dn}", f"{rate / 1e6:.2f} M/s",
             f"{100 * rate / fwd[(name, best_dn)]:.0f}% of forward; compile {tc:.1f} s")
     # memory against horizon (compiled temp buffers, batch 256, float32)
-    for Th in ((25.0, 100.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0)):
+    for Th in ((25.0, 200.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0, 400.0)):
         _, _, mf = forward(256, Th, False, one_dev) if not args.quick else (None, None, None)
         _, _, mg = grad(256, Th, False, one_dev, only_memory=True)
         nest = wmr_jax.rollout._NEST_MIN
@@ -150,7 +150,7 @@ def main():
         finally:
             wmr_jax.rollout._NEST_MIN = nest
         row(f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
-            mib(mg), f"reverse mode (sqrt(N) blocks); single-level remat {mib(mflat)}; forward {mib(mf)}")
+            mib(mg), f"reverse mode as shipped; always single-level {mib(mflat)}; forward {mib(mf)}")
     # NumPy reference: per-scenario Python loop, float64
     jax.config.update("jax_enable_x64", True)
     nominal, ref, scb = setup(1, 2.0, True)

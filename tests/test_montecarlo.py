@@ -271,3 +271,31 @@ def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
     assert float(r.metrics["max_path_err_mm"]) == pytest.approx(m["max_path_err_mm"], rel=10 * tol)
     # torque saturation was active at some point (the limit is exercised)
     assert float(jnp.max(jnp.abs(r.tau))) == pytest.approx(2.5)
+
+
+# ------------------------------------------------------ nested checkpointing (hot path)
+def test_nested_checkpointed_scan_equals_plain_scan(monkeypatch):
+    """Long horizons are scanned in sqrt(N) blocks (the last one padded with masked
+    steps): same trajectory, metrics and gradient as the single checkpointed scan."""
+    nom = wmr_jax.RobotParams.drishti()
+    ref = wmr_jax.paths.get("lawnmower").sample(nom, 5.0, 0.1)     # 50 steps
+    sc = wmr_jax.scenario.experiment(1, 5.0)
+
+    def make():
+        spec = wmr_jax.Spec(save=True)
+        f = lambda lam: wmr_jax.closed_loop(nom, nom, wmr_jax.gains()._replace(lam=lam), sc, ref,
+                                            ref.q[0], ref.qd[0, 3:5], spec, 1.0, 0.0)
+        loss = lambda lam: f(lam).metrics["avg_path_err_mm"]
+        return jax.jit(f), jax.jit(jax.grad(loss))
+
+    lam = wmr_jax.gains().lam * 1.3
+    f_plain, g_plain = make()
+    r0, d0 = f_plain(lam), g_plain(lam)
+    monkeypatch.setattr(wmr_jax.rollout, "_NEST_MIN", 16)   # 50 steps -> 7 blocks of 8, 6 masked
+    f_nest, g_nest = make()
+    r1, d1 = f_nest(lam), g_nest(lam)
+    assert r1.q.shape == r0.q.shape == (51, 5) and r1.tau.shape == (50, 2)
+    np.testing.assert_allclose(r1.q, r0.q, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(r1.metrics["avg_path_err_mm"], r0.metrics["avg_path_err_mm"], rtol=1e-6)
+    np.testing.assert_allclose(d1, d0, rtol=1e-4, atol=1e-6 * float(jnp.max(jnp.abs(d0))))
+    assert float(jnp.max(jnp.abs(d0))) > 0

@@ -115,18 +115,18 @@ def _fast_plant(plant: RobotParams, scenario: Scenario):
     return exo, rhs
 
 
-_INNER_REMAT = False
-_NEST_MIN = 64  # horizons (control steps) above which the scan is nested for memory
+_NEST_MIN = 1024  # horizons (control steps) above which the scan is nested for memory
 
 
 def _scan_remat(body, carry0, n: int):
     """lax.scan of ``body`` over k = 0 .. n-1 with rematerialisation for reverse mode.
 
-    Short horizons: one checkpointed scan (reverse-mode memory O(n) carries, not
-    O(n * substeps)). Longer ones: blocks of ~sqrt(n) steps, both levels checkpointed,
-    so reverse mode stores ~2 sqrt(n) carries (one per block plus one block being
-    recomputed) for one extra forward pass. The last block is padded with masked steps
-    that leave the carry unchanged."""
+    Up to _NEST_MIN steps: one checkpointed scan; reverse mode stores one carry per step
+    (~100 B per scenario), not the substeps' intermediates, and recomputes each step once.
+    Longer horizons: blocks of ~sqrt(n) steps, both levels checkpointed, so reverse mode
+    stores ~2 sqrt(n) carries (one per block plus one block being recomputed) for one
+    extra forward pass: memory grows like sqrt(n), not n. The last block is padded with
+    masked steps that leave the carry unchanged."""
     if n <= _NEST_MIN:
         return lax.scan(jax.checkpoint(body), carry0, jnp.arange(n))
     blk = math.isqrt(n - 1) + 1
@@ -140,7 +140,7 @@ def _scan_remat(body, carry0, n: int):
         return new, out
 
     def block(carry, ks):
-        return lax.scan(step if _INNER_REMAT is False else jax.checkpoint(step), carry, ks)
+        return lax.scan(jax.checkpoint(step), carry, ks)
 
     carry, outs = lax.scan(jax.checkpoint(block), carry0, jnp.arange(nb * blk).reshape(nb, blk))
     outs = jax.tree_util.tree_map(lambda a: a.reshape((nb * blk,) + a.shape[2:])[:n], outs)
