@@ -208,7 +208,9 @@ def test_random_and_grid_stay_in_bounds():
         res = api.tune(**SMALL, steps=2, method=method, popsize=3, eval_every=1, plots=False)
         assert res.report["simulations"] == 2 * 3 * 2
         wmr_jax.controllers.validate_gains(res.gains)
-        if method == "grid":
+        # the start is a candidate too: never worse than the default on the held-out batch
+        assert res.report["heldout_loss_tuned"] <= res.report["heldout_loss_default"]
+        if method == "grid" and res.report["heldout_loss_tuned"] < res.report["heldout_loss_default"]:
             for k in ("lam", "psi", "eps"):
                 a = np.asarray(getattr(res.gains, k))
                 np.testing.assert_allclose(a, a[0], rtol=1e-5)   # all coordinates equal

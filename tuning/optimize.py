@@ -415,6 +415,11 @@ def run(method, ctx: Context, z0, heldout_loss: Callable[[np.ndarray], float], *
         state = method.from_arrays(md, z0)
     if state is None:
         state = method.init(z0)
+        if method.name in FREE_METHODS:
+            # gradient-free candidates never include the start: score it too, so a short
+            # search never returns gains worse on the held-out batch than it started from
+            best_val = float(heldout_loss(np.asarray(z0)))
+            counters["heldout_evals"] += 1
 
     def save(k_next):
         if path is None:
