@@ -52,7 +52,7 @@ class Study:
     chunk: int = 4096
     seed: int = 0
     controller: str = "smctd"
-    sat: str = "smooth"
+    sat: str = "hard"               # evaluation uses the paper's hard sat (as wmr simulate)
     td: float = 0.1
     t_final: float | None = None   # None: the path's own duration
     substeps: int = 10

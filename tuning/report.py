@@ -43,7 +43,7 @@ def table(report: dict) -> str:
     """The before/after table on the test scenarios (hard saturation)."""
     b, a = report["default"], report["tuned"]
     lines = [f"{report['controller']} on {report['path']} (payload {report['payload']}), "
-             f"{report['n_test']} held-out scenarios, hard sat, method {report['method']}",
+             f"{report['n_test']} test scenarios (unseen in tuning), hard sat, method {report['method']}",
              f"{'':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"]
     for lab, k in TABLE_ROWS:
         r = b[k] / a[k] if a[k] > 0 else math.inf

@@ -33,7 +33,8 @@ def add_parser(sub):
     p.add_argument("--dist", default=None, help="distribution TOML (keys of tuning.scenarios.Distribution)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--controller", choices=CONTROLLERS, default="smctd")
-    p.add_argument("--sat", choices=("hard", "smooth"), default="smooth")
+    p.add_argument("--sat", choices=("hard", "smooth"), default="hard",
+                   help="saturation in the evaluated controller (default: the paper's hard sat, as in every reported evaluation)")
     p.add_argument("--td", type=positive_float("--td"), default=0.1, help="control period [s]")
     p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
     p.add_argument("--substeps", type=_int("--substeps", 1), default=10)
