@@ -4,22 +4,7 @@ from __future__ import annotations
 import json
 import os
 
-from .common import PATHS, PAYLOADS, load_gains_arg, positive_float, positive_int
-
-
-def _nonneg_float(name):
-    def conv(s):
-        import argparse
-        import math
-
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
-        if not math.isfinite(v) or v < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be a non-negative number, got {s}")
-        return v
-    return conv
+from .common import PATHS, PAYLOADS, load_gains_arg, nonneg_float, positive_float, positive_int
 
 
 def add_parser(sub):
@@ -36,7 +21,7 @@ def add_parser(sub):
     p.add_argument("--scenarios", type=positive_int("--scenarios"), default=8,
                    help="batch size (scenario 0 = the preset)")
     p.add_argument("--distribution", default=None, help="TOML file of the scenario distribution")
-    p.add_argument("--gamma", type=_nonneg_float("--gamma"), default=0.0,
+    p.add_argument("--gamma", type=nonneg_float("--gamma"), default=0.0,
                    help="required margin gamma of (36) [m/s^2, rad/s^2]")
     p.add_argument("--nominal-mass", type=positive_float("--nominal-mass"), default=None,
                    help="the controller's nominal mass [kg] (chassis scaled; default 35)")
@@ -46,7 +31,7 @@ def add_parser(sub):
     p.add_argument("--td", type=positive_float("--td"), default=0.1, help="control period [s]")
     p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
     p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
-    p.add_argument("--skip", type=_nonneg_float("--skip"), default=0.0,
+    p.add_argument("--skip", type=nonneg_float("--skip"), default=0.0,
                    help="ignore the TDE error during the first SKIP seconds")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)

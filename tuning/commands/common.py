@@ -20,6 +20,18 @@ def positive_float(name):
     return conv
 
 
+def nonneg_float(name):
+    def conv(s):
+        try:
+            v = float(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
+        if not v >= 0 or v == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a non-negative number, got {s}")
+        return v
+    return conv
+
+
 def positive_int(name, minimum=1):
     def conv(s):
         try:

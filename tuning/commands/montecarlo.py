@@ -4,31 +4,18 @@ See tuning/montecarlo.py and docs/montecarlo.md.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 
-from .common import CONTROLLERS, PATHS, load_gains_arg, positive_float
-
-
-def _int(name, minimum):
-    def conv(s):
-        try:
-            v = int(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {s!r}") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {v}")
-        return v
-    return conv
+from .common import CONTROLLERS, PATHS, load_gains_arg, positive_float, positive_int
 
 
 def add_parser(sub):
     p = sub.add_parser("montecarlo", help="Monte-Carlo payload study (chunked, sharded, resumable)")
     p.add_argument("--path", choices=PATHS, default="circle")
     p.add_argument("--gains", default="default", help="gains.json or 'default'")
-    p.add_argument("--n", type=_int("--n", 1), required=True, help="number of scenarios")
-    p.add_argument("--chunk", type=_int("--chunk", 1), default=4096,
+    p.add_argument("--n", type=positive_int("--n", 1), required=True, help="number of scenarios")
+    p.add_argument("--chunk", type=positive_int("--chunk", 1), default=4096,
                    help="scenarios per compiled chunk (bounds memory; default 4096)")
     p.add_argument("--dist", default=None, help="distribution TOML (keys of tuning.scenarios.Distribution)")
     p.add_argument("--seed", type=int, default=0)
@@ -37,15 +24,15 @@ def add_parser(sub):
                    help="saturation in the evaluated controller (default: the paper's hard sat, as in every reported evaluation)")
     p.add_argument("--td", type=positive_float("--td"), default=0.1, help="control period [s]")
     p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
-    p.add_argument("--substeps", type=_int("--substeps", 1), default=10)
+    p.add_argument("--substeps", type=positive_int("--substeps", 1), default=10)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
     p.add_argument("--out", default=None, help="output directory (chunks, summary.json, CSV, plots)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
-    p.add_argument("--sens-n", type=_int("--sens-n", 0), default=256,
+    p.add_argument("--sens-n", type=positive_int("--sens-n", 0), default=256,
                    help="scenarios used for the sensitivity gradient (0: skip)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--host-devices", type=_int("--host-devices", 1), default=None,
+    p.add_argument("--host-devices", type=positive_int("--host-devices", 1), default=None,
                    help="split the CPU into this many JAX devices (must be set before JAX starts)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)

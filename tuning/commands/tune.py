@@ -1,24 +1,11 @@
 """wmr tune: tune the controller gains over seeded payload scenarios; before/after table."""
 from __future__ import annotations
 
-import argparse
 import os
 
-from .common import CONTROLLERS, PATHS, positive_float, positive_int
+from .common import CONTROLLERS, PATHS, nonneg_float, positive_float, positive_int
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")
-
-
-def _nonneg_float(name):
-    def conv(s):
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
-        if not v >= 0 or v == float("inf"):
-            raise argparse.ArgumentTypeError(f"{name} must be a non-negative number, got {s}")
-        return v
-    return conv
 
 
 def add_parser(sub):
@@ -45,9 +32,9 @@ def add_parser(sub):
     p.add_argument("--metric", choices=("avg", "rms", "max"), default="avg",
                    help="per-scenario path error")
     p.add_argument("--cvar-alpha", type=positive_float("--cvar-alpha"), default=0.2)
-    p.add_argument("--tv-weight", type=_nonneg_float("--tv-weight"), default=0.0,
+    p.add_argument("--tv-weight", type=nonneg_float("--tv-weight"), default=0.0,
                    help="penalty on torque total variation [mm per N m]")
-    p.add_argument("--energy-weight", type=_nonneg_float("--energy-weight"), default=0.0,
+    p.add_argument("--energy-weight", type=nonneg_float("--energy-weight"), default=0.0,
                    help="penalty on control energy [mm per N^2 m^2 s]")
     p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
     p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
