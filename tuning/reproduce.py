@@ -356,41 +356,35 @@ def tables_md(results: dict, cfg: Config) -> str:
              f"circle diameter and of 2.4 m for the lawn mower (the paper's Table II % are "
              f"printed as published).")
     L.append("")
+    def table_rows(path, keys, paper, paper_title, ncol):
+        """Paper rows, then ours (experiment seed 0, simulation, experiment seed mean)."""
+        out = [f"| **{paper_title}** |" + " |" * ncol]
+        for c, lab in (("smc", "SMC"), ("smctd", "SMC-TD")):
+            out.append(_row(lab, paper[c], keys, status=False))
+        for study, title in (("experiment", "Ours, experiment analogue (section V), seed 0"),
+                             ("simulation", "Ours, simulation study (section IV)")):
+            out.append(f"| **{title}** |" + " |" * ncol)
+            for c in rows_ours:
+                out.append(_row(label[c], M[path][study][c], keys))
+        out.append(f"| **Ours, experiment analogue, mean over {cfg.n_seeds} seeds** |" + " |" * ncol)
+        size = results["metrics"][path]["size_m"]
+        for c in rows_ours:
+            out.append(_row(label[c], _seed_mean(M[path]["experiment"][c], keys, size), keys, status=False))
+        return out
+
     # ---- Table I
     k1 = ("avg_x_err", "max_x_err", "avg_y_err", "max_y_err")
     hdr = ("| Controller | x avg [mm] | x avg [%] | x max [mm] | x max [%] | y avg [mm] | y avg [%] "
            "| y max [mm] | y max [%] |")
     sep = "|" + "---|" * 9
     L += ["## Table I: circular path, x_c and y_c position error", "", hdr, sep]
-    L.append("| **Paper, experiment (Table I)** |" + " |" * 8)
-    for c, lab in (("smc", "SMC"), ("smctd", "SMC-TD")):
-        L.append(_row(lab, PAPER_TABLE1[c], k1, status=False))
-    for study, title in (("experiment", "Ours, experiment analogue (section V), seed 0"),
-                         ("simulation", "Ours, simulation study (section IV)")):
-        L.append(f"| **{title}** |" + " |" * 8)
-        for c in rows_ours:
-            L.append(_row(label[c], M["circle"][study][c], k1))
-    L.append(f"| **Ours, experiment analogue, mean over {cfg.n_seeds} seeds** |" + " |" * 8)
-    for c in rows_ours:
-        L.append(_row(label[c], _seed_mean(M["circle"]["experiment"][c], k1, results["metrics"]["circle"]["size_m"]), k1,
-                      status=False))
+    L += table_rows("circle", k1, PAPER_TABLE1, "Paper, experiment (Table I)", 8)
     L.append("")
     # ---- Table II
     k2 = ("avg_path_err", "max_path_err")
     L += ["## Table II: lawn mower path, path error (Euclidean)", "",
           "| Controller | avg [mm] | avg [%] | max [mm] | max [%] |", "|" + "---|" * 5]
-    L.append("| **Paper, experiment (Table II)** |" + " |" * 4)
-    for c, lab in (("smc", "SMC"), ("smctd", "SMC-TD")):
-        L.append(_row(lab, PAPER_TABLE2[c], k2, status=False))
-    for study, title in (("experiment", "Ours, experiment analogue (section V), seed 0"),
-                         ("simulation", "Ours, simulation study (section IV)")):
-        L.append(f"| **{title}** |" + " |" * 4)
-        for c in rows_ours:
-            L.append(_row(label[c], M["lawnmower"][study][c], k2))
-    L.append(f"| **Ours, experiment analogue, mean over {cfg.n_seeds} seeds** |" + " |" * 4)
-    for c in rows_ours:
-        L.append(_row(label[c], _seed_mean(M["lawnmower"]["experiment"][c], k2, results["metrics"]["lawnmower"]["size_m"]), k2,
-                      status=False))
+    L += table_rows("lawnmower", k2, PAPER_TABLE2, "Paper, experiment (Table II)", 4)
     L.append("")
     # ---- switching gains
     L += ["## Switching gains", "",
