@@ -479,6 +479,17 @@ def _save(fig, out_dir, name, dpi, written):
     written.append(name)
 
 
+def _finish_xy(fig, ax, title):
+    """Labels, equal aspect, legend and grid of an x-y path plot."""
+    ax.set_xlabel("x_c [m]")
+    ax.set_ylabel("y_c [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+
+
 def _heading_arrows(ax, q, every):
     idx = np.arange(0, q.shape[0], every)
     ax.quiver(q[idx, 0], q[idx, 1], np.cos(q[idx, 2]), np.sin(q[idx, 2]), angles="xy",
@@ -547,13 +558,7 @@ def figures(runs: dict, cfg: Config, out_dir: str) -> list[str]:
         ax.plot(q[:, 0], q[:, 1], "k-", label="desired path of (x_c, y_c)")
         ax.plot(q[0, 0], q[0, 1], "go", label="start")
         _heading_arrows(ax, q, every)
-        ax.set_xlabel("x_c [m]")
-        ax.set_ylabel("y_c [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(title + lit, fontsize=10)
-        ax.legend(fontsize=8, loc="best")
-        ax.grid(True, alpha=0.3)
-        fig.tight_layout()
+        _finish_xy(fig, ax, title + lit)
         _save(fig, out_dir, name, dpi, written)
 
     # Fig. 7: desired wheel velocities
@@ -622,13 +627,7 @@ def figures(runs: dict, cfg: Config, out_dir: str) -> list[str]:
         for k in keys:
             q = run["traj"][study][k]["q"]
             ax.plot(q[:, 0], q[:, 1], **STYLE[k])
-        ax.set_xlabel("x_c [m]")
-        ax.set_ylabel("y_c [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(title + lit, fontsize=10)
-        ax.legend(fontsize=8, loc="best")
-        ax.grid(True, alpha=0.3)
-        fig.tight_layout()
+        _finish_xy(fig, ax, title + lit)
         _save(fig, out_dir, name, dpi, written)
 
     # seed spread of the experiment analogue
