@@ -1,36 +1,80 @@
-"""Outputs of a tuning run: history.csv, report.json, gains.json, PNG plots, the table."""
+"""Outputs of a tuning run: gains.json, report.json, history.csv, test_metrics.npz, PNGs,
+the printed table, and ``load_run`` to read a run directory back.
+
+Figures are built with matplotlib's object API (``matplotlib.figure.Figure``): library
+code never switches the caller's backend.
+"""
 from __future__ import annotations
 
 import io
 import math
 import os
+import platform
 
 import numpy as np
 
-from wmr_jax.io import atomic_write_bytes, save_gains, write_json
+from wmr_jax import Gains
+from wmr_jax.io import load_gains
 
-from .optimize import HISTORY_COLUMNS
+from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
+from .tuners.harness import HISTORY_COLUMNS
 
 TABLE_ROWS = (("avg path error [mm]", "avg_path_err_mm"), ("max path error [mm]", "max_path_err_mm"),
-              ("rms path error [mm]", "rms_path_err_mm"), ("avg |x| error [mm]", "avg_x_err_mm"),
-              ("avg |y| error [mm]", "avg_y_err_mm"), ("torque TV [N m]", "torque_tv"),
+              ("rms path error [mm]", "rms_path_err_mm"), ("torque TV [N m]", "torque_tv"),
               ("control energy", "control_energy"))
+COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")
+UNITS = {"lam": "1/s", "psi": "m/s^2 (x_c, y_c); rad/s^2 (phi, theta_r, theta_l)",
+         "eps": "m/s (x_c, y_c); rad/s (phi, theta_r, theta_l)", "w": "dimensionless"}
 
 
-def summarize(metrics: dict, status) -> dict:
-    """Mean over scenarios of each metric, plus the worst scenario's max path error."""
-    out = {k: float(np.mean(v)) for k, v in metrics.items()}
-    out["worst_max_path_err_mm"] = float(np.max(metrics["max_path_err_mm"]))
-    out["diverged"] = int(np.sum(np.asarray(status) != 0))
-    return out
+def environment() -> dict:
+    """Package versions and the device, for report.json."""
+    import jax
+    import optax
+
+    import wmr_jax
+
+    return {"wmr_jax": wmr_jax.__version__, "jax": jax.__version__, "optax": optax.__version__,
+            "numpy": np.__version__, "python": platform.python_version(),
+            "device": str(jax.devices()[0].device_kind), "platform": jax.default_backend(),
+            "devices": jax.device_count()}
 
 
-def write_history(path: str, history: np.ndarray) -> None:
+def _num(v) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.3f}"
+
+
+def table(report: dict) -> str:
+    """The before/after table on the test scenarios (hard saturation)."""
+    b, a = report["test_default"], report["test_tuned"]
+    lines = [f"{report['controller']} on {report['path']}, {report['n_test']} test scenarios "
+             f"(unseen in tuning), hard sat, method {report['method']}",
+             f"{'mean over finished':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"]
+    for lab, k in TABLE_ROWS:
+        u, v = b[k]["mean"], a[k]["mean"]
+        r = "n/a" if u is None or v is None or v <= 0 else f"{u / v:.2f}"
+        lines.append(f"{lab:24s}{_num(u):>12s}{_num(v):>12s}{r:>9s}")
+    lines.append(f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}")
+    imp = report["improvement"]
+    fac = "undefined" if imp["factor"] is None else f"{imp['factor']:.2f}x"
+    lines.append(f"improvement (avg path error, on the {imp['n_both']} of {imp['n']} scenarios "
+                 f"where both finished): {fac}")
+    if "stress" in report and report["stress"]:
+        lines.append(report["stress"].get("line", ""))
+    lines.append(f"wall-clock {report['wall_clock_s']:.1f} s, {report['simulations']} training "
+                 f"rollouts, {report['steps_done']} steps, stop: {report['stop_reason']}")
+    return "\n".join(ln for ln in lines if ln)
+
+
+def write_history(path: str, history: np.ndarray, names=()) -> None:
+    """history.csv: one row per step; ``names`` columns hold the step's candidate gains."""
     buf = io.StringIO()
-    buf.write(",".join(HISTORY_COLUMNS) + "\n")
-    for row in np.asarray(history).reshape(-1, len(HISTORY_COLUMNS)):
+    h = np.asarray(history, float).reshape(-1, len(HISTORY_COLUMNS) + len(names))
+    buf.write(",".join(HISTORY_COLUMNS + tuple(names)) + "\n")
+    for row in h:
         vals = []
-        for c, v in zip(HISTORY_COLUMNS, row):
+        for j, v in enumerate(row):
+            c = (HISTORY_COLUMNS + tuple(names))[j]
             if c in ("step", "sims", "nonfinite"):
                 vals.append(str(int(v)))
             else:
@@ -39,83 +83,105 @@ def write_history(path: str, history: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
-def table(report: dict) -> str:
-    """The before/after table on the test scenarios (hard saturation)."""
-    b, a = report["default"], report["tuned"]
-    lines = [f"{report['controller']} on {report['path']} (payload {report['payload']}), "
-             f"{report['n_test']} test scenarios (unseen in tuning), hard sat, method {report['method']}",
-             f"{'':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"]
-    for lab, k in TABLE_ROWS:
-        r = b[k] / a[k] if a[k] > 0 else math.inf
-        lines.append(f"{lab:24s}{b[k]:12.3f}{a[k]:12.3f}{r:9.2f}")
-    lines.append(f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}")
-    lines.append(f"improvement (avg path error): {report['improvement_factor']:.2f}x   "
-                 f"wall-clock {report['wall_clock_s']:.1f} s, {report['simulations']} training "
-                 f"rollouts, {report['steps_done']} steps, stop: {report['stop_reason']}")
-    return "\n".join(lines)
+def _figure(**kw):
+    from matplotlib.figure import Figure
+
+    return Figure(**kw)
 
 
 def plot_losses(path: str, history: np.ndarray, title: str = "") -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    h = np.asarray(history).reshape(-1, len(HISTORY_COLUMNS))
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    h = np.asarray(history)
+    fig = _figure(figsize=(6.4, 4.0), layout="tight")
+    ax = fig.add_subplot()
     ax.plot(h[:, 0], h[:, 1], label="train (smooth sat)")
     m = np.isfinite(h[:, 2])
     ax.plot(h[m, 0], h[m, 2], "o-", ms=3, label="held-out (hard sat)")
     ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("objective [mm]")
-    ax.set_title(title)
+    ax.set(xlabel="step", ylabel="objective [mm]", title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    b, a = np.asarray(before["avg_path_err_mm"]), np.asarray(after["avg_path_err_mm"])
-    bm, am = np.asarray(before["max_path_err_mm"]), np.asarray(after["max_path_err_mm"])
-    order = np.argsort(b)
-    x = np.arange(b.size)
-    fig, axs = plt.subplots(1, 2, figsize=(10, 4.0))
-    for ax, (u, v, lab) in zip(axs, ((b, a, "avg"), (bm, am, "max"))):
-        ax.bar(x - 0.2, u[order], 0.4, label="default gains")
-        ax.bar(x + 0.2, v[order], 0.4, label="tuned gains")
+    fig = _figure(figsize=(10, 4.0), layout="tight")
+    axs = fig.subplots(1, 2)
+    order = np.argsort(np.asarray(before["avg_path_err_mm"]))
+    x = np.arange(order.size)
+    for ax, key in zip(axs, ("avg_path_err_mm", "max_path_err_mm")):
+        for d, dx, lab in ((before, -0.2, "default gains"), (after, 0.2, "tuned gains")):
+            v = np.asarray(d[key], float)[order]
+            div = np.asarray(d["status"])[order] != 0
+            ax.bar(x[~div] + dx, v[~div], 0.4, label=lab)
+            if div.any():
+                ax.plot(x[div] + dx, np.full(div.sum(), np.nanmax(v[~div]) if (~div).any() else 1.0),
+                        "rx", label=f"{lab}: diverged")
         ax.set_yscale("log")
-        ax.set_xlabel("held-out scenario (sorted by default error)")
-        ax.set_ylabel(f"{lab} path error [mm]")
+        ax.set(xlabel="test scenario (sorted by default error)", ylabel=f"{key[:3]} path error [mm]")
         ax.grid(True, which="both", axis="y", alpha=0.3)
-        ax.legend()
+        ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+
+
+def gains_record(report: dict, gains: Gains) -> dict:
+    """gains.json: the gains with what they were tuned for, coordinates and units."""
+    t = report["test_tuned"]
+    return {
+        "schema": 1, "controller": report["controller"], "td": report["td"],
+        "path": report["path"], "coordinates": list(COORDINATES), "units": UNITS,
+        **{k: [_as_written(x, report["dtype"]) for x in np.asarray(getattr(gains, k)).ravel()]
+           for k in Gains._fields},
+        "method": report["method"], "seed": report["seed"],
+        "evaluation": {"batch": "test", "n": t["n"], "diverged": t["diverged"],
+                       "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
+                       "saturation": "hard"},
+    }
 
 
 def write_all(out: str, result, plots: bool = True) -> list:
-    """gains.json, history.csv, report.json and the PNGs; returns the paths written."""
-    os.makedirs(out, exist_ok=True)
+    """Every file of a tuning run; returns the paths written."""
     rep = result.report
-    files = {"gains": os.path.join(out, "gains.json"), "history": os.path.join(out, "history.csv"),
-             "report": os.path.join(out, "report.json")}
-    save_gains(files["gains"], result.gains, controller=rep["controller"], reference=rep["path"],
-               payload=rep["payload"], method=rep["method"], seed=rep["seed"],
-               heldout_avg_path_err_mm=rep["tuned"]["avg_path_err_mm"])
-    write_history(files["history"], result.history)
+    names = tuple(rep["config"]["search"]["names"])
+    files = {"gains": "gains.json", "history": "history.csv", "report": "report.json",
+             "test_metrics": "test_metrics.npz"}
+    files = {k: os.path.join(out, v) for k, v in files.items()}
+    write_json(files["gains"], gains_record(rep, result.gains))
+    write_history(files["history"], result.history, names)
+    save_npz(files["test_metrics"], {**{f"default_{k}": v for k, v in result.test_default.items()},
+                                     **{f"tuned_{k}": v for k, v in result.test_tuned.items()}})
     if plots:
         files["loss_plot"] = os.path.join(out, "loss.png")
         files["path_error_plot"] = os.path.join(out, "path_error.png")
         t = f"{rep['controller']} on {rep['path']}, {rep['method']}"
-        plot_losses(files["loss_plot"], result.history, t)
+        h = np.asarray(result.history)[:, :len(HISTORY_COLUMNS)]
+        plot_losses(files["loss_plot"], h, t)
         plot_before_after(files["path_error_plot"], result.test_default, result.test_tuned, t)
-    rep = dict(rep, files={k: os.path.basename(v) for k, v in files.items()})
-    write_json(files["report"], rep)
+    write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
+
+
+def _as_written(x, dtype: str) -> float:
+    """The shortest decimal that reads back as the same value in the run's dtype (a
+    float32 0.01 is written 0.01, not 0.009999999776482582)."""
+    return float(str(np.float32(x))) if dtype == "float32" else float(x)
+
+
+def load_run(out: str):
+    """The ``TuneResult`` of a finished run directory."""
+    from .tune import TuneResult
+
+    rep = read_json(os.path.join(out, "report.json"), "report file")
+    if not isinstance(rep, dict) or rep.get("schema") != 1:
+        raise ValueError(f"{out!r}: report.json is not a wmr-jax tuning report (schema 1)")
+    gains = load_gains(os.path.join(out, "gains.json"))
+    text = open(os.path.join(out, "history.csv"), encoding="utf-8").read().splitlines()
+    rows = [[float(x) if x else math.nan for x in ln.split(",")] for ln in text[1:]]
+    hist = np.asarray(rows, float).reshape(len(rows), -1)
+    tm = load_npz(os.path.join(out, "test_metrics.npz"))
+    tb = {k[len("default_"):]: v for k, v in tm.items() if k.startswith("default_")}
+    ta = {k[len("tuned_"):]: v for k, v in tm.items() if k.startswith("tuned_")}
+    import wmr_jax
+
+    default = wmr_jax.gains(**rep["gains_default"])
+    return TuneResult(gains, hist, rep, default, tb, ta, out)

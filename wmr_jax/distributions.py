@@ -1,8 +1,11 @@
 """Seeded scenario distributions: what changes from one payload scenario to the next.
 
-A ``Distribution`` holds uniform ranges (lo, hi) and probabilities; ``sample`` draws a
-batch of (true plant params, Scenario) pairs, plus a flat table of the drawn values for
-reports. ``from_dict`` / ``from_toml`` build one from user files and reject unknown keys.
+A ``Distribution`` holds uniform ranges (lo, hi) and probabilities; ``sample`` draws
+scenarios number ``index`` of one infinite seeded sequence (scenario i depends on
+(distribution, key, i) only), so every consumer (tuning's train/held-out/test batches,
+Monte-Carlo studies, the stress report) draws the same scenario for the same seed and
+index, whatever the batch, chunk or device split. ``from_dict`` / ``from_toml`` build a
+distribution from user files and reject unknown keys; ``preset`` names the built-ins.
 """
 from __future__ import annotations
 
@@ -15,10 +18,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import wmr_jax
-from wmr_jax import disturbances as D
-from wmr_jax import payload as P
-from wmr_jax import scenario as S
+from . import disturbances as _dist
+from . import scenario as _scen
+from ._util import float_dtype
+from .params import RobotParams
+from .problem import Batch
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,31 +47,45 @@ class Distribution:
     wheel_radius_err: tuple = (-0.01, 0.01)  # relative, per wheel
     noise_pos: tuple = (0.0, 1e-3)         # m (and rad for phi) std
     t_final: float = 25.0                  # s, horizon over which events are placed
+    torque_limit: float = math.inf         # N m per wheel (inf: none)
+    encoders: bool = False                 # Drishti's encoder quantisation and rate noise
 
     def __post_init__(self):
-        if self.base not in ("paper", "none"):
+        if not isinstance(self.base, str) or self.base not in ("paper", "none"):
             raise ValueError(f"distribution base must be 'paper' or 'none', got {self.base!r}")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if f.type == "tuple" or isinstance(v, tuple):
-                if not isinstance(v, tuple) or len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
+                if not isinstance(v, tuple) or len(v) != 2 or not all(_is_number(x) and math.isfinite(x) for x in v):
                     raise ValueError(f"distribution {f.name} must be a finite (lo, hi) pair, got {v!r}")
                 if v[0] > v[1]:
                     raise ValueError(f"distribution {f.name}: lo > hi in {v!r}")
         for name in ("step_prob", "slip_prob"):
             v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"distribution {name} must be in [0, 1], got {v!r}")
         for name in ("payload_mass", "inertia_delta", "step_mass", "viscous", "coulomb", "noise_pos"):
             if getattr(self, name)[0] < 0:
                 raise ValueError(f"distribution {name} must be non-negative, got {getattr(self, name)!r}")
         if not (0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0):
             raise ValueError(f"distribution slip_kappa must lie in [0, 1), got {self.slip_kappa!r}")
-        if not (math.isfinite(self.t_final) and self.t_final > 0):
-            raise ValueError(f"distribution t_final must be positive, got {self.t_final!r}")
+        for name in ("t_final", "torque_limit"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 \
+                    or (name == "t_final" and not math.isfinite(v)) or math.isnan(v):
+                raise ValueError(f"distribution {name} must be a positive number, got {v!r}")
+        if not isinstance(self.encoders, bool):
+            raise ValueError(f"distribution encoders must be true or false, got {self.encoders!r}")
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def from_dict(d: dict) -> Distribution:
+    """A Distribution from a dict of its field names; unknown keys and wrong types raise."""
+    if not isinstance(d, dict):
+        raise ValueError(f"a distribution must be a table of keys, got {type(d).__name__}")
     names = {f.name for f in dataclasses.fields(Distribution)}
     unknown = sorted(set(d) - names)
     if unknown:
@@ -75,10 +93,9 @@ def from_dict(d: dict) -> Distribution:
     kw = {}
     for k, v in d.items():
         if isinstance(v, list):
-            try:
-                v = tuple(float(x) for x in v)
-            except (TypeError, ValueError):
-                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}") from None
+            if not all(_is_number(x) for x in v):
+                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}")
+            v = tuple(float(x) for x in v)
         kw[k] = v
     return Distribution(**kw)
 
@@ -89,50 +106,9 @@ def from_toml(path: str) -> Distribution:
             d = tomllib.load(f)
     except OSError as e:
         raise ValueError(f"cannot read distribution file {path!r}: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"distribution file {path!r} is not valid TOML: {e}") from None
     return from_dict(d.get("distribution", d))
-
-
-class Sample(NamedTuple):
-    params: wmr_jax.RobotParams   # batched true plant (leading axis n)
-    scenario: S.Scenario          # batched scenario (leading axis n)
-    table: dict                   # name -> (n,) numpy array of drawn values
-
-
-def _u(key, n, rng):
-    return jax.random.uniform(key, (n,), jnp.float32, rng[0], rng[1]).astype(wmr_jax._util.float_dtype())
-
-
-def sample(dist: Distribution, key, n: int, base_params: wmr_jax.RobotParams | None = None) -> Sample:
-    """Draw n scenarios; the same (dist, key, n) always gives the same batch."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"number of scenarios must be an integer >= 1, got {n!r}")
-    base_params = wmr_jax.RobotParams.drishti() if base_params is None else base_params
-    ks = jax.random.split(key, 16)
-    dt = wmr_jax._util.float_dtype()
-    T = dist.t_final
-    mass = _u(ks[0], n, dist.payload_mass)
-    px = _u(ks[1], n, dist.payload_px)
-    py = _u(ks[2], n, dist.payload_py)
-    dI = _u(ks[3], n, dist.inertia_delta)
-    step_on = jax.random.bernoulli(ks[4], jnp.float32(dist.step_prob), (n,))
-    step_m = jnp.where(step_on, _u(ks[5], n, dist.step_mass), 0.0)
-    step_t0 = _u(ks[6], n, (0.1 * T, 0.6 * T))
-    step_t1 = step_t0 + _u(ks[7], n, (0.1 * T, 0.3 * T))
-    visc = _u(ks[8], n, dist.viscous)
-    coul = _u(ks[9], n, dist.coulomb)
-    slip_on = jax.random.bernoulli(ks[10], jnp.float32(dist.slip_prob), (n,))
-    kap = jnp.where(slip_on, _u(ks[11], n, dist.slip_kappa), 0.0)
-    slip_t0 = _u(ks[12], n, (0.1 * T, 0.9 * T))
-    rerr = jax.random.uniform(ks[13], (n, 2), jnp.float32, *dist.wheel_radius_err).astype(dt)
-    noise = _u(ks[14], n, dist.noise_pos)
-    noise_keys = jax.random.split(ks[15], n)
-
-    d = dict(mass=mass, px=px, py=py, dI=dI, step_m=step_m, step_t0=step_t0, step_t1=step_t1,
-             visc=visc, coul=coul, kap=kap, slip_t0=slip_t0, rerr=rerr, noise=noise, key=noise_keys)
-    params, scen = jax.vmap(lambda x: _build(dist, base_params, x))(d)
-    return Sample(params, scen, {k: np.asarray(v) for k, v in _table(d).items()})
 
 
 def _table(d) -> dict:
@@ -146,13 +122,13 @@ TABLE_KEYS = ("payload_mass", "payload_px", "payload_py", "inertia_delta", "step
               "coulomb", "slip_kappa", "wheel_radius_err_r", "wheel_radius_err_l", "noise_pos")
 
 
-def _build(dist: Distribution, base_params: wmr_jax.RobotParams, x: dict):
+def _build(dist: Distribution, base_params: RobotParams, x: dict):
     """One (true plant params, Scenario) from the drawn values x (scalars, one scenario).
 
     Slot 0 of the payload is the carried mass at (px, py); slot 1 the step mass at
     (px, -py) during [step_t0, step_t1); slip event 0 is the slip event (right wheel)."""
-    dt = wmr_jax._util.float_dtype()
-    base = S.paper() if dist.base == "paper" else S.nominal()
+    dt = float_dtype()
+    base = _scen.paper() if dist.base == "paper" else _scen.nominal()
     pl = base.payload._replace(
         mass=base.payload.mass.at[0].set(x["mass"]).at[1].set(x["step_m"]),
         px=base.payload.px.at[0].set(x["px"]).at[1].set(x["px"]),
@@ -160,15 +136,20 @@ def _build(dist: Distribution, base_params: wmr_jax.RobotParams, x: dict):
         t_on=base.payload.t_on.at[0].set(0.0).at[1].set(x["step_t0"]),
         t_off=base.payload.t_off.at[0].set(jnp.inf).at[1].set(x["step_t1"]),
     )
-    fr = D.Friction(jnp.stack([x["visc"], x["visc"]]), jnp.stack([x["coul"], x["coul"]]),
-                    jnp.asarray(0.05, dt))
-    sl = D.Slip.off()
+    fr = _dist.Friction(jnp.stack([x["visc"], x["visc"]]), jnp.stack([x["coul"], x["coul"]]),
+                        jnp.asarray(0.05, dt))
+    sl = _dist.Slip.off()
     sl = sl._replace(t0=sl.t0.at[0].set(x["slip_t0"]), dur=sl.dur.at[0].set(0.6),
                      kappa_r=sl.kappa_r.at[0].set(x["kap"]), r_err=x["rerr"])
     z = jnp.zeros((), dt)
-    sn = D.Sensing(jnp.stack([x["noise"], x["noise"], x["noise"], z, z]),
-                   jnp.zeros(5, dt), jnp.zeros(5, dt))
-    scen = base._replace(payload=pl, friction=fr, slip=sl, sensing=sn, key=x["key"])
+    noise_q = jnp.stack([x["noise"], x["noise"], x["noise"], z, z])
+    if dist.encoders:
+        enc = _dist.Sensing.drishti()
+        sn = _dist.Sensing(noise_q, enc.noise_qd.astype(dt), enc.quant_q.astype(dt))
+    else:
+        sn = _dist.Sensing(noise_q, jnp.zeros(5, dt), jnp.zeros(5, dt))
+    scen = base._replace(payload=pl, friction=fr, slip=sl, sensing=sn, key=x["key"],
+                         tau_max=jnp.full(2, dist.torque_limit, dt))
     bp = base_params
     params = jax.tree_util.tree_unflatten(
         jax.tree_util.tree_structure(bp),
@@ -179,9 +160,12 @@ def _build(dist: Distribution, base_params: wmr_jax.RobotParams, x: dict):
 def _draw_one(dist: Distribution, key) -> dict:
     """All drawn values of one scenario from its own key (scalars)."""
     ks = jax.random.split(key, 16)
-    dt = wmr_jax._util.float_dtype()
+    dt = float_dtype()
     T = dist.t_final
-    u = lambda k, rng: jax.random.uniform(k, (), jnp.float32, rng[0], rng[1]).astype(dt)
+
+    def u(k, rng):
+        return jax.random.uniform(k, (), jnp.float32, rng[0], rng[1]).astype(dt)
+
     step_on = jax.random.bernoulli(ks[4], jnp.float32(dist.step_prob))
     slip_on = jax.random.bernoulli(ks[10], jnp.float32(dist.slip_prob))
     step_t0 = u(ks[6], (0.1 * T, 0.6 * T))
@@ -196,30 +180,76 @@ def _draw_one(dist: Distribution, key) -> dict:
         noise=u(ks[14], dist.noise_pos), key=ks[15])
 
 
-def sample_indexed(dist: Distribution, key, index, base_params: wmr_jax.RobotParams | None = None):
-    """Scenarios number ``index`` (an int array (n,)) of the infinite seeded sequence.
+def index_array(index):
+    """Scenario indices as the sampler's uint32 array (``check_index_range`` refuses
+    studies beyond 2^32 scenarios, which 32-bit fold_in keys could not tell apart)."""
+    return jnp.asarray(index, jnp.uint32)
+
+
+MAX_INDEX = 2**32 - 1
+
+
+def check_index_range(start: int, n: int) -> None:
+    """Refuse index ranges the sampler cannot address distinctly (fold_in takes 32 bits)."""
+    if start < 0 or start + n - 1 > MAX_INDEX:
+        raise ValueError(f"scenario indices {start}..{start + n - 1} exceed the sampler's "
+                         f"range 0..{MAX_INDEX} (fold_in keys are 32-bit)")
+
+
+def sample(dist: Distribution, key, index, base_params: RobotParams | None = None):
+    """Scenarios number ``index`` (an int array (n,), or an int n for 0 .. n-1) of the
+    infinite seeded sequence: ``(Batch, table)``, both batched along the index.
 
     Scenario i depends on (dist, key, i) only (its key is fold_in(key, i)), so a study
     split into chunks of any size, or over any number of devices, draws the same
-    scenarios. Traceable (jit/vmap/shard it). Returns (params, scenario, table) batched
-    along index; the table values are arrays, not numpy (unlike ``sample``).
-    Note: a different stream from ``sample(dist, key, n)``, which splits the key n ways.
-    """
-    base_params = wmr_jax.RobotParams.drishti() if base_params is None else base_params
+    scenarios. Traceable (jit/vmap/shard it) when ``index`` is an array. ``table`` holds
+    the drawn values (name -> (n,) array) for reports."""
+    if isinstance(index, (int, np.integer)) and not isinstance(index, bool):
+        if index < 1:
+            raise ValueError(f"number of scenarios must be an integer >= 1, got {index!r}")
+        check_index_range(0, int(index))
+        index = jnp.arange(int(index), dtype=jnp.uint32)
+    elif isinstance(index, (bool, float)) or index is None:
+        raise ValueError(f"number of scenarios must be an integer >= 1, got {index!r}")
+    base_params = RobotParams.drishti() if base_params is None else base_params
 
     def one(i):
         x = _draw_one(dist, jax.random.fold_in(key, i))
         params, scen = _build(dist, base_params, x)
         return params, scen, _table(x)
 
-    return jax.vmap(one)(index)
+    params, scen, table = jax.vmap(one)(index)
+    return Batch(params, scen), table
 
 
-def shift(params: wmr_jax.RobotParams, scen: S.Scenario, *, mass=0.0, px=0.0, py=0.0, r=0.0):
+def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:
     """Shift the drawn carried payload (mass [kg], placement px/py [m]) and the true wheel
-    radius r [m] of a batch built by ``sample``/``sample_indexed`` (for sensitivities:
-    d/d shift at 0 is the derivative of a batch mean w.r.t. that parameter)."""
+    radius r [m] of a sampled batch (for sensitivities: d/d shift at 0 is the derivative
+    of a batch mean w.r.t. that parameter)."""
+    params, scen = batch
     pl = scen.payload
     pl = pl._replace(mass=pl.mass.at[..., 0].add(mass), px=pl.px.at[..., 0:2].add(px),
                      py=pl.py.at[..., 0].add(py).at[..., 1].add(-py))
-    return params.replace(r=params.r + r), scen._replace(payload=pl)
+    return Batch(params.replace(r=params.r + r), scen._replace(payload=pl))
+
+
+PRESETS = ("paper", "experiment", "none")
+
+
+def preset(name: str, t_final: float = 25.0) -> Distribution:
+    """The built-in distributions, unmodelled effects on in all.
+
+    'paper': the |sin| payload of section IV plus a random payload, inertia change,
+    +-3 kg step, wheel friction, slip, radius error, pose noise.
+    'experiment': section V-like: 5-8 kg carried, a 2-4 kg step always, more slip and
+    friction, Drishti's 25 N m torque limit and encoder quantisation.
+    'none': as 'paper' without the |sin| profile."""
+    if name == "paper":
+        return Distribution(t_final=t_final)
+    if name == "experiment":
+        return Distribution(base="none", payload_mass=(5.0, 8.0), step_prob=1.0,
+                            slip_prob=0.8, viscous=(0.2, 1.0), coulomb=(0.2, 1.0),
+                            t_final=t_final, torque_limit=_scen.DRISHTI_TAU_MAX, encoders=True)
+    if name == "none":
+        return Distribution(base="none", t_final=t_final)
+    raise ValueError(f"unknown payload distribution {name!r}; choose from {', '.join(PRESETS)}")

@@ -9,40 +9,89 @@ value (counted) so they never steer the search.
 """
 from __future__ import annotations
 
-import functools
+import dataclasses
 import math
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import objective as O
-from .optimize import StepInfo, _Holder, _arrays, _param_key
+from .base import Context, StepInfo, _positive, _positive_int
+from .objective import z_loss
 
 BAD = 1e9   # loss given to a non-finite candidate
 
+# population x scenarios closed loops in one call; a module-level jit of pytrees
+_population_loss = jax.jit(jax.vmap(z_loss, in_axes=(0, None, None, None, None)))
 
-@functools.lru_cache(maxsize=8)
-def _population_loss(spec, cfg, pkey, holder):
-    param = holder.param
 
-    def loss(z, arrays, data):
-        return O.gains_loss(arrays._replace(spec=spec), cfg, param.to_gains(z), data)
+def _check_popsize(owner, v):
+    _positive_int(owner, "popsize", v, lo=0)
 
-    return jax.jit(jax.vmap(loss, in_axes=(0, None, None)))
+
+@dataclasses.dataclass(frozen=True)
+class RandomSearch:
+    """Log-uniform draws inside the bounds; step k uses the key fold_in(seed, k)."""
+
+    popsize: int = 0              # candidates per step (0: 4 + 3 ln D)
+    name: ClassVar[str] = "random"
+    default_steps: ClassVar[int] = 60
+    gradient: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check_popsize("RandomSearch", self.popsize)
+
+    def build(self, ctx: Context):
+        return _RandomRun(self, ctx)
+
+
+@dataclasses.dataclass(frozen=True)
+class Grid:
+    """Uniform (all-coordinates-equal) Lambda, psi, eps on log grids."""
+
+    n_grid: int = 7               # grid points per axis
+    popsize: int = 0
+    name: ClassVar[str] = "grid"
+    default_steps: ClassVar[int] = 60
+    gradient: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check_popsize("Grid", self.popsize)
+        _positive_int("Grid", "n_grid", self.n_grid, lo=2)
+
+    def build(self, ctx: Context):
+        return _GridRun(self, ctx)
+
+
+@dataclasses.dataclass(frozen=True)
+class CMA:
+    """CMA-ES (the optional ``cma`` package) in z space."""
+
+    popsize: int = 0
+    sigma0: float = 0.5           # initial step in z
+    name: ClassVar[str] = "cma"
+    default_steps: ClassVar[int] = 60
+    gradient: ClassVar[bool] = False
+
+    def __post_init__(self):
+        _check_popsize("CMA", self.popsize)
+        _positive("CMA", "sigma0", self.sigma0)
+
+    def build(self, ctx: Context):
+        return _CMARun(self, ctx)
 
 
 class _Population:
-    def __init__(self, ctx):
-        self.ctx = ctx
-        self.arrays = _arrays(ctx)
+    def __init__(self, cfg, ctx: Context):
+        self.cfg, self.ctx, self.name = cfg, ctx, cfg.name
         self.n = ctx.train.n
-        self.f = _population_loss(ctx.problem.spec, ctx.cfg, _param_key(ctx.param), _Holder(ctx.param))
-        self.popsize = ctx.options.popsize or (4 + int(3 * math.log(ctx.param.dim)))
+        self.popsize = cfg.popsize or (4 + int(3 * math.log(ctx.param.dim)))
 
     def score(self, Z):
-        Z = jnp.asarray(np.asarray(Z), self.ctx.train.scenario.tau_max.dtype)
-        f = np.asarray(self.f(Z, self.arrays, self.ctx.train), float)
+        c = self.ctx
+        Z = jnp.asarray(np.asarray(Z), c.train.scenario.tau_max.dtype)
+        f = np.asarray(_population_loss(Z, c.problem, c.param, c.objective, c.train), float)
         bad = ~np.isfinite(f)
         return np.where(bad, BAD, f), int(bad.sum())
 
@@ -57,11 +106,7 @@ class _Population:
         return StepInfo(np.asarray(state["best_z"]), tr, math.nan, P * self.n, 0, nonfinite)
 
 
-class RandomSearch(_Population):
-    """Log-uniform draws inside the bounds; step k uses the key fold_in(seed, k)."""
-
-    name = "random"
-
+class _RandomRun(_Population):
     def init(self, z0):
         return {"best_z": np.asarray(z0, float), "best_f": math.inf}
 
@@ -79,15 +124,13 @@ class RandomSearch(_Population):
         return {"best_z": np.asarray(d["best_z"], float), "best_f": float(d["best_f"])}
 
 
-class Grid(_Population):
-    """Uniform Lambda, psi, eps on log grids (cell midpoints inside the bounds), visited in a
-    seeded random order so a run cut short by the budget still covers the box."""
+class _GridRun(_Population):
+    """Cell midpoints inside the bounds, visited in a seeded random order so a run cut
+    short by the budget still covers the box."""
 
-    name = "grid"
-
-    def __init__(self, ctx):
-        super().__init__(ctx)
-        p, n = ctx.param, ctx.options.n_grid
+    def __init__(self, cfg, ctx):
+        super().__init__(cfg, ctx)
+        p, n = ctx.param, cfg.n_grid
         axes = {}
         for kind in ("lam", "psi", "eps"):
             lo, hi = getattr(p.bounds, kind)
@@ -108,8 +151,8 @@ class Grid(_Population):
         state = self._best(state, Z, f)
         return state, self._info(state, len(Z), nf)
 
-    to_arrays = RandomSearch.to_arrays
-    from_arrays = RandomSearch.from_arrays
+    to_arrays = _RandomRun.to_arrays
+    from_arrays = _RandomRun.from_arrays
 
 
 def _import_cma():
@@ -121,22 +164,20 @@ def _import_cma():
     return cma
 
 
-class CMA(_Population):
-    """CMA-ES from the ``cma`` package in z space. Its state is a Python object, so a
-    checkpoint stores every generation's (solutions, losses) instead and a resume replays
-    ask/tell from the same seed, which rebuilds the identical state without simulating."""
+class _CMARun(_Population):
+    """CMA-ES's state is a Python object, so a checkpoint stores every generation's
+    (solutions, losses) instead and a resume replays ask/tell from the same seed, which
+    rebuilds the identical state without simulating."""
 
-    name = "cma"
-
-    def __init__(self, ctx):
-        super().__init__(ctx)
+    def __init__(self, cfg, ctx):
+        super().__init__(cfg, ctx)
         self.cma = _import_cma()
 
     def _new(self, z0):
         opts = {"seed": self.ctx.seed + 1, "popsize": self.popsize, "verbose": -9,
                 "verb_log": 0, "verb_disp": 0, "tolx": 1e-12, "tolfun": 1e-12,
                 "tolflatfitness": 10**9, "tolstagnation": 10**9, "maxiter": 10**9}
-        return self.cma.CMAEvolutionStrategy(np.asarray(z0, float).tolist(), self.ctx.options.sigma0, opts)
+        return self.cma.CMAEvolutionStrategy(np.asarray(z0, float).tolist(), self.cfg.sigma0, opts)
 
     def init(self, z0):
         return {"es": self._new(z0), "X": [], "F": [], "best_z": np.asarray(z0, float),

@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from wmr_jax.io import atomic_write_bytes
+from .files import atomic_write_bytes
 
 FILENAME = "checkpoint.npz"
 

@@ -37,15 +37,20 @@ class Bounds(NamedTuple):
     w: tuple = (1e-4, 10.0)      # relative to w_x = w_y = 1
 
     def validate(self) -> "Bounds":
+        """Checked bounds with plain-float (hashable) pairs."""
+        out = {}
         for name in self._fields:
             v = getattr(self, name)
             try:
+                if any(isinstance(x, bool) for x in v):
+                    raise TypeError
                 lo, hi = (float(x) for x in v)
             except (TypeError, ValueError):
                 raise ValueError(f"bounds.{name} must be a (lo, hi) pair, got {v!r}") from None
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
                 raise ValueError(f"bounds.{name} must satisfy 0 < lo < hi (finite), got {v!r}")
-        return self
+            out[name] = (lo, hi)
+        return Bounds(**out)
 
 
 def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
@@ -72,7 +77,8 @@ def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
 class Parameterization:
     """Which gains are tuned, their bounds, and the fixed values of the rest.
 
-    ``base`` supplies every gain that is not tuned (TDC's psi, and w unless ``tune_w``)."""
+    ``base`` supplies every gain that is not tuned (TDC's psi, and w unless ``tune_w``).
+    A pytree: ``base`` is data, the rest static (part of the compilation key)."""
 
     controller: str = "smctd"
     tune_w: bool = False
@@ -80,10 +86,14 @@ class Parameterization:
     base: Gains | None = None
 
     def __post_init__(self):
+        if not isinstance(self.controller, str):
+            raise ValueError(f"controller must be a name, got {self.controller!r}")
         if self.controller not in wmr_jax.controllers.CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}; choose from "
                              f"{sorted(wmr_jax.controllers.CONTROLLERS)}")
-        self.bounds.validate()
+        object.__setattr__(self, "bounds", Bounds(*self.bounds).validate())
+        if self.base is None:
+            object.__setattr__(self, "base", wmr_jax.gains())
 
     # -- layout
     @property
@@ -108,7 +118,7 @@ class Parameterization:
         return [f"{k}_{COORDS[i]}" for k, i in self._slots()]
 
     def _base(self) -> Gains:
-        return wmr_jax.gains() if self.base is None else self.base
+        return self.base
 
     def _lohi(self):
         lo = np.array([math.log(getattr(self.bounds, k)[0]) for k, _ in self._slots()])
@@ -156,3 +166,7 @@ class Parameterization:
         """n draws log-uniform inside the bounds (random search)."""
         u = jax.random.uniform(key, (n, self.dim), wmr_jax._util.float_dtype(), 1e-4, 1 - 1e-4)
         return jnp.log(u) - jnp.log1p(-u)
+
+
+jax.tree_util.register_dataclass(Parameterization, data_fields=["base"],
+                                 meta_fields=["controller", "tune_w", "bounds"])

@@ -1,1 +1,0 @@
-"""Subcommands of ``wmr``; see tuning/cli.py."""

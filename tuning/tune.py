@@ -1,0 +1,263 @@
+"""``tune``: the Python entry point of gain tuning (used by ``wmr tune`` and notebooks).
+
+    result = tune(wmr_jax.make_problem("circle", "smctd"), Scenarios(n_train=16),
+                  tuner=Adam(lr=0.1), stopping=Stopping(steps=120))
+
+Three disjoint batches are drawn from one distribution, as scenarios number
+[0, n_train), [n_train, n_train + n_heldout) and the next n_test of its seeded sequence
+(``wmr_jax.distributions.sample``): the training batch (the only one the tuner's loss
+sees), the held-out batch (early stopping and the choice of the best iterate, hard
+saturation) and the test batch (the default-vs-tuned report, hard saturation, used for
+nothing else).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import wmr_jax
+from wmr_jax import Batch, Gains, Problem, RobotParams
+from wmr_jax import distributions as _dists
+from wmr_jax.summary import improvement, summarize
+
+from . import report as _report
+from .store.rundir import RunDir
+from .tuners import TUNERS, Objective, Stopping
+from .tuners import get as get_tuner
+from .tuners.harness import HISTORY_COLUMNS
+from .tuners.harness import run as run_harness
+from .tuners.objective import value as objective_value
+from .tuners.parameterize import Bounds, Parameterization
+from .tuners.base import Context
+
+
+def _count(owner, name, v, lo=1):
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise ValueError(f"{owner}.{name} must be an integer >= {lo}, got {v!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenarios:
+    """The scenario distribution and the sizes of the three batches drawn from it."""
+
+    distribution: _dists.Distribution | str = "paper"  # a Distribution or a preset name
+    n_train: int = 16
+    n_heldout: int = 32
+    n_test: int | None = None       # None: n_heldout
+    seed: int = 0
+    robot: RobotParams | None = None  # the true robot before each scenario's changes
+
+    def __post_init__(self):
+        d = self.distribution
+        if isinstance(d, str):
+            _dists.preset(d)  # names the preset when unknown
+        elif not isinstance(d, _dists.Distribution):
+            raise ValueError("Scenarios.distribution must be a Distribution or a preset name, "
+                             f"got {type(d).__name__}")
+        for n in ("n_train", "n_heldout"):
+            _count("Scenarios", n, getattr(self, n))
+        if self.n_test is not None:
+            _count("Scenarios", "n_test", self.n_test)
+        _count("Scenarios", "seed", self.seed, lo=0)
+        if self.robot is not None and not isinstance(self.robot, RobotParams):
+            raise ValueError(f"Scenarios.robot must be a RobotParams, got {type(self.robot).__name__}")
+
+    @property
+    def test_size(self) -> int:
+        return self.n_heldout if self.n_test is None else self.n_test
+
+    def resolve(self, t_final: float) -> _dists.Distribution:
+        """The distribution itself; a preset name is placed on the problem's horizon."""
+        d = self.distribution
+        return _dists.preset(d, t_final) if isinstance(d, str) else d
+
+    def batches(self, t_final: float) -> tuple[Batch, Batch, Batch]:
+        """(train, held-out, test) from consecutive index ranges of one seeded sequence."""
+        dist, key = self.resolve(t_final), jax.random.PRNGKey(self.seed)
+        sizes = (self.n_train, self.n_heldout, self.test_size)
+        _dists.check_index_range(0, sum(sizes))
+        starts = np.cumsum((0,) + sizes)
+        robot = self.robot.validate() if self.robot is not None else None
+        return tuple(_dists.sample(dist, key, _dists.index_array(np.arange(a, a + n)), robot)[0]
+                     for a, n in zip(starts, sizes))
+
+
+@dataclasses.dataclass(frozen=True)
+class Search:
+    """Where the tuner searches: the starting gains, the bounds, which gains are free."""
+
+    init: Gains | None = None       # None: the default gains
+    bounds: Bounds = Bounds()
+    tune_w: bool = False            # also tune the allocation weights of phi and the wheels
+
+    def parameterization(self, controller: str) -> Parameterization:
+        init = wmr_jax.gains() if self.init is None else wmr_jax.controllers.validate_gains(self.init)
+        return Parameterization(controller, bool(self.tune_w), self.bounds, init)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """Where results go and how the run talks to you."""
+
+    out: str | None = None          # run directory (gains.json, report.json, history.csv, ...)
+    resume: bool = False            # continue the run in ``out`` (same configuration)
+    force: bool = False             # overwrite a finished or different run in ``out``
+    progress: bool = True
+    plots: bool = True
+    callback: Callable | None = None  # callback(k, info, heldout) after each step
+
+
+class TuneResult(NamedTuple):
+    gains: Gains              # the tuned gains (best held-out iterate)
+    history: np.ndarray       # rows of tuners.harness.HISTORY_COLUMNS
+    report: dict              # what report.json holds
+    default_gains: Gains      # the starting gains
+    test_default: dict        # per-scenario test metrics (numpy (S,)) and "status"
+    test_tuned: dict
+    out: str | None = None
+
+    @property
+    def table(self) -> str:
+        return _report.table(self.report)
+
+
+def robot_dict(p: RobotParams) -> dict:
+    return {f.name: float(getattr(p, f.name)) for f in dataclasses.fields(p)}
+
+
+def describe_problem(problem: Problem) -> dict:
+    """The configuration a problem was built from (JSON-able)."""
+    return {"path": problem.path_name, "spec": problem.spec._asdict(), "t_final": problem.t_final,
+            "size_m": problem.size_m, "div_bound_m": float(problem.div_bound),
+            "metrics_from_s": float(problem.metrics_from),
+            "nominal": robot_dict(problem.nominal),
+            "dtype": str(problem.q0.dtype)}
+
+
+def _gains_dict(g: Gains) -> dict:
+    return {k: np.asarray(getattr(g, k), float).tolist() for k in Gains._fields}
+
+
+def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dict:
+    dist = scenarios.resolve(problem.t_final)
+    return {"problem": describe_problem(problem),
+            "scenarios": {"distribution": dataclasses.asdict(dist), "n_train": scenarios.n_train,
+                          "n_heldout": scenarios.n_heldout, "n_test": scenarios.test_size,
+                          "seed": scenarios.seed,
+                          "robot": None if scenarios.robot is None else
+                          robot_dict(scenarios.robot)},
+            "tuner": {"name": tuner.name, **dataclasses.asdict(tuner)},
+            "objective": dataclasses.asdict(objective),
+            "search": {"init": _gains_dict(param.base), "bounds": [list(b) for b in param.bounds],
+                       "tune_w": param.tune_w, "names": param.names},
+            "stopping": {k: v for k, v in dataclasses.asdict(stopping).items() if k != "budget_s"},
+            "steps": steps}
+
+
+def _history_gains(h: np.ndarray, param: Parameterization) -> np.ndarray:
+    """History rows with the step's z replaced by the tuned gains it stands for."""
+    n = len(HISTORY_COLUMNS)
+    if h.shape[0] == 0:
+        return h[:, :n + param.dim]
+    g = param.to_gains(jnp.asarray(h[:, n:]))
+    cols = [np.asarray(getattr(g, k))[:, i] for k, i in param._slots()]
+    return np.column_stack([h[:, :n]] + cols)
+
+
+def _test_metrics(problem, gains, batch):
+    m, st = wmr_jax.evaluate(problem, gains, batch)
+    return dict(m, status=st)
+
+
+def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
+         tuner="adam", objective: Objective | None = None, search: Search | None = None,
+         stopping: Stopping | None = None, run: RunOptions | None = None) -> TuneResult:
+    """Tune the gains of ``problem``'s controller over seeded payload scenarios.
+
+    problem    what is simulated (default: SMC-TD on the circle, smooth sat for training;
+               evaluations always use the hard sat)
+    scenarios  the distribution and batch sizes (``Scenarios``)
+    tuner      a tuner config (``Adam()``, ``LBFGS()``, ``CMA()``, ``RandomSearch()``,
+               ``Grid()``) or its name
+    objective  ``Objective``; search: ``Search`` (start, bounds, free gains);
+    stopping   ``Stopping`` (steps, held-out period, patience, budget); run: ``RunOptions``
+    For SMC, psi is the switching gain G; for TDC psi is not tuned (no switching term)."""
+    t_start = time.perf_counter()
+    problem = wmr_jax.make_problem() if problem is None else problem
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a wmr_jax.Problem, got {type(problem).__name__}")
+    scenarios = Scenarios() if scenarios is None else scenarios
+    tuner = get_tuner(tuner) if isinstance(tuner, str) else tuner
+    if type(tuner) not in TUNERS.values():
+        raise ValueError(f"tuner must be one of {', '.join(TUNERS)} (a config object or a name)")
+    objective = Objective() if objective is None else objective
+    search, stopping = search or Search(), stopping or Stopping()
+    run = run or RunOptions()
+    param = search.parameterization(problem.spec.controller)
+    steps = tuner.default_steps if stopping.steps is None else stopping.steps
+    config = _config(problem, scenarios, tuner, objective, param, stopping, steps)
+    if run.out is None:
+        if run.resume:
+            raise ValueError("RunOptions.resume needs RunOptions.out (the run to continue)")
+        return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
+                     config, None, t_start)
+    with RunDir(run.out, "tune", config, resume=run.resume, force=run.force) as rd:
+        return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
+                     config, rd, t_start)
+
+
+def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd,
+          t_start) -> TuneResult:
+    train, heldout, test = scenarios.batches(problem.t_final)
+    hard = problem.with_spec(sat="hard")
+    ctx = Context(problem, objective, param, train, steps, scenarios.seed)
+    z0 = np.asarray(param.from_gains(param.base))
+
+    def heldout_loss(z):
+        m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
+        return objective_value(objective, m, st)
+
+    rr = run_harness(tuner.build(ctx), ctx, stopping, z0, heldout_loss,
+                     out_dir=None if rd is None else rd.path, resume=run.resume, meta=config,
+                     progress=run.progress, callback=run.callback, label=f"tune {tuner.name}")
+    history = _history_gains(rr.history, param)
+    default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
+    tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
+    before, after = summarize(tb, tb["status"]), summarize(ta, ta["status"])
+    rep = {
+        "schema": 1, "config": config, "controller": problem.spec.controller,
+        "path": problem.path_name, "td": problem.spec.td, "t_final": problem.t_final,
+        "method": tuner.name, "seed": scenarios.seed, "dtype": str(problem.q0.dtype),
+        "n_train": scenarios.n_train, "n_heldout": scenarios.n_heldout,
+        "n_test": scenarios.test_size, "steps": steps,
+        "steps_done": int(rr.history.shape[0]), "stop_reason": rr.stop_reason,
+        "test_default": before, "test_tuned": after,
+        "improvement": improvement((tb, tb["status"]), (ta, ta["status"])),
+        "heldout_loss_default": heldout_loss(np.asarray(z0)), "heldout_loss_tuned": rr.best_heldout,
+        "wall_clock_s": rr.elapsed_s, "total_s": time.perf_counter() - t_start,
+        "simulations": int(rr.counters["sims"]), "gradient_evaluations": int(rr.counters["grads"]),
+        "heldout_evaluations": int(rr.counters["heldout_evals"]),
+        "heldout_simulations": int(rr.counters["heldout_evals"]) * scenarios.n_heldout,
+        "nonfinite_steps": int(rr.counters["nonfinite"]),
+        "gains_default": _gains_dict(default), "gains_tuned": _gains_dict(tuned),
+        "environment": _report.environment(),
+        "note": "test_* summarise the test scenarios (never used in tuning), hard saturation; "
+                "diverged scenarios are excluded from the statistics and counted",
+    }
+    result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
+    if rd is not None:
+        rep["total_s"] = time.perf_counter() - t_start
+        _report.write_all(rd.path, result, plots=run.plots)
+    return result
+
+
+def improvement_factor(report: dict) -> float:
+    """The report's improvement factor (nan when undefined)."""
+    f = report["improvement"]["factor"]
+    return math.nan if f is None else float(f)

@@ -1,0 +1,96 @@
+"""What every tuner shares: the stopping rules, the context a tuner is built in, the
+record of one step, and small numerics.
+
+A tuner is a frozen config object (hyperparameters, validated at construction) whose
+``build(ctx)`` returns the runtime object the harness drives:
+
+    init(z0) -> state                      the starting state
+    step(state, k) -> state, StepInfo      one iteration
+    to_arrays(state) / from_arrays(d, z0)  checkpointing with plain arrays
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wmr_jax import Batch, Problem
+
+from .objective import Objective
+
+
+def _positive_int(owner: str, name: str, v, lo: int = 1) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise ValueError(f"{owner}.{name} must be an integer >= {lo}, got {v!r}")
+
+
+def _positive(owner: str, name: str, v) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{owner}.{name} must be a positive number, got {v!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Stopping:
+    """When the harness evaluates, checkpoints and stops (all have working defaults)."""
+
+    steps: int | None = None      # iterations (None: the tuner's default_steps)
+    eval_every: int = 5           # held-out evaluation period (steps)
+    patience: int = 12            # evaluations without improvement before stopping
+    min_delta: float = 1e-3       # relative held-out improvement that counts
+    checkpoint_every: int = 5
+    budget_s: float | None = None  # wall-clock budget (a run stopped by it is resumable,
+                                   # but not bit for bit: use steps for reproducible runs)
+    max_retries: int = 5          # consecutive non-finite steps before stopping
+
+    def __post_init__(self):
+        if self.steps is not None:
+            _positive_int("Stopping", "steps", self.steps)
+        for n in ("eval_every", "patience", "checkpoint_every", "max_retries"):
+            _positive_int("Stopping", n, getattr(self, n))
+        if isinstance(self.min_delta, bool) or not 0 <= self.min_delta < 1:
+            raise ValueError(f"Stopping.min_delta must be in [0, 1), got {self.min_delta!r}")
+        if self.budget_s is not None:
+            _positive("Stopping", "budget_s", self.budget_s)
+
+
+class StepInfo(NamedTuple):
+    z: np.ndarray          # the candidate this step proposes for held-out evaluation
+    train: float           # training loss at z (nan when not finite)
+    grad_norm: float       # nan for gradient-free methods
+    sims: int              # closed-loop rollouts spent (forward or forward+backward)
+    grads: int             # gradient evaluations
+    nonfinite: int         # non-finite losses/gradients met (skipped or retried)
+
+
+class Context(NamedTuple):
+    """What a tuner is built from."""
+
+    problem: Problem       # smooth-saturation problem (training)
+    objective: Objective
+    param: Any             # parameterize.Parameterization
+    train: Batch
+    steps: int
+    seed: int
+
+
+def finite(*xs):
+    return functools.reduce(jnp.logical_and, [jnp.all(jnp.isfinite(x)) for x in xs])
+
+
+def norm(g):
+    return jnp.sqrt(jnp.sum(g * g))
+
+
+def strong(tree):
+    """Drop weak types so the state's avals are the same before and after a step (a
+    weakly typed scalar from init would otherwise retrace the step once)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
+def select(ok, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(ok, x, y), a, b)

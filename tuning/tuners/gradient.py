@@ -1,0 +1,220 @@
+"""Gradient tuners: optax Adam (with a divergence guard) and L-BFGS (zoom line search).
+
+NaN safety: a step whose loss or gradient is not finite never reaches the parameters. The
+update is discarded, the parameters move half-way back towards the previous iterate (a
+halved retry of the last step, keeping the optimiser state), and the event is counted;
+after ``Stopping.max_retries`` consecutive failures the harness stops.
+
+The compiled steps are module-level ``jax.jit`` functions of pytrees (the problem, the
+parameterisation and the objective carry their static parts), so equal configurations
+share one compilation without any cache of our own.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong
+from .objective import z_loss
+
+
+# ----------------------------------------------------------------------------------- Adam
+def adam_schedule(lr: float, warmup: int, lr_end: float, steps: int):
+    """Linear warm-up (from lr / 10) then cosine decay to lr * lr_end at the last step."""
+    warm = min(warmup, max(steps - 1, 0))
+    return optax.warmup_cosine_decay_schedule(
+        init_value=lr * 0.1, peak_value=lr, warmup_steps=warm,
+        decay_steps=max(steps, warm + 1), end_value=lr * lr_end)
+
+
+def adam_transform(clip_norm: float):
+    """clip_by_global_norm -> Adam scaling; the scheduled step size is applied by the
+    caller (a traced argument, so the step count is not part of the compiled function)."""
+    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.scale_by_adam())
+
+
+@functools.partial(jax.jit, static_argnames=("clip_norm",))
+def _adam_step(z, prev_z, opt_state, lr, problem, param, objective, batch, *, clip_norm):
+    v, g = jax.value_and_grad(z_loss)(z, problem, param, objective, batch)
+    ok = finite(v, g)
+    upd, new_state = adam_transform(clip_norm).update(jnp.where(ok, g, 0.0), opt_state, z)
+    z_new = z - lr * upd
+    ok = ok & finite(z_new)
+    z_out = jnp.where(ok, z_new, 0.5 * (z + prev_z))
+    prev_out = jnp.where(ok, z, prev_z)
+    return z_out, prev_out, select(ok, new_state, opt_state), v, norm(g), ok
+
+
+@dataclasses.dataclass(frozen=True)
+class Adam:
+    """Adam with a divergence guard: if the training loss at the current iterate exceeds
+    ``spike`` x the best training loss seen, the iterate returns to that best point, the
+    step size is halved for the rest of the run and the moments are reset (a rollback).
+    The optimum of these gains sits near the discrete-time stability edge (large Lambda,
+    psi / eps against t_d), where a fixed step overshoots into a region of much larger
+    error and momentum keeps it there."""
+
+    lr: float = 0.1               # peak step size, in z (log-gain) units
+    spike: float = 1.5            # rollback when train loss > spike x best (0: off)
+    warmup: int = 5               # linear warm-up steps
+    lr_end: float = 1.0           # cosine decay to lr * lr_end (1: constant after warm-up)
+    clip_norm: float = 100.0      # global-norm gradient clip (loss is in mm)
+    name: ClassVar[str] = "adam"
+    default_steps: ClassVar[int] = 120
+    gradient: ClassVar[bool] = True
+
+    def __post_init__(self):
+        for n in ("lr", "clip_norm"):
+            _positive("Adam", n, getattr(self, n))
+        if not (self.spike == 0 or self.spike > 1):
+            raise ValueError(f"Adam.spike must be 0 (off) or > 1, got {self.spike}")
+        if not 0 < self.lr_end <= 1:
+            raise ValueError(f"Adam.lr_end must be in (0, 1], got {self.lr_end}")
+        _positive_int("Adam", "warmup", self.warmup, lo=0)
+
+    def build(self, ctx: Context) -> "_AdamRun":
+        return _AdamRun(self, ctx)
+
+
+class _GradientRun:
+    def __init__(self, cfg, ctx: Context, opt):
+        self.cfg, self.ctx, self.opt, self.n = cfg, ctx, opt, ctx.train.n
+        self.name = cfg.name
+
+    def _args(self):
+        c = self.ctx
+        return c.problem, c.param, c.objective, c.train
+
+    def to_arrays(self, state):
+        z, prev, opt_state = state[:3]
+        d = {"z": np.asarray(z), "prev_z": np.asarray(prev)}
+        for i, leaf in enumerate(jax.tree_util.tree_leaves(opt_state)):
+            d[f"opt_{i}"] = np.asarray(leaf)
+        return d
+
+    def from_arrays(self, d, z0):
+        z0 = jnp.asarray(z0)
+        leaves, treedef = jax.tree_util.tree_flatten(self.opt.init(z0))
+        try:
+            new = [jnp.asarray(d[f"opt_{i}"], dtype=jnp.asarray(leaf).dtype).reshape(jnp.shape(leaf))
+                   for i, leaf in enumerate(leaves)]
+            z = jnp.asarray(d["z"], z0.dtype).reshape(z0.shape)
+            prev = jnp.asarray(d["prev_z"], z0.dtype).reshape(z0.shape)
+        except (KeyError, ValueError, TypeError) as e:
+            raise ValueError(f"checkpoint optimiser state does not match this run ({e})") from None
+        return z, prev, strong(jax.tree_util.tree_unflatten(treedef, new))
+
+
+class _AdamRun(_GradientRun):
+    def __init__(self, cfg: Adam, ctx: Context):
+        super().__init__(cfg, ctx, adam_transform(cfg.clip_norm))
+        self.schedule = adam_schedule(cfg.lr, cfg.warmup, cfg.lr_end, ctx.steps)
+
+    def init(self, z0):
+        z0 = jnp.asarray(z0)
+        guard = {"best_f": math.inf, "best_z": np.asarray(z0), "scale": 1.0, "rollbacks": 0}
+        return z0, z0, strong(self.opt.init(z0)), guard
+
+    def step(self, state, k):
+        z, prev, opt_state, guard = state
+        lr = jnp.asarray(float(self.schedule(k)) * guard["scale"], z.dtype)
+        z1, prev1, s1, v, gn, ok = _adam_step(z, prev, opt_state, lr, *self._args(),
+                                              clip_norm=self.cfg.clip_norm)
+        ok, v = bool(ok), float(v)
+        guard = dict(guard)
+        spike = self.cfg.spike
+        if ok and spike and math.isfinite(guard["best_f"]) and v > spike * guard["best_f"]:
+            zb = jnp.asarray(guard["best_z"], z.dtype)
+            guard.update(scale=0.5 * guard["scale"], rollbacks=guard["rollbacks"] + 1)
+            z1, prev1, s1 = zb, zb, strong(self.opt.init(zb))
+        elif ok and v < guard["best_f"]:
+            guard.update(best_f=v, best_z=np.asarray(z))
+        return (z1, prev1, s1, guard), StepInfo(np.asarray(z), v if ok else math.nan,
+                                                float(gn), self.n, 1, 0 if ok else 1)
+
+    def to_arrays(self, state):
+        d = super().to_arrays(state)
+        g = state[3]
+        d.update(g_best_f=g["best_f"], g_best_z=g["best_z"], g_scale=g["scale"],
+                 g_rollbacks=g["rollbacks"])
+        return d
+
+    def from_arrays(self, d, z0):
+        z, prev, s = super().from_arrays(d, z0)
+        try:
+            g = {"best_f": float(d["g_best_f"]), "best_z": np.asarray(d["g_best_z"]),
+                 "scale": float(d["g_scale"]), "rollbacks": int(d["g_rollbacks"])}
+        except KeyError as e:
+            raise ValueError(f"checkpoint Adam state is missing {e}") from None
+        return z, prev, s, g
+
+
+# --------------------------------------------------------------------------------- L-BFGS
+def lbfgs_transform(memory: int, linesearch_steps: int):
+    return optax.lbfgs(memory_size=memory, linesearch=optax.scale_by_zoom_linesearch(
+        max_linesearch_steps=linesearch_steps))
+
+
+@functools.partial(jax.jit, static_argnames=("memory", "linesearch_steps"))
+def _lbfgs_step(z, prev_z, opt_state, problem, param, objective, batch, *, memory,
+                linesearch_steps):
+    opt = lbfgs_transform(memory, linesearch_steps)
+
+    def f(x):
+        return z_loss(x, problem, param, objective, batch)
+
+    v, g = optax.value_and_grad_from_state(f)(z, state=opt_state)
+    ok = finite(v, g)
+    upd, new_state = opt.update(jnp.where(ok, g, 0.0), opt_state, z, value=v, grad=g, value_fn=f)
+    z_new = optax.apply_updates(z, upd)
+    ok = ok & finite(z_new)
+    n_ls = optax.tree_utils.tree_get(new_state, "num_linesearch_steps")
+    z_out = jnp.where(ok, z_new, 0.5 * (z + prev_z))
+    prev_out = jnp.where(ok, z, prev_z)
+    # a failed step resets the curvature memory (its cached value/gradient are stale)
+    state_out = select(ok, new_state, strong(opt.init(z_out)))
+    return z_out, prev_out, state_out, v, norm(g), ok, n_ls
+
+
+@dataclasses.dataclass(frozen=True)
+class LBFGS:
+    """optax L-BFGS with the zoom line search (strong Wolfe conditions)."""
+
+    memory: int = 10
+    linesearch_steps: int = 12
+    name: ClassVar[str] = "lbfgs"
+    default_steps: ClassVar[int] = 40
+    gradient: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _positive_int("LBFGS", "memory", self.memory)
+        _positive_int("LBFGS", "linesearch_steps", self.linesearch_steps)
+
+    def build(self, ctx: Context) -> "_LBFGSRun":
+        return _LBFGSRun(self, ctx)
+
+
+class _LBFGSRun(_GradientRun):
+    def __init__(self, cfg: LBFGS, ctx: Context):
+        super().__init__(cfg, ctx, lbfgs_transform(cfg.memory, cfg.linesearch_steps))
+
+    def init(self, z0):
+        z0 = jnp.asarray(z0)
+        return z0, z0, strong(self.opt.init(z0))
+
+    def step(self, state, k):
+        z, prev, opt_state = state
+        z1, prev1, s1, v, gn, ok, n_ls = _lbfgs_step(
+            z, prev, opt_state, *self._args(), memory=self.cfg.memory,
+            linesearch_steps=self.cfg.linesearch_steps)
+        ok = bool(ok)
+        grads = int(n_ls) + (1 if k == 0 else 0)
+        return (z1, prev1, s1), StepInfo(np.asarray(z), float(v) if ok else math.nan,
+                                         float(gn), self.n * grads, grads, 0 if ok else 1)

@@ -1,0 +1,129 @@
+"""The harness every tuner runs in, so gradient and gradient-free tuners compare on one
+footing: the held-out evaluation (hard saturation) and early stopping, best-parameter
+selection, counters, history, the wall-clock budget, progress and checkpoints.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from ..store import checkpoint as ckpt
+from ..store.progress import TuneProgress
+from .base import Context, Stopping
+
+HISTORY_COLUMNS = ("step", "train_loss", "heldout_loss", "grad_norm", "time_s", "sims",
+                   "nonfinite")
+
+
+class RunResult(NamedTuple):
+    best_z: np.ndarray
+    best_heldout: float
+    history: np.ndarray      # (rows, len(HISTORY_COLUMNS) + D): the columns, then the step's z
+    counters: dict           # sims, grads, nonfinite, heldout_sims, steps_done
+    stop_reason: str
+    elapsed_s: float
+
+
+def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np.ndarray], float],
+        *, out_dir: str | None = None, resume: bool = False, meta: dict | None = None,
+        progress: bool = True, callback: Callable | None = None, label: str = "tune") -> RunResult:
+    """Iterate ``method`` for ctx.steps steps (or until early stopping / the budget).
+
+    Every ``stopping.eval_every`` steps (and at the last step) the candidate is scored on
+    the held-out batch with ``heldout_loss``; the best candidate so far is the result.
+    ``callback(k, info, heldout)`` is called after each step (it may raise to stop).
+    """
+    o = stopping
+    width = len(HISTORY_COLUMNS) + int(np.asarray(z0).size)
+    meta = dict(meta or {})
+    path = None if out_dir is None else f"{out_dir}/{ckpt.FILENAME}"
+    counters = {"sims": 0, "grads": 0, "nonfinite": 0, "heldout_evals": 0, "retries_in_row": 0}
+    history: list = []
+    best_z, best_val, since = np.asarray(z0), math.inf, 0
+    k0, elapsed0, stop = 0, 0.0, None
+    state = None
+    if resume and path is not None and ckpt.exists(out_dir):
+        m, h, md = ckpt.load(path)
+        if m != meta:
+            diff = sorted(k for k in set(m) | set(meta) if m.get(k) != meta.get(k))
+            raise ValueError(f"checkpoint in {out_dir!r} is from a different run "
+                             f"(differs in: {', '.join(diff)})")
+        try:
+            k0 = int(h["k_next"])
+            elapsed0 = float(h["elapsed"])
+            best_z = np.asarray(h["best_z"])
+            best_val = float(h["best_val"])
+            since = int(h["since"])
+            history = [list(r) for r in np.asarray(h["history"]).reshape(-1, width)]
+            for key in counters:
+                counters[key] = int(h[f"c_{key}"])
+            stop = str(h["stop"]) or None
+        except (KeyError, ValueError, TypeError) as e:
+            raise ValueError(f"checkpoint {path!r} is unreadable (missing or bad {e})") from None
+        state = method.from_arrays(md, z0)
+    if state is None:
+        state = method.init(z0)
+        if not method.cfg.gradient:
+            # gradient-free candidates never include the start: score it too, so a short
+            # search never returns gains worse on the held-out batch than it started from
+            best_val = float(heldout_loss(np.asarray(z0)))
+            counters["heldout_evals"] += 1
+
+    def save(k_next):
+        if path is None:
+            return
+        harness = {"k_next": k_next, "elapsed": elapsed0 + (time.perf_counter() - t0),
+                   "best_z": best_z, "best_val": best_val, "since": since,
+                   "history": np.asarray(history, float).reshape(-1, width),
+                   "stop": stop or ""}
+        harness.update({f"c_{k}": v for k, v in counters.items()})
+        ckpt.save(path, meta, harness, method.to_arrays(state))
+
+    bar = TuneProgress(ctx.steps, label, progress, start=k0)
+    t0 = time.perf_counter()
+    k = k0
+    while stop is None and k < ctx.steps:
+        if o.budget_s is not None and elapsed0 + time.perf_counter() - t0 >= o.budget_s:
+            stop = "budget"
+            break
+        state, info = method.step(state, k)
+        counters["sims"] += info.sims
+        counters["grads"] += info.grads
+        counters["nonfinite"] += info.nonfinite
+        counters["retries_in_row"] = counters["retries_in_row"] + 1 if info.nonfinite else 0
+        held = math.nan
+        last = k == ctx.steps - 1
+        if (k % o.eval_every == 0 or last) and math.isfinite(info.train):
+            held = float(heldout_loss(info.z))
+            counters["heldout_evals"] += 1
+            if math.isfinite(held) and held < best_val * (1 - o.min_delta):
+                best_z, best_val, since = np.asarray(info.z), held, 0
+            else:
+                since += 1
+                if since >= o.patience:
+                    stop = "early stopping"
+        if counters["retries_in_row"] >= o.max_retries:
+            stop = "non-finite"
+        el = elapsed0 + time.perf_counter() - t0
+        history.append([k, info.train, held, info.grad_norm, el, counters["sims"],
+                        counters["nonfinite"], *np.asarray(info.z, float).ravel()])
+        bar.update(k, info.train, held, best_val)
+        k += 1
+        if stop is not None or k % o.checkpoint_every == 0 or k == ctx.steps:
+            save(k)
+        if callback is not None:
+            callback(k - 1, info, held)
+    bar.close()
+    if stop is None:
+        stop = "steps"
+    if stop == "budget":   # resumable with a larger budget
+        stop = None
+        save(k)
+        stop = "budget"
+    else:
+        save(k)
+    return RunResult(best_z, best_val, np.asarray(history, float).reshape(-1, width),
+                     counters, stop, elapsed0 + time.perf_counter() - t0)

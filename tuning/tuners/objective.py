@@ -1,0 +1,100 @@
+"""The tuning objective: path error over a batch of payload scenarios.
+
+The loss of one set of gains on a batch of S scenarios is
+
+    reduce_s( e_s + [diverged_s] * div_penalty_mm ) + tv_weight * mean_s TV_s
+                                                   + energy_weight * mean_s E_s
+
+with e_s the per-scenario path error in mm ('avg' | 'rms' | 'max' of the Euclidean error
+at the controller instants) and reduce 'mean' | 'max' | 'cvar' (mean of the worst
+ceil(alpha S) scenarios). Tuning uses the smooth (tanh) saturation so the loss is
+differentiable; the held-out and test evaluations use the hard saturation. The same
+``Objective.__call__`` scores traced results (training) and evaluated numpy metrics
+(held-out), so there is one loss.
+
+``Objective`` is a pytree with only static fields: pass it to ``jax.jit``-ed functions
+like any argument; equal objectives share a compiled function.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+
+from wmr_jax import OK, Batch, Gains, Problem, simulate_batch
+
+METRICS = ("avg", "rms", "max")
+REDUCTIONS = ("mean", "max", "cvar")
+METRIC_KEY = {"avg": "avg_path_err_mm", "rms": "rms_path_err_mm", "max": "max_path_err_mm"}
+
+
+def _check_weight(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"Objective.{name} must be a non-negative number, got {v!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """What the tuner minimises (all fields static)."""
+
+    metric: str = "avg"           # per-scenario path error: 'avg' | 'rms' | 'max'
+    reduce: str = "mean"          # over scenarios: 'mean' | 'max' | 'cvar'
+    cvar_alpha: float = 0.2       # worst fraction averaged by 'cvar'
+    tv_weight: float = 0.0        # mm per N m of torque total variation
+    energy_weight: float = 0.0    # mm per N^2 m^2 s of control energy
+    div_penalty_mm: float = 1000.0
+
+    def __post_init__(self):
+        if self.metric not in METRICS:
+            raise ValueError(f"Objective.metric: unknown {self.metric!r}; choose from {', '.join(METRICS)}")
+        if self.reduce not in REDUCTIONS:
+            raise ValueError(f"Objective.reduce: unknown {self.reduce!r}; choose from {', '.join(REDUCTIONS)}")
+        a = self.cvar_alpha
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 1.0:
+            raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
+        for n in ("tv_weight", "energy_weight", "div_penalty_mm"):
+            _check_weight(n, getattr(self, n))
+
+    def per_scenario(self, metrics: dict, status):
+        """e_s plus the divergence penalty, (S,)."""
+        e = jnp.asarray(metrics[METRIC_KEY[self.metric]])
+        return jnp.where(jnp.asarray(status) == OK, e, e + self.div_penalty_mm)
+
+    def reduce_scenarios(self, v):
+        if self.reduce == "mean":
+            return jnp.mean(v)
+        if self.reduce == "max":
+            return jnp.max(v)
+        k = max(1, int(math.ceil(self.cvar_alpha * v.shape[-1])))
+        return jnp.mean(jnp.sort(v)[-k:])
+
+    def __call__(self, metrics: dict, status):
+        """The scalar loss from per-scenario metrics (traced or numpy) and status."""
+        out = self.reduce_scenarios(self.per_scenario(metrics, status))
+        if self.tv_weight:
+            out = out + self.tv_weight * jnp.mean(jnp.asarray(metrics["torque_tv"]))
+        if self.energy_weight:
+            out = out + self.energy_weight * jnp.mean(jnp.asarray(metrics["control_energy"]))
+        return out
+
+
+jax.tree_util.register_dataclass(Objective, data_fields=[],
+                                 meta_fields=[f.name for f in dataclasses.fields(Objective)])
+
+
+def gains_loss(problem: Problem, objective: Objective, gains: Gains, batch: Batch):
+    """Scalar loss of one set of gains on a batch (traceable, differentiable)."""
+    res = simulate_batch(problem, gains, batch)
+    return objective(res.metrics, res.status)
+
+
+def z_loss(z, problem: Problem, param, objective: Objective, batch: Batch):
+    """The loss in the tuner's coordinates z (``Parameterization``); traceable."""
+    return gains_loss(problem, objective, param.to_gains(z), batch)
+
+
+def value(objective: Objective, metrics: dict, status) -> float:
+    """The loss of evaluated (numpy) per-scenario results, as a Python float."""
+    return float(objective(metrics, status))

@@ -1,0 +1,143 @@
+"""A ``Problem``: everything about a closed-loop study that is not tuned or sampled.
+
+A ``Problem`` fixes the path (sampled on the control grid), the controller and its static
+options (``Spec``), the controller's nominal model and the initial state; a ``Batch`` holds
+the true plants and scenarios (leading axis S). ``simulate_batch`` is the one batched closed loop
+every study and tuner uses (traceable: jit, vmap and differentiate it); ``evaluate`` runs
+it on the host in fixed-size chunks and returns per-scenario numpy metrics.
+
+``Problem`` is a pytree whose static fields (``spec``, ``size_m``, ``path_name``) are part
+of the compilation key, so a plain ``jax.jit`` caches correctly across problems.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import controllers as _ctrl
+from ._util import check_positive_int, check_time_step
+from .controllers.base import Gains
+from .params import RobotParams
+from .paths import Path, Reference
+from .paths import get as _get_path
+from .rollout import SimResult, Spec, closed_loop
+from .scenario import Scenario
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """What is simulated: reference, controller spec, nominal model, initial state."""
+
+    ref: Reference              # the reference sampled at the controller instants
+    nominal: RobotParams        # the controller's model
+    q0: jax.Array               # (5,) initial configuration
+    eta0: jax.Array             # (2,) initial wheel rates
+    div_bound: jax.Array        # [m] a run whose path error exceeds this has diverged
+    metrics_from: jax.Array     # [s] metrics count samples from this time on
+    spec: Spec = Spec()         # static: controller, sat, alloc, td, substeps, save
+    size_m: float = 1.0         # static: the path's size (Table II percentages)
+    path_name: str = ""         # static: for reports
+
+    @property
+    def t_final(self) -> float:
+        return float(self.ref.t[-1])
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.ref.t.shape[0]) - 1
+
+    def with_spec(self, **fields) -> "Problem":
+        """The same problem with some ``Spec`` fields replaced (e.g. sat='hard')."""
+        return dataclasses.replace(self, spec=self.spec._replace(**fields))
+
+
+jax.tree_util.register_dataclass(
+    Problem, data_fields=["ref", "nominal", "q0", "eta0", "div_bound", "metrics_from"],
+    meta_fields=["spec", "size_m", "path_name"])
+
+
+def build(path: Path | str = "circle", controller: str = "smctd", *, td: float = 0.1,
+          t_final: float | None = None, substeps: int = 10, sat: str = "smooth",
+          alloc: str = "weighted", nominal: RobotParams | None = None,
+          div_bound: float = 1.0, metrics_from: float = 0.0) -> Problem:
+    """A ``Problem`` for a path (a ``Path`` or a built-in name) and a controller name.
+
+    Eager checks; ValueError names the argument. ``t_final`` defaults to the path's."""
+    p = _get_path(path) if isinstance(path, str) else path
+    if not isinstance(p, Path):
+        raise ValueError(f"path must be a wmr_jax.Path or a path name, got {type(path).__name__}")
+    td = check_time_step("td", td)
+    substeps = check_positive_int("substeps", substeps)
+    t_final = p.t_final if t_final is None else check_time_step("t_final", t_final)
+    if t_final < td:
+        raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
+    div_bound = check_time_step("div_bound", div_bound)
+    if isinstance(metrics_from, bool) or not isinstance(metrics_from, (int, float)) \
+            or not math.isfinite(metrics_from) or metrics_from < 0:
+        raise ValueError(f"metrics_from must be a non-negative number of seconds, got {metrics_from!r}")
+    if nominal is not None and not isinstance(nominal, RobotParams):
+        raise ValueError(f"nominal must be a wmr_jax.RobotParams, got {type(nominal).__name__}")
+    nominal = RobotParams.drishti() if nominal is None else nominal.validate()
+    _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
+    ref = p.sample(nominal, t_final, td)
+    dt = ref.t.dtype
+    spec = Spec(controller, sat, alloc, float(td), int(substeps), False)
+    return Problem(ref, nominal, ref.q[0], ref.qd[0, 3:5], jnp.asarray(div_bound, dt),
+                   jnp.asarray(float(metrics_from), dt), spec, float(p.size_m), p.name)
+
+
+class Batch(NamedTuple):
+    """True plants and scenarios with a leading scenario axis S."""
+
+    params: RobotParams
+    scenario: Scenario
+
+    @property
+    def n(self) -> int:
+        return int(self.scenario.tau_max.shape[0])
+
+    def take(self, idx) -> "Batch":
+        return jax.tree_util.tree_map(lambda x: x[idx], self)
+
+
+def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:
+    """The closed loop of one set of gains over every scenario of ``batch`` (traceable).
+
+    Leaves of the result have a leading axis S; trajectories are kept when
+    ``problem.spec.save`` is True."""
+
+    def one(plant, scen):
+        return closed_loop(plant, problem.nominal, gains, scen, problem.ref, q0=problem.q0,
+                           eta0=problem.eta0, spec=problem.spec, div_bound=problem.div_bound,
+                           metrics_from=problem.metrics_from)
+
+    return jax.vmap(one)(batch.params, batch.scenario)
+
+
+@jax.jit
+def _metrics_status(problem: Problem, gains: Gains, batch: Batch):
+    res = simulate_batch(problem, gains, batch)
+    return res.metrics, res.status
+
+
+def evaluate(problem: Problem, gains: Gains, batch: Batch, *, chunk: int = 16):
+    """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains.
+
+    Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
+    compiled function serves every batch size; trajectories are never kept."""
+    problem = problem.with_spec(save=False)
+    n = batch.n
+    outs, stats = [], []
+    for s in range(0, n, chunk):
+        idx = np.arange(s, s + chunk) % n
+        m, st = _metrics_status(problem, gains, batch.take(jnp.asarray(idx)))
+        k = min(chunk, n - s)
+        outs.append({key: np.asarray(v)[:k] for key, v in m.items()})
+        stats.append(np.asarray(st)[:k])
+    metrics = {key: np.concatenate([o[key] for o in outs]) for key in outs[0]}
+    return metrics, np.concatenate(stats)
