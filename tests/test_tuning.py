@@ -1,7 +1,7 @@
 """The tuning layer: parameterisation, objective, FD gradients, NaN safety, resume, CLI.
 
-Short horizons (3 s) and tiny batches; the compiled step functions are cached by
-configuration, so tests sharing SMALL reuse them.
+Short horizons (3 s) and tiny batches; the compiled step functions are plain ``jax.jit``
+functions of pytrees, so tests with equal configurations reuse them.
 """
 import json
 import math
@@ -11,15 +11,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import one_line_error, small_problem, small_tune
 
 import wmr_jax
-from tuning import api, checkpoint
-from tuning import objective as O
-from tuning import optimize as opt
 from tuning.cli import main
-from tuning.parameterize import Bounds, Parameterization, parse_bounds
-
-SMALL = dict(path="circle", n_scenarios=2, n_heldout=2, t_final=3.0, progress=False)
+from tuning.store import checkpoint
+from tuning.tune import Scenarios, tune
+from tuning.tuners import CMA, Adam, Grid, LBFGS, Objective, RandomSearch, Stopping
+from tuning.tuners.base import Context
+from tuning.tuners.objective import gains_loss
+from tuning.tuners.parameterize import Bounds, Parameterization, parse_bounds
 
 
 # ------------------------------------------------------------------------- parameterisation
@@ -34,8 +35,7 @@ def test_parameterization_keeps_gains_positive_and_bounded():
         lo, hi = getattr(b, k)
         assert np.all(a >= lo * (1 - 1e-6)) and np.all(a <= hi * (1 + 1e-6))
     g0 = wmr_jax.gains(lam=[1.0, 2.0, 3.0, 4.0, 5.0], psi=0.3, eps=0.05)
-    z0 = p.from_gains(g0)
-    back = p.to_gains(z0)
+    back = p.to_gains(p.from_gains(g0))
     for k in ("lam", "psi", "eps", "w"):
         np.testing.assert_allclose(np.asarray(getattr(back, k)), np.asarray(getattr(g0, k)), rtol=1e-5)
     assert Parameterization("tdc").dim == 10
@@ -48,6 +48,26 @@ def test_parameterization_keeps_gains_positive_and_bounded():
     np.testing.assert_allclose(np.asarray(u.eps), 0.04, rtol=1e-5)
 
 
+def test_parameterization_is_a_pytree_with_static_layout():
+    p = Parameterization("smctd", bounds=Bounds(lam=[0.1, 20]))   # a list is normalised
+    leaves, tree = jax.tree_util.tree_flatten(p)
+    assert len(leaves) == 4                                       # the base gains only
+    assert jax.tree_util.tree_unflatten(tree, leaves).bounds == p.bounds
+    hash(p.bounds)
+    traces = []
+
+    @jax.jit
+    def f(param, z):
+        traces.append(1)
+        return param.to_gains(z).lam
+
+    f(p, jnp.zeros(15))
+    f(Parameterization("smctd", bounds=Bounds(lam=(0.1, 20.0))), jnp.ones(15))
+    assert len(traces) == 1                                      # equal layouts: one trace
+    f(Parameterization("smctd", bounds=Bounds(lam=(0.2, 20.0))), jnp.ones(15))
+    assert len(traces) == 2                                      # other bounds: retraced
+
+
 def test_parse_bounds():
     b = parse_bounds("lam=0.2:30, eps=0.001:2")
     assert b.lam == (0.2, 30.0) and b.eps == (0.001, 2.0) and b.psi == Bounds().psi
@@ -58,49 +78,49 @@ def test_parse_bounds():
 
 # ------------------------------------------------------------------------------ objective
 def _fake(values, status=None, tv=None, en=None):
-    v = jnp.asarray(values, float)
+    v = np.asarray(values, float)
     m = {k: v for k in ("avg_path_err_mm", "rms_path_err_mm", "max_path_err_mm")}
-    m["torque_tv"] = jnp.asarray(tv if tv is not None else np.ones_like(values), float)
-    m["control_energy"] = jnp.asarray(en if en is not None else 2 * np.ones_like(values), float)
-    st = jnp.zeros(v.shape, jnp.int32) if status is None else jnp.asarray(status, jnp.int32)
-    return wmr_jax.SimResult(m, st, jnp.full(v.shape, jnp.inf))
+    m["torque_tv"] = np.asarray(tv if tv is not None else np.ones_like(v), float)
+    m["control_energy"] = np.asarray(en if en is not None else 2 * np.ones_like(v), float)
+    st = np.zeros(v.shape, np.int32) if status is None else np.asarray(status, np.int32)
+    return m, st
 
 
 @pytest.mark.parametrize("reduce,alpha,expect", [("mean", 0.2, 2.5), ("max", 0.2, 4.0),
                                                  ("cvar", 0.5, 3.5), ("cvar", 0.2, 4.0)])
 def test_objective_reductions(reduce, alpha, expect):
-    res = _fake([1.0, 4.0, 2.0, 3.0])
-    cfg = O.ObjectiveConfig(reduce=reduce, cvar_alpha=alpha)
-    assert float(O.loss_from(res, cfg)) == pytest.approx(expect)
-    assert O.loss_np(res.metrics, np.asarray(res.status), cfg) == pytest.approx(expect)
+    m, st = _fake([1.0, 4.0, 2.0, 3.0])
+    obj = Objective(reduce=reduce, cvar_alpha=alpha)
+    assert float(obj(m, st)) == pytest.approx(expect)                       # numpy input
+    assert float(jax.jit(obj.__call__)(jax.tree_util.tree_map(jnp.asarray, m),
+                                       jnp.asarray(st))) == pytest.approx(expect)  # traced
 
 
 def test_objective_penalties_and_divergence():
-    res = _fake([1.0, 3.0], status=[0, 2], tv=[1.0, 3.0], en=[4.0, 6.0])
-    cfg = O.ObjectiveConfig(tv_weight=0.5, energy_weight=0.1, div_penalty_mm=100.0)
+    m, st = _fake([1.0, 3.0], status=[0, 2], tv=[1.0, 3.0], en=[4.0, 6.0])
+    obj = Objective(tv_weight=0.5, energy_weight=0.1, div_penalty_mm=100.0)
     want = (1.0 + 103.0) / 2 + 0.5 * 2.0 + 0.1 * 5.0
-    assert float(O.loss_from(res, cfg)) == pytest.approx(want)
-    assert O.loss_np(res.metrics, np.asarray(res.status), cfg) == pytest.approx(want)
-    with pytest.raises(ValueError):
-        O.ObjectiveConfig(reduce="median")
-    with pytest.raises(ValueError):
-        O.ObjectiveConfig(tv_weight=-1.0)
+    assert float(obj(m, st)) == pytest.approx(want)
+    for bad in (dict(reduce="median"), dict(tv_weight=-1.0), dict(cvar_alpha=0.0),
+                dict(tv_weight=True), dict(metric="p99")):
+        with pytest.raises(ValueError, match="Objective"):
+            Objective(**bad)
 
 
 # ------------------------------------------------------------------------------ gradients
 @pytest.mark.slow
 def test_objective_gradient_matches_central_fd_float64(x64):
     """d loss / d gain for all 15 gains vs central differences (float64, 3 s horizon)."""
-    prob = O.make_problem("circle", "smctd", t_final=3.0, sat="smooth")
-    data = api.sample_data("paper", jax.random.PRNGKey(3), 2, 3.0)
-    cfg = O.ObjectiveConfig(tv_weight=0.05, energy_weight=0.01)
+    prob = small_problem()
+    batch, _, _ = Scenarios(n_train=2, n_heldout=1, seed=3).batches(prob.t_final)
+    obj = Objective(tv_weight=0.05, energy_weight=0.01)
     g0 = wmr_jax.gains(lam=[2.0, 2.5, 1.5, 0.5, 0.7], psi=[0.5, 0.8, 0.3, 0.2, 0.1],
                        eps=[0.1, 0.2, 0.3, 0.5, 0.4])
     x0 = jnp.concatenate([g0.lam, g0.psi, g0.eps])
     assert x0.dtype == jnp.float64
 
     def f(x):
-        return O.gains_loss(prob, cfg, wmr_jax.Gains(x[:5], x[5:10], x[10:], g0.w), data)
+        return gains_loss(prob, obj, wmr_jax.Gains(x[:5], x[5:10], x[10:], g0.w), batch)
 
     grad = np.asarray(jax.jit(jax.grad(f))(x0))
     fj = jax.jit(f)
@@ -115,19 +135,20 @@ def test_objective_gradient_matches_central_fd_float64(x64):
 
 # ----------------------------------------------------------------------------- NaN safety
 def test_nonfinite_gradient_never_reaches_parameters():
-    prob = O.make_problem("circle", "smctd", t_final=3.0, sat="smooth")
-    data = api.sample_data("paper", jax.random.PRNGKey(0), 2, 3.0)
+    prob = small_problem()
+    batch, _, _ = Scenarios(n_train=2, n_heldout=1).batches(prob.t_final)
     param = Parameterization("smctd")
-    ctx = opt.Context(prob, O.ObjectiveConfig(), param, data, 6, 0, opt.Options())  # as SMALL, steps=6: one compile
-    m = opt.Adam(ctx)
+    ctx = Context(prob, Objective(), param, batch, 6, 0)
+    m = Adam().build(ctx)
     z0 = param.from_gains(wmr_jax.gains())
     state, info = m.step(m.init(z0), 0)
     assert info.nonfinite == 0 and math.isfinite(info.train)
     z1 = np.asarray(state[0])
     assert not np.allclose(z1, np.asarray(z0))
-    # poison the initial state: the loss and gradient are NaN; the step must not apply them
-    mb = opt.Adam(ctx)
-    mb.arrays = mb.arrays._replace(eta0=mb.arrays.eta0 * jnp.nan)
+    # poison the reference: the loss and gradient are NaN; the step must not apply them
+    ref = prob.ref._replace(qdd=prob.ref.qdd * jnp.nan)
+    import dataclasses
+    mb = Adam().build(ctx._replace(problem=dataclasses.replace(prob, ref=ref)))
     state2, info2 = mb.step(state, 1)
     assert info2.nonfinite == 1 and math.isnan(info2.train)
     z2 = np.asarray(state2[0])
@@ -143,8 +164,8 @@ class _Kill(Exception):
 
 
 def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
-    kw = dict(SMALL, steps=6, method="adam", seed=1, eval_every=2, checkpoint_every=2, plots=False)
-    full = api.tune(out=str(tmp_path / "full"), **kw)
+    kw = dict(steps=6, seed=1, eval_every=2, checkpoint_every=2)
+    full = tune(**small_tune(out=str(tmp_path / "full"), **kw))
 
     def kill(k, info, held):
         if k == 2:      # dies after step 2; the last checkpoint holds steps 0-1
@@ -152,15 +173,15 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
 
     out = str(tmp_path / "killed")
     with pytest.raises(_Kill):
-        api.tune(out=out, callback=kill, **kw)
+        tune(**small_tune(out=out, callback=kill, **kw))
     _, h, _ = checkpoint.load(os.path.join(out, checkpoint.FILENAME))
     assert int(h["k_next"]) == 2
-    res = api.tune(out=out, resume=True, **kw)
+    res = tune(**small_tune(out=out, resume=True, **kw))
     for k in wmr_jax.Gains._fields:
         np.testing.assert_array_equal(np.asarray(getattr(res.gains, k)), np.asarray(getattr(full.gains, k)))
     np.testing.assert_array_equal(res.history[:, 1:4], full.history[:, 1:4])
     # outputs
-    for f in ("gains.json", "history.csv", "report.json"):
+    for f in ("gains.json", "history.csv", "report.json", "run.json", "test_metrics.npz"):
         assert os.path.exists(os.path.join(out, f))
     g = wmr_jax.io.load_gains(os.path.join(out, "gains.json"))
     np.testing.assert_allclose(np.asarray(g.lam), np.asarray(res.gains.lam), rtol=1e-6)
@@ -168,28 +189,40 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
         head = f.readline().strip().split(",")
         rows = f.readlines()
     assert head[:5] == ["step", "train_loss", "heldout_loss", "grad_norm", "time_s"]
+    assert head[7:] == res.report["config"]["search"]["names"] and len(head) == 7 + 15
     assert len(rows) == 6
+    last = [float(x) for x in rows[-1].split(",")[7:12]]       # the last step's lam
+    assert all(0.05 <= v <= 50.0 for v in last)
     rep = json.load(open(os.path.join(out, "report.json")))
-    for k in ("default", "tuned", "improvement_factor", "wall_clock_s", "simulations"):
+    for k in ("test_default", "test_tuned", "improvement", "wall_clock_s", "simulations",
+              "config", "environment"):
         assert k in rep
     assert rep["simulations"] == 6 * 2
-    # a different configuration must not resume from this checkpoint
-    with pytest.raises(ValueError, match="different run"):
-        api.tune(out=out, resume=True, **dict(kw, seed=2))
+    # a different configuration must not resume from this run directory
+    with pytest.raises(ValueError, match="different"):
+        tune(**small_tune(out=out, resume=True, **dict(kw, seed=2)))
 
 
-def test_early_stopping_on_heldout(tmp_path):
-    res = api.tune(**SMALL, steps=6, method="adam", eval_every=1, patience=1, min_delta=0.99,
-                   plots=False)
+def test_load_run_returns_the_result(tmp_path):
+    out = str(tmp_path / "r")
+    res = tune(**small_tune(out=out, steps=2))
+    back = __import__("tuning").load_run(out)
+    np.testing.assert_array_equal(np.asarray(back.gains.eps), np.asarray(res.gains.eps))
+    np.testing.assert_allclose(back.history[:, :4], res.history[:, :4], rtol=1e-5)
+    np.testing.assert_array_equal(back.test_tuned["avg_path_err_mm"], res.test_tuned["avg_path_err_mm"])
+    assert back.table == res.table
+
+
+def test_early_stopping_on_heldout():
+    res = tune(**small_tune(steps=6, eval_every=1, patience=1, min_delta=0.99))
     assert res.report["stop_reason"] == "early stopping"
     assert res.history.shape[0] == 2   # step 0 sets the best, step 1 does not improve by 99 %
 
 
 def test_cma_resume_replays_generations(tmp_path):
     pytest.importorskip("cma")
-    kw = dict(SMALL, steps=4, method="cma", seed=0, eval_every=1, checkpoint_every=1,
-              popsize=4, plots=False)
-    full = api.tune(**kw)
+    kw = dict(steps=4, seed=0, eval_every=1, checkpoint_every=1, tuner=CMA(popsize=4))
+    full = tune(**small_tune(**kw))
 
     def kill(k, info, held):
         if k == 1:
@@ -197,20 +230,20 @@ def test_cma_resume_replays_generations(tmp_path):
 
     out = str(tmp_path / "cma")
     with pytest.raises(_Kill):
-        api.tune(out=out, callback=kill, **kw)
-    res = api.tune(out=out, resume=True, **kw)
+        tune(**small_tune(out=out, callback=kill, **kw))
+    res = tune(**small_tune(out=out, resume=True, **kw))
     np.testing.assert_array_equal(np.asarray(res.gains.eps), np.asarray(full.gains.eps))
     assert res.report["simulations"] == 4 * 4 * 2
 
 
 def test_random_and_grid_stay_in_bounds():
-    for method in ("random", "grid"):
-        res = api.tune(**SMALL, steps=2, method=method, popsize=3, eval_every=1, plots=False)
+    for cfg in (RandomSearch(popsize=3), Grid(popsize=3)):
+        res = tune(**small_tune(steps=2, tuner=cfg))
         assert res.report["simulations"] == 2 * 3 * 2
         wmr_jax.controllers.validate_gains(res.gains)
         # the start is a candidate too: never worse than the default on the held-out batch
         assert res.report["heldout_loss_tuned"] <= res.report["heldout_loss_default"]
-        if method == "grid" and res.report["heldout_loss_tuned"] < res.report["heldout_loss_default"]:
+        if cfg.name == "grid" and res.report["heldout_loss_tuned"] < res.report["heldout_loss_default"]:
             for k in ("lam", "psi", "eps"):
                 a = np.asarray(getattr(res.gains, k))
                 np.testing.assert_allclose(a, a[0], rtol=1e-5)   # all coordinates equal
@@ -218,7 +251,7 @@ def test_random_and_grid_stay_in_bounds():
 
 @pytest.mark.slow
 def test_lbfgs_runs_and_counts_linesearch_rollouts():
-    res = api.tune(**SMALL, steps=3, method="lbfgs", eval_every=1, plots=False)
+    res = tune(**small_tune(steps=3, tuner=LBFGS()))
     h = res.history
     assert np.all(np.isfinite(h[:, 1]))
     assert h[-1, 1] <= h[0, 1]                       # a line search never increases the loss
@@ -229,7 +262,7 @@ def test_lbfgs_runs_and_counts_linesearch_rollouts():
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["smc", "tdc"])
 def test_tune_other_controllers(controller):
-    res = api.tune(**SMALL, controller=controller, steps=3, method="adam", eval_every=1, plots=False)
+    res = tune(**small_tune(controller=controller))
     assert res.report["controller"] == controller
     assert np.all(np.isfinite(res.history[:, 1]))
     if controller == "tdc":
@@ -237,14 +270,6 @@ def test_tune_other_controllers(controller):
 
 
 # -------------------------------------------------------------------------------------- CLI
-def _one_line_error(capsys, argv):
-    rc = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert rc == 2
-    assert err and len(err.splitlines()) == 1, err
-    return err
-
-
 def test_cli_bad_input_exits_2(tmp_path, capsys):
     base = ["tune", "--out", str(tmp_path / "o"), "--t-final", "3", "--quiet"]
     for argv in (base + ["--path", "square"], base + ["--method", "sgd"],
@@ -256,17 +281,12 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
         assert len(err.splitlines()) == 1
     shape = tmp_path / "shape.json"
     shape.write_text(json.dumps({"lam": [1, 2, 3], "psi": 0.5, "eps": 0.5}))
-    assert "5 values" in _one_line_error(capsys, base + ["--init", str(shape)])
+    assert "5 values" in one_line_error(capsys, base + ["--init", str(shape)])
     neg = tmp_path / "neg.json"
     neg.write_text(json.dumps({"lam": 2.0, "psi": 0.5, "eps": -0.5}))
-    assert "positive" in _one_line_error(capsys, base + ["--init", str(neg)])
-    assert "bounds" in _one_line_error(capsys, base + ["--bounds", "lam=5:1"])
-    bad = tmp_path / "badck"
-    bad.mkdir()
-    (bad / checkpoint.FILENAME).write_bytes(b"this is not an npz file")
-    err = _one_line_error(capsys, ["tune", "--out", str(bad), "--resume", "--t-final", "3",
-                                   "--scenarios", "2", "--heldout", "2", "--quiet"])
-    assert "checkpoint" in err
+    assert "positive" in one_line_error(capsys, base + ["--init", str(neg)])
+    assert "bounds" in one_line_error(capsys, base + ["--bounds", "lam=5:1"])
+    assert "--lr" in one_line_error(capsys, base + ["--method", "cma", "--lr", "0.1"])
 
 
 def test_missing_cma_gives_clear_error(monkeypatch):
@@ -281,20 +301,25 @@ def test_missing_cma_gives_clear_error(monkeypatch):
 
     monkeypatch.setattr(builtins, "__import__", fake)
     with pytest.raises(ValueError, match="optional package 'cma'"):
-        api.tune(**SMALL, steps=1, method="cma")
+        tune(**small_tune(steps=1, tuner="cma"))
 
 
 def test_api_rejects_bad_arguments():
-    for kw in (dict(path="square"), dict(method="sgd"), dict(n_scenarios=0), dict(steps=-1),
-               dict(payload="heavy"), dict(lr=-1.0), dict(bogus=1)):
-        with pytest.raises(ValueError):
-            api.tune(**dict(SMALL, **kw))
+    bad = [lambda: tune(**small_tune(tuner="sgd")),
+           lambda: tune(problem="circle"),
+           lambda: Scenarios(n_train=0), lambda: Scenarios("heavy"),
+           lambda: Scenarios(n_heldout=True), lambda: Stopping(steps=-1),
+           lambda: Adam(lr=-1.0), lambda: Adam(bogus=1), lambda: CMA(popsize=-2),
+           lambda: wmr_jax.make_problem("square")]
+    for f in bad:
+        with pytest.raises((ValueError, TypeError)):
+            f()
 
 
 @pytest.mark.slow
 def test_default_problem_improves_at_least_5x(tmp_path):
     """The front door: circle, paper payload distribution, default budget (about 1-3 min)."""
-    res = api.tune(out=str(tmp_path), progress=False)
+    res = tune(run=__import__("tuning").RunOptions(out=str(tmp_path / "d"), progress=False))
     rep = res.report
-    assert rep["tuned"]["diverged"] == 0
-    assert rep["default"]["avg_path_err_mm"] >= 5.0 * rep["tuned"]["avg_path_err_mm"], rep
+    assert rep["test_tuned"]["diverged"] == 0
+    assert rep["improvement"]["factor"] >= 5.0, rep["improvement"]

@@ -29,6 +29,20 @@ from .rollout import SimResult, Spec, closed_loop
 from .scenario import Scenario
 
 
+MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
+
+
+def check_horizon(td: float, t_final: float) -> int:
+    """The number of control steps of a run; refuses t_final < td and absurd horizons."""
+    if t_final < td:
+        raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
+    n = int(round(t_final / td))
+    if n > MAX_STEPS:
+        raise ValueError(f"t_final / td = {t_final:g} / {td:g} = {n:.3g} control steps exceeds "
+                         f"the limit of {MAX_STEPS:,} per run")
+    return n
+
+
 @dataclasses.dataclass(frozen=True)
 class Problem:
     """What is simulated: reference, controller spec, nominal model, initial state."""
@@ -74,8 +88,7 @@ def build(path: Path | str = "circle", controller: str = "smctd", *, td: float =
     td = check_time_step("td", td)
     substeps = check_positive_int("substeps", substeps)
     t_final = p.t_final if t_final is None else check_time_step("t_final", t_final)
-    if t_final < td:
-        raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
+    check_horizon(td, t_final)
     div_bound = check_time_step("div_bound", div_bound)
     if isinstance(metrics_from, bool) or not isinstance(metrics_from, (int, float)) \
             or not math.isfinite(metrics_from) or metrics_from < 0:

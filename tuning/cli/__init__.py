@@ -1,4 +1,4 @@
-"""The ``wmr`` command. Each subcommand lives in ``tuning/commands/<name>.py`` and
+"""The ``wmr`` command. Each subcommand lives in ``tuning/cli/<name>.py`` and
 provides ``add_parser(subparsers)`` and ``run(args) -> int``.
 
 Errors in user input (ValueError, OSError) become one line on stderr and exit code 2.
@@ -11,11 +11,11 @@ import os
 import sys
 
 COMMANDS = {
-    "simulate": "tuning.commands.simulate",
-    "reproduce": "tuning.commands.reproduce",
-    "tune": "tuning.commands.tune",
-    "montecarlo": "tuning.commands.montecarlo",
-    "check-tdc": "tuning.commands.check_tdc",
+    "simulate": "tuning.cli.simulate",
+    "reproduce": "tuning.cli.reproduce",
+    "tune": "tuning.cli.tune",
+    "montecarlo": "tuning.cli.montecarlo",
+    "check-tdc": "tuning.cli.check_tdc",
 }
 
 

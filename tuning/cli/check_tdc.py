@@ -1,10 +1,11 @@
 """wmr check-tdc: check the paper's TDC conditions (27), (32), (36) over a batch of runs."""
 from __future__ import annotations
 
+import io
 import json
 import os
 
-from .common import PATHS, PAYLOADS, load_gains_arg, nonneg_float, positive_float, positive_int
+from .common import SEED_MAX, PATHS, PAYLOADS, load_gains_arg, nonneg_float, positive_float, positive_int
 
 
 def add_parser(sub):
@@ -33,7 +34,7 @@ def add_parser(sub):
     p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
     p.add_argument("--skip", type=nonneg_float("--skip"), default=0.0,
                    help="ignore the TDE error during the first SKIP seconds")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
     p.add_argument("--out", default=None,
                    help="directory for check_tdc.json and check_tdc.png")
@@ -42,31 +43,31 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from wmr_jax import io
-    from tuning import scenarios, tdc_check
+    import wmr_jax
+    from tuning.store.files import atomic_write_bytes, jsonable, write_json
+    from tuning.studies import tdc_check, tdc_report
 
     g = load_gains_arg(args.gains)
-    dist = scenarios.from_toml(args.distribution) if args.distribution else None
+    dist = wmr_jax.distributions.from_toml(args.distribution) if args.distribution else None
     if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    rep = tdc_check.check(args.path, g, payload=args.payload, n_scenarios=args.scenarios,
-                          gamma=args.gamma, nominal_mass=args.nominal_mass, seed=args.seed,
-                          td=args.td, t_final=args.t_final, controller=args.controller,
-                          sat=args.sat, alloc=args.alloc, substeps=args.substeps,
-                          skip=args.skip, dist=dist, keep_runs=args.out is not None)
+    problem = wmr_jax.make_problem(args.path, args.controller, td=args.td, t_final=args.t_final,
+                                   substeps=args.substeps, sat=args.sat, alloc=args.alloc,
+                                   nominal=tdc_check.nominal_params(args.nominal_mass))
+    batch = tdc_check.CheckBatch(args.payload, args.scenarios, args.seed, dist)
+    rep = tdc_check.check(problem, g, batch, gamma=args.gamma, skip=args.skip,
+                          keep_runs=args.out is not None)
     if args.out is not None:
         os.makedirs(args.out, exist_ok=True)
-        fig = tdc_check.plot(rep)
-        png = os.path.join(args.out, "check_tdc.png")
-        tmp = os.path.join(args.out, ".tmp-check_tdc.png")
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, png)
+        buf = io.BytesIO()
+        tdc_report.plot(rep).savefig(buf, format="png", dpi=110)
+        atomic_write_bytes(os.path.join(args.out, "check_tdc.png"), buf.getvalue())
         rep.pop("_runs")
-        io.write_json(os.path.join(args.out, "check_tdc.json"), rep)
+        write_json(os.path.join(args.out, "check_tdc.json"), rep)
     if args.json:
-        print(json.dumps(io._jsonable(rep)))
+        print(json.dumps(jsonable(rep)))
     else:
-        print("\n".join(tdc_check.summary_lines(rep)))
+        print("\n".join(tdc_report.summary_lines(rep)))
         if args.out is not None:
             print(f"wrote {os.path.join(args.out, 'check_tdc.json')} and check_tdc.png")
     return 0

@@ -16,6 +16,7 @@ def positive_float(name):
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
         if not v > 0 or v == float("inf"):
             raise argparse.ArgumentTypeError(f"{name} must be positive, got {s}")
+
         return v
     return conv
 
@@ -32,7 +33,7 @@ def nonneg_float(name):
     return conv
 
 
-def positive_int(name, minimum=1):
+def positive_int(name, minimum=1, maximum=None):
     def conv(s):
         try:
             v = int(s)
@@ -40,8 +41,13 @@ def positive_int(name, minimum=1):
             raise argparse.ArgumentTypeError(f"{name} must be an integer, got {s!r}") from None
         if v < minimum:
             raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {v}")
+        if maximum is not None and v > maximum:
+            raise argparse.ArgumentTypeError(f"{name} must be <= {maximum}, got {v}")
         return v
     return conv
+
+
+SEED_MAX = 2**32 - 1   # jax.random.PRNGKey keeps 32 bits of the seed without x64
 
 
 def load_gains_arg(spec: str):

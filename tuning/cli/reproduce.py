@@ -9,7 +9,7 @@ def add_parser(sub):
     p.add_argument("--out", required=True, help="output folder (figures/, tables.md, results.json)")
     p.add_argument("--quick", action="store_true", help="short horizons, 2 seeds (a smoke test)")
     p.add_argument("--literal", action="store_true",
-                   help="paper-literal references (MODEL.md section 3) instead of consistent ones")
+                   help="paper-literal references (docs/model.md) instead of consistent ones")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=None,
                    help="experiment-analogue scenarios (default 8, --quick 2)")
     p.add_argument("--tuned", action="store_true",

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from .common import CONTROLLERS, PATHS, PAYLOADS, load_gains_arg, positive_float, positive_int
+from .common import SEED_MAX, CONTROLLERS, PATHS, PAYLOADS, load_gains_arg, positive_float, positive_int
 
 
 def add_parser(sub):
@@ -17,8 +17,8 @@ def add_parser(sub):
     p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
     p.add_argument("--sat", choices=("hard", "smooth"), default="hard")
     p.add_argument("--alloc", choices=("weighted", "literal"), default="weighted")
-    p.add_argument("--literal", action="store_true", help="paper-literal reference (MODEL.md 3)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--literal", action="store_true", help="paper-literal reference (docs/model.md)")
+    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
     p.add_argument("--plot", default=None, help="write a PNG of the path and errors here")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -33,8 +33,7 @@ def run(args) -> int:
 
     path = wmr_jax.paths.get(args.path, literal=args.literal)
     t_final = path.t_final if args.t_final is None else args.t_final
-    if t_final < args.td:
-        raise ValueError(f"--t-final ({t_final}) must be at least --td ({args.td})")
+    wmr_jax.problem.check_horizon(args.td, t_final)
     g = load_gains_arg(args.gains)
     sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
     res = wmr_jax.simulate(path, args.controller, g, sc, td=args.td, t_final=t_final,

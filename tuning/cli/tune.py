@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import os
 
-from .common import CONTROLLERS, PATHS, nonneg_float, positive_float, positive_int
+from .common import SEED_MAX, CONTROLLERS, PATHS, nonneg_float, positive_float, positive_int
 
-METHODS = ("adam", "lbfgs", "cma", "random", "grid")
+METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
 
 def add_parser(sub):
@@ -21,9 +21,12 @@ def add_parser(sub):
     p.add_argument("--steps", type=positive_int("--steps"), default=None,
                    help="iterations (default: adam 120, lbfgs 40, cma/random/grid 60)")
     p.add_argument("--method", choices=METHODS, default="adam")
-    p.add_argument("--seed", type=positive_int("--seed", minimum=0), default=0)
+    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
     p.add_argument("--out", default="tune-out", help="output directory (default ./tune-out)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument("--resume", action="store_true", help="continue the run in OUT")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier run in OUT")
+    p.add_argument("--dist", default=None,
+                   help="distribution TOML (the format of wmr montecarlo --dist; overrides --payload)")
     p.add_argument("--t-final", type=positive_float("--t-final"), default=None,
                    help="horizon [s] (default: the path's, 25.1 s for the circle)")
     p.add_argument("--td", type=positive_float("--td"), default=0.1)
@@ -53,34 +56,57 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    import json
+def _tuner(args):
+    from tuning import tuners
 
-    from .. import api
-    from ..parameterize import parse_bounds
+    hyper = {}
+    for a, k, methods in (("lr", "lr", ("adam",)), ("popsize", "popsize", ("cma", "random", "grid"))):
+        v = getattr(args, a)
+        if v is not None:
+            if args.method not in methods:
+                raise ValueError(f"--{a} applies to --method {'/'.join(methods)}, not {args.method}")
+            hyper[k] = v
+    return tuners.get(args.method, **hyper)
+
+
+def build(args):
+    """The configuration objects of ``tuning.tune`` from the command line."""
+    import wmr_jax
+    from tuning import tune as T
+    from tuning.tuners import Objective, Stopping, parse_bounds
+
     from .common import load_gains_arg
 
     if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    opts = {}
-    for a, k in (("lr", "lr"), ("popsize", "popsize"), ("budget_s", "budget_s"),
-                 ("eval_every", "eval_every"), ("patience", "patience"),
-                 ("checkpoint_every", "checkpoint_every")):
-        v = getattr(args, a)
-        if v is not None:
-            opts[k] = v
+    problem = wmr_jax.make_problem(args.path, args.controller, td=args.td, t_final=args.t_final,
+                                   sat="smooth")
+    dist = wmr_jax.distributions.from_toml(args.dist) if args.dist else args.payload
+    scenarios = T.Scenarios(dist, n_train=args.scenarios, n_heldout=args.heldout, seed=args.seed)
     if args.cvar_alpha > 1:
         raise ValueError(f"--cvar-alpha must be in (0, 1], got {args.cvar_alpha}")
-    res = api.tune(path=args.path, controller=args.controller, payload=args.payload,
-                   n_scenarios=args.scenarios, steps=args.steps, method=args.method,
-                   seed=args.seed, t_final=args.t_final, out=args.out, n_heldout=args.heldout,
-                   objective=args.objective, metric=args.metric, cvar_alpha=args.cvar_alpha,
-                   tv_weight=args.tv_weight, energy_weight=args.energy_weight,
-                   tune_w=args.tune_w, bounds=parse_bounds(args.bounds),
-                   init_gains=load_gains_arg(args.init), td=args.td, resume=args.resume,
-                   progress=not args.quiet, plots=not args.no_plots, **opts)
+    objective = Objective(metric=args.metric, reduce=args.objective, cvar_alpha=args.cvar_alpha,
+                          tv_weight=args.tv_weight, energy_weight=args.energy_weight)
+    search = T.Search(init=load_gains_arg(args.init), bounds=parse_bounds(args.bounds),
+                      tune_w=args.tune_w)
+    stop = {k: getattr(args, k) for k in ("eval_every", "patience", "checkpoint_every", "budget_s")
+            if getattr(args, k) is not None}
+    stopping = Stopping(steps=args.steps, **stop)
+    run = T.RunOptions(out=args.out, resume=args.resume, force=args.force,
+                       progress=not args.quiet, plots=not args.no_plots)
+    return dict(problem=problem, scenarios=scenarios, tuner=_tuner(args), objective=objective,
+                search=search, stopping=stopping, run=run)
+
+
+def run(args) -> int:
+    import json
+
+    from tuning.store.files import jsonable
+    from tuning.tune import tune
+
+    res = tune(**build(args))
     if args.json:
-        print(json.dumps(res.report))
+        print(json.dumps(jsonable(res.report), allow_nan=False))
     else:
         print(res.table)
         print(f"wrote {os.path.join(args.out, 'gains.json')} (use: wmr simulate --gains ...), "

@@ -13,13 +13,13 @@ import zipfile
 
 import numpy as np
 
-from .files import atomic_write_bytes
+from .files import atomic_write_bytes, canonical_json
 
 FILENAME = "checkpoint.npz"
 
 
 def save(path: str, meta: dict, harness: dict, method: dict) -> None:
-    arrays = {"meta": np.array(json.dumps(meta, sort_keys=True))}
+    arrays = {"meta": np.array(canonical_json(meta))}
     arrays.update({f"h_{k}": np.asarray(v) for k, v in harness.items()})
     arrays.update({f"m_{k}": np.asarray(v) for k, v in method.items()})
     buf = io.BytesIO()

@@ -1,83 +1,89 @@
 """Monte-Carlo payload studies: many seeded scenarios, one set of gains, in bounded memory.
 
-Scenario i is drawn from fold_in(key(seed), i) (``scenarios.sample_indexed``), so the
-study is a deterministic function of (distribution, seed, i): chunking, the number of
-devices and interruption/resume cannot change any scenario's result.
+Scenario i is drawn from fold_in(key(seed), i) (``wmr_jax.distributions.sample``), so the
+study is a deterministic function of (distribution, seed, i).
+
+Exactness. The closed loop runs in blocks of ``block`` scenarios (one vmapped program of
+fixed width, mapped over the blocks of a chunk), so every scenario is computed by the same
+compiled program whatever the chunk size, the number of devices or an interruption and
+resume: per-scenario results are bit-identical across those (tested). Changing ``block``
+changes the vectorised program and may change results in the last bits (float32
+round-off amplified by the switching law: ~1e-3 relative at worst on 5 s runs).
 
 Per chunk, one compiled function samples the chunk's scenarios from their indices, runs
 the closed loop with the metrics reduced inside the scan (no trajectories) and returns
-per-scenario metrics. The chunk's scenario axis is sharded over all ``jax.devices()``
-(a 1-D ``Mesh`` with axis 's'); with several processes (``jax.distributed.initialize``)
-the mesh spans every host's devices, each process feeds its own shards and process 0
-writes the files. Finished chunks go to ``DIR/chunks/chunk_NNNNNN.npz`` (atomic write then
-rename, no pickle), so a killed study resumes where it stopped.
+per-scenario metrics. The chunk's blocks are sharded over all ``jax.devices()`` (a 1-D
+``Mesh`` with axis 's'). Finished chunks go to ``DIR/chunks/chunk_NNNNNN.npz`` (atomic
+write then rename, no pickle), each carrying the study's identity (a hash of its
+configuration), checked on load; the directory is locked while the study runs.
 """
 from __future__ import annotations
 
 import dataclasses
-import functools
-import io as _io
-import json
 import math
 import os
-import sys
 import time
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 import wmr_jax
-from wmr_jax import io as wio
+from wmr_jax import distributions as _dists
 from wmr_jax.controllers.base import Gains
 
-from . import scenarios as TS
+from ..store.files import load_npz, save_npz, write_json
+from ..store.progress import Progress
+from ..store.rundir import RunDir
+from . import mc_outputs as _out
 
-METRIC_KEYS = ("avg_path_err_mm", "max_path_err_mm", "rms_path_err_mm", "avg_x_err_mm",
-               "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm", "torque_tv", "control_energy")
-STAT_KEYS = ("avg_path_err_mm", "max_path_err_mm")
-SENS_PARAMS = ("payload_mass_kg", "payload_px_m", "payload_py_m", "wheel_radius_m")
-FORMAT = 1  # version of the chunk/summary layout
+from .mc_outputs import METRIC_KEYS, SENS_PARAMS  # noqa: F401 (re-exported)
+FORMAT = 2  # version of the chunk/summary layout
+BYTES_PER_SCENARIO = 8 * (len(METRIC_KEYS) + 16)  # host memory of one scenario's results
+
+
+def _int(name, v, lo):
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise ValueError(f"Study.{name} must be an integer >= {lo}, got {v!r}")
 
 
 @dataclasses.dataclass(frozen=True)
 class Study:
-    """Everything that determines a study's results (written to DIR/study.json)."""
+    """Everything that determines a study's results (written to DIR/run.json)."""
 
     path: str = "circle"
     gains: tuple = ()              # ((name, (5 floats)), ...) from gains_tuple()
     n: int = 1000
     chunk: int = 4096
+    block: int = 256               # scenarios per vectorised program (see module doc)
     seed: int = 0
     controller: str = "smctd"
     sat: str = "hard"               # evaluation uses the paper's hard sat (as wmr simulate)
     td: float = 0.1
     t_final: float | None = None   # None: the path's own duration
     substeps: int = 10
-    dist: TS.Distribution = TS.Distribution()
+    dist: _dists.Distribution = _dists.Distribution()
     dtype: str = "float32"
 
     def __post_init__(self):
-        for name in ("n", "chunk", "seed", "substeps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                raise ValueError(f"{name} must be an integer, got {v!r}")
-        if self.n < 1:
-            raise ValueError(f"--n must be >= 1, got {self.n}")
-        if self.chunk < 1:
-            raise ValueError(f"--chunk must be >= 1, got {self.chunk}")
-        if self.substeps < 1:
-            raise ValueError(f"--substeps must be >= 1, got {self.substeps}")
-        if not (math.isfinite(self.td) and self.td > 0):
-            raise ValueError(f"--td must be positive, got {self.td}")
-        if self.t_final is not None and not (math.isfinite(self.t_final) and self.t_final >= self.td):
-            raise ValueError(f"--t-final must be at least --td ({self.td}), got {self.t_final}")
+        _int("n", self.n, 1)
+        _int("chunk", self.chunk, 1)
+        _int("block", self.block, 1)
+        _int("seed", self.seed, 0)
+        _int("substeps", self.substeps, 1)
+        if self.seed > 2**63 - 1:
+            raise ValueError(f"Study.seed must be below 2**63, got {self.seed}")
+        _dists.check_index_range(0, self.n)
         if self.dtype not in ("float32", "float64"):
-            raise ValueError(f"dtype must be float32 or float64, got {self.dtype!r}")
-        wmr_jax.paths.get(self.path)  # names the path when unknown
-        wmr_jax.controllers.make(self.controller, wmr_jax.RobotParams.drishti(), self.td, sat=self.sat)
+            raise ValueError(f"Study.dtype must be float32 or float64, got {self.dtype!r}")
+        self.problem()  # validates path, controller, td, t_final, substeps, sat
+
+    def problem(self) -> wmr_jax.Problem:
+        return wmr_jax.make_problem(self.path, self.controller, td=self.td, t_final=self.t_final,
+                                    substeps=self.substeps, sat=self.sat)
 
     @property
     def horizon(self) -> float:
@@ -89,14 +95,14 @@ class Study:
         d["dist"] = dataclasses.asdict(self.dist)
         d["t_final"] = self.horizon
         d["format"] = FORMAT
-        return json.loads(json.dumps(wio._jsonable(d)))
+        return d
 
 
 def gains_tuple(g: Gains) -> tuple:
     return tuple((k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in Gains._fields)
 
 
-def _gains(study: Study) -> Gains:
+def study_gains(study: Study) -> Gains:
     return wmr_jax.gains(**{k: list(v) for k, v in study.gains}) if study.gains else wmr_jax.gains()
 
 
@@ -107,63 +113,61 @@ def mesh_for(devices=None) -> Mesh:
     return Mesh(np.array(devices), ("s",))
 
 
-class _Problem:
-    """The static pieces of a study: reference, nominal model, gains, spec."""
+class StudyProblem:
+    """The static pieces of a study: problem, gains, distribution and key."""
 
     def __init__(self, study: Study):
         self.study = study
-        self.path = wmr_jax.paths.get(study.path)
-        self.nominal = wmr_jax.RobotParams.drishti()
-        self.ref = self.path.sample(self.nominal, study.horizon, study.td)
-        self.gains = _gains(study)
+        self.problem = study.problem()
+        self.ref = self.problem.ref
+        self.gains = study_gains(study)
         self.key = jax.random.PRNGKey(study.seed)
         self.dist = study.dist
 
-    def spec(self, save: bool):
-        s = self.study
-        return wmr_jax.Spec(s.controller, s.sat, "weighted", s.td, s.substeps, save)
+    def sample(self, index) -> tuple:
+        return _dists.sample(self.dist, self.key, index)
 
-    def run(self, params, scen, save=False):
-        """The vmapped closed loop over a batch of (params, scenario)."""
-        ref, spec = self.ref, self.spec(save)
-        dt = ref.t.dtype
-
-        def one(p, sc):
-            return wmr_jax.closed_loop(p, self.nominal, self.gains, sc, ref, ref.q[0],
-                                       ref.qd[0, 3:5], spec, jnp.asarray(1.0, dt),
-                                       jnp.asarray(0.0, dt))
-
-        return jax.vmap(one)(params, scen)
+    def run(self, batch: wmr_jax.Batch, save: bool = False):
+        """The closed loop over a batch (traceable)."""
+        return wmr_jax.simulate_batch(self.problem.with_spec(save=save), self.gains, batch)
 
 
-def chunk_function(prob: _Problem, mesh: Mesh) -> Callable:
-    """index (C,) int32 sharded over 's' -> dict of per-scenario arrays, sharded alike."""
+def chunk_function(prob: StudyProblem, mesh: Mesh) -> Callable:
+    """index (C/B, B) sharded over 's' -> dict of per-scenario arrays (C/B, B).
+
+    Each device maps (lax.map) one vmapped program of B scenarios over its blocks
+    (shard_map), so a scenario's result does not depend on how many blocks a chunk or a
+    device holds."""
     shard = NamedSharding(mesh, P("s"))
 
-    def f(index):
-        params, scen, table = TS.sample_indexed(prob.dist, prob.key, index)
-        res = prob.run(params, scen)
+    def block(index):
+        batch, table = prob.sample(index)
+        res = prob.run(batch)
         out = {k: res.metrics[k] for k in METRIC_KEYS}
         out.update(status=res.status, t_fail=res.t_fail, index=index)
         out.update({"param_" + k: v for k, v in table.items()})
         return out
 
+    def local(index):
+        return jax.lax.map(block, index)
+
+    f = jax.shard_map(local, mesh=mesh, in_specs=P("s"), out_specs=P("s"), check_vma=False)
+
     return jax.jit(f, in_shardings=shard, out_shardings=shard)
 
 
-@functools.lru_cache(maxsize=16)
-def _compiled(key_study: Study, mesh: Mesh):
-    """(problem, chunk function) cached per study (less n and chunk) and mesh."""
-    prob = _Problem(key_study)
-    return prob, chunk_function(prob, mesh)
+def chunk_size(study: Study, n_dev: int) -> int:
+    """The padded chunk: a multiple of block x devices, at most one such unit over n."""
+    unit = study.block * n_dev
+    return -(-min(study.chunk, study.n) // unit) * unit
 
 
-@functools.lru_cache(maxsize=16)
-def _executable(key_study: Study, mesh: Mesh, size: int):
-    """The chunk function compiled ahead of time for chunks of ``size``: (prob, exe, s)."""
-    prob, fn = _compiled(key_study, mesh)
+def compile_chunk(study: Study, mesh: Mesh, size: int):
+    """(problem, executable, seconds) of the chunk function for chunks of ``size``."""
+    prob = StudyProblem(study)
+    fn = chunk_function(prob, mesh)
     t0 = time.perf_counter()
-    exe = fn.lower(_index_array(0, size, mesh)).compile()
+    exe = fn.lower(index_array(0, size, study.block, mesh)).compile()
     return prob, exe, time.perf_counter() - t0
 
 
@@ -174,15 +178,16 @@ def _to_host(x) -> np.ndarray:
     return np.asarray(x)
 
 
-def _index_array(start: int, size: int, mesh: Mesh):
+def index_array(start: int, size: int, block: int, mesh: Mesh):
+    """Scenario indices start .. start+size-1 as (size/block, block), sharded over 's'."""
     shard = NamedSharding(mesh, P("s"))
-    full = np.arange(start, start + size, dtype=np.int32)
-    return jax.make_array_from_callback((size,), shard, lambda idx: full[idx])
+    full = np.arange(start, start + size, dtype=np.uint32).reshape(size // block, block)
+    return jax.make_array_from_callback(full.shape, shard, lambda idx: full[idx])
 
 
-def run_chunk(fn, start: int, size: int, mesh: Mesh) -> dict:
-    out = fn(_index_array(start, size, mesh))
-    return {k: _to_host(v) for k, v in out.items()}
+def run_chunk(fn, start: int, size: int, block: int, mesh: Mesh) -> dict:
+    out = fn(index_array(start, size, block, mesh))
+    return {k: _to_host(v).reshape((size,) + np.shape(v)[2:]) for k, v in out.items()}
 
 
 # ------------------------------------------------------------------------------ files
@@ -190,24 +195,16 @@ def _chunk_path(out_dir: str, c: int) -> str:
     return os.path.join(out_dir, "chunks", f"chunk_{c:06d}.npz")
 
 
-def save_npz(path: str, arrays: dict) -> None:
-    buf = _io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
-    wio.atomic_write_bytes(path, buf.getvalue())
-
-
-def load_npz(path: str) -> dict:
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
-def _load_chunk(path: str, start: int, count: int):
-    """A finished chunk, or None when missing or unreadable (it is then recomputed)."""
+def _load_chunk(path: str, start: int, count: int, ident: str):
+    """A finished chunk of this study, or None when missing, unreadable or another
+    study's (it is then recomputed)."""
     if not os.path.exists(path):
         return None
     try:
         d = load_npz(path)
-    except (OSError, ValueError, EOFError):
+    except ValueError:
+        return None
+    if str(d.pop("identity", "")) != ident:
         return None
     idx = d.get("index")
     if idx is None or idx.shape != (count,) or (count and int(idx[0]) != start):
@@ -215,39 +212,37 @@ def _load_chunk(path: str, start: int, count: int):
     return d
 
 
-class Progress:
-    """A plain progress line on stderr (redrawn with \\r on a terminal)."""
+def estimate(study: Study, n_dev: int = 1, rate: float = 4e6) -> dict:
+    """Host memory [bytes] the results need and a rough time [s] at ``rate`` RK4
+    substeps/s per device (this 2-core machine does 4-7 M/s in float32)."""
+    steps = int(round(study.horizon / study.td))
+    work = float(study.n) * steps * study.substeps
+    return {"bytes": study.n * BYTES_PER_SCENARIO, "seconds": work / (rate * n_dev)}
 
-    def __init__(self, total: int, enabled: bool = True, stream=None):
-        self.total, self.done, self.enabled = total, 0, enabled
-        self.stream = sys.stderr if stream is None else stream
-        self.t0 = time.perf_counter()
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
 
-    def update(self, done: int, note: str = ""):
-        self.done = done
-        if not self.enabled:
-            return
-        frac = done / max(self.total, 1)
-        el = time.perf_counter() - self.t0
-        w = 30
-        bar = "#" * int(round(w * frac)) + "." * (w - int(round(w * frac)))
-        eta = el / frac * (1 - frac) if frac > 0 else float("nan")
-        line = (f"montecarlo [{bar}] {done}/{self.total} scenarios {100 * frac:5.1f}% "
-                f"{el:6.1f}s elapsed, eta {eta:6.1f}s {note}")
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
-        self.stream.flush()
+def _physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
 
-    def close(self):
-        if self.enabled and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+
+def check_feasible(study: Study, n_dev: int) -> dict:
+    """Refuse a study whose results cannot fit in this machine's memory."""
+    est = estimate(study, n_dev)
+    mem = _physical_memory()
+    if mem is not None and est["bytes"] > 0.5 * mem:
+        raise ValueError(f"Study.n = {study.n} needs about {est['bytes'] / 2**30:.1f} GiB for its "
+                         f"results (and about {est['seconds'] / 86400:.1f} days); this machine has "
+                         f"{mem / 2**30:.1f} GiB: split the study into several --seed/--n runs")
+    return est
 
 
 # ------------------------------------------------------------------------------ study
 def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
-              progress: bool = True, mesh: Mesh | None = None, sens_n: int = 256,
-              plots: bool = True, n_worst: int = 4, stop_after: int | None = None) -> dict:
+              force: bool = False, progress: bool = True, mesh: Mesh | None = None,
+              sens_n: int = 256, plots: bool = True, n_worst: int = 4,
+              stop_after: int | None = None) -> dict | None:
     """Run (or resume) a study; returns the summary dict (also DIR/summary.json).
 
     ``stop_after`` (chunks computed in this call) simulates an interrupted run: the
@@ -256,197 +251,64 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
         raise ValueError(f"study dtype {study.dtype} does not match JAX's x64 setting "
                          "(select it before running: wmr --dtype / JAX_ENABLE_X64)")
     if resume and out_dir is None:
-        raise ValueError("--resume needs --out DIR (the study to continue)")
+        raise ValueError("resume needs an output directory (the study to continue)")
     mesh = mesh_for() if mesh is None else mesh
-    n_dev = mesh.devices.size
-    size = -(-min(study.chunk, study.n) // n_dev) * n_dev   # padded chunk, multiple of devices
-    n_chunks = -(-study.n // size)
-    config = study.config()
+    est = check_feasible(study, mesh.devices.size)
     writer = jax.process_index() == 0
-    if out_dir is not None:
-        _prepare_dir(out_dir, config, resume, writer)
+    if out_dir is None:
+        return _run(study, None, None, mesh, progress, sens_n, plots, n_worst, stop_after, est)
+    with RunDir(out_dir, "montecarlo", study.config(), resume=resume, force=force,
+                writer=writer) as rd:
+        return _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est)
 
+
+def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est):
+    n_dev = mesh.devices.size
+    size = chunk_size(study, n_dev)
+    n_chunks = -(-study.n // size)
+    writer = jax.process_index() == 0
     t_start = time.perf_counter()
-    prob, fn, t_compile = _executable(dataclasses.replace(study, n=1, chunk=1), mesh, size)
-    bar = Progress(study.n, progress)
+    bar = Progress(study.n, "montecarlo", progress)
+    bar.phase(f"compiling the chunk function ({size} scenarios; estimated run "
+              f"{est['seconds']:.0f} s after compiling) ...")
+    prob, fn, t_compile = compile_chunk(study, mesh, size)
     t_after_compile = time.perf_counter()
     chunks, done, computed = [], 0, 0
     for c in range(n_chunks):
         start = c * size
         count = min(size, study.n - start)
-        d = _load_chunk(_chunk_path(out_dir, c), start, count) if (out_dir and resume) else None
+        d = None
+        if rd is not None and resume:
+            d = _load_chunk(_chunk_path(rd.path, c), start, count, rd.identity)
         if d is None:
             if stop_after is not None and computed >= stop_after:
                 bar.close()
                 return None
-            full = run_chunk(fn, start, size, mesh)
+            full = run_chunk(fn, start, size, study.block, mesh)
             d = {k: v[:count] for k, v in full.items()}
-            if out_dir is not None and writer:
-                save_npz(_chunk_path(out_dir, c), d)
+            if rd is not None and writer:
+                save_npz(_chunk_path(rd.path, c), dict(d, identity=np.array(rd.identity)))
             computed += 1
         chunks.append(d)
         done += count
-        bar.update(done, f"(chunk {c + 1}/{n_chunks})")
+        bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
     bar.close()
     t_run = time.perf_counter() - t_after_compile
     t0 = time.perf_counter()
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
-    summary = summarize(res)
-    summary["sensitivity"] = sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
-    summary["worst"] = worst_indices(res, n_worst).tolist()
-    summary["config"] = config
+    summary = _out.summarize(res)
+    summary["sensitivity"] = _out.sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
+    summary["worst"] = _out.worst_indices(res, n_worst).tolist()
+    summary["config"] = study.config()
     t_sens = time.perf_counter() - t0
-    n_steps = prob.ref.t.shape[0] - 1
     t0 = time.perf_counter()
-    if out_dir is not None and writer:
-        write_outputs(out_dir, res, summary, prob, plots=plots, n_worst=n_worst)
+    if rd is not None and writer:
+        _out.write_outputs(rd.path, res, summary, prob, plots=plots, n_worst=n_worst)
     timing = {"wall_s": time.perf_counter() - t_start, "compile_s": t_compile,
               "chunks_s": t_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
               "chunks_computed": computed, "devices": n_dev, "chunk_padded": size,
-              "substeps_per_s": (computed * size * n_steps * study.substeps / t_run) if computed else None}
-    if out_dir is not None and writer:
-        wio.write_json(os.path.join(out_dir, "timing.json"), timing)
-    summary = dict(summary)
-    summary["timing"] = timing
-    return summary
-
-
-def _prepare_dir(out_dir: str, config: dict, resume: bool, writer: bool) -> None:
-    study_file = os.path.join(out_dir, "study.json")
-    has_chunks = os.path.isdir(os.path.join(out_dir, "chunks")) and any(
-        f.endswith(".npz") for f in os.listdir(os.path.join(out_dir, "chunks")))
-    if os.path.exists(study_file):
-        old = wio.read_json(study_file, "study file")
-        if resume and old != config:
-            diff = sorted(k for k in set(old) | set(config) if old.get(k) != config.get(k))
-            raise ValueError(f"--resume: {out_dir!r} holds a different study "
-                             f"(differs in {', '.join(diff)})")
-        if not resume and has_chunks:
-            raise ValueError(f"{out_dir!r} already holds a study; pass --resume to continue it "
-                             "or choose another --out")
-    elif has_chunks:
-        raise ValueError(f"{out_dir!r} holds chunk files but no study.json; choose another --out")
-    if writer:
-        os.makedirs(os.path.join(out_dir, "chunks"), exist_ok=True)
-        wio.write_json(study_file, config)
-
-
-# --------------------------------------------------------------------------- analysis
-def _stats(v: np.ndarray) -> dict:
-    if v.size == 0:
-        nan = float("nan")
-        return dict(mean=nan, median=nan, p95=nan, p99=nan, max=nan)
-    v = v.astype(np.float64)
-    return dict(mean=float(np.mean(v)), median=float(np.median(v)),
-                p95=float(np.percentile(v, 95)), p99=float(np.percentile(v, 99)),
-                max=float(np.max(v)))
-
-
-def summarize(res: dict) -> dict:
-    """mean/median/p95/p99/max of avg and max path error over the non-diverged scenarios;
-    diverged scenarios are excluded from the statistics and counted."""
-    ok = res["status"] == wmr_jax.OK
-    out = {"n": int(ok.size), "diverged": int(np.sum(~ok)),
-           "nonfinite": int(np.sum(res["status"] == wmr_jax.NONFINITE)),
-           "error_bound": int(np.sum(res["status"] == wmr_jax.ERROR_BOUND))}
-    for k in STAT_KEYS:
-        for s, v in _stats(res[k][ok]).items():
-            out[f"{s}_{k}"] = v
-    return out
-
-
-def worst_indices(res: dict, k: int) -> np.ndarray:
-    """Positions of the k worst scenarios: diverged first, then by max path error."""
-    key = np.where(res["status"] != wmr_jax.OK, np.inf, res["max_path_err_mm"].astype(np.float64))
-    order = np.lexsort((np.arange(key.size), -key))
-    return order[:k]
-
-
-def sensitivity(prob: _Problem, res: dict, m: int) -> dict:
-    """d(mean avg path error [mm]) / d(parameter) over the first m scenarios that did not
-    diverge, by forward-mode differentiation w.r.t. a common shift of every scenario's
-    carried payload mass [kg], its placement px, py [m] and the true wheel radius [m]."""
-    pos = np.nonzero(res["status"] == wmr_jax.OK)[0][:m]
-    if pos.size == 0:
-        return {"n": 0, **{k: None for k in SENS_PARAMS}}
-    index = jnp.asarray(res["index"][pos])
-    params, scen, _ = TS.sample_indexed(prob.dist, prob.key, index)
-
-    def mean_err(delta):
-        p, s = TS.shift(params, scen, mass=delta[0], px=delta[1], py=delta[2], r=delta[3])
-        r = prob.run(p, s)
-        ok = jax.lax.stop_gradient(r.status == wmr_jax.OK)
-        e = jnp.where(ok, r.metrics["avg_path_err_mm"], 0.0)
-        return jnp.sum(e) / jnp.maximum(jnp.sum(ok), 1)
-
-    dt = prob.ref.t.dtype
-    g = jax.jit(jax.jacfwd(mean_err))(jnp.zeros(4, dt))
-    out = {"n": int(pos.size), "units": "mm per unit of the parameter"}
-    out.update({k: float(v) for k, v in zip(SENS_PARAMS, np.asarray(g))})
-    return out
-
-
-# ----------------------------------------------------------------------------- outputs
-def write_outputs(out_dir: str, res: dict, summary: dict, prob: _Problem, *, plots=True,
-                  n_worst=4) -> None:
-    save_npz(os.path.join(out_dir, "scenarios.npz"), res)
-    write_csv(os.path.join(out_dir, "scenarios.csv"), res)
-    wio.write_json(os.path.join(out_dir, "summary.json"), summary)
-    if plots:
-        write_plots(out_dir, res, prob, n_worst)
-
-
-def write_csv(path: str, res: dict) -> None:
-    cols = ["index", "status", "t_fail"] + list(METRIC_KEYS) + sorted(k for k in res if k.startswith("param_"))
-    buf = _io.StringIO()
-    buf.write(",".join(cols) + "\n")
-    np.savetxt(buf, np.column_stack([res[c].astype(np.float64) for c in cols]), delimiter=",",
-               fmt=["%d", "%d"] + ["%.9g"] * (len(cols) - 2))
-    wio.atomic_write_bytes(path, buf.getvalue().encode())
-
-
-def write_plots(out_dir: str, res: dict, prob: _Problem, n_worst: int) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ok = res["status"] == wmr_jax.OK
-    n_div = int(np.sum(~ok))
-    # 1. histogram and CDF of the errors
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
-    for k, lab in (("avg_path_err_mm", "avg path error"), ("max_path_err_mm", "max path error")):
-        v = np.sort(res[k][ok])
-        if v.size:
-            ax[0].hist(v, bins=min(60, max(5, v.size // 5)), alpha=0.6, label=lab)
-            ax[1].plot(v, np.arange(1, v.size + 1) / v.size, label=lab)
-    ax[0].set_xlabel("error [mm]"), ax[0].set_ylabel("scenarios"), ax[0].legend()
-    ax[1].set_xlabel("error [mm]"), ax[1].set_ylabel("fraction of scenarios (CDF)"), ax[1].legend()
-    fig.suptitle(f"{res['status'].size} scenarios, {n_div} diverged (excluded)")
-    fig.tight_layout(), fig.savefig(os.path.join(out_dir, "errors.png"), dpi=110), plt.close(fig)
-    # 2. error against payload mass and COM offset
-    sub = np.nonzero(ok)[0]
-    if sub.size > 20000:
-        sub = sub[np.linspace(0, sub.size - 1, 20000).astype(int)]
-    fig, ax = plt.subplots(1, 3, figsize=(13, 4), sharey=True)
-    for a, k, lab in zip(ax, ("param_payload_mass", "param_payload_px", "param_payload_py"),
-                         ("payload mass [kg]", "payload x offset (ahead of axle) [m]",
-                          "payload y offset (left) [m]")):
-        a.scatter(res[k][sub], res["avg_path_err_mm"][sub], s=4, alpha=0.5)
-        a.set_xlabel(lab)
-    ax[0].set_ylabel("avg path error [mm]")
-    fig.tight_layout(), fig.savefig(os.path.join(out_dir, "error_vs_payload.png"), dpi=110), plt.close(fig)
-    # 3. the worst scenarios' paths, re-simulated with the trajectory kept
-    worst = worst_indices(res, n_worst)
-    if worst.size:
-        params, scen, _ = TS.sample_indexed(prob.dist, prob.key, jnp.asarray(res["index"][worst]))
-        r = jax.jit(lambda p, s: prob.run(p, s, save=True))(params, scen)
-        fig, ax = plt.subplots(figsize=(6, 6))
-        ax.plot(np.asarray(prob.ref.q[:, 0]), np.asarray(prob.ref.q[:, 1]), "k--", lw=1.5, label="reference")
-        for j, w in enumerate(worst):
-            q = np.asarray(r.q[j])
-            tag = wmr_jax.STATUS_NAMES[int(res["status"][w])]
-            ax.plot(q[:, 0], q[:, 1], lw=1, label=f"#{int(res['index'][w])}: max "
-                    f"{float(res['max_path_err_mm'][w]):.0f} mm ({tag})")
-        ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_aspect("equal"), ax.legend(fontsize=7)
-        ax.set_title("worst scenarios")
-        fig.tight_layout(), fig.savefig(os.path.join(out_dir, "worst_paths.png"), dpi=110), plt.close(fig)
+              "substeps_per_s": (computed * size * prob.problem.n_steps * study.substeps / t_run)
+              if computed else None}
+    if rd is not None and writer:
+        write_json(os.path.join(rd.path, "timing.json"), timing)
+    return dict(summary, timing=timing)

@@ -36,6 +36,7 @@ What is checked, and why it is not only the printed (27):
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -49,7 +50,7 @@ from wmr_jax.controllers.allocation import input_map
 from wmr_jax.disturbances import contact_at
 from wmr_jax.dynamics import mass_matrix, reduced_inertia
 
-from . import scenarios as _dist
+from wmr_jax import distributions as _dists
 
 COORDS = ("x_c", "y_c", "phi", "theta_r", "theta_l")
 NOMINAL_MASS = 35.0
@@ -148,153 +149,156 @@ def tde_error(xi, t, t_fail, skip: float = 0.0):
 
 
 # ------------------------------------------------------------------------------ batch
-def _concat_batch(a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), a, b)
+@dataclasses.dataclass(frozen=True)
+class CheckBatch:
+    """The scenarios checked: scenario 0 is the ``payload`` preset (the default problem);
+    scenarios 1..n-1 are draws from ``dist`` (default: the shared distribution whose base
+    follows the preset, 'paper' keeping the |sin| profile)."""
+
+    payload: str = "paper"
+    n: int = 8
+    seed: int = 0
+    dist: object = None   # a wmr_jax.Distribution or None
+
+    def __post_init__(self):
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
+            raise ValueError(f"number of scenarios must be an integer >= 1, got {self.n!r}")
+        _scenario.preset(self.payload)  # names an unknown preset
+
+    def build(self, t_final: float):
+        """(Batch, table) with a leading axis of n."""
+        sc0 = _scenario.preset(self.payload, seed=self.seed, t_final=t_final)
+        p0 = wmr_jax.RobotParams.drishti()
+        batch = wmr_jax.Batch(jax.tree_util.tree_map(lambda x: jnp.reshape(x, (1,)), p0),
+                              jax.tree_util.tree_map(lambda x: x[None], sc0))
+        table = {"source": [f"preset:{self.payload}"]}
+        if self.n > 1:
+            dist = self.dist or _dists.Distribution(
+                base="paper" if self.payload == "paper" else "none", t_final=t_final)
+            drawn, tab = _dists.sample(dist, jax.random.PRNGKey(self.seed), self.n - 1)
+            batch = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), batch, drawn)
+            table["source"] += ["distribution"] * (self.n - 1)
+            for k, v in tab.items():
+                table[k] = [None] + [float(x) for x in np.asarray(v)]
+        return batch, table
 
 
-def _one(tree, i):
-    return jax.tree_util.tree_map(lambda x: x[i], tree)
-
-
-def build_batch(payload: str, n: int, seed: int, t_final: float, dist=None):
-    """Scenario 0 is the ``payload`` preset (the default problem); scenarios 1..n-1 are
-    draws from the shared scenario distribution (tuning.scenarios), whose base follows
-    the preset ('paper' keeps the |sin| profile). Returns (params, scenario, table)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"number of scenarios must be an integer >= 1, got {n!r}")
-    sc0 = _scenario.preset(payload, seed=seed, t_final=t_final)
-    p0 = wmr_jax.RobotParams.drishti()
-    params = jax.tree_util.tree_map(lambda x: jnp.reshape(x, (1,)), p0)
-    scen = jax.tree_util.tree_map(lambda x: x[None], sc0)
-    table = {"source": [f"preset:{payload}"]}
-    if n > 1:
-        if dist is None:
-            dist = _dist.Distribution(base="paper" if payload == "paper" else "none",
-                                      t_final=t_final)
-        s = _dist.sample(dist, jax.random.PRNGKey(seed), n - 1)
-        # stacking needs matching leaves: the preset may carry sensing/limits the draws lack
-        params = _concat_batch(params, s.params)
-        scen = _concat_batch(scen, s.scenario)
-        table["source"] += ["distribution"] * (n - 1)
-        for k, v in s.table.items():
-            table[k] = [None] + [float(x) for x in v]
-    return params, scen, table
-
-
-def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenarios: int = 8,
-          gamma: float = 0.0, nominal_mass: float | None = None, seed: int = 0,
-          td: float = 0.1, t_final: float | None = None, controller: str = "smctd",
-          sat: str = "hard", alloc: str = "weighted", substeps: int = 10, skip: float = 0.0,
-          dist=None, keep_runs: bool = False) -> dict:
-    """Simulate a batch and check (27), (32), (36). Returns a JSON-able report
-    (``keep_runs`` adds the raw per-sample series under the key '_runs', not JSON-able)."""
-    # for 'tdc' the switching gain is zero, so (36) can only hold with delta = gamma = 0
-    if controller not in ("smctd", "tdc"):
-        raise ValueError(f"check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
-                         f"got {controller!r}")
-    if alloc not in ("weighted", "literal"):
-        raise ValueError(f"unknown allocation {alloc!r}; choose from ['literal', 'weighted']")
-    try:
-        gamma = float(gamma)
-    except (TypeError, ValueError):
-        raise ValueError(f"gamma must be a number, got {gamma!r}") from None
-    if not math.isfinite(gamma) or gamma < 0:
+def _check_args(problem, gains, gamma, skip):
+    if problem.spec.controller not in ("smctd", "tdc"):
+        raise ValueError("check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
+                         f"got {problem.spec.controller!r}")
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) \
+            or not math.isfinite(gamma) or gamma < 0:
         raise ValueError(f"gamma must be a non-negative finite number, got {gamma!r}")
-    if not math.isfinite(float(skip)) or skip < 0:
+    if isinstance(skip, bool) or not isinstance(skip, (int, float)) \
+            or not math.isfinite(skip) or skip < 0:
         raise ValueError(f"skip must be a non-negative number of seconds, got {skip!r}")
-    pth = wmr_jax.paths.get(path) if isinstance(path, str) else path
-    t_final = pth.t_final if t_final is None else float(t_final)
-    if not (math.isfinite(td) and td > 0):
-        raise ValueError(f"td must be a positive finite number, got {td!r}")
-    if not (math.isfinite(t_final) and t_final >= td):
-        raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     g = wmr_jax.gains() if gains is None else wmr_jax.controllers.validate_gains(gains)
     if g.psi.ndim != 1:
         raise ValueError(f"check-tdc takes one set of gains of shape (5,), got {g.psi.shape}")
-    nominal = nominal_params(nominal_mass)
-    params, scen, table = build_batch(payload, n_scenarios, seed, t_final, dist)
-    res = wmr_jax.simulate(pth, controller, g, scen, params=params, nominal=nominal, td=td,
-                           t_final=t_final, substeps=substeps, sat=sat, alloc=alloc, save=True)
-    psi = np.zeros(5) if controller == "tdc" else np.asarray(g.psi, dtype=float)
+    return g
+
+
+@jax.jit
+def _runs(problem, gains, batch):
+    return wmr_jax.simulate_batch(problem, gains, batch)
+
+
+def _scenario_row(i, res, batch, table, problem, t, need, skip):
+    """The per-scenario part of the report and its raw series."""
+    nominal, alloc, td = problem.nominal, problem.spec.alloc, problem.spec.td
+    sc_i = jax.tree_util.tree_map(lambda x: x[i], batch.scenario)
+    p_i = jax.tree_util.tree_map(lambda x: x[i], batch.params)
+    q_i, qd_i, tau_i = res.q[i], res.qdot[i], res.tau[i]
+    t_fail = float(res.t_fail[i])
+    alive = t <= t_fail
+    c27 = cond27(p_i, nominal, sc_i, jnp.asarray(t, q_i.dtype), q_i, alloc)
+    c27 = {k: v[alive] for k, v in c27.items()}
+    err, mask = tde_error(xi_series(nominal, q_i, qd_i, tau_i, td, alloc), t, t_fail, skip)
+    delta = err[mask].max(axis=0) if mask.any() else np.full(5, np.nan)
+    status = int(res.status[i])
+    worst = {k: float(c27[k].max()) for k in c27}
+    ok36 = [bool(delta[j] <= need[j]) for j in range(5)]
+    row = {
+        "index": i, "source": table["source"][i], "status": wmr_jax.STATUS_NAMES[status],
+        "t_fail": t_fail if math.isfinite(t_fail) else None,
+        "avg_path_err_mm": float(res.metrics["avg_path_err_mm"][i]),
+        "max_path_err_mm": float(res.metrics["max_path_err_mm"][i]),
+        **{f"cond27_{k}": v for k, v in worst.items()},
+        "holds_27_full": worst["full_norm"] < 1.0, "holds_27_reduced": worst["reduced_norm"] < 1.0,
+        "delta": [float(x) for x in delta], "holds_36": ok36,
+        "holds_all": status == wmr_jax.OK and worst["full_norm"] < 1.0
+        and worst["reduced_norm"] < 1.0 and all(ok36),
+        "drawn": {k: v[i] for k, v in table.items() if k != "source" and v[i] is not None},
+    }
+    run = {"t": t, "c27": c27, "err": err, "mask": mask, "q": np.asarray(q_i),
+           "ref": np.asarray(problem.ref.q)}
+    return row, run
+
+
+def check(problem: wmr_jax.Problem | None = None, gains=None,
+          batch: CheckBatch | None = None, *, gamma: float = 0.0, skip: float = 0.0,
+          keep_runs: bool = False) -> dict:
+    """Simulate a batch and check (27), (32), (36). Returns a JSON-able report
+    (``keep_runs`` adds the raw per-sample series under the key '_runs', not JSON-able).
+
+    problem  default: SMC-TD on the circle, hard sat; its ``nominal`` is the controller's
+             model (``nominal_params(mass)`` scales Drishti's chassis)."""
+    problem = wmr_jax.make_problem(sat="hard") if problem is None else problem
+    batch = CheckBatch() if batch is None else batch
+    g = _check_args(problem, gains, gamma, skip)
+    scen_batch, table = batch.build(problem.t_final)
+    res = _runs(problem.with_spec(save=True), g, scen_batch)
+    # for 'tdc' the switching gain is zero, so (36) can only hold with delta = gamma = 0
+    psi = np.zeros(5) if problem.spec.controller == "tdc" else np.asarray(g.psi, dtype=float)
     need = psi - gamma  # (36): delta_i must not exceed psi_i - gamma
+    t = np.asarray(problem.ref.t)
+    rows, runs = zip(*[_scenario_row(i, res, scen_batch, table, problem, t, need, skip)
+                       for i in range(batch.n)])
+    report = _report(problem, g, batch, list(rows), psi, need, gamma, skip)
+    if keep_runs:
+        report["_runs"] = list(runs)
+    return report
 
-    t = np.asarray(res.t)
-    t = t.reshape(-1, t.shape[-1])[0]  # the time grid (batched outputs repeat it)
-    qref = np.asarray(res.ref.q).reshape(-1, t.shape[0], 5)[0]
-    rows, runs = [], []
-    worst_full, worst_red, worst_red_rad, worst_full_rad = -np.inf, -np.inf, -np.inf, -np.inf
+
+def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
+    worst = {k: max(r[f"cond27_{k}"] for r in rows)
+             for k in ("full_norm", "full_radius", "reduced_norm", "reduced_radius")}
+    # samples from before a divergence count too: they are what the estimate saw
     delta_all = np.full(5, np.nan)
-    for i in range(n_scenarios):
-        p_i, sc_i = _one(params, i), _one(scen, i)
-        q_i, qd_i, tau_i = res.q[i], res.qdot[i], res.tau[i]
-        t_fail = float(res.t_fail[i])
-        alive = t <= t_fail
-        c27 = cond27(p_i, nominal, sc_i, jnp.asarray(t, q_i.dtype), q_i, alloc)
-        c27 = {k: v[alive] for k, v in c27.items()}
-        xi = xi_series(nominal, q_i, qd_i, tau_i, td, alloc)
-        err, mask = tde_error(xi, t, t_fail, skip)
-        delta = err[mask].max(axis=0) if mask.any() else np.full(5, np.nan)
-        status = int(res.status[i])
-        f27, fr27, r27, rr27 = (float(c27[k].max()) for k in
-                                ("full_norm", "full_radius", "reduced_norm", "reduced_radius"))
-        worst_full, worst_red, worst_red_rad = max(worst_full, f27), max(worst_red, r27), max(worst_red_rad, rr27)
-        worst_full_rad = max(worst_full_rad, fr27)
-        # samples from before a divergence count too: they are what the estimate saw
-        delta_all = np.fmax(delta_all, delta)
-        ok36 = [bool(delta[j] <= need[j]) for j in range(5)]
-        row = {
-            "index": i,
-            "source": table["source"][i],
-            "status": wmr_jax.STATUS_NAMES[status],
-            "t_fail": t_fail if math.isfinite(t_fail) else None,
-            "avg_path_err_mm": float(res.metrics["avg_path_err_mm"][i]),
-            "max_path_err_mm": float(res.metrics["max_path_err_mm"][i]),
-            "cond27_full_norm": f27,
-            "cond27_full_radius": fr27,
-            "cond27_reduced_norm": r27,
-            "cond27_reduced_radius": rr27,
-            "holds_27_full": f27 < 1.0,
-            "holds_27_reduced": r27 < 1.0,
-            "delta": [float(x) for x in delta],
-            "holds_36": ok36,
-            "holds_all": status == wmr_jax.OK and f27 < 1.0 and r27 < 1.0 and all(ok36),
-            "drawn": {k: v[i] for k, v in table.items() if k != "source" and v[i] is not None},
-        }
-        rows.append(row)
-        if keep_runs:
-            runs.append({"t": t, "c27": c27, "err": err, "mask": mask,
-                         "q": np.asarray(q_i), "ref": qref})
-
+    for r in rows:
+        delta_all = np.fmax(delta_all, np.asarray(r["delta"]))
     fail27 = [r["index"] for r in rows if not (r["holds_27_full"] and r["holds_27_reduced"])]
     fail36 = [r["index"] for r in rows if not all(r["holds_36"])]
     diverged = [r["index"] for r in rows if r["status"] != "ok"]
     worst_delta_scen = [None if np.isnan(delta_all[j]) else
                         max(rows, key=lambda r: np.nan_to_num(r["delta"][j], nan=-1.0))["index"]
                         for j in range(5)]
-    report = {
-        "path": pth.name, "controller": controller, "alloc": alloc, "sat": sat,
-        "payload": payload, "scenarios": n_scenarios, "seed": seed, "td": td,
-        "t_final": t_final, "skip_s": skip, "gamma": gamma,
-        "nominal_mass_kg": float(nominal.m),
+    spec = problem.spec
+    return {
+        "path": problem.path_name, "controller": spec.controller, "alloc": spec.alloc,
+        "sat": spec.sat, "payload": batch.payload, "scenarios": batch.n, "seed": batch.seed,
+        "td": spec.td, "t_final": problem.t_final, "skip_s": skip, "gamma": gamma,
+        "nominal_mass_kg": float(problem.nominal.m),
         "gains": {k: np.asarray(getattr(g, k), dtype=float).tolist() for k in g._fields},
         "coords": list(COORDS),
         "condition_27": {
-            "full_5x5": {"worst_norm": worst_full, "worst_spectral_radius": worst_full_rad,
-                         "holds": worst_full < 1.0,
+            "full_5x5": {"worst_norm": worst["full_norm"],
+                         "worst_spectral_radius": worst["full_radius"],
+                         "holds": worst["full_norm"] < 1.0,
                          "what": "max over scenarios and samples of ||I - M^-1(q) M_hat(q)||_2, "
                                  "true M with payload at t"},
-            "reduced_2x2": {"worst_norm": worst_red, "worst_spectral_radius": worst_red_rad,
-                            "holds": worst_red < 1.0,
+            "reduced_2x2": {"worst_norm": worst["reduced_norm"],
+                            "worst_spectral_radius": worst["reduced_radius"],
+                            "holds": worst["reduced_norm"] < 1.0,
                             "what": "||I - H^-1 H_hat||_2, H = S^T M S (true, contact radii), "
                                     "H_hat the allocation's nominal reduced inertia"},
         },
         "delta": {"per_coordinate": delta_all.tolist(), "worst_scenario": worst_delta_scen,
                   "what": "max_k |xi_{k+1} - xi_k| per coordinate over all scenarios (samples "
-                          "before a divergence), "
-                          "xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}"},
+                          "before a divergence), xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}"},
         "condition_36": {
-            "psi": psi.tolist(),
-            "margin": (need - delta_all).tolist(),
+            "psi": psi.tolist(), "margin": (need - delta_all).tolist(),
             "holds_per_coordinate": [bool(delta_all[j] <= need[j]) for j in range(5)],
             "holds": bool(np.all(delta_all <= need)),
         },
@@ -302,88 +306,5 @@ def check(path: str = "circle", gains=None, *, payload: str = "paper", n_scenari
         "holds": not (fail27 or fail36 or diverged),
         "per_scenario": rows,
     }
-    if keep_runs:
-        report["_runs"] = runs
-    return report
 
 
-# ------------------------------------------------------------------------------ output
-def summary_lines(rep: dict) -> list[str]:
-    c27, c36, d = rep["condition_27"], rep["condition_36"], rep["delta"]
-    yes = lambda b: "holds" if b else "FAILS"
-    lines = [
-        f"check-tdc: {rep['controller']} ({rep['alloc']}) on {rep['path']}, payload "
-        f"{rep['payload']}, {rep['scenarios']} scenario(s), td {rep['td']} s, "
-        f"{rep['t_final']:g} s, nominal {rep['nominal_mass_kg']:g} kg, gamma {rep['gamma']:g}",
-        f"(27) full 5x5   max ||I - M^-1 M_hat||  = {c27['full_5x5']['worst_norm']:.4f}  "
-        f"(spectral radius {c27['full_5x5']['worst_spectral_radius']:.4f})  "
-        f"{yes(c27['full_5x5']['holds'])}",
-        f"(27) reduced    max ||I - H^-1 H_hat||  = {c27['reduced_2x2']['worst_norm']:.4f}  "
-        f"(spectral radius {c27['reduced_2x2']['worst_spectral_radius']:.4f})  "
-        f"{yes(c27['reduced_2x2']['holds'])}",
-        f"{'':14s}" + "".join(f" {c:>9s}" for c in rep["coords"]),
-        f"{'delta (32)':14s}" + "".join(f" {x:9.4g}" for x in d["per_coordinate"]),
-        f"{'psi':14s}" + "".join(f" {x:9.4g}" for x in c36["psi"]),
-        f"{'margin (36)':14s}" + "".join(f" {x:9.4g}" for x in c36["margin"]),
-        f"(36) psi >= delta + gamma: {yes(c36['holds'])}"
-        + ("" if c36["holds"] else "  (fails for " + ", ".join(
-            c for c, ok in zip(rep["coords"], c36["holds_per_coordinate"]) if not ok) + ")"),
-    ]
-    for r in rep["per_scenario"]:
-        if r["status"] != "ok":
-            lines.append(f"scenario {r['index']} diverged ({r['status']}) at t = {r['t_fail']:g} s")
-    f = rep["failing"]
-    for name, key in (("failing (27)", "condition_27"), ("failing (36)", "condition_36"),
-                      ("that diverged", "diverged")):
-        if f[key]:
-            lines.append(f"scenarios {name}: {f[key]}")
-    lines.append("all conditions hold" if rep["holds"] else "some conditions FAIL")
-    return lines
-
-
-def plot(rep: dict):
-    """Figure: (27) over time, the TDE error per coordinate over time for the worst
-    scenario, and delta against psi - gamma per coordinate. Needs ``keep_runs``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    runs = rep["_runs"]
-    fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
-    for i, r in enumerate(runs):
-        lab = (lambda s: s if i == 0 else None)
-        t = r["t"][: r["c27"]["full_norm"].shape[0]]
-        ax[0].plot(t, r["c27"]["full_norm"], color="C0", alpha=0.6, label=lab("full ||I - M^-1 M_hat||"))
-        ax[0].plot(t, r["c27"]["reduced_norm"], color="C1", alpha=0.6, label=lab("reduced ||I - H^-1 H_hat||"))
-    ax[0].axhline(1.0, color="k", ls="--", lw=1, label="bound (27)")
-    ax[0].set_xlabel("time [s]")
-    ax[0].set_ylabel("norm [-]")
-    ax[0].set_title("condition (27), all scenarios")
-    ax[0].legend(fontsize=8)
-    need = np.asarray(rep["condition_36"]["psi"]) - rep["gamma"]
-    worst = rep["delta"]["worst_scenario"]
-    for j, c in enumerate(rep["coords"]):
-        if worst[j] is None:
-            continue
-        r = runs[worst[j]]
-        t = r["t"][1:-1]
-        e = np.where(r["mask"], r["err"][:, j], np.nan)
-        ax[1].semilogy(t, np.maximum(e, 1e-9), color=f"C{j}", lw=0.8, label=f"{c} (scen. {worst[j]})")
-        ax[1].axhline(max(need[j], 1e-9), color=f"C{j}", ls=":", lw=1)
-    ax[1].set_xlabel("time [s]")
-    ax[1].set_ylabel("|xi(t) - xi(t - td)| [m/s^2, rad/s^2]")
-    ax[1].set_title("TDE error (32); dotted: psi - gamma")
-    ax[1].legend(fontsize=8)
-    x = np.arange(5)
-    ax[2].bar(x - 0.2, rep["delta"]["per_coordinate"], 0.4, label="delta (worst)")
-    ax[2].bar(x + 0.2, need, 0.4, label="psi - gamma")
-    ax[2].set_xticks(x, rep["coords"])
-    ax[2].set_yscale("log")
-    ax[2].set_ylabel("[m/s^2, rad/s^2]")
-    ax[2].set_title("(36): need delta <= psi - gamma")
-    ax[2].legend(fontsize=8)
-    fig.suptitle(f"check-tdc: {rep['controller']} on {rep['path']}, payload {rep['payload']}, "
-                 f"nominal {rep['nominal_mass_kg']:g} kg — {'holds' if rep['holds'] else 'FAILS'}")
-    fig.tight_layout()
-    return fig

@@ -4,6 +4,7 @@ selection, counters, history, the wall-clock budget, progress and checkpoints.
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Callable, NamedTuple
@@ -11,6 +12,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from ..store import checkpoint as ckpt
+from ..store.files import canonical_json
 from ..store.progress import TuneProgress
 from .base import Context, Stopping
 
@@ -38,7 +40,7 @@ def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np
     """
     o = stopping
     width = len(HISTORY_COLUMNS) + int(np.asarray(z0).size)
-    meta = dict(meta or {})
+    meta = json.loads(canonical_json(meta or {}))   # as stored: plain JSON types
     path = None if out_dir is None else f"{out_dir}/{ckpt.FILENAME}"
     counters = {"sims": 0, "grads": 0, "nonfinite": 0, "heldout_evals": 0, "retries_in_row": 0}
     history: list = []

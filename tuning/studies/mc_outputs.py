@@ -1,0 +1,134 @@
+"""What a Monte-Carlo study reports: the summary (``wmr_jax.summary``: diverged scenarios
+excluded and counted, intervals of the mean and p95, Wilson interval of the divergence
+rate, CVaR), the worst scenarios, sensitivities, and the files (npz, CSV, PNGs)."""
+from __future__ import annotations
+
+import io
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import wmr_jax
+from wmr_jax import distributions as _dists
+from wmr_jax.summary import summarize as _summarize
+
+from ..store.files import atomic_write_bytes, save_npz, write_json
+
+METRIC_KEYS = ("avg_path_err_mm", "max_path_err_mm", "rms_path_err_mm", "avg_x_err_mm",
+               "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm", "torque_tv", "control_energy")
+STAT_KEYS = ("avg_path_err_mm", "max_path_err_mm", "torque_tv")
+SENS_PARAMS = ("payload_mass_kg", "payload_px_m", "payload_py_m", "wheel_radius_m")
+
+
+def summarize(res: dict) -> dict:
+    """The one project summary over the study's scenarios (see ``wmr_jax.summary``)."""
+    return _summarize(res, res["status"], STAT_KEYS)
+
+
+def worst_indices(res: dict, k: int) -> np.ndarray:
+    """Positions of the k worst scenarios: diverged first, then by max path error."""
+    key = np.where(res["status"] != wmr_jax.OK, np.inf, res["max_path_err_mm"].astype(np.float64))
+    order = np.lexsort((np.arange(key.size), -key))
+    return order[:k]
+
+
+def sensitivity(prob, res: dict, m: int) -> dict:
+    """d(mean avg path error [mm]) / d(parameter) over the first m scenarios that did not
+    diverge, by forward-mode differentiation w.r.t. a common shift of every scenario's
+    carried payload mass [kg], its placement px, py [m] and the true wheel radius [m]."""
+    pos = np.nonzero(res["status"] == wmr_jax.OK)[0][:m]
+    if pos.size == 0:
+        return {"n": 0, **{k: None for k in SENS_PARAMS}}
+    batch, _ = prob.sample(_dists.index_array(res["index"][pos]))
+
+    def mean_err(delta):
+        r = prob.run(_dists.shift(batch, mass=delta[0], px=delta[1], py=delta[2], r=delta[3]))
+        ok = jax.lax.stop_gradient(r.status == wmr_jax.OK)
+        e = jnp.where(ok, r.metrics["avg_path_err_mm"], 0.0)
+        return jnp.sum(e) / jnp.maximum(jnp.sum(ok), 1)
+
+    g = jax.jit(jax.jacfwd(mean_err))(jnp.zeros(4, prob.ref.t.dtype))
+    out = {"n": int(pos.size), "units": "mm per unit of the parameter"}
+    out.update({k: float(v) for k, v in zip(SENS_PARAMS, np.asarray(g))})
+    return out
+
+
+def write_outputs(out_dir: str, res: dict, summary: dict, prob, *, plots=True, n_worst=4) -> None:
+    save_npz(os.path.join(out_dir, "scenarios.npz"), res)
+    write_csv(os.path.join(out_dir, "scenarios.csv"), res)
+    write_json(os.path.join(out_dir, "summary.json"), summary)
+    if plots:
+        write_plots(out_dir, res, prob, n_worst)
+
+
+def write_csv(path: str, res: dict) -> None:
+    cols = ["index", "status", "t_fail"] + list(METRIC_KEYS) + sorted(k for k in res if k.startswith("param_"))
+    buf = io.StringIO()
+    buf.write(",".join(cols) + "\n")
+    np.savetxt(buf, np.column_stack([res[c].astype(np.float64) for c in cols]), delimiter=",",
+               fmt=["%d", "%d"] + ["%.9g"] * (len(cols) - 2))
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def _fig(**kw):
+    from matplotlib.figure import Figure
+
+    return Figure(layout="tight", **kw)
+
+
+def _plot_errors(path, res, ok):
+    fig = _fig(figsize=(10, 4))
+    ax = fig.subplots(1, 2)
+    for k, lab in (("avg_path_err_mm", "avg path error"), ("max_path_err_mm", "max path error")):
+        v = np.sort(res[k][ok])
+        if v.size:
+            ax[0].hist(v, bins=min(60, max(5, v.size // 5)), alpha=0.6, label=lab)
+            ax[1].plot(v, np.arange(1, v.size + 1) / v.size, label=lab)
+    ax[0].set(xlabel="error [mm]", ylabel="scenarios")
+    ax[1].set(xlabel="error [mm]", ylabel="fraction of scenarios (CDF)")
+    ax[0].legend(), ax[1].legend()
+    fig.suptitle(f"{res['status'].size} scenarios, {int(np.sum(~ok))} diverged (excluded)")
+    fig.savefig(path, dpi=110)
+
+
+def _plot_vs_payload(path, res, ok):
+    sub = np.nonzero(ok)[0]
+    if sub.size > 20000:
+        sub = sub[np.linspace(0, sub.size - 1, 20000).astype(int)]
+    fig = _fig(figsize=(13, 4))
+    ax = fig.subplots(1, 3, sharey=True)
+    for a, k, lab in zip(ax, ("param_payload_mass", "param_payload_px", "param_payload_py"),
+                         ("payload mass [kg]", "payload x offset (ahead of axle) [m]",
+                          "payload y offset (left) [m]")):
+        a.scatter(res[k][sub], res["avg_path_err_mm"][sub], s=4, alpha=0.5)
+        a.set_xlabel(lab)
+    ax[0].set_ylabel("avg path error [mm]")
+    fig.savefig(path, dpi=110)
+
+
+def _plot_worst(path, res, prob, worst):
+    batch, _ = prob.sample(_dists.index_array(res["index"][worst]))
+    r = jax.jit(lambda b: prob.run(b, save=True))(batch)
+    fig = _fig(figsize=(6, 6))
+    ax = fig.add_subplot()
+    ax.plot(np.asarray(prob.ref.q[:, 0]), np.asarray(prob.ref.q[:, 1]), "k--", lw=1.5,
+            label="reference")
+    for j, w in enumerate(worst):
+        q = np.asarray(r.q[j])
+        tag = wmr_jax.STATUS_NAMES[int(res["status"][w])]
+        ax.plot(q[:, 0], q[:, 1], lw=1, label=f"#{int(res['index'][w])}: max "
+                f"{float(res['max_path_err_mm'][w]):.0f} mm ({tag})")
+    ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title="worst scenarios")
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+
+
+def write_plots(out_dir: str, res: dict, prob, n_worst: int) -> None:
+    ok = res["status"] == wmr_jax.OK
+    _plot_errors(os.path.join(out_dir, "errors.png"), res, ok)
+    _plot_vs_payload(os.path.join(out_dir, "error_vs_payload.png"), res, ok)
+    worst = worst_indices(res, n_worst)
+    if worst.size:
+        _plot_worst(os.path.join(out_dir, "worst_paths.png"), res, prob, worst)
