@@ -8,6 +8,7 @@ import pytest
 
 from tuning import cli
 from tuning import reproduce as R
+from tuning.reproduce import figures as F
 
 FIGURES = [
     "fig02_payload_simulation.png", "fig03_circle_desired.png", "fig04_circle_x_error.png",
@@ -24,7 +25,7 @@ FIGURES = [
 def labelled(monkeypatch):
     """Record, for every figure saved, whether each axes has x and y labels with units."""
     seen = []
-    save = R._save
+    save = F._save
 
     def spy(fig, out_dir, name, dpi, written):
         for ax in fig.axes:
@@ -32,7 +33,7 @@ def labelled(monkeypatch):
         assert type(fig).__module__.startswith("matplotlib")
         save(fig, out_dir, name, dpi, written)
 
-    monkeypatch.setattr(R, "_save", spy)
+    monkeypatch.setattr(F, "_save", spy)
     return seen
 
 
@@ -126,7 +127,8 @@ def test_check_logic_detects_a_failure():
     bad = R.check(m, "smc", n_seeds=2)
     assert bad["simulation"]["all"]
     assert not bad["experiment"]["all"]
-    assert [k for k, v in bad["experiment"]["items"].items() if not v] == ["lawnmower_max_path_err_mm"]
+    failed = [k for k, v in bad["experiment"]["items"].items() if not v]
+    assert failed == ["lawnmower_max_path_err_mm"]
     assert bad["experiment"]["seeds_all_hold"] == 1
     # a tie is not a win
     assert not R.check(_metrics(1.0, 1.0), "smc")["simulation"]["all"]
@@ -166,11 +168,15 @@ def test_tuned_plumbing_with_a_stub_tuner(tmp_path, labelled):
     class Res:
         def __init__(self, g):
             self.gains = g
-            self.report = {"steps_done": 1, "default": {"avg_path_err_mm": 2.0},
-                           "tuned": {"avg_path_err_mm": 1.0}}
+            stat = lambda v: {"avg_path_err_mm": {"mean": v}, "diverged": 0}
+            self.report = {"steps_done": 1, "test_default": stat(2.0), "test_tuned": stat(1.0)}
 
-    def stub(**kw):
-        calls.append((kw["path"], kw["controller"]))
+    def stub(problem, scenarios, **kw):
+        """``tuning.tune.tune``'s signature: a Problem, Scenarios, keyword-only configs."""
+        assert isinstance(problem, wmr_jax.Problem)
+        assert scenarios.distribution == "experiment" and scenarios.n_train == 4
+        assert kw["stopping"].steps == 40 and not kw["run"].progress
+        calls.append((problem.path_name, problem.spec.controller))
         return Res(wmr_jax.gains(lam=3.0, psi=0.7, eps=0.3))
 
     out = str(tmp_path / "tuned")
