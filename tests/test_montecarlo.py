@@ -1,6 +1,7 @@
-"""Monte-Carlo studies: chunked = unchunked, resume = uninterrupted, sharded = unsharded,
-bad input exits 2, statistics exclude and count diverged scenarios; the JAX closed loop
-against an independent NumPy implementation."""
+"""Monte-Carlo studies: chunked = unchunked, resume = uninterrupted, sharded = unsharded
+(bit for bit, at the same block size), run directories locked and identified, bad input
+exits 2, statistics exclude and count diverged scenarios; the JAX closed loop against an
+independent NumPy implementation."""
 from __future__ import annotations
 
 import dataclasses
@@ -17,8 +18,10 @@ import pytest
 
 import wmr_jax
 from tuning import cli
-from tuning import montecarlo as MC
-from tuning import scenarios as TS
+from tuning.store.files import load_npz
+from tuning.studies import mc_outputs
+from tuning.studies import montecarlo as MC
+from wmr_jax import distributions as TS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DTYPE = "float64" if jax.config.jax_enable_x64 else "float32"
@@ -27,7 +30,7 @@ DIST = TS.Distribution(t_final=1.5, slip_prob=1.0, step_prob=1.0)
 
 
 def study(n=6, chunk=4, **kw):
-    kw = {"t_final": 1.5, "dist": DIST, "dtype": DTYPE, **kw}
+    kw = {"t_final": 1.5, "dist": DIST, "dtype": DTYPE, "block": 2, **kw}
     return MC.Study(n=n, chunk=chunk, **kw)
 
 
@@ -41,14 +44,14 @@ def chunked(tmp_path_factory):
     """n = 6 in chunks of 4 (the last one padded), written to a directory."""
     d = str(tmp_path_factory.mktemp("mc") / "chunked")
     summary = run(study(), d)
-    return d, summary, MC.load_npz(os.path.join(d, "scenarios.npz"))
+    return d, summary, load_npz(os.path.join(d, "scenarios.npz"))
 
 
 # ------------------------------------------------------------------------ sampling
 def test_indexed_sampler_depends_on_the_index_only():
     key = jax.random.PRNGKey(3)
-    _, sc_a, tab_a = TS.sample_indexed(DIST, key, jnp.arange(2, 5))
-    _, sc_b, tab_b = TS.sample_indexed(DIST, key, jnp.arange(0, 7))
+    (_, sc_a), tab_a = TS.sample(DIST, key, jnp.arange(2, 5))
+    (_, sc_b), tab_b = TS.sample(DIST, key, jnp.arange(0, 7))
     for k in tab_a:
         np.testing.assert_array_equal(tab_a[k], tab_b[k][2:5])
     same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b[2:5])), sc_a, sc_b)
@@ -58,8 +61,9 @@ def test_indexed_sampler_depends_on_the_index_only():
 
 
 def test_shift_moves_the_carried_payload_and_wheel_radius():
-    p, sc, tab = TS.sample_indexed(DIST, jax.random.PRNGKey(0), jnp.arange(3))
-    p2, sc2 = TS.shift(p, sc, mass=1.0, px=0.1, py=-0.05, r=0.002)
+    b, tab = TS.sample(DIST, jax.random.PRNGKey(0), 3)
+    p, sc = b
+    p2, sc2 = TS.shift(b, mass=1.0, px=0.1, py=-0.05, r=0.002)
     np.testing.assert_allclose(sc2.payload.mass[:, 0] - sc.payload.mass[:, 0], 1.0, rtol=1e-6)
     np.testing.assert_allclose(sc2.payload.px[:, :2] - sc.payload.px[:, :2], 0.1, rtol=1e-5)
     np.testing.assert_allclose(sc2.payload.py[:, 0] - sc.payload.py[:, 0], -0.05, rtol=1e-5)
@@ -72,16 +76,16 @@ def test_summary_excludes_and_counts_diverged():
     res = {"status": np.array([0, 0, 1, 0, 2]),
            "avg_path_err_mm": np.array([1.0, 2.0, 1e9, 3.0, 1e9]),
            "max_path_err_mm": np.array([2.0, 4.0, 1e9, 6.0, 1e9])}
-    s = MC.summarize(res)
+    s = mc_outputs.summarize(res)
     assert (s["n"], s["diverged"], s["nonfinite"], s["error_bound"]) == (5, 2, 1, 1)
-    assert s["mean_avg_path_err_mm"] == pytest.approx(2.0)
-    assert s["median_max_path_err_mm"] == pytest.approx(4.0)
-    assert s["max_max_path_err_mm"] == pytest.approx(6.0)
-    assert s["p95_avg_path_err_mm"] == pytest.approx(np.percentile([1.0, 2.0, 3.0], 95))
-    assert s["p99_max_path_err_mm"] == pytest.approx(np.percentile([2.0, 4.0, 6.0], 99))
-    assert list(MC.worst_indices(res, 3)) == [2, 4, 3]
-    all_div = MC.summarize({**res, "status": np.ones(5, int)})
-    assert all_div["diverged"] == 5 and np.isnan(all_div["mean_avg_path_err_mm"])
+    assert s["avg_path_err_mm"]["mean"] == pytest.approx(2.0)
+    assert s["max_path_err_mm"]["median"] == pytest.approx(4.0)
+    assert s["max_path_err_mm"]["max"] == pytest.approx(6.0)
+    assert s["avg_path_err_mm"]["p95"] == pytest.approx(np.percentile([1.0, 2.0, 3.0], 95))
+    assert s["max_path_err_mm"]["p99"] == pytest.approx(np.percentile([2.0, 4.0, 6.0], 99))
+    assert list(mc_outputs.worst_indices(res, 3)) == [2, 4, 3]
+    all_div = mc_outputs.summarize({**res, "status": np.ones(5, int)})
+    assert all_div["diverged"] == 5 and all_div["avg_path_err_mm"]["mean"] is None
 
 
 # ------------------------------------------------------------------ chunk / resume
@@ -89,12 +93,12 @@ def test_chunked_equals_unchunked(chunked, tmp_path):
     _, s_chunked, r_chunked = chunked
     d = str(tmp_path / "one")
     s_one = run(study(chunk=64), d)
-    r_one = MC.load_npz(os.path.join(d, "scenarios.npz"))
+    r_one = load_npz(os.path.join(d, "scenarios.npz"))
     assert s_one["timing"]["chunks_computed"] == 1 and s_chunked["timing"]["chunks_computed"] == 2
     np.testing.assert_array_equal(r_chunked["index"], np.arange(6))
     for k in r_one:
         np.testing.assert_array_equal(r_chunked[k], r_one[k], err_msg=k)
-    for k in ("mean_avg_path_err_mm", "p95_avg_path_err_mm", "max_max_path_err_mm", "diverged"):
+    for k in ("avg_path_err_mm", "max_path_err_mm", "diverged"):
         assert s_one[k] == s_chunked[k]
     assert len(np.unique(r_chunked["avg_path_err_mm"])) == 6   # the scenarios differ
 
@@ -106,25 +110,38 @@ def test_resume_equals_uninterrupted(chunked, tmp_path):
     assert sorted(os.listdir(os.path.join(d, "chunks"))) == ["chunk_000000.npz"]
     with pytest.raises(ValueError, match="--resume"):
         run(study(), d)                                    # no silent overwrite
-    with pytest.raises(ValueError, match="differs in seed"):
+    with pytest.raises(ValueError, match="differs in: seed"):
         run(study(seed=1), d, resume=True)
     s = run(study(), d, resume=True)
     assert s["timing"]["chunks_computed"] == 1
-    r = MC.load_npz(os.path.join(d, "scenarios.npz"))
+    r = load_npz(os.path.join(d, "scenarios.npz"))
     assert set(r) == set(r_full)
     for k in r:
         np.testing.assert_array_equal(r[k], r_full[k], err_msg=k)
     with open(os.path.join(d, "summary.json")) as f1, open(os.path.join(d_full, "summary.json")) as f2:
         assert json.load(f1) == json.load(f2)
+    # a chunk of another study (e.g. copied in) is recomputed, never mixed in
+    other = str(tmp_path / "other")
+    run(study(seed=1), other)
+    import shutil
+    d2 = str(tmp_path / "mixed")
+    assert run(study(), d2, stop_after=1) is None
+    shutil.copy(os.path.join(other, "chunks", "chunk_000001.npz"), os.path.join(d2, "chunks"))
+    s2 = run(study(), d2, resume=True)
+    assert s2["timing"]["chunks_computed"] == 1             # the foreign chunk was redone
+    r2 = load_npz(os.path.join(d2, "scenarios.npz"))
+    np.testing.assert_array_equal(r2["avg_path_err_mm"], r_full["avg_path_err_mm"])
     # a finished study resumes without computing anything
     assert run(study(), d, resume=True)["timing"]["chunks_computed"] == 0
 
 
 def test_chunk_files_are_plain_npz(chunked):
     d, _, _ = chunked
-    z = MC.load_npz(os.path.join(d, "chunks", "chunk_000001.npz"))   # allow_pickle=False
+    z = load_npz(os.path.join(d, "chunks", "chunk_000001.npz"))   # allow_pickle=False
     assert z["index"].tolist() == [4, 5] and z["status"].dtype.kind == "i"
     assert all(v.dtype != object for v in z.values())
+    run_json = json.load(open(os.path.join(d, "run.json")))
+    assert str(z["identity"]) == run_json["identity"] and run_json["kind"] == "montecarlo"
     header = open(os.path.join(d, "scenarios.csv")).readline().strip().split(",")
     assert header[:3] == ["index", "status", "t_fail"] and "param_payload_mass" in header
 
@@ -133,17 +150,19 @@ def test_chunk_files_are_plain_npz(chunked):
 SHARD_SCRIPT = textwrap.dedent("""
     import json, sys
     import jax, numpy as np
-    from tuning import montecarlo as MC, scenarios as TS
+    from tuning.studies import montecarlo as MC
+    import wmr_jax
     assert len(jax.devices()) == 4, jax.devices()
-    dist = TS.Distribution(t_final=1.5, slip_prob=1.0, step_prob=1.0)
-    s = MC.Study(n=10, chunk=8, t_final=1.5, dist=dist, dtype="float32")
+    dist = wmr_jax.Distribution(t_final=1.5, slip_prob=1.0, step_prob=1.0)
+    s = MC.Study(n=16, chunk=8, block=2, t_final=1.5, dist=dist, dtype="float32")
     out = {}
-    for name, devs in (("one", jax.devices()[:1]), ("four", jax.devices())):
-        prob, fn = MC._compiled(s, MC.mesh_for(devs))
-        a = MC.run_chunk(fn, 0, 8, MC.mesh_for(devs))
-        b = MC.run_chunk(fn, 8, 8, MC.mesh_for(devs))
-        out[name] = {k: np.concatenate([a[k], b[k]]).tolist() for k in ("avg_path_err_mm", "max_path_err_mm", "status", "index")}
-        out[name + "_sharding"] = str(fn(MC._index_array(0, 8, MC.mesh_for(devs)))["status"].sharding)
+    for name, devs, size in (("one", jax.devices()[:1], 16), ("four", jax.devices(), 8)):
+        mesh = MC.mesh_for(devs)
+        prob, fn, _ = MC.compile_chunk(s, mesh, size)
+        parts = [MC.run_chunk(fn, start, size, 2, mesh) for start in range(0, 16, size)]
+        out[name] = {k: np.concatenate([p[k] for p in parts]).tolist()
+                     for k in ("avg_path_err_mm", "max_path_err_mm", "status", "index")}
+        out[name + "_sharding"] = str(fn(MC.index_array(0, size, 2, mesh))["status"].sharding)
     print(json.dumps(out))
 """)
 
@@ -177,7 +196,11 @@ def _cli(argv, capsys):
     (["--n", "5", "--chunk", "-3"], "--chunk must be >= 1"),
     (["--n", "5", "--chunk", "0"], "--chunk must be >= 1"),
     (["--n", "five"], "--n must be an integer"),
-    (["--n", "5", "--resume"], "--resume needs --out"),
+    (["--n", "5", "--resume"], "resume needs an output directory"),
+    (["--n", "5000000000"], "exceed the sampler's range"),
+    (["--n", "4000000000", "--t-final", "1"], "GiB for its results"),
+    (["--n", "5", "--seed", "1180591620717411303424"], "--seed must be <="),
+    (["--n", "5", "--td", "1e-9", "--t-final", "1"], "control steps exceeds"),
     (["--n", "5", "--gains", "/nonexistent/gains.json"], "cannot read gains file"),
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
@@ -194,6 +217,11 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
     ("payload_mass = 5\n", "payload_mass must be a finite (lo, hi) pair"),
     ("payload_mass = [\"a\", 2]\n", "payload_mass must be a (lo, hi) pair of numbers"),
     ("slip_prob = 2.0\n", "slip_prob must be in [0, 1]"),
+    ("step_prob = \"abc\"\n", "step_prob must be in [0, 1]"),
+    ("t_final = \"abc\"\n", "t_final must be a positive number"),
+    ("distribution = 5\n", "must be a table of keys"),
+    ("encoders = 1\n", "encoders must be true or false"),
+    ("base = 3\n", "base must be 'paper' or 'none'"),
 ])
 def test_cli_bad_distribution_exits_2(text, words, tmp_path, capsys):
     f = tmp_path / "dist.toml"
@@ -219,12 +247,13 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
                          str(toml), "--sens-n", "6", "--out", str(d), "--json"], capsys)
     assert rc == 0, err
     s = json.loads(out)
-    for k in ("n", "diverged", "mean_avg_path_err_mm", "p95_avg_path_err_mm", "max_max_path_err_mm",
-              "median_avg_path_err_mm", "p99_max_path_err_mm"):
+    for k in ("n", "diverged", "divergence_rate_ci95", "avg_path_err_mm", "max_path_err_mm"):
         assert k in s
-    assert s["n"] == 12 and 0 < s["mean_avg_path_err_mm"] <= s["max_avg_path_err_mm"]
+    a = s["avg_path_err_mm"]
+    assert s["n"] == 12 and 0 < a["mean"] <= a["max"]
+    assert a["mean_ci95"][0] < a["mean"] < a["mean_ci95"][1] and a["cvar"] >= a["mean"]
     assert "montecarlo [" in err   # progress on stderr
-    for f in ("summary.json", "study.json", "scenarios.npz", "scenarios.csv", "errors.png",
+    for f in ("summary.json", "run.json", "scenarios.npz", "scenarios.csv", "errors.png",
               "error_vs_payload.png", "worst_paths.png"):
         assert (d / f).stat().st_size > 0, f
     sens = s["sensitivity"]
@@ -232,11 +261,11 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
     # finite difference of the same mean w.r.t. the payload mass and the wheel radius
     st = MC.Study(n=12, chunk=8, t_final=3.0, dtype=DTYPE,
                   dist=dataclasses.replace(TS.from_toml(str(toml)), t_final=3.0))
-    prob = MC._Problem(st)
-    res = MC.load_npz(str(d / "scenarios.npz"))
-    idx = jnp.asarray(res["index"][res["status"] == 0][:6])
-    params, scen, _ = TS.sample_indexed(prob.dist, prob.key, idx)
-    f = jax.jit(lambda dm, dr: jnp.mean(prob.run(*TS.shift(params, scen, mass=dm, r=dr)).metrics["avg_path_err_mm"]))
+    prob = MC.StudyProblem(st)
+    res = load_npz(str(d / "scenarios.npz"))
+    idx = TS.index_array(res["index"][res["status"] == 0][:6])
+    batch, _ = prob.sample(idx)
+    f = jax.jit(lambda dm, dr: jnp.mean(prob.run(TS.shift(batch, mass=dm, r=dr)).metrics["avg_path_err_mm"]))
     for name, h, args in (("payload_mass_kg", 0.5, lambda e: (e, 0.0)),
                           ("wheel_radius_m", 2e-4, lambda e: (0.0, e))):
         fd = (float(f(*args(h))) - float(f(*args(-h)))) / (2 * h)
@@ -247,8 +276,7 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
 def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
     """benchmarks/numpy_reference.py shares no code with wmr_jax: payload items, a slip
     and a skid event, friction, encoder quantisation and torque limits, 3 s of SMC-TD."""
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    import numpy_reference as NR
+    import numpy_reference as NR   # tests/numpy_reference.py
 
     sc = wmr_jax.scenario.experiment(2, 3.0)
     sc = sc._replace(sensing=sc.sensing._replace(noise_q=jnp.zeros_like(sc.sensing.noise_q),
@@ -299,3 +327,30 @@ def test_nested_checkpointed_scan_equals_plain_scan(monkeypatch):
     np.testing.assert_allclose(r1.metrics["avg_path_err_mm"], r0.metrics["avg_path_err_mm"], rtol=1e-6)
     np.testing.assert_allclose(d1, d0, rtol=1e-4, atol=1e-6 * float(jnp.max(jnp.abs(d0))))
     assert float(jnp.max(jnp.abs(d0))) > 0
+
+
+# ------------------------------------------------------------- exactness (issue 11.3)
+def test_per_scenario_results_do_not_depend_on_the_chunk_split(tmp_path):
+    """Chunks of 48 vs 16 (3 x 16 blocks vs 1): every scenario bit-identical in float32.
+    Before scenarios ran in fixed blocks, vectorising a chunk at another width changed
+    the last bits, and the switching law amplified them (6.5e-4 relative on 5 s runs)."""
+    dist = TS.Distribution(t_final=5.0)
+    a = run(MC.Study(n=48, chunk=48, block=16, t_final=5.0, dist=dist, dtype=DTYPE), str(tmp_path / "a"))
+    b = run(MC.Study(n=48, chunk=16, block=16, t_final=5.0, dist=dist, dtype=DTYPE), str(tmp_path / "b"))
+    ra, rb = (load_npz(str(tmp_path / d / "scenarios.npz")) for d in ("a", "b"))
+    assert a["timing"]["chunks_computed"] == 1 and b["timing"]["chunks_computed"] == 3
+    for k in MC.METRIC_KEYS + ("status",):
+        np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
+
+
+# ---------------------------------------------------------- run directories (11.1)
+def test_second_run_on_a_locked_directory_exits_2_naming_the_holder(tmp_path, capsys):
+    from tuning.store.rundir import RunDir
+
+    d = str(tmp_path / "busy")
+    with RunDir(d, "montecarlo", {"x": 1}):
+        rc, out, err = _cli(["montecarlo", "--n", "4", "--t-final", "1", "--out", d,
+                             "--no-plots", "--no-progress"], capsys)
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert "in use by pid" in err and str(os.getpid()) in err
+    assert not os.path.exists(os.path.join(d, "chunks"))      # nothing written by the loser

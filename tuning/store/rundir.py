@@ -21,7 +21,7 @@ import os
 import shutil
 import socket
 
-from .files import atomic_write_bytes, identity, read_json, write_json
+from .files import atomic_write_bytes, canonical_json, identity, read_json, write_json
 
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
@@ -126,5 +126,6 @@ class RunDir:
 
 
 def _diff(a: dict, b: dict) -> list:
-    b = json.loads(json.dumps(b, default=str))
+    """Top-level keys whose values differ, compared as stored (plain JSON)."""
+    a, b = json.loads(canonical_json(a)), json.loads(canonical_json(b))
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
