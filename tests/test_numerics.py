@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from tuning import scenarios as TS
+from wmr_jax import distributions as TS
 from wmr_jax import metrics as Mx
 from wmr_jax import scenario as S
 from wmr_jax._util import safe_norm2
@@ -88,17 +88,17 @@ def test_heading_wrap_gradient_finite_at_zero_and_pi():
 # -------------------------------------------------------------------------- determinism
 def test_same_seed_same_scenarios_different_seed_different():
     d = TS.Distribution()
-    a = TS.sample(d, jax.random.PRNGKey(3), 4)
-    b = TS.sample(d, jax.random.PRNGKey(3), 4)
-    c = TS.sample(d, jax.random.PRNGKey(4), 4)
-    for k in a.table:
-        np.testing.assert_array_equal(a.table[k], b.table[k])
+    a, ta = TS.sample(d, jax.random.PRNGKey(3), 4)
+    b, tb = TS.sample(d, jax.random.PRNGKey(3), 4)
+    c, tc = TS.sample(d, jax.random.PRNGKey(4), 4)
+    for k in ta:
+        np.testing.assert_array_equal(ta[k], tb[k])
     for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    diff = [k for k in a.table if not np.array_equal(a.table[k], c.table[k])]
+    diff = [k for k in ta if not np.array_equal(ta[k], tc[k])]
     assert "payload_mass" in diff and len(diff) >= 8
     # the scenarios of one batch differ from each other too
-    assert len(set(np.round(a.table["payload_mass"], 6))) == 4
+    assert len(set(np.round(np.asarray(ta["payload_mass"]), 6))) == 4
     e0, e0b, e1 = S.experiment(0), S.experiment(0), S.experiment(1)
     np.testing.assert_array_equal(np.asarray(e0.payload.t_on), np.asarray(e0b.payload.t_on))
     assert not np.array_equal(np.asarray(e0.payload.t_on), np.asarray(e1.payload.t_on))
@@ -123,9 +123,9 @@ def test_same_seed_same_scenario_in_float32_and_float64():
     the same payload steps, slip events (and wheels) and distribution samples."""
     def draws():
         e = S.experiment(0, 25.0)
-        s = TS.sample(TS.Distribution(), jax.random.PRNGKey(5), 16)
-        return [np.asarray(x) for x in jax.tree_util.tree_leaves((e, s.scenario))] + \
-               [np.asarray(v) for v in s.table.values()]
+        b, table = TS.sample(TS.Distribution(), jax.random.PRNGKey(5), 16)
+        return [np.asarray(x) for x in jax.tree_util.tree_leaves((e, b.scenario))] + \
+               [np.asarray(v) for v in table.values()]
     a = draws()
     with jax.enable_x64(True):
         b = draws()

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from tuning import cli, tdc_check as T
+from tuning import cli
+from tuning.studies import tdc_check as T
 from wmr_jax import dynamics as D
 from wmr_jax.controllers.allocation import input_map
 from wmr_jax.disturbances import Friction
@@ -20,9 +21,14 @@ from wmr_jax.disturbances import Friction
 T_FINAL = 4.0  # one compiled closed loop shared by all the runs below
 
 
+def chk(mass=None, gamma=0.0, keep_runs=False, **kw):
+    problem = W.make_problem("circle", t_final=T_FINAL, sat="hard", nominal=T.nominal_params(mass), **kw)
+    return T.check(problem, None, T.CheckBatch(n=1), gamma=gamma, keep_runs=keep_runs)
+
+
 @pytest.fixture(scope="module")
 def runs():
-    return {m: T.check("circle", n_scenarios=1, t_final=T_FINAL, nominal_mass=m, keep_runs=True)
+    return {m: chk(m, keep_runs=True)
             for m in (None, 5.0, 120.0)}
 
 
@@ -61,10 +67,10 @@ def test_underestimated_nominal_inflates_delta_and_fails_36_for_a_margin(runs):
     gamma = 0.4
     assert np.all(d_ok <= 0.5 - gamma)
     assert np.any(d_lo > 0.5 - gamma)
-    rep = T.check("circle", n_scenarios=1, t_final=T_FINAL, nominal_mass=5.0, gamma=gamma)
+    rep = chk(5.0, gamma=gamma)
     assert not rep["condition_36"]["holds"] and rep["failing"]["condition_36"] == [0]
     assert rep["condition_36"]["holds_per_coordinate"] == [bool(x <= 0.1) for x in d_lo]
-    rep = T.check("circle", n_scenarios=1, t_final=T_FINAL, gamma=gamma)
+    rep = chk(gamma=gamma)
     assert rep["condition_36"]["holds"] and rep["holds"]
 
 

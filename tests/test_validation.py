@@ -13,8 +13,8 @@ import pytest
 
 import wmr_jax as W
 from tuning import cli
-from tuning import scenarios as TS
-from tuning import tdc_check
+from tuning.studies import tdc_check
+from wmr_jax import distributions as TS
 from wmr_jax import scenario as S
 
 P = W.RobotParams.drishti()
@@ -109,9 +109,17 @@ API_CASES = [
     ("sample n zero", lambda: TS.sample(TS.Distribution(), jax.random.PRNGKey(0), 0), "scenarios"),
     ("sample n float", lambda: TS.sample(TS.Distribution(), jax.random.PRNGKey(0), 2.5), "scenarios"),
     ("check-tdc gamma negative", lambda: tdc_check.check(gamma=-0.1), "gamma"),
-    ("check-tdc nominal mass", lambda: tdc_check.check(nominal_mass=-5.0), "nominal mass"),
-    ("check-tdc controller", lambda: tdc_check.check(controller="smc"), "smc"),
-    ("check-tdc scenarios", lambda: tdc_check.check(n_scenarios=0), "scenarios"),
+    ("check-tdc gamma boolean", lambda: tdc_check.check(gamma=True), "gamma"),
+    ("check-tdc nominal mass", lambda: tdc_check.nominal_params(-5.0), "nominal mass"),
+    ("check-tdc controller", lambda: tdc_check.check(W.make_problem(controller="smc")), "smc"),
+    ("check-tdc scenarios", lambda: tdc_check.CheckBatch(n=0), "scenarios"),
+    ("check-tdc payload", lambda: tdc_check.CheckBatch(payload="heavy"), "heavy"),
+    ("distribution probability string", lambda: TS.Distribution(step_prob="abc"), "step_prob"),
+    ("distribution t_final string", lambda: TS.Distribution(t_final="abc"), "t_final"),
+    ("distribution not a table", lambda: TS.from_dict(5), "table"),
+    ("distribution boolean pair", lambda: TS.from_dict({"viscous": [True, 1]}), "viscous"),
+    ("sample index range", lambda: TS.check_index_range(0, 2**33), "range"),
+    ("problem horizon", lambda: W.make_problem(td=1e-9, t_final=1.0), "control steps"),
 ]
 
 
@@ -181,14 +189,21 @@ def _files(tmp_path):
         "file": _write(tmp_path / "afile", "x"),
         "missing": str(tmp_path / "missing.json"),
         "dir": str(tmp_path / "outdir"),
+        "deep": _write(tmp_path / "deep.json", "[" * 100000),
+        "boolgain": _write(tmp_path / "bool.json", '{"lam": true, "psi": 0.5, "eps": 0.5}'),
+        "probstr": _write(tmp_path / "p.toml", 'step_prob = "abc"\n'),
+        "tfstr": _write(tmp_path / "t.toml", 't_final = "abc"\n'),
+        "dist5": _write(tmp_path / "d5.toml", "distribution = 5\n"),
+        "latin1": str(tmp_path / "latin1.toml"),
     }
+    (tmp_path / "latin1.toml").write_bytes(b"# caf\xe9\npayload_mass = [0, 1]\n")
     return d
 
 
 CLI_CASES = [
     ("simulate td zero", ["simulate", "--td", "0"], "--td"),
     ("simulate td text", ["simulate", "--td", "fast"], "--td"),
-    ("simulate t-final < td", ["simulate", "--t-final", "0.05"], "t-final"),
+    ("simulate t-final < td", ["simulate", "--t-final", "0.05"], "t_final"),
     ("simulate substeps 0", ["simulate", "--substeps", "0"], "--substeps"),
     ("simulate path", ["simulate", "--path", "square"], "square"),
     ("simulate controller", ["simulate", "--controller", "pid"], "pid"),
@@ -210,6 +225,16 @@ CLI_CASES = [
     ("check-tdc out is a file", ["check-tdc", "--out", "{file}", "--t-final", "0.3"], "--out"),
     ("check-tdc t-final < td", ["check-tdc", "--t-final", "0.05"], "t_final"),
     ("check-tdc skip", ["check-tdc", "--skip", "-2"], "--skip"),
+    ("simulate td tiny", ["simulate", "--t-final", "1", "--td", "1e-9"], "control steps"),
+    ("simulate t-final huge", ["simulate", "--t-final", "1e9"], "control steps"),
+    ("simulate seed huge", ["simulate", "--seed", "1180591620717411303424"], "--seed"),
+    ("simulate gains deeply nested", ["simulate", "--gains", "{deep}"], "{deep}"),
+    ("simulate gains boolean", ["simulate", "--gains", "{boolgain}"], "lam"),
+    ("check-tdc prob string", ["check-tdc", "--distribution", "{probstr}"], "step_prob"),
+    ("check-tdc t_final string", ["check-tdc", "--distribution", "{tfstr}"], "t_final"),
+    ("check-tdc distribution 5", ["check-tdc", "--distribution", "{dist5}"], "table"),
+    ("check-tdc non-UTF-8 TOML", ["check-tdc", "--distribution", "{latin1}"], "{latin1}"),
+    ("check-tdc seed huge", ["check-tdc", "--seed", "-1"], "--seed"),
 ]
 # the commands other sessions add: include them when they exist
 OPTIONAL_CLI_CASES = [
@@ -225,7 +250,14 @@ OPTIONAL_CLI_CASES = [
     ("montecarlo dist bad toml", ["montecarlo", "--n", "2", "--dist", "{badtoml}"], "not valid TOML"),
     ("montecarlo dist unknown key", ["montecarlo", "--n", "2", "--dist", "{badkey}"], "mass"),
     ("montecarlo td zero", ["montecarlo", "--n", "2", "--td", "0"], "--td"),
-    ("montecarlo t-final < td", ["montecarlo", "--n", "2", "--t-final", "0.05"], "--t-final"),
+    ("montecarlo t-final < td", ["montecarlo", "--n", "2", "--t-final", "0.05"], "t_final"),
+    ("montecarlo seed huge", ["montecarlo", "--n", "2", "--seed", "1180591620717411303424"], "--seed"),
+    ("montecarlo prob string", ["montecarlo", "--n", "2", "--dist", "{probstr}"], "step_prob"),
+    ("montecarlo distribution 5", ["montecarlo", "--n", "2", "--dist", "{dist5}"], "table"),
+    ("montecarlo n beyond 2^32", ["montecarlo", "--n", "1000000000000"], "range"),
+    ("tune unwritable out", ["tune", "--out", "/proc/wmr-jax/run"], "cannot create"),
+    ("tune dist unknown key", ["tune", "--dist", "{badkey}", "--out", "{dir}"], "mass"),
+    ("tune lr with cma", ["tune", "--method", "cma", "--lr", "0.1", "--out", "{dir}"], "--lr"),
     ("reproduce seeds zero", ["reproduce", "--out", "{dir}", "--seeds", "0"], "--seeds"),
     ("reproduce dpi tiny", ["reproduce", "--out", "{dir}", "--dpi", "5"], "--dpi"),
     ("reproduce no --out", ["reproduce"], "--out"),
@@ -246,6 +278,7 @@ def _check_cli(case, tmp_path, capsys):
     argv, text = case
     files = _files(tmp_path)
     argv = [a.format(**files) for a in argv]
+    text = text.format(**files)
     rc, out, err = _run_main(argv, capsys)
     assert rc == 2, (argv, rc, out, err)
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
