@@ -10,6 +10,7 @@ import io
 import math
 import os
 import platform
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,6 +26,20 @@ TABLE_ROWS = (("avg path error [mm]", "avg_path_err_mm"), ("max path error [mm]"
 COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")
 UNITS = {"lam": "1/s", "psi": "m/s^2 (x_c, y_c); rad/s^2 (phi, theta_r, theta_l)",
          "eps": "m/s (x_c, y_c); rad/s (phi, theta_r, theta_l)", "w": "dimensionless"}
+
+
+class TuneResult(NamedTuple):
+    gains: Gains              # the tuned gains (best held-out iterate)
+    history: np.ndarray       # rows of tuners.harness.HISTORY_COLUMNS
+    report: dict              # what report.json holds
+    default_gains: Gains      # the starting gains
+    test_default: dict        # per-scenario test metrics (numpy (S,)) and "status"
+    test_tuned: dict
+    out: str | None = None
+
+    @property
+    def table(self) -> str:
+        return table(self.report)
 
 
 def environment() -> dict:
@@ -169,8 +184,6 @@ def _as_written(x, dtype: str) -> float:
 
 def load_run(out: str):
     """The ``TuneResult`` of a finished run directory."""
-    from .tune import TuneResult
-
     rep = read_json(os.path.join(out, "report.json"), "report file")
     if not isinstance(rep, dict) or rep.get("schema") != 1:
         raise ValueError(f"{out!r}: report.json is not a wmr-jax tuning report (schema 1)")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Callable, NamedTuple
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +27,7 @@ from wmr_jax import distributions as _dists
 from wmr_jax.summary import improvement, summarize
 
 from . import report as _report
+from .report import TuneResult
 from .store.rundir import RunDir
 from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
@@ -111,20 +112,6 @@ class RunOptions:
     progress: bool = True
     plots: bool = True
     callback: Callable | None = None  # callback(k, info, heldout) after each step
-
-
-class TuneResult(NamedTuple):
-    gains: Gains              # the tuned gains (best held-out iterate)
-    history: np.ndarray       # rows of tuners.harness.HISTORY_COLUMNS
-    report: dict              # what report.json holds
-    default_gains: Gains      # the starting gains
-    test_default: dict        # per-scenario test metrics (numpy (S,)) and "status"
-    test_tuned: dict
-    out: str | None = None
-
-    @property
-    def table(self) -> str:
-        return _report.table(self.report)
 
 
 def robot_dict(p: RobotParams) -> dict:

@@ -1,0 +1,100 @@
+"""The architecture as a test: imports go one way through the layers, with no cycles.
+
+    wmr_jax  <  tuning.store  <  tuning.studies  <  tuning.tuners  <  tuning.tune/report
+             <  tuning.reproduce  <  tuning.cli
+
+A module may import from its own layer or any layer to its left, never to its right
+(function-level imports included), and the module import graph has no cycle."""
+import ast
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LAYERS = [("wmr_jax",), ("tuning.store",), ("tuning.studies",), ("tuning.tuners",),
+          ("tuning.tune", "tuning.report"), ("tuning.reproduce",),
+          ("tuning.cli", "tuning.__main__")]
+
+
+def _modules():
+    out = {}
+    for pkg in ("wmr_jax", "tuning"):
+        for d, _, files in os.walk(os.path.join(ROOT, pkg)):
+            for f in files:
+                if f.endswith(".py"):
+                    rel = os.path.relpath(os.path.join(d, f), ROOT)[:-3].replace(os.sep, ".")
+                    out[rel.removesuffix(".__init__")] = os.path.join(d, f)
+    return out
+
+
+def _imports(name, path, is_pkg):
+    tree = ast.parse(open(path, encoding="utf-8").read())
+    base = name if is_pkg else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = base.split(".")
+                root = ".".join(parts[:len(parts) - node.level + 1])
+                mod = f"{root}.{node.module}" if node.module else root
+            else:
+                mod = node.module
+            found.add(mod)
+            found |= {f"{mod}.{a.name}" for a in node.names}   # 'from pkg import module'
+    return {m for m in found if m and m.split(".")[0] in ("wmr_jax", "tuning")}
+
+
+def _layer(mod):
+    for i, prefixes in enumerate(LAYERS):
+        if any(mod == p or mod.startswith(p + ".") for p in prefixes):
+            return i
+    return None   # tuning/__init__ (lazy names only)
+
+
+MODS = _modules()
+GRAPH = {m: {i for i in _imports(m, p, p.endswith("__init__.py")) if i in MODS}
+         for m, p in MODS.items()}
+
+
+def test_every_module_has_a_layer():
+    assert [m for m in MODS if _layer(m) is None] == ["tuning"]
+
+
+@pytest.mark.parametrize("mod", sorted(MODS))
+def test_no_upward_import(mod):
+    me = _layer(mod)
+    if me is None:
+        return
+    up = sorted(i for i in GRAPH[mod] if _layer(i) is not None and _layer(i) > me)
+    assert not up, f"{mod} (layer {me}) imports from higher layers: {up}"
+    assert not (mod.startswith("wmr_jax") and any(i.startswith("tuning") for i in GRAPH[mod]))
+
+
+def test_no_import_cycle():
+    state, stack = {}, []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(GRAPH[m]):
+            if n == m or (n in MODS and MODS[n].endswith("__init__.py") and m.startswith(n + ".")):
+                continue   # a module importing its own package's __init__ is not a cycle
+            if state.get(n) == 1:
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(n):] + [n]))
+            if n not in state:
+                visit(n)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(MODS):
+        if m not in state:
+            visit(m)
+
+
+def test_the_check_can_fail(tmp_path):
+    """The walker sees a function-level upward import (guard against a vacuous test)."""
+    p = tmp_path / "m.py"
+    p.write_text("def f():\n    from tuning.cli import main\n")
+    assert "tuning.cli" in _imports("tuning.studies.m", str(p), False)
