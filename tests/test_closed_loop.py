@@ -7,7 +7,7 @@ import pytest
 
 import wmr_jax as W
 from wmr_jax import scenario as S
-from wmr_jax.rollout import Spec, closed_loop
+from wmr_jax import Spec, closed_loop
 
 pytestmark = pytest.mark.usefixtures("x64")
 
@@ -85,8 +85,8 @@ def test_jit_equals_no_jit():
     ref = W.circle().sample(p, 0.3, 0.1)
     spec = Spec("smctd", "smooth", "weighted", 0.1, 1, True)
     sc = S.experiment(seed=2, t_final=0.3)
-    args = (p, p, W.gains(), sc, ref, ref.q[0], ref.qd[0, 3:5], spec)
-    jitted = jax.jit(closed_loop, static_argnums=7)(*args)
+    args = (p, p, W.gains(), sc, ref, spec)
+    jitted = jax.jit(closed_loop, static_argnums=5)(*args)
     with jax.disable_jit():
         eager = closed_loop(*args)
     np.testing.assert_allclose(jitted.q, eager.q, rtol=1e-12, atol=1e-13)
@@ -114,7 +114,7 @@ def test_gradient_wrt_gains_matches_finite_differences():
 
     def loss(lam, psi, eps):
         g = W.gains()._replace(lam=lam, psi=psi, eps=eps)
-        return closed_loop(p, p, g, sc, ref, ref.q[0], ref.qd[0, 3:5], spec).metrics["avg_path_err_mm"]
+        return closed_loop(p, p, g, sc, ref, spec).metrics["avg_path_err_mm"]
 
     x = (jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5))
     grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))(*x)
@@ -162,3 +162,34 @@ def test_weighted_allocation_removes_position_error_literal_does_not(controller)
     literal = W.simulate("circle", controller, alloc="literal", **kw)
     assert float(weighted.metrics["max_path_err_mm"]) < 10.0
     assert float(literal.metrics["max_path_err_mm"]) > 40.0
+
+
+def test_signature_defaults_and_legacy_positional_form_agree():
+    p = W.RobotParams.drishti()
+    ref = W.circle().sample(p, 0.5, 0.1)
+    spec = Spec(substeps=2)
+    sc = S.paper()
+    new = closed_loop(p, p, W.gains(), sc, ref, spec)
+    q0 = ref.q[0] + jnp.asarray([0.01, 0, 0, 0, 0])
+    legacy = closed_loop(p, p, W.gains(), sc, ref, q0, ref.qd[0, 3:5], spec, 1.0, 0.0)
+    kw = closed_loop(p, p, W.gains(), sc, ref, spec, q0=q0, eta0=ref.qd[0, 3:5])
+    np.testing.assert_array_equal(np.asarray(legacy.q), np.asarray(kw.q))
+    assert float(jnp.max(jnp.abs(new.q - kw.q))) > 1e-4   # q0 was used
+
+
+def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
+    assert Spec.for_scenario(S.paper()).noise is False
+    assert Spec.for_scenario(S.experiment(0, 2.0), substeps=3).noise is True
+    assert Spec.for_scenario(S.stack([S.paper(), S.experiment(0, 2.0)])).noise is True
+    p = W.RobotParams.drishti()
+    ref = W.circle().sample(p, 0.3, 0.1)
+    with pytest.raises(ValueError, match="scenario.sensing"):
+        closed_loop(p, p, W.gains(), S.experiment(0, 2.0), ref, Spec(noise=False))
+    # zero noise: the noise-free path is the noisy path bit for bit
+    sc = S.experiment(0, 2.0)
+    sc = sc._replace(sensing=sc.sensing._replace(noise_q=0 * sc.sensing.noise_q,
+                                                 noise_qd=0 * sc.sensing.noise_qd))
+    f = jax.jit(closed_loop, static_argnums=5)
+    a = f(p, p, W.gains(), sc, ref, Spec(noise=True))
+    b = f(p, p, W.gains(), sc, ref, Spec(noise=False))
+    np.testing.assert_array_equal(np.asarray(a.q), np.asarray(b.q))

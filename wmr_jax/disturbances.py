@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._util import float_dtype
 from .dynamics import Contact
@@ -96,6 +97,25 @@ class Sensing(NamedTuple):
         return cls(jnp.asarray([1e-3, 1e-3, 1e-3, 0.0, 0.0], dt),
                    jnp.asarray([2e-3, 2e-3, 2e-3, 1e-2, 1e-2], dt),
                    jnp.asarray([0.0, 0.0, 0.0, enc, enc], dt))
+
+
+def measure(sn: Sensing, key, q, qd, k, noise: bool = True):
+    """The controller's measurement at control step k: q, qd plus Gaussian noise (drawn
+    from fold_in(key, k)) and q quantised by ``quant_q``. ``noise=False`` (a static flag)
+    skips the random draws: for sensing whose noise_q and noise_qd are zero it returns
+    the same values without any PRNG work."""
+    if noise:
+        kq, kd = jax.random.split(jax.random.fold_in(key, k))
+        q = q + sn.noise_q * jax.random.normal(kq, (5,), jnp.float32).astype(q.dtype)
+        qd = qd + sn.noise_qd * jax.random.normal(kd, (5,), jnp.float32).astype(q.dtype)
+    step = jnp.where(sn.quant_q > 0, sn.quant_q, 1.0)
+    q = jnp.where(sn.quant_q > 0, jnp.round(q / step) * step, q)
+    return q, qd
+
+
+def has_noise(sn: Sensing) -> bool:
+    """Whether concrete sensing values draw any noise (any std non-zero, over a batch)."""
+    return bool(np.any(np.asarray(sn.noise_q) != 0) or np.any(np.asarray(sn.noise_qd) != 0))
 
 
 def _bump(t, t0, dur):

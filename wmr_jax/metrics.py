@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ._util import safe_norm2
+from .status import ERROR_BOUND, NONFINITE, OK
 
 
 class Acc(NamedTuple):
@@ -92,7 +93,7 @@ def batch_summary(result) -> dict:
     status = jnp.asarray(result.status)
     if status.ndim == 0:
         status = status[None]
-    ok = status == 0  # rollout.OK (not imported: rollout imports this module)
+    ok = status == OK
     n_ok = jnp.sum(ok, axis=-1)
     out = {}
     for k, v in result.metrics.items():
@@ -101,6 +102,6 @@ def batch_summary(result) -> dict:
         out[k] = jnp.where(n_ok > 0, total / jnp.maximum(n_ok, 1), jnp.nan)
     out["n_scenarios"] = jnp.full(n_ok.shape, status.shape[-1], jnp.int32)
     out["n_diverged"] = jnp.sum(~ok, axis=-1).astype(jnp.int32)
-    out["n_nonfinite"] = jnp.sum(status == 1, axis=-1).astype(jnp.int32)
-    out["n_error_bound"] = jnp.sum(status == 2, axis=-1).astype(jnp.int32)
+    out["n_nonfinite"] = jnp.sum(status == NONFINITE, axis=-1).astype(jnp.int32)
+    out["n_error_bound"] = jnp.sum(status == ERROR_BOUND, axis=-1).astype(jnp.int32)
     return out

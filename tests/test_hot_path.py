@@ -1,0 +1,111 @@
+"""Every hot-path twin pinned to its reference version on random inputs, to round-off
+(float64): payload.apply_coeffs vs payload.apply, contact_from vs contact_at, the fast
+plant vs exogenous + plant_rhs_tv, and the noise-free measurement vs the noisy one at
+zero noise (bit for bit)."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import wmr_jax as W
+from wmr_jax import payload as P
+from wmr_jax.disturbances import (N_EVENTS, Friction, Sensing, Skid, Slip, contact_at,
+                                  contact_coefficients, contact_from, measure)
+from wmr_jax.plant import exogenous, fast_plant, plant_rhs_tv
+from wmr_jax.scenario import nominal
+
+pytestmark = pytest.mark.usefixtures("x64")
+TIMES = np.linspace(-0.5, 12.0, 97)
+
+
+def _payload(rng):
+    n = P.N_ITEMS
+    t_on = rng.uniform(0, 8, n)
+    return P.Payload(jnp.asarray(rng.uniform(0, 5, n)), jnp.asarray(rng.uniform(-0.3, 0.2, n)),
+                     jnp.asarray(rng.uniform(-0.15, 0.15, n)), jnp.asarray(t_on),
+                     jnp.asarray(t_on + rng.uniform(0.5, 4, n)), jnp.asarray(rng.uniform(0, 10)),
+                     jnp.asarray(rng.uniform(0, 0.3)), jnp.asarray(rng.uniform(-0.1, 0.1)),
+                     jnp.asarray(rng.uniform(-0.1, 0.1)))
+
+
+def _events(rng):
+    e = N_EVENTS
+    slip = Slip(jnp.asarray(rng.uniform(0, 10, e)), jnp.asarray(rng.uniform(0.2, 2, e)),
+                jnp.asarray(rng.uniform(0, 0.6, e)), jnp.asarray(rng.uniform(0, 0.6, e)),
+                jnp.asarray(rng.uniform(-0.05, 0.05, 2)))
+    skid = Skid(jnp.asarray(rng.uniform(0, 10, e)), jnp.asarray(rng.uniform(0.2, 2, e)),
+                jnp.asarray(rng.uniform(-0.2, 0.2, e)))
+    return slip, skid
+
+
+def _params(rng):
+    p = W.RobotParams.drishti()
+    return p.replace(m=p.m * rng.uniform(0.8, 1.2), I=p.I * rng.uniform(0.8, 1.2),
+                     K=p.K + rng.uniform(-0.5, 0.5), K_y=rng.uniform(-0.3, 0.3))
+
+
+def _close(a, b, rtol=1e-13):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        x, y = np.asarray(x), np.asarray(y)
+        np.testing.assert_allclose(x, y, rtol=rtol, atol=rtol * (1.0 + np.max(np.abs(y))))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_apply_coeffs_equals_apply(seed):
+    rng = np.random.default_rng(seed)
+    p, pl = _params(rng), _payload(rng)
+    co = P.coefficients(p, pl)
+    fast = jax.vmap(lambda t: P.apply_coeffs(p, co, t))(jnp.asarray(TIMES))
+    ref = jax.vmap(lambda t: P.apply(p, pl, t))(jnp.asarray(TIMES))
+    _close(fast, ref)
+    # the payload really varies over these times (the comparison is not of constants)
+    assert float(jnp.std(ref.m)) > 0.1 and float(jnp.std(ref.I)) > 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_contact_from_equals_contact_at(seed):
+    rng = np.random.default_rng(seed)
+    slip, skid = _events(rng)
+    r = 0.096 * rng.uniform(0.9, 1.1)
+    co = contact_coefficients(r, slip, skid)
+    fast = jax.vmap(lambda t: contact_from(co, t))(jnp.asarray(TIMES))
+    ref = jax.vmap(lambda t: contact_at(r, slip, skid, t))(jnp.asarray(TIMES))
+    _close(fast, ref)
+    assert float(jnp.std(ref.a_r)) > 0 and float(jnp.max(jnp.abs(ref.v_sk_dot))) > 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fast_plant_equals_reference_rhs(seed):
+    rng = np.random.default_rng(seed)
+    p = _params(rng)
+    slip, skid = _events(rng)
+    fr = Friction(jnp.asarray(rng.uniform(0, 1, 2)), jnp.asarray(rng.uniform(0, 1, 2)),
+                  jnp.asarray(rng.uniform(0.02, 0.2)))
+    sc = nominal()._replace(payload=_payload(rng), friction=fr, slip=slip, skid=skid)
+    exo, rhs = fast_plant(p, sc)
+    for t in rng.uniform(0, 12, 8):
+        q = jnp.asarray(rng.uniform(-2, 2, 5))
+        eta = jnp.asarray(rng.uniform(-5, 5, 2))
+        tau = jnp.asarray(rng.uniform(-10, 10, 2))
+        y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
+        fast = jnp.stack(rhs(tau)(y, exo(jnp.asarray(t))))
+        qd, etad = plant_rhs_tv(sc, tau)((q, eta), exogenous(p, sc, jnp.asarray(t)))
+        _close(fast, jnp.concatenate([qd, etad]), rtol=1e-12)
+
+
+def test_noise_free_measurement_is_the_noisy_one_at_zero_noise():
+    rng = np.random.default_rng(0)
+    sn = Sensing.drishti()
+    sn = sn._replace(noise_q=jnp.zeros(5), noise_qd=jnp.zeros(5))
+    key = jax.random.PRNGKey(3)
+    for k in range(5):
+        q, qd = jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=5))
+        a = measure(sn, key, q, qd, k, noise=True)
+        b = measure(sn, key, q, qd, k, noise=False)
+        for x, y in zip(a, b):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+    # and with noise the two differ (the flag matters)
+    noisy = Sensing.drishti()
+    a = measure(noisy, key, q, qd, 0, noise=True)
+    b = measure(noisy, key, q, qd, 0, noise=False)
+    assert not np.array_equal(np.asarray(a[0]), np.asarray(b[0]))

@@ -1,0 +1,212 @@
+"""The closed loop: controller every td (zero-order hold), RK4 substeps of the true plant
+between, metrics and per-scenario status reduced inside one lax.scan.
+
+``closed_loop`` is pure (one scenario, one set of gains): jit, vmap and grad it freely.
+docs/model.md: the loop, eqs. (24) and (37) for the controllers.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from . import controllers as _ctrl
+from ._util import is_concrete
+from .controllers.base import Gains, Obs, RefSample
+from .disturbances import has_noise, measure
+from .dynamics import reduced_qdot
+from .integrate import rk4_substeps_exo
+from .metrics import finalize, init_acc, update
+from .params import RobotParams
+from .paths import Reference
+from .plant import fast_plant, qdot_at
+from .scenario import Scenario
+from .status import ERROR_BOUND, NONFINITE, OK
+
+
+class Spec(NamedTuple):
+    """Static description of the closed loop (hashable: part of the compilation key).
+
+    ``noise``: whether the sensing draws noise. None (default) decides from concrete
+    scenario values and keeps the noise path for traced ones; False skips all PRNG work
+    (a scenario with non-zero noise then raises where its values are concrete).
+    ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s)."""
+
+    controller: str = "smctd"   # 'smc' | 'smctd' | 'tdc'
+    sat: str = "smooth"         # 'smooth' | 'hard'
+    alloc: str = "weighted"     # 'weighted' | 'literal'
+    td: float = 0.1
+    substeps: int = 10
+    save: bool = True           # keep the trajectory (else metrics only)
+    noise: bool | None = None   # sensor-noise path (None: decide from the scenario)
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, **fields) -> "Spec":
+        """A Spec with ``fields`` and the model flags set from the concrete values of
+        ``scenario`` (batched or not): the fastest code path that still simulates every
+        effect the scenario holds. Traced scenarios leave the flags at None."""
+        spec = cls(**fields)
+        if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario)):
+            return spec
+        return spec._replace(noise=has_noise(scenario.sensing))
+
+
+def resolve(spec: Spec, scenario: Scenario) -> Spec:
+    """Spec with its None flags decided (concrete scenario: from its values; traced: the
+    general path), checking that a False flag does not drop an effect the scenario has."""
+    concrete = all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario.sensing))
+    noise = spec.noise
+    if noise is None:
+        noise = has_noise(scenario.sensing) if concrete else True
+    elif not noise and concrete and has_noise(scenario.sensing):
+        raise ValueError("scenario.sensing has non-zero noise_q/noise_qd but spec.noise is "
+                         "False; use Spec.for_scenario(scenario, ...) or noise=True")
+    return spec._replace(noise=bool(noise))
+
+
+class SimResult(NamedTuple):
+    metrics: dict          # Tables I/II metrics (mm, N m, ...), each shape batch
+    status: jax.Array      # int32 per scenario: wmr_jax.Status (0 ok, 1 non-finite, 2 bound)
+    t_fail: jax.Array      # time of divergence (inf when none)
+    t: jax.Array | None = None      # (N+1,)
+    q: jax.Array | None = None      # (..., N+1, 5) at the controller instants
+    qdot: jax.Array | None = None   # (..., N+1, 5)
+    tau: jax.Array | None = None    # (..., N, 2) commanded torque held over [t_k, t_k+1)
+    ref: Reference | None = None
+
+    @property
+    def diverged(self):
+        return self.status != OK
+
+
+_UNROLL = 1  # unroll factor of the RK4 substep loop
+_NEST_MIN = 1024  # horizons (control steps) above which the scan is nested for memory
+
+
+def scan_remat(body, carry0, n: int):
+    """lax.scan of ``body`` over k = 0 .. n-1 with rematerialisation for reverse mode.
+
+    Up to _NEST_MIN steps: one checkpointed scan; reverse mode stores one carry per step
+    (~100 B per scenario), not the substeps' intermediates, and recomputes each step once.
+    Longer horizons: blocks of ~sqrt(n) steps, both levels checkpointed, so reverse mode
+    stores ~2 sqrt(n) carries (one per block plus one block being recomputed) for one
+    extra forward pass: memory grows like sqrt(n), not n. The last block is padded with
+    masked steps that leave the carry unchanged."""
+    if n <= _NEST_MIN:
+        return lax.scan(jax.checkpoint(body), carry0, jnp.arange(n))
+    blk = math.isqrt(n - 1) + 1
+    nb = -(-n // blk)
+    pad = nb * blk > n
+
+    def step(carry, k):
+        new, out = body(carry, jnp.minimum(k, n - 1) if pad else k)
+        if pad:
+            new = jax.tree_util.tree_map(lambda a, b: jnp.where(k < n, a, b), new, carry)
+        return new, out
+
+    def block(carry, ks):
+        return lax.scan(jax.checkpoint(step), carry, ks)
+
+    carry, outs = lax.scan(jax.checkpoint(block), carry0, jnp.arange(nb * blk).reshape(nb, blk))
+    outs = jax.tree_util.tree_map(lambda a: a.reshape((nb * blk,) + a.shape[2:])[:n], outs)
+    return carry, outs
+
+
+_scan_remat = scan_remat  # the name used before the split of rollout.py
+
+
+def _check_status(status, t_fail, q, eta, tau, q1, eta1, ref_q1, t1, div_bound):
+    """Per-scenario divergence check at t_{k+1}: (new status, t_fail, ok, ex, ey)."""
+    ex, ey = q1[0] - ref_q1[0], q1[1] - ref_q1[1]
+    finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(eta1)) & jnp.all(jnp.isfinite(tau))
+    big = ~(ex * ex + ey * ey <= div_bound**2)
+    alive = status == OK
+    new = jnp.where(alive & ~finite, NONFINITE, jnp.where(alive & big, ERROR_BOUND, status))
+    ok = new == OK
+    t_fail = jnp.where(alive & ~ok, t1, t_fail)
+    return new, t_fail, ok, jnp.where(ok, ex, 0.0), jnp.where(ok, ey, 0.0)
+
+
+def _accept_legacy(fn):
+    """Accept the pre-split positional form closed_loop(plant, nominal, gains, scenario,
+    ref, q0, eta0, spec, div_bound=1.0, metrics_from=0.0) for today's callers."""
+
+    @functools.wraps(fn)
+    def wrapper(plant, nominal, gains, scenario, ref, spec=Spec(), *legacy, **kw):
+        if legacy or not isinstance(spec, Spec):
+            names = ("eta0", "spec", "div_bound", "metrics_from")
+            kw = dict(kw, q0=spec, **dict(zip(names, legacy)))
+            spec = kw.pop("spec", Spec())
+        return fn(plant, nominal, gains, scenario, ref, spec, **kw)
+
+    return wrapper
+
+
+@_accept_legacy
+def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario: Scenario,
+                ref: Reference, spec: Spec = Spec(), *, q0=None, eta0=None, div_bound=1.0,
+                metrics_from=0.0) -> SimResult:
+    """The closed loop for one scenario: controller every td (ZOH), RK4 substeps between.
+
+    Pure and traceable; ``spec`` must be static. q0, eta0 default to the reference's
+    start, ref.q[0] and ref.qd[0, 3:5]. Per-step work is elementwise, with no matrix
+    factorisations, so vmapped batches vectorise well on CPU and GPU.
+    """
+    spec = resolve(spec, scenario)
+    q0 = ref.q[0] if q0 is None else q0
+    eta0 = ref.qd[0, 3:5] if eta0 is None else eta0
+    dt = q0.dtype
+    td, ns = spec.td, spec.substeps
+    h = td / ns
+    n = ref.t.shape[0] - 1
+    ctrl = _ctrl.make(spec.controller, nominal, td, sat=spec.sat, alloc=spec.alloc)
+    qd0 = qdot_at(plant, scenario, jnp.zeros((), dt), q0, eta0)
+    sense = lambda q, qd, k: measure(scenario.sensing, scenario.key, q, qd, k, spec.noise)
+    qm0, qdm0 = sense(q0, qd0, 0)
+    tau0 = jnp.zeros(2, dt)
+    cstate0 = ctrl.init(Obs(qm0, qdm0, tau0))
+    exo, rhs = fast_plant(plant, scenario)
+
+    def body(carry, k):
+        q, eta, cstate, tau_prev, acc, status, t_fail = carry
+        t = ref.t[k]
+        a_t = exo(t)
+        qd = jnp.stack(reduced_qdot(a_t, q, eta))
+        qm, qdm = sense(q, qd, k)
+        rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
+        tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
+        tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
+        # the payload and contact depend on time only: evaluate them once at each of the
+        # 2 ns + 1 RK4 stage times of this interval (the first is a_t above), from
+        # coefficients precomputed once per run; the state is a tuple of scalars
+        y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
+        y = rk4_substeps_exo(rhs(tau), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL)
+        q1, eta1 = jnp.stack(y[:5]), jnp.stack(y[5:])
+        status, t_fail, ok, ex, ey = _check_status(status, t_fail, q, eta, tau, q1, eta1,
+                                                   ref.q[k + 1], ref.t[k + 1], div_bound)
+        # freeze a failed run on its last finite state so nothing downstream turns NaN
+        q1 = jnp.where(ok, q1, q)
+        eta1 = jnp.where(ok, eta1, eta)
+        tau = jnp.where(ok, tau, tau_prev)
+        cstate_new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cstate_new, cstate)
+        weight = jnp.where(ok & (ref.t[k + 1] >= metrics_from), 1.0, 0.0).astype(dt)
+        acc = update(acc, ex, ey, tau, tau_prev, td, weight, k == 0)
+        out = None
+        if spec.save:
+            out = (q1, qdot_at(plant, scenario, ref.t[k + 1], q1, eta1), tau)
+        return (q1, eta1, cstate_new, tau, acc, status, t_fail), out
+
+    carry0 = (q0, eta0, cstate0, tau0, init_acc(dt), jnp.asarray(OK, jnp.int32),
+              jnp.asarray(jnp.inf, dt))
+    carry, outs = scan_remat(body, carry0, n)
+    _, _, _, _, acc, status, t_fail = carry
+    res = SimResult(finalize(acc), status, t_fail)
+    if spec.save:
+        qs, qds, taus = outs
+        res = res._replace(t=ref.t, q=jnp.concatenate([q0[None], qs]),
+                           qdot=jnp.concatenate([qd0[None], qds]), tau=taus, ref=ref)
+    return res

@@ -1,0 +1,83 @@
+"""The true plant of the closed loop: its right-hand side and the hot path's fast twin.
+
+The reference form (``exogenous`` + ``plant_rhs_tv``) builds the time-varying parameters
+and contact from the scenario at every call; ``fast_plant`` is the same plant with the
+time-independent parts precomputed once per run (tests/test_hot_path.py pins the two
+together). Dynamics: docs/model.md, eq. (9) in reduced form.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from . import payload as _payload
+from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
+from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
+from .params import RobotParams
+from .scenario import Scenario
+
+
+def plant_rhs(plant: RobotParams, scenario: Scenario, tau):
+    """Right-hand side f(t, (q, eta)) of the true plant under a held torque."""
+    g = plant_rhs_tv(scenario, tau)
+
+    def f(t, y):
+        return g(y, exogenous(plant, scenario, t))
+
+    return f
+
+
+def exogenous(plant: RobotParams, scenario: Scenario, t):
+    """The time-varying plant at time t: (parameters with payload, wheel contact)."""
+    return (_payload.apply(plant, scenario.payload, t),
+            contact_at(plant.r, scenario.slip, scenario.skid, t))
+
+
+def plant_rhs_tv(scenario: Scenario, tau):
+    """f((q, eta), (params_t, contact_t)) of the true plant under a held torque."""
+
+    def f(y, a):
+        (q, eta), (p, c) = y, a
+        tau_net = tau - friction_torque(scenario.friction, eta)
+        return qdot(p, c, q, eta), wheel_accel(p, c, eta, tau_net)
+
+    return f
+
+
+def fast_plant(plant: RobotParams, scenario: Scenario):
+    """The hot path's (exo(t), rhs(tau)(y, R)): the same plant as ``exogenous`` and
+    ``plant_rhs_tv`` (equal to round-off), with the time-independent parts precomputed
+    once per run and the state y = (x, y, phi, theta_r, theta_l, thd_r, thd_l) a tuple of
+    scalars, so that a vmapped batch runs as contiguous elementwise vector code.
+
+    exo(t) returns the reduced coefficients ``dynamics.Reduced`` at time t; rhs(tau) takes
+    the applied torque as a pair of scalars (tau_r, tau_l) or a (2,) array."""
+    pco = _payload.coefficients(plant, scenario.payload)
+    cco = contact_coefficients(plant.r, scenario.slip, scenario.skid)
+    fr = scenario.friction
+    vis, cou = (fr.viscous[0], fr.viscous[1]), (fr.coulomb[0], fr.coulomb[1])
+    inv_wc = 1.0 / fr.omega_c
+
+    def exo(t):
+        return reduced(_payload.apply_coeffs(plant, pco, t), contact_from(cco, t))
+
+    def rhs(tau):
+        tau_r, tau_l = tau[0], tau[1]
+
+        def f(y, R):
+            eta = y[5:]
+            tau_net = (tau_r - (vis[0] * eta[0] + cou[0] * jnp.tanh(eta[0] * inv_wc)),
+                       tau_l - (vis[1] * eta[1] + cou[1] * jnp.tanh(eta[1] * inv_wc)))
+            return reduced_qdot(R, y[:5], eta) + reduced_wheel_accel(R, eta, tau_net)
+
+        return f
+
+    return exo, rhs
+
+
+_fast_plant = fast_plant  # the name used before the split of rollout.py
+
+
+def qdot_at(plant: RobotParams, scenario: Scenario, t, q, eta):
+    """Generalized velocity of the true plant at time t (reference form)."""
+    p, c = exogenous(plant, scenario, t)
+    return qdot(p, c, q, eta)

@@ -1,0 +1,38 @@
+"""Per-scenario status codes of the closed loop, with messages (like diffrax's RESULTS).
+
+A closed loop never raises on a value-dependent failure inside compiled code: each scenario
+carries an int32 code, frozen at its first failure (docs/model.md, "Divergence").
+"""
+from __future__ import annotations
+
+import enum
+
+
+class Status(enum.IntEnum):
+    """Outcome of one scenario's closed loop (``SimResult.status`` holds these as int32)."""
+
+    OK = 0            # ran to the end inside the error bound
+    NONFINITE = 1     # a state or torque became NaN/inf
+    ERROR_BOUND = 2   # the path error left the divergence bound
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+
+_MESSAGES = {Status.OK: "ok", Status.NONFINITE: "non-finite state",
+             Status.ERROR_BOUND: "error above bound"}
+
+
+def message(code) -> str:
+    """The message of a status code (an int, a ``Status`` or a 0-d array)."""
+    try:
+        return Status(int(code)).message
+    except ValueError:
+        raise ValueError(f"status code must be one of {[int(s) for s in Status]}, "
+                         f"got {code!r}") from None
+
+
+# plain-int constants and the name table, kept for today's callers
+OK, NONFINITE, ERROR_BOUND = int(Status.OK), int(Status.NONFINITE), int(Status.ERROR_BOUND)
+STATUS_NAMES = {int(s): s.message for s in Status}
