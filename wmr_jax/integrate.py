@@ -86,3 +86,35 @@ def rk4_trajectory(f, t0, y0, h, n: int):
 
     _, ys = lax.scan(body, y0, jnp.arange(n))
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+
+
+def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None):
+    """``substeps`` RK4 steps of size h of dy/dt = f(y, (a(t), u)) over [t0, t0 + substeps
+    h], with the step that contains t0 + split (0 <= split <= substeps h) divided into two
+    at that point: substeps + 1 steps, one of them possibly of length 0 (the identity).
+
+    a = a_of(t) is continuous in time (evaluated once per stage time, the end of one step
+    carried as the start of the next). u = u_of(after, s) is piecewise smooth in the time
+    s since t0 and may jump at the split: ``after`` is False on steps before it, True after.
+    The split point is a step boundary, so the result is smooth in ``split``."""
+    dt = jnp.result_type(t0)
+    j = jnp.clip(jnp.floor(split / h), 0.0, substeps - 1.0)  # the step holding the split
+    a0 = a_of(t0) if a0 is None else a0
+
+    def bound(i):
+        return jnp.where(i <= j, i * h, jnp.where(i == j + 1.0, split, (i - 1.0) * h))
+
+    def body(carry, i):
+        y, a_start = carry
+        i = i.astype(dt)
+        s0, s1 = bound(i), bound(i + 1.0)
+        hi = s1 - s0
+        sm = s0 + 0.5 * hi
+        after = i > j
+        am, a1 = a_of(t0 + sm), a_of(t0 + s1)
+        y = rk4_step_tv(f, y, hi, (a_start, u_of(after, s0)), (am, u_of(after, sm)),
+                        (a1, u_of(after, s1)))
+        return (y, a1), None
+
+    (y, _), _ = lax.scan(body, (y0, a0), jnp.arange(substeps + 1))
+    return y

@@ -17,13 +17,14 @@ from jax import lax
 from . import controllers as _ctrl
 from ._util import is_concrete
 from .controllers.base import Gains, Obs, RefSample
+from .actuator import check_delay, is_active, response
 from .disturbances import has_noise, measure
 from .dynamics import reduced_qdot
-from .integrate import rk4_substeps_exo
+from .integrate import rk4_split_exo, rk4_substeps_exo
 from .metrics import finalize, init_acc, update
 from .params import RobotParams
 from .paths import Reference
-from .plant import fast_plant, qdot_at
+from .plant import actuated_interval, fast_plant, qdot_at
 from .scenario import Scenario
 from .status import ERROR_BOUND, NONFINITE, OK
 
@@ -31,9 +32,11 @@ from .status import ERROR_BOUND, NONFINITE, OK
 class Spec(NamedTuple):
     """Static description of the closed loop (hashable: part of the compilation key).
 
-    ``noise``: whether the sensing draws noise. None (default) decides from concrete
-    scenario values and keeps the noise path for traced ones; False skips all PRNG work
-    (a scenario with non-zero noise then raises where its values are concrete).
+    Model flags (static): ``noise`` (the sensing draws noise) and ``actuator`` (input
+    delay, torque lag, rate limit of ``scenario.actuator``). None (default) decides from
+    concrete scenario values and takes the general path for traced ones; False drops the
+    effect from the compiled code (no PRNG work; today's loop without the actuator), and a
+    scenario that has the effect then raises where its values are concrete.
     ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s)."""
 
     controller: str = "smctd"   # 'smc' | 'smctd' | 'tdc'
@@ -42,7 +45,8 @@ class Spec(NamedTuple):
     td: float = 0.1
     substeps: int = 10
     save: bool = True           # keep the trajectory (else metrics only)
-    noise: bool | None = None   # sensor-noise path (None: decide from the scenario)
+    noise: bool | None = None     # sensor-noise path (None: decide from the scenario)
+    actuator: bool | None = None  # actuator path (None: decide from the scenario)
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, **fields) -> "Spec":
@@ -52,20 +56,30 @@ class Spec(NamedTuple):
         spec = cls(**fields)
         if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario)):
             return spec
-        return spec._replace(noise=has_noise(scenario.sensing))
+        return spec._replace(noise=has_noise(scenario.sensing),
+                             actuator=is_active(scenario.actuator))
+
+
+def _flag(value, part, present, field, flag):
+    concrete = all(is_concrete(x) for x in jax.tree_util.tree_leaves(part))
+    if value is None:
+        return present(part) if concrete else True
+    if not value and concrete and present(part):
+        raise ValueError(f"scenario.{field} is active (non-zero) but spec.{flag} is False; "
+                         "use Spec.for_scenario(scenario, ...)")
+    return bool(value)
 
 
 def resolve(spec: Spec, scenario: Scenario) -> Spec:
     """Spec with its None flags decided (concrete scenario: from its values; traced: the
-    general path), checking that a False flag does not drop an effect the scenario has."""
-    concrete = all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario.sensing))
-    noise = spec.noise
-    if noise is None:
-        noise = has_noise(scenario.sensing) if concrete else True
-    elif not noise and concrete and has_noise(scenario.sensing):
-        raise ValueError("scenario.sensing has non-zero noise_q/noise_qd but spec.noise is "
-                         "False; use Spec.for_scenario(scenario, ...) or noise=True")
-    return spec._replace(noise=bool(noise))
+    general path), checking that a False flag does not drop an effect the scenario has
+    and that a concrete delay is at most td."""
+    act = scenario.actuator
+    if all(is_concrete(x) for x in jax.tree_util.tree_leaves(act)):
+        check_delay(act, spec.td)
+    return spec._replace(
+        noise=_flag(spec.noise, scenario.sensing, has_noise, "sensing", "noise"),
+        actuator=_flag(spec.actuator, act, is_active, "actuator", "actuator"))
 
 
 class SimResult(NamedTuple):
@@ -170,9 +184,18 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
     tau0 = jnp.zeros(2, dt)
     cstate0 = ctrl.init(Obs(qm0, qdm0, tau0))
     exo, rhs = fast_plant(plant, scenario)
+    act = scenario.actuator
+
+    def advance(y, t, tau_prev, tau, applied, a_t):
+        # the payload and contact depend on time only: evaluate them once at each of the
+        # 2 ns + 1 RK4 stage times of this interval (the first is a_t), from coefficients
+        # precomputed once per run; the state is a tuple of scalars
+        if spec.actuator:
+            return actuated_interval(exo, rhs, act, y, t, h, ns, tau_prev, tau, applied, a_t)
+        return rk4_substeps_exo(rhs(tau), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL), None
 
     def body(carry, k):
-        q, eta, cstate, tau_prev, acc, status, t_fail = carry
+        q, eta, cstate, tau_prev, applied, acc, status, t_fail = carry
         t = ref.t[k]
         a_t = exo(t)
         qd = jnp.stack(reduced_qdot(a_t, q, eta))
@@ -180,11 +203,8 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
         tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
-        # the payload and contact depend on time only: evaluate them once at each of the
-        # 2 ns + 1 RK4 stage times of this interval (the first is a_t above), from
-        # coefficients precomputed once per run; the state is a tuple of scalars
         y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
-        y = rk4_substeps_exo(rhs(tau), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL)
+        y, applied1 = advance(y, t, tau_prev, tau, applied, a_t)
         q1, eta1 = jnp.stack(y[:5]), jnp.stack(y[5:])
         status, t_fail, ok, ex, ey = _check_status(status, t_fail, q, eta, tau, q1, eta1,
                                                    ref.q[k + 1], ref.t[k + 1], div_bound)
@@ -192,18 +212,20 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
         q1 = jnp.where(ok, q1, q)
         eta1 = jnp.where(ok, eta1, eta)
         tau = jnp.where(ok, tau, tau_prev)
+        applied1 = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), applied1, applied)
         cstate_new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cstate_new, cstate)
         weight = jnp.where(ok & (ref.t[k + 1] >= metrics_from), 1.0, 0.0).astype(dt)
         acc = update(acc, ex, ey, tau, tau_prev, td, weight, k == 0)
         out = None
         if spec.save:
             out = (q1, qdot_at(plant, scenario, ref.t[k + 1], q1, eta1), tau)
-        return (q1, eta1, cstate_new, tau, acc, status, t_fail), out
+        return (q1, eta1, cstate_new, tau, applied1, acc, status, t_fail), out
 
-    carry0 = (q0, eta0, cstate0, tau0, init_acc(dt), jnp.asarray(OK, jnp.int32),
-              jnp.asarray(jnp.inf, dt))
+    # the applied torque at t_0 is zero, like the command before t_0
+    carry0 = (q0, eta0, cstate0, tau0, tau0 if spec.actuator else None, init_acc(dt),
+              jnp.asarray(OK, jnp.int32), jnp.asarray(jnp.inf, dt))
     carry, outs = scan_remat(body, carry0, n)
-    _, _, _, _, acc, status, t_fail = carry
+    acc, status, t_fail = carry[-3:]
     res = SimResult(finalize(acc), status, t_fail)
     if spec.save:
         qs, qds, taus = outs

@@ -10,7 +10,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import payload as _payload
+from .actuator import Actuator, response
 from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
+from .integrate import rk4_split_exo
 from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
 from .params import RobotParams
 from .scenario import Scenario
@@ -81,3 +83,24 @@ def qdot_at(plant: RobotParams, scenario: Scenario, t, q, eta):
     """Generalized velocity of the true plant at time t (reference form)."""
     p, c = exogenous(plant, scenario, t)
     return qdot(p, c, q, eta)
+
+
+def actuated_interval(exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u, applied,
+                      a0=None):
+    """One control interval [t, t + substeps h] of the fast plant behind the actuator
+    (docs/actuator.md): the command u_prev acts on [t, t + delay), u after, each through
+    the lag/rate limit from the applied torque ``applied`` at t. RK4 substeps of size h,
+    the one holding t + delay split there. Returns (y at the end, applied torque there)."""
+    delay = act.delay
+    a_mid = response(act, u_prev, applied, delay)
+
+    def u_of(after, s):
+        return response(act, jnp.where(after, u, u_prev), jnp.where(after, a_mid, applied),
+                        jnp.where(after, s - delay, s))
+
+    def f(y, a):
+        R, tau = a
+        return rhs(tau)(y, R)
+
+    y = rk4_split_exo(f, exo, u_of, y, t, h, substeps, delay, a0=a0)
+    return y, response(act, u, a_mid, substeps * h - delay)

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import payload as _payload
+from .actuator import VALIDATION as _ACT_CHECKS, Actuator
 from ._util import _fmt, float_dtype, is_concrete
 from .disturbances import Friction, Sensing, Skid, Slip, random_slip
 
@@ -24,6 +25,7 @@ class Scenario(NamedTuple):
     sensing: Sensing
     tau_max: jax.Array   # (2,) actuator torque limit [N m]; inf = no limit
     key: jax.Array       # (2,) uint32 PRNG key for sensor noise
+    actuator: Actuator   # input delay, torque lag, rate limit (Actuator.off(): none)
 
     @property
     def batch_shape(self):
@@ -63,6 +65,11 @@ def validate(sc: Scenario) -> Scenario:
         ("sensing.quant_q", sc.sensing.quant_q, False, lambda v: v >= 0, "non-negative"),
         ("tau_max", sc.tau_max, True, lambda v: v > 0, "positive"),
     ]
+    if not isinstance(sc.actuator, Actuator):
+        raise ValueError("scenario.actuator must be a wmr_jax.Actuator (Actuator.off() for "
+                         f"none), got {type(sc.actuator).__name__}")
+    checks += [(name, getattr(sc.actuator, name.split(".")[1]), inf, pred, words)
+               for name, inf, pred, words in _ACT_CHECKS]
     for name, v, allow_inf, pred, words in checks:
         v = a(v)
         if np.any(np.isnan(v)) or (not allow_inf and not np.all(np.isfinite(v))):
@@ -79,7 +86,7 @@ def nominal(seed: int = 0) -> Scenario:
     """The ideal rigid model of eq. (9): no payload, no friction, no slip, exact sensing."""
     dt = float_dtype()
     return Scenario(_payload.none(), Friction.off(), Slip.off(), Skid.off(), Sensing.ideal(),
-                    jnp.full(2, jnp.inf, dt), jax.random.PRNGKey(seed))
+                    jnp.full(2, jnp.inf, dt), jax.random.PRNGKey(seed), Actuator.off())
 
 
 def paper(seed: int = 0) -> Scenario:
@@ -99,7 +106,7 @@ def experiment(seed: int = 0, t_final: float = 50.0) -> Scenario:
     dt = float_dtype()
     return Scenario(_payload.experiment(k1, t_final), Friction.typical(),
                     random_slip(k2, t_final), Skid.off(), Sensing.drishti(),
-                    jnp.full(2, DRISHTI_TAU_MAX, dt), k3)
+                    jnp.full(2, DRISHTI_TAU_MAX, dt), k3, Actuator.off())
 
 
 PRESETS = {"none": nominal, "paper": paper, "experiment": experiment}

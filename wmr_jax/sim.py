@@ -14,6 +14,7 @@ from jax import lax
 from . import controllers as _ctrl
 from . import payload as _payload
 from ._util import as_float, check_positive_int, check_time_step, float_dtype, is_concrete
+from .actuator import check_delay, is_active
 from .controllers.base import Gains
 from .disturbances import contact_at, friction_torque
 from .dynamics import constrained_accel, constraint_matrix, qdot
@@ -22,7 +23,7 @@ from .loop import SimResult, Spec, closed_loop
 from .metrics import with_percent
 from .params import RobotParams
 from .paths import Path, Reference
-from .plant import plant_rhs
+from .plant import actuated_interval, fast_plant, plant_rhs
 from .scenario import Scenario, nominal as _nominal_scenario, validate as _validate_scenario
 
 
@@ -83,6 +84,7 @@ def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gain
     nominal = RobotParams.drishti() if nominal is None else nominal.validate()
     gains = _ctrl.gains() if gains is None else _ctrl.validate_gains(gains)
     scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
+    check_delay(scenario.actuator, td)
     spec = Spec.for_scenario(scenario, controller=controller, sat=sat, alloc=alloc, td=td,
                              substeps=substeps, save=save)
     _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
@@ -113,12 +115,34 @@ class OpenLoopResult(NamedTuple):
     q: jax.Array     # (T+1, 5)
     qdot: jax.Array  # (T+1, 5)
     lam: jax.Array   # (T+1, 3) multipliers of (9) at the sample instants (torque of the
-                     # following interval; the last sample uses the last torque)
-    tau: jax.Array   # (T, 2)
+                     # following interval; the last sample uses the last torque; behind
+                     # an actuator: the applied torque at the instant)
+    tau: jax.Array   # (T, 2) the given torques (commands)
 
 
-@functools.partial(jax.jit, static_argnames=("substeps",))
-def _open_loop(params, scenario, torques, dt, q0, eta0, substeps):
+def _actuated_open_loop(params, scenario, torques, dt, q0, eta0, substeps):
+    """The open loop behind the actuator (torques[k] is the command issued at k dt, the
+    command before the first is zero): (q, eta) at the sample instants and the applied
+    torque there."""
+    h = dt / substeps
+    exo, rhs = fast_plant(params, scenario)
+
+    def body(carry, k):
+        (q, eta), u_prev, applied = carry
+        y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
+        y, applied1 = actuated_interval(exo, rhs, scenario.actuator, y, k * dt, h, substeps,
+                                        u_prev, torques[k], applied)
+        y1 = (jnp.stack(y[:5]), jnp.stack(y[5:]))
+        return (y1, torques[k], applied1), (y1, applied)
+
+    zero = jnp.zeros(2, q0.dtype)
+    (_, _, last), (ys, applied) = lax.scan(body, ((q0, eta0), zero, zero),
+                                           jnp.arange(torques.shape[0]))
+    return ys, jnp.concatenate([applied[1:], last[None]])
+
+
+@functools.partial(jax.jit, static_argnames=("substeps", "actuated"))
+def _open_loop(params, scenario, torques, dt, q0, eta0, substeps, actuated=False):
     h = dt / substeps
 
     def body(y, k):
@@ -126,7 +150,13 @@ def _open_loop(params, scenario, torques, dt, q0, eta0, substeps):
         y1 = rk4_substeps(plant_rhs(params, scenario, tau), k * dt, y, h, substeps)
         return y1, y1
 
-    (qf, etaf), (qs, etas) = lax.scan(body, (q0, eta0), jnp.arange(torques.shape[0]))
+    if actuated:   # the torque at each sample instant is the applied one
+        (qs, etas), applied = _actuated_open_loop(params, scenario, torques, dt, q0, eta0,
+                                                  substeps)
+        taus = jnp.concatenate([jnp.zeros((1, 2), q0.dtype), applied])
+    else:
+        _, (qs, etas) = lax.scan(body, (q0, eta0), jnp.arange(torques.shape[0]))
+        taus = jnp.concatenate([torques, torques[-1:]])
     q = jnp.concatenate([q0[None], qs])
     eta = jnp.concatenate([eta0[None], etas])
     t = jnp.arange(torques.shape[0] + 1, dtype=q0.dtype) * dt
@@ -139,7 +169,6 @@ def _open_loop(params, scenario, torques, dt, q0, eta0, substeps):
         _, lam = constrained_accel(p, qk, qdk, tau_net, c)
         return qdk, lam
 
-    taus = jnp.concatenate([torques, torques[-1:]])
     qd, lam = jax.vmap(at)(t, q, eta, taus)
     return OpenLoopResult(t, q, qd, lam, torques)
 
@@ -147,7 +176,9 @@ def _open_loop(params, scenario, torques, dt, q0, eta0, substeps):
 def simulate_open_loop(params: RobotParams, torques, dt, *, q0=None, qdot0=None, substeps: int = 1,
                        scenario: Scenario | None = None) -> OpenLoopResult:
     """Integrate the plant under wheel torques ``torques`` (T, 2) = (tau_r, tau_l), each held
-    over ``dt``. With no ``scenario`` the plant is the ideal rigid model of eq. (9).
+    over ``dt``. With no ``scenario`` the plant is the ideal rigid model of eq. (9). With
+    an active ``scenario.actuator`` the torques are commands through its delay (in [0,
+    dt]) and lag (docs/actuator.md), the command before the first being zero.
 
     qdot0 must satisfy the constraints A(q0) qdot0 = 0 (only its wheel rates are used to
     build the state; the rest is checked)."""
@@ -168,5 +199,10 @@ def simulate_open_loop(params: RobotParams, torques, dt, *, q0=None, qdot0=None,
     scale = 1.0 + float(jnp.max(jnp.abs(qdot0)))
     if is_concrete(res) and float(jnp.max(jnp.abs(res))) > 1e-6 * scale:
         raise ValueError(f"qdot0 violates the constraints (6)-(8): A(q0) qdot0 = {res}")
-    scenario = _nominal_scenario() if scenario is None else scenario
-    return _open_loop(params, scenario, torques, jnp.asarray(dt, fd), q0, qdot0[3:5], substeps)
+    scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
+    actuated = not all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario.actuator))
+    if not actuated:
+        check_delay(scenario.actuator, dt)
+        actuated = is_active(scenario.actuator)
+    return _open_loop(params, scenario, torques, jnp.asarray(dt, fd), q0, qdot0[3:5], substeps,
+                      actuated)
