@@ -202,6 +202,7 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
 def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd,
           t_start) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
+    problem = problem.for_batch(train)
     hard = problem.with_spec(sat="hard")
     ctx = Context(problem, objective, param, train, steps, scenarios.seed)
     z0 = np.asarray(param.from_gains(param.base))

@@ -25,7 +25,7 @@ from .controllers.base import Gains
 from .params import RobotParams
 from .paths import Path, Reference
 from .paths import get as _get_path
-from .rollout import SimResult, Spec, closed_loop
+from .loop import SimResult, Spec, closed_loop
 from .scenario import Scenario
 
 
@@ -68,6 +68,12 @@ class Problem:
     def with_spec(self, **fields) -> "Problem":
         """The same problem with some ``Spec`` fields replaced (e.g. sat='hard')."""
         return dataclasses.replace(self, spec=self.spec._replace(**fields))
+
+    def for_batch(self, batch: "Batch") -> "Problem":
+        """The problem with the model flags (sensor noise, actuator) decided from a concrete
+        batch: the fastest compiled path that still simulates every effect it holds."""
+        s = Spec.for_scenario(batch.scenario)
+        return self.with_spec(noise=s.noise, actuator=s.actuator)
 
 
 jax.tree_util.register_dataclass(
@@ -143,7 +149,7 @@ def evaluate(problem: Problem, gains: Gains, batch: Batch, *, chunk: int = 16):
 
     Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
     compiled function serves every batch size; trajectories are never kept."""
-    problem = problem.with_spec(save=False)
+    problem = problem.with_spec(save=False).for_batch(batch)
     n = batch.n
     outs, stats = [], []
     for s in range(0, n, chunk):

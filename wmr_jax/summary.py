@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .rollout import ERROR_BOUND, NONFINITE, OK  # -> .status
+from .status import ERROR_BOUND, NONFINITE, OK
 
 Z95 = 1.959963984540054
 
