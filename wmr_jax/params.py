@@ -106,7 +106,7 @@ class RobotParams:
         - chassis yaw inertia about the COM from a 0.60 m x 0.50 m box of 35 kg:
           35 (0.60^2 + 0.50^2) / 12 = 1.779 kg m^2;
         - reference point P at d = 0.10 m ahead of the axle, so x_c, y_c are directly
-          actuated (MODEL.md section 4) -> K = m (d - x_G) = 5.25 kg m,
+          actuated (docs/model.md §5) -> K = m (d - x_G) = 5.25 kg m,
           I = 1.779 + 35 * 0.15^2 = 2.567 kg m^2;
         - Iw = solid 1.5 kg wheel (0.5 * 1.5 * 0.096^2 = 0.0069) + rotor 1.42e-5 kg m^2
           reflected through 91:1 (1.42e-5 * 91^2 = 0.1176) = 0.1245 kg m^2.

@@ -8,7 +8,7 @@ the five coordinates whose right-hand side satisfies A(z) rates = 0, so x, y, ph
 wheel angles all come from one planar motion. qdd^d is the exact time derivative of the
 rates along the solution (a JVP), not a finite difference.
 
-Paper-literal paths (``literal=True``) are the printed closed forms (MODEL.md section 3):
+Paper-literal paths (``literal=True``) are the printed closed forms (docs/model.md §7):
 the literal circle faces +x while it leaves (1.5, 1.5) along +y, a motion no
 nonholonomic robot can follow.
 """
@@ -136,7 +136,7 @@ def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
     """Section IV.B lawn mower: wheel rates are Fourier square waves, left delayed by T/2.
 
     Consistent version: integrate the unicycle kinematics of these wheel rates from q = 0
-    (MODEL.md section 3). Literal version: the printed x = 0.1 t + 0.3 sin(0.4 t),
+    (docs/model.md §7). Literal version: the printed x = 0.1 t + 0.3 sin(0.4 t),
     y = 1.2 + 1.2 cos(0.2 t - T), with phi and the wheel angles from the wheel rates.
     Percentages use the 2.4 m y-span of the printed closed form (Table II).
     """

@@ -1,4 +1,4 @@
-"""Allocating the 5-vector control law onto the two wheel torques (MODEL.md section 4).
+"""Allocating the 5-vector control law onto the two wheel torques (docs/model.md §5).
 
 With q' = S(q) eta, the nominal input-to-acceleration map is G(q) = S(q) H^-1 (5x2),
 H = S^T M_hat S (S^T B = I). ``weighted`` solves min_tau sum_i w_i (G tau - a)_i^2 in

@@ -24,7 +24,7 @@ class Gains(NamedTuple):
     psi  switching gain: psi of SMC-TD (37), G of SMC (24), both at acceleration level
          (SMC's force-level gain is M_hat G) [m/s^2 or rad/s^2]
     eps  boundary-layer width of sat(s / eps) [m/s or rad/s]
-    w    torque-allocation weights (MODEL.md section 4) [-]
+    w    torque-allocation weights (docs/model.md §5) [-]
     """
 
     lam: jax.Array
@@ -40,7 +40,7 @@ def gains(lam=2.0, psi=0.5, eps=0.5, w=DEFAULT_W) -> Gains:
     """Build and validate gains; scalars broadcast to all five coordinates.
 
     Defaults follow the paper's simulation (Lambda = 2 everywhere); psi = eps = 0.5 and
-    the allocation weights (1, 1, 0.01, 0.01, 0.01) are our choices (MODEL.md section 4).
+    the allocation weights (1, 1, 0.01, 0.01, 0.01) are our choices (docs/model.md §5).
     """
     dt = float_dtype()
     out = []
