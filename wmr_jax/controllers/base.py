@@ -8,6 +8,7 @@ called every t_d with zero-order hold in between. ``obs`` is what the robot meas
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -93,13 +94,43 @@ class Controller(NamedTuple):
     step: Callable[[Any, Obs, RefSample, Gains], tuple]
 
 
-def sat_fn(kind: str):
-    """'smooth' (tanh, for gradients) or 'hard' (clip, the paper's sat)."""
-    if kind == "smooth":
-        return jnp.tanh
-    if kind == "hard":
-        return lambda x: jnp.clip(x, -1.0, 1.0)
-    raise ValueError(f"sat must be 'smooth' or 'hard', got {kind!r}")
+@dataclasses.dataclass(frozen=True)
+class Saturation:
+    """The saturation of the boundary layer, sat(s / eps) in (24) and (37) (docs/model.md §4).
+
+    A small hashable object (usable in static configuration) that is called like a function.
+    Built-ins: ``SMOOTH`` (tanh, differentiable, for tuning) and ``HARD`` (clip to [-1, 1],
+    the paper's sat). Both have slope 1 at 0 and limits +-1.
+    """
+
+    name: str
+    fn: Callable = dataclasses.field(repr=False)
+
+    def __call__(self, x):
+        return self.fn(x)
+
+
+def _clip1(x):
+    return jnp.clip(x, -1.0, 1.0)
+
+
+SMOOTH = Saturation("smooth", jnp.tanh)
+HARD = Saturation("hard", _clip1)
+SATURATIONS = {"smooth": SMOOTH, "hard": HARD}
+
+
+def saturation(kind) -> Saturation:
+    """A ``Saturation`` from itself or its name 'smooth' | 'hard' (converted once, eagerly)."""
+    if isinstance(kind, Saturation):
+        return kind
+    if isinstance(kind, str) and kind in SATURATIONS:
+        return SATURATIONS[kind]
+    raise ValueError(f"sat must be 'smooth' or 'hard' (or a Saturation), got {kind!r}")
+
+
+def sat_fn(kind) -> Saturation:
+    """Alias of ``saturation`` (the object is callable)."""
+    return saturation(kind)
 
 
 def sliding_target(obs: Obs, ref: RefSample, g: Gains, sat, switch_gain):

@@ -1,4 +1,4 @@
-"""SMC-TD (33)/(37) and plain TDC (psi = 0) with time-delay estimation from sampled data.
+"""SMC-TD (33)/(37) (docs/model.md §4) and plain TDC (psi = 0) with time-delay estimation from sampled data.
 
 Time-delay estimation (31): xi(t) ~ qdd(t - td) - g_hat u(t - td). qdd(t - td) is not
 measured: it is estimated from the sampled velocities, (qd_k - qd_{k-1}) / td, which is
@@ -17,19 +17,19 @@ import jax.numpy as jnp
 
 from ..params import RobotParams
 from . import allocation
-from .base import Controller, Gains, Obs, RefSample, sat_fn, sliding_target
+from .base import Controller, Gains, Obs, RefSample, saturation, sliding_target
 
 
 class TDState(NamedTuple):
     qd_prev: jax.Array  # (5,) measured velocity at the previous sample
 
 
-def smctd(nominal: RobotParams, td: float, *, sat: str = "smooth", alloc: str = "weighted",
+def smctd(nominal: RobotParams, td: float, *, sat="smooth", alloc="weighted",
           tdc: bool = False) -> Controller:
     """SMC-TD with nominal (constant) inertia from ``nominal``; ``tdc=True`` drops the
-    switching term (plain time-delay control)."""
-    satf = sat_fn(sat)
-    allocf = allocation.get(alloc)
+    switching term (plain time-delay control). ``sat``/``alloc``: names or objects."""
+    satf = saturation(sat)
+    allo = allocation.get(alloc)
 
     def init(obs0: Obs) -> TDState:
         return TDState(obs0.qd)
@@ -38,7 +38,7 @@ def smctd(nominal: RobotParams, td: float, *, sat: str = "smooth", alloc: str = 
         k = jnp.zeros_like(g.psi) if tdc else g.psi
         a_star, _ = sliding_target(obs, ref, g, satf, k)
         qdd_est = (obs.qd - state.qd_prev) / td
-        tau = obs.tau_prev + allocf(nominal, obs.q[2], a_star - qdd_est, g.w)
+        tau = obs.tau_prev + allo.apply(nominal, obs.q[2], a_star - qdd_est, g.w)
         return tau, TDState(obs.qd)
 
     return Controller("tdc" if tdc else "smctd", init, step)
