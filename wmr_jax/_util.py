@@ -71,6 +71,25 @@ def _fmt(arr) -> str:
     return np.array2string(arr, precision=4, threshold=8)
 
 
+def clean_float(x, name: str = "value") -> float:
+    """A scalar as a Python float: float32 values become the shortest decimal that reads
+    back to the same float32 (np.float32(0.01) -> 0.01, not 0.009999999776482582)."""
+    a = np.asarray(x)
+    if a.shape != ():
+        raise ValueError(f"{name} must be a scalar, got shape {a.shape}")
+    if a.dtype == np.float32 or a.dtype == np.float16:
+        return float(str(a[()]))  # NumPy prints the shortest round-tripping decimal
+    return float(a)
+
+
+def clean_floats(x, name: str = "value") -> list | float:
+    """``clean_float`` over an array of any shape, as (nested) lists of floats."""
+    a = np.asarray(x)
+    if a.ndim == 0:
+        return clean_float(a, name)
+    return [clean_floats(v, name) for v in a]
+
+
 def safe_norm2(x, y):
     """sqrt(x^2 + y^2) with a finite gradient at the origin (double-where trick)."""
     sq = x * x + y * y

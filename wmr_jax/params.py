@@ -95,6 +95,39 @@ class RobotParams:
         return cls(m=m, K=-m * gx, I=I_com + m * (gx**2 + gy**2), Iw=Iw, d=d, b=b, r=r,
                    K_y=-m * gy)
 
+    # -- files ---------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, table: dict, *, where: str = "[robot]") -> "RobotParams":
+        """Build from a ``[robot]`` table: RobotParams field names or physical quantities.
+
+        Field form: m, K, I, Iw, d, b, r (and K_y, default 0). Physical form (SI units,
+        docs/your_robot.md): mass [kg], com_x [m] (COM ahead of the axle midpoint),
+        com_y [m] (left of it, default 0), inertia_com [kg m^2] (yaw, about the COM),
+        wheel_inertia [kg m^2] (each wheel, spin axis), optional rotor_inertia [kg m^2] with
+        gear_ratio [-] (adds rotor_inertia * gear_ratio^2 to wheel_inertia), wheel_radius
+        [m], track_width [m] (wheel separation), point_offset [m] (tracked point ahead of
+        the axle, default 0), optional caster_x [m] (caster position, negative = behind the
+        axle; if given, the COM must lie inside the wheel/caster support triangle).
+        Optional string keys: name, notes. Errors are ValueErrors naming ``where`` and the key.
+        """
+        from ._robot_file import params_kwargs
+
+        return cls(**params_kwargs(table, where))
+
+    @classmethod
+    def from_toml(cls, path, *, table: str = "robot") -> "RobotParams":
+        """Read the ``[table]`` (default ``[robot]``) of a TOML file (``from_dict`` format)."""
+        from ._robot_file import read_toml_table
+
+        return cls.from_dict(read_toml_table(path, table), where=f"{path}: [{table}]")
+
+    def to_dict(self) -> dict:
+        """The fields as plain floats (unbatched parameters only); float32 fields become the
+        shortest decimal that reads back to the same float32 (0.1, not 0.10000000149)."""
+        from ._util import clean_float
+
+        return {f: clean_float(getattr(self, f), f"RobotParams.{f}") for f in _FIELDS}
+
     @classmethod
     def drishti(cls) -> "RobotParams":
         """CSIR-CMERI 'Drishti' as in the paper, with documented estimates.
