@@ -218,3 +218,6 @@ def get(name: str, literal: bool = False) -> Path:
             raise ValueError("figure8 has no paper-literal version (it is not in the paper)")
         return figure8()
     raise ValueError(f"unknown path {name!r}; choose from circle, lawnmower, figure8")
+
+
+from ._waypoints import from_csv, from_waypoints  # noqa: E402  (they build Path objects)
