@@ -104,8 +104,8 @@ def _write_csv(path, t, x, y, header="t,x,y"):
 
 def test_csv_sampled_from_the_circle_reproduces_the_circle(tmp_path):
     """Waypoints every h = 0.5 s of the built-in circle. Bounds (clamped cubic spline,
-    Hall & Meyer 1976, M4 = max|f''''| = R w^4) plus the end-slope error of the quintic-free
-    five-point end fit, delta = h^4 M5 / 5 (M5 = R w^5), which moves values by <= h delta / 4,
+    Hall & Meyer 1976, M4 = max|f''''| = R w^4) plus the end-slope error of the
+    five-point (quartic) end fit, delta = h^4 M5 / 5 (M5 = R w^5), which moves values by <= h delta / 4,
     slopes by <= delta and second derivatives by <= 4 delta / h:
         |x - x_s| <= 5/384 h^4 M4 + h delta / 4,  |x' - x_s'| <= h^3/24 M4 + delta,
         |x'' - x_s''| <= 3/8 h^2 M4 + 4 delta / h.

@@ -10,7 +10,6 @@ Every error is a ValueError that names the file/table and the key.
 from __future__ import annotations
 
 import math
-import tomllib
 
 FIELD_KEYS = {"m": "kg", "K": "kg m", "I": "kg m^2", "Iw": "kg m^2", "d": "m", "b": "m",
               "r": "m", "K_y": "kg m"}
@@ -29,19 +28,9 @@ _NONNEG = ("d", "point_offset", "rotor_inertia")
 
 def read_toml_table(path, table: str) -> dict:
     """The table ``table`` of the TOML file ``path`` (errors name the file)."""
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as e:
-        raise ValueError(f"cannot read robot file {str(path)!r}: {e.strerror}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"robot file {str(path)!r} is not UTF-8 text (byte {e.start})") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"robot file {str(path)!r} is not valid TOML ({e})") from None
+    from .io import read_toml  # lazy: io imports the controllers, which import params
+
+    doc = read_toml(path, "robot file")
     if table not in doc:
         raise ValueError(f"robot file {str(path)!r} has no [{table}] table")
     if not isinstance(doc[table], dict):

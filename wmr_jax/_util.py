@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import reprlib
 import warnings
 
 import jax
@@ -27,6 +28,10 @@ def as_float(x, name: str):
     """
     if isinstance(x, jax.core.Tracer):
         return x
+    if has_bool(x):
+        raise ValueError(f"{name}: expected numbers, got a boolean in {x!r}")
+    if isinstance(x, (str, bytes)):
+        raise ValueError(f"{name}: expected numbers, got the string {x!r}")
     dt = getattr(x, "dtype", None)
     if dt is not None and np.dtype(dt) == np.float64 and not jax.config.jax_enable_x64:
         warnings.warn(
@@ -41,6 +46,27 @@ def as_float(x, name: str):
         return jnp.asarray(x, dtype=float_dtype())
     except (TypeError, ValueError):
         raise ValueError(f"{name}: expected numbers, got {x!r}") from None
+
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = _REPR.maxlong = 40
+
+
+def short_repr(x) -> str:
+    """repr(x) cut to about 40 characters (for error messages about user input)."""
+    return _REPR.repr(x)
+
+
+def has_bool(x, _depth: int = 0) -> bool:
+    """True if ``x`` is a boolean or a (nested) list/tuple holding one (JSON/TOML true is
+    not the number 1). Stops looking below 64 levels (the shape checks refuse those)."""
+    if isinstance(x, (bool, np.bool_)):
+        return True
+    if isinstance(x, (list, tuple)):
+        if _depth > 64:
+            return False
+        return any(has_bool(v, _depth + 1) for v in x)
+    return False
 
 
 def check_finite_positive(name: str, value, *, allow_zero: bool = False) -> None:
@@ -106,12 +132,18 @@ def check_positive_int(name: str, value, *, minimum: int = 1) -> int:
 
 
 def check_time_step(name: str, value) -> float:
+    """A positive finite number (not a string, not a boolean), as a float."""
+    if isinstance(value, (str, bytes, bool, np.bool_)) or (
+            hasattr(value, "dtype") and not np.issubdtype(np.asarray(value).dtype, np.number)):
+        raise ValueError(f"{name} must be a number, got {short_repr(value)}")
+    if getattr(value, "shape", ()) != ():
+        raise ValueError(f"{name} must be a scalar, got shape {value.shape}")
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be a number, got {short_repr(value)}") from None
     if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        raise ValueError(f"{name} must be a positive finite number, got {short_repr(value)}")
     return v
 
 

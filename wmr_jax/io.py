@@ -1,14 +1,38 @@
-"""Files: gains JSON and atomic writes. No pickle anywhere."""
+"""Files: gains JSON (schema 1), JSON/TOML reading with errors that name the file, atomic
+writes. No pickle anywhere.
+
+Gains file, schema 1 (docs/your_robot.md):
+    {"schema": 1, "controller": "smctd", "td": 0.1, "path": "circle",
+     "coordinates": ["x_c", "y_c", "phi", "theta_r", "theta_l"],
+     "units": {"lam": [...], "psi": [...], "eps": [...], "w": [...]},
+     "lam": [5 floats], "psi": [...], "eps": [...], "w": [...], ...further metadata}
+Values are written from float64 (float32 values as the shortest decimal that reads back
+to the same float32), so 0.01 is written 0.01. Files without "schema" (before schema 1)
+are still read.
+"""
 from __future__ import annotations
 
 import json
 import math
 import os
 import tempfile
+import tomllib
 
 import numpy as np
 
+from ._util import clean_floats, has_bool, short_repr
 from .controllers.base import Gains, gains as _make_gains
+
+SCHEMA = 1
+COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")
+UNITS = {
+    "lam": ["1/s"] * 5,
+    "psi": ["m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2"],
+    "eps": ["m/s", "m/s", "rad/s", "rad/s", "rad/s"],
+    "w": ["-"] * 5,
+    "td": "s",
+}
+_RESERVED = ("schema", "coordinates", "units") + Gains._fields
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
@@ -33,6 +57,8 @@ def _jsonable(x):
         return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_jsonable(v) for v in x]
+    if hasattr(x, "dtype") and np.issubdtype(np.asarray(x).dtype, np.floating):
+        return _jsonable(clean_floats(x))
     if hasattr(x, "tolist"):
         return _jsonable(np.asarray(x).tolist())
     if isinstance(x, float) and not math.isfinite(x):
@@ -41,54 +67,134 @@ def _jsonable(x):
 
 
 def write_json(path: str, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n").encode())
+    text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
+    atomic_write_bytes(path, text.encode())
 
 
-def read_json(path: str, what: str = "file"):
+def _read_text(path, what: str) -> str:
     try:
         with open(path, "rb") as f:
             data = f.read()
     except OSError as e:
-        raise ValueError(f"cannot read {what} {path!r}: {e.strerror}") from None
+        raise ValueError(f"cannot read {what} {str(path)!r}: {e.strerror}") from None
     try:
-        return json.loads(data.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{what} {path!r} is not valid JSON ({e})") from None
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
 
 
-def gains_to_dict(g: Gains, **meta) -> dict:
-    d = {k: np.asarray(getattr(g, k), dtype=float).tolist() for k in Gains._fields}
+def read_json(path, what: str = "file"):
+    """Parse a JSON file; every failure is a ValueError naming ``what`` and the file."""
+    text = _read_text(path, what)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{what} {str(path)!r} is not valid JSON ({e})") from None
+    except RecursionError:
+        raise ValueError(f"{what} {str(path)!r} is not valid JSON (nested too deeply)") from None
+
+
+def read_toml(path, what: str = "file") -> dict:
+    """Parse a TOML file; every failure is a ValueError naming ``what`` and the file."""
+    text = _read_text(path, what)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{what} {str(path)!r} is not valid TOML ({e})") from None
+    except RecursionError:
+        raise ValueError(f"{what} {str(path)!r} is not valid TOML (nested too deeply)") from None
+
+
+def gains_to_dict(g: Gains, /, **meta) -> dict:
+    """The schema-1 gains document: the four 5-vectors, coordinates, units and ``meta``
+    (controller, td, path and anything else JSON-serialisable)."""
+    bad = [k for k in meta if k in _RESERVED]
+    if bad:
+        raise ValueError(f"gains metadata may not set {', '.join(bad)} (written by the library)")
+    if "td" in meta and meta["td"] is not None:
+        from ._util import check_time_step
+        meta = dict(meta, td=check_time_step("td", meta["td"]))
+    if "controller" in meta and meta["controller"] is not None and not isinstance(
+            meta["controller"], str):
+        raise ValueError(f"controller must be a name, got {short_repr(meta['controller'])}")
+    d = {"schema": SCHEMA}
+    for k in ("controller", "td", "path"):
+        if k in meta:
+            d[k] = meta.pop(k)
+    d["coordinates"] = list(COORDINATES)
+    d["units"] = UNITS
+    for k in Gains._fields:
+        d[k] = clean_floats(np.asarray(getattr(g, k)))
     d.update(meta)
-    return d
+    return _jsonable(d)
 
 
-def save_gains(path: str, g: Gains, **meta) -> None:
-    """Write gains as JSON: {"lam": [5], "psi": [5], "eps": [5], "w": [5], ...meta}."""
-    write_json(path, gains_to_dict(g, **meta))
+def save_gains(file, g: Gains, /, **meta) -> None:
+    """Write gains as schema-1 JSON; give ``controller``, ``td`` and ``path`` (the path's
+    name) so that a reader can run them as tuned, plus any further metadata."""
+    atomic_write_bytes(file, (json.dumps(gains_to_dict(g, **meta), indent=2, allow_nan=False)
+                              + "\n").encode())
 
 
-def load_gains(path: str) -> Gains:
-    """Read and validate a gains file (shapes (5,), lam/eps > 0, psi/w >= 0).
+def _vector(path, k, v):
+    if has_bool(v):
+        raise ValueError(f"gains file {str(path)!r}: {k} must be numbers, got a boolean in "
+                         f"{short_repr(v)}")
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError, OverflowError, RecursionError):
+        raise ValueError(f"gains file {str(path)!r}: {k} must be numbers, got "
+                         f"{short_repr(v)}") from None
+    if a.shape not in ((), (5,)):
+        raise ValueError(f"gains file {str(path)!r}: {k} must have 5 values, got shape {a.shape}")
+    return a.tolist()  # plain floats: no float64 -> float32 warning when x64 is off
 
-    'w' is optional (defaults to the standard allocation weights); scalars broadcast."""
+
+def _check_meta(path, d: dict) -> dict:
+    meta = {k: v for k, v in d.items() if k not in Gains._fields}
+    where = f"gains file {str(path)!r}"
+    sch = meta.get("schema", 0)
+    if isinstance(sch, bool) or not isinstance(sch, int) or sch < 0:
+        raise ValueError(f"{where}: schema must be an integer, got {short_repr(sch)}")
+    if sch > SCHEMA:
+        raise ValueError(f"{where}: schema {sch} is newer than this wmr-jax reads ({SCHEMA})")
+    meta["schema"] = sch
+    if "coordinates" in meta and meta["coordinates"] != list(COORDINATES):
+        raise ValueError(f"{where}: coordinates must be {list(COORDINATES)}, got "
+                         f"{short_repr(meta['coordinates'])}")
+    if meta.get("controller") is not None and not isinstance(meta["controller"], str):
+        raise ValueError(f"{where}: controller must be a name, got {short_repr(meta['controller'])}")
+    if meta.get("td") is not None:
+        td = meta["td"]
+        if isinstance(td, bool) or not isinstance(td, (int, float)) or not (
+                math.isfinite(td) and td > 0):
+            raise ValueError(f"{where}: td must be a positive number of seconds, got "
+                             f"{short_repr(td)}")
+        meta["td"] = float(td)
+    return meta
+
+
+def load_gains_file(path) -> tuple[Gains, dict]:
+    """Read and validate a gains file: (gains, metadata).
+
+    The metadata dict holds everything but the gains: "schema" (0 for files written
+    before schema 1), and when present "controller", "td" [s], "path", "coordinates",
+    "units" and whatever else was stored. Gains: shapes (5,) (scalars broadcast),
+    lam/eps > 0, psi/w >= 0; 'w' is optional (the standard allocation weights)."""
     d = read_json(path, "gains file")
     if not isinstance(d, dict):
-        raise ValueError(f"gains file {path!r}: expected a JSON object with lam, psi, eps")
+        raise ValueError(f"gains file {str(path)!r}: expected a JSON object with lam, psi, eps")
     missing = [k for k in ("lam", "psi", "eps") if k not in d]
     if missing:
-        raise ValueError(f"gains file {path!r}: missing key(s) {', '.join(missing)}")
-    kw = {}
-    for k in ("lam", "psi", "eps", "w"):
-        if k not in d:
-            continue
-        try:
-            a = np.asarray(d[k], dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"gains file {path!r}: {k} must be numbers, got {d[k]!r}") from None
-        if a.shape not in ((), (5,)):
-            raise ValueError(f"gains file {path!r}: {k} must have 5 values, got shape {a.shape}")
-        kw[k] = a.tolist()  # plain floats: no float64 -> float32 warning when x64 is off
+        raise ValueError(f"gains file {str(path)!r}: missing key(s) {', '.join(missing)}")
+    kw = {k: _vector(path, k, d[k]) for k in Gains._fields if k in d}
+    meta = _check_meta(path, d)
     try:
-        return _make_gains(**kw)
+        return _make_gains(**kw), meta
     except ValueError as e:
-        raise ValueError(f"gains file {path!r}: {e}") from None
+        raise ValueError(f"gains file {str(path)!r}: {e}") from None
+
+
+def load_gains(path) -> Gains:
+    """Read and validate a gains file (``load_gains_file`` without the metadata)."""
+    return load_gains_file(path)[0]

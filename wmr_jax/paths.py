@@ -27,6 +27,9 @@ from .integrate import rk4_trajectory
 from .params import RobotParams
 
 
+MAX_STEPS = 10_000_000  # controller samples one reference may hold (10^7 x 5 x 3 floats)
+
+
 class Reference(NamedTuple):
     t: jax.Array    # (N+1,)
     q: jax.Array    # (N+1, 5)
@@ -50,8 +53,13 @@ class Path:
     def sample(self, params: RobotParams, t_final: float, td: float) -> Reference:
         """The reference at the controller instants 0, td, ..., round(t_final/td) td.
 
-        Compiled once per (path, number of samples, td, dtype) and cached."""
-        n = int(round(t_final / td))
+        Compiled once per (path, number of samples, td, dtype) and cached. Refuses more
+        than ``MAX_STEPS`` samples (a t_final / td that cannot be meant)."""
+        ratio = float(t_final) / float(td)
+        if not (math.isfinite(ratio) and ratio <= MAX_STEPS):
+            raise ValueError(f"t_final / td = {ratio:.3g} control steps is more than "
+                             f"{MAX_STEPS:.0e} (t_final = {t_final!r} s, td = {td!r} s)")
+        n = int(round(ratio))
         return _sampler(self, n, float(td), jax.config.jax_enable_x64)(params)
 
     def _sample(self, params: RobotParams, n: int, td: float) -> Reference:
