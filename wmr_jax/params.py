@@ -126,7 +126,7 @@ class RobotParams:
         shortest decimal that reads back to the same float32 (0.1, not 0.10000000149)."""
         from ._util import clean_float
 
-        return {f: clean_float(getattr(self, f), f"RobotParams.{f}") for f in _FIELDS}
+        return {f: clean_float(getattr(self, f), f"RobotParams.{f}") + 0.0 for f in _FIELDS}
 
     @classmethod
     def drishti(cls) -> "RobotParams":
