@@ -273,3 +273,25 @@ def test_registered_controller_runs_through_simulate():
         assert err[-1] < 0.01 * e0
     finally:
         C.unregister("ctpd_sim")
+
+
+def test_plot_run_uses_the_object_api_and_draws_torques_with_limits(tmp_path):
+    import matplotlib
+
+    backend = matplotlib.get_backend()
+    g = W.gains()
+    res = W.simulate("circle", "smctd", g, t_final=1.0, td=0.1)
+    from wmr_jax.plots import plot_run, sliding_variables
+
+    fig = plot_run(res, "t", tau_max=5.0, gains=g)
+    assert matplotlib.get_backend() == backend        # no backend switching
+    ax = fig.axes
+    assert len(ax) == 4 and ax[2].get_ylabel().startswith("wheel torque")
+    ys = sorted({ln.get_ydata()[0] for ln in ax[2].get_lines() if len(set(ln.get_ydata())) == 1})
+    assert ys == [-5.0, 5.0]                           # the limit lines
+    s = sliding_variables(res, g)
+    e = np.asarray(res.q - res.ref.q)
+    np.testing.assert_allclose(s[:, 0], np.asarray(res.qdot - res.ref.qd)[:, 0] + 2.0 * e[:, 0],
+                               rtol=1e-6, atol=1e-9)
+    fig.savefig(tmp_path / "run.svg")
+    assert (tmp_path / "run.svg").stat().st_size > 1000
