@@ -62,7 +62,8 @@ static void smctd_step(const double q[5], const double qd[5], const double qd_pr
 
 int main(void)
 {
-    if (strcmp(WMR_CONTROLLER, "smctd") || strcmp(WMR_SAT, "hard") || strcmp(WMR_ALLOC, "weighted")) {
+    if (strcmp(WMR_CONTROLLER, "smctd") || strcmp(WMR_SAT, "hard")
+        || strcmp(WMR_ALLOC, "weighted")) {
         fprintf(stderr, "this check implements smctd/hard/weighted, the header has %s/%s/%s\n",
                 WMR_CONTROLLER, WMR_SAT, WMR_ALLOC);
         return 2;

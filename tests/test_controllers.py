@@ -4,7 +4,6 @@ controller registry (a user's computed-torque PD law run through ``wmr_jax.simul
 
 The expected torques are written here in NumPy from the equations of docs/model.md
 §2-§5 (M, V, S and dS/dt of (9) from their formulas), never by calling the package."""
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

@@ -43,13 +43,14 @@ def test_circle_geometry():
     np.testing.assert_allclose(rad, 1.5, atol=1e-12)
     np.testing.assert_allclose(ref.q[0, :2], [1.5, 1.5], atol=1e-12)
     # heading phi = w t + pi/2 - asin(d/R), constant wheel rates
-    np.testing.assert_allclose(ref.q[:, 2], 0.25 * ref.t + np.pi / 2 - np.arcsin(0.1 / 1.5), atol=1e-9)
+    np.testing.assert_allclose(ref.q[:, 2], 0.25 * ref.t + np.pi / 2 - np.arcsin(0.1 / 1.5),
+                               atol=1e-9)
     np.testing.assert_allclose(ref.qd[:, 3], ref.qd[0, 3], atol=1e-12)
     assert float(ref.qd[0, 3]) > float(ref.qd[0, 4]) > 0  # turning left, both forward
 
 
 def test_literal_circle_violates_constraints():
-    """The printed circle faces +x while it leaves (1.5, 1.5) along +y (MODEL.md 3)."""
+    """The printed circle faces +x while it leaves (1.5, 1.5) along +y (docs/model.md §7)."""
     p = P()
     ref = paths.circle(literal=True).sample(p, 25.0, 0.1)
     np.testing.assert_allclose(ref.q[0], [1.5, 1.5, 0, 0, 0], atol=1e-12)
@@ -67,7 +68,8 @@ def test_lawnmower_wheel_rates_are_the_square_wave():
     wr = lambda s: paths.square_wave(s)
     ts = jnp.linspace(0, 50, 20001)
     integrand = p.r / p.b * (wr(ts) - wr(ts - 12.5))
-    phi = jnp.concatenate([jnp.zeros(1), jnp.cumsum(0.5 * (integrand[1:] + integrand[:-1]) * (ts[1] - ts[0]))])
+    trap = 0.5 * (integrand[1:] + integrand[:-1]) * (ts[1] - ts[0])
+    phi = jnp.concatenate([jnp.zeros(1), jnp.cumsum(trap)])
     np.testing.assert_allclose(ref.q[:, 2], jnp.interp(t, ts, phi), atol=1e-6)
     # the square wave swings between c = 1.6 and a = 3 rad/s (Fourier ringing aside)
     sq = paths.square_wave(jnp.asarray([0.0, 12.5]))
@@ -105,8 +107,8 @@ def _write_csv(path, t, x, y, header="t,x,y"):
 def test_csv_sampled_from_the_circle_reproduces_the_circle(tmp_path):
     """Waypoints every h = 0.5 s of the built-in circle. Bounds (clamped cubic spline,
     Hall & Meyer 1976, M4 = max|f''''| = R w^4) plus the end-slope error of the
-    five-point (quartic) end fit, delta = h^4 M5 / 5 (M5 = R w^5), which moves values by <= h delta / 4,
-    slopes by <= delta and second derivatives by <= 4 delta / h:
+    five-point (quartic) end fit, delta = h^4 M5 / 5 (M5 = R w^5), which moves values by
+    <= h delta / 4, slopes by <= delta and second derivatives by <= 4 delta / h:
         |x - x_s| <= 5/384 h^4 M4 + h delta / 4,  |x' - x_s'| <= h^3/24 M4 + delta,
         |x'' - x_s''| <= 3/8 h^2 M4 + 4 delta / h.
     The heading integrates (6) driven by the velocity error e1: |d phi| <= e1 / speed (initial
@@ -151,8 +153,10 @@ def test_csv_path_is_constraint_consistent_with_exact_derivatives(d):
     # qd, qdd are the derivatives of q, qd: central differences agree to O(td^2)
     fd_q = (ref.q[2:] - ref.q[:-2]) / (2 * td)
     fd_qd = (ref.qd[2:] - ref.qd[:-2]) / (2 * td)
-    assert float(jnp.max(jnp.abs(fd_q - ref.qd[1:-1]))) < 2e-3 * (float(jnp.max(jnp.abs(ref.qd))) + 1)
-    assert float(jnp.max(jnp.abs(fd_qd - ref.qdd[1:-1]))) < 5e-3 * (float(jnp.max(jnp.abs(ref.qdd))) + 1)
+    scale_q = float(jnp.max(jnp.abs(ref.qd))) + 1
+    scale_qd = float(jnp.max(jnp.abs(ref.qdd))) + 1
+    assert float(jnp.max(jnp.abs(fd_q - ref.qd[1:-1]))) < 2e-3 * scale_q
+    assert float(jnp.max(jnp.abs(fd_qd - ref.qdd[1:-1]))) < 5e-3 * scale_qd
     # the reference passes through the waypoints
     data = np.loadtxt(os.path.join(EXAMPLES, "path_s_curve.csv"), delimiter=",", comments="#",
                       skiprows=3)

@@ -29,7 +29,8 @@ def _rigid_body_M(v, phi):
         xd, yd, w, tr, tl = qd
         vgx = xd - w * (gx * s + gy * c)
         vgy = yd + w * (gx * c - gy * s)
-        return 0.5 * m * (vgx**2 + vgy**2) + 0.5 * v["inertia_com"] * w**2 + 0.5 * iw * (tr**2 + tl**2)
+        return (0.5 * m * (vgx**2 + vgy**2) + 0.5 * v["inertia_com"] * w**2
+                + 0.5 * iw * (tr**2 + tl**2))
 
     E = np.eye(5)
     return np.array([[T(E[i] + E[j]) - T(E[i]) - T(E[j]) if i != j else 2 * T(E[i])
@@ -86,7 +87,8 @@ BAD = [
     ({"m": 35, "K": 5.0, "I": 0.5, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1},
      "not positive definite"),
     ({"m": 35, "K": 5.0, "I": 2.0, "Iw": 0.1, "d": 0.1, "b": 0.4}, "missing key.*r"),
-    ({"m": 35, "K": 5.0, "I": 2.0, "Iw": [0.1], "d": 0.1, "b": 0.4, "r": 0.1}, "Iw must be a number"),
+    ({"m": 35, "K": 5.0, "I": 2.0, "Iw": [0.1], "d": 0.1, "b": 0.4, "r": 0.1},
+     "Iw must be a number"),
     ({"m": 35, "K": 5.0, "I": 2.0, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1, "name": 3},
      "name must be a string"),
 ]

@@ -161,7 +161,8 @@ def to_c_header(gains: Gains, td: float, nominal: RobotParams, golden: dict, *,
          f'static const char {P}_ALLOC[] = "{golden["alloc"]}";',
          f"static const double {P}_TD = {_c(c['td'])};"]
     L += [_carr(f"{P}_{k.upper()}", [v]) for k, v in c["gains"].items()]
-    L += [f"static const double {P}_NOMINAL_{k.upper()} = {_c(v)};" for k, v in c["nominal"].items()]
+    L += [f"static const double {P}_NOMINAL_{k.upper()} = {_c(v)};"
+          for k, v in c["nominal"].items()]
     L += [_carr(f"{P}_GOLDEN_INIT_{k.upper()}", [v]) for k, v in golden["init"].items()]
     for k in ("q", "qd", "tau_prev", "ref_q", "ref_qd", "ref_qdd", "tau"):
         L.append(_carr(f"{P}_GOLDEN_{k.upper()}", [s[k] for s in steps]))

@@ -163,7 +163,8 @@ def _check_meta(path, d: dict) -> dict:
         raise ValueError(f"{where}: coordinates must be {list(COORDINATES)}, got "
                          f"{short_repr(meta['coordinates'])}")
     if meta.get("controller") is not None and not isinstance(meta["controller"], str):
-        raise ValueError(f"{where}: controller must be a name, got {short_repr(meta['controller'])}")
+        raise ValueError(f"{where}: controller must be a name, got "
+                         f"{short_repr(meta['controller'])}")
     if meta.get("td") is not None:
         td = meta["td"]
         if isinstance(td, bool) or not isinstance(td, (int, float)) or not (

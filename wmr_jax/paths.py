@@ -134,7 +134,8 @@ def square_wave(t, a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int
     w = (a + c) / 2.0
     for k in range(n_terms):
         n = 2 * k + 1
-        w = w + 2.0 * (a - c) / math.pi * math.sin(n * math.pi / 2) * jnp.cos(2 * n * math.pi / T * t) / n
+        amp = 2.0 * (a - c) / math.pi * math.sin(n * math.pi / 2) / n
+        w = w + amp * jnp.cos(2 * n * math.pi / T * t)
     return w
 
 
@@ -228,4 +229,4 @@ def get(name: str, literal: bool = False) -> Path:
     raise ValueError(f"unknown path {name!r}; choose from circle, lawnmower, figure8")
 
 
-from ._waypoints import from_csv, from_waypoints  # noqa: E402  (they build Path objects)
+from ._waypoints import from_csv, from_waypoints  # noqa: E402,F401  (they build Path objects)

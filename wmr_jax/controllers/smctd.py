@@ -1,4 +1,5 @@
-"""SMC-TD (33)/(37) (docs/model.md §4) and plain TDC (psi = 0) with time-delay estimation from sampled data.
+"""SMC-TD (33)/(37) and plain TDC (psi = 0) with time-delay estimation from sampled data
+(docs/model.md §4).
 
 Time-delay estimation (31): xi(t) ~ qdd(t - td) - g_hat u(t - td). qdd(t - td) is not
 measured: it is estimated from the sampled velocities, (qd_k - qd_{k-1}) / td, which is
