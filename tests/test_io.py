@@ -111,3 +111,14 @@ def test_metadata_may_not_overwrite_library_fields(tmp_path):
         io.save_gains(tmp_path / "g.json", W.gains(), schema=7)
     with pytest.raises(ValueError, match="td"):
         io.save_gains(tmp_path / "g.json", W.gains(), td="0.1")
+
+
+def test_stored_settings_default_to_the_file_and_refuse_contradictions():
+    meta = {"schema": 1, "controller": "smctd", "td": 0.1}
+    assert io.stored_settings(meta, {"controller": None, "td": None, "sat": None}) == \
+        {"controller": "smctd", "td": 0.1, "sat": None}
+    assert io.stored_settings(meta, {"td": 0.1})["td"] == 0.1
+    with pytest.raises(ValueError, match=r"controller = 'smc' contradicts .*g\.json.*'smctd'"):
+        io.stored_settings(meta, {"controller": "smc"}, file="g.json")
+    assert io.stored_settings(meta, {"td": 0.05}, force=True)["td"] == 0.05
+    assert io.stored_settings({"schema": 0}, {"td": 0.05})["td"] == 0.05

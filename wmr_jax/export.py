@@ -19,7 +19,7 @@ import numpy as np
 from . import controllers as _ctrl
 from ._util import check_positive_int, check_time_step, clean_floats
 from .controllers.base import Gains, Obs, RefSample
-from .io import COORDINATES, load_gains_file
+from .io import COORDINATES, load_gains_file, stored_settings
 from .params import RobotParams
 
 _NOMINAL_KEYS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
@@ -185,13 +185,11 @@ def export_gains_file(gains_path, fmt: str, *, nominal: RobotParams | None = Non
     if fmt not in ("yaml", "c"):
         raise ValueError(f"format must be 'yaml' or 'c', got {fmt!r}")
     g, meta = load_gains_file(gains_path)
-    vals = {}
-    for key, arg, default in (("controller", controller, None), ("td", td, None),
-                              ("sat", sat, "hard"), ("alloc", alloc, "weighted")):
-        stored = meta.get(key)
-        if arg is not None and stored is not None and arg != stored:
-            raise ValueError(f"{key} = {arg!r} contradicts the gains file's {key} = {stored!r}")
-        vals[key] = arg if arg is not None else stored if stored is not None else default
+    vals = stored_settings(meta, {"controller": controller, "td": td, "sat": sat,
+                                  "alloc": alloc})
+    vals["sat"] = vals["sat"] or "hard"
+    vals["alloc"] = vals["alloc"] or "weighted"
+    for key in ("controller", "td"):
         if vals[key] is None:
             raise ValueError(f"gains file {str(gains_path)!r} does not store {key}; give it")
     nominal = RobotParams.drishti() if nominal is None else nominal

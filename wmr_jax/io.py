@@ -196,6 +196,23 @@ def load_gains_file(path) -> tuple[Gains, dict]:
         raise ValueError(f"gains file {str(path)!r}: {e}") from None
 
 
+def stored_settings(meta: dict, given: dict, *, force: bool = False, file=None) -> dict:
+    """Settings to run a gains file with: each key of ``given`` (e.g. controller, td, sat,
+    alloc; None = not given) takes the value stored in ``meta`` when not given, the given
+    one when nothing is stored. A given value that contradicts the stored one is refused
+    (ValueError naming both) unless ``force``, in which case the given value wins. Keys
+    neither given nor stored come back as None."""
+    out = {}
+    for key, arg in given.items():
+        stored = meta.get(key)
+        if arg is not None and stored is not None and arg != stored and not force:
+            where = f" {str(file)!r}" if file is not None else ""
+            raise ValueError(f"{key} = {arg!r} contradicts the gains file{where}'s {key} = "
+                             f"{stored!r} (force to override)")
+        out[key] = arg if arg is not None else stored
+    return out
+
+
 def load_gains(path) -> Gains:
     """Read and validate a gains file (``load_gains_file`` without the metadata)."""
     return load_gains_file(path)[0]
