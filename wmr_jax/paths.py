@@ -8,7 +8,7 @@ the five coordinates whose right-hand side satisfies A(z) rates = 0, so x, y, ph
 wheel angles all come from one planar motion. qdd^d is the exact time derivative of the
 rates along the solution (a JVP), not a finite difference.
 
-Paper-literal paths (``literal=True``) are the printed closed forms (MODEL.md section 3):
+Paper-literal paths (``literal=True``) are the printed closed forms (docs/model.md §7):
 the literal circle faces +x while it leaves (1.5, 1.5) along +y, a motion no
 nonholonomic robot can follow.
 """
@@ -25,6 +25,9 @@ import jax.numpy as jnp
 from ._util import float_dtype
 from .integrate import rk4_trajectory
 from .params import RobotParams
+
+
+MAX_STEPS = 10_000_000  # controller samples one reference may hold (10^7 x 5 x 3 floats)
 
 
 class Reference(NamedTuple):
@@ -50,8 +53,13 @@ class Path:
     def sample(self, params: RobotParams, t_final: float, td: float) -> Reference:
         """The reference at the controller instants 0, td, ..., round(t_final/td) td.
 
-        Compiled once per (path, number of samples, td, dtype) and cached."""
-        n = int(round(t_final / td))
+        Compiled once per (path, number of samples, td, dtype) and cached. Refuses more
+        than ``MAX_STEPS`` samples (a t_final / td that cannot be meant)."""
+        ratio = float(t_final) / float(td)
+        if not (math.isfinite(ratio) and ratio <= MAX_STEPS):
+            raise ValueError(f"t_final / td = {ratio:.3g} control steps is more than "
+                             f"{MAX_STEPS:.0e} (t_final = {t_final!r} s, td = {td!r} s)")
+        n = int(round(ratio))
         return _sampler(self, n, float(td), jax.config.jax_enable_x64)(params)
 
     def _sample(self, params: RobotParams, n: int, td: float) -> Reference:
@@ -126,7 +134,8 @@ def square_wave(t, a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int
     w = (a + c) / 2.0
     for k in range(n_terms):
         n = 2 * k + 1
-        w = w + 2.0 * (a - c) / math.pi * math.sin(n * math.pi / 2) * jnp.cos(2 * n * math.pi / T * t) / n
+        amp = 2.0 * (a - c) / math.pi * math.sin(n * math.pi / 2) / n
+        w = w + amp * jnp.cos(2 * n * math.pi / T * t)
     return w
 
 
@@ -136,7 +145,7 @@ def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
     """Section IV.B lawn mower: wheel rates are Fourier square waves, left delayed by T/2.
 
     Consistent version: integrate the unicycle kinematics of these wheel rates from q = 0
-    (MODEL.md section 3). Literal version: the printed x = 0.1 t + 0.3 sin(0.4 t),
+    (docs/model.md §7). Literal version: the printed x = 0.1 t + 0.3 sin(0.4 t),
     y = 1.2 + 1.2 cos(0.2 t - T), with phi and the wheel angles from the wheel rates.
     Percentages use the 2.4 m y-span of the printed closed form (Table II).
     """
@@ -218,3 +227,6 @@ def get(name: str, literal: bool = False) -> Path:
             raise ValueError("figure8 has no paper-literal version (it is not in the paper)")
         return figure8()
     raise ValueError(f"unknown path {name!r}; choose from circle, lawnmower, figure8")
+
+
+from ._waypoints import from_csv, from_waypoints  # noqa: E402,F401  (they build Path objects)
