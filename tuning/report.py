@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from wmr_jax import Gains
-from wmr_jax.io import load_gains
+from wmr_jax.io import gains_to_dict, load_gains
 
 from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
 from .tuners.harness import HISTORY_COLUMNS
@@ -23,9 +23,6 @@ from .tuners.harness import HISTORY_COLUMNS
 TABLE_ROWS = (("avg path error [mm]", "avg_path_err_mm"), ("max path error [mm]", "max_path_err_mm"),
               ("rms path error [mm]", "rms_path_err_mm"), ("torque TV [N m]", "torque_tv"),
               ("control energy", "control_energy"))
-COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")
-UNITS = {"lam": "1/s", "psi": "m/s^2 (x_c, y_c); rad/s^2 (phi, theta_r, theta_l)",
-         "eps": "m/s (x_c, y_c); rad/s (phi, theta_r, theta_l)", "w": "dimensionless"}
 
 
 class TuneResult(NamedTuple):
@@ -140,18 +137,18 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
 
 
 def gains_record(report: dict, gains: Gains) -> dict:
-    """gains.json: the gains with what they were tuned for, coordinates and units."""
+    """gains.json (schema 1): the gains with what they were tuned for and how they did
+    (sat 'hard': the controller they were selected and tested with; training used the
+    smooth saturation only as a differentiable surrogate)."""
     t = report["test_tuned"]
-    return {
-        "schema": 1, "controller": report["controller"], "td": report["td"],
-        "path": report["path"], "coordinates": list(COORDINATES), "units": UNITS,
-        **{k: [_as_written(x, report["dtype"]) for x in np.asarray(getattr(gains, k)).ravel()]
-           for k in Gains._fields},
-        "method": report["method"], "seed": report["seed"],
-        "evaluation": {"batch": "test", "n": t["n"], "diverged": t["diverged"],
-                       "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
-                       "saturation": "hard"},
-    }
+    spec = report["config"]["problem"]["spec"]
+    return gains_to_dict(
+        gains, controller=report["controller"], td=report["td"], path=report["path"],
+        sat="hard", alloc=spec["alloc"], substeps=spec["substeps"], method=report["method"],
+        seed=report["seed"], nominal=report["config"]["problem"]["nominal"],
+        evaluation={"batch": "test", "n": t["n"], "diverged": t["diverged"],
+                    "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
+                    "saturation": "hard"})
 
 
 def write_all(out: str, result, plots: bool = True) -> list:
@@ -174,12 +171,6 @@ def write_all(out: str, result, plots: bool = True) -> list:
         plot_before_after(files["path_error_plot"], result.test_default, result.test_tuned, t)
     write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
-
-
-def _as_written(x, dtype: str) -> float:
-    """The shortest decimal that reads back as the same value in the run's dtype (a
-    float32 0.01 is written 0.01, not 0.009999999776482582)."""
-    return float(str(np.float32(x))) if dtype == "float32" else float(x)
 
 
 def load_run(out: str):

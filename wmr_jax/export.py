@@ -180,8 +180,8 @@ def export_gains_file(gains_path, fmt: str, *, nominal: RobotParams | None = Non
 
     controller, td, sat and alloc default to the values stored in the file (schema 1); an
     argument that contradicts a stored value is refused; with neither, controller and td
-    are required and sat/alloc default to 'hard'/'weighted'. ``nominal`` defaults to
-    Drishti."""
+    are required and sat/alloc default to 'hard'/'weighted'. ``nominal`` defaults to the
+    model stored in the file (the one the gains were tuned with), else Drishti."""
     if fmt not in ("yaml", "c"):
         raise ValueError(f"format must be 'yaml' or 'c', got {fmt!r}")
     g, meta = load_gains_file(gains_path)
@@ -192,6 +192,8 @@ def export_gains_file(gains_path, fmt: str, *, nominal: RobotParams | None = Non
     for key in ("controller", "td"):
         if vals[key] is None:
             raise ValueError(f"gains file {str(gains_path)!r} does not store {key}; give it")
+    if nominal is None and isinstance(meta.get("nominal"), dict):
+        nominal = RobotParams.from_dict(meta["nominal"], where=f"{str(gains_path)!r} nominal")
     nominal = RobotParams.drishti() if nominal is None else nominal
     gold = golden_vectors(vals["controller"], nominal, g, vals["td"], n, seed,
                           sat=vals["sat"], alloc=vals["alloc"])

@@ -35,12 +35,20 @@ UNITS = {
 _RESERVED = ("schema", "coordinates", "units") + Gains._fields
 
 
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
 def atomic_write_bytes(path: str, data: bytes) -> None:
-    """Write then rename, so a reader never sees a partial file."""
+    """Write then rename, so a reader never sees a partial file; the file's mode is
+    0666 & ~umask like any other program's (mkstemp alone would leave it 0600)."""
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -52,22 +60,27 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
         raise
 
 
-def _jsonable(x):
+def jsonable(x):
+    """Plain JSON types: arrays to lists (float32 values as they read), non-finite floats
+    to null / "inf" / "-inf"."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if hasattr(x, "dtype") and np.issubdtype(np.asarray(x).dtype, np.floating):
-        return _jsonable(clean_floats(x))
+        return jsonable(clean_floats(x))
     if hasattr(x, "tolist"):
-        return _jsonable(np.asarray(x).tolist())
+        return jsonable(np.asarray(x).tolist())
     if isinstance(x, float) and not math.isfinite(x):
         return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
     return x
 
 
+_jsonable = jsonable   # the name earlier versions used
+
+
 def write_json(path: str, obj) -> None:
-    text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n"
     atomic_write_bytes(path, text.encode())
 
 
@@ -126,7 +139,7 @@ def gains_to_dict(g: Gains, /, **meta) -> dict:
     for k in Gains._fields:
         d[k] = clean_floats(np.asarray(getattr(g, k)))
     d.update(meta)
-    return _jsonable(d)
+    return jsonable(d)
 
 
 def save_gains(file, g: Gains, /, **meta) -> None:

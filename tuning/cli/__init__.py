@@ -16,6 +16,7 @@ COMMANDS = {
     "tune": "tuning.cli.tune",
     "montecarlo": "tuning.cli.montecarlo",
     "check-tdc": "tuning.cli.check_tdc",
+    "export": "tuning.cli.export",
 }
 
 
@@ -31,7 +32,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
+    from wmr_jax import __version__
+
     parser = _Parser(prog="wmr", description="wmr-jax: differentiable WMR simulator and gain tuner")
+    parser.add_argument("--version", action="version", version=f"wmr-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, modname in COMMANDS.items():

@@ -5,7 +5,8 @@ import io
 import json
 import os
 
-from .common import SEED_MAX, PATHS, PAYLOADS, load_gains_arg, nonneg_float, positive_float, positive_int
+from .common import (PAYLOADS, SEED_MAX, add_model_args, load_gains_arg, nonneg_float, path_arg,
+                     positive_float, positive_int, robots)
 
 
 def add_parser(sub):
@@ -14,8 +15,7 @@ def add_parser(sub):
                                    "||I - M^-1 M_hat|| (27) (printed 5x5 form and the reduced "
                                    "2x2 form our allocation uses), the measured TDE error delta "
                                    "per coordinate (32), and whether psi >= delta + gamma (36).")
-    p.add_argument("--path", choices=PATHS, default="circle")
-    p.add_argument("--gains", default="default", help="gains.json or 'default'")
+    add_model_args(p, controller=False, td=False)
     p.add_argument("--payload", choices=PAYLOADS, default="paper",
                    help="preset of scenario 0 (the default problem); further scenarios are "
                         "drawn from the shared distribution")
@@ -48,13 +48,19 @@ def run(args) -> int:
     from tuning.studies import tdc_check, tdc_report
 
     g = load_gains_arg(args.gains)
+    robot, nominal = robots(args)
+    if args.nominal and args.nominal_mass is not None:
+        raise ValueError("give --nominal FILE or --nominal-mass, not both")
+    if args.nominal_mass is not None or not (args.robot or args.nominal):
+        nominal = tdc_check.nominal_params(args.nominal_mass)
     dist = wmr_jax.distributions.from_toml(args.distribution) if args.distribution else None
     if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    problem = wmr_jax.make_problem(args.path, args.controller, td=args.td, t_final=args.t_final,
-                                   substeps=args.substeps, sat=args.sat, alloc=args.alloc,
-                                   nominal=tdc_check.nominal_params(args.nominal_mass))
-    batch = tdc_check.CheckBatch(args.payload, args.scenarios, args.seed, dist)
+    problem = wmr_jax.make_problem(path_arg(args.path, nominal), args.controller, td=args.td,
+                                   t_final=args.t_final, substeps=args.substeps, sat=args.sat,
+                                   alloc=args.alloc, nominal=nominal)
+    batch = tdc_check.CheckBatch(args.payload, args.scenarios, args.seed, dist,
+                                 robot if args.robot else None)
     rep = tdc_check.check(problem, g, batch, gamma=args.gamma, skip=args.skip,
                           keep_runs=args.out is not None)
     if args.out is not None:

@@ -50,6 +50,79 @@ def positive_int(name, minimum=1, maximum=None):
 SEED_MAX = 2**32 - 1   # jax.random.PRNGKey keeps 32 bits of the seed without x64
 
 
+def add_model_args(p, *, controller=True, gains=True, td=True):
+    """--robot, --nominal, --path (a built-in name or a CSV file), and optionally
+    --controller, --gains, --td, --force (the controller and td default to the ones stored
+    in the gains file, else smctd and 0.1 s)."""
+    p.add_argument("--robot", default=None, metavar="FILE.toml",
+                   help="the true robot: a [robot] table (docs/your_robot.md); default Drishti")
+    p.add_argument("--nominal", default=None, metavar="FILE.toml",
+                   help="the controller's model (default: the same robot as --robot)")
+    p.add_argument("--path", default="circle", metavar="NAME|FILE.csv",
+                   help=f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y")
+    if controller:
+        p.add_argument("--controller", default=None,
+                       help="smc | smctd | tdc or a registered controller (default: the gains "
+                            "file's, else smctd)")
+    if gains:
+        p.add_argument("--gains", default="default", help="gains.json or 'default'")
+    if td:
+        p.add_argument("--td", type=positive_float("--td"), default=None,
+                       help="control period [s] (default: the gains file's, else 0.1)")
+    if gains:
+        p.add_argument("--force", action="store_true",
+                       help="run with a controller/td that contradicts the gains file, and "
+                            "overwrite an earlier run in --out")
+
+
+def robots(args):
+    """(true robot, nominal model) from --robot / --nominal (Drishti when not given)."""
+    import wmr_jax
+
+    robot = wmr_jax.RobotParams.drishti() if not args.robot else \
+        wmr_jax.RobotParams.from_toml(args.robot)
+    nominal = robot if not args.nominal else wmr_jax.RobotParams.from_toml(args.nominal)
+    return robot, nominal
+
+
+def path_arg(spec: str, nominal, literal: bool = False):
+    """A built-in path by name or a CSV file (made consistent with the nominal robot)."""
+    import wmr_jax
+
+    if spec in PATHS:
+        return wmr_jax.paths.get(spec, literal=literal)
+    if spec.lower().endswith(".csv"):
+        if literal:
+            raise ValueError("--literal applies to the built-in circle and lawn mower only")
+        return wmr_jax.paths.from_csv(spec, params=nominal)
+    raise ValueError(f"unknown path {spec!r}; choose from {', '.join(PATHS)} or give a .csv file")
+
+
+def gains_and_settings(args, *, sat=None, alloc=None):
+    """(Gains, settings) where settings holds controller, td (and sat/alloc when given)
+    resolved against what the gains file stores: a contradiction is refused unless
+    --force; unset values fall back to smctd / 0.1 s."""
+    import wmr_jax
+
+    if args.gains in (None, "default"):
+        g, meta, file = wmr_jax.gains(), {}, None
+    else:
+        g, meta = wmr_jax.io.load_gains_file(args.gains)
+        file = args.gains
+    given = {"controller": getattr(args, "controller", None), "td": getattr(args, "td", None)}
+    if sat is not None:
+        given["sat"] = sat
+    if alloc is not None:
+        given["alloc"] = alloc
+    st = wmr_jax.io.stored_settings(meta, given, force=getattr(args, "force", False), file=file)
+    st["controller"] = st["controller"] or "smctd"
+    st["td"] = 0.1 if st["td"] is None else st["td"]
+    if st["controller"] not in wmr_jax.controllers.CONTROLLERS:
+        raise ValueError(f"unknown controller {st['controller']!r}; choose from "
+                         f"{', '.join(sorted(wmr_jax.controllers.CONTROLLERS))}")
+    return g, st
+
+
 def load_gains_arg(spec: str):
     """'default' or a gains.json path -> Gains."""
     import wmr_jax

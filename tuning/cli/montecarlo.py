@@ -7,28 +7,25 @@ from __future__ import annotations
 import json
 import os
 
-from .common import SEED_MAX, CONTROLLERS, PATHS, load_gains_arg, positive_float, positive_int
+from .common import (SEED_MAX, add_model_args, gains_and_settings, path_arg, positive_float,
+                     positive_int, robots)
 
 
 def add_parser(sub):
     p = sub.add_parser("montecarlo", help="Monte-Carlo payload study (chunked, sharded, resumable)")
-    p.add_argument("--path", choices=PATHS, default="circle")
-    p.add_argument("--gains", default="default", help="gains.json or 'default'")
+    add_model_args(p)
     p.add_argument("--n", type=positive_int("--n", 1), required=True, help="number of scenarios")
     p.add_argument("--chunk", type=positive_int("--chunk", 1), default=4096,
                    help="scenarios per compiled chunk (bounds memory; default 4096)")
     p.add_argument("--dist", default=None, help="distribution TOML (keys of wmr_jax.Distribution)")
     p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
-    p.add_argument("--controller", choices=CONTROLLERS, default="smctd")
-    p.add_argument("--sat", choices=("hard", "smooth"), default="hard",
+    p.add_argument("--sat", choices=("hard", "smooth"), default=None,
                    help="saturation in the evaluated controller (default: the paper's hard sat, as in every reported evaluation)")
-    p.add_argument("--td", type=positive_float("--td"), default=0.1, help="control period [s]")
     p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
     p.add_argument("--substeps", type=positive_int("--substeps", 1), default=10)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
     p.add_argument("--out", default=None, help="output directory (chunks, summary.json, CSV, plots)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
-    p.add_argument("--force", action="store_true", help="overwrite an earlier study in --out")
     p.add_argument("--block", type=positive_int("--block", 1), default=256,
                    help="scenarios per vectorised program (results are bit-identical across "
                         "--chunk and --host-devices at the same --block; default 256)")
@@ -59,26 +56,28 @@ def build(args):
     import wmr_jax
     from tuning.studies import montecarlo as MC
 
-    from .common import load_gains_arg
-
     if args.dist:
         dist = wmr_jax.distributions.from_toml(args.dist)
         sets_t_final = _sets_t_final(args.dist)
     else:
         dist, sets_t_final = wmr_jax.Distribution(), False
-    horizon = args.t_final if args.t_final is not None else wmr_jax.paths.get(args.path).t_final
+    robot, nominal = robots(args)
+    path = path_arg(args.path, nominal)
+    horizon = args.t_final if args.t_final is not None else path.t_final
     if not sets_t_final:   # place the slip/step events within this study's horizon
         dist = dataclasses.replace(dist, t_final=float(horizon))
-    g = load_gains_arg(args.gains)
+    g, st = gains_and_settings(args, sat=args.sat)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
     return MC.Study(path=args.path, gains=MC.gains_tuple(g), n=args.n, chunk=args.chunk,
-                    block=args.block, seed=args.seed, controller=args.controller, sat=args.sat,
-                    td=args.td, t_final=args.t_final, substeps=args.substeps, dist=dist,
-                    dtype=dtype)
+                    block=args.block, seed=args.seed, controller=st["controller"],
+                    sat=st.get("sat") or "hard", td=st["td"], t_final=args.t_final,
+                    substeps=args.substeps, dist=dist, dtype=dtype,
+                    robot=MC.robot_tuple(robot if args.robot else None),
+                    nominal=MC.robot_tuple(nominal if args.nominal else None))
 
 
 def _print_summary(args, s):
-    print(f"{args.controller} on {args.path}: {s['n']} scenarios, {s['diverged']} diverged "
+    print(f"{s['config']['controller']} on {args.path}: {s['n']} scenarios, {s['diverged']} diverged "
           f"(excluded below)")
     print(f"{'':18s}{'mean':>9s}{'median':>9s}{'p95':>9s}{'p99':>9s}{'max':>9s}")
     for k, lab in (("avg_path_err_mm", "avg path err [mm]"), ("max_path_err_mm", "max path err [mm]")):

@@ -3,15 +3,15 @@ from __future__ import annotations
 
 import os
 
-from .common import SEED_MAX, CONTROLLERS, PATHS, nonneg_float, positive_float, positive_int
+from .common import (SEED_MAX, add_model_args, nonneg_float, path_arg, positive_float,
+                     positive_int, robots)
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
 
 def add_parser(sub):
     p = sub.add_parser("tune", help="tune the gains over payload scenarios (the main job)")
-    p.add_argument("--path", choices=PATHS, default="circle")
-    p.add_argument("--controller", choices=CONTROLLERS, default="smctd")
+    add_model_args(p, gains=False, td=False)
     p.add_argument("--payload", choices=("paper", "experiment", "none"), default="paper",
                    help="scenario distribution (unmodelled effects on in all)")
     p.add_argument("--scenarios", type=positive_int("--scenarios"), default=16,
@@ -71,18 +71,27 @@ def _tuner(args):
 
 def build(args):
     """The configuration objects of ``tuning.tune`` from the command line."""
+    import dataclasses
+
     import wmr_jax
     from tuning import tune as T
+
+    from .montecarlo import _sets_t_final
     from tuning.tuners import Objective, Stopping, parse_bounds
 
     from .common import load_gains_arg
 
     if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    problem = wmr_jax.make_problem(args.path, args.controller, td=args.td, t_final=args.t_final,
-                                   sat="smooth")
+    robot, nominal = robots(args)
+    path = path_arg(args.path, nominal)
+    problem = wmr_jax.make_problem(path, args.controller or "smctd", td=args.td,
+                                   t_final=args.t_final, sat="smooth", nominal=nominal)
     dist = wmr_jax.distributions.from_toml(args.dist) if args.dist else args.payload
-    scenarios = T.Scenarios(dist, n_train=args.scenarios, n_heldout=args.heldout, seed=args.seed)
+    if args.dist and not _sets_t_final(args.dist):
+        dist = dataclasses.replace(dist, t_final=problem.t_final)
+    scenarios = T.Scenarios(dist, n_train=args.scenarios, n_heldout=args.heldout, seed=args.seed,
+                            robot=None if not args.robot else robot)
     if args.cvar_alpha > 1:
         raise ValueError(f"--cvar-alpha must be in (0, 1], got {args.cvar_alpha}")
     objective = Objective(metric=args.metric, reduce=args.objective, cvar_alpha=args.cvar_alpha,

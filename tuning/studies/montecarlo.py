@@ -54,7 +54,7 @@ def _int(name, v, lo):
 class Study:
     """Everything that determines a study's results (written to DIR/run.json)."""
 
-    path: str = "circle"
+    path: str = "circle"            # a built-in path name or a CSV file (t, x, y)
     gains: tuple = ()              # ((name, (5 floats)), ...) from gains_tuple()
     n: int = 1000
     chunk: int = 4096
@@ -67,6 +67,8 @@ class Study:
     substeps: int = 10
     dist: _dists.Distribution = _dists.Distribution()
     dtype: str = "float32"
+    robot: tuple = ()              # ((field, value), ...) of the true robot; () = Drishti
+    nominal: tuple = ()            # the controller's model; () = the robot
 
     def __post_init__(self):
         _int("n", self.n, 1)
@@ -81,21 +83,40 @@ class Study:
             raise ValueError(f"Study.dtype must be float32 or float64, got {self.dtype!r}")
         self.problem()  # validates path, controller, td, t_final, substeps, sat
 
+    def robots(self) -> tuple[wmr_jax.RobotParams, wmr_jax.RobotParams]:
+        """(true robot, nominal model)."""
+        robot = wmr_jax.RobotParams(**dict(self.robot)) if self.robot else \
+            wmr_jax.RobotParams.drishti()
+        nominal = wmr_jax.RobotParams(**dict(self.nominal)) if self.nominal else robot
+        return robot, nominal
+
+    def path_obj(self) -> wmr_jax.Path:
+        if self.path.lower().endswith(".csv"):
+            return wmr_jax.paths.from_csv(self.path, params=self.robots()[1])
+        return wmr_jax.paths.get(self.path)
+
     def problem(self) -> wmr_jax.Problem:
-        return wmr_jax.make_problem(self.path, self.controller, td=self.td, t_final=self.t_final,
-                                    substeps=self.substeps, sat=self.sat)
+        return wmr_jax.make_problem(self.path_obj(), self.controller, td=self.td,
+                                    t_final=self.t_final, substeps=self.substeps, sat=self.sat,
+                                    nominal=self.robots()[1])
 
     @property
     def horizon(self) -> float:
-        return wmr_jax.paths.get(self.path).t_final if self.t_final is None else self.t_final
+        return self.path_obj().t_final if self.t_final is None else self.t_final
 
     def config(self) -> dict:
         d = dataclasses.asdict(self)
         d["gains"] = {k: list(v) for k, v in self.gains}
         d["dist"] = dataclasses.asdict(self.dist)
+        d["robot"], d["nominal"] = dict(self.robot), dict(self.nominal)
         d["t_final"] = self.horizon
         d["format"] = FORMAT
         return d
+
+
+def robot_tuple(p: wmr_jax.RobotParams | None) -> tuple:
+    """A hashable record of a robot for ``Study.robot`` / ``Study.nominal``."""
+    return () if p is None else tuple(sorted(p.to_dict().items()))
 
 
 def gains_tuple(g: Gains) -> tuple:
@@ -123,9 +144,10 @@ class StudyProblem:
         self.gains = study_gains(study)
         self.key = jax.random.PRNGKey(study.seed)
         self.dist = study.dist
+        self.robot = study.robots()[0]
 
     def sample(self, index) -> tuple:
-        return _dists.sample(self.dist, self.key, index)
+        return _dists.sample(self.dist, self.key, index, self.robot)
 
     def run(self, batch: wmr_jax.Batch, save: bool = False):
         """The closed loop over a batch (traceable)."""

@@ -159,6 +159,7 @@ class CheckBatch:
     n: int = 8
     seed: int = 0
     dist: object = None   # a wmr_jax.Distribution or None
+    robot: object = None  # the true robot (a RobotParams; None: Drishti)
 
     def __post_init__(self):
         if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
@@ -168,14 +169,14 @@ class CheckBatch:
     def build(self, t_final: float):
         """(Batch, table) with a leading axis of n."""
         sc0 = _scenario.preset(self.payload, seed=self.seed, t_final=t_final)
-        p0 = wmr_jax.RobotParams.drishti()
+        p0 = self.robot or wmr_jax.RobotParams.drishti()
         batch = wmr_jax.Batch(jax.tree_util.tree_map(lambda x: jnp.reshape(x, (1,)), p0),
                               jax.tree_util.tree_map(lambda x: x[None], sc0))
         table = {"source": [f"preset:{self.payload}"]}
         if self.n > 1:
             dist = self.dist or _dists.Distribution(
                 base="paper" if self.payload == "paper" else "none", t_final=t_final)
-            drawn, tab = _dists.sample(dist, jax.random.PRNGKey(self.seed), self.n - 1)
+            drawn, tab = _dists.sample(dist, jax.random.PRNGKey(self.seed), self.n - 1, p0)
             batch = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), batch, drawn)
             table["source"] += ["distribution"] * (self.n - 1)
             for k, v in tab.items():
