@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import wmr_jax
 from tuning.cli import main
-from tuning.tune import RunOptions, Scenarios
+from tuning.autotune import RunOptions, Scenarios
 from tuning.tuners import Stopping
 
 T_SHORT = 3.0   # s: the horizon of unit-test tuning runs
@@ -16,7 +16,7 @@ def small_problem(controller: str = "smctd", path: str = "circle", **kw) -> wmr_
 def small_tune(*, steps=3, eval_every=1, out=None, seed=0, controller="smctd", tuner="adam",
                patience=12, min_delta=1e-3, checkpoint_every=5, resume=False, force=False,
                callback=None, plots=False, n=2, **kw) -> dict:
-    """Keyword arguments of ``tuning.tune`` for a tiny run (2 + 2 + 2 scenarios, 3 s)."""
+    """Keyword arguments of ``tuning.autotune`` for a tiny run (2 + 2 + 2 scenarios, 3 s)."""
     return dict(problem=small_problem(controller), tuner=tuner,
                 scenarios=Scenarios(n_train=n, n_heldout=n, seed=seed),
                 stopping=Stopping(steps=steps, eval_every=eval_every, patience=patience,

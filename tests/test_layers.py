@@ -1,6 +1,6 @@
 """The architecture as a test: imports go one way through the layers, with no cycles.
 
-    wmr_jax  <  tuning.store  <  tuning.studies  <  tuning.tuners  <  tuning.tune/report
+    wmr_jax  <  tuning.store  <  tuning.studies  <  tuning.tuners  <  tuning.autotune/report
              <  tuning.reproduce  <  tuning.cli
 
 A module may import from its own layer or any layer to its left, never to its right
@@ -12,7 +12,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAYERS = [("wmr_jax",), ("tuning.store",), ("tuning.studies",), ("tuning.tuners",),
-          ("tuning.tune", "tuning.report"), ("tuning.reproduce",),
+          ("tuning.autotune", "tuning.report"), ("tuning.reproduce",),
           ("tuning.cli", "tuning.__main__")]
 
 

@@ -172,7 +172,7 @@ def test_tuned_plumbing_with_a_stub_tuner(tmp_path, labelled):
             self.report = {"steps_done": 1, "test_default": stat(2.0), "test_tuned": stat(1.0)}
 
     def stub(problem, scenarios, **kw):
-        """``tuning.tune.tune``'s signature: a Problem, Scenarios, keyword-only configs."""
+        """``tuning.autotune.tune``'s signature: a Problem, Scenarios, keyword-only configs."""
         assert isinstance(problem, wmr_jax.Problem)
         assert scenarios.distribution == "experiment" and scenarios.n_train == 4
         assert kw["stopping"].steps == 40 and not kw["run"].progress

@@ -16,7 +16,7 @@ from helpers import one_line_error, small_problem, small_tune
 import wmr_jax
 from tuning.cli import main
 from tuning.store import checkpoint
-from tuning.tune import Scenarios, tune
+from tuning.autotune import Scenarios, tune
 from tuning.tuners import CMA, Adam, Grid, LBFGS, Objective, RandomSearch, Stopping
 from tuning.tuners.base import Context
 from tuning.tuners.objective import gains_loss

@@ -7,7 +7,7 @@ Layers, each importing only from those above it in this list:
     tuning.studies      studies that need only the simulator (Monte Carlo, TDC check,
                         stress report)
     tuning.tuners       objective, parameterisation, tuners, the harness
-    tuning.tune         ``tune(...) -> TuneResult`` and its outputs (tuning.report)
+    tuning.autotune     ``tune(...) -> TuneResult`` and its outputs (tuning.report)
     tuning.reproduce    the paper's study, optionally with tuned gains
     tuning.cli          the ``wmr`` command
 
@@ -16,8 +16,8 @@ creates arrays.
 """
 
 _LAZY = {
-    "tune": "tune", "TuneResult": "tune", "Scenarios": "tune", "Search": "tune",
-    "RunOptions": "tune", "load_run": "report",
+    "tune": "autotune", "TuneResult": "report", "Scenarios": "autotune", "Search": "autotune",
+    "RunOptions": "autotune", "load_run": "report", "Stress": "studies.stress",
     "Adam": "tuners", "LBFGS": "tuners", "CMA": "tuners", "RandomSearch": "tuners",
     "Grid": "tuners", "Objective": "tuners", "Stopping": "tuners", "Bounds": "tuners",
 }

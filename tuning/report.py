@@ -18,6 +18,7 @@ from wmr_jax import Gains
 from wmr_jax.io import gains_to_dict, load_gains
 
 from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
+from .studies.stress import plot as _stress_plot
 from .tuners.harness import HISTORY_COLUMNS
 
 TABLE_ROWS = (("avg path error [mm]", "avg_path_err_mm"), ("max path error [mm]", "max_path_err_mm"),
@@ -52,6 +53,10 @@ def environment() -> dict:
             "devices": jax.device_count()}
 
 
+def ratio_text(r) -> str:
+    return "n/a x" if r is None else f"{r:.1f}x"
+
+
 def _num(v) -> str:
     return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.3f}"
 
@@ -59,20 +64,24 @@ def _num(v) -> str:
 def table(report: dict) -> str:
     """The before/after table on the test scenarios (hard saturation)."""
     b, a = report["test_default"], report["test_tuned"]
+    w = (report.get("stress") or {}).get("worst")
     lines = [f"{report['controller']} on {report['path']}, {report['n_test']} test scenarios "
              f"(unseen in tuning), hard sat, method {report['method']}",
-             f"{'mean over finished':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"]
+             f"{'mean over finished':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"
+             + (f"{'tuned, worst stress':>21s}" if w else "")]
     for lab, k in TABLE_ROWS:
         u, v = b[k]["mean"], a[k]["mean"]
         r = "n/a" if u is None or v is None or v <= 0 else f"{u / v:.2f}"
-        lines.append(f"{lab:24s}{_num(u):>12s}{_num(v):>12s}{r:>9s}")
-    lines.append(f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}")
+        ws = f"{_num(w['summary'][k]['mean']):>21s}" if w and k in w["summary"] else ""
+        lines.append(f"{lab:24s}{_num(u):>12s}{_num(v):>12s}{r:>9s}{ws}")
+    lines.append(f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}{'':9s}"
+                 + (f"{w['diverged']:21d}" if w else ""))
     imp = report["improvement"]
     fac = "undefined" if imp["factor"] is None else f"{imp['factor']:.2f}x"
     lines.append(f"improvement (avg path error, on the {imp['n_both']} of {imp['n']} scenarios "
                  f"where both finished): {fac}")
-    if "stress" in report and report["stress"]:
-        lines.append(report["stress"].get("line", ""))
+    if report.get("stress"):
+        lines.append(report["stress"]["line"])
     lines.append(f"wall-clock {report['wall_clock_s']:.1f} s, {report['simulations']} training "
                  f"rollouts, {report['steps_done']} steps, stop: {report['stop_reason']}")
     return "\n".join(ln for ln in lines if ln)
@@ -162,6 +171,12 @@ def write_all(out: str, result, plots: bool = True) -> list:
     write_history(files["history"], result.history, names)
     save_npz(files["test_metrics"], {**{f"default_{k}": v for k, v in result.test_default.items()},
                                      **{f"tuned_{k}": v for k, v in result.test_tuned.items()}})
+    if rep.get("stress"):
+        files["stress"] = os.path.join(out, "stress.json")
+        write_json(files["stress"], rep["stress"])
+    if plots and rep.get("stress"):
+        files["stress_plot"] = os.path.join(out, "stress.png")
+        _stress_plot(rep["stress"]).savefig(files["stress_plot"], dpi=100)
     if plots:
         files["loss_plot"] = os.path.join(out, "loss.png")
         files["path_error_plot"] = os.path.join(out, "path_error.png")

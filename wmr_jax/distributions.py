@@ -49,6 +49,8 @@ class Distribution:
     t_final: float = 25.0                  # s, horizon over which events are placed
     torque_limit: float = math.inf         # N m per wheel (inf: none)
     encoders: bool = False                 # Drishti's encoder quantisation and rate noise
+    delay: tuple = (0.0, 0.0)              # s, actuator input delay (docs/actuator.md)
+    tau_lag: tuple = (0.0, 0.0)            # s, first-order torque lag time constant
 
     def __post_init__(self):
         if not isinstance(self.base, str) or self.base not in ("paper", "none"):
@@ -64,7 +66,8 @@ class Distribution:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"distribution {name} must be in [0, 1], got {v!r}")
-        for name in ("payload_mass", "inertia_delta", "step_mass", "viscous", "coulomb", "noise_pos"):
+        for name in ("payload_mass", "inertia_delta", "step_mass", "viscous", "coulomb",
+                     "noise_pos", "delay", "tau_lag"):
             if getattr(self, name)[0] < 0:
                 raise ValueError(f"distribution {name} must be non-negative, got {getattr(self, name)!r}")
         if not (0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0):
@@ -76,6 +79,14 @@ class Distribution:
                 raise ValueError(f"distribution {name} must be a positive number, got {v!r}")
         if not isinstance(self.encoders, bool):
             raise ValueError(f"distribution encoders must be true or false, got {self.encoders!r}")
+
+
+def model_flags(dist: Distribution) -> dict:
+    """The ``Spec`` model flags a batch drawn from ``dist`` needs (static): sensor noise
+    when its pose-noise range or the encoders' rate noise can be non-zero, the actuator
+    path when delay or lag can be non-zero. Sampling inside jit cannot decide them."""
+    return {"noise": dist.noise_pos[1] > 0 or dist.encoders,
+            "actuator": dist.delay[1] > 0 or dist.tau_lag[1] > 0}
 
 
 def _is_number(x) -> bool:
@@ -115,11 +126,13 @@ def _table(d) -> dict:
     return {"payload_mass": d["mass"], "payload_px": d["px"], "payload_py": d["py"],
             "inertia_delta": d["dI"], "step_mass": d["step_m"], "viscous": d["visc"],
             "coulomb": d["coul"], "slip_kappa": d["kap"], "wheel_radius_err_r": d["rerr"][..., 0],
+            "delay": d["delay"], "tau_lag": d["tau_lag"],
             "wheel_radius_err_l": d["rerr"][..., 1], "noise_pos": d["noise"]}
 
 
 TABLE_KEYS = ("payload_mass", "payload_px", "payload_py", "inertia_delta", "step_mass", "viscous",
-              "coulomb", "slip_kappa", "wheel_radius_err_r", "wheel_radius_err_l", "noise_pos")
+              "coulomb", "slip_kappa", "wheel_radius_err_r", "wheel_radius_err_l", "noise_pos",
+              "delay", "tau_lag")
 
 
 def _build(dist: Distribution, base_params: RobotParams, x: dict):
@@ -148,8 +161,9 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
         sn = _dist.Sensing(noise_q, enc.noise_qd.astype(dt), enc.quant_q.astype(dt))
     else:
         sn = _dist.Sensing(noise_q, jnp.zeros(5, dt), jnp.zeros(5, dt))
+    act = base.actuator._replace(delay=x["delay"], tau_lag=x["tau_lag"])
     scen = base._replace(payload=pl, friction=fr, slip=sl, sensing=sn, key=x["key"],
-                         tau_max=jnp.full(2, dist.torque_limit, dt))
+                         tau_max=jnp.full(2, dist.torque_limit, dt), actuator=act)
     bp = base_params
     params = jax.tree_util.tree_unflatten(
         jax.tree_util.tree_structure(bp),
@@ -177,7 +191,19 @@ def _draw_one(dist: Distribution, key) -> dict:
         coul=u(ks[9], dist.coulomb), kap=jnp.where(slip_on, u(ks[11], dist.slip_kappa), 0.0),
         slip_t0=u(ks[12], (0.1 * T, 0.9 * T)),
         rerr=jax.random.uniform(ks[13], (2,), jnp.float32, *dist.wheel_radius_err).astype(dt),
-        noise=u(ks[14], dist.noise_pos), key=ks[15])
+        noise=u(ks[14], dist.noise_pos), key=ks[15], **_draw_actuator(dist, key))
+
+
+def _draw_actuator(dist: Distribution, key) -> dict:
+    """Delay and lag from their own keys (fold_in), so adding them left every other draw
+    of a scenario as it was; a zero range draws exactly zero."""
+    dt = float_dtype()
+    out = {}
+    for j, name in enumerate(("delay", "tau_lag")):
+        lo, hi = getattr(dist, name)
+        u = jax.random.uniform(jax.random.fold_in(key, 1000 + j), (), jnp.float32)
+        out[name] = (lo + (hi - lo) * u.astype(dt)) if hi > lo else jnp.asarray(lo, dt)
+    return out
 
 
 def index_array(index):
@@ -236,20 +262,28 @@ def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:
 PRESETS = ("paper", "experiment", "none")
 
 
-def preset(name: str, t_final: float = 25.0) -> Distribution:
-    """The built-in distributions, unmodelled effects on in all.
+ACTUATOR_RANGES = {"delay": (0.0, 0.03), "tau_lag": (0.0, 0.03)}
+"""What tuning assumes of a real drive when it is not told: up to 30 ms of input delay
+(sensing, computation, communication) and a motor-driver time constant up to 30 ms."""
+
+
+def preset(name: str, t_final: float = 25.0, *, actuator: bool = False) -> Distribution:
+    """The built-in distributions, unmodelled effects on in all; ``actuator`` adds the
+    delay and lag ranges of ``ACTUATOR_RANGES`` (what ``wmr tune`` tunes across).
 
     'paper': the |sin| payload of section IV plus a random payload, inertia change,
     +-3 kg step, wheel friction, slip, radius error, pose noise.
     'experiment': section V-like: 5-8 kg carried, a 2-4 kg step always, more slip and
     friction, Drishti's 25 N m torque limit and encoder quantisation.
     'none': as 'paper' without the |sin| profile."""
+    act = ACTUATOR_RANGES if actuator else {}
     if name == "paper":
-        return Distribution(t_final=t_final)
+        return Distribution(t_final=t_final, **act)
     if name == "experiment":
         return Distribution(base="none", payload_mass=(5.0, 8.0), step_prob=1.0,
                             slip_prob=0.8, viscous=(0.2, 1.0), coulomb=(0.2, 1.0),
-                            t_final=t_final, torque_limit=_scen.DRISHTI_TAU_MAX, encoders=True)
+                            t_final=t_final, torque_limit=_scen.DRISHTI_TAU_MAX, encoders=True,
+                            **act)
     if name == "none":
-        return Distribution(base="none", t_final=t_final)
+        return Distribution(base="none", t_final=t_final, **act)
     raise ValueError(f"unknown payload distribution {name!r}; choose from {', '.join(PRESETS)}")

@@ -70,11 +70,11 @@ def _tuner(args):
 
 
 def build(args):
-    """The configuration objects of ``tuning.tune`` from the command line."""
+    """The configuration objects of ``tuning.autotune`` from the command line."""
     import dataclasses
 
     import wmr_jax
-    from tuning import tune as T
+    from tuning import autotune as T
 
     from .montecarlo import _sets_t_final
     from tuning.tuners import Objective, Stopping, parse_bounds
@@ -111,7 +111,7 @@ def run(args) -> int:
     import json
 
     from tuning.store.files import jsonable
-    from tuning.tune import tune
+    from tuning.autotune import tune
 
     res = tune(**build(args))
     if args.json:

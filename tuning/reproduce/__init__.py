@@ -7,7 +7,7 @@ Modules, each importing only from those above it:
     runs      SMC's switching gain from the bound (23), the scenario batch, ``run_path``
     tables    the check of the claim, the ratios, tables.md
     figures   the Figs. 2-8 and 10-15 analogues (matplotlib's object API)
-    study     tuned gains (``tuning.tune``), ``reproduce`` (everything, written to a folder)
+    study     tuned gains (``tuning.autotune``), ``reproduce`` (everything, written to a folder)
 
 Choices the paper leaves open (see ``Config``, docs/reproduce.md and docs/model.md):
 - SMC-TD: psi = 0.5, eps = 0.5 on every coordinate (the project defaults).

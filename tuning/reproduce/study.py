@@ -32,12 +32,12 @@ def _tuned_gains(cfg: Config, paths: dict, log, tune=None) -> tuple[dict, dict]:
     training scenarios (the tuner's 'experiment' distribution), per path. Our evaluation
     scenarios (the seeds of ``runs.scenarios``) are not among the tuner's draws.
 
-    ``tune``: a function with the signature of ``tuning.tune.tune`` (default: that one)."""
-    from tuning.tune import RunOptions, Scenarios
+    ``tune``: a function with the signature of ``tuning.autotune.tune`` (default: that one)."""
+    from tuning.autotune import RunOptions, Scenarios
     from tuning.tuners import Adam, Stopping
 
     if tune is None:
-        from tuning.tune import tune
+        from tuning.autotune import tune
     n = cfg.tune_scenarios
     scen = Scenarios("experiment", n_train=n, n_heldout=n, n_test=n, seed=cfg.seed)
     gains, info = {}, {}
@@ -126,7 +126,7 @@ def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
     """Run everything, write figures, tables.md and results.json into ``out_dir``.
 
     ``tuner``: the tuning function for ``cfg.tuned``, with the signature of
-    ``tuning.tune.tune`` (default: that one)."""
+    ``tuning.autotune.tune`` (default: that one)."""
     if not jax.config.jax_enable_x64:
         log("note: running in float32 (pass --dtype float64 for the reference numbers)")
     t_start = time.time()

@@ -139,7 +139,7 @@ class StudyProblem:
 
     def __init__(self, study: Study):
         self.study = study
-        self.problem = study.problem()
+        self.problem = study.problem().with_spec(**_dists.model_flags(study.dist))
         self.ref = self.problem.ref
         self.gains = study_gains(study)
         self.key = jax.random.PRNGKey(study.seed)

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wmr_jax import Batch, Problem
+from wmr_jax import Problem
 
 from .objective import Objective
 
@@ -73,7 +73,7 @@ class Context(NamedTuple):
     problem: Problem       # smooth-saturation problem (training)
     objective: Objective
     param: Any             # parameterize.Parameterization
-    train: Batch
+    train: Any             # objective.Data (the training batch and its references)
     steps: int
     seed: int
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -45,6 +46,9 @@ class Objective:
     tv_weight: float = 0.0        # mm per N m of torque total variation
     energy_weight: float = 0.0    # mm per N^2 m^2 s of control energy
     div_penalty_mm: float = 1000.0
+    tv_budget: float | None = None  # chatter budget: each scenario's torque TV at most this
+                                    # x the reference (default) gains' TV on that scenario
+    budget_weight: float = 1000.0   # mm per unit of squared relative excess over the budget
 
     def __post_init__(self):
         if self.metric not in METRICS:
@@ -54,8 +58,12 @@ class Objective:
         a = self.cvar_alpha
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 1.0:
             raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
-        for n in ("tv_weight", "energy_weight", "div_penalty_mm"):
+        for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight"):
             _check_weight(n, getattr(self, n))
+        b = self.tv_budget
+        if b is not None and (isinstance(b, bool) or not isinstance(b, (int, float))
+                              or not (math.isfinite(b) and b > 0)):
+            raise ValueError(f"Objective.tv_budget must be a positive ratio or None, got {b!r}")
 
     def per_scenario(self, metrics: dict, status):
         """e_s plus the divergence penalty, (S,)."""
@@ -70,13 +78,24 @@ class Objective:
         k = max(1, int(math.ceil(self.cvar_alpha * v.shape[-1])))
         return jnp.mean(jnp.sort(v)[-k:])
 
-    def __call__(self, metrics: dict, status):
-        """The scalar loss from per-scenario metrics (traced or numpy) and status."""
+    def budget_excess(self, metrics: dict, tv_ref):
+        """Per-scenario relative excess of torque TV over the budget, (S,) >= 0."""
+        tv = jnp.asarray(metrics["torque_tv"])
+        ref = jnp.maximum(jnp.asarray(tv_ref, tv.dtype), 1e-9)
+        return jnp.maximum(tv / (self.tv_budget * ref) - 1.0, 0.0)
+
+    def __call__(self, metrics: dict, status, tv_ref=None):
+        """The scalar loss from per-scenario metrics (traced or numpy) and status;
+        ``tv_ref`` (S,): the reference gains' torque TV per scenario (chatter budget)."""
         out = self.reduce_scenarios(self.per_scenario(metrics, status))
         if self.tv_weight:
             out = out + self.tv_weight * jnp.mean(jnp.asarray(metrics["torque_tv"]))
         if self.energy_weight:
             out = out + self.energy_weight * jnp.mean(jnp.asarray(metrics["control_energy"]))
+        if self.tv_budget is not None:
+            if tv_ref is None:
+                raise ValueError("Objective.tv_budget needs the reference torque TV per scenario")
+            out = out + self.budget_weight * jnp.mean(self.budget_excess(metrics, tv_ref) ** 2)
         return out
 
 
@@ -84,17 +103,30 @@ jax.tree_util.register_dataclass(Objective, data_fields=[],
                                  meta_fields=[f.name for f in dataclasses.fields(Objective)])
 
 
-def gains_loss(problem: Problem, objective: Objective, gains: Gains, batch: Batch):
-    """Scalar loss of one set of gains on a batch (traceable, differentiable)."""
-    res = simulate_batch(problem, gains, batch)
-    return objective(res.metrics, res.status)
+class Data(NamedTuple):
+    """A batch with what the objective compares against (pytree; leading axis S)."""
+
+    batch: Batch
+    tv_ref: jax.Array | None = None   # (S,) torque TV of the reference gains (budget)
+
+    @property
+    def n(self) -> int:
+        return self.batch.n
 
 
-def z_loss(z, problem: Problem, param, objective: Objective, batch: Batch):
+def gains_loss(problem: Problem, objective: Objective, gains: Gains, data):
+    """Scalar loss of one set of gains on a batch (a ``Data`` or a plain ``Batch``;
+    traceable, differentiable)."""
+    data = data if isinstance(data, Data) else Data(data)
+    res = simulate_batch(problem, gains, data.batch)
+    return objective(res.metrics, res.status, data.tv_ref)
+
+
+def z_loss(z, problem: Problem, param, objective: Objective, data):
     """The loss in the tuner's coordinates z (``Parameterization``); traceable."""
-    return gains_loss(problem, objective, param.to_gains(z), batch)
+    return gains_loss(problem, objective, param.to_gains(z), data)
 
 
-def value(objective: Objective, metrics: dict, status) -> float:
+def value(objective: Objective, metrics: dict, status, tv_ref=None) -> float:
     """The loss of evaluated (numpy) per-scenario results, as a Python float."""
-    return float(objective(metrics, status))
+    return float(objective(metrics, status, tv_ref))

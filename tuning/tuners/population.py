@@ -90,7 +90,7 @@ class _Population:
 
     def score(self, Z):
         c = self.ctx
-        Z = jnp.asarray(np.asarray(Z), c.train.scenario.tau_max.dtype)
+        Z = jnp.asarray(np.asarray(Z), c.problem.q0.dtype)
         f = np.asarray(_population_loss(Z, c.problem, c.param, c.objective, c.train), float)
         bad = ~np.isfinite(f)
         return np.where(bad, BAD, f), int(bad.sum())

@@ -33,6 +33,9 @@ from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
 from .tuners.harness import HISTORY_COLUMNS
 from .tuners.harness import run as run_harness
+from .studies import stress as _stress_study
+from .studies.stress import DEFAULT_GRID
+from .tuners.objective import Data
 from .tuners.objective import value as objective_value
 from .tuners.parameterize import Bounds, Parameterization
 from .tuners.base import Context
@@ -53,6 +56,8 @@ class Scenarios:
     n_test: int | None = None       # None: n_heldout
     seed: int = 0
     robot: RobotParams | None = None  # the true robot before each scenario's changes
+    actuator: bool = True           # presets add the drive's delay and lag ranges
+                                    # (wmr_jax.distributions.ACTUATOR_RANGES)
 
     def __post_init__(self):
         d = self.distribution
@@ -76,7 +81,7 @@ class Scenarios:
     def resolve(self, t_final: float) -> _dists.Distribution:
         """The distribution itself; a preset name is placed on the problem's horizon."""
         d = self.distribution
-        return _dists.preset(d, t_final) if isinstance(d, str) else d
+        return _dists.preset(d, t_final, actuator=self.actuator) if isinstance(d, str) else d
 
     def batches(self, t_final: float) -> tuple[Batch, Batch, Batch]:
         """(train, held-out, test) from consecutive index ranges of one seeded sequence."""
@@ -112,6 +117,7 @@ class RunOptions:
     progress: bool = True
     plots: bool = True
     callback: Callable | None = None  # callback(k, info, heldout) after each step
+    stress: tuple | None = DEFAULT_GRID  # the stress grid of the report (None: no report)
 
 
 def robot_dict(p: RobotParams) -> dict:
@@ -199,17 +205,41 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
                      config, rd, t_start)
 
 
+def _data(problem, hard, objective, param, train, heldout):
+    """The training and held-out ``Data``: with a chatter budget, each carries the
+    reference (starting) gains' torque TV per scenario, in its own saturation."""
+    if objective.tv_budget is None:
+        return Data(train), Data(heldout)
+    m_tr, _ = wmr_jax.evaluate(problem, param.base, train)
+    m_ho, _ = wmr_jax.evaluate(hard, param.base, heldout)
+    return Data(train, jnp.asarray(m_tr["torque_tv"])), Data(heldout, m_ho["torque_tv"])
+
+
+def _stress(run, hard, default, tuned, test):
+    if not run.stress:
+        return None
+    rep = _stress_study.run(hard, {"default": default, "tuned": tuned}, test, run.stress)
+    w, m = rep["worst"], rep.get("delay_margin", {}).get("tuned")
+    fac = "undefined" if w["factor"] is None else f"{w['factor']:.1f}x"
+    rep["line"] = (f"worst stress for the tuned gains: {w['name']} ({fac} better than default, "
+                   f"{w['diverged']} diverged, torque TV {_report.ratio_text(w['tv_ratio'])} "
+                   f"the default's); delay margin "
+                   f"{'>= ' if m and m['at_least'] else ''}{1000 * m['delay_margin_s']:.0f} ms")
+    return rep
+
+
 def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd,
           t_start) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
     problem = problem.for_batch(train)
-    hard = problem.with_spec(sat="hard")
-    ctx = Context(problem, objective, param, train, steps, scenarios.seed)
+    hard = problem.with_spec(sat="hard").for_batch(heldout)
+    train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
+    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed)
     z0 = np.asarray(param.from_gains(param.base))
 
     def heldout_loss(z):
         m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
-        return objective_value(objective, m, st)
+        return objective_value(objective, m, st, heldout_d.tv_ref)
 
     rr = run_harness(tuner.build(ctx), ctx, stopping, z0, heldout_loss,
                      out_dir=None if rd is None else rd.path, resume=run.resume, meta=config,
@@ -234,6 +264,7 @@ def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, con
         "heldout_simulations": int(rr.counters["heldout_evals"]) * scenarios.n_heldout,
         "nonfinite_steps": int(rr.counters["nonfinite"]),
         "gains_default": _gains_dict(default), "gains_tuned": _gains_dict(tuned),
+        "stress": _stress(run, hard, default, tuned, test),
         "environment": _report.environment(),
         "note": "test_* summarise the test scenarios (never used in tuning), hard saturation; "
                 "diverged scenarios are excluded from the statistics and counted",
