@@ -2,6 +2,8 @@
 
     python benchmarks/bench_grad_memory.py [T ...]   (default 12.5 25 50 100 s; 16 scenarios)
 
+The function is the one the gradient tuners differentiate (``tuning.tuners.objective.z_loss``:
+the default ``Objective`` of SMC-TD on the circle, smooth sat, over 16 'paper' scenarios).
 Reports XLA's temporary buffer size of the compiled function (what reverse mode keeps:
 with the checkpointed scan body it grows linearly in the horizon, ~1 KB per control step
 for 16 scenarios in float32) and the time of one compiled call.
@@ -12,25 +14,25 @@ import time
 import jax
 
 import wmr_jax
-from tuning import api
-from tuning import objective as O
-from tuning.parameterize import Parameterization
+from tuning.tuners import Objective, Parameterization
+from tuning.tuners.objective import z_loss
+from wmr_jax import distributions
 
 
 def one(T, S=16):
-    prob = O.make_problem("circle", "smctd", t_final=T)
-    data = api.sample_data("paper", jax.random.PRNGKey(0), S, T)
-    p = Parameterization("smctd")
-    f = jax.jit(jax.value_and_grad(O.make_loss(prob, O.ObjectiveConfig(), p, data)))
-    z = p.from_gains(wmr_jax.gains())
-    c = f.lower(z).compile()
+    problem = wmr_jax.make_problem("circle", "smctd", t_final=T)
+    batch, _ = distributions.sample(distributions.preset("paper", T), jax.random.PRNGKey(0), S)
+    param = Parameterization("smctd")
+    args = (problem, param, Objective(), batch)
+    z = param.from_gains(wmr_jax.gains())
+    c = jax.jit(jax.value_and_grad(z_loss)).lower(z, *args).compile()
     ma = c.memory_analysis()
-    c(z)[1].block_until_ready()
+    c(z, *args)[1].block_until_ready()
     t = time.perf_counter()
-    c(z)[1].block_until_ready()
+    c(z, *args)[1].block_until_ready()
     dt = time.perf_counter() - t
     temp = getattr(ma, "temp_size_in_bytes", float("nan"))
-    print(f"T={T:6.1f} s  steps={int(round(T / 0.1)):5d}  scenarios={S}  "
+    print(f"T={T:6.1f} s  steps={problem.n_steps:5d}  scenarios={S}  "
           f"XLA temp={temp / 1e6:7.3f} MB  grad={dt:.3f} s", flush=True)
 
 

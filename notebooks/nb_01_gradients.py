@@ -35,18 +35,22 @@ ax[1].set(xlabel="time [s]", ylabel="path error [mm]")
 print({k: round(float(v), 3) for k, v in res.metrics.items() if k.endswith("_mm")})""",
 """md:## A differentiable cost
 
-`closed_loop` is the pure closed loop behind `simulate`. We fix the reference and the
-scenario, and make the mean path error (mm) a function of the three gain vectors. The
-smooth saturation (tanh) keeps the cost differentiable everywhere.""",
-"""p = W.RobotParams.drishti()
-ref = W.circle().sample(p, T_FINAL, 0.1)
-spec = W.Spec(controller="smctd", sat="smooth", td=0.1, substeps=10, save=False)
+`make_problem` fixes everything about a closed loop that is neither tuned nor sampled: the
+reference sampled on the control grid, the controller and its options (smooth saturation,
+t_d = 0.1 s, 10 RK4 substeps), the nominal model and the initial state. `simulate_batch` is
+the batched closed loop that the tuners and studies use: it runs one set of gains over a
+`Batch` of true plants and scenarios, and it can be traced (jit, vmap and differentiate it).
+We use a batch of one scenario and make the mean path error (mm) a function of the three
+gain vectors. The smooth saturation (tanh) keeps the cost differentiable everywhere.""",
+"""problem = W.make_problem("circle", "smctd", t_final=T_FINAL, sat="smooth")
+p = W.RobotParams.drishti()     # the true plant (here equal to the controller's model)
 sc = scenario.paper()
+batch_of_one = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
 
-def cost(lam, psi, eps, sc=sc, spec=spec):
+def cost(lam, psi, eps, sc=sc, problem=problem):
     g = W.gains()._replace(lam=lam, psi=psi, eps=eps)
-    out = W.closed_loop(p, p, g, sc, ref, ref.q[0], ref.qd[0, 3:5], spec)
-    return out.metrics["avg_path_err_mm"]
+    out = W.simulate_batch(problem, g, W.Batch(batch_of_one(p), batch_of_one(sc)))
+    return out.metrics["avg_path_err_mm"][0]
 
 x0 = (jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5))
 value_and_grad = jax.jit(jax.value_and_grad(cost, argnums=(0, 1, 2)))
@@ -56,7 +60,7 @@ print("dJ/dLambda", np.round(np.asarray(g_lam), 5))
 print("dJ/dpsi   ", np.round(np.asarray(g_psi), 5))
 print("dJ/deps   ", np.round(np.asarray(g_eps), 5))""",
 """md:## Check against central finite differences""",
-"""f = jax.jit(cost)
+"""f = lambda *x: value_and_grad(*x)[0]   # reuses the compiled function (no recompilation)
 rows = []
 for a, name in enumerate(["lam", "psi", "eps"]):
     for i in range(5):
@@ -81,8 +85,9 @@ the cost with respect to its mass and its position.""",
     pl = payload.items([mass], [px], [0.0], [0.0], [jnp.inf])
     return cost(*x0, sc=sc._replace(payload=pl))
 
-gm, gpx = jax.jit(jax.grad(cost_payload, argnums=(0, 1)))(6.0, 0.15)
-fcp = jax.jit(cost_payload)
+vg_payload = jax.jit(jax.value_and_grad(cost_payload, argnums=(0, 1)))
+gm, gpx = vg_payload(6.0, 0.15)[1]
+fcp = lambda mass, px: vg_payload(mass, px)[0]
 fd_m = (fcp(6.0 + 1e-5, 0.15) - fcp(6.0 - 1e-5, 0.15)) / 2e-5
 fd_px = (fcp(6.0, 0.15 + 1e-6) - fcp(6.0, 0.15 - 1e-6)) / 2e-6
 print(f"dJ/dmass = {float(gm):.6e} mm/kg   (finite difference {float(fd_m):.6e})")
@@ -103,14 +108,14 @@ With the hard saturation of the paper the cost is only piecewise smooth in ε: a
 returns the derivative of the branch it is on, and kinks appear where a sliding variable
 crosses the boundary layer. The smooth tanh makes the cost (and its gradient) smooth, which
 is what a gradient-based tuner needs; results are always reported with the hard sat.""",
-"""spec_hard = W.Spec(controller="smctd", sat="hard", td=0.1, substeps=10, save=False)
+"""hard = problem.with_spec(sat="hard")   # the same problem with the paper's saturation
 eps_grid = np.linspace(0.05, 1.0, N_SWEEP)
-def sweep(sp):
-    J = jax.jit(lambda e: cost(x0[0], x0[1], jnp.full(5, e), spec=sp))
-    dJ = jax.jit(jax.grad(lambda e: cost(x0[0], x0[1], jnp.full(5, e), spec=sp)))
-    return np.array([float(J(e)) for e in eps_grid]), np.array([float(dJ(e)) for e in eps_grid])
-J_s, dJ_s = sweep(spec)
-J_h, dJ_h = sweep(spec_hard)
+def sweep(pr):
+    vg = jax.jit(jax.value_and_grad(lambda e: cost(x0[0], x0[1], jnp.full(5, e), problem=pr)))
+    out = np.array([[float(v) for v in vg(e)] for e in eps_grid])
+    return out[:, 0], out[:, 1]
+J_s, dJ_s = sweep(problem)
+J_h, dJ_h = sweep(hard)
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
 ax[0].plot(eps_grid, J_s, label="smooth (tanh)"); ax[0].plot(eps_grid, J_h, label="hard (clip)")
 ax[0].set(xlabel="eps (all coordinates)", ylabel="mean path error [mm]"); ax[0].legend()

@@ -6,7 +6,12 @@ The product's main job: tune the per-coordinate gains Λ, ψ, ε of SMC-TD (15 n
 that the path error is small across a batch of payload scenarios, and check that the gains
 hold on scenarios the tuner never saw. We use the `tuning` API (the same code as
 `wmr tune`), compare Adam with CMA-ES at a similar budget, and look at the tuned
-controller's paths and torques against the default's.""",
+controller's paths and torques against the default's.
+
+The API is one call with a few configuration objects:
+`tune(problem, Scenarios(...), tuner=Adam(), stopping=Stopping(...), run=RunOptions(...))`,
+where the `problem` (`wmr_jax.make_problem`) fixes what is simulated and `Scenarios` the
+scenario distribution and the sizes of the training, held-out and test batches.""",
 """# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects a tiny problem.
 import os
 QUICK = os.environ.get("WMR_NOTEBOOK_QUICK") == "1"
@@ -19,24 +24,31 @@ import jax.numpy as jnp
 import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
-import tuning
-from tuning import api, optimize, scenarios""",
+from wmr_jax import distributions
+from tuning.tune import RunOptions, Scenarios, tune
+from tuning.tuners import CMA, Adam, Stopping
+from tuning.tuners.harness import HISTORY_COLUMNS""",
 """md:## Tune with Adam
 
-`tuning.tune` samples seeded training, held-out and test scenarios (payload mass and
-placement, extra inertia, step loads, friction, slip, wheel radius error and sensor noise on
-top of the |sin| payload), optimises a log-scaled, bounded parameterisation of the gains
-with Adam on the smooth-saturation closed loop, stops early on the held-out batch and
-reports default versus tuned on the test batch with the paper's hard saturation.""",
-"""adam = tuning.tune(path="circle", controller="smctd", payload="paper", n_scenarios=N_TRAIN,
-                   n_heldout=N_HELDOUT, steps=STEPS, method="adam", seed=0, t_final=T_FINAL,
-                   progress=False, plots=False)
+`tune` (from `tuning.tune`) draws seeded training, held-out and test scenarios from the 'paper'
+distribution (payload mass and placement, extra inertia, step loads, friction, slip, wheel
+radius error and sensor noise on top of the |sin| payload): scenarios number 0 .. N_TRAIN-1
+of one seeded sequence train, the next N_HELDOUT are held out, the next N_HELDOUT test.
+It optimises a log-scaled, bounded parameterisation of the gains with Adam on the
+smooth-saturation closed loop, stops early on the held-out batch and reports default versus
+tuned on the test batch with the paper's hard saturation (diverged scenarios are excluded
+from the statistics and counted).""",
+"""problem = W.make_problem("circle", "smctd", t_final=T_FINAL)   # smooth sat for training
+scenarios = Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELDOUT, seed=0)
+quiet = RunOptions(progress=False, plots=False)   # RunOptions(out=...) writes a run directory
+adam = tune(problem, scenarios, tuner=Adam(lr=0.1), stopping=Stopping(steps=STEPS),
+              run=quiet)
 print(adam.table)
 print("tuned Lambda", np.round(np.asarray(adam.gains.lam), 3))
 print("tuned psi   ", np.round(np.asarray(adam.gains.psi), 3))
 print("tuned eps   ", np.round(np.asarray(adam.gains.eps), 3))""",
 """md:## Loss curves""",
-"""cols = {c: i for i, c in enumerate(optimize.HISTORY_COLUMNS)}
+"""cols = {c: i for i, c in enumerate(HISTORY_COLUMNS)}   # then one column per tuned gain
 h = np.asarray(adam.history)
 fig, ax = plt.subplots(figsize=(6, 4))
 ax.plot(h[:, cols["step"]], h[:, cols["train_loss"]], label="training batch (smooth sat)")
@@ -48,24 +60,30 @@ ax.set(xlabel="step", ylabel="mean path error [mm]", yscale="log"); ax.legend()"
 A gradient-free baseline in the same harness (same scenarios, held-out batch and early
 stopping). Each CMA-ES step evaluates a population of candidate gains; compare the
 held-out error and the number of simulations each method used.""",
-"""cma = tuning.tune(path="circle", controller="smctd", payload="paper", n_scenarios=N_TRAIN,
-                  n_heldout=N_HELDOUT, steps=max(2, STEPS // 3), method="cma", seed=0,
-                  t_final=T_FINAL, progress=False, plots=False)
-rows = [("default", adam.report["default"]["avg_path_err_mm"], 0),
-        ("adam", adam.report["tuned"]["avg_path_err_mm"], adam.report["simulations"]),
-        ("cma-es", cma.report["tuned"]["avg_path_err_mm"], cma.report["simulations"])]
-print(f"{'gains':10s}{'test avg path error [mm]':>26s}{'simulations':>14s}")
-for name, err, sims in rows:
-    print(f"{name:10s}{err:26.3f}{sims:14d}")""",
+"""cma = tune(problem, scenarios, tuner=CMA(), stopping=Stopping(steps=max(2, STEPS // 3)),
+             run=quiet)
+rows = [("default", adam.report["test_default"], 0),
+        ("adam", adam.report["test_tuned"], adam.report["simulations"]),
+        ("cma-es", cma.report["test_tuned"], cma.report["simulations"])]
+print(f"{'gains':10s}{'test avg path error [mm]: mean':>32s}{'p95':>9s}{'diverged':>10s}"
+      f"{'simulations':>13s}")
+for name, s, sims in rows:
+    e = s["avg_path_err_mm"]
+    print(f"{name:10s}{e['mean']:32.3f}{e['p95']:9.3f}{s['diverged']:10d}{sims:13d}")""",
 """md:## Paths and torques: tuned against default
 
-One test-like scenario from the tuner's distribution, simulated with the hard saturation.
+The first scenario of the test batch, drawn again from the seeded sequence (scenario number
+N_TRAIN + N_HELDOUT for seed 0: the sampler gives every consumer the same scenario for the
+same seed and index), simulated with the hard saturation and the trajectory kept.
 Chattering shows up as torque total variation.""",
-"""dist = api.distribution("paper", T_FINAL)
-draw = scenarios.sample(dist, jax.random.PRNGKey(123), 1)
-one = lambda tree: jax.tree_util.tree_map(lambda x: x[0], tree)
-runs = {name: W.simulate("circle", "smctd", g, one(draw.scenario), params=one(draw.params),
-                         t_final=T_FINAL, sat="hard")
+"""dist = distributions.preset("paper", T_FINAL)
+index = distributions.index_array([N_TRAIN + N_HELDOUT])
+batch, table = distributions.sample(dist, jax.random.PRNGKey(scenarios.seed), index)
+print({k: round(float(v[0]), 3) for k, v in table.items()})
+run = jax.jit(W.simulate_batch)
+first = lambda tree: jax.tree_util.tree_map(lambda x: x[0], tree)
+hard = problem.with_spec(sat="hard", save=True)
+runs = {name: first(run(hard, g, batch))
         for name, g in (("default", adam.default_gains), ("tuned (adam)", adam.gains))}
 fig, ax = plt.subplots(1, 3, figsize=(15, 4))
 ref = runs["default"].ref
