@@ -29,16 +29,16 @@ from wmr_jax.summary import improvement, summarize
 from . import report as _report
 from .report import TuneResult
 from .store.rundir import RunDir
-from .tuners import TUNERS, Objective, Stopping
-from .tuners import get as get_tuner
-from .tuners.harness import HISTORY_COLUMNS
-from .tuners.harness import run as run_harness
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
+from .tuners import TUNERS, Objective, Stopping
+from .tuners import get as get_tuner
+from .tuners.base import Context
+from .tuners.harness import HISTORY_COLUMNS
+from .tuners.harness import run as run_harness
 from .tuners.objective import Data
 from .tuners.objective import value as objective_value
 from .tuners.parameterize import Bounds, Parameterization
-from .tuners.base import Context
 
 
 def _count(owner, name, v, lo=1):
@@ -118,6 +118,11 @@ class RunOptions:
     plots: bool = True
     callback: Callable | None = None  # callback(k, info, heldout) after each step
     stress: tuple | None = DEFAULT_GRID  # the stress grid of the report (None: no report)
+    plot_format: str = "png"        # figures: 'png', 'svg' or 'pdf'
+
+    def __post_init__(self):
+        if self.plot_format not in ("png", "svg", "pdf"):
+            raise ValueError(f"RunOptions.plot_format must be png, svg or pdf, got {self.plot_format!r}")
 
 
 def robot_dict(p: RobotParams) -> dict:
@@ -271,9 +276,22 @@ def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, con
     }
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
     if rd is not None:
+        track = _tracks(hard, default, tuned, test) if run.plots else None
         rep["total_s"] = time.perf_counter() - t_start
-        _report.write_all(rd.path, result, plots=run.plots)
+        _report.write_all(rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format)
     return result
+
+
+def _tracks(hard, default, tuned, test):
+    """Trajectories of test scenario 0 with the default and the tuned gains (for plots)."""
+    one = test.take(jnp.asarray([0]))
+    p = hard.with_spec(save=True).for_batch(one)
+    out = {}
+    for name, g in (("default", default), ("tuned", tuned)):
+        r = wmr_jax.simulate_batch(p, g, one)
+        out[name] = (jax.tree_util.tree_map(lambda x: x[0], r._replace(ref=None))._replace(ref=r.ref),
+                     g)
+    return out, np.asarray(one.scenario.tau_max[0])
 
 
 def improvement_factor(report: dict) -> float:

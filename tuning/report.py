@@ -160,8 +160,9 @@ def gains_record(report: dict, gains: Gains) -> dict:
                     "saturation": "hard"})
 
 
-def write_all(out: str, result, plots: bool = True) -> list:
-    """Every file of a tuning run; returns the paths written."""
+def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png") -> list:
+    """Every file of a tuning run; returns the paths written. ``tracks``: ({name: (one
+    unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures."""
     rep = result.report
     names = tuple(rep["config"]["search"]["names"])
     files = {"gains": "gains.json", "history": "history.csv", "report": "report.json",
@@ -175,15 +176,23 @@ def write_all(out: str, result, plots: bool = True) -> list:
         files["stress"] = os.path.join(out, "stress.json")
         write_json(files["stress"], rep["stress"])
     if plots and rep.get("stress"):
-        files["stress_plot"] = os.path.join(out, "stress.png")
+        files["stress_plot"] = os.path.join(out, f"stress.{fmt}")
         _stress_plot(rep["stress"]).savefig(files["stress_plot"], dpi=100)
     if plots:
-        files["loss_plot"] = os.path.join(out, "loss.png")
-        files["path_error_plot"] = os.path.join(out, "path_error.png")
+        files["loss_plot"] = os.path.join(out, f"loss.{fmt}")
+        files["path_error_plot"] = os.path.join(out, f"path_error.{fmt}")
         t = f"{rep['controller']} on {rep['path']}, {rep['method']}"
         h = np.asarray(result.history)[:, :len(HISTORY_COLUMNS)]
         plot_losses(files["loss_plot"], h, t)
         plot_before_after(files["path_error_plot"], result.test_default, result.test_tuned, t)
+    if plots and tracks is not None:
+        from wmr_jax.plots import plot_run
+
+        runs, tau_max = tracks
+        for name, (res, g) in runs.items():
+            files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
+            plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max,
+                     gains=g).savefig(files[f"tracking_{name}"], dpi=90)
     write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
 

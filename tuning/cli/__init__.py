@@ -17,6 +17,7 @@ COMMANDS = {
     "montecarlo": "tuning.cli.montecarlo",
     "check-tdc": "tuning.cli.check_tdc",
     "export": "tuning.cli.export",
+    "stress": "tuning.cli.stress",
 }
 
 

@@ -5,8 +5,17 @@ import io
 import json
 import os
 
-from .common import (PAYLOADS, SEED_MAX, add_model_args, load_gains_arg, nonneg_float, path_arg,
-                     positive_float, positive_int, robots)
+from .common import (
+    PAYLOADS,
+    SEED_MAX,
+    add_model_args,
+    load_gains_arg,
+    nonneg_float,
+    path_arg,
+    positive_float,
+    positive_int,
+    robots,
+)
 
 
 def add_parser(sub):

@@ -7,8 +7,15 @@ from __future__ import annotations
 import json
 import os
 
-from .common import (SEED_MAX, add_model_args, gains_and_settings, path_arg, positive_float,
-                     positive_int, robots)
+from .common import (
+    SEED_MAX,
+    add_model_args,
+    gains_and_settings,
+    path_arg,
+    positive_float,
+    positive_int,
+    robots,
+)
 
 
 def add_parser(sub):

@@ -3,8 +3,16 @@ from __future__ import annotations
 
 import json
 
-from .common import (PAYLOADS, SEED_MAX, add_model_args, gains_and_settings, path_arg,
-                     positive_float, positive_int, robots)
+from .common import (
+    PAYLOADS,
+    SEED_MAX,
+    add_model_args,
+    gains_and_settings,
+    path_arg,
+    positive_float,
+    positive_int,
+    robots,
+)
 
 
 def add_parser(sub):

@@ -3,8 +3,15 @@ from __future__ import annotations
 
 import os
 
-from .common import (SEED_MAX, add_model_args, nonneg_float, path_arg, positive_float,
-                     positive_int, robots)
+from .common import (
+    SEED_MAX,
+    add_model_args,
+    nonneg_float,
+    path_arg,
+    positive_float,
+    positive_int,
+    robots,
+)
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
@@ -37,6 +44,12 @@ def add_parser(sub):
     p.add_argument("--cvar-alpha", type=positive_float("--cvar-alpha"), default=0.2)
     p.add_argument("--tv-weight", type=nonneg_float("--tv-weight"), default=0.0,
                    help="penalty on torque total variation [mm per N m]")
+    p.add_argument("--tv-budget", type=nonneg_float("--tv-budget"), default=3.0,
+                   help="chatter budget: each scenario's torque TV at most this x the starting "
+                        "gains' (default 3; 0: off)")
+    p.add_argument("--no-stress", action="store_true", help="skip the stress report")
+    p.add_argument("--no-actuator", action="store_true",
+                   help="tune without the drive's delay/lag ranges (the paper's ideal actuator)")
     p.add_argument("--energy-weight", type=nonneg_float("--energy-weight"), default=0.0,
                    help="penalty on control energy [mm per N^2 m^2 s]")
     p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
@@ -51,6 +64,7 @@ def add_parser(sub):
     p.add_argument("--checkpoint-every", type=positive_int("--checkpoint-every"), default=None)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--plot-format", choices=("png", "svg", "pdf"), default="png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print report.json instead of the table")
     p.set_defaults(func=run)
@@ -75,11 +89,10 @@ def build(args):
 
     import wmr_jax
     from tuning import autotune as T
-
-    from .montecarlo import _sets_t_final
     from tuning.tuners import Objective, Stopping, parse_bounds
 
     from .common import load_gains_arg
+    from .montecarlo import _sets_t_final
 
     if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ValueError(f"--out {args.out!r} exists and is not a directory")
@@ -91,18 +104,22 @@ def build(args):
     if args.dist and not _sets_t_final(args.dist):
         dist = dataclasses.replace(dist, t_final=problem.t_final)
     scenarios = T.Scenarios(dist, n_train=args.scenarios, n_heldout=args.heldout, seed=args.seed,
-                            robot=None if not args.robot else robot)
+                            robot=None if not args.robot else robot,
+                            actuator=not args.no_actuator)
     if args.cvar_alpha > 1:
         raise ValueError(f"--cvar-alpha must be in (0, 1], got {args.cvar_alpha}")
     objective = Objective(metric=args.metric, reduce=args.objective, cvar_alpha=args.cvar_alpha,
-                          tv_weight=args.tv_weight, energy_weight=args.energy_weight)
+                          tv_weight=args.tv_weight, energy_weight=args.energy_weight,
+                          tv_budget=args.tv_budget or None)
     search = T.Search(init=load_gains_arg(args.init), bounds=parse_bounds(args.bounds),
                       tune_w=args.tune_w)
     stop = {k: getattr(args, k) for k in ("eval_every", "patience", "checkpoint_every", "budget_s")
             if getattr(args, k) is not None}
     stopping = Stopping(steps=args.steps, **stop)
     run = T.RunOptions(out=args.out, resume=args.resume, force=args.force,
-                       progress=not args.quiet, plots=not args.no_plots)
+                       progress=not args.quiet, plots=not args.no_plots,
+                       stress=None if args.no_stress else T.DEFAULT_GRID,
+                       plot_format=args.plot_format)
     return dict(problem=problem, scenarios=scenarios, tuner=_tuner(args), objective=objective,
                 search=search, stopping=stopping, run=run)
 
@@ -110,14 +127,15 @@ def build(args):
 def run(args) -> int:
     import json
 
-    from tuning.store.files import jsonable
     from tuning.autotune import tune
+    from tuning.store.files import jsonable
 
     res = tune(**build(args))
     if args.json:
         print(json.dumps(jsonable(res.report), allow_nan=False))
     else:
         print(res.table)
+        figs = "" if args.no_plots else f", figures (*.{args.plot_format})"
         print(f"wrote {os.path.join(args.out, 'gains.json')} (use: wmr simulate --gains ...), "
-              f"history.csv, report.json{'' if args.no_plots else ', loss.png, path_error.png'}")
+              f"report.json, stress.json, history.csv{figs}")
     return 0

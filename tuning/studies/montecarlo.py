@@ -20,13 +20,11 @@ configuration), checked on load; the directory is locked while the study runs.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 from typing import Callable
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
@@ -39,8 +37,8 @@ from ..store.files import load_npz, save_npz, write_json
 from ..store.progress import Progress
 from ..store.rundir import RunDir
 from . import mc_outputs as _out
-
 from .mc_outputs import METRIC_KEYS, SENS_PARAMS  # noqa: F401 (re-exported)
+
 FORMAT = 2  # version of the chunk/summary layout
 BYTES_PER_SCENARIO = 8 * (len(METRIC_KEYS) + 16)  # host memory of one scenario's results
 

@@ -44,13 +44,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
+from wmr_jax import distributions as _dists
 from wmr_jax import payload as _payload
 from wmr_jax import scenario as _scenario
 from wmr_jax.controllers.allocation import input_map
 from wmr_jax.disturbances import contact_at
 from wmr_jax.dynamics import mass_matrix, reduced_inertia
-
-from wmr_jax import distributions as _dists
 
 COORDS = ("x_c", "y_c", "phi", "theta_r", "theta_l")
 NOMINAL_MASS = 35.0

@@ -46,8 +46,8 @@ class Objective:
     tv_weight: float = 0.0        # mm per N m of torque total variation
     energy_weight: float = 0.0    # mm per N^2 m^2 s of control energy
     div_penalty_mm: float = 1000.0
-    tv_budget: float | None = None  # chatter budget: each scenario's torque TV at most this
-                                    # x the reference (default) gains' TV on that scenario
+    tv_budget: float | None = 3.0   # chatter budget: the batch's mean torque TV at most this
+                                    # x the reference (default) gains' mean TV on it
     budget_weight: float = 1000.0   # mm per unit of squared relative excess over the budget
 
     def __post_init__(self):
@@ -79,10 +79,11 @@ class Objective:
         return jnp.mean(jnp.sort(v)[-k:])
 
     def budget_excess(self, metrics: dict, tv_ref):
-        """Per-scenario relative excess of torque TV over the budget, (S,) >= 0."""
+        """Relative excess of the mean torque TV over the budget (>= 0): the constraint
+        mean_s TV_s <= tv_budget * mean_s TV_ref_s, as the stress report checks it."""
         tv = jnp.asarray(metrics["torque_tv"])
-        ref = jnp.maximum(jnp.asarray(tv_ref, tv.dtype), 1e-9)
-        return jnp.maximum(tv / (self.tv_budget * ref) - 1.0, 0.0)
+        ref = jnp.maximum(jnp.mean(jnp.asarray(tv_ref, tv.dtype)), 1e-9)
+        return jnp.maximum(jnp.mean(tv) / (self.tv_budget * ref) - 1.0, 0.0)
 
     def __call__(self, metrics: dict, status, tv_ref=None):
         """The scalar loss from per-scenario metrics (traced or numpy) and status;
@@ -95,7 +96,7 @@ class Objective:
         if self.tv_budget is not None:
             if tv_ref is None:
                 raise ValueError("Objective.tv_budget needs the reference torque TV per scenario")
-            out = out + self.budget_weight * jnp.mean(self.budget_excess(metrics, tv_ref) ** 2)
+            out = out + self.budget_weight * self.budget_excess(metrics, tv_ref) ** 2
         return out
 
 
