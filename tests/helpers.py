@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import wmr_jax
-from tuning.cli import main
 from tuning.autotune import RunOptions, Scenarios
+from tuning.cli import main
 from tuning.tuners import Stopping
 
 T_SHORT = 3.0   # s: the horizon of unit-test tuning runs

@@ -14,10 +14,10 @@ import pytest
 from helpers import one_line_error, small_problem, small_tune
 
 import wmr_jax
+from tuning.autotune import Scenarios, tune
 from tuning.cli import main
 from tuning.store import checkpoint
-from tuning.autotune import Scenarios, tune
-from tuning.tuners import CMA, Adam, Grid, LBFGS, Objective, RandomSearch, Stopping
+from tuning.tuners import CMA, LBFGS, Adam, Grid, Objective, RandomSearch, Stopping
 from tuning.tuners.base import Context
 from tuning.tuners.objective import gains_loss
 from tuning.tuners.parameterize import Bounds, Parameterization, parse_bounds

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

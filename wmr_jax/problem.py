@@ -22,12 +22,11 @@ import numpy as np
 from . import controllers as _ctrl
 from ._util import check_positive_int, check_time_step
 from .controllers.base import Gains
+from .loop import SimResult, Spec, closed_loop
 from .params import RobotParams
 from .paths import Path, Reference
 from .paths import get as _get_path
-from .loop import SimResult, Spec, closed_loop
 from .scenario import Scenario
-
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
 
