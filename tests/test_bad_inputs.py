@@ -1,0 +1,1128 @@
+"""Bad inputs, systematically (docs/reliability.md, "Bad inputs").
+
+Every value-taking option of every ``wmr`` subcommand, and every field of every input file
+format (gains JSON, distribution TOML, robot TOML, path CSV, stress grid TOML, tuning
+checkpoint, Monte-Carlo chunk), gets at least one bad value. The lists of options and
+fields are computed from the code (the argparse parser, ``dataclasses.fields``,
+``Gains._fields``, the robot file's key sets, the arrays a checkpoint or a chunk holds), and
+a test fails when one of them has no case, so an option or a field added later without a
+bad case fails here.
+
+CLI: each bad value must give exit code 2 and exactly one line on stderr (no traceback)
+that names the flag, the file or the key, before any simulation: the functions that start
+simulations or tuning are replaced by a tripwire (``WORK``), so a value that is accepted
+up to the work fails fast (and a good command line is checked to reach the tripwire).
+Files: each bad file must raise a ValueError naming the field/key (or the file) through the
+public loader; a bad Monte-Carlo chunk must be recomputed (``_load_chunk`` returns None).
+
+Counts: ``python -m pytest tests/test_bad_inputs.py -q -s -k counts``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import json
+import math
+import os
+import zipfile
+
+import jax
+import numpy as np
+import pytest
+
+import wmr_jax
+from tuning import cli
+from tuning.store import checkpoint as ckpt
+from tuning.store.files import load_npz, save_npz
+from tuning.studies import mc_outputs
+from tuning.studies import montecarlo as MC
+from tuning.studies import stress as stress_study
+from tuning.tuners import harness
+from tuning.tuners.base import Context, StepInfo, Stopping
+from wmr_jax import _robot_file as RF
+from wmr_jax import distributions as D
+
+NOT_UTF8 = b"# caf\xe9\n"
+
+
+# =============================================================================== CLI
+class ReachedWork(BaseException):
+    """Raised by the tripwire: the command line was accepted up to the simulation."""
+
+
+# (module, attribute): every simulation or tuning run starts in one of these
+WORK = [
+    ("wmr_jax.sim", "_compiled"),                 # wmr_jax.simulate (simulate, reproduce)
+    ("wmr_jax.problem", "_metrics_status"),       # wmr_jax.evaluate (tune, stress)
+    ("tuning.studies.tdc_check", "_runs"),        # check-tdc
+    ("tuning.studies.montecarlo", "compile_chunk"),  # montecarlo
+    ("tuning.autotune", "run_harness"),           # tune (the tuner's loop)
+]
+
+
+@pytest.fixture
+def tripwire(monkeypatch):
+    def reached(*a, **k):
+        raise ReachedWork(f"reached the work with {len(a)} args")
+
+    for mod, attr in WORK:
+        m = importlib.import_module(mod)
+        assert hasattr(m, attr), f"{mod}.{attr} is gone: update WORK"
+        monkeypatch.setattr(m, attr, reached)
+    x64 = bool(jax.config.jax_enable_x64)
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # --host-devices sets it
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    yield
+    jax.config.update("jax_enable_x64", x64)   # reproduce/--dtype select the precision
+
+
+def _write(path, content):
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    return str(path)
+
+
+def _robot_toml(table="robot", **over):
+    d = {**wmr_jax.RobotParams.drishti().to_dict(), **over}
+    return f"[{table}]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in d.items() if v is not None)
+
+
+def _circle_csv(n=24, T=12.0, R=1.5):
+    t = np.linspace(0.0, T, n)
+    w = 2 * math.pi / 40.0
+    rows = "".join(f"{a:.6f},{R * math.sin(w * a):.6f},{R - R * math.cos(w * a):.6f}\n" for a in t)
+    return "t,x,y\n" + rows
+
+
+@pytest.fixture(scope="module")
+def F(tmp_path_factory):
+    """The files the CLI cases refer to as {name}."""
+    d = tmp_path_factory.mktemp("bad")
+    (d / "adir").mkdir()
+    (d / "dir.csv").mkdir()
+    g = wmr_jax.io.gains_to_dict(wmr_jax.gains(), controller="smctd", td=0.1, path="circle")
+    f = {
+        "missing": str(d / "missing.json"),
+        "missing_toml": str(d / "missing.toml"),
+        "missing_csv": str(d / "missing.csv"),
+        "dir": str(d / "adir"),
+        "dir_csv": str(d / "dir.csv"),
+        "afile": _write(d / "afile", "x"),
+        "unwritable": UNWRITABLE + "/out",
+        "gains_good": _write(d / "good.json", json.dumps(g)),
+        "gains_trunc": _write(d / "trunc.json", '{"lam": [2, 2, 2'),
+        "gains_bool": _write(d / "bool.json", '{"lam": true, "psi": 0.5, "eps": 0.5}'),
+        "gains_eps0": _write(d / "eps0.json", '{"lam": 2, "psi": 0.5, "eps": 0}'),
+        "gains_deep": _write(d / "deep.json", "[" * 100000),
+        "gains_nostore": _write(d / "nostore.json", '{"lam": 2, "psi": 0.5, "eps": 0.5}'),
+        "gains_ctrl": _write(d / "ctrl.json", json.dumps(dict(g, controller="pid"))),
+        "gains_sat": _write(d / "sat.json", json.dumps(dict(g, sat="soft"))),
+        "robot_good": _write(d / "robot.toml", _robot_toml()),
+        "robot_neg": _write(d / "robot_neg.toml", _robot_toml(m=-35.0)),
+        "robot_notable": _write(d / "robot_notable.toml", _robot_toml("nominal")),
+        "dist_toml": _write(d / "dist_bad.toml", "payload_mass = [0, \n"),
+        "dist_key": _write(d / "dist_key.toml", "[distribution]\nmass = [0, 1]\n"),
+        "dist_prob": _write(d / "dist_prob.toml", 'step_prob = "abc"\n'),
+        "dist_5": _write(d / "dist_5.toml", "distribution = 5\n"),
+        "dist_latin1": _write(d / "dist_latin1.toml", NOT_UTF8 + b"step_prob = 0.5\n"),
+        "grid_toml": _write(d / "grid_bad.toml", "[[stress]\n"),
+        "grid_key": _write(d / "grid_key.toml", '[[stress]]\nname = "a"\ndelai = 0.01\n'),
+        "grid_neg": _write(d / "grid_neg.toml", '[[stress]]\nname = "a"\ndelay = -0.01\n'),
+        "grid_long": _write(d / "grid_long.toml", '[[stress]]\nname = "long"\ndelay = 0.5\n'),
+        "csv_header": _write(d / "header.csv", "a,b,c\n0,0,0\n1,1,1\n2,2,2\n3,3,3\n"),
+        "csv_nan": _write(d / "nan.csv", _circle_csv().replace("\n1.043478,", "\nnan,", 1)),
+        "csv_text": _write(d / "text.csv", _circle_csv() + "13,abc,0\n"),
+        "results_bad": _write(d / "results.json", '{"check": {}}'),
+    }
+    assert "nan," in open(f["csv_nan"]).read()
+    wmr_jax.paths.from_csv(_write(d / "circle.csv", _circle_csv()))  # the base CSV is good
+    f["csv_good"] = str(d / "circle.csv")
+    return f
+
+
+# Bad values by kind of option (each expects the flag in the message unless given).
+POS_FLOAT = ["abc", "nan", "inf", "0", "-1"]
+NONNEG_FLOAT = ["abc", "nan", "inf", "-1"]
+POS_INT = ["abc", "2.5", "0"]
+NONNEG_INT = ["abc", "2.5", "-1"]
+SEED = ["abc", "-1", "4294967296", "1180591620717411303424"]
+CHOICE = ["bogus"]
+
+
+def MODEL(gains=True, controller=True, td=True):
+    """The options of tuning.cli.common.add_model_args."""
+    t = {
+        "--robot": [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
+                    ("{robot_neg}", ("{robot_neg}", "m must be positive")),
+                    ("{robot_notable}", ("{robot_notable}", "[robot]")),
+                    ("{csv_good}", "{csv_good}")],
+        "--nominal": [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
+                      ("{robot_neg}", ("{robot_neg}", "m must be positive"))],
+        "--path": [("square", "square"), ("{missing_csv}", "{missing_csv}"),
+                   ("{dir_csv}", "{dir_csv}"), ("{csv_header}", ("{csv_header}", "header")),
+                   ("{csv_nan}", ("{csv_nan}", "t is not finite")),
+                   ("{csv_text}", ("{csv_text}", "column x"))],
+    }
+    if controller:
+        t["--controller"] = [("bogus", "bogus")]
+    if gains:
+        t["--gains"] = [("{missing}", "{missing}"), ("{dir}", "{dir}"),
+                        ("{gains_trunc}", ("{gains_trunc}", "not valid JSON")),
+                        ("{gains_bool}", ("{gains_bool}", "lam")),
+                        ("{gains_eps0}", ("{gains_eps0}", "eps")),
+                        ("{gains_deep}", "{gains_deep}"),
+                        ("{gains_ctrl}", "pid"), ("{gains_sat}", "soft")]
+    if td:
+        t["--td"] = POS_FLOAT + [("1e-9", "control steps")]
+    return t
+
+
+DIST_FILE = [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
+             ("{dist_toml}", ("{dist_toml}", "not valid TOML")), ("{dist_key}", "mass"),
+             ("{dist_prob}", "step_prob"), ("{dist_5}", "table"),
+             ("{dist_latin1}", "{dist_latin1}")]
+UNWRITABLE = "/proc/wmr-jax-bad-inputs"   # cannot be created, even by root
+OUT_DIR = [("{afile}", "{afile}"), ("{unwritable}", UNWRITABLE)]
+T_FINAL = POS_FLOAT + [("0.05", "t_final"), ("1e9", "control steps")]
+
+# subcommand -> option -> cases; a case is a value (the message must name the option), a
+# (value, text or tuple of texts) pair, or (list of arguments, text) for combinations.
+CLI_TABLE = {
+    "simulate": {
+        **MODEL(),
+        "--payload": CHOICE, "--t-final": T_FINAL, "--substeps": POS_INT,
+        "--sat": CHOICE, "--alloc": CHOICE, "--seed": SEED, "--dtype": CHOICE,
+        "--plot": [("{unwritable}.png", UNWRITABLE), ("{dir}", "{dir}"),
+                   ("{dir}/plot.bogus", "bogus")],
+    },
+    "reproduce": {
+        "--out": OUT_DIR, "--seeds": POS_INT, "--tune-steps": POS_INT,
+        "--tuned-gains": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
+                          ("{results_bad}", ("{results_bad}", "tuned gains")),
+                          ("{gains_trunc}", "{gains_trunc}"),
+                          (["--quick", "--tuned-gains", "{missing}"], "--tuned-gains")],
+        "--dpi": ["abc", "2.5", ("29", "--dpi"), ("601", "dpi")],
+        "--dtype": CHOICE,
+    },
+    "tune": {
+        **MODEL(gains=False, td=False),
+        "--payload": CHOICE, "--scenarios": POS_INT, "--heldout": POS_INT, "--steps": POS_INT,
+        "--method": CHOICE, "--seed": SEED, "--out": OUT_DIR, "--dist": DIST_FILE,
+        "--t-final": T_FINAL, "--td": POS_FLOAT + [("1e-9", "control steps")],
+        "--objective": CHOICE, "--metric": CHOICE,
+        "--cvar-alpha": POS_FLOAT + ["1.5"],
+        "--tv-weight": NONNEG_FLOAT, "--tv-budget": NONNEG_FLOAT,
+        "--energy-weight": NONNEG_FLOAT,
+        "--bounds": ["nonsense", ("bogus=1:2", "bogus"), ("lam=5:1", "lam"),
+                     ("lam=nan:1", "lam"), ("lam=-1:1", "lam"), ("lam=a:b", "lam")],
+        "--init": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
+                   ("{gains_trunc}", "{gains_trunc}"), ("{gains_bool}", "lam"),
+                   ("{gains_eps0}", "eps")],
+        "--lr": POS_FLOAT + [(["--method", "cma", "--lr", "0.1"], "--lr")],
+        "--popsize": POS_INT + [(["--method", "adam", "--popsize", "4"], "--popsize")],
+        "--budget-s": POS_FLOAT, "--eval-every": POS_INT, "--patience": POS_INT,
+        "--checkpoint-every": POS_INT, "--dtype": CHOICE, "--plot-format": CHOICE,
+    },
+    "montecarlo": {
+        **MODEL(),
+        "--n": POS_INT + [("1000000000000", "scenario indices")], "--chunk": POS_INT,
+        "--dist": DIST_FILE, "--seed": SEED, "--sat": CHOICE, "--t-final": T_FINAL,
+        "--substeps": POS_INT, "--dtype": CHOICE, "--out": OUT_DIR, "--block": POS_INT,
+        "--sens-n": NONNEG_INT, "--host-devices": POS_INT + [("3", "--host-devices")],
+    },
+    "check-tdc": {
+        **MODEL(controller=False, td=False),
+        "--payload": CHOICE, "--scenarios": POS_INT, "--distribution": DIST_FILE,
+        "--gamma": NONNEG_FLOAT,
+        "--nominal-mass": POS_FLOAT + [(["--nominal", "{robot_good}", "--nominal-mass", "30"],
+                                        "--nominal-mass")],
+        "--controller": [("smc", "smc")], "--alloc": CHOICE, "--sat": CHOICE,
+        "--td": POS_FLOAT + [("1e-9", "control steps")], "--t-final": T_FINAL,
+        "--substeps": POS_INT, "--skip": NONNEG_FLOAT + [("100", "--skip")], "--seed": SEED,
+        "--dtype": CHOICE, "--out": OUT_DIR,
+    },
+    "export": {
+        "--gains": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
+                    ("{gains_trunc}", "{gains_trunc}"), ("{gains_eps0}", "eps"),
+                    ("{gains_nostore}", ("{gains_nostore}", "controller"))],
+        "--format": CHOICE,
+        "--nominal": [("{missing_toml}", "{missing_toml}"),
+                      ("{robot_neg}", ("{robot_neg}", "m must be positive"))],
+        "--controller": [("bogus", "bogus"), ("smc", "contradicts")],
+        "--td": [(["--gains", "{gains_nostore}", "--controller", "smctd", f"--td={v}"], "td")
+                 for v in POS_FLOAT] + [("0.2", "contradicts")],
+        "--vectors": POS_INT,
+        "--out": [("{dir}", "{dir}"), ("{unwritable}", UNWRITABLE)],
+    },
+    "stress": {
+        **MODEL(),
+        "--baseline": [("{missing}", "{missing}"), ("{gains_trunc}", "{gains_trunc}"),
+                       ("{gains_eps0}", "eps")],
+        "--payload": CHOICE, "--scenarios": POS_INT, "--seed": SEED, "--t-final": T_FINAL,
+        "--grid": [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
+                   ("{grid_toml}", ("{grid_toml}", "not valid TOML")),
+                   ("{grid_key}", "delai"), ("{grid_neg}", "delay"),
+                   ("{grid_long}", "exceeds td")],
+        "--out": OUT_DIR,
+    },
+}
+
+# options that take no value (nothing bad to give them): asserted against the parser
+NO_VALUE = {
+    "wmr": {"--version"},
+    "simulate": {"--force", "--literal", "--json"},
+    "reproduce": {"--quick", "--literal", "--tuned"},
+    "tune": {"--resume", "--force", "--no-stress", "--no-actuator", "--tune-w", "--no-plots",
+             "--quiet", "--json"},
+    "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--json"},
+    "check-tdc": {"--force", "--json"},
+    "export": set(),
+    "stress": {"--force", "--json"},
+}
+
+# a cheap, valid command line per subcommand; each case appends its bad argument(s)
+BASE = {
+    "simulate": ["--t-final", "0.3"],
+    "reproduce": ["--out", "{tmp}/repro", "--dtype", "float32"],
+    "tune": ["--t-final", "0.3", "--scenarios", "1", "--heldout", "1", "--steps", "1",
+             "--no-plots", "--quiet", "--no-stress", "--out", "{tmp}/tune"],
+    "montecarlo": ["--n", "2", "--chunk", "2", "--block", "2", "--sens-n", "0", "--t-final",
+                   "0.3", "--no-plots", "--no-progress", "--out", "{tmp}/mc"],
+    "check-tdc": ["--t-final", "0.3", "--scenarios", "2"],
+    "export": ["--gains", "{gains_good}", "--out", "{tmp}/gains.yaml"],
+    "stress": ["--t-final", "0.3", "--scenarios", "2"],
+}
+
+
+def _subparsers(parser):
+    acts = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return acts[0].choices
+
+
+def parser_options():
+    """{command: (value-taking options, options without a value)} from the parser."""
+    parser = cli.build_parser()
+    out = {}
+    for name, p in [("wmr", parser)] + list(_subparsers(parser).items()):
+        val, flag = set(), set()
+        for a in p._actions:
+            if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)):
+                continue
+            opt = max(a.option_strings, key=len)
+            (flag if a.nargs == 0 else val).add(opt)
+        out[name] = (val, flag)
+    return out
+
+
+def _expand(sub, opt, case):
+    """-> (id, subcommand, extra argv, expected texts)."""
+    if isinstance(case, str):
+        case = (case, opt)
+    arg, text = case
+    texts = (text,) if isinstance(text, str) else tuple(text)
+    if isinstance(arg, list):
+        return f"{sub} {' '.join(arg)}", sub, list(arg), texts
+    return f"{sub} {opt}={arg}", sub, [f"{opt}={arg}"], texts
+
+
+CLI_CASES = [_expand(sub, opt, c) for sub, opts in CLI_TABLE.items()
+             for opt, cases in opts.items() for c in cases]
+EXTRA_CLI_CASES = [   # not about one option
+    ("unknown command", ["fly"], ("fly",)),
+    ("unknown option", ["simulate", "--frobnicate"], ("--frobnicate",)),
+    ("montecarlo without --n", ["montecarlo"], ("--n",)),
+    ("export without --gains", ["export"], ("--gains",)),
+    ("reproduce without --out", ["reproduce"], ("--out",)),
+]
+
+
+def _run_cli(argv, capsys):
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:
+        rc = e.code
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def _fmt(s, F, tmp):
+    return s.format(tmp=tmp, **F)
+
+
+def _check_rejected(argv, texts, F, tmp_path, capsys):
+    argv = [_fmt(a, F, tmp_path) for a in argv]
+    try:
+        rc, out, err = _run_cli(argv, capsys)
+    except ReachedWork:
+        pytest.fail(f"{argv}: accepted up to the simulation/tuning (not validated up front)")
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2, f"{argv}: exit {rc}, stderr {err[-800:]!r}"
+    assert "Traceback" not in err, err
+    assert len(lines) == 1, f"{argv}: {len(lines)} lines on stderr: {err[-800:]!r}"
+    for t in texts:
+        assert _fmt(t, F, tmp_path) in lines[0], f"{argv}: {lines[0]!r} does not name {t!r}"
+
+
+@pytest.mark.parametrize("sub,argv_extra,texts", [c[1:] for c in CLI_CASES],
+                         ids=[c[0] for c in CLI_CASES])
+def test_cli_bad_value_exits_2_with_one_named_line(sub, argv_extra, texts, F, tmp_path, capsys,
+                                                   tripwire):
+    _check_rejected([sub] + BASE[sub] + argv_extra, texts, F, tmp_path, capsys)
+
+
+@pytest.mark.parametrize("argv,texts", [c[1:] for c in EXTRA_CLI_CASES],
+                         ids=[c[0] for c in EXTRA_CLI_CASES])
+def test_cli_bad_command_line(argv, texts, F, tmp_path, capsys, tripwire):
+    _check_rejected(argv, texts, F, tmp_path, capsys)
+
+
+@pytest.mark.parametrize("sub", sorted(BASE))
+def test_cli_base_command_line_is_good(sub, F, tmp_path, capsys, tripwire):
+    """The base command lines are valid: they reach the work (the tripwire), or for export
+    finish, so a bad case's exit 2 comes from its bad value."""
+    argv = [_fmt(a, F, tmp_path) for a in [sub] + BASE[sub]]
+    if sub == "export":
+        rc, out, err = _run_cli(argv, capsys)
+        assert rc == 0, err
+        return
+    with pytest.raises(ReachedWork):
+        _run_cli(argv, capsys)
+
+
+def test_cli_table_covers_every_option():
+    """Every value-taking option of every subcommand has a bad case; the options without a
+    value are the ones listed in NO_VALUE."""
+    opts = parser_options()
+    assert set(opts) == set(CLI_TABLE) | {"wmr"}, "a subcommand without a CLI_TABLE entry"
+    assert opts["wmr"][0] == set()
+    for sub, (val, flag) in opts.items():
+        if sub == "wmr":
+            assert flag == NO_VALUE["wmr"]
+            continue
+        assert set(CLI_TABLE[sub]) == val, (
+            f"wmr {sub}: options without a bad case {sorted(val - set(CLI_TABLE[sub]))}, "
+            f"stale entries {sorted(set(CLI_TABLE[sub]) - val)}")
+        assert flag == NO_VALUE[sub], f"wmr {sub}: flags {sorted(flag)}"
+        assert all(CLI_TABLE[sub][o] for o in val)
+
+
+# ============================================================================= files
+def _toml(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float) and math.isnan(v):
+        return "nan"
+    if isinstance(v, float) and math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+MISSING = object()   # "delete this key"
+NAN, INF = float("nan"), float("inf")
+
+
+def _cases(field, values, text=None):
+    """(field, value, expected text) for each value; the text defaults to the field."""
+    return [(field, v, text or field) for v in values]
+
+
+# ------------------------------------------------------------------------- gains JSON
+def gains_fields():
+    """The keys of a schema-1 gains file: what the library writes, plus the run settings
+    and the nominal model that readers take from it (simulate, montecarlo, export)."""
+    doc = wmr_jax.io.gains_to_dict(wmr_jax.gains(), controller="smctd", td=0.1, path="circle")
+    return set(doc) | {"sat", "alloc", "nominal"}
+
+
+def _gains_doc():
+    doc = wmr_jax.io.gains_to_dict(wmr_jax.gains(), controller="smctd", td=0.1, path="circle")
+    doc.update(sat="hard", alloc="weighted", nominal=wmr_jax.RobotParams.drishti().to_dict())
+    return doc
+
+
+GAINS_CASES = (
+    _cases("lam", ["fast", True, NAN, -1.0, [1.0, 2.0, 3.0], MISSING, None, {"a": 1}])
+    + _cases("psi", ["x", [True] * 5, NAN, -0.1, [1.0, 2.0], MISSING])
+    + _cases("eps", ["x", False, NAN, 0.0, INF, MISSING])
+    + _cases("w", ["x", True, [1.0, NAN, 0, 0, 0], -1.0, [0.0, 0.0, 1.0, 1.0, 1.0]])
+    + _cases("schema", ["1", True, 2, -1, 1.5])
+    + _cases("controller", [5, True, ["smctd"]])
+    + _cases("td", ["0.1", True, 0.0, -0.1, NAN, INF])
+    + _cases("coordinates", [["x", "y"], 5])
+    + _cases("units", [5, {"lam": "furlong"}])
+    + _cases("path", [5, True])
+    + _cases("sat", ["soft", 5])
+    + _cases("alloc", ["pinv", 5])
+    + _cases("nominal", [{"m": -35.0}, 5, {**wmr_jax.RobotParams.drishti().to_dict(),
+                                           "mass": 35.0}])
+)
+# keys only readers beyond load_gains_file interpret: tried through wmr_jax.export
+GAINS_VIA_EXPORT = {"sat", "alloc", "nominal"}
+GAINS_FILE_CASES = [   # (id, bytes, text)
+    ("truncated", b'{"lam": [2, 2, 2, 2, 2], "psi": [0.5', "not valid JSON"),
+    ("empty", b"", "not valid JSON"),
+    ("binary", b"\x00\x01garbage", "{file}"),
+    ("not UTF-8", NOT_UTF8 + b'{"lam": 2}', "UTF-8"),
+    ("not an object", b"[1, 2, 3]", "JSON object"),
+    ("deeply nested", b"[" * 100000, "{file}"),
+    ("NaN literal", b'{"lam": NaN, "psi": 0.5, "eps": 0.5}', "lam"),
+]
+
+
+def _load_gains_case(path, field):
+    if field in GAINS_VIA_EXPORT:
+        from wmr_jax.export import export_gains_file
+        return export_gains_file(path, "yaml", n=1)
+    return wmr_jax.io.load_gains_file(path)
+
+
+@pytest.mark.parametrize("field,value,text", GAINS_CASES,
+                         ids=[f"{c[0]}={c[1]!r}"[:60] for c in GAINS_CASES])
+def test_gains_file_bad_field(field, value, text, tmp_path):
+    doc = _gains_doc()
+    if value is MISSING:
+        del doc[field]
+    else:
+        doc[field] = value
+    f = _write(tmp_path / "g.json", json.dumps(doc))
+    with pytest.raises(ValueError) as e:
+        _load_gains_case(f, field)
+    assert text in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("content,text", [c[1:] for c in GAINS_FILE_CASES],
+                         ids=[c[0] for c in GAINS_FILE_CASES])
+def test_gains_file_bad_file(content, text, tmp_path):
+    f = _write(tmp_path / "g.json", content)
+    with pytest.raises(ValueError) as e:
+        wmr_jax.io.load_gains_file(f)
+    assert text.format(file=f) in str(e.value) and f in str(e.value), str(e.value)
+
+
+def test_gains_file_missing_or_directory(tmp_path):
+    for f in (str(tmp_path / "nope.json"), str(tmp_path)):
+        with pytest.raises(ValueError, match="cannot read gains file") as e:
+            wmr_jax.io.load_gains_file(f)
+        assert f in str(e.value)
+
+
+def test_gains_base_document_is_good(tmp_path):
+    f = _write(tmp_path / "g.json", json.dumps(_gains_doc()))
+    wmr_jax.io.load_gains_file(f)
+    from wmr_jax.export import export_gains_file
+    assert "lam" in export_gains_file(f, "yaml", n=1)
+
+
+# ------------------------------------------------------------------ distribution TOML
+def dist_fields():
+    return {f.name for f in dataclasses.fields(D.Distribution)}
+
+
+_PAIR_BAD = ["abc", [True, 1.0], [NAN, 1.0], [0.0, 1.0, 2.0], 5.0, [1.0, 0.0]]
+DIST_CASES = (
+    _cases("base", [5, "moon", True])
+    + [c for k in ("payload_mass", "payload_px", "payload_py", "inertia_delta", "step_mass",
+                   "viscous", "coulomb", "slip_kappa", "wheel_radius_err", "noise_pos",
+                   "delay", "tau_lag") for c in _cases(k, _PAIR_BAD)]
+    + _cases("payload_mass", [[-1.0, 2.0]]) + _cases("inertia_delta", [[-1.0, 0.0]])
+    + _cases("step_mass", [[-1.0, 0.0]]) + _cases("viscous", [[-1.0, 0.0]])
+    + _cases("coulomb", [[-0.5, 0.0]]) + _cases("noise_pos", [[-1e-3, 0.0]])
+    + _cases("slip_kappa", [[0.5, 1.5], [-0.1, 0.5]])
+    + _cases("wheel_radius_err", [[-1.5, -1.2]])        # a wheel radius <= 0
+    + _cases("delay", [[-0.01, 0.0]]) + _cases("tau_lag", [[-0.01, 0.0]])
+    + _cases("step_prob", ["abc", True, NAN, 1.5, -0.1])
+    + _cases("slip_prob", ["abc", False, NAN, 2.0, -0.5])
+    + _cases("t_final", ["abc", True, NAN, 0.0, -1.0, INF])
+    + _cases("torque_limit", ["abc", True, NAN, 0.0, -1.0])
+    + _cases("encoders", [1, "yes"])
+)
+DIST_FILE_CASES = [   # (id, bytes, text)
+    ("not TOML", b"payload_mass = [0, \n", "not valid TOML"),
+    ("not UTF-8", NOT_UTF8 + b"step_prob = 0.5\n", "{file}"),
+    ("unknown key", b"payload_mas = [0, 1]\n", "payload_mas"),
+    ("unknown key in table", b"[distribution]\nstep_probability = 0.5\n", "step_probability"),
+    ("distribution not a table", b"distribution = 5\n", "table"),
+    ("keys outside the [distribution] table", b"step_prob = 2.0\n[distribution]\n"
+                                              b"slip_prob = 0.1\n", "step_prob"),
+]
+
+
+@pytest.mark.parametrize("field,value,text", DIST_CASES,
+                         ids=[f"{c[0]}={c[1]!r}" for c in DIST_CASES])
+def test_distribution_file_bad_field(field, value, text, tmp_path):
+    for body in (f"{field} = {_toml(value)}\n", f"[distribution]\n{field} = {_toml(value)}\n"):
+        f = _write(tmp_path / "d.toml", body)
+        with pytest.raises(ValueError) as e:
+            D.from_toml(f)
+        assert text in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("content,text", [c[1:] for c in DIST_FILE_CASES],
+                         ids=[c[0] for c in DIST_FILE_CASES])
+def test_distribution_file_bad_file(content, text, tmp_path):
+    f = _write(tmp_path / "d.toml", content)
+    with pytest.raises(ValueError) as e:
+        D.from_toml(f)
+    assert text.format(file=f) in str(e.value), str(e.value)
+
+
+def test_distribution_file_missing_or_directory(tmp_path):
+    for f in (str(tmp_path / "nope.toml"), str(tmp_path)):
+        with pytest.raises(ValueError, match="cannot read distribution file") as e:
+            D.from_toml(f)
+        assert f in str(e.value)
+
+
+# -------------------------------------------------------------------------- robot TOML
+def robot_fields():
+    return set(RF.FIELD_KEYS) | set(RF.PHYSICAL_KEYS) | set(RF.TEXT_KEYS)
+
+
+PHYSICAL = dict(mass=35.0, com_x=-0.05, com_y=0.0, inertia_com=1.779, wheel_inertia=0.0069,
+                rotor_inertia=1.42e-5, gear_ratio=91.0, wheel_radius=0.096, track_width=0.414,
+                point_offset=0.1, caster_x=-0.374, name="drishti", notes="estimates")
+
+
+def _robot_base(form):
+    if form == "field":
+        return {**wmr_jax.RobotParams.drishti().to_dict(), "name": "drishti", "notes": "x"}
+    return dict(PHYSICAL)
+
+
+_NUM_BAD = ["abc", True, NAN, INF]
+ROBOT_CASES = (   # (form, key, value, text)
+    [("field", k, v, k) for k in RF.FIELD_KEYS for v in _NUM_BAD + [MISSING]
+     if not (v is MISSING and k == "K_y")]
+    + [("field", k, -1.0, k) for k in ("m", "I", "Iw", "b", "r", "d")]
+    + [("field", k, 0.0, k) for k in ("m", "I", "Iw", "b", "r")]
+    + [("field", "K", 50.0, "K"), ("field", "K_y", 50.0, "K_y"),
+       ("field", "I", 0.5, "positive definite")]
+    + [("physical", k, v, k) for k in RF.PHYSICAL_KEYS for v in _NUM_BAD]
+    + [("physical", k, MISSING, k) for k in RF._PHYS_REQUIRED]
+    + [("physical", k, -1.0, k) for k in ("mass", "inertia_com", "wheel_inertia",
+                                           "rotor_inertia", "gear_ratio", "wheel_radius",
+                                           "track_width", "point_offset")]
+    + [("physical", "com_x", 0.3, "com_x"), ("physical", "com_y", 0.3, "com_y"),
+       ("physical", "caster_x", 0.0, "caster_x"), ("physical", "gear_ratio", MISSING,
+                                                  "rotor_inertia")]
+    + [(form, k, v, k) for form in ("field", "physical") for k in RF.TEXT_KEYS
+       for v in (5, True, ["a"])]
+    + [("field", "mass", 35.0, "mixes"), ("field", "weight", 35.0, "weight"),
+       ("physical", "Mass", 35.0, "Mass")]
+)
+
+
+def _robot_doc(form, key, value, table="robot"):
+    t = _robot_base(form)
+    if value is MISSING:
+        del t[key]
+    else:
+        t[key] = value
+    return f"[{table}]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in t.items())
+
+
+@pytest.mark.parametrize("form,key,value,text", ROBOT_CASES,
+                         ids=[f"{c[0]}:{c[1]}={c[2] if c[2] is not MISSING else 'MISSING'!r}"
+                              for c in ROBOT_CASES])
+def test_robot_file_bad_key(form, key, value, text, tmp_path):
+    for table in ("robot", "nominal"):
+        f = _write(tmp_path / "r.toml", _robot_doc(form, key, value, table))
+        with pytest.raises(ValueError) as e:
+            wmr_jax.RobotParams.from_toml(f, table=table)
+        msg = str(e.value)
+        assert text in msg and f in msg and f"[{table}]" in msg, msg
+
+
+ROBOT_FILE_CASES = [   # (id, bytes, table, text)
+    ("no [robot] table", b"[nominal]\nm = 35.0\n", "robot", "[robot]"),
+    ("no [nominal] table", _robot_toml().encode(), "nominal", "[nominal]"),
+    ("robot not a table", b"robot = 5\n", "robot", "robot must be a table"),
+    ("not TOML", b"[robot\nm = 1\n", "robot", "not valid TOML"),
+    ("not UTF-8", NOT_UTF8 + _robot_toml().encode(), "robot", "UTF-8"),
+    ("empty table", b"[robot]\n", "robot", "missing key"),
+]
+
+
+@pytest.mark.parametrize("content,table,text", [c[1:] for c in ROBOT_FILE_CASES],
+                         ids=[c[0] for c in ROBOT_FILE_CASES])
+def test_robot_file_bad_file(content, table, text, tmp_path):
+    f = _write(tmp_path / "r.toml", content)
+    with pytest.raises(ValueError) as e:
+        wmr_jax.RobotParams.from_toml(f, table=table)
+    assert text in str(e.value) and f in str(e.value), str(e.value)
+
+
+def test_robot_file_missing_or_directory(tmp_path):
+    for f in (str(tmp_path / "nope.toml"), str(tmp_path)):
+        with pytest.raises(ValueError, match="cannot read robot file") as e:
+            wmr_jax.RobotParams.from_toml(f)
+        assert f in str(e.value)
+
+
+def test_robot_base_tables_are_good(tmp_path):
+    for form in ("field", "physical"):
+        t = _robot_base(form)
+        f = _write(tmp_path / "r.toml", "[robot]\n" + "".join(f"{k} = {_toml(v)}\n"
+                                                               for k, v in t.items()))
+        wmr_jax.RobotParams.from_toml(f)
+
+
+# ---------------------------------------------------------------------------- path CSV
+PATH_COLUMNS = ("t", "x", "y")   # the header from_csv requires (test_path_csv_base_is_good)
+
+
+def _csv_rows():
+    return [[float(v) for v in ln.split(",")] for ln in _circle_csv().splitlines()[1:]]
+
+
+def _csv(rows, header="t,x,y"):
+    return header + "\n" + "".join(",".join(str(v) for v in r) + "\n" for r in rows)
+
+
+def _set(col, row, value):
+    rows = _csv_rows()
+    rows[row][PATH_COLUMNS.index(col)] = value
+    return _csv(rows)
+
+
+PATH_CASES = (   # (column or "file", content, text)
+    [(c, _set(c, 5, v), c) for c in PATH_COLUMNS for v in ("abc", "nan", "inf", "")]
+    + [("t", _set("t", 5, 0.5), "t must increase"), ("t", _set("t", 5, 1.0), "t must increase")]
+    + [("x", _set("x", 5, 50.0), "speed"), ("y", _set("y", 5, -50.0), "speed")]
+    + [(c, _csv([r for i, r in enumerate(_csv_rows())], h), "header")
+       for c, h in (("t", "x,y"), ("x", "t,y,z"), ("y", "t,x,x"), ("t", "t,x,y,z"))]
+    + [("file", _csv(_csv_rows()[:3]), "at least 4"),
+       ("file", _csv(_csv_rows()) + "99,1\n", "expected 3 values"),
+       ("file", "", "empty"), ("file", "# only a comment\n\n", "empty"),
+       ("file", _csv([[float(i), 0.0, 0.0] for i in range(6)]), "speed"),      # a stop
+       ("file", _csv([[0, 0, 0], [1, 1, 0], [2, 2, 0], [3, 1, 0], [4, 0, 0]]), "path file"),
+       ("file", _csv([[0.1 * i, 0.05 * math.cos(i), 0.05 * math.sin(i)] for i in range(60)]),
+        "path file"),                                                           # tight turns
+       ("file", NOT_UTF8 + b"t,x,y\n", "UTF-8")]
+)
+
+
+@pytest.mark.parametrize("col,content,text", PATH_CASES,
+                         ids=[f"{c[0]}:{i}" for i, c in enumerate(PATH_CASES)])
+def test_path_csv_bad_value(col, content, text, tmp_path):
+    f = _write(tmp_path / "p.csv", content)
+    with pytest.raises(ValueError) as e:
+        wmr_jax.paths.from_csv(f)
+    msg = str(e.value)
+    assert text in msg and f in msg, msg
+
+
+def test_path_csv_missing_or_directory(tmp_path):
+    (tmp_path / "d.csv").mkdir()
+    for f in (str(tmp_path / "nope.csv"), str(tmp_path / "d.csv")):
+        with pytest.raises(ValueError, match="cannot read path file") as e:
+            wmr_jax.paths.from_csv(f)
+        assert f in str(e.value)
+
+
+def test_path_csv_base_is_good(tmp_path):
+    p = wmr_jax.paths.from_csv(_write(tmp_path / "p.csv", _csv(_csv_rows())))
+    assert p.t_final == pytest.approx(12.0)
+    # the columns may come in any order, the header names them
+    rows = [[r[2], r[0], r[1]] for r in _csv_rows()]
+    wmr_jax.paths.from_csv(_write(tmp_path / "q.csv", _csv(rows, "y,t,x")))
+
+
+# ---------------------------------------------------------------------- stress grid TOML
+def stress_fields():
+    return {f.name for f in dataclasses.fields(stress_study.Stress)}
+
+
+STRESS_CASES = (   # (field, value, text)
+    _cases("name", [5, "", True, MISSING])
+    + [c for k in ("delay", "tau_lag") for c in _cases(k, ["abc", True, NAN, INF, -0.01])]
+    + [c for k in ("nominal_scale", "gains_scale")
+       for c in _cases(k, ["abc", False, NAN, INF, 0.0, -1.0])]
+    + [("unknown", 1.0, "unknown")]
+)
+STRESS_FILE_CASES = [   # (id, bytes, text)
+    ("not TOML", b"[[stress]\n", "not valid TOML"),
+    ("not UTF-8", NOT_UTF8 + b'[[stress]]\nname = "a"\n', "{file}"),
+    ("no stress tables", b"", "[[stress]]"),
+    ("stress not tables", b"stress = 5\n", "[[stress]]"),
+    ("stress empty", b"stress = []\n", "[[stress]]"),
+    ("stress item not a table", b"stress = [5]\n", "not a table"),
+    ("unknown top-level key", b'grid = 1\n[[stress]]\nname = "a"\n', "grid"),
+]
+
+
+@pytest.mark.parametrize("field,value,text", STRESS_CASES,
+                         ids=[f"{c[0]}={c[1] if c[1] is not MISSING else 'MISSING'!r}"
+                              for c in STRESS_CASES])
+def test_stress_grid_bad_field(field, value, text, tmp_path):
+    t = {"name": "point", "delay": 0.01, "tau_lag": 0.01, "nominal_scale": 1.1,
+         "gains_scale": 0.9}
+    if value is MISSING:
+        del t[field]
+    else:
+        t[field] = value
+    body = '[[stress]]\nname = "ok"\n\n[[stress]]\n' + "".join(
+        f"{k} = {_toml(v)}\n" for k, v in t.items())
+    f = _write(tmp_path / "g.toml", body)
+    with pytest.raises(ValueError) as e:
+        stress_study.load_grid(f)
+    assert text in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize("content,text", [c[1:] for c in STRESS_FILE_CASES],
+                         ids=[c[0] for c in STRESS_FILE_CASES])
+def test_stress_grid_bad_file(content, text, tmp_path):
+    f = _write(tmp_path / "g.toml", content)
+    with pytest.raises(ValueError) as e:
+        stress_study.load_grid(f)
+    assert text.format(file=f) in str(e.value) and f in str(e.value), str(e.value)
+
+
+def test_stress_grid_missing_or_directory(tmp_path):
+    for f in (str(tmp_path / "nope.toml"), str(tmp_path)):
+        with pytest.raises(ValueError, match="cannot read stress grid") as e:
+            stress_study.load_grid(f)
+        assert f in str(e.value)
+
+
+def test_stress_grid_base_is_good(tmp_path):
+    f = _write(tmp_path / "g.toml", '[[stress]]\nname = "a"\ndelay = 0.01\ntau_lag = 0.02\n'
+                                    'nominal_scale = 1.2\ngains_scale = 0.8\n')
+    assert stress_study.load_grid(f)[0].tau_lag == 0.02
+
+
+# -------------------------------------------------------------------------- checkpoint
+class _Dummy:
+    """A tuner without simulations, for the harness's own checkpoint arrays (meta, h_*)."""
+
+    class cfg:
+        gradient = True
+
+    def init(self, z0):
+        return {"z": np.asarray(z0, float)}
+
+    def step(self, state, k):
+        z = state["z"] + 0.1
+        return {"z": z}, StepInfo(z, float(np.sum(z**2)), 1.0, 1, 1, 0)
+
+    def to_arrays(self, state):
+        return {"z": state["z"]}
+
+    def from_arrays(self, d, z0):
+        return {"z": np.asarray(d["z"], float).reshape(np.shape(z0))}
+
+
+META = {"run": "bad-inputs"}
+STEPS = 2
+
+
+def _param():
+    from tuning.tuners import Bounds, Parameterization
+    return Parameterization("smctd", False, Bounds(), wmr_jax.gains())
+
+
+def _z0():
+    p = _param()
+    return np.asarray(p.from_gains(p.base))
+
+
+def _method(name):
+    """A real tuner of ``name`` built on a context without a problem (no simulations)."""
+    from types import SimpleNamespace
+
+    from tuning import tuners
+    hyper = {"popsize": 4} if name in ("cma", "random", "grid") else {}
+    ctx = Context(None, None, _param(), SimpleNamespace(n=1), STEPS, 0)
+    return tuners.get(name, **hyper).build(ctx), ctx
+
+
+def _harness(out, resume=False, method=None, ctx=None):
+    ctx = ctx or Context(None, None, None, None, STEPS, 0)
+    return harness.run(method or _Dummy(), ctx, Stopping(steps=STEPS, eval_every=1,
+                                                         checkpoint_every=1),
+                       _z0(), lambda z: float(np.sum(np.asarray(z) ** 2)), out_dir=str(out),
+                       resume=resume, meta=META, progress=False)
+
+
+def _harness_arrays():
+    """meta and the h_* arrays, as the harness writes them (a finished 2-step run)."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        _harness(d)
+        good = load_npz(os.path.join(d, ckpt.FILENAME))
+    return {k: v for k, v in good.items() if not k.startswith("m_")}
+
+
+def _method_arrays(name):
+    m, _ = _method(name)
+    return {f"m_{k}": np.asarray(v) for k, v in m.to_arrays(m.init(_z0())).items()}
+
+
+HARNESS_ARRAYS = _harness_arrays()
+METHOD_NAMES = ("adam", "lbfgs", "cma", "random", "grid")   # == tuning.tuners.METHODS
+
+
+def checkpoint_fields():
+    """(method, array) pairs of a checkpoint: the harness's arrays, for every method, and
+    each method's own state arrays."""
+    return ({("*", k) for k in HARNESS_ARRAYS}
+            | {(m, k) for m in METHOD_NAMES for k in _method_arrays(m)})
+
+
+_STRING, _SHAPE = np.array("abc"), np.zeros((2, 7, 3))
+_SEMANTIC = {   # bad values of the right type
+    "h_k_next": [np.array(-1), np.array(STEPS + 5)], "h_since": [np.array(-1)],
+    "h_elapsed": [np.array(-1.0), np.array(np.nan)], "h_best_val": [np.array(np.nan)],
+    "h_best_z": [np.full(_z0().shape, np.nan), np.zeros(_z0().size + 1)],
+    "h_stop": [np.array("bogus")], "h_history": [np.zeros((STEPS, 3))],
+    "m_best_z": [np.full(_z0().shape, np.nan), np.zeros(_z0().size + 1)],
+    "m_z": [np.full(_z0().shape, np.nan)],
+}
+
+
+def _checkpoint_cases():
+    """(method, key, replacement or MISSING) for every checkpoint array."""
+    cases = [("*", "meta", MISSING)]
+    for method, key in sorted(checkpoint_fields()):
+        if key == "meta":
+            continue
+        if key.startswith("h_c_"):
+            extra = [np.array(-1)]
+        else:
+            extra = _SEMANTIC.get(key, [])
+        cases += [(method, key, b) for b in [MISSING, _STRING, _SHAPE] + extra]
+    return cases
+
+
+CHECKPOINT_CASES = _checkpoint_cases()
+
+
+def _resume_with(tmp_path, arrays, name="*"):
+    out = tmp_path / "run"
+    out.mkdir(exist_ok=True)
+    save_npz(str(out / ckpt.FILENAME), arrays)
+    if name == "*":
+        return _harness(out, resume=True)
+    m, ctx = _method(name)
+    return _harness(out, resume=True, method=m, ctx=ctx)
+
+
+def _good_arrays(name):
+    if name == "*":
+        return dict(HARNESS_ARRAYS, m_z=_z0())
+    return dict(HARNESS_ARRAYS, **_method_arrays(name))
+
+
+@pytest.mark.parametrize("name", ("*",) + METHOD_NAMES)
+def test_checkpoint_good_resumes(name, tmp_path):
+    r = _resume_with(tmp_path, _good_arrays(name), name)
+    assert r.history.shape[0] == STEPS and r.stop_reason == "steps"
+
+
+@pytest.mark.parametrize("name,key,bad", CHECKPOINT_CASES,
+                         ids=[f"{n}:{k}:{'MISSING' if b is MISSING else f'{b.dtype}{b.shape}'}"
+                              f":{i}" for i, (n, k, b) in enumerate(CHECKPOINT_CASES)])
+def test_checkpoint_bad_array(name, key, bad, tmp_path):
+    arrays = _good_arrays(name)
+    if bad is MISSING:
+        del arrays[key]
+    else:
+        arrays[key] = bad
+    path = str(tmp_path / "run" / ckpt.FILENAME)
+    try:
+        _resume_with(tmp_path, arrays, name)
+    except ValueError as e:
+        msg = str(e)
+    except Exception as e:      # noqa: BLE001 (the finding: not a ValueError)
+        pytest.fail(f"{type(e).__name__} instead of ValueError: {e}")
+    else:
+        pytest.fail(f"checkpoint with bad {key} was accepted")
+    assert "checkpoint" in msg and (path in msg or key[2:] in msg), msg
+
+
+CHECKPOINT_FILE_CASES = [   # (id, bytes or callable(path), text)
+    ("empty", b"", "unreadable"),
+    ("text", b"not an npz archive\n", "unreadable"),
+    ("truncated", "truncated", "unreadable"),
+    ("no meta", "nometa", "no meta"),
+    ("meta not JSON", "badmeta", "bad meta"),
+    ("pickled object array", "pickle", "unreadable"),
+]
+
+
+def _checkpoint_bytes(kind, good_path):
+    import io
+    data = open(good_path, "rb").read()
+    if kind == "truncated":
+        return data[: len(data) // 2]
+    buf = io.BytesIO()
+    if kind == "nometa":
+        np.savez(buf, h_k_next=np.array(1))
+    elif kind == "badmeta":
+        np.savez(buf, meta=np.array("{not json"))
+    elif kind == "pickle":
+        np.savez(buf, meta=np.array([{"a": 1}], dtype=object))
+    return buf.getvalue()
+
+
+@pytest.mark.parametrize("content,text", [c[1:] for c in CHECKPOINT_FILE_CASES],
+                         ids=[c[0] for c in CHECKPOINT_FILE_CASES])
+def test_checkpoint_bad_file(content, text, tmp_path):
+    good = str(tmp_path / "good.npz")
+    save_npz(good, _good_arrays("*"))
+    if isinstance(content, str):
+        content = _checkpoint_bytes(content, good)
+    f = _write(tmp_path / ckpt.FILENAME, content)
+    with pytest.raises(ValueError) as e:
+        ckpt.load(f)
+    assert text in str(e.value) and f in str(e.value), str(e.value)
+
+
+def test_checkpoint_missing_or_directory(tmp_path):
+    for f in (str(tmp_path / "nope.npz"), str(tmp_path)):
+        with pytest.raises(ValueError) as e:
+            ckpt.load(f)
+        assert f in str(e.value)
+
+
+def test_checkpoint_of_another_run_is_refused(tmp_path):
+    arrays = dict(_good_arrays("*"), meta=np.array(json.dumps({"run": "other"})))
+    with pytest.raises(ValueError, match="different run"):
+        _resume_with(tmp_path, arrays)
+
+
+# ------------------------------------------------------------------- Monte-Carlo chunks
+def chunk_fields():
+    """The arrays of a finished chunk (tuning/studies/montecarlo.py chunk_function): the
+    metrics, status, t_fail, index, the drawn parameters, and the study's identity."""
+    return (set(mc_outputs.METRIC_KEYS) | {"status", "t_fail", "index", "identity"}
+            | {"param_" + k for k in D.TABLE_KEYS})
+
+
+IDENT = "0123456789abcdef"
+CHUNK_START, CHUNK_COUNT = 8, 4
+
+
+def _good_chunk():
+    n = CHUNK_COUNT
+    d = {k: np.linspace(1.0, 2.0, n) for k in chunk_fields()}
+    d.update(status=np.zeros(n, np.int32), index=np.arange(CHUNK_START, CHUNK_START + n,
+                                                           dtype=np.uint32),
+             t_fail=np.full(n, np.inf), identity=np.array(IDENT))
+    return d
+
+
+def _chunk_cases():
+    cases = []
+    for k in sorted(chunk_fields()):
+        cases.append((k, MISSING))
+        if k == "identity":
+            cases += [(k, np.array("fedcba9876543210")), (k, np.array(7))]
+            continue
+        cases.append((k, np.zeros(CHUNK_COUNT + 1)))                    # wrong length
+    cases += [("index", np.arange(CHUNK_COUNT, dtype=np.uint32)),      # another chunk's
+              ("index", np.arange(CHUNK_START, CHUNK_START + CHUNK_COUNT)[::-1].copy()),
+              ("status", np.array(["abc"] * CHUNK_COUNT)),               # not numbers
+              ("avg_path_err_mm", np.array(["abc"] * CHUNK_COUNT)),
+              ("status", np.full(CHUNK_COUNT, 99, np.int32))]           # no such status
+    return cases
+
+
+CHUNK_CASES = _chunk_cases()
+
+
+def _load_chunk(path):
+    return MC._load_chunk(path, CHUNK_START, CHUNK_COUNT, IDENT)
+
+
+def test_chunk_good_is_used(tmp_path):
+    f = str(tmp_path / "chunk.npz")
+    save_npz(f, _good_chunk())
+    d = _load_chunk(f)
+    assert d is not None and set(d) == chunk_fields() - {"identity"}
+
+
+@pytest.mark.parametrize("key,bad", CHUNK_CASES,
+                         ids=[f"{k}:{'MISSING' if b is MISSING else f'{b.dtype}{b.shape}'}:{i}"
+                              for i, (k, b) in enumerate(CHUNK_CASES)])
+def test_chunk_bad_array_is_recomputed(key, bad, tmp_path):
+    d = _good_chunk()
+    if bad is MISSING:
+        del d[key]
+    else:
+        d[key] = bad
+    f = str(tmp_path / "chunk.npz")
+    save_npz(f, d)
+    assert _load_chunk(f) is None, f"chunk with bad {key} was trusted"
+
+
+@pytest.mark.parametrize("kind", ["empty", "text", "truncated", "directory", "pickle"])
+def test_chunk_bad_file_is_recomputed(kind, tmp_path):
+    f = tmp_path / "chunk.npz"
+    save_npz(str(f), _good_chunk())
+    data = f.read_bytes()
+    f.unlink()
+    if kind == "directory":
+        f.mkdir()
+    elif kind == "pickle":
+        import io
+        buf = io.BytesIO()
+        np.savez(buf, **dict(_good_chunk(), status=np.array([{"a": 1}] * 4, dtype=object)))
+        f.write_bytes(buf.getvalue())
+    else:
+        f.write_bytes({"empty": b"", "text": b"chunk\n", "truncated": data[: len(data) // 2]}[kind])
+    assert _load_chunk(str(f)) is None
+
+
+# ============================================================================== counts
+def _file_counts():
+    gains_fields_hit = {c[0] for c in GAINS_CASES}
+    return {
+        "gains JSON": (gains_fields(), gains_fields_hit,
+                       len(GAINS_CASES) + len(GAINS_FILE_CASES) + 2),
+        "distribution TOML": (dist_fields(), {c[0] for c in DIST_CASES},
+                              len(DIST_CASES) + len(DIST_FILE_CASES) + 2),
+        "robot TOML": (robot_fields(), {c[1] for c in ROBOT_CASES},
+                       len(ROBOT_CASES) + len(ROBOT_FILE_CASES) + 2),
+        "path CSV": (set(PATH_COLUMNS), {c[0] for c in PATH_CASES} - {"file"},
+                     len(PATH_CASES) + 2),
+        "stress grid TOML": (stress_fields(), {c[0] for c in STRESS_CASES},
+                             len(STRESS_CASES) + len(STRESS_FILE_CASES) + 2),
+        "checkpoint": (checkpoint_fields(), {c[:2] for c in CHECKPOINT_CASES},
+                       len(CHECKPOINT_CASES) + len(CHECKPOINT_FILE_CASES) + 3),
+        "Monte-Carlo chunk": (chunk_fields(), {c[0] for c in CHUNK_CASES},
+                              len(CHUNK_CASES) + 5),
+    }
+
+
+def test_every_file_field_has_a_bad_case():
+    for fmt, (fields, hit, _) in _file_counts().items():
+        assert fields <= hit, f"{fmt}: fields without a bad case {sorted(fields - hit)}"
+
+
+def test_counts():
+    """Prints the coverage (docs/reliability.md quotes it); run with -s -k counts."""
+    opts = parser_options()
+    n_opts = sum(len(v) for s, (v, _) in opts.items())
+    n_flags = sum(len(f) for s, (_, f) in opts.items())
+    lines = [f"CLI: {len(CLI_TABLE)} subcommands, {n_opts} value-taking options x "
+             f"{len(CLI_CASES)} bad cases (+ {len(EXTRA_CLI_CASES)} command-line cases); "
+             f"{n_flags} options take no value"]
+    for sub, cases in CLI_TABLE.items():
+        lines.append(f"  wmr {sub}: {len(cases)} options, {sum(map(len, cases.values()))} cases")
+    total = 0
+    for fmt, (fields, _, n) in _file_counts().items():
+        lines.append(f"{fmt}: {len(fields)} fields, {n} bad cases")
+        total += n
+    lines.append(f"files: {total} bad cases")
+    print("\n" + "\n".join(lines))
+    assert n_opts == len({(s, o) for s, t in CLI_TABLE.items() for o in t})
