@@ -12,7 +12,8 @@ import os
 QUICK = os.environ.get("WMR_NOTEBOOK_QUICK") == "1"
 T_FINAL = 5.0 if QUICK else 25.0      # s
 N_SWEEP = 5 if QUICK else 41          # points in the saturation sweep""",
-"""import jax
+"""import functools
+import jax
 jax.config.update("jax_enable_x64", True)   # float64 for the finite-difference comparison
 import jax.numpy as jnp
 import numpy as np
@@ -42,10 +43,12 @@ the batched closed loop that the tuners and studies use: it runs one set of gain
 `Batch` of true plants and scenarios, and it can be traced (jit, vmap and differentiate it).
 We use a batch of one scenario and make the mean path error (mm) a function of the three
 gain vectors. The smooth saturation (tanh) keeps the cost differentiable everywhere.""",
-"""problem = W.make_problem("circle", "smctd", t_final=T_FINAL, sat="smooth")
-p = W.RobotParams.drishti()     # the true plant (here equal to the controller's model)
+"""p = W.RobotParams.drishti()     # the true plant (here equal to the controller's model)
 sc = scenario.paper()
 batch_of_one = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
+# for_batch compiles only the effects this scenario has (no sensor noise, no actuator model)
+problem = W.make_problem("circle", "smctd", t_final=T_FINAL, sat="smooth").for_batch(
+    W.Batch(batch_of_one(p), batch_of_one(sc)))
 
 def cost(lam, psi, eps, sc=sc, problem=problem):
     g = W.gains()._replace(lam=lam, psi=psi, eps=eps)
@@ -109,13 +112,17 @@ returns the derivative of the branch it is on, and kinks appear where a sliding 
 crosses the boundary layer. The smooth tanh makes the cost (and its gradient) smooth, which
 is what a gradient-based tuner needs; results are always reported with the hard sat.""",
 """hard = problem.with_spec(sat="hard")   # the same problem with the paper's saturation
+vg_hard = jax.jit(jax.value_and_grad(functools.partial(cost, problem=hard), argnums=(0, 1, 2)))
 eps_grid = np.linspace(0.05, 1.0, N_SWEEP)
-def sweep(pr):
-    vg = jax.jit(jax.value_and_grad(lambda e: cost(x0[0], x0[1], jnp.full(5, e), problem=pr)))
-    out = np.array([[float(v) for v in vg(e)] for e in eps_grid])
-    return out[:, 0], out[:, 1]
-J_s, dJ_s = sweep(problem)
-J_h, dJ_h = sweep(hard)
+def sweep(vg):
+    # eps = e on all five coordinates: dJ/de is the sum of the five partial derivatives
+    rows = []
+    for e in eps_grid:
+        J, (_, _, g_eps) = vg(x0[0], x0[1], jnp.full(5, e))
+        rows.append((float(J), float(jnp.sum(g_eps))))
+    return np.array(rows).T
+J_s, dJ_s = sweep(value_and_grad)   # the smooth-sat function compiled above
+J_h, dJ_h = sweep(vg_hard)
 fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
 ax[0].plot(eps_grid, J_s, label="smooth (tanh)"); ax[0].plot(eps_grid, J_h, label="hard (clip)")
 ax[0].set(xlabel="eps (all coordinates)", ylabel="mean path error [mm]"); ax[0].legend()

@@ -25,24 +25,26 @@ import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
 from wmr_jax import distributions
-from tuning.tune import RunOptions, Scenarios, tune
-from tuning.tuners import CMA, Adam, Stopping
+from tuning import CMA, Adam, RunOptions, Scenarios, Stopping, tune
 from tuning.tuners.harness import HISTORY_COLUMNS""",
 """md:## Tune with Adam
 
-`tune` (from `tuning.tune`) draws seeded training, held-out and test scenarios from the 'paper'
+`tuning.tune` draws seeded training, held-out and test scenarios from the 'paper'
 distribution (payload mass and placement, extra inertia, step loads, friction, slip, wheel
 radius error and sensor noise on top of the |sin| payload): scenarios number 0 .. N_TRAIN-1
 of one seeded sequence train, the next N_HELDOUT are held out, the next N_HELDOUT test.
 It optimises a log-scaled, bounded parameterisation of the gains with Adam on the
 smooth-saturation closed loop, stops early on the held-out batch and reports default versus
 tuned on the test batch with the paper's hard saturation (diverged scenarios are excluded
-from the statistics and counted).""",
+from the statistics and counted). The report also re-runs the test batch under a grid of
+stresses the tuner did not see (input delay, torque lag, nominal-model and gain errors);
+that costs a few compilations, so the quick run leaves it out.""",
 """problem = W.make_problem("circle", "smctd", t_final=T_FINAL)   # smooth sat for training
 scenarios = Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELDOUT, seed=0)
-quiet = RunOptions(progress=False, plots=False)   # RunOptions(out=...) writes a run directory
+# RunOptions(out=...) writes a run directory (gains.json, report.json, history.csv, plots)
+quiet = RunOptions(progress=False, plots=False, **({"stress": None} if QUICK else {}))
 adam = tune(problem, scenarios, tuner=Adam(lr=0.1), stopping=Stopping(steps=STEPS),
-              run=quiet)
+           run=quiet)
 print(adam.table)
 print("tuned Lambda", np.round(np.asarray(adam.gains.lam), 3))
 print("tuned psi   ", np.round(np.asarray(adam.gains.psi), 3))
@@ -61,7 +63,7 @@ A gradient-free baseline in the same harness (same scenarios, held-out batch and
 stopping). Each CMA-ES step evaluates a population of candidate gains; compare the
 held-out error and the number of simulations each method used.""",
 """cma = tune(problem, scenarios, tuner=CMA(), stopping=Stopping(steps=max(2, STEPS // 3)),
-             run=quiet)
+           run=RunOptions(progress=False, plots=False, stress=None))
 rows = [("default", adam.report["test_default"], 0),
         ("adam", adam.report["test_tuned"], adam.report["simulations"]),
         ("cma-es", cma.report["test_tuned"], cma.report["simulations"])]
@@ -82,7 +84,7 @@ batch, table = distributions.sample(dist, jax.random.PRNGKey(scenarios.seed), in
 print({k: round(float(v[0]), 3) for k, v in table.items()})
 run = jax.jit(W.simulate_batch)
 first = lambda tree: jax.tree_util.tree_map(lambda x: x[0], tree)
-hard = problem.with_spec(sat="hard", save=True)
+hard = problem.with_spec(sat="hard", save=True).for_batch(batch)
 runs = {name: first(run(hard, g, batch))
         for name, g in (("default", adam.default_gains), ("tuned (adam)", adam.gains))}
 fig, ax = plt.subplots(1, 3, figsize=(15, 4))

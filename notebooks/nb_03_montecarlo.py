@@ -23,8 +23,7 @@ from wmr_jax import distributions
 from tuning.store.files import load_npz
 from tuning.studies import montecarlo as mc
 from tuning.studies.mc_outputs import worst_indices
-from tuning.tune import RunOptions, Scenarios, tune
-from tuning.tuners import Adam, Stopping""",
+from tuning import Adam, RunOptions, Scenarios, Stopping, tune""",
 """md:## Gains to compare
 
 The default gains (Λ = 2 like the paper, ψ = ε = 0.5) and gains tuned with Adam on a few
@@ -32,7 +31,7 @@ training scenarios from the tuner's distribution.""",
 """tuned = tune(W.make_problem("circle", "smctd", t_final=T_FINAL),
                Scenarios("paper", n_train=4 if QUICK else 16, n_heldout=4 if QUICK else 32),
                tuner=Adam(), stopping=Stopping(steps=TUNE_STEPS),
-               run=RunOptions(progress=False, plots=False))
+               run=RunOptions(progress=False, plots=False, stress=None))
 gains = {"default": W.gains(), "tuned": tuned.gains}""",
 """md:## Run the studies
 
