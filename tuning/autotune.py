@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from typing import Callable
 
@@ -298,3 +299,24 @@ def improvement_factor(report: dict) -> float:
     """The report's improvement factor (nan when undefined)."""
     f = report["improvement"]["factor"]
     return math.nan if f is None else float(f)
+
+
+def pareto(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
+           front=None, search: Search | None = None, objective: Objective | None = None,
+           out: str | None = None, fmt: str = "png") -> dict:
+    """The accuracy-vs-chatter front (``tuners.pareto``) on the same three batches as
+    ``tune``; with ``out`` (an existing run directory), pareto.csv and the figure."""
+    from .tuners import pareto as _pareto
+
+    problem = wmr_jax.make_problem() if problem is None else problem
+    scenarios = Scenarios() if scenarios is None else scenarios
+    param = (search or Search()).parameterization(problem.spec.controller)
+    train, heldout, test = scenarios.batches(problem.t_final)
+    rep = _pareto.run(problem, param, train, heldout, test, front or _pareto.Front(),
+                      objective or Objective(tv_budget=None))
+    if out is not None:
+        rep["files"] = [os.path.basename(p) for p in _pareto.write(out, rep, fmt)]
+        from .store.files import write_json
+
+        write_json(os.path.join(out, "pareto.json"), rep)
+    return rep

@@ -48,6 +48,9 @@ def add_parser(sub):
                    help="chatter budget: each scenario's torque TV at most this x the starting "
                         "gains' (default 3; 0: off)")
     p.add_argument("--no-stress", action="store_true", help="skip the stress report")
+    p.add_argument("--pareto", action="store_true",
+                   help="also compute the accuracy-vs-chatter front: Adam vmapped over chatter "
+                        "weights in one compiled program (pareto.csv, pareto.png)")
     p.add_argument("--no-actuator", action="store_true",
                    help="tune without the drive's delay/lag ranges (the paper's ideal actuator)")
     p.add_argument("--energy-weight", type=nonneg_float("--energy-weight"), default=0.0,
@@ -125,12 +128,24 @@ def build(args):
 
 
 def run(args) -> int:
+    import dataclasses
     import json
 
     from tuning.autotune import tune
     from tuning.store.files import jsonable
 
-    res = tune(**build(args))
+    cfg = build(args)
+    res = tune(**cfg)
+    if args.pareto:
+        from tuning.autotune import pareto
+
+        fr = pareto(cfg["problem"], cfg["scenarios"], search=cfg["search"],
+                    objective=dataclasses.replace(cfg["objective"], tv_budget=None),
+                    out=args.out, fmt=args.plot_format)
+        c = fr["points"][fr["chosen"]]
+        print(f"Pareto front: {len(fr['points'])} chatter weights; chosen weight {c['weight']:g}: "
+              f"test {c['test_avg_path_err_mm']:.3f} mm, torque TV {c['test_torque_tv']:.1f} N m "
+              f"(pareto.csv, pareto.{args.plot_format})")
     if args.json:
         print(json.dumps(jsonable(res.report), allow_nan=False))
     else:
