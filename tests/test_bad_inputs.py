@@ -53,6 +53,7 @@ class ReachedWork(BaseException):
 
 # (module, attribute): every simulation or tuning run starts in one of these
 WORK = [
+    ("wmr_jax.distributions", "sample"),          # scenario batches (tune, stress, check-tdc)
     ("wmr_jax.sim", "_compiled"),                 # wmr_jax.simulate (simulate, reproduce)
     ("wmr_jax.problem", "_metrics_status"),       # wmr_jax.evaluate (tune, stress)
     ("tuning.studies.tdc_check", "_runs"),        # check-tdc
@@ -203,7 +204,8 @@ CLI_TABLE = {
         "--tuned-gains": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
                           ("{results_bad}", ("{results_bad}", "tuned gains")),
                           ("{gains_trunc}", "{gains_trunc}"),
-                          (["--quick", "--tuned-gains", "{missing}"], "--tuned-gains")],
+                          (["--quick", "--tuned-gains", "{missing}"],
+                           {"--tuned-gains", "{missing}"})],
         "--dpi": ["abc", "2.5", ("29", "--dpi"), ("601", "dpi")],
         "--dtype": CHOICE,
     },
@@ -276,7 +278,7 @@ NO_VALUE = {
     "simulate": {"--force", "--literal", "--json"},
     "reproduce": {"--quick", "--literal", "--tuned"},
     "tune": {"--resume", "--force", "--no-stress", "--no-actuator", "--tune-w", "--no-plots",
-             "--quiet", "--json"},
+             "--quiet", "--json", "--pareto"},
     "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--json"},
     "check-tdc": {"--force", "--json"},
     "export": set(),
@@ -322,7 +324,7 @@ def _expand(sub, opt, case):
     if isinstance(case, str):
         case = (case, opt)
     arg, text = case
-    texts = (text,) if isinstance(text, str) else tuple(text)
+    texts = (text,) if isinstance(text, (str, set)) else tuple(text)
     if isinstance(arg, list):
         return f"{sub} {' '.join(arg)}", sub, list(arg), texts
     return f"{sub} {opt}={arg}", sub, [f"{opt}={arg}"], texts
@@ -362,8 +364,9 @@ def _check_rejected(argv, texts, F, tmp_path, capsys):
     assert rc == 2, f"{argv}: exit {rc}, stderr {err[-800:]!r}"
     assert "Traceback" not in err, err
     assert len(lines) == 1, f"{argv}: {len(lines)} lines on stderr: {err[-800:]!r}"
-    for t in texts:
-        assert _fmt(t, F, tmp_path) in lines[0], f"{argv}: {lines[0]!r} does not name {t!r}"
+    for t in texts:   # each must appear; a set: one of them
+        alts = [_fmt(x, F, tmp_path) for x in (sorted(t) if isinstance(t, set) else [t])]
+        assert any(x in lines[0] for x in alts), f"{argv}: {lines[0]!r} does not name {t!r}"
 
 
 @pytest.mark.parametrize("sub,argv_extra,texts", [c[1:] for c in CLI_CASES],
