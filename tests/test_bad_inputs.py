@@ -22,10 +22,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import importlib.util
 import json
 import math
 import os
-import zipfile
 
 import jax
 import numpy as np
@@ -871,7 +871,13 @@ def _method_arrays(name):
 
 
 HARNESS_ARRAYS = _harness_arrays()
-METHOD_NAMES = ("adam", "lbfgs", "cma", "random", "grid")   # == tuning.tuners.METHODS
+def _method_names():
+    from tuning.tuners import METHODS
+    return tuple(m for m in METHODS   # cma is an optional package
+                 if m != "cma" or importlib.util.find_spec("cma") is not None)
+
+
+METHOD_NAMES = _method_names()
 
 
 def checkpoint_fields():
