@@ -215,10 +215,18 @@ def _chunk_path(out_dir: str, c: int) -> str:
     return os.path.join(out_dir, "chunks", f"chunk_{c:06d}.npz")
 
 
+def _chunk_keys() -> tuple:
+    """The arrays of a finished chunk (what ``chunk_function`` returns)."""
+    return (METRIC_KEYS + ("status", "t_fail", "index")
+            + tuple("param_" + k for k in _dists.TABLE_KEYS))
+
+
 def _load_chunk(path: str, start: int, count: int, ident: str):
-    """A finished chunk of this study, or None when missing, unreadable or another
-    study's (it is then recomputed)."""
-    if not os.path.exists(path):
+    """A finished chunk of this study, or None when missing, unreadable, another study's
+    or not of the chunk layout (every key of ``_chunk_keys``, each a numeric array of
+    length ``count``, index = start .. start+count-1, status codes of ``Status``); it is
+    then recomputed."""
+    if not os.path.isfile(path):
         return None
     try:
         d = load_npz(path)
@@ -226,10 +234,19 @@ def _load_chunk(path: str, start: int, count: int, ident: str):
         return None
     if str(d.pop("identity", "")) != ident:
         return None
-    idx = d.get("index")
-    if idx is None or idx.shape != (count,) or (count and int(idx[0]) != start):
+    out = {}
+    for k in _chunk_keys():
+        v = d.get(k)
+        if (v is None or v.shape != (count,) or v.dtype == bool
+                or not np.issubdtype(v.dtype, np.number)):
+            return None
+        out[k] = v
+    if not np.issubdtype(out["status"].dtype, np.integer) or not np.isin(
+            out["status"], [int(s) for s in wmr_jax.status.Status]).all():
         return None
-    return d
+    if not np.array_equal(out["index"], np.arange(start, start + count)):
+        return None
+    return out
 
 
 def estimate(study: Study, n_dev: int = 1, rate: float = 4e6) -> dict:
