@@ -44,9 +44,12 @@ def add_parser(sub):
     p.add_argument("--cvar-alpha", type=positive_float("--cvar-alpha"), default=0.2)
     p.add_argument("--tv-weight", type=nonneg_float("--tv-weight"), default=0.0,
                    help="penalty on torque total variation [mm per N m]")
-    p.add_argument("--tv-budget", type=nonneg_float("--tv-budget"), default=3.0,
-                   help="chatter budget: each scenario's torque TV at most this x the starting "
-                        "gains' (default 3; 0: off)")
+    p.add_argument("--tv-budget", type=nonneg_float("--tv-budget"), default=1.8,
+                   help="chatter budget: the training batch's mean torque TV at most this x the "
+                        "starting gains' (default 1.8; 0: off)")
+    p.add_argument("--train-sat", choices=("hard", "smooth"), default="hard",
+                   help="saturation in the training loss (default hard, the evaluated "
+                        "controller; smooth: the tanh surrogate)")
     p.add_argument("--no-stress", action="store_true", help="skip the stress report")
     p.add_argument("--pareto", action="store_true",
                    help="also compute the accuracy-vs-chatter front: Adam vmapped over chatter "
@@ -102,7 +105,7 @@ def build(args):
     robot, nominal = robots(args)
     path = path_arg(args.path, nominal)
     problem = wmr_jax.make_problem(path, args.controller or "smctd", td=args.td,
-                                   t_final=args.t_final, sat="smooth", nominal=nominal)
+                                   t_final=args.t_final, sat=args.train_sat, nominal=nominal)
     dist = wmr_jax.distributions.from_toml(args.dist) if args.dist else args.payload
     if args.dist and not _sets_t_final(args.dist):
         dist = dataclasses.replace(dist, t_final=problem.t_final)

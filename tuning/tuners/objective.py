@@ -46,7 +46,7 @@ class Objective:
     tv_weight: float = 0.0        # mm per N m of torque total variation
     energy_weight: float = 0.0    # mm per N^2 m^2 s of control energy
     div_penalty_mm: float = 1000.0
-    tv_budget: float | None = 3.0   # chatter budget: the batch's mean torque TV at most this
+    tv_budget: float | None = 1.8   # chatter budget: the batch's mean torque TV at most this
                                     # x the reference (default) gains' mean TV on it
     budget_weight: float = 1000.0   # mm per unit of squared relative excess over the budget
 
