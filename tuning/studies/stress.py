@@ -79,8 +79,14 @@ def load_grid(path: str) -> tuple[Stress, ...]:
     for i, t in enumerate(d["stress"]):
         bad = sorted(set(t) - names) if isinstance(t, dict) else ["(not a table)"]
         if bad:
-            raise ValueError(f"stress grid {path!r}, point {i + 1}: unknown key(s) {', '.join(bad)}")
-        out.append(Stress(**t))
+            raise ValueError(f"stress grid {path!r}, point {i + 1}: unknown key(s) "
+                             f"{', '.join(bad)}")
+        if "name" not in t:
+            raise ValueError(f"stress grid {path!r}, point {i + 1}: missing key 'name'")
+        try:
+            out.append(Stress(**t))
+        except ValueError as e:
+            raise ValueError(f"stress grid {path!r}, point {i + 1}: {e}") from None
     return tuple(out)
 
 
