@@ -57,8 +57,10 @@ class Distribution:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if f.type == "tuple" or isinstance(v, tuple):
-                if not isinstance(v, tuple) or len(v) != 2 or not all(_is_number(x) and math.isfinite(x) for x in v):
-                    raise ValueError(f"distribution {f.name} must be a finite (lo, hi) pair, got {v!r}")
+                if not isinstance(v, tuple) or len(v) != 2 or not all(
+                        _is_number(x) and math.isfinite(x) for x in v):
+                    raise ValueError(f"distribution {f.name} must be a finite (lo, hi) pair, "
+                                     f"got {v!r}")
                 if v[0] > v[1]:
                     raise ValueError(f"distribution {f.name}: lo > hi in {v!r}")
         for name in ("step_prob", "slip_prob"):
@@ -68,9 +70,14 @@ class Distribution:
         for name in ("payload_mass", "inertia_delta", "step_mass", "viscous", "coulomb",
                      "noise_pos", "delay", "tau_lag"):
             if getattr(self, name)[0] < 0:
-                raise ValueError(f"distribution {name} must be non-negative, got {getattr(self, name)!r}")
+                raise ValueError(f"distribution {name} must be non-negative, "
+                                 f"got {getattr(self, name)!r}")
         if not (0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0):
-            raise ValueError(f"distribution slip_kappa must lie in [0, 1), got {self.slip_kappa!r}")
+            raise ValueError(f"distribution slip_kappa must lie in [0, 1), "
+                             f"got {self.slip_kappa!r}")
+        if not self.wheel_radius_err[0] > -1.0:
+            raise ValueError("distribution wheel_radius_err must be > -1 (a wheel radius "
+                             f"(1 + err) r above 0), got {self.wheel_radius_err!r}")
         for name in ("t_final", "torque_limit"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 \
@@ -104,7 +111,8 @@ def from_dict(d: dict) -> Distribution:
     for k, v in d.items():
         if isinstance(v, list):
             if not all(_is_number(x) for x in v):
-                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}")
+                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, "
+                                 f"got {v!r}")
             v = tuple(float(x) for x in v)
         kw[k] = v
     return Distribution(**kw)
@@ -118,7 +126,13 @@ def from_toml(path: str) -> Distribution:
         raise ValueError(f"cannot read distribution file {path!r}: {e.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"distribution file {path!r} is not valid TOML: {e}") from None
-    return from_dict(d.get("distribution", d))
+    if "distribution" in d:
+        outside = sorted(set(d) - {"distribution"})
+        if outside:
+            raise ValueError(f"distribution file {path!r}: key(s) outside the [distribution] "
+                             f"table: {', '.join(outside)} (put every key in the table)")
+        d = d["distribution"]
+    return from_dict(d)
 
 
 def _table(d) -> dict:
