@@ -62,7 +62,7 @@ def main(argv=None):
     for m in methods:
         tuner = get(m, **({"lr": args.lr} if m == "adam" and args.lr is not None else {}))
 
-        def run(**stopping):
+        def run(tuner=tuner, **stopping):
             return tune(problem, scenarios, tuner=tuner, stopping=Stopping(**stopping), run=quiet)
 
         t0 = time.perf_counter()

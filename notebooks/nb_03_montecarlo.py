@@ -50,8 +50,9 @@ for name, g in gains.items():
                      seed=0, t_final=T_FINAL, dist=dist)
     summary[name] = mc.run_study(study, out[name], progress=False, plots=False, sens_n=32)
     s = summary[name]
-    a, lo_hi = s["avg_path_err_mm"], s["avg_path_err_mm"]["mean_ci95"]
-    print(f"{name:8s} avg path error: mean {a['mean']:7.2f} mm (95 % CI {lo_hi[0]:.2f}-{lo_hi[1]:.2f})"
+    a = s["avg_path_err_mm"]
+    lo, hi = a["mean_ci95"]
+    print(f"{name:8s} avg path error: mean {a['mean']:7.2f} mm (95 % CI {lo:.2f}-{hi:.2f})"
           f"   p95 {a['p95']:7.2f} mm   worst max {s['max_path_err_mm']['max']:8.2f} mm"
           f"   diverged {s['diverged']} of {s['n']}")
 res = {name: load_npz(os.path.join(out[name], "scenarios.npz")) for name in gains}""",
@@ -79,7 +80,8 @@ worst = worst_indices(r, 5)   # diverged first, then by max path error
 print("worst scenarios (default gains):")
 for i in worst:
     print(f"  #{int(r['index'][i]):6d}  max err {float(r['max_path_err_mm'][i]):8.2f} mm  "
-          f"mass {float(r['param_payload_mass'][i]):5.2f} kg  slip {float(r['param_slip_kappa'][i]):.2f}  "
+          f"mass {float(r['param_payload_mass'][i]):5.2f} kg  "
+          f"slip {float(r['param_slip_kappa'][i]):.2f}  "
           f"coulomb {float(r['param_coulomb'][i]):.2f} N m")""",
 """md:## Sensitivity of the mean error to the scenario parameters
 
