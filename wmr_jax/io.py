@@ -21,7 +21,8 @@ import tomllib
 import numpy as np
 
 from ._util import clean_floats, has_bool, short_repr
-from .controllers.base import Gains, gains as _make_gains
+from .controllers.base import Gains
+from .controllers.base import gains as _make_gains
 
 SCHEMA = 1
 COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")
@@ -163,6 +164,32 @@ def _vector(path, k, v):
     return a.tolist()  # plain floats: no float64 -> float32 warning when x64 is off
 
 
+def _check_settings(where: str, meta: dict) -> None:
+    """The stored run settings: controller (a registered name), sat, alloc (names) and
+    nominal (a robot table, RobotParams.from_dict); each may be absent or null."""
+    from . import controllers as _ctrl
+    from .params import RobotParams
+
+    c = meta.get("controller")
+    if c is not None and not isinstance(c, str):
+        raise ValueError(f"{where}: controller must be a name, got {short_repr(c)}")
+    if c is not None and c not in _ctrl.CONTROLLERS:
+        raise ValueError(f"{where}: controller {c!r} is not registered; choose from "
+                         f"{sorted(_ctrl.CONTROLLERS)} (or register it before loading)")
+    for key, names in (("sat", tuple(_ctrl.base.SATURATIONS)),
+                       ("alloc", tuple(_ctrl.allocation.ALLOCATIONS))):
+        v = meta.get(key)
+        if v is not None and (not isinstance(v, str) or v not in names):
+            raise ValueError(f"{where}: {key} must be one of {sorted(names)}, got "
+                             f"{short_repr(v)}")
+    nom = meta.get("nominal")
+    if nom is not None:
+        if not isinstance(nom, dict):
+            raise ValueError(f"{where}: nominal must be a robot table (RobotParams fields), "
+                             f"got {short_repr(nom)}")
+        RobotParams.from_dict(nom, where=f"{where} nominal")
+
+
 def _check_meta(path, d: dict) -> dict:
     meta = {k: v for k, v in d.items() if k not in Gains._fields}
     where = f"gains file {str(path)!r}"
@@ -175,9 +202,13 @@ def _check_meta(path, d: dict) -> dict:
     if "coordinates" in meta and meta["coordinates"] != list(COORDINATES):
         raise ValueError(f"{where}: coordinates must be {list(COORDINATES)}, got "
                          f"{short_repr(meta['coordinates'])}")
-    if meta.get("controller") is not None and not isinstance(meta["controller"], str):
-        raise ValueError(f"{where}: controller must be a name, got "
-                         f"{short_repr(meta['controller'])}")
+    if "units" in meta and meta["units"] != UNITS:
+        raise ValueError(f"{where}: units must be the library's {short_repr(UNITS)} (or "
+                         f"absent), got {short_repr(meta['units'])}")
+    if meta.get("path") is not None and not isinstance(meta["path"], str):
+        raise ValueError(f"{where}: path must be the path's name, got "
+                         f"{short_repr(meta['path'])}")
+    _check_settings(where, meta)
     if meta.get("td") is not None:
         td = meta["td"]
         if isinstance(td, bool) or not isinstance(td, (int, float)) or not (
@@ -194,7 +225,10 @@ def load_gains_file(path) -> tuple[Gains, dict]:
     The metadata dict holds everything but the gains: "schema" (0 for files written
     before schema 1), and when present "controller", "td" [s], "path", "coordinates",
     "units" and whatever else was stored. Gains: shapes (5,) (scalars broadcast),
-    lam/eps > 0, psi/w >= 0; 'w' is optional (the standard allocation weights)."""
+    lam/eps > 0, psi/w >= 0; 'w' is optional (the standard allocation weights). The
+    stored settings are checked too (each may be absent): controller a registered name,
+    td > 0, sat 'hard' | 'smooth', alloc 'weighted' | 'literal', nominal a robot table,
+    path a string, units exactly ``UNITS``, coordinates exactly ``COORDINATES``."""
     d = read_json(path, "gains file")
     if not isinstance(d, dict):
         raise ValueError(f"gains file {str(path)!r}: expected a JSON object with lam, psi, eps")
