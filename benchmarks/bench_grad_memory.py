@@ -3,7 +3,8 @@
     python benchmarks/bench_grad_memory.py [T ...]   (default 12.5 25 50 100 s; 16 scenarios)
 
 The function is the one the gradient tuners differentiate (``tuning.tuners.objective.z_loss``:
-the default ``Objective`` of SMC-TD on the circle, smooth sat, over 16 'paper' scenarios).
+the default ``Objective``, chatter budget included, of SMC-TD on the circle, smooth sat, over
+16 'paper' scenarios).
 Reports XLA's temporary buffer size of the compiled function (what reverse mode keeps:
 with the checkpointed scan body it grows linearly in the horizon, ~1 KB per control step
 for 16 scenarios in float32) and the time of one compiled call.
@@ -12,10 +13,11 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
 
 import wmr_jax
 from tuning.tuners import Objective, Parameterization
-from tuning.tuners.objective import z_loss
+from tuning.tuners.objective import Data, z_loss
 from wmr_jax import distributions
 
 
@@ -23,7 +25,9 @@ def one(T, S=16):
     problem = wmr_jax.make_problem("circle", "smctd", t_final=T)
     batch, _ = distributions.sample(distributions.preset("paper", T), jax.random.PRNGKey(0), S)
     param = Parameterization("smctd")
-    args = (problem, param, Objective(), batch)
+    # the budget's reference torque TV per scenario: its values do not change the cost
+    data = Data(batch, jnp.ones(S, problem.ref.t.dtype))
+    args = (problem, param, Objective(), data)
     z = param.from_gains(wmr_jax.gains())
     c = jax.jit(jax.value_and_grad(z_loss)).lower(z, *args).compile()
     ma = c.memory_analysis()

@@ -109,8 +109,10 @@ fig.tight_layout()""",
 
 With the hard saturation of the paper the cost is only piecewise smooth in ε: autodiff
 returns the derivative of the branch it is on, and kinks appear where a sliding variable
-crosses the boundary layer. The smooth tanh makes the cost (and its gradient) smooth, which
-is what a gradient-based tuner needs; results are always reported with the hard sat.""",
+crosses the boundary layer. The smooth tanh makes the cost (and its gradient) smooth. The
+hard saturation is Lipschitz, though, so its gradient exists almost everywhere and Adam can
+follow it: `wmr tune` trains with it by default (docs/robustness.md). Results are always
+reported with the hard sat.""",
 """hard = problem.with_spec(sat="hard")   # the same problem with the paper's saturation
 vg_hard = jax.jit(jax.value_and_grad(functools.partial(cost, problem=hard), argnums=(0, 1, 2)))
 eps_grid = np.linspace(0.05, 1.0, N_SWEEP)

@@ -34,12 +34,18 @@ distribution (payload mass and placement, extra inertia, step loads, friction, s
 radius error and sensor noise on top of the |sin| payload): scenarios number 0 .. N_TRAIN-1
 of one seeded sequence train, the next N_HELDOUT are held out, the next N_HELDOUT test.
 It optimises a log-scaled, bounded parameterisation of the gains with Adam on the
-smooth-saturation closed loop, stops early on the held-out batch and reports default versus
-tuned on the test batch with the paper's hard saturation (diverged scenarios are excluded
-from the statistics and counted). The report also re-runs the test batch under a grid of
-stresses the tuner did not see (input delay, torque lag, nominal-model and gain errors);
-that costs a few compilations, so the quick run leaves it out.""",
-"""problem = W.make_problem("circle", "smctd", t_final=T_FINAL)   # smooth sat for training
+smooth-saturation closed loop, under the default `Objective`'s chatter budget (the training
+batch's mean torque total variation may be at most 1.8x the starting gains'), stops early
+on the held-out batch and reports default versus tuned on the test batch with the paper's
+hard saturation (diverged scenarios are excluded from the statistics and counted). The
+report also re-runs the test batch under a grid of stresses the tuner did not see (input
+delay, torque lag, nominal-model and gain errors); that costs a few compilations, so the
+quick run leaves it out.
+
+`wmr tune` differs from this cell in two defaults (docs/robustness.md): it trains with the
+hard saturation (`make_problem(..., sat="hard")`) and it also draws an actuator delay and
+lag per scenario (`Scenarios(distributions.preset("paper", T, actuator=True))`).""",
+"""problem = W.make_problem("circle", "smctd", t_final=T_FINAL, sat="smooth")   # training
 scenarios = Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELDOUT, seed=0)
 # RunOptions(out=...) writes a run directory (gains.json, report.json, history.csv, plots)
 quiet = RunOptions(progress=False, plots=False, **({"stress": None} if QUICK else {}))
@@ -56,7 +62,8 @@ fig, ax = plt.subplots(figsize=(6, 4))
 ax.plot(h[:, cols["step"]], h[:, cols["train_loss"]], label="training batch (smooth sat)")
 ok = np.isfinite(h[:, cols["heldout_loss"]])
 ax.plot(h[ok, cols["step"]], h[ok, cols["heldout_loss"]], "o-", label="held-out batch (hard sat)")
-ax.set(xlabel="step", ylabel="mean path error [mm]", yscale="log"); ax.legend()""",
+ax.set(xlabel="step", ylabel="loss: mean path error + chatter penalty [mm]", yscale="log")
+ax.legend()""",
 """md:## The same problem with CMA-ES
 
 A gradient-free baseline in the same harness (same scenarios, held-out batch and early
