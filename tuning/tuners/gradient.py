@@ -100,16 +100,24 @@ class _GradientRun:
         return d
 
     def from_arrays(self, d, z0):
+        """The state from checkpoint arrays (their layout checked by the harness); z and
+        prev_z must be finite. ValueError names the array."""
         z0 = jnp.asarray(z0)
         leaves, treedef = jax.tree_util.tree_flatten(self.opt.init(z0))
-        try:
-            new = [jnp.asarray(d[f"opt_{i}"], dtype=jnp.asarray(leaf).dtype).reshape(jnp.shape(leaf))
-                   for i, leaf in enumerate(leaves)]
-            z = jnp.asarray(d["z"], z0.dtype).reshape(z0.shape)
-            prev = jnp.asarray(d["prev_z"], z0.dtype).reshape(z0.shape)
-        except (KeyError, ValueError, TypeError) as e:
-            raise ValueError(f"checkpoint optimiser state does not match this run ({e})") from None
-        return z, prev, strong(jax.tree_util.tree_unflatten(treedef, new))
+        new = []
+        for i, leaf in enumerate(leaves):
+            a = np.asarray(d[f"opt_{i}"])
+            if a.shape != np.shape(leaf):
+                raise ValueError(f"m_opt_{i} must have shape {np.shape(leaf)}, got {a.shape}")
+            new.append(jnp.asarray(a, dtype=jnp.asarray(leaf).dtype))
+        zs = []
+        for key in ("z", "prev_z"):
+            a = np.asarray(d[key], float)
+            if a.shape != z0.shape or not np.all(np.isfinite(a)):
+                raise ValueError(f"m_{key} must be {z0.shape} finite numbers, got shape "
+                                 f"{a.shape}" + ("" if a.shape != z0.shape else " non-finite"))
+            zs.append(jnp.asarray(a, z0.dtype))
+        return zs[0], zs[1], strong(jax.tree_util.tree_unflatten(treedef, new))
 
 
 class _AdamRun(_GradientRun):
@@ -147,12 +155,19 @@ class _AdamRun(_GradientRun):
         return d
 
     def from_arrays(self, d, z0):
+        """The Adam state and its divergence guard: g_best_f a loss or inf, g_best_z
+        finite, g_scale > 0, g_rollbacks >= 0 (ValueError naming the array)."""
         z, prev, s = super().from_arrays(d, z0)
-        try:
-            g = {"best_f": float(d["g_best_f"]), "best_z": np.asarray(d["g_best_z"]),
-                 "scale": float(d["g_scale"]), "rollbacks": int(d["g_rollbacks"])}
-        except KeyError as e:
-            raise ValueError(f"checkpoint Adam state is missing {e}") from None
+        g = {"best_f": float(d["g_best_f"]), "best_z": np.asarray(d["g_best_z"]),
+             "scale": float(d["g_scale"]), "rollbacks": int(d["g_rollbacks"])}
+        if math.isnan(g["best_f"]) or g["best_f"] == -math.inf:
+            raise ValueError(f"m_g_best_f must be a loss or inf, got {g['best_f']}")
+        if g["best_z"].shape != z.shape or not np.all(np.isfinite(g["best_z"])):
+            raise ValueError(f"m_g_best_z must be {z.shape} finite numbers")
+        if not (math.isfinite(g["scale"]) and g["scale"] > 0):
+            raise ValueError(f"m_g_scale must be a positive step-size factor, got {g['scale']}")
+        if g["rollbacks"] < 0:
+            raise ValueError(f"m_g_rollbacks must be >= 0, got {g['rollbacks']}")
         return z, prev, s, g
 
 

@@ -29,6 +29,67 @@ class RunResult(NamedTuple):
     elapsed_s: float
 
 
+STOP_REASONS = ("steps", "budget", "early stopping", "non-finite")   # "" = not stopped
+
+
+def _harness_reference(z0, width: int, counters: dict) -> dict:
+    """The layout of the harness's checkpoint arrays (h_*), as ``save`` writes them."""
+    ref = {"k_next": np.array(0), "elapsed": np.array(0.0),
+           "best_z": np.zeros(np.shape(z0)), "best_val": np.array(0.0), "since": np.array(0),
+           "history": np.zeros((0, width)), "stop": np.array("")}
+    ref.update({f"c_{k}": np.array(0) for k in counters})
+    return ref
+
+
+def _check_harness(path: str, h: dict, steps: int, counters: dict) -> None:
+    """The values of the h_* arrays (their layout is checked already)."""
+    def bad(name, what, v):
+        raise ValueError(f"checkpoint {path!r}: h_{name} must be {what}, got {v!r}")
+
+    k = int(h["k_next"])
+    if not 0 <= k <= steps:
+        bad("k_next", f"a step in [0, {steps}]", k)
+    for name in ["since"] + [f"c_{c}" for c in counters]:
+        if int(h[name]) < 0:
+            bad(name, "a count >= 0", int(h[name]))
+    el = float(h["elapsed"])
+    if not (math.isfinite(el) and el >= 0):
+        bad("elapsed", "a finite number of seconds >= 0", el)
+    bv = float(h["best_val"])
+    if math.isnan(bv) or bv == -math.inf:
+        bad("best_val", "a finite loss or inf", bv)
+    if not np.all(np.isfinite(np.asarray(h["best_z"], float))):
+        bad("best_z", "finite", "non-finite values")
+    if str(h["stop"]) not in STOP_REASONS + ("",):
+        bad("stop", f"one of {', '.join(STOP_REASONS)} or empty", str(h["stop"]))
+    if np.shape(h["history"])[0] != k:
+        bad("history", f"{k} rows (one per step done, h_k_next)", np.shape(h["history"])[0])
+
+
+def _resume(path, out_dir, meta, method, z0, steps: int, width: int, counters: dict):
+    """(k0, elapsed, best_z, best_val, since, history, stop, method state) from the
+    checkpoint ``path``; ``counters`` is updated in place. Every array is checked against
+    the layout this run writes (the method's: ``method.to_arrays(method.init(z0))``), so a
+    bad checkpoint is a ValueError naming the file and the array."""
+    m, h, md = ckpt.load(path)
+    if m != meta:
+        diff = sorted(k for k in set(m) | set(meta) if m.get(k) != meta.get(k))
+        raise ValueError(f"checkpoint in {out_dir!r} is from a different run "
+                         f"(differs in: {', '.join(diff)})")
+    ckpt.check_layout(path, h, _harness_reference(z0, width, counters), "h_")
+    _check_harness(path, h, steps, counters)
+    ckpt.check_layout(path, md, method.to_arrays(method.init(z0)), "m_")
+    try:
+        state = method.from_arrays(md, z0)
+    except (ValueError, KeyError, TypeError, IndexError) as e:
+        raise ValueError(f"checkpoint {path!r}: {e}") from None
+    for key in counters:
+        counters[key] = int(h[f"c_{key}"])
+    history = [list(r) for r in np.asarray(h["history"], float)]
+    return (int(h["k_next"]), float(h["elapsed"]), np.asarray(h["best_z"]),
+            float(h["best_val"]), int(h["since"]), history, str(h["stop"]) or None, state)
+
+
 def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np.ndarray], float],
         *, out_dir: str | None = None, resume: bool = False, meta: dict | None = None,
         progress: bool = True, callback: Callable | None = None, label: str = "tune") -> RunResult:
@@ -48,24 +109,8 @@ def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np
     k0, elapsed0, stop = 0, 0.0, None
     state = None
     if resume and path is not None and ckpt.exists(out_dir):
-        m, h, md = ckpt.load(path)
-        if m != meta:
-            diff = sorted(k for k in set(m) | set(meta) if m.get(k) != meta.get(k))
-            raise ValueError(f"checkpoint in {out_dir!r} is from a different run "
-                             f"(differs in: {', '.join(diff)})")
-        try:
-            k0 = int(h["k_next"])
-            elapsed0 = float(h["elapsed"])
-            best_z = np.asarray(h["best_z"])
-            best_val = float(h["best_val"])
-            since = int(h["since"])
-            history = [list(r) for r in np.asarray(h["history"]).reshape(-1, width)]
-            for key in counters:
-                counters[key] = int(h[f"c_{key}"])
-            stop = str(h["stop"]) or None
-        except (KeyError, ValueError, TypeError) as e:
-            raise ValueError(f"checkpoint {path!r} is unreadable (missing or bad {e})") from None
-        state = method.from_arrays(md, z0)
+        r = _resume(path, out_dir, meta, method, z0, ctx.steps, width, counters)
+        k0, elapsed0, best_z, best_val, since, history, stop, state = r
     if state is None:
         state = method.init(z0)
         if not method.cfg.gradient:

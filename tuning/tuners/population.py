@@ -121,7 +121,14 @@ class _RandomRun(_Population):
         return {"best_z": state["best_z"], "best_f": state["best_f"]}
 
     def from_arrays(self, d, z0):
-        return {"best_z": np.asarray(d["best_z"], float), "best_f": float(d["best_f"])}
+        """The best point so far: best_z finite with the shape of z0, best_f a loss or inf
+        (ValueError naming the array)."""
+        z, f = np.asarray(d["best_z"], float), float(d["best_f"])
+        if z.shape != np.shape(z0) or not np.all(np.isfinite(z)):
+            raise ValueError(f"m_best_z must be {np.shape(z0)} finite numbers")
+        if math.isnan(f) or f == -math.inf:
+            raise ValueError(f"m_best_f must be a loss or inf, got {f}")
+        return {"best_z": z, "best_f": f}
 
 
 class _GridRun(_Population):
@@ -198,16 +205,20 @@ class _CMARun(_Population):
                 "best_z": state["best_z"], "best_f": state["best_f"]}
 
     def from_arrays(self, d, z0):
+        """Replay the stored generations X (finite), F (finite: non-finite losses are
+        stored as BAD) through a fresh CMA-ES; best_z/best_f as for random search."""
         try:
             X, F = np.asarray(d["X"], float), np.asarray(d["F"], float)
+            if not (np.all(np.isfinite(X)) and np.all(np.isfinite(F))) or len(X) != len(F):
+                raise ValueError("m_X and m_F must be finite, one row of F per generation")
+            best = _RandomRun.from_arrays(self, d, z0)
             st = self.init(z0)
-            for Xi, Fi in zip(X, F):
+            for Xi, Fi in zip(X, F, strict=True):
                 Xa = np.asarray(st["es"].ask(), float)
                 if Xa.shape != Xi.shape or not np.allclose(Xa, Xi, rtol=1e-9, atol=1e-12):
                     raise ValueError("replayed CMA-ES generation differs from the checkpoint")
                 st["es"].tell(list(Xi), Fi.tolist())
-            st.update(X=list(X), F=list(F), best_z=np.asarray(d["best_z"], float),
-                      best_f=float(d["best_f"]))
+            st.update(X=list(X), F=list(F), **best)
         except KeyError as e:
             raise ValueError(f"checkpoint CMA-ES state is missing {e}") from None
         return st
