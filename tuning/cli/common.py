@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 PATHS = ("circle", "lawnmower", "figure8")
 CONTROLLERS = ("smc", "smctd", "tdc")
@@ -98,10 +99,12 @@ def path_arg(spec: str, nominal, literal: bool = False):
     raise ValueError(f"unknown path {spec!r}; choose from {', '.join(PATHS)} or give a .csv file")
 
 
-def gains_and_settings(args, *, sat=None, alloc=None):
-    """(Gains, settings) where settings holds controller, td (and sat/alloc when given)
-    resolved against what the gains file stores: a contradiction is refused unless
-    --force; unset values fall back to smctd / 0.1 s."""
+def gains_and_settings(args, *, sat=None, alloc=None, controllers=None):
+    """(Gains, settings): controller, td, sat and alloc, each the flag's value (None = not
+    given) resolved against what the gains file stores (wmr_jax.io.stored_settings): a
+    contradiction is refused unless --force; unset values fall back to smctd / 0.1 s /
+    hard / weighted. ``controllers``: the controllers this command accepts (None: any
+    registered one)."""
     import wmr_jax
 
     if args.gains in (None, "default"):
@@ -109,18 +112,63 @@ def gains_and_settings(args, *, sat=None, alloc=None):
     else:
         g, meta = wmr_jax.io.load_gains_file(args.gains)
         file = args.gains
-    given = {"controller": getattr(args, "controller", None), "td": getattr(args, "td", None)}
-    if sat is not None:
-        given["sat"] = sat
-    if alloc is not None:
-        given["alloc"] = alloc
+    given = {"controller": getattr(args, "controller", None), "td": getattr(args, "td", None),
+             "sat": sat, "alloc": alloc}
     st = wmr_jax.io.stored_settings(meta, given, force=getattr(args, "force", False), file=file)
     st["controller"] = st["controller"] or "smctd"
     st["td"] = 0.1 if st["td"] is None else st["td"]
-    if st["controller"] not in wmr_jax.controllers.CONTROLLERS:
-        raise ValueError(f"unknown controller {st['controller']!r}; choose from "
-                         f"{', '.join(sorted(wmr_jax.controllers.CONTROLLERS))}")
+    st["sat"] = st["sat"] or "hard"
+    st["alloc"] = st["alloc"] or "weighted"
+    allowed = sorted(wmr_jax.controllers.CONTROLLERS) if controllers is None else controllers
+    if st["controller"] not in allowed:
+        src = f" (stored in the gains file {file!r})" if given["controller"] is None and file \
+            else ""
+        raise ValueError(f"controller {st['controller']!r}{src} is not accepted here; choose "
+                         f"from {', '.join(allowed)}")
     return g, st
+
+
+def output_file(flag: str, path: str, exts=("png", "svg", "pdf")) -> str:
+    """Check an output file up front: an extension of ``exts``, not a directory, its
+    folder existing and writable (probed with a temporary file). Returns ``path``."""
+    import tempfile
+
+    if os.path.isdir(path):
+        raise ValueError(f"{flag} {path!r} is a directory; give a file name")
+    ext = os.path.splitext(path)[1].lstrip(".").lower()
+    if ext not in exts:
+        got = "." + ext if ext else "no extension"
+        raise ValueError(f"{flag} {path!r}: the file name must end in "
+                         f"{', '.join('.' + e for e in exts)} (got {got})")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise ValueError(f"{flag} {path!r}: folder {parent!r} does not exist")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as e:
+        raise ValueError(f"{flag} {path!r}: cannot write in {parent!r} "
+                         f"({e.strerror or e})") from None
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise ValueError(f"{flag} {path!r} exists and is not writable")
+    return path
+
+
+def output_dir(flag: str, path: str) -> str:
+    """Create an output folder up front (before any simulation) and probe a write in it,
+    so an unwritable --out fails at once. Returns ``path``."""
+    import tempfile
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{flag} {path!r} exists and is not a directory")
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        raise ValueError(f"{flag} {path!r} is not a writable folder "
+                         f"({e.strerror or e})") from None
+    return path
 
 
 def load_gains_arg(spec: str):

@@ -12,9 +12,10 @@ def add_parser(sub):
     p.add_argument("--gains", required=True, help="a gains.json written by wmr tune")
     p.add_argument("--format", choices=("yaml", "c"), default="yaml")
     p.add_argument("--nominal", default=None, metavar="FILE.toml",
-                   help="the controller's model (default Drishti)")
+                   help="the controller's model (default: the gains file's, else Drishti)")
     p.add_argument("--controller", default=None, help="only if the gains file does not store it")
-    p.add_argument("--td", type=float, default=None, help="only if the gains file does not store it")
+    p.add_argument("--td", type=float, default=None,
+                   help="only if the gains file does not store it")
     p.add_argument("--vectors", type=positive_int("--vectors"), default=4,
                    help="golden input/torque vectors to include (default 4)")
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")

@@ -8,6 +8,7 @@ from .common import (
     SEED_MAX,
     add_model_args,
     gains_and_settings,
+    output_file,
     path_arg,
     positive_float,
     positive_int,
@@ -19,13 +20,15 @@ def add_parser(sub):
     p = sub.add_parser("simulate", help="run one closed-loop simulation")
     add_model_args(p)
     p.add_argument("--payload", choices=PAYLOADS, default="paper")
-    p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
+    p.add_argument("--t-final", type=positive_float("--t-final"), default=None,
+                   help="duration [s]")
     p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
     p.add_argument("--sat", choices=("hard", "smooth"), default=None,
                    help="saturation (default: the gains file's, else hard)")
     p.add_argument("--alloc", choices=("weighted", "literal"), default=None,
                    help="allocation (default: the gains file's, else weighted)")
-    p.add_argument("--literal", action="store_true", help="paper-literal reference (docs/model.md)")
+    p.add_argument("--literal", action="store_true",
+                   help="paper-literal reference (docs/model.md)")
     p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
     p.add_argument("--plot", default=None, metavar="FILE.png|svg|pdf",
@@ -41,10 +44,12 @@ def run(args) -> int:
     import wmr_jax
     from wmr_jax import scenario
 
+    if args.plot:
+        output_file("--plot", args.plot)
     robot, nominal = robots(args)
     path = path_arg(args.path, nominal, literal=args.literal)
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc)
-    td, sat, alloc = st["td"], st.get("sat") or "hard", st.get("alloc") or "weighted"
+    td, sat, alloc = st["td"], st["sat"], st["alloc"]
     t_final = path.t_final if args.t_final is None else args.t_final
     wmr_jax.problem.check_horizon(td, t_final)
     sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
