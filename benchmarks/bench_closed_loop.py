@@ -8,8 +8,10 @@ Prints one table:
   and reverse mode against the horizon (memory_analysis()); the plain NumPy closed loop
   (benchmarks/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
 
-XLA flags are set here, before JAX starts, and nowhere else: the CPU is split into N
-devices (default: all cores) with --xla_force_host_platform_device_count.
+XLA flags are set here, before JAX starts: the CPU is split into N devices (default: all
+cores) with --xla_force_host_platform_device_count; importing wmr_jax adds the CPU flags
+of wmr_jax/xla.py (WMR_JAX_NO_XLA_FLAGS=1 measures without them).
+Also prints the per-substep rate for 1, 2, 5, 10, 20, 50 RK4 substeps per control period.
 Throughput in RK4 substeps per second = scenarios * control steps * substeps / wall time
 (best of a few runs, after compilation).
 """
@@ -24,6 +26,8 @@ ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--quick", action="store_true", help="smaller sweeps (about a minute or two)")
 ap.add_argument("--devices", type=int, default=os.cpu_count() or 1, help="host devices (default: cores)")
 ap.add_argument("--batch", type=int, default=4096)
+ap.add_argument("--substeps-only", action="store_true", help="only the substeps sweep")
+ap.add_argument("--horizon", type=float, default=None, help="horizon of the substeps sweep [s]")
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
                            f" --xla_force_host_platform_device_count={args.devices}").strip()
@@ -57,13 +61,13 @@ def setup(batch, t_final, x64):
     return nominal, ref, scb
 
 
-def batched(nominal, ref, save=False):
-    spec = wmr_jax.Spec("smctd", "smooth", "weighted", TD, SUB, save)
-    dt = ref.t.dtype
+def batched(nominal, ref, save=False, substeps=SUB):
+    # the paper scenario has no sensor noise and no actuator: the static flags drop both
+    spec = wmr_jax.Spec.for_scenario(S.paper(), controller="smctd", td=TD, substeps=substeps,
+                                     save=save)
 
     def one(gains, sc):
-        return wmr_jax.closed_loop(nominal, nominal, gains, sc, ref, ref.q[0], ref.qd[0, 3:5], spec,
-                                   jnp.asarray(1.0, dt), jnp.asarray(0.0, dt))
+        return wmr_jax.closed_loop(nominal, nominal, gains, sc, ref, spec)
 
     return jax.vmap(one, in_axes=(None, 0))
 
@@ -81,10 +85,10 @@ def timed(f, *a):
     return best
 
 
-def forward(batch, t_final, x64, devices):
+def forward(batch, t_final, x64, devices, substeps=SUB):
     nominal, ref, scb = setup(batch, t_final, x64)
     mesh = Mesh(np.array(devices), ("s",))
-    run = batched(nominal, ref)
+    run = batched(nominal, ref, substeps=substeps)
     f = jax.jit(lambda g, sc: run(g, sc).metrics["avg_path_err_mm"])
     g = wmr_jax.gains()
     scb = place(scb, mesh)
@@ -92,7 +96,7 @@ def forward(batch, t_final, x64, devices):
     c = f.lower(g, scb).compile()
     t_comp = time.perf_counter() - t0
     n = ref.t.shape[0] - 1
-    return batch * n * SUB / timed(c, g, scb), t_comp, c.memory_analysis()
+    return batch * n * substeps / timed(c, g, scb), t_comp, c.memory_analysis()
 
 
 def grad(batch, t_final, x64, devices, only_memory=False):
@@ -123,11 +127,12 @@ def main():
     T = 25.0 if not args.quick else 10.0
     all_dev, one_dev = jax.devices(), jax.devices()[:1]
     nd = len(all_dev)
+    print(f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}; load average {os.getloadavg()}")
     print(f"jax {jax.__version__}, {nd} host device(s) on {os.cpu_count()} cores; circle, "
           f"paper payload, SMC-TD td={TD}, {SUB} substeps, horizon {T} s, batch {B}")
     print(f"{'measurement':58s} {'value':>14s}  note")
     fwd = {}
-    for x64, name in ((False, "float32"), (True, "float64")):
+    for x64, name in (() if args.substeps_only else ((False, "float32"), (True, "float64"))):
         for devs, dn in ((one_dev, "1 device"), (all_dev, f"{nd} devices")):
             if dn != "1 device" and nd == 1:
                 continue
@@ -135,6 +140,19 @@ def main():
             fwd[(name, dn)] = rate
             row(f"forward {name}, batch {B}, {dn}", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
     best_dn = f"{nd} devices" if nd > 1 else "1 device"
+    # substeps per control period: per-substep throughput (float32, all devices)
+    T_sub = args.horizon or (5.0 if args.quick else 10.0)
+    sub_rates = {}
+    for ns in (1, 2, 5, 10, 20, 50):
+        rate, tc, _ = forward(B, T_sub, False, all_dev, substeps=ns)
+        sub_rates[ns] = rate
+        row(f"forward float32, batch {B}, {ns} substeps, horizon {T_sub:g} s, {best_dn}",
+            f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
+    worst = min(sub_rates, key=sub_rates.get)
+    row("substeps 1..50: best / worst per-substep rate", f"{max(sub_rates.values()) / sub_rates[worst]:.2f}x",
+        f"worst at {worst} substeps")
+    if args.substeps_only:
+        return
     for x64, name in ((False, "float32"), (True, "float64")):
         rate, tc, _ = grad(B, T, x64, all_dev)
         row(f"value_and_grad(mean path err, gains.lam) {name}, {best_dn}", f"{rate / 1e6:.2f} M/s",
@@ -143,12 +161,12 @@ def main():
     for Th in ((25.0, 200.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0, 400.0)):
         _, _, mf = forward(256, Th, False, one_dev) if not args.quick else (None, None, None)
         _, _, mg = grad(256, Th, False, one_dev, only_memory=True)
-        nest = wmr_jax.rollout._NEST_MIN
-        wmr_jax.rollout._NEST_MIN = 10**9   # contrast: one checkpointed scan (O(N) memory)
+        nest = wmr_jax.loop._NEST_MIN
+        wmr_jax.loop._NEST_MIN = 10**9   # contrast: one checkpointed scan (O(N) memory)
         try:
             _, _, mflat = grad(256, Th, False, one_dev, only_memory=True)
         finally:
-            wmr_jax.rollout._NEST_MIN = nest
+            wmr_jax.loop._NEST_MIN = nest
         row(f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
             mib(mg), f"reverse mode as shipped; always single-level {mib(mflat)}; forward {mib(mf)}")
     # NumPy reference: per-scenario Python loop, float64

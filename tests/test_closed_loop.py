@@ -193,3 +193,16 @@ def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
     a = f(p, p, W.gains(), sc, ref, Spec(noise=True))
     b = f(p, p, W.gains(), sc, ref, Spec(noise=False))
     np.testing.assert_array_equal(np.asarray(a.q), np.asarray(b.q))
+
+
+def test_xla_cpu_flags_are_appended_unless_given_or_opted_out():
+    from wmr_jax import xla
+    env = {}
+    assert xla.configure(env) == "--xla_cpu_use_fusion_emitters=false"
+    env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    assert xla.configure(env).split() == ["--xla_force_host_platform_device_count=2",
+                                         "--xla_cpu_use_fusion_emitters=false"]
+    env = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
+    assert xla.configure(env) == "--xla_cpu_use_fusion_emitters=true"   # the user's choice
+    env = {"WMR_JAX_NO_XLA_FLAGS": "1"}
+    assert xla.configure(env) == "" and "XLA_FLAGS" not in env

@@ -4,6 +4,10 @@ SMC and SMC-TD controllers of Roy et al., for gradient-based gain tuning.
 Pipeline: RobotParams, Path/Reference, Scenario and Gains are pytrees; dynamics,
 controllers and the closed loop are pure functions; ``simulate`` is the entry point.
 """
+from . import xla as _xla
+
+_xla.configure()  # before JAX's CPU backend starts (wmr_jax/xla.py says why)
+
 from . import (actuator, controllers, disturbances, dynamics, io, loop, metrics, paths, payload, plant,
                rollout, scenario, sim, status)
 from .actuator import Actuator

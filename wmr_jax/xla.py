@@ -1,0 +1,29 @@
+"""XLA CPU flags that the closed loop needs, applied when ``wmr_jax`` is imported.
+
+XLA's CPU fusion emitters (the default in the jax we pin, 0.10.2) expand a fused chain of
+RK4 stages by re-evaluating shared subexpressions at every use when the chain is not
+inside a loop body: with one RK4 substep per control period (the inner loop has trip
+count 1 and is removed) the vmapped closed loop ran ~1000x slower per substep than with
+two (docs/performance.md has the measurements and a minimal reproducer). The classic
+emitters (``--xla_cpu_use_fusion_emitters=false``) have no such cliff.
+
+Flags only take effect if set before JAX creates its CPU backend (the first computation),
+so ``wmr_jax`` appends them to ``XLA_FLAGS`` on import. A flag the user already set in
+``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1`` turns this off entirely.
+"""
+from __future__ import annotations
+
+import os
+
+CPU_FLAGS = {"xla_cpu_use_fusion_emitters": "false"}
+
+
+def configure(environ=os.environ) -> str:
+    """Append ``CPU_FLAGS`` to ``XLA_FLAGS`` (those not already given); returns the value."""
+    current = environ.get("XLA_FLAGS", "")
+    if environ.get("WMR_JAX_NO_XLA_FLAGS", "") not in ("", "0"):
+        return current
+    extra = [f"--{k}={v}" for k, v in CPU_FLAGS.items() if f"--{k}" not in current]
+    if extra:
+        environ["XLA_FLAGS"] = " ".join([current, *extra]).strip()
+    return environ.get("XLA_FLAGS", "")
