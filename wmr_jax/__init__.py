@@ -4,7 +4,11 @@ SMC and SMC-TD controllers of Roy et al., for gradient-based gain tuning.
 Pipeline: RobotParams, Path/Reference, Scenario and Gains are pytrees; dynamics,
 controllers and the closed loop are pure functions; ``simulate`` is the entry point.
 """
-from . import (actuator, controllers, disturbances, distributions, dynamics, io, loop, metrics,
+from . import xla as _xla
+
+_xla.configure()  # before JAX's CPU backend starts (wmr_jax/xla.py says why)
+
+from . import (actuator, controllers, disturbances, distributions, dynamics, io, loop, metrics,  # noqa: E402
                paths, payload, plant, problem, rollout, scenario, sim, status, summary)
 from .actuator import Actuator
 from .controllers import Controller, Gains, gains
