@@ -59,6 +59,7 @@ def set_precision(dtype: str | None) -> None:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args._argv = sys.argv[1:] if argv is None else list(argv)   # re-run by cli/distributed.py
     try:
         set_precision(getattr(args, "dtype", None))
         return int(args.func(args) or 0)

@@ -8,6 +8,8 @@ import json
 import os
 
 from .common import SEED_MAX, CONTROLLERS, PATHS, load_gains_arg, positive_float, positive_int
+from .distributed import add_flags as add_distributed_flags
+from .distributed import start as start_distributed
 
 
 def add_parser(sub):
@@ -39,6 +41,7 @@ def add_parser(sub):
     p.add_argument("--host-devices", type=positive_int("--host-devices", 1), default=None,
                    help="split the CPU into this many JAX devices (must be set before JAX starts)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_distributed_flags(p)
     p.set_defaults(func=run)
 
 
@@ -92,17 +95,26 @@ def _print_summary(args, s):
 def run(args) -> int:
     if args.host_devices is not None:
         _set_host_devices(args.host_devices)
+    joined = start_distributed(args, "montecarlo")   # before JAX starts
+    if isinstance(joined, int):   # the supervisor's exit code (tuning/cli/distributed.py)
+        return joined
     import jax
 
     from tuning.store.files import jsonable
     from tuning.studies import montecarlo as MC
 
-    if args.host_devices is not None and len(jax.devices()) != args.host_devices:
+    if args.host_devices is not None and jax.local_device_count() != args.host_devices:
         raise ValueError(f"--host-devices {args.host_devices}: JAX started with "
-                         f"{len(jax.devices())} devices (set XLA_FLAGS before it starts)")
+                         f"{jax.local_device_count()} devices (set XLA_FLAGS before it starts)")
+    from tuning.store.distributed import peer_errors
+
     study = build(args)
-    s = MC.run_study(study, args.out, resume=args.resume, force=args.force,
-                     progress=not args.no_progress, sens_n=args.sens_n, plots=not args.no_plots)
+    with peer_errors():
+        s = MC.run_study(study, args.out, resume=args.resume, force=args.force,
+                         progress=not args.no_progress and jax.process_index() == 0,
+                         sens_n=args.sens_n, plots=not args.no_plots)
+    if jax.process_index() != 0:   # process 0 prints (and writes) for the run
+        return 0
     if args.json:
         print(json.dumps(jsonable(s), allow_nan=False))
         return 0

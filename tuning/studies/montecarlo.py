@@ -20,6 +20,7 @@ configuration), checked on load; the directory is locked while the study runs.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import os
 import time
@@ -35,6 +36,7 @@ import wmr_jax
 from wmr_jax import distributions as _dists
 from wmr_jax.controllers.base import Gains
 
+from ..store import distributed as _dist
 from ..store.files import load_npz, save_npz, write_json
 from ..store.progress import Progress
 from ..store.rundir import RunDir
@@ -212,6 +214,22 @@ def _load_chunk(path: str, start: int, count: int, ident: str):
     return d
 
 
+def _load_shared(path: str, start: int, count: int, ident: str):
+    """``_load_chunk`` as process 0 sees it, on every process (one process: itself), so
+    all processes agree on what to compute and only process 0 reads the directory."""
+    if jax.process_count() == 1:
+        return _load_chunk(path, start, count, ident)
+    data = None
+    if jax.process_index() == 0:
+        d = _load_chunk(path, start, count, ident)
+        if d is not None:
+            buf = io.BytesIO()
+            np.savez(buf, **d)
+            data = buf.getvalue()
+    data = _dist.broadcast_bytes(data)
+    return None if data is None else dict(load_npz(io.BytesIO(data)))
+
+
 def estimate(study: Study, n_dev: int = 1, rate: float = 4e6) -> dict:
     """Host memory [bytes] the results need and a rough time [s] at ``rate`` RK4
     substeps/s per device (this 2-core machine does 4-7 M/s in float32)."""
@@ -257,8 +275,8 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
     writer = jax.process_index() == 0
     if out_dir is None:
         return _run(study, None, None, mesh, progress, sens_n, plots, n_worst, stop_after, est)
-    with RunDir(out_dir, "montecarlo", study.config(), resume=resume, force=force,
-                writer=writer) as rd:
+    with _dist.run_dir(lambda: RunDir(out_dir, "montecarlo", study.config(), resume=resume,
+                                      force=force, writer=writer)) as rd:
         return _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est)
 
 
@@ -279,7 +297,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
         count = min(size, study.n - start)
         d = None
         if rd is not None and resume:
-            d = _load_chunk(_chunk_path(rd.path, c), start, count, rd.identity)
+            d = _load_shared(_chunk_path(rd.path, c), start, count, rd.identity)
         if d is None:
             if stop_after is not None and computed >= stop_after:
                 bar.close()

@@ -1,0 +1,131 @@
+"""The --coordinator / --num-processes / --process-id flags and the supervisor that keeps
+a failed distributed run to one line (tuning/store/distributed.py, docs/distributed.md).
+
+JAX's distributed runtime reports what only it can see (two processes with one id, a
+process that never arrives, one that dies mid-run) by aborting the process with a page of
+C++ log. So ``wmr montecarlo`` / ``wmr tune`` with more than one process run their work in
+a child process (the same command, marked by WMR_DISTRIBUTED_CHILD) and watch it: the
+child's stdout passes through, its stderr too except the runtime's log lines, and
+
+- a child that has not joined the run after ``timeout_s`` (+ start-up slack) is killed;
+- a child that dies before joining: exit 2, one line (the runtime's reason, the flags to
+  check);
+- a child that dies after joining without an error line of its own: exit 1, one line
+  (another process died or stopped).
+"""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+CHILD_ENV = "WMR_DISTRIBUTED_CHILD"
+STARTUP_SLACK_S = 60.0     # Python + JAX import on a loaded machine, before initialize
+_LOG = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d")
+_NOISE = re.compile(r"^(\s+@ |\*\*\* |\[Gloo\] |RPC: |Barrier result|This suggests|"
+                    r"Proceeding with|The tasks have|\d+$|$)")
+
+
+def add_flags(p) -> None:
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="process 0's address for a run of several processes "
+                        "(default: $JAX_COORDINATOR_ADDRESS)")
+    p.add_argument("--num-processes", default=None, metavar="N",
+                   help="processes in the run (default: $JAX_NUM_PROCESSES, $SLURM_NTASKS, 1)")
+    p.add_argument("--process-id", default=None, metavar="I",
+                   help="this process's id, 0..N-1 (default: $JAX_PROCESS_ID, $SLURM_PROCID)")
+    p.add_argument("--dist-timeout", type=float, default=60.0, metavar="S",
+                   help="seconds to wait for the other processes to join (default 60)")
+
+
+def start(args, command: str):
+    """Before JAX starts: the run's Settings (one process: no supervisor), or the exit code
+    of the supervised child when this is the supervising parent."""
+    from tuning.store import distributed as D
+
+    s = D.settings(args.coordinator, args.num_processes, args.process_id)
+    if s.num_processes > 1 and not os.environ.get(CHILD_ENV):
+        return supervise(command, getattr(args, "_argv", sys.argv[1:]), args.dist_timeout)
+    if args.dist_timeout <= 0:
+        raise ValueError(f"--dist-timeout must be positive, got {args.dist_timeout}")
+    return D.initialize(s.coordinator, s.num_processes, s.process_id, timeout_s=args.dist_timeout)
+
+
+def _reason(fatal: list[str]) -> str:
+    text = " ".join(fatal)
+    m = re.search(r"absl::Status: ([^\[]*)", text)
+    reason = (m.group(1) if m else text).strip()
+    return reason.split(". ")[0][:200] or "no reason given"
+
+
+def supervise(command: str, argv: list, timeout_s: float) -> int:
+    env = dict(os.environ, **{CHILD_ENV: "1"})
+    proc = subprocess.Popen([sys.executable, "-m", "tuning", *argv], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            errors="replace")
+    state = {"joined": False, "error_line": False, "fatal": []}
+
+    def pump_out():   # gloo announces its connections on stdout, which may be --json
+        for line in proc.stdout:
+            if not line.startswith("[Gloo] "):
+                sys.stdout.write(line)
+                sys.stdout.flush()
+
+    def pump():
+        for line in proc.stderr:
+            if line.startswith("wmr-distributed: joined"):
+                state["joined"] = True
+                continue
+            if _LOG.match(line):
+                if line[0] == "F" or "UNAVAILABLE" in line or "heartbeat" in line:
+                    state["fatal"].append(line.strip())
+                continue
+            if _NOISE.match(line):
+                continue
+            if line.startswith(f"wmr {command}: error:"):
+                state["error_line"] = True
+            sys.stderr.write(line)
+            sys.stderr.flush()
+
+    t = threading.Thread(target=pump, daemon=True)
+    t.start()
+    t_out = threading.Thread(target=pump_out, daemon=True)
+    t_out.start()
+    deadline = time.monotonic() + timeout_s + STARTUP_SLACK_S
+    try:
+        while proc.poll() is None:
+            if not state["joined"] and time.monotonic() > deadline:
+                proc.kill()
+                proc.wait()
+                t.join(5)
+                print(f"wmr {command}: error: did not join the distributed run within "
+                      f"{timeout_s:g} s (+{STARTUP_SLACK_S:g} s start-up): check --coordinator, "
+                      "--num-processes and --process-id", file=sys.stderr)
+                return 2
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        proc.wait()
+        return 130
+    t.join(10)
+    t_out.join(10)
+    rc = proc.returncode
+    if rc >= 0:   # the child's own exit (its error line or traceback went through)
+        return rc
+    if rc == -signal.SIGTERM:
+        return 128 + signal.SIGTERM
+    why = _reason(state["fatal"]) if state["fatal"] else f"exit status {rc}"
+    if not state["joined"]:
+        print(f"wmr {command}: error: could not join the distributed run ({why}): check that "
+              "--coordinator is process 0's address, that every process has the same "
+              "--num-processes and a distinct --process-id", file=sys.stderr)
+        return 2
+    if state["error_line"]:   # the child said why, then the runtime aborted at shutdown
+        return 2
+    print(f"wmr {command}: error: the distributed run stopped: another process died or "
+          f"stopped ({why})", file=sys.stderr)
+    return 1
