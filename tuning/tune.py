@@ -27,6 +27,7 @@ from wmr_jax import distributions as _dists
 from wmr_jax.summary import improvement, summarize
 
 from . import report as _report
+from .store import distributed as _dist
 from .store.rundir import RunDir
 from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
@@ -207,14 +208,21 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
             raise ValueError("RunOptions.resume needs RunOptions.out (the run to continue)")
         return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
                      config, None, t_start)
-    with RunDir(run.out, "tune", config, resume=run.resume, force=run.force) as rd:
+    writer = jax.process_index() == 0
+    if run.resume and jax.process_count() > 1:
+        raise ValueError("RunOptions.resume: resume a tuning run with one process "
+                         "(several processes start runs only)")
+    with _dist.run_dir(lambda: RunDir(run.out, "tune", config, resume=run.resume,
+                                      force=run.force, writer=writer)) as rd:
         return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
-                     config, rd, t_start)
+                     config, rd if writer else None, t_start)
 
 
 def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd,
           t_start) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
+    if jax.process_count() > 1:   # data-parallel loss and gradient over all processes
+        train = _dist.shard_batch(train)
     hard = problem.with_spec(sat="hard")
     ctx = Context(problem, objective, param, train, steps, scenarios.seed)
     z0 = np.asarray(param.from_gains(param.base))

@@ -10,8 +10,8 @@ child's stdout passes through, its stderr too except the runtime's log lines, an
 - a child that has not joined the run after ``timeout_s`` (+ start-up slack) is killed;
 - a child that dies before joining: exit 2, one line (the runtime's reason, the flags to
   check);
-- a child that dies after joining without an error line of its own: exit 1, one line
-  (another process died or stopped).
+- a child that dies after joining: exit 1, one line (another process died or stopped),
+  or exit 2 after the child's own one-line error (then the runtime aborts at shutdown).
 """
 from __future__ import annotations
 
@@ -27,7 +27,9 @@ CHILD_ENV = "WMR_DISTRIBUTED_CHILD"
 STARTUP_SLACK_S = 60.0     # Python + JAX import on a loaded machine, before initialize
 _LOG = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d")
 _NOISE = re.compile(r"^(\s+@ |\*\*\* |\[Gloo\] |RPC: |Barrier result|This suggests|"
-                    r"Proceeding with|The tasks have|\d+$|$)")
+                    r"Proceeding with|The tasks have|(INTERNAL|UNAVAILABLE|ABORTED|"
+                    r"DEADLINE_EXCEEDED|INVALID_ARGUMENT|FAILED_PRECONDITION): |\d+$|$)")
+PEER_DIED = "another process of the distributed run"   # tuning.store.distributed.peer_errors
 
 
 def add_flags(p) -> None:
@@ -67,7 +69,7 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
     proc = subprocess.Popen([sys.executable, "-m", "tuning", *argv], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             errors="replace")
-    state = {"joined": False, "error_line": False, "fatal": []}
+    state = {"joined": False, "error_line": 0, "fatal": []}
 
     def pump_out():   # gloo announces its connections on stdout, which may be --json
         for line in proc.stdout:
@@ -87,7 +89,7 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
             if _NOISE.match(line):
                 continue
             if line.startswith(f"wmr {command}: error:"):
-                state["error_line"] = True
+                state["error_line"] = 1 if PEER_DIED in line else 2
             sys.stderr.write(line)
             sys.stderr.flush()
 
@@ -125,7 +127,7 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
               "--num-processes and a distinct --process-id", file=sys.stderr)
         return 2
     if state["error_line"]:   # the child said why, then the runtime aborted at shutdown
-        return 2
+        return state["error_line"]
     print(f"wmr {command}: error: the distributed run stopped: another process died or "
           f"stopped ({why})", file=sys.stderr)
     return 1

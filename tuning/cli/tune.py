@@ -4,6 +4,8 @@ from __future__ import annotations
 import os
 
 from .common import SEED_MAX, CONTROLLERS, PATHS, nonneg_float, positive_float, positive_int
+from .distributed import add_flags as add_distributed_flags
+from .distributed import start as start_distributed
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
@@ -53,6 +55,7 @@ def add_parser(sub):
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print report.json instead of the table")
+    add_distributed_flags(p)
     p.set_defaults(func=run)
 
 
@@ -99,12 +102,25 @@ def build(args):
 
 
 def run(args) -> int:
+    import dataclasses
     import json
 
+    joined = start_distributed(args, "tune")   # before JAX starts
+    if isinstance(joined, int):   # the supervisor's exit code (tuning/cli/distributed.py)
+        return joined
+    import jax
+
+    from tuning.store.distributed import peer_errors
     from tuning.store.files import jsonable
     from tuning.tune import tune
 
-    res = tune(**build(args))
+    kw = build(args)
+    if jax.process_index() != 0:   # process 0 reports (and writes) for the run
+        kw["run"] = dataclasses.replace(kw["run"], progress=False)
+    with peer_errors():
+        res = tune(**kw)
+    if jax.process_index() != 0:
+        return 0
     if args.json:
         print(json.dumps(jsonable(res.report), allow_nan=False))
     else:
