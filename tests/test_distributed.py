@@ -126,6 +126,8 @@ def test_settings_from_flags_and_environment():
     s = D.settings("h:5", 2, 1, env={"JAX_NUM_PROCESSES": "8", "JAX_PROCESS_ID": "7"})
     assert (s.coordinator, s.num_processes, s.process_id) == ("h:5", 2, 1)
     assert D.settings(env={}).num_processes == 1
+    # inside a SLURM allocation without a coordinator: one process, not a run that waits
+    assert D.settings(env={"SLURM_NTASKS": "4", "SLURM_PROCID": "2"}).num_processes == 1
     assert D.initialize(env={}).num_processes == 1   # one process: nothing to join
 
 

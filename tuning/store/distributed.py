@@ -2,9 +2,10 @@
 
 ``initialize(coordinator, num_processes, process_id)`` joins a run of N processes (flags or
 the environment: JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES / SLURM_NTASKS, JAX_PROCESS_ID /
-SLURM_PROCID); with one process it does nothing. After it, ``jax.devices()`` lists every
-process's devices, a Monte-Carlo study shards its blocks over all of them and the tuner's
-training batch is one global array (``shard_batch``). On CPU the collectives are gloo.
+SLURM_PROCID, the SLURM ones only once a coordinator is named); with one process it does
+nothing. After it, ``jax.devices()`` lists every process's devices, a Monte-Carlo study
+shards its blocks over all of them and the tuner's training batch is one global array
+(``shard_batch``). On CPU the collectives are gloo.
 
 Failures are bounded in time. Before joining, the checkable mistakes become a one-line
 ``ValueError`` naming the flag: a malformed value, an id outside 0..N-1, process 0's port
@@ -68,10 +69,13 @@ def _as_int(v, source, lo, hi=None):
 def settings(coordinator=None, num_processes=None, process_id=None, env=None) -> Settings:
     """The run's settings from the arguments, else the environment (validated)."""
     env = os.environ if env is None else env
-    n, n_src = _from_env(num_processes, ENV_NUM_PROCESSES, env, "--num-processes")
-    n = 1 if n is None else _as_int(n, n_src, 1)
     c, c_src = _from_env(coordinator, ENV_COORDINATOR, env, "--coordinator")
-    i, i_src = _from_env(process_id, ENV_PROCESS_ID, env, "--process-id")
+    # SLURM's task variables count only once a coordinator is named: a plain command
+    # inside an allocation of several tasks stays one process
+    slurm = c is not None
+    n, n_src = _from_env(num_processes, ENV_NUM_PROCESSES[:1 + slurm], env, "--num-processes")
+    n = 1 if n is None else _as_int(n, n_src, 1)
+    i, i_src = _from_env(process_id, ENV_PROCESS_ID[:1 + slurm], env, "--process-id")
     if n == 1:
         if i is not None:
             _as_int(i, i_src, 0, 0)
