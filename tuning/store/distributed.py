@@ -269,4 +269,5 @@ def peer_errors():
         if jax.process_count() == 1:
             raise
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ValueError(f"another process of the distributed run failed or died ({first})") from None
+        raise ValueError(f"another process of the distributed run failed or died "
+                         f"({first})") from None
