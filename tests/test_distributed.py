@@ -227,7 +227,6 @@ def test_unreachable_coordinator_exits_2():
                      "no coordinator answered within 5 s")
 
 
-@pytest.mark.slow
 def test_mismatched_process_counts_exit_2():
     port = _port()
     procs, t0 = [], time.monotonic()
@@ -239,7 +238,6 @@ def test_mismatched_process_counts_exit_2():
     _one_line_exit_2(_collect(procs, t0, 180), 180, "the processes disagree")
 
 
-@pytest.mark.slow
 def test_duplicate_process_id_exits_2():
     """Two processes 0: the second cannot listen; process 1 of a run that never forms: the
     runtime's deadline, one line."""
