@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 
-CHILD_ENV = "WMR_DISTRIBUTED_CHILD"
+from tuning.store.distributed import CHILD_ENV, INITIALIZED_MARK  # stdlib only: no JAX here
 STARTUP_SLACK_S = 60.0     # Python + JAX import on a loaded machine, before initialize
 _LOG = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d")
 _NOISE = re.compile(r"^(\s+@ |\*\*\* |\[Gloo\] |RPC: |Barrier result|This suggests|"
@@ -50,10 +50,11 @@ def start(args, command: str):
     from tuning.store import distributed as D
 
     s = D.settings(args.coordinator, args.num_processes, args.process_id)
+    if not 0 < args.dist_timeout < float("inf"):
+        raise ValueError(f"--dist-timeout must be a positive number of seconds, "
+                         f"got {args.dist_timeout}")
     if s.num_processes > 1 and not os.environ.get(CHILD_ENV):
         return supervise(command, getattr(args, "_argv", sys.argv[1:]), args.dist_timeout)
-    if args.dist_timeout <= 0:
-        raise ValueError(f"--dist-timeout must be positive, got {args.dist_timeout}")
     return D.initialize(s.coordinator, s.num_processes, s.process_id, timeout_s=args.dist_timeout)
 
 
@@ -79,7 +80,7 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
 
     def pump():
         for line in proc.stderr:
-            if line.startswith("wmr-distributed: joined"):
+            if line.startswith(INITIALIZED_MARK):
                 state["joined"] = True
                 continue
             if _LOG.match(line):
