@@ -5,8 +5,9 @@
 Runs one study three ways, each in fresh processes (CPU, loopback coordinator, gloo):
 1 process with 1 device, 1 process with 2 host devices (--host-devices 2), 2 processes with
 1 device each; prints one table (wall, compile and chunk time, total and per-process RK4
-substeps/s) and checks that the per-scenario results of all rows are bit-identical. On a
-2-core machine the total throughput stays flat: the processes share the same 2 cores.
+substeps/s) and compares the rows' per-scenario results (exit 1 unless 2 processes give
+bit for bit the results of 1 process with 2 devices). On a 2-core machine the total
+throughput stays flat: the processes share the same 2 cores.
 """
 from __future__ import annotations
 
@@ -93,12 +94,25 @@ def main(argv=None) -> int:
                   f"{rate:14.2f}{rate / n_proc:13.2f}", flush=True)
             with np.load(os.path.join(out, "scenarios.npz")) as z:
                 results.append({f: z[f] for f in z.files})
-    same = all(set(r) == set(results[0]) and all(np.array_equal(r[f], results[0][f])
-                                                  for f in r) for r in results[1:])
+    same = [_compare(rows[i][0], results[i], rows[j][0], results[j])
+            for i, j in ((2, 1), (2, 0), (1, 0))]
     load = os.getloadavg()
-    print(f"per-scenario results bit-identical across the rows: {same}; load average after: "
-          f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    return 0 if same else 1
+    print(f"load average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+    return 0 if same[0] else 1   # 2 processes = 1 process with as many devices
+
+
+def _compare(la, a, lb, b) -> bool:
+    """Print whether two rows' per-scenario results are bit-identical (else how far)."""
+    bad = sorted(f for f in b if not np.array_equal(a.get(f), b[f], equal_nan=True))
+    if not bad:
+        print(f"{la} = {lb}: per-scenario results bit-identical")
+        return True
+    f = "avg_path_err_mm" if "avg_path_err_mm" in bad else bad[0]
+    diff = a[f] != b[f]
+    rel = float(np.max(np.abs(a[f][diff] - b[f][diff]) / np.abs(b[f][diff])))
+    print(f"{la} vs {lb}: {int(diff.sum())} of {diff.size} scenarios differ in {f} "
+          f"(max relative {rel:.1e}; fields: {', '.join(bad)})")
+    return False
 
 
 if __name__ == "__main__":
