@@ -162,6 +162,32 @@ def test_two_processes_equal_one_bit_for_bit(tmp_path, reference):
 
 
 @pytest.mark.slow
+def test_two_processes_equal_one_process_with_two_devices(tmp_path):
+    """The guarantee at any block size: 2 processes of 1 device = 1 process of 2 host
+    devices, bit for bit (the same global device count). Against 1 device the results
+    may differ in the last bits at wide blocks: measured at --block 128, 1 of 512
+    scenarios by 1.1e-6 relative (benchmarks/bench_distributed.py), in one process as
+    in two (a 2-device mesh is compiled differently from a 1-device one)."""
+    study = ["--n", "512", "--t-final", "3", "--block", "128", "--chunk", "256",
+             "--sens-n", "0", "--no-plots", "--no-progress", "--json"]
+    two = _wmr(2, ["montecarlo", *study, "--out", str(tmp_path / "two")])
+    for rc, _, err, _ in two:
+        assert rc == 0, err[-2000:]
+    one = subprocess.run([sys.executable, "-m", "tuning", "montecarlo", *study, "--out",
+                          str(tmp_path / "one"), "--host-devices", "2"], cwd=ROOT, env=_env(),
+                         capture_output=True, text=True, timeout=TIMEOUT)
+    assert one.returncode == 0, one.stderr[-2000:]
+    a = load_npz(str(tmp_path / "two" / "scenarios.npz"))
+    b = load_npz(str(tmp_path / "one" / "scenarios.npz"))
+    assert set(a) == set(b)
+    for k in b:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    sa, sb = _json(two[0][1]), _json(one.stdout)
+    assert sa.pop("timing")["devices"] == sb.pop("timing")["devices"] == 2
+    assert sa == sb
+
+
+@pytest.mark.slow
 def test_resume_with_another_process_count(tmp_path, reference):
     """Stopped after one chunk with 2 processes, finished with 1; and the other way."""
     a = str(tmp_path / "a")
