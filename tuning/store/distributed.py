@@ -134,14 +134,16 @@ def initialize(coordinator=None, num_processes=None, process_id=None, *, timeout
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
     except (AttributeError, ValueError):  # a JAX without the option
         pass
+    deadline = time.monotonic() + timeout_s   # for both waits together
     if s.process_id == 0:
         _check_port_free(s)
     else:
         _wait_for_coordinator(s, timeout_s)
+    left = max(1, int(round(deadline - time.monotonic())))
     try:
         jax.distributed.initialize(s.coordinator, s.num_processes, s.process_id,
                                    cluster_detection_method="deactivate",
-                                   initialization_timeout=max(1, int(timeout_s)),
+                                   initialization_timeout=left,
                                    heartbeat_timeout_seconds=max(2, int(heartbeat_s)),
                                    shutdown_timeout_seconds=max(10, int(timeout_s)))
     except RuntimeError as e:   # backend already started, or initialize called twice
@@ -167,10 +169,6 @@ def _check_agreement(s: Settings) -> None:
                          f"= {[tuple(r) for r in seen.tolist()]}; the coordinator expects "
                          f"{n_jax} processes with ids 0..{n_jax - 1}")
 
-
-def process_count() -> int:
-    import jax
-    return jax.process_count()
 
 
 # --------------------------------------------------------------------- sharing results
