@@ -189,6 +189,15 @@ def broadcast_bytes(data: bytes | None) -> bytes | None:
     return np.asarray(mu.broadcast_one_to_all(buf), np.uint8).tobytes() if n else b""
 
 
+def barrier(name: str) -> None:
+    """Wait until every process gets here (several processes; else nothing)."""
+    import jax
+
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        multihost_utils.sync_global_devices(name)
+
+
 def agree(error: BaseException | None) -> None:
     """Raise process 0's error (ValueError with its message) on every process."""
     import jax

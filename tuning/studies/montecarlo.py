@@ -290,6 +290,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     bar.phase(f"compiling the chunk function ({size} scenarios; estimated run "
               f"{est['seconds']:.0f} s after compiling) ...")
     prob, fn, t_compile = compile_chunk(study, mesh, size)
+    _dist.barrier("chunk function compiled")   # chunks_s times the same work on every process
     t_after_compile = time.perf_counter()
     chunks, done, computed = [], 0, 0
     for c in range(n_chunks):
