@@ -5,7 +5,8 @@
 Runs one study three ways, each in fresh processes (CPU, loopback coordinator, gloo):
 1 process with 1 device, 1 process with 2 host devices (--host-devices 2), 2 processes with
 1 device each; prints one table (wall, compile and chunk time, total and per-process RK4
-substeps/s) and compares the rows' per-scenario results (exit 1 unless 2 processes give
+substeps/s, and substeps per CPU-second of the chunk loops, which a loaded machine
+distorts less than wall-clock rates) and compares the rows' per-scenario results (exit 1 unless 2 processes give
 bit for bit the results of 1 process with 2 devices). On a 2-core machine the total
 throughput stays flat: the processes share the same 2 cores.
 """
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
     print(f"wmr montecarlo {' '.join(study)}; {os.cpu_count()} cores; "
           f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print(f"{'configuration':28s}{'wall s':>8s}{'compile s':>11s}{'chunks s':>10s}"
-          f"{'M substeps/s':>14s}{'per process':>13s}")
+          f"{'M substeps/s':>14s}{'per process':>13s}{'per CPU-s':>11s}")
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for k, (label, n_proc, dev) in enumerate(rows):
@@ -90,8 +91,10 @@ def main(argv=None) -> int:
                     best = (wall, t, out)
             wall, t, out = best
             rate = t["substeps_per_s"] / 1e6
+            # CPU time of process 0's chunk loop, times the (symmetric) processes
+            per_cpu = rate * t["chunks_s"] / (t["chunks_cpu_s"] * n_proc)
             print(f"{label:28s}{wall:8.1f}{t['compile_s']:11.1f}{t['chunks_s']:10.1f}"
-                  f"{rate:14.2f}{rate / n_proc:13.2f}", flush=True)
+                  f"{rate:14.2f}{rate / n_proc:13.2f}{per_cpu:11.2f}", flush=True)
             with np.load(os.path.join(out, "scenarios.npz")) as z:
                 results.append({f: z[f] for f in z.files})
     same = [_compare(rows[i][0], results[i], rows[j][0], results[j])

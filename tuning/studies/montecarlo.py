@@ -291,7 +291,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
               f"{est['seconds']:.0f} s after compiling) ...")
     prob, fn, t_compile = compile_chunk(study, mesh, size)
     _dist.barrier("chunk function compiled")   # chunks_s times the same work on every process
-    t_after_compile = time.perf_counter()
+    t_after_compile, cpu_after_compile = time.perf_counter(), time.process_time()
     chunks, done, computed = [], 0, 0
     for c in range(n_chunks):
         start = c * size
@@ -313,6 +313,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
         bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
     bar.close()
     t_run = time.perf_counter() - t_after_compile
+    cpu_run = time.process_time() - cpu_after_compile   # this process's threads, all cores
     t0 = time.perf_counter()
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
     summary = _out.summarize(res)
@@ -324,7 +325,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     if rd is not None and writer:
         _out.write_outputs(rd.path, res, summary, prob, plots=plots, n_worst=n_worst)
     timing = {"wall_s": time.perf_counter() - t_start, "compile_s": t_compile,
-              "chunks_s": t_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
+              "chunks_s": t_run, "chunks_cpu_s": cpu_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
               "chunks_computed": computed, "devices": n_dev, "chunk_padded": size,
               "substeps_per_s": (computed * size * prob.problem.n_steps * study.substeps / t_run)
               if computed else None}
