@@ -29,6 +29,7 @@ from wmr_jax.summary import improvement, summarize
 
 from . import report as _report
 from .report import TuneResult
+from .store import distributed as _dist
 from .store.rundir import RunDir
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
@@ -206,9 +207,14 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
             raise ValueError("RunOptions.resume needs RunOptions.out (the run to continue)")
         return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
                      config, None, t_start)
-    with RunDir(run.out, "tune", config, resume=run.resume, force=run.force) as rd:
+    writer = jax.process_index() == 0
+    if run.resume and jax.process_count() > 1:
+        raise ValueError("RunOptions.resume: resume a tuning run with one process "
+                         "(several processes start runs only)")
+    with _dist.run_dir(lambda: RunDir(run.out, "tune", config, resume=run.resume,
+                                      force=run.force, writer=writer)) as rd:
         return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
-                     config, rd, t_start)
+                     config, rd if writer else None, t_start)
 
 
 def _data(problem, hard, objective, param, train, heldout):
@@ -240,6 +246,8 @@ def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, con
     problem = problem.for_batch(train)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
+    if jax.process_count() > 1:   # data-parallel loss and gradient over all processes
+        train_d = train_d._replace(batch=_dist.shard_batch(train_d.batch))
     ctx = Context(problem, objective, param, train_d, steps, scenarios.seed)
     z0 = np.asarray(param.from_gains(param.base))
 

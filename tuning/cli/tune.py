@@ -12,6 +12,8 @@ from .common import (
     positive_int,
     robots,
 )
+from .distributed import add_flags as add_distributed_flags
+from .distributed import start as start_distributed
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
@@ -73,6 +75,7 @@ def add_parser(sub):
     p.add_argument("--plot-format", choices=("png", "svg", "pdf"), default="png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print report.json instead of the table")
+    add_distributed_flags(p)
     p.set_defaults(func=run)
 
 
@@ -134,11 +137,22 @@ def run(args) -> int:
     import dataclasses
     import json
 
+    joined = start_distributed(args, "tune")   # before JAX starts
+    if isinstance(joined, int):   # the supervisor's exit code (tuning/cli/distributed.py)
+        return joined
+    import jax
+
     from tuning.autotune import tune
+    from tuning.store.distributed import peer_errors
     from tuning.store.files import jsonable
 
     cfg = build(args)
-    res = tune(**cfg)
+    if jax.process_index() != 0:   # process 0 reports (and writes) for the run
+        cfg["run"] = dataclasses.replace(cfg["run"], progress=False)
+    with peer_errors():
+        res = tune(**cfg)
+    if jax.process_index() != 0:
+        return 0
     if args.pareto:
         from tuning.autotune import pareto
 

@@ -20,6 +20,8 @@ configuration), checked on load; the directory is locked while the study runs.
 from __future__ import annotations
 
 import dataclasses
+import io
+import math
 import os
 import time
 from typing import Callable
@@ -33,6 +35,7 @@ import wmr_jax
 from wmr_jax import distributions as _dists
 from wmr_jax.controllers.base import Gains
 
+from ..store import distributed as _dist
 from ..store.files import load_npz, save_npz, write_json
 from ..store.progress import Progress
 from ..store.rundir import RunDir
@@ -249,6 +252,22 @@ def _load_chunk(path: str, start: int, count: int, ident: str):
     return out
 
 
+def _load_shared(path: str, start: int, count: int, ident: str):
+    """``_load_chunk`` as process 0 sees it, on every process (one process: itself), so
+    all processes agree on what to compute and only process 0 reads the directory."""
+    if jax.process_count() == 1:
+        return _load_chunk(path, start, count, ident)
+    data = None
+    if jax.process_index() == 0:
+        d = _load_chunk(path, start, count, ident)
+        if d is not None:
+            buf = io.BytesIO()
+            np.savez(buf, **d)
+            data = buf.getvalue()
+    data = _dist.broadcast_bytes(data)
+    return None if data is None else dict(load_npz(io.BytesIO(data)))
+
+
 def estimate(study: Study, n_dev: int = 1, rate: float = 4e6) -> dict:
     """Host memory [bytes] the results need and a rough time [s] at ``rate`` RK4
     substeps/s per device (this 2-core machine does 4-7 M/s in float32)."""
@@ -294,8 +313,8 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
     writer = jax.process_index() == 0
     if out_dir is None:
         return _run(study, None, None, mesh, progress, sens_n, plots, n_worst, stop_after, est)
-    with RunDir(out_dir, "montecarlo", study.config(), resume=resume, force=force,
-                writer=writer) as rd:
+    with _dist.run_dir(lambda: RunDir(out_dir, "montecarlo", study.config(), resume=resume,
+                                      force=force, writer=writer)) as rd:
         return _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est)
 
 
@@ -309,14 +328,15 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     bar.phase(f"compiling the chunk function ({size} scenarios; estimated run "
               f"{est['seconds']:.0f} s after compiling) ...")
     prob, fn, t_compile = compile_chunk(study, mesh, size)
-    t_after_compile = time.perf_counter()
+    _dist.barrier("chunk function compiled")   # chunks_s times the same work on every process
+    t_after_compile, cpu_after_compile = time.perf_counter(), time.process_time()
     chunks, done, computed = [], 0, 0
     for c in range(n_chunks):
         start = c * size
         count = min(size, study.n - start)
         d = None
         if rd is not None and resume:
-            d = _load_chunk(_chunk_path(rd.path, c), start, count, rd.identity)
+            d = _load_shared(_chunk_path(rd.path, c), start, count, rd.identity)
         if d is None:
             if stop_after is not None and computed >= stop_after:
                 bar.close()
@@ -331,6 +351,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
         bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
     bar.close()
     t_run = time.perf_counter() - t_after_compile
+    cpu_run = time.process_time() - cpu_after_compile   # this process's threads, all cores
     t0 = time.perf_counter()
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
     summary = _out.summarize(res)
@@ -342,7 +363,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     if rd is not None and writer:
         _out.write_outputs(rd.path, res, summary, prob, plots=plots, n_worst=n_worst)
     timing = {"wall_s": time.perf_counter() - t_start, "compile_s": t_compile,
-              "chunks_s": t_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
+              "chunks_s": t_run, "chunks_cpu_s": cpu_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
               "chunks_computed": computed, "devices": n_dev, "chunk_padded": size,
               "substeps_per_s": (computed * size * prob.problem.n_steps * study.substeps / t_run)
               if computed else None}
