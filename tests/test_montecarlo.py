@@ -1,5 +1,6 @@
-"""Monte-Carlo studies: chunked = unchunked, resume = uninterrupted, sharded = unsharded
-(bit for bit, at the same block size), run directories locked and identified, bad input
+"""Monte-Carlo studies: chunked = unchunked, resume = uninterrupted (bit for bit, at the
+same block size), sharded over 4 devices = 1 device at block 2 (bit for bit; not in general
+at wider blocks, see docs/distributed.md), run directories locked and identified, bad input
 exits 2, statistics exclude and count diverged scenarios; the JAX closed loop against an
 independent NumPy implementation."""
 from __future__ import annotations

@@ -180,8 +180,8 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
          stopping: Stopping | None = None, run: RunOptions | None = None) -> TuneResult:
     """Tune the gains of ``problem``'s controller over seeded payload scenarios.
 
-    problem    what is simulated (default: SMC-TD on the circle, smooth sat for training;
-               evaluations always use the hard sat)
+    problem    what is simulated; its saturation is the training one (default: SMC-TD on
+               the circle, hard sat; evaluations always use the hard sat)
     scenarios  the distribution and batch sizes (``Scenarios``)
     tuner      a tuner config (``Adam()``, ``LBFGS()``, ``CMA()``, ``RandomSearch()``,
                ``Grid()``) or its name
@@ -189,7 +189,7 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
     stopping   ``Stopping`` (steps, held-out period, patience, budget); run: ``RunOptions``
     For SMC, psi is the switching gain G; for TDC psi is not tuned (no switching term)."""
     t_start = time.perf_counter()
-    problem = wmr_jax.make_problem() if problem is None else problem
+    problem = wmr_jax.make_problem(sat="hard") if problem is None else problem
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a wmr_jax.Problem, got {type(problem).__name__}")
     scenarios = Scenarios() if scenarios is None else scenarios

@@ -110,11 +110,11 @@ def _figure(**kw):
     return Figure(**kw)
 
 
-def plot_losses(path: str, history: np.ndarray, title: str = "") -> None:
+def plot_losses(path: str, history: np.ndarray, title: str = "", train_sat: str = "hard") -> None:
     h = np.asarray(history)
     fig = _figure(figsize=(6.4, 4.0), layout="tight")
     ax = fig.add_subplot()
-    ax.plot(h[:, 0], h[:, 1], label="train (smooth sat)")
+    ax.plot(h[:, 0], h[:, 1], label=f"train ({train_sat} sat)")
     m = np.isfinite(h[:, 2])
     ax.plot(h[m, 0], h[m, 2], "o-", ms=3, label="held-out (hard sat)")
     ax.set_yscale("log")
@@ -147,8 +147,8 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
 
 def gains_record(report: dict, gains: Gains) -> dict:
     """gains.json (schema 1): the gains with what they were tuned for and how they did
-    (sat 'hard': the controller they were selected and tested with; training used the
-    smooth saturation only as a differentiable surrogate)."""
+    (sat 'hard': the controller they were selected and tested with, whatever saturation
+    the training loss used)."""
     t = report["test_tuned"]
     spec = report["config"]["problem"]["spec"]
     return gains_to_dict(
@@ -183,7 +183,7 @@ def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png
         files["path_error_plot"] = os.path.join(out, f"path_error.{fmt}")
         t = f"{rep['controller']} on {rep['path']}, {rep['method']}"
         h = np.asarray(result.history)[:, :len(HISTORY_COLUMNS)]
-        plot_losses(files["loss_plot"], h, t)
+        plot_losses(files["loss_plot"], h, t, rep["config"]["problem"]["spec"]["sat"])
         plot_before_after(files["path_error_plot"], result.test_default, result.test_tuned, t)
     if plots and tracks is not None:
         from wmr_jax.plots import plot_run

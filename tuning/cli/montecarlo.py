@@ -37,7 +37,7 @@ def add_parser(sub):
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     p.add_argument("--block", type=positive_int("--block", 1), default=256,
                    help="scenarios per vectorised program (results are bit-identical across "
-                        "--chunk and --host-devices at the same --block; default 256)")
+                        "--chunk and --resume at the same --block and device count; default 256)")
     p.add_argument("--sens-n", type=positive_int("--sens-n", 0), default=256,
                    help="scenarios used for the sensitivity gradient (0: skip)")
     p.add_argument("--no-plots", action="store_true")

@@ -168,6 +168,7 @@ def run(args) -> int:
     else:
         print(res.table)
         figs = "" if args.no_plots else f", figures (*.{args.plot_format})"
+        stress_json = "" if args.no_stress else "stress.json, "
         print(f"wrote {os.path.join(args.out, 'gains.json')} (use: wmr simulate --gains ...), "
-              f"report.json, stress.json, history.csv{figs}")
+              f"report.json, {stress_json}history.csv{figs}")
     return 0

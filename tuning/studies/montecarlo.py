@@ -5,10 +5,12 @@ study is a deterministic function of (distribution, seed, i).
 
 Exactness. The closed loop runs in blocks of ``block`` scenarios (one vmapped program of
 fixed width, mapped over the blocks of a chunk), so every scenario is computed by the same
-compiled program whatever the chunk size, the number of devices or an interruption and
-resume: per-scenario results are bit-identical across those (tested). Changing ``block``
-changes the vectorised program and may change results in the last bits (float32
-round-off amplified by the switching law: ~1e-3 relative at worst on 5 s runs).
+compiled program whatever the chunk size or an interruption and resume: per-scenario
+results are bit-identical across those at the same block and device count (tested).
+Another device count partitions the program differently and may change the last bits
+(16 of 4096 scenarios, up to 3.1e-6 relative in float32, 1 vs 2 devices: measured in
+docs/distributed.md); so may another ``block`` (float32 round-off amplified by the
+switching law: ~1e-3 relative at worst on 5 s runs).
 
 Per chunk, one compiled function samples the chunk's scenarios from their indices, runs
 the closed loop with the metrics reduced inside the scan (no trajectories) and returns
@@ -77,8 +79,9 @@ class Study:
         _int("block", self.block, 1)
         _int("seed", self.seed, 0)
         _int("substeps", self.substeps, 1)
-        if self.seed > 2**63 - 1:
-            raise ValueError(f"Study.seed must be below 2**63, got {self.seed}")
+        if self.seed > 2**32 - 1:
+            raise ValueError(f"Study.seed must be below 2**32 (PRNGKey keeps 32 bits without "
+                             f"x64), got {self.seed}")
         _dists.check_index_range(0, self.n)
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"Study.dtype must be float32 or float64, got {self.dtype!r}")
