@@ -227,6 +227,7 @@ CLI_TABLE = {
         "--popsize": POS_INT + [(["--method", "adam", "--popsize", "4"], "--popsize")],
         "--budget-s": POS_FLOAT, "--eval-every": POS_INT, "--patience": POS_INT,
         "--checkpoint-every": POS_INT, "--dtype": CHOICE, "--plot-format": CHOICE,
+        "--train-sat": CHOICE,
     },
     "montecarlo": {
         **MODEL(),
