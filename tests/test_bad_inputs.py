@@ -189,6 +189,16 @@ UNWRITABLE = "/proc/wmr-jax-bad-inputs"   # cannot be created, even by root
 OUT_DIR = [("{afile}", "{afile}"), ("{unwritable}", UNWRITABLE)]
 T_FINAL = POS_FLOAT + [("0.05", "t_final"), ("1e9", "control steps")]
 
+# the jax.distributed flags of tuning/cli/distributed.py (tune and montecarlo)
+DISTRIBUTED = {
+    "--coordinator": [(["--coordinator", "nohostport", "--num-processes", "2", "--process-id", "0"],
+                       "--coordinator")],
+    "--num-processes": ["abc", "0"],
+    "--process-id": ["-1", (["--process-id", "5", "--num-processes", "2", "--coordinator",
+                             "127.0.0.1:1"], "--process-id")],
+    "--dist-timeout": ["abc", "0", "inf"],
+}
+
 # subcommand -> option -> cases; a case is a value (the message must name the option), a
 # (value, text or tuple of texts) pair, or (list of arguments, text) for combinations.
 CLI_TABLE = {
@@ -227,7 +237,7 @@ CLI_TABLE = {
         "--popsize": POS_INT + [(["--method", "adam", "--popsize", "4"], "--popsize")],
         "--budget-s": POS_FLOAT, "--eval-every": POS_INT, "--patience": POS_INT,
         "--checkpoint-every": POS_INT, "--dtype": CHOICE, "--plot-format": CHOICE,
-        "--train-sat": CHOICE,
+        "--train-sat": CHOICE, **DISTRIBUTED,
     },
     "montecarlo": {
         **MODEL(),
@@ -235,6 +245,7 @@ CLI_TABLE = {
         "--dist": DIST_FILE, "--seed": SEED, "--sat": CHOICE, "--t-final": T_FINAL,
         "--substeps": POS_INT, "--dtype": CHOICE, "--out": OUT_DIR, "--block": POS_INT,
         "--sens-n": NONNEG_INT, "--host-devices": POS_INT + [("3", "--host-devices")],
+        **DISTRIBUTED,
     },
     "check-tdc": {
         **MODEL(controller=False, td=False),

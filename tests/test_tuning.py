@@ -274,9 +274,11 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
     base = ["tune", "--out", str(tmp_path / "o"), "--t-final", "3", "--quiet"]
     for argv in (base + ["--path", "square"], base + ["--method", "sgd"],
                  base + ["--steps", "0"], base + ["--scenarios", "-3"], base + ["--heldout", "x"]):
-        with pytest.raises(SystemExit) as e:
-            main(argv)
-        assert e.value.code == 2
+        try:                        # argparse errors exit, library errors return 2
+            rc = main(argv)
+        except SystemExit as e:
+            rc = e.code
+        assert rc == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1
     shape = tmp_path / "shape.json"

@@ -7,8 +7,9 @@ The loss of one set of gains on a batch of S scenarios is
 
 with e_s the per-scenario path error in mm ('avg' | 'rms' | 'max' of the Euclidean error
 at the controller instants) and reduce 'mean' | 'max' | 'cvar' (mean of the worst
-ceil(alpha S) scenarios). Tuning uses the smooth (tanh) saturation so the loss is
-differentiable; the held-out and test evaluations use the hard saturation. The same
+ceil(alpha S) scenarios), plus the chatter budget (below). The training loss uses the
+problem's saturation (``wmr tune``: hard, which is Lipschitz, so its gradient exists almost
+everywhere; the tanh surrogate is available); held-out and test evaluations use the hard one. The same
 ``Objective.__call__`` scores traced results (training) and evaluated numpy metrics
 (held-out), so there is one loss.
 
