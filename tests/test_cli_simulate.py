@@ -30,20 +30,21 @@ def test_simulate_table_and_plot(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("argv,needle", [
-    (["simulate", "--path", "square"], "invalid choice: 'square'"),
-    (["simulate", "--controller", "pid"], "invalid choice: 'pid'"),
+    (["simulate", "--path", "square"], "unknown path 'square'"),
+    (["simulate", "--controller", "pid"], "controller 'pid'"),
     (["simulate", "--td", "0"], "--td must be positive"),
     (["simulate", "--td", "abc"], "--td must be a number"),
-    (["simulate", "--t-final", "0.05"], "must be at least --td"),
+    (["simulate", "--t-final", "0.05"], "t_final (0.05) must be at least td"),
     (["simulate", "--substeps", "0"], "--substeps must be >= 1"),
     (["simulate", "--payload", "heavy"], "invalid choice: 'heavy'"),
     (["simulate", "--gains", "/does/not/exist.json"], "cannot read gains file"),
 ])
 def test_bad_arguments_exit_2_one_line(argv, needle, capsys):
-    with pytest.raises(SystemExit) as e:
+    try:                        # argparse errors exit, library errors return 2
         rc = main(argv)
-        raise SystemExit(rc)
-    assert e.value.code == 2
+    except SystemExit as e:
+        rc = e.code
+    assert rc == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
