@@ -9,6 +9,7 @@ Reports XLA's temporary buffer size of the compiled function (what reverse mode 
 with the checkpointed scan body it grows linearly in the horizon, ~1 KB per control step
 for 16 scenarios in float32) and the time of one compiled call.
 """
+
 import sys
 import time
 
@@ -36,8 +37,11 @@ def one(T, S=16):
     c(z, *args)[1].block_until_ready()
     dt = time.perf_counter() - t
     temp = getattr(ma, "temp_size_in_bytes", float("nan"))
-    print(f"T={T:6.1f} s  steps={problem.n_steps:5d}  scenarios={S}  "
-          f"XLA temp={temp / 1e6:7.3f} MB  grad={dt:.3f} s", flush=True)
+    print(
+        f"T={T:6.1f} s  steps={problem.n_steps:5d}  scenarios={S}  "
+        f"XLA temp={temp / 1e6:7.3f} MB  grad={dt:.3f} s",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

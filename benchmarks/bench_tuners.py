@@ -15,6 +15,7 @@ Test errors are means over the test scenarios that did not diverge (``wmr_jax.su
 the diverged ones are counted. Timings on a shared machine are noisy: read the table as a
 ranking.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,9 +55,10 @@ def main(argv=None):
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     problem = wmr_jax.make_problem(args.path, args.controller, t_final=args.t_final)
-    scenarios = Scenarios(args.payload, n_train=args.scenarios, n_heldout=args.heldout,
-                          seed=args.seed)
-    quiet = RunOptions(progress=False, plots=False, stress=None)   # no stress report
+    scenarios = Scenarios(
+        args.payload, n_train=args.scenarios, n_heldout=args.heldout, seed=args.seed
+    )
+    quiet = RunOptions(progress=False, plots=False, stress=None)  # no stress report
     t_col = HISTORY_COLUMNS.index("time_s")
     rows = []
     for m in methods:
@@ -66,39 +68,52 @@ def main(argv=None):
             return tune(problem, scenarios, tuner=tuner, stopping=Stopping(**stopping), run=quiet)
 
         t0 = time.perf_counter()
-        run(steps=1, eval_every=1)                          # compile (excluded)
+        run(steps=1, eval_every=1)  # compile (excluded)
         t1 = time.perf_counter()
-        w = run(steps=6, eval_every=100)                    # time per step, compiled
+        w = run(steps=6, eval_every=100)  # time per step, compiled
         per = max(float(np.median(np.diff(w.history[:, t_col]))), 1e-3)
-        eval_every = max(1, int(args.budget_s / per) // 20)   # ~20 held-out evaluations
+        eval_every = max(1, int(args.budget_s / per) // 20)  # ~20 held-out evaluations
         r = run(steps=10**6, eval_every=eval_every, patience=10**6, budget_s=args.budget_s)
         steps = int(args.budget_s / per)
         rep = r.report
         before, after = rep["test_default"], rep["test_tuned"]
         factor = rep["improvement"]["factor"]
-        row = {"method": m, "steps": rep["steps_done"], "planned_steps": steps,
-               "s_per_step": per, "compile_s": t1 - t0, "wall_s": rep["wall_clock_s"],
-               "train_rollouts": rep["simulations"], "heldout_loss": rep["heldout_loss_tuned"],
-               "test_avg_path_err_mm": _mean(after, "avg_path_err_mm"),
-               "test_max_path_err_mm": _mean(after, "max_path_err_mm"),
-               "test_diverged": after["diverged"],
-               "default_avg_path_err_mm": _mean(before, "avg_path_err_mm"),
-               "improvement": float("nan") if factor is None else factor,
-               "torque_tv": _mean(after, "torque_tv")}
+        row = {
+            "method": m,
+            "steps": rep["steps_done"],
+            "planned_steps": steps,
+            "s_per_step": per,
+            "compile_s": t1 - t0,
+            "wall_s": rep["wall_clock_s"],
+            "train_rollouts": rep["simulations"],
+            "heldout_loss": rep["heldout_loss_tuned"],
+            "test_avg_path_err_mm": _mean(after, "avg_path_err_mm"),
+            "test_max_path_err_mm": _mean(after, "max_path_err_mm"),
+            "test_diverged": after["diverged"],
+            "default_avg_path_err_mm": _mean(before, "avg_path_err_mm"),
+            "improvement": float("nan") if factor is None else factor,
+            "torque_tv": _mean(after, "torque_tv"),
+        }
         rows.append(row)
         print(f"  {m}: done ({row['steps']} steps, {row['wall_s']:.1f} s)", file=sys.stderr)
-    print(f"{args.controller} on {args.path} (payload {args.payload}), {args.scenarios} train / "
-          f"{args.heldout} held-out / {scenarios.test_size} test scenarios, budget "
-          f"{args.budget_s:g} s per method (compile excluded), dtype {jnp.zeros(()).dtype}; "
-          "test means over the scenarios that did not diverge")
-    print(f"{'method':8s}{'steps':>7s}{'s/step':>8s}{'rollouts':>10s}{'wall s':>8s}"
-          f"{'held-out':>10s}{'test avg':>10s}{'test max':>10s}{'diverged':>9s}{'x better':>9s}"
-          f"{'TV':>9s}")
+    print(
+        f"{args.controller} on {args.path} (payload {args.payload}), {args.scenarios} train / "
+        f"{args.heldout} held-out / {scenarios.test_size} test scenarios, budget "
+        f"{args.budget_s:g} s per method (compile excluded), dtype {jnp.zeros(()).dtype}; "
+        "test means over the scenarios that did not diverge"
+    )
+    print(
+        f"{'method':8s}{'steps':>7s}{'s/step':>8s}{'rollouts':>10s}{'wall s':>8s}"
+        f"{'held-out':>10s}{'test avg':>10s}{'test max':>10s}{'diverged':>9s}{'x better':>9s}"
+        f"{'TV':>9s}"
+    )
     for r in rows:
-        print(f"{r['method']:8s}{r['steps']:7d}{r['s_per_step']:8.3f}{r['train_rollouts']:10d}"
-              f"{r['wall_s']:8.1f}{r['heldout_loss']:10.3f}{r['test_avg_path_err_mm']:10.3f}"
-              f"{r['test_max_path_err_mm']:10.3f}{r['test_diverged']:9d}{r['improvement']:9.1f}"
-              f"{r['torque_tv']:9.1f}")
+        print(
+            f"{r['method']:8s}{r['steps']:7d}{r['s_per_step']:8.3f}{r['train_rollouts']:10d}"
+            f"{r['wall_s']:8.1f}{r['heldout_loss']:10.3f}{r['test_avg_path_err_mm']:10.3f}"
+            f"{r['test_max_path_err_mm']:10.3f}{r['test_diverged']:9d}{r['improvement']:9.1f}"
+            f"{r['torque_tv']:9.1f}"
+        )
     print(f"default gains: test avg path error {rows[0]['default_avg_path_err_mm']:.3f} mm")
     if args.json:
         with open(args.json, "w") as f:

@@ -1,7 +1,8 @@
 """Build the tutorial notebooks from plain cell lists (keeps them diffable and output-free).
 
-    python notebooks/_build.py        # rewrites notebooks/*.ipynb without outputs
+python notebooks/_build.py        # rewrites notebooks/*.ipynb without outputs
 """
+
 import os
 import sys
 
@@ -13,12 +14,16 @@ sys.path.insert(0, HERE)
 
 
 def write(name, cells):
-    nb = new_notebook(cells=[new_markdown_cell(c[3:]) if c.startswith("md:") else new_code_cell(c)
-                             for c in cells])
+    nb = new_notebook(
+        cells=[new_markdown_cell(c[3:]) if c.startswith("md:") else new_code_cell(c) for c in cells]
+    )
     for i, cell in enumerate(nb.cells):
-        cell.id = f"cell-{i:02d}"   # fixed ids: rebuilding an unchanged notebook changes nothing
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
-                                 "language": "python"}
+        cell.id = f"cell-{i:02d}"  # fixed ids: rebuilding an unchanged notebook changes nothing
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
     nbformat.write(nb, os.path.join(HERE, name))
 
 

@@ -1,18 +1,18 @@
 NAME = "01_differentiating_the_tracking_cost.ipynb"
 CELLS = [
-"""md:# Differentiating the tracking cost
+    """md:# Differentiating the tracking cost
 
 The closed loop of `wmr_jax` (plant, SMC-TD controller, zero-order hold, RK4) is a pure JAX
 function, so `jax.grad` gives the exact derivative of a tracking cost with respect to the
 controller gains Λ, ψ, ε and to plant parameters such as the payload mass and its position.
 This notebook simulates the paper's circle, defines a cost, differentiates it, checks the
 gradient against finite differences, and shows what smooth versus hard saturation does to it.""",
-"""# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects short horizons.
+    """# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects short horizons.
 import os
 QUICK = os.environ.get("WMR_NOTEBOOK_QUICK") == "1"
 T_FINAL = 5.0 if QUICK else 25.0      # s
 N_SWEEP = 5 if QUICK else 41          # points in the saturation sweep""",
-"""import functools
+    """import functools
 import jax
 jax.config.update("jax_enable_x64", True)   # float64 for the finite-difference comparison
 import jax.numpy as jnp
@@ -20,12 +20,12 @@ import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
 from wmr_jax import scenario, payload""",
-"""md:## One run on the circle
+    """md:## One run on the circle
 
 The section IV setting: Λ = 2 on all coordinates, t_d = 0.1 s, 35 kg nominal mass and the
 |sin| payload variation. `simulate` samples the constraint-consistent circle and returns
 the trajectory with the Tables I/II metrics.""",
-"""res = W.simulate("circle", "smctd", W.gains(), scenario.paper(), t_final=T_FINAL)
+    """res = W.simulate("circle", "smctd", W.gains(), scenario.paper(), t_final=T_FINAL)
 e = np.asarray(res.q - res.ref.q)[:, :2] * 1e3
 fig, ax = plt.subplots(1, 2, figsize=(11, 4))
 ax[0].plot(res.ref.q[:, 0], res.ref.q[:, 1], "k--", label="reference")
@@ -34,7 +34,7 @@ ax[0].set(xlabel="x [m]", ylabel="y [m]", aspect="equal"); ax[0].legend()
 ax[1].plot(res.t, np.hypot(e[:, 0], e[:, 1]))
 ax[1].set(xlabel="time [s]", ylabel="path error [mm]")
 print({k: round(float(v), 3) for k, v in res.metrics.items() if k.endswith("_mm")})""",
-"""md:## A differentiable cost
+    """md:## A differentiable cost
 
 `make_problem` fixes everything about a closed loop that is neither tuned nor sampled: the
 reference sampled on the control grid, the controller and its options (smooth saturation,
@@ -43,7 +43,7 @@ the batched closed loop that the tuners and studies use: it runs one set of gain
 `Batch` of true plants and scenarios, and it can be traced (jit, vmap and differentiate it).
 We use a batch of one scenario and make the mean path error (mm) a function of the three
 gain vectors. The smooth saturation (tanh) keeps the cost differentiable everywhere.""",
-"""p = W.RobotParams.drishti()     # the true plant (here equal to the controller's model)
+    """p = W.RobotParams.drishti()     # the true plant (here equal to the controller's model)
 sc = scenario.paper()
 batch_of_one = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
 # for_batch compiles only the effects this scenario has (no sensor noise, no actuator model)
@@ -62,8 +62,8 @@ print(f"cost {float(J0):.4f} mm")
 print("dJ/dLambda", np.round(np.asarray(g_lam), 5))
 print("dJ/dpsi   ", np.round(np.asarray(g_psi), 5))
 print("dJ/deps   ", np.round(np.asarray(g_eps), 5))""",
-"""md:## Check against central finite differences""",
-"""f = lambda *x: value_and_grad(*x)[0]   # reuses the compiled function (no recompilation)
+    """md:## Check against central finite differences""",
+    """f = lambda *x: value_and_grad(*x)[0]   # reuses the compiled function (no recompilation)
 rows = []
 for a, name in enumerate(["lam", "psi", "eps"]):
     for i in range(5):
@@ -79,12 +79,12 @@ for r in rows:
 worst = max(r[4] for r in rows if abs(r[3]) > 1e-6)
 print("worst relative error:", worst)
 assert worst < 1e-4""",
-"""md:## Sensitivity to the plant: payload mass and COM offset
+    """md:## Sensitivity to the plant: payload mass and COM offset
 
 The payload is a pytree too: a point mass carried at (p_x, p_y) on the deck. Here a 6 kg
 load (the paper's laser range finder) sits 0.15 m ahead of the axle, and we differentiate
 the cost with respect to its mass and its position.""",
-"""def cost_payload(mass, px):
+    """def cost_payload(mass, px):
     pl = payload.items([mass], [px], [0.0], [0.0], [jnp.inf])
     return cost(*x0, sc=sc._replace(payload=pl))
 
@@ -95,7 +95,7 @@ fd_m = (fcp(6.0 + 1e-5, 0.15) - fcp(6.0 - 1e-5, 0.15)) / 2e-5
 fd_px = (fcp(6.0, 0.15 + 1e-6) - fcp(6.0, 0.15 - 1e-6)) / 2e-6
 print(f"dJ/dmass = {float(gm):.6e} mm/kg   (finite difference {float(fd_m):.6e})")
 print(f"dJ/dpx   = {float(gpx):.6e} mm/m    (finite difference {float(fd_px):.6e})")""",
-"""fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    """fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
 coords = ["x", "y", "phi", "theta_r", "theta_l"]
 w = 0.27
 for k, (gv, lab) in enumerate([(g_lam, "Lambda"), (g_psi, "psi"), (g_eps, "eps")]):
@@ -105,7 +105,7 @@ ax[0].set(ylabel="dJ/dgain [mm per unit gain]", title="gain sensitivity"); ax[0]
 ax[1].bar(["payload mass [per kg]", "payload p_x [per m]"], [float(gm), float(gpx)])
 ax[1].set(ylabel="dJ/dparameter [mm per unit]", title="plant sensitivity")
 fig.tight_layout()""",
-"""md:## Smooth versus hard saturation
+    """md:## Smooth versus hard saturation
 
 With the hard saturation of the paper the cost is only piecewise smooth in ε: autodiff
 returns the derivative of the branch it is on, and kinks appear where a sliding variable
@@ -113,7 +113,7 @@ crosses the boundary layer. The smooth tanh makes the cost (and its gradient) sm
 hard saturation is Lipschitz, though, so its gradient exists almost everywhere and Adam can
 follow it: `wmr tune` trains with it by default (docs/robustness.md). Results are always
 reported with the hard sat.""",
-"""hard = problem.with_spec(sat="hard")   # the same problem with the paper's saturation
+    """hard = problem.with_spec(sat="hard")   # the same problem with the paper's saturation
 vg_hard = jax.jit(jax.value_and_grad(functools.partial(cost, problem=hard), argnums=(0, 1, 2)))
 eps_grid = np.linspace(0.05, 1.0, N_SWEEP)
 def sweep(vg):
@@ -132,7 +132,7 @@ ax[1].plot(eps_grid, dJ_s, label="smooth"); ax[1].plot(eps_grid, dJ_h, label="ha
 ax[1].set(xlabel="eps (all coordinates)", ylabel="dJ/deps [mm per unit]"); ax[1].legend()
 fig.tight_layout()
 print("gradients finite everywhere:", np.all(np.isfinite(dJ_s)), np.all(np.isfinite(dJ_h)))""",
-"""md:## Where to go next
+    """md:## Where to go next
 
 `notebooks/02_autotuning_gains.ipynb` uses these gradients to tune the gains over a batch
 of payload scenarios; `notebooks/03_monte_carlo_payload_study.ipynb` studies how the error

@@ -1,19 +1,19 @@
 NAME = "04_your_own_robot.ipynb"
 CELLS = [
-"""md:# Your own robot, your own path
+    """md:# Your own robot, your own path
 
 The reason to pick up a tuning tool is to tune *your* system. This notebook describes a
 robot in a TOML file and a path in a CSV file (both written here), tunes the SMC-TD gains
 for them across payload and actuator scenarios, stress-tests the result against input
 delay, torque lag, model and gain errors, and exports the gains for firmware with golden
 vectors to check an embedded implementation against.""",
-"""# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects a small problem.
+    """# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects a small problem.
 import os
 QUICK = os.environ.get("WMR_NOTEBOOK_QUICK") == "1"
 T_FINAL = 4.0 if QUICK else 30.0    # s of the path used
 STEPS = 3 if QUICK else 120         # Adam steps
 N_TRAIN, N_HELD = (2, 2) if QUICK else (16, 32)""",
-"""import tempfile
+    """import tempfile
 import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
@@ -22,14 +22,14 @@ from tuning import Adam, RunOptions, Scenarios, Stopping, tune
 from tuning.studies import stress
 
 work = tempfile.mkdtemp(prefix="wmr-own-robot-")""",
-"""md:## The robot
+    """md:## The robot
 
 A `[robot]` table in physical quantities (SI units): mass, centre of mass, inertia about
 the centre of mass, wheel and reflected rotor inertia, wheel radius, track width, the
 tracked point's offset ahead of the axle and the caster position (the centre of mass must
 lie inside the support triangle). `RobotParams.from_toml` converts it exactly to the
 model's parameters (m, K, I, I_w, d, b, r) and names the key of anything invalid.""",
-"""robot_toml = os.path.join(work, "robot.toml")
+    """robot_toml = os.path.join(work, "robot.toml")
 with open(robot_toml, "w") as f:
     f.write('''[robot]
 mass = 20.0
@@ -46,13 +46,13 @@ caster_x = -0.30
 ''')
 robot = W.RobotParams.from_toml(robot_toml)
 robot.to_dict()""",
-"""md:## The path
+    """md:## The path
 
 A CSV of the tracked point's positions over time (columns t, x, y). `paths.from_csv`
 fits a smooth spline, takes the heading from the nonholonomic constraint and the wheel
 rates from the robot's geometry, and refuses a path the robot cannot follow (a stop, a
 cusp, a turn tighter than the point offset allows, a speed above the limit), saying where.""",
-"""t = np.arange(0.0, T_FINAL + 0.25, 0.5)
+    """t = np.arange(0.0, T_FINAL + 0.25, 0.5)
 xy = np.stack([0.15 * t, 0.6 * np.sin(2 * np.pi * t / 30.0)], axis=1)
 path_csv = os.path.join(work, "path.csv")
 np.savetxt(path_csv, np.column_stack([t, xy]), delimiter=",", header="t,x,y", comments="")
@@ -60,28 +60,28 @@ path = W.paths.from_csv(path_csv, params=robot)
 ref = path.sample(robot, path.t_final, 0.1)
 plt.plot(np.asarray(ref.q[:, 0]), np.asarray(ref.q[:, 1]))
 plt.gca().set_aspect("equal"); plt.xlabel("x [m]"); plt.ylabel("y [m]"); plt.title("reference");""",
-"""md:## Tune
+    """md:## Tune
 
 The same call as `wmr tune --robot robot.toml --path path.csv`: the problem is built on
 the robot as the controller's nominal model, the scenarios perturb the robot (payloads,
 friction, slip, radius errors, pose noise, actuator delay and lag), and the tuner keeps
 the torque chatter within its budget.""",
-"""problem = W.make_problem(path, "smctd", sat="hard", nominal=robot)
+    """problem = W.make_problem(path, "smctd", sat="hard", nominal=robot)
 res = tune(problem, Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELD, robot=robot),
            tuner=Adam(), stopping=Stopping(steps=STEPS, eval_every=1 if QUICK else 5),
            run=RunOptions(out=os.path.join(work, "run"), progress=False, plots=False))
 print(res.table)""",
-"""md:## Stress test
+    """md:## Stress test
 
 Default vs tuned gains over the stress grid, on the test batch (as in every tuning run).""",
-"""rep = res.report["stress"]
+    """rep = res.report["stress"]
 print(stress.table(rep))
 stress.plot(rep)""",
-"""md:## Export for firmware
+    """md:## Export for firmware
 
 A ROS 2 parameter file and a C header with the gains, t_d, the nominal model and golden
 vectors: controller inputs and the torques the JAX controller computes for them.""",
-"""gains_json = os.path.join(work, "run", "gains.json")
+    """gains_json = os.path.join(work, "run", "gains.json")
 print(export.export_gains_file(gains_json, "yaml")[:800])
 header = export.export_gains_file(gains_json, "c")
 print(header.splitlines()[0]); print(len(header.splitlines()), "lines of C")""",

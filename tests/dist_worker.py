@@ -8,6 +8,7 @@ joins the run from JAX_COORDINATOR_ADDRESS / JAX_NUM_PROCESSES / JAX_PROCESS_ID
 (tuning.store.distributed.initialize), builds the study exactly as ``wmr montecarlo``
 does from ``argv`` and runs ``run_study``; process 0 prints one JSON line
 {"summary": ..., "timing": ...} (summary null when stopped early)."""
+
 import json
 import os
 import sys
@@ -29,8 +30,15 @@ def main(spec: dict) -> int:
     args = build_parser().parse_args(["montecarlo", *spec["argv"]])
     study = cli_mc.build(args)
     with D.peer_errors():
-        s = MC.run_study(study, args.out, resume=spec.get("resume", False), progress=False,
-                         sens_n=args.sens_n, plots=False, stop_after=spec.get("stop_after"))
+        s = MC.run_study(
+            study,
+            args.out,
+            resume=spec.get("resume", False),
+            progress=False,
+            sens_n=args.sens_n,
+            plots=False,
+            stop_after=spec.get("stop_after"),
+        )
     if jax.process_index() == 0:
         timing = None if s is None else s.pop("timing")
         print(json.dumps(jsonable({"summary": s, "timing": timing})), flush=True)

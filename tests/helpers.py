@@ -1,4 +1,5 @@
 """Shared test helpers: small tuning configurations and CLI error checks."""
+
 from __future__ import annotations
 
 import wmr_jax
@@ -6,23 +7,48 @@ from tuning.autotune import RunOptions, Scenarios
 from tuning.cli import main
 from tuning.tuners import Stopping
 
-T_SHORT = 3.0   # s: the horizon of unit-test tuning runs
+T_SHORT = 3.0  # s: the horizon of unit-test tuning runs
 
 
 def small_problem(controller: str = "smctd", path: str = "circle", **kw) -> wmr_jax.Problem:
     return wmr_jax.make_problem(path, controller, t_final=T_SHORT, sat="smooth", **kw)
 
 
-def small_tune(*, steps=3, eval_every=1, out=None, seed=0, controller="smctd", tuner="adam",
-               patience=12, min_delta=1e-3, checkpoint_every=5, resume=False, force=False,
-               callback=None, plots=False, n=2, **kw) -> dict:
+def small_tune(
+    *,
+    steps=3,
+    eval_every=1,
+    out=None,
+    seed=0,
+    controller="smctd",
+    tuner="adam",
+    patience=12,
+    min_delta=1e-3,
+    checkpoint_every=5,
+    resume=False,
+    force=False,
+    callback=None,
+    plots=False,
+    n=2,
+    **kw,
+) -> dict:
     """Keyword arguments of ``tuning.autotune`` for a tiny run (2 + 2 + 2 scenarios, 3 s)."""
-    return dict(problem=small_problem(controller), tuner=tuner,
-                scenarios=Scenarios(n_train=n, n_heldout=n, seed=seed),
-                stopping=Stopping(steps=steps, eval_every=eval_every, patience=patience,
-                                  min_delta=min_delta, checkpoint_every=checkpoint_every),
-                run=RunOptions(out=out, resume=resume, force=force, progress=False, plots=plots,
-                               callback=callback), **kw)
+    return dict(
+        problem=small_problem(controller),
+        tuner=tuner,
+        scenarios=Scenarios(n_train=n, n_heldout=n, seed=seed),
+        stopping=Stopping(
+            steps=steps,
+            eval_every=eval_every,
+            patience=patience,
+            min_delta=min_delta,
+            checkpoint_every=checkpoint_every,
+        ),
+        run=RunOptions(
+            out=out, resume=resume, force=force, progress=False, plots=plots, callback=callback
+        ),
+        **kw,
+    )
 
 
 def one_line_error(capsys, argv) -> str:

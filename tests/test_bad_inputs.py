@@ -17,6 +17,7 @@ public loader; a bad Monte-Carlo chunk must be recomputed (``_load_chunk`` retur
 
 Counts: ``python -m pytest tests/test_bad_inputs.py -q -s -k counts``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,12 +54,12 @@ class ReachedWork(BaseException):
 
 # (module, attribute): every simulation or tuning run starts in one of these
 WORK = [
-    ("wmr_jax.distributions", "sample"),          # scenario batches (tune, stress, check-tdc)
-    ("wmr_jax.sim", "_compiled"),                 # wmr_jax.simulate (simulate, reproduce)
-    ("wmr_jax.problem", "_metrics_status"),       # wmr_jax.evaluate (tune, stress)
-    ("tuning.studies.tdc_check", "_runs"),        # check-tdc
+    ("wmr_jax.distributions", "sample"),  # scenario batches (tune, stress, check-tdc)
+    ("wmr_jax.sim", "_compiled"),  # wmr_jax.simulate (simulate, reproduce)
+    ("wmr_jax.problem", "_metrics_status"),  # wmr_jax.evaluate (tune, stress)
+    ("tuning.studies.tdc_check", "_runs"),  # check-tdc
     ("tuning.studies.montecarlo", "compile_chunk"),  # montecarlo
-    ("tuning.autotune", "run_harness"),           # tune (the tuner's loop)
+    ("tuning.autotune", "run_harness"),  # tune (the tuner's loop)
 ]
 
 
@@ -75,7 +76,7 @@ def tripwire(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # --host-devices sets it
     monkeypatch.setenv("MPLBACKEND", "Agg")
     yield
-    jax.config.update("jax_enable_x64", x64)   # reproduce/--dtype select the precision
+    jax.config.update("jax_enable_x64", x64)  # reproduce/--dtype select the precision
 
 
 def _write(path, content):
@@ -156,46 +157,74 @@ CHOICE = ["bogus"]
 def MODEL(gains=True, controller=True, td=True):
     """The options of tuning.cli.common.add_model_args."""
     t = {
-        "--robot": [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
-                    ("{robot_neg}", ("{robot_neg}", "m must be positive")),
-                    ("{robot_notable}", ("{robot_notable}", "[robot]")),
-                    ("{csv_good}", "{csv_good}")],
-        "--nominal": [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
-                      ("{robot_neg}", ("{robot_neg}", "m must be positive"))],
-        "--path": [("square", "square"), ("{missing_csv}", "{missing_csv}"),
-                   ("{dir_csv}", "{dir_csv}"), ("{csv_header}", ("{csv_header}", "header")),
-                   ("{csv_nan}", ("{csv_nan}", "t is not finite")),
-                   ("{csv_text}", ("{csv_text}", "column x"))],
+        "--robot": [
+            ("{missing_toml}", "{missing_toml}"),
+            ("{dir}", "{dir}"),
+            ("{robot_neg}", ("{robot_neg}", "m must be positive")),
+            ("{robot_notable}", ("{robot_notable}", "[robot]")),
+            ("{csv_good}", "{csv_good}"),
+        ],
+        "--nominal": [
+            ("{missing_toml}", "{missing_toml}"),
+            ("{dir}", "{dir}"),
+            ("{robot_neg}", ("{robot_neg}", "m must be positive")),
+        ],
+        "--path": [
+            ("square", "square"),
+            ("{missing_csv}", "{missing_csv}"),
+            ("{dir_csv}", "{dir_csv}"),
+            ("{csv_header}", ("{csv_header}", "header")),
+            ("{csv_nan}", ("{csv_nan}", "t is not finite")),
+            ("{csv_text}", ("{csv_text}", "column x")),
+        ],
     }
     if controller:
         t["--controller"] = [("bogus", "bogus")]
     if gains:
-        t["--gains"] = [("{missing}", "{missing}"), ("{dir}", "{dir}"),
-                        ("{gains_trunc}", ("{gains_trunc}", "not valid JSON")),
-                        ("{gains_bool}", ("{gains_bool}", "lam")),
-                        ("{gains_eps0}", ("{gains_eps0}", "eps")),
-                        ("{gains_deep}", "{gains_deep}"),
-                        ("{gains_ctrl}", "pid"), ("{gains_sat}", "soft")]
+        t["--gains"] = [
+            ("{missing}", "{missing}"),
+            ("{dir}", "{dir}"),
+            ("{gains_trunc}", ("{gains_trunc}", "not valid JSON")),
+            ("{gains_bool}", ("{gains_bool}", "lam")),
+            ("{gains_eps0}", ("{gains_eps0}", "eps")),
+            ("{gains_deep}", "{gains_deep}"),
+            ("{gains_ctrl}", "pid"),
+            ("{gains_sat}", "soft"),
+        ]
     if td:
         t["--td"] = POS_FLOAT + [("1e-9", "control steps")]
     return t
 
 
-DIST_FILE = [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
-             ("{dist_toml}", ("{dist_toml}", "not valid TOML")), ("{dist_key}", "mass"),
-             ("{dist_prob}", "step_prob"), ("{dist_5}", "table"),
-             ("{dist_latin1}", "{dist_latin1}")]
-UNWRITABLE = "/proc/wmr-jax-bad-inputs"   # cannot be created, even by root
+DIST_FILE = [
+    ("{missing_toml}", "{missing_toml}"),
+    ("{dir}", "{dir}"),
+    ("{dist_toml}", ("{dist_toml}", "not valid TOML")),
+    ("{dist_key}", "mass"),
+    ("{dist_prob}", "step_prob"),
+    ("{dist_5}", "table"),
+    ("{dist_latin1}", "{dist_latin1}"),
+]
+UNWRITABLE = "/proc/wmr-jax-bad-inputs"  # cannot be created, even by root
 OUT_DIR = [("{afile}", "{afile}"), ("{unwritable}", UNWRITABLE)]
 T_FINAL = POS_FLOAT + [("0.05", "t_final"), ("1e9", "control steps")]
 
 # the jax.distributed flags of tuning/cli/distributed.py (tune and montecarlo)
 DISTRIBUTED = {
-    "--coordinator": [(["--coordinator", "nohostport", "--num-processes", "2", "--process-id", "0"],
-                       "--coordinator")],
+    "--coordinator": [
+        (
+            ["--coordinator", "nohostport", "--num-processes", "2", "--process-id", "0"],
+            "--coordinator",
+        )
+    ],
     "--num-processes": ["abc", "0"],
-    "--process-id": ["-1", (["--process-id", "5", "--num-processes", "2", "--coordinator",
-                             "127.0.0.1:1"], "--process-id")],
+    "--process-id": [
+        "-1",
+        (
+            ["--process-id", "5", "--num-processes", "2", "--coordinator", "127.0.0.1:1"],
+            "--process-id",
+        ),
+    ],
     "--dist-timeout": ["abc", "0", "inf"],
 }
 
@@ -204,82 +233,153 @@ DISTRIBUTED = {
 CLI_TABLE = {
     "simulate": {
         **MODEL(),
-        "--payload": CHOICE, "--t-final": T_FINAL, "--substeps": POS_INT,
-        "--sat": CHOICE, "--alloc": CHOICE, "--seed": SEED, "--dtype": CHOICE,
-        "--plot": [("{unwritable}.png", UNWRITABLE), ("{dir}", "{dir}"),
-                   ("{dir}/plot.bogus", "bogus")],
+        "--payload": CHOICE,
+        "--t-final": T_FINAL,
+        "--substeps": POS_INT,
+        "--sat": CHOICE,
+        "--alloc": CHOICE,
+        "--seed": SEED,
+        "--dtype": CHOICE,
+        "--plot": [
+            ("{unwritable}.png", UNWRITABLE),
+            ("{dir}", "{dir}"),
+            ("{dir}/plot.bogus", "bogus"),
+        ],
     },
     "reproduce": {
-        "--out": OUT_DIR, "--seeds": POS_INT, "--tune-steps": POS_INT,
-        "--tuned-gains": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
-                          ("{results_bad}", ("{results_bad}", "tuned gains")),
-                          ("{gains_trunc}", "{gains_trunc}"),
-                          (["--quick", "--tuned-gains", "{missing}"],
-                           {"--tuned-gains", "{missing}"})],
+        "--out": OUT_DIR,
+        "--seeds": POS_INT,
+        "--tune-steps": POS_INT,
+        "--tuned-gains": [
+            ("{missing}", "{missing}"),
+            ("{dir}", "{dir}"),
+            ("{results_bad}", ("{results_bad}", "tuned gains")),
+            ("{gains_trunc}", "{gains_trunc}"),
+            (["--quick", "--tuned-gains", "{missing}"], {"--tuned-gains", "{missing}"}),
+        ],
         "--dpi": ["abc", "2.5", ("29", "--dpi"), ("601", "dpi")],
         "--dtype": CHOICE,
     },
     "tune": {
         **MODEL(gains=False, td=False),
-        "--payload": CHOICE, "--scenarios": POS_INT, "--heldout": POS_INT, "--steps": POS_INT,
-        "--method": CHOICE, "--seed": SEED, "--out": OUT_DIR, "--dist": DIST_FILE,
-        "--t-final": T_FINAL, "--td": POS_FLOAT + [("1e-9", "control steps")],
-        "--objective": CHOICE, "--metric": CHOICE,
+        "--payload": CHOICE,
+        "--scenarios": POS_INT,
+        "--heldout": POS_INT,
+        "--steps": POS_INT,
+        "--method": CHOICE,
+        "--seed": SEED,
+        "--out": OUT_DIR,
+        "--dist": DIST_FILE,
+        "--t-final": T_FINAL,
+        "--td": POS_FLOAT + [("1e-9", "control steps")],
+        "--objective": CHOICE,
+        "--metric": CHOICE,
         "--cvar-alpha": POS_FLOAT + ["1.5"],
-        "--tv-weight": NONNEG_FLOAT, "--tv-budget": NONNEG_FLOAT,
+        "--tv-weight": NONNEG_FLOAT,
+        "--tv-budget": NONNEG_FLOAT,
         "--energy-weight": NONNEG_FLOAT,
-        "--bounds": ["nonsense", ("bogus=1:2", "bogus"), ("lam=5:1", "lam"),
-                     ("lam=nan:1", "lam"), ("lam=-1:1", "lam"), ("lam=a:b", "lam")],
-        "--init": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
-                   ("{gains_trunc}", "{gains_trunc}"), ("{gains_bool}", "lam"),
-                   ("{gains_eps0}", "eps")],
+        "--bounds": [
+            "nonsense",
+            ("bogus=1:2", "bogus"),
+            ("lam=5:1", "lam"),
+            ("lam=nan:1", "lam"),
+            ("lam=-1:1", "lam"),
+            ("lam=a:b", "lam"),
+        ],
+        "--init": [
+            ("{missing}", "{missing}"),
+            ("{dir}", "{dir}"),
+            ("{gains_trunc}", "{gains_trunc}"),
+            ("{gains_bool}", "lam"),
+            ("{gains_eps0}", "eps"),
+        ],
         "--lr": POS_FLOAT + [(["--method", "cma", "--lr", "0.1"], "--lr")],
         "--popsize": POS_INT + [(["--method", "adam", "--popsize", "4"], "--popsize")],
-        "--budget-s": POS_FLOAT, "--eval-every": POS_INT, "--patience": POS_INT,
-        "--checkpoint-every": POS_INT, "--dtype": CHOICE, "--plot-format": CHOICE,
-        "--train-sat": CHOICE, **DISTRIBUTED,
+        "--budget-s": POS_FLOAT,
+        "--eval-every": POS_INT,
+        "--patience": POS_INT,
+        "--checkpoint-every": POS_INT,
+        "--dtype": CHOICE,
+        "--plot-format": CHOICE,
+        "--train-sat": CHOICE,
+        **DISTRIBUTED,
     },
     "montecarlo": {
         **MODEL(),
-        "--n": POS_INT + [("1000000000000", "scenario indices")], "--chunk": POS_INT,
-        "--dist": DIST_FILE, "--seed": SEED, "--sat": CHOICE, "--t-final": T_FINAL,
-        "--substeps": POS_INT, "--dtype": CHOICE, "--out": OUT_DIR, "--block": POS_INT,
-        "--sens-n": NONNEG_INT, "--host-devices": POS_INT + [("3", "--host-devices")],
+        "--n": POS_INT + [("1000000000000", "scenario indices")],
+        "--chunk": POS_INT,
+        "--dist": DIST_FILE,
+        "--seed": SEED,
+        "--sat": CHOICE,
+        "--t-final": T_FINAL,
+        "--substeps": POS_INT,
+        "--dtype": CHOICE,
+        "--out": OUT_DIR,
+        "--block": POS_INT,
+        "--sens-n": NONNEG_INT,
+        "--host-devices": POS_INT + [("3", "--host-devices")],
         **DISTRIBUTED,
     },
     "check-tdc": {
         **MODEL(controller=False, td=False),
-        "--payload": CHOICE, "--scenarios": POS_INT, "--distribution": DIST_FILE,
+        "--payload": CHOICE,
+        "--scenarios": POS_INT,
+        "--distribution": DIST_FILE,
         "--gamma": NONNEG_FLOAT,
-        "--nominal-mass": POS_FLOAT + [(["--nominal", "{robot_good}", "--nominal-mass", "30"],
-                                        "--nominal-mass")],
-        "--controller": [("smc", "smc")], "--alloc": CHOICE, "--sat": CHOICE,
-        "--td": POS_FLOAT + [("1e-9", "control steps")], "--t-final": T_FINAL,
-        "--substeps": POS_INT, "--skip": NONNEG_FLOAT + [("100", "--skip")], "--seed": SEED,
-        "--dtype": CHOICE, "--out": OUT_DIR,
+        "--nominal-mass": POS_FLOAT
+        + [(["--nominal", "{robot_good}", "--nominal-mass", "30"], "--nominal-mass")],
+        "--controller": [("smc", "smc")],
+        "--alloc": CHOICE,
+        "--sat": CHOICE,
+        "--td": POS_FLOAT + [("1e-9", "control steps")],
+        "--t-final": T_FINAL,
+        "--substeps": POS_INT,
+        "--skip": NONNEG_FLOAT + [("100", "--skip")],
+        "--seed": SEED,
+        "--dtype": CHOICE,
+        "--out": OUT_DIR,
     },
     "export": {
-        "--gains": [("{missing}", "{missing}"), ("{dir}", "{dir}"),
-                    ("{gains_trunc}", "{gains_trunc}"), ("{gains_eps0}", "eps"),
-                    ("{gains_nostore}", ("{gains_nostore}", "controller"))],
+        "--gains": [
+            ("{missing}", "{missing}"),
+            ("{dir}", "{dir}"),
+            ("{gains_trunc}", "{gains_trunc}"),
+            ("{gains_eps0}", "eps"),
+            ("{gains_nostore}", ("{gains_nostore}", "controller")),
+        ],
         "--format": CHOICE,
-        "--nominal": [("{missing_toml}", "{missing_toml}"),
-                      ("{robot_neg}", ("{robot_neg}", "m must be positive"))],
+        "--nominal": [
+            ("{missing_toml}", "{missing_toml}"),
+            ("{robot_neg}", ("{robot_neg}", "m must be positive")),
+        ],
         "--controller": [("bogus", "bogus"), ("smc", "contradicts")],
-        "--td": [(["--gains", "{gains_nostore}", "--controller", "smctd", f"--td={v}"], "td")
-                 for v in POS_FLOAT] + [("0.2", "contradicts")],
+        "--td": [
+            (["--gains", "{gains_nostore}", "--controller", "smctd", f"--td={v}"], "td")
+            for v in POS_FLOAT
+        ]
+        + [("0.2", "contradicts")],
         "--vectors": POS_INT,
         "--out": [("{dir}", "{dir}"), ("{unwritable}", UNWRITABLE)],
     },
     "stress": {
         **MODEL(),
-        "--baseline": [("{missing}", "{missing}"), ("{gains_trunc}", "{gains_trunc}"),
-                       ("{gains_eps0}", "eps")],
-        "--payload": CHOICE, "--scenarios": POS_INT, "--seed": SEED, "--t-final": T_FINAL,
-        "--grid": [("{missing_toml}", "{missing_toml}"), ("{dir}", "{dir}"),
-                   ("{grid_toml}", ("{grid_toml}", "not valid TOML")),
-                   ("{grid_key}", "delai"), ("{grid_neg}", "delay"),
-                   ("{grid_long}", "exceeds td")],
+        "--baseline": [
+            ("{missing}", "{missing}"),
+            ("{gains_trunc}", "{gains_trunc}"),
+            ("{gains_eps0}", "eps"),
+        ],
+        "--payload": CHOICE,
+        "--scenarios": POS_INT,
+        "--seed": SEED,
+        "--t-final": T_FINAL,
+        "--grid": [
+            ("{missing_toml}", "{missing_toml}"),
+            ("{dir}", "{dir}"),
+            ("{grid_toml}", ("{grid_toml}", "not valid TOML")),
+            ("{grid_key}", "delai"),
+            ("{grid_neg}", "delay"),
+            ("{grid_long}", "exceeds td"),
+        ],
         "--out": OUT_DIR,
     },
 }
@@ -289,8 +389,17 @@ NO_VALUE = {
     "wmr": {"--version"},
     "simulate": {"--force", "--literal", "--json"},
     "reproduce": {"--quick", "--literal", "--tuned"},
-    "tune": {"--resume", "--force", "--no-stress", "--no-actuator", "--tune-w", "--no-plots",
-             "--quiet", "--json", "--pareto"},
+    "tune": {
+        "--resume",
+        "--force",
+        "--no-stress",
+        "--no-actuator",
+        "--tune-w",
+        "--no-plots",
+        "--quiet",
+        "--json",
+        "--pareto",
+    },
     "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--json"},
     "check-tdc": {"--force", "--json"},
     "export": set(),
@@ -301,10 +410,37 @@ NO_VALUE = {
 BASE = {
     "simulate": ["--t-final", "0.3"],
     "reproduce": ["--out", "{tmp}/repro", "--dtype", "float32"],
-    "tune": ["--t-final", "0.3", "--scenarios", "1", "--heldout", "1", "--steps", "1",
-             "--no-plots", "--quiet", "--no-stress", "--out", "{tmp}/tune"],
-    "montecarlo": ["--n", "2", "--chunk", "2", "--block", "2", "--sens-n", "0", "--t-final",
-                   "0.3", "--no-plots", "--no-progress", "--out", "{tmp}/mc"],
+    "tune": [
+        "--t-final",
+        "0.3",
+        "--scenarios",
+        "1",
+        "--heldout",
+        "1",
+        "--steps",
+        "1",
+        "--no-plots",
+        "--quiet",
+        "--no-stress",
+        "--out",
+        "{tmp}/tune",
+    ],
+    "montecarlo": [
+        "--n",
+        "2",
+        "--chunk",
+        "2",
+        "--block",
+        "2",
+        "--sens-n",
+        "0",
+        "--t-final",
+        "0.3",
+        "--no-plots",
+        "--no-progress",
+        "--out",
+        "{tmp}/mc",
+    ],
     "check-tdc": ["--t-final", "0.3", "--scenarios", "2"],
     "export": ["--gains", "{gains_good}", "--out", "{tmp}/gains.yaml"],
     "stress": ["--t-final", "0.3", "--scenarios", "2"],
@@ -342,9 +478,13 @@ def _expand(sub, opt, case):
     return f"{sub} {opt}={arg}", sub, [f"{opt}={arg}"], texts
 
 
-CLI_CASES = [_expand(sub, opt, c) for sub, opts in CLI_TABLE.items()
-             for opt, cases in opts.items() for c in cases]
-EXTRA_CLI_CASES = [   # not about one option
+CLI_CASES = [
+    _expand(sub, opt, c)
+    for sub, opts in CLI_TABLE.items()
+    for opt, cases in opts.items()
+    for c in cases
+]
+EXTRA_CLI_CASES = [  # not about one option
     ("unknown command", ["fly"], ("fly",)),
     ("unknown option", ["simulate", "--frobnicate"], ("--frobnicate",)),
     ("montecarlo without --n", ["montecarlo"], ("--n",)),
@@ -376,20 +516,23 @@ def _check_rejected(argv, texts, F, tmp_path, capsys):
     assert rc == 2, f"{argv}: exit {rc}, stderr {err[-800:]!r}"
     assert "Traceback" not in err, err
     assert len(lines) == 1, f"{argv}: {len(lines)} lines on stderr: {err[-800:]!r}"
-    for t in texts:   # each must appear; a set: one of them
+    for t in texts:  # each must appear; a set: one of them
         alts = [_fmt(x, F, tmp_path) for x in (sorted(t) if isinstance(t, set) else [t])]
         assert any(x in lines[0] for x in alts), f"{argv}: {lines[0]!r} does not name {t!r}"
 
 
-@pytest.mark.parametrize("sub,argv_extra,texts", [c[1:] for c in CLI_CASES],
-                         ids=[c[0] for c in CLI_CASES])
-def test_cli_bad_value_exits_2_with_one_named_line(sub, argv_extra, texts, F, tmp_path, capsys,
-                                                   tripwire):
+@pytest.mark.parametrize(
+    "sub,argv_extra,texts", [c[1:] for c in CLI_CASES], ids=[c[0] for c in CLI_CASES]
+)
+def test_cli_bad_value_exits_2_with_one_named_line(
+    sub, argv_extra, texts, F, tmp_path, capsys, tripwire
+):
     _check_rejected([sub] + BASE[sub] + argv_extra, texts, F, tmp_path, capsys)
 
 
-@pytest.mark.parametrize("argv,texts", [c[1:] for c in EXTRA_CLI_CASES],
-                         ids=[c[0] for c in EXTRA_CLI_CASES])
+@pytest.mark.parametrize(
+    "argv,texts", [c[1:] for c in EXTRA_CLI_CASES], ids=[c[0] for c in EXTRA_CLI_CASES]
+)
 def test_cli_bad_command_line(argv, texts, F, tmp_path, capsys, tripwire):
     _check_rejected(argv, texts, F, tmp_path, capsys)
 
@@ -419,7 +562,8 @@ def test_cli_table_covers_every_option():
             continue
         assert set(CLI_TABLE[sub]) == val, (
             f"wmr {sub}: options without a bad case {sorted(val - set(CLI_TABLE[sub]))}, "
-            f"stale entries {sorted(set(CLI_TABLE[sub]) - val)}")
+            f"stale entries {sorted(set(CLI_TABLE[sub]) - val)}"
+        )
         assert flag == NO_VALUE[sub], f"wmr {sub}: flags {sorted(flag)}"
         assert all(CLI_TABLE[sub][o] for o in val)
 
@@ -441,7 +585,7 @@ def _toml(v):
     raise TypeError(v)
 
 
-MISSING = object()   # "delete this key"
+MISSING = object()  # "delete this key"
 NAN, INF = float("nan"), float("inf")
 
 
@@ -477,12 +621,13 @@ GAINS_CASES = (
     + _cases("path", [5, True])
     + _cases("sat", ["soft", 5])
     + _cases("alloc", ["pinv", 5])
-    + _cases("nominal", [{"m": -35.0}, 5, {**wmr_jax.RobotParams.drishti().to_dict(),
-                                           "mass": 35.0}])
+    + _cases(
+        "nominal", [{"m": -35.0}, 5, {**wmr_jax.RobotParams.drishti().to_dict(), "mass": 35.0}]
+    )
 )
 # keys only readers beyond load_gains_file interpret: tried through wmr_jax.export
 GAINS_VIA_EXPORT = {"sat", "alloc", "nominal"}
-GAINS_FILE_CASES = [   # (id, bytes, text)
+GAINS_FILE_CASES = [  # (id, bytes, text)
     ("truncated", b'{"lam": [2, 2, 2, 2, 2], "psi": [0.5', "not valid JSON"),
     ("empty", b"", "not valid JSON"),
     ("binary", b"\x00\x01garbage", "{file}"),
@@ -496,12 +641,14 @@ GAINS_FILE_CASES = [   # (id, bytes, text)
 def _load_gains_case(path, field):
     if field in GAINS_VIA_EXPORT:
         from wmr_jax.export import export_gains_file
+
         return export_gains_file(path, "yaml", n=1)
     return wmr_jax.io.load_gains_file(path)
 
 
-@pytest.mark.parametrize("field,value,text", GAINS_CASES,
-                         ids=[f"{c[0]}={c[1]!r}"[:60] for c in GAINS_CASES])
+@pytest.mark.parametrize(
+    "field,value,text", GAINS_CASES, ids=[f"{c[0]}={c[1]!r}"[:60] for c in GAINS_CASES]
+)
 def test_gains_file_bad_field(field, value, text, tmp_path):
     doc = _gains_doc()
     if value is MISSING:
@@ -514,8 +661,9 @@ def test_gains_file_bad_field(field, value, text, tmp_path):
     assert text in str(e.value), str(e.value)
 
 
-@pytest.mark.parametrize("content,text", [c[1:] for c in GAINS_FILE_CASES],
-                         ids=[c[0] for c in GAINS_FILE_CASES])
+@pytest.mark.parametrize(
+    "content,text", [c[1:] for c in GAINS_FILE_CASES], ids=[c[0] for c in GAINS_FILE_CASES]
+)
 def test_gains_file_bad_file(content, text, tmp_path):
     f = _write(tmp_path / "g.json", content)
     with pytest.raises(ValueError) as e:
@@ -534,6 +682,7 @@ def test_gains_base_document_is_good(tmp_path):
     f = _write(tmp_path / "g.json", json.dumps(_gains_doc()))
     wmr_jax.io.load_gains_file(f)
     from wmr_jax.export import export_gains_file
+
     assert "lam" in export_gains_file(f, "yaml", n=1)
 
 
@@ -545,34 +694,57 @@ def dist_fields():
 _PAIR_BAD = ["abc", [True, 1.0], [NAN, 1.0], [0.0, 1.0, 2.0], 5.0, [1.0, 0.0]]
 DIST_CASES = (
     _cases("base", [5, "moon", True])
-    + [c for k in ("payload_mass", "payload_px", "payload_py", "inertia_delta", "step_mass",
-                   "viscous", "coulomb", "slip_kappa", "wheel_radius_err", "noise_pos",
-                   "delay", "tau_lag") for c in _cases(k, _PAIR_BAD)]
-    + _cases("payload_mass", [[-1.0, 2.0]]) + _cases("inertia_delta", [[-1.0, 0.0]])
-    + _cases("step_mass", [[-1.0, 0.0]]) + _cases("viscous", [[-1.0, 0.0]])
-    + _cases("coulomb", [[-0.5, 0.0]]) + _cases("noise_pos", [[-1e-3, 0.0]])
+    + [
+        c
+        for k in (
+            "payload_mass",
+            "payload_px",
+            "payload_py",
+            "inertia_delta",
+            "step_mass",
+            "viscous",
+            "coulomb",
+            "slip_kappa",
+            "wheel_radius_err",
+            "noise_pos",
+            "delay",
+            "tau_lag",
+        )
+        for c in _cases(k, _PAIR_BAD)
+    ]
+    + _cases("payload_mass", [[-1.0, 2.0]])
+    + _cases("inertia_delta", [[-1.0, 0.0]])
+    + _cases("step_mass", [[-1.0, 0.0]])
+    + _cases("viscous", [[-1.0, 0.0]])
+    + _cases("coulomb", [[-0.5, 0.0]])
+    + _cases("noise_pos", [[-1e-3, 0.0]])
     + _cases("slip_kappa", [[0.5, 1.5], [-0.1, 0.5]])
-    + _cases("wheel_radius_err", [[-1.5, -1.2]])        # a wheel radius <= 0
-    + _cases("delay", [[-0.01, 0.0]]) + _cases("tau_lag", [[-0.01, 0.0]])
+    + _cases("wheel_radius_err", [[-1.5, -1.2]])  # a wheel radius <= 0
+    + _cases("delay", [[-0.01, 0.0]])
+    + _cases("tau_lag", [[-0.01, 0.0]])
     + _cases("step_prob", ["abc", True, NAN, 1.5, -0.1])
     + _cases("slip_prob", ["abc", False, NAN, 2.0, -0.5])
     + _cases("t_final", ["abc", True, NAN, 0.0, -1.0, INF])
     + _cases("torque_limit", ["abc", True, NAN, 0.0, -1.0])
     + _cases("encoders", [1, "yes"])
 )
-DIST_FILE_CASES = [   # (id, bytes, text)
+DIST_FILE_CASES = [  # (id, bytes, text)
     ("not TOML", b"payload_mass = [0, \n", "not valid TOML"),
     ("not UTF-8", NOT_UTF8 + b"step_prob = 0.5\n", "{file}"),
     ("unknown key", b"payload_mas = [0, 1]\n", "payload_mas"),
     ("unknown key in table", b"[distribution]\nstep_probability = 0.5\n", "step_probability"),
     ("distribution not a table", b"distribution = 5\n", "table"),
-    ("keys outside the [distribution] table", b"step_prob = 2.0\n[distribution]\n"
-                                              b"slip_prob = 0.1\n", "step_prob"),
+    (
+        "keys outside the [distribution] table",
+        b"step_prob = 2.0\n[distribution]\nslip_prob = 0.1\n",
+        "step_prob",
+    ),
 ]
 
 
-@pytest.mark.parametrize("field,value,text", DIST_CASES,
-                         ids=[f"{c[0]}={c[1]!r}" for c in DIST_CASES])
+@pytest.mark.parametrize(
+    "field,value,text", DIST_CASES, ids=[f"{c[0]}={c[1]!r}" for c in DIST_CASES]
+)
 def test_distribution_file_bad_field(field, value, text, tmp_path):
     for body in (f"{field} = {_toml(value)}\n", f"[distribution]\n{field} = {_toml(value)}\n"):
         f = _write(tmp_path / "d.toml", body)
@@ -581,8 +753,9 @@ def test_distribution_file_bad_field(field, value, text, tmp_path):
         assert text in str(e.value), str(e.value)
 
 
-@pytest.mark.parametrize("content,text", [c[1:] for c in DIST_FILE_CASES],
-                         ids=[c[0] for c in DIST_FILE_CASES])
+@pytest.mark.parametrize(
+    "content,text", [c[1:] for c in DIST_FILE_CASES], ids=[c[0] for c in DIST_FILE_CASES]
+)
 def test_distribution_file_bad_file(content, text, tmp_path):
     f = _write(tmp_path / "d.toml", content)
     with pytest.raises(ValueError) as e:
@@ -602,9 +775,21 @@ def robot_fields():
     return set(RF.FIELD_KEYS) | set(RF.PHYSICAL_KEYS) | set(RF.TEXT_KEYS)
 
 
-PHYSICAL = dict(mass=35.0, com_x=-0.05, com_y=0.0, inertia_com=1.779, wheel_inertia=0.0069,
-                rotor_inertia=1.42e-5, gear_ratio=91.0, wheel_radius=0.096, track_width=0.414,
-                point_offset=0.1, caster_x=-0.374, name="drishti", notes="estimates")
+PHYSICAL = dict(
+    mass=35.0,
+    com_x=-0.05,
+    com_y=0.0,
+    inertia_com=1.779,
+    wheel_inertia=0.0069,
+    rotor_inertia=1.42e-5,
+    gear_ratio=91.0,
+    wheel_radius=0.096,
+    track_width=0.414,
+    point_offset=0.1,
+    caster_x=-0.374,
+    name="drishti",
+    notes="estimates",
+)
 
 
 def _robot_base(form):
@@ -614,25 +799,52 @@ def _robot_base(form):
 
 
 _NUM_BAD = ["abc", True, NAN, INF]
-ROBOT_CASES = (   # (form, key, value, text)
-    [("field", k, v, k) for k in RF.FIELD_KEYS for v in _NUM_BAD + [MISSING]
-     if not (v is MISSING and k == "K_y")]
+ROBOT_CASES = (  # (form, key, value, text)
+    [
+        ("field", k, v, k)
+        for k in RF.FIELD_KEYS
+        for v in _NUM_BAD + [MISSING]
+        if not (v is MISSING and k == "K_y")
+    ]
     + [("field", k, -1.0, k) for k in ("m", "I", "Iw", "b", "r", "d")]
     + [("field", k, 0.0, k) for k in ("m", "I", "Iw", "b", "r")]
-    + [("field", "K", 50.0, "K"), ("field", "K_y", 50.0, "K_y"),
-       ("field", "I", 0.5, "positive definite")]
+    + [
+        ("field", "K", 50.0, "K"),
+        ("field", "K_y", 50.0, "K_y"),
+        ("field", "I", 0.5, "positive definite"),
+    ]
     + [("physical", k, v, k) for k in RF.PHYSICAL_KEYS for v in _NUM_BAD]
     + [("physical", k, MISSING, k) for k in RF._PHYS_REQUIRED]
-    + [("physical", k, -1.0, k) for k in ("mass", "inertia_com", "wheel_inertia",
-                                           "rotor_inertia", "gear_ratio", "wheel_radius",
-                                           "track_width", "point_offset")]
-    + [("physical", "com_x", 0.3, "com_x"), ("physical", "com_y", 0.3, "com_y"),
-       ("physical", "caster_x", 0.0, "caster_x"), ("physical", "gear_ratio", MISSING,
-                                                  "rotor_inertia")]
-    + [(form, k, v, k) for form in ("field", "physical") for k in RF.TEXT_KEYS
-       for v in (5, True, ["a"])]
-    + [("field", "mass", 35.0, "mixes"), ("field", "weight", 35.0, "weight"),
-       ("physical", "Mass", 35.0, "Mass")]
+    + [
+        ("physical", k, -1.0, k)
+        for k in (
+            "mass",
+            "inertia_com",
+            "wheel_inertia",
+            "rotor_inertia",
+            "gear_ratio",
+            "wheel_radius",
+            "track_width",
+            "point_offset",
+        )
+    ]
+    + [
+        ("physical", "com_x", 0.3, "com_x"),
+        ("physical", "com_y", 0.3, "com_y"),
+        ("physical", "caster_x", 0.0, "caster_x"),
+        ("physical", "gear_ratio", MISSING, "rotor_inertia"),
+    ]
+    + [
+        (form, k, v, k)
+        for form in ("field", "physical")
+        for k in RF.TEXT_KEYS
+        for v in (5, True, ["a"])
+    ]
+    + [
+        ("field", "mass", 35.0, "mixes"),
+        ("field", "weight", 35.0, "weight"),
+        ("physical", "Mass", 35.0, "Mass"),
+    ]
 )
 
 
@@ -645,9 +857,11 @@ def _robot_doc(form, key, value, table="robot"):
     return f"[{table}]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in t.items())
 
 
-@pytest.mark.parametrize("form,key,value,text", ROBOT_CASES,
-                         ids=[f"{c[0]}:{c[1]}={c[2] if c[2] is not MISSING else 'MISSING'!r}"
-                              for c in ROBOT_CASES])
+@pytest.mark.parametrize(
+    "form,key,value,text",
+    ROBOT_CASES,
+    ids=[f"{c[0]}:{c[1]}={c[2] if c[2] is not MISSING else 'MISSING'!r}" for c in ROBOT_CASES],
+)
 def test_robot_file_bad_key(form, key, value, text, tmp_path):
     for table in ("robot", "nominal"):
         f = _write(tmp_path / "r.toml", _robot_doc(form, key, value, table))
@@ -657,7 +871,7 @@ def test_robot_file_bad_key(form, key, value, text, tmp_path):
         assert text in msg and f in msg and f"[{table}]" in msg, msg
 
 
-ROBOT_FILE_CASES = [   # (id, bytes, table, text)
+ROBOT_FILE_CASES = [  # (id, bytes, table, text)
     ("no [robot] table", b"[nominal]\nm = 35.0\n", "robot", "[robot]"),
     ("no [nominal] table", _robot_toml().encode(), "nominal", "[nominal]"),
     ("robot not a table", b"robot = 5\n", "robot", "robot must be a table"),
@@ -667,8 +881,9 @@ ROBOT_FILE_CASES = [   # (id, bytes, table, text)
 ]
 
 
-@pytest.mark.parametrize("content,table,text", [c[1:] for c in ROBOT_FILE_CASES],
-                         ids=[c[0] for c in ROBOT_FILE_CASES])
+@pytest.mark.parametrize(
+    "content,table,text", [c[1:] for c in ROBOT_FILE_CASES], ids=[c[0] for c in ROBOT_FILE_CASES]
+)
 def test_robot_file_bad_file(content, table, text, tmp_path):
     f = _write(tmp_path / "r.toml", content)
     with pytest.raises(ValueError) as e:
@@ -686,13 +901,14 @@ def test_robot_file_missing_or_directory(tmp_path):
 def test_robot_base_tables_are_good(tmp_path):
     for form in ("field", "physical"):
         t = _robot_base(form)
-        f = _write(tmp_path / "r.toml", "[robot]\n" + "".join(f"{k} = {_toml(v)}\n"
-                                                               for k, v in t.items()))
+        f = _write(
+            tmp_path / "r.toml", "[robot]\n" + "".join(f"{k} = {_toml(v)}\n" for k, v in t.items())
+        )
         wmr_jax.RobotParams.from_toml(f)
 
 
 # ---------------------------------------------------------------------------- path CSV
-PATH_COLUMNS = ("t", "x", "y")   # the header from_csv requires (test_path_csv_base_is_good)
+PATH_COLUMNS = ("t", "x", "y")  # the header from_csv requires (test_path_csv_base_is_good)
 
 
 def _csv_rows():
@@ -709,25 +925,34 @@ def _set(col, row, value):
     return _csv(rows)
 
 
-PATH_CASES = (   # (column or "file", content, text)
+PATH_CASES = (  # (column or "file", content, text)
     [(c, _set(c, 5, v), c) for c in PATH_COLUMNS for v in ("abc", "nan", "inf", "")]
     + [("t", _set("t", 5, 0.5), "t must increase"), ("t", _set("t", 5, 1.0), "t must increase")]
     + [("x", _set("x", 5, 50.0), "speed"), ("y", _set("y", 5, -50.0), "speed")]
-    + [(c, _csv([r for i, r in enumerate(_csv_rows())], h), "header")
-       for c, h in (("t", "x,y"), ("x", "t,y,z"), ("y", "t,x,x"), ("t", "t,x,y,z"))]
-    + [("file", _csv(_csv_rows()[:3]), "at least 4"),
-       ("file", _csv(_csv_rows()) + "99,1\n", "expected 3 values"),
-       ("file", "", "empty"), ("file", "# only a comment\n\n", "empty"),
-       ("file", _csv([[float(i), 0.0, 0.0] for i in range(6)]), "speed"),      # a stop
-       ("file", _csv([[0, 0, 0], [1, 1, 0], [2, 2, 0], [3, 1, 0], [4, 0, 0]]), "path file"),
-       ("file", _csv([[0.1 * i, 0.05 * math.cos(i), 0.05 * math.sin(i)] for i in range(60)]),
-        "path file"),                                                           # tight turns
-       ("file", NOT_UTF8 + b"t,x,y\n", "UTF-8")]
+    + [
+        (c, _csv([r for i, r in enumerate(_csv_rows())], h), "header")
+        for c, h in (("t", "x,y"), ("x", "t,y,z"), ("y", "t,x,x"), ("t", "t,x,y,z"))
+    ]
+    + [
+        ("file", _csv(_csv_rows()[:3]), "at least 4"),
+        ("file", _csv(_csv_rows()) + "99,1\n", "expected 3 values"),
+        ("file", "", "empty"),
+        ("file", "# only a comment\n\n", "empty"),
+        ("file", _csv([[float(i), 0.0, 0.0] for i in range(6)]), "speed"),  # a stop
+        ("file", _csv([[0, 0, 0], [1, 1, 0], [2, 2, 0], [3, 1, 0], [4, 0, 0]]), "path file"),
+        (
+            "file",
+            _csv([[0.1 * i, 0.05 * math.cos(i), 0.05 * math.sin(i)] for i in range(60)]),
+            "path file",
+        ),  # tight turns
+        ("file", NOT_UTF8 + b"t,x,y\n", "UTF-8"),
+    ]
 )
 
 
-@pytest.mark.parametrize("col,content,text", PATH_CASES,
-                         ids=[f"{c[0]}:{i}" for i, c in enumerate(PATH_CASES)])
+@pytest.mark.parametrize(
+    "col,content,text", PATH_CASES, ids=[f"{c[0]}:{i}" for i, c in enumerate(PATH_CASES)]
+)
 def test_path_csv_bad_value(col, content, text, tmp_path):
     f = _write(tmp_path / "p.csv", content)
     with pytest.raises(ValueError) as e:
@@ -757,14 +982,17 @@ def stress_fields():
     return {f.name for f in dataclasses.fields(stress_study.Stress)}
 
 
-STRESS_CASES = (   # (field, value, text)
+STRESS_CASES = (  # (field, value, text)
     _cases("name", [5, "", True, MISSING])
     + [c for k in ("delay", "tau_lag") for c in _cases(k, ["abc", True, NAN, INF, -0.01])]
-    + [c for k in ("nominal_scale", "gains_scale")
-       for c in _cases(k, ["abc", False, NAN, INF, 0.0, -1.0])]
+    + [
+        c
+        for k in ("nominal_scale", "gains_scale")
+        for c in _cases(k, ["abc", False, NAN, INF, 0.0, -1.0])
+    ]
     + [("unknown", 1.0, "unknown")]
 )
-STRESS_FILE_CASES = [   # (id, bytes, text)
+STRESS_FILE_CASES = [  # (id, bytes, text)
     ("not TOML", b"[[stress]\n", "not valid TOML"),
     ("not UTF-8", NOT_UTF8 + b'[[stress]]\nname = "a"\n', "{file}"),
     ("no stress tables", b"", "[[stress]]"),
@@ -775,26 +1003,29 @@ STRESS_FILE_CASES = [   # (id, bytes, text)
 ]
 
 
-@pytest.mark.parametrize("field,value,text", STRESS_CASES,
-                         ids=[f"{c[0]}={c[1] if c[1] is not MISSING else 'MISSING'!r}"
-                              for c in STRESS_CASES])
+@pytest.mark.parametrize(
+    "field,value,text",
+    STRESS_CASES,
+    ids=[f"{c[0]}={c[1] if c[1] is not MISSING else 'MISSING'!r}" for c in STRESS_CASES],
+)
 def test_stress_grid_bad_field(field, value, text, tmp_path):
-    t = {"name": "point", "delay": 0.01, "tau_lag": 0.01, "nominal_scale": 1.1,
-         "gains_scale": 0.9}
+    t = {"name": "point", "delay": 0.01, "tau_lag": 0.01, "nominal_scale": 1.1, "gains_scale": 0.9}
     if value is MISSING:
         del t[field]
     else:
         t[field] = value
     body = '[[stress]]\nname = "ok"\n\n[[stress]]\n' + "".join(
-        f"{k} = {_toml(v)}\n" for k, v in t.items())
+        f"{k} = {_toml(v)}\n" for k, v in t.items()
+    )
     f = _write(tmp_path / "g.toml", body)
     with pytest.raises(ValueError) as e:
         stress_study.load_grid(f)
     assert text in str(e.value), str(e.value)
 
 
-@pytest.mark.parametrize("content,text", [c[1:] for c in STRESS_FILE_CASES],
-                         ids=[c[0] for c in STRESS_FILE_CASES])
+@pytest.mark.parametrize(
+    "content,text", [c[1:] for c in STRESS_FILE_CASES], ids=[c[0] for c in STRESS_FILE_CASES]
+)
 def test_stress_grid_bad_file(content, text, tmp_path):
     f = _write(tmp_path / "g.toml", content)
     with pytest.raises(ValueError) as e:
@@ -810,8 +1041,11 @@ def test_stress_grid_missing_or_directory(tmp_path):
 
 
 def test_stress_grid_base_is_good(tmp_path):
-    f = _write(tmp_path / "g.toml", '[[stress]]\nname = "a"\ndelay = 0.01\ntau_lag = 0.02\n'
-                                    'nominal_scale = 1.2\ngains_scale = 0.8\n')
+    f = _write(
+        tmp_path / "g.toml",
+        '[[stress]]\nname = "a"\ndelay = 0.01\ntau_lag = 0.02\n'
+        "nominal_scale = 1.2\ngains_scale = 0.8\n",
+    )
     assert stress_study.load_grid(f)[0].tau_lag == 0.02
 
 
@@ -842,6 +1076,7 @@ STEPS = 2
 
 def _param():
     from tuning.tuners import Bounds, Parameterization
+
     return Parameterization("smctd", False, Bounds(), wmr_jax.gains())
 
 
@@ -855,6 +1090,7 @@ def _method(name):
     from types import SimpleNamespace
 
     from tuning import tuners
+
     hyper = {"popsize": 4} if name in ("cma", "random", "grid") else {}
     ctx = Context(None, None, _param(), SimpleNamespace(n=1), STEPS, 0)
     return tuners.get(name, **hyper).build(ctx), ctx
@@ -862,15 +1098,23 @@ def _method(name):
 
 def _harness(out, resume=False, method=None, ctx=None):
     ctx = ctx or Context(None, None, None, None, STEPS, 0)
-    return harness.run(method or _Dummy(), ctx, Stopping(steps=STEPS, eval_every=1,
-                                                         checkpoint_every=1),
-                       _z0(), lambda z: float(np.sum(np.asarray(z) ** 2)), out_dir=str(out),
-                       resume=resume, meta=META, progress=False)
+    return harness.run(
+        method or _Dummy(),
+        ctx,
+        Stopping(steps=STEPS, eval_every=1, checkpoint_every=1),
+        _z0(),
+        lambda z: float(np.sum(np.asarray(z) ** 2)),
+        out_dir=str(out),
+        resume=resume,
+        meta=META,
+        progress=False,
+    )
 
 
 def _harness_arrays():
     """meta and the h_* arrays, as the harness writes them (a finished 2-step run)."""
     import tempfile
+
     with tempfile.TemporaryDirectory() as d:
         _harness(d)
         good = load_npz(os.path.join(d, ckpt.FILENAME))
@@ -883,10 +1127,16 @@ def _method_arrays(name):
 
 
 HARNESS_ARRAYS = _harness_arrays()
+
+
 def _method_names():
     from tuning.tuners import METHODS
-    return tuple(m for m in METHODS   # cma is an optional package
-                 if m != "cma" or importlib.util.find_spec("cma") is not None)
+
+    return tuple(
+        m
+        for m in METHODS  # cma is an optional package
+        if m != "cma" or importlib.util.find_spec("cma") is not None
+    )
 
 
 METHOD_NAMES = _method_names()
@@ -895,16 +1145,20 @@ METHOD_NAMES = _method_names()
 def checkpoint_fields():
     """(method, array) pairs of a checkpoint: the harness's arrays, for every method, and
     each method's own state arrays."""
-    return ({("*", k) for k in HARNESS_ARRAYS}
-            | {(m, k) for m in METHOD_NAMES for k in _method_arrays(m)})
+    return {("*", k) for k in HARNESS_ARRAYS} | {
+        (m, k) for m in METHOD_NAMES for k in _method_arrays(m)
+    }
 
 
 _STRING, _SHAPE = np.array("abc"), np.zeros((2, 7, 3))
-_SEMANTIC = {   # bad values of the right type
-    "h_k_next": [np.array(-1), np.array(STEPS + 5)], "h_since": [np.array(-1)],
-    "h_elapsed": [np.array(-1.0), np.array(np.nan)], "h_best_val": [np.array(np.nan)],
+_SEMANTIC = {  # bad values of the right type
+    "h_k_next": [np.array(-1), np.array(STEPS + 5)],
+    "h_since": [np.array(-1)],
+    "h_elapsed": [np.array(-1.0), np.array(np.nan)],
+    "h_best_val": [np.array(np.nan)],
     "h_best_z": [np.full(_z0().shape, np.nan), np.zeros(_z0().size + 1)],
-    "h_stop": [np.array("bogus")], "h_history": [np.zeros((STEPS, 3))],
+    "h_stop": [np.array("bogus")],
+    "h_history": [np.zeros((STEPS, 3))],
     "m_best_z": [np.full(_z0().shape, np.nan), np.zeros(_z0().size + 1)],
     "m_z": [np.full(_z0().shape, np.nan)],
 }
@@ -949,9 +1203,14 @@ def test_checkpoint_good_resumes(name, tmp_path):
     assert r.history.shape[0] == STEPS and r.stop_reason == "steps"
 
 
-@pytest.mark.parametrize("name,key,bad", CHECKPOINT_CASES,
-                         ids=[f"{n}:{k}:{'MISSING' if b is MISSING else f'{b.dtype}{b.shape}'}"
-                              f":{i}" for i, (n, k, b) in enumerate(CHECKPOINT_CASES)])
+@pytest.mark.parametrize(
+    "name,key,bad",
+    CHECKPOINT_CASES,
+    ids=[
+        f"{n}:{k}:{'MISSING' if b is MISSING else f'{b.dtype}{b.shape}'}:{i}"
+        for i, (n, k, b) in enumerate(CHECKPOINT_CASES)
+    ],
+)
 def test_checkpoint_bad_array(name, key, bad, tmp_path):
     arrays = _good_arrays(name)
     if bad is MISSING:
@@ -963,14 +1222,14 @@ def test_checkpoint_bad_array(name, key, bad, tmp_path):
         _resume_with(tmp_path, arrays, name)
     except ValueError as e:
         msg = str(e)
-    except Exception as e:      # noqa: BLE001 (the finding: not a ValueError)
+    except Exception as e:  # noqa: BLE001 (the finding: not a ValueError)
         pytest.fail(f"{type(e).__name__} instead of ValueError: {e}")
     else:
         pytest.fail(f"checkpoint with bad {key} was accepted")
     assert "checkpoint" in msg and (path in msg or key[2:] in msg), msg
 
 
-CHECKPOINT_FILE_CASES = [   # (id, bytes or callable(path), text)
+CHECKPOINT_FILE_CASES = [  # (id, bytes or callable(path), text)
     ("empty", b"", "unreadable"),
     ("text", b"not an npz archive\n", "unreadable"),
     ("truncated", "truncated", "unreadable"),
@@ -982,6 +1241,7 @@ CHECKPOINT_FILE_CASES = [   # (id, bytes or callable(path), text)
 
 def _checkpoint_bytes(kind, good_path):
     import io
+
     data = open(good_path, "rb").read()
     if kind == "truncated":
         return data[: len(data) // 2]
@@ -995,8 +1255,11 @@ def _checkpoint_bytes(kind, good_path):
     return buf.getvalue()
 
 
-@pytest.mark.parametrize("content,text", [c[1:] for c in CHECKPOINT_FILE_CASES],
-                         ids=[c[0] for c in CHECKPOINT_FILE_CASES])
+@pytest.mark.parametrize(
+    "content,text",
+    [c[1:] for c in CHECKPOINT_FILE_CASES],
+    ids=[c[0] for c in CHECKPOINT_FILE_CASES],
+)
 def test_checkpoint_bad_file(content, text, tmp_path):
     good = str(tmp_path / "good.npz")
     save_npz(good, _good_arrays("*"))
@@ -1025,8 +1288,11 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
 def chunk_fields():
     """The arrays of a finished chunk (tuning/studies/montecarlo.py chunk_function): the
     metrics, status, t_fail, index, the drawn parameters, and the study's identity."""
-    return (set(mc_outputs.METRIC_KEYS) | {"status", "t_fail", "index", "identity"}
-            | {"param_" + k for k in D.TABLE_KEYS})
+    return (
+        set(mc_outputs.METRIC_KEYS)
+        | {"status", "t_fail", "index", "identity"}
+        | {"param_" + k for k in D.TABLE_KEYS}
+    )
 
 
 IDENT = "0123456789abcdef"
@@ -1036,9 +1302,12 @@ CHUNK_START, CHUNK_COUNT = 8, 4
 def _good_chunk():
     n = CHUNK_COUNT
     d = {k: np.linspace(1.0, 2.0, n) for k in chunk_fields()}
-    d.update(status=np.zeros(n, np.int32), index=np.arange(CHUNK_START, CHUNK_START + n,
-                                                           dtype=np.uint32),
-             t_fail=np.full(n, np.inf), identity=np.array(IDENT))
+    d.update(
+        status=np.zeros(n, np.int32),
+        index=np.arange(CHUNK_START, CHUNK_START + n, dtype=np.uint32),
+        t_fail=np.full(n, np.inf),
+        identity=np.array(IDENT),
+    )
     return d
 
 
@@ -1049,12 +1318,14 @@ def _chunk_cases():
         if k == "identity":
             cases += [(k, np.array("fedcba9876543210")), (k, np.array(7))]
             continue
-        cases.append((k, np.zeros(CHUNK_COUNT + 1)))                    # wrong length
-    cases += [("index", np.arange(CHUNK_COUNT, dtype=np.uint32)),      # another chunk's
-              ("index", np.arange(CHUNK_START, CHUNK_START + CHUNK_COUNT)[::-1].copy()),
-              ("status", np.array(["abc"] * CHUNK_COUNT)),               # not numbers
-              ("avg_path_err_mm", np.array(["abc"] * CHUNK_COUNT)),
-              ("status", np.full(CHUNK_COUNT, 99, np.int32))]           # no such status
+        cases.append((k, np.zeros(CHUNK_COUNT + 1)))  # wrong length
+    cases += [
+        ("index", np.arange(CHUNK_COUNT, dtype=np.uint32)),  # another chunk's
+        ("index", np.arange(CHUNK_START, CHUNK_START + CHUNK_COUNT)[::-1].copy()),
+        ("status", np.array(["abc"] * CHUNK_COUNT)),  # not numbers
+        ("avg_path_err_mm", np.array(["abc"] * CHUNK_COUNT)),
+        ("status", np.full(CHUNK_COUNT, 99, np.int32)),
+    ]  # no such status
     return cases
 
 
@@ -1072,9 +1343,14 @@ def test_chunk_good_is_used(tmp_path):
     assert d is not None and set(d) == chunk_fields() - {"identity"}
 
 
-@pytest.mark.parametrize("key,bad", CHUNK_CASES,
-                         ids=[f"{k}:{'MISSING' if b is MISSING else f'{b.dtype}{b.shape}'}:{i}"
-                              for i, (k, b) in enumerate(CHUNK_CASES)])
+@pytest.mark.parametrize(
+    "key,bad",
+    CHUNK_CASES,
+    ids=[
+        f"{k}:{'MISSING' if b is MISSING else f'{b.dtype}{b.shape}'}:{i}"
+        for i, (k, b) in enumerate(CHUNK_CASES)
+    ],
+)
 def test_chunk_bad_array_is_recomputed(key, bad, tmp_path):
     d = _good_chunk()
     if bad is MISSING:
@@ -1096,6 +1372,7 @@ def test_chunk_bad_file_is_recomputed(kind, tmp_path):
         f.mkdir()
     elif kind == "pickle":
         import io
+
         buf = io.BytesIO()
         np.savez(buf, **dict(_good_chunk(), status=np.array([{"a": 1}] * 4, dtype=object)))
         f.write_bytes(buf.getvalue())
@@ -1108,20 +1385,33 @@ def test_chunk_bad_file_is_recomputed(kind, tmp_path):
 def _file_counts():
     gains_fields_hit = {c[0] for c in GAINS_CASES}
     return {
-        "gains JSON": (gains_fields(), gains_fields_hit,
-                       len(GAINS_CASES) + len(GAINS_FILE_CASES) + 2),
-        "distribution TOML": (dist_fields(), {c[0] for c in DIST_CASES},
-                              len(DIST_CASES) + len(DIST_FILE_CASES) + 2),
-        "robot TOML": (robot_fields(), {c[1] for c in ROBOT_CASES},
-                       len(ROBOT_CASES) + len(ROBOT_FILE_CASES) + 2),
-        "path CSV": (set(PATH_COLUMNS), {c[0] for c in PATH_CASES} - {"file"},
-                     len(PATH_CASES) + 2),
-        "stress grid TOML": (stress_fields(), {c[0] for c in STRESS_CASES},
-                             len(STRESS_CASES) + len(STRESS_FILE_CASES) + 2),
-        "checkpoint": (checkpoint_fields(), {c[:2] for c in CHECKPOINT_CASES},
-                       len(CHECKPOINT_CASES) + len(CHECKPOINT_FILE_CASES) + 3),
-        "Monte-Carlo chunk": (chunk_fields(), {c[0] for c in CHUNK_CASES},
-                              len(CHUNK_CASES) + 5),
+        "gains JSON": (
+            gains_fields(),
+            gains_fields_hit,
+            len(GAINS_CASES) + len(GAINS_FILE_CASES) + 2,
+        ),
+        "distribution TOML": (
+            dist_fields(),
+            {c[0] for c in DIST_CASES},
+            len(DIST_CASES) + len(DIST_FILE_CASES) + 2,
+        ),
+        "robot TOML": (
+            robot_fields(),
+            {c[1] for c in ROBOT_CASES},
+            len(ROBOT_CASES) + len(ROBOT_FILE_CASES) + 2,
+        ),
+        "path CSV": (set(PATH_COLUMNS), {c[0] for c in PATH_CASES} - {"file"}, len(PATH_CASES) + 2),
+        "stress grid TOML": (
+            stress_fields(),
+            {c[0] for c in STRESS_CASES},
+            len(STRESS_CASES) + len(STRESS_FILE_CASES) + 2,
+        ),
+        "checkpoint": (
+            checkpoint_fields(),
+            {c[:2] for c in CHECKPOINT_CASES},
+            len(CHECKPOINT_CASES) + len(CHECKPOINT_FILE_CASES) + 3,
+        ),
+        "Monte-Carlo chunk": (chunk_fields(), {c[0] for c in CHUNK_CASES}, len(CHUNK_CASES) + 5),
     }
 
 
@@ -1135,9 +1425,11 @@ def test_counts():
     opts = parser_options()
     n_opts = sum(len(v) for s, (v, _) in opts.items())
     n_flags = sum(len(f) for s, (_, f) in opts.items())
-    lines = [f"CLI: {len(CLI_TABLE)} subcommands, {n_opts} value-taking options x "
-             f"{len(CLI_CASES)} bad cases (+ {len(EXTRA_CLI_CASES)} command-line cases); "
-             f"{n_flags} options take no value"]
+    lines = [
+        f"CLI: {len(CLI_TABLE)} subcommands, {n_opts} value-taking options x "
+        f"{len(CLI_CASES)} bad cases (+ {len(EXTRA_CLI_CASES)} command-line cases); "
+        f"{n_flags} options take no value"
+    ]
     for sub, cases in CLI_TABLE.items():
         lines.append(f"  wmr {sub}: {len(cases)} options, {sum(map(len, cases.values()))} cases")
     total = 0

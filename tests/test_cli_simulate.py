@@ -1,4 +1,5 @@
 """`wmr simulate`: JSON keys, one-line errors with exit code 2, the installed entry point."""
+
 import json
 import subprocess
 import sys
@@ -7,13 +8,32 @@ import pytest
 
 from tuning.cli import main
 
-KEYS = {"avg_x_err_mm", "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm", "avg_path_err_mm",
-        "max_path_err_mm", "diverged"}
+KEYS = {
+    "avg_x_err_mm",
+    "max_x_err_mm",
+    "avg_y_err_mm",
+    "max_y_err_mm",
+    "avg_path_err_mm",
+    "max_path_err_mm",
+    "diverged",
+}
 
 
 def test_simulate_json(capsys):
-    rc = main(["simulate", "--path", "lawnmower", "--controller", "smc", "--payload", "paper",
-               "--t-final", "3", "--json"])
+    rc = main(
+        [
+            "simulate",
+            "--path",
+            "lawnmower",
+            "--controller",
+            "smc",
+            "--payload",
+            "paper",
+            "--t-final",
+            "3",
+            "--json",
+        ]
+    )
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert KEYS <= set(out)
@@ -29,18 +49,21 @@ def test_simulate_table_and_plot(capsys, tmp_path):
     assert png.stat().st_size > 1000
 
 
-@pytest.mark.parametrize("argv,needle", [
-    (["simulate", "--path", "square"], "unknown path 'square'"),
-    (["simulate", "--controller", "pid"], "controller 'pid'"),
-    (["simulate", "--td", "0"], "--td must be positive"),
-    (["simulate", "--td", "abc"], "--td must be a number"),
-    (["simulate", "--t-final", "0.05"], "t_final (0.05) must be at least td"),
-    (["simulate", "--substeps", "0"], "--substeps must be >= 1"),
-    (["simulate", "--payload", "heavy"], "invalid choice: 'heavy'"),
-    (["simulate", "--gains", "/does/not/exist.json"], "cannot read gains file"),
-])
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["simulate", "--path", "square"], "unknown path 'square'"),
+        (["simulate", "--controller", "pid"], "controller 'pid'"),
+        (["simulate", "--td", "0"], "--td must be positive"),
+        (["simulate", "--td", "abc"], "--td must be a number"),
+        (["simulate", "--t-final", "0.05"], "t_final (0.05) must be at least td"),
+        (["simulate", "--substeps", "0"], "--substeps must be >= 1"),
+        (["simulate", "--payload", "heavy"], "invalid choice: 'heavy'"),
+        (["simulate", "--gains", "/does/not/exist.json"], "cannot read gains file"),
+    ],
+)
 def test_bad_arguments_exit_2_one_line(argv, needle, capsys):
-    try:                        # argparse errors exit, library errors return 2
+    try:  # argparse errors exit, library errors return 2
         rc = main(argv)
     except SystemExit as e:
         rc = e.code
@@ -63,7 +86,11 @@ def test_bad_gains_file_values(tmp_path, capsys):
 
 
 def test_entry_point_subprocess():
-    p = subprocess.run([sys.executable, "-m", "tuning", "simulate", "--td", "-1"],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "tuning", "simulate", "--td", "-1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr

@@ -4,6 +4,7 @@ controller registry (a user's computed-torque PD law run through ``wmr_jax.simul
 
 The expected torques are written here in NumPy from the equations of docs/model.md
 §2-§5 (M, V, S and dS/dt of (9) from their formulas), never by calling the package."""
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -24,8 +25,15 @@ def _np_params(p):
 def _np_M(p, phi):
     s, c = np.sin(phi), np.cos(phi)
     m13, m23 = p["K"] * s + p["K_y"] * c, -p["K"] * c + p["K_y"] * s
-    return np.array([[p["m"], 0, m13, 0, 0], [0, p["m"], m23, 0, 0], [m13, m23, p["I"], 0, 0],
-                     [0, 0, 0, p["Iw"], 0], [0, 0, 0, 0, p["Iw"]]])
+    return np.array(
+        [
+            [p["m"], 0, m13, 0, 0],
+            [0, p["m"], m23, 0, 0],
+            [m13, m23, p["I"], 0, 0],
+            [0, 0, 0, p["Iw"], 0],
+            [0, 0, 0, 0, p["Iw"]],
+        ]
+    )
 
 
 def _np_V(p, phi, phid):
@@ -36,17 +44,29 @@ def _np_V(p, phi, phid):
 def _np_S(p, phi):
     s, c = np.sin(phi), np.cos(phi)
     r, b, d = p["r"], p["b"], p["d"]
-    return np.array([[r / 2 * c - d * r / b * s, r / 2 * c + d * r / b * s],
-                     [r / 2 * s + d * r / b * c, r / 2 * s - d * r / b * c],
-                     [r / b, -r / b], [1, 0], [0, 1]])
+    return np.array(
+        [
+            [r / 2 * c - d * r / b * s, r / 2 * c + d * r / b * s],
+            [r / 2 * s + d * r / b * c, r / 2 * s - d * r / b * c],
+            [r / b, -r / b],
+            [1, 0],
+            [0, 1],
+        ]
+    )
 
 
 def _np_Sdot(p, phi, phid):
     s, c = np.sin(phi), np.cos(phi)
     r, b, d = p["r"], p["b"], p["d"]
-    return phid * np.array([[-r / 2 * s - d * r / b * c, -r / 2 * s + d * r / b * c],
-                            [r / 2 * c - d * r / b * s, r / 2 * c + d * r / b * s],
-                            [0, 0], [0, 0], [0, 0]])
+    return phid * np.array(
+        [
+            [-r / 2 * s - d * r / b * c, -r / 2 * s + d * r / b * c],
+            [r / 2 * c - d * r / b * s, r / 2 * c + d * r / b * s],
+            [0, 0],
+            [0, 0],
+            [0, 0],
+        ]
+    )
 
 
 def _np_G_and_drift(p, q, eta):
@@ -88,8 +108,12 @@ def _sample(rng, p):
 
 
 def _gains(rng):
-    return (rng.uniform(0.5, 3.0, 5), rng.uniform(0.1, 2.0, 5), rng.uniform(0.05, 1.0, 5),
-            rng.uniform(0.01, 1.0, 5))
+    return (
+        rng.uniform(0.5, 3.0, 5),
+        rng.uniform(0.1, 2.0, 5),
+        rng.uniform(0.05, 1.0, 5),
+        rng.uniform(0.01, 1.0, 5),
+    )
 
 
 def _obs(q, qd, tau_prev):
@@ -112,8 +136,12 @@ def test_weighted_allocation_equals_lstsq_and_input_map_equals_S_Hinv():
         lit = A.LITERAL.apply(nominal, jnp.asarray(phi), jnp.asarray(a), jnp.asarray(w))
         np.testing.assert_allclose(lit, p["Iw"] * a[3:5], rtol=1e-14)
         tau2 = rng.normal(size=2)
-        np.testing.assert_allclose(A.WEIGHTED.g_tau(nominal, jnp.asarray(phi), jnp.asarray(tau2)),
-                                   G @ tau2, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            A.WEIGHTED.g_tau(nominal, jnp.asarray(phi), jnp.asarray(tau2)),
+            G @ tau2,
+            rtol=1e-12,
+            atol=1e-12,
+        )
 
 
 @pytest.mark.usefixtures("x64")
@@ -127,8 +155,9 @@ def test_weighted_allocation_is_exact_when_target_is_reachable():
     tau0 = rng.normal(size=2)
     a = np.asarray(g1) * tau0[0] + np.asarray(g2) * tau0[1]
     for w in (np.ones(5), np.array([1, 1, 0.01, 0.01, 0.01]), rng.uniform(0.1, 5, 5)):
-        np.testing.assert_allclose(A.WEIGHTED.apply(nominal, phi, jnp.asarray(a), jnp.asarray(w)),
-                                   tau0, rtol=1e-10)
+        np.testing.assert_allclose(
+            A.WEIGHTED.apply(nominal, phi, jnp.asarray(a), jnp.asarray(w)), tau0, rtol=1e-10
+        )
 
 
 # -------------------------------------------------------------------------- the laws
@@ -146,13 +175,17 @@ def test_smc_step_equals_eq24_by_hand(sat, alloc):
         a_star = _np_a_star(q, qd, qr, qdr, qddr, lam, psi, eps, SATS[sat])
         G, f_hat = _np_G_and_drift(p, q, eta)
         if alloc == "weighted":
-            want = _np_wls(G, a_star - f_hat, w)                     # (24), allocated
+            want = _np_wls(G, a_star - f_hat, w)  # (24), allocated
         else:
             want = p["Iw"] * a_star[3:5]  # rows 4-5 of M_hat a* + V_hat (V_hat wheel rows 0)
         g = W.Gains(*(jnp.asarray(v) for v in (lam, psi, eps, w)))
         st = ctrl.init(_obs(q, qd, np.zeros(2)))
-        tau, _ = ctrl.step(st, _obs(q, qd, rng.normal(size=2)),
-                           RefSample(*(jnp.asarray(v) for v in (qr, qdr, qddr))), g)
+        tau, _ = ctrl.step(
+            st,
+            _obs(q, qd, rng.normal(size=2)),
+            RefSample(*(jnp.asarray(v) for v in (qr, qdr, qddr))),
+            g,
+        )
         np.testing.assert_allclose(tau, want, rtol=1e-9, atol=1e-10)
 
 
@@ -178,12 +211,13 @@ def test_smctd_steps_equal_eq37_by_hand(name, alloc):
     for _ in range(2):
         q, qd, eta, qr, qdr, qddr = _sample(rng, p)
         a_star = _np_a_star(q, qd, qr, qdr, qddr, lam, psi_eff, eps, SATS["hard"])
-        target = a_star - (qd - qd_prev) / td              # a* - qdd(t - td) estimate (31)
+        target = a_star - (qd - qd_prev) / td  # a* - qdd(t - td) estimate (31)
         G, _ = _np_G_and_drift(p, q, eta)
         delta = _np_wls(G, target, w) if alloc == "weighted" else p["Iw"] * target[3:5]
         want = tau_prev + delta
-        tau, state = ctrl.step(state, _obs(q, qd, tau_prev),
-                               RefSample(*(jnp.asarray(v) for v in (qr, qdr, qddr))), g)
+        tau, state = ctrl.step(
+            state, _obs(q, qd, tau_prev), RefSample(*(jnp.asarray(v) for v in (qr, qdr, qddr))), g
+        )
         np.testing.assert_allclose(tau, want, rtol=1e-9, atol=1e-10)
         qd_prev, tau_prev = qd, np.asarray(tau)
 
@@ -263,8 +297,9 @@ def test_registered_controller_runs_through_simulate():
         assert float(res.metrics["avg_path_err_mm"]) < 1.0
         lam, td, e0 = 2.0, 0.05, 0.05
         q0 = W.circle().sample(P(), td, td).q[0] + jnp.array([0.0, e0, 0.0, 0.0, 0.0])
-        res2 = W.simulate("circle", "ctpd_sim", W.gains(lam=lam, w=(1, 1, 0, 0, 0)),
-                          t_final=4.0, td=td, q0=q0)
+        res2 = W.simulate(
+            "circle", "ctpd_sim", W.gains(lam=lam, w=(1, 1, 0, 0, 0)), t_final=4.0, td=td, q0=q0
+        )
         err = np.hypot(*(np.asarray(res2.q - res2.ref.q)[:, :2].T))
         t = np.asarray(res2.t)
         want = e0 * (1 + lam * t) * np.exp(-lam * t)
@@ -283,14 +318,15 @@ def test_plot_run_uses_the_object_api_and_draws_torques_with_limits(tmp_path):
     from wmr_jax.plots import plot_run, sliding_variables
 
     fig = plot_run(res, "t", tau_max=5.0, gains=g)
-    assert matplotlib.get_backend() == backend        # no backend switching
+    assert matplotlib.get_backend() == backend  # no backend switching
     ax = fig.axes
     assert len(ax) == 4 and ax[2].get_ylabel().startswith("wheel torque")
     ys = sorted({ln.get_ydata()[0] for ln in ax[2].get_lines() if len(set(ln.get_ydata())) == 1})
-    assert ys == [-5.0, 5.0]                           # the limit lines
+    assert ys == [-5.0, 5.0]  # the limit lines
     s = sliding_variables(res, g)
     e = np.asarray(res.q - res.ref.q)
-    np.testing.assert_allclose(s[:, 0], np.asarray(res.qdot - res.ref.qd)[:, 0] + 2.0 * e[:, 0],
-                               rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(
+        s[:, 0], np.asarray(res.qdot - res.ref.qd)[:, 0] + 2.0 * e[:, 0], rtol=1e-6, atol=1e-9
+    )
     fig.savefig(tmp_path / "run.svg")
     assert (tmp_path / "run.svg").stat().st_size > 1000

@@ -6,6 +6,7 @@ one process (to a measured float32 tolerance); bad configurations exit 2 with on
 within a bounded time; a process that dies stops the other with one line.
 
 Every subprocess has a timeout; addresses are 127.0.0.1 only."""
+
 from __future__ import annotations
 
 import json
@@ -16,7 +17,6 @@ import subprocess
 import sys
 import time
 
-import jax
 import numpy as np
 import pytest
 
@@ -28,9 +28,21 @@ from tuning.studies import montecarlo as MC
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WORKER = os.path.join(ROOT, "tests", "dist_worker.py")
-STUDY = ["--n", "16", "--t-final", "1.5", "--block", "2", "--chunk", "8", "--sens-n", "0",
-         "--no-plots", "--no-progress"]
-TIMEOUT = 600   # s, for any one group of processes (a loaded 2-core machine)
+STUDY = [
+    "--n",
+    "16",
+    "--t-final",
+    "1.5",
+    "--block",
+    "2",
+    "--chunk",
+    "8",
+    "--sens-n",
+    "0",
+    "--no-plots",
+    "--no-progress",
+]
+TIMEOUT = 600  # s, for any one group of processes (a loaded 2-core machine)
 
 
 def _port() -> int:
@@ -40,8 +52,11 @@ def _port() -> int:
 
 
 def _env(**kw):
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith(("JAX_", "SLURM_", "XLA_FLAGS", "WMR_"))}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith(("JAX_", "SLURM_", "XLA_FLAGS", "WMR_"))
+    }
     env.update(PYTHONPATH=ROOT, JAX_PLATFORMS="cpu", **kw)
     return env
 
@@ -53,10 +68,24 @@ def _wmr(n, args, *, port=None, timeout=TIMEOUT, per_process=None):
     procs, t0 = [], time.monotonic()
     for i in range(n):
         extra = per_process(i) if per_process else []
-        cmd = [sys.executable, "-m", "tuning", *args, *extra, "--coordinator",
-               f"127.0.0.1:{port}", "--num-processes", str(n), "--process-id", str(i)]
-        procs.append(subprocess.Popen(cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
-                                      stderr=subprocess.PIPE, text=True))
+        cmd = [
+            sys.executable,
+            "-m",
+            "tuning",
+            *args,
+            *extra,
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            str(n),
+            "--process-id",
+            str(i),
+        ]
+        procs.append(
+            subprocess.Popen(
+                cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            )
+        )
     return _collect(procs, t0, timeout)
 
 
@@ -78,11 +107,21 @@ def _api(n, spec, timeout=TIMEOUT):
     """n processes of tests/dist_worker.py (the Python API); process 0's JSON."""
     port, procs, t0 = _port(), [], time.monotonic()
     for i in range(n):
-        env = _env(JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES=str(n),
-                   JAX_PROCESS_ID=str(i))
-        procs.append(subprocess.Popen([sys.executable, WORKER, json.dumps(spec)], cwd=ROOT,
-                                      env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                      text=True))
+        env = _env(
+            JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}",
+            JAX_NUM_PROCESSES=str(n),
+            JAX_PROCESS_ID=str(i),
+        )
+        procs.append(
+            subprocess.Popen(
+                [sys.executable, WORKER, json.dumps(spec)],
+                cwd=ROOT,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
     res = _collect(procs, t0, timeout)
     for rc, _, err, _ in res:
         assert rc == 0, err[-2000:]
@@ -120,27 +159,31 @@ def _same_results(out_dir, reference):
 
 # --------------------------------------------------------------------- settings (fast)
 def test_settings_from_flags_and_environment():
-    s = D.settings(env={"JAX_COORDINATOR_ADDRESS": "10.0.0.1:1234", "SLURM_NTASKS": "4",
-                        "SLURM_PROCID": "3"})
+    s = D.settings(
+        env={"JAX_COORDINATOR_ADDRESS": "10.0.0.1:1234", "SLURM_NTASKS": "4", "SLURM_PROCID": "3"}
+    )
     assert (s.coordinator, s.num_processes, s.process_id) == ("10.0.0.1:1234", 4, 3)
     s = D.settings("h:5", 2, 1, env={"JAX_NUM_PROCESSES": "8", "JAX_PROCESS_ID": "7"})
     assert (s.coordinator, s.num_processes, s.process_id) == ("h:5", 2, 1)
     assert D.settings(env={}).num_processes == 1
     # inside a SLURM allocation without a coordinator: one process, not a run that waits
     assert D.settings(env={"SLURM_NTASKS": "4", "SLURM_PROCID": "2"}).num_processes == 1
-    assert D.initialize(env={}).num_processes == 1   # one process: nothing to join
+    assert D.initialize(env={}).num_processes == 1  # one process: nothing to join
 
 
-@pytest.mark.parametrize("kw, env, match", [
-    ({"num_processes": 2, "process_id": 0}, {}, "--coordinator HOST:PORT"),
-    ({"coordinator": "h", "num_processes": 2, "process_id": 0}, {}, "--coordinator must be"),
-    ({"coordinator": "h:70000", "num_processes": 2, "process_id": 0}, {}, "port must be"),
-    ({"coordinator": "h:1", "num_processes": 2}, {}, "--process-id"),
-    ({"coordinator": "h:1", "num_processes": 2, "process_id": 2}, {}, "--process-id must be"),
-    ({"coordinator": "h:1", "num_processes": 0, "process_id": 0}, {}, "--num-processes must"),
-    ({}, {"JAX_NUM_PROCESSES": "two"}, "JAX_NUM_PROCESSES must be an integer"),
-    ({"coordinator": "h:1"}, {"SLURM_NTASKS": "2", "SLURM_PROCID": "-1"}, "SLURM_PROCID"),
-])
+@pytest.mark.parametrize(
+    "kw, env, match",
+    [
+        ({"num_processes": 2, "process_id": 0}, {}, "--coordinator HOST:PORT"),
+        ({"coordinator": "h", "num_processes": 2, "process_id": 0}, {}, "--coordinator must be"),
+        ({"coordinator": "h:70000", "num_processes": 2, "process_id": 0}, {}, "port must be"),
+        ({"coordinator": "h:1", "num_processes": 2}, {}, "--process-id"),
+        ({"coordinator": "h:1", "num_processes": 2, "process_id": 2}, {}, "--process-id must be"),
+        ({"coordinator": "h:1", "num_processes": 0, "process_id": 0}, {}, "--num-processes must"),
+        ({}, {"JAX_NUM_PROCESSES": "two"}, "JAX_NUM_PROCESSES must be an integer"),
+        ({"coordinator": "h:1"}, {"SLURM_NTASKS": "2", "SLURM_PROCID": "-1"}, "SLURM_PROCID"),
+    ],
+)
 def test_bad_settings_name_the_flag(kw, env, match):
     with pytest.raises(ValueError, match=match):
         D.settings(env=env, **kw)
@@ -151,11 +194,14 @@ def test_two_processes_equal_one_bit_for_bit(tmp_path, reference):
     """The quick one (unmarked): process 1 gets an --out it could not even create, so it
     neither locks nor writes the run directory; process 0 writes it."""
     out = str(tmp_path / "two")
-    res = _wmr(2, ["montecarlo", *STUDY, "--json"],
-               per_process=lambda i: ["--out", out if i == 0 else "/proc/not-a-dir/two"])
+    res = _wmr(
+        2,
+        ["montecarlo", *STUDY, "--json"],
+        per_process=lambda i: ["--out", out if i == 0 else "/proc/not-a-dir/two"],
+    )
     for rc, _, err, _ in res:
         assert rc == 0, err[-2000:]
-    assert res[1][1].strip() == ""            # process 0 reports for the run
+    assert res[1][1].strip() == ""  # process 0 reports for the run
     s = _json(res[0][1])
     assert s["timing"]["devices"] == 2 and s["timing"]["chunks_computed"] == 2
     _same_results(out, reference)
@@ -168,14 +214,42 @@ def test_two_processes_equal_one_process_with_two_devices(tmp_path):
     may differ in the last bits at wide blocks: measured at --block 128, 1 of 512
     scenarios by 1.1e-6 relative (benchmarks/bench_distributed.py), in one process as
     in two (a 2-device mesh is compiled differently from a 1-device one)."""
-    study = ["--n", "512", "--t-final", "3", "--block", "128", "--chunk", "256",
-             "--sens-n", "0", "--no-plots", "--no-progress", "--json"]
+    study = [
+        "--n",
+        "512",
+        "--t-final",
+        "3",
+        "--block",
+        "128",
+        "--chunk",
+        "256",
+        "--sens-n",
+        "0",
+        "--no-plots",
+        "--no-progress",
+        "--json",
+    ]
     two = _wmr(2, ["montecarlo", *study, "--out", str(tmp_path / "two")])
     for rc, _, err, _ in two:
         assert rc == 0, err[-2000:]
-    one = subprocess.run([sys.executable, "-m", "tuning", "montecarlo", *study, "--out",
-                          str(tmp_path / "one"), "--host-devices", "2"], cwd=ROOT, env=_env(),
-                         capture_output=True, text=True, timeout=TIMEOUT)
+    one = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tuning",
+            "montecarlo",
+            *study,
+            "--out",
+            str(tmp_path / "one"),
+            "--host-devices",
+            "2",
+        ],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
     assert one.returncode == 0, one.stderr[-2000:]
     a = load_npz(str(tmp_path / "two" / "scenarios.npz"))
     b = load_npz(str(tmp_path / "one" / "scenarios.npz"))
@@ -199,8 +273,7 @@ def test_resume_with_another_process_count(tmp_path, reference):
     _same_results(a, reference)
 
     b = str(tmp_path / "b")
-    assert MC.run_study(_study(b), b, progress=False, sens_n=0, plots=False,
-                        stop_after=1) is None
+    assert MC.run_study(_study(b), b, progress=False, sens_n=0, plots=False, stop_after=1) is None
     res = _wmr(2, ["montecarlo", *STUDY, "--json", "--out", b, "--resume"])
     for rc, _, err, _ in res:
         assert rc == 0, err[-2000:]
@@ -214,26 +287,44 @@ def test_two_process_tuning_equals_one(tmp_path):
     Not bit-identical: the mean over scenarios is summed in another order (per-device
     partial sums, then an all-reduce). Measured: gains within 6e-7 relative after 3 steps
     (float32); asserted to 1e-5."""
-    args = ["tune", "--scenarios", "4", "--heldout", "4", "--steps", "3", "--t-final", "1.5",
-            "--no-plots", "--quiet", "--json"]
+    args = [
+        "tune",
+        "--scenarios",
+        "4",
+        "--heldout",
+        "4",
+        "--steps",
+        "3",
+        "--t-final",
+        "1.5",
+        "--no-plots",
+        "--quiet",
+        "--json",
+    ]
     two = _wmr(2, args, per_process=lambda i: ["--out", str(tmp_path / f"two{i}")])
     for rc, _, err, _ in two:
         assert rc == 0, err[-2000:]
-    assert not os.path.exists(tmp_path / "two1")   # only process 0 writes
-    one = subprocess.run([sys.executable, "-m", "tuning", *args, "--out", str(tmp_path / "one")],
-                         cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=TIMEOUT)
+    assert not os.path.exists(tmp_path / "two1")  # only process 0 writes
+    one = subprocess.run(
+        [sys.executable, "-m", "tuning", *args, "--out", str(tmp_path / "one")],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
     assert one.returncode == 0, one.stderr[-2000:]
     r2, r1 = _json(two[0][1]), _json(one.stdout)
     assert r2["steps_done"] == r1["steps_done"] == 3
     for k, v in r1["gains_tuned"].items():
         np.testing.assert_allclose(r2["gains_tuned"][k], v, rtol=1e-5, err_msg=k)
-    assert r1["gains_tuned"] != r1["gains_default"]   # the comparison is not vacuous
+    assert r1["gains_tuned"] != r1["gains_default"]  # the comparison is not vacuous
     np.testing.assert_allclose(r2["heldout_loss_tuned"], r1["heldout_loss_tuned"], rtol=1e-5)
 
 
 # ------------------------------------------------------------------ bad configuration
 def _one_line_exit_2(res, bound_s, match):
-    for rc, out, err, t in res:
+    for rc, _out, err, t in res:
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert rc == 2, err[-2000:]
         assert len(lines) == 1 and lines[0].startswith("wmr montecarlo: error:"), err[-2000:]
@@ -245,22 +336,58 @@ BAD = [*STUDY, "--dist-timeout", "5"]
 
 
 def test_unreachable_coordinator_exits_2():
-    port = _port()   # nobody listens there
-    p = subprocess.run([sys.executable, "-m", "tuning", "montecarlo", *BAD, "--coordinator",
-                        f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", "1"],
-                       cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
-    _one_line_exit_2([(p.returncode, p.stdout, p.stderr, 0.0)], 120,
-                     "no coordinator answered within 5 s")
+    port = _port()  # nobody listens there
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tuning",
+            "montecarlo",
+            *BAD,
+            "--coordinator",
+            f"127.0.0.1:{port}",
+            "--num-processes",
+            "2",
+            "--process-id",
+            "1",
+        ],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    _one_line_exit_2(
+        [(p.returncode, p.stdout, p.stderr, 0.0)], 120, "no coordinator answered within 5 s"
+    )
 
 
 def test_mismatched_process_counts_exit_2():
     port = _port()
     procs, t0 = [], time.monotonic()
     for n, i in ((2, 0), (3, 1)):
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "tuning", "montecarlo", *BAD, "--coordinator",
-             f"127.0.0.1:{port}", "--num-processes", str(n), "--process-id", str(i)],
-            cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "tuning",
+                    "montecarlo",
+                    *BAD,
+                    "--coordinator",
+                    f"127.0.0.1:{port}",
+                    "--num-processes",
+                    str(n),
+                    "--process-id",
+                    str(i),
+                ],
+                cwd=ROOT,
+                env=_env(),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
     _one_line_exit_2(_collect(procs, t0, 180), 180, "the processes disagree")
 
 
@@ -270,10 +397,28 @@ def test_duplicate_process_id_exits_2():
     port = _port()
     procs, t0 = [], time.monotonic()
     for i in (0, 0):
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "tuning", "montecarlo", *BAD, "--coordinator",
-             f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)],
-            cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "tuning",
+                    "montecarlo",
+                    *BAD,
+                    "--coordinator",
+                    f"127.0.0.1:{port}",
+                    "--num-processes",
+                    "2",
+                    "--process-id",
+                    str(i),
+                ],
+                cwd=ROOT,
+                env=_env(),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
         time.sleep(3 if not procs[1:] else 0)
     res = _collect(procs, t0, 180)
     msgs = sorted(r[2].strip() for r in res)
@@ -286,14 +431,47 @@ def test_a_process_that_dies_stops_the_other(tmp_path):
     """Process 1's worker is killed mid-study: both exit with one line, in bounded time
     (the heartbeat timeout, 30 s, plus the chunk in flight)."""
     port = _port()
-    args = ["montecarlo", "--n", "64", "--t-final", "5", "--block", "2", "--chunk", "8",
-            "--sens-n", "0", "--no-plots", "--no-progress", "--json"]
+    args = [
+        "montecarlo",
+        "--n",
+        "64",
+        "--t-final",
+        "5",
+        "--block",
+        "2",
+        "--chunk",
+        "8",
+        "--sens-n",
+        "0",
+        "--no-plots",
+        "--no-progress",
+        "--json",
+    ]
     procs, t0 = [], time.monotonic()
     for i in range(2):
-        procs.append(subprocess.Popen(
-            [sys.executable, "-m", "tuning", *args, "--coordinator", f"127.0.0.1:{port}",
-             "--num-processes", "2", "--process-id", str(i), "--out", str(tmp_path / f"d{i}")],
-            cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "tuning",
+                    *args,
+                    "--coordinator",
+                    f"127.0.0.1:{port}",
+                    "--num-processes",
+                    "2",
+                    "--process-id",
+                    str(i),
+                    "--out",
+                    str(tmp_path / f"d{i}"),
+                ],
+                cwd=ROOT,
+                env=_env(),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
     deadline = time.monotonic() + 300
     while not os.path.exists(tmp_path / "d0" / "chunks" / "chunk_000000.npz"):
         assert time.monotonic() < deadline and procs[0].poll() is None

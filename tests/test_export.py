@@ -1,5 +1,6 @@
 """Export to a ROS 2 YAML parameter file and a C header: the values read back exactly,
 the header compiles, and a plain C implementation of (37) reproduces the golden torques."""
+
 import os
 import re
 import shutil
@@ -7,12 +8,11 @@ import subprocess
 
 import numpy as np
 import pytest
+from test_controllers import _np_G_and_drift, _np_wls  # NumPy from equations
 
 import wmr_jax as W
 from wmr_jax import export as E
 from wmr_jax import io
-
-from test_controllers import _np_G_and_drift, _np_wls  # NumPy from equations
 
 HERE = os.path.dirname(__file__)
 CHECK_C = os.path.join(HERE, "..", "examples", "smctd_check.c")
@@ -64,7 +64,7 @@ def test_golden_vectors_are_eq37_by_hand():
         Gm, _ = _np_G_and_drift(p, q, qd[3:5])  # G = S (S^T M S)^-1 depends on phi only
         want = np.asarray(s["tau_prev"]) + _np_wls(Gm, a - (qd - qd_prev) / 0.1, w)
         np.testing.assert_allclose(s["tau"], want, rtol=1e-10, atol=1e-12)
-        np.testing.assert_array_equal(s["state"], s["qd"])   # SMC-TD keeps the last velocity
+        np.testing.assert_array_equal(s["state"], s["qd"])  # SMC-TD keeps the last velocity
         qd_prev = qd
     assert gold["steps"][1]["tau_prev"] == gold["steps"][0]["tau"]
 
@@ -92,8 +92,23 @@ def test_c_header_compiles_and_a_c_implementation_matches(tmp_path):
     io.save_gains(f, G, controller="smctd", td=0.1, path="circle")
     (tmp_path / "wmr_gains.h").write_text(E.export_gains_file(f, "c", n=5))
     exe = tmp_path / "check"
-    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-I",
-                    str(tmp_path), CHECK_C, "-lm", "-o", str(exe)], check=True)
+    subprocess.run(
+        [
+            "cc",
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-I",
+            str(tmp_path),
+            CHECK_C,
+            "-lm",
+            "-o",
+            str(exe),
+        ],
+        check=True,
+    )
     out = subprocess.run([str(exe)], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
     assert float(re.search(r"lam\[0\] = (\S+),", out.stdout).group(1)) == 0.01  # as written
@@ -102,8 +117,10 @@ def test_c_header_compiles_and_a_c_implementation_matches(tmp_path):
     assert printed == pytest.approx(gold["steps"][4]["tau"][1], rel=1e-12)
     # the header is a header: include guard, twice in one unit compiles
     src = tmp_path / "twice.c"
-    src.write_text('#include "wmr_gains.h"\n#include "wmr_gains.h"\n'
-                   "int main(void) { return (int)WMR_N_GOLDEN - 5; }\n")
+    src.write_text(
+        '#include "wmr_gains.h"\n#include "wmr_gains.h"\n'
+        "int main(void) { return (int)WMR_N_GOLDEN - 5; }\n"
+    )
     subprocess.run(["cc", "-std=c99", "-I", str(tmp_path), str(src), "-o", str(exe)], check=True)
     assert subprocess.run([str(exe)]).returncode == 0
 

@@ -6,6 +6,7 @@ One flat parameter vector theta = (lam, psi, eps, w, payload mass, payload px, r
 short closed loop (smooth sat, |sin| payload plus one point mass). Forward-mode JVPs along
 every coordinate direction and a random one are compared with central differences, each
 set computed by one vmapped call; reverse mode is compared with forward mode."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -15,8 +16,13 @@ import wmr_jax as W
 from wmr_jax import scenario as S
 
 T_FINAL, TD, NS = 1.5, 0.1, 2
-NAMES = ([f"lam{i}" for i in range(5)] + [f"psi{i}" for i in range(5)] + [f"eps{i}" for i in range(5)]
-         + [f"w{i}" for i in range(5)] + ["payload_mass", "payload_px", "r"])
+NAMES = (
+    [f"lam{i}" for i in range(5)]
+    + [f"psi{i}" for i in range(5)]
+    + [f"eps{i}" for i in range(5)]
+    + [f"w{i}" for i in range(5)]
+    + ["payload_mass", "payload_px", "r"]
+)
 
 
 def _setup():
@@ -24,16 +30,27 @@ def _setup():
     ref = W.paths.get("circle").sample(nom, T_FINAL, TD)
     spec = W.Spec(controller="smctd", sat="smooth", td=TD, substeps=NS, save=False)
     base = S.paper()
-    theta0 = jnp.concatenate([jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5),
-                              jnp.asarray(W.controllers.DEFAULT_W), jnp.asarray([6.0, 0.15, 0.096])])
+    theta0 = jnp.concatenate(
+        [
+            jnp.full(5, 2.0),
+            jnp.full(5, 0.5),
+            jnp.full(5, 0.5),
+            jnp.asarray(W.controllers.DEFAULT_W),
+            jnp.asarray([6.0, 0.15, 0.096]),
+        ]
+    )
 
     def loss(theta):
         g = W.Gains(theta[0:5], theta[5:10], theta[10:15], theta[15:20])
-        pl = base.payload._replace(mass=base.payload.mass.at[0].set(theta[20]),
-                                   px=base.payload.px.at[0].set(theta[21]),
-                                   t_off=base.payload.t_off.at[0].set(jnp.inf))
+        pl = base.payload._replace(
+            mass=base.payload.mass.at[0].set(theta[20]),
+            px=base.payload.px.at[0].set(theta[21]),
+            t_off=base.payload.t_off.at[0].set(jnp.inf),
+        )
         plant = nom.replace(r=theta[22])
-        r = W.closed_loop(plant, nom, g, base._replace(payload=pl), ref, ref.q[0], ref.qd[0, 3:5], spec)
+        r = W.closed_loop(
+            plant, nom, g, base._replace(payload=pl), ref, ref.q[0], ref.qd[0, 3:5], spec
+        )
         m = r.metrics
         # smooth in theta: rms path error [mm] plus a little control energy
         return m["rms_path_err_mm"] + 0.1 * m["control_energy"] + 0.0 * r.status
@@ -79,7 +96,9 @@ def test_jvp_matches_central_differences_gains_and_plant(x64_loss):
         i = NAMES.index(name)
         assert abs(jv[i]) > 1e-4, (name, jv[i])
     tol = 1e-5 * np.max(np.abs(fd)) + 1e-4 * np.abs(fd)
-    bad = [(n, jv[i], fd[i]) for i, n in enumerate(NAMES + ["random"]) if abs(jv[i] - fd[i]) > tol[i]]
+    bad = [
+        (n, jv[i], fd[i]) for i, n in enumerate(NAMES + ["random"]) if abs(jv[i] - fd[i]) > tol[i]
+    ]
     assert not bad, bad
 
 

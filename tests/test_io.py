@@ -1,5 +1,6 @@
 """Gains files (schema 1, float32 values written as they read, metadata, old files) and
 the inputs that used to crash or pass silently (issue 11 item 4)."""
+
 import json
 import re
 
@@ -15,8 +16,15 @@ def test_schema1_round_trip_with_metadata_and_exact_decimals(tmp_path):
     g = W.gains(lam=[0.01, 2.0, 3.5, 0.1, 1e-7], psi=0.3, eps=0.05)  # float32 arrays
     assert g.lam.dtype == jnp.float32
     f = tmp_path / "g.json"
-    io.save_gains(f, g, controller="smctd", td=0.1, path="circle", seed=3,
-                  test_avg_path_err_mm=np.float32(1.23))
+    io.save_gains(
+        f,
+        g,
+        controller="smctd",
+        td=0.1,
+        path="circle",
+        seed=3,
+        test_avg_path_err_mm=np.float32(1.23),
+    )
     text = f.read_text()
     d = json.loads(text)
     assert d["schema"] == 1 and d["controller"] == "smctd" and d["td"] == 0.1
@@ -26,7 +34,7 @@ def test_schema1_round_trip_with_metadata_and_exact_decimals(tmp_path):
     assert d["test_avg_path_err_mm"] == 1.23
     assert "0.009999999776482582" not in text and '"lam": [\n    0.01,' in text
     g2, meta = io.load_gains_file(f)
-    for a, b in zip(g, g2):
+    for a, b in zip(g, g2, strict=False):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # float32 bit-identical
     assert meta["schema"] == 1 and meta["controller"] == "smctd" and meta["td"] == 0.1
     assert meta["seed"] == 3 and "lam" not in meta
@@ -61,8 +69,10 @@ BAD_GAINS = [
     ('{"lam": 2, "psi": 0.5, "eps": 0.5, "td": true}', "td must be a positive number"),
     ('{"lam": 2, "psi": 0.5, "eps": 0.5, "td": -1}', "td must be a positive number"),
     ('{"lam": 2, "psi": 0.5, "eps": 0.5, "controller": 5}', "controller must be a name"),
-    ('{"lam": 2, "psi": 0.5, "eps": 0.5, "coordinates": ["x", "y", "phi", "tr", "tl"]}',
-     "coordinates must be"),
+    (
+        '{"lam": 2, "psi": 0.5, "eps": 0.5, "coordinates": ["x", "y", "phi", "tr", "tl"]}',
+        "coordinates must be",
+    ),
 ]
 
 
@@ -75,7 +85,7 @@ def test_bad_gains_files_are_value_errors_naming_the_file(tmp_path, content, msg
 
 
 def test_toml_reader_names_the_file(tmp_path):
-    f = _write(tmp_path, "d.toml", b"[a]\nx = \"\xe9\"\n")
+    f = _write(tmp_path, "d.toml", b'[a]\nx = "\xe9"\n')
     with pytest.raises(ValueError, match=r"distribution file .*d\.toml.* is not UTF-8"):
         io.read_toml(f, "distribution file")
     f = _write(tmp_path, "s.toml", "[a\n")
@@ -115,8 +125,11 @@ def test_metadata_may_not_overwrite_library_fields(tmp_path):
 
 def test_stored_settings_default_to_the_file_and_refuse_contradictions():
     meta = {"schema": 1, "controller": "smctd", "td": 0.1}
-    assert io.stored_settings(meta, {"controller": None, "td": None, "sat": None}) == \
-        {"controller": "smctd", "td": 0.1, "sat": None}
+    assert io.stored_settings(meta, {"controller": None, "td": None, "sat": None}) == {
+        "controller": "smctd",
+        "td": 0.1,
+        "sat": None,
+    }
     assert io.stored_settings(meta, {"td": 0.1})["td"] == 0.1
     with pytest.raises(ValueError, match=r"controller = 'smc' contradicts .*g\.json.*'smctd'"):
         io.stored_settings(meta, {"controller": "smc"}, file="g.json")

@@ -5,15 +5,22 @@
 
 A module may import from its own layer or any layer to its left, never to its right
 (function-level imports included), and the module import graph has no cycle."""
+
 import ast
 import os
 
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-LAYERS = [("wmr_jax",), ("tuning.store",), ("tuning.studies",), ("tuning.tuners",),
-          ("tuning.autotune", "tuning.report"), ("tuning.reproduce",),
-          ("tuning.cli", "tuning.__main__")]
+LAYERS = [
+    ("wmr_jax",),
+    ("tuning.store",),
+    ("tuning.studies",),
+    ("tuning.tuners",),
+    ("tuning.autotune", "tuning.report"),
+    ("tuning.reproduce",),
+    ("tuning.cli", "tuning.__main__"),
+]
 
 
 def _modules():
@@ -37,12 +44,12 @@ def _imports(name, path, is_pkg):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 parts = base.split(".")
-                root = ".".join(parts[:len(parts) - node.level + 1])
+                root = ".".join(parts[: len(parts) - node.level + 1])
                 mod = f"{root}.{node.module}" if node.module else root
             else:
                 mod = node.module
             found.add(mod)
-            found |= {f"{mod}.{a.name}" for a in node.names}   # 'from pkg import module'
+            found |= {f"{mod}.{a.name}" for a in node.names}  # 'from pkg import module'
     return {m for m in found if m and m.split(".")[0] in ("wmr_jax", "tuning")}
 
 
@@ -50,12 +57,13 @@ def _layer(mod):
     for i, prefixes in enumerate(LAYERS):
         if any(mod == p or mod.startswith(p + ".") for p in prefixes):
             return i
-    return None   # tuning/__init__ (lazy names only)
+    return None  # tuning/__init__ (lazy names only)
 
 
 MODS = _modules()
-GRAPH = {m: {i for i in _imports(m, p, p.endswith("__init__.py")) if i in MODS}
-         for m, p in MODS.items()}
+GRAPH = {
+    m: {i for i in _imports(m, p, p.endswith("__init__.py")) if i in MODS} for m, p in MODS.items()
+}
 
 
 def test_every_module_has_a_layer():
@@ -80,9 +88,9 @@ def test_no_import_cycle():
         stack.append(m)
         for n in sorted(GRAPH[m]):
             if n == m or (n in MODS and MODS[n].endswith("__init__.py") and m.startswith(n + ".")):
-                continue   # a module importing its own package's __init__ is not a cycle
+                continue  # a module importing its own package's __init__ is not a cycle
             if state.get(n) == 1:
-                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(n):] + [n]))
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(n) :] + [n]))
             if n not in state:
                 visit(n)
         stack.pop()

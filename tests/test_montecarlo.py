@@ -3,6 +3,7 @@ same block size), sharded over 4 devices = 1 device at block 2 (bit for bit; not
 at wider blocks, see docs/distributed.md), run directories locked and identified, bad input
 exits 2, statistics exclude and count diverged scenarios; the JAX closed loop against an
 independent NumPy implementation."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -74,9 +75,11 @@ def test_shift_moves_the_carried_payload_and_wheel_radius():
 
 # ---------------------------------------------------------------------- statistics
 def test_summary_excludes_and_counts_diverged():
-    res = {"status": np.array([0, 0, 1, 0, 2]),
-           "avg_path_err_mm": np.array([1.0, 2.0, 1e9, 3.0, 1e9]),
-           "max_path_err_mm": np.array([2.0, 4.0, 1e9, 6.0, 1e9])}
+    res = {
+        "status": np.array([0, 0, 1, 0, 2]),
+        "avg_path_err_mm": np.array([1.0, 2.0, 1e9, 3.0, 1e9]),
+        "max_path_err_mm": np.array([2.0, 4.0, 1e9, 6.0, 1e9]),
+    }
     s = mc_outputs.summarize(res)
     assert (s["n"], s["diverged"], s["nonfinite"], s["error_bound"]) == (5, 2, 1, 1)
     assert s["avg_path_err_mm"]["mean"] == pytest.approx(2.0)
@@ -101,16 +104,16 @@ def test_chunked_equals_unchunked(chunked, tmp_path):
         np.testing.assert_array_equal(r_chunked[k], r_one[k], err_msg=k)
     for k in ("avg_path_err_mm", "max_path_err_mm", "diverged"):
         assert s_one[k] == s_chunked[k]
-    assert len(np.unique(r_chunked["avg_path_err_mm"])) == 6   # the scenarios differ
+    assert len(np.unique(r_chunked["avg_path_err_mm"])) == 6  # the scenarios differ
 
 
 def test_resume_equals_uninterrupted(chunked, tmp_path):
     d_full, s_full, r_full = chunked
     d = str(tmp_path / "killed")
-    assert run(study(), d, stop_after=1) is None          # "killed" after one chunk
+    assert run(study(), d, stop_after=1) is None  # "killed" after one chunk
     assert sorted(os.listdir(os.path.join(d, "chunks"))) == ["chunk_000000.npz"]
     with pytest.raises(ValueError, match="--resume"):
-        run(study(), d)                                    # no silent overwrite
+        run(study(), d)  # no silent overwrite
     with pytest.raises(ValueError, match="differs in: seed"):
         run(study(seed=1), d, resume=True)
     s = run(study(), d, resume=True)
@@ -119,17 +122,21 @@ def test_resume_equals_uninterrupted(chunked, tmp_path):
     assert set(r) == set(r_full)
     for k in r:
         np.testing.assert_array_equal(r[k], r_full[k], err_msg=k)
-    with open(os.path.join(d, "summary.json")) as f1, open(os.path.join(d_full, "summary.json")) as f2:
+    with (
+        open(os.path.join(d, "summary.json")) as f1,
+        open(os.path.join(d_full, "summary.json")) as f2,
+    ):
         assert json.load(f1) == json.load(f2)
     # a chunk of another study (e.g. copied in) is recomputed, never mixed in
     other = str(tmp_path / "other")
     run(study(seed=1), other)
     import shutil
+
     d2 = str(tmp_path / "mixed")
     assert run(study(), d2, stop_after=1) is None
     shutil.copy(os.path.join(other, "chunks", "chunk_000001.npz"), os.path.join(d2, "chunks"))
     s2 = run(study(), d2, resume=True)
-    assert s2["timing"]["chunks_computed"] == 1             # the foreign chunk was redone
+    assert s2["timing"]["chunks_computed"] == 1  # the foreign chunk was redone
     r2 = load_npz(os.path.join(d2, "scenarios.npz"))
     np.testing.assert_array_equal(r2["avg_path_err_mm"], r_full["avg_path_err_mm"])
     # a finished study resumes without computing anything
@@ -138,7 +145,7 @@ def test_resume_equals_uninterrupted(chunked, tmp_path):
 
 def test_chunk_files_are_plain_npz(chunked):
     d, _, _ = chunked
-    z = load_npz(os.path.join(d, "chunks", "chunk_000001.npz"))   # allow_pickle=False
+    z = load_npz(os.path.join(d, "chunks", "chunk_000001.npz"))  # allow_pickle=False
     assert z["index"].tolist() == [4, 5] and z["status"].dtype.kind == "i"
     assert all(v.dtype != object for v in z.values())
     run_json = json.load(open(os.path.join(d, "run.json")))
@@ -169,16 +176,26 @@ SHARD_SCRIPT = textwrap.dedent("""
 
 
 def test_sharded_over_four_host_devices_equals_one_device():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
-    p = subprocess.run([sys.executable, "-c", SHARD_SCRIPT], cwd=ROOT, env=env,
-                       capture_output=True, text=True, timeout=600)
+    env = dict(
+        os.environ,
+        XLA_FLAGS="--xla_force_host_platform_device_count=4",
+        JAX_ENABLE_X64="0",
+        JAX_PLATFORMS="cpu",
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", SHARD_SCRIPT],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert "'s': 4" in out["four_sharding"], out["four_sharding"]
     assert out["one"]["index"] == list(range(16))
     for k in ("avg_path_err_mm", "max_path_err_mm", "status"):
-        assert out["one"][k] == out["four"][k], k      # bitwise identical
+        assert out["one"][k] == out["four"][k], k  # bitwise identical
     assert len(set(out["one"]["avg_path_err_mm"])) == 16
 
 
@@ -186,24 +203,27 @@ def test_sharded_over_four_host_devices_equals_one_device():
 def _cli(argv, capsys):
     try:
         rc = cli.main(argv)
-    except SystemExit as e:       # argparse errors
+    except SystemExit as e:  # argparse errors
         rc = e.code
     cap = capsys.readouterr()
     return rc, cap.out, cap.err
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["--n", "0"], "--n must be >= 1"),
-    (["--n", "5", "--chunk", "-3"], "--chunk must be >= 1"),
-    (["--n", "5", "--chunk", "0"], "--chunk must be >= 1"),
-    (["--n", "five"], "--n must be an integer"),
-    (["--n", "5", "--resume"], "resume needs an output directory"),
-    (["--n", "5000000000"], "exceed the sampler's range"),
-    (["--n", "4000000000", "--t-final", "1"], "GiB for its results"),
-    (["--n", "5", "--seed", "1180591620717411303424"], "--seed must be <="),
-    (["--n", "5", "--td", "1e-9", "--t-final", "1"], "control steps exceeds"),
-    (["--n", "5", "--gains", "/nonexistent/gains.json"], "cannot read gains file"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--n", "0"], "--n must be >= 1"),
+        (["--n", "5", "--chunk", "-3"], "--chunk must be >= 1"),
+        (["--n", "5", "--chunk", "0"], "--chunk must be >= 1"),
+        (["--n", "five"], "--n must be an integer"),
+        (["--n", "5", "--resume"], "resume needs an output directory"),
+        (["--n", "5000000000"], "exceed the sampler's range"),
+        (["--n", "4000000000", "--t-final", "1"], "GiB for its results"),
+        (["--n", "5", "--seed", "1180591620717411303424"], "--seed must be <="),
+        (["--n", "5", "--td", "1e-9", "--t-final", "1"], "control steps exceeds"),
+        (["--n", "5", "--gains", "/nonexistent/gains.json"], "cannot read gains file"),
+    ],
+)
 def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
     rc, out, err = _cli(["montecarlo", *argv], capsys)
     assert rc == 2 and out == ""
@@ -211,19 +231,22 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
     assert words in err
 
 
-@pytest.mark.parametrize("text, words", [
-    ("payload_mas = [0.0, 1.0]\n", "unknown distribution key(s): payload_mas"),
-    ("[distribution]\nwarp_drive = 1\n", "unknown distribution key(s): warp_drive"),
-    ("payload_mass = [0.0, \n", "not valid TOML"),
-    ("payload_mass = 5\n", "payload_mass must be a finite (lo, hi) pair"),
-    ("payload_mass = [\"a\", 2]\n", "payload_mass must be a (lo, hi) pair of numbers"),
-    ("slip_prob = 2.0\n", "slip_prob must be in [0, 1]"),
-    ("step_prob = \"abc\"\n", "step_prob must be in [0, 1]"),
-    ("t_final = \"abc\"\n", "t_final must be a positive number"),
-    ("distribution = 5\n", "must be a table of keys"),
-    ("encoders = 1\n", "encoders must be true or false"),
-    ("base = 3\n", "base must be 'paper' or 'none'"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("payload_mas = [0.0, 1.0]\n", "unknown distribution key(s): payload_mas"),
+        ("[distribution]\nwarp_drive = 1\n", "unknown distribution key(s): warp_drive"),
+        ("payload_mass = [0.0, \n", "not valid TOML"),
+        ("payload_mass = 5\n", "payload_mass must be a finite (lo, hi) pair"),
+        ('payload_mass = ["a", 2]\n', "payload_mass must be a (lo, hi) pair of numbers"),
+        ("slip_prob = 2.0\n", "slip_prob must be in [0, 1]"),
+        ('step_prob = "abc"\n', "step_prob must be in [0, 1]"),
+        ('t_final = "abc"\n', "t_final must be a positive number"),
+        ("distribution = 5\n", "must be a table of keys"),
+        ("encoders = 1\n", "encoders must be true or false"),
+        ("base = 3\n", "base must be 'paper' or 'none'"),
+    ],
+)
 def test_cli_bad_distribution_exits_2(text, words, tmp_path, capsys):
     f = tmp_path / "dist.toml"
     f.write_text(text)
@@ -243,9 +266,28 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
     """End to end: JSON keys, files, plots, and the sensitivity against finite differences."""
     d = tmp_path / "study"
     toml = tmp_path / "dist.toml"
-    toml.write_text("[distribution]\nslip_prob = 1.0\nstep_prob = 1.0\npayload_mass = [0.0, 12.0]\n")
-    rc, out, err = _cli(["montecarlo", "--n", "12", "--chunk", "8", "--t-final", "3", "--dist",
-                         str(toml), "--sens-n", "6", "--out", str(d), "--json"], capsys)
+    toml.write_text(
+        "[distribution]\nslip_prob = 1.0\nstep_prob = 1.0\npayload_mass = [0.0, 12.0]\n"
+    )
+    rc, out, err = _cli(
+        [
+            "montecarlo",
+            "--n",
+            "12",
+            "--chunk",
+            "8",
+            "--t-final",
+            "3",
+            "--dist",
+            str(toml),
+            "--sens-n",
+            "6",
+            "--out",
+            str(d),
+            "--json",
+        ],
+        capsys,
+    )
     assert rc == 0, err
     s = json.loads(out)
     for k in ("n", "diverged", "divergence_rate_ci95", "avg_path_err_mm", "max_path_err_mm"):
@@ -253,22 +295,38 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
     a = s["avg_path_err_mm"]
     assert s["n"] == 12 and 0 < a["mean"] <= a["max"]
     assert a["mean_ci95"][0] < a["mean"] < a["mean_ci95"][1] and a["cvar"] >= a["mean"]
-    assert "montecarlo [" in err   # progress on stderr
-    for f in ("summary.json", "run.json", "scenarios.npz", "scenarios.csv", "errors.png",
-              "error_vs_payload.png", "worst_paths.png"):
+    assert "montecarlo [" in err  # progress on stderr
+    for f in (
+        "summary.json",
+        "run.json",
+        "scenarios.npz",
+        "scenarios.csv",
+        "errors.png",
+        "error_vs_payload.png",
+        "worst_paths.png",
+    ):
         assert (d / f).stat().st_size > 0, f
     sens = s["sensitivity"]
     assert sens["n"] == 6 and all(np.isfinite(sens[k]) for k in MC.SENS_PARAMS)
     # finite difference of the same mean w.r.t. the payload mass and the wheel radius
-    st = MC.Study(n=12, chunk=8, t_final=3.0, dtype=DTYPE,
-                  dist=dataclasses.replace(TS.from_toml(str(toml)), t_final=3.0))
+    st = MC.Study(
+        n=12,
+        chunk=8,
+        t_final=3.0,
+        dtype=DTYPE,
+        dist=dataclasses.replace(TS.from_toml(str(toml)), t_final=3.0),
+    )
     prob = MC.StudyProblem(st)
     res = load_npz(str(d / "scenarios.npz"))
     idx = TS.index_array(res["index"][res["status"] == 0][:6])
     batch, _ = prob.sample(idx)
-    f = jax.jit(lambda dm, dr: jnp.mean(prob.run(TS.shift(batch, mass=dm, r=dr)).metrics["avg_path_err_mm"]))
-    for name, h, args in (("payload_mass_kg", 0.5, lambda e: (e, 0.0)),
-                          ("wheel_radius_m", 2e-4, lambda e: (0.0, e))):
+    f = jax.jit(
+        lambda dm, dr: jnp.mean(prob.run(TS.shift(batch, mass=dm, r=dr)).metrics["avg_path_err_mm"])
+    )
+    for name, h, args in (
+        ("payload_mass_kg", 0.5, lambda e: (e, 0.0)),
+        ("wheel_radius_m", 2e-4, lambda e: (0.0, e)),
+    ):
         fd = (float(f(*args(h))) - float(f(*args(-h)))) / (2 * h)
         assert sens[name] == pytest.approx(fd, rel=0.2, abs=0.02 * abs(fd) + 1e-3), name
 
@@ -277,21 +335,36 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
 def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
     """benchmarks/numpy_reference.py shares no code with wmr_jax: payload items, a slip
     and a skid event, friction, encoder quantisation and torque limits, 3 s of SMC-TD."""
-    import numpy_reference as NR   # tests/numpy_reference.py
+    import numpy_reference as NR  # tests/numpy_reference.py
 
     sc = wmr_jax.scenario.experiment(2, 3.0)
-    sc = sc._replace(sensing=sc.sensing._replace(noise_q=jnp.zeros_like(sc.sensing.noise_q),
-                                                 noise_qd=jnp.zeros_like(sc.sensing.noise_qd)),
-                     skid=sc.skid._replace(t0=sc.skid.t0.at[0].set(1.0), dur=sc.skid.dur.at[0].set(0.8),
-                                           v=sc.skid.v.at[0].set(0.05)),
-                     tau_max=jnp.full_like(sc.tau_max, 2.5))
+    sc = sc._replace(
+        sensing=sc.sensing._replace(
+            noise_q=jnp.zeros_like(sc.sensing.noise_q), noise_qd=jnp.zeros_like(sc.sensing.noise_qd)
+        ),
+        skid=sc.skid._replace(
+            t0=sc.skid.t0.at[0].set(1.0),
+            dur=sc.skid.dur.at[0].set(0.8),
+            v=sc.skid.v.at[0].set(0.05),
+        ),
+        tau_max=jnp.full_like(sc.tau_max, 2.5),
+    )
     assert float(jnp.max(sc.slip.kappa_r + sc.slip.kappa_l)) > 0
     nom = wmr_jax.RobotParams.drishti()
     r = wmr_jax.simulate("circle", "smctd", None, sc, t_final=3.0, sat="smooth")
     g = wmr_jax.gains()
-    m, status, qs = NR.closed_loop(NR.params_dict(nom), NR.params_dict(nom),
-                                   {k: np.asarray(getattr(g, k)) for k in g._fields},
-                                   NR.scenario_dict(sc), r.ref.t, r.ref.q, r.ref.qd, r.ref.qdd, 0.1, 10)
+    m, status, qs = NR.closed_loop(
+        NR.params_dict(nom),
+        NR.params_dict(nom),
+        {k: np.asarray(getattr(g, k)) for k in g._fields},
+        NR.scenario_dict(sc),
+        r.ref.t,
+        r.ref.q,
+        r.ref.qd,
+        r.ref.qdd,
+        0.1,
+        10,
+    )
     assert status == int(r.status) == 0
     scale = float(np.max(np.abs(qs)))
     tol = 1e-10  # float64 (x64 fixture)
@@ -307,25 +380,42 @@ def test_nested_checkpointed_scan_equals_plain_scan(monkeypatch):
     """Long horizons are scanned in sqrt(N) blocks (the last one padded with masked
     steps): same trajectory, metrics and gradient as the single checkpointed scan."""
     nom = wmr_jax.RobotParams.drishti()
-    ref = wmr_jax.paths.get("lawnmower").sample(nom, 5.0, 0.1)     # 50 steps
+    ref = wmr_jax.paths.get("lawnmower").sample(nom, 5.0, 0.1)  # 50 steps
     sc = wmr_jax.scenario.experiment(1, 5.0)
 
     def make():
         spec = wmr_jax.Spec(save=True)
-        f = lambda lam: wmr_jax.closed_loop(nom, nom, wmr_jax.gains()._replace(lam=lam), sc, ref,
-                                            ref.q[0], ref.qd[0, 3:5], spec, 1.0, 0.0)
-        loss = lambda lam: f(lam).metrics["avg_path_err_mm"]
+
+        def f(lam):
+            return wmr_jax.closed_loop(
+                nom,
+                nom,
+                wmr_jax.gains()._replace(lam=lam),
+                sc,
+                ref,
+                ref.q[0],
+                ref.qd[0, 3:5],
+                spec,
+                1.0,
+                0.0,
+            )
+
+        def loss(lam):
+            return f(lam).metrics["avg_path_err_mm"]
+
         return jax.jit(f), jax.jit(jax.grad(loss))
 
     lam = wmr_jax.gains().lam * 1.3
     f_plain, g_plain = make()
     r0, d0 = f_plain(lam), g_plain(lam)
-    monkeypatch.setattr(wmr_jax.rollout, "_NEST_MIN", 16)   # 50 steps -> 7 blocks of 8, 6 masked
+    monkeypatch.setattr(wmr_jax.rollout, "_NEST_MIN", 16)  # 50 steps -> 7 blocks of 8, 6 masked
     f_nest, g_nest = make()
     r1, d1 = f_nest(lam), g_nest(lam)
     assert r1.q.shape == r0.q.shape == (51, 5) and r1.tau.shape == (50, 2)
     np.testing.assert_allclose(r1.q, r0.q, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(r1.metrics["avg_path_err_mm"], r0.metrics["avg_path_err_mm"], rtol=1e-6)
+    np.testing.assert_allclose(
+        r1.metrics["avg_path_err_mm"], r0.metrics["avg_path_err_mm"], rtol=1e-6
+    )
     np.testing.assert_allclose(d1, d0, rtol=1e-4, atol=1e-6 * float(jnp.max(jnp.abs(d0))))
     assert float(jnp.max(jnp.abs(d0))) > 0
 
@@ -336,8 +426,12 @@ def test_per_scenario_results_do_not_depend_on_the_chunk_split(tmp_path):
     Before scenarios ran in fixed blocks, vectorising a chunk at another width changed
     the last bits, and the switching law amplified them (6.5e-4 relative on 5 s runs)."""
     dist = TS.Distribution(t_final=5.0)
-    a = run(MC.Study(n=48, chunk=48, block=16, t_final=5.0, dist=dist, dtype=DTYPE), str(tmp_path / "a"))
-    b = run(MC.Study(n=48, chunk=16, block=16, t_final=5.0, dist=dist, dtype=DTYPE), str(tmp_path / "b"))
+    a = run(
+        MC.Study(n=48, chunk=48, block=16, t_final=5.0, dist=dist, dtype=DTYPE), str(tmp_path / "a")
+    )
+    b = run(
+        MC.Study(n=48, chunk=16, block=16, t_final=5.0, dist=dist, dtype=DTYPE), str(tmp_path / "b")
+    )
     ra, rb = (load_npz(str(tmp_path / d / "scenarios.npz")) for d in ("a", "b"))
     assert a["timing"]["chunks_computed"] == 1 and b["timing"]["chunks_computed"] == 3
     for k in MC.METRIC_KEYS + ("status",):
@@ -350,8 +444,10 @@ def test_second_run_on_a_locked_directory_exits_2_naming_the_holder(tmp_path, ca
 
     d = str(tmp_path / "busy")
     with RunDir(d, "montecarlo", {"x": 1}):
-        rc, out, err = _cli(["montecarlo", "--n", "4", "--t-final", "1", "--out", d,
-                             "--no-plots", "--no-progress"], capsys)
+        rc, out, err = _cli(
+            ["montecarlo", "--n", "4", "--t-final", "1", "--out", d, "--no-plots", "--no-progress"],
+            capsys,
+        )
     assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
     assert "in use by pid" in err and str(os.getpid()) in err
-    assert not os.path.exists(os.path.join(d, "chunks"))      # nothing written by the loser
+    assert not os.path.exists(os.path.join(d, "chunks"))  # nothing written by the loser

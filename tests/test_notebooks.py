@@ -1,4 +1,5 @@
 """Every notebook runs top to bottom at reduced size (WMR_NOTEBOOK_QUICK=1)."""
+
 import glob
 import json
 import os
@@ -37,6 +38,7 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     monkeypatch.setenv("WMR_NOTEBOOK_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(path, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
-                                     resources={"metadata": {"path": str(tmp_path)}})
+    client = nbclient.NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
     client.execute()  # raises CellExecutionError on any error

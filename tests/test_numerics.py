@@ -1,5 +1,6 @@
 """Numerics at the edges (finite gradients where an error is exactly zero), determinism
 (same seed, same results; different seeds, different scenarios) and float32 vs float64."""
+
 import json
 import os
 import subprocess
@@ -27,7 +28,9 @@ def test_safe_norm2_gradient_at_origin_and_away():
     v = jnp.asarray([0.3, -0.4])
     np.testing.assert_allclose(jax.grad(lambda v: safe_norm2(v[0], v[1]))(v), v / 0.5, rtol=1e-6)
     # the plain norm is NaN there: the test would catch a regression to it
-    assert np.isnan(np.asarray(jax.grad(lambda v: jnp.sqrt(v[0] ** 2 + v[1] ** 2))(jnp.zeros(2)))).all()
+    assert np.isnan(
+        np.asarray(jax.grad(lambda v: jnp.sqrt(v[0] ** 2 + v[1] ** 2))(jnp.zeros(2)))
+    ).all()
 
 
 def test_metrics_gradient_at_zero_error():
@@ -36,6 +39,7 @@ def test_metrics_gradient_at_zero_error():
         for k in range(3):
             acc = Mx.update(acc, e[0] * k, e[1] * k, jnp.zeros(2), jnp.zeros(2), 0.1, 1.0, k == 0)
         return sum(v for v in Mx.finalize(acc).values())
+
     g = jax.grad(f)(jnp.zeros(2))
     assert np.all(np.isfinite(np.asarray(g)))
 
@@ -72,9 +76,15 @@ def test_closed_loop_gradient_finite_starting_exactly_on_the_reference(sat):
     def loss(gv):
         g = W.Gains(gv[0], gv[1], gv[2], gv[3])
         r = W.closed_loop(nom, nom, g, S.nominal(), ref, ref.q[0], ref.qd[0, 3:5], spec)
-        return r.metrics["avg_path_err_mm"] + r.metrics["max_path_err_mm"] + r.metrics["rms_path_err_mm"]
+        return (
+            r.metrics["avg_path_err_mm"]
+            + r.metrics["max_path_err_mm"]
+            + r.metrics["rms_path_err_mm"]
+        )
 
-    gv = jnp.stack([jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5), jnp.asarray(W.controllers.DEFAULT_W)])
+    gv = jnp.stack(
+        [jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5), jnp.asarray(W.controllers.DEFAULT_W)]
+    )
     v, g = jax.value_and_grad(loss)(gv)
     assert np.isfinite(float(v)) and np.all(np.isfinite(np.asarray(g)))
 
@@ -93,7 +103,7 @@ def test_same_seed_same_scenarios_different_seed_different():
     c, tc = TS.sample(d, jax.random.PRNGKey(4), 4)
     for k in ta:
         np.testing.assert_array_equal(ta[k], tb[k])
-    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=False):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     diff = [k for k in ta if not np.array_equal(ta[k], tc[k])]
     assert "payload_mass" in diff and len(diff) >= 8
@@ -112,7 +122,7 @@ def test_same_seed_identical_simulation_different_seed_different():
     r0 = W.simulate("circle", "smctd", None, S.experiment(0, 3.0), **kw)
     r0b = W.simulate("circle", "smctd", None, S.experiment(0, 3.0), **kw)
     r1 = W.simulate("circle", "smctd", None, S.experiment(1, 3.0), **kw)
-    for x, y in zip(jax.tree_util.tree_leaves(r0), jax.tree_util.tree_leaves(r0b)):
+    for x, y in zip(jax.tree_util.tree_leaves(r0), jax.tree_util.tree_leaves(r0b), strict=False):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert not np.array_equal(np.asarray(r0.q), np.asarray(r1.q))
     assert float(r0.metrics["avg_path_err_mm"]) != float(r1.metrics["avg_path_err_mm"])
@@ -121,16 +131,19 @@ def test_same_seed_identical_simulation_different_seed_different():
 def test_same_seed_same_scenario_in_float32_and_float64():
     """Random draws do not depend on the working precision: a float64 run of seed 0 sees
     the same payload steps, slip events (and wheels) and distribution samples."""
+
     def draws():
         e = S.experiment(0, 25.0)
         b, table = TS.sample(TS.Distribution(), jax.random.PRNGKey(5), 16)
-        return [np.asarray(x) for x in jax.tree_util.tree_leaves((e, b.scenario))] + \
-               [np.asarray(v) for v in table.values()]
+        return [np.asarray(x) for x in jax.tree_util.tree_leaves((e, b.scenario))] + [
+            np.asarray(v) for v in table.values()
+        ]
+
     a = draws()
     with jax.enable_x64(True):
         b = draws()
     assert any(x.dtype == np.float64 for x in b)
-    for x, y in zip(a, b):  # equal at float32 resolution (constants like 0.15 round)
+    for x, y in zip(a, b, strict=False):  # equal at float32 resolution (constants like 0.15 round)
         np.testing.assert_array_equal(x, y.astype(x.dtype))
 
 
@@ -157,8 +170,13 @@ print(json.dumps(out))
 
 def _study(x64: bool, paths, ctrls, t_final):
     env = {**os.environ, "JAX_ENABLE_X64": "1" if x64 else "0", "JAX_PLATFORMS": "cpu"}
-    p = subprocess.run([sys.executable, "-c", _STUDY, json.dumps([paths, ctrls, t_final])],
-                       capture_output=True, text=True, env=env, timeout=1200)
+    p = subprocess.run(
+        [sys.executable, "-c", _STUDY, json.dumps([paths, ctrls, t_final])],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=1200,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out.pop("x64") is x64

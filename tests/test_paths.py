@@ -1,4 +1,5 @@
 """References: constraint consistency, exact derivatives, the paper's geometry."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -43,8 +44,9 @@ def test_circle_geometry():
     np.testing.assert_allclose(rad, 1.5, atol=1e-12)
     np.testing.assert_allclose(ref.q[0, :2], [1.5, 1.5], atol=1e-12)
     # heading phi = w t + pi/2 - asin(d/R), constant wheel rates
-    np.testing.assert_allclose(ref.q[:, 2], 0.25 * ref.t + np.pi / 2 - np.arcsin(0.1 / 1.5),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        ref.q[:, 2], 0.25 * ref.t + np.pi / 2 - np.arcsin(0.1 / 1.5), atol=1e-9
+    )
     np.testing.assert_allclose(ref.qd[:, 3], ref.qd[0, 3], atol=1e-12)
     assert float(ref.qd[0, 3]) > float(ref.qd[0, 4]) > 0  # turning left, both forward
 
@@ -64,8 +66,11 @@ def test_lawnmower_wheel_rates_are_the_square_wave():
     np.testing.assert_allclose(ref.qd[:, 3], paths.square_wave(t), atol=1e-12)
     np.testing.assert_allclose(ref.qd[:, 4], paths.square_wave(t - 12.5), atol=1e-12)
     np.testing.assert_allclose(ref.q[0], 0, atol=1e-12)
+
     # phi = (r/b) int (wr - wl) dt
-    wr = lambda s: paths.square_wave(s)
+    def wr(s):
+        return paths.square_wave(s)
+
     ts = jnp.linspace(0, 50, 20001)
     integrand = p.r / p.b * (wr(ts) - wr(ts - 12.5))
     trap = 0.5 * (integrand[1:] + integrand[:-1]) * (ts[1] - ts[0])
@@ -99,7 +104,7 @@ EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "examples")
 def _write_csv(path, t, x, y, header="t,x,y"):
     with open(path, "w") as f:
         f.write(header + "\n")
-        for a, b, c in zip(t, x, y):
+        for a, b, c in zip(t, x, y, strict=False):
             f.write(f"{float(a)!r},{float(b)!r},{float(c)!r}\n")
     return path
 
@@ -127,7 +132,10 @@ def test_csv_sampled_from_the_circle_reproduces_the_circle(tmp_path):
     e0 = 5 / 384 * h**4 * M4 + h * delta / 4
     e1 = h**3 / 24 * M4 + delta
     e2 = 3 / 8 * h**2 * M4 + 4 * delta / h
-    err = lambda a, b: np.max(np.abs(np.asarray(a) - np.asarray(b)), axis=0)
+
+    def err(a, b):
+        return np.max(np.abs(np.asarray(a) - np.asarray(b)), axis=0)
+
     assert np.all(err(ref.q[:, :2], ref0.q[:, :2]) <= e0)
     assert np.all(err(ref.qd[:, :2], ref0.qd[:, :2]) <= e1)
     assert np.all(err(ref.qdd[:, :2], ref0.qdd[:, :2]) <= e2)
@@ -158,13 +166,16 @@ def test_csv_path_is_constraint_consistent_with_exact_derivatives(d):
     assert float(jnp.max(jnp.abs(fd_q - ref.qd[1:-1]))) < 2e-3 * scale_q
     assert float(jnp.max(jnp.abs(fd_qd - ref.qdd[1:-1]))) < 5e-3 * scale_qd
     # the reference passes through the waypoints
-    data = np.loadtxt(os.path.join(EXAMPLES, "path_s_curve.csv"), delimiter=",", comments="#",
-                      skiprows=3)
+    data = np.loadtxt(
+        os.path.join(EXAMPLES, "path_s_curve.csv"), delimiter=",", comments="#", skiprows=3
+    )
     np.testing.assert_allclose(np.asarray(ref.q[::10, :2]), data[:, 1:], atol=1e-12)
     if d == 0:  # heading = tangent direction
-        np.testing.assert_allclose(np.asarray(ref.q[:, 2]),
-                                   np.arctan2(np.asarray(ref.qd[:, 1]), np.asarray(ref.qd[:, 0])),
-                                   atol=1e-6)
+        np.testing.assert_allclose(
+            np.asarray(ref.q[:, 2]),
+            np.arctan2(np.asarray(ref.qd[:, 1]), np.asarray(ref.qd[:, 0])),
+            atol=1e-6,
+        )
     with pytest.raises(ValueError, match="past the end"):
         path.sample(p, 46.0, td)
 
@@ -185,18 +196,25 @@ def test_bad_paths_are_refused_saying_where(tmp_path):
     t = np.arange(0.0, 10.01, 0.5)
     ok_x, ok_y = 0.2 * t, 0.1 * np.sin(0.3 * t)
     cases = []
-    tb = t.copy(); tb[7] = tb[6]
+    tb = t.copy()
+    tb[7] = tb[6]
     cases.append((_bad(tmp_path, "mono.csv", tb, ok_x, ok_y), r"line 9: t must increase"))
-    yb = ok_y.copy(); yb[4] = np.nan
+    yb = ok_y.copy()
+    yb[4] = np.nan
     cases.append((_bad(tmp_path, "nan.csv", t, ok_x, yb), r"line 6: y is not finite"))
     xc = 1.0 - (t - 5.0) ** 2 / 25.0  # forward then back along x: a cusp / stop at t = 5
     cases.append((_bad(tmp_path, "cusp.csv", t, xc, 0 * t), r"near t = 5 s.*(speed|cusp)"))
-    xs = np.where(t < 4, 0.2 * t, 0.8); xs = np.where(t > 6, 0.8 + 0.2 * (t - 6), xs)
+    xs = np.where(t < 4, 0.2 * t, 0.8)
+    xs = np.where(t > 6, 0.8 + 0.2 * (t - 6), xs)
     cases.append((_bad(tmp_path, "stop.csv", t, xs, 0 * t), r"near t = [3-7].*(speed|cusp)"))
     cases.append((_bad(tmp_path, "fast.csv", t, 3.0 * t, 0 * t), r"speed 3 m/s is above v_max"))
     ts = np.arange(0.0, 10.01, 0.25)
-    cases.append((_bad(tmp_path, "tight.csv", ts, 0.05 * np.cos(ts), 0.05 * np.sin(ts)),
-                  r"turn radius 0.0[45][0-9]* m is not above.*d = 0.1"))
+    cases.append(
+        (
+            _bad(tmp_path, "tight.csv", ts, 0.05 * np.cos(ts), 0.05 * np.sin(ts)),
+            r"turn radius 0.0[45][0-9]* m is not above.*d = 0.1",
+        )
+    )
     for f, msg in cases:
         with pytest.raises(ValueError, match=msg) as e:
             paths.from_csv(f)
@@ -209,12 +227,14 @@ def test_bad_csv_files(tmp_path):
         f.write_bytes(data)
         return f
 
-    cases = [(write("hdr.csv", b"time,x,y\n0,0,0\n"), "header must name the columns t, x, y"),
-             (write("few.csv", b"t,x,y\n0,0,0\n1,1,0\n2,2,0\n"), "at least 4 waypoints"),
-             (write("cols.csv", b"t,x,y\n0,0,0\n1,1\n"), "line 3: expected 3 values"),
-             (write("num.csv", b"t,x,y\n0,0,0\n1,abc,0\n"), "line 3, column x: 'abc'"),
-             (write("enc.csv", b"t,x,y\n0,0,0\n1,1,\xff\n"), "not UTF-8"),
-             (write("empty.csv", b"# nothing\n"), "empty")]
+    cases = [
+        (write("hdr.csv", b"time,x,y\n0,0,0\n"), "header must name the columns t, x, y"),
+        (write("few.csv", b"t,x,y\n0,0,0\n1,1,0\n2,2,0\n"), "at least 4 waypoints"),
+        (write("cols.csv", b"t,x,y\n0,0,0\n1,1\n"), "line 3: expected 3 values"),
+        (write("num.csv", b"t,x,y\n0,0,0\n1,abc,0\n"), "line 3, column x: 'abc'"),
+        (write("enc.csv", b"t,x,y\n0,0,0\n1,1,\xff\n"), "not UTF-8"),
+        (write("empty.csv", b"# nothing\n"), "empty"),
+    ]
     for f, msg in cases:
         with pytest.raises(ValueError, match=msg) as e:
             paths.from_csv(f)

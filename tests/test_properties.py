@@ -8,33 +8,47 @@ the dynamics invariants hold for every draw, not only for Drishti.
 - M(q) is symmetric positive definite;
 - the kinetic-energy rate equals the input power tau . eta (constraint forces do no work).
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import wmr_jax as W
 from wmr_jax import dynamics as D
 
-SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow])
-fl = lambda lo, hi: st.floats(lo, hi, allow_nan=False, allow_infinity=False)
+SETTINGS = settings(
+    max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+
+
+def fl(lo, hi):
+    return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
 
 
 @st.composite
 def robots(draw):
     """Valid robots from a COM and an inertia about it (so m I - K^2 - K_y^2 = m I_com > 0)."""
-    return dict(m=draw(fl(2.0, 150.0)), x_com=draw(fl(-0.4, 0.4)), y_com=draw(fl(-0.2, 0.2)),
-                I_com=draw(fl(0.05, 20.0)), Iw=draw(fl(1e-3, 0.5)), d=draw(fl(0.0, 0.4)),
-                b=draw(fl(0.15, 1.0)), r=draw(fl(0.02, 0.4)))
+    return dict(
+        m=draw(fl(2.0, 150.0)),
+        x_com=draw(fl(-0.4, 0.4)),
+        y_com=draw(fl(-0.2, 0.2)),
+        I_com=draw(fl(0.05, 20.0)),
+        Iw=draw(fl(1e-3, 0.5)),
+        d=draw(fl(0.0, 0.4)),
+        b=draw(fl(0.15, 1.0)),
+        r=draw(fl(0.02, 0.4)),
+    )
 
 
 @st.composite
 def states(draw):
-    q = [draw(fl(-5.0, 5.0)) for _ in range(2)] + [draw(fl(-np.pi, np.pi))] + \
-        [draw(fl(-50.0, 50.0)) for _ in range(2)]
+    q = (
+        [draw(fl(-5.0, 5.0)) for _ in range(2)]
+        + [draw(fl(-np.pi, np.pi))]
+        + [draw(fl(-50.0, 50.0)) for _ in range(2)]
+    )
     eta = [draw(fl(-10.0, 10.0)) for _ in range(2)]
     tau = [draw(fl(-20.0, 20.0)) for _ in range(2)]
     return np.asarray(q), np.asarray(eta), np.asarray(tau)
@@ -45,8 +59,14 @@ def contacts(draw):
     """None (ideal) or a slipping/skidding contact with rates."""
     if draw(st.booleans()):
         return None
-    return (draw(fl(0.5, 1.0)), draw(fl(0.5, 1.0)), draw(fl(-0.2, 0.2)), draw(fl(-0.2, 0.2)),
-            draw(fl(-0.1, 0.1)), draw(fl(-0.5, 0.5)))
+    return (
+        draw(fl(0.5, 1.0)),
+        draw(fl(0.5, 1.0)),
+        draw(fl(-0.2, 0.2)),
+        draw(fl(-0.2, 0.2)),
+        draw(fl(-0.1, 0.1)),
+        draw(fl(-0.5, 0.5)),
+    )
 
 
 def _contact(p, c):
@@ -69,9 +89,24 @@ def _all_forms(p, c, q, eta, tau):
     eq9 = M @ qdd_kkt + V - (D.input_matrix(M.dtype) @ tau - A.T @ lam)
     # dT/dt along the motion: d/ds T(q + s qd, qd + s qdd) at s = 0
     _, Tdot = jax.jvp(lambda a, b: D.kinetic_energy(p, a, b), (q, qd), (qd, qdd_red))
-    return dict(qd=qd, etad=etad, etad_mat=etad_mat, qdd_red=qdd_red, qdd_kkt=qdd_kkt, lam=lam,
-                M=M, V=V, A=A, S=S, eq9=eq9, Tdot=Tdot,
-                scale9=jnp.abs(M) @ jnp.abs(qdd_kkt) + jnp.abs(V) + jnp.abs(A.T) @ jnp.abs(lam) + jnp.sum(jnp.abs(tau)))
+    return dict(
+        qd=qd,
+        etad=etad,
+        etad_mat=etad_mat,
+        qdd_red=qdd_red,
+        qdd_kkt=qdd_kkt,
+        lam=lam,
+        M=M,
+        V=V,
+        A=A,
+        S=S,
+        eq9=eq9,
+        Tdot=Tdot,
+        scale9=jnp.abs(M) @ jnp.abs(qdd_kkt)
+        + jnp.abs(V)
+        + jnp.abs(A.T) @ jnp.abs(lam)
+        + jnp.sum(jnp.abs(tau)),
+    )
 
 
 def _eval(robot, state, contact):

@@ -1,4 +1,5 @@
 """wmr reproduce: every file written, numbers finite, figures labelled, the check's logic."""
+
 import json
 import math
 import os
@@ -11,13 +12,22 @@ from tuning import reproduce as R
 from tuning.reproduce import figures as F
 
 FIGURES = [
-    "fig02_payload_simulation.png", "fig03_circle_desired.png", "fig04_circle_x_error.png",
-    "fig05_circle_y_error.png", "fig06_lawnmower_desired.png", "fig07_wheel_velocities.png",
-    "fig08_lawnmower_path_error.png", "fig10_experiment_payload.png",
-    "fig11_experiment_circle_tracking.png", "fig12_experiment_circle_x_error.png",
-    "fig13_experiment_circle_y_error.png", "fig14_experiment_lawnmower_tracking.png",
-    "fig15_experiment_lawnmower_path_error.png", "sim_circle_tracking.png",
-    "sim_lawnmower_tracking.png", "experiment_seeds.png",
+    "fig02_payload_simulation.png",
+    "fig03_circle_desired.png",
+    "fig04_circle_x_error.png",
+    "fig05_circle_y_error.png",
+    "fig06_lawnmower_desired.png",
+    "fig07_wheel_velocities.png",
+    "fig08_lawnmower_path_error.png",
+    "fig10_experiment_payload.png",
+    "fig11_experiment_circle_tracking.png",
+    "fig12_experiment_circle_x_error.png",
+    "fig13_experiment_circle_y_error.png",
+    "fig14_experiment_lawnmower_tracking.png",
+    "fig15_experiment_lawnmower_path_error.png",
+    "sim_circle_tracking.png",
+    "sim_lawnmower_tracking.png",
+    "experiment_seeds.png",
 ]
 
 
@@ -77,7 +87,8 @@ def _check_outputs(out, seen):
         # the 'full' ablation row is experiment seed 0 itself
         for c in R.CONTROLLERS:
             assert res["ablation"][p]["full"][c]["avg_path_err_mm"] == pytest.approx(
-                res["metrics"][p]["experiment"][c]["avg_path_err_mm"])
+                res["metrics"][p]["experiment"][c]["avg_path_err_mm"]
+            )
     assert res["paper"]["table1"]["smc"]["avg_x_err_mm"] == 49.4
     assert res["paper"]["table2"]["smctd"]["max_path_err_mm"] == 55.66
     for k in R.SMC_VARIANTS:
@@ -113,7 +124,10 @@ def test_out_is_a_file_is_a_one_line_error(tmp_path, capsys):
 def _metrics(smc, td):
     """metrics[path][study][controller] with every checked key set to smc / td."""
     keys = R.CHECK_KEYS["circle"] + R.CHECK_KEYS["lawnmower"]
-    row = lambda v: dict({k: v for k in keys}, seeds={k: [v, v] for k in keys})
+
+    def row(v):
+        return dict({k: v for k in keys}, seeds={k: [v, v] for k in keys})
+
     return {p: {s: {"smc": row(smc), "smctd": row(td)} for s in R.STUDIES} for p in R.PATHS}
 
 
@@ -168,7 +182,10 @@ def test_tuned_plumbing_with_a_stub_tuner(tmp_path, labelled):
     class Res:
         def __init__(self, g):
             self.gains = g
-            stat = lambda v: {"avg_path_err_mm": {"mean": v}, "diverged": 0}
+
+            def stat(v):
+                return {"avg_path_err_mm": {"mean": v}, "diverged": 0}
+
             self.report = {"steps_done": 1, "test_default": stat(2.0), "test_tuned": stat(1.0)}
 
     def stub(problem, scenarios, **kw):

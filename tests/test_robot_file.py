@@ -1,5 +1,6 @@
 """Robot files: the [robot] table in both forms, the physical conversion against an
 independent rigid-body mass matrix, and every bad value named by its key."""
+
 import os
 
 import numpy as np
@@ -13,9 +14,19 @@ pytestmark = pytest.mark.usefixtures("x64")
 HERE = os.path.dirname(__file__)
 EXAMPLE = os.path.join(HERE, "..", "examples", "robot_20kg.toml")
 
-PHYS = {"mass": 20.0, "com_x": -0.03, "com_y": 0.01, "inertia_com": 0.604,
-        "wheel_inertia": 0.00256, "rotor_inertia": 1e-5, "gear_ratio": 50.0,
-        "wheel_radius": 0.08, "track_width": 0.35, "point_offset": 0.10, "caster_x": -0.30}
+PHYS = {
+    "mass": 20.0,
+    "com_x": -0.03,
+    "com_y": 0.01,
+    "inertia_com": 0.604,
+    "wheel_inertia": 0.00256,
+    "rotor_inertia": 1e-5,
+    "gear_ratio": 50.0,
+    "wheel_radius": 0.08,
+    "track_width": 0.35,
+    "point_offset": 0.10,
+    "caster_x": -0.30,
+}
 
 
 def _rigid_body_M(v, phi):
@@ -29,23 +40,40 @@ def _rigid_body_M(v, phi):
         xd, yd, w, tr, tl = qd
         vgx = xd - w * (gx * s + gy * c)
         vgy = yd + w * (gx * c - gy * s)
-        return (0.5 * m * (vgx**2 + vgy**2) + 0.5 * v["inertia_com"] * w**2
-                + 0.5 * iw * (tr**2 + tl**2))
+        return (
+            0.5 * m * (vgx**2 + vgy**2) + 0.5 * v["inertia_com"] * w**2 + 0.5 * iw * (tr**2 + tl**2)
+        )
 
     E = np.eye(5)
-    return np.array([[T(E[i] + E[j]) - T(E[i]) - T(E[j]) if i != j else 2 * T(E[i])
-                      for j in range(5)] for i in range(5)])
+    return np.array(
+        [
+            [T(E[i] + E[j]) - T(E[i]) - T(E[j]) if i != j else 2 * T(E[i]) for j in range(5)]
+            for i in range(5)
+        ]
+    )
 
 
 def test_physical_form_matches_rigid_body_inertia():
     p = W.RobotParams.from_dict(PHYS)
     for phi in (0.0, 0.7, -2.1):
-        np.testing.assert_allclose(D.mass_matrix(p, np.array([0.3, -1.0, phi, 0, 0])),
-                                   _rigid_body_M(PHYS, phi), rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(
+            D.mass_matrix(p, np.array([0.3, -1.0, phi, 0, 0])),
+            _rigid_body_M(PHYS, phi),
+            rtol=1e-13,
+            atol=1e-13,
+        )
     assert float(p.d) == 0.10 and float(p.b) == 0.35 and float(p.r) == 0.08
     # and the same as the from_com constructor (x_com = com_x, Iw with the rotor)
-    q = W.RobotParams.from_com(m=20.0, x_com=-0.03, y_com=0.01, I_com=0.604,
-                               Iw=0.00256 + 1e-5 * 50.0**2, d=0.10, b=0.35, r=0.08)
+    q = W.RobotParams.from_com(
+        m=20.0,
+        x_com=-0.03,
+        y_com=0.01,
+        I_com=0.604,
+        Iw=0.00256 + 1e-5 * 50.0**2,
+        d=0.10,
+        b=0.35,
+        r=0.08,
+    )
     for f in ("m", "K", "I", "Iw", "d", "b", "r", "K_y"):
         assert float(getattr(p, f)) == pytest.approx(float(getattr(q, f)), rel=1e-15, abs=1e-15)
 
@@ -64,8 +92,10 @@ def test_example_file_reads(tmp_path):
     assert p.to_dict()["m"] == 20.0 and p.to_dict()["r"] == 0.08 and p.to_dict()["b"] == 0.35
     # a second table of the same file can hold the controller's nominal model
     f = tmp_path / "two.toml"
-    f.write_text(open(EXAMPLE).read() + "\n[nominal]\nm = 18.0\nK = 2.0\nI = 0.9\nIw = 0.03\n"
-                 "d = 0.1\nb = 0.35\nr = 0.08\n")
+    f.write_text(
+        open(EXAMPLE).read() + "\n[nominal]\nm = 18.0\nK = 2.0\nI = 0.9\nIw = 0.03\n"
+        "d = 0.1\nb = 0.35\nr = 0.08\n"
+    )
     assert float(W.RobotParams.from_toml(f, table="nominal").m) == 18.0
 
 
@@ -84,13 +114,19 @@ BAD = [
     ({**PHYS, "com_x": 0.05}, "support triangle"),
     ({**PHYS, "com_x": -0.35}, "support triangle"),
     ({**PHYS, "m": 20.0}, "mixes RobotParams fields"),
-    ({"m": 35, "K": 5.0, "I": 0.5, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1},
-     "not positive definite"),
+    (
+        {"m": 35, "K": 5.0, "I": 0.5, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1},
+        "not positive definite",
+    ),
     ({"m": 35, "K": 5.0, "I": 2.0, "Iw": 0.1, "d": 0.1, "b": 0.4}, "missing key.*r"),
-    ({"m": 35, "K": 5.0, "I": 2.0, "Iw": [0.1], "d": 0.1, "b": 0.4, "r": 0.1},
-     "Iw must be a number"),
-    ({"m": 35, "K": 5.0, "I": 2.0, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1, "name": 3},
-     "name must be a string"),
+    (
+        {"m": 35, "K": 5.0, "I": 2.0, "Iw": [0.1], "d": 0.1, "b": 0.4, "r": 0.1},
+        "Iw must be a number",
+    ),
+    (
+        {"m": 35, "K": 5.0, "I": 2.0, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1, "name": 3},
+        "name must be a string",
+    ),
 ]
 
 
@@ -101,10 +137,12 @@ def test_bad_tables_name_the_key(table, msg):
 
 
 def test_bad_files_name_the_file(tmp_path):
-    cases = {"syntax.toml": (b"[robot\nm = 1\n", "not valid TOML"),
-             "latin1.toml": ("[robot]\nname = \"caf\xe9\"\n".encode("latin-1"), "not UTF-8"),
-             "none.toml": (b"[other]\nm = 1\n", "no \\[robot\\] table"),
-             "scalar.toml": (b"robot = 3\n", "robot must be a table")}
+    cases = {
+        "syntax.toml": (b"[robot\nm = 1\n", "not valid TOML"),
+        "latin1.toml": ('[robot]\nname = "caf\xe9"\n'.encode("latin-1"), "not UTF-8"),
+        "none.toml": (b"[other]\nm = 1\n", "no \\[robot\\] table"),
+        "scalar.toml": (b"robot = 3\n", "robot must be a table"),
+    }
     for name, (data, msg) in cases.items():
         f = tmp_path / name
         f.write_bytes(data)

@@ -1,10 +1,10 @@
 """Issue 10's tuning side: the actuator ranges of the tuning distribution, the chatter
 budget, the stress report and its CLI, the Pareto front; and the tune report with
 diverged scenarios (excluded from means and counted)."""
+
 import json
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import one_line_error
@@ -34,11 +34,11 @@ def test_chatter_budget_penalises_only_the_excess_of_the_mean():
     obj = Objective(tv_budget=2.0, budget_weight=100.0)
     m = {k: np.array([1.0, 1.0]) for k in ("avg_path_err_mm", "rms_path_err_mm", "max_path_err_mm")}
     st = np.zeros(2, int)
-    ref = np.array([1.0, 3.0])                         # mean reference TV 2 -> budget 4
-    within = dict(m, torque_tv=np.array([1.0, 7.0]))   # mean 4: on the budget
-    over = dict(m, torque_tv=np.array([5.0, 7.0]))     # mean 6: 50 % over
+    ref = np.array([1.0, 3.0])  # mean reference TV 2 -> budget 4
+    within = dict(m, torque_tv=np.array([1.0, 7.0]))  # mean 4: on the budget
+    over = dict(m, torque_tv=np.array([5.0, 7.0]))  # mean 6: 50 % over
     assert float(obj(within, st, ref)) == pytest.approx(1.0)
-    assert float(obj(over, st, ref)) == pytest.approx(1.0 + 100.0 * 0.5 ** 2)
+    assert float(obj(over, st, ref)) == pytest.approx(1.0 + 100.0 * 0.5**2)
     with pytest.raises(ValueError, match="reference torque TV"):
         obj(within, st)
     assert float(Objective(tv_budget=None)(over, st)) == pytest.approx(1.0)
@@ -50,8 +50,12 @@ def test_stress_apply_sets_every_scenario_and_refuses_a_delay_above_td():
     problem = wmr_jax.make_problem(t_final=1.0, sat="hard")
     batch, _ = D.sample(D.preset("paper", 1.0, actuator=True), jax.random.PRNGKey(0), 3)
     g = wmr_jax.gains()
-    p, g2, b = stress.apply(stress.Stress("x", delay=0.02, tau_lag=0.01, nominal_scale=1.2,
-                                          gains_scale=0.5), problem, g, batch)
+    p, g2, b = stress.apply(
+        stress.Stress("x", delay=0.02, tau_lag=0.01, nominal_scale=1.2, gains_scale=0.5),
+        problem,
+        g,
+        batch,
+    )
     np.testing.assert_allclose(np.asarray(b.scenario.actuator.delay), 0.02, rtol=1e-6)
     np.testing.assert_allclose(np.asarray(b.scenario.actuator.tau_lag), 0.01, rtol=1e-6)
     np.testing.assert_allclose(float(p.nominal.m), 1.2 * float(problem.nominal.m), rtol=1e-6)
@@ -59,8 +63,12 @@ def test_stress_apply_sets_every_scenario_and_refuses_a_delay_above_td():
     np.testing.assert_array_equal(np.asarray(g2.w), np.asarray(g.w))
     with pytest.raises(ValueError, match="exceeds td"):
         stress.apply(stress.Stress("late", delay=0.2), problem, g, batch)
-    for bad in (dict(delay=-1.0), dict(tau_lag=float("nan")), dict(gains_scale=0.0),
-                dict(nominal_scale=True)):
+    for bad in (
+        dict(delay=-1.0),
+        dict(tau_lag=float("nan")),
+        dict(gains_scale=0.0),
+        dict(nominal_scale=True),
+    ):
         with pytest.raises(ValueError, match="stress 's'"):
             stress.Stress("s", **bad)
 
@@ -72,7 +80,7 @@ def test_stress_grid_file(tmp_path):
     f.write_text('[[stress]]\nname = "x"\nlatency = 0.04\n')
     with pytest.raises(ValueError, match="unknown key.*latency"):
         stress.load_grid(str(f))
-    f.write_text('delay = 0.1\n')
+    f.write_text("delay = 0.1\n")
     with pytest.raises(ValueError, match="delay"):
         stress.load_grid(str(f))
 
@@ -84,8 +92,9 @@ def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     batch, _ = D.sample(D.preset("paper", 2.0), jax.random.PRNGKey(1), 2)
     hot = wmr_jax.gains(lam=5.0, psi=2.0, eps=0.05)
     grid = (stress.Stress("none"), stress.Stress("delay 50 ms", delay=0.05))
-    rep = stress.run(problem, {"default": wmr_jax.gains(), "tuned": hot}, batch, grid,
-                     margin_for=None)
+    rep = stress.run(
+        problem, {"default": wmr_jax.gains(), "tuned": hot}, batch, grid, margin_for=None
+    )
     m, st = wmr_jax.evaluate(problem, hot, batch)
     none = rep["points"][0]["summary"]["tuned"]["avg_path_err_mm"]["mean"]
     assert none == pytest.approx(float(np.mean(m["avg_path_err_mm"])), rel=1e-6)
@@ -94,8 +103,20 @@ def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     g = tmp_path / "grid.toml"
     g.write_text('[[stress]]\nname = "none"\n[[stress]]\nname = "lag 20 ms"\ntau_lag = 0.02\n')
     out = tmp_path / "st"
-    rc = main(["stress", "--t-final", "1", "--scenarios", "2", "--grid", str(g), "--out", str(out),
-               "--json"])
+    rc = main(
+        [
+            "stress",
+            "--t-final",
+            "1",
+            "--scenarios",
+            "2",
+            "--grid",
+            str(g),
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
     assert rc == 0
     saved = json.loads((out / "stress.json").read_text())
     assert [p["stress"]["name"] for p in saved["points"]] == ["none", "lag 20 ms"]
@@ -111,15 +132,34 @@ def test_tune_report_excludes_diverged_scenarios(tmp_path, capsys):
     4 diverged, and the improvement factor is undefined (no scenario finished in both)."""
     huge = tmp_path / "huge.json"
     huge.write_text(json.dumps({"lam": [1e30] * 5, "psi": 1e30, "eps": 0.1}))
-    rc = main(["tune", "--init", str(huge), "--scenarios", "2", "--heldout", "4", "--steps", "1",
-               "--t-final", "2", "--no-plots", "--no-stress", "--quiet", "--out",
-               str(tmp_path / "T1"), "--json"])
+    rc = main(
+        [
+            "tune",
+            "--init",
+            str(huge),
+            "--scenarios",
+            "2",
+            "--heldout",
+            "4",
+            "--steps",
+            "1",
+            "--t-final",
+            "2",
+            "--no-plots",
+            "--no-stress",
+            "--quiet",
+            "--out",
+            str(tmp_path / "T1"),
+            "--json",
+        ]
+    )
     assert rc == 0
     rep = json.loads(capsys.readouterr().out)
     d = rep["test_default"]
     assert d["n"] == 4 and d["diverged"] == 4 and d["avg_path_err_mm"]["mean"] is None
     assert rep["improvement"]["factor"] is None and rep["improvement"]["n_both"] == 0
     from tuning.report import table
+
     assert "n/a" in table(rep).splitlines()[2]
 
 
@@ -128,8 +168,12 @@ def test_pareto_front_runs_in_one_compiled_step(tmp_path):
     from tuning.autotune import pareto
     from tuning.tuners.pareto import Front
 
-    rep = pareto(wmr_jax.make_problem(t_final=2.0), Scenarios(n_train=2, n_heldout=2),
-                 front=Front(weights=(0.0, 30.0), steps=3, eval_every=1), out=str(tmp_path))
+    rep = pareto(
+        wmr_jax.make_problem(t_final=2.0),
+        Scenarios(n_train=2, n_heldout=2),
+        front=Front(weights=(0.0, 30.0), steps=3, eval_every=1),
+        out=str(tmp_path),
+    )
     assert len(rep["points"]) == 2 and 0 <= rep["chosen"] < 2
     assert (tmp_path / "pareto.csv").read_text().count("\n") == 3
     # more chatter weight never gives more chatter on the training objective's scale

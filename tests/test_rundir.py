@@ -1,5 +1,6 @@
 """Run directories: exclusive lock, identity, no silent overwrite, writability up front,
 files that follow the umask."""
+
 import json
 import os
 import stat
@@ -15,7 +16,7 @@ def test_lock_refuses_a_second_holder_and_is_released(tmp_path):
     with RunDir(d, "tune", {"a": 1}):
         with pytest.raises(ValueError, match="in use by pid"):
             RunDir(d, "tune", {"a": 1}, resume=True).__enter__()
-    with RunDir(d, "tune", {"a": 1}, resume=True) as rd:   # released on exit
+    with RunDir(d, "tune", {"a": 1}, resume=True) as rd:  # released on exit
         assert rd.identity == identity({"kind": "tune", "config": {"a": 1}})
 
 
@@ -29,7 +30,7 @@ def test_existing_run_needs_resume_or_force(tmp_path):
         RunDir(d, "tune", {"a": 2}, resume=True).__enter__()
     with RunDir(d, "tune", {"a": 2}, force=True):
         pass
-    assert not os.path.exists(os.path.join(d, "gains.json"))    # the old run was cleared
+    assert not os.path.exists(os.path.join(d, "gains.json"))  # the old run was cleared
     assert json.load(open(os.path.join(d, "run.json")))["config"] == {"a": 2}
 
 
@@ -44,7 +45,7 @@ def test_foreign_directory_is_not_cleared_without_force(tmp_path):
 
 def test_unwritable_directory_is_refused_up_front(tmp_path):
     if os.geteuid() == 0:
-        d = "/proc/wmr-jax-not-writable"       # root ignores mode bits: use a read-only fs
+        d = "/proc/wmr-jax-not-writable"  # root ignores mode bits: use a read-only fs
     else:
         ro = tmp_path / "ro"
         ro.mkdir()

@@ -1,6 +1,7 @@
 """Value-dependent failures inside compiled code become per-scenario status codes: one bad
 scenario in a vmapped batch is reported, frozen on its last finite state, excluded from
 the means with a count, and leaves the other scenarios exactly as they run alone."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -39,7 +40,7 @@ def test_bad_scenarios_reported(batched):
     # after t_fail the state does not move
     k = int(round(tf[1] / 0.1))
     q1 = np.asarray(batched.q[1])
-    assert np.all(q1[k - 1:] == q1[k - 1])
+    assert np.all(q1[k - 1 :] == q1[k - 1])
 
 
 def test_good_scenarios_equal_their_unbatched_runs(batched):
@@ -47,10 +48,15 @@ def test_good_scenarios_equal_their_unbatched_runs(batched):
         one = W.simulate("circle", "smctd", None, BATCH[i], t_final=T_FINAL, div_bound=DIV)
         assert int(one.status) == W.OK
         for k, v in one.metrics.items():
-            np.testing.assert_allclose(np.asarray(batched.metrics[k][i]), np.asarray(v),
-                                       rtol=2e-5, atol=1e-6, err_msg=k)
-        np.testing.assert_allclose(np.asarray(batched.q[i]), np.asarray(one.q), rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(np.asarray(batched.tau[i]), np.asarray(one.tau), rtol=1e-4, atol=1e-5)
+            np.testing.assert_allclose(
+                np.asarray(batched.metrics[k][i]), np.asarray(v), rtol=2e-5, atol=1e-6, err_msg=k
+            )
+        np.testing.assert_allclose(
+            np.asarray(batched.q[i]), np.asarray(one.q), rtol=1e-5, atol=1e-6
+        )
+        np.testing.assert_allclose(
+            np.asarray(batched.tau[i]), np.asarray(one.tau), rtol=1e-4, atol=1e-5
+        )
 
 
 def test_batch_summary_excludes_and_counts(batched):
@@ -58,9 +64,13 @@ def test_batch_summary_excludes_and_counts(batched):
     assert int(s["n_scenarios"]) == 4 and int(s["n_diverged"]) == 2
     assert int(s["n_nonfinite"]) == 1 and int(s["n_error_bound"]) == 1
     for k, v in batched.metrics.items():
-        np.testing.assert_allclose(float(s[k]), np.mean(np.asarray(v)[[0, 2]]), rtol=1e-6, err_msg=k)
+        np.testing.assert_allclose(
+            float(s[k]), np.mean(np.asarray(v)[[0, 2]]), rtol=1e-6, err_msg=k
+        )
     # not averaged away: the diverged scenario's metrics would change the plain mean
-    assert float(s["avg_path_err_mm"]) != pytest.approx(float(np.mean(batched.metrics["avg_path_err_mm"])))
+    assert float(s["avg_path_err_mm"]) != pytest.approx(
+        float(np.mean(batched.metrics["avg_path_err_mm"]))
+    )
 
 
 def test_batch_summary_shapes_and_all_diverged():
@@ -70,7 +80,9 @@ def test_batch_summary_shapes_and_all_diverged():
     np.testing.assert_allclose(s["avg_path_err_mm"][0], 2.0)
     assert np.isnan(float(s["avg_path_err_mm"][1]))
     assert s["n_diverged"].tolist() == [1, 3] and s["n_error_bound"].tolist() == [0, 2]
-    one = W.SimResult({"avg_path_err_mm": jnp.asarray(7.0)}, jnp.asarray(0, jnp.int32), jnp.asarray(jnp.inf))
+    one = W.SimResult(
+        {"avg_path_err_mm": jnp.asarray(7.0)}, jnp.asarray(0, jnp.int32), jnp.asarray(jnp.inf)
+    )
     s1 = batch_summary(one)
     assert float(s1["avg_path_err_mm"]) == 7.0 and int(s1["n_scenarios"]) == 1
     # traceable
@@ -78,7 +90,9 @@ def test_batch_summary_shapes_and_all_diverged():
 
 
 def test_finite_grad_gate_zeroes_only_non_finite():
-    f = lambda x: jnp.sum(finite_grad(x) * jnp.asarray([1.0, jnp.inf, 2.0]))
+    def f(x):
+        return jnp.sum(finite_grad(x) * jnp.asarray([1.0, jnp.inf, 2.0]))
+
     g = jax.grad(f)(jnp.ones(3))
     assert g.tolist() == [1.0, 0.0, 2.0]
     assert float(finite_grad(jnp.asarray(3.0))) == 3.0
@@ -96,8 +110,11 @@ def test_gradient_of_batch_not_poisoned_by_nonfinite_scenario():
         g = W.gains()._replace(lam=lam)
         n = scs.tau_max.shape[0]
         gb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), g)
-        run = jax.vmap(lambda g, sc: W.closed_loop(nom, nom, finite_grad(g), sc, ref, ref.q[0],
-                                                  ref.qd[0, 3:5], spec, DIV))
+        run = jax.vmap(
+            lambda g, sc: W.closed_loop(
+                nom, nom, finite_grad(g), sc, ref, ref.q[0], ref.qd[0, 3:5], spec, DIV
+            )
+        )
         return batch_summary(run(gb, scs))["avg_path_err_mm"]
 
     vg = jax.jit(jax.value_and_grad(loss))

@@ -4,6 +4,7 @@ A case that passes (the default problem), a case where (27) fails (a nominal ine
 above the true one: the time-delay estimate over-corrects and the loop diverges), and a case
 where (36) fails for a margin gamma (a nominal mass far below the true one inflates the TDE
 error delta by two orders of magnitude while (27) still holds)."""
+
 import json
 
 import jax
@@ -22,19 +23,24 @@ T_FINAL = 4.0  # one compiled closed loop shared by all the runs below
 
 
 def chk(mass=None, gamma=0.0, keep_runs=False, **kw):
-    problem = W.make_problem("circle", t_final=T_FINAL, sat="hard", nominal=T.nominal_params(mass), **kw)
+    problem = W.make_problem(
+        "circle", t_final=T_FINAL, sat="hard", nominal=T.nominal_params(mass), **kw
+    )
     return T.check(problem, None, T.CheckBatch(n=1), gamma=gamma, keep_runs=keep_runs)
 
 
 @pytest.fixture(scope="module")
 def runs():
-    return {m: chk(m, keep_runs=True)
-            for m in (None, 5.0, 120.0)}
+    return {m: chk(m, keep_runs=True) for m in (None, 5.0, 120.0)}
 
 
 def test_default_problem_passes(runs):
     rep = runs[None]
-    assert rep["holds"] and rep["failing"] == {"condition_27": [], "condition_36": [], "diverged": []}
+    assert rep["holds"] and rep["failing"] == {
+        "condition_27": [],
+        "condition_36": [],
+        "diverged": [],
+    }
     assert rep["nominal_mass_kg"] == pytest.approx(35.0)
     # the |sin| payload adds up to 10 kg to the 35 kg robot
     assert 0.0 < rep["condition_27"]["reduced_2x2"]["worst_norm"] < 0.3
@@ -86,8 +92,10 @@ def test_cond27_exact_model_zero_and_independent_of_heading():
     np.testing.assert_allclose(c["full_norm"], c["full_norm"][0], rtol=1e-5)
     assert 0.0 < c["reduced_norm"][0] < 1.0
     # the reduced analogue is the wheel-space map: radius = max |1 - eig(H^-1 H_hat)|
-    H = np.array(D.reduced_inertia(p)); Hh = np.array(D.reduced_inertia(T.nominal_params(20.0)))
-    H = np.array([[H[0], H[1]], [H[1], H[2]]]); Hh = np.array([[Hh[0], Hh[1]], [Hh[1], Hh[2]]])
+    H = np.array(D.reduced_inertia(p))
+    Hh = np.array(D.reduced_inertia(T.nominal_params(20.0)))
+    H = np.array([[H[0], H[1]], [H[1], H[2]]])
+    Hh = np.array([[Hh[0], Hh[1]], [Hh[1], Hh[2]]])
     lam = np.linalg.eigvals(np.linalg.solve(H, Hh)).real
     np.testing.assert_allclose(c["reduced_radius"][0], np.max(np.abs(1 - lam)), rtol=1e-5)
 
@@ -96,7 +104,9 @@ def test_nominal_params_scaling_keeps_com():
     for m in (5.0, 35.0, 120.0):
         p = T.nominal_params(m)
         assert float(p.m) == pytest.approx(m)
-        np.testing.assert_allclose(float(p.mx / p.m), float(W.RobotParams.drishti().mx / 35.0), rtol=1e-6)
+        np.testing.assert_allclose(
+            float(p.mx / p.m), float(W.RobotParams.drishti().mx / 35.0), rtol=1e-6
+        )
 
 
 def test_xi_is_formed_as_the_controller_forms_it():
@@ -107,12 +117,15 @@ def test_xi_is_formed_as_the_controller_forms_it():
         p = W.RobotParams.drishti()
         c = 0.3
         sc = W.scenario.nominal()._replace(
-            friction=Friction(jnp.zeros(2), jnp.full(2, c), jnp.asarray(1e-4)))
+            friction=Friction(jnp.zeros(2), jnp.full(2, c), jnp.asarray(1e-4))
+        )
         rng = np.random.default_rng(0)
         tau = np.repeat(rng.uniform(1.0, 3.0, (20, 1)), 2, axis=1)  # equal torques: straight
         q0 = jnp.asarray([0.0, 0.0, 0.4, 0.0, 0.0])
         qd0 = D.null_space(p, q0) @ jnp.asarray([5.0, 5.0])
-        res = W.simulate_open_loop(p, jnp.asarray(tau), 0.1, q0=q0, qdot0=qd0, substeps=4, scenario=sc)
+        res = W.simulate_open_loop(
+            p, jnp.asarray(tau), 0.1, q0=q0, qdot0=qd0, substeps=4, scenario=sc
+        )
         xi = np.asarray(T.xi_series(p, res.q, res.qdot, res.tau, 0.1))
         g1, g2 = input_map(p, res.q[1:, 2])
         expect = -(np.asarray(g1).T * c + np.asarray(g2).T * c)
@@ -134,8 +147,9 @@ def test_tde_error_mask_excludes_after_failure_and_skip():
 
 def test_cli_json_and_plot(tmp_path, capsys):
     out = tmp_path / "ct"
-    rc = cli.main(["check-tdc", "--scenarios", "1", "--t-final", str(T_FINAL), "--json",
-                   "--out", str(out)])
+    rc = cli.main(
+        ["check-tdc", "--scenarios", "1", "--t-final", str(T_FINAL), "--json", "--out", str(out)]
+    )
     assert rc == 0
     printed = json.loads(capsys.readouterr().out)
     saved = json.loads((out / "check_tdc.json").read_text())

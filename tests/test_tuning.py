@@ -3,6 +3,7 @@
 Short horizons (3 s) and tiny batches; the compiled step functions are plain ``jax.jit``
 functions of pytrees, so tests with equal configurations reuse them.
 """
+
 import json
 import math
 import os
@@ -37,7 +38,9 @@ def test_parameterization_keeps_gains_positive_and_bounded():
     g0 = wmr_jax.gains(lam=[1.0, 2.0, 3.0, 4.0, 5.0], psi=0.3, eps=0.05)
     back = p.to_gains(p.from_gains(g0))
     for k in ("lam", "psi", "eps", "w"):
-        np.testing.assert_allclose(np.asarray(getattr(back, k)), np.asarray(getattr(g0, k)), rtol=1e-5)
+        np.testing.assert_allclose(
+            np.asarray(getattr(back, k)), np.asarray(getattr(g0, k)), rtol=1e-5
+        )
     assert Parameterization("tdc").dim == 10
     pw = Parameterization("smctd", tune_w=True)
     assert pw.dim == 18
@@ -49,9 +52,9 @@ def test_parameterization_keeps_gains_positive_and_bounded():
 
 
 def test_parameterization_is_a_pytree_with_static_layout():
-    p = Parameterization("smctd", bounds=Bounds(lam=[0.1, 20]))   # a list is normalised
+    p = Parameterization("smctd", bounds=Bounds(lam=[0.1, 20]))  # a list is normalised
     leaves, tree = jax.tree_util.tree_flatten(p)
-    assert len(leaves) == 4                                       # the base gains only
+    assert len(leaves) == 4  # the base gains only
     assert jax.tree_util.tree_unflatten(tree, leaves).bounds == p.bounds
     hash(p.bounds)
     traces = []
@@ -63,9 +66,9 @@ def test_parameterization_is_a_pytree_with_static_layout():
 
     f(p, jnp.zeros(15))
     f(Parameterization("smctd", bounds=Bounds(lam=(0.1, 20.0))), jnp.ones(15))
-    assert len(traces) == 1                                      # equal layouts: one trace
+    assert len(traces) == 1  # equal layouts: one trace
     f(Parameterization("smctd", bounds=Bounds(lam=(0.2, 20.0))), jnp.ones(15))
-    assert len(traces) == 2                                      # other bounds: retraced
+    assert len(traces) == 2  # other bounds: retraced
 
 
 def test_parse_bounds():
@@ -86,14 +89,17 @@ def _fake(values, status=None, tv=None, en=None):
     return m, st
 
 
-@pytest.mark.parametrize("reduce,alpha,expect", [("mean", 0.2, 2.5), ("max", 0.2, 4.0),
-                                                 ("cvar", 0.5, 3.5), ("cvar", 0.2, 4.0)])
+@pytest.mark.parametrize(
+    "reduce,alpha,expect",
+    [("mean", 0.2, 2.5), ("max", 0.2, 4.0), ("cvar", 0.5, 3.5), ("cvar", 0.2, 4.0)],
+)
 def test_objective_reductions(reduce, alpha, expect):
     m, st = _fake([1.0, 4.0, 2.0, 3.0])
     obj = Objective(reduce=reduce, cvar_alpha=alpha)
-    assert float(obj(m, st)) == pytest.approx(expect)                       # numpy input
-    assert float(jax.jit(obj.__call__)(jax.tree_util.tree_map(jnp.asarray, m),
-                                       jnp.asarray(st))) == pytest.approx(expect)  # traced
+    assert float(obj(m, st)) == pytest.approx(expect)  # numpy input
+    assert float(
+        jax.jit(obj.__call__)(jax.tree_util.tree_map(jnp.asarray, m), jnp.asarray(st))
+    ) == pytest.approx(expect)  # traced
 
 
 def test_objective_penalties_and_divergence():
@@ -101,8 +107,13 @@ def test_objective_penalties_and_divergence():
     obj = Objective(tv_weight=0.5, energy_weight=0.1, div_penalty_mm=100.0)
     want = (1.0 + 103.0) / 2 + 0.5 * 2.0 + 0.1 * 5.0
     assert float(obj(m, st)) == pytest.approx(want)
-    for bad in (dict(reduce="median"), dict(tv_weight=-1.0), dict(cvar_alpha=0.0),
-                dict(tv_weight=True), dict(metric="p99")):
+    for bad in (
+        dict(reduce="median"),
+        dict(tv_weight=-1.0),
+        dict(cvar_alpha=0.0),
+        dict(tv_weight=True),
+        dict(metric="p99"),
+    ):
         with pytest.raises(ValueError, match="Objective"):
             Objective(**bad)
 
@@ -114,8 +125,9 @@ def test_objective_gradient_matches_central_fd_float64(x64):
     prob = small_problem()
     batch, _, _ = Scenarios(n_train=2, n_heldout=1, seed=3).batches(prob.t_final)
     obj = Objective(tv_weight=0.05, energy_weight=0.01)
-    g0 = wmr_jax.gains(lam=[2.0, 2.5, 1.5, 0.5, 0.7], psi=[0.5, 0.8, 0.3, 0.2, 0.1],
-                       eps=[0.1, 0.2, 0.3, 0.5, 0.4])
+    g0 = wmr_jax.gains(
+        lam=[2.0, 2.5, 1.5, 0.5, 0.7], psi=[0.5, 0.8, 0.3, 0.2, 0.1], eps=[0.1, 0.2, 0.3, 0.5, 0.4]
+    )
     x0 = jnp.concatenate([g0.lam, g0.psi, g0.eps])
     assert x0.dtype == jnp.float64
 
@@ -148,14 +160,16 @@ def test_nonfinite_gradient_never_reaches_parameters():
     # poison the reference: the loss and gradient are NaN; the step must not apply them
     ref = prob.ref._replace(qdd=prob.ref.qdd * jnp.nan)
     import dataclasses
+
     mb = Adam().build(ctx._replace(problem=dataclasses.replace(prob, ref=ref)))
     state2, info2 = mb.step(state, 1)
     assert info2.nonfinite == 1 and math.isnan(info2.train)
     z2 = np.asarray(state2[0])
     assert np.all(np.isfinite(z2))
-    np.testing.assert_allclose(z2, 0.5 * (z1 + np.asarray(z0)), rtol=1e-6)   # halved retry
-    for a, b in zip(jax.tree_util.tree_leaves(state2[2]), jax.tree_util.tree_leaves(state[2])):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))          # state untouched
+    np.testing.assert_allclose(z2, 0.5 * (z1 + np.asarray(z0)), rtol=1e-6)  # halved retry
+    leaves2, leaves = jax.tree_util.tree_leaves(state2[2]), jax.tree_util.tree_leaves(state[2])
+    for a, b in zip(leaves2, leaves, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # state untouched
 
 
 # ------------------------------------------------------------------- harness, outputs, resume
@@ -168,7 +182,7 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
     full = tune(**small_tune(out=str(tmp_path / "full"), **kw))
 
     def kill(k, info, held):
-        if k == 2:      # dies after step 2; the last checkpoint holds steps 0-1
+        if k == 2:  # dies after step 2; the last checkpoint holds steps 0-1
             raise _Kill
 
     out = str(tmp_path / "killed")
@@ -178,7 +192,9 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
     assert int(h["k_next"]) == 2
     res = tune(**small_tune(out=out, resume=True, **kw))
     for k in wmr_jax.Gains._fields:
-        np.testing.assert_array_equal(np.asarray(getattr(res.gains, k)), np.asarray(getattr(full.gains, k)))
+        np.testing.assert_array_equal(
+            np.asarray(getattr(res.gains, k)), np.asarray(getattr(full.gains, k))
+        )
     np.testing.assert_array_equal(res.history[:, 1:4], full.history[:, 1:4])
     # outputs
     for f in ("gains.json", "history.csv", "report.json", "run.json", "test_metrics.npz"):
@@ -191,11 +207,18 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
     assert head[:5] == ["step", "train_loss", "heldout_loss", "grad_norm", "time_s"]
     assert head[7:] == res.report["config"]["search"]["names"] and len(head) == 7 + 15
     assert len(rows) == 6
-    last = [float(x) for x in rows[-1].split(",")[7:12]]       # the last step's lam
+    last = [float(x) for x in rows[-1].split(",")[7:12]]  # the last step's lam
     assert all(0.05 <= v <= 50.0 for v in last)
     rep = json.load(open(os.path.join(out, "report.json")))
-    for k in ("test_default", "test_tuned", "improvement", "wall_clock_s", "simulations",
-              "config", "environment"):
+    for k in (
+        "test_default",
+        "test_tuned",
+        "improvement",
+        "wall_clock_s",
+        "simulations",
+        "config",
+        "environment",
+    ):
         assert k in rep
     assert rep["simulations"] == 6 * 2
     # a different configuration must not resume from this run directory
@@ -209,14 +232,16 @@ def test_load_run_returns_the_result(tmp_path):
     back = __import__("tuning").load_run(out)
     np.testing.assert_array_equal(np.asarray(back.gains.eps), np.asarray(res.gains.eps))
     np.testing.assert_allclose(back.history[:, :4], res.history[:, :4], rtol=1e-5)
-    np.testing.assert_array_equal(back.test_tuned["avg_path_err_mm"], res.test_tuned["avg_path_err_mm"])
+    np.testing.assert_array_equal(
+        back.test_tuned["avg_path_err_mm"], res.test_tuned["avg_path_err_mm"]
+    )
     assert back.table == res.table
 
 
 def test_early_stopping_on_heldout():
     res = tune(**small_tune(steps=6, eval_every=1, patience=1, min_delta=0.99))
     assert res.report["stop_reason"] == "early stopping"
-    assert res.history.shape[0] == 2   # step 0 sets the best, step 1 does not improve by 99 %
+    assert res.history.shape[0] == 2  # step 0 sets the best, step 1 does not improve by 99 %
 
 
 def test_cma_resume_replays_generations(tmp_path):
@@ -243,10 +268,13 @@ def test_random_and_grid_stay_in_bounds():
         wmr_jax.controllers.validate_gains(res.gains)
         # the start is a candidate too: never worse than the default on the held-out batch
         assert res.report["heldout_loss_tuned"] <= res.report["heldout_loss_default"]
-        if cfg.name == "grid" and res.report["heldout_loss_tuned"] < res.report["heldout_loss_default"]:
+        if (
+            cfg.name == "grid"
+            and res.report["heldout_loss_tuned"] < res.report["heldout_loss_default"]
+        ):
             for k in ("lam", "psi", "eps"):
                 a = np.asarray(getattr(res.gains, k))
-                np.testing.assert_allclose(a, a[0], rtol=1e-5)   # all coordinates equal
+                np.testing.assert_allclose(a, a[0], rtol=1e-5)  # all coordinates equal
 
 
 @pytest.mark.slow
@@ -254,8 +282,8 @@ def test_lbfgs_runs_and_counts_linesearch_rollouts():
     res = tune(**small_tune(steps=3, tuner=LBFGS()))
     h = res.history
     assert np.all(np.isfinite(h[:, 1]))
-    assert h[-1, 1] <= h[0, 1]                       # a line search never increases the loss
-    assert res.report["simulations"] >= 3 * 2        # >= one gradient per step
+    assert h[-1, 1] <= h[0, 1]  # a line search never increases the loss
+    assert res.report["simulations"] >= 3 * 2  # >= one gradient per step
     assert res.report["simulations"] == 2 * res.report["gradient_evaluations"]
 
 
@@ -272,9 +300,14 @@ def test_tune_other_controllers(controller):
 # -------------------------------------------------------------------------------------- CLI
 def test_cli_bad_input_exits_2(tmp_path, capsys):
     base = ["tune", "--out", str(tmp_path / "o"), "--t-final", "3", "--quiet"]
-    for argv in (base + ["--path", "square"], base + ["--method", "sgd"],
-                 base + ["--steps", "0"], base + ["--scenarios", "-3"], base + ["--heldout", "x"]):
-        try:                        # argparse errors exit, library errors return 2
+    for argv in (
+        base + ["--path", "square"],
+        base + ["--method", "sgd"],
+        base + ["--steps", "0"],
+        base + ["--scenarios", "-3"],
+        base + ["--heldout", "x"],
+    ):
+        try:  # argparse errors exit, library errors return 2
             rc = main(argv)
         except SystemExit as e:
             rc = e.code
@@ -307,12 +340,18 @@ def test_missing_cma_gives_clear_error(monkeypatch):
 
 
 def test_api_rejects_bad_arguments():
-    bad = [lambda: tune(**small_tune(tuner="sgd")),
-           lambda: tune(problem="circle"),
-           lambda: Scenarios(n_train=0), lambda: Scenarios("heavy"),
-           lambda: Scenarios(n_heldout=True), lambda: Stopping(steps=-1),
-           lambda: Adam(lr=-1.0), lambda: Adam(bogus=1), lambda: CMA(popsize=-2),
-           lambda: wmr_jax.make_problem("square")]
+    bad = [
+        lambda: tune(**small_tune(tuner="sgd")),
+        lambda: tune(problem="circle"),
+        lambda: Scenarios(n_train=0),
+        lambda: Scenarios("heavy"),
+        lambda: Scenarios(n_heldout=True),
+        lambda: Stopping(steps=-1),
+        lambda: Adam(lr=-1.0),
+        lambda: Adam(bogus=1),
+        lambda: CMA(popsize=-2),
+        lambda: wmr_jax.make_problem("square"),
+    ]
     for f in bad:
         with pytest.raises((ValueError, TypeError)):
             f()

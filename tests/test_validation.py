@@ -1,7 +1,7 @@
 """Bad input, at the boundary: every case must raise a ValueError that names the offending
 field or value (API), or exit with code 2 and one line on stderr, no traceback (CLI)."""
+
 import importlib.util
-import json
 import re
 import subprocess
 import sys
@@ -75,39 +75,85 @@ API_CASES = [
     ("params not RobotParams", lambda: sim(params={"m": 35.0}), "params must be"),
     ("gains not Gains", lambda: sim(gains=(2.0, 0.5, 0.5)), "gains must be"),
     ("scenario not Scenario", lambda: sim(scenario="paper"), "scenario must be"),
-    ("scenario tau_max in simulate", lambda: bad_scenario(tau_max=jnp.zeros(2)), "scenario.tau_max"),
-    ("scenario omega_c in simulate", lambda: bad_scenario(friction=W.disturbances.Friction(
-        jnp.zeros(2), jnp.zeros(2), jnp.asarray(0.0))), "scenario.friction.omega_c"),
+    (
+        "scenario tau_max in simulate",
+        lambda: bad_scenario(tau_max=jnp.zeros(2)),
+        "scenario.tau_max",
+    ),
+    (
+        "scenario omega_c in simulate",
+        lambda: bad_scenario(
+            friction=W.disturbances.Friction(jnp.zeros(2), jnp.zeros(2), jnp.asarray(0.0))
+        ),
+        "scenario.friction.omega_c",
+    ),
     ("eta0 shape", lambda: sim(eta0=jnp.zeros(3)), "eta0"),
-    ("batched params vs scenarios", lambda: sim(
-        params=jax.tree_util.tree_map(lambda x: jnp.stack([x, x, x]), P),
-        scenario=S.stack([S.nominal(), S.nominal()])), "same batch size"),
+    (
+        "batched params vs scenarios",
+        lambda: sim(
+            params=jax.tree_util.tree_map(lambda x: jnp.stack([x, x, x]), P),
+            scenario=S.stack([S.nominal(), S.nominal()]),
+        ),
+        "same batch size",
+    ),
     ("torques shape", lambda: W.simulate_open_loop(P, jnp.zeros((10, 3)), 0.01), "torques"),
     ("torques NaN", lambda: W.simulate_open_loop(P, jnp.full((10, 2), jnp.nan), 0.01), "torques"),
     ("torques 1-D", lambda: W.simulate_open_loop(P, jnp.zeros(10), 0.01), "torques"),
     ("open-loop dt zero", lambda: W.simulate_open_loop(P, jnp.zeros((10, 2)), 0.0), "dt"),
-    ("qdot0 violates constraints", lambda: W.simulate_open_loop(
-        P, jnp.zeros((3, 2)), 0.01, qdot0=jnp.asarray([1.0, 1.0, 0, 0, 0])), "qdot0"),
+    (
+        "qdot0 violates constraints",
+        lambda: W.simulate_open_loop(
+            P, jnp.zeros((3, 2)), 0.01, qdot0=jnp.asarray([1.0, 1.0, 0, 0, 0])
+        ),
+        "qdot0",
+    ),
     ("payload preset name", lambda: S.preset("heavy"), "heavy"),
-    ("scenario.tau_max negative", lambda: S.validate(S.nominal()._replace(
-        tau_max=jnp.full(2, -1.0))), "scenario.tau_max"),
-    ("scenario friction negative", lambda: S.validate(S.nominal()._replace(
-        friction=W.disturbances.Friction(jnp.full(2, -0.5), jnp.zeros(2), jnp.asarray(0.05)))),
-     "scenario.friction.viscous"),
-    ("scenario slip kappa >= 1", lambda: S.validate(S.nominal()._replace(
-        slip=W.disturbances.Slip.off()._replace(kappa_r=jnp.full(4, 1.5)))), "scenario.slip.kappa_r"),
-    ("scenario payload NaN mass", lambda: S.validate(S.nominal()._replace(
-        payload=W.payload.none()._replace(mass=jnp.full(8, jnp.nan)))), "scenario.payload.mass"),
+    (
+        "scenario.tau_max negative",
+        lambda: S.validate(S.nominal()._replace(tau_max=jnp.full(2, -1.0))),
+        "scenario.tau_max",
+    ),
+    (
+        "scenario friction negative",
+        lambda: S.validate(
+            S.nominal()._replace(
+                friction=W.disturbances.Friction(jnp.full(2, -0.5), jnp.zeros(2), jnp.asarray(0.05))
+            )
+        ),
+        "scenario.friction.viscous",
+    ),
+    (
+        "scenario slip kappa >= 1",
+        lambda: S.validate(
+            S.nominal()._replace(slip=W.disturbances.Slip.off()._replace(kappa_r=jnp.full(4, 1.5)))
+        ),
+        "scenario.slip.kappa_r",
+    ),
+    (
+        "scenario payload NaN mass",
+        lambda: S.validate(
+            S.nominal()._replace(payload=W.payload.none()._replace(mass=jnp.full(8, jnp.nan)))
+        ),
+        "scenario.payload.mass",
+    ),
     ("distribution lo > hi", lambda: TS.Distribution(payload_mass=(5.0, 1.0)), "payload_mass"),
     ("distribution probability", lambda: TS.Distribution(step_prob=1.5), "step_prob"),
     ("distribution kappa >= 1", lambda: TS.Distribution(slip_kappa=(0.5, 1.5)), "slip_kappa"),
-    ("distribution negative mass", lambda: TS.Distribution(payload_mass=(-1.0, 2.0)), "payload_mass"),
+    (
+        "distribution negative mass",
+        lambda: TS.Distribution(payload_mass=(-1.0, 2.0)),
+        "payload_mass",
+    ),
     ("distribution base", lambda: TS.Distribution(base="moon"), "moon"),
     ("distribution unknown key", lambda: TS.from_dict({"payload_mas": [0, 1]}), "payload_mas"),
     ("distribution non-numeric pair", lambda: TS.from_dict({"viscous": ["a", 1]}), "viscous"),
     ("distribution t_final NaN", lambda: TS.Distribution(t_final=float("nan")), "t_final"),
     ("sample n zero", lambda: TS.sample(TS.Distribution(), jax.random.PRNGKey(0), 0), "scenarios"),
-    ("sample n float", lambda: TS.sample(TS.Distribution(), jax.random.PRNGKey(0), 2.5), "scenarios"),
+    (
+        "sample n float",
+        lambda: TS.sample(TS.Distribution(), jax.random.PRNGKey(0), 2.5),
+        "scenarios",
+    ),
     ("check-tdc gamma negative", lambda: tdc_check.check(gamma=-0.1), "gamma"),
     ("check-tdc gamma boolean", lambda: tdc_check.check(gamma=True), "gamma"),
     ("check-tdc nominal mass", lambda: tdc_check.nominal_params(-5.0), "nominal mass"),
@@ -140,17 +186,31 @@ def _write(path, text):
     return str(path)
 
 
-@pytest.mark.parametrize("content,text", [
-    ('{"lam": [2, 2, 2, 2, 2], "psi": [0.5, 0.5', "not valid JSON"),      # truncated
-    ("\x00\x01garbage", "not valid JSON"),                                 # corrupt
-    ("", "not valid JSON"),                                                # empty
-    ('[1, 2, 3]', "expected a JSON object"),
-    ('{"lam": 2, "psi": 0.5}', "missing key(s) eps"),
-    ('{"lam": [2, 2, 2], "psi": 0.5, "eps": 0.5}', "5 values"),
-    ('{"lam": "fast", "psi": 0.5, "eps": 0.5}', "lam must be numbers"),
-    ('{"lam": 2, "psi": 0.5, "eps": -1}', "gains.eps"),
-    ('{"lam": 2, "psi": 0.5, "eps": NaN}', "gains.eps"),
-], ids=["truncated", "binary", "empty", "not-object", "missing", "shape", "string", "eps<0", "NaN"])
+@pytest.mark.parametrize(
+    "content,text",
+    [
+        ('{"lam": [2, 2, 2, 2, 2], "psi": [0.5, 0.5', "not valid JSON"),  # truncated
+        ("\x00\x01garbage", "not valid JSON"),  # corrupt
+        ("", "not valid JSON"),  # empty
+        ("[1, 2, 3]", "expected a JSON object"),
+        ('{"lam": 2, "psi": 0.5}', "missing key(s) eps"),
+        ('{"lam": [2, 2, 2], "psi": 0.5, "eps": 0.5}', "5 values"),
+        ('{"lam": "fast", "psi": 0.5, "eps": 0.5}', "lam must be numbers"),
+        ('{"lam": 2, "psi": 0.5, "eps": -1}', "gains.eps"),
+        ('{"lam": 2, "psi": 0.5, "eps": NaN}', "gains.eps"),
+    ],
+    ids=[
+        "truncated",
+        "binary",
+        "empty",
+        "not-object",
+        "missing",
+        "shape",
+        "string",
+        "eps<0",
+        "NaN",
+    ],
+)
 def test_bad_gains_file_clear_error(tmp_path, content, text):
     f = _write(tmp_path / "g.json", content)
     with pytest.raises(ValueError, match=re.escape(text)) as e:
@@ -163,7 +223,7 @@ def test_gains_file_roundtrip_and_atomic_write(tmp_path):
     f = str(tmp_path / "sub" / "g.json")
     W.io.save_gains(f, g, note="x")
     back = W.io.load_gains(f)
-    for a, b in zip(g, back):
+    for a, b in zip(g, back, strict=False):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b))
     assert [p.name for p in (tmp_path / "sub").iterdir()] == ["g.json"]  # no temp files left
 
@@ -246,12 +306,24 @@ OPTIONAL_CLI_CASES = [
     ("tune method", ["tune", "--method", "sgd"], "sgd"),
     ("montecarlo n zero", ["montecarlo", "--n", "0"], "--n"),
     ("montecarlo no --n", ["montecarlo"], "--n"),
-    ("montecarlo gains truncated", ["montecarlo", "--n", "2", "--gains", "{trunc}"], "not valid JSON"),
-    ("montecarlo dist bad toml", ["montecarlo", "--n", "2", "--dist", "{badtoml}"], "not valid TOML"),
+    (
+        "montecarlo gains truncated",
+        ["montecarlo", "--n", "2", "--gains", "{trunc}"],
+        "not valid JSON",
+    ),
+    (
+        "montecarlo dist bad toml",
+        ["montecarlo", "--n", "2", "--dist", "{badtoml}"],
+        "not valid TOML",
+    ),
     ("montecarlo dist unknown key", ["montecarlo", "--n", "2", "--dist", "{badkey}"], "mass"),
     ("montecarlo td zero", ["montecarlo", "--n", "2", "--td", "0"], "--td"),
     ("montecarlo t-final < td", ["montecarlo", "--n", "2", "--t-final", "0.05"], "t_final"),
-    ("montecarlo seed huge", ["montecarlo", "--n", "2", "--seed", "1180591620717411303424"], "--seed"),
+    (
+        "montecarlo seed huge",
+        ["montecarlo", "--n", "2", "--seed", "1180591620717411303424"],
+        "--seed",
+    ),
     ("montecarlo prob string", ["montecarlo", "--n", "2", "--dist", "{probstr}"], "step_prob"),
     ("montecarlo distribution 5", ["montecarlo", "--n", "2", "--dist", "{dist5}"], "table"),
     ("montecarlo n beyond 2^32", ["montecarlo", "--n", "1000000000000"], "range"),
@@ -292,7 +364,9 @@ def test_cli_bad_input_exit_2_one_line(case, tmp_path, capsys):
     _check_cli(case, tmp_path, capsys)
 
 
-@pytest.mark.parametrize("case", [c[1:] for c in OPTIONAL_CLI_CASES], ids=[c[0] for c in OPTIONAL_CLI_CASES])
+@pytest.mark.parametrize(
+    "case", [c[1:] for c in OPTIONAL_CLI_CASES], ids=[c[0] for c in OPTIONAL_CLI_CASES]
+)
 def test_cli_other_commands_bad_input(case, tmp_path, capsys):
     if not _have(case[0][0]):
         pytest.skip(f"command {case[0][0]!r} not present in this build")
@@ -302,8 +376,12 @@ def test_cli_other_commands_bad_input(case, tmp_path, capsys):
 def test_cli_subprocess_no_traceback(tmp_path):
     """End to end through the installed entry point: exit 2, one line, no traceback."""
     f = _write(tmp_path / "g.json", '{"lam": [2, 2')
-    p = subprocess.run([sys.executable, "-m", "tuning", "simulate", "--gains", f],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "tuning", "simulate", "--gains", f],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1

@@ -16,10 +16,21 @@ creates arrays.
 """
 
 _LAZY = {
-    "tune": "autotune", "TuneResult": "report", "Scenarios": "autotune", "Search": "autotune",
-    "RunOptions": "autotune", "load_run": "report", "Stress": "studies.stress",
-    "Adam": "tuners", "LBFGS": "tuners", "CMA": "tuners", "RandomSearch": "tuners",
-    "Grid": "tuners", "Objective": "tuners", "Stopping": "tuners", "Bounds": "tuners",
+    "tune": "autotune",
+    "TuneResult": "report",
+    "Scenarios": "autotune",
+    "Search": "autotune",
+    "RunOptions": "autotune",
+    "load_run": "report",
+    "Stress": "studies.stress",
+    "Adam": "tuners",
+    "LBFGS": "tuners",
+    "CMA": "tuners",
+    "RandomSearch": "tuners",
+    "Grid": "tuners",
+    "Objective": "tuners",
+    "Stopping": "tuners",
+    "Bounds": "tuners",
 }
 
 __all__ = sorted(_LAZY)

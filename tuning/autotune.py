@@ -10,6 +10,7 @@ sees), the held-out batch (early stopping and the choice of the best iterate, ha
 saturation) and the test batch (the default-vs-tuned report, hard saturation, used for
 nothing else).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -55,26 +56,30 @@ class Scenarios:
     distribution: _dists.Distribution | str = "paper"  # a Distribution or a preset name
     n_train: int = 16
     n_heldout: int = 32
-    n_test: int | None = None       # None: n_heldout
+    n_test: int | None = None  # None: n_heldout
     seed: int = 0
     robot: RobotParams | None = None  # the true robot before each scenario's changes
-    actuator: bool = True           # presets add the drive's delay and lag ranges
-                                    # (wmr_jax.distributions.ACTUATOR_RANGES)
+    actuator: bool = True  # presets add the drive's delay and lag ranges
+    # (wmr_jax.distributions.ACTUATOR_RANGES)
 
     def __post_init__(self):
         d = self.distribution
         if isinstance(d, str):
             _dists.preset(d)  # names the preset when unknown
         elif not isinstance(d, _dists.Distribution):
-            raise ValueError("Scenarios.distribution must be a Distribution or a preset name, "
-                             f"got {type(d).__name__}")
+            raise ValueError(
+                "Scenarios.distribution must be a Distribution or a preset name, "
+                f"got {type(d).__name__}"
+            )
         for n in ("n_train", "n_heldout"):
             _count("Scenarios", n, getattr(self, n))
         if self.n_test is not None:
             _count("Scenarios", "n_test", self.n_test)
         _count("Scenarios", "seed", self.seed, lo=0)
         if self.robot is not None and not isinstance(self.robot, RobotParams):
-            raise ValueError(f"Scenarios.robot must be a RobotParams, got {type(self.robot).__name__}")
+            raise ValueError(
+                f"Scenarios.robot must be a RobotParams, got {type(self.robot).__name__}"
+            )
 
     @property
     def test_size(self) -> int:
@@ -92,20 +97,24 @@ class Scenarios:
         _dists.check_index_range(0, sum(sizes))
         starts = np.cumsum((0,) + sizes)
         robot = self.robot.validate() if self.robot is not None else None
-        return tuple(_dists.sample(dist, key, _dists.index_array(np.arange(a, a + n)), robot)[0]
-                     for a, n in zip(starts, sizes))
+        return tuple(
+            _dists.sample(dist, key, _dists.index_array(np.arange(a, a + n)), robot)[0]
+            for a, n in zip(starts, sizes, strict=False)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
 class Search:
     """Where the tuner searches: the starting gains, the bounds, which gains are free."""
 
-    init: Gains | None = None       # None: the default gains
+    init: Gains | None = None  # None: the default gains
     bounds: Bounds = Bounds()
-    tune_w: bool = False            # also tune the allocation weights of phi and the wheels
+    tune_w: bool = False  # also tune the allocation weights of phi and the wheels
 
     def parameterization(self, controller: str) -> Parameterization:
-        init = wmr_jax.gains() if self.init is None else wmr_jax.controllers.validate_gains(self.init)
+        init = (
+            wmr_jax.gains() if self.init is None else wmr_jax.controllers.validate_gains(self.init)
+        )
         return Parameterization(controller, bool(self.tune_w), self.bounds, init)
 
 
@@ -113,18 +122,20 @@ class Search:
 class RunOptions:
     """Where results go and how the run talks to you."""
 
-    out: str | None = None          # run directory (gains.json, report.json, history.csv, ...)
-    resume: bool = False            # continue the run in ``out`` (same configuration)
-    force: bool = False             # overwrite a finished or different run in ``out``
+    out: str | None = None  # run directory (gains.json, report.json, history.csv, ...)
+    resume: bool = False  # continue the run in ``out`` (same configuration)
+    force: bool = False  # overwrite a finished or different run in ``out``
     progress: bool = True
     plots: bool = True
     callback: Callable | None = None  # callback(k, info, heldout) after each step
     stress: tuple | None = DEFAULT_GRID  # the stress grid of the report (None: no report)
-    plot_format: str = "png"        # figures: 'png', 'svg' or 'pdf'
+    plot_format: str = "png"  # figures: 'png', 'svg' or 'pdf'
 
     def __post_init__(self):
         if self.plot_format not in ("png", "svg", "pdf"):
-            raise ValueError(f"RunOptions.plot_format must be png, svg or pdf, got {self.plot_format!r}")
+            raise ValueError(
+                f"RunOptions.plot_format must be png, svg or pdf, got {self.plot_format!r}"
+            )
 
 
 def robot_dict(p: RobotParams) -> dict:
@@ -133,11 +144,16 @@ def robot_dict(p: RobotParams) -> dict:
 
 def describe_problem(problem: Problem) -> dict:
     """The configuration a problem was built from (JSON-able)."""
-    return {"path": problem.path_name, "spec": problem.spec._asdict(), "t_final": problem.t_final,
-            "size_m": problem.size_m, "div_bound_m": float(problem.div_bound),
-            "metrics_from_s": float(problem.metrics_from),
-            "nominal": robot_dict(problem.nominal),
-            "dtype": str(problem.q0.dtype)}
+    return {
+        "path": problem.path_name,
+        "spec": problem.spec._asdict(),
+        "t_final": problem.t_final,
+        "size_m": problem.size_m,
+        "div_bound_m": float(problem.div_bound),
+        "metrics_from_s": float(problem.metrics_from),
+        "nominal": robot_dict(problem.nominal),
+        "dtype": str(problem.q0.dtype),
+    }
 
 
 def _gains_dict(g: Gains) -> dict:
@@ -146,25 +162,34 @@ def _gains_dict(g: Gains) -> dict:
 
 def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dict:
     dist = scenarios.resolve(problem.t_final)
-    return {"problem": describe_problem(problem),
-            "scenarios": {"distribution": dataclasses.asdict(dist), "n_train": scenarios.n_train,
-                          "n_heldout": scenarios.n_heldout, "n_test": scenarios.test_size,
-                          "seed": scenarios.seed,
-                          "robot": None if scenarios.robot is None else
-                          robot_dict(scenarios.robot)},
-            "tuner": {"name": tuner.name, **dataclasses.asdict(tuner)},
-            "objective": dataclasses.asdict(objective),
-            "search": {"init": _gains_dict(param.base), "bounds": [list(b) for b in param.bounds],
-                       "tune_w": param.tune_w, "names": param.names},
-            "stopping": {k: v for k, v in dataclasses.asdict(stopping).items() if k != "budget_s"},
-            "steps": steps}
+    return {
+        "problem": describe_problem(problem),
+        "scenarios": {
+            "distribution": dataclasses.asdict(dist),
+            "n_train": scenarios.n_train,
+            "n_heldout": scenarios.n_heldout,
+            "n_test": scenarios.test_size,
+            "seed": scenarios.seed,
+            "robot": None if scenarios.robot is None else robot_dict(scenarios.robot),
+        },
+        "tuner": {"name": tuner.name, **dataclasses.asdict(tuner)},
+        "objective": dataclasses.asdict(objective),
+        "search": {
+            "init": _gains_dict(param.base),
+            "bounds": [list(b) for b in param.bounds],
+            "tune_w": param.tune_w,
+            "names": param.names,
+        },
+        "stopping": {k: v for k, v in dataclasses.asdict(stopping).items() if k != "budget_s"},
+        "steps": steps,
+    }
 
 
 def _history_gains(h: np.ndarray, param: Parameterization) -> np.ndarray:
     """History rows with the step's z replaced by the tuned gains it stands for."""
     n = len(HISTORY_COLUMNS)
     if h.shape[0] == 0:
-        return h[:, :n + param.dim]
+        return h[:, : n + param.dim]
     g = param.to_gains(jnp.asarray(h[:, n:]))
     cols = [np.asarray(getattr(g, k))[:, i] for k, i in param._slots()]
     return np.column_stack([h[:, :n]] + cols)
@@ -175,9 +200,16 @@ def _test_metrics(problem, gains, batch):
     return dict(m, status=st)
 
 
-def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
-         tuner="adam", objective: Objective | None = None, search: Search | None = None,
-         stopping: Stopping | None = None, run: RunOptions | None = None) -> TuneResult:
+def tune(
+    problem: Problem | None = None,
+    scenarios: Scenarios | None = None,
+    *,
+    tuner="adam",
+    objective: Objective | None = None,
+    search: Search | None = None,
+    stopping: Stopping | None = None,
+    run: RunOptions | None = None,
+) -> TuneResult:
     """Tune the gains of ``problem``'s controller over seeded payload scenarios.
 
     problem    what is simulated; its saturation is the training one (default: SMC-TD on
@@ -205,16 +237,31 @@ def tune(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
     if run.out is None:
         if run.resume:
             raise ValueError("RunOptions.resume needs RunOptions.out (the run to continue)")
-        return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
-                     config, None, t_start)
+        return _tune(
+            problem, scenarios, tuner, objective, param, stopping, run, steps, config, None, t_start
+        )
     writer = jax.process_index() == 0
     if run.resume and jax.process_count() > 1:
-        raise ValueError("RunOptions.resume: resume a tuning run with one process "
-                         "(several processes start runs only)")
-    with _dist.run_dir(lambda: RunDir(run.out, "tune", config, resume=run.resume,
-                                      force=run.force, writer=writer)) as rd:
-        return _tune(problem, scenarios, tuner, objective, param, stopping, run, steps,
-                     config, rd if writer else None, t_start)
+        raise ValueError(
+            "RunOptions.resume: resume a tuning run with one process "
+            "(several processes start runs only)"
+        )
+    with _dist.run_dir(
+        lambda: RunDir(run.out, "tune", config, resume=run.resume, force=run.force, writer=writer)
+    ) as rd:
+        return _tune(
+            problem,
+            scenarios,
+            tuner,
+            objective,
+            param,
+            stopping,
+            run,
+            steps,
+            config,
+            rd if writer else None,
+            t_start,
+        )
 
 
 def _data(problem, hard, objective, param, train, heldout):
@@ -233,20 +280,23 @@ def _stress(run, hard, default, tuned, test):
     rep = _stress_study.run(hard, {"default": default, "tuned": tuned}, test, run.stress)
     w, m = rep["worst"], rep.get("delay_margin", {}).get("tuned")
     fac = "undefined" if w["factor"] is None else f"{w['factor']:.1f}x"
-    rep["line"] = (f"worst stress for the tuned gains: {w['name']} ({fac} better than default, "
-                   f"{w['diverged']} diverged, torque TV {_report.ratio_text(w['tv_ratio'])} "
-                   f"the default's); delay margin "
-                   f"{'>= ' if m and m['at_least'] else ''}{1000 * m['delay_margin_s']:.0f} ms")
+    rep["line"] = (
+        f"worst stress for the tuned gains: {w['name']} ({fac} better than default, "
+        f"{w['diverged']} diverged, torque TV {_report.ratio_text(w['tv_ratio'])} "
+        f"the default's); delay margin "
+        f"{'>= ' if m and m['at_least'] else ''}{1000 * m['delay_margin_s']:.0f} ms"
+    )
     return rep
 
 
-def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd,
-          t_start) -> TuneResult:
+def _tune(
+    problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
+) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
     problem = problem.for_batch(train)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
-    if jax.process_count() > 1:   # data-parallel loss and gradient over all processes
+    if jax.process_count() > 1:  # data-parallel loss and gradient over all processes
         train_d = train_d._replace(batch=_dist.shard_batch(train_d.batch))
     ctx = Context(problem, objective, param, train_d, steps, scenarios.seed)
     z0 = np.asarray(param.from_gains(param.base))
@@ -255,33 +305,57 @@ def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, con
         m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
         return objective_value(objective, m, st, heldout_d.tv_ref)
 
-    rr = run_harness(tuner.build(ctx), ctx, stopping, z0, heldout_loss,
-                     out_dir=None if rd is None else rd.path, resume=run.resume, meta=config,
-                     progress=run.progress, callback=run.callback, label=f"tune {tuner.name}")
+    rr = run_harness(
+        tuner.build(ctx),
+        ctx,
+        stopping,
+        z0,
+        heldout_loss,
+        out_dir=None if rd is None else rd.path,
+        resume=run.resume,
+        meta=config,
+        progress=run.progress,
+        callback=run.callback,
+        label=f"tune {tuner.name}",
+    )
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
     tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
     before, after = summarize(tb, tb["status"]), summarize(ta, ta["status"])
     rep = {
-        "schema": 1, "config": config, "controller": problem.spec.controller,
-        "path": problem.path_name, "td": problem.spec.td, "t_final": problem.t_final,
-        "method": tuner.name, "seed": scenarios.seed, "dtype": str(problem.q0.dtype),
-        "n_train": scenarios.n_train, "n_heldout": scenarios.n_heldout,
-        "n_test": scenarios.test_size, "steps": steps,
-        "steps_done": int(rr.history.shape[0]), "stop_reason": rr.stop_reason,
-        "test_default": before, "test_tuned": after,
+        "schema": 1,
+        "config": config,
+        "controller": problem.spec.controller,
+        "path": problem.path_name,
+        "td": problem.spec.td,
+        "t_final": problem.t_final,
+        "method": tuner.name,
+        "seed": scenarios.seed,
+        "dtype": str(problem.q0.dtype),
+        "n_train": scenarios.n_train,
+        "n_heldout": scenarios.n_heldout,
+        "n_test": scenarios.test_size,
+        "steps": steps,
+        "steps_done": int(rr.history.shape[0]),
+        "stop_reason": rr.stop_reason,
+        "test_default": before,
+        "test_tuned": after,
         "improvement": improvement((tb, tb["status"]), (ta, ta["status"])),
-        "heldout_loss_default": heldout_loss(np.asarray(z0)), "heldout_loss_tuned": rr.best_heldout,
-        "wall_clock_s": rr.elapsed_s, "total_s": time.perf_counter() - t_start,
-        "simulations": int(rr.counters["sims"]), "gradient_evaluations": int(rr.counters["grads"]),
+        "heldout_loss_default": heldout_loss(np.asarray(z0)),
+        "heldout_loss_tuned": rr.best_heldout,
+        "wall_clock_s": rr.elapsed_s,
+        "total_s": time.perf_counter() - t_start,
+        "simulations": int(rr.counters["sims"]),
+        "gradient_evaluations": int(rr.counters["grads"]),
         "heldout_evaluations": int(rr.counters["heldout_evals"]),
         "heldout_simulations": int(rr.counters["heldout_evals"]) * scenarios.n_heldout,
         "nonfinite_steps": int(rr.counters["nonfinite"]),
-        "gains_default": _gains_dict(default), "gains_tuned": _gains_dict(tuned),
+        "gains_default": _gains_dict(default),
+        "gains_tuned": _gains_dict(tuned),
         "stress": _stress(run, hard, default, tuned, test),
         "environment": _report.environment(),
         "note": "test_* summarise the test scenarios (never used in tuning), hard saturation; "
-                "diverged scenarios are excluded from the statistics and counted",
+        "diverged scenarios are excluded from the statistics and counted",
     }
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
     if rd is not None:
@@ -298,8 +372,10 @@ def _tracks(hard, default, tuned, test):
     out = {}
     for name, g in (("default", default), ("tuned", tuned)):
         r = wmr_jax.simulate_batch(p, g, one)
-        out[name] = (jax.tree_util.tree_map(lambda x: x[0], r._replace(ref=None))._replace(ref=r.ref),
-                     g)
+        out[name] = (
+            jax.tree_util.tree_map(lambda x: x[0], r._replace(ref=None))._replace(ref=r.ref),
+            g,
+        )
     return out, np.asarray(one.scenario.tau_max[0])
 
 
@@ -309,9 +385,16 @@ def improvement_factor(report: dict) -> float:
     return math.nan if f is None else float(f)
 
 
-def pareto(problem: Problem | None = None, scenarios: Scenarios | None = None, *,
-           front=None, search: Search | None = None, objective: Objective | None = None,
-           out: str | None = None, fmt: str = "png") -> dict:
+def pareto(
+    problem: Problem | None = None,
+    scenarios: Scenarios | None = None,
+    *,
+    front=None,
+    search: Search | None = None,
+    objective: Objective | None = None,
+    out: str | None = None,
+    fmt: str = "png",
+) -> dict:
     """The accuracy-vs-chatter front (``tuners.pareto``) on the same three batches as
     ``tune``; with ``out`` (an existing run directory), pareto.csv and the figure."""
     from .tuners import pareto as _pareto
@@ -320,8 +403,15 @@ def pareto(problem: Problem | None = None, scenarios: Scenarios | None = None, *
     scenarios = Scenarios() if scenarios is None else scenarios
     param = (search or Search()).parameterization(problem.spec.controller)
     train, heldout, test = scenarios.batches(problem.t_final)
-    rep = _pareto.run(problem, param, train, heldout, test, front or _pareto.Front(),
-                      objective or Objective(tv_budget=None))
+    rep = _pareto.run(
+        problem,
+        param,
+        train,
+        heldout,
+        test,
+        front or _pareto.Front(),
+        objective or Objective(tv_budget=None),
+    )
     if out is not None:
         rep["files"] = [os.path.basename(p) for p in _pareto.write(out, rep, fmt)]
         from .store.files import write_json

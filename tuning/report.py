@@ -4,6 +4,7 @@ the printed table, and ``load_run`` to read a run directory back.
 Figures are built with matplotlib's object API (``matplotlib.figure.Figure``): library
 code never switches the caller's backend.
 """
+
 from __future__ import annotations
 
 import io
@@ -21,17 +22,21 @@ from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, writ
 from .studies.stress import plot as _stress_plot
 from .tuners.harness import HISTORY_COLUMNS
 
-TABLE_ROWS = (("avg path error [mm]", "avg_path_err_mm"), ("max path error [mm]", "max_path_err_mm"),
-              ("rms path error [mm]", "rms_path_err_mm"), ("torque TV [N m]", "torque_tv"),
-              ("control energy", "control_energy"))
+TABLE_ROWS = (
+    ("avg path error [mm]", "avg_path_err_mm"),
+    ("max path error [mm]", "max_path_err_mm"),
+    ("rms path error [mm]", "rms_path_err_mm"),
+    ("torque TV [N m]", "torque_tv"),
+    ("control energy", "control_energy"),
+)
 
 
 class TuneResult(NamedTuple):
-    gains: Gains              # the tuned gains (best held-out iterate)
-    history: np.ndarray       # rows of tuners.harness.HISTORY_COLUMNS
-    report: dict              # what report.json holds
-    default_gains: Gains      # the starting gains
-    test_default: dict        # per-scenario test metrics (numpy (S,)) and "status"
+    gains: Gains  # the tuned gains (best held-out iterate)
+    history: np.ndarray  # rows of tuners.harness.HISTORY_COLUMNS
+    report: dict  # what report.json holds
+    default_gains: Gains  # the starting gains
+    test_default: dict  # per-scenario test metrics (numpy (S,)) and "status"
     test_tuned: dict
     out: str | None = None
 
@@ -47,10 +52,16 @@ def environment() -> dict:
 
     import wmr_jax
 
-    return {"wmr_jax": wmr_jax.__version__, "jax": jax.__version__, "optax": optax.__version__,
-            "numpy": np.__version__, "python": platform.python_version(),
-            "device": str(jax.devices()[0].device_kind), "platform": jax.default_backend(),
-            "devices": jax.device_count()}
+    return {
+        "wmr_jax": wmr_jax.__version__,
+        "jax": jax.__version__,
+        "optax": optax.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "device": str(jax.devices()[0].device_kind),
+        "platform": jax.default_backend(),
+        "devices": jax.device_count(),
+    }
 
 
 def ratio_text(r) -> str:
@@ -65,25 +76,33 @@ def table(report: dict) -> str:
     """The before/after table on the test scenarios (hard saturation)."""
     b, a = report["test_default"], report["test_tuned"]
     w = (report.get("stress") or {}).get("worst")
-    lines = [f"{report['controller']} on {report['path']}, {report['n_test']} test scenarios "
-             f"(unseen in tuning), hard sat, method {report['method']}",
-             f"{'mean over finished':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"
-             + (f"{'tuned, worst stress':>21s}" if w else "")]
+    lines = [
+        f"{report['controller']} on {report['path']}, {report['n_test']} test scenarios "
+        f"(unseen in tuning), hard sat, method {report['method']}",
+        f"{'mean over finished':24s}{'default':>12s}{'tuned':>12s}{'ratio':>9s}"
+        + (f"{'tuned, worst stress':>21s}" if w else ""),
+    ]
     for lab, k in TABLE_ROWS:
         u, v = b[k]["mean"], a[k]["mean"]
         r = "n/a" if u is None or v is None or v <= 0 else f"{u / v:.2f}"
         ws = f"{_num(w['summary'][k]['mean']):>21s}" if w and k in w["summary"] else ""
         lines.append(f"{lab:24s}{_num(u):>12s}{_num(v):>12s}{r:>9s}{ws}")
-    lines.append(f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}{'':9s}"
-                 + (f"{w['diverged']:21d}" if w else ""))
+    lines.append(
+        f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}{'':9s}"
+        + (f"{w['diverged']:21d}" if w else "")
+    )
     imp = report["improvement"]
     fac = "undefined" if imp["factor"] is None else f"{imp['factor']:.2f}x"
-    lines.append(f"improvement (avg path error, on the {imp['n_both']} of {imp['n']} scenarios "
-                 f"where both finished): {fac}")
+    lines.append(
+        f"improvement (avg path error, on the {imp['n_both']} of {imp['n']} scenarios "
+        f"where both finished): {fac}"
+    )
     if report.get("stress"):
         lines.append(report["stress"]["line"])
-    lines.append(f"wall-clock {report['wall_clock_s']:.1f} s, {report['simulations']} training "
-                 f"rollouts, {report['steps_done']} steps, stop: {report['stop_reason']}")
+    lines.append(
+        f"wall-clock {report['wall_clock_s']:.1f} s, {report['simulations']} training "
+        f"rollouts, {report['steps_done']} steps, stop: {report['stop_reason']}"
+    )
     return "\n".join(ln for ln in lines if ln)
 
 
@@ -129,16 +148,22 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
     axs = fig.subplots(1, 2)
     order = np.argsort(np.asarray(before["avg_path_err_mm"]))
     x = np.arange(order.size)
-    for ax, key in zip(axs, ("avg_path_err_mm", "max_path_err_mm")):
+    for ax, key in zip(axs, ("avg_path_err_mm", "max_path_err_mm"), strict=False):
         for d, dx, lab in ((before, -0.2, "default gains"), (after, 0.2, "tuned gains")):
             v = np.asarray(d[key], float)[order]
             div = np.asarray(d["status"])[order] != 0
             ax.bar(x[~div] + dx, v[~div], 0.4, label=lab)
             if div.any():
-                ax.plot(x[div] + dx, np.full(div.sum(), np.nanmax(v[~div]) if (~div).any() else 1.0),
-                        "rx", label=f"{lab}: diverged")
+                ax.plot(
+                    x[div] + dx,
+                    np.full(div.sum(), np.nanmax(v[~div]) if (~div).any() else 1.0),
+                    "rx",
+                    label=f"{lab}: diverged",
+                )
         ax.set_yscale("log")
-        ax.set(xlabel="test scenario (sorted by default error)", ylabel=f"{key[:3]} path error [mm]")
+        ax.set(
+            xlabel="test scenario (sorted by default error)", ylabel=f"{key[:3]} path error [mm]"
+        )
         ax.grid(True, which="both", axis="y", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(title)
@@ -152,12 +177,24 @@ def gains_record(report: dict, gains: Gains) -> dict:
     t = report["test_tuned"]
     spec = report["config"]["problem"]["spec"]
     return gains_to_dict(
-        gains, controller=report["controller"], td=report["td"], path=report["path"],
-        sat="hard", alloc=spec["alloc"], substeps=spec["substeps"], method=report["method"],
-        seed=report["seed"], nominal=report["config"]["problem"]["nominal"],
-        evaluation={"batch": "test", "n": t["n"], "diverged": t["diverged"],
-                    "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
-                    "saturation": "hard"})
+        gains,
+        controller=report["controller"],
+        td=report["td"],
+        path=report["path"],
+        sat="hard",
+        alloc=spec["alloc"],
+        substeps=spec["substeps"],
+        method=report["method"],
+        seed=report["seed"],
+        nominal=report["config"]["problem"]["nominal"],
+        evaluation={
+            "batch": "test",
+            "n": t["n"],
+            "diverged": t["diverged"],
+            "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
+            "saturation": "hard",
+        },
+    )
 
 
 def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png") -> list:
@@ -165,13 +202,22 @@ def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png
     unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures."""
     rep = result.report
     names = tuple(rep["config"]["search"]["names"])
-    files = {"gains": "gains.json", "history": "history.csv", "report": "report.json",
-             "test_metrics": "test_metrics.npz"}
+    files = {
+        "gains": "gains.json",
+        "history": "history.csv",
+        "report": "report.json",
+        "test_metrics": "test_metrics.npz",
+    }
     files = {k: os.path.join(out, v) for k, v in files.items()}
     write_json(files["gains"], gains_record(rep, result.gains))
     write_history(files["history"], result.history, names)
-    save_npz(files["test_metrics"], {**{f"default_{k}": v for k, v in result.test_default.items()},
-                                     **{f"tuned_{k}": v for k, v in result.test_tuned.items()}})
+    save_npz(
+        files["test_metrics"],
+        {
+            **{f"default_{k}": v for k, v in result.test_default.items()},
+            **{f"tuned_{k}": v for k, v in result.test_tuned.items()},
+        },
+    )
     if rep.get("stress"):
         files["stress"] = os.path.join(out, "stress.json")
         write_json(files["stress"], rep["stress"])
@@ -182,7 +228,7 @@ def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png
         files["loss_plot"] = os.path.join(out, f"loss.{fmt}")
         files["path_error_plot"] = os.path.join(out, f"path_error.{fmt}")
         t = f"{rep['controller']} on {rep['path']}, {rep['method']}"
-        h = np.asarray(result.history)[:, :len(HISTORY_COLUMNS)]
+        h = np.asarray(result.history)[:, : len(HISTORY_COLUMNS)]
         plot_losses(files["loss_plot"], h, t, rep["config"]["problem"]["spec"]["sat"])
         plot_before_after(files["path_error_plot"], result.test_default, result.test_tuned, t)
     if plots and tracks is not None:
@@ -191,8 +237,9 @@ def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png
         runs, tau_max = tracks
         for name, (res, g) in runs.items():
             files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
-            plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max,
-                     gains=g).savefig(files[f"tracking_{name}"], dpi=90)
+            plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g).savefig(
+                files[f"tracking_{name}"], dpi=90
+            )
     write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
 
@@ -207,8 +254,8 @@ def load_run(out: str):
     rows = [[float(x) if x else math.nan for x in ln.split(",")] for ln in text[1:]]
     hist = np.asarray(rows, float).reshape(len(rows), -1)
     tm = load_npz(os.path.join(out, "test_metrics.npz"))
-    tb = {k[len("default_"):]: v for k, v in tm.items() if k.startswith("default_")}
-    ta = {k[len("tuned_"):]: v for k, v in tm.items() if k.startswith("tuned_")}
+    tb = {k[len("default_") :]: v for k, v in tm.items() if k.startswith("default_")}
+    ta = {k[len("tuned_") :]: v for k, v in tm.items() if k.startswith("tuned_")}
     import wmr_jax
 
     default = wmr_jax.gains(**rep["gains_default"])

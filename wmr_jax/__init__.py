@@ -4,33 +4,91 @@ SMC and SMC-TD controllers of Roy et al., for gradient-based gain tuning.
 Pipeline: RobotParams, Path/Reference, Scenario and Gains are pytrees; dynamics,
 controllers and the closed loop are pure functions; ``simulate`` is the entry point.
 """
+
 from . import xla as _xla
 
 _xla.configure()  # before JAX's CPU backend starts (wmr_jax/xla.py says why)
 
-from . import (actuator, controllers, disturbances, distributions, dynamics, io, loop, metrics,  # noqa: E402
-               paths, payload, plant, problem, rollout, scenario, sim, status, summary)
+from . import (
+    actuator,
+    controllers,
+    distributions,
+    disturbances,
+    dynamics,
+    io,
+    loop,
+    metrics,  # noqa: E402
+    paths,
+    payload,
+    plant,
+    problem,
+    rollout,
+    scenario,
+    sim,
+    status,
+    summary,
+)
 from .actuator import Actuator
 from .controllers import Controller, Gains, gains
+from .distributions import Distribution
 from .loop import SimResult, Spec, closed_loop
 from .params import RobotParams
 from .paths import Path, Reference, circle, figure8, lawnmower, planar
+from .problem import Batch, Problem, evaluate, simulate_batch
+from .problem import build as make_problem
 from .scenario import Scenario
 from .sim import OpenLoopResult, simulate, simulate_open_loop
 from .status import ERROR_BOUND, NONFINITE, OK, STATUS_NAMES, Status
-from .problem import Batch, Problem, evaluate, simulate_batch
-from .problem import build as make_problem
-from .distributions import Distribution
 from .summary import summarize
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Actuator", "RobotParams", "Gains", "gains", "Controller", "Path", "Reference", "Scenario",
-    "Spec", "SimResult", "OpenLoopResult", "simulate", "simulate_open_loop", "closed_loop",
-    "Problem", "Batch", "make_problem", "simulate_batch", "evaluate", "Distribution",
-    "summarize", "circle", "lawnmower", "figure8", "planar", "actuator", "controllers",
-    "disturbances", "distributions", "dynamics", "io", "loop", "metrics", "paths", "payload",
-    "plant", "problem", "rollout", "scenario", "sim", "status", "summary", "Status", "OK",
-    "NONFINITE", "ERROR_BOUND", "STATUS_NAMES",
+    "Actuator",
+    "RobotParams",
+    "Gains",
+    "gains",
+    "Controller",
+    "Path",
+    "Reference",
+    "Scenario",
+    "Spec",
+    "SimResult",
+    "OpenLoopResult",
+    "simulate",
+    "simulate_open_loop",
+    "closed_loop",
+    "Problem",
+    "Batch",
+    "make_problem",
+    "simulate_batch",
+    "evaluate",
+    "Distribution",
+    "summarize",
+    "circle",
+    "lawnmower",
+    "figure8",
+    "planar",
+    "actuator",
+    "controllers",
+    "disturbances",
+    "distributions",
+    "dynamics",
+    "io",
+    "loop",
+    "metrics",
+    "paths",
+    "payload",
+    "plant",
+    "problem",
+    "rollout",
+    "scenario",
+    "sim",
+    "status",
+    "summary",
+    "Status",
+    "OK",
+    "NONFINITE",
+    "ERROR_BOUND",
+    "STATUS_NAMES",
 ]

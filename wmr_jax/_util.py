@@ -1,4 +1,5 @@
 """Small shared helpers: dtype handling, eager validation, safe numerics."""
+
 from __future__ import annotations
 
 import math
@@ -134,7 +135,8 @@ def check_positive_int(name: str, value, *, minimum: int = 1) -> int:
 def check_time_step(name: str, value) -> float:
     """A positive finite number (not a string, not a boolean), as a float."""
     if isinstance(value, (str, bytes, bool, np.bool_)) or (
-            hasattr(value, "dtype") and not np.issubdtype(np.asarray(value).dtype, np.number)):
+        hasattr(value, "dtype") and not np.issubdtype(np.asarray(value).dtype, np.number)
+    ):
         raise ValueError(f"{name} must be a number, got {short_repr(value)}")
     if getattr(value, "shape", ()) != ():
         raise ValueError(f"{name} must be a scalar, got shape {value.shape}")

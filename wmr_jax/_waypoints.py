@@ -16,6 +16,7 @@ samples (a cusp), a turn radius not above the tracked point's offset d, and (d >
 heading that would make the axle move backward or (with ``wheel_rate_max``) a wheel rate
 above the limit.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -49,9 +50,9 @@ def spline_coefficients(t, y):
     m = np.empty(n)
     m[0], m[-1] = s0, s1
     if n > 2:  # tridiagonal system for the interior slopes (C^2 at the knots), Thomas
-        a = h[1:]             # sub-diagonal coefficient of m_{i-1}
+        a = h[1:]  # sub-diagonal coefficient of m_{i-1}
         b = 2.0 * (h[:-1] + h[1:])
-        c = h[:-1].copy()     # super-diagonal coefficient of m_{i+1}
+        c = h[:-1].copy()  # super-diagonal coefficient of m_{i+1}
         rhs = 3.0 * (h[1:] * dl[:-1] + h[:-1] * dl[1:])
         rhs[0] -= a[0] * s0
         rhs[-1] -= c[-1] * s1
@@ -89,22 +90,26 @@ def _check_shape(t, x, y, label_row):
     for name, a in (("t", t), ("x", x), ("y", y)):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
-            raise ValueError(f"path at {label_row(bad[0])}: {name} is not finite "
-                             f"({a[bad[0]]!r})")
+            raise ValueError(f"path at {label_row(bad[0])}: {name} is not finite ({a[bad[0]]!r})")
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = bad[0] + 1
-        raise ValueError(f"path at {label_row(i)}: t must increase, got t = {t[i]!r} after "
-                         f"{t[i - 1]!r}")
+        raise ValueError(
+            f"path at {label_row(i)}: t must increase, got t = {t[i]!r} after {t[i - 1]!r}"
+        )
 
 
 def _check_motion(tt, vel, acc, p: RobotParams, v_max, min_speed, wheel_rate_max, label):
     speed = np.hypot(vel[:, 0], vel[:, 1])
     k = int(np.argmin(speed))
     if speed[k] < min_speed:
-        _fail(f"speed {speed[k]:.3g} m/s is below min_speed = {min_speed} m/s: the heading is "
-              "undefined (a stop or a cusp)", tt[k], label)
+        _fail(
+            f"speed {speed[k]:.3g} m/s is below min_speed = {min_speed} m/s: the heading is "
+            "undefined (a stop or a cusp)",
+            tt[k],
+            label,
+        )
     k = int(np.argmax(speed))
     if speed[k] > v_max:
         _fail(f"speed {speed[k]:.4g} m/s is above v_max = {v_max} m/s", tt[k], label)
@@ -112,21 +117,32 @@ def _check_motion(tt, vel, acc, p: RobotParams, v_max, min_speed, wheel_rate_max
     turn = np.abs(np.angle(np.exp(1j * np.diff(ang))))
     k = int(np.argmax(turn))
     if turn[k] > 0.5 * math.pi:
-        _fail(f"the direction of travel reverses ({math.degrees(turn[k]):.0f} degrees between "
-              "two close samples): a cusp", tt[k], label)
+        _fail(
+            f"the direction of travel reverses ({math.degrees(turn[k]):.0f} degrees between "
+            "two close samples): a cusp",
+            tt[k],
+            label,
+        )
     kappa = (vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]) / speed**3
     d = float(np.asarray(p.d))
     k = int(np.argmax(np.abs(kappa)))
     if d > 0 and abs(kappa[k]) * d >= 1.0:
-        _fail(f"turn radius {1 / abs(kappa[k]):.3g} m is not above the tracked point's offset "
-              f"d = {d} m: the robot cannot make it", tt[k], label)
+        _fail(
+            f"turn radius {1 / abs(kappa[k]):.3g} m is not above the tracked point's offset "
+            f"d = {d} m: the robot cannot make it",
+            tt[k],
+            label,
+        )
     if d == 0 and wheel_rate_max is not None:  # heading = tangent: v = speed, w = kappa speed
         b, r = float(np.asarray(p.b)), float(np.asarray(p.r))
         wr = (speed + 0.5 * b * np.abs(kappa) * speed) / r
         k = int(np.argmax(wr))
         if wr[k] > wheel_rate_max:
-            _fail(f"wheel rate {wr[k]:.4g} rad/s is above wheel_rate_max = {wheel_rate_max}",
-                  tt[k], label)
+            _fail(
+                f"wheel rate {wr[k]:.4g} rad/s is above wheel_rate_max = {wheel_rate_max}",
+                tt[k],
+                label,
+            )
     return kappa
 
 
@@ -145,18 +161,28 @@ def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, labe
         v_ax = vk[0] * c + vk[1] * s
         w = (-vk[0] * s + vk[1] * c) / d
         if v_ax <= 0:
-            _fail(f"the axle would have to move backward (forward speed {v_ax:.3g} m/s): "
-                  "the tracked point turns too sharply for this robot", tt[k], label)
+            _fail(
+                f"the axle would have to move backward (forward speed {v_ax:.3g} m/s): "
+                "the tracked point turns too sharply for this robot",
+                tt[k],
+                label,
+            )
         if wheel_rate_max is not None:
             wr = max(abs(v_ax + 0.5 * b * w), abs(v_ax - 0.5 * b * w)) / r
             if wr > wheel_rate_max:
-                _fail(f"wheel rate {wr:.4g} rad/s is above wheel_rate_max = {wheel_rate_max}",
-                      tt[k], label)
+                _fail(
+                    f"wheel rate {wr:.4g} rad/s is above wheel_rate_max = {wheel_rate_max}",
+                    tt[k],
+                    label,
+                )
         if k + 1 == tt.size:
             break
         h = tt[k + 1] - tt[k]
         n = max(1, math.ceil(h * float(np.hypot(*vk)) / (0.5 * d)))  # RK4 stable steps
-        f = lambda sx, ph: (-vel(sx)[0] * math.sin(ph) + vel(sx)[1] * math.cos(ph)) / d
+
+        def f(sx, ph):
+            return (-vel(sx)[0] * math.sin(ph) + vel(sx)[1] * math.cos(ph)) / d
+
         for j in range(n):
             t0, hh = tt[k] + j * h / n, h / n
             k1 = f(t0, phi)
@@ -176,8 +202,10 @@ def _make_path(knots, coef, name, size_m, t_final):
 
         def sample(self, params, t_final, td):
             if t_final > self.t_final * (1 + 1e-9) + 1e-12:
-                raise ValueError(f"t_final = {t_final} s is past the end of path "
-                                 f"{self.name!r} ({self.t_final} s)")
+                raise ValueError(
+                    f"t_final = {t_final} s is past the end of path "
+                    f"{self.name!r} ({self.t_final} s)"
+                )
             return Path.sample(self, params, t_final, td)
 
     def xy_all(s):
@@ -192,8 +220,8 @@ def _make_path(knots, coef, name, size_m, t_final):
         (_, xd, xdd), (_, yd, ydd) = xy_all(s)
         sn, cs = jnp.sin(z[2]), jnp.cos(z[2])
         dpos = p.d > 0
-        w_d = (-xd * sn + yd * cs) / jnp.where(dpos, p.d, 1.0)        # (6)
-        w_0 = (xd * ydd - yd * xdd) / (xd * xd + yd * yd)             # tangent's turn rate
+        w_d = (-xd * sn + yd * cs) / jnp.where(dpos, p.d, 1.0)  # (6)
+        w_0 = (xd * ydd - yd * xdd) / (xd * xd + yd * yd)  # tangent's turn rate
         w = jnp.where(dpos, w_d, w_0)
         v = xd * cs + yd * sn
         return jnp.stack([xd, yd, w, (v + 0.5 * p.b * w) / p.r, (v - 0.5 * p.b * w) / p.r])
@@ -208,9 +236,19 @@ def _make_path(knots, coef, name, size_m, t_final):
     return WaypointPath(name, size_m, t_final, rates=rates, z0=z0, xy=xy)
 
 
-def from_waypoints(points, t=None, *, speed: float | None = None, params: RobotParams | None = None,
-                   v_max: float = 2.0, min_speed: float = 1e-3, wheel_rate_max: float | None = None,
-                   name: str = "waypoints", size_m: float | None = None, _label_row=None):
+def from_waypoints(
+    points,
+    t=None,
+    *,
+    speed: float | None = None,
+    params: RobotParams | None = None,
+    v_max: float = 2.0,
+    min_speed: float = 1e-3,
+    wheel_rate_max: float | None = None,
+    name: str = "waypoints",
+    size_m: float | None = None,
+    _label_row=None,
+):
     """A smooth, constraint-consistent reference through waypoints of the tracked point.
 
     points  (N, 2) positions (x, y) [m] of the tracked point P, N >= 4
@@ -258,9 +296,16 @@ def from_waypoints(points, t=None, *, speed: float | None = None, params: RobotP
 
 
 # --------------------------------------------------------------------------------- CSV
-def from_csv(file, *, params: RobotParams | None = None, v_max: float = 2.0,
-             min_speed: float = 1e-3, wheel_rate_max: float | None = None,
-             name: str | None = None, size_m: float | None = None):
+def from_csv(
+    file,
+    *,
+    params: RobotParams | None = None,
+    v_max: float = 2.0,
+    min_speed: float = 1e-3,
+    wheel_rate_max: float | None = None,
+    name: str | None = None,
+    size_m: float | None = None,
+):
     """A reference from a CSV file with a header naming the columns t, x, y (any order;
     s, m, m of the tracked point). Blank lines and lines starting with '#' are skipped.
     Errors name the file and the line. The rest as ``from_waypoints``."""
@@ -286,19 +331,23 @@ def from_csv(file, *, params: RobotParams | None = None, v_max: float = 2.0,
         if header is None:
             header = [c.lower() for c in cells]
             if sorted(header) != ["t", "x", "y"]:
-                raise ValueError(f"path file {fname!r} line {ln}: the header must name the "
-                                 f"columns t, x, y (s, m, m), got {', '.join(cells)}")
+                raise ValueError(
+                    f"path file {fname!r} line {ln}: the header must name the "
+                    f"columns t, x, y (s, m, m), got {', '.join(cells)}"
+                )
             continue
         if len(cells) != 3:
-            raise ValueError(f"path file {fname!r} line {ln}: expected 3 values (t, x, y), "
-                             f"got {len(cells)}")
+            raise ValueError(
+                f"path file {fname!r} line {ln}: expected 3 values (t, x, y), got {len(cells)}"
+            )
         vals = []
-        for col, c in zip(header, cells):
+        for col, c in zip(header, cells, strict=False):
             try:
                 vals.append(float(c))
             except ValueError:
-                raise ValueError(f"path file {fname!r} line {ln}, column {col}: {c!r} is not "
-                                 "a number") from None
+                raise ValueError(
+                    f"path file {fname!r} line {ln}, column {col}: {c!r} is not a number"
+                ) from None
         rows.append(vals)
         lines.append(ln)
     if header is None:
@@ -307,9 +356,16 @@ def from_csv(file, *, params: RobotParams | None = None, v_max: float = 2.0,
     col = {h: a[:, i] for i, h in enumerate(header)}
     base = os.path.splitext(os.path.basename(fname))[0]
     try:
-        return from_waypoints(np.stack([col["x"], col["y"]], 1), col["t"], params=params,
-                              v_max=v_max, min_speed=min_speed, wheel_rate_max=wheel_rate_max,
-                              name=name or base, size_m=size_m,
-                              _label_row=lambda i: f"line {lines[int(i)]}")
+        return from_waypoints(
+            np.stack([col["x"], col["y"]], 1),
+            col["t"],
+            params=params,
+            v_max=v_max,
+            min_speed=min_speed,
+            wheel_rate_max=wheel_rate_max,
+            name=name or base,
+            size_m=size_m,
+            _label_row=lambda i: f"line {lines[int(i)]}",
+        )
     except ValueError as e:
         raise ValueError(f"path file {fname!r}: {str(e).removeprefix('path ')}") from None

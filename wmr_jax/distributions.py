@@ -7,6 +7,7 @@ Monte-Carlo studies, the stress report) draws the same scenario for the same see
 index, whatever the batch, chunk or device split. ``from_dict`` / ``from_toml`` build a
 distribution from user files and reject unknown keys; ``preset`` names the built-ins.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,23 +34,23 @@ class Distribution:
     """
 
     base: str = "paper"
-    payload_mass: tuple = (0.0, 12.0)      # kg, one extra mass carried all run
-    payload_px: tuple = (-0.30, 0.20)      # m ahead of the axle
-    payload_py: tuple = (-0.15, 0.15)      # m left of the axle
-    inertia_delta: tuple = (0.0, 0.5)      # kg m^2 extra yaw inertia (distributed load)
-    step_prob: float = 0.5                 # probability of a +-3 kg step event
-    step_mass: tuple = (2.0, 4.0)          # kg
-    viscous: tuple = (0.0, 0.8)            # N m s/rad per wheel
-    coulomb: tuple = (0.0, 0.8)            # N m per wheel
-    slip_prob: float = 0.5                 # probability of one slip event
+    payload_mass: tuple = (0.0, 12.0)  # kg, one extra mass carried all run
+    payload_px: tuple = (-0.30, 0.20)  # m ahead of the axle
+    payload_py: tuple = (-0.15, 0.15)  # m left of the axle
+    inertia_delta: tuple = (0.0, 0.5)  # kg m^2 extra yaw inertia (distributed load)
+    step_prob: float = 0.5  # probability of a +-3 kg step event
+    step_mass: tuple = (2.0, 4.0)  # kg
+    viscous: tuple = (0.0, 0.8)  # N m s/rad per wheel
+    coulomb: tuple = (0.0, 0.8)  # N m per wheel
+    slip_prob: float = 0.5  # probability of one slip event
     slip_kappa: tuple = (0.1, 0.5)
     wheel_radius_err: tuple = (-0.01, 0.01)  # relative, per wheel
-    noise_pos: tuple = (0.0, 1e-3)         # m (and rad for phi) std
-    t_final: float = 25.0                  # s, horizon over which events are placed
-    torque_limit: float = math.inf         # N m per wheel (inf: none)
-    encoders: bool = False                 # Drishti's encoder quantisation and rate noise
-    delay: tuple = (0.0, 0.0)              # s, actuator input delay (docs/actuator.md)
-    tau_lag: tuple = (0.0, 0.0)            # s, first-order torque lag time constant
+    noise_pos: tuple = (0.0, 1e-3)  # m (and rad for phi) std
+    t_final: float = 25.0  # s, horizon over which events are placed
+    torque_limit: float = math.inf  # N m per wheel (inf: none)
+    encoders: bool = False  # Drishti's encoder quantisation and rate noise
+    delay: tuple = (0.0, 0.0)  # s, actuator input delay (docs/actuator.md)
+    tau_lag: tuple = (0.0, 0.0)  # s, first-order torque lag time constant
 
     def __post_init__(self):
         if not isinstance(self.base, str) or self.base not in ("paper", "none"):
@@ -57,31 +58,50 @@ class Distribution:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if f.type == "tuple" or isinstance(v, tuple):
-                if not isinstance(v, tuple) or len(v) != 2 or not all(
-                        _is_number(x) and math.isfinite(x) for x in v):
-                    raise ValueError(f"distribution {f.name} must be a finite (lo, hi) pair, "
-                                     f"got {v!r}")
+                if (
+                    not isinstance(v, tuple)
+                    or len(v) != 2
+                    or not all(_is_number(x) and math.isfinite(x) for x in v)
+                ):
+                    raise ValueError(
+                        f"distribution {f.name} must be a finite (lo, hi) pair, got {v!r}"
+                    )
                 if v[0] > v[1]:
                     raise ValueError(f"distribution {f.name}: lo > hi in {v!r}")
         for name in ("step_prob", "slip_prob"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"distribution {name} must be in [0, 1], got {v!r}")
-        for name in ("payload_mass", "inertia_delta", "step_mass", "viscous", "coulomb",
-                     "noise_pos", "delay", "tau_lag"):
+        for name in (
+            "payload_mass",
+            "inertia_delta",
+            "step_mass",
+            "viscous",
+            "coulomb",
+            "noise_pos",
+            "delay",
+            "tau_lag",
+        ):
             if getattr(self, name)[0] < 0:
-                raise ValueError(f"distribution {name} must be non-negative, "
-                                 f"got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"distribution {name} must be non-negative, got {getattr(self, name)!r}"
+                )
         if not (0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0):
-            raise ValueError(f"distribution slip_kappa must lie in [0, 1), "
-                             f"got {self.slip_kappa!r}")
+            raise ValueError(f"distribution slip_kappa must lie in [0, 1), got {self.slip_kappa!r}")
         if not self.wheel_radius_err[0] > -1.0:
-            raise ValueError("distribution wheel_radius_err must be > -1 (a wheel radius "
-                             f"(1 + err) r above 0), got {self.wheel_radius_err!r}")
+            raise ValueError(
+                "distribution wheel_radius_err must be > -1 (a wheel radius "
+                f"(1 + err) r above 0), got {self.wheel_radius_err!r}"
+            )
         for name in ("t_final", "torque_limit"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 \
-                    or (name == "t_final" and not math.isfinite(v)) or math.isnan(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not v > 0
+                or (name == "t_final" and not math.isfinite(v))
+                or math.isnan(v)
+            ):
                 raise ValueError(f"distribution {name} must be a positive number, got {v!r}")
         if not isinstance(self.encoders, bool):
             raise ValueError(f"distribution encoders must be true or false, got {self.encoders!r}")
@@ -91,8 +111,10 @@ def model_flags(dist: Distribution) -> dict:
     """The ``Spec`` model flags a batch drawn from ``dist`` needs (static): sensor noise
     when its pose-noise range or the encoders' rate noise can be non-zero, the actuator
     path when delay or lag can be non-zero. Sampling inside jit cannot decide them."""
-    return {"noise": dist.noise_pos[1] > 0 or dist.encoders,
-            "actuator": dist.delay[1] > 0 or dist.tau_lag[1] > 0}
+    return {
+        "noise": dist.noise_pos[1] > 0 or dist.encoders,
+        "actuator": dist.delay[1] > 0 or dist.tau_lag[1] > 0,
+    }
 
 
 def _is_number(x) -> bool:
@@ -111,8 +133,7 @@ def from_dict(d: dict) -> Distribution:
     for k, v in d.items():
         if isinstance(v, list):
             if not all(_is_number(x) for x in v):
-                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, "
-                                 f"got {v!r}")
+                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}")
             v = tuple(float(x) for x in v)
         kw[k] = v
     return Distribution(**kw)
@@ -129,23 +150,47 @@ def from_toml(path: str) -> Distribution:
     if "distribution" in d:
         outside = sorted(set(d) - {"distribution"})
         if outside:
-            raise ValueError(f"distribution file {path!r}: key(s) outside the [distribution] "
-                             f"table: {', '.join(outside)} (put every key in the table)")
+            raise ValueError(
+                f"distribution file {path!r}: key(s) outside the [distribution] "
+                f"table: {', '.join(outside)} (put every key in the table)"
+            )
         d = d["distribution"]
     return from_dict(d)
 
 
 def _table(d) -> dict:
-    return {"payload_mass": d["mass"], "payload_px": d["px"], "payload_py": d["py"],
-            "inertia_delta": d["dI"], "step_mass": d["step_m"], "viscous": d["visc"],
-            "coulomb": d["coul"], "slip_kappa": d["kap"], "wheel_radius_err_r": d["rerr"][..., 0],
-            "delay": d["delay"], "tau_lag": d["tau_lag"],
-            "wheel_radius_err_l": d["rerr"][..., 1], "noise_pos": d["noise"]}
+    return {
+        "payload_mass": d["mass"],
+        "payload_px": d["px"],
+        "payload_py": d["py"],
+        "inertia_delta": d["dI"],
+        "step_mass": d["step_m"],
+        "viscous": d["visc"],
+        "coulomb": d["coul"],
+        "slip_kappa": d["kap"],
+        "wheel_radius_err_r": d["rerr"][..., 0],
+        "delay": d["delay"],
+        "tau_lag": d["tau_lag"],
+        "wheel_radius_err_l": d["rerr"][..., 1],
+        "noise_pos": d["noise"],
+    }
 
 
-TABLE_KEYS = ("payload_mass", "payload_px", "payload_py", "inertia_delta", "step_mass", "viscous",
-              "coulomb", "slip_kappa", "wheel_radius_err_r", "wheel_radius_err_l", "noise_pos",
-              "delay", "tau_lag")
+TABLE_KEYS = (
+    "payload_mass",
+    "payload_px",
+    "payload_py",
+    "inertia_delta",
+    "step_mass",
+    "viscous",
+    "coulomb",
+    "slip_kappa",
+    "wheel_radius_err_r",
+    "wheel_radius_err_l",
+    "noise_pos",
+    "delay",
+    "tau_lag",
+)
 
 
 def _build(dist: Distribution, base_params: RobotParams, x: dict):
@@ -162,11 +207,16 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
         t_on=base.payload.t_on.at[0].set(0.0).at[1].set(x["step_t0"]),
         t_off=base.payload.t_off.at[0].set(jnp.inf).at[1].set(x["step_t1"]),
     )
-    fr = _dist.Friction(jnp.stack([x["visc"], x["visc"]]), jnp.stack([x["coul"], x["coul"]]),
-                        jnp.asarray(0.05, dt))
+    fr = _dist.Friction(
+        jnp.stack([x["visc"], x["visc"]]), jnp.stack([x["coul"], x["coul"]]), jnp.asarray(0.05, dt)
+    )
     sl = _dist.Slip.off()
-    sl = sl._replace(t0=sl.t0.at[0].set(x["slip_t0"]), dur=sl.dur.at[0].set(0.6),
-                     kappa_r=sl.kappa_r.at[0].set(x["kap"]), r_err=x["rerr"])
+    sl = sl._replace(
+        t0=sl.t0.at[0].set(x["slip_t0"]),
+        dur=sl.dur.at[0].set(0.6),
+        kappa_r=sl.kappa_r.at[0].set(x["kap"]),
+        r_err=x["rerr"],
+    )
     z = jnp.zeros((), dt)
     noise_q = jnp.stack([x["noise"], x["noise"], x["noise"], z, z])
     if dist.encoders:
@@ -175,12 +225,20 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
     else:
         sn = _dist.Sensing(noise_q, jnp.zeros(5, dt), jnp.zeros(5, dt))
     act = base.actuator._replace(delay=x["delay"], tau_lag=x["tau_lag"])
-    scen = base._replace(payload=pl, friction=fr, slip=sl, sensing=sn, key=x["key"],
-                         tau_max=jnp.full(2, dist.torque_limit, dt), actuator=act)
+    scen = base._replace(
+        payload=pl,
+        friction=fr,
+        slip=sl,
+        sensing=sn,
+        key=x["key"],
+        tau_max=jnp.full(2, dist.torque_limit, dt),
+        actuator=act,
+    )
     bp = base_params
     params = jax.tree_util.tree_unflatten(
         jax.tree_util.tree_structure(bp),
-        [bp.m, bp.K, bp.I + x["dI"], bp.Iw, bp.d, bp.b, bp.r, bp.K_y])
+        [bp.m, bp.K, bp.I + x["dI"], bp.Iw, bp.d, bp.b, bp.r, bp.K_y],
+    )
     return params, scen
 
 
@@ -197,14 +255,22 @@ def _draw_one(dist: Distribution, key) -> dict:
     slip_on = jax.random.bernoulli(ks[10], jnp.float32(dist.slip_prob))
     step_t0 = u(ks[6], (0.1 * T, 0.6 * T))
     return dict(
-        mass=u(ks[0], dist.payload_mass), px=u(ks[1], dist.payload_px),
-        py=u(ks[2], dist.payload_py), dI=u(ks[3], dist.inertia_delta),
-        step_m=jnp.where(step_on, u(ks[5], dist.step_mass), 0.0), step_t0=step_t0,
-        step_t1=step_t0 + u(ks[7], (0.1 * T, 0.3 * T)), visc=u(ks[8], dist.viscous),
-        coul=u(ks[9], dist.coulomb), kap=jnp.where(slip_on, u(ks[11], dist.slip_kappa), 0.0),
+        mass=u(ks[0], dist.payload_mass),
+        px=u(ks[1], dist.payload_px),
+        py=u(ks[2], dist.payload_py),
+        dI=u(ks[3], dist.inertia_delta),
+        step_m=jnp.where(step_on, u(ks[5], dist.step_mass), 0.0),
+        step_t0=step_t0,
+        step_t1=step_t0 + u(ks[7], (0.1 * T, 0.3 * T)),
+        visc=u(ks[8], dist.viscous),
+        coul=u(ks[9], dist.coulomb),
+        kap=jnp.where(slip_on, u(ks[11], dist.slip_kappa), 0.0),
         slip_t0=u(ks[12], (0.1 * T, 0.9 * T)),
         rerr=jax.random.uniform(ks[13], (2,), jnp.float32, *dist.wheel_radius_err).astype(dt),
-        noise=u(ks[14], dist.noise_pos), key=ks[15], **_draw_actuator(dist, key))
+        noise=u(ks[14], dist.noise_pos),
+        key=ks[15],
+        **_draw_actuator(dist, key),
+    )
 
 
 def _draw_actuator(dist: Distribution, key) -> dict:
@@ -231,8 +297,10 @@ MAX_INDEX = 2**32 - 1
 def check_index_range(start: int, n: int) -> None:
     """Refuse index ranges the sampler cannot address distinctly (fold_in takes 32 bits)."""
     if start < 0 or start + n - 1 > MAX_INDEX:
-        raise ValueError(f"scenario indices {start}..{start + n - 1} exceed the sampler's "
-                         f"range 0..{MAX_INDEX} (fold_in keys are 32-bit)")
+        raise ValueError(
+            f"scenario indices {start}..{start + n - 1} exceed the sampler's "
+            f"range 0..{MAX_INDEX} (fold_in keys are 32-bit)"
+        )
 
 
 def sample(dist: Distribution, key, index, base_params: RobotParams | None = None):
@@ -267,8 +335,11 @@ def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:
     of a batch mean w.r.t. that parameter)."""
     params, scen = batch
     pl = scen.payload
-    pl = pl._replace(mass=pl.mass.at[..., 0].add(mass), px=pl.px.at[..., 0:2].add(px),
-                     py=pl.py.at[..., 0].add(py).at[..., 1].add(-py))
+    pl = pl._replace(
+        mass=pl.mass.at[..., 0].add(mass),
+        px=pl.px.at[..., 0:2].add(px),
+        py=pl.py.at[..., 0].add(py).at[..., 1].add(-py),
+    )
     return Batch(params.replace(r=params.r + r), scen._replace(payload=pl))
 
 
@@ -293,10 +364,18 @@ def preset(name: str, t_final: float = 25.0, *, actuator: bool = False) -> Distr
     if name == "paper":
         return Distribution(t_final=t_final, **act)
     if name == "experiment":
-        return Distribution(base="none", payload_mass=(5.0, 8.0), step_prob=1.0,
-                            slip_prob=0.8, viscous=(0.2, 1.0), coulomb=(0.2, 1.0),
-                            t_final=t_final, torque_limit=_scen.DRISHTI_TAU_MAX, encoders=True,
-                            **act)
+        return Distribution(
+            base="none",
+            payload_mass=(5.0, 8.0),
+            step_prob=1.0,
+            slip_prob=0.8,
+            viscous=(0.2, 1.0),
+            coulomb=(0.2, 1.0),
+            t_final=t_final,
+            torque_limit=_scen.DRISHTI_TAU_MAX,
+            encoders=True,
+            **act,
+        )
     if name == "none":
         return Distribution(base="none", t_final=t_final, **act)
     raise ValueError(f"unknown payload distribution {name!r}; choose from {', '.join(PRESETS)}")

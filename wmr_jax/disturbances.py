@@ -4,6 +4,7 @@ Each is a small pytree; all are off at their defaults. Events use the smooth pol
 bump 16 u^2 (1 - u)^2, u = (t - t0)/dur on [0, 1] (C^1, peak 1 at mid-event, no
 transcendental functions on the hot path) so that the plant stays differentiable.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -49,11 +50,11 @@ class Slip(NamedTuple):
     r_err is a constant relative wheel-radius error (right, left) of the true plant.
     """
 
-    t0: jax.Array       # (N_EVENTS,) s
-    dur: jax.Array      # (N_EVENTS,) s
+    t0: jax.Array  # (N_EVENTS,) s
+    dur: jax.Array  # (N_EVENTS,) s
     kappa_r: jax.Array  # (N_EVENTS,) slip ratio of the right wheel at the peak, in [0, 1)
     kappa_l: jax.Array  # (N_EVENTS,)
-    r_err: jax.Array    # (2,)
+    r_err: jax.Array  # (2,)
 
     @classmethod
     def off(cls):
@@ -65,9 +66,9 @@ class Slip(NamedTuple):
 class Skid(NamedTuple):
     """Lateral skid events: a lateral velocity of the reference point (peak v, m/s)."""
 
-    t0: jax.Array   # (N_EVENTS,)
+    t0: jax.Array  # (N_EVENTS,)
     dur: jax.Array  # (N_EVENTS,)
-    v: jax.Array    # (N_EVENTS,) m/s
+    v: jax.Array  # (N_EVENTS,) m/s
 
     @classmethod
     def off(cls):
@@ -79,9 +80,9 @@ class Skid(NamedTuple):
 class Sensing(NamedTuple):
     """Measurement model: q_meas = quantise(q + noise), qd_meas = qd + noise."""
 
-    noise_q: jax.Array   # (5,) std of position noise [m, m, rad, rad, rad]
+    noise_q: jax.Array  # (5,) std of position noise [m, m, rad, rad, rad]
     noise_qd: jax.Array  # (5,) std of velocity noise
-    quant_q: jax.Array   # (5,) quantisation step (0: none); encoders on the wheel angles
+    quant_q: jax.Array  # (5,) quantisation step (0: none); encoders on the wheel angles
 
     @classmethod
     def ideal(cls):
@@ -94,9 +95,11 @@ class Sensing(NamedTuple):
         1 mm / 1 mrad pose noise, 0.01 rad/s wheel-rate noise."""
         dt = float_dtype()
         enc = 2.0 * jnp.pi / (500 * 4 * 91)
-        return cls(jnp.asarray([1e-3, 1e-3, 1e-3, 0.0, 0.0], dt),
-                   jnp.asarray([2e-3, 2e-3, 2e-3, 1e-2, 1e-2], dt),
-                   jnp.asarray([0.0, 0.0, 0.0, enc, enc], dt))
+        return cls(
+            jnp.asarray([1e-3, 1e-3, 1e-3, 0.0, 0.0], dt),
+            jnp.asarray([2e-3, 2e-3, 2e-3, 1e-2, 1e-2], dt),
+            jnp.asarray([0.0, 0.0, 0.0, enc, enc], dt),
+        )
 
 
 def measure(sn: Sensing, key, q, qd, k, noise: bool = True):
@@ -133,10 +136,14 @@ def contact_at(r, slip: Slip, skid: Skid, t) -> Contact:
     r_r = r * (1.0 + slip.r_err[0])
     r_l = r * (1.0 + slip.r_err[1])
     bs, dbs = _bump(t, skid.t0, skid.dur)
-    return Contact(a_r=r_r * fr, a_l=r_l * fl,
-                   a_r_dot=-r_r * jnp.sum(slip.kappa_r * db),
-                   a_l_dot=-r_l * jnp.sum(slip.kappa_l * db),
-                   v_sk=jnp.sum(skid.v * bs), v_sk_dot=jnp.sum(skid.v * dbs))
+    return Contact(
+        a_r=r_r * fr,
+        a_l=r_l * fl,
+        a_r_dot=-r_r * jnp.sum(slip.kappa_r * db),
+        a_l_dot=-r_l * jnp.sum(slip.kappa_l * db),
+        v_sk=jnp.sum(skid.v * bs),
+        v_sk_dot=jnp.sum(skid.v * dbs),
+    )
 
 
 def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0)) -> Slip:
@@ -149,9 +156,17 @@ def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0
     d = jax.random.uniform(k2, (n,), jnp.float32, *dur).astype(dt)
     kap = jax.random.uniform(k3, (n,), jnp.float32, *kappa).astype(dt)
     right = jax.random.bernoulli(k4, jnp.float32(0.5), (n,))
-    pad = lambda a, v: jnp.concatenate([a, jnp.full(N_EVENTS - n, v, dt)])
-    return Slip(pad(t0, 0.0), pad(d, 1.0), pad(jnp.where(right, kap, 0.0), 0.0),
-                pad(jnp.where(right, 0.0, kap), 0.0), jnp.zeros(2, dt))
+
+    def pad(a, v):
+        return jnp.concatenate([a, jnp.full(N_EVENTS - n, v, dt)])
+
+    return Slip(
+        pad(t0, 0.0),
+        pad(d, 1.0),
+        pad(jnp.where(right, kap, 0.0), 0.0),
+        pad(jnp.where(right, 0.0, kap), 0.0),
+        jnp.zeros(2, dt),
+    )
 
 
 # ------------------------------------------------------------------ hot path (closed loop)
@@ -171,11 +186,20 @@ class ContactCoeffs(NamedTuple):
 
 
 def contact_coefficients(r, slip: Slip, skid: Skid) -> ContactCoeffs:
-    split = lambda a: tuple(a[i] for i in range(N_EVENTS))
-    return ContactCoeffs(r * (1.0 + slip.r_err[0]), r * (1.0 + slip.r_err[1]),
-                         split(slip.t0), split(1.0 / slip.dur), split(slip.kappa_r),
-                         split(slip.kappa_l), split(skid.t0), split(1.0 / skid.dur),
-                         split(skid.v))
+    def split(a):
+        return tuple(a[i] for i in range(N_EVENTS))
+
+    return ContactCoeffs(
+        r * (1.0 + slip.r_err[0]),
+        r * (1.0 + slip.r_err[1]),
+        split(slip.t0),
+        split(1.0 / slip.dur),
+        split(slip.kappa_r),
+        split(slip.kappa_l),
+        split(skid.t0),
+        split(1.0 / skid.dur),
+        split(skid.v),
+    )
 
 
 def contact_from(co: ContactCoeffs, t) -> Contact:
@@ -193,5 +217,11 @@ def contact_from(co: ContactCoeffs, t) -> Contact:
         fl, dfl = fl + co.kappa_l[i] * b, dfl + co.kappa_l[i] * db
         b, db = bump(co.skid_t0[i], co.skid_inv_dur[i])
         vs, dvs = vs + co.skid_v[i] * b, dvs + co.skid_v[i] * db
-    return Contact(a_r=co.r_r * (1.0 - fr), a_l=co.r_l * (1.0 - fl), a_r_dot=-co.r_r * dfr,
-                   a_l_dot=-co.r_l * dfl, v_sk=vs, v_sk_dot=dvs)
+    return Contact(
+        a_r=co.r_r * (1.0 - fr),
+        a_l=co.r_l * (1.0 - fl),
+        a_r_dot=-co.r_r * dfr,
+        a_l_dot=-co.r_l * dfl,
+        v_sk=vs,
+        v_sk_dot=dvs,
+    )

@@ -17,6 +17,7 @@ left wheel; A(q) has rows (6) (-s, c, -d, 0, 0), (7) (-c, -s, -b/2, r, 0),
 (8) (-c, -s, b/2, 0, r); the multipliers are computed from the constrained system, never
 from (10)-(12).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -98,9 +99,26 @@ def reduced(p: RobotParams, c: Contact) -> Reduced:
     h22 = p.m * al_l * al_l + 2.0 * Ky * al_l * be_l + J * be_l * be_l + p.Iw
     h12 = p.m * al_r * al_l + Ky * (al_r * be_l + be_r * al_l) + J * be_r * be_l
     inv_det = 1.0 / (h11 * h22 - h12 * h12)
-    return Reduced(al_r, al_l, be_r, be_l, 0.5 * c.a_r_dot, 0.5 * c.a_l_dot,
-                   c.a_r_dot * inv_b, -c.a_l_dot * inv_b, p.m, p.mx, Ky, J, p.d,
-                   c.v_sk, c.v_sk_dot, h22 * inv_det, -h12 * inv_det, h11 * inv_det)
+    return Reduced(
+        al_r,
+        al_l,
+        be_r,
+        be_l,
+        0.5 * c.a_r_dot,
+        0.5 * c.a_l_dot,
+        c.a_r_dot * inv_b,
+        -c.a_l_dot * inv_b,
+        p.m,
+        p.mx,
+        Ky,
+        J,
+        p.d,
+        c.v_sk,
+        c.v_sk_dot,
+        h22 * inv_det,
+        -h12 * inv_det,
+        h11 * inv_det,
+    )
 
 
 def qdot(p: RobotParams, c: Contact, q, eta):
@@ -197,13 +215,15 @@ def mass_matrix(p: RobotParams, q):
     m23 = -p.K * c + p.K_y * s
     z = jnp.zeros_like(s)
     m = p.m + z
-    return jnp.array([
-        [m, z, m13, z, z],
-        [z, m, m23, z, z],
-        [m13, m23, p.I + z, z, z],
-        [z, z, z, p.Iw + z, z],
-        [z, z, z, z, p.Iw + z],
-    ])
+    return jnp.array(
+        [
+            [m, z, m13, z, z],
+            [z, m, m23, z, z],
+            [m13, m23, p.I + z, z, z],
+            [z, z, z, p.Iw + z, z],
+            [z, z, z, z, p.Iw + z],
+        ]
+    )
 
 
 def coriolis(p: RobotParams, q, qd):
@@ -226,11 +246,13 @@ def constraint_matrix(p: RobotParams, q, a_r=None, a_l=None):
     s, c = jnp.sin(q[2]), jnp.cos(q[2])
     z = jnp.zeros_like(s)
     hb = 0.5 * p.b + z
-    return jnp.array([
-        [-s, c, -p.d + z, z, z],
-        [-c, -s, -hb, a_r + z, z],
-        [-c, -s, hb, z, a_l + z],
-    ])
+    return jnp.array(
+        [
+            [-s, c, -p.d + z, z, z],
+            [-c, -s, -hb, a_r + z, z],
+            [-c, -s, hb, z, a_l + z],
+        ]
+    )
 
 
 def null_space(p: RobotParams, q, a_r=None, a_l=None):
@@ -240,13 +262,15 @@ def null_space(p: RobotParams, q, a_r=None, a_l=None):
     s, c = jnp.sin(q[2]), jnp.cos(q[2])
     z = jnp.zeros_like(s)
     o = z + 1.0
-    return jnp.array([
-        [0.5 * a_r * c - p.d * a_r / p.b * s, 0.5 * a_l * c + p.d * a_l / p.b * s],
-        [0.5 * a_r * s + p.d * a_r / p.b * c, 0.5 * a_l * s - p.d * a_l / p.b * c],
-        [a_r / p.b + z, -a_l / p.b + z],
-        [o, z],
-        [z, o],
-    ])
+    return jnp.array(
+        [
+            [0.5 * a_r * c - p.d * a_r / p.b * s, 0.5 * a_l * c + p.d * a_l / p.b * s],
+            [0.5 * a_r * s + p.d * a_r / p.b * c, 0.5 * a_l * s - p.d * a_l / p.b * c],
+            [a_r / p.b + z, -a_l / p.b + z],
+            [o, z],
+            [z, o],
+        ]
+    )
 
 
 def constrained_accel(p: RobotParams, q, qd, tau_net, contact: Contact | None = None):
@@ -260,9 +284,13 @@ def constrained_accel(p: RobotParams, q, qd, tau_net, contact: Contact | None = 
     M = mass_matrix(p, q)
     V = coriolis(p, q, qd)
     B = input_matrix(M.dtype)
-    A_of = lambda phi, ar, al: constraint_matrix(p, q.at[2].set(phi), ar, al)
-    A, Adot = jax.jvp(A_of, (q[2], contact.a_r, contact.a_l),
-                      (qd[2], contact.a_r_dot, contact.a_l_dot))
+
+    def A_of(phi, ar, al):
+        return constraint_matrix(p, q.at[2].set(phi), ar, al)
+
+    A, Adot = jax.jvp(
+        A_of, (q[2], contact.a_r, contact.a_l), (qd[2], contact.a_r_dot, contact.a_l_dot)
+    )
     adot = jnp.stack([contact.v_sk_dot, jnp.zeros_like(q[2]), jnp.zeros_like(q[2])])
     n = 5
     kkt = jnp.zeros((8, 8), M.dtype).at[:n, :n].set(M).at[:n, n:].set(A.T).at[n:, :n].set(A)
@@ -284,8 +312,11 @@ def reduced_accel_matrix(p: RobotParams, q, eta, tau_net, contact: Contact | Non
         return S @ eta + n * vsk
 
     qd = vel(q[2], contact.a_r, contact.a_l, contact.v_sk)
-    _, cvec = jax.jvp(vel, (q[2], contact.a_r, contact.a_l, contact.v_sk),
-                      (qd[2], contact.a_r_dot, contact.a_l_dot, contact.v_sk_dot))
+    _, cvec = jax.jvp(
+        vel,
+        (q[2], contact.a_r, contact.a_l, contact.v_sk),
+        (qd[2], contact.a_r_dot, contact.a_l_dot, contact.v_sk_dot),
+    )
     S = null_space(p, q, contact.a_r, contact.a_l)
     M = mass_matrix(p, q)
     H = S.T @ M @ S

@@ -8,6 +8,7 @@ Golden vectors are computed in float64 from the float64 values of the gains and 
 nominal model as they are written, so a float64 firmware implementation of the same law
 should match them to round-off (about 1e-12 relative).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,11 +38,20 @@ def _inputs(nominal64: RobotParams, n: int, seed: int, td: float):
         q = q_r[k] + rng.normal(size=5) * np.array([0.02, 0.02, 0.05, 0.3, 0.3])
         qd = qd_r[k] + rng.normal(size=5) * np.array([0.02, 0.02, 0.05, 0.3, 0.3])
         obs.append((q, qd))
-    return obs, (q_r[1:n + 1], qd_r[1:n + 1], qdd_r[1:n + 1])
+    return obs, (q_r[1 : n + 1], qd_r[1 : n + 1], qdd_r[1 : n + 1])
 
 
-def golden_vectors(controller_name: str, nominal: RobotParams, gains: Gains, td: float,
-                   n: int = 4, seed: int = 0, *, sat="hard", alloc="weighted") -> dict:
+def golden_vectors(
+    controller_name: str,
+    nominal: RobotParams,
+    gains: Gains,
+    td: float,
+    n: int = 4,
+    seed: int = 0,
+    *,
+    sat="hard",
+    alloc="weighted",
+) -> dict:
     """Inputs and outputs of ``n`` consecutive controller steps, computed in float64.
 
     Returns {"controller", "td", "sat", "alloc", "coordinates", "init": {q, qd, tau_prev},
@@ -66,29 +76,52 @@ def golden_vectors(controller_name: str, nominal: RobotParams, gains: Gains, td:
         steps = []
         for k in range(n):
             q, qd = obs[k + 1]
-            tau, state = step(state, Obs(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau_prev)),
-                              RefSample(jnp.asarray(rq[k]), jnp.asarray(rqd[k]),
-                                        jnp.asarray(rqdd[k])), g64)
+            tau, state = step(
+                state,
+                Obs(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau_prev)),
+                RefSample(jnp.asarray(rq[k]), jnp.asarray(rqd[k]), jnp.asarray(rqdd[k])),
+                g64,
+            )
             leaves = [np.ravel(np.asarray(a, float)) for a in jax.tree_util.tree_leaves(state)]
             flat = np.concatenate(leaves) if leaves else np.zeros(0)
-            steps.append({"q": q.tolist(), "qd": qd.tolist(), "tau_prev": tau_prev.tolist(),
-                          "ref_q": rq[k].tolist(), "ref_qd": rqd[k].tolist(),
-                          "ref_qdd": rqdd[k].tolist(), "tau": np.asarray(tau, float).tolist(),
-                          "state": flat.tolist()})
+            steps.append(
+                {
+                    "q": q.tolist(),
+                    "qd": qd.tolist(),
+                    "tau_prev": tau_prev.tolist(),
+                    "ref_q": rq[k].tolist(),
+                    "ref_qd": rqd[k].tolist(),
+                    "ref_qdd": rqdd[k].tolist(),
+                    "tau": np.asarray(tau, float).tolist(),
+                    "state": flat.tolist(),
+                }
+            )
             tau_prev = np.asarray(tau, float)
     for s in steps:
         if not all(math.isfinite(v) for key in s for v in s[key]):
-            raise ValueError(f"golden vectors of {controller_name!r} are not finite; check the "
-                             "gains and the nominal model")
-    return {"controller": controller_name, "td": td, "sat": sat_name, "alloc": alloc_name,
-            "coordinates": list(COORDINATES),
-            "init": {"q": obs[0][0].tolist(), "qd": obs[0][1].tolist(), "tau_prev": [0.0, 0.0]},
-            "steps": steps, "state_size": len(steps[0]["state"])}
+            raise ValueError(
+                f"golden vectors of {controller_name!r} are not finite; check the "
+                "gains and the nominal model"
+            )
+    return {
+        "controller": controller_name,
+        "td": td,
+        "sat": sat_name,
+        "alloc": alloc_name,
+        "coordinates": list(COORDINATES),
+        "init": {"q": obs[0][0].tolist(), "qd": obs[0][1].tolist(), "tau_prev": [0.0, 0.0]},
+        "steps": steps,
+        "state_size": len(steps[0]["state"]),
+    }
 
 
 def _content(gains: Gains, td: float, nominal: RobotParams, golden: dict) -> dict:
-    return {"gains": {k: clean_floats(np.asarray(getattr(gains, k))) for k in Gains._fields},
-            "td": check_time_step("td", td), "nominal": nominal.to_dict(), "golden": golden}
+    return {
+        "gains": {k: clean_floats(np.asarray(getattr(gains, k))) for k in Gains._fields},
+        "td": check_time_step("td", td),
+        "nominal": nominal.to_dict(),
+        "golden": golden,
+    }
 
 
 # ------------------------------------------------------------------------------- YAML
@@ -108,20 +141,31 @@ def _seq(a) -> str:
     return "[" + ", ".join(_num(v) for v in a) + "]"
 
 
-def to_yaml(gains: Gains, td: float, nominal: RobotParams, golden: dict, *,
-            node: str = "wmr_controller") -> str:
+def to_yaml(
+    gains: Gains, td: float, nominal: RobotParams, golden: dict, *, node: str = "wmr_controller"
+) -> str:
     """A ROS 2 parameter file (``node: ros__parameters: ...``); nested maps become dotted
     parameter names (gains.lam, golden.step_0.tau, ...); every number is a double."""
     c = _content(gains, td, nominal, golden)
-    L = [f"# wmr-jax export: {golden['controller']} gains, td, nominal model, golden vectors",
-         "# coordinates: " + ", ".join(COORDINATES), f"{node}:", "  ros__parameters:",
-         f'    controller: "{golden["controller"]}"', f"    td: {_num(c['td'])}",
-         f'    sat: "{golden["sat"]}"', f'    alloc: "{golden["alloc"]}"',
-         "    coordinates: [" + ", ".join(f'"{k}"' for k in COORDINATES) + "]", "    gains:"]
+    L = [
+        f"# wmr-jax export: {golden['controller']} gains, td, nominal model, golden vectors",
+        "# coordinates: " + ", ".join(COORDINATES),
+        f"{node}:",
+        "  ros__parameters:",
+        f'    controller: "{golden["controller"]}"',
+        f"    td: {_num(c['td'])}",
+        f'    sat: "{golden["sat"]}"',
+        f'    alloc: "{golden["alloc"]}"',
+        "    coordinates: [" + ", ".join(f'"{k}"' for k in COORDINATES) + "]",
+        "    gains:",
+    ]
     L += [f"      {k}: {_seq(v)}" for k, v in c["gains"].items()]
     L += ["    nominal:"] + [f"      {k}: {_num(v)}" for k, v in c["nominal"].items()]
-    L += ["    golden:", f"      n: {len(golden['steps'])}",
-          f"      state_size: {golden['state_size']}"]
+    L += [
+        "    golden:",
+        f"      n: {len(golden['steps'])}",
+        f"      state_size: {golden['state_size']}",
+    ]
     L += [f"      init_{k}: {_seq(v)}" for k, v in golden["init"].items()]
     for i, s in enumerate(golden["steps"]):
         L.append(f"      step_{i}:")
@@ -143,26 +187,33 @@ def _carr(name: str, rows) -> str:
     return f"static const double {name}[{len(rows)}][{len(rows[0])}] = {{\n    {body}}};"
 
 
-def to_c_header(gains: Gains, td: float, nominal: RobotParams, golden: dict, *,
-                prefix: str = "WMR") -> str:
+def to_c_header(
+    gains: Gains, td: float, nominal: RobotParams, golden: dict, *, prefix: str = "WMR"
+) -> str:
     """A C header of static const arrays (C99), with an include guard: gains, td, nominal
     model and golden vectors (``PREFIX_GOLDEN_Q[n][5]``, ``..._TAU[n][2]``, ...)."""
     if not prefix.isidentifier() or not prefix.isupper():
         raise ValueError(f"prefix must be an upper-case C identifier, got {prefix!r}")
     c = _content(gains, td, nominal, golden)
     P, steps = prefix, golden["steps"]
-    L = [f"/* wmr-jax export: {golden['controller']} gains, td, nominal model, golden vectors.",
-         "   Coordinates: " + ", ".join(COORDINATES) + "; SI units. */",
-         f"#ifndef {P}_GAINS_H", f"#define {P}_GAINS_H", "",
-         f"#define {P}_N_COORD 5", f"#define {P}_N_GOLDEN {len(steps)}",
-         f"#define {P}_STATE_SIZE {golden['state_size']}",
-         f'static const char {P}_CONTROLLER[] = "{golden["controller"]}";',
-         f'static const char {P}_SAT[] = "{golden["sat"]}";',
-         f'static const char {P}_ALLOC[] = "{golden["alloc"]}";',
-         f"static const double {P}_TD = {_c(c['td'])};"]
+    L = [
+        f"/* wmr-jax export: {golden['controller']} gains, td, nominal model, golden vectors.",
+        "   Coordinates: " + ", ".join(COORDINATES) + "; SI units. */",
+        f"#ifndef {P}_GAINS_H",
+        f"#define {P}_GAINS_H",
+        "",
+        f"#define {P}_N_COORD 5",
+        f"#define {P}_N_GOLDEN {len(steps)}",
+        f"#define {P}_STATE_SIZE {golden['state_size']}",
+        f'static const char {P}_CONTROLLER[] = "{golden["controller"]}";',
+        f'static const char {P}_SAT[] = "{golden["sat"]}";',
+        f'static const char {P}_ALLOC[] = "{golden["alloc"]}";',
+        f"static const double {P}_TD = {_c(c['td'])};",
+    ]
     L += [_carr(f"{P}_{k.upper()}", [v]) for k, v in c["gains"].items()]
-    L += [f"static const double {P}_NOMINAL_{k.upper()} = {_c(v)};"
-          for k, v in c["nominal"].items()]
+    L += [
+        f"static const double {P}_NOMINAL_{k.upper()} = {_c(v)};" for k, v in c["nominal"].items()
+    ]
     L += [_carr(f"{P}_GOLDEN_INIT_{k.upper()}", [v]) for k, v in golden["init"].items()]
     for k in ("q", "qd", "tau_prev", "ref_q", "ref_qd", "ref_qdd", "tau"):
         L.append(_carr(f"{P}_GOLDEN_{k.upper()}", [s[k] for s in steps]))
@@ -173,9 +224,18 @@ def to_c_header(gains: Gains, td: float, nominal: RobotParams, golden: dict, *,
 
 
 # ----------------------------------------------------------------------- from a file
-def export_gains_file(gains_path, fmt: str, *, nominal: RobotParams | None = None,
-                      controller: str | None = None, td: float | None = None,
-                      sat=None, alloc=None, n: int = 4, seed: int = 0) -> str:
+def export_gains_file(
+    gains_path,
+    fmt: str,
+    *,
+    nominal: RobotParams | None = None,
+    controller: str | None = None,
+    td: float | None = None,
+    sat=None,
+    alloc=None,
+    n: int = 4,
+    seed: int = 0,
+) -> str:
     """The YAML (``fmt='yaml'``) or C header (``fmt='c'``) text for a gains file.
 
     controller, td, sat and alloc default to the values stored in the file (schema 1); an
@@ -185,8 +245,7 @@ def export_gains_file(gains_path, fmt: str, *, nominal: RobotParams | None = Non
     if fmt not in ("yaml", "c"):
         raise ValueError(f"format must be 'yaml' or 'c', got {fmt!r}")
     g, meta = load_gains_file(gains_path)
-    vals = stored_settings(meta, {"controller": controller, "td": td, "sat": sat,
-                                  "alloc": alloc})
+    vals = stored_settings(meta, {"controller": controller, "td": td, "sat": sat, "alloc": alloc})
     vals["sat"] = vals["sat"] or "hard"
     vals["alloc"] = vals["alloc"] or "weighted"
     for key in ("controller", "td"):
@@ -195,7 +254,8 @@ def export_gains_file(gains_path, fmt: str, *, nominal: RobotParams | None = Non
     if nominal is None and isinstance(meta.get("nominal"), dict):
         nominal = RobotParams.from_dict(meta["nominal"], where=f"{str(gains_path)!r} nominal")
     nominal = RobotParams.drishti() if nominal is None else nominal
-    gold = golden_vectors(vals["controller"], nominal, g, vals["td"], n, seed,
-                          sat=vals["sat"], alloc=vals["alloc"])
+    gold = golden_vectors(
+        vals["controller"], nominal, g, vals["td"], n, seed, sat=vals["sat"], alloc=vals["alloc"]
+    )
     out = to_yaml if fmt == "yaml" else to_c_header
     return out(g, vals["td"], nominal, gold)

@@ -10,6 +10,7 @@ Values are written from float64 (float32 values as the shortest decimal that rea
 to the same float32), so 0.01 is written 0.01. Files without "schema" (before schema 1)
 are still read.
 """
+
 from __future__ import annotations
 
 import json
@@ -77,7 +78,7 @@ def jsonable(x):
     return x
 
 
-_jsonable = jsonable   # the name earlier versions used
+_jsonable = jsonable  # the name earlier versions used
 
 
 def write_json(path: str, obj) -> None:
@@ -127,9 +128,13 @@ def gains_to_dict(g: Gains, /, **meta) -> dict:
         raise ValueError(f"gains metadata may not set {', '.join(bad)} (written by the library)")
     if "td" in meta and meta["td"] is not None:
         from ._util import check_time_step
+
         meta = dict(meta, td=check_time_step("td", meta["td"]))
-    if "controller" in meta and meta["controller"] is not None and not isinstance(
-            meta["controller"], str):
+    if (
+        "controller" in meta
+        and meta["controller"] is not None
+        and not isinstance(meta["controller"], str)
+    ):
         raise ValueError(f"controller must be a name, got {short_repr(meta['controller'])}")
     d = {"schema": SCHEMA}
     for k in ("controller", "td", "path"):
@@ -146,19 +151,22 @@ def gains_to_dict(g: Gains, /, **meta) -> dict:
 def save_gains(file, g: Gains, /, **meta) -> None:
     """Write gains as schema-1 JSON; give ``controller``, ``td`` and ``path`` (the path's
     name) so that a reader can run them as tuned, plus any further metadata."""
-    atomic_write_bytes(file, (json.dumps(gains_to_dict(g, **meta), indent=2, allow_nan=False)
-                              + "\n").encode())
+    atomic_write_bytes(
+        file, (json.dumps(gains_to_dict(g, **meta), indent=2, allow_nan=False) + "\n").encode()
+    )
 
 
 def _vector(path, k, v):
     if has_bool(v):
-        raise ValueError(f"gains file {str(path)!r}: {k} must be numbers, got a boolean in "
-                         f"{short_repr(v)}")
+        raise ValueError(
+            f"gains file {str(path)!r}: {k} must be numbers, got a boolean in {short_repr(v)}"
+        )
     try:
         a = np.asarray(v, dtype=float)
     except (TypeError, ValueError, OverflowError, RecursionError):
-        raise ValueError(f"gains file {str(path)!r}: {k} must be numbers, got "
-                         f"{short_repr(v)}") from None
+        raise ValueError(
+            f"gains file {str(path)!r}: {k} must be numbers, got {short_repr(v)}"
+        ) from None
     if a.shape not in ((), (5,)):
         raise ValueError(f"gains file {str(path)!r}: {k} must have 5 values, got shape {a.shape}")
     return a.tolist()  # plain floats: no float64 -> float32 warning when x64 is off
@@ -174,19 +182,24 @@ def _check_settings(where: str, meta: dict) -> None:
     if c is not None and not isinstance(c, str):
         raise ValueError(f"{where}: controller must be a name, got {short_repr(c)}")
     if c is not None and c not in _ctrl.CONTROLLERS:
-        raise ValueError(f"{where}: controller {c!r} is not registered; choose from "
-                         f"{sorted(_ctrl.CONTROLLERS)} (or register it before loading)")
-    for key, names in (("sat", tuple(_ctrl.base.SATURATIONS)),
-                       ("alloc", tuple(_ctrl.allocation.ALLOCATIONS))):
+        raise ValueError(
+            f"{where}: controller {c!r} is not registered; choose from "
+            f"{sorted(_ctrl.CONTROLLERS)} (or register it before loading)"
+        )
+    for key, names in (
+        ("sat", tuple(_ctrl.base.SATURATIONS)),
+        ("alloc", tuple(_ctrl.allocation.ALLOCATIONS)),
+    ):
         v = meta.get(key)
         if v is not None and (not isinstance(v, str) or v not in names):
-            raise ValueError(f"{where}: {key} must be one of {sorted(names)}, got "
-                             f"{short_repr(v)}")
+            raise ValueError(f"{where}: {key} must be one of {sorted(names)}, got {short_repr(v)}")
     nom = meta.get("nominal")
     if nom is not None:
         if not isinstance(nom, dict):
-            raise ValueError(f"{where}: nominal must be a robot table (RobotParams fields), "
-                             f"got {short_repr(nom)}")
+            raise ValueError(
+                f"{where}: nominal must be a robot table (RobotParams fields), "
+                f"got {short_repr(nom)}"
+            )
         RobotParams.from_dict(nom, where=f"{where} nominal")
 
 
@@ -200,21 +213,28 @@ def _check_meta(path, d: dict) -> dict:
         raise ValueError(f"{where}: schema {sch} is newer than this wmr-jax reads ({SCHEMA})")
     meta["schema"] = sch
     if "coordinates" in meta and meta["coordinates"] != list(COORDINATES):
-        raise ValueError(f"{where}: coordinates must be {list(COORDINATES)}, got "
-                         f"{short_repr(meta['coordinates'])}")
+        raise ValueError(
+            f"{where}: coordinates must be {list(COORDINATES)}, got "
+            f"{short_repr(meta['coordinates'])}"
+        )
     if "units" in meta and meta["units"] != UNITS:
-        raise ValueError(f"{where}: units must be the library's {short_repr(UNITS)} (or "
-                         f"absent), got {short_repr(meta['units'])}")
+        raise ValueError(
+            f"{where}: units must be the library's {short_repr(UNITS)} (or "
+            f"absent), got {short_repr(meta['units'])}"
+        )
     if meta.get("path") is not None and not isinstance(meta["path"], str):
-        raise ValueError(f"{where}: path must be the path's name, got "
-                         f"{short_repr(meta['path'])}")
+        raise ValueError(f"{where}: path must be the path's name, got {short_repr(meta['path'])}")
     _check_settings(where, meta)
     if meta.get("td") is not None:
         td = meta["td"]
-        if isinstance(td, bool) or not isinstance(td, (int, float)) or not (
-                math.isfinite(td) and td > 0):
-            raise ValueError(f"{where}: td must be a positive number of seconds, got "
-                             f"{short_repr(td)}")
+        if (
+            isinstance(td, bool)
+            or not isinstance(td, (int, float))
+            or not (math.isfinite(td) and td > 0)
+        ):
+            raise ValueError(
+                f"{where}: td must be a positive number of seconds, got {short_repr(td)}"
+            )
         meta["td"] = float(td)
     return meta
 
@@ -254,8 +274,10 @@ def stored_settings(meta: dict, given: dict, *, force: bool = False, file=None) 
         stored = meta.get(key)
         if arg is not None and stored is not None and arg != stored and not force:
             where = f" {str(file)!r}" if file is not None else ""
-            raise ValueError(f"{key} = {arg!r} contradicts the gains file{where}'s {key} = "
-                             f"{stored!r} (force to override)")
+            raise ValueError(
+                f"{key} = {arg!r} contradicts the gains file{where}'s {key} = "
+                f"{stored!r} (force to override)"
+            )
         out[key] = arg if arg is not None else stored
     return out
 

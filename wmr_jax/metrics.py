@@ -6,6 +6,7 @@ sum_k |tau_k - tau_{k-1}| (chattering, N m) and control energy sum_k |tau_k|^2 t
 (N^2 m^2 s). Percentages are of the path's reference size (3 m circle diameter, 2.4 m
 lawn-mower span), added outside the compiled code.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -53,8 +54,17 @@ def update(acc: Acc, ex, ey, tau, tau_prev, td, weight, first):
     )
 
 
-KEYS = ("avg_x_err_mm", "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm", "avg_path_err_mm",
-        "max_path_err_mm", "rms_path_err_mm", "torque_tv", "control_energy")
+KEYS = (
+    "avg_x_err_mm",
+    "max_x_err_mm",
+    "avg_y_err_mm",
+    "max_y_err_mm",
+    "avg_path_err_mm",
+    "max_path_err_mm",
+    "rms_path_err_mm",
+    "torque_tv",
+    "control_energy",
+)
 
 
 def finalize(acc: Acc) -> dict:
@@ -75,8 +85,14 @@ def finalize(acc: Acc) -> dict:
 def with_percent(m: dict, size_m: float) -> dict:
     """Add the Table I/II percentages: error in % of the reference size."""
     out = dict(m)
-    for k in ("avg_x_err_mm", "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm",
-              "avg_path_err_mm", "max_path_err_mm"):
+    for k in (
+        "avg_x_err_mm",
+        "max_x_err_mm",
+        "avg_y_err_mm",
+        "max_y_err_mm",
+        "avg_path_err_mm",
+        "max_path_err_mm",
+    ):
         out[k.replace("_mm", "_pct")] = m[k] / (10.0 * size_m)
     return out
 

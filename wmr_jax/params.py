@@ -10,6 +10,7 @@ which for K_y = 0 is exactly the paper's M and V. With the centre of mass G at b
 (g_x, g_y) from P: K = -m g_x, K_y = -m g_y, I = I_G + m (g_x^2 + g_y^2). A payload placed
 off the body x-axis makes K_y non-zero; the paper's model has no such term.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -17,7 +18,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from ._util import as_float, is_concrete, _fmt
+from ._util import _fmt, as_float, is_concrete
 
 _FIELDS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
 
@@ -91,8 +92,7 @@ class RobotParams:
     def from_com(cls, *, m, x_com, y_com=0.0, I_com, Iw, d, b, r) -> "RobotParams":
         """Build from a centre of mass at (x_com, y_com) ahead/left of the axle midpoint."""
         gx, gy = x_com - d, y_com
-        return cls(m=m, K=-m * gx, I=I_com + m * (gx**2 + gy**2), Iw=Iw, d=d, b=b, r=r,
-                   K_y=-m * gy)
+        return cls(m=m, K=-m * gx, I=I_com + m * (gx**2 + gy**2), Iw=Iw, d=d, b=b, r=r, K_y=-m * gy)
 
     # -- files ---------------------------------------------------------------------------
     @classmethod
@@ -143,8 +143,15 @@ class RobotParams:
         - Iw = solid 1.5 kg wheel (0.5 * 1.5 * 0.096^2 = 0.0069) + rotor 1.42e-5 kg m^2
           reflected through 91:1 (1.42e-5 * 91^2 = 0.1176) = 0.1245 kg m^2.
         """
-        return cls.from_com(m=35.0, x_com=-0.05, I_com=35.0 * (0.60**2 + 0.50**2) / 12.0,
-                            Iw=0.0069 + 1.42e-5 * 91.0**2, d=0.10, b=0.414, r=0.096)
+        return cls.from_com(
+            m=35.0,
+            x_com=-0.05,
+            I_com=35.0 * (0.60**2 + 0.50**2) / 12.0,
+            Iw=0.0069 + 1.42e-5 * 91.0**2,
+            d=0.10,
+            b=0.414,
+            r=0.096,
+        )
 
 
 def _flatten(p: RobotParams):
@@ -153,7 +160,7 @@ def _flatten(p: RobotParams):
 
 def _unflatten(_, children) -> RobotParams:
     obj = object.__new__(RobotParams)
-    for f, c in zip(_FIELDS, children):
+    for f, c in zip(_FIELDS, children, strict=False):
         object.__setattr__(obj, f, c)
     return obj
 

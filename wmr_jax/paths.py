@@ -12,6 +12,7 @@ Paper-literal paths (``literal=True``) are the printed closed forms (docs/model.
 the literal circle faces +x while it leaves (1.5, 1.5) along +y, a motion no
 nonholonomic robot can follow.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -26,14 +27,13 @@ from ._util import float_dtype
 from .integrate import rk4_trajectory
 from .params import RobotParams
 
-
 MAX_STEPS = 10_000_000  # controller samples one reference may hold (10^7 x 5 x 3 floats)
 
 
 class Reference(NamedTuple):
-    t: jax.Array    # (N+1,)
-    q: jax.Array    # (N+1, 5)
-    qd: jax.Array   # (N+1, 5)
+    t: jax.Array  # (N+1,)
+    q: jax.Array  # (N+1, 5)
+    qd: jax.Array  # (N+1, 5)
     qdd: jax.Array  # (N+1, 5)
 
 
@@ -42,13 +42,13 @@ class Path:
     """A reference path. Exactly one of ``fn`` (closed form t -> q) or ``rates`` (ODE)."""
 
     name: str
-    size_m: float                 # reference size for % errors (circle: diameter)
-    t_final: float                # default duration [s]
-    fn: Callable | None = None    # fn(params, t) -> (5,)
+    size_m: float  # reference size for % errors (circle: diameter)
+    t_final: float  # default duration [s]
+    fn: Callable | None = None  # fn(params, t) -> (5,)
     rates: Callable | None = None  # rates(params, t, z) -> (5,)
-    z0: Callable | None = None    # z0(params) -> (5,)
-    xy: Callable | None = None    # optional exact planar positions xy(params, t) -> (2,)
-    refine: int = 10              # RK4 steps per controller sample for ODE paths
+    z0: Callable | None = None  # z0(params) -> (5,)
+    xy: Callable | None = None  # optional exact planar positions xy(params, t) -> (2,)
+    refine: int = 10  # RK4 steps per controller sample for ODE paths
 
     def sample(self, params: RobotParams, t_final: float, td: float) -> Reference:
         """The reference at the controller instants 0, td, ..., round(t_final/td) td.
@@ -57,8 +57,10 @@ class Path:
         than ``MAX_STEPS`` samples (a t_final / td that cannot be meant)."""
         ratio = float(t_final) / float(td)
         if not (math.isfinite(ratio) and ratio <= MAX_STEPS):
-            raise ValueError(f"t_final / td = {ratio:.3g} control steps is more than "
-                             f"{MAX_STEPS:.0e} (t_final = {t_final!r} s, td = {td!r} s)")
+            raise ValueError(
+                f"t_final / td = {ratio:.3g} control steps is more than "
+                f"{MAX_STEPS:.0e} (t_final = {t_final!r} s, td = {td!r} s)"
+            )
         n = int(round(ratio))
         return _sampler(self, n, float(td), jax.config.jax_enable_x64)(params)
 
@@ -66,14 +68,25 @@ class Path:
         dt = float_dtype()
         t = jnp.arange(n + 1, dtype=dt) * jnp.asarray(td, dt)
         if self.fn is not None:
-            f = lambda s: self.fn(params, s)
-            d1 = lambda s: jax.jvp(f, (s,), (jnp.ones_like(s),))[1]
-            d2 = lambda s: jax.jvp(d1, (s,), (jnp.ones_like(s),))[1]
+
+            def f(s):
+                return self.fn(params, s)
+
+            def d1(s):
+                return jax.jvp(f, (s,), (jnp.ones_like(s),))[1]
+
+            def d2(s):
+                return jax.jvp(d1, (s,), (jnp.ones_like(s),))[1]
+
             return Reference(t, jax.vmap(f)(t), jax.vmap(d1)(t), jax.vmap(d2)(t))
         h = jnp.asarray(td / self.refine, dt)
-        g = lambda s, z: self.rates(params, s, z)
-        z_fine = rk4_trajectory(g, jnp.zeros((), dt), jnp.asarray(self.z0(params), dt), h,
-                                n * self.refine)
+
+        def g(s, z):
+            return self.rates(params, s, z)
+
+        z_fine = rk4_trajectory(
+            g, jnp.zeros((), dt), jnp.asarray(self.z0(params), dt), h, n * self.refine
+        )
         z = z_fine[:: self.refine]
         if self.xy is not None:
             z = z.at[:, :2].set(jax.vmap(lambda s: self.xy(params, s))(t))
@@ -107,9 +120,18 @@ def circle(R: float = 1.5, omega: float = 0.25, literal: bool = False) -> Path:
     """
     size, T = 2.0 * R, 2.0 * math.pi / omega
     if literal:
+
         def fn(p, t):
-            return jnp.stack([R * jnp.cos(omega * t), R + R * jnp.sin(omega * t), omega * t,
-                              omega * (R + p.b / 2) / p.r * t, omega * (R - p.b / 2) / p.r * t])
+            return jnp.stack(
+                [
+                    R * jnp.cos(omega * t),
+                    R + R * jnp.sin(omega * t),
+                    omega * t,
+                    omega * (R + p.b / 2) / p.r * t,
+                    omega * (R - p.b / 2) / p.r * t,
+                ]
+            )
+
         return Path("circle-literal", size, T, fn=fn)
 
     def rates(p, t, z):
@@ -119,8 +141,15 @@ def circle(R: float = 1.5, omega: float = 0.25, literal: bool = False) -> Path:
         return _wheel_rates_to_q(p, z[2], wr + 0 * t, wl + 0 * t)
 
     def z0(p):
-        return jnp.stack([jnp.asarray(R), jnp.asarray(R), jnp.pi / 2 - jnp.arcsin(p.d / R),
-                          jnp.asarray(0.0), jnp.asarray(0.0)])
+        return jnp.stack(
+            [
+                jnp.asarray(R),
+                jnp.asarray(R),
+                jnp.pi / 2 - jnp.arcsin(p.d / R),
+                jnp.asarray(0.0),
+                jnp.asarray(0.0),
+            ]
+        )
 
     def xy(p, t):
         return jnp.stack([R * jnp.cos(omega * t), R + R * jnp.sin(omega * t)])
@@ -140,8 +169,9 @@ def square_wave(t, a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int
 
 
 @functools.lru_cache(maxsize=32)
-def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
-              literal: bool = False) -> Path:
+def lawnmower(
+    a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4, literal: bool = False
+) -> Path:
     """Section IV.B lawn mower: wheel rates are Fourier square waves, left delayed by T/2.
 
     Consistent version: integrate the unicycle kinematics of these wheel rates from q = 0
@@ -149,8 +179,13 @@ def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
     y = 1.2 + 1.2 cos(0.2 t - T), with phi and the wheel angles from the wheel rates.
     Percentages use the 2.4 m y-span of the printed closed form (Table II).
     """
-    wr = lambda t: square_wave(t, a, c, T, n_terms)
-    wl = lambda t: square_wave(t - T / 2, a, c, T, n_terms)
+
+    def wr(t):
+        return square_wave(t, a, c, T, n_terms)
+
+    def wl(t):
+        return square_wave(t - T / 2, a, c, T, n_terms)
+
     if literal:
         # phi = (r/b) int (wr - wl) dt, wheel angles = int w dt, all by the same ODE
         def rates(p, t, z):
@@ -161,8 +196,17 @@ def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
         def xy(p, t):
             return jnp.stack([0.1 * t + 0.3 * jnp.sin(0.4 * t), 1.2 + 1.2 * jnp.cos(0.2 * t - T)])
 
-        z0 = lambda p: jnp.stack([jnp.asarray(0.0), 1.2 + 1.2 * jnp.cos(-jnp.asarray(T)),
-                                  jnp.asarray(0.0), jnp.asarray(0.0), jnp.asarray(0.0)])
+        def z0(p):
+            return jnp.stack(
+                [
+                    jnp.asarray(0.0),
+                    1.2 + 1.2 * jnp.cos(-jnp.asarray(T)),
+                    jnp.asarray(0.0),
+                    jnp.asarray(0.0),
+                    jnp.asarray(0.0),
+                ]
+            )
+
         return Path("lawnmower-literal", 2.4, 2 * T, rates=rates, z0=z0, xy=xy)
 
     def rates(p, t, z):
@@ -172,8 +216,14 @@ def lawnmower(a: float = 3.0, c: float = 1.6, T: float = 25.0, n_terms: int = 4,
 
 
 # ---------------------------------------------------------------------------- user paths
-def planar(xy: Callable, *, name: str = "planar", size_m: float = 1.0, t_final: float = 30.0,
-           phi0: float | None = None) -> Path:
+def planar(
+    xy: Callable,
+    *,
+    name: str = "planar",
+    size_m: float = 1.0,
+    t_final: float = 30.0,
+    phi0: float | None = None,
+) -> Path:
     """A user planar path for the reference point P: ``xy(t) -> (x, y)`` in metres.
 
     The heading follows from the lateral constraint (6), d phid = -xd sin phi + yd cos phi,
@@ -181,6 +231,7 @@ def planar(xy: Callable, *, name: str = "planar", size_m: float = 1.0, t_final: 
     curvature so that a circle starts in steady state). Requires d > 0 and a path that
     moves forward. Wheel angles integrate (v +- b w / 2) / r.
     """
+
     def pd(t):
         return jax.jvp(lambda s: jnp.stack(xy(s)), (t,), (jnp.ones_like(t),))[1]
 
@@ -203,8 +254,7 @@ def planar(xy: Callable, *, name: str = "planar", size_m: float = 1.0, t_final: 
         x0 = jnp.stack(xy(t0))
         return jnp.stack([x0[0], x0[1], ph, 0.0 * ph, 0.0 * ph])
 
-    return Path(name, size_m, t_final, rates=rates, z0=z0,
-                xy=lambda p, t: jnp.stack(xy(t)))
+    return Path(name, size_m, t_final, rates=rates, z0=z0, xy=lambda p, t: jnp.stack(xy(t)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -212,8 +262,12 @@ def figure8(A: float = 1.5, period: float = 40.0) -> Path:
     """Figure-eight (lemniscate of Gerono) through the origin: x = A sin(W t),
     y = (A/2) sin(2 W t), W = 2 pi / period; size 2A."""
     W = 2.0 * math.pi / period
-    return planar(lambda t: (A * jnp.sin(W * t), 0.5 * A * jnp.sin(2 * W * t)),
-                  name="figure8", size_m=2.0 * A, t_final=period)
+    return planar(
+        lambda t: (A * jnp.sin(W * t), 0.5 * A * jnp.sin(2 * W * t)),
+        name="figure8",
+        size_m=2.0 * A,
+        t_final=period,
+    )
 
 
 def get(name: str, literal: bool = False) -> Path:

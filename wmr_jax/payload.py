@@ -7,6 +7,7 @@ Positions (px, py) are in the body frame relative to the axle midpoint (forward,
 Time variation is quasi-static: the parameters change, the wheel rates (the generalized
 velocities eta) are continuous across a change; momentum is not re-balanced.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -21,15 +22,15 @@ N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batc
 
 
 class Payload(NamedTuple):
-    mass: jax.Array    # (N_ITEMS,) kg
-    px: jax.Array      # (N_ITEMS,) m, ahead of the axle midpoint
-    py: jax.Array      # (N_ITEMS,) m, left of the axle midpoint
-    t_on: jax.Array    # (N_ITEMS,) s
-    t_off: jax.Array   # (N_ITEMS,) s
-    sin_amp: jax.Array   # () kg, amplitude of the |sin| profile
+    mass: jax.Array  # (N_ITEMS,) kg
+    px: jax.Array  # (N_ITEMS,) m, ahead of the axle midpoint
+    py: jax.Array  # (N_ITEMS,) m, left of the axle midpoint
+    t_on: jax.Array  # (N_ITEMS,) s
+    t_off: jax.Array  # (N_ITEMS,) s
+    sin_amp: jax.Array  # () kg, amplitude of the |sin| profile
     sin_freq: jax.Array  # () Hz, m_p(t) = sin_amp |sin(2 pi sin_freq t)|
-    sin_px: jax.Array    # () m
-    sin_py: jax.Array    # () m
+    sin_px: jax.Array  # () m
+    sin_py: jax.Array  # () m
 
 
 def none() -> Payload:
@@ -47,8 +48,12 @@ def sinusoid(amp: float = 10.0, freq: float = 0.05, px: float = -0.05, py: float
     (0.05 m behind the axle) so that mass and inertia change but the COM barely moves.
     """
     dt = float_dtype()
-    return none()._replace(sin_amp=jnp.asarray(amp, dt), sin_freq=jnp.asarray(freq, dt),
-                           sin_px=jnp.asarray(px, dt), sin_py=jnp.asarray(py, dt))
+    return none()._replace(
+        sin_amp=jnp.asarray(amp, dt),
+        sin_freq=jnp.asarray(freq, dt),
+        sin_px=jnp.asarray(px, dt),
+        sin_py=jnp.asarray(py, dt),
+    )
 
 
 def items(mass, px, py, t_on, t_off) -> Payload:
@@ -60,13 +65,18 @@ def items(mass, px, py, t_on, t_off) -> Payload:
         raise ValueError(f"payload: at most {N_ITEMS} items, got {n}")
     if any(a.shape[0] != n for a in arrs):
         raise ValueError("payload: mass, px, py, t_on, t_off must have the same length")
-    pad = lambda a: jnp.concatenate([a, jnp.zeros(N_ITEMS - n, dt)])
-    return none()._replace(mass=pad(arrs[0]), px=pad(arrs[1]), py=pad(arrs[2]),
-                           t_on=pad(arrs[3]), t_off=pad(arrs[4]))
+
+    def pad(a):
+        return jnp.concatenate([a, jnp.zeros(N_ITEMS - n, dt)])
+
+    return none()._replace(
+        mass=pad(arrs[0]), px=pad(arrs[1]), py=pad(arrs[2]), t_on=pad(arrs[3]), t_off=pad(arrs[4])
+    )
 
 
-def experiment(key, t_final: float = 50.0, n_steps: int = 6, lrf_mass: float = 6.0,
-               step_mass: float = 3.0) -> Payload:
+def experiment(
+    key, t_final: float = 50.0, n_steps: int = 6, lrf_mass: float = 6.0, step_mass: float = 3.0
+) -> Payload:
     """Section V: a 6 kg laser range finder plus 3 kg added/removed at random places/times.
 
     The LRF sits 0.15 m ahead of the axle. ``n_steps`` 3 kg masses are each put on at a
@@ -81,10 +91,13 @@ def experiment(key, t_final: float = 50.0, n_steps: int = 6, lrf_mass: float = 6
     px = jax.random.uniform(k3, (n,), jnp.float32, -0.30, 0.20).astype(dt)
     py = jax.random.uniform(k4, (n,), jnp.float32, -0.15, 0.15).astype(dt)
     mass = jnp.concatenate([jnp.asarray([lrf_mass], dt), jnp.full((n,), step_mass, dt)])
-    return items(mass, jnp.concatenate([jnp.asarray([0.15], dt), px]),
-                 jnp.concatenate([jnp.zeros(1, dt), py]),
-                 jnp.concatenate([jnp.zeros(1, dt), t_on]),
-                 jnp.concatenate([jnp.full((1,), jnp.inf, dt), t_on + hold]))
+    return items(
+        mass,
+        jnp.concatenate([jnp.asarray([0.15], dt), px]),
+        jnp.concatenate([jnp.zeros(1, dt), py]),
+        jnp.concatenate([jnp.zeros(1, dt), t_on]),
+        jnp.concatenate([jnp.full((1,), jnp.inf, dt), t_on + hold]),
+    )
 
 
 def masses_at(pl: Payload, t):
@@ -109,8 +122,16 @@ def apply(p: RobotParams, pl: Payload, t) -> RobotParams:
     gx, gy = px - p.d, py  # position relative to the reference point P
     return jax.tree_util.tree_unflatten(
         jax.tree_util.tree_structure(p),
-        [p.m + jnp.sum(mp), p.K - jnp.sum(mp * gx), p.I + jnp.sum(mp * (gx**2 + gy**2)),
-         p.Iw, p.d, p.b, p.r, p.K_y - jnp.sum(mp * gy)],
+        [
+            p.m + jnp.sum(mp),
+            p.K - jnp.sum(mp * gx),
+            p.I + jnp.sum(mp * (gx**2 + gy**2)),
+            p.Iw,
+            p.d,
+            p.b,
+            p.r,
+            p.K_y - jnp.sum(mp * gy),
+        ],
     )
 
 
@@ -124,12 +145,12 @@ class Coeffs(NamedTuple):
 
     t_on: tuple
     t_off: tuple
-    dm: tuple     # mass
-    dK: tuple     # -mass * gx   (gx = px - d)
-    dI: tuple     # mass * (gx^2 + gy^2)
-    dKy: tuple    # -mass * gy
+    dm: tuple  # mass
+    dK: tuple  # -mass * gx   (gx = px - d)
+    dI: tuple  # mass * (gx^2 + gy^2)
+    dKy: tuple  # -mass * gy
     sin_amp: jax.Array
-    sin_w: jax.Array   # 2 pi sin_freq
+    sin_w: jax.Array  # 2 pi sin_freq
     sin_dK: jax.Array  # per kg of |sin| mass
     sin_dI: jax.Array
     sin_dKy: jax.Array
@@ -138,10 +159,23 @@ class Coeffs(NamedTuple):
 def coefficients(p: RobotParams, pl: Payload) -> Coeffs:
     gx, gy = pl.px - p.d, pl.py
     sgx, sgy = pl.sin_px - p.d, pl.sin_py
-    split = lambda a: tuple(a[i] for i in range(N_ITEMS))
-    return Coeffs(split(pl.t_on), split(pl.t_off), split(pl.mass), split(-pl.mass * gx),
-                  split(pl.mass * (gx * gx + gy * gy)), split(-pl.mass * gy),
-                  pl.sin_amp, 2.0 * jnp.pi * pl.sin_freq, -sgx, sgx * sgx + sgy * sgy, -sgy)
+
+    def split(a):
+        return tuple(a[i] for i in range(N_ITEMS))
+
+    return Coeffs(
+        split(pl.t_on),
+        split(pl.t_off),
+        split(pl.mass),
+        split(-pl.mass * gx),
+        split(pl.mass * (gx * gx + gy * gy)),
+        split(-pl.mass * gy),
+        pl.sin_amp,
+        2.0 * jnp.pi * pl.sin_freq,
+        -sgx,
+        sgx * sgx + sgy * sgy,
+        -sgy,
+    )
 
 
 def apply_coeffs(p: RobotParams, co: Coeffs, t) -> RobotParams:
@@ -149,12 +183,18 @@ def apply_coeffs(p: RobotParams, co: Coeffs, t) -> RobotParams:
 
     Written as unrolled elementwise sums over the item slots (no minor-axis reductions)."""
     m_sin = co.sin_amp * jnp.abs(jnp.sin(co.sin_w * t))
-    m, K, I, Ky = p.m + m_sin, p.K + m_sin * co.sin_dK, p.I + m_sin * co.sin_dI, p.K_y + m_sin * co.sin_dKy
+    m, K, I, Ky = (
+        p.m + m_sin,
+        p.K + m_sin * co.sin_dK,
+        p.I + m_sin * co.sin_dI,
+        p.K_y + m_sin * co.sin_dKy,
+    )
     for i in range(N_ITEMS):
         on = (t >= co.t_on[i]) & (t < co.t_off[i])
         m = m + jnp.where(on, co.dm[i], 0.0)
         K = K + jnp.where(on, co.dK[i], 0.0)
         I = I + jnp.where(on, co.dI[i], 0.0)
         Ky = Ky + jnp.where(on, co.dKy[i], 0.0)
-    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(p),
-                                        [m, K, I, p.Iw, p.d, p.b, p.r, Ky])
+    return jax.tree_util.tree_unflatten(
+        jax.tree_util.tree_structure(p), [m, K, I, p.Iw, p.d, p.b, p.r, Ky]
+    )

@@ -4,6 +4,7 @@ Figures are built with matplotlib's object API (``matplotlib.figure.Figure``), s
 code never selects or switches the caller's backend and never touches pyplot's global
 state; save them with ``fig.savefig(path)`` (PNG, SVG or PDF by the file's extension).
 """
+
 from __future__ import annotations
 
 import math
@@ -56,9 +57,13 @@ def plot_run(res, title: str = "", *, tau_max=None, gains=None):
         for k, ls in ((0, ":"), (1, "-.")):
             if math.isfinite(lim[k]):
                 for sign in (1, -1):
-                    ax[2].axhline(sign * lim[k], color="r", ls=ls, lw=1,
-                                  label=f"limit ({'right' if k == 0 else 'left'})"
-                                  if sign > 0 else None)
+                    ax[2].axhline(
+                        sign * lim[k],
+                        color="r",
+                        ls=ls,
+                        lw=1,
+                        label=f"limit ({'right' if k == 0 else 'left'})" if sign > 0 else None,
+                    )
     ax[2].set_xlabel("time [s]")
     ax[2].set_ylabel("wheel torque [N m]")
     ax[2].legend()

@@ -9,6 +9,7 @@ it on the host in fixed-size chunks and returns per-scenario numpy metrics.
 ``Problem`` is a pytree whose static fields (``spec``, ``size_m``, ``path_name``) are part
 of the compilation key, so a plain ``jax.jit`` caches correctly across problems.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -37,8 +38,10 @@ def check_horizon(td: float, t_final: float) -> int:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     n = int(round(t_final / td))
     if n > MAX_STEPS:
-        raise ValueError(f"t_final / td = {t_final:g} / {td:g} = {n:.3g} control steps exceeds "
-                         f"the limit of {MAX_STEPS:,} per run")
+        raise ValueError(
+            f"t_final / td = {t_final:g} / {td:g} = {n:.3g} control steps exceeds "
+            f"the limit of {MAX_STEPS:,} per run"
+        )
     return n
 
 
@@ -46,15 +49,15 @@ def check_horizon(td: float, t_final: float) -> int:
 class Problem:
     """What is simulated: reference, controller spec, nominal model, initial state."""
 
-    ref: Reference              # the reference sampled at the controller instants
-    nominal: RobotParams        # the controller's model
-    q0: jax.Array               # (5,) initial configuration
-    eta0: jax.Array             # (2,) initial wheel rates
-    div_bound: jax.Array        # [m] a run whose path error exceeds this has diverged
-    metrics_from: jax.Array     # [s] metrics count samples from this time on
-    spec: Spec = Spec()         # static: controller, sat, alloc, td, substeps, save
-    size_m: float = 1.0         # static: the path's size (Table II percentages)
-    path_name: str = ""         # static: for reports
+    ref: Reference  # the reference sampled at the controller instants
+    nominal: RobotParams  # the controller's model
+    q0: jax.Array  # (5,) initial configuration
+    eta0: jax.Array  # (2,) initial wheel rates
+    div_bound: jax.Array  # [m] a run whose path error exceeds this has diverged
+    metrics_from: jax.Array  # [s] metrics count samples from this time on
+    spec: Spec = Spec()  # static: controller, sat, alloc, td, substeps, save
+    size_m: float = 1.0  # static: the path's size (Table II percentages)
+    path_name: str = ""  # static: for reports
 
     @property
     def t_final(self) -> float:
@@ -76,14 +79,25 @@ class Problem:
 
 
 jax.tree_util.register_dataclass(
-    Problem, data_fields=["ref", "nominal", "q0", "eta0", "div_bound", "metrics_from"],
-    meta_fields=["spec", "size_m", "path_name"])
+    Problem,
+    data_fields=["ref", "nominal", "q0", "eta0", "div_bound", "metrics_from"],
+    meta_fields=["spec", "size_m", "path_name"],
+)
 
 
-def build(path: Path | str = "circle", controller: str = "smctd", *, td: float = 0.1,
-          t_final: float | None = None, substeps: int = 10, sat: str = "smooth",
-          alloc: str = "weighted", nominal: RobotParams | None = None,
-          div_bound: float = 1.0, metrics_from: float = 0.0) -> Problem:
+def build(
+    path: Path | str = "circle",
+    controller: str = "smctd",
+    *,
+    td: float = 0.1,
+    t_final: float | None = None,
+    substeps: int = 10,
+    sat: str = "smooth",
+    alloc: str = "weighted",
+    nominal: RobotParams | None = None,
+    div_bound: float = 1.0,
+    metrics_from: float = 0.0,
+) -> Problem:
     """A ``Problem`` for a path (a ``Path`` or a built-in name) and a controller name.
 
     Eager checks; ValueError names the argument. ``t_final`` defaults to the path's."""
@@ -95,9 +109,15 @@ def build(path: Path | str = "circle", controller: str = "smctd", *, td: float =
     t_final = p.t_final if t_final is None else check_time_step("t_final", t_final)
     check_horizon(td, t_final)
     div_bound = check_time_step("div_bound", div_bound)
-    if isinstance(metrics_from, bool) or not isinstance(metrics_from, (int, float)) \
-            or not math.isfinite(metrics_from) or metrics_from < 0:
-        raise ValueError(f"metrics_from must be a non-negative number of seconds, got {metrics_from!r}")
+    if (
+        isinstance(metrics_from, bool)
+        or not isinstance(metrics_from, (int, float))
+        or not math.isfinite(metrics_from)
+        or metrics_from < 0
+    ):
+        raise ValueError(
+            f"metrics_from must be a non-negative number of seconds, got {metrics_from!r}"
+        )
     if nominal is not None and not isinstance(nominal, RobotParams):
         raise ValueError(f"nominal must be a wmr_jax.RobotParams, got {type(nominal).__name__}")
     nominal = RobotParams.drishti() if nominal is None else nominal.validate()
@@ -105,8 +125,17 @@ def build(path: Path | str = "circle", controller: str = "smctd", *, td: float =
     ref = p.sample(nominal, t_final, td)
     dt = ref.t.dtype
     spec = Spec(controller, sat, alloc, float(td), int(substeps), False)
-    return Problem(ref, nominal, ref.q[0], ref.qd[0, 3:5], jnp.asarray(div_bound, dt),
-                   jnp.asarray(float(metrics_from), dt), spec, float(p.size_m), p.name)
+    return Problem(
+        ref,
+        nominal,
+        ref.q[0],
+        ref.qd[0, 3:5],
+        jnp.asarray(div_bound, dt),
+        jnp.asarray(float(metrics_from), dt),
+        spec,
+        float(p.size_m),
+        p.name,
+    )
 
 
 class Batch(NamedTuple):
@@ -130,9 +159,18 @@ def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:
     ``problem.spec.save`` is True."""
 
     def one(plant, scen):
-        return closed_loop(plant, problem.nominal, gains, scen, problem.ref, q0=problem.q0,
-                           eta0=problem.eta0, spec=problem.spec, div_bound=problem.div_bound,
-                           metrics_from=problem.metrics_from)
+        return closed_loop(
+            plant,
+            problem.nominal,
+            gains,
+            scen,
+            problem.ref,
+            q0=problem.q0,
+            eta0=problem.eta0,
+            spec=problem.spec,
+            div_bound=problem.div_bound,
+            metrics_from=problem.metrics_from,
+        )
 
     return jax.vmap(one)(batch.params, batch.scenario)
 

@@ -3,6 +3,7 @@
 
 Setting ``rollout._NEST_MIN`` (used by tests and benchmarks) sets it in ``loop``.
 """
+
 from __future__ import annotations
 
 import sys

@@ -3,6 +3,7 @@
 A ``Scenario`` is a pytree; a batch of scenarios is the same pytree with a leading axis on
 every leaf (``stack``), and is one vmapped argument of the closed loop.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -12,8 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import payload as _payload
-from .actuator import VALIDATION as _ACT_CHECKS, Actuator
 from ._util import _fmt, float_dtype, is_concrete
+from .actuator import VALIDATION as _ACT_CHECKS
+from .actuator import Actuator
 from .disturbances import Friction, Sensing, Skid, Slip, random_slip
 
 
@@ -23,9 +25,9 @@ class Scenario(NamedTuple):
     slip: Slip
     skid: Skid
     sensing: Sensing
-    tau_max: jax.Array   # (2,) actuator torque limit [N m]; inf = no limit
-    key: jax.Array       # (2,) uint32 PRNG key for sensor noise
-    actuator: Actuator   # input delay, torque lag, rate limit (Actuator.off(): none)
+    tau_max: jax.Array  # (2,) actuator torque limit [N m]; inf = no limit
+    key: jax.Array  # (2,) uint32 PRNG key for sensor noise
+    actuator: Actuator  # input delay, torque lag, rate limit (Actuator.off(): none)
 
     @property
     def batch_shape(self):
@@ -41,7 +43,10 @@ def validate(sc: Scenario) -> Scenario:
     leaves = jax.tree_util.tree_leaves(sc)
     if not all(is_concrete(x) for x in leaves):
         return sc
-    a = lambda x: np.asarray(x, dtype=float)
+
+    def a(x):
+        return np.asarray(x, dtype=float)
+
     checks = [
         # name, value, allow inf, predicate, words
         ("payload.mass", sc.payload.mass, False, lambda v: v >= 0, "non-negative"),
@@ -66,27 +71,42 @@ def validate(sc: Scenario) -> Scenario:
         ("tau_max", sc.tau_max, True, lambda v: v > 0, "positive"),
     ]
     if not isinstance(sc.actuator, Actuator):
-        raise ValueError("scenario.actuator must be a wmr_jax.Actuator (Actuator.off() for "
-                         f"none), got {type(sc.actuator).__name__}")
-    checks += [(name, getattr(sc.actuator, name.split(".")[1]), inf, pred, words)
-               for name, inf, pred, words in _ACT_CHECKS]
+        raise ValueError(
+            "scenario.actuator must be a wmr_jax.Actuator (Actuator.off() for "
+            f"none), got {type(sc.actuator).__name__}"
+        )
+    checks += [
+        (name, getattr(sc.actuator, name.split(".")[1]), inf, pred, words)
+        for name, inf, pred, words in _ACT_CHECKS
+    ]
     for name, v, allow_inf, pred, words in checks:
         v = a(v)
         if np.any(np.isnan(v)) or (not allow_inf and not np.all(np.isfinite(v))):
-            raise ValueError(f"scenario.{name} must be {'not NaN' if allow_inf else 'finite'}, "
-                             f"got {_fmt(v)}")
+            raise ValueError(
+                f"scenario.{name} must be {'not NaN' if allow_inf else 'finite'}, got {_fmt(v)}"
+            )
         if pred is not None and not np.all(pred(v)):
             raise ValueError(f"scenario.{name} must be {words}, got {_fmt(v)}")
     if sc.tau_max.shape[-1:] != (2,):
-        raise ValueError(f"scenario.tau_max must have shape (2,) (or (batch, 2)), got {sc.tau_max.shape}")
+        raise ValueError(
+            f"scenario.tau_max must have shape (2,) (or (batch, 2)), got {sc.tau_max.shape}"
+        )
     return sc
 
 
 def nominal(seed: int = 0) -> Scenario:
     """The ideal rigid model of eq. (9): no payload, no friction, no slip, exact sensing."""
     dt = float_dtype()
-    return Scenario(_payload.none(), Friction.off(), Slip.off(), Skid.off(), Sensing.ideal(),
-                    jnp.full(2, jnp.inf, dt), jax.random.PRNGKey(seed), Actuator.off())
+    return Scenario(
+        _payload.none(),
+        Friction.off(),
+        Slip.off(),
+        Skid.off(),
+        Sensing.ideal(),
+        jnp.full(2, jnp.inf, dt),
+        jax.random.PRNGKey(seed),
+        Actuator.off(),
+    )
 
 
 def paper(seed: int = 0) -> Scenario:
@@ -104,9 +124,16 @@ def experiment(seed: int = 0, t_final: float = 50.0) -> Scenario:
     key = jax.random.PRNGKey(seed)
     k1, k2, k3 = jax.random.split(key, 3)
     dt = float_dtype()
-    return Scenario(_payload.experiment(k1, t_final), Friction.typical(),
-                    random_slip(k2, t_final), Skid.off(), Sensing.drishti(),
-                    jnp.full(2, DRISHTI_TAU_MAX, dt), k3, Actuator.off())
+    return Scenario(
+        _payload.experiment(k1, t_final),
+        Friction.typical(),
+        random_slip(k2, t_final),
+        Skid.off(),
+        Sensing.drishti(),
+        jnp.full(2, DRISHTI_TAU_MAX, dt),
+        k3,
+        Actuator.off(),
+    )
 
 
 PRESETS = {"none": nominal, "paper": paper, "experiment": experiment}

@@ -3,6 +3,7 @@
 A closed loop never raises on a value-dependent failure inside compiled code: each scenario
 carries an int32 code, frozen at its first failure (docs/model.md, "Divergence").
 """
+
 from __future__ import annotations
 
 import enum
@@ -11,17 +12,20 @@ import enum
 class Status(enum.IntEnum):
     """Outcome of one scenario's closed loop (``SimResult.status`` holds these as int32)."""
 
-    OK = 0            # ran to the end inside the error bound
-    NONFINITE = 1     # a state or torque became NaN/inf
-    ERROR_BOUND = 2   # the path error left the divergence bound
+    OK = 0  # ran to the end inside the error bound
+    NONFINITE = 1  # a state or torque became NaN/inf
+    ERROR_BOUND = 2  # the path error left the divergence bound
 
     @property
     def message(self) -> str:
         return _MESSAGES[self]
 
 
-_MESSAGES = {Status.OK: "ok", Status.NONFINITE: "non-finite state",
-             Status.ERROR_BOUND: "error above bound"}
+_MESSAGES = {
+    Status.OK: "ok",
+    Status.NONFINITE: "non-finite state",
+    Status.ERROR_BOUND: "error above bound",
+}
 
 
 def message(code) -> str:
@@ -29,8 +33,9 @@ def message(code) -> str:
     try:
         return Status(int(code)).message
     except ValueError:
-        raise ValueError(f"status code must be one of {[int(s) for s in Status]}, "
-                         f"got {code!r}") from None
+        raise ValueError(
+            f"status code must be one of {[int(s) for s in Status]}, got {code!r}"
+        ) from None
 
 
 # plain-int constants and the name table, kept for today's callers

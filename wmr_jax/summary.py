@@ -11,6 +11,7 @@ the counts say how many did not run to the end. Intervals are 95 %:
   normal approximation).
 CVaR_alpha is the mean of the worst ceil(alpha m) finished scenarios.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,7 +59,9 @@ def stats(v, *, alpha: float = 0.2) -> dict:
     k = max(1, int(math.ceil(alpha * m)))
     return {
         "mean": mean,
-        "mean_ci95": None if m < 2 else (mean - Z95 * sd / math.sqrt(m), mean + Z95 * sd / math.sqrt(m)),
+        "mean_ci95": None
+        if m < 2
+        else (mean - Z95 * sd / math.sqrt(m), mean + Z95 * sd / math.sqrt(m)),
         "median": float(np.median(v)),
         "p95": float(np.percentile(v, 95)),
         "p95_ci95": quantile_ci(v, 0.95),
@@ -68,8 +71,13 @@ def stats(v, *, alpha: float = 0.2) -> dict:
     }
 
 
-DEFAULT_KEYS = ("avg_path_err_mm", "max_path_err_mm", "rms_path_err_mm", "torque_tv",
-                "control_energy")
+DEFAULT_KEYS = (
+    "avg_path_err_mm",
+    "max_path_err_mm",
+    "rms_path_err_mm",
+    "torque_tv",
+    "control_energy",
+)
 
 
 def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -> dict:
@@ -81,11 +89,16 @@ def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -
     status = np.asarray(status).ravel()
     ok = status == OK
     n, n_ok = int(status.size), int(np.sum(ok))
-    out = {"n": n, "ok": n_ok, "diverged": n - n_ok,
-           "nonfinite": int(np.sum(status == NONFINITE)),
-           "error_bound": int(np.sum(status == ERROR_BOUND)),
-           "divergence_rate": (n - n_ok) / n if n else None,
-           "divergence_rate_ci95": wilson(n - n_ok, n), "cvar_alpha": alpha}
+    out = {
+        "n": n,
+        "ok": n_ok,
+        "diverged": n - n_ok,
+        "nonfinite": int(np.sum(status == NONFINITE)),
+        "error_bound": int(np.sum(status == ERROR_BOUND)),
+        "divergence_rate": (n - n_ok) / n if n else None,
+        "divergence_rate_ci95": wilson(n - n_ok, n),
+        "cvar_alpha": alpha,
+    }
     for k in keys:
         if k in metrics:
             out[k] = stats(np.asarray(metrics[k]).ravel()[ok], alpha=alpha)
@@ -100,8 +113,14 @@ def improvement(before: tuple, after: tuple, key: str = "avg_path_err_mm") -> di
     (mb, sb), (ma, sa) = before, after
     both = (np.asarray(sb) == OK) & (np.asarray(sa) == OK)
     n_both = int(np.sum(both))
-    out = {"key": key, "n_both": n_both, "n": int(both.size),
-           "before_mean": None, "after_mean": None, "factor": None}
+    out = {
+        "key": key,
+        "n_both": n_both,
+        "n": int(both.size),
+        "before_mean": None,
+        "after_mean": None,
+        "factor": None,
+    }
     if n_both:
         b = float(np.mean(np.asarray(mb[key], np.float64)[both]))
         a = float(np.mean(np.asarray(ma[key], np.float64)[both]))

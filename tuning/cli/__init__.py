@@ -3,11 +3,11 @@ provides ``add_parser(subparsers)`` and ``run(args) -> int``.
 
 Errors in user input (ValueError, OSError) become one line on stderr and exit code 2.
 """
+
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 
 COMMANDS = {
@@ -39,7 +39,7 @@ def build_parser():
     parser.add_argument("--version", action="version", version=f"wmr-jax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name, modname in COMMANDS.items():
+    for _name, modname in COMMANDS.items():
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as e:
@@ -64,7 +64,7 @@ def set_precision(dtype: str | None) -> None:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    args._argv = sys.argv[1:] if argv is None else list(argv)   # re-run by cli/distributed.py
+    args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
     try:
         set_precision(getattr(args, "dtype", None))
         return int(args.func(args) or 0)

@@ -13,6 +13,7 @@ child's stdout passes through, its stderr too except the runtime's log lines, an
 - a child that dies after joining: exit 1, one line (another process died or stopped),
   or exit 2 after the child's own one-line error (then the runtime aborts at shutdown).
 """
+
 from __future__ import annotations
 
 import os
@@ -24,24 +25,44 @@ import threading
 import time
 
 from tuning.store.distributed import CHILD_ENV, INITIALIZED_MARK  # stdlib only: no JAX here
-STARTUP_SLACK_S = 60.0     # Python + JAX import on a loaded machine, before initialize
+
+STARTUP_SLACK_S = 60.0  # Python + JAX import on a loaded machine, before initialize
 _LOG = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d")
-_NOISE = re.compile(r"^(\s+@ |\*\*\* |\[Gloo\] |RPC: |Barrier result|This suggests|"
-                    r"Proceeding with|The tasks have|(INTERNAL|UNAVAILABLE|ABORTED|"
-                    r"DEADLINE_EXCEEDED|INVALID_ARGUMENT|FAILED_PRECONDITION): |\d+$|$)")
-PEER_DIED = "another process of the distributed run"   # tuning.store.distributed.peer_errors
+_NOISE = re.compile(
+    r"^(\s+@ |\*\*\* |\[Gloo\] |RPC: |Barrier result|This suggests|"
+    r"Proceeding with|The tasks have|(INTERNAL|UNAVAILABLE|ABORTED|"
+    r"DEADLINE_EXCEEDED|INVALID_ARGUMENT|FAILED_PRECONDITION): |\d+$|$)"
+)
+PEER_DIED = "another process of the distributed run"  # tuning.store.distributed.peer_errors
 
 
 def add_flags(p) -> None:
-    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
-                   help="process 0's address for a run of several processes "
-                        "(default: $JAX_COORDINATOR_ADDRESS)")
-    p.add_argument("--num-processes", default=None, metavar="N",
-                   help="processes in the run (default: $JAX_NUM_PROCESSES, $SLURM_NTASKS, 1)")
-    p.add_argument("--process-id", default=None, metavar="I",
-                   help="this process's id, 0..N-1 (default: $JAX_PROCESS_ID, $SLURM_PROCID)")
-    p.add_argument("--dist-timeout", type=float, default=60.0, metavar="S",
-                   help="seconds to wait for the other processes to join (default 60)")
+    p.add_argument(
+        "--coordinator",
+        default=None,
+        metavar="HOST:PORT",
+        help="process 0's address for a run of several processes "
+        "(default: $JAX_COORDINATOR_ADDRESS)",
+    )
+    p.add_argument(
+        "--num-processes",
+        default=None,
+        metavar="N",
+        help="processes in the run (default: $JAX_NUM_PROCESSES, $SLURM_NTASKS, 1)",
+    )
+    p.add_argument(
+        "--process-id",
+        default=None,
+        metavar="I",
+        help="this process's id, 0..N-1 (default: $JAX_PROCESS_ID, $SLURM_PROCID)",
+    )
+    p.add_argument(
+        "--dist-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="seconds to wait for the other processes to join (default 60)",
+    )
 
 
 def start(args, command: str):
@@ -51,8 +72,9 @@ def start(args, command: str):
 
     s = D.settings(args.coordinator, args.num_processes, args.process_id)
     if not 0 < args.dist_timeout < float("inf"):
-        raise ValueError(f"--dist-timeout must be a positive number of seconds, "
-                         f"got {args.dist_timeout}")
+        raise ValueError(
+            f"--dist-timeout must be a positive number of seconds, got {args.dist_timeout}"
+        )
     if s.num_processes > 1 and not os.environ.get(CHILD_ENV):
         return supervise(command, getattr(args, "_argv", sys.argv[1:]), args.dist_timeout)
     return D.initialize(s.coordinator, s.num_processes, s.process_id, timeout_s=args.dist_timeout)
@@ -67,12 +89,17 @@ def _reason(fatal: list[str]) -> str:
 
 def supervise(command: str, argv: list, timeout_s: float) -> int:
     env = dict(os.environ, **{CHILD_ENV: "1"})
-    proc = subprocess.Popen([sys.executable, "-m", "tuning", *argv], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            errors="replace")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tuning", *argv],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        errors="replace",
+    )
     state = {"joined": False, "error_line": 0, "fatal": []}
 
-    def pump_out():   # gloo announces its connections on stdout, which may be --json
+    def pump_out():  # gloo announces its connections on stdout, which may be --json
         for line in proc.stdout:
             if not line.startswith("[Gloo] "):
                 sys.stdout.write(line)
@@ -105,9 +132,12 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
                 proc.kill()
                 proc.wait()
                 t.join(5)
-                print(f"wmr {command}: error: did not join the distributed run within "
-                      f"{timeout_s:g} s (+{STARTUP_SLACK_S:g} s start-up): check --coordinator, "
-                      "--num-processes and --process-id", file=sys.stderr)
+                print(
+                    f"wmr {command}: error: did not join the distributed run within "
+                    f"{timeout_s:g} s (+{STARTUP_SLACK_S:g} s start-up): check --coordinator, "
+                    "--num-processes and --process-id",
+                    file=sys.stderr,
+                )
                 return 2
             time.sleep(0.1)
     except KeyboardInterrupt:
@@ -117,18 +147,24 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
     t.join(10)
     t_out.join(10)
     rc = proc.returncode
-    if rc >= 0:   # the child's own exit (its error line or traceback went through)
+    if rc >= 0:  # the child's own exit (its error line or traceback went through)
         return rc
     if rc == -signal.SIGTERM:
         return 128 + signal.SIGTERM
     why = _reason(state["fatal"]) if state["fatal"] else f"exit status {rc}"
     if not state["joined"]:
-        print(f"wmr {command}: error: could not join the distributed run ({why}): check that "
-              "--coordinator is process 0's address, that every process has the same "
-              "--num-processes and a distinct --process-id", file=sys.stderr)
+        print(
+            f"wmr {command}: error: could not join the distributed run ({why}): check that "
+            "--coordinator is process 0's address, that every process has the same "
+            "--num-processes and a distinct --process-id",
+            file=sys.stderr,
+        )
         return 2
-    if state["error_line"]:   # the child said why, then the runtime aborted at shutdown
+    if state["error_line"]:  # the child said why, then the runtime aborted at shutdown
         return state["error_line"]
-    print(f"wmr {command}: error: the distributed run stopped: another process died or "
-          f"stopped ({why})", file=sys.stderr)
+    print(
+        f"wmr {command}: error: the distributed run stopped: another process died or "
+        f"stopped ({why})",
+        file=sys.stderr,
+    )
     return 1

@@ -1,5 +1,6 @@
 """wmr export: carry tuned gains to the robot as a ROS 2 parameter file or a C header, with
 golden vectors (controller inputs and the torques the JAX controller computes for them)."""
+
 from __future__ import annotations
 
 import os
@@ -11,13 +12,22 @@ def add_parser(sub):
     p = sub.add_parser("export", help="write gains as a ROS 2 YAML parameter file or a C header")
     p.add_argument("--gains", required=True, help="a gains.json written by wmr tune")
     p.add_argument("--format", choices=("yaml", "c"), default="yaml")
-    p.add_argument("--nominal", default=None, metavar="FILE.toml",
-                   help="the controller's model (default: the gains file's, else Drishti)")
+    p.add_argument(
+        "--nominal",
+        default=None,
+        metavar="FILE.toml",
+        help="the controller's model (default: the gains file's, else Drishti)",
+    )
     p.add_argument("--controller", default=None, help="only if the gains file does not store it")
-    p.add_argument("--td", type=float, default=None,
-                   help="only if the gains file does not store it")
-    p.add_argument("--vectors", type=positive_int("--vectors"), default=4,
-                   help="golden input/torque vectors to include (default 4)")
+    p.add_argument(
+        "--td", type=float, default=None, help="only if the gains file does not store it"
+    )
+    p.add_argument(
+        "--vectors",
+        type=positive_int("--vectors"),
+        default=4,
+        help="golden input/torque vectors to include (default 4)",
+    )
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")
     p.set_defaults(func=run)
 
@@ -28,8 +38,14 @@ def run(args) -> int:
     from wmr_jax.export import export_gains_file
 
     nominal = wmr_jax.RobotParams.from_toml(args.nominal) if args.nominal else None
-    text = export_gains_file(args.gains, args.format, nominal=nominal, controller=args.controller,
-                             td=args.td, n=args.vectors)
+    text = export_gains_file(
+        args.gains,
+        args.format,
+        nominal=nominal,
+        controller=args.controller,
+        td=args.td,
+        n=args.vectors,
+    )
     if args.out is None:
         print(text, end="" if text.endswith("\n") else "\n")
     else:

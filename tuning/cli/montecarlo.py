@@ -2,6 +2,7 @@
 
 See tuning/studies/montecarlo.py and docs/montecarlo.md.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,26 +25,49 @@ def add_parser(sub):
     p = sub.add_parser("montecarlo", help="Monte-Carlo payload study (chunked, sharded, resumable)")
     add_model_args(p)
     p.add_argument("--n", type=positive_int("--n", 1), required=True, help="number of scenarios")
-    p.add_argument("--chunk", type=positive_int("--chunk", 1), default=4096,
-                   help="scenarios per compiled chunk (bounds memory; default 4096)")
+    p.add_argument(
+        "--chunk",
+        type=positive_int("--chunk", 1),
+        default=4096,
+        help="scenarios per compiled chunk (bounds memory; default 4096)",
+    )
     p.add_argument("--dist", default=None, help="distribution TOML (keys of wmr_jax.Distribution)")
     p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
-    p.add_argument("--sat", choices=("hard", "smooth"), default=None,
-                   help="saturation in the evaluated controller (default: the paper's hard sat, as in every reported evaluation)")
+    p.add_argument(
+        "--sat",
+        choices=("hard", "smooth"),
+        default=None,
+        help="saturation in the evaluated controller (default: the gains file's, else the "
+        "paper's hard sat, as in every reported evaluation)",
+    )
     p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
     p.add_argument("--substeps", type=positive_int("--substeps", 1), default=10)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
-    p.add_argument("--out", default=None, help="output directory (chunks, summary.json, CSV, plots)")
+    p.add_argument(
+        "--out", default=None, help="output directory (chunks, summary.json, CSV, plots)"
+    )
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
-    p.add_argument("--block", type=positive_int("--block", 1), default=256,
-                   help="scenarios per vectorised program (results are bit-identical across "
-                        "--chunk and --resume at the same --block and device count; default 256)")
-    p.add_argument("--sens-n", type=positive_int("--sens-n", 0), default=256,
-                   help="scenarios used for the sensitivity gradient (0: skip)")
+    p.add_argument(
+        "--block",
+        type=positive_int("--block", 1),
+        default=256,
+        help="scenarios per vectorised program (results are bit-identical across "
+        "--chunk and --resume at the same --block and device count; default 256)",
+    )
+    p.add_argument(
+        "--sens-n",
+        type=positive_int("--sens-n", 0),
+        default=256,
+        help="scenarios used for the sensitivity gradient (0: skip)",
+    )
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--host-devices", type=positive_int("--host-devices", 1), default=None,
-                   help="split the CPU into this many JAX devices (must be set before JAX starts)")
+    p.add_argument(
+        "--host-devices",
+        type=positive_int("--host-devices", 1),
+        default=None,
+        help="split the CPU into this many JAX devices (must be set before JAX starts)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_distributed_flags(p)
     p.set_defaults(func=run)
@@ -53,7 +77,9 @@ def _set_host_devices(n: int) -> None:
     """Ask XLA for n CPU devices (read when JAX starts its backend, which the CLI has not
     done yet); checked after start-up."""
     flag = f"--xla_force_host_platform_device_count={n}"
-    flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f]
+    flags = [
+        f for f in os.environ.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f
+    ]
     os.environ["XLA_FLAGS"] = " ".join(flags + [flag])
 
 
@@ -74,35 +100,58 @@ def build(args):
     robot, nominal = robots(args)
     path = path_arg(args.path, nominal)
     horizon = args.t_final if args.t_final is not None else path.t_final
-    if not sets_t_final:   # place the slip/step events within this study's horizon
+    if not sets_t_final:  # place the slip/step events within this study's horizon
         dist = dataclasses.replace(dist, t_final=float(horizon))
     g, st = gains_and_settings(args, sat=args.sat)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
-    return MC.Study(path=args.path, gains=MC.gains_tuple(g), n=args.n, chunk=args.chunk,
-                    block=args.block, seed=args.seed, controller=st["controller"],
-                    sat=st.get("sat") or "hard", td=st["td"], t_final=args.t_final,
-                    substeps=args.substeps, dist=dist, dtype=dtype,
-                    robot=MC.robot_tuple(robot if args.robot else None),
-                    nominal=MC.robot_tuple(nominal if args.nominal else None))
+    return MC.Study(
+        path=args.path,
+        gains=MC.gains_tuple(g),
+        n=args.n,
+        chunk=args.chunk,
+        block=args.block,
+        seed=args.seed,
+        controller=st["controller"],
+        sat=st.get("sat") or "hard",
+        td=st["td"],
+        t_final=args.t_final,
+        substeps=args.substeps,
+        dist=dist,
+        dtype=dtype,
+        robot=MC.robot_tuple(robot if args.robot else None),
+        nominal=MC.robot_tuple(nominal if args.nominal else None),
+    )
 
 
 def _print_summary(args, s):
-    print(f"{s['config']['controller']} on {args.path}: {s['n']} scenarios, {s['diverged']} diverged "
-          f"(excluded below)")
+    print(
+        f"{s['config']['controller']} on {args.path}: {s['n']} scenarios, {s['diverged']} diverged "
+        f"(excluded below)"
+    )
     print(f"{'':18s}{'mean':>9s}{'median':>9s}{'p95':>9s}{'p99':>9s}{'max':>9s}")
-    for k, lab in (("avg_path_err_mm", "avg path err [mm]"), ("max_path_err_mm", "max path err [mm]")):
+    for k, lab in (
+        ("avg_path_err_mm", "avg path err [mm]"),
+        ("max_path_err_mm", "max path err [mm]"),
+    ):
         st = s[k]
-        print(f"{lab:18s}" + "".join("      n/a" if st[q] is None else f"{st[q]:9.2f}"
-                                     for q in ("mean", "median", "p95", "p99", "max")))
+        print(
+            f"{lab:18s}"
+            + "".join(
+                "      n/a" if st[q] is None else f"{st[q]:9.2f}"
+                for q in ("mean", "median", "p95", "p99", "max")
+            )
+        )
     ci = s["divergence_rate_ci95"]
-    print(f"divergence rate {s['divergence_rate']:.4f} (95 % Wilson interval {ci[0]:.4f}-{ci[1]:.4f})")
+    print(
+        f"divergence rate {s['divergence_rate']:.4f} (95 % Wilson interval {ci[0]:.4f}-{ci[1]:.4f})"
+    )
 
 
 def run(args) -> int:
     if args.host_devices is not None:
         _set_host_devices(args.host_devices)
-    joined = start_distributed(args, "montecarlo")   # before JAX starts
-    if isinstance(joined, int):   # the supervisor's exit code (tuning/cli/distributed.py)
+    joined = start_distributed(args, "montecarlo")  # before JAX starts
+    if isinstance(joined, int):  # the supervisor's exit code (tuning/cli/distributed.py)
         return joined
     import jax
 
@@ -110,16 +159,24 @@ def run(args) -> int:
     from tuning.studies import montecarlo as MC
 
     if args.host_devices is not None and jax.local_device_count() != args.host_devices:
-        raise ValueError(f"--host-devices {args.host_devices}: JAX started with "
-                         f"{jax.local_device_count()} devices (set XLA_FLAGS before it starts)")
+        raise ValueError(
+            f"--host-devices {args.host_devices}: JAX started with "
+            f"{jax.local_device_count()} devices (set XLA_FLAGS before it starts)"
+        )
     from tuning.store.distributed import peer_errors
 
     study = build(args)
     with peer_errors():
-        s = MC.run_study(study, args.out, resume=args.resume, force=args.force,
-                         progress=not args.no_progress and jax.process_index() == 0,
-                         sens_n=args.sens_n, plots=not args.no_plots)
-    if jax.process_index() != 0:   # process 0 prints (and writes) for the run
+        s = MC.run_study(
+            study,
+            args.out,
+            resume=args.resume,
+            force=args.force,
+            progress=not args.no_progress and jax.process_index() == 0,
+            sens_n=args.sens_n,
+            plots=not args.no_plots,
+        )
+    if jax.process_index() != 0:  # process 0 prints (and writes) for the run
         return 0
     if args.json:
         print(json.dumps(jsonable(s), allow_nan=False))
@@ -127,19 +184,25 @@ def run(args) -> int:
     _print_summary(args, s)
     sens = s.get("sensitivity")
     if sens and sens.get("n"):
-        print(f"sensitivity of the mean avg path error over {sens['n']} scenarios: "
-              + ", ".join(f"{k} {sens[k]:+.4g}" for k in MC.SENS_PARAMS) + " (mm per unit)")
+        print(
+            f"sensitivity of the mean avg path error over {sens['n']} scenarios: "
+            + ", ".join(f"{k} {sens[k]:+.4g}" for k in MC.SENS_PARAMS)
+            + " (mm per unit)"
+        )
     t = s["timing"]
-    print(f"{t['wall_s']:.1f} s on {t['devices']} device(s) (compile {t['compile_s']:.1f} s, "
-          f"chunks {t['chunks_s']:.1f} s, sensitivity {t['sensitivity_s']:.1f} s, "
-          f"files/plots {t['outputs_s']:.1f} s)"
-          + (f", {t['substeps_per_s'] / 1e6:.2f} M substeps/s" if t["substeps_per_s"] else "")
-          + (f"; results in {args.out}" if args.out else ""))
+    print(
+        f"{t['wall_s']:.1f} s on {t['devices']} device(s) (compile {t['compile_s']:.1f} s, "
+        f"chunks {t['chunks_s']:.1f} s, sensitivity {t['sensitivity_s']:.1f} s, "
+        f"files/plots {t['outputs_s']:.1f} s)"
+        + (f", {t['substeps_per_s'] / 1e6:.2f} M substeps/s" if t["substeps_per_s"] else "")
+        + (f"; results in {args.out}" if args.out else "")
+    )
     return 0
 
 
 def _sets_t_final(path: str) -> bool:
     import tomllib
+
     with open(path, "rb") as f:
         d = tomllib.load(f)
     d = d.get("distribution", d)

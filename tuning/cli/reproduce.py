@@ -1,4 +1,5 @@
 """wmr reproduce: the paper's figures and Tables I/II, and the check of its claim."""
+
 from __future__ import annotations
 
 from .common import positive_int
@@ -6,21 +7,36 @@ from .common import positive_int
 
 def add_parser(sub):
     p = sub.add_parser("reproduce", help="reproduce the paper's figures and Tables I/II")
-    p.add_argument("--out", required=True,
-                   help="output folder (figures/, tables.md, results.json)")
+    p.add_argument("--out", required=True, help="output folder (figures/, tables.md, results.json)")
     p.add_argument("--quick", action="store_true", help="short horizons, 2 seeds (a smoke test)")
-    p.add_argument("--literal", action="store_true",
-                   help="paper-literal references (docs/model.md) instead of consistent ones")
-    p.add_argument("--seeds", type=positive_int("--seeds"), default=None,
-                   help="experiment-analogue scenarios (default 8, --quick 2)")
-    p.add_argument("--tuned", action="store_true",
-                   help="also tune SMC and SMC-TD with the same tuner (fair comparison; "
-                        "not in --quick)")
-    p.add_argument("--tune-steps", type=positive_int("--tune-steps"), default=40,
-                   help="Adam steps per controller and path for --tuned")
-    p.add_argument("--tuned-gains", default=None, metavar="RESULTS_JSON",
-                   help="reuse the tuned gains of an earlier --tuned run (no tuning; "
-                        "not with --quick)")
+    p.add_argument(
+        "--literal",
+        action="store_true",
+        help="paper-literal references (docs/model.md) instead of consistent ones",
+    )
+    p.add_argument(
+        "--seeds",
+        type=positive_int("--seeds"),
+        default=None,
+        help="experiment-analogue scenarios (default 8, --quick 2)",
+    )
+    p.add_argument(
+        "--tuned",
+        action="store_true",
+        help="also tune SMC and SMC-TD with the same tuner (fair comparison; not in --quick)",
+    )
+    p.add_argument(
+        "--tune-steps",
+        type=positive_int("--tune-steps"),
+        default=40,
+        help="Adam steps per controller and path for --tuned",
+    )
+    p.add_argument(
+        "--tuned-gains",
+        default=None,
+        metavar="RESULTS_JSON",
+        help="reuse the tuned gains of an earlier --tuned run (no tuning; not with --quick)",
+    )
     p.add_argument("--dpi", type=positive_int("--dpi", 30), default=None, help="figure resolution")
     p.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     p.set_defaults(func=run)
@@ -38,20 +54,30 @@ def run(args) -> int:
     if args.dpi is not None:
         kw["dpi"] = args.dpi
     if args.quick and args.tuned_gains:
-        raise ValueError(f"--tuned-gains {args.tuned_gains!r} does not apply with --quick (the "
-                         "quick run compares no tuned gains): drop one of them")
+        raise ValueError(
+            f"--tuned-gains {args.tuned_gains!r} does not apply with --quick (the "
+            "quick run compares no tuned gains): drop one of them"
+        )
     if args.quick:
         cfg = R.Config.quick_config(**kw)
         if args.tuned:
             print("note: --tuned is off in --quick")
     else:
-        cfg = R.Config(tuned=args.tuned or bool(args.tuned_gains), tune_steps=args.tune_steps,
-                       tuned_from=args.tuned_gains, **kw)
-    print(f"wmr reproduce -> {args.out} ({'quick, ' if cfg.quick else ''}"
-          f"{'paper-literal' if cfg.literal else 'constraint-consistent'} references)")
+        cfg = R.Config(
+            tuned=args.tuned or bool(args.tuned_gains),
+            tune_steps=args.tune_steps,
+            tuned_from=args.tuned_gains,
+            **kw,
+        )
+    print(
+        f"wmr reproduce -> {args.out} ({'quick, ' if cfg.quick else ''}"
+        f"{'paper-literal' if cfg.literal else 'constraint-consistent'} references)"
+    )
     res = R.reproduce(cfg, args.out)
-    print(f"wrote {res['files']['figures']} figures, tables.md, results.json in "
-          f"{time.time() - t0:.1f} s")
+    print(
+        f"wrote {res['files']['figures']} figures, tables.md, results.json in "
+        f"{time.time() - t0:.1f} s"
+    )
     print()
     print("Does SMC-TD beat SMC in average and maximum error on both paths?")
     for line in R.check_lines(res):

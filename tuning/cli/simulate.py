@@ -1,4 +1,5 @@
 """wmr simulate: one closed-loop run, Tables I/II metrics as a table or JSON."""
+
 from __future__ import annotations
 
 import json
@@ -20,20 +21,30 @@ def add_parser(sub):
     p = sub.add_parser("simulate", help="run one closed-loop simulation")
     add_model_args(p)
     p.add_argument("--payload", choices=PAYLOADS, default="paper")
-    p.add_argument("--t-final", type=positive_float("--t-final"), default=None,
-                   help="duration [s]")
+    p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
     p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
-    p.add_argument("--sat", choices=("hard", "smooth"), default=None,
-                   help="saturation (default: the gains file's, else hard)")
-    p.add_argument("--alloc", choices=("weighted", "literal"), default=None,
-                   help="allocation (default: the gains file's, else weighted)")
-    p.add_argument("--literal", action="store_true",
-                   help="paper-literal reference (docs/model.md)")
+    p.add_argument(
+        "--sat",
+        choices=("hard", "smooth"),
+        default=None,
+        help="saturation (default: the gains file's, else hard)",
+    )
+    p.add_argument(
+        "--alloc",
+        choices=("weighted", "literal"),
+        default=None,
+        help="allocation (default: the gains file's, else weighted)",
+    )
+    p.add_argument("--literal", action="store_true", help="paper-literal reference (docs/model.md)")
     p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
     p.add_argument("--dtype", choices=("float32", "float64"), default=None)
-    p.add_argument("--plot", default=None, metavar="FILE.png|svg|pdf",
-                   help="draw the path against the reference, the wheel torques with their "
-                        "limits and the sliding variables")
+    p.add_argument(
+        "--plot",
+        default=None,
+        metavar="FILE.png|svg|pdf",
+        help="draw the path against the reference, the wheel torques with their "
+        "limits and the sliding variables",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -53,12 +64,29 @@ def run(args) -> int:
     t_final = path.t_final if args.t_final is None else args.t_final
     wmr_jax.problem.check_horizon(td, t_final)
     sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
-    res = wmr_jax.simulate(path, st["controller"], g, sc, params=robot, nominal=nominal, td=td,
-                           t_final=t_final, substeps=args.substeps, sat=sat, alloc=alloc)
+    res = wmr_jax.simulate(
+        path,
+        st["controller"],
+        g,
+        sc,
+        params=robot,
+        nominal=nominal,
+        td=td,
+        t_final=t_final,
+        substeps=args.substeps,
+        sat=sat,
+        alloc=alloc,
+    )
     out = {k: float(v) for k, v in res.metrics.items()}
-    out.update(path=path.name, controller=st["controller"], payload=args.payload,
-               td=td, t_final=t_final, diverged=bool(res.diverged),
-               status=wmr_jax.STATUS_NAMES[int(res.status)])
+    out.update(
+        path=path.name,
+        controller=st["controller"],
+        payload=args.payload,
+        td=td,
+        t_final=t_final,
+        diverged=bool(res.diverged),
+        status=wmr_jax.STATUS_NAMES[int(res.status)],
+    )
     if np.isfinite(float(res.t_fail)):
         out["t_fail"] = float(res.t_fail)
     if args.plot:
@@ -69,12 +97,18 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"{st['controller']} on {path.name} (payload {args.payload}, td {td} s, "
-          f"{t_final:g} s){'  DIVERGED: ' + out['status'] if out['diverged'] else ''}")
+    print(
+        f"{st['controller']} on {path.name} (payload {args.payload}, td {td} s, "
+        f"{t_final:g} s){'  DIVERGED: ' + out['status'] if out['diverged'] else ''}"
+    )
     print(f"{'':12s}{'avg [mm]':>10s}{'max [mm]':>10s}{'avg [%]':>9s}{'max [%]':>9s}")
     for lab, k in (("x error", "x_err"), ("y error", "y_err"), ("path error", "path_err")):
-        print(f"{lab:12s}{out['avg_' + k + '_mm']:10.2f}{out['max_' + k + '_mm']:10.2f}"
-              f"{out['avg_' + k + '_pct']:9.3f}{out['max_' + k + '_pct']:9.3f}")
-    print(f"torque total variation {out['torque_tv']:.3f} N m, control energy "
-          f"{out['control_energy']:.3f} N^2 m^2 s")
+        print(
+            f"{lab:12s}{out['avg_' + k + '_mm']:10.2f}{out['max_' + k + '_mm']:10.2f}"
+            f"{out['avg_' + k + '_pct']:9.3f}{out['max_' + k + '_pct']:9.3f}"
+        )
+    print(
+        f"torque total variation {out['torque_tv']:.3f} N m, control energy "
+        f"{out['control_energy']:.3f} N^2 m^2 s"
+    )
     return 0

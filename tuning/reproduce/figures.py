@@ -1,6 +1,7 @@
 """Figures analogous to the paper's Figs. 2-8 and 10-15, drawn from the saved runs
 (matplotlib's object API: no pyplot, no global backend). One function per figure; each
 takes ``(runs, lit, save)`` with ``save(fig, name)`` writing the PNG."""
+
 from __future__ import annotations
 
 import os
@@ -14,11 +15,13 @@ from wmr_jax import payload as P
 
 from .config import CONTROLLERS, PATHS, STUDIES, Config
 
-STYLE = {"smc": dict(color="tab:red", lw=1.2, label="SMC (G = psi)"),
-         "smc_bound": dict(color="tab:orange", lw=1.2, ls="--", label="SMC (G from (23))"),
-         "smctd": dict(color="tab:blue", lw=1.4, label="SMC-TD"),
-         "smc_tuned": dict(color="tab:purple", lw=1.2, ls="-.", label="SMC, tuned"),
-         "smctd_tuned": dict(color="tab:green", lw=1.4, ls=":", label="SMC-TD, tuned")}
+STYLE = {
+    "smc": dict(color="tab:red", lw=1.2, label="SMC (G = psi)"),
+    "smc_bound": dict(color="tab:orange", lw=1.2, ls="--", label="SMC (G from (23))"),
+    "smctd": dict(color="tab:blue", lw=1.4, label="SMC-TD"),
+    "smc_tuned": dict(color="tab:purple", lw=1.2, ls="-.", label="SMC, tuned"),
+    "smctd_tuned": dict(color="tab:green", lw=1.4, ls=":", label="SMC-TD, tuned"),
+}
 KEYS = list(CONTROLLERS)  # the paper-setting comparison; tuned runs get their own figure
 ERROR_LABEL = {"x": "|x_c error| [mm]", "y": "|y_c error| [mm]", "path": "path error [mm]"}
 
@@ -48,8 +51,18 @@ def _finish_xy(fig, ax, title):
 
 def _heading_arrows(ax, q, every):
     idx = np.arange(0, q.shape[0], every)
-    ax.quiver(q[idx, 0], q[idx, 1], np.cos(q[idx, 2]), np.sin(q[idx, 2]), angles="xy",
-              scale_units="inches", scale=2.2, width=0.005, color="0.4", label="desired heading")
+    ax.quiver(
+        q[idx, 0],
+        q[idx, 1],
+        np.cos(q[idx, 2]),
+        np.sin(q[idx, 2]),
+        angles="xy",
+        scale_units="inches",
+        scale=2.2,
+        width=0.005,
+        color="0.4",
+        label="desired heading",
+    )
 
 
 def _payload_series(scenario, t):
@@ -60,7 +73,7 @@ def _slip_spans(scenario):
     s = scenario.slip
     t0, dur = np.asarray(s.t0), np.asarray(s.dur)
     k = np.asarray(s.kappa_r) + np.asarray(s.kappa_l)
-    return [(a, a + d) for a, d, kk in zip(t0, dur, k) if kk > 0]
+    return [(a, a + d) for a, d, kk in zip(t0, dur, k, strict=False) if kk > 0]
 
 
 def _error_plot(ax, t, series, ylabel, log_if=20.0):
@@ -85,8 +98,9 @@ def _errors(run, study, what):
     out = {}
     for k in KEYS:
         e = (run["traj"][study][k]["q"] - qr)[:, :2] * 1e3
-        out[k] = {"x": np.abs(e[:, 0]), "y": np.abs(e[:, 1]),
-                  "path": np.hypot(e[:, 0], e[:, 1])}[what]
+        out[k] = {"x": np.abs(e[:, 0]), "y": np.abs(e[:, 1]), "path": np.hypot(e[:, 0], e[:, 1])}[
+            what
+        ]
     return out
 
 
@@ -110,9 +124,14 @@ def fig_payload_simulation(runs, lit, save):
 def fig_desired_paths(runs, lit, save):
     """Figs. 3 and 6: the desired paths, with desired heading arrows."""
     for path, name, title, every in (
-            ("circle", "fig03_circle_desired.png", "Fig. 3 analogue: desired circle", 20),
-            ("lawnmower", "fig06_lawnmower_desired.png",
-             "Fig. 6 analogue: desired lawn mower path", 25)):
+        ("circle", "fig03_circle_desired.png", "Fig. 3 analogue: desired circle", 20),
+        (
+            "lawnmower",
+            "fig06_lawnmower_desired.png",
+            "Fig. 6 analogue: desired lawn mower path",
+            25,
+        ),
+    ):
         q = runs[path]["ref"]["q"]
         fig, ax = _figure((5.2, 4.6))
         ax.plot(q[:, 0], q[:, 1], "k-", label="desired path of (x_c, y_c)")
@@ -139,18 +158,48 @@ def fig_wheel_velocities(runs, lit, save):
 
 # (study, path, error, file, title) of Figs. 4, 5, 8 (simulation) and 12, 13, 15 (experiment)
 ERROR_FIGURES = (
-    ("simulation", "circle", "x", "fig04_circle_x_error.png",
-     "Fig. 4 analogue: |x_c error|, circle, simulation"),
-    ("simulation", "circle", "y", "fig05_circle_y_error.png",
-     "Fig. 5 analogue: |y_c error|, circle, simulation"),
-    ("simulation", "lawnmower", "path", "fig08_lawnmower_path_error.png",
-     "Fig. 8 analogue: path error, lawn mower, simulation"),
-    ("experiment", "circle", "x", "fig12_experiment_circle_x_error.png",
-     "Fig. 12 analogue: |x_c error|, circle, experiment"),
-    ("experiment", "circle", "y", "fig13_experiment_circle_y_error.png",
-     "Fig. 13 analogue: |y_c error|, circle, experiment"),
-    ("experiment", "lawnmower", "path", "fig15_experiment_lawnmower_path_error.png",
-     "Fig. 15 analogue: path error, lawn mower, experiment"),
+    (
+        "simulation",
+        "circle",
+        "x",
+        "fig04_circle_x_error.png",
+        "Fig. 4 analogue: |x_c error|, circle, simulation",
+    ),
+    (
+        "simulation",
+        "circle",
+        "y",
+        "fig05_circle_y_error.png",
+        "Fig. 5 analogue: |y_c error|, circle, simulation",
+    ),
+    (
+        "simulation",
+        "lawnmower",
+        "path",
+        "fig08_lawnmower_path_error.png",
+        "Fig. 8 analogue: path error, lawn mower, simulation",
+    ),
+    (
+        "experiment",
+        "circle",
+        "x",
+        "fig12_experiment_circle_x_error.png",
+        "Fig. 12 analogue: |x_c error|, circle, experiment",
+    ),
+    (
+        "experiment",
+        "circle",
+        "y",
+        "fig13_experiment_circle_y_error.png",
+        "Fig. 13 analogue: |y_c error|, circle, experiment",
+    ),
+    (
+        "experiment",
+        "lawnmower",
+        "path",
+        "fig15_experiment_lawnmower_path_error.png",
+        "Fig. 15 analogue: path error, lawn mower, experiment",
+    ),
 )
 
 
@@ -171,15 +220,22 @@ def fig_errors(runs, lit, save):
 def fig_experiment_payload(runs, lit, save):
     """Fig. 10: the experiment's payload (seed 0) and slip events, both paths."""
     fig, axs = _figure((6.4, 4.6), 2, 1, sharex=False)
-    for ax, path, pname in ((axs[0], "circle", "circle run"),
-                            (axs[1], "lawnmower", "lawn mower run")):
+    for ax, path, pname in (
+        (axs[0], "circle", "circle run"),
+        (axs[1], "lawnmower", "lawn mower run"),
+    ):
         run = runs[path]
         tt = np.linspace(0.0, run["ref"]["t"][-1], 2000)
-        ax.plot(tt, _payload_series(run["scenarios"][1], tt), color="k",
-                label="payload (6 kg LRF + 3 kg steps)")
+        ax.plot(
+            tt,
+            _payload_series(run["scenarios"][1], tt),
+            color="k",
+            label="payload (6 kg LRF + 3 kg steps)",
+        )
         for i, (a, b) in enumerate(_slip_spans(run["scenarios"][1])):
-            ax.axvspan(a, b, color="tab:red", alpha=0.25,
-                       label="wheel slip event" if i == 0 else None)
+            ax.axvspan(
+                a, b, color="tab:red", alpha=0.25, label="wheel slip event" if i == 0 else None
+            )
         ax.set_xlabel("time t [s]")
         ax.set_ylabel("payload [kg]")
         ax.set_title(f"Fig. 10 analogue: payload variation, experiment ({pname})", fontsize=10)
@@ -192,13 +248,26 @@ def fig_experiment_payload(runs, lit, save):
 def fig_tracking(runs, lit, save):
     """Figs. 11 and 14: x-y tracking in the experiment; the same for the simulation."""
     for study, path, name, title in (
-            ("experiment", "circle", "fig11_experiment_circle_tracking.png",
-             "Fig. 11 analogue: circle tracking, experiment"),
-            ("experiment", "lawnmower", "fig14_experiment_lawnmower_tracking.png",
-             "Fig. 14 analogue: lawn mower tracking, experiment"),
-            ("simulation", "circle", "sim_circle_tracking.png", "Circle tracking, simulation"),
-            ("simulation", "lawnmower", "sim_lawnmower_tracking.png",
-             "Lawn mower tracking, simulation")):
+        (
+            "experiment",
+            "circle",
+            "fig11_experiment_circle_tracking.png",
+            "Fig. 11 analogue: circle tracking, experiment",
+        ),
+        (
+            "experiment",
+            "lawnmower",
+            "fig14_experiment_lawnmower_tracking.png",
+            "Fig. 14 analogue: lawn mower tracking, experiment",
+        ),
+        ("simulation", "circle", "sim_circle_tracking.png", "Circle tracking, simulation"),
+        (
+            "simulation",
+            "lawnmower",
+            "sim_lawnmower_tracking.png",
+            "Lawn mower tracking, simulation",
+        ),
+    ):
         run = runs[path]
         fig, ax = _figure((5.6, 4.8))
         qr = run["ref"]["q"]
@@ -214,8 +283,14 @@ def _bars(ax, x, values, ctrl, hatch=False):
     """Grouped bars, one per controller in ``ctrl`` at each x (log scale)."""
     width = 0.8 / len(ctrl)
     for j, c in enumerate(ctrl):
-        ax.bar(x + (j - (len(ctrl) - 1) / 2) * width, values(c), width, color=STYLE[c]["color"],
-               label=STYLE[c]["label"], hatch="//" if hatch and "tuned" in c else None)
+        ax.bar(
+            x + (j - (len(ctrl) - 1) / 2) * width,
+            values(c),
+            width,
+            color=STYLE[c]["color"],
+            label=STYLE[c]["label"],
+            hatch="//" if hatch and "tuned" in c else None,
+        )
     ax.set_yscale("log")
     ax.set_xticks(x)
     ax.grid(True, alpha=0.3, axis="y")
@@ -224,14 +299,17 @@ def _bars(ax, x, values, ctrl, hatch=False):
 def fig_seed_spread(runs, lit, save):
     """The experiment analogue's average error per seed."""
     fig, axs = _figure((8, 3.4), 1, 2)
-    for ax, pname, k in ((axs[0], "circle", "avg_x_err_mm"),
-                         (axs[1], "lawnmower", "avg_path_err_mm")):
+    for ax, pname, k in (
+        (axs[0], "circle", "avg_x_err_mm"),
+        (axs[1], "lawnmower", "avg_path_err_mm"),
+    ):
         M = runs[pname]["metrics"]["experiment"]
         n = len(M["smctd"]["seeds"][k])
-        _bars(ax, np.arange(n), lambda c: M[c]["seeds"][k], KEYS)
+        _bars(ax, np.arange(n), lambda c, M=M, k=k: M[c]["seeds"][k], KEYS)
         ax.set_xlabel("experiment-analogue seed [-]")
-        ax.set_ylabel({"avg_x_err_mm": "avg |x_c error| [mm]",
-                       "avg_path_err_mm": "avg path error [mm]"}[k])
+        ax.set_ylabel(
+            {"avg_x_err_mm": "avg |x_c error| [mm]", "avg_path_err_mm": "avg path error [mm]"}[k]
+        )
         ax.set_title(pname + lit, fontsize=10)
     axs[0].legend(fontsize=7)
     fig.tight_layout()
@@ -242,8 +320,11 @@ def fig_tuned(runs, lit, save):
     """Average error, paper settings vs both controllers tuned, per path and study."""
     fig, axs = _figure((8.4, 3.6), 1, 2)
     ctrl = ("smc", "smc_bound", "smctd", "smc_tuned", "smctd_tuned")
-    for ax, study in zip(axs, STUDIES):
-        vals = lambda c: [runs[p]["metrics"][study][c]["avg_path_err_mm"] for p in PATHS]
+    for ax, study in zip(axs, STUDIES, strict=False):
+
+        def vals(c, study=study):
+            return [runs[p]["metrics"][study][c]["avg_path_err_mm"] for p in PATHS]
+
         _bars(ax, np.arange(len(PATHS)), vals, ctrl, hatch=True)
         ax.set_xticklabels(PATHS)
         ax.set_xlabel("reference path [-]")
@@ -255,8 +336,15 @@ def fig_tuned(runs, lit, save):
     save(fig, "tuned_comparison.png")
 
 
-PAPER_FIGURES = (fig_payload_simulation, fig_desired_paths, fig_wheel_velocities, fig_errors,
-                 fig_experiment_payload, fig_tracking, fig_seed_spread)
+PAPER_FIGURES = (
+    fig_payload_simulation,
+    fig_desired_paths,
+    fig_wheel_velocities,
+    fig_errors,
+    fig_experiment_payload,
+    fig_tracking,
+    fig_seed_spread,
+)
 
 
 def figures(runs: dict, cfg: Config, out_dir: str) -> list[str]:

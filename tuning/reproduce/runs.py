@@ -5,6 +5,7 @@ Each (controller, path length) pair compiles once: one ``wmr_jax.simulate`` call
 controller and path runs the batch of scenarios [section IV |sin| payload, experiment
 seeds 0 .. n-1, the ablations of seed 0] (and, for SMC, a batch of switching gains).
 """
+
 from __future__ import annotations
 
 import math
@@ -29,8 +30,9 @@ def _model_error_one(plant, nominal, sc, t, q, qd, qdd):
     torque: the F + D Phi of the bound (23) (docs/model.md)."""
     eta, etad = qd[3:5], qdd[3:5]
     h11, h12, h22 = reduced_inertia(nominal)
-    tau = jnp.stack([h11 * etad[0] + h12 * etad[1], h12 * etad[0] + h22 * etad[1]]) \
-        + wheel_bias(nominal, eta)
+    tau = jnp.stack([h11 * etad[0] + h12 * etad[1], h12 * etad[0] + h22 * etad[1]]) + wheel_bias(
+        nominal, eta
+    )
     p = P.apply(plant, sc.payload, t)
     c = contact_at(plant.r, sc.slip, sc.skid, t)
     tau_true = tau - friction_torque(sc.friction, eta)
@@ -128,8 +130,7 @@ def _collect(out: dict, cfg: Config, key: str, res, gidx: dict):
     out["traj"].setdefault("simulation", {})[key] = _traj(res, gidx["simulation"], 0)
     seeds = [_metrics(res, gidx["experiment"], 1 + i) for i in range(cfg.n_seeds)]
     m0 = dict(seeds[0])
-    m0["seeds"] = {k: [s[k] for s in seeds]
-                   for k in CHECK_KEYS["circle"] + CHECK_KEYS["lawnmower"]}
+    m0["seeds"] = {k: [s[k] for s in seeds] for k in CHECK_KEYS["circle"] + CHECK_KEYS["lawnmower"]}
     m0["seeds"]["lost_path"] = [s["lost_path"] for s in seeds]
     out["metrics"].setdefault("experiment", {})[key] = m0
     out["traj"].setdefault("experiment", {})[key] = _traj(res, gidx["experiment"], 1)
@@ -137,9 +138,16 @@ def _collect(out: dict, cfg: Config, key: str, res, gidx: dict):
     for j, a in enumerate(ABLATIONS):
         si = 1 if a == "full" else cfg.n_seeds + j
         m = _metrics(res, gidx["experiment"], si)
-        ab.setdefault(a, {})[key] = {k: m[k] for k in ("avg_path_err_mm", "max_path_err_mm",
-                                                        "avg_x_err_mm", "avg_y_err_mm",
-                                                        "lost_path")}
+        ab.setdefault(a, {})[key] = {
+            k: m[k]
+            for k in (
+                "avg_path_err_mm",
+                "max_path_err_mm",
+                "avg_x_err_mm",
+                "avg_y_err_mm",
+                "lost_path",
+            )
+        }
 
 
 def run_path(cfg: Config, name: str, path, t_final: float, extra_gains=None) -> dict:
@@ -154,28 +162,43 @@ def run_path(cfg: Config, name: str, path, t_final: float, extra_gains=None) -> 
     # SMC's switching gain from (23): G_i = eta + max |Delta_i|, per study
     delta = model_error(plant, nominal, scen, ref)
     G_sim = cfg.eta + delta[0]
-    G_exp = cfg.eta + np.max(delta[1:1 + cfg.n_seeds], axis=0)
+    G_exp = cfg.eta + np.max(delta[1 : 1 + cfg.n_seeds], axis=0)
     smc_g = [_gains(cfg, cfg.psi), _gains(cfg, G_sim), _gains(cfg, G_exp)]
     td_g = [_gains(cfg, cfg.psi)]
     if extra_gains:
         smc_g.append(extra_gains["smc"])
         td_g.append(extra_gains["smctd"])
-    kw = dict(td=cfg.td, t_final=t_final, substeps=cfg.substeps, sat=cfg.sat,
-              div_bound=cfg.div_bound, ref=ref)
+    kw = dict(
+        td=cfg.td,
+        t_final=t_final,
+        substeps=cfg.substeps,
+        sat=cfg.sat,
+        div_bound=cfg.div_bound,
+        ref=ref,
+    )
     batch = S.stack(scen)
     r_smc = wmr_jax.simulate(path, "smc", _stack_gains(smc_g), batch, **kw)
     r_td = wmr_jax.simulate(path, "smctd", _stack_gains(td_g), batch, **kw)
-    out = {"ref": {"t": np.asarray(ref.t), "q": np.asarray(ref.q), "qd": np.asarray(ref.qd)},
-           "size_m": path.size_m, "t_final": t_final,
-           "G_bound": {"simulation": G_sim, "experiment": G_exp},
-           "scenarios": scen, "metrics": {}, "traj": {}}
+    out = {
+        "ref": {"t": np.asarray(ref.t), "q": np.asarray(ref.q), "qd": np.asarray(ref.qd)},
+        "size_m": path.size_m,
+        "t_final": t_final,
+        "G_bound": {"simulation": G_sim, "experiment": G_exp},
+        "scenarios": scen,
+        "metrics": {},
+        "traj": {},
+    }
     # (controller key, result, gains index per study)
-    rows = [("smc", r_smc, {"simulation": 0, "experiment": 0}),
-            ("smc_bound", r_smc, {"simulation": 1, "experiment": 2}),
-            ("smctd", r_td, {"simulation": 0, "experiment": 0})]
+    rows = [
+        ("smc", r_smc, {"simulation": 0, "experiment": 0}),
+        ("smc_bound", r_smc, {"simulation": 1, "experiment": 2}),
+        ("smctd", r_td, {"simulation": 0, "experiment": 0}),
+    ]
     if extra_gains:
-        rows += [("smc_tuned", r_smc, {"simulation": 3, "experiment": 3}),
-                 ("smctd_tuned", r_td, {"simulation": 1, "experiment": 1})]
+        rows += [
+            ("smc_tuned", r_smc, {"simulation": 3, "experiment": 3}),
+            ("smctd_tuned", r_td, {"simulation": 1, "experiment": 1}),
+        ]
     for key, res, gidx in rows:
         _collect(out, cfg, key, res, gidx)
     return out

@@ -1,5 +1,6 @@
 """The study: optionally tune both controllers alike, run both paths, check the claim,
 write figures, tables.md and results.json."""
+
 from __future__ import annotations
 
 import os
@@ -11,8 +12,16 @@ import wmr_jax
 from wmr_jax.io import atomic_write_bytes, gains_to_dict, read_json, write_json
 
 from . import runs as _runs
-from .config import (ABLATIONS, PAPER_RATIOS, PAPER_TABLE1, PAPER_TABLE2, PATHS, SMC_VARIANTS,
-                     STUDIES, Config)
+from .config import (
+    ABLATIONS,
+    PAPER_RATIOS,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    PATHS,
+    SMC_VARIANTS,
+    STUDIES,
+    Config,
+)
 from .figures import figures
 from .tables import check, ratios, tables_md
 
@@ -46,18 +55,28 @@ def _tuned_gains(cfg: Config, paths: dict, log, tune=None) -> tuple[dict, dict]:
         for c in ("smc", "smctd"):
             t0 = time.time()
             problem = wmr_jax.make_problem(name, c, t_final=t_final, sat="smooth")
-            res = tune(problem, scen, tuner=Adam(), stopping=Stopping(steps=cfg.tune_steps),
-                       run=RunOptions(progress=False, plots=False))
+            res = tune(
+                problem,
+                scen,
+                tuner=Adam(),
+                stopping=Stopping(steps=cfg.tune_steps),
+                run=RunOptions(progress=False, plots=False),
+            )
             gains[name][c] = res.gains
             rep = res.report
             before, after = _mean(rep, "test_default"), _mean(rep, "test_tuned")
-            info[name][c] = {"wall_s": time.time() - t0, "steps_done": rep["steps_done"],
-                             "tuner_test_default_avg_path_err_mm": before,
-                             "tuner_test_tuned_avg_path_err_mm": after,
-                             "tuner_test_default_diverged": rep["test_default"]["diverged"],
-                             "tuner_test_tuned_diverged": rep["test_tuned"]["diverged"]}
-            log(f"  tuned {c} on {name} in {info[name][c]['wall_s']:.1f} s "
-                f"(tuner's test scenarios: {_mm(before)} -> {_mm(after)} mm avg path error)")
+            info[name][c] = {
+                "wall_s": time.time() - t0,
+                "steps_done": rep["steps_done"],
+                "tuner_test_default_avg_path_err_mm": before,
+                "tuner_test_tuned_avg_path_err_mm": after,
+                "tuner_test_default_diverged": rep["test_default"]["diverged"],
+                "tuner_test_tuned_diverged": rep["test_tuned"]["diverged"],
+            }
+            log(
+                f"  tuned {c} on {name} in {info[name][c]['wall_s']:.1f} s "
+                f"(tuner's test scenarios: {_mm(before)} -> {_mm(after)} mm avg path error)"
+            )
     return gains, info
 
 
@@ -68,8 +87,13 @@ def load_tuned(path: str) -> tuple[dict, dict]:
     if not isinstance(tg, dict) or any(p not in tg for p in PATHS):
         raise ValueError(f"results file {path!r} has no tuned gains (run with --tuned first)")
     try:
-        gains = {p: {c: wmr_jax.gains(**{k: tg[p][c][k] for k in ("lam", "psi", "eps", "w")})
-                     for c in ("smc", "smctd")} for p in PATHS}
+        gains = {
+            p: {
+                c: wmr_jax.gains(**{k: tg[p][c][k] for k in ("lam", "psi", "eps", "w")})
+                for c in ("smc", "smctd")
+            }
+            for p in PATHS
+        }
     except (KeyError, TypeError) as e:
         raise ValueError(f"results file {path!r}: malformed tuned gains ({e})") from None
     return gains, d.get("tuning", {})
@@ -78,10 +102,20 @@ def load_tuned(path: str) -> tuple[dict, dict]:
 # -------------------------------------------------------------------------------- the study
 def _settings(cfg: Config, paths: dict, runs: dict) -> dict:
     return {
-        "literal": cfg.literal, "quick": cfg.quick, "td_s": cfg.td, "lam": cfg.lam,
-        "psi_smctd": cfg.psi, "eps": cfg.eps, "G_smc_same": cfg.psi, "eta_bound": cfg.eta,
-        "substeps": cfg.substeps, "nominal_mass_kg": 35.0, "sin_payload_amp_kg": 10.0,
-        "sin_payload_period_s": 10.0, "n_seeds": cfg.n_seeds, "div_bound_m": cfg.div_bound,
+        "literal": cfg.literal,
+        "quick": cfg.quick,
+        "td_s": cfg.td,
+        "lam": cfg.lam,
+        "psi_smctd": cfg.psi,
+        "eps": cfg.eps,
+        "G_smc_same": cfg.psi,
+        "eta_bound": cfg.eta,
+        "substeps": cfg.substeps,
+        "nominal_mass_kg": 35.0,
+        "sin_payload_amp_kg": 10.0,
+        "sin_payload_period_s": 10.0,
+        "n_seeds": cfg.n_seeds,
+        "div_bound_m": cfg.div_bound,
         "t_final_s": {p: paths[p][1] for p in PATHS},
         "G_bound": {p: {s: runs[p]["G_bound"][s].tolist() for s in STUDIES} for p in PATHS},
     }
@@ -100,11 +134,13 @@ def _results(cfg: Config, paths: dict, runs: dict, extra, tune_info) -> dict:
     results["check"] = {k: check(metrics, k, n_seeds=cfg.n_seeds) for k in SMC_VARIANTS}
     results["ratios"] = {k: ratios(metrics, k) for k in SMC_VARIANTS}
     if extra is not None:
-        results["tuned_gains"] = {p: {c: gains_to_dict(g) for c, g in extra[p].items()}
-                                  for p in PATHS}
+        results["tuned_gains"] = {
+            p: {c: gains_to_dict(g) for c, g in extra[p].items()} for p in PATHS
+        }
         results["tuning"] = tune_info
-        results["check"]["smc_tuned"] = check(metrics, "smc_tuned", "smctd_tuned",
-                                              n_seeds=cfg.n_seeds)
+        results["check"]["smc_tuned"] = check(
+            metrics, "smc_tuned", "smctd_tuned", n_seeds=cfg.n_seeds
+        )
         results["ratios"]["smc_tuned"] = ratios(metrics, "smc_tuned", "smctd_tuned")
     return results
 
@@ -116,8 +152,10 @@ def _extra_gains(cfg: Config, paths: dict, log, tuner):
         log(f"tuned gains from {cfg.tuned_from}")
         return extra
     if cfg.tuned:
-        log(f"tuning SMC and SMC-TD with the same tuner and budget ({cfg.tune_steps} Adam "
-            f"steps, {cfg.tune_scenarios} training scenarios) ...")
+        log(
+            f"tuning SMC and SMC-TD with the same tuner and budget ({cfg.tune_steps} Adam "
+            f"steps, {cfg.tune_scenarios} training scenarios) ..."
+        )
         return _tuned_gains(cfg, paths, log, tuner)
     return None, None
 
@@ -136,11 +174,14 @@ def reproduce(cfg: Config, out_dir: str, log=print, tuner=None) -> dict:
     runs, timings = {}, {}
     for name, (path, t_final) in paths.items():
         t0 = time.time()
-        runs[name] = _runs.run_path(cfg, name, path, t_final,
-                                    None if extra is None else extra[name])
+        runs[name] = _runs.run_path(
+            cfg, name, path, t_final, None if extra is None else extra[name]
+        )
         timings[f"{name}_s"] = time.time() - t0
-        log(f"  {name}: {t_final:g} s horizon, {cfg.n_seeds + len(ABLATIONS)} scenarios, "
-            f"{timings[f'{name}_s']:.1f} s")
+        log(
+            f"  {name}: {t_final:g} s horizon, {cfg.n_seeds + len(ABLATIONS)} scenarios, "
+            f"{timings[f'{name}_s']:.1f} s"
+        )
     results = _results(cfg, paths, runs, extra, tune_info)
     t0 = time.time()
     fig_dir = os.path.join(out_dir, "figures")

@@ -1,12 +1,23 @@
 """The check of the paper's claim, the average-error ratios, and ``tables.md``: Tables I/II
 in the paper's layout with the paper's numbers beside ours, the switching gains, the
 ablation and the check."""
+
 from __future__ import annotations
 
 import numpy as np
 
-from .config import (ABLATIONS, CHECK_KEYS, CONTROLLERS, PAPER_TABLE1, PAPER_TABLE2, PATHS,
-                     SMC_VARIANTS, STUDIES, TUNED, Config)
+from .config import (
+    ABLATIONS,
+    CHECK_KEYS,
+    CONTROLLERS,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    PATHS,
+    SMC_VARIANTS,
+    STUDIES,
+    TUNED,
+    Config,
+)
 
 
 # -------------------------------------------------------------------------------- the check
@@ -14,9 +25,12 @@ def _seeds_all_hold(metrics: dict, smc_key: str, td_key: str, n_seeds: int) -> i
     """How many experiment seeds have SMC-TD below SMC in every checked item."""
     wins = 0
     for i in range(n_seeds):
-        ok = all(metrics[p]["experiment"][td_key]["seeds"][k][i]
-                 < metrics[p]["experiment"][smc_key]["seeds"][k][i]
-                 for p in PATHS for k in CHECK_KEYS[p])
+        ok = all(
+            metrics[p]["experiment"][td_key]["seeds"][k][i]
+            < metrics[p]["experiment"][smc_key]["seeds"][k][i]
+            for p in PATHS
+            for k in CHECK_KEYS[p]
+        )
         wins += int(ok)
     return wins
 
@@ -65,8 +79,11 @@ def check_lines(results: dict) -> list[str]:
         for study in STUDIES:
             c = results["check"][key][study]
             failed = [k for k, v in c["items"].items() if not v]
-            verdict = "YES, reproduced" if c["all"] else \
-                "NO, not reproduced (SMC-TD not better in: " + ", ".join(failed) + ")"
+            verdict = (
+                "YES, reproduced"
+                if c["all"]
+                else "NO, not reproduced (SMC-TD not better in: " + ", ".join(failed) + ")"
+            )
             extra = ""
             if "seeds_all_hold" in c:
                 extra = f"; all items hold in {c['seeds_all_hold']}/{c['n_seeds']} seeds"
@@ -113,13 +130,17 @@ def _labels(results: dict) -> tuple[list, dict]:
 def _intro(results: dict, cfg: Config) -> list[str]:
     lit = " (paper-literal references)" if cfg.literal else ""
     t = results["settings"]["t_final_s"]
-    return [f"# Tables I and II: ours beside the paper{lit}", "",
-            f"Settings: Lambda = {cfg.lam:g}, td = {cfg.td:g} s, psi = {cfg.psi:g}, "
-            f"eps = {cfg.eps:g}, {cfg.sat} sat, nominal mass 35 kg; circle {t['circle']:g} s, "
-            f"lawn mower {t['lawnmower']:g} s. Experiment analogue: seed 0 "
-            f"(the plotted run); mean over {cfg.n_seeds} seeds below. Percentages: of the 3 m "
-            f"circle diameter and of 2.4 m for the lawn mower (the paper's Table II % are "
-            f"printed as published).", ""]
+    return [
+        f"# Tables I and II: ours beside the paper{lit}",
+        "",
+        f"Settings: Lambda = {cfg.lam:g}, td = {cfg.td:g} s, psi = {cfg.psi:g}, "
+        f"eps = {cfg.eps:g}, {cfg.sat} sat, nominal mass 35 kg; circle {t['circle']:g} s, "
+        f"lawn mower {t['lawnmower']:g} s. Experiment analogue: seed 0 "
+        f"(the plotted run); mean over {cfg.n_seeds} seeds below. Percentages: of the 3 m "
+        f"circle diameter and of 2.4 m for the lawn mower (the paper's Table II % are "
+        f"printed as published).",
+        "",
+    ]
 
 
 def _table_rows(results, cfg, path, keys, paper, paper_title, ncol) -> list[str]:
@@ -129,8 +150,10 @@ def _table_rows(results, cfg, path, keys, paper, paper_title, ncol) -> list[str]
     out = [f"| **{paper_title}** |" + " |" * ncol]
     for c, lab in (("smc", "SMC"), ("smctd", "SMC-TD")):
         out.append(_row(lab, paper[c], keys, status=False))
-    for study, title in (("experiment", "Ours, experiment analogue (section V), seed 0"),
-                         ("simulation", "Ours, simulation study (section IV)")):
+    for study, title in (
+        ("experiment", "Ours, experiment analogue (section V), seed 0"),
+        ("simulation", "Ours, simulation study (section IV)"),
+    ):
         out.append(f"| **{title}** |" + " |" * ncol)
         for c in rows_ours:
             out.append(_row(label[c], M[path][study][c], keys))
@@ -145,34 +168,45 @@ def _table_rows(results, cfg, path, keys, paper, paper_title, ncol) -> list[str]
 def _paper_tables(results: dict, cfg: Config) -> list[str]:
     """Table I (circle, x and y error) and Table II (lawn mower, path error)."""
     k1 = ("avg_x_err", "max_x_err", "avg_y_err", "max_y_err")
-    hdr = ("| Controller | x avg [mm] | x avg [%] | x max [mm] | x max [%] | y avg [mm] "
-           "| y avg [%] | y max [mm] | y max [%] |")
+    hdr = (
+        "| Controller | x avg [mm] | x avg [%] | x max [mm] | x max [%] | y avg [mm] "
+        "| y avg [%] | y max [mm] | y max [%] |"
+    )
     L = ["## Table I: circular path, x_c and y_c position error", "", hdr, "|" + "---|" * 9]
     L += _table_rows(results, cfg, "circle", k1, PAPER_TABLE1, "Paper, experiment (Table I)", 8)
     L.append("")
     k2 = ("avg_path_err", "max_path_err")
-    L += ["## Table II: lawn mower path, path error (Euclidean)", "",
-          "| Controller | avg [mm] | avg [%] | max [mm] | max [%] |", "|" + "---|" * 5]
-    L += _table_rows(results, cfg, "lawnmower", k2, PAPER_TABLE2,
-                     "Paper, experiment (Table II)", 4)
+    L += [
+        "## Table II: lawn mower path, path error (Euclidean)",
+        "",
+        "| Controller | avg [mm] | avg [%] | max [mm] | max [%] |",
+        "|" + "---|" * 5,
+    ]
+    L += _table_rows(results, cfg, "lawnmower", k2, PAPER_TABLE2, "Paper, experiment (Table II)", 4)
     L.append("")
     return L
 
 
 def _gain_tables(results: dict) -> list[str]:
     """SMC's switching gains from (23), and the tuned gains when there are some."""
-    L = ["## Switching gains", "",
-         "| Path | Study | SMC G from (23), (x, y, phi, theta_r, theta_l) [m/s^2, rad/s^2] |",
-         "|---|---|---|"]
+    L = [
+        "## Switching gains",
+        "",
+        "| Path | Study | SMC G from (23), (x, y, phi, theta_r, theta_l) [m/s^2, rad/s^2] |",
+        "|---|---|---|",
+    ]
     for p in PATHS:
         for s in STUDIES:
             g = results["settings"]["G_bound"][p][s]
             L.append(f"| {p} | {s} | " + ", ".join(f"{x:.3g}" for x in g) + " |")
     L.append("")
     if "tuned_gains" in results:
-        L += ["## Tuned gains (fair comparison; (x, y, phi, theta_r, theta_l))", "",
-              "| Path | Controller | lam [1/s] | psi or G [m/s^2] | eps [m/s] |",
-              "|---|---|---|---|---|"]
+        L += [
+            "## Tuned gains (fair comparison; (x, y, phi, theta_r, theta_l))",
+            "",
+            "| Path | Controller | lam [1/s] | psi or G [m/s^2] | eps [m/s] |",
+            "|---|---|---|---|---|",
+        ]
         for p in PATHS:
             for c, g in results["tuned_gains"][p].items():
                 cells = (", ".join(f"{x:.3g}" for x in g[k]) for k in ("lam", "psi", "eps"))
@@ -183,10 +217,14 @@ def _gain_tables(results: dict) -> list[str]:
 
 def _ablation_table(results: dict) -> list[str]:
     label = _labels(results)[1]
-    L = ["## Why: the experiment analogue (seed 0) with one effect removed, or only one kept",
-         "", "Average path error [mm] (max in parentheses).", "",
-         "| Scenario | " + " | ".join(f"{label[c]}, {p}" for p in PATHS for c in CONTROLLERS)
-         + " |", "|" + "---|" * (1 + len(PATHS) * len(CONTROLLERS))]
+    L = [
+        "## Why: the experiment analogue (seed 0) with one effect removed, or only one kept",
+        "",
+        "Average path error [mm] (max in parentheses).",
+        "",
+        "| Scenario | " + " | ".join(f"{label[c]}, {p}" for p in PATHS for c in CONTROLLERS) + " |",
+        "|" + "---|" * (1 + len(PATHS) * len(CONTROLLERS)),
+    ]
     for a in ABLATIONS:
         cells = []
         for p in PATHS:
@@ -200,8 +238,12 @@ def _ablation_table(results: dict) -> list[str]:
 
 def tables_md(results: dict, cfg: Config) -> str:
     """The text of tables.md."""
-    L = _intro(results, cfg) + _paper_tables(results, cfg) + _gain_tables(results) \
+    L = (
+        _intro(results, cfg)
+        + _paper_tables(results, cfg)
+        + _gain_tables(results)
         + _ablation_table(results)
+    )
     L += ["## Does SMC-TD beat SMC in average and maximum error on both paths?", ""]
     L += [f"- {line}" for line in check_lines(results)]
     L.append("")

@@ -4,6 +4,7 @@ Keys: ``meta`` (a JSON string: the run's configuration, for the resume check), `
 harness arrays (step, best parameters, history, counters) and ``m_*`` the method's state
 (optimiser state leaves, CMA-ES generations). Loading never unpickles (allow_pickle=False).
 """
+
 from __future__ import annotations
 
 import io
@@ -35,8 +36,9 @@ def load(path: str):
     except OSError as e:
         raise ValueError(f"cannot read checkpoint {path!r}: {e.strerror or e}") from None
     except (ValueError, zipfile.BadZipFile, EOFError, KeyError) as e:
-        raise ValueError(f"checkpoint {path!r} is unreadable ({type(e).__name__}: {e})"
-                         .splitlines()[0]) from None
+        raise ValueError(
+            f"checkpoint {path!r} is unreadable ({type(e).__name__}: {e})".splitlines()[0]
+        ) from None
     if "meta" not in data:
         raise ValueError(f"checkpoint {path!r} is unreadable (no meta record)")
     try:
@@ -50,8 +52,14 @@ def load(path: str):
 
 # the dtype kinds a stored array may have, by the kind of the array it stands for
 _KINDS = {"f": "fiu", "i": "iu", "u": "iu", "b": "b", "U": "U", "c": "fiuc"}
-_KIND_NAMES = {"f": "numbers", "i": "integers", "u": "integers", "b": "booleans", "U": "a string",
-               "c": "numbers"}
+_KIND_NAMES = {
+    "f": "numbers",
+    "i": "integers",
+    "u": "integers",
+    "b": "booleans",
+    "U": "a string",
+    "c": "numbers",
+}
 
 
 def _shape_text(shape) -> str:
@@ -82,8 +90,10 @@ def check_layout(path: str, arrays: dict, reference: dict, prefix: str) -> None:
             what = _KIND_NAMES.get(ref.dtype.kind, str(ref.dtype))
             raise ValueError(f"checkpoint {path!r}: {name} must be {what}, got dtype {a.dtype}")
         if not _shape_ok(a.shape, ref.shape):
-            raise ValueError(f"checkpoint {path!r}: {name} must have shape "
-                             f"{_shape_text(ref.shape)}, got {a.shape}")
+            raise ValueError(
+                f"checkpoint {path!r}: {name} must have shape "
+                f"{_shape_text(ref.shape)}, got {a.shape}"
+            )
 
 
 def exists(out_dir: str | None) -> bool:

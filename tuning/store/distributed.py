@@ -19,6 +19,7 @@ The run directory is process 0's: ``run_dir`` enters it there only (lock, checks
 and hands every process the same outcome; ``broadcast_bytes`` gives the others what process
 0 read (finished chunks on --resume), so no other process needs to see the file system.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -30,8 +31,8 @@ import time
 ENV_COORDINATOR = ("JAX_COORDINATOR_ADDRESS",)
 ENV_NUM_PROCESSES = ("JAX_NUM_PROCESSES", "SLURM_NTASKS")
 ENV_PROCESS_ID = ("JAX_PROCESS_ID", "SLURM_PROCID")
-INITIALIZED_MARK = "wmr-distributed: joined"   # the CLI supervisor's cue on stderr
-CHILD_ENV = "WMR_DISTRIBUTED_CHILD"              # set by the supervisor in its child
+INITIALIZED_MARK = "wmr-distributed: joined"  # the CLI supervisor's cue on stderr
+CHILD_ENV = "WMR_DISTRIBUTED_CHILD"  # set by the supervisor in its child
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,16 +74,17 @@ def settings(coordinator=None, num_processes=None, process_id=None, env=None) ->
     # SLURM's task variables count only once a coordinator is named: a plain command
     # inside an allocation of several tasks stays one process
     slurm = c is not None
-    n, n_src = _from_env(num_processes, ENV_NUM_PROCESSES[:1 + slurm], env, "--num-processes")
+    n, n_src = _from_env(num_processes, ENV_NUM_PROCESSES[: 1 + slurm], env, "--num-processes")
     n = 1 if n is None else _as_int(n, n_src, 1)
-    i, i_src = _from_env(process_id, ENV_PROCESS_ID[:1 + slurm], env, "--process-id")
+    i, i_src = _from_env(process_id, ENV_PROCESS_ID[: 1 + slurm], env, "--process-id")
     if n == 1:
         if i is not None:
             _as_int(i, i_src, 0, 0)
         return Settings(c, 1, 0)
     if c is None:
-        raise ValueError(f"--coordinator HOST:PORT (or {ENV_COORDINATOR[0]}) is needed for "
-                         f"{n} processes")
+        raise ValueError(
+            f"--coordinator HOST:PORT (or {ENV_COORDINATOR[0]}) is needed for {n} processes"
+        )
     host, sep, port = str(c).rpartition(":")
     if not sep or not host:
         raise ValueError(f"{c_src} must be HOST:PORT, got {c!r}")
@@ -98,9 +100,11 @@ def _check_port_free(s: Settings) -> None:
         try:
             sock.bind(("", port))
         except OSError as e:
-            raise ValueError(f"--coordinator {s.coordinator}: process 0 cannot listen on port "
-                             f"{port} ({e.strerror}; another run, or two processes with "
-                             "--process-id 0?)") from None
+            raise ValueError(
+                f"--coordinator {s.coordinator}: process 0 cannot listen on port "
+                f"{port} ({e.strerror}; another run, or two processes with "
+                "--process-id 0?)"
+            ) from None
 
 
 def _wait_for_coordinator(s: Settings, timeout_s: float) -> None:
@@ -112,14 +116,23 @@ def _wait_for_coordinator(s: Settings, timeout_s: float) -> None:
                 return
         except OSError as e:
             if time.monotonic() >= deadline:
-                raise ValueError(f"--coordinator {s.coordinator}: no coordinator answered within "
-                                 f"{timeout_s:g} s ({e.strerror or e}); is process 0 running "
-                                 "there?") from None
+                raise ValueError(
+                    f"--coordinator {s.coordinator}: no coordinator answered within "
+                    f"{timeout_s:g} s ({e.strerror or e}); is process 0 running "
+                    "there?"
+                ) from None
             time.sleep(0.2)
 
 
-def initialize(coordinator=None, num_processes=None, process_id=None, *, timeout_s: float = 60,
-               heartbeat_s: int = 30, env=None) -> Settings:
+def initialize(
+    coordinator=None,
+    num_processes=None,
+    process_id=None,
+    *,
+    timeout_s: float = 60,
+    heartbeat_s: int = 30,
+    env=None,
+) -> Settings:
     """Join the run (see the module doc); returns its Settings. One process: nothing to do.
 
     Must run before anything touches JAX's devices (ValueError otherwise)."""
@@ -134,24 +147,29 @@ def initialize(coordinator=None, num_processes=None, process_id=None, *, timeout
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
     except (AttributeError, ValueError):  # a JAX without the option
         pass
-    deadline = time.monotonic() + timeout_s   # for both waits together
+    deadline = time.monotonic() + timeout_s  # for both waits together
     if s.process_id == 0:
         _check_port_free(s)
     else:
         _wait_for_coordinator(s, timeout_s)
     left = max(1, int(round(deadline - time.monotonic())))
     try:
-        jax.distributed.initialize(s.coordinator, s.num_processes, s.process_id,
-                                   cluster_detection_method="deactivate",
-                                   initialization_timeout=left,
-                                   heartbeat_timeout_seconds=max(2, int(heartbeat_s)),
-                                   shutdown_timeout_seconds=max(10, int(timeout_s)))
-    except RuntimeError as e:   # backend already started, or initialize called twice
+        jax.distributed.initialize(
+            s.coordinator,
+            s.num_processes,
+            s.process_id,
+            cluster_detection_method="deactivate",
+            initialization_timeout=left,
+            heartbeat_timeout_seconds=max(2, int(heartbeat_s)),
+            shutdown_timeout_seconds=max(10, int(timeout_s)),
+        )
+    except RuntimeError as e:  # backend already started, or initialize called twice
         raise ValueError(f"jax.distributed: {str(e).splitlines()[0]}") from None
     _check_agreement(s)
     if env.get(CHILD_ENV) if env is not None else os.environ.get(CHILD_ENV):
         import sys
-        print(INITIALIZED_MARK, file=sys.stderr, flush=True)   # the CLI supervisor's cue
+
+        print(INITIALIZED_MARK, file=sys.stderr, flush=True)  # the CLI supervisor's cue
     return s
 
 
@@ -165,10 +183,11 @@ def _check_agreement(s: Settings) -> None:
     seen = np.asarray(multihost_utils.process_allgather(mine)).reshape(-1, 2)
     n_jax = jax.process_count()
     if (seen[:, 0] != n_jax).any() or sorted(seen[:, 1].tolist()) != list(range(n_jax)):
-        raise ValueError(f"--num-processes: the processes disagree (num_processes, process_id) "
-                         f"= {[tuple(r) for r in seen.tolist()]}; the coordinator expects "
-                         f"{n_jax} processes with ids 0..{n_jax - 1}")
-
+        raise ValueError(
+            f"--num-processes: the processes disagree (num_processes, process_id) "
+            f"= {[tuple(r) for r in seen.tolist()]}; the coordinator expects "
+            f"{n_jax} processes with ids 0..{n_jax - 1}"
+        )
 
 
 # --------------------------------------------------------------------- sharing results
@@ -195,6 +214,7 @@ def barrier(name: str) -> None:
 
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
+
         multihost_utils.sync_global_devices(name)
 
 
@@ -254,8 +274,10 @@ def shard_batch(batch, axis: str = "s"):
     leaves = jax.tree_util.tree_leaves(batch)
     s = int(np.shape(leaves[0])[0])
     if s % n_dev:
-        raise ValueError(f"Scenarios.n_train ({s}) must be a multiple of the number of devices "
-                         f"of all processes ({n_dev}) to shard the training batch")
+        raise ValueError(
+            f"Scenarios.n_train ({s}) must be a multiple of the number of devices "
+            f"of all processes ({n_dev}) to shard the training batch"
+        )
     shard = NamedSharding(mesh, P(axis))
 
     def put(x):
@@ -276,5 +298,6 @@ def peer_errors():
         if jax.process_count() == 1:
             raise
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ValueError(f"another process of the distributed run failed or died "
-                         f"({first})") from None
+        raise ValueError(
+            f"another process of the distributed run failed or died ({first})"
+        ) from None

@@ -3,6 +3,7 @@
 Every file is written to a temporary name in its directory and renamed into place, so a
 reader (or a resumed run) never sees a partial file; files follow the umask like any
 other program's."""
+
 from __future__ import annotations
 
 import hashlib
@@ -14,8 +15,15 @@ import numpy as np
 
 from wmr_jax.io import atomic_write_bytes, jsonable, read_json, write_json
 
-__all__ = ["save_npz", "load_npz", "atomic_write_bytes", "write_json", "read_json",
-           "identity", "canonical_json"]
+__all__ = [
+    "save_npz",
+    "load_npz",
+    "atomic_write_bytes",
+    "write_json",
+    "read_json",
+    "identity",
+    "canonical_json",
+]
 
 
 def save_npz(path: str, arrays: dict) -> None:

@@ -1,6 +1,7 @@
 """Progress lines on stderr for long runs: a phase line (e.g. while XLA compiles), then a
 bar with the elapsed time and an ETA (redrawn with \\r on a terminal, a line every ~5 %
 otherwise)."""
+
 from __future__ import annotations
 
 import math
@@ -9,14 +10,13 @@ import time
 
 
 class Progress:
-    def __init__(self, total: int, label: str, enabled: bool = True, stream=None,
-                 start: int = 0):
+    def __init__(self, total: int, label: str, enabled: bool = True, stream=None, start: int = 0):
         self.total, self.label, self.enabled, self.start = total, label, enabled, start
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.every = max(1, total // 20)
         self.t0 = time.perf_counter()
-        self.t_first = None       # when the first unit finished (compilation is before it)
+        self.t_first = None  # when the first unit finished (compilation is before it)
 
     def _write(self, msg: str, redraw: bool):
         if not self.enabled:
@@ -51,8 +51,11 @@ class Progress:
         el = time.perf_counter() - self.t0
         eta = self.eta(done)
         eta_s = "eta    --" if not math.isfinite(eta) else f"eta {eta:5.0f} s"
-        self._write(f"{self.label} [{'#' * fill}{'.' * (w - fill)}] {done}/{self.total} "
-                    f"{fields}  {el:6.1f} s, {eta_s}", redraw=True)
+        self._write(
+            f"{self.label} [{'#' * fill}{'.' * (w - fill)}] {done}/{self.total} "
+            f"{fields}  {el:6.1f} s, {eta_s}",
+            redraw=True,
+        )
 
     def close(self):
         if self.enabled and self.tty:

@@ -12,6 +12,7 @@
   it: same identity required) or ``force`` (clear the previous run's files first).
 It also checks up front that the directory is writable, before any expensive work.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -32,8 +33,16 @@ class RunDirError(ValueError):
 
 
 class RunDir:
-    def __init__(self, path: str, kind: str, config: dict, *, resume: bool = False,
-                 force: bool = False, writer: bool = True):
+    def __init__(
+        self,
+        path: str,
+        kind: str,
+        config: dict,
+        *,
+        resume: bool = False,
+        force: bool = False,
+        writer: bool = True,
+    ):
         self.path, self.kind, self.config = path, kind, config
         self.resume, self.force, self.writer = resume, force, writer
         self.identity = identity({"kind": kind, "config": config})
@@ -50,8 +59,10 @@ class RunDir:
                 holder = os.read(fd, 4096).decode(errors="replace").strip() or "another process"
             finally:
                 os.close(fd)
-            raise RunDirError(f"run directory {self.path!r} is in use by {holder}; "
-                              "wait for it or choose another --out") from None
+            raise RunDirError(
+                f"run directory {self.path!r} is in use by {holder}; "
+                "wait for it or choose another --out"
+            ) from None
         os.ftruncate(fd, 0)
         started = datetime.datetime.now().isoformat(timespec="seconds")
         os.write(fd, f"pid {os.getpid()} on {socket.gethostname()} since {started}".encode())
@@ -95,23 +106,30 @@ class RunDir:
             same = isinstance(old, dict) and old.get("identity") == self.identity
             if self.resume and not same:
                 diff = _diff(old.get("config", {}) if isinstance(old, dict) else {}, self.config)
-                raise RunDirError(f"--resume: {self.path!r} holds a different "
-                                  f"{old.get('kind', 'run') if isinstance(old, dict) else 'run'}"
-                                  f" (differs in: {', '.join(diff) or 'kind'})")
+                raise RunDirError(
+                    f"--resume: {self.path!r} holds a different "
+                    f"{old.get('kind', 'run') if isinstance(old, dict) else 'run'}"
+                    f" (differs in: {', '.join(diff) or 'kind'})"
+                )
             if not self.resume and not self.force:
-                raise RunDirError(f"{self.path!r} already holds a run; pass --resume to continue "
-                                  "it, --force to overwrite it, or choose another --out")
+                raise RunDirError(
+                    f"{self.path!r} already holds a run; pass --resume to continue "
+                    "it, --force to overwrite it, or choose another --out"
+                )
         elif entries and not self.force:
-            raise RunDirError(f"{self.path!r} is not empty and holds no run of ours; "
-                              "choose another --out (or --force to clear it)")
+            raise RunDirError(
+                f"{self.path!r} is not empty and holds no run of ours; "
+                "choose another --out (or --force to clear it)"
+            )
         if self.force and not self.resume and self.writer:
             for e in entries:
                 p = os.path.join(self.path, e)
                 shutil.rmtree(p) if os.path.isdir(p) and not os.path.islink(p) else os.unlink(p)
         if self.writer:
             self._probe_writable()
-            write_json(run_file, {"kind": self.kind, "identity": self.identity,
-                                  "config": self.config})
+            write_json(
+                run_file, {"kind": self.kind, "identity": self.identity, "config": self.config}
+            )
 
     def _probe_writable(self):
         probe = os.path.join(self.path, ".tmp-probe")
@@ -119,7 +137,9 @@ class RunDir:
             atomic_write_bytes(probe, b"")
             os.unlink(probe)
         except OSError as e:
-            raise RunDirError(f"cannot write in run directory {self.path!r}: {e.strerror}") from None
+            raise RunDirError(
+                f"cannot write in run directory {self.path!r}: {e.strerror}"
+            ) from None
 
     def file(self, *parts) -> str:
         return os.path.join(self.path, *parts)

@@ -1,6 +1,7 @@
 """What a Monte-Carlo study reports: the summary (``wmr_jax.summary``: diverged scenarios
 excluded and counted, intervals of the mean and p95, Wilson interval of the divergence
 rate, CVaR), the worst scenarios, sensitivities, and the files (npz, CSV, PNGs)."""
+
 from __future__ import annotations
 
 import io
@@ -16,8 +17,17 @@ from wmr_jax.summary import summarize as _summarize
 
 from ..store.files import atomic_write_bytes, save_npz, write_json
 
-METRIC_KEYS = ("avg_path_err_mm", "max_path_err_mm", "rms_path_err_mm", "avg_x_err_mm",
-               "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm", "torque_tv", "control_energy")
+METRIC_KEYS = (
+    "avg_path_err_mm",
+    "max_path_err_mm",
+    "rms_path_err_mm",
+    "avg_x_err_mm",
+    "max_x_err_mm",
+    "avg_y_err_mm",
+    "max_y_err_mm",
+    "torque_tv",
+    "control_energy",
+)
 STAT_KEYS = ("avg_path_err_mm", "max_path_err_mm", "torque_tv")
 SENS_PARAMS = ("payload_mass_kg", "payload_px_m", "payload_py_m", "wheel_radius_m")
 
@@ -51,7 +61,7 @@ def sensitivity(prob, res: dict, m: int) -> dict:
 
     g = jax.jit(jax.jacfwd(mean_err))(jnp.zeros(4, prob.ref.t.dtype))
     out = {"n": int(pos.size), "units": "mm per unit of the parameter"}
-    out.update({k: float(v) for k, v in zip(SENS_PARAMS, np.asarray(g))})
+    out.update({k: float(v) for k, v in zip(SENS_PARAMS, np.asarray(g), strict=False)})
     return out
 
 
@@ -64,11 +74,19 @@ def write_outputs(out_dir: str, res: dict, summary: dict, prob, *, plots=True, n
 
 
 def write_csv(path: str, res: dict) -> None:
-    cols = ["index", "status", "t_fail"] + list(METRIC_KEYS) + sorted(k for k in res if k.startswith("param_"))
+    cols = (
+        ["index", "status", "t_fail"]
+        + list(METRIC_KEYS)
+        + sorted(k for k in res if k.startswith("param_"))
+    )
     buf = io.StringIO()
     buf.write(",".join(cols) + "\n")
-    np.savetxt(buf, np.column_stack([res[c].astype(np.float64) for c in cols]), delimiter=",",
-               fmt=["%d", "%d"] + ["%.9g"] * (len(cols) - 2))
+    np.savetxt(
+        buf,
+        np.column_stack([res[c].astype(np.float64) for c in cols]),
+        delimiter=",",
+        fmt=["%d", "%d"] + ["%.9g"] * (len(cols) - 2),
+    )
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
@@ -99,9 +117,16 @@ def _plot_vs_payload(path, res, ok):
         sub = sub[np.linspace(0, sub.size - 1, 20000).astype(int)]
     fig = _fig(figsize=(13, 4))
     ax = fig.subplots(1, 3, sharey=True)
-    for a, k, lab in zip(ax, ("param_payload_mass", "param_payload_px", "param_payload_py"),
-                         ("payload mass [kg]", "payload x offset (ahead of axle) [m]",
-                          "payload y offset (left) [m]")):
+    for a, k, lab in zip(
+        ax,
+        ("param_payload_mass", "param_payload_px", "param_payload_py"),
+        (
+            "payload mass [kg]",
+            "payload x offset (ahead of axle) [m]",
+            "payload y offset (left) [m]",
+        ),
+        strict=False,
+    ):
         a.scatter(res[k][sub], res["avg_path_err_mm"][sub], s=4, alpha=0.5)
         a.set_xlabel(lab)
     ax[0].set_ylabel("avg path error [mm]")
@@ -113,13 +138,18 @@ def _plot_worst(path, res, prob, worst):
     r = jax.jit(lambda b: prob.run(b, save=True))(batch)
     fig = _fig(figsize=(6, 6))
     ax = fig.add_subplot()
-    ax.plot(np.asarray(prob.ref.q[:, 0]), np.asarray(prob.ref.q[:, 1]), "k--", lw=1.5,
-            label="reference")
+    ax.plot(
+        np.asarray(prob.ref.q[:, 0]), np.asarray(prob.ref.q[:, 1]), "k--", lw=1.5, label="reference"
+    )
     for j, w in enumerate(worst):
         q = np.asarray(r.q[j])
         tag = wmr_jax.STATUS_NAMES[int(res["status"][w])]
-        ax.plot(q[:, 0], q[:, 1], lw=1, label=f"#{int(res['index'][w])}: max "
-                f"{float(res['max_path_err_mm'][w]):.0f} mm ({tag})")
+        ax.plot(
+            q[:, 0],
+            q[:, 1],
+            lw=1,
+            label=f"#{int(res['index'][w])}: max {float(res['max_path_err_mm'][w]):.0f} mm ({tag})",
+        )
     ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title="worst scenarios")
     ax.legend(fontsize=7)
     fig.savefig(path, dpi=110)

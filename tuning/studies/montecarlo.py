@@ -19,11 +19,11 @@ per-scenario metrics. The chunk's blocks are sharded over all ``jax.devices()`` 
 write then rename, no pickle), each carrying the study's identity (a hash of its
 configuration), checked on load; the directory is locked while the study runs.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import io
-import math
 import os
 import time
 from typing import Callable
@@ -57,21 +57,21 @@ def _int(name, v, lo):
 class Study:
     """Everything that determines a study's results (written to DIR/run.json)."""
 
-    path: str = "circle"            # a built-in path name or a CSV file (t, x, y)
-    gains: tuple = ()              # ((name, (5 floats)), ...) from gains_tuple()
+    path: str = "circle"  # a built-in path name or a CSV file (t, x, y)
+    gains: tuple = ()  # ((name, (5 floats)), ...) from gains_tuple()
     n: int = 1000
     chunk: int = 4096
-    block: int = 256               # scenarios per vectorised program (see module doc)
+    block: int = 256  # scenarios per vectorised program (see module doc)
     seed: int = 0
     controller: str = "smctd"
-    sat: str = "hard"               # evaluation uses the paper's hard sat (as wmr simulate)
+    sat: str = "hard"  # evaluation uses the paper's hard sat (as wmr simulate)
     td: float = 0.1
-    t_final: float | None = None   # None: the path's own duration
+    t_final: float | None = None  # None: the path's own duration
     substeps: int = 10
     dist: _dists.Distribution = _dists.Distribution()
     dtype: str = "float32"
-    robot: tuple = ()              # ((field, value), ...) of the true robot; () = Drishti
-    nominal: tuple = ()            # the controller's model; () = the robot
+    robot: tuple = ()  # ((field, value), ...) of the true robot; () = Drishti
+    nominal: tuple = ()  # the controller's model; () = the robot
 
     def __post_init__(self):
         _int("n", self.n, 1)
@@ -80,8 +80,10 @@ class Study:
         _int("seed", self.seed, 0)
         _int("substeps", self.substeps, 1)
         if self.seed > 2**32 - 1:
-            raise ValueError(f"Study.seed must be below 2**32 (PRNGKey keeps 32 bits without "
-                             f"x64), got {self.seed}")
+            raise ValueError(
+                f"Study.seed must be below 2**32 (PRNGKey keeps 32 bits without "
+                f"x64), got {self.seed}"
+            )
         _dists.check_index_range(0, self.n)
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"Study.dtype must be float32 or float64, got {self.dtype!r}")
@@ -89,8 +91,9 @@ class Study:
 
     def robots(self) -> tuple[wmr_jax.RobotParams, wmr_jax.RobotParams]:
         """(true robot, nominal model)."""
-        robot = wmr_jax.RobotParams(**dict(self.robot)) if self.robot else \
-            wmr_jax.RobotParams.drishti()
+        robot = (
+            wmr_jax.RobotParams(**dict(self.robot)) if self.robot else wmr_jax.RobotParams.drishti()
+        )
         nominal = wmr_jax.RobotParams(**dict(self.nominal)) if self.nominal else robot
         return robot, nominal
 
@@ -100,9 +103,15 @@ class Study:
         return wmr_jax.paths.get(self.path)
 
     def problem(self) -> wmr_jax.Problem:
-        return wmr_jax.make_problem(self.path_obj(), self.controller, td=self.td,
-                                    t_final=self.t_final, substeps=self.substeps, sat=self.sat,
-                                    nominal=self.robots()[1])
+        return wmr_jax.make_problem(
+            self.path_obj(),
+            self.controller,
+            td=self.td,
+            t_final=self.t_final,
+            substeps=self.substeps,
+            sat=self.sat,
+            nominal=self.robots()[1],
+        )
 
     @property
     def horizon(self) -> float:
@@ -124,7 +133,9 @@ def robot_tuple(p: wmr_jax.RobotParams | None) -> tuple:
 
 
 def gains_tuple(g: Gains) -> tuple:
-    return tuple((k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in Gains._fields)
+    return tuple(
+        (k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in Gains._fields
+    )
 
 
 def study_gains(study: Study) -> Gains:
@@ -200,6 +211,7 @@ def compile_chunk(study: Study, mesh: Mesh, size: int):
 def _to_host(x) -> np.ndarray:
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
+
         return np.asarray(multihost_utils.process_allgather(x, tiled=True))
     return np.asarray(x)
 
@@ -223,8 +235,9 @@ def _chunk_path(out_dir: str, c: int) -> str:
 
 def _chunk_keys() -> tuple:
     """The arrays of a finished chunk (what ``chunk_function`` returns)."""
-    return (METRIC_KEYS + ("status", "t_fail", "index")
-            + tuple("param_" + k for k in _dists.TABLE_KEYS))
+    return (
+        METRIC_KEYS + ("status", "t_fail", "index") + tuple("param_" + k for k in _dists.TABLE_KEYS)
+    )
 
 
 def _load_chunk(path: str, start: int, count: int, ident: str):
@@ -243,12 +256,18 @@ def _load_chunk(path: str, start: int, count: int, ident: str):
     out = {}
     for k in _chunk_keys():
         v = d.get(k)
-        if (v is None or v.shape != (count,) or v.dtype == bool
-                or not np.issubdtype(v.dtype, np.number)):
+        if (
+            v is None
+            or v.shape != (count,)
+            or v.dtype == bool
+            or not np.issubdtype(v.dtype, np.number)
+        ):
             return None
         out[k] = v
-    if not np.issubdtype(out["status"].dtype, np.integer) or not np.isin(
-            out["status"], [int(s) for s in wmr_jax.status.Status]).all():
+    if (
+        not np.issubdtype(out["status"].dtype, np.integer)
+        or not np.isin(out["status"], [int(s) for s in wmr_jax.status.Status]).all()
+    ):
         return None
     if not np.array_equal(out["index"], np.arange(start, start + count)):
         return None
@@ -291,24 +310,37 @@ def check_feasible(study: Study, n_dev: int) -> dict:
     est = estimate(study, n_dev)
     mem = _physical_memory()
     if mem is not None and est["bytes"] > 0.5 * mem:
-        raise ValueError(f"Study.n = {study.n} needs about {est['bytes'] / 2**30:.1f} GiB for its "
-                         f"results (and about {est['seconds'] / 86400:.1f} days); this machine has "
-                         f"{mem / 2**30:.1f} GiB: split the study into several --seed/--n runs")
+        raise ValueError(
+            f"Study.n = {study.n} needs about {est['bytes'] / 2**30:.1f} GiB for its "
+            f"results (and about {est['seconds'] / 86400:.1f} days); this machine has "
+            f"{mem / 2**30:.1f} GiB: split the study into several --seed/--n runs"
+        )
     return est
 
 
 # ------------------------------------------------------------------------------ study
-def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
-              force: bool = False, progress: bool = True, mesh: Mesh | None = None,
-              sens_n: int = 256, plots: bool = True, n_worst: int = 4,
-              stop_after: int | None = None) -> dict | None:
+def run_study(
+    study: Study,
+    out_dir: str | None = None,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    mesh: Mesh | None = None,
+    sens_n: int = 256,
+    plots: bool = True,
+    n_worst: int = 4,
+    stop_after: int | None = None,
+) -> dict | None:
     """Run (or resume) a study; returns the summary dict (also DIR/summary.json).
 
     ``stop_after`` (chunks computed in this call) simulates an interrupted run: the
     study stops there and returns None (used by the tests)."""
     if study.dtype != ("float64" if jax.config.jax_enable_x64 else "float32"):
-        raise ValueError(f"study dtype {study.dtype} does not match JAX's x64 setting "
-                         "(select it before running: wmr --dtype / JAX_ENABLE_X64)")
+        raise ValueError(
+            f"study dtype {study.dtype} does not match JAX's x64 setting "
+            "(select it before running: wmr --dtype / JAX_ENABLE_X64)"
+        )
     if resume and out_dir is None:
         raise ValueError("resume needs an output directory (the study to continue)")
     mesh = mesh_for() if mesh is None else mesh
@@ -316,8 +348,11 @@ def run_study(study: Study, out_dir: str | None = None, *, resume: bool = False,
     writer = jax.process_index() == 0
     if out_dir is None:
         return _run(study, None, None, mesh, progress, sens_n, plots, n_worst, stop_after, est)
-    with _dist.run_dir(lambda: RunDir(out_dir, "montecarlo", study.config(), resume=resume,
-                                      force=force, writer=writer)) as rd:
+    with _dist.run_dir(
+        lambda: RunDir(
+            out_dir, "montecarlo", study.config(), resume=resume, force=force, writer=writer
+        )
+    ) as rd:
         return _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est)
 
 
@@ -328,10 +363,12 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     writer = jax.process_index() == 0
     t_start = time.perf_counter()
     bar = Progress(study.n, "montecarlo", progress)
-    bar.phase(f"compiling the chunk function ({size} scenarios; estimated run "
-              f"{est['seconds']:.0f} s after compiling) ...")
+    bar.phase(
+        f"compiling the chunk function ({size} scenarios; estimated run "
+        f"{est['seconds']:.0f} s after compiling) ..."
+    )
     prob, fn, t_compile = compile_chunk(study, mesh, size)
-    _dist.barrier("chunk function compiled")   # chunks_s times the same work on every process
+    _dist.barrier("chunk function compiled")  # chunks_s times the same work on every process
     t_after_compile, cpu_after_compile = time.perf_counter(), time.process_time()
     chunks, done, computed = [], 0, 0
     for c in range(n_chunks):
@@ -354,22 +391,33 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
         bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
     bar.close()
     t_run = time.perf_counter() - t_after_compile
-    cpu_run = time.process_time() - cpu_after_compile   # this process's threads, all cores
+    cpu_run = time.process_time() - cpu_after_compile  # this process's threads, all cores
     t0 = time.perf_counter()
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
     summary = _out.summarize(res)
-    summary["sensitivity"] = _out.sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
+    summary["sensitivity"] = (
+        _out.sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
+    )
     summary["worst"] = _out.worst_indices(res, n_worst).tolist()
     summary["config"] = study.config()
     t_sens = time.perf_counter() - t0
     t0 = time.perf_counter()
     if rd is not None and writer:
         _out.write_outputs(rd.path, res, summary, prob, plots=plots, n_worst=n_worst)
-    timing = {"wall_s": time.perf_counter() - t_start, "compile_s": t_compile,
-              "chunks_s": t_run, "chunks_cpu_s": cpu_run, "sensitivity_s": t_sens, "outputs_s": time.perf_counter() - t0,
-              "chunks_computed": computed, "devices": n_dev, "chunk_padded": size,
-              "substeps_per_s": (computed * size * prob.problem.n_steps * study.substeps / t_run)
-              if computed else None}
+    timing = {
+        "wall_s": time.perf_counter() - t_start,
+        "compile_s": t_compile,
+        "chunks_s": t_run,
+        "chunks_cpu_s": cpu_run,
+        "sensitivity_s": t_sens,
+        "outputs_s": time.perf_counter() - t0,
+        "chunks_computed": computed,
+        "devices": n_dev,
+        "chunk_padded": size,
+        "substeps_per_s": (computed * size * prob.problem.n_steps * study.substeps / t_run)
+        if computed
+        else None,
+    }
     if rd is not None and writer:
         write_json(os.path.join(rd.path, "timing.json"), timing)
     return dict(summary, timing=timing)

@@ -9,6 +9,7 @@ scenarios that finished, divergences counted), and the delay margin is found by 
 the largest input delay in [0, td] at which the gains still finish every scenario with a
 mean path error below ``ratio`` x their own error without stress.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,34 +31,49 @@ class Stress:
     """One stress point (all effects at once)."""
 
     name: str
-    delay: float = 0.0          # s, input delay (<= td)
-    tau_lag: float = 0.0        # s, torque lag time constant
+    delay: float = 0.0  # s, input delay (<= td)
+    tau_lag: float = 0.0  # s, torque lag time constant
     nominal_scale: float = 1.0  # the controller's nominal mass and inertia x this
-    gains_scale: float = 1.0    # lam, psi, eps x this
+    gains_scale: float = 1.0  # lam, psi, eps x this
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"stress name must be a non-empty string, got {self.name!r}")
         for f in ("delay", "tau_lag"):
             v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"stress {self.name!r}: {f} must be a non-negative number of "
-                                 f"seconds, got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v < 0
+            ):
+                raise ValueError(
+                    f"stress {self.name!r}: {f} must be a non-negative number of seconds, got {v!r}"
+                )
         for f in ("nominal_scale", "gains_scale"):
             v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v <= 0
+            ):
                 raise ValueError(f"stress {self.name!r}: {f} must be a positive number, got {v!r}")
 
 
 DEFAULT_GRID = (
     Stress("none"),
-    Stress("delay 10 ms", delay=0.010), Stress("delay 20 ms", delay=0.020),
+    Stress("delay 10 ms", delay=0.010),
+    Stress("delay 20 ms", delay=0.020),
     Stress("delay 50 ms", delay=0.050),
-    Stress("lag 10 ms", tau_lag=0.010), Stress("lag 20 ms", tau_lag=0.020),
+    Stress("lag 10 ms", tau_lag=0.010),
+    Stress("lag 20 ms", tau_lag=0.020),
     Stress("lag 50 ms", tau_lag=0.050),
     Stress("delay 20 ms + lag 20 ms", delay=0.020, tau_lag=0.020),
-    Stress("nominal mass -20 %", nominal_scale=0.8), Stress("nominal mass +20 %", nominal_scale=1.2),
-    Stress("gains x0.8", gains_scale=0.8), Stress("gains x1.25", gains_scale=1.25),
+    Stress("nominal mass -20 %", nominal_scale=0.8),
+    Stress("nominal mass +20 %", nominal_scale=1.2),
+    Stress("gains x0.8", gains_scale=0.8),
+    Stress("gains x1.25", gains_scale=1.25),
 )
 
 
@@ -72,15 +88,18 @@ def load_grid(path: str) -> tuple[Stress, ...]:
         raise ValueError(f"stress grid {path!r} is not valid TOML: {e}") from None
     unknown_top = sorted(set(d) - {"stress"})
     if unknown_top or not isinstance(d.get("stress"), list) or not d["stress"]:
-        raise ValueError(f"stress grid {path!r}: expected [[stress]] tables only"
-                         + (f" (unknown key(s): {', '.join(unknown_top)})" if unknown_top else ""))
+        raise ValueError(
+            f"stress grid {path!r}: expected [[stress]] tables only"
+            + (f" (unknown key(s): {', '.join(unknown_top)})" if unknown_top else "")
+        )
     names = {f.name for f in dataclasses.fields(Stress)}
     out = []
     for i, t in enumerate(d["stress"]):
         bad = sorted(set(t) - names) if isinstance(t, dict) else ["(not a table)"]
         if bad:
-            raise ValueError(f"stress grid {path!r}, point {i + 1}: unknown key(s) "
-                             f"{', '.join(bad)}")
+            raise ValueError(
+                f"stress grid {path!r}, point {i + 1}: unknown key(s) {', '.join(bad)}"
+            )
         if "name" not in t:
             raise ValueError(f"stress grid {path!r}, point {i + 1}: missing key 'name'")
         try:
@@ -93,11 +112,15 @@ def load_grid(path: str) -> tuple[Stress, ...]:
 def apply(stress: Stress, problem: Problem, gains: Gains, batch: Batch):
     """(problem, gains, batch) under ``stress``."""
     if stress.delay > problem.spec.td:
-        raise ValueError(f"stress {stress.name!r}: delay {stress.delay} exceeds td = {problem.spec.td}")
+        raise ValueError(
+            f"stress {stress.name!r}: delay {stress.delay} exceeds td = {problem.spec.td}"
+        )
     sc = batch.scenario
     dt = sc.tau_max.dtype
-    act = sc.actuator._replace(delay=jnp.full_like(sc.actuator.delay, stress.delay),
-                               tau_lag=jnp.full_like(sc.actuator.tau_lag, stress.tau_lag))
+    act = sc.actuator._replace(
+        delay=jnp.full_like(sc.actuator.delay, stress.delay),
+        tau_lag=jnp.full_like(sc.actuator.tau_lag, stress.tau_lag),
+    )
     batch = Batch(batch.params, sc._replace(actuator=act))
     if stress.nominal_scale != 1.0:
         n, s = problem.nominal, jnp.asarray(stress.nominal_scale, dt)
@@ -114,8 +137,15 @@ def _evaluate(stress, problem, gains, batch):
     return dict(m, status=st)
 
 
-def delay_margin(problem: Problem, gains: Gains, batch: Batch, *, ratio: float = 2.0,
-                 iters: int = 8, base: float | None = None) -> dict:
+def delay_margin(
+    problem: Problem,
+    gains: Gains,
+    batch: Batch,
+    *,
+    ratio: float = 2.0,
+    iters: int = 8,
+    base: float | None = None,
+) -> dict:
     """The largest input delay in [0, td] (bisection, td / 2^iters resolution) at which
     every scenario finishes with mean avg path error < ratio x the unstressed error."""
     if base is None:
@@ -139,8 +169,15 @@ def delay_margin(problem: Problem, gains: Gains, batch: Batch, *, ratio: float =
     return {"delay_margin_s": lo, "at_least": False, "ratio": ratio, "base_mm": base}
 
 
-def run(problem: Problem, gains: dict, batch: Batch, grid=DEFAULT_GRID, *,
-        reference: str = "default", margin_for: str | None = "tuned") -> dict:
+def run(
+    problem: Problem,
+    gains: dict,
+    batch: Batch,
+    grid=DEFAULT_GRID,
+    *,
+    reference: str = "default",
+    margin_for: str | None = "tuned",
+) -> dict:
     """Evaluate every named set of ``gains`` (e.g. {'default': g0, 'tuned': g1}) at every
     point of ``grid``; per point, each set's summary and the improvement of each set over
     ``reference`` (on the scenarios both finished). With ``margin_for``, that set's delay
@@ -149,21 +186,36 @@ def run(problem: Problem, gains: dict, batch: Batch, grid=DEFAULT_GRID, *,
     points = []
     for st in grid:
         runs = {name: _evaluate(st, problem, g, batch) for name, g in gains.items()}
-        row = {"stress": dataclasses.asdict(st),
-               "summary": {n: summarize(r, r["status"], KEYS) for n, r in runs.items()}}
+        row = {
+            "stress": dataclasses.asdict(st),
+            "summary": {n: summarize(r, r["status"], KEYS) for n, r in runs.items()},
+        }
         ref = runs.get(reference)
         if ref is not None:
-            row["improvement"] = {n: improvement((ref, ref["status"]), (r, r["status"]))
-                                  for n, r in runs.items() if n != reference}
-            row["tv_ratio"] = {n: _tv_ratio(row["summary"][reference], row["summary"][n])
-                               for n in runs if n != reference}
+            row["improvement"] = {
+                n: improvement((ref, ref["status"]), (r, r["status"]))
+                for n, r in runs.items()
+                if n != reference
+            }
+            row["tv_ratio"] = {
+                n: _tv_ratio(row["summary"][reference], row["summary"][n])
+                for n in runs
+                if n != reference
+            }
         points.append(row)
-    out = {"grid": [dataclasses.asdict(s) for s in grid], "points": points,
-           "n_scenarios": batch.n, "reference": reference, "td": problem.spec.td}
+    out = {
+        "grid": [dataclasses.asdict(s) for s in grid],
+        "points": points,
+        "n_scenarios": batch.n,
+        "reference": reference,
+        "td": problem.spec.td,
+    }
     if margin_for is not None and margin_for in gains:
         none = next((p for p in points if p["stress"] == dataclasses.asdict(Stress("none"))), None)
         base = None if none is None else none["summary"][margin_for]["avg_path_err_mm"]["mean"]
-        out["delay_margin"] = {margin_for: delay_margin(problem, gains[margin_for], batch, base=base)}
+        out["delay_margin"] = {
+            margin_for: delay_margin(problem, gains[margin_for], batch, base=base)
+        }
     out["worst"] = worst_point(out, margin_for)
     return out
 
@@ -185,9 +237,13 @@ def worst_point(report: dict, name: str | None) -> dict | None:
         return (0 if div else 1, -div, -math.inf if f is None else f)
 
     w = min(report["points"], key=rank)
-    return {"name": w["stress"]["name"], "factor": w["improvement"][name]["factor"],
-            "diverged": w["summary"][name]["diverged"], "tv_ratio": w["tv_ratio"][name],
-            "summary": w["summary"][name]}
+    return {
+        "name": w["stress"]["name"],
+        "factor": w["improvement"][name]["factor"],
+        "diverged": w["summary"][name]["diverged"],
+        "tv_ratio": w["tv_ratio"][name],
+        "summary": w["summary"][name],
+    }
 
 
 def _fmt(v, nd=2):
@@ -199,19 +255,26 @@ def table(report: dict, names=None) -> str:
     TV and divergences, and the improvement factor over the reference."""
     names = names or list(report["points"][0]["summary"])
     ref = report["reference"]
-    head = f"{'stress':26s}" + "".join(f"{n + ' avg/TV/div':>26s}" for n in names) + f"{'x better':>10s}"
+    head = (
+        f"{'stress':26s}"
+        + "".join(f"{n + ' avg/TV/div':>26s}" for n in names)
+        + f"{'x better':>10s}"
+    )
     lines = [head]
     for p in report["points"]:
         cells = ""
         for n in names:
             s = p["summary"][n]
-            cells += f"{_fmt(s['avg_path_err_mm']['mean'], 2):>10s} /{_fmt(s['torque_tv']['mean'], 1):>8s} /{s['diverged']:>4d}"
+            avg, tv = _fmt(s["avg_path_err_mm"]["mean"], 2), _fmt(s["torque_tv"]["mean"], 1)
+            cells += f"{avg:>10s} /{tv:>8s} /{s['diverged']:>4d}"
         others = [n for n in names if n != ref]
         f = p.get("improvement", {}).get(others[0], {}).get("factor") if others else None
         lines.append(f"{p['stress']['name']:26s}{cells}{_fmt(f, 1):>10s}")
     for n, m in report.get("delay_margin", {}).items():
-        lines.append(f"delay margin of {n}: {'>= ' if m['at_least'] else ''}"
-                     f"{1000 * m['delay_margin_s']:.1f} ms (error < {m['ratio']:g} x unstressed)")
+        lines.append(
+            f"delay margin of {n}: {'>= ' if m['at_least'] else ''}"
+            f"{1000 * m['delay_margin_s']:.1f} ms (error < {m['ratio']:g} x unstressed)"
+        )
     return "\n".join(lines)
 
 
@@ -226,15 +289,20 @@ def plot(report: dict, names=None):
     axs = fig.subplots(2, 1, sharex=True)
     w = 0.8 / max(len(names), 1)
     for j, n in enumerate(names):
-        for ax, key in zip(axs, ("avg_path_err_mm", "torque_tv")):
+        for ax, key in zip(axs, ("avg_path_err_mm", "torque_tv"), strict=False):
             v = [p["summary"][n][key]["mean"] for p in report["points"]]
             v = np.array([np.nan if a is None else a for a in v], float)
             ax.bar(x + (j - (len(names) - 1) / 2) * w, v, w, label=n)
             div = [p["summary"][n]["diverged"] for p in report["points"]]
-            for xi, d in zip(x, div):
+            for xi, d in zip(x, div, strict=False):
                 if d:
-                    ax.annotate(f"{d} div", (xi + (j - (len(names) - 1) / 2) * w, 0),
-                                color="red", fontsize=7, rotation=90)
+                    ax.annotate(
+                        f"{d} div",
+                        (xi + (j - (len(names) - 1) / 2) * w, 0),
+                        color="red",
+                        fontsize=7,
+                        rotation=90,
+                    )
     axs[0].set(ylabel="mean avg path error [mm]", yscale="log")
     axs[1].set(ylabel="mean torque TV [N m]", yscale="log")
     axs[1].set_xticks(x, labels, rotation=30, ha="right")

@@ -34,6 +34,7 @@ What is checked, and why it is not only the printed (27):
   like xi). With two torques for five coordinates, a* cannot be met exactly in all five
   rows, so (36) is the paper's sufficient condition, not a proof of convergence here.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -64,7 +65,12 @@ def nominal_params(mass: float | None = None) -> wmr_jax.RobotParams:
     base = wmr_jax.RobotParams.drishti()
     if mass is None:
         return base
-    if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not math.isfinite(mass) or mass <= 0:
+    if (
+        isinstance(mass, bool)
+        or not isinstance(mass, (int, float))
+        or not math.isfinite(mass)
+        or mass <= 0
+    ):
         raise ValueError(f"nominal mass must be a positive number of kg, got {mass!r}")
     s = float(mass) / NOMINAL_MASS
     return base.replace(m=base.m * s, K=base.K * s, I=base.I * s)
@@ -90,22 +96,26 @@ def _h_hat(nominal, alloc: str):
 @jax.jit
 def _cond27_full_mats(plant, nominal, pl, t, q):
     """I - M^-1 M_hat along one trajectory: (T, 5, 5)."""
+
     def one(tk, qk):
         p = _payload.apply(plant, pl, tk)
         M, Mh = mass_matrix(p, qk), mass_matrix(nominal, qk)
         return jnp.eye(5, dtype=M.dtype) - jnp.linalg.solve(M, Mh)
+
     return jax.vmap(one)(t, q)
 
 
 @jax.jit
 def _cond27_reduced_run(plant, sc, t, Hh):
     """I - H^-1 H_hat along one trajectory: (T, 2, 2), H with the contact radii at t."""
+
     def one(tk):
         p = _payload.apply(plant, sc.payload, tk)
         c = contact_at(plant.r, sc.slip, sc.skid, tk)
         h11, h12, h22 = reduced_inertia(p, c.a_r, c.a_l)
         H = jnp.array([[h11, h12], [h12, h22]])
         return jnp.eye(2, dtype=H.dtype) - jnp.linalg.solve(H, Hh)
+
     return jax.vmap(one)(t)
 
 
@@ -157,7 +167,7 @@ class CheckBatch:
     payload: str = "paper"
     n: int = 8
     seed: int = 0
-    dist: object = None   # a wmr_jax.Distribution or None
+    dist: object = None  # a wmr_jax.Distribution or None
     robot: object = None  # the true robot (a RobotParams; None: Drishti)
 
     def __post_init__(self):
@@ -169,12 +179,15 @@ class CheckBatch:
         """(Batch, table) with a leading axis of n."""
         sc0 = _scenario.preset(self.payload, seed=self.seed, t_final=t_final)
         p0 = self.robot or wmr_jax.RobotParams.drishti()
-        batch = wmr_jax.Batch(jax.tree_util.tree_map(lambda x: jnp.reshape(x, (1,)), p0),
-                              jax.tree_util.tree_map(lambda x: x[None], sc0))
+        batch = wmr_jax.Batch(
+            jax.tree_util.tree_map(lambda x: jnp.reshape(x, (1,)), p0),
+            jax.tree_util.tree_map(lambda x: x[None], sc0),
+        )
         table = {"source": [f"preset:{self.payload}"]}
         if self.n > 1:
             dist = self.dist or _dists.Distribution(
-                base="paper" if self.payload == "paper" else "none", t_final=t_final)
+                base="paper" if self.payload == "paper" else "none", t_final=t_final
+            )
             drawn, tab = _dists.sample(dist, jax.random.PRNGKey(self.seed), self.n - 1, p0)
             batch = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), batch, drawn)
             table["source"] += ["distribution"] * (self.n - 1)
@@ -185,13 +198,23 @@ class CheckBatch:
 
 def _check_args(problem, gains, gamma, skip):
     if problem.spec.controller not in ("smctd", "tdc"):
-        raise ValueError("check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
-                         f"got {problem.spec.controller!r}")
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) \
-            or not math.isfinite(gamma) or gamma < 0:
+        raise ValueError(
+            "check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
+            f"got {problem.spec.controller!r}"
+        )
+    if (
+        isinstance(gamma, bool)
+        or not isinstance(gamma, (int, float))
+        or not math.isfinite(gamma)
+        or gamma < 0
+    ):
         raise ValueError(f"gamma must be a non-negative finite number, got {gamma!r}")
-    if isinstance(skip, bool) or not isinstance(skip, (int, float)) \
-            or not math.isfinite(skip) or skip < 0:
+    if (
+        isinstance(skip, bool)
+        or not isinstance(skip, (int, float))
+        or not math.isfinite(skip)
+        or skip < 0
+    ):
         raise ValueError(f"skip must be a non-negative number of seconds, got {skip!r}")
     g = wmr_jax.gains() if gains is None else wmr_jax.controllers.validate_gains(gains)
     if g.psi.ndim != 1:
@@ -220,25 +243,43 @@ def _scenario_row(i, res, batch, table, problem, t, need, skip):
     worst = {k: float(c27[k].max()) for k in c27}
     ok36 = [bool(delta[j] <= need[j]) for j in range(5)]
     row = {
-        "index": i, "source": table["source"][i], "status": wmr_jax.STATUS_NAMES[status],
+        "index": i,
+        "source": table["source"][i],
+        "status": wmr_jax.STATUS_NAMES[status],
         "t_fail": t_fail if math.isfinite(t_fail) else None,
         "avg_path_err_mm": float(res.metrics["avg_path_err_mm"][i]),
         "max_path_err_mm": float(res.metrics["max_path_err_mm"][i]),
         **{f"cond27_{k}": v for k, v in worst.items()},
-        "holds_27_full": worst["full_norm"] < 1.0, "holds_27_reduced": worst["reduced_norm"] < 1.0,
-        "delta": [float(x) for x in delta], "holds_36": ok36,
-        "holds_all": status == wmr_jax.OK and worst["full_norm"] < 1.0
-        and worst["reduced_norm"] < 1.0 and all(ok36),
+        "holds_27_full": worst["full_norm"] < 1.0,
+        "holds_27_reduced": worst["reduced_norm"] < 1.0,
+        "delta": [float(x) for x in delta],
+        "holds_36": ok36,
+        "holds_all": status == wmr_jax.OK
+        and worst["full_norm"] < 1.0
+        and worst["reduced_norm"] < 1.0
+        and all(ok36),
         "drawn": {k: v[i] for k, v in table.items() if k != "source" and v[i] is not None},
     }
-    run = {"t": t, "c27": c27, "err": err, "mask": mask, "q": np.asarray(q_i),
-           "ref": np.asarray(problem.ref.q)}
+    run = {
+        "t": t,
+        "c27": c27,
+        "err": err,
+        "mask": mask,
+        "q": np.asarray(q_i),
+        "ref": np.asarray(problem.ref.q),
+    }
     return row, run
 
 
-def check(problem: wmr_jax.Problem | None = None, gains=None,
-          batch: CheckBatch | None = None, *, gamma: float = 0.0, skip: float = 0.0,
-          keep_runs: bool = False) -> dict:
+def check(
+    problem: wmr_jax.Problem | None = None,
+    gains=None,
+    batch: CheckBatch | None = None,
+    *,
+    gamma: float = 0.0,
+    skip: float = 0.0,
+    keep_runs: bool = False,
+) -> dict:
     """Simulate a batch and check (27), (32), (36). Returns a JSON-able report
     (``keep_runs`` adds the raw per-sample series under the key '_runs', not JSON-able).
 
@@ -253,8 +294,10 @@ def check(problem: wmr_jax.Problem | None = None, gains=None,
     psi = np.zeros(5) if problem.spec.controller == "tdc" else np.asarray(g.psi, dtype=float)
     need = psi - gamma  # (36): delta_i must not exceed psi_i - gamma
     t = np.asarray(problem.ref.t)
-    rows, runs = zip(*[_scenario_row(i, res, scen_batch, table, problem, t, need, skip)
-                       for i in range(batch.n)])
+    rows, runs = zip(
+        *[_scenario_row(i, res, scen_batch, table, problem, t, need, skip) for i in range(batch.n)],
+        strict=True,
+    )
     report = _report(problem, g, batch, list(rows), psi, need, gamma, skip)
     if keep_runs:
         report["_runs"] = list(runs)
@@ -262,8 +305,10 @@ def check(problem: wmr_jax.Problem | None = None, gains=None,
 
 
 def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
-    worst = {k: max(r[f"cond27_{k}"] for r in rows)
-             for k in ("full_norm", "full_radius", "reduced_norm", "reduced_radius")}
+    worst = {
+        k: max(r[f"cond27_{k}"] for r in rows)
+        for k in ("full_norm", "full_radius", "reduced_norm", "reduced_radius")
+    }
     # samples from before a divergence count too: they are what the estimate saw
     delta_all = np.full(5, np.nan)
     for r in rows:
@@ -271,34 +316,53 @@ def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
     fail27 = [r["index"] for r in rows if not (r["holds_27_full"] and r["holds_27_reduced"])]
     fail36 = [r["index"] for r in rows if not all(r["holds_36"])]
     diverged = [r["index"] for r in rows if r["status"] != "ok"]
-    worst_delta_scen = [None if np.isnan(delta_all[j]) else
-                        max(rows, key=lambda r: np.nan_to_num(r["delta"][j], nan=-1.0))["index"]
-                        for j in range(5)]
+    worst_delta_scen = [
+        None
+        if np.isnan(delta_all[j])
+        else max(rows, key=lambda r: np.nan_to_num(r["delta"][j], nan=-1.0))["index"]
+        for j in range(5)
+    ]
     spec = problem.spec
     return {
-        "path": problem.path_name, "controller": spec.controller, "alloc": spec.alloc,
-        "sat": spec.sat, "payload": batch.payload, "scenarios": batch.n, "seed": batch.seed,
-        "td": spec.td, "t_final": problem.t_final, "skip_s": skip, "gamma": gamma,
+        "path": problem.path_name,
+        "controller": spec.controller,
+        "alloc": spec.alloc,
+        "sat": spec.sat,
+        "payload": batch.payload,
+        "scenarios": batch.n,
+        "seed": batch.seed,
+        "td": spec.td,
+        "t_final": problem.t_final,
+        "skip_s": skip,
+        "gamma": gamma,
         "nominal_mass_kg": float(problem.nominal.m),
         "gains": {k: np.asarray(getattr(g, k), dtype=float).tolist() for k in g._fields},
         "coords": list(COORDS),
         "condition_27": {
-            "full_5x5": {"worst_norm": worst["full_norm"],
-                         "worst_spectral_radius": worst["full_radius"],
-                         "holds": worst["full_norm"] < 1.0,
-                         "what": "max over scenarios and samples of ||I - M^-1(q) M_hat(q)||_2, "
-                                 "true M with payload at t"},
-            "reduced_2x2": {"worst_norm": worst["reduced_norm"],
-                            "worst_spectral_radius": worst["reduced_radius"],
-                            "holds": worst["reduced_norm"] < 1.0,
-                            "what": "||I - H^-1 H_hat||_2, H = S^T M S (true, contact radii), "
-                                    "H_hat the allocation's nominal reduced inertia"},
+            "full_5x5": {
+                "worst_norm": worst["full_norm"],
+                "worst_spectral_radius": worst["full_radius"],
+                "holds": worst["full_norm"] < 1.0,
+                "what": "max over scenarios and samples of ||I - M^-1(q) M_hat(q)||_2, "
+                "true M with payload at t",
+            },
+            "reduced_2x2": {
+                "worst_norm": worst["reduced_norm"],
+                "worst_spectral_radius": worst["reduced_radius"],
+                "holds": worst["reduced_norm"] < 1.0,
+                "what": "||I - H^-1 H_hat||_2, H = S^T M S (true, contact radii), "
+                "H_hat the allocation's nominal reduced inertia",
+            },
         },
-        "delta": {"per_coordinate": delta_all.tolist(), "worst_scenario": worst_delta_scen,
-                  "what": "max_k |xi_{k+1} - xi_k| per coordinate over all scenarios (samples "
-                          "before a divergence), xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}"},
+        "delta": {
+            "per_coordinate": delta_all.tolist(),
+            "worst_scenario": worst_delta_scen,
+            "what": "max_k |xi_{k+1} - xi_k| per coordinate over all scenarios (samples "
+            "before a divergence), xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}",
+        },
         "condition_36": {
-            "psi": psi.tolist(), "margin": (need - delta_all).tolist(),
+            "psi": psi.tolist(),
+            "margin": (need - delta_all).tolist(),
             "holds_per_coordinate": [bool(delta_all[j] <= need[j]) for j in range(5)],
             "holds": bool(np.all(delta_all <= need)),
         },
@@ -306,5 +370,3 @@ def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
         "holds": not (fail27 or fail36 or diverged),
         "per_scenario": rows,
     }
-
-

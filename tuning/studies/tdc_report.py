@@ -1,4 +1,5 @@
 """The check-tdc report as text lines and as a figure (matplotlib's object API)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +7,10 @@ import numpy as np
 
 def summary_lines(rep: dict) -> list[str]:
     c27, c36, d = rep["condition_27"], rep["condition_36"], rep["delta"]
-    yes = lambda b: "holds" if b else "FAILS"
+
+    def yes(b):
+        return "holds" if b else "FAILS"
+
     lines = [
         f"check-tdc: {rep['controller']} ({rep['alloc']}) on {rep['path']}, payload "
         f"{rep['payload']}, {rep['scenarios']} scenario(s), td {rep['td']} s, "
@@ -22,15 +26,27 @@ def summary_lines(rep: dict) -> list[str]:
         f"{'psi':14s}" + "".join(f" {x:9.4g}" for x in c36["psi"]),
         f"{'margin (36)':14s}" + "".join(f" {x:9.4g}" for x in c36["margin"]),
         f"(36) psi >= delta + gamma: {yes(c36['holds'])}"
-        + ("" if c36["holds"] else "  (fails for " + ", ".join(
-            c for c, ok in zip(rep["coords"], c36["holds_per_coordinate"]) if not ok) + ")"),
+        + (
+            ""
+            if c36["holds"]
+            else "  (fails for "
+            + ", ".join(
+                c
+                for c, ok in zip(rep["coords"], c36["holds_per_coordinate"], strict=False)
+                if not ok
+            )
+            + ")"
+        ),
     ]
     for r in rep["per_scenario"]:
         if r["status"] != "ok":
             lines.append(f"scenario {r['index']} diverged ({r['status']}) at t = {r['t_fail']:g} s")
     f = rep["failing"]
-    for name, key in (("failing (27)", "condition_27"), ("failing (36)", "condition_36"),
-                      ("that diverged", "diverged")):
+    for name, key in (
+        ("failing (27)", "condition_27"),
+        ("failing (36)", "condition_36"),
+        ("that diverged", "diverged"),
+    ):
         if f[key]:
             lines.append(f"scenarios {name}: {f[key]}")
     lines.append("all conditions hold" if rep["holds"] else "some conditions FAIL")
@@ -46,10 +62,21 @@ def plot(rep: dict):
     fig = Figure(figsize=(16, 4.5), layout="tight")
     ax = fig.subplots(1, 3)
     for i, r in enumerate(runs):
-        lab = (lambda s: s if i == 0 else None)
+
+        def lab(s, i=i):
+            return s if i == 0 else None
+
         t = r["t"][: r["c27"]["full_norm"].shape[0]]
-        ax[0].plot(t, r["c27"]["full_norm"], color="C0", alpha=0.6, label=lab("full ||I - M^-1 M_hat||"))
-        ax[0].plot(t, r["c27"]["reduced_norm"], color="C1", alpha=0.6, label=lab("reduced ||I - H^-1 H_hat||"))
+        ax[0].plot(
+            t, r["c27"]["full_norm"], color="C0", alpha=0.6, label=lab("full ||I - M^-1 M_hat||")
+        )
+        ax[0].plot(
+            t,
+            r["c27"]["reduced_norm"],
+            color="C1",
+            alpha=0.6,
+            label=lab("reduced ||I - H^-1 H_hat||"),
+        )
     ax[0].axhline(1.0, color="k", ls="--", lw=1, label="bound (27)")
     ax[0].set_xlabel("time [s]")
     ax[0].set_ylabel("norm [-]")
@@ -63,7 +90,9 @@ def plot(rep: dict):
         r = runs[worst[j]]
         t = r["t"][1:-1]
         e = np.where(r["mask"], r["err"][:, j], np.nan)
-        ax[1].semilogy(t, np.maximum(e, 1e-9), color=f"C{j}", lw=0.8, label=f"{c} (scen. {worst[j]})")
+        ax[1].semilogy(
+            t, np.maximum(e, 1e-9), color=f"C{j}", lw=0.8, label=f"{c} (scen. {worst[j]})"
+        )
         ax[1].axhline(max(need[j], 1e-9), color=f"C{j}", ls=":", lw=1)
     ax[1].set_xlabel("time [s]")
     ax[1].set_ylabel("|xi(t) - xi(t - td)| [m/s^2, rad/s^2]")
@@ -77,6 +106,8 @@ def plot(rep: dict):
     ax[2].set_ylabel("[m/s^2, rad/s^2]")
     ax[2].set_title("(36): need delta <= psi - gamma")
     ax[2].legend(fontsize=8)
-    fig.suptitle(f"check-tdc: {rep['controller']} on {rep['path']}, payload {rep['payload']}, "
-                 f"nominal {rep['nominal_mass_kg']:g} kg — {'holds' if rep['holds'] else 'FAILS'}")
+    fig.suptitle(
+        f"check-tdc: {rep['controller']} on {rep['path']}, payload {rep['payload']}, "
+        f"nominal {rep['nominal_mass_kg']:g} kg — {'holds' if rep['holds'] else 'FAILS'}"
+    )
     return fig

@@ -1,5 +1,6 @@
 """Tuners: gradient (optax Adam, L-BFGS) and gradient-free (CMA-ES, random search, grid),
 all config objects with ``build(ctx)``, driven by one harness (``harness.run``)."""
+
 from .base import Context, StepInfo, Stopping
 from .gradient import LBFGS, Adam
 from .objective import Objective
@@ -17,5 +18,20 @@ def get(name: str, **hyper):
     return TUNERS[name](**hyper)
 
 
-__all__ = ["Adam", "LBFGS", "CMA", "RandomSearch", "Grid", "Objective", "Stopping", "Context",
-           "StepInfo", "Bounds", "Parameterization", "parse_bounds", "TUNERS", "METHODS", "get"]
+__all__ = [
+    "Adam",
+    "LBFGS",
+    "CMA",
+    "RandomSearch",
+    "Grid",
+    "Objective",
+    "Stopping",
+    "Context",
+    "StepInfo",
+    "Bounds",
+    "Parameterization",
+    "parse_bounds",
+    "TUNERS",
+    "METHODS",
+    "get",
+]

@@ -8,6 +8,7 @@ A tuner is a frozen config object (hyperparameters, validated at construction) w
     step(state, k) -> state, StepInfo      one iteration
     to_arrays(state) / from_arrays(d, z0)  checkpointing with plain arrays
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -38,14 +39,14 @@ def _positive(owner: str, name: str, v) -> None:
 class Stopping:
     """When the harness evaluates, checkpoints and stops (all have working defaults)."""
 
-    steps: int | None = None      # iterations (None: the tuner's default_steps)
-    eval_every: int = 5           # held-out evaluation period (steps)
-    patience: int = 12            # evaluations without improvement before stopping
-    min_delta: float = 1e-3       # relative held-out improvement that counts
+    steps: int | None = None  # iterations (None: the tuner's default_steps)
+    eval_every: int = 5  # held-out evaluation period (steps)
+    patience: int = 12  # evaluations without improvement before stopping
+    min_delta: float = 1e-3  # relative held-out improvement that counts
     checkpoint_every: int = 5
     budget_s: float | None = None  # wall-clock budget (a run stopped by it is resumable,
-                                   # but not bit for bit: use steps for reproducible runs)
-    max_retries: int = 5          # consecutive non-finite steps before stopping
+    # but not bit for bit: use steps for reproducible runs)
+    max_retries: int = 5  # consecutive non-finite steps before stopping
 
     def __post_init__(self):
         if self.steps is not None:
@@ -59,21 +60,21 @@ class Stopping:
 
 
 class StepInfo(NamedTuple):
-    z: np.ndarray          # the candidate this step proposes for held-out evaluation
-    train: float           # training loss at z (nan when not finite)
-    grad_norm: float       # nan for gradient-free methods
-    sims: int              # closed-loop rollouts spent (forward or forward+backward)
-    grads: int             # gradient evaluations
-    nonfinite: int         # non-finite losses/gradients met (skipped or retried)
+    z: np.ndarray  # the candidate this step proposes for held-out evaluation
+    train: float  # training loss at z (nan when not finite)
+    grad_norm: float  # nan for gradient-free methods
+    sims: int  # closed-loop rollouts spent (forward or forward+backward)
+    grads: int  # gradient evaluations
+    nonfinite: int  # non-finite losses/gradients met (skipped or retried)
 
 
 class Context(NamedTuple):
     """What a tuner is built from."""
 
-    problem: Problem       # smooth-saturation problem (training)
+    problem: Problem  # smooth-saturation problem (training)
     objective: Objective
-    param: Any             # parameterize.Parameterization
-    train: Any             # objective.Data (the training batch and its references)
+    param: Any  # parameterize.Parameterization
+    train: Any  # objective.Data (the training batch and its references)
     steps: int
     seed: int
 

@@ -9,6 +9,7 @@ The compiled steps are module-level ``jax.jit`` functions of pytrees (the proble
 parameterisation and the objective carry their static parts), so equal configurations
 share one compilation without any cache of our own.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,8 +31,12 @@ def adam_schedule(lr: float, warmup: int, lr_end: float, steps: int):
     """Linear warm-up (from lr / 10) then cosine decay to lr * lr_end at the last step."""
     warm = min(warmup, max(steps - 1, 0))
     return optax.warmup_cosine_decay_schedule(
-        init_value=lr * 0.1, peak_value=lr, warmup_steps=warm,
-        decay_steps=max(steps, warm + 1), end_value=lr * lr_end)
+        init_value=lr * 0.1,
+        peak_value=lr,
+        warmup_steps=warm,
+        decay_steps=max(steps, warm + 1),
+        end_value=lr * lr_end,
+    )
 
 
 def adam_transform(clip_norm: float):
@@ -61,11 +66,11 @@ class Adam:
     psi / eps against t_d), where a fixed step overshoots into a region of much larger
     error and momentum keeps it there."""
 
-    lr: float = 0.1               # peak step size, in z (log-gain) units
-    spike: float = 1.5            # rollback when train loss > spike x best (0: off)
-    warmup: int = 5               # linear warm-up steps
-    lr_end: float = 1.0           # cosine decay to lr * lr_end (1: constant after warm-up)
-    clip_norm: float = 100.0      # global-norm gradient clip (loss is in mm)
+    lr: float = 0.1  # peak step size, in z (log-gain) units
+    spike: float = 1.5  # rollback when train loss > spike x best (0: off)
+    warmup: int = 5  # linear warm-up steps
+    lr_end: float = 1.0  # cosine decay to lr * lr_end (1: constant after warm-up)
+    clip_norm: float = 100.0  # global-norm gradient clip (loss is in mm)
     name: ClassVar[str] = "adam"
     default_steps: ClassVar[int] = 120
     gradient: ClassVar[bool] = True
@@ -114,8 +119,10 @@ class _GradientRun:
         for key in ("z", "prev_z"):
             a = np.asarray(d[key], float)
             if a.shape != z0.shape or not np.all(np.isfinite(a)):
-                raise ValueError(f"m_{key} must be {z0.shape} finite numbers, got shape "
-                                 f"{a.shape}" + ("" if a.shape != z0.shape else " non-finite"))
+                raise ValueError(
+                    f"m_{key} must be {z0.shape} finite numbers, got shape "
+                    f"{a.shape}" + ("" if a.shape != z0.shape else " non-finite")
+                )
             zs.append(jnp.asarray(a, z0.dtype))
         return zs[0], zs[1], strong(jax.tree_util.tree_unflatten(treedef, new))
 
@@ -133,8 +140,9 @@ class _AdamRun(_GradientRun):
     def step(self, state, k):
         z, prev, opt_state, guard = state
         lr = jnp.asarray(float(self.schedule(k)) * guard["scale"], z.dtype)
-        z1, prev1, s1, v, gn, ok = _adam_step(z, prev, opt_state, lr, *self._args(),
-                                              clip_norm=self.cfg.clip_norm)
+        z1, prev1, s1, v, gn, ok = _adam_step(
+            z, prev, opt_state, lr, *self._args(), clip_norm=self.cfg.clip_norm
+        )
         ok, v = bool(ok), float(v)
         guard = dict(guard)
         spike = self.cfg.spike
@@ -144,22 +152,31 @@ class _AdamRun(_GradientRun):
             z1, prev1, s1 = zb, zb, strong(self.opt.init(zb))
         elif ok and v < guard["best_f"]:
             guard.update(best_f=v, best_z=np.asarray(z))
-        return (z1, prev1, s1, guard), StepInfo(np.asarray(z), v if ok else math.nan,
-                                                float(gn), self.n, 1, 0 if ok else 1)
+        return (z1, prev1, s1, guard), StepInfo(
+            np.asarray(z), v if ok else math.nan, float(gn), self.n, 1, 0 if ok else 1
+        )
 
     def to_arrays(self, state):
         d = super().to_arrays(state)
         g = state[3]
-        d.update(g_best_f=g["best_f"], g_best_z=g["best_z"], g_scale=g["scale"],
-                 g_rollbacks=g["rollbacks"])
+        d.update(
+            g_best_f=g["best_f"],
+            g_best_z=g["best_z"],
+            g_scale=g["scale"],
+            g_rollbacks=g["rollbacks"],
+        )
         return d
 
     def from_arrays(self, d, z0):
         """The Adam state and its divergence guard: g_best_f a loss or inf, g_best_z
         finite, g_scale > 0, g_rollbacks >= 0 (ValueError naming the array)."""
         z, prev, s = super().from_arrays(d, z0)
-        g = {"best_f": float(d["g_best_f"]), "best_z": np.asarray(d["g_best_z"]),
-             "scale": float(d["g_scale"]), "rollbacks": int(d["g_rollbacks"])}
+        g = {
+            "best_f": float(d["g_best_f"]),
+            "best_z": np.asarray(d["g_best_z"]),
+            "scale": float(d["g_scale"]),
+            "rollbacks": int(d["g_rollbacks"]),
+        }
         if math.isnan(g["best_f"]) or g["best_f"] == -math.inf:
             raise ValueError(f"m_g_best_f must be a loss or inf, got {g['best_f']}")
         if g["best_z"].shape != z.shape or not np.all(np.isfinite(g["best_z"])):
@@ -173,13 +190,16 @@ class _AdamRun(_GradientRun):
 
 # --------------------------------------------------------------------------------- L-BFGS
 def lbfgs_transform(memory: int, linesearch_steps: int):
-    return optax.lbfgs(memory_size=memory, linesearch=optax.scale_by_zoom_linesearch(
-        max_linesearch_steps=linesearch_steps))
+    return optax.lbfgs(
+        memory_size=memory,
+        linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=linesearch_steps),
+    )
 
 
 @functools.partial(jax.jit, static_argnames=("memory", "linesearch_steps"))
-def _lbfgs_step(z, prev_z, opt_state, problem, param, objective, batch, *, memory,
-                linesearch_steps):
+def _lbfgs_step(
+    z, prev_z, opt_state, problem, param, objective, batch, *, memory, linesearch_steps
+):
     opt = lbfgs_transform(memory, linesearch_steps)
 
     def f(x):
@@ -227,9 +247,20 @@ class _LBFGSRun(_GradientRun):
     def step(self, state, k):
         z, prev, opt_state = state
         z1, prev1, s1, v, gn, ok, n_ls = _lbfgs_step(
-            z, prev, opt_state, *self._args(), memory=self.cfg.memory,
-            linesearch_steps=self.cfg.linesearch_steps)
+            z,
+            prev,
+            opt_state,
+            *self._args(),
+            memory=self.cfg.memory,
+            linesearch_steps=self.cfg.linesearch_steps,
+        )
         ok = bool(ok)
         grads = int(n_ls) + (1 if k == 0 else 0)
-        return (z1, prev1, s1), StepInfo(np.asarray(z), float(v) if ok else math.nan,
-                                         float(gn), self.n * grads, grads, 0 if ok else 1)
+        return (z1, prev1, s1), StepInfo(
+            np.asarray(z),
+            float(v) if ok else math.nan,
+            float(gn),
+            self.n * grads,
+            grads,
+            0 if ok else 1,
+        )

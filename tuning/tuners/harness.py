@@ -2,6 +2,7 @@
 footing: the held-out evaluation (hard saturation) and early stopping, best-parameter
 selection, counters, history, the wall-clock budget, progress and checkpoints.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,33 +17,39 @@ from ..store.files import canonical_json
 from ..store.progress import TuneProgress
 from .base import Context, Stopping
 
-HISTORY_COLUMNS = ("step", "train_loss", "heldout_loss", "grad_norm", "time_s", "sims",
-                   "nonfinite")
+HISTORY_COLUMNS = ("step", "train_loss", "heldout_loss", "grad_norm", "time_s", "sims", "nonfinite")
 
 
 class RunResult(NamedTuple):
     best_z: np.ndarray
     best_heldout: float
-    history: np.ndarray      # (rows, len(HISTORY_COLUMNS) + D): the columns, then the step's z
-    counters: dict           # sims, grads, nonfinite, heldout_sims, steps_done
+    history: np.ndarray  # (rows, len(HISTORY_COLUMNS) + D): the columns, then the step's z
+    counters: dict  # sims, grads, nonfinite, heldout_sims, steps_done
     stop_reason: str
     elapsed_s: float
 
 
-STOP_REASONS = ("steps", "budget", "early stopping", "non-finite")   # "" = not stopped
+STOP_REASONS = ("steps", "budget", "early stopping", "non-finite")  # "" = not stopped
 
 
 def _harness_reference(z0, width: int, counters: dict) -> dict:
     """The layout of the harness's checkpoint arrays (h_*), as ``save`` writes them."""
-    ref = {"k_next": np.array(0), "elapsed": np.array(0.0),
-           "best_z": np.zeros(np.shape(z0)), "best_val": np.array(0.0), "since": np.array(0),
-           "history": np.zeros((0, width)), "stop": np.array("")}
+    ref = {
+        "k_next": np.array(0),
+        "elapsed": np.array(0.0),
+        "best_z": np.zeros(np.shape(z0)),
+        "best_val": np.array(0.0),
+        "since": np.array(0),
+        "history": np.zeros((0, width)),
+        "stop": np.array(""),
+    }
     ref.update({f"c_{k}": np.array(0) for k in counters})
     return ref
 
 
 def _check_harness(path: str, h: dict, steps: int, counters: dict) -> None:
     """The values of the h_* arrays (their layout is checked already)."""
+
     def bad(name, what, v):
         raise ValueError(f"checkpoint {path!r}: h_{name} must be {what}, got {v!r}")
 
@@ -74,8 +81,9 @@ def _resume(path, out_dir, meta, method, z0, steps: int, width: int, counters: d
     m, h, md = ckpt.load(path)
     if m != meta:
         diff = sorted(k for k in set(m) | set(meta) if m.get(k) != meta.get(k))
-        raise ValueError(f"checkpoint in {out_dir!r} is from a different run "
-                         f"(differs in: {', '.join(diff)})")
+        raise ValueError(
+            f"checkpoint in {out_dir!r} is from a different run (differs in: {', '.join(diff)})"
+        )
     ckpt.check_layout(path, h, _harness_reference(z0, width, counters), "h_")
     _check_harness(path, h, steps, counters)
     ckpt.check_layout(path, md, method.to_arrays(method.init(z0)), "m_")
@@ -86,13 +94,32 @@ def _resume(path, out_dir, meta, method, z0, steps: int, width: int, counters: d
     for key in counters:
         counters[key] = int(h[f"c_{key}"])
     history = [list(r) for r in np.asarray(h["history"], float)]
-    return (int(h["k_next"]), float(h["elapsed"]), np.asarray(h["best_z"]),
-            float(h["best_val"]), int(h["since"]), history, str(h["stop"]) or None, state)
+    return (
+        int(h["k_next"]),
+        float(h["elapsed"]),
+        np.asarray(h["best_z"]),
+        float(h["best_val"]),
+        int(h["since"]),
+        history,
+        str(h["stop"]) or None,
+        state,
+    )
 
 
-def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np.ndarray], float],
-        *, out_dir: str | None = None, resume: bool = False, meta: dict | None = None,
-        progress: bool = True, callback: Callable | None = None, label: str = "tune") -> RunResult:
+def run(
+    method,
+    ctx: Context,
+    stopping: Stopping,
+    z0,
+    heldout_loss: Callable[[np.ndarray], float],
+    *,
+    out_dir: str | None = None,
+    resume: bool = False,
+    meta: dict | None = None,
+    progress: bool = True,
+    callback: Callable | None = None,
+    label: str = "tune",
+) -> RunResult:
     """Iterate ``method`` for ctx.steps steps (or until early stopping / the budget).
 
     Every ``stopping.eval_every`` steps (and at the last step) the candidate is scored on
@@ -101,7 +128,7 @@ def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np
     """
     o = stopping
     width = len(HISTORY_COLUMNS) + int(np.asarray(z0).size)
-    meta = json.loads(canonical_json(meta or {}))   # as stored: plain JSON types
+    meta = json.loads(canonical_json(meta or {}))  # as stored: plain JSON types
     path = None if out_dir is None else f"{out_dir}/{ckpt.FILENAME}"
     counters = {"sims": 0, "grads": 0, "nonfinite": 0, "heldout_evals": 0, "retries_in_row": 0}
     history: list = []
@@ -122,10 +149,15 @@ def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np
     def save(k_next):
         if path is None:
             return
-        harness = {"k_next": k_next, "elapsed": elapsed0 + (time.perf_counter() - t0),
-                   "best_z": best_z, "best_val": best_val, "since": since,
-                   "history": np.asarray(history, float).reshape(-1, width),
-                   "stop": stop or ""}
+        harness = {
+            "k_next": k_next,
+            "elapsed": elapsed0 + (time.perf_counter() - t0),
+            "best_z": best_z,
+            "best_val": best_val,
+            "since": since,
+            "history": np.asarray(history, float).reshape(-1, width),
+            "stop": stop or "",
+        }
         harness.update({f"c_{k}": v for k, v in counters.items()})
         ckpt.save(path, meta, harness, method.to_arrays(state))
 
@@ -155,8 +187,18 @@ def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np
         if counters["retries_in_row"] >= o.max_retries:
             stop = "non-finite"
         el = elapsed0 + time.perf_counter() - t0
-        history.append([k, info.train, held, info.grad_norm, el, counters["sims"],
-                        counters["nonfinite"], *np.asarray(info.z, float).ravel()])
+        history.append(
+            [
+                k,
+                info.train,
+                held,
+                info.grad_norm,
+                el,
+                counters["sims"],
+                counters["nonfinite"],
+                *np.asarray(info.z, float).ravel(),
+            ]
+        )
         bar.update(k, info.train, held, best_val)
         k += 1
         if stop is not None or k % o.checkpoint_every == 0 or k == ctx.steps:
@@ -166,11 +208,17 @@ def run(method, ctx: Context, stopping: Stopping, z0, heldout_loss: Callable[[np
     bar.close()
     if stop is None:
         stop = "steps"
-    if stop == "budget":   # resumable with a larger budget
+    if stop == "budget":  # resumable with a larger budget
         stop = None
         save(k)
         stop = "budget"
     else:
         save(k)
-    return RunResult(best_z, best_val, np.asarray(history, float).reshape(-1, width),
-                     counters, stop, elapsed0 + time.perf_counter() - t0)
+    return RunResult(
+        best_z,
+        best_val,
+        np.asarray(history, float).reshape(-1, width),
+        counters,
+        stop,
+        elapsed0 + time.perf_counter() - t0,
+    )

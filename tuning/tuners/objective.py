@@ -9,13 +9,15 @@ with e_s the per-scenario path error in mm ('avg' | 'rms' | 'max' of the Euclide
 at the controller instants) and reduce 'mean' | 'max' | 'cvar' (mean of the worst
 ceil(alpha S) scenarios), plus the chatter budget (below). The training loss uses the
 problem's saturation (``wmr tune``: hard, which is Lipschitz, so its gradient exists almost
-everywhere; the tanh surrogate is available); held-out and test evaluations use the hard one. The same
+everywhere; the tanh surrogate is available); held-out and test evaluations use the hard
+one. The same
 ``Objective.__call__`` scores traced results (training) and evaluated numpy metrics
 (held-out), so there is one loss.
 
 ``Objective`` is a pytree with only static fields: pass it to ``jax.jit``-ed functions
 like any argument; equal objectives share a compiled function.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,29 +43,36 @@ def _check_weight(name, v):
 class Objective:
     """What the tuner minimises (all fields static)."""
 
-    metric: str = "avg"           # per-scenario path error: 'avg' | 'rms' | 'max'
-    reduce: str = "mean"          # over scenarios: 'mean' | 'max' | 'cvar'
-    cvar_alpha: float = 0.2       # worst fraction averaged by 'cvar'
-    tv_weight: float = 0.0        # mm per N m of torque total variation
-    energy_weight: float = 0.0    # mm per N^2 m^2 s of control energy
+    metric: str = "avg"  # per-scenario path error: 'avg' | 'rms' | 'max'
+    reduce: str = "mean"  # over scenarios: 'mean' | 'max' | 'cvar'
+    cvar_alpha: float = 0.2  # worst fraction averaged by 'cvar'
+    tv_weight: float = 0.0  # mm per N m of torque total variation
+    energy_weight: float = 0.0  # mm per N^2 m^2 s of control energy
     div_penalty_mm: float = 1000.0
-    tv_budget: float | None = 1.8   # chatter budget: the batch's mean torque TV at most this
-                                    # x the reference (default) gains' mean TV on it
-    budget_weight: float = 1000.0   # mm per unit of squared relative excess over the budget
+    tv_budget: float | None = 1.8  # chatter budget: the batch's mean torque TV at most this
+    # x the reference (default) gains' mean TV on it
+    budget_weight: float = 1000.0  # mm per unit of squared relative excess over the budget
 
     def __post_init__(self):
         if self.metric not in METRICS:
-            raise ValueError(f"Objective.metric: unknown {self.metric!r}; choose from {', '.join(METRICS)}")
+            raise ValueError(
+                f"Objective.metric: unknown {self.metric!r}; choose from {', '.join(METRICS)}"
+            )
         if self.reduce not in REDUCTIONS:
-            raise ValueError(f"Objective.reduce: unknown {self.reduce!r}; choose from {', '.join(REDUCTIONS)}")
+            raise ValueError(
+                f"Objective.reduce: unknown {self.reduce!r}; choose from {', '.join(REDUCTIONS)}"
+            )
         a = self.cvar_alpha
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 1.0:
             raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
         for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight"):
             _check_weight(n, getattr(self, n))
         b = self.tv_budget
-        if b is not None and (isinstance(b, bool) or not isinstance(b, (int, float))
-                              or not (math.isfinite(b) and b > 0)):
+        if b is not None and (
+            isinstance(b, bool)
+            or not isinstance(b, (int, float))
+            or not (math.isfinite(b) and b > 0)
+        ):
             raise ValueError(f"Objective.tv_budget must be a positive ratio or None, got {b!r}")
 
     def per_scenario(self, metrics: dict, status):
@@ -101,15 +110,16 @@ class Objective:
         return out
 
 
-jax.tree_util.register_dataclass(Objective, data_fields=[],
-                                 meta_fields=[f.name for f in dataclasses.fields(Objective)])
+jax.tree_util.register_dataclass(
+    Objective, data_fields=[], meta_fields=[f.name for f in dataclasses.fields(Objective)]
+)
 
 
 class Data(NamedTuple):
     """A batch with what the objective compares against (pytree; leading axis S)."""
 
     batch: Batch
-    tv_ref: jax.Array | None = None   # (S,) torque TV of the reference gains (budget)
+    tv_ref: jax.Array | None = None  # (S,) torque TV of the reference gains (budget)
 
     @property
     def n(self) -> int:

@@ -12,6 +12,7 @@ when the allocation weights are tuned (off by default), w[2:5]: the weighted lea
 allocation is invariant to a common scale of w, so w_x = w_y = 1 stay fixed and only the
 phi and wheel-angle weights relative to them are free.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,10 +32,10 @@ COORDS = ("x", "y", "phi", "th_r", "th_l")
 class Bounds(NamedTuple):
     """(lo, hi) per gain kind, lo > 0; the same for all five coordinates."""
 
-    lam: tuple = (0.05, 50.0)    # 1/s
-    psi: tuple = (1e-3, 50.0)    # m/s^2 (rad/s^2)
-    eps: tuple = (1e-3, 5.0)     # m/s (rad/s)
-    w: tuple = (1e-4, 10.0)      # relative to w_x = w_y = 1
+    lam: tuple = (0.05, 50.0)  # 1/s
+    psi: tuple = (1e-3, 50.0)  # m/s^2 (rad/s^2)
+    eps: tuple = (1e-3, 5.0)  # m/s (rad/s)
+    w: tuple = (1e-4, 10.0)  # relative to w_x = w_y = 1
 
     def validate(self) -> "Bounds":
         """Checked bounds with plain-float (hashable) pairs."""
@@ -64,12 +65,16 @@ def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
             name, sep, rng = item.partition("=")
             name = name.strip()
             if not sep or name not in b:
-                raise ValueError(f"--bounds: expected NAME=LO:HI with NAME in {', '.join(b)}, got {item!r}")
+                raise ValueError(
+                    f"--bounds: expected NAME=LO:HI with NAME in {', '.join(b)}, got {item!r}"
+                )
             lo, sep, hi = rng.partition(":")
             try:
                 b[name] = (float(lo), float(hi))
             except ValueError:
-                raise ValueError(f"--bounds: {name} range must be LO:HI numbers, got {rng!r}") from None
+                raise ValueError(
+                    f"--bounds: {name} range must be LO:HI numbers, got {rng!r}"
+                ) from None
     return Bounds(**b).validate()
 
 
@@ -89,8 +94,10 @@ class Parameterization:
         if not isinstance(self.controller, str):
             raise ValueError(f"controller must be a name, got {self.controller!r}")
         if self.controller not in wmr_jax.controllers.CONTROLLERS:
-            raise ValueError(f"unknown controller {self.controller!r}; choose from "
-                             f"{sorted(wmr_jax.controllers.CONTROLLERS)}")
+            raise ValueError(
+                f"unknown controller {self.controller!r}; choose from "
+                f"{sorted(wmr_jax.controllers.CONTROLLERS)}"
+            )
         object.__setattr__(self, "bounds", Bounds(*self.bounds).validate())
         if self.base is None:
             object.__setattr__(self, "base", wmr_jax.gains())
@@ -139,7 +146,7 @@ class Parameterization:
             b = jnp.broadcast_to(jnp.asarray(getattr(base, k), z.dtype), z.shape[:-1] + (5,))
             if k in self.kinds:
                 idx = [2, 3, 4] if k == "w" else [0, 1, 2, 3, 4]
-                b = b.at[..., jnp.asarray(idx)].set(g[..., j:j + len(idx)])
+                b = b.at[..., jnp.asarray(idx)].set(g[..., j : j + len(idx)])
                 j += len(idx)
             out[k] = b
         return Gains(**out)
@@ -168,5 +175,6 @@ class Parameterization:
         return jnp.log(u) - jnp.log1p(-u)
 
 
-jax.tree_util.register_dataclass(Parameterization, data_fields=["base"],
-                                 meta_fields=["controller", "tune_w", "bounds"])
+jax.tree_util.register_dataclass(
+    Parameterization, data_fields=["base"], meta_fields=["controller", "tune_w", "bounds"]
+)

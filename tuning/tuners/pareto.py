@@ -9,6 +9,7 @@ test error and chatter and marks the chosen one: the most accurate on the held-o
 whose held-out chatter stays within ``budget`` x the starting gains' (if none does, the
 least chattering one).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -62,10 +63,18 @@ def _score(hard, param, z, batch, w, tv_ref, objective):
     return loss, m, st
 
 
-def run(problem, param, train, heldout, test, front: Front = Front(),
-        objective: Objective = Objective(tv_budget=None)) -> dict:
+def run(
+    problem,
+    param,
+    train,
+    heldout,
+    test,
+    front: Front | None = None,
+    objective: Objective | None = None,
+) -> dict:
     """The front over ``front.weights``; returns a JSON-able dict (points, chosen)."""
-    objective = dataclasses.replace(objective, tv_budget=None)
+    objective = dataclasses.replace(objective or Objective(), tv_budget=None)
+    front = front or Front()
     problem = problem.for_batch(train)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     base = param.base
@@ -78,9 +87,10 @@ def run(problem, param, train, heldout, test, front: Front = Front(),
     S = jax.vmap(adam_transform(front.clip_norm).init)(Z)
     best = [(math.inf, np.asarray(Z[k])) for k in range(K)]
     for k in range(front.steps):
-        lr = jnp.asarray(front.lr * min(1.0, 0.1 + 0.9 * k / 5), Z.dtype)   # 5-step warm-up
-        Z, S, _ = _step(Z, S, W, lr, problem, param, objective, train, tv_tr,
-                        clip_norm=front.clip_norm)
+        lr = jnp.asarray(front.lr * min(1.0, 0.1 + 0.9 * k / 5), Z.dtype)  # 5-step warm-up
+        Z, S, _ = _step(
+            Z, S, W, lr, problem, param, objective, train, tv_tr, clip_norm=front.clip_norm
+        )
         if k % front.eval_every == 0 or k == front.steps - 1:
             for j in range(K):
                 h, _, _ = _score(hard, param, Z[j], heldout, front.weights[j], tv_ho, objective)
@@ -93,25 +103,41 @@ def _report(hard, param, front, best, heldout, test, tv_ho, objective) -> dict:
     m_def, st_def = wmr_jax.evaluate(hard, param.base, test)
     tv_def = float(np.mean(m_def["torque_tv"][st_def == 0])) if np.any(st_def == 0) else None
     points = []
-    for w, (h, z) in zip(front.weights, best):
+    for w, (h, z) in zip(front.weights, best, strict=False):
         g = param.to_gains(jnp.asarray(z))
         mh, sth = wmr_jax.evaluate(hard, g, heldout)
         mt, stt = wmr_jax.evaluate(hard, g, test)
         sh, stst = summarize(mh, sth), summarize(mt, stt)
-        points.append({
-            "weight": w, "heldout_loss": h,
-            "heldout_avg_path_err_mm": sh["avg_path_err_mm"]["mean"],
-            "heldout_tv_ratio": float(np.mean(mh["torque_tv"] / np.maximum(tv_ho, 1e-9))),
-            "test_avg_path_err_mm": stst["avg_path_err_mm"]["mean"],
-            "test_torque_tv": stst["torque_tv"]["mean"], "test_diverged": stst["diverged"],
-            "gains": {k: np.asarray(getattr(g, k), float).tolist() for k in g._fields}})
-    within = [i for i, p in enumerate(points) if p["heldout_tv_ratio"] <= front.budget
-              and p["heldout_avg_path_err_mm"] is not None]
-    pick = (min(within, key=lambda i: points[i]["heldout_avg_path_err_mm"]) if within
-            else min(range(len(points)), key=lambda i: points[i]["heldout_tv_ratio"]))
-    return {"points": points, "chosen": pick, "budget": front.budget,
-            "default_test_avg_path_err_mm": summarize(m_def, st_def)["avg_path_err_mm"]["mean"],
-            "default_test_torque_tv": tv_def, "steps": front.steps}
+        points.append(
+            {
+                "weight": w,
+                "heldout_loss": h,
+                "heldout_avg_path_err_mm": sh["avg_path_err_mm"]["mean"],
+                "heldout_tv_ratio": float(np.mean(mh["torque_tv"] / np.maximum(tv_ho, 1e-9))),
+                "test_avg_path_err_mm": stst["avg_path_err_mm"]["mean"],
+                "test_torque_tv": stst["torque_tv"]["mean"],
+                "test_diverged": stst["diverged"],
+                "gains": {k: np.asarray(getattr(g, k), float).tolist() for k in g._fields},
+            }
+        )
+    within = [
+        i
+        for i, p in enumerate(points)
+        if p["heldout_tv_ratio"] <= front.budget and p["heldout_avg_path_err_mm"] is not None
+    ]
+    pick = (
+        min(within, key=lambda i: points[i]["heldout_avg_path_err_mm"])
+        if within
+        else min(range(len(points)), key=lambda i: points[i]["heldout_tv_ratio"])
+    )
+    return {
+        "points": points,
+        "chosen": pick,
+        "budget": front.budget,
+        "default_test_avg_path_err_mm": summarize(m_def, st_def)["avg_path_err_mm"]["mean"],
+        "default_test_torque_tv": tv_def,
+        "steps": front.steps,
+    }
 
 
 def write(out_dir: str, rep: dict, fmt: str = "png") -> list:
@@ -122,27 +148,48 @@ def write(out_dir: str, rep: dict, fmt: str = "png") -> list:
 
     from ..store.files import atomic_write_bytes
 
-    cols = ("weight", "heldout_avg_path_err_mm", "heldout_tv_ratio", "test_avg_path_err_mm",
-            "test_torque_tv", "test_diverged")
+    cols = (
+        "weight",
+        "heldout_avg_path_err_mm",
+        "heldout_tv_ratio",
+        "test_avg_path_err_mm",
+        "test_torque_tv",
+        "test_diverged",
+    )
     rows = [",".join(cols + ("chosen",))]
     for i, p in enumerate(rep["points"]):
-        rows.append(",".join("" if p[c] is None else f"{p[c]:.6g}" for c in cols)
-                    + f",{int(i == rep['chosen'])}")
+        rows.append(
+            ",".join("" if p[c] is None else f"{p[c]:.6g}" for c in cols)
+            + f",{int(i == rep['chosen'])}"
+        )
     csv = os.path.join(out_dir, "pareto.csv")
     atomic_write_bytes(csv, ("\n".join(rows) + "\n").encode())
     fig = Figure(figsize=(6.4, 4.6), layout="tight")
     ax = fig.add_subplot()
     pts = [p for p in rep["points"] if p["test_avg_path_err_mm"] is not None]
-    ax.plot([p["test_torque_tv"] for p in pts], [p["test_avg_path_err_mm"] for p in pts], "o-",
-            label="tuned, one point per chatter weight")
+    ax.plot(
+        [p["test_torque_tv"] for p in pts],
+        [p["test_avg_path_err_mm"] for p in pts],
+        "o-",
+        label="tuned, one point per chatter weight",
+    )
     c = rep["points"][rep["chosen"]]
     if c["test_avg_path_err_mm"] is not None:
         ax.plot([c["test_torque_tv"]], [c["test_avg_path_err_mm"]], "r*", ms=14, label="chosen")
     if rep["default_test_torque_tv"] is not None:
-        ax.plot([rep["default_test_torque_tv"]], [rep["default_test_avg_path_err_mm"]], "ks",
-                label="default gains")
-    ax.set(xscale="log", yscale="log", xlabel="mean torque TV on the test batch [N m]",
-           ylabel="mean avg path error [mm]", title="accuracy vs chatter")
+        ax.plot(
+            [rep["default_test_torque_tv"]],
+            [rep["default_test_avg_path_err_mm"]],
+            "ks",
+            label="default gains",
+        )
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="mean torque TV on the test batch [N m]",
+        ylabel="mean avg path error [mm]",
+        title="accuracy vs chatter",
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     png = os.path.join(out_dir, f"pareto.{fmt}")

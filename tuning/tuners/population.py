@@ -7,6 +7,7 @@ gradient tuners; the step's candidate is the best training point seen so far, wh
 harness scores on the held-out batch. Non-finite losses are replaced by a large finite
 value (counted) so they never steer the search.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -20,7 +21,7 @@ import numpy as np
 from .base import Context, StepInfo, _positive, _positive_int
 from .objective import z_loss
 
-BAD = 1e9   # loss given to a non-finite candidate
+BAD = 1e9  # loss given to a non-finite candidate
 
 # population x scenarios closed loops in one call; a module-level jit of pytrees
 _population_loss = jax.jit(jax.vmap(z_loss, in_axes=(0, None, None, None, None)))
@@ -34,7 +35,7 @@ def _check_popsize(owner, v):
 class RandomSearch:
     """Log-uniform draws inside the bounds; step k uses the key fold_in(seed, k)."""
 
-    popsize: int = 0              # candidates per step (0: 4 + 3 ln D)
+    popsize: int = 0  # candidates per step (0: 4 + 3 ln D)
     name: ClassVar[str] = "random"
     default_steps: ClassVar[int] = 60
     gradient: ClassVar[bool] = False
@@ -50,7 +51,7 @@ class RandomSearch:
 class Grid:
     """Uniform (all-coordinates-equal) Lambda, psi, eps on log grids."""
 
-    n_grid: int = 7               # grid points per axis
+    n_grid: int = 7  # grid points per axis
     popsize: int = 0
     name: ClassVar[str] = "grid"
     default_steps: ClassVar[int] = 60
@@ -69,7 +70,7 @@ class CMA:
     """CMA-ES (the optional ``cma`` package) in z space."""
 
     popsize: int = 0
-    sigma0: float = 0.5           # initial step in z
+    sigma0: float = 0.5  # initial step in z
     name: ClassVar[str] = "cma"
     default_steps: ClassVar[int] = 60
     gradient: ClassVar[bool] = False
@@ -142,7 +143,11 @@ class _GridRun(_Population):
         for kind in ("lam", "psi", "eps"):
             lo, hi = getattr(p.bounds, kind)
             axes[kind] = lo * (hi / lo) ** ((np.arange(n) + 0.5) / n)
-        psis = axes["psi"] if p.controller != "tdc" else np.array([float(np.asarray(p._base().psi)[0])])
+        psis = (
+            axes["psi"]
+            if p.controller != "tdc"
+            else np.array([float(np.asarray(p._base().psi)[0])])
+        )
         pts = [(a, b, c) for a in axes["lam"] for b in psis for c in axes["eps"]]
         order = np.random.default_rng(ctx.seed).permutation(len(pts))
         self.points = np.stack([p.uniform_z(*pts[i]) for i in order])
@@ -152,7 +157,7 @@ class _GridRun(_Population):
 
     def step(self, state, k):
         P = self.popsize
-        idx = (np.arange(k * P, (k + 1) * P)) % len(self.points)   # wraps once exhausted
+        idx = (np.arange(k * P, (k + 1) * P)) % len(self.points)  # wraps once exhausted
         Z = self.points[idx]
         f, nf = self.score(Z)
         state = self._best(state, Z, f)
@@ -166,8 +171,10 @@ def _import_cma():
     try:
         import cma
     except ImportError:
-        raise ValueError("method 'cma' needs the optional package 'cma': "
-                         "pip install 'wmr-jax[cma]' (or pip install cma)") from None
+        raise ValueError(
+            "method 'cma' needs the optional package 'cma': "
+            "pip install 'wmr-jax[cma]' (or pip install cma)"
+        ) from None
     return cma
 
 
@@ -181,14 +188,28 @@ class _CMARun(_Population):
         self.cma = _import_cma()
 
     def _new(self, z0):
-        opts = {"seed": self.ctx.seed + 1, "popsize": self.popsize, "verbose": -9,
-                "verb_log": 0, "verb_disp": 0, "tolx": 1e-12, "tolfun": 1e-12,
-                "tolflatfitness": 10**9, "tolstagnation": 10**9, "maxiter": 10**9}
+        opts = {
+            "seed": self.ctx.seed + 1,
+            "popsize": self.popsize,
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
+            "tolx": 1e-12,
+            "tolfun": 1e-12,
+            "tolflatfitness": 10**9,
+            "tolstagnation": 10**9,
+            "maxiter": 10**9,
+        }
         return self.cma.CMAEvolutionStrategy(np.asarray(z0, float).tolist(), self.cfg.sigma0, opts)
 
     def init(self, z0):
-        return {"es": self._new(z0), "X": [], "F": [], "best_z": np.asarray(z0, float),
-                "best_f": math.inf}
+        return {
+            "es": self._new(z0),
+            "X": [],
+            "F": [],
+            "best_z": np.asarray(z0, float),
+            "best_f": math.inf,
+        }
 
     def step(self, state, k):
         es = state["es"]
@@ -200,9 +221,12 @@ class _CMARun(_Population):
 
     def to_arrays(self, state):
         D, P = self.ctx.param.dim, self.popsize
-        return {"X": np.asarray(state["X"], float).reshape(-1, P, D),
-                "F": np.asarray(state["F"], float).reshape(-1, P),
-                "best_z": state["best_z"], "best_f": state["best_f"]}
+        return {
+            "X": np.asarray(state["X"], float).reshape(-1, P, D),
+            "F": np.asarray(state["F"], float).reshape(-1, P),
+            "best_z": state["best_z"],
+            "best_f": state["best_f"],
+        }
 
     def from_arrays(self, d, z0):
         """Replay the stored generations X (finite), F (finite: non-finite losses are

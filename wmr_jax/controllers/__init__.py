@@ -6,14 +6,26 @@ A controller factory has the signature ``factory(nominal, td, *, sat, alloc) -> 
 therefore ``wmr_jax.simulate(controller=name)`` and the tuners) build it like the
 built-ins. docs/your_robot.md shows a computed-torque PD example.
 """
+
 from __future__ import annotations
 
 from typing import Callable
 
 from . import allocation
 from .allocation import LITERAL, WEIGHTED, Allocation
-from .base import (DEFAULT_W, HARD, SMOOTH, Controller, Gains, Obs, RefSample, Saturation,
-                   gains, saturation, validate_gains)
+from .base import (
+    DEFAULT_W,
+    HARD,
+    SMOOTH,
+    Controller,
+    Gains,
+    Obs,
+    RefSample,
+    Saturation,
+    gains,
+    saturation,
+    validate_gains,
+)
 from .smc import smc
 from .smctd import smctd, tdc
 
@@ -30,15 +42,16 @@ def register(name: str, factory: Callable, *, overwrite: bool = False) -> Callab
     ``jax.clear_caches()`` and a fresh ``simulate`` call path. Returns the factory (so it
     can be used as a decorator through ``functools.partial``)."""
     if not isinstance(name, str) or not name.strip() or name != name.strip():
-        raise ValueError(f"controller name must be a non-empty string without surrounding "
-                         f"spaces, got {name!r}")
+        raise ValueError(
+            f"controller name must be a non-empty string without surrounding spaces, got {name!r}"
+        )
     if not callable(factory):
-        raise ValueError(f"controller factory for {name!r} must be callable, got "
-                         f"{type(factory).__name__}")
+        raise ValueError(
+            f"controller factory for {name!r} must be callable, got {type(factory).__name__}"
+        )
     if name in CONTROLLERS and not overwrite:
         what = "a built-in controller" if name in BUILTINS else "already registered"
-        raise ValueError(f"controller name {name!r} is {what}; pass overwrite=True to "
-                         "replace it")
+        raise ValueError(f"controller name {name!r} is {what}; pass overwrite=True to replace it")
     CONTROLLERS[name] = factory
     return factory
 
@@ -61,12 +74,35 @@ def make(name: str, nominal, td: float, *, sat="smooth", alloc="weighted") -> Co
         raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
     ctrl = CONTROLLERS[name](nominal, td, sat=saturation(sat), alloc=allocation.get(alloc))
     if not (callable(getattr(ctrl, "init", None)) and callable(getattr(ctrl, "step", None))):
-        raise ValueError(f"controller factory {name!r} must return a Controller with init "
-                         f"and step, got {type(ctrl).__name__}")
+        raise ValueError(
+            f"controller factory {name!r} must return a Controller with init "
+            f"and step, got {type(ctrl).__name__}"
+        )
     return ctrl
 
 
-__all__ = ["Controller", "Gains", "Obs", "RefSample", "gains", "validate_gains", "smc",
-           "smctd", "tdc", "make", "register", "unregister", "CONTROLLERS", "BUILTINS",
-           "DEFAULT_W", "Allocation", "WEIGHTED", "LITERAL", "Saturation", "SMOOTH", "HARD",
-           "saturation", "allocation"]
+__all__ = [
+    "Controller",
+    "Gains",
+    "Obs",
+    "RefSample",
+    "gains",
+    "validate_gains",
+    "smc",
+    "smctd",
+    "tdc",
+    "make",
+    "register",
+    "unregister",
+    "CONTROLLERS",
+    "BUILTINS",
+    "DEFAULT_W",
+    "Allocation",
+    "WEIGHTED",
+    "LITERAL",
+    "Saturation",
+    "SMOOTH",
+    "HARD",
+    "saturation",
+    "allocation",
+]

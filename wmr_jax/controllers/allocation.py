@@ -8,6 +8,7 @@ u = M_hat a, i.e. tau = Iw_hat a[3:5], which sees wheel-angle errors only.
 An ``Allocation`` is a small hashable object (static configuration); the string names
 'weighted' and 'literal' are accepted at the public API and converted once by ``get``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -118,5 +119,6 @@ def get(name) -> Allocation:
         return name
     if isinstance(name, str) and name in ALLOCATIONS:
         return ALLOCATIONS[name]
-    raise ValueError(f"unknown allocation {name!r}; choose from {sorted(ALLOCATIONS)} "
-                     "(or pass an Allocation)")
+    raise ValueError(
+        f"unknown allocation {name!r}; choose from {sorted(ALLOCATIONS)} (or pass an Allocation)"
+    )

@@ -6,6 +6,7 @@ A controller is a pair of pure functions (optax style):
 called every t_d with zero-order hold in between. ``obs`` is what the robot measures,
 ``ref`` the reference sample (q^d, qd^d, qdd^d) at the same instant.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._util import as_float, float_dtype, is_concrete, _fmt
+from .._util import _fmt, as_float, float_dtype, is_concrete
 
 
 class Gains(NamedTuple):
@@ -58,8 +59,10 @@ def validate_gains(g: Gains) -> Gains:
     for name in Gains._fields:
         v = getattr(g, name)
         if not hasattr(v, "shape") or v.ndim not in (1, 2) or v.shape[-1] != 5:
-            raise ValueError(f"gains.{name} must have shape (5,) (or (batch, 5)), got "
-                             f"{getattr(v, 'shape', type(v).__name__)}")
+            raise ValueError(
+                f"gains.{name} must have shape (5,) (or (batch, 5)), got "
+                f"{getattr(v, 'shape', type(v).__name__)}"
+            )
     if not all(is_concrete(getattr(g, f)) for f in Gains._fields):
         return g
     for name in Gains._fields:
@@ -77,8 +80,8 @@ def validate_gains(g: Gains) -> Gains:
 
 
 class Obs(NamedTuple):
-    q: jax.Array         # (5,) measured coordinates
-    qd: jax.Array        # (5,) measured velocities
+    q: jax.Array  # (5,) measured coordinates
+    qd: jax.Array  # (5,) measured velocities
     tau_prev: jax.Array  # (2,) torque applied over the last interval
 
 

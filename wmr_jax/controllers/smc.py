@@ -7,6 +7,7 @@ at the acceleration level like SMC-TD's psi so that both use the same units). Th
 allocation object brings its own nominal drift: the reduced model's f_hat for
 ``weighted``, zero wheel rows (block-diagonal M_hat of (9)) for ``literal``.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

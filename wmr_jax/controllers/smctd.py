@@ -9,6 +9,7 @@ The law (37), with the sign of e = q - q^d kept consistent,
 is the least-squares solution of G tau + xi_hat = a*. The first step has no history:
 qdd_est = 0 and tau_{-1} = 0 (xi_hat = 0).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -25,8 +26,9 @@ class TDState(NamedTuple):
     qd_prev: jax.Array  # (5,) measured velocity at the previous sample
 
 
-def smctd(nominal: RobotParams, td: float, *, sat="smooth", alloc="weighted",
-          tdc: bool = False) -> Controller:
+def smctd(
+    nominal: RobotParams, td: float, *, sat="smooth", alloc="weighted", tdc: bool = False
+) -> Controller:
     """SMC-TD with nominal (constant) inertia from ``nominal``; ``tdc=True`` drops the
     switching term (plain time-delay control). ``sat``/``alloc``: names or objects."""
     satf = saturation(sat)
