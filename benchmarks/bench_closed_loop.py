@@ -9,8 +9,8 @@ Prints one table:
   (benchmarks/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
 
 XLA flags are set here, before JAX starts: the CPU is split into N devices (default: all
-cores) with --xla_force_host_platform_device_count; importing wmr_jax adds the CPU flags
-of wmr_jax/xla.py (WMR_JAX_NO_XLA_FLAGS=1 measures without them).
+cores) with --xla_force_host_platform_device_count; --classic-emitters adds the flag of
+wmr_jax/xla.py (XLA's classic CPU fusion emitters) to compare.
 Also prints the per-substep rate for 1, 2, 5, 10, 20, 50 RK4 substeps per control period.
 Throughput in RK4 substeps per second = scenarios * control steps * substeps / wall time
 (best of a few runs, after compilation).
@@ -27,10 +27,16 @@ ap.add_argument("--quick", action="store_true", help="smaller sweeps (about a mi
 ap.add_argument("--devices", type=int, default=os.cpu_count() or 1, help="host devices (default: cores)")
 ap.add_argument("--batch", type=int, default=4096)
 ap.add_argument("--substeps-only", action="store_true", help="only the substeps sweep")
+ap.add_argument("--classic-emitters", action="store_true",
+                help="--xla_cpu_use_fusion_emitters=false (wmr_jax/xla.py)")
+ap.add_argument("--cliff", action="store_true",
+                help="only the minimal reproducer of the one-substep cliff (docs/performance.md)")
 ap.add_argument("--horizon", type=float, default=None, help="horizon of the substeps sweep [s]")
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                           f" --xla_force_host_platform_device_count={args.devices}").strip()
+                           f" --xla_force_host_platform_device_count={args.devices}"
+                           + (" --xla_cpu_use_fusion_emitters=false" if args.classic_emitters
+                              else "")).strip()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -122,7 +128,35 @@ def mib(ma):
     return f"{ma.temp_size_in_bytes / 2**20:.1f} MiB" if ma is not None else "n/a"
 
 
+def cliff(batch=1024):
+    """One RK4 step of the fast plant, vmapped: straight-line with the state sliced from and
+    stacked into a (batch, 7) array, as the body of a 2-step scan, and on tuples."""
+    from jax import lax
+    from wmr_jax.integrate import rk4_step_tv
+    from wmr_jax.plant import fast_plant
+    exo, rhs = fast_plant(wmr_jax.RobotParams.drishti(), S.paper())
+    R = exo(jnp.asarray(1.0))
+    step = lambda y, tau: rk4_step_tv(rhs(tau), y, 0.01, R, R, R)
+    y0 = jax.random.normal(jax.random.PRNGKey(0), (batch, 7))
+    tau = jnp.ones((batch, 2))
+    cases = {
+        "f(y), sliced/stacked": (lambda y, t: jnp.stack(rhs(t)(tuple(y), R)), 1),
+        "f(f(f(f(y)))), sliced/stacked": (lambda y, t: jnp.stack(
+            rhs(t)(rhs(t)(rhs(t)(rhs(t)(tuple(y), R), R), R), R)), 4),
+        "RK4 step, sliced/stacked": (lambda y, t: jnp.stack(step(tuple(y), t)), 1),
+        "RK4 step in a 2-step scan": (lambda y, t: jnp.stack(lax.scan(
+            lambda c, _: (step(c, t), None), tuple(y), None, length=2)[0]), 2),
+    }
+    for name, (fn, nf) in cases.items():
+        c = jax.jit(jax.vmap(fn)).lower(y0, tau).compile()
+        dt = timed(c, y0, tau)
+        row(f"cliff: {name}, batch {batch}", f"{dt / batch / nf * 1e9:.0f} ns", "per state and f/step")
+
+
 def main():
+    if args.cliff:
+        print(f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}; load average {os.getloadavg()}")
+        return cliff()
     B = args.batch if not args.quick else min(args.batch, 1024)
     T = 25.0 if not args.quick else 10.0
     all_dev, one_dev = jax.devices(), jax.devices()[:1]

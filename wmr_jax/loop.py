@@ -133,10 +133,13 @@ def scan_remat(body, carry0, n: int):
 _scan_remat = scan_remat  # the name used before the split of rollout.py
 
 
-def _check_status(status, t_fail, q, eta, tau, q1, eta1, ref_q1, t1, div_bound):
-    """Per-scenario divergence check at t_{k+1}: (new status, t_fail, ok, ex, ey)."""
-    ex, ey = q1[0] - ref_q1[0], q1[1] - ref_q1[1]
-    finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(eta1)) & jnp.all(jnp.isfinite(tau))
+def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):
+    """Per-scenario divergence check at t_{k+1} on the new state y1 (a tuple of scalars):
+    (new status, t_fail, ok, ex, ey)."""
+    ex, ey = y1[0] - ref_q1[0], y1[1] - ref_q1[1]
+    finite = jnp.all(jnp.isfinite(tau))
+    for v in y1:
+        finite = finite & jnp.isfinite(v)
     big = ~(ex * ex + ey * ey <= div_bound**2)
     alive = status == OK
     new = jnp.where(alive & ~finite, NONFINITE, jnp.where(alive & big, ERROR_BOUND, status))
@@ -168,7 +171,9 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
 
     Pure and traceable; ``spec`` must be static. q0, eta0 default to the reference's
     start, ref.q[0] and ref.qd[0, 3:5]. Per-step work is elementwise, with no matrix
-    factorisations, so vmapped batches vectorise well on CPU and GPU.
+    factorisations, so vmapped batches vectorise well on CPU and GPU. (Over 60 lines: the
+    scan body and the interval helper are closures over the run's precomputed plant,
+    controller and flags, and read best in one place.)
     """
     spec = resolve(spec, scenario)
     q0 = ref.q[0] if q0 is None else q0
@@ -192,25 +197,29 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
         # precomputed once per run; the state is a tuple of scalars
         if spec.actuator:
             return actuated_interval(exo, rhs, act, y, t, h, ns, tau_prev, tau, applied, a_t)
+        # the torque enters the stages as two scalars materialised by a barrier, not as
+        # slices of the controller's output (docs/performance.md, 1.)
+        tau = lax.optimization_barrier((tau[0], tau[1]))
         return rk4_substeps_exo(rhs(tau), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL), None
 
     def body(carry, k):
-        q, eta, cstate, tau_prev, applied, acc, status, t_fail = carry
+        # the plant state is carried as a tuple of scalars (x, y, phi, th_r, th_l, thd_r,
+        # thd_l): under vmap each is a contiguous batch vector, and the RK4 stages never
+        # read from or write into a stacked (batch, 7) array (docs/performance.md, 1.)
+        y, cstate, tau_prev, applied, acc, status, t_fail = carry
+        q, eta = jnp.stack(y[:5]), jnp.stack(y[5:])
         t = ref.t[k]
         a_t = exo(t)
-        qd = jnp.stack(reduced_qdot(a_t, q, eta))
+        qd = jnp.stack(reduced_qdot(a_t, y[:5], y[5:]))
         qm, qdm = sense(q, qd, k)
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
         tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
-        y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
-        y, applied1 = advance(y, t, tau_prev, tau, applied, a_t)
-        q1, eta1 = jnp.stack(y[:5]), jnp.stack(y[5:])
-        status, t_fail, ok, ex, ey = _check_status(status, t_fail, q, eta, tau, q1, eta1,
-                                                   ref.q[k + 1], ref.t[k + 1], div_bound)
+        y1, applied1 = advance(y, t, tau_prev, tau, applied, a_t)
+        status, t_fail, ok, ex, ey = _check_status(status, t_fail, tau, y1, ref.q[k + 1],
+                                                   ref.t[k + 1], div_bound)
         # freeze a failed run on its last finite state so nothing downstream turns NaN
-        q1 = jnp.where(ok, q1, q)
-        eta1 = jnp.where(ok, eta1, eta)
+        y1 = tuple(jnp.where(ok, a, b) for a, b in zip(y1, y))
         tau = jnp.where(ok, tau, tau_prev)
         applied1 = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), applied1, applied)
         cstate_new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cstate_new, cstate)
@@ -218,11 +227,13 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
         acc = update(acc, ex, ey, tau, tau_prev, td, weight, k == 0)
         out = None
         if spec.save:
+            q1, eta1 = jnp.stack(y1[:5]), jnp.stack(y1[5:])
             out = (q1, qdot_at(plant, scenario, ref.t[k + 1], q1, eta1), tau)
-        return (q1, eta1, cstate_new, tau, applied1, acc, status, t_fail), out
+        return (y1, cstate_new, tau, applied1, acc, status, t_fail), out
 
     # the applied torque at t_0 is zero, like the command before t_0
-    carry0 = (q0, eta0, cstate0, tau0, tau0 if spec.actuator else None, init_acc(dt),
+    y0 = tuple(q0[i] for i in range(5)) + (eta0[0], eta0[1])
+    carry0 = (y0, cstate0, tau0, tau0 if spec.actuator else None, init_acc(dt),
               jnp.asarray(OK, jnp.int32), jnp.asarray(jnp.inf, dt))
     carry, outs = scan_remat(body, carry0, n)
     acc, status, t_fail = carry[-3:]

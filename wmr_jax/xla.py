@@ -1,15 +1,18 @@
-"""XLA CPU flags that the closed loop needs, applied when ``wmr_jax`` is imported.
+"""Opt-in XLA CPU flags: ``wmr_jax.xla.configure()`` before the first JAX computation.
 
 XLA's CPU fusion emitters (the default in the jax we pin, 0.10.2) expand a fused chain of
 RK4 stages by re-evaluating shared subexpressions at every use when the chain is not
 inside a loop body: with one RK4 substep per control period (the inner loop has trip
 count 1 and is removed) the vmapped closed loop ran ~1000x slower per substep than with
 two (docs/performance.md has the measurements and a minimal reproducer). The classic
-emitters (``--xla_cpu_use_fusion_emitters=false``) have no such cliff.
+emitters (``--xla_cpu_use_fusion_emitters=false``) have no such cliff, but measured
+slower inside loop bodies, and the closed loop now avoids the cliff by itself (the state
+is carried as a tuple of scalars and the torque enters the stages through a barrier), so
+this is not applied by default: it is kept for experiments and the benchmark.
 
-Flags only take effect if set before JAX creates its CPU backend (the first computation),
-so ``wmr_jax`` appends them to ``XLA_FLAGS`` on import. A flag the user already set in
-``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1`` turns this off entirely.
+Flags only take effect if set before JAX creates its CPU backend (the first computation).
+A flag the user already set in ``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1``
+makes ``configure`` a no-op.
 """
 from __future__ import annotations
 
