@@ -5,10 +5,6 @@ Pipeline: RobotParams, Path/Reference, Scenario and Gains are pytrees; dynamics,
 controllers and the closed loop are pure functions; ``simulate`` is the entry point.
 """
 
-from . import xla as _xla
-
-_xla.configure()  # before JAX's CPU backend starts (wmr_jax/xla.py says why)
-
 from . import (
     actuator,
     controllers,
@@ -17,7 +13,7 @@ from . import (
     dynamics,
     io,
     loop,
-    metrics,  # noqa: E402
+    metrics,
     paths,
     payload,
     plant,
@@ -27,6 +23,7 @@ from . import (
     sim,
     status,
     summary,
+    xla,
 )
 from .actuator import Actuator
 from .controllers import Controller, Gains, gains
@@ -86,6 +83,7 @@ __all__ = [
     "sim",
     "status",
     "summary",
+    "xla",
     "Status",
     "OK",
     "NONFINITE",
