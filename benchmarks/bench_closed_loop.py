@@ -6,7 +6,7 @@ Prints one table:
   the batch sharded over a Mesh), compile time; value_and_grad of the mean path error
   w.r.t. the gains and its share of the forward rate; the compiled temp memory of forward
   and reverse mode against the horizon (memory_analysis()); the plain NumPy closed loop
-  (benchmarks/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
+  (tests/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
 
 XLA flags are set here, before JAX starts: the CPU is split into N devices (default: all
 cores) with --xla_force_host_platform_device_count; --classic-emitters adds the flag of
@@ -15,6 +15,7 @@ Also prints the per-substep rate for 1, 2, 5, 10, 20, 50 RK4 substeps per contro
 Throughput in RK4 substeps per second = scenarios * control steps * substeps / wall time
 (best of a few runs, after compilation).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,27 +25,40 @@ import time
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("--quick", action="store_true", help="smaller sweeps (about a minute or two)")
-ap.add_argument("--devices", type=int, default=os.cpu_count() or 1, help="host devices (default: cores)")
+ap.add_argument(
+    "--devices", type=int, default=os.cpu_count() or 1, help="host devices (default: cores)"
+)
 ap.add_argument("--batch", type=int, default=4096)
 ap.add_argument("--substeps-only", action="store_true", help="only the substeps sweep")
-ap.add_argument("--classic-emitters", action="store_true",
-                help="--xla_cpu_use_fusion_emitters=false (wmr_jax/xla.py)")
-ap.add_argument("--cliff", action="store_true",
-                help="only the minimal reproducer of the one-substep cliff (docs/performance.md)")
+ap.add_argument(
+    "--classic-emitters",
+    action="store_true",
+    help="--xla_cpu_use_fusion_emitters=false (wmr_jax/xla.py)",
+)
+ap.add_argument(
+    "--cliff",
+    action="store_true",
+    help="only the minimal reproducer of the one-substep cliff (docs/performance.md)",
+)
 ap.add_argument("--horizon", type=float, default=None, help="horizon of the substeps sweep [s]")
 args = ap.parse_args()
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                           f" --xla_force_host_platform_device_count={args.devices}"
-                           + (" --xla_cpu_use_fusion_emitters=false" if args.classic_emitters
-                              else "")).strip()
+os.environ["XLA_FLAGS"] = (
+    os.environ.get("XLA_FLAGS", "")
+    + f" --xla_force_host_platform_device_count={args.devices}"
+    + (" --xla_cpu_use_fusion_emitters=false" if args.classic_emitters else "")
+).strip()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P  # noqa: E402
+from jax.sharding import Mesh, NamedSharding  # noqa: E402
+from jax.sharding import PartitionSpec as P  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(
+    0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests")
+)
 import numpy_reference as NR  # noqa: E402
+
 import wmr_jax  # noqa: E402
 from wmr_jax import scenario as S  # noqa: E402
 
@@ -69,8 +83,9 @@ def setup(batch, t_final, x64):
 
 def batched(nominal, ref, save=False, substeps=SUB):
     # the paper scenario has no sensor noise and no actuator: the static flags drop both
-    spec = wmr_jax.Spec.for_scenario(S.paper(), controller="smctd", td=TD, substeps=substeps,
-                                     save=save)
+    spec = wmr_jax.Spec.for_scenario(
+        S.paper(), controller="smctd", td=TD, substeps=substeps, save=save
+    )
 
     def one(gains, sc):
         return wmr_jax.closed_loop(nominal, nominal, gains, sc, ref, spec)
@@ -132,25 +147,40 @@ def cliff(batch=1024):
     """One RK4 step of the fast plant, vmapped: straight-line with the state sliced from and
     stacked into a (batch, 7) array, as the body of a 2-step scan, and on tuples."""
     from jax import lax
+
     from wmr_jax.integrate import rk4_step_tv
     from wmr_jax.plant import fast_plant
+
     exo, rhs = fast_plant(wmr_jax.RobotParams.drishti(), S.paper())
     R = exo(jnp.asarray(1.0))
-    step = lambda y, tau: rk4_step_tv(rhs(tau), y, 0.01, R, R, R)
+
+    def step(y, tau):
+        return rk4_step_tv(rhs(tau), y, 0.01, R, R, R)
+
     y0 = jax.random.normal(jax.random.PRNGKey(0), (batch, 7))
     tau = jnp.ones((batch, 2))
     cases = {
         "f(y), sliced/stacked": (lambda y, t: jnp.stack(rhs(t)(tuple(y), R)), 1),
-        "f(f(f(f(y)))), sliced/stacked": (lambda y, t: jnp.stack(
-            rhs(t)(rhs(t)(rhs(t)(rhs(t)(tuple(y), R), R), R), R)), 4),
+        "f(f(f(f(y)))), sliced/stacked": (
+            lambda y, t: jnp.stack(rhs(t)(rhs(t)(rhs(t)(rhs(t)(tuple(y), R), R), R), R)),
+            4,
+        ),
         "RK4 step, sliced/stacked": (lambda y, t: jnp.stack(step(tuple(y), t)), 1),
-        "RK4 step in a 2-step scan": (lambda y, t: jnp.stack(lax.scan(
-            lambda c, _: (step(c, t), None), tuple(y), None, length=2)[0]), 2),
+        "RK4 step in a 2-step scan": (
+            lambda y, t: jnp.stack(
+                lax.scan(lambda c, _: (step(c, t), None), tuple(y), None, length=2)[0]
+            ),
+            2,
+        ),
     }
     for name, (fn, nf) in cases.items():
         c = jax.jit(jax.vmap(fn)).lower(y0, tau).compile()
         dt = timed(c, y0, tau)
-        row(f"cliff: {name}, batch {batch}", f"{dt / batch / nf * 1e9:.0f} ns", "per state and f/step")
+        row(
+            f"cliff: {name}, batch {batch}",
+            f"{dt / batch / nf * 1e9:.0f} ns",
+            "per state and f/step",
+        )
 
 
 def main():
@@ -162,11 +192,13 @@ def main():
     all_dev, one_dev = jax.devices(), jax.devices()[:1]
     nd = len(all_dev)
     print(f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}; load average {os.getloadavg()}")
-    print(f"jax {jax.__version__}, {nd} host device(s) on {os.cpu_count()} cores; circle, "
-          f"paper payload, SMC-TD td={TD}, {SUB} substeps, horizon {T} s, batch {B}")
+    print(
+        f"jax {jax.__version__}, {nd} host device(s) on {os.cpu_count()} cores; circle, "
+        f"paper payload, SMC-TD td={TD}, {SUB} substeps, horizon {T} s, batch {B}"
+    )
     print(f"{'measurement':58s} {'value':>14s}  note")
     fwd = {}
-    for x64, name in (() if args.substeps_only else ((False, "float32"), (True, "float64"))):
+    for x64, name in () if args.substeps_only else ((False, "float32"), (True, "float64")):
         for devs, dn in ((one_dev, "1 device"), (all_dev, f"{nd} devices")):
             if dn != "1 device" and nd == 1:
                 continue
@@ -180,29 +212,41 @@ def main():
     for ns in (1, 2, 5, 10, 20, 50):
         rate, tc, _ = forward(B, T_sub, False, all_dev, substeps=ns)
         sub_rates[ns] = rate
-        row(f"forward float32, batch {B}, {ns} substeps, horizon {T_sub:g} s, {best_dn}",
-            f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
+        row(
+            f"forward float32, batch {B}, {ns} substeps, horizon {T_sub:g} s, {best_dn}",
+            f"{rate / 1e6:.2f} M/s",
+            f"compile {tc:.1f} s",
+        )
     worst = min(sub_rates, key=sub_rates.get)
-    row("substeps 1..50: best / worst per-substep rate", f"{max(sub_rates.values()) / sub_rates[worst]:.2f}x",
-        f"worst at {worst} substeps")
+    row(
+        "substeps 1..50: best / worst per-substep rate",
+        f"{max(sub_rates.values()) / sub_rates[worst]:.2f}x",
+        f"worst at {worst} substeps",
+    )
     if args.substeps_only:
         return
     for x64, name in ((False, "float32"), (True, "float64")):
         rate, tc, _ = grad(B, T, x64, all_dev)
-        row(f"value_and_grad(mean path err, gains.lam) {name}, {best_dn}", f"{rate / 1e6:.2f} M/s",
-            f"{100 * rate / fwd[(name, best_dn)]:.0f}% of forward; compile {tc:.1f} s")
+        row(
+            f"value_and_grad(mean path err, gains.lam) {name}, {best_dn}",
+            f"{rate / 1e6:.2f} M/s",
+            f"{100 * rate / fwd[(name, best_dn)]:.0f}% of forward; compile {tc:.1f} s",
+        )
     # memory against horizon (compiled temp buffers, batch 256, float32)
-    for Th in ((25.0, 200.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0, 400.0)):
+    for Th in (25.0, 200.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0, 400.0):
         _, _, mf = forward(256, Th, False, one_dev) if not args.quick else (None, None, None)
         _, _, mg = grad(256, Th, False, one_dev, only_memory=True)
         nest = wmr_jax.loop._NEST_MIN
-        wmr_jax.loop._NEST_MIN = 10**9   # contrast: one checkpointed scan (O(N) memory)
+        wmr_jax.loop._NEST_MIN = 10**9  # contrast: one checkpointed scan (O(N) memory)
         try:
             _, _, mflat = grad(256, Th, False, one_dev, only_memory=True)
         finally:
             wmr_jax.loop._NEST_MIN = nest
-        row(f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
-            mib(mg), f"reverse mode as shipped; always single-level {mib(mflat)}; forward {mib(mf)}")
+        row(
+            f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
+            mib(mg),
+            f"reverse mode as shipped; always single-level {mib(mflat)}; forward {mib(mf)}",
+        )
     # NumPy reference: per-scenario Python loop, float64
     jax.config.update("jax_enable_x64", True)
     nominal, ref, scb = setup(1, 2.0, True)
@@ -215,18 +259,28 @@ def main():
     for _ in range(n_sc):
         NR.closed_loop(pd, pd, gd, scd, ref.t, ref.q, ref.qd, ref.qdd, TD, SUB)
     np_rate = n_sc * (ref.t.shape[0] - 1) * SUB / (time.perf_counter() - t0)
-    row("NumPy reference (per-scenario loop, float64)", f"{np_rate / 1e3:.2f} k/s",
+    row(
+        "NumPy reference (per-scenario loop, float64)",
+        f"{np_rate / 1e3:.2f} k/s",
         f"JAX f64 {best_dn} is {fwd[('float64', best_dn)] / np_rate:.0f}x, f32 "
-        f"{fwd[('float32', best_dn)] / np_rate:.0f}x faster")
+        f"{fwd[('float32', best_dn)] / np_rate:.0f}x faster",
+    )
     # scaling with batch size and horizon (float32, all devices)
-    for b in ((1, 64, 1024, 4096) if args.quick else (1, 16, 256, 1024, 4096, 16384)):
+    for b in (1, 64, 1024, 4096) if args.quick else (1, 16, 256, 1024, 4096, 16384):
         devs = all_dev if b % nd == 0 else one_dev
         rate, tc, _ = forward(b, 5.0, False, devs)
-        row(f"forward float32, batch {b}, horizon 5 s, {len(devs)} device(s)", f"{rate / 1e6:.3f} M/s",
-            f"compile {tc:.1f} s")
-    for Th in ((5.0, 50.0) if args.quick else (5.0, 25.0, 100.0)):
+        row(
+            f"forward float32, batch {b}, horizon 5 s, {len(devs)} device(s)",
+            f"{rate / 1e6:.3f} M/s",
+            f"compile {tc:.1f} s",
+        )
+    for Th in (5.0, 50.0) if args.quick else (5.0, 25.0, 100.0):
         rate, tc, _ = forward(1024, Th, False, all_dev)
-        row(f"forward float32, batch 1024, horizon {Th:g} s", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
+        row(
+            f"forward float32, batch 1024, horizon {Th:g} s",
+            f"{rate / 1e6:.2f} M/s",
+            f"compile {tc:.1f} s",
+        )
 
 
 if __name__ == "__main__":

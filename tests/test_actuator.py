@@ -2,6 +2,7 @@
 physics: analytic motions of the plant under a command step, an independently built
 one-period-late loop, today's loop when everything is off, gradients against central
 finite differences (float64), and bad values."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,7 +38,7 @@ def test_lag_step_response_is_the_exponential():
     for sub in (5, 10):
         res, H, r = _straight(Actuator.make(0.0, L), substeps=sub)
         t = np.asarray(res.t)
-        eta = U / H * (t - L * (1.0 - np.exp(-t / L)))   # integral of U (1 - e^{-t/L}) / H
+        eta = U / H * (t - L * (1.0 - np.exp(-t / L)))  # integral of U (1 - e^{-t/L}) / H
         errs.append(np.max(np.abs(np.asarray(res.qdot[:, 3]) - eta)))
         np.testing.assert_allclose(res.qdot[:, 4], res.qdot[:, 3], rtol=1e-12)  # straight
         np.testing.assert_allclose(res.qdot[:, 2], 0.0, atol=1e-12)
@@ -61,8 +62,12 @@ def test_rate_limit_and_lag_closed_form_against_the_ode():
     """response() against explicit small-step integration of
     d tau/dt = clip((u - tau)/L, -R, R), for the cases ramp-then-exponential, exponential
     only, pure ramp and pure lag."""
-    cases = [(0.02, 50.0, 0.0, 3.0), (0.05, 500.0, 1.0, -1.0), (0.0, 40.0, -1.0, 2.5),
-             (0.03, np.inf, 0.5, -2.0)]
+    cases = [
+        (0.02, 50.0, 0.0, 3.0),
+        (0.05, 500.0, 1.0, -1.0),
+        (0.0, 40.0, -1.0, 2.5),
+        (0.03, np.inf, 0.5, -2.0),
+    ]
     for L, R, a0, u in cases:
         act = Actuator.make(0.0, L, R)
         n, T = 200000, 0.2
@@ -124,7 +129,7 @@ def test_everything_off_reproduces_todays_loop():
     assert W.Spec.for_scenario(sc).actuator is False
     f = jax.jit(W.closed_loop, static_argnums=5)
     off = f(p, p, W.gains(), sc, ref, W.Spec(substeps=3, actuator=False))
-    on = f(p, p, W.gains(), sc, ref, W.Spec(substeps=3, actuator=True))   # zero delay/lag
+    on = f(p, p, W.gains(), sc, ref, W.Spec(substeps=3, actuator=True))  # zero delay/lag
     np.testing.assert_allclose(on.q, off.q, rtol=0, atol=1e-13)
     np.testing.assert_allclose(on.tau, off.tau, rtol=0, atol=1e-11)
     for k, v in off.metrics.items():
@@ -149,17 +154,20 @@ def test_gradients_wrt_delay_and_lag_match_central_differences():
         xp, xm = list(x), list(x)
         xp[a], xm[a] = x[a] + h, x[a] - h
         fd = (f(*xp) - f(*xm)) / (2 * h)
-        assert abs(float(fd)) > 1e-3   # the derivative is not trivially zero
+        assert abs(float(fd)) > 1e-3  # the derivative is not trivially zero
         np.testing.assert_allclose(g[a], fd, rtol=1e-5)
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("delay", -0.01, "actuator.delay must be non-negative"),
-    ("delay", np.nan, "actuator.delay must be finite"),
-    ("tau_lag", -1e-3, "actuator.tau_lag must be non-negative"),
-    ("tau_lag", np.inf, "actuator.tau_lag must be finite"),
-    ("rate_max", 0.0, "actuator.rate_max must be positive"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("delay", -0.01, "actuator.delay must be non-negative"),
+        ("delay", np.nan, "actuator.delay must be finite"),
+        ("tau_lag", -1e-3, "actuator.tau_lag must be non-negative"),
+        ("tau_lag", np.inf, "actuator.tau_lag must be finite"),
+        ("rate_max", 0.0, "actuator.rate_max must be positive"),
+    ],
+)
 def test_bad_values_raise_naming_the_field(field, value, match):
     sc = S.paper()._replace(actuator=Actuator.off()._replace(**{field: jnp.asarray(value)}))
     with pytest.raises(ValueError, match=match):
@@ -177,7 +185,8 @@ def test_delay_above_td_and_dropped_actuator_raise():
     with pytest.raises(ValueError, match=r"actuator.delay must be in \[0, td\]"):
         W.closed_loop(p, p, W.gains(), sc, ref)
     with pytest.raises(ValueError, match="spec.actuator is False"):
-        W.closed_loop(p, p, W.gains(), sc._replace(actuator=Actuator.make(0.05)), ref,
-                      W.Spec(actuator=False))
+        W.closed_loop(
+            p, p, W.gains(), sc._replace(actuator=Actuator.make(0.05)), ref, W.Spec(actuator=False)
+        )
     with pytest.raises(ValueError, match=r"actuator.delay must be in \[0, td\]"):
         W.simulate_open_loop(p, jnp.ones((3, 2)), 0.1, scenario=sc)

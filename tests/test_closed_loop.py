@@ -1,13 +1,14 @@
 """The closed loop: tracking, batching (vmap == loop), jit == no-jit, in-scan metrics,
 per-scenario divergence, open-loop API."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import wmr_jax as W
-from wmr_jax import scenario as S
 from wmr_jax import Spec, closed_loop
+from wmr_jax import scenario as S
 
 pytestmark = pytest.mark.usefixtures("x64")
 
@@ -44,7 +45,9 @@ def test_literal_circle_is_not_trackable():
 
 
 def test_metrics_in_scan_match_trajectory():
-    res = W.simulate("lawnmower", "smctd", scenario=S.experiment(seed=3, t_final=10.0), t_final=10.0)
+    res = W.simulate(
+        "lawnmower", "smctd", scenario=S.experiment(seed=3, t_final=10.0), t_final=10.0
+    )
     e = np.asarray(res.q - res.ref.q)[1:, :2] * 1e3
     ep = np.hypot(e[:, 0], e[:, 1])
     m = {k: float(v) for k, v in res.metrics.items()}
@@ -76,8 +79,12 @@ def test_vmap_over_gains_and_scenarios():
     scs = S.stack([S.paper(0), S.experiment(1, 4.0)])
     res = W.simulate("circle", "smctd", gb, scs, t_final=4.0)
     assert res.metrics["avg_path_err_mm"].shape == (2, 2)
-    one = W.simulate("circle", "smctd", W.gains(lam=3.0, eps=0.2), S.experiment(1, 4.0), t_final=4.0)
-    np.testing.assert_allclose(res.metrics["avg_path_err_mm"][1, 1], one.metrics["avg_path_err_mm"], rtol=1e-12)
+    one = W.simulate(
+        "circle", "smctd", W.gains(lam=3.0, eps=0.2), S.experiment(1, 4.0), t_final=4.0
+    )
+    np.testing.assert_allclose(
+        res.metrics["avg_path_err_mm"][1, 1], one.metrics["avg_path_err_mm"], rtol=1e-12
+    )
 
 
 def test_jit_equals_no_jit():
@@ -90,7 +97,9 @@ def test_jit_equals_no_jit():
     with jax.disable_jit():
         eager = closed_loop(*args)
     np.testing.assert_allclose(jitted.q, eager.q, rtol=1e-12, atol=1e-13)
-    np.testing.assert_allclose(jitted.metrics["avg_path_err_mm"], eager.metrics["avg_path_err_mm"], rtol=1e-12)
+    np.testing.assert_allclose(
+        jitted.metrics["avg_path_err_mm"], eager.metrics["avg_path_err_mm"], rtol=1e-12
+    )
 
 
 def test_divergence_is_flagged_per_scenario_not_averaged():
@@ -103,7 +112,9 @@ def test_divergence_is_flagged_per_scenario_not_averaged():
     for k, v in res.metrics.items():
         assert np.all(np.isfinite(np.asarray(v))), k
     one = W.simulate("circle", "smc", scenario=good, t_final=10.0)
-    np.testing.assert_allclose(res.metrics["avg_path_err_mm"][0], one.metrics["avg_path_err_mm"], rtol=1e-12)
+    np.testing.assert_allclose(
+        res.metrics["avg_path_err_mm"][0], one.metrics["avg_path_err_mm"], rtol=1e-12
+    )
 
 
 def test_gradient_wrt_gains_matches_finite_differences():
@@ -122,8 +133,10 @@ def test_gradient_wrt_gains_matches_finite_differences():
     for a in range(3):
         for i in (0, 1, 2, 3):
             h = 1e-4  # central: truncation O(h^2) ~ 1e-8, well above round-off
-            xp = list(x); xm = list(x)
-            xp[a] = x[a].at[i].add(h); xm[a] = x[a].at[i].add(-h)
+            xp = list(x)
+            xm = list(x)
+            xp[a] = x[a].at[i].add(h)
+            xm[a] = x[a].at[i].add(-h)
             fd = (f(*xp) - f(*xm)) / (2 * h)
             np.testing.assert_allclose(grads[a][i], fd, rtol=1e-4, atol=1e-8)
 
@@ -152,7 +165,7 @@ def test_float32_default_and_no_silent_downcast():
 
 @pytest.mark.parametrize("controller", ["smctd", "smc"])
 def test_weighted_allocation_removes_position_error_literal_does_not(controller):
-    """MODEL.md section 4: rows 4-5 of the 5-vector law see wheel-angle errors only, so a
+    """docs/model.md: rows 4-5 of the 5-vector law see wheel-angle errors only, so a
     5 cm offset of the tracked point is never corrected; the weighted allocation removes it."""
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, W.circle().t_final, 0.1)
@@ -174,7 +187,7 @@ def test_signature_defaults_and_legacy_positional_form_agree():
     legacy = closed_loop(p, p, W.gains(), sc, ref, q0, ref.qd[0, 3:5], spec, 1.0, 0.0)
     kw = closed_loop(p, p, W.gains(), sc, ref, spec, q0=q0, eta0=ref.qd[0, 3:5])
     np.testing.assert_array_equal(np.asarray(legacy.q), np.asarray(kw.q))
-    assert float(jnp.max(jnp.abs(new.q - kw.q))) > 1e-4   # q0 was used
+    assert float(jnp.max(jnp.abs(new.q - kw.q))) > 1e-4  # q0 was used
 
 
 def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
@@ -187,8 +200,11 @@ def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
         closed_loop(p, p, W.gains(), S.experiment(0, 2.0), ref, Spec(noise=False))
     # zero noise: the noise-free path is the noisy path bit for bit
     sc = S.experiment(0, 2.0)
-    sc = sc._replace(sensing=sc.sensing._replace(noise_q=0 * sc.sensing.noise_q,
-                                                 noise_qd=0 * sc.sensing.noise_qd))
+    sc = sc._replace(
+        sensing=sc.sensing._replace(
+            noise_q=0 * sc.sensing.noise_q, noise_qd=0 * sc.sensing.noise_qd
+        )
+    )
     f = jax.jit(closed_loop, static_argnums=5)
     a = f(p, p, W.gains(), sc, ref, Spec(noise=True))
     b = f(p, p, W.gains(), sc, ref, Spec(noise=False))
@@ -197,12 +213,15 @@ def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
 
 def test_xla_cpu_flags_are_appended_unless_given_or_opted_out():
     from wmr_jax import xla
+
     env = {}
     assert xla.configure(env) == "--xla_cpu_use_fusion_emitters=false"
     env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    assert xla.configure(env).split() == ["--xla_force_host_platform_device_count=2",
-                                         "--xla_cpu_use_fusion_emitters=false"]
+    assert xla.configure(env).split() == [
+        "--xla_force_host_platform_device_count=2",
+        "--xla_cpu_use_fusion_emitters=false",
+    ]
     env = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
-    assert xla.configure(env) == "--xla_cpu_use_fusion_emitters=true"   # the user's choice
+    assert xla.configure(env) == "--xla_cpu_use_fusion_emitters=true"  # the user's choice
     env = {"WMR_JAX_NO_XLA_FLAGS": "1"}
     assert xla.configure(env) == "" and "XLA_FLAGS" not in env

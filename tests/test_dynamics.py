@@ -1,5 +1,6 @@
 """Physics of the plant, tested against physics: an independent Lagrangian from the kinetic
 energy, the KKT constrained form, invariants, analytic motions and RK4's order."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,19 +32,35 @@ def _random_states(n, seed=0):
 def _contact(seed):
     rng = np.random.default_rng(seed)
     r = 0.096
-    return D.Contact(*(jnp.asarray(v) for v in (r * rng.uniform(0.7, 1), r * rng.uniform(0.7, 1),
-                                                rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1),
-                                                rng.uniform(-0.05, 0.05), rng.uniform(-0.3, 0.3))))
+    return D.Contact(
+        *(
+            jnp.asarray(v)
+            for v in (
+                r * rng.uniform(0.7, 1),
+                r * rng.uniform(0.7, 1),
+                rng.uniform(-0.1, 0.1),
+                rng.uniform(-0.1, 0.1),
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-0.3, 0.3),
+            )
+        )
+    )
 
 
 def kinetic_energy_lagrangian(p, q, qd):
-    """T of MODEL.md section 1 (with the lateral moment K_y), written from scratch."""
-    x, y, phi = q[0], q[1], q[2]
+    """T of docs/model.md (with the lateral moment K_y), written from scratch."""
+    _x, _y, phi = q[0], q[1], q[2]
     xd, yd, w = qd[0], qd[1], qd[2]
-    return (0.5 * p.m * (xd**2 + yd**2)
-            + w * (p.K * (xd * jnp.sin(phi) - yd * jnp.cos(phi))
-                   + p.K_y * (xd * jnp.cos(phi) + yd * jnp.sin(phi)))
-            + 0.5 * p.I * w**2 + 0.5 * p.Iw * (qd[3] ** 2 + qd[4] ** 2))
+    return (
+        0.5 * p.m * (xd**2 + yd**2)
+        + w
+        * (
+            p.K * (xd * jnp.sin(phi) - yd * jnp.cos(phi))
+            + p.K_y * (xd * jnp.cos(phi) + yd * jnp.sin(phi))
+        )
+        + 0.5 * p.I * w**2
+        + 0.5 * p.Iw * (qd[3] ** 2 + qd[4] ** 2)
+    )
 
 
 @pytest.mark.parametrize("Ky", [0.0, 0.8])
@@ -53,7 +70,10 @@ def test_mass_matrix_and_coriolis_from_kinetic_energy(Ky):
     q, eta, _ = _random_states(5)
     for i in range(5):
         qd = jnp.asarray(np.random.default_rng(i).normal(size=5))
-        T = lambda a, b: kinetic_energy_lagrangian(p, a, b)
+
+        def T(a, b):
+            return kinetic_energy_lagrangian(p, a, b)
+
         M = jax.hessian(T, argnums=1)(q[i], qd)
         mixed = jax.jacfwd(jax.grad(T, argnums=1), argnums=0)(q[i], qd)
         V = mixed @ qd - jax.grad(T, argnums=0)(q[i], qd)
@@ -87,12 +107,17 @@ def test_reduced_equals_constrained_and_multipliers_satisfy_eq9(Ky, slip):
         lhs = D.mass_matrix(p, q[i]) @ qdd_red + D.coriolis(p, q[i], qd)
         rhs = D.input_matrix() @ tau[i] - A.T @ lam
         np.testing.assert_allclose(lhs, rhs, atol=1e-9)
-        # the multipliers are the paper's closed form of MODEL.md section 1
+        # the multipliers are the paper's closed form (docs/model.md)
         M = D.mass_matrix(p, q[i])
         if not slip:
-            Adot = jax.jvp(lambda ph: D.constraint_matrix(p, q[i].at[2].set(ph)), (q[i][2],), (qd[2],))[1]
+            Adot = jax.jvp(
+                lambda ph, qi=q[i]: D.constraint_matrix(p, qi.at[2].set(ph)), (q[i][2],), (qd[2],)
+            )[1]
             Mi = jnp.linalg.inv(M)
-            lam2 = jnp.linalg.solve(A @ Mi @ A.T, A @ Mi @ (D.input_matrix() @ tau[i] - D.coriolis(p, q[i], qd)) + Adot @ qd)
+            lam2 = jnp.linalg.solve(
+                A @ Mi @ A.T,
+                A @ Mi @ (D.input_matrix() @ tau[i] - D.coriolis(p, q[i], qd)) + Adot @ qd,
+            )
             np.testing.assert_allclose(lam, lam2, rtol=1e-9, atol=1e-9)
 
 
@@ -103,7 +128,9 @@ def test_constraint_forces_do_no_work():
     for i in range(10):
         qd = D.qdot(p, c, q[i], eta[i])
         _, lam = D.constrained_accel(p, q[i], qd, tau[i])
-        assert abs(float(qd @ (D.constraint_matrix(p, q[i]).T @ lam))) < 1e-10 * (1 + float(jnp.abs(lam).max()))
+        assert abs(float(qd @ (D.constraint_matrix(p, q[i]).T @ lam))) < 1e-10 * (
+            1 + float(jnp.abs(lam).max())
+        )
 
 
 def _random_torques(n, seed):
@@ -135,7 +162,12 @@ def _energy_budget(p, sc, torques, hold, sub):
 
             def g(t, yy):
                 dq, de = f(t, (yy[0], yy[1]))
-                return dq, de, jnp.sum(tau * yy[1]), jnp.sum(friction_torque(sc.friction, yy[1]) * yy[1])
+                return (
+                    dq,
+                    de,
+                    jnp.sum(tau * yy[1]),
+                    jnp.sum(friction_torque(sc.friction, yy[1]) * yy[1]),
+                )
 
             for j in range(sub):
                 y = rk4_step(g, k * hold + j * h, y, h)
@@ -171,7 +203,10 @@ def test_energy_rate_is_input_power_instantaneous():
     for i in range(10):
         etad = D.wheel_accel(p, c, eta[i], tau[i])
         dq = D.qdot(p, c, q[i], eta[i])
-        T = lambda qq, ee: D.kinetic_energy(p, qq, D.qdot(p, c, qq, ee))
+
+        def T(qq, ee):
+            return D.kinetic_energy(p, qq, D.qdot(p, c, qq, ee))
+
         dT = jax.jvp(T, (q[i], eta[i]), (dq, etad))[1]
         np.testing.assert_allclose(float(dT), float(tau[i] @ eta[i]), rtol=1e-10, atol=1e-10)
 
@@ -249,7 +284,9 @@ def test_payload_parallel_axis_matches_from_com():
     yg = mp * py / m
     Icom0 = base.I - base.m * (xg0 - base.d) ** 2
     Icom = Icom0 + base.m * ((xg0 - xg) ** 2 + yg**2) + mp * ((px - xg) ** 2 + (py - yg) ** 2)
-    want = W.RobotParams.from_com(m=m, x_com=xg, y_com=yg, I_com=Icom, Iw=base.Iw, d=base.d, b=base.b, r=base.r)
+    want = W.RobotParams.from_com(
+        m=m, x_com=xg, y_com=yg, I_com=Icom, Iw=base.Iw, d=base.d, b=base.b, r=base.r
+    )
     for f in ("m", "K", "I", "K_y"):
         np.testing.assert_allclose(getattr(got, f), getattr(want, f), rtol=1e-12, err_msg=f)
     # the payload is absent before t_on

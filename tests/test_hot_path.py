@@ -2,6 +2,7 @@
 (float64): payload.apply_coeffs vs payload.apply, contact_from vs contact_at, the fast
 plant vs exogenous + plant_rhs_tv, and the noise-free measurement vs the noisy one at
 zero noise (bit for bit)."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,8 +10,17 @@ import pytest
 
 import wmr_jax as W
 from wmr_jax import payload as P
-from wmr_jax.disturbances import (N_EVENTS, Friction, Sensing, Skid, Slip, contact_at,
-                                  contact_coefficients, contact_from, measure)
+from wmr_jax.disturbances import (
+    N_EVENTS,
+    Friction,
+    Sensing,
+    Skid,
+    Slip,
+    contact_at,
+    contact_coefficients,
+    contact_from,
+    measure,
+)
 from wmr_jax.plant import exogenous, fast_plant, plant_rhs_tv
 from wmr_jax.scenario import nominal
 
@@ -21,31 +31,48 @@ TIMES = np.linspace(-0.5, 12.0, 97)
 def _payload(rng):
     n = P.N_ITEMS
     t_on = rng.uniform(0, 8, n)
-    return P.Payload(jnp.asarray(rng.uniform(0, 5, n)), jnp.asarray(rng.uniform(-0.3, 0.2, n)),
-                     jnp.asarray(rng.uniform(-0.15, 0.15, n)), jnp.asarray(t_on),
-                     jnp.asarray(t_on + rng.uniform(0.5, 4, n)), jnp.asarray(rng.uniform(0, 10)),
-                     jnp.asarray(rng.uniform(0, 0.3)), jnp.asarray(rng.uniform(-0.1, 0.1)),
-                     jnp.asarray(rng.uniform(-0.1, 0.1)))
+    return P.Payload(
+        jnp.asarray(rng.uniform(0, 5, n)),
+        jnp.asarray(rng.uniform(-0.3, 0.2, n)),
+        jnp.asarray(rng.uniform(-0.15, 0.15, n)),
+        jnp.asarray(t_on),
+        jnp.asarray(t_on + rng.uniform(0.5, 4, n)),
+        jnp.asarray(rng.uniform(0, 10)),
+        jnp.asarray(rng.uniform(0, 0.3)),
+        jnp.asarray(rng.uniform(-0.1, 0.1)),
+        jnp.asarray(rng.uniform(-0.1, 0.1)),
+    )
 
 
 def _events(rng):
     e = N_EVENTS
-    slip = Slip(jnp.asarray(rng.uniform(0, 10, e)), jnp.asarray(rng.uniform(0.2, 2, e)),
-                jnp.asarray(rng.uniform(0, 0.6, e)), jnp.asarray(rng.uniform(0, 0.6, e)),
-                jnp.asarray(rng.uniform(-0.05, 0.05, 2)))
-    skid = Skid(jnp.asarray(rng.uniform(0, 10, e)), jnp.asarray(rng.uniform(0.2, 2, e)),
-                jnp.asarray(rng.uniform(-0.2, 0.2, e)))
+    slip = Slip(
+        jnp.asarray(rng.uniform(0, 10, e)),
+        jnp.asarray(rng.uniform(0.2, 2, e)),
+        jnp.asarray(rng.uniform(0, 0.6, e)),
+        jnp.asarray(rng.uniform(0, 0.6, e)),
+        jnp.asarray(rng.uniform(-0.05, 0.05, 2)),
+    )
+    skid = Skid(
+        jnp.asarray(rng.uniform(0, 10, e)),
+        jnp.asarray(rng.uniform(0.2, 2, e)),
+        jnp.asarray(rng.uniform(-0.2, 0.2, e)),
+    )
     return slip, skid
 
 
 def _params(rng):
     p = W.RobotParams.drishti()
-    return p.replace(m=p.m * rng.uniform(0.8, 1.2), I=p.I * rng.uniform(0.8, 1.2),
-                     K=p.K + rng.uniform(-0.5, 0.5), K_y=rng.uniform(-0.3, 0.3))
+    return p.replace(
+        m=p.m * rng.uniform(0.8, 1.2),
+        I=p.I * rng.uniform(0.8, 1.2),
+        K=p.K + rng.uniform(-0.5, 0.5),
+        K_y=rng.uniform(-0.3, 0.3),
+    )
 
 
 def _close(a, b, rtol=1e-13):
-    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=False):
         x, y = np.asarray(x), np.asarray(y)
         np.testing.assert_allclose(x, y, rtol=rtol, atol=rtol * (1.0 + np.max(np.abs(y))))
 
@@ -79,8 +106,11 @@ def test_fast_plant_equals_reference_rhs(seed):
     rng = np.random.default_rng(seed)
     p = _params(rng)
     slip, skid = _events(rng)
-    fr = Friction(jnp.asarray(rng.uniform(0, 1, 2)), jnp.asarray(rng.uniform(0, 1, 2)),
-                  jnp.asarray(rng.uniform(0.02, 0.2)))
+    fr = Friction(
+        jnp.asarray(rng.uniform(0, 1, 2)),
+        jnp.asarray(rng.uniform(0, 1, 2)),
+        jnp.asarray(rng.uniform(0.02, 0.2)),
+    )
     sc = nominal()._replace(payload=_payload(rng), friction=fr, slip=slip, skid=skid)
     exo, rhs = fast_plant(p, sc)
     for t in rng.uniform(0, 12, 8):
@@ -102,7 +132,7 @@ def test_noise_free_measurement_is_the_noisy_one_at_zero_noise():
         q, qd = jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=5))
         a = measure(sn, key, q, qd, k, noise=True)
         b = measure(sn, key, q, qd, k, noise=False)
-        for x, y in zip(a, b):
+        for x, y in zip(a, b, strict=False):
             assert np.array_equal(np.asarray(x), np.asarray(y))
     # and with noise the two differ (the flag matters)
     noisy = Sensing.drishti()

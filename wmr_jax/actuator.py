@@ -10,6 +10,7 @@ constant on each piece, this ODE has a closed form (``response``), used at every
 time: exact for any tau_lag (no stiffness for tau_lag << the RK4 step) and smooth in delay
 and tau_lag. The applied torque at t_k is a state carried by the closed loop.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -22,8 +23,8 @@ from ._util import _fmt, float_dtype
 
 
 class Actuator(NamedTuple):
-    delay: jax.Array     # () s, input delay in [0, td]
-    tau_lag: jax.Array   # () s, first-order torque lag time constant; 0 = none
+    delay: jax.Array  # () s, input delay in [0, td]
+    tau_lag: jax.Array  # () s, first-order torque lag time constant; 0 = none
     rate_max: jax.Array  # () N m/s, torque rate limit (> 0); inf = none
 
     @classmethod
@@ -41,8 +42,11 @@ class Actuator(NamedTuple):
 
 def is_active(act: Actuator) -> bool:
     """Whether concrete actuator values (batched or not) do anything at all."""
-    return bool(np.any(np.asarray(act.delay) != 0) or np.any(np.asarray(act.tau_lag) != 0)
-                or np.any(np.isfinite(np.asarray(act.rate_max))))
+    return bool(
+        np.any(np.asarray(act.delay) != 0)
+        or np.any(np.asarray(act.tau_lag) != 0)
+        or np.any(np.isfinite(np.asarray(act.rate_max)))
+    )
 
 
 def check_delay(act: Actuator, td: float) -> None:

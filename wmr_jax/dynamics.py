@@ -12,7 +12,7 @@
    with v = (a_r thd_r + a_l thd_l)/2, w = (a_r thd_r - a_l thd_l)/b, J = I + m d^2 - 2 K d
    and m x_G = m d - K. a_r, a_l are the effective rolling radii (r without slip).
 
-Corrections to the printed paper (MODEL.md section 1): (5) uses lam_3 (not lam_2) for the
+Corrections to the printed paper (docs/model.md): (5) uses lam_3 (not lam_2) for the
 left wheel; A(q) has rows (6) (-s, c, -d, 0, 0), (7) (-c, -s, -b/2, r, 0),
 (8) (-c, -s, b/2, 0, r); the multipliers are computed from the constrained system, never
 from (10)-(12).
@@ -240,7 +240,7 @@ def input_matrix(dtype=None):
 
 
 def constraint_matrix(p: RobotParams, q, a_r=None, a_l=None):
-    """A(q) of constraints (6)-(8), corrected rows (MODEL.md section 1)."""
+    """A(q) of constraints (6)-(8), corrected rows (docs/model.md)."""
     a_r = p.r if a_r is None else a_r
     a_l = p.r if a_l is None else a_l
     s, c = jnp.sin(q[2]), jnp.cos(q[2])

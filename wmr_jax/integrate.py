@@ -1,4 +1,5 @@
 """Fixed-step classical RK4 over pytree states."""
+
 from __future__ import annotations
 
 import jax
@@ -36,7 +37,10 @@ def rk4_step_tv(f, y, h, a0, am, a1):
 def rk4_substeps_tv(f, y0, h, a_stages, substeps: int):
     """``substeps`` RK4 steps with exogenous arguments ``a_stages`` sampled at the
     2 substeps + 1 half-step times t0, t0 + h/2, ..., t0 + substeps h (leading axis)."""
-    take = lambda start: jax.tree_util.tree_map(lambda a: a[start::2][:substeps], a_stages)
+
+    def take(start):
+        return jax.tree_util.tree_map(lambda a: a[start::2][:substeps], a_stages)
+
     xs = (take(0), take(1), jax.tree_util.tree_map(lambda a: a[2::2], a_stages))
 
     def body(y, a):
@@ -112,8 +116,9 @@ def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None):
         sm = s0 + 0.5 * hi
         after = i > j
         am, a1 = a_of(t0 + sm), a_of(t0 + s1)
-        y = rk4_step_tv(f, y, hi, (a_start, u_of(after, s0)), (am, u_of(after, sm)),
-                        (a1, u_of(after, s1)))
+        y = rk4_step_tv(
+            f, y, hi, (a_start, u_of(after, s0)), (am, u_of(after, sm)), (a1, u_of(after, s1))
+        )
         return (y, a1), None
 
     (y, _), _ = lax.scan(body, (y0, a0), jnp.arange(substeps + 1))

@@ -4,6 +4,7 @@ between, metrics and per-scenario status reduced inside one lax.scan.
 ``closed_loop`` is pure (one scenario, one set of gains): jit, vmap and grad it freely.
 docs/model.md: the loop, eqs. (24) and (37) for the controllers.
 """
+
 from __future__ import annotations
 
 import functools
@@ -16,11 +17,11 @@ from jax import lax
 
 from . import controllers as _ctrl
 from ._util import is_concrete
+from .actuator import check_delay, is_active
 from .controllers.base import Gains, Obs, RefSample
-from .actuator import check_delay, is_active, response
 from .disturbances import has_noise, measure
 from .dynamics import reduced_qdot
-from .integrate import rk4_split_exo, rk4_substeps_exo
+from .integrate import rk4_substeps_exo
 from .metrics import finalize, init_acc, update
 from .params import RobotParams
 from .paths import Reference
@@ -39,13 +40,13 @@ class Spec(NamedTuple):
     scenario that has the effect then raises where its values are concrete.
     ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s)."""
 
-    controller: str = "smctd"   # 'smc' | 'smctd' | 'tdc'
-    sat: str = "smooth"         # 'smooth' | 'hard'
-    alloc: str = "weighted"     # 'weighted' | 'literal'
+    controller: str = "smctd"  # 'smc' | 'smctd' | 'tdc'
+    sat: str = "smooth"  # 'smooth' | 'hard'
+    alloc: str = "weighted"  # 'weighted' | 'literal'
     td: float = 0.1
     substeps: int = 10
-    save: bool = True           # keep the trajectory (else metrics only)
-    noise: bool | None = None     # sensor-noise path (None: decide from the scenario)
+    save: bool = True  # keep the trajectory (else metrics only)
+    noise: bool | None = None  # sensor-noise path (None: decide from the scenario)
     actuator: bool | None = None  # actuator path (None: decide from the scenario)
 
     @classmethod
@@ -56,8 +57,9 @@ class Spec(NamedTuple):
         spec = cls(**fields)
         if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario)):
             return spec
-        return spec._replace(noise=has_noise(scenario.sensing),
-                             actuator=is_active(scenario.actuator))
+        return spec._replace(
+            noise=has_noise(scenario.sensing), actuator=is_active(scenario.actuator)
+        )
 
 
 def _flag(value, part, present, field, flag):
@@ -65,8 +67,10 @@ def _flag(value, part, present, field, flag):
     if value is None:
         return present(part) if concrete else True
     if not value and concrete and present(part):
-        raise ValueError(f"scenario.{field} is active (non-zero) but spec.{flag} is False; "
-                         "use Spec.for_scenario(scenario, ...)")
+        raise ValueError(
+            f"scenario.{field} is active (non-zero) but spec.{flag} is False; "
+            "use Spec.for_scenario(scenario, ...)"
+        )
     return bool(value)
 
 
@@ -79,17 +83,18 @@ def resolve(spec: Spec, scenario: Scenario) -> Spec:
         check_delay(act, spec.td)
     return spec._replace(
         noise=_flag(spec.noise, scenario.sensing, has_noise, "sensing", "noise"),
-        actuator=_flag(spec.actuator, act, is_active, "actuator", "actuator"))
+        actuator=_flag(spec.actuator, act, is_active, "actuator", "actuator"),
+    )
 
 
 class SimResult(NamedTuple):
-    metrics: dict          # Tables I/II metrics (mm, N m, ...), each shape batch
-    status: jax.Array      # int32 per scenario: wmr_jax.Status (0 ok, 1 non-finite, 2 bound)
-    t_fail: jax.Array      # time of divergence (inf when none)
-    t: jax.Array | None = None      # (N+1,)
-    q: jax.Array | None = None      # (..., N+1, 5) at the controller instants
-    qdot: jax.Array | None = None   # (..., N+1, 5)
-    tau: jax.Array | None = None    # (..., N, 2) commanded torque held over [t_k, t_k+1)
+    metrics: dict  # Tables I/II metrics (mm, N m, ...), each shape batch
+    status: jax.Array  # int32 per scenario: wmr_jax.Status (0 ok, 1 non-finite, 2 bound)
+    t_fail: jax.Array  # time of divergence (inf when none)
+    t: jax.Array | None = None  # (N+1,)
+    q: jax.Array | None = None  # (..., N+1, 5) at the controller instants
+    qdot: jax.Array | None = None  # (..., N+1, 5)
+    tau: jax.Array | None = None  # (..., N, 2) commanded torque held over [t_k, t_k+1)
     ref: Reference | None = None
 
     @property
@@ -156,7 +161,7 @@ def _accept_legacy(fn):
     def wrapper(plant, nominal, gains, scenario, ref, spec=Spec(), *legacy, **kw):
         if legacy or not isinstance(spec, Spec):
             names = ("eta0", "spec", "div_bound", "metrics_from")
-            kw = dict(kw, q0=spec, **dict(zip(names, legacy)))
+            kw = dict(kw, q0=spec, **dict(zip(names, legacy, strict=False)))
             spec = kw.pop("spec", Spec())
         return fn(plant, nominal, gains, scenario, ref, spec, **kw)
 
@@ -164,9 +169,19 @@ def _accept_legacy(fn):
 
 
 @_accept_legacy
-def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario: Scenario,
-                ref: Reference, spec: Spec = Spec(), *, q0=None, eta0=None, div_bound=1.0,
-                metrics_from=0.0) -> SimResult:
+def closed_loop(
+    plant: RobotParams,
+    nominal: RobotParams,
+    gains: Gains,
+    scenario: Scenario,
+    ref: Reference,
+    spec: Spec = Spec(),
+    *,
+    q0=None,
+    eta0=None,
+    div_bound=1.0,
+    metrics_from=0.0,
+) -> SimResult:
     """The closed loop for one scenario: controller every td (ZOH), RK4 substeps between.
 
     Pure and traceable; ``spec`` must be static. q0, eta0 default to the reference's
@@ -184,7 +199,10 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
     n = ref.t.shape[0] - 1
     ctrl = _ctrl.make(spec.controller, nominal, td, sat=spec.sat, alloc=spec.alloc)
     qd0 = qdot_at(plant, scenario, jnp.zeros((), dt), q0, eta0)
-    sense = lambda q, qd, k: measure(scenario.sensing, scenario.key, q, qd, k, spec.noise)
+
+    def sense(q, qd, k):
+        return measure(scenario.sensing, scenario.key, q, qd, k, spec.noise)
+
     qm0, qdm0 = sense(q0, qd0, 0)
     tau0 = jnp.zeros(2, dt)
     cstate0 = ctrl.init(Obs(qm0, qdm0, tau0))
@@ -207,7 +225,7 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
         # thd_l): under vmap each is a contiguous batch vector, and the RK4 stages never
         # read from or write into a stacked (batch, 7) array (docs/performance.md, 1.)
         y, cstate, tau_prev, applied, acc, status, t_fail = carry
-        q, eta = jnp.stack(y[:5]), jnp.stack(y[5:])
+        q, _eta = jnp.stack(y[:5]), jnp.stack(y[5:])
         t = ref.t[k]
         a_t = exo(t)
         qd = jnp.stack(reduced_qdot(a_t, y[:5], y[5:]))
@@ -216,10 +234,11 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
         tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
         y1, applied1 = advance(y, t, tau_prev, tau, applied, a_t)
-        status, t_fail, ok, ex, ey = _check_status(status, t_fail, tau, y1, ref.q[k + 1],
-                                                   ref.t[k + 1], div_bound)
+        status, t_fail, ok, ex, ey = _check_status(
+            status, t_fail, tau, y1, ref.q[k + 1], ref.t[k + 1], div_bound
+        )
         # freeze a failed run on its last finite state so nothing downstream turns NaN
-        y1 = tuple(jnp.where(ok, a, b) for a, b in zip(y1, y))
+        y1 = tuple(jnp.where(ok, a, b) for a, b in zip(y1, y, strict=False))
         tau = jnp.where(ok, tau, tau_prev)
         applied1 = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), applied1, applied)
         cstate_new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cstate_new, cstate)
@@ -233,13 +252,25 @@ def closed_loop(plant: RobotParams, nominal: RobotParams, gains: Gains, scenario
 
     # the applied torque at t_0 is zero, like the command before t_0
     y0 = tuple(q0[i] for i in range(5)) + (eta0[0], eta0[1])
-    carry0 = (y0, cstate0, tau0, tau0 if spec.actuator else None, init_acc(dt),
-              jnp.asarray(OK, jnp.int32), jnp.asarray(jnp.inf, dt))
+    carry0 = (
+        y0,
+        cstate0,
+        tau0,
+        tau0 if spec.actuator else None,
+        init_acc(dt),
+        jnp.asarray(OK, jnp.int32),
+        jnp.asarray(jnp.inf, dt),
+    )
     carry, outs = scan_remat(body, carry0, n)
     acc, status, t_fail = carry[-3:]
     res = SimResult(finalize(acc), status, t_fail)
     if spec.save:
         qs, qds, taus = outs
-        res = res._replace(t=ref.t, q=jnp.concatenate([q0[None], qs]),
-                           qdot=jnp.concatenate([qd0[None], qds]), tau=taus, ref=ref)
+        res = res._replace(
+            t=ref.t,
+            q=jnp.concatenate([q0[None], qs]),
+            qdot=jnp.concatenate([qd0[None], qds]),
+            tau=taus,
+            ref=ref,
+        )
     return res

@@ -5,6 +5,7 @@ and contact from the scenario at every call; ``fast_plant`` is the same plant wi
 time-independent parts precomputed once per run (tests/test_hot_path.py pins the two
 together). Dynamics: docs/model.md, eq. (9) in reduced form.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -12,8 +13,8 @@ import jax.numpy as jnp
 from . import payload as _payload
 from .actuator import Actuator, response
 from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
-from .integrate import rk4_split_exo
 from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
+from .integrate import rk4_split_exo
 from .params import RobotParams
 from .scenario import Scenario
 
@@ -30,8 +31,10 @@ def plant_rhs(plant: RobotParams, scenario: Scenario, tau):
 
 def exogenous(plant: RobotParams, scenario: Scenario, t):
     """The time-varying plant at time t: (parameters with payload, wheel contact)."""
-    return (_payload.apply(plant, scenario.payload, t),
-            contact_at(plant.r, scenario.slip, scenario.skid, t))
+    return (
+        _payload.apply(plant, scenario.payload, t),
+        contact_at(plant.r, scenario.slip, scenario.skid, t),
+    )
 
 
 def plant_rhs_tv(scenario: Scenario, tau):
@@ -67,8 +70,10 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
 
         def f(y, R):
             eta = y[5:]
-            tau_net = (tau_r - (vis[0] * eta[0] + cou[0] * jnp.tanh(eta[0] * inv_wc)),
-                       tau_l - (vis[1] * eta[1] + cou[1] * jnp.tanh(eta[1] * inv_wc)))
+            tau_net = (
+                tau_r - (vis[0] * eta[0] + cou[0] * jnp.tanh(eta[0] * inv_wc)),
+                tau_l - (vis[1] * eta[1] + cou[1] * jnp.tanh(eta[1] * inv_wc)),
+            )
             return reduced_qdot(R, y[:5], eta) + reduced_wheel_accel(R, eta, tau_net)
 
         return f
@@ -85,8 +90,7 @@ def qdot_at(plant: RobotParams, scenario: Scenario, t, q, eta):
     return qdot(p, c, q, eta)
 
 
-def actuated_interval(exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u, applied,
-                      a0=None):
+def actuated_interval(exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u, applied, a0=None):
     """One control interval [t, t + substeps h] of the fast plant behind the actuator
     (docs/actuator.md): the command u_prev acts on [t, t + delay), u after, each through
     the lag/rate limit from the applied torque ``applied`` at t. RK4 substeps of size h,
@@ -95,8 +99,12 @@ def actuated_interval(exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u
     a_mid = response(act, u_prev, applied, delay)
 
     def u_of(after, s):
-        return response(act, jnp.where(after, u, u_prev), jnp.where(after, a_mid, applied),
-                        jnp.where(after, s - delay, s))
+        return response(
+            act,
+            jnp.where(after, u, u_prev),
+            jnp.where(after, a_mid, applied),
+            jnp.where(after, s - delay, s),
+        )
 
     def f(y, a):
         R, tau = a

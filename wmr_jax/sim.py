@@ -2,6 +2,7 @@
 batched scenarios and/or gains, cache compiled functions) and ``simulate_open_loop``
 (the plant under given torques). docs/model.md: the plant, eq. (9).
 """
+
 from __future__ import annotations
 
 import functools
@@ -19,12 +20,14 @@ from .controllers.base import Gains
 from .disturbances import contact_at, friction_torque
 from .dynamics import constrained_accel, constraint_matrix, qdot
 from .integrate import rk4_substeps
-from .loop import SimResult, Spec, closed_loop
+from .loop import Spec, closed_loop
 from .metrics import with_percent
 from .params import RobotParams
 from .paths import Path, Reference
 from .plant import actuated_interval, fast_plant, plant_rhs
-from .scenario import Scenario, nominal as _nominal_scenario, validate as _validate_scenario
+from .scenario import Scenario
+from .scenario import nominal as _nominal_scenario
+from .scenario import validate as _validate_scenario
 
 
 # ------------------------------------------------------------------------------ simulate
@@ -35,24 +38,61 @@ def _batched(x, base_ndim):
 @functools.lru_cache(maxsize=64)
 def _compiled(spec: Spec, plant_b: bool, gains_b: bool, scen_b: bool):
     def one(plant, nominal, gains, scenario, ref, q0, eta0, div_bound, metrics_from):
-        return closed_loop(plant, nominal, gains, scenario, ref, spec, q0=q0, eta0=eta0,
-                           div_bound=div_bound, metrics_from=metrics_from)
+        return closed_loop(
+            plant,
+            nominal,
+            gains,
+            scenario,
+            ref,
+            spec,
+            q0=q0,
+            eta0=eta0,
+            div_bound=div_bound,
+            metrics_from=metrics_from,
+        )
 
     f = one
     if scen_b or plant_b:
-        f = jax.vmap(f, in_axes=(0 if plant_b else None, None, None, 0 if scen_b else None,
-                                 None, None, None, None, None))
+        f = jax.vmap(
+            f,
+            in_axes=(
+                0 if plant_b else None,
+                None,
+                None,
+                0 if scen_b else None,
+                None,
+                None,
+                None,
+                None,
+                None,
+            ),
+        )
     if gains_b:
         f = jax.vmap(f, in_axes=(None, None, 0, None, None, None, None, None, None))
     return jax.jit(f)
 
 
-def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gains | None = None,
-             scenario: Scenario | None = None, *, params: RobotParams | None = None,
-             nominal: RobotParams | None = None, td: float = 0.1, t_final: float | None = None,
-             substeps: int = 10, sat: str = "smooth", alloc: str = "weighted",
-             save: bool = True, q0=None, eta0=None, div_bound: float = 1.0,
-             metrics_from: float = 0.0, literal: bool = False, ref: Reference | None = None):
+def simulate(
+    path: Path | str = "circle",
+    controller: str = "smctd",
+    gains: Gains | None = None,
+    scenario: Scenario | None = None,
+    *,
+    params: RobotParams | None = None,
+    nominal: RobotParams | None = None,
+    td: float = 0.1,
+    t_final: float | None = None,
+    substeps: int = 10,
+    sat: str = "smooth",
+    alloc: str = "weighted",
+    save: bool = True,
+    q0=None,
+    eta0=None,
+    div_bound: float = 1.0,
+    metrics_from: float = 0.0,
+    literal: bool = False,
+    ref: Reference | None = None,
+):
     """Run the closed loop: the one entry point.
 
     path        a ``Path`` or 'circle' | 'lawnmower' | 'figure8' (``literal`` picks the
@@ -76,7 +116,12 @@ def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gain
     if t_final < td:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     div_bound = check_time_step("div_bound", div_bound)
-    for name, p in (("params", params), ("nominal", nominal), ("gains", gains), ("scenario", scenario)):
+    for name, p in (
+        ("params", params),
+        ("nominal", nominal),
+        ("gains", gains),
+        ("scenario", scenario),
+    ):
         want = {"gains": Gains, "scenario": Scenario}.get(name, RobotParams)
         if p is not None and not isinstance(p, want):
             raise ValueError(f"{name} must be a wmr_jax.{want.__name__}, got {type(p).__name__}")
@@ -85,15 +130,18 @@ def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gain
     gains = _ctrl.gains() if gains is None else _ctrl.validate_gains(gains)
     scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
     check_delay(scenario.actuator, td)
-    spec = Spec.for_scenario(scenario, controller=controller, sat=sat, alloc=alloc, td=td,
-                             substeps=substeps, save=save)
+    spec = Spec.for_scenario(
+        scenario, controller=controller, sat=sat, alloc=alloc, td=td, substeps=substeps, save=save
+    )
     _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
     if ref is None:
         ref = path.sample(nominal, t_final, td)
     q0 = ref.q[0] if q0 is None else as_float(q0, "q0")
     eta0 = ref.qd[0, 3:5] if eta0 is None else as_float(eta0, "eta0")
     if q0.shape != (5,) or eta0.shape != (2,):
-        raise ValueError(f"q0 must have shape (5,) and eta0 shape (2,), got {q0.shape}, {eta0.shape}")
+        raise ValueError(
+            f"q0 must have shape (5,) and eta0 shape (2,), got {q0.shape}, {eta0.shape}"
+        )
     for name, v in (("q0", q0), ("eta0", eta0)):
         if is_concrete(v) and not bool(jnp.all(jnp.isfinite(v))):
             raise ValueError(f"{name} must be finite, got {v}")
@@ -104,20 +152,29 @@ def simulate(path: Path | str = "circle", controller: str = "smctd", gains: Gain
         raise ValueError("batched params and scenarios must have the same batch size")
     f = _compiled(spec, plant_b, gains_b, scen_b)
     dt = float_dtype()
-    res = f(params, nominal, gains, scenario, ref, q0, eta0, jnp.asarray(div_bound, dt),
-            jnp.asarray(metrics_from, dt))
+    res = f(
+        params,
+        nominal,
+        gains,
+        scenario,
+        ref,
+        q0,
+        eta0,
+        jnp.asarray(div_bound, dt),
+        jnp.asarray(metrics_from, dt),
+    )
     return res._replace(metrics=with_percent(res.metrics, path.size_m))
 
 
 # ----------------------------------------------------------------------------- open loop
 class OpenLoopResult(NamedTuple):
-    t: jax.Array     # (T+1,)
-    q: jax.Array     # (T+1, 5)
+    t: jax.Array  # (T+1,)
+    q: jax.Array  # (T+1, 5)
     qdot: jax.Array  # (T+1, 5)
-    lam: jax.Array   # (T+1, 3) multipliers of (9) at the sample instants (torque of the
-                     # following interval; the last sample uses the last torque; behind
-                     # an actuator: the applied torque at the instant)
-    tau: jax.Array   # (T, 2) the given torques (commands)
+    lam: jax.Array  # (T+1, 3) multipliers of (9) at the sample instants (torque of the
+    # following interval; the last sample uses the last torque; behind
+    # an actuator: the applied torque at the instant)
+    tau: jax.Array  # (T, 2) the given torques (commands)
 
 
 def _actuated_open_loop(params, scenario, torques, dt, q0, eta0, substeps):
@@ -130,14 +187,16 @@ def _actuated_open_loop(params, scenario, torques, dt, q0, eta0, substeps):
     def body(carry, k):
         (q, eta), u_prev, applied = carry
         y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
-        y, applied1 = actuated_interval(exo, rhs, scenario.actuator, y, k * dt, h, substeps,
-                                        u_prev, torques[k], applied)
+        y, applied1 = actuated_interval(
+            exo, rhs, scenario.actuator, y, k * dt, h, substeps, u_prev, torques[k], applied
+        )
         y1 = (jnp.stack(y[:5]), jnp.stack(y[5:]))
         return (y1, torques[k], applied1), (y1, applied)
 
     zero = jnp.zeros(2, q0.dtype)
-    (_, _, last), (ys, applied) = lax.scan(body, ((q0, eta0), zero, zero),
-                                           jnp.arange(torques.shape[0]))
+    (_, _, last), (ys, applied) = lax.scan(
+        body, ((q0, eta0), zero, zero), jnp.arange(torques.shape[0])
+    )
     return ys, jnp.concatenate([applied[1:], last[None]])
 
 
@@ -150,9 +209,8 @@ def _open_loop(params, scenario, torques, dt, q0, eta0, substeps, actuated=False
         y1 = rk4_substeps(plant_rhs(params, scenario, tau), k * dt, y, h, substeps)
         return y1, y1
 
-    if actuated:   # the torque at each sample instant is the applied one
-        (qs, etas), applied = _actuated_open_loop(params, scenario, torques, dt, q0, eta0,
-                                                  substeps)
+    if actuated:  # the torque at each sample instant is the applied one
+        (qs, etas), applied = _actuated_open_loop(params, scenario, torques, dt, q0, eta0, substeps)
         taus = jnp.concatenate([jnp.zeros((1, 2), q0.dtype), applied])
     else:
         _, (qs, etas) = lax.scan(body, (q0, eta0), jnp.arange(torques.shape[0]))
@@ -173,8 +231,16 @@ def _open_loop(params, scenario, torques, dt, q0, eta0, substeps, actuated=False
     return OpenLoopResult(t, q, qd, lam, torques)
 
 
-def simulate_open_loop(params: RobotParams, torques, dt, *, q0=None, qdot0=None, substeps: int = 1,
-                       scenario: Scenario | None = None) -> OpenLoopResult:
+def simulate_open_loop(
+    params: RobotParams,
+    torques,
+    dt,
+    *,
+    q0=None,
+    qdot0=None,
+    substeps: int = 1,
+    scenario: Scenario | None = None,
+) -> OpenLoopResult:
     """Integrate the plant under wheel torques ``torques`` (T, 2) = (tau_r, tau_l), each held
     over ``dt``. With no ``scenario`` the plant is the ideal rigid model of eq. (9). With
     an active ``scenario.actuator`` the torques are commands through its delay (in [0,
@@ -204,5 +270,6 @@ def simulate_open_loop(params: RobotParams, torques, dt, *, q0=None, qdot0=None,
     if not actuated:
         check_delay(scenario.actuator, dt)
         actuated = is_active(scenario.actuator)
-    return _open_loop(params, scenario, torques, jnp.asarray(dt, fd), q0, qdot0[3:5], substeps,
-                      actuated)
+    return _open_loop(
+        params, scenario, torques, jnp.asarray(dt, fd), q0, qdot0[3:5], substeps, actuated
+    )

@@ -14,6 +14,7 @@ Flags only take effect if set before JAX creates its CPU backend (the first comp
 A flag the user already set in ``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1``
 makes ``configure`` a no-op.
 """
+
 from __future__ import annotations
 
 import os
