@@ -11,6 +11,7 @@ does from ``argv`` and runs ``run_study``; process 0 prints one JSON line
 import json
 import os
 import sys
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -32,6 +33,7 @@ def main(spec: dict) -> int:
         s = MC.run_study(study, args.out, resume=spec.get("resume", False), progress=False,
                          sens_n=args.sens_n, plots=False, stop_after=spec.get("stop_after"))
     if jax.process_index() == 0:
+        time.sleep(spec.get("sleep_after_s", 0))   # a process 0 slow to write its outputs
         timing = None if s is None else s.pop("timing")
         print(json.dumps(jsonable({"summary": s, "timing": timing})), flush=True)
     return 0

@@ -209,6 +209,16 @@ def test_resume_with_another_process_count(tmp_path, reference):
 
 
 @pytest.mark.slow
+def test_others_wait_for_a_slow_process_0(tmp_path, reference):
+    """Process 0 still busy (writing outputs) well past the join timeout: process 1,
+    finished, waits at exit instead of giving up (JAX's shutdown barrier)."""
+    out = str(tmp_path / "slow0")
+    got = _api(2, {"argv": [*STUDY, "--out", out], "timeout_s": 10, "sleep_after_s": 25})
+    assert got["summary"] is not None
+    _same_results(out, reference)
+
+
+@pytest.mark.slow
 def test_two_process_tuning_equals_one(tmp_path):
     """Adam over a training batch sharded across 2 processes vs one process, same seed.
     Not bit-identical: the mean over scenarios is summed in another order (per-device

@@ -32,6 +32,9 @@ ENV_NUM_PROCESSES = ("JAX_NUM_PROCESSES", "SLURM_NTASKS")
 ENV_PROCESS_ID = ("JAX_PROCESS_ID", "SLURM_PROCID")
 INITIALIZED_MARK = "wmr-distributed: joined"   # the CLI supervisor's cue on stderr
 CHILD_ENV = "WMR_DISTRIBUTED_CHILD"              # set by the supervisor in its child
+# how long a finished process waits at exit for the others (process 0 may still be writing
+# a large study's outputs); a process that dies meanwhile is still caught by the heartbeat
+SHUTDOWN_S = 3 * 3600
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,7 +148,7 @@ def initialize(coordinator=None, num_processes=None, process_id=None, *, timeout
                                    cluster_detection_method="deactivate",
                                    initialization_timeout=left,
                                    heartbeat_timeout_seconds=max(2, int(heartbeat_s)),
-                                   shutdown_timeout_seconds=max(10, int(timeout_s)))
+                                   shutdown_timeout_seconds=SHUTDOWN_S)
     except RuntimeError as e:   # backend already started, or initialize called twice
         raise ValueError(f"jax.distributed: {str(e).splitlines()[0]}") from None
     _check_agreement(s)
