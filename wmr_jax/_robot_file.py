@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+from ._files import read_toml
+
 FIELD_KEYS = {
     "m": "kg",
     "K": "kg m",
@@ -56,7 +58,6 @@ _NONNEG = ("d", "point_offset", "rotor_inertia")
 
 def read_toml_table(path, table: str) -> dict:
     """The table ``table`` of the TOML file ``path`` (errors name the file)."""
-    from .io import read_toml  # lazy: io imports the controllers, which import params
 
     doc = read_toml(path, "robot file")
     if table not in doc:

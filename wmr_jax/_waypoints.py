@@ -27,6 +27,7 @@ import numpy as np
 
 from ._util import float_dtype
 from .params import RobotParams
+from .reference import Path
 
 _DENSE = 8  # check points per spline interval
 
@@ -194,7 +195,6 @@ def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, labe
 
 # -------------------------------------------------------------------------------- path
 def _make_path(knots, coef, name, size_m, t_final):
-    from .paths import Path
 
     @dataclasses.dataclass(frozen=True)
     class WaypointPath(Path):

@@ -17,10 +17,10 @@ import json
 import math
 import os
 import tempfile
-import tomllib
 
 import numpy as np
 
+from ._files import _read_text, read_json, read_toml  # noqa: F401 (public here too)
 from ._util import clean_floats, has_bool, short_repr
 from .controllers.base import Gains
 from .controllers.base import gains as _make_gains
@@ -84,40 +84,6 @@ _jsonable = jsonable  # the name earlier versions used
 def write_json(path: str, obj) -> None:
     text = json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n"
     atomic_write_bytes(path, text.encode())
-
-
-def _read_text(path, what: str) -> str:
-    try:
-        with open(path, "rb") as f:
-            data = f.read()
-    except OSError as e:
-        raise ValueError(f"cannot read {what} {str(path)!r}: {e.strerror}") from None
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
-
-
-def read_json(path, what: str = "file"):
-    """Parse a JSON file; every failure is a ValueError naming ``what`` and the file."""
-    text = _read_text(path, what)
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{what} {str(path)!r} is not valid JSON ({e})") from None
-    except RecursionError:
-        raise ValueError(f"{what} {str(path)!r} is not valid JSON (nested too deeply)") from None
-
-
-def read_toml(path, what: str = "file") -> dict:
-    """Parse a TOML file; every failure is a ValueError naming ``what`` and the file."""
-    text = _read_text(path, what)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{what} {str(path)!r} is not valid TOML ({e})") from None
-    except RecursionError:
-        raise ValueError(f"{what} {str(path)!r} is not valid TOML (nested too deeply)") from None
 
 
 def gains_to_dict(g: Gains, /, **meta) -> dict:
