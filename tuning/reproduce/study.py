@@ -7,9 +7,10 @@ import os
 import time
 
 import jax
+import numpy as np
 
 import wmr_jax
-from wmr_jax.io import atomic_write_bytes, gains_to_dict, read_json, write_json
+from wmr_jax.io import atomic_write_bytes, read_json, write_json
 
 from . import runs as _runs
 from .config import (
@@ -25,8 +26,14 @@ from .config import (
 from .figures import figures
 from .tables import check, ratios, tables_md
 
-
 # -------------------------------------------------------------------------- tuned gains
+
+
+def _gain_vectors(g) -> dict:
+    """The four gain vectors as lists of floats (results.json holds numbers, no prose)."""
+    return {k: np.asarray(getattr(g, k), dtype=float).tolist() for k in g._fields}
+
+
 def _mean(rep: dict, which: str) -> float | None:
     """The mean average path error [mm] of the tuner's test scenarios (diverged excluded)."""
     return rep[which]["avg_path_err_mm"]["mean"]
@@ -135,7 +142,7 @@ def _results(cfg: Config, paths: dict, runs: dict, extra, tune_info) -> dict:
     results["ratios"] = {k: ratios(metrics, k) for k in SMC_VARIANTS}
     if extra is not None:
         results["tuned_gains"] = {
-            p: {c: gains_to_dict(g) for c, g in extra[p].items()} for p in PATHS
+            p: {c: _gain_vectors(g) for c, g in extra[p].items()} for p in PATHS
         }
         results["tuning"] = tune_info
         results["check"]["smc_tuned"] = check(
