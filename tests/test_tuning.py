@@ -95,7 +95,7 @@ def _fake(values, status=None, tv=None, en=None):
 )
 def test_objective_reductions(reduce, alpha, expect):
     m, st = _fake([1.0, 4.0, 2.0, 3.0])
-    obj = Objective(reduce=reduce, cvar_alpha=alpha)
+    obj = Objective(reduce=reduce, cvar_alpha=alpha, tv_budget=None)
     assert float(obj(m, st)) == pytest.approx(expect)  # numpy input
     assert float(
         jax.jit(obj.__call__)(jax.tree_util.tree_map(jnp.asarray, m), jnp.asarray(st))
@@ -104,7 +104,7 @@ def test_objective_reductions(reduce, alpha, expect):
 
 def test_objective_penalties_and_divergence():
     m, st = _fake([1.0, 3.0], status=[0, 2], tv=[1.0, 3.0], en=[4.0, 6.0])
-    obj = Objective(tv_weight=0.5, energy_weight=0.1, div_penalty_mm=100.0)
+    obj = Objective(tv_weight=0.5, energy_weight=0.1, div_penalty_mm=100.0, tv_budget=None)
     want = (1.0 + 103.0) / 2 + 0.5 * 2.0 + 0.1 * 5.0
     assert float(obj(m, st)) == pytest.approx(want)
     for bad in (
@@ -124,7 +124,7 @@ def test_objective_gradient_matches_central_fd_float64(x64):
     """d loss / d gain for all 15 gains vs central differences (float64, 3 s horizon)."""
     prob = small_problem()
     batch, _, _ = Scenarios(n_train=2, n_heldout=1, seed=3).batches(prob.t_final)
-    obj = Objective(tv_weight=0.05, energy_weight=0.01)
+    obj = Objective(tv_weight=0.05, energy_weight=0.01, tv_budget=None)  # no reference TV here
     g0 = wmr_jax.gains(
         lam=[2.0, 2.5, 1.5, 0.5, 0.7], psi=[0.5, 0.8, 0.3, 0.2, 0.1], eps=[0.1, 0.2, 0.3, 0.5, 0.4]
     )
@@ -150,7 +150,7 @@ def test_nonfinite_gradient_never_reaches_parameters():
     prob = small_problem()
     batch, _, _ = Scenarios(n_train=2, n_heldout=1).batches(prob.t_final)
     param = Parameterization("smctd")
-    ctx = Context(prob, Objective(), param, batch, 6, 0)
+    ctx = Context(prob, Objective(tv_budget=None), param, batch, 6, 0)
     m = Adam().build(ctx)
     z0 = param.from_gains(wmr_jax.gains())
     state, info = m.step(m.init(z0), 0)
