@@ -373,7 +373,7 @@ def _tracks(hard, default, tuned, test):
     for name, g in (("default", default), ("tuned", tuned)):
         r = wmr_jax.simulate_batch(p, g, one)
         out[name] = (
-            jax.tree_util.tree_map(lambda x: x[0], r._replace(ref=None))._replace(ref=r.ref),
+            jax.tree_util.tree_map(lambda x: x[0], r),  # the batch of one, unbatched
             g,
         )
     return out, np.asarray(one.scenario.tau_max[0])
