@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import re
 import socket
 import time
 
@@ -290,17 +291,30 @@ def shard_batch(batch, axis: str = "s"):
     return jax.tree_util.tree_map(put, batch)
 
 
+_RUNTIME_STATUS = re.compile(
+    r"^(UNKNOWN|UNAVAILABLE|ABORTED|DEADLINE_EXCEEDED|INTERNAL|CANCELLED): "
+)
+
+
 @contextlib.contextmanager
 def peer_errors():
-    """Turn a failed collective (a process of the run died) into a one-line ValueError."""
+    """Turn a failed collective (a process of the run died) into a one-line ValueError.
+
+    The runtime reports a dead peer as ``JaxRuntimeError`` (a heartbeat or barrier
+    timeout) or, when the TCP connection of a collective is reset first, as a
+    ``ValueError`` whose message is the runtime's status (``UNKNOWN: Gloo AllGather
+    failed: ... Connection reset by peer``); our own ValueErrors pass through."""
     import jax
 
     try:
         yield
-    except jax.errors.JaxRuntimeError as e:
-        if jax.process_count() == 1:
+    except (jax.errors.JaxRuntimeError, ValueError) as e:
+        text = str(e).strip()
+        if jax.process_count() == 1 or (
+            isinstance(e, ValueError) and not _RUNTIME_STATUS.match(text)
+        ):
             raise
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        first = text.splitlines()[0] if text else type(e).__name__
         raise ValueError(
             f"another process of the distributed run failed or died ({first})"
         ) from None
