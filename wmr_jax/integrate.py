@@ -22,12 +22,35 @@ def rk4_step(f, t, y, h):
     )
 
 
-def rk4_step_tv(f, y, h, a0, am, a1):
+def store_token(i):
+    """The token of ``materialize`` from a loop index ``i`` (>= 0): an unbatched traced
+    true, or None (materialize does nothing) off the CPU, where XLA fuses differently and
+    a conditional costs a device-host round trip."""
+    return (i >= 0) if jax.default_backend() == "cpu" else None
+
+
+def materialize(tree, token=None):
+    """``tree`` unchanged, computed once into buffers where XLA would recompute it.
+
+    XLA's CPU fusion copies cheap producers into every consumer fusion: the k_i of an RK4
+    step (each read by the next stage and by the update of all seven states) and the
+    time-varying plant (read by every coefficient of ``dynamics.reduced``) were computed
+    several times over, about 3x the arithmetic of the loop (docs/performance.md, 3.).
+    An optimization barrier does not survive to fusion; a conditional on an unbatched,
+    traced predicate ``token`` (true, from ``store_token``) does: its operands and results
+    are buffers. With ``token`` None this is the identity."""
+    if token is None:
+        return tree
+    return lax.cond(token, lambda x: x, lambda x: jax.tree_util.tree_map(jnp.zeros_like, x), tree)
+
+
+def rk4_step_tv(f, y, h, a0, am, a1, token=None):
     """RK4 step of dy/dt = f(y, a(t)) with the time-varying arguments a precomputed at the
-    step's start, midpoint and end (a is exogenous: it does not depend on y)."""
-    k1 = f(y, a0)
-    k2 = f(_axpy(0.5 * h, k1, y), am)
-    k3 = f(_axpy(0.5 * h, k2, y), am)
+    step's start, midpoint and end (a is exogenous: it does not depend on y). With a
+    ``token`` (``store_token``) the stages k1..k3 are materialized once each."""
+    k1 = materialize(f(y, a0), token)
+    k2 = materialize(f(_axpy(0.5 * h, k1, y), am), token)
+    k3 = materialize(f(_axpy(0.5 * h, k2, y), am), token)
     k4 = f(_axpy(h, k3, y), a1)
     return jax.tree_util.tree_map(
         lambda yi, a, b, c, d: yi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4
@@ -51,7 +74,8 @@ def rk4_substeps_tv(f, y0, h, a_stages, substeps: int):
 
 
 def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1):
-    """``substeps`` RK4 steps of dy/dt = f(y, a(t)) where a = a_of(t) depends on time only.
+    """``substeps`` RK4 steps of dy/dt = f(y, a(t)) where a = a_of(t, token) depends on
+    time only (``token``: see ``materialize``; a_of may pass it on or ignore it).
 
     a is evaluated once at each of the 2 substeps + 1 half-step times t0 + j h/2 (the
     start value ``a0`` may be passed in when the caller has it); the end of one substep is
@@ -64,9 +88,10 @@ def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1
     def body(carry, i):
         y, a_start = carry
         j = (2 * i).astype(dt)
-        am = a_of(t0 + half * (j + 1.0))
-        a1 = a_of(t0 + half * (j + 2.0))
-        return (rk4_step_tv(f, y, h, a_start, am, a1), a1), None
+        tok = store_token(i)
+        am = a_of(t0 + half * (j + 1.0), tok)
+        a1 = a_of(t0 + half * (j + 2.0), tok)
+        return (rk4_step_tv(f, y, h, a_start, am, a1, tok), a1), None
 
     (y, _), _ = lax.scan(body, (y0, a0), jnp.arange(substeps), unroll=unroll)
     return y

@@ -14,7 +14,7 @@ from . import payload as _payload
 from .actuator import Actuator, response
 from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
 from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
-from .integrate import rk4_split_exo
+from .integrate import materialize, rk4_split_exo
 from .params import RobotParams
 from .scenario import Scenario
 
@@ -54,7 +54,8 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
     once per run and the state y = (x, y, phi, theta_r, theta_l, thd_r, thd_l) a tuple of
     scalars, so that a vmapped batch runs as contiguous elementwise vector code.
 
-    exo(t) returns the reduced coefficients ``dynamics.Reduced`` at time t; rhs(tau) takes
+    exo(t, token=None) returns the reduced coefficients ``dynamics.Reduced`` at time t
+    (``token``: ``integrate.materialize``); rhs(tau) takes
     the applied torque as a pair of scalars (tau_r, tau_l) or a (2,) array."""
     pco = _payload.coefficients(plant, scenario.payload)
     cco = contact_coefficients(plant.r, scenario.slip, scenario.skid)
@@ -62,8 +63,10 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
     vis, cou = (fr.viscous[0], fr.viscous[1]), (fr.coulomb[0], fr.coulomb[1])
     inv_wc = 1.0 / fr.omega_c
 
-    def exo(t):
-        return reduced(_payload.apply_coeffs(plant, pco, t), contact_from(cco, t))
+    def exo(t, token=None):
+        # the plant and contact at t, stored once before the 18 coefficients read them
+        pc = materialize((_payload.apply_coeffs(plant, pco, t), contact_from(cco, t)), token)
+        return reduced(*pc)
 
     def rhs(tau):
         tau_r, tau_l = tau[0], tau[1]
