@@ -9,6 +9,7 @@ import warnings
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 
 def float_dtype():
@@ -174,3 +175,25 @@ def _finite_grad_bwd(_, ct):
 
 
 finite_grad.defvjp(_finite_grad_fwd, _finite_grad_bwd)
+
+
+def store_token(i):
+    """The token of ``materialize`` from a loop index ``i`` (>= 0): an unbatched traced
+    true, or None (materialize does nothing) off the CPU, where XLA fuses differently and
+    a conditional costs a device-host round trip."""
+    return (i >= 0) if jax.default_backend() == "cpu" else None
+
+
+def materialize(tree, token=None):
+    """``tree`` unchanged, computed once into buffers where XLA would recompute it.
+
+    XLA's CPU fusion copies cheap producers into every consumer fusion: the k_i of an RK4
+    step (each read by the next stage and by the update of all seven states) and the
+    time-varying plant (read by every coefficient of ``dynamics.reduced``) were computed
+    several times over, about 3x the arithmetic of the loop (docs/performance.md, 3.).
+    An optimization barrier does not survive to fusion; a conditional on an unbatched,
+    traced predicate ``token`` (true, from ``store_token``) does: its operands and results
+    are buffers. With ``token`` None this is the identity."""
+    if token is None:
+        return tree
+    return lax.cond(token, lambda x: x, lambda x: jax.tree_util.tree_map(jnp.zeros_like, x), tree)

@@ -25,6 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._util import materialize
 from .params import RobotParams
 
 
@@ -131,14 +132,15 @@ def qdot_parts(p: RobotParams, c: Contact, q, eta):
     return reduced_qdot(reduced(p, c), q, eta)
 
 
-def reduced_qdot(R: Reduced, q, eta):
+def reduced_qdot(R: Reduced, q, eta, token=None):
     """``qdot`` from the coefficients ``reduced(p, c)`` (a tuple of five components).
 
     With q, eta tuples of scalars, every component is a contiguous batch vector under
-    vmap: the form the integrator's hot path wants (no stack, no strided slices)."""
+    vmap: the form the integrator's hot path wants (no stack, no strided slices).
+    ``token`` (``_util.materialize``): sin and cos of the heading computed once."""
     v = R.al_r * eta[0] + R.al_l * eta[1]
     w = R.be_r * eta[0] + R.be_l * eta[1]
-    s, co = jnp.sin(q[2]), jnp.cos(q[2])
+    s, co = materialize((jnp.sin(q[2]), jnp.cos(q[2])), token)
     lat = R.d * w + R.v_sk
     return (v * co - lat * s, v * s + lat * co, w, eta[0], eta[1])
 

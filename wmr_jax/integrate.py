@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ._util import materialize, store_token
+
 
 def _axpy(a, x, y):
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
@@ -20,28 +22,6 @@ def rk4_step(f, t, y, h):
     return jax.tree_util.tree_map(
         lambda yi, a, b, c, d: yi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4
     )
-
-
-def store_token(i):
-    """The token of ``materialize`` from a loop index ``i`` (>= 0): an unbatched traced
-    true, or None (materialize does nothing) off the CPU, where XLA fuses differently and
-    a conditional costs a device-host round trip."""
-    return (i >= 0) if jax.default_backend() == "cpu" else None
-
-
-def materialize(tree, token=None):
-    """``tree`` unchanged, computed once into buffers where XLA would recompute it.
-
-    XLA's CPU fusion copies cheap producers into every consumer fusion: the k_i of an RK4
-    step (each read by the next stage and by the update of all seven states) and the
-    time-varying plant (read by every coefficient of ``dynamics.reduced``) were computed
-    several times over, about 3x the arithmetic of the loop (docs/performance.md, 3.).
-    An optimization barrier does not survive to fusion; a conditional on an unbatched,
-    traced predicate ``token`` (true, from ``store_token``) does: its operands and results
-    are buffers. With ``token`` None this is the identity."""
-    if token is None:
-        return tree
-    return lax.cond(token, lambda x: x, lambda x: jax.tree_util.tree_map(jnp.zeros_like, x), tree)
 
 
 def rk4_step_tv(f, y, h, a0, am, a1, token=None):
@@ -73,14 +53,16 @@ def rk4_substeps_tv(f, y0, h, a_stages, substeps: int):
     return y
 
 
-def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1):
+def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1, token=None):
     """``substeps`` RK4 steps of dy/dt = f(y, a(t)) where a = a_of(t, token) depends on
     time only (``token``: see ``materialize``; a_of may pass it on or ignore it).
 
     a is evaluated once at each of the 2 substeps + 1 half-step times t0 + j h/2 (the
     start value ``a0`` may be passed in when the caller has it); the end of one substep is
     carried as the start of the next, so nothing is stacked or sliced in the hot loop and,
-    under vmap, every leaf stays a contiguous batch vector."""
+    under vmap, every leaf stays a contiguous batch vector. ``token``: the caller's (e.g.
+    from its own loop), so that materialization survives when XLA removes a one-step
+    loop; by default one from the substep index."""
     half = 0.5 * h
     dt = jnp.result_type(t0)
     a0 = a_of(t0) if a0 is None else a0
@@ -88,7 +70,7 @@ def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1
     def body(carry, i):
         y, a_start = carry
         j = (2 * i).astype(dt)
-        tok = store_token(i)
+        tok = store_token(i) if token is None else token
         am = a_of(t0 + half * (j + 1.0), tok)
         a1 = a_of(t0 + half * (j + 2.0), tok)
         return (rk4_step_tv(f, y, h, a_start, am, a1, tok), a1), None
@@ -117,7 +99,7 @@ def rk4_trajectory(f, t0, y0, h, n: int):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
 
 
-def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None):
+def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None, token=None):
     """``substeps`` RK4 steps of size h of dy/dt = f(y, (a(t), u)) over [t0, t0 + substeps
     h], with the step that contains t0 + split (0 <= split <= substeps h) divided into two
     at that point: substeps + 1 steps, one of them possibly of length 0 (the identity).
@@ -125,7 +107,8 @@ def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None):
     a = a_of(t) is continuous in time (evaluated once per stage time, the end of one step
     carried as the start of the next). u = u_of(after, s) is piecewise smooth in the time
     s since t0 and may jump at the split: ``after`` is False on steps before it, True after.
-    The split point is a step boundary, so the result is smooth in ``split``."""
+    The split point is a step boundary, so the result is smooth in ``split``. ``token``:
+    as in ``rk4_substeps_exo``."""
     dt = jnp.result_type(t0)
     j = jnp.clip(jnp.floor(split / h), 0.0, substeps - 1.0)  # the step holding the split
     a0 = a_of(t0) if a0 is None else a0
@@ -140,9 +123,16 @@ def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None):
         hi = s1 - s0
         sm = s0 + 0.5 * hi
         after = i > j
-        am, a1 = a_of(t0 + sm), a_of(t0 + s1)
+        tok = store_token(i) if token is None else token
+        am, a1 = a_of(t0 + sm, tok), a_of(t0 + s1, tok)
         y = rk4_step_tv(
-            f, y, hi, (a_start, u_of(after, s0)), (am, u_of(after, sm)), (a1, u_of(after, s1))
+            f,
+            y,
+            hi,
+            (a_start, u_of(after, s0)),
+            (am, u_of(after, sm)),
+            (a1, u_of(after, s1)),
+            token=tok,
         )
         return (y, a1), None
 

@@ -21,7 +21,7 @@ from .actuator import check_delay, is_active
 from .controllers.base import Gains, Obs, RefSample
 from .disturbances import has_noise, measure
 from .dynamics import reduced_qdot
-from .integrate import rk4_substeps_exo
+from .integrate import rk4_substeps_exo, store_token
 from .metrics import finalize, init_acc, update
 from .params import RobotParams
 from .paths import Reference
@@ -209,16 +209,20 @@ def closed_loop(
     exo, rhs = fast_plant(plant, scenario)
     act = scenario.actuator
 
-    def advance(y, t, tau_prev, tau, applied, a_t):
+    def advance(y, t, tau_prev, tau, applied, a_t, tok):
         # the payload and contact depend on time only: evaluate them once at each of the
         # 2 ns + 1 RK4 stage times of this interval (the first is a_t), from coefficients
         # precomputed once per run; the state is a tuple of scalars
         if spec.actuator:
-            return actuated_interval(exo, rhs, act, y, t, h, ns, tau_prev, tau, applied, a_t)
+            return actuated_interval(
+                exo, rhs, act, y, t, h, ns, tau_prev, tau, applied, a_t, token=tok
+            )
         # the torque enters the stages as two scalars materialised by a barrier, not as
         # slices of the controller's output (docs/performance.md, 1.)
         tau = lax.optimization_barrier((tau[0], tau[1]))
-        return rk4_substeps_exo(rhs(tau), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL), None
+        return rk4_substeps_exo(
+            rhs(tau, tok), exo, y, t, h, ns, a0=a_t, unroll=_UNROLL, token=tok if ns == 1 else None
+        ), None
 
     def body(carry, k):
         # the plant state is carried as a tuple of scalars (x, y, phi, th_r, th_l, thd_r,
@@ -227,13 +231,14 @@ def closed_loop(
         y, cstate, tau_prev, applied, acc, status, t_fail = carry
         q, _eta = jnp.stack(y[:5]), jnp.stack(y[5:])
         t = ref.t[k]
-        a_t = exo(t)
-        qd = jnp.stack(reduced_qdot(a_t, y[:5], y[5:]))
+        tok = store_token(k)  # integrate.materialize: compute once what XLA would repeat
+        a_t = exo(t, tok)
+        qd = jnp.stack(reduced_qdot(a_t, y[:5], y[5:], tok))
         qm, qdm = sense(q, qd, k)
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
         tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
-        y1, applied1 = advance(y, t, tau_prev, tau, applied, a_t)
+        y1, applied1 = advance(y, t, tau_prev, tau, applied, a_t, tok)
         status, t_fail, ok, ex, ey = _check_status(
             status, t_fail, tau, y1, ref.q[k + 1], ref.t[k + 1], div_bound
         )

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._util import float_dtype
+from ._util import float_dtype, materialize
 from .params import RobotParams
 
 N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batch
@@ -178,11 +178,12 @@ def coefficients(p: RobotParams, pl: Payload) -> Coeffs:
     )
 
 
-def apply_coeffs(p: RobotParams, co: Coeffs, t) -> RobotParams:
+def apply_coeffs(p: RobotParams, co: Coeffs, t, token=None) -> RobotParams:
     """``apply(p, pl, t)`` from ``coefficients(p, pl)``: equal to round-off.
 
-    Written as unrolled elementwise sums over the item slots (no minor-axis reductions)."""
-    m_sin = co.sin_amp * jnp.abs(jnp.sin(co.sin_w * t))
+    Written as unrolled elementwise sums over the item slots (no minor-axis reductions).
+    ``token`` (``_util.materialize``): the |sin| mass, read by four fields, computed once."""
+    m_sin = materialize(co.sin_amp * jnp.abs(jnp.sin(co.sin_w * t)), token)
     m, K, I, Ky = (
         p.m + m_sin,
         p.K + m_sin * co.sin_dK,

@@ -11,10 +11,11 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from . import payload as _payload
+from ._util import materialize
 from .actuator import Actuator, response
 from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
 from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
-from .integrate import materialize, rk4_split_exo
+from .integrate import rk4_split_exo
 from .params import RobotParams
 from .scenario import Scenario
 
@@ -55,7 +56,7 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
     scalars, so that a vmapped batch runs as contiguous elementwise vector code.
 
     exo(t, token=None) returns the reduced coefficients ``dynamics.Reduced`` at time t
-    (``token``: ``integrate.materialize``); rhs(tau) takes
+    (``token``: ``_util.materialize``); rhs(tau, token=None) takes
     the applied torque as a pair of scalars (tau_r, tau_l) or a (2,) array."""
     pco = _payload.coefficients(plant, scenario.payload)
     cco = contact_coefficients(plant.r, scenario.slip, scenario.skid)
@@ -65,10 +66,10 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
 
     def exo(t, token=None):
         # the plant and contact at t, stored once before the 18 coefficients read them
-        pc = materialize((_payload.apply_coeffs(plant, pco, t), contact_from(cco, t)), token)
+        pc = materialize((_payload.apply_coeffs(plant, pco, t, token), contact_from(cco, t)), token)
         return reduced(*pc)
 
-    def rhs(tau):
+    def rhs(tau, token=None):
         tau_r, tau_l = tau[0], tau[1]
 
         def f(y, R):
@@ -77,7 +78,7 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
                 tau_r - (vis[0] * eta[0] + cou[0] * jnp.tanh(eta[0] * inv_wc)),
                 tau_l - (vis[1] * eta[1] + cou[1] * jnp.tanh(eta[1] * inv_wc)),
             )
-            return reduced_qdot(R, y[:5], eta) + reduced_wheel_accel(R, eta, tau_net)
+            return reduced_qdot(R, y[:5], eta, token) + reduced_wheel_accel(R, eta, tau_net)
 
         return f
 
@@ -93,7 +94,9 @@ def qdot_at(plant: RobotParams, scenario: Scenario, t, q, eta):
     return qdot(p, c, q, eta)
 
 
-def actuated_interval(exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u, applied, a0=None):
+def actuated_interval(
+    exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u, applied, a0=None, token=None
+):
     """One control interval [t, t + substeps h] of the fast plant behind the actuator
     (docs/actuator.md): the command u_prev acts on [t, t + delay), u after, each through
     the lag/rate limit from the applied torque ``applied`` at t. RK4 substeps of size h,
@@ -111,7 +114,7 @@ def actuated_interval(exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u
 
     def f(y, a):
         R, tau = a
-        return rhs(tau)(y, R)
+        return rhs(tau, token)(y, R)
 
-    y = rk4_split_exo(f, exo, u_of, y, t, h, substeps, delay, a0=a0)
+    y = rk4_split_exo(f, exo, u_of, y, t, h, substeps, delay, a0=a0, token=token)
     return y, response(act, u, a_mid, substeps * h - delay)
