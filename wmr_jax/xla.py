@@ -13,6 +13,10 @@ this is not applied by default: it is kept for experiments and the benchmark.
 Flags only take effect if set before JAX creates its CPU backend (the first computation).
 A flag the user already set in ``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1``
 makes ``configure`` a no-op.
+
+``enable_compile_cache(DIR)`` turns on JAX's persistent compilation cache (opt-in; the
+CLI's ``wmr --compile-cache DIR`` or ``WMR_COMPILE_CACHE=DIR``): a second run of the same
+job loads its compiled programs instead of compiling them (docs/performance.md, 5.).
 """
 
 from __future__ import annotations
@@ -31,3 +35,28 @@ def configure(environ=os.environ) -> str:
     if extra:
         environ["XLA_FLAGS"] = " ".join([current, *extra]).strip()
     return environ.get("XLA_FLAGS", "")
+
+
+def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
+    """Use ``path`` (created if missing) as JAX's persistent compilation cache for every
+    program that takes at least ``min_compile_s`` to compile; returns the absolute path.
+
+    Call before the first compilation. The cache key covers the program, the JAX/jaxlib
+    versions, the backend and the XLA flags, so a changed model recompiles. On CPU,
+    jax issue #38445 reports entries rejected on reload on some hosts (LLVM tuning
+    attributes taken for CPU features); on this project's pinned jax (0.10.2) and CI's
+    machine kind they load (measured, docs/performance.md), and a rejected entry is only
+    recompiled, never wrong."""
+    import jax
+
+    if not isinstance(path, str) or not path.strip():
+        raise ValueError(f"the compile cache must be a directory path, got {path!r}")
+    path = os.path.abspath(os.path.expanduser(path))
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot use {path!r} as the compile cache: {e.strerror or e}") from None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
