@@ -2,21 +2,22 @@
 
 from __future__ import annotations
 
-import io
 import json
 import os
 
 from .common import (
-    PAYLOADS,
-    SEED_MAX,
     add_model_args,
+    add_shared,
     gains_and_settings,
+    make_problem,
     nonneg_float,
+    not_a_file,
+    number,
     output_dir,
-    path_arg,
     positive_float,
     positive_int,
     robots,
+    save_png,
 )
 
 TDC_CONTROLLERS = ("smctd", "tdc")  # the controllers with a time-delay estimate
@@ -32,31 +33,23 @@ def add_parser(sub):
         "per coordinate (32), and whether psi >= delta + gamma (36).",
     )
     add_model_args(p, controller=False, td=False)
-    p.add_argument(
-        "--payload",
-        choices=PAYLOADS,
-        default="paper",
-        help="preset of scenario 0 (the default problem); further scenarios are "
-        "drawn from the shared distribution",
+    add_shared(
+        p,
+        "payload",
+        payload={
+            "help": "preset of scenario 0 (the default problem); further scenarios are "
+            "drawn from the shared distribution"
+        },
     )
-    p.add_argument(
-        "--scenarios",
-        type=positive_int("--scenarios"),
-        default=8,
-        help="batch size (scenario 0 = the preset)",
-    )
+    number(p, "--scenarios", positive_int, 8, "batch size (scenario 0 = the preset)")
     p.add_argument("--distribution", default=None, help="TOML file of the scenario distribution")
-    p.add_argument(
-        "--gamma",
-        type=nonneg_float("--gamma"),
-        default=0.0,
-        help="required margin gamma of (36) [m/s^2, rad/s^2]",
-    )
-    p.add_argument(
+    number(p, "--gamma", nonneg_float, 0.0, "required margin gamma of (36) [m/s^2, rad/s^2]")
+    number(
+        p,
         "--nominal-mass",
-        type=positive_float("--nominal-mass"),
-        default=None,
-        help="the controller's nominal mass [kg] (chassis scaled; default 35)",
+        positive_float,
+        None,
+        "the controller's nominal mass [kg] (chassis scaled; default 35)",
     )
     p.add_argument(
         "--controller",
@@ -64,36 +57,21 @@ def add_parser(sub):
         default=None,
         help="smctd | tdc (default: the gains file's, else smctd)",
     )
-    p.add_argument(
-        "--alloc",
-        choices=("weighted", "literal"),
-        default=None,
-        help="allocation (default: the gains file's, else weighted)",
+    add_shared(p, "alloc", "sat")
+    number(
+        p, "--td", positive_float, None, "control period [s] (default: the gains file's, else 0.1)"
     )
-    p.add_argument(
-        "--sat",
-        choices=("hard", "smooth"),
-        default=None,
-        help="saturation (default: the gains file's, else hard)",
+    add_shared(p, "t_final", "substeps")
+    number(p, "--skip", nonneg_float, 0.0, "ignore the TDE error during the first SKIP seconds")
+    add_shared(
+        p,
+        "seed",
+        "dtype",
+        "out",
+        "json",
+        out={"help": "directory for check_tdc.json and check_tdc.png"},
+        json={"help": "print the report as one JSON object"},
     )
-    p.add_argument(
-        "--td",
-        type=positive_float("--td"),
-        default=None,
-        help="control period [s] (default: the gains file's, else 0.1)",
-    )
-    p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
-    p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
-    p.add_argument(
-        "--skip",
-        type=nonneg_float("--skip"),
-        default=0.0,
-        help="ignore the TDE error during the first SKIP seconds",
-    )
-    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
-    p.add_argument("--dtype", choices=("float32", "float64"), default=None)
-    p.add_argument("--out", default=None, help="directory for check_tdc.json and check_tdc.png")
-    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(func=run)
 
 
@@ -112,7 +90,7 @@ def _check_skip(skip: float, problem) -> None:
 
 def run(args) -> int:
     import wmr_jax
-    from tuning.store.files import atomic_write_bytes, jsonable, write_json
+    from tuning.store.files import jsonable, write_json
     from tuning.studies import tdc_check, tdc_report
 
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc, controllers=TDC_CONTROLLERS)
@@ -122,18 +100,8 @@ def run(args) -> int:
     if args.nominal_mass is not None or not (args.robot or args.nominal):
         nominal = tdc_check.nominal_params(args.nominal_mass)
     dist = wmr_jax.distributions.from_toml(args.distribution) if args.distribution else None
-    if args.out is not None and os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    problem = wmr_jax.make_problem(
-        path_arg(args.path, nominal),
-        st["controller"],
-        td=st["td"],
-        t_final=args.t_final,
-        substeps=args.substeps,
-        sat=st["sat"],
-        alloc=st["alloc"],
-        nominal=nominal,
-    )
+    not_a_file("--out", args.out)
+    problem = make_problem(args, st, nominal, substeps=args.substeps)
     _check_skip(args.skip, problem)
     batch = tdc_check.CheckBatch(
         args.payload, args.scenarios, args.seed, dist, robot if args.robot else None
@@ -144,9 +112,7 @@ def run(args) -> int:
         problem, g, batch, gamma=args.gamma, skip=args.skip, keep_runs=args.out is not None
     )
     if args.out is not None:
-        buf = io.BytesIO()
-        tdc_report.plot(rep).savefig(buf, format="png", dpi=110)
-        atomic_write_bytes(os.path.join(args.out, "check_tdc.png"), buf.getvalue())
+        save_png(tdc_report.plot(rep), os.path.join(args.out, "check_tdc.png"), dpi=110)
         rep.pop("_runs")
         write_json(os.path.join(args.out, "check_tdc.json"), rep)
     if args.json:

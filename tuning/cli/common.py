@@ -10,72 +10,115 @@ CONTROLLERS = ("smc", "smctd", "tdc")
 PAYLOADS = ("none", "paper", "experiment")
 
 
-def positive_float(name):
+def _converter(name, cast, noun, problem):
+    """An argparse type: ``cast(s)``, refused with '<name> must be <noun>' when the cast
+    fails and with '<name> must be <problem(v, s)>' when that is not None."""
+
     def conv(s):
         try:
-            v = float(s)
+            v = cast(s)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
-        if not v > 0 or v == float("inf"):
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {s}")
-
+            raise argparse.ArgumentTypeError(f"{name} must be {noun}, got {s!r}") from None
+        bad = problem(v, s)
+        if bad is not None:
+            raise argparse.ArgumentTypeError(f"{name} must be {bad}")
         return v
 
     return conv
+
+
+def positive_float(name):
+    return _converter(
+        name,
+        float,
+        "a number",
+        lambda v, s: None if v > 0 and v != float("inf") else f"positive, got {s}",
+    )
 
 
 def nonneg_float(name):
-    def conv(s):
-        try:
-            v = float(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {s!r}") from None
-        if not v >= 0 or v == float("inf"):
-            raise argparse.ArgumentTypeError(f"{name} must be a non-negative number, got {s}")
-        return v
-
-    return conv
+    return _converter(
+        name,
+        float,
+        "a number",
+        lambda v, s: None if v >= 0 and v != float("inf") else f"a non-negative number, got {s}",
+    )
 
 
 def positive_int(name, minimum=1, maximum=None):
-    def conv(s):
-        try:
-            v = int(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {s!r}") from None
+    def problem(v, s):
         if v < minimum:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {v}")
+            return f">= {minimum}, got {v}"
         if maximum is not None and v > maximum:
-            raise argparse.ArgumentTypeError(f"{name} must be <= {maximum}, got {v}")
-        return v
+            return f"<= {maximum}, got {v}"
+        return None
 
-    return conv
+    return _converter(name, int, "an integer", problem)
 
 
 SEED_MAX = 2**32 - 1  # jax.random.PRNGKey keeps 32 bits of the seed without x64
+
+# The flags several subcommands share: name -> argparse keywords (the flag is --name with
+# '_' written '-'). add_shared adds them; a command changes a keyword with add_shared(...,
+# name={...}).
+SHARED = {
+    "payload": dict(choices=PAYLOADS, default="paper"),
+    "seed": dict(type=positive_int("--seed", 0, SEED_MAX), default=0),
+    "t_final": dict(type=positive_float("--t-final"), default=None, help="duration [s]"),
+    "substeps": dict(type=positive_int("--substeps"), default=10),
+    "sat": dict(
+        choices=("hard", "smooth"),
+        default=None,
+        help="saturation (default: the gains file's, else hard)",
+    ),
+    "alloc": dict(
+        choices=("weighted", "literal"),
+        default=None,
+        help="allocation (default: the gains file's, else weighted)",
+    ),
+    "dtype": dict(choices=("float32", "float64"), default=None),
+    "out": dict(default=None),
+    "json": dict(action="store_true", help="print one JSON object"),
+}
+
+
+def add_shared(p, *names, **changes):
+    """Add the shared flags ``names`` (keys of ``SHARED``, in this order) to parser ``p``;
+    ``changes``: per name, the argparse keywords that differ in this command."""
+    for name in names:
+        p.add_argument("--" + name.replace("_", "-"), **{**SHARED[name], **changes.get(name, {})})
+
+
+def number(p, flag: str, conv, default=None, help=None, **limits):
+    """Add a numeric flag whose values ``conv(flag, **limits)`` checks (positive_float,
+    nonneg_float, positive_int), so the flag is named once."""
+    p.add_argument(flag, type=conv(flag, **limits), default=default, help=help)
+
+
+def named(p, flag: str, metavar: str, help: str, default=None):
+    """Add a flag that names a file (or a built-in), shown as ``metavar`` in the help."""
+    p.add_argument(flag, default=default, metavar=metavar, help=help)
 
 
 def add_model_args(p, *, controller=True, gains=True, td=True):
     """--robot, --nominal, --path (a built-in name or a CSV file), and optionally
     --controller, --gains, --td, --force (the controller and td default to the ones stored
     in the gains file, else smctd and 0.1 s)."""
-    p.add_argument(
+    named(
+        p,
         "--robot",
-        default=None,
-        metavar="FILE.toml",
-        help="the true robot: a [robot] table (docs/your_robot.md); default Drishti",
+        "FILE.toml",
+        "the true robot: a [robot] table (docs/your_robot.md); default Drishti",
     )
-    p.add_argument(
-        "--nominal",
-        default=None,
-        metavar="FILE.toml",
-        help="the controller's model (default: the same robot as --robot)",
+    named(
+        p, "--nominal", "FILE.toml", "the controller's model (default: the same robot as --robot)"
     )
-    p.add_argument(
+    named(
+        p,
         "--path",
+        "NAME|FILE.csv",
+        f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y",
         default="circle",
-        metavar="NAME|FILE.csv",
-        help=f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y",
     )
     if controller:
         p.add_argument(
@@ -207,6 +250,67 @@ def output_dir(flag: str, path: str) -> str:
     except OSError as e:
         raise ValueError(f"{flag} {path!r} is not a writable folder ({e.strerror or e})") from None
     return path
+
+
+def not_a_file(flag: str, path) -> None:
+    """Refuse an output folder that exists as a file (checked before any work)."""
+    if path is not None and os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{flag} {path!r} exists and is not a directory")
+
+
+def make_problem(args, st: dict, nominal, **kw):
+    """``wmr_jax.make_problem`` for --path and --t-final with the resolved settings ``st``
+    of ``gains_and_settings`` (controller, td, sat, alloc)."""
+    import wmr_jax
+
+    return wmr_jax.make_problem(
+        path_arg(args.path, nominal),
+        st["controller"],
+        td=st["td"],
+        t_final=args.t_final,
+        sat=st["sat"],
+        alloc=st["alloc"],
+        nominal=nominal,
+        **kw,
+    )
+
+
+def save_png(fig, path: str, dpi: int) -> None:
+    """Write a matplotlib figure as PNG, atomically."""
+    import io
+
+    from tuning.store.files import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def sets_t_final(path: str) -> bool:
+    """Whether a distribution TOML sets t_final itself (else a study sets its horizon)."""
+    import tomllib
+
+    with open(path, "rb") as f:
+        d = tomllib.load(f)
+    d = d.get("distribution", d)
+    return isinstance(d, dict) and "t_final" in d
+
+
+def distribution(spec, horizon, default=None):
+    """The scenario distribution of --dist (a TOML file), its events placed within
+    ``horizon`` unless it sets t_final; when not given, ``default`` as it is, or (None)
+    ``wmr_jax.Distribution()`` within ``horizon``."""
+    import dataclasses
+
+    import wmr_jax
+
+    if spec:
+        dist, sets = wmr_jax.distributions.from_toml(spec), sets_t_final(spec)
+    elif default is not None:
+        return default
+    else:
+        dist, sets = wmr_jax.Distribution(), False
+    return dist if sets else dataclasses.replace(dist, t_final=float(horizon))
 
 
 def load_gains_arg(spec: str):

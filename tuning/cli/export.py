@@ -5,29 +5,24 @@ from __future__ import annotations
 
 import os
 
-from .common import positive_int
+from .common import named, number, positive_int
 
 
 def add_parser(sub):
     p = sub.add_parser("export", help="write gains as a ROS 2 YAML parameter file or a C header")
     p.add_argument("--gains", required=True, help="a gains.json written by wmr tune")
     p.add_argument("--format", choices=("yaml", "c"), default="yaml")
-    p.add_argument(
+    named(
+        p,
         "--nominal",
-        default=None,
-        metavar="FILE.toml",
-        help="the controller's model (default: the gains file's, else Drishti)",
+        "FILE.toml",
+        "the controller's model (default: the gains file's, else Drishti)",
     )
     p.add_argument("--controller", default=None, help="only if the gains file does not store it")
     p.add_argument(
         "--td", type=float, default=None, help="only if the gains file does not store it"
     )
-    p.add_argument(
-        "--vectors",
-        type=positive_int("--vectors"),
-        default=4,
-        help="golden input/torque vectors to include (default 4)",
-    )
+    number(p, "--vectors", positive_int, 4, "golden input/torque vectors to include (default 4)")
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")
     p.set_defaults(func=run)
 

@@ -9,11 +9,11 @@ import json
 import os
 
 from .common import (
-    SEED_MAX,
     add_model_args,
+    add_shared,
+    distribution,
     gains_and_settings,
     path_arg,
-    positive_float,
     positive_int,
     robots,
 )
@@ -32,19 +32,19 @@ def add_parser(sub):
         help="scenarios per compiled chunk (bounds memory; default 4096)",
     )
     p.add_argument("--dist", default=None, help="distribution TOML (keys of wmr_jax.Distribution)")
-    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
-    p.add_argument(
-        "--sat",
-        choices=("hard", "smooth"),
-        default=None,
-        help="saturation in the evaluated controller (default: the gains file's, else the "
-        "paper's hard sat, as in every reported evaluation)",
-    )
-    p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
-    p.add_argument("--substeps", type=positive_int("--substeps", 1), default=10)
-    p.add_argument("--dtype", choices=("float32", "float64"), default=None)
-    p.add_argument(
-        "--out", default=None, help="output directory (chunks, summary.json, CSV, plots)"
+    add_shared(
+        p,
+        "seed",
+        "sat",
+        "t_final",
+        "substeps",
+        "dtype",
+        "out",
+        sat={
+            "help": "saturation in the evaluated controller (default: the gains file's, else "
+            "the paper's hard sat, as in every reported evaluation)"
+        },
+        out={"help": "output directory (chunks, summary.json, CSV, plots)"},
     )
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     p.add_argument(
@@ -68,7 +68,7 @@ def add_parser(sub):
         default=None,
         help="split the CPU into this many JAX devices (must be set before JAX starts)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_shared(p, "json")
     add_distributed_flags(p)
     p.set_defaults(func=run)
 
@@ -85,23 +85,14 @@ def _set_host_devices(n: int) -> None:
 
 def build(args):
     """The Study of the command line."""
-    import dataclasses
-
     import jax
 
-    import wmr_jax
     from tuning.studies import montecarlo as MC
 
-    if args.dist:
-        dist = wmr_jax.distributions.from_toml(args.dist)
-        sets_t_final = _sets_t_final(args.dist)
-    else:
-        dist, sets_t_final = wmr_jax.Distribution(), False
     robot, nominal = robots(args)
     path = path_arg(args.path, nominal)
-    horizon = args.t_final if args.t_final is not None else path.t_final
-    if not sets_t_final:  # place the slip/step events within this study's horizon
-        dist = dataclasses.replace(dist, t_final=float(horizon))
+    # the slip/step events placed within this study's horizon
+    dist = distribution(args.dist, path.t_final if args.t_final is None else args.t_final)
     g, st = gains_and_settings(args, sat=args.sat)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
     return MC.Study(
@@ -198,12 +189,3 @@ def run(args) -> int:
         + (f"; results in {args.out}" if args.out else "")
     )
     return 0
-
-
-def _sets_t_final(path: str) -> bool:
-    import tomllib
-
-    with open(path, "rb") as f:
-        d = tomllib.load(f)
-    d = d.get("distribution", d)
-    return isinstance(d, dict) and "t_final" in d

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import positive_int
+from .common import add_shared, named, number, positive_int
 
 
 def add_parser(sub):
@@ -14,31 +14,21 @@ def add_parser(sub):
         action="store_true",
         help="paper-literal references (docs/model.md) instead of consistent ones",
     )
-    p.add_argument(
-        "--seeds",
-        type=positive_int("--seeds"),
-        default=None,
-        help="experiment-analogue scenarios (default 8, --quick 2)",
-    )
+    number(p, "--seeds", positive_int, None, "experiment-analogue scenarios (default 8, --quick 2)")
     p.add_argument(
         "--tuned",
         action="store_true",
         help="also tune SMC and SMC-TD with the same tuner (fair comparison; not in --quick)",
     )
-    p.add_argument(
-        "--tune-steps",
-        type=positive_int("--tune-steps"),
-        default=40,
-        help="Adam steps per controller and path for --tuned",
-    )
-    p.add_argument(
+    number(p, "--tune-steps", positive_int, 40, "Adam steps per controller and path for --tuned")
+    named(
+        p,
         "--tuned-gains",
-        default=None,
-        metavar="RESULTS_JSON",
-        help="reuse the tuned gains of an earlier --tuned run (no tuning; not with --quick)",
+        "RESULTS_JSON",
+        "reuse the tuned gains of an earlier --tuned run (no tuning; not with --quick)",
     )
-    p.add_argument("--dpi", type=positive_int("--dpi", 30), default=None, help="figure resolution")
-    p.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    number(p, "--dpi", positive_int, None, "figure resolution", minimum=30)
+    add_shared(p, "dtype", dtype={"default": "float64"})
     p.set_defaults(func=run)
 
 

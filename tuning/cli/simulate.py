@@ -5,14 +5,12 @@ from __future__ import annotations
 import json
 
 from .common import (
-    PAYLOADS,
-    SEED_MAX,
     add_model_args,
+    add_shared,
     gains_and_settings,
+    named,
     output_file,
     path_arg,
-    positive_float,
-    positive_int,
     robots,
 )
 
@@ -20,38 +18,21 @@ from .common import (
 def add_parser(sub):
     p = sub.add_parser("simulate", help="run one closed-loop simulation")
     add_model_args(p)
-    p.add_argument("--payload", choices=PAYLOADS, default="paper")
-    p.add_argument("--t-final", type=positive_float("--t-final"), default=None, help="duration [s]")
-    p.add_argument("--substeps", type=positive_int("--substeps"), default=10)
-    p.add_argument(
-        "--sat",
-        choices=("hard", "smooth"),
-        default=None,
-        help="saturation (default: the gains file's, else hard)",
-    )
-    p.add_argument(
-        "--alloc",
-        choices=("weighted", "literal"),
-        default=None,
-        help="allocation (default: the gains file's, else weighted)",
-    )
+    add_shared(p, "payload", "t_final", "substeps", "sat", "alloc")
     p.add_argument("--literal", action="store_true", help="paper-literal reference (docs/model.md)")
-    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
-    p.add_argument("--dtype", choices=("float32", "float64"), default=None)
-    p.add_argument(
+    add_shared(p, "seed", "dtype")
+    named(
+        p,
         "--plot",
-        default=None,
-        metavar="FILE.png|svg|pdf",
-        help="draw the path against the reference, the wheel torques with their "
+        "FILE.png|svg|pdf",
+        "draw the path against the reference, the wheel torques with their "
         "limits and the sliding variables",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_shared(p, "json")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    import numpy as np
-
     import wmr_jax
     from wmr_jax import scenario
 
@@ -60,9 +41,8 @@ def run(args) -> int:
     robot, nominal = robots(args)
     path = path_arg(args.path, nominal, literal=args.literal)
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc)
-    td, sat, alloc = st["td"], st["sat"], st["alloc"]
     t_final = path.t_final if args.t_final is None else args.t_final
-    wmr_jax.problem.check_horizon(td, t_final)
+    wmr_jax.problem.check_horizon(st["td"], t_final)
     sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
     res = wmr_jax.simulate(
         path,
@@ -71,24 +51,13 @@ def run(args) -> int:
         sc,
         params=robot,
         nominal=nominal,
-        td=td,
+        td=st["td"],
         t_final=t_final,
         substeps=args.substeps,
-        sat=sat,
-        alloc=alloc,
+        sat=st["sat"],
+        alloc=st["alloc"],
     )
-    out = {k: float(v) for k, v in res.metrics.items()}
-    out.update(
-        path=path.name,
-        controller=st["controller"],
-        payload=args.payload,
-        td=td,
-        t_final=t_final,
-        diverged=bool(res.diverged),
-        status=wmr_jax.STATUS_NAMES[int(res.status)],
-    )
-    if np.isfinite(float(res.t_fail)):
-        out["t_fail"] = float(res.t_fail)
+    out = _result(res, args, path, st, t_final)
     if args.plot:
         from wmr_jax.plots import plot_run
 
@@ -96,10 +65,36 @@ def run(args) -> int:
         plot_run(res, title=title, tau_max=sc.tau_max, gains=g).savefig(args.plot, dpi=120)
     if args.json:
         print(json.dumps(out))
-        return 0
+    else:
+        _print_table(out)
+    return 0
+
+
+def _result(res, args, path, st, t_final) -> dict:
+    """The metrics and the run's settings and outcome, as JSON-ready numbers."""
+    import numpy as np
+
+    import wmr_jax
+
+    out = {k: float(v) for k, v in res.metrics.items()}
+    out.update(
+        path=path.name,
+        controller=st["controller"],
+        payload=args.payload,
+        td=st["td"],
+        t_final=t_final,
+        diverged=bool(res.diverged),
+        status=wmr_jax.STATUS_NAMES[int(res.status)],
+    )
+    if np.isfinite(float(res.t_fail)):
+        out["t_fail"] = float(res.t_fail)
+    return out
+
+
+def _print_table(out: dict) -> None:
     print(
-        f"{st['controller']} on {path.name} (payload {args.payload}, td {td} s, "
-        f"{t_final:g} s){'  DIVERGED: ' + out['status'] if out['diverged'] else ''}"
+        f"{out['controller']} on {out['path']} (payload {out['payload']}, td {out['td']} s, "
+        f"{out['t_final']:g} s){'  DIVERGED: ' + out['status'] if out['diverged'] else ''}"
     )
     print(f"{'':12s}{'avg [mm]':>10s}{'max [mm]':>10s}{'avg [%]':>9s}{'max [%]':>9s}")
     for lab, k in (("x error", "x_err"), ("y error", "y_err"), ("path error", "path_err")):
@@ -111,4 +106,3 @@ def run(args) -> int:
         f"torque total variation {out['torque_tv']:.3f} N m, control energy "
         f"{out['control_energy']:.3f} N^2 m^2 s"
     )
-    return 0

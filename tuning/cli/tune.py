@@ -5,9 +5,13 @@ from __future__ import annotations
 import os
 
 from .common import (
-    SEED_MAX,
     add_model_args,
+    add_shared,
+    distribution,
+    load_gains_arg,
     nonneg_float,
+    not_a_file,
+    number,
     path_arg,
     positive_float,
     positive_int,
@@ -22,47 +26,45 @@ METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (n
 def add_parser(sub):
     p = sub.add_parser("tune", help="tune the gains over payload scenarios (the main job)")
     add_model_args(p, gains=False, td=False)
-    p.add_argument(
-        "--payload",
-        choices=("paper", "experiment", "none"),
-        default="paper",
-        help="scenario distribution (unmodelled effects on in all)",
+    _scenario_args(p)
+    _objective_args(p)
+    _search_args(p)
+    _output_args(p)
+    add_distributed_flags(p)
+    p.set_defaults(func=run)
+
+
+def _scenario_args(p):
+    """What is simulated: the scenario batches, the horizon and the control period."""
+    add_shared(
+        p,
+        "payload",
+        payload={
+            "choices": ("paper", "experiment", "none"),
+            "help": "scenario distribution (unmodelled effects on in all)",
+        },
     )
-    p.add_argument(
-        "--scenarios",
-        type=positive_int("--scenarios"),
-        default=16,
-        help="training scenarios (default 16)",
-    )
-    p.add_argument(
-        "--heldout",
-        type=positive_int("--heldout"),
-        default=32,
-        help="held-out and test scenarios, each (default 32)",
-    )
-    p.add_argument(
-        "--steps",
-        type=positive_int("--steps"),
-        default=None,
-        help="iterations (default: adam 120, lbfgs 40, cma/random/grid 60)",
-    )
-    p.add_argument("--method", choices=METHODS, default="adam")
-    p.add_argument("--seed", type=positive_int("--seed", 0, SEED_MAX), default=0)
-    p.add_argument("--out", default="tune-out", help="output directory (default ./tune-out)")
-    p.add_argument("--resume", action="store_true", help="continue the run in OUT")
-    p.add_argument("--force", action="store_true", help="overwrite an earlier run in OUT")
+    number(p, "--scenarios", positive_int, 16, "training scenarios (default 16)")
+    number(p, "--heldout", positive_int, 32, "held-out and test scenarios, each (default 32)")
+    add_shared(p, "seed")
     p.add_argument(
         "--dist",
         default=None,
         help="distribution TOML (the format of wmr montecarlo --dist; overrides --payload)",
     )
-    p.add_argument(
-        "--t-final",
-        type=positive_float("--t-final"),
-        default=None,
-        help="horizon [s] (default: the path's, 25.1 s for the circle)",
+    add_shared(
+        p, "t_final", t_final={"help": "horizon [s] (default: the path's, 25.1 s for the circle)"}
     )
-    p.add_argument("--td", type=positive_float("--td"), default=0.1)
+    number(p, "--td", positive_float, 0.1)
+    p.add_argument(
+        "--no-actuator",
+        action="store_true",
+        help="tune without the drive's delay/lag ranges (the paper's ideal actuator)",
+    )
+
+
+def _objective_args(p):
+    """The training loss: per-scenario metric, reduction and penalties."""
     p.add_argument(
         "--objective",
         choices=("mean", "max", "cvar"),
@@ -72,18 +74,14 @@ def add_parser(sub):
     p.add_argument(
         "--metric", choices=("avg", "rms", "max"), default="avg", help="per-scenario path error"
     )
-    p.add_argument("--cvar-alpha", type=positive_float("--cvar-alpha"), default=0.2)
-    p.add_argument(
-        "--tv-weight",
-        type=nonneg_float("--tv-weight"),
-        default=0.0,
-        help="penalty on torque total variation [mm per N m]",
-    )
-    p.add_argument(
+    number(p, "--cvar-alpha", positive_float, 0.2)
+    number(p, "--tv-weight", nonneg_float, 0.0, "penalty on torque total variation [mm per N m]")
+    number(
+        p,
         "--tv-budget",
-        type=nonneg_float("--tv-budget"),
-        default=1.8,
-        help="chatter budget: the training batch's mean torque TV at most this x the "
+        nonneg_float,
+        1.8,
+        "chatter budget: the training batch's mean torque TV at most this x the "
         "starting gains' (default 1.8; 0: off)",
     )
     p.add_argument(
@@ -93,6 +91,43 @@ def add_parser(sub):
         help="saturation in the training loss (default hard, the evaluated "
         "controller; smooth: the tanh surrogate)",
     )
+    number(p, "--energy-weight", nonneg_float, 0.0, "penalty on control energy [mm per N^2 m^2 s]")
+
+
+def _search_args(p):
+    """The tuner, the search space and when to stop."""
+    p.add_argument("--method", choices=METHODS, default="adam")
+    number(
+        p,
+        "--steps",
+        positive_int,
+        None,
+        "iterations (default: adam 120, lbfgs 40, cma/random/grid 60)",
+    )
+    p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
+    p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
+    p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
+    number(p, "--lr", positive_float, None, "Adam step size in log-gain units (default 0.1)")
+    number(p, "--popsize", positive_int)
+    number(
+        p,
+        "--budget-s",
+        positive_float,
+        None,
+        "wall-clock budget in seconds (stops early; not bit-for-bit resumable)",
+    )
+    for flag in ("--eval-every", "--patience", "--checkpoint-every"):
+        number(p, flag, positive_int)
+
+
+def _output_args(p):
+    """Where the run writes, what it adds (stress report, Pareto front, figures), how it
+    reports."""
+    add_shared(
+        p, "out", out={"default": "tune-out", "help": "output directory (default ./tune-out)"}
+    )
+    p.add_argument("--resume", action="store_true", help="continue the run in OUT")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier run in OUT")
     p.add_argument("--no-stress", action="store_true", help="skip the stress report")
     p.add_argument(
         "--pareto",
@@ -100,43 +135,11 @@ def add_parser(sub):
         help="also compute the accuracy-vs-chatter front: Adam vmapped over chatter "
         "weights in one compiled program (pareto.csv, pareto.png)",
     )
-    p.add_argument(
-        "--no-actuator",
-        action="store_true",
-        help="tune without the drive's delay/lag ranges (the paper's ideal actuator)",
-    )
-    p.add_argument(
-        "--energy-weight",
-        type=nonneg_float("--energy-weight"),
-        default=0.0,
-        help="penalty on control energy [mm per N^2 m^2 s]",
-    )
-    p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
-    p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
-    p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
-    p.add_argument(
-        "--lr",
-        type=positive_float("--lr"),
-        default=None,
-        help="Adam step size in log-gain units (default 0.1)",
-    )
-    p.add_argument("--popsize", type=positive_int("--popsize"), default=None)
-    p.add_argument(
-        "--budget-s",
-        type=positive_float("--budget-s"),
-        default=None,
-        help="wall-clock budget in seconds (stops early; not bit-for-bit resumable)",
-    )
-    p.add_argument("--eval-every", type=positive_int("--eval-every"), default=None)
-    p.add_argument("--patience", type=positive_int("--patience"), default=None)
-    p.add_argument("--checkpoint-every", type=positive_int("--checkpoint-every"), default=None)
-    p.add_argument("--dtype", choices=("float32", "float64"), default=None)
+    add_shared(p, "dtype")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--plot-format", choices=("png", "svg", "pdf"), default="png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print report.json instead of the table")
-    add_distributed_flags(p)
-    p.set_defaults(func=run)
+    add_shared(p, "json", json={"help": "print report.json instead of the table"})
 
 
 def _tuner(args):
@@ -159,48 +162,12 @@ def _tuner(args):
 
 def build(args):
     """The configuration objects of ``tuning.autotune`` from the command line."""
-    import dataclasses
-
-    import wmr_jax
     from tuning import autotune as T
-    from tuning.tuners import Objective, Stopping, parse_bounds
+    from tuning.tuners import Stopping, parse_bounds
 
-    from .common import load_gains_arg
-    from .montecarlo import _sets_t_final
-
-    if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise ValueError(f"--out {args.out!r} exists and is not a directory")
-    robot, nominal = robots(args)
-    path = path_arg(args.path, nominal)
-    problem = wmr_jax.make_problem(
-        path,
-        args.controller or "smctd",
-        td=args.td,
-        t_final=args.t_final,
-        sat=args.train_sat,
-        nominal=nominal,
-    )
-    dist = wmr_jax.distributions.from_toml(args.dist) if args.dist else args.payload
-    if args.dist and not _sets_t_final(args.dist):
-        dist = dataclasses.replace(dist, t_final=problem.t_final)
-    scenarios = T.Scenarios(
-        dist,
-        n_train=args.scenarios,
-        n_heldout=args.heldout,
-        seed=args.seed,
-        robot=None if not args.robot else robot,
-        actuator=not args.no_actuator,
-    )
-    if args.cvar_alpha > 1:
-        raise ValueError(f"--cvar-alpha must be in (0, 1], got {args.cvar_alpha}")
-    objective = Objective(
-        metric=args.metric,
-        reduce=args.objective,
-        cvar_alpha=args.cvar_alpha,
-        tv_weight=args.tv_weight,
-        energy_weight=args.energy_weight,
-        tv_budget=args.tv_budget or None,
-    )
+    not_a_file("--out", args.out)
+    problem, scenarios = _problem_and_scenarios(args)
+    objective = _objective(args)
     search = T.Search(
         init=load_gains_arg(args.init), bounds=parse_bounds(args.bounds), tune_w=args.tune_w
     )
@@ -209,8 +176,61 @@ def build(args):
         for k in ("eval_every", "patience", "checkpoint_every", "budget_s")
         if getattr(args, k) is not None
     }
-    stopping = Stopping(steps=args.steps, **stop)
-    run = T.RunOptions(
+    return dict(
+        problem=problem,
+        scenarios=scenarios,
+        tuner=_tuner(args),
+        objective=objective,
+        search=search,
+        stopping=Stopping(steps=args.steps, **stop),
+        run=_run_options(args),
+    )
+
+
+def _problem_and_scenarios(args):
+    """The training Problem (--train-sat) and the Scenarios of --payload or --dist."""
+    import wmr_jax
+    from tuning.autotune import Scenarios
+
+    robot, nominal = robots(args)
+    problem = wmr_jax.make_problem(
+        path_arg(args.path, nominal),
+        args.controller or "smctd",
+        td=args.td,
+        t_final=args.t_final,
+        sat=args.train_sat,
+        nominal=nominal,
+    )
+    scenarios = Scenarios(
+        distribution(args.dist, problem.t_final, default=args.payload),
+        n_train=args.scenarios,
+        n_heldout=args.heldout,
+        seed=args.seed,
+        robot=None if not args.robot else robot,
+        actuator=not args.no_actuator,
+    )
+    return problem, scenarios
+
+
+def _objective(args):
+    from tuning.tuners import Objective
+
+    if args.cvar_alpha > 1:
+        raise ValueError(f"--cvar-alpha must be in (0, 1], got {args.cvar_alpha}")
+    return Objective(
+        metric=args.metric,
+        reduce=args.objective,
+        cvar_alpha=args.cvar_alpha,
+        tv_weight=args.tv_weight,
+        energy_weight=args.energy_weight,
+        tv_budget=args.tv_budget or None,
+    )
+
+
+def _run_options(args):
+    from tuning import autotune as T
+
+    return T.RunOptions(
         out=args.out,
         resume=args.resume,
         force=args.force,
@@ -218,15 +238,6 @@ def build(args):
         plots=not args.no_plots,
         stress=None if args.no_stress else T.DEFAULT_GRID,
         plot_format=args.plot_format,
-    )
-    return dict(
-        problem=problem,
-        scenarios=scenarios,
-        tuner=_tuner(args),
-        objective=objective,
-        search=search,
-        stopping=stopping,
-        run=run,
     )
 
 
