@@ -51,6 +51,17 @@ def small_tune(
     )
 
 
+def run_cli(argv, capsys):
+    """Run the CLI: (exit code, stdout, stderr); argparse errors exit, library errors
+    return their code."""
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
 def one_line_error(capsys, argv) -> str:
     """Run the CLI, expect exit 2 and exactly one line on stderr; return it."""
     rc = main(argv)

@@ -31,6 +31,7 @@ import os
 import jax
 import numpy as np
 import pytest
+from helpers import run_cli
 
 import wmr_jax
 from tuning import cli
@@ -493,15 +494,6 @@ EXTRA_CLI_CASES = [  # not about one option
 ]
 
 
-def _run_cli(argv, capsys):
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:
-        rc = e.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
 def _fmt(s, F, tmp):
     return s.format(tmp=tmp, **F)
 
@@ -509,7 +501,7 @@ def _fmt(s, F, tmp):
 def _check_rejected(argv, texts, F, tmp_path, capsys):
     argv = [_fmt(a, F, tmp_path) for a in argv]
     try:
-        rc, out, err = _run_cli(argv, capsys)
+        rc, out, err = run_cli(argv, capsys)
     except ReachedWork:
         pytest.fail(f"{argv}: accepted up to the simulation/tuning (not validated up front)")
     lines = [ln for ln in err.splitlines() if ln.strip()]
@@ -543,11 +535,11 @@ def test_cli_base_command_line_is_good(sub, F, tmp_path, capsys, tripwire):
     finish, so a bad case's exit 2 comes from its bad value."""
     argv = [_fmt(a, F, tmp_path) for a in [sub] + BASE[sub]]
     if sub == "export":
-        rc, out, err = _run_cli(argv, capsys)
+        rc, out, err = run_cli(argv, capsys)
         assert rc == 0, err
         return
     with pytest.raises(ReachedWork):
-        _run_cli(argv, capsys)
+        run_cli(argv, capsys)
 
 
 def test_cli_table_covers_every_option():

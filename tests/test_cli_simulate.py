@@ -5,18 +5,12 @@ import subprocess
 import sys
 
 import pytest
+from helpers import run_cli
 
 from tuning.cli import main
+from wmr_jax.metrics import ERROR_KEYS
 
-KEYS = {
-    "avg_x_err_mm",
-    "max_x_err_mm",
-    "avg_y_err_mm",
-    "max_y_err_mm",
-    "avg_path_err_mm",
-    "max_path_err_mm",
-    "diverged",
-}
+KEYS = set(ERROR_KEYS) | {"diverged"}
 
 
 def test_simulate_json(capsys):
@@ -63,12 +57,9 @@ def test_simulate_table_and_plot(capsys, tmp_path):
     ],
 )
 def test_bad_arguments_exit_2_one_line(argv, needle, capsys):
-    try:  # argparse errors exit, library errors return 2
-        rc = main(argv)
-    except SystemExit as e:
-        rc = e.code
+    rc, _, err = run_cli(argv, capsys)
     assert rc == 2
-    err = capsys.readouterr().err.strip()
+    err = err.strip()
     assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
 

@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import run_cli
 
 import wmr_jax
-from tuning import cli
 from tuning.store.files import load_npz
 from tuning.studies import mc_outputs
 from tuning.studies import montecarlo as MC
@@ -200,15 +200,6 @@ def test_sharded_over_four_host_devices_equals_one_device():
 
 
 # ------------------------------------------------------------------------- CLI
-def _cli(argv, capsys):
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:  # argparse errors
-        rc = e.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
 @pytest.mark.parametrize(
     "argv, words",
     [
@@ -225,7 +216,7 @@ def _cli(argv, capsys):
     ],
 )
 def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
-    rc, out, err = _cli(["montecarlo", *argv], capsys)
+    rc, out, err = run_cli(["montecarlo", *argv], capsys)
     assert rc == 2 and out == ""
     assert len(err.strip().splitlines()) == 1, err
     assert words in err
@@ -250,14 +241,14 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
 def test_cli_bad_distribution_exits_2(text, words, tmp_path, capsys):
     f = tmp_path / "dist.toml"
     f.write_text(text)
-    rc, out, err = _cli(["montecarlo", "--n", "4", "--dist", str(f)], capsys)
+    rc, out, err = run_cli(["montecarlo", "--n", "4", "--dist", str(f)], capsys)
     assert rc == 2 and out == ""
     assert len(err.strip().splitlines()) == 1, err
     assert words in err
 
 
 def test_cli_missing_distribution_file(tmp_path, capsys):
-    rc, _, err = _cli(["montecarlo", "--n", "4", "--dist", str(tmp_path / "nope.toml")], capsys)
+    rc, _, err = run_cli(["montecarlo", "--n", "4", "--dist", str(tmp_path / "nope.toml")], capsys)
     assert rc == 2 and "cannot read distribution file" in err
 
 
@@ -269,7 +260,7 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
     toml.write_text(
         "[distribution]\nslip_prob = 1.0\nstep_prob = 1.0\npayload_mass = [0.0, 12.0]\n"
     )
-    rc, out, err = _cli(
+    rc, out, err = run_cli(
         [
             "montecarlo",
             "--n",
@@ -444,7 +435,7 @@ def test_second_run_on_a_locked_directory_exits_2_naming_the_holder(tmp_path, ca
 
     d = str(tmp_path / "busy")
     with RunDir(d, "montecarlo", {"x": 1}):
-        rc, out, err = _cli(
+        rc, out, err = run_cli(
             ["montecarlo", "--n", "4", "--t-final", "1", "--out", d, "--no-plots", "--no-progress"],
             capsys,
         )

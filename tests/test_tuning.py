@@ -12,11 +12,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import one_line_error, small_problem, small_tune
+from helpers import one_line_error, run_cli, small_problem, small_tune
 
 import wmr_jax
 from tuning.autotune import Scenarios, tune
-from tuning.cli import main
 from tuning.store import checkpoint
 from tuning.tuners import CMA, LBFGS, Adam, Grid, Objective, RandomSearch, Stopping
 from tuning.tuners.base import Context
@@ -307,13 +306,8 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
         base + ["--scenarios", "-3"],
         base + ["--heldout", "x"],
     ):
-        try:  # argparse errors exit, library errors return 2
-            rc = main(argv)
-        except SystemExit as e:
-            rc = e.code
-        assert rc == 2
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1
+        rc, _, err = run_cli(argv, capsys)
+        assert rc == 2 and len(err.strip().splitlines()) == 1
     shape = tmp_path / "shape.json"
     shape.write_text(json.dumps({"lam": [1, 2, 3], "psi": 0.5, "eps": 0.5}))
     assert "5 values" in one_line_error(capsys, base + ["--init", str(shape)])

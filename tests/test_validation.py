@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import run_cli
 
 import wmr_jax as W
 from tuning import cli
@@ -337,21 +338,12 @@ OPTIONAL_CLI_CASES = [
 ]
 
 
-def _run_main(argv, capsys):
-    try:
-        rc = cli.main(argv)
-    except SystemExit as e:
-        rc = e.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
 def _check_cli(case, tmp_path, capsys):
     argv, text = case
     files = _files(tmp_path)
     argv = [a.format(**files) for a in argv]
     text = text.format(**files)
-    rc, out, err = _run_main(argv, capsys)
+    rc, out, err = run_cli(argv, capsys)
     assert rc == 2, (argv, rc, out, err)
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert len(lines) == 1, err

@@ -9,35 +9,37 @@ import json
 import tomllib
 
 
-def _read_text(path, what: str) -> str:
+def read_text(path, what: str, encoding: str = "utf-8") -> str:
+    """A text file's contents; a missing/unreadable file or bad UTF-8 is a ValueError
+    naming ``what`` and the file (``encoding='utf-8-sig'`` also drops a byte-order mark)."""
     try:
         with open(path, "rb") as f:
             data = f.read()
     except OSError as e:
         raise ValueError(f"cannot read {what} {str(path)!r}: {e.strerror}") from None
     try:
-        return data.decode("utf-8")
+        return data.decode(encoding)
     except UnicodeDecodeError as e:
         raise ValueError(f"{what} {str(path)!r} is not UTF-8 text (byte {e.start})") from None
 
 
+def _parse(path, what: str, fmt: str, loads, error):
+    """``loads`` of a text file; ``error`` (the parser's exception) and too deep nesting
+    become a ValueError saying the file is not valid ``fmt``."""
+    text = read_text(path, what)
+    try:
+        return loads(text)
+    except error as e:
+        raise ValueError(f"{what} {str(path)!r} is not valid {fmt} ({e})") from None
+    except RecursionError:
+        raise ValueError(f"{what} {str(path)!r} is not valid {fmt} (nested too deeply)") from None
+
+
 def read_json(path, what: str = "file"):
     """Parse a JSON file; every failure is a ValueError naming ``what`` and the file."""
-    text = _read_text(path, what)
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{what} {str(path)!r} is not valid JSON ({e})") from None
-    except RecursionError:
-        raise ValueError(f"{what} {str(path)!r} is not valid JSON (nested too deeply)") from None
+    return _parse(path, what, "JSON", json.loads, json.JSONDecodeError)
 
 
 def read_toml(path, what: str = "file") -> dict:
     """Parse a TOML file; every failure is a ValueError naming ``what`` and the file."""
-    text = _read_text(path, what)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{what} {str(path)!r} is not valid TOML ({e})") from None
-    except RecursionError:
-        raise ValueError(f"{what} {str(path)!r} is not valid TOML (nested too deeply)") from None
+    return _parse(path, what, "TOML", tomllib.loads, tomllib.TOMLDecodeError)

@@ -83,6 +83,29 @@ def check_finite_positive(name: str, value, *, allow_zero: bool = False) -> None
         raise ValueError(f"{name} must be {word}, got {_fmt(arr)}")
 
 
+def is_real(v) -> bool:
+    """A plain number: an int or a float (NumPy's float64 included), not a boolean."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_number(
+    name: str, value, *, positive: bool = False, finite: bool = True, noun: str = "number"
+):
+    """``value`` itself if it is a plain number (``is_real``), not NaN, finite unless
+    ``finite=False``, and > 0 (``positive``) or >= 0; else ValueError '<name> must be a
+    positive|non-negative <noun>, got <value>' (``noun``: e.g. 'number of seconds')."""
+    ok = (
+        is_real(value)
+        and not math.isnan(value)
+        and (math.isfinite(value) or not finite)
+        and (value > 0 if positive else value >= 0)
+    )
+    if not ok:
+        kind = "positive" if positive else "non-negative"
+        raise ValueError(f"{name} must be a {kind} {noun}, got {value!r}")
+    return value
+
+
 def check_finite(name: str, value) -> None:
     if not is_concrete(value):
         return

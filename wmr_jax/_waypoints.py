@@ -25,6 +25,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
+from ._files import read_text
 from ._util import float_dtype
 from .params import RobotParams
 from .reference import Path
@@ -312,15 +313,7 @@ def from_csv(
     import os
 
     fname = os.fspath(file)
-    try:
-        with open(fname, "rb") as f:
-            raw = f.read()
-    except OSError as e:
-        raise ValueError(f"cannot read path file {fname!r}: {e.strerror}") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise ValueError(f"path file {fname!r} is not UTF-8 text (byte {e.start})") from None
+    text = read_text(fname, "path file", encoding="utf-8-sig")
     rows, lines = [], []
     header = None
     for ln, line in enumerate(text.splitlines(), start=1):

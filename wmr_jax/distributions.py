@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +19,8 @@ import numpy as np
 
 from . import disturbances as _dist
 from . import scenario as _scen
-from ._util import float_dtype
+from ._files import read_toml
+from ._util import check_number, float_dtype, is_real
 from .params import RobotParams
 from .problem import Batch
 
@@ -61,7 +61,7 @@ class Distribution:
                 if (
                     not isinstance(v, tuple)
                     or len(v) != 2
-                    or not all(_is_number(x) and math.isfinite(x) for x in v)
+                    or not all(is_real(x) and math.isfinite(x) for x in v)
                 ):
                     raise ValueError(
                         f"distribution {f.name} must be a finite (lo, hi) pair, got {v!r}"
@@ -93,16 +93,8 @@ class Distribution:
                 "distribution wheel_radius_err must be > -1 (a wheel radius "
                 f"(1 + err) r above 0), got {self.wheel_radius_err!r}"
             )
-        for name in ("t_final", "torque_limit"):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not v > 0
-                or (name == "t_final" and not math.isfinite(v))
-                or math.isnan(v)
-            ):
-                raise ValueError(f"distribution {name} must be a positive number, got {v!r}")
+        check_number("distribution t_final", self.t_final, positive=True)
+        check_number("distribution torque_limit", self.torque_limit, positive=True, finite=False)
         if not isinstance(self.encoders, bool):
             raise ValueError(f"distribution encoders must be true or false, got {self.encoders!r}")
 
@@ -117,10 +109,6 @@ def model_flags(dist: Distribution) -> dict:
     }
 
 
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
 def from_dict(d: dict) -> Distribution:
     """A Distribution from a dict of its field names; unknown keys and wrong types raise."""
     if not isinstance(d, dict):
@@ -132,7 +120,7 @@ def from_dict(d: dict) -> Distribution:
     kw = {}
     for k, v in d.items():
         if isinstance(v, list):
-            if not all(_is_number(x) for x in v):
+            if not all(is_real(x) for x in v):
                 raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}")
             v = tuple(float(x) for x in v)
         kw[k] = v
@@ -140,13 +128,7 @@ def from_dict(d: dict) -> Distribution:
 
 
 def from_toml(path: str) -> Distribution:
-    try:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-    except OSError as e:
-        raise ValueError(f"cannot read distribution file {path!r}: {e.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"distribution file {path!r} is not valid TOML: {e}") from None
+    d = read_toml(path, "distribution file")
     if "distribution" in d:
         outside = sorted(set(d) - {"distribution"})
         if outside:

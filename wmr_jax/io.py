@@ -20,7 +20,7 @@ import tempfile
 
 import numpy as np
 
-from ._files import _read_text, read_json, read_toml  # noqa: F401 (public here too)
+from ._files import read_json, read_text, read_toml  # noqa: F401 (public here too)
 from ._util import clean_floats, has_bool, short_repr
 from .controllers.base import Gains
 from .controllers.base import gains as _make_gains

@@ -65,6 +65,10 @@ KEYS = (
     "torque_tv",
     "control_energy",
 )
+ERROR_KEYS = KEYS[:6]  # the tracking errors of Tables I/II (avg/max of x, y, path)
+PCT_KEYS = tuple(k.replace("_mm", "_pct") for k in ERROR_KEYS)  # the same in % of the size
+PATH_KEYS = KEYS[4:7]  # the path error: average, maximum, RMS
+SUMMARY_KEYS = PATH_KEYS + KEYS[7:]  # what a batch summary reports: path error, TV, energy
 
 
 def finalize(acc: Acc) -> dict:
@@ -85,15 +89,8 @@ def finalize(acc: Acc) -> dict:
 def with_percent(m: dict, size_m: float) -> dict:
     """Add the Table I/II percentages: error in % of the reference size."""
     out = dict(m)
-    for k in (
-        "avg_x_err_mm",
-        "max_x_err_mm",
-        "avg_y_err_mm",
-        "max_y_err_mm",
-        "avg_path_err_mm",
-        "max_path_err_mm",
-    ):
-        out[k.replace("_mm", "_pct")] = m[k] / (10.0 * size_m)
+    for k, pct in zip(ERROR_KEYS, PCT_KEYS, strict=True):
+        out[pct] = m[k] / (10.0 * size_m)
     return out
 
 

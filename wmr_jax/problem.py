@@ -13,7 +13,6 @@ of the compilation key, so a plain ``jax.jit`` caches correctly across problems.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import NamedTuple
 
 import jax
@@ -21,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controllers as _ctrl
-from ._util import check_positive_int, check_time_step
+from ._util import check_number, check_positive_int, check_time_step
 from .controllers.base import Gains
 from .loop import SimResult, Spec, closed_loop
 from .params import RobotParams
@@ -109,15 +108,7 @@ def build(
     t_final = p.t_final if t_final is None else check_time_step("t_final", t_final)
     check_horizon(td, t_final)
     div_bound = check_time_step("div_bound", div_bound)
-    if (
-        isinstance(metrics_from, bool)
-        or not isinstance(metrics_from, (int, float))
-        or not math.isfinite(metrics_from)
-        or metrics_from < 0
-    ):
-        raise ValueError(
-            f"metrics_from must be a non-negative number of seconds, got {metrics_from!r}"
-        )
+    check_number("metrics_from", metrics_from, noun="number of seconds")
     if nominal is not None and not isinstance(nominal, RobotParams):
         raise ValueError(f"nominal must be a wmr_jax.RobotParams, got {type(nominal).__name__}")
     nominal = RobotParams.drishti() if nominal is None else nominal.validate()

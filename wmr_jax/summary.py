@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 
+from .metrics import SUMMARY_KEYS
 from .status import ERROR_BOUND, NONFINITE, OK
 
 Z95 = 1.959963984540054
@@ -71,13 +72,7 @@ def stats(v, *, alpha: float = 0.2) -> dict:
     }
 
 
-DEFAULT_KEYS = (
-    "avg_path_err_mm",
-    "max_path_err_mm",
-    "rms_path_err_mm",
-    "torque_tv",
-    "control_energy",
-)
+DEFAULT_KEYS = SUMMARY_KEYS
 
 
 def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -> dict:

@@ -288,10 +288,9 @@ def save_png(fig, path: str, dpi: int) -> None:
 
 def sets_t_final(path: str) -> bool:
     """Whether a distribution TOML sets t_final itself (else a study sets its horizon)."""
-    import tomllib
+    from wmr_jax.io import read_toml
 
-    with open(path, "rb") as f:
-        d = tomllib.load(f)
+    d = read_toml(path, "distribution file")
     d = d.get("distribution", d)
     return isinstance(d, dict) and "t_final" in d
 

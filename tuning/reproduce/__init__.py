@@ -20,40 +20,15 @@ Choices the paper leaves open (see ``Config``, docs/reproduce.md and docs/model.
 - The same sliding surface s = ed + Lambda e (20) with Lambda = 2 for both; hard sat (24)/(37).
 """
 
-from .config import (
-    ABLATIONS,
-    CHECK_KEYS,
-    CONTROLLERS,
-    LOST_MM,
-    METRIC_KEYS,
-    PAPER_RATIOS,
-    PAPER_TABLE1,
-    PAPER_TABLE2,
-    PATHS,
-    SMC_VARIANTS,
-    STUDIES,
-    TUNED,
-    Config,
-)
+from . import config as _config
+from .config import *  # noqa: F403 (the names of config.__all__)
 from .figures import STYLE  # not the function figures: R.figures stays the module
 from .runs import ablations, model_error, run_path, scenarios
 from .study import finite_numbers, load_tuned, reproduce
 from .tables import check, check_lines, ratios, tables_md
 
 __all__ = [
-    "ABLATIONS",
-    "CHECK_KEYS",
-    "CONTROLLERS",
-    "LOST_MM",
-    "METRIC_KEYS",
-    "PAPER_RATIOS",
-    "PAPER_TABLE1",
-    "PAPER_TABLE2",
-    "PATHS",
-    "SMC_VARIANTS",
-    "STUDIES",
-    "TUNED",
-    "Config",
+    *_config.__all__,
     "STYLE",
     "ablations",
     "model_error",

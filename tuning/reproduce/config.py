@@ -5,6 +5,24 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from wmr_jax.metrics import KEYS, PCT_KEYS
+
+__all__ = [  # what tuning.reproduce re-exports
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "PAPER_RATIOS",
+    "PATHS",
+    "STUDIES",
+    "CONTROLLERS",
+    "SMC_VARIANTS",
+    "TUNED",
+    "CHECK_KEYS",
+    "METRIC_KEYS",
+    "ABLATIONS",
+    "LOST_MM",
+    "Config",
+]
+
 # ------------------------------------------------------------------------- the paper's numbers
 # Table I (circle, experiment): % of the 3 m diameter. Table II (lawn mower, experiment):
 # % as printed (the paper's 'maximum path length', about 2.45 m by its own ratios).
@@ -64,23 +82,7 @@ CHECK_KEYS = {
     "circle": ("avg_x_err_mm", "max_x_err_mm", "avg_y_err_mm", "max_y_err_mm"),
     "lawnmower": ("avg_path_err_mm", "max_path_err_mm"),
 }
-METRIC_KEYS = (
-    "avg_x_err_mm",
-    "max_x_err_mm",
-    "avg_y_err_mm",
-    "max_y_err_mm",
-    "avg_path_err_mm",
-    "max_path_err_mm",
-    "rms_path_err_mm",
-    "torque_tv",
-    "control_energy",
-    "avg_x_err_pct",
-    "max_x_err_pct",
-    "avg_y_err_pct",
-    "max_y_err_pct",
-    "avg_path_err_pct",
-    "max_path_err_pct",
-)
+METRIC_KEYS = KEYS + PCT_KEYS  # the metrics of a run, with the Table I/II percentages
 # the experiment scenario (seed 0) with one unmodelled effect removed, or only one kept
 ABLATIONS = (
     "full",

@@ -13,21 +13,13 @@ import numpy as np
 
 import wmr_jax
 from wmr_jax import distributions as _dists
+from wmr_jax.metrics import KEYS, PATH_KEYS
 from wmr_jax.summary import summarize as _summarize
 
 from ..store.files import atomic_write_bytes, save_npz, write_json
 
-METRIC_KEYS = (
-    "avg_path_err_mm",
-    "max_path_err_mm",
-    "rms_path_err_mm",
-    "avg_x_err_mm",
-    "max_x_err_mm",
-    "avg_y_err_mm",
-    "max_y_err_mm",
-    "torque_tv",
-    "control_energy",
-)
+# the CSV's metric columns: the path errors first, then the rest in wmr_jax.metrics order
+METRIC_KEYS = PATH_KEYS + tuple(k for k in KEYS if k not in PATH_KEYS)
 STAT_KEYS = ("avg_path_err_mm", "max_path_err_mm", "torque_tv")
 SENS_PARAMS = ("payload_mass_kg", "payload_px_m", "payload_py_m", "wheel_radius_m")
 

@@ -14,16 +14,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 
 import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
 from wmr_jax import Batch, Gains, Problem
+from wmr_jax._util import check_number
+from wmr_jax.io import read_toml
+from wmr_jax.metrics import SUMMARY_KEYS
 from wmr_jax.summary import improvement, summarize
 
-KEYS = ("avg_path_err_mm", "max_path_err_mm", "rms_path_err_mm", "torque_tv", "control_energy")
+KEYS = SUMMARY_KEYS  # what each stress point reports
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,26 +41,11 @@ class Stress:
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"stress name must be a non-empty string, got {self.name!r}")
+        where = f"stress {self.name!r}: "
         for f in ("delay", "tau_lag"):
-            v = getattr(self, f)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or v < 0
-            ):
-                raise ValueError(
-                    f"stress {self.name!r}: {f} must be a non-negative number of seconds, got {v!r}"
-                )
+            check_number(where + f, getattr(self, f), noun="number of seconds")
         for f in ("nominal_scale", "gains_scale"):
-            v = getattr(self, f)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not math.isfinite(v)
-                or v <= 0
-            ):
-                raise ValueError(f"stress {self.name!r}: {f} must be a positive number, got {v!r}")
+            check_number(where + f, getattr(self, f), positive=True)
 
 
 DEFAULT_GRID = (
@@ -79,13 +66,7 @@ DEFAULT_GRID = (
 
 def load_grid(path: str) -> tuple[Stress, ...]:
     """A grid from TOML: ``[[stress]]`` tables with the fields of ``Stress``."""
-    try:
-        with open(path, "rb") as f:
-            d = tomllib.load(f)
-    except OSError as e:
-        raise ValueError(f"cannot read stress grid {path!r}: {e.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"stress grid {path!r} is not valid TOML: {e}") from None
+    d = read_toml(path, "stress grid")
     unknown_top = sorted(set(d) - {"stress"})
     if unknown_top or not isinstance(d.get("stress"), list) or not d["stress"]:
         raise ValueError(

@@ -48,6 +48,7 @@ import wmr_jax
 from wmr_jax import distributions as _dists
 from wmr_jax import payload as _payload
 from wmr_jax import scenario as _scenario
+from wmr_jax._util import check_number
 from wmr_jax.controllers.allocation import input_map
 from wmr_jax.disturbances import contact_at
 from wmr_jax.dynamics import mass_matrix, reduced_inertia
@@ -65,13 +66,7 @@ def nominal_params(mass: float | None = None) -> wmr_jax.RobotParams:
     base = wmr_jax.RobotParams.drishti()
     if mass is None:
         return base
-    if (
-        isinstance(mass, bool)
-        or not isinstance(mass, (int, float))
-        or not math.isfinite(mass)
-        or mass <= 0
-    ):
-        raise ValueError(f"nominal mass must be a positive number of kg, got {mass!r}")
+    check_number("nominal mass", mass, positive=True, noun="number of kg")
     s = float(mass) / NOMINAL_MASS
     return base.replace(m=base.m * s, K=base.K * s, I=base.I * s)
 
@@ -202,20 +197,8 @@ def _check_args(problem, gains, gamma, skip):
             "check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
             f"got {problem.spec.controller!r}"
         )
-    if (
-        isinstance(gamma, bool)
-        or not isinstance(gamma, (int, float))
-        or not math.isfinite(gamma)
-        or gamma < 0
-    ):
-        raise ValueError(f"gamma must be a non-negative finite number, got {gamma!r}")
-    if (
-        isinstance(skip, bool)
-        or not isinstance(skip, (int, float))
-        or not math.isfinite(skip)
-        or skip < 0
-    ):
-        raise ValueError(f"skip must be a non-negative number of seconds, got {skip!r}")
+    check_number("gamma", gamma, noun="finite number")
+    check_number("skip", skip, noun="number of seconds")
     g = wmr_jax.gains() if gains is None else wmr_jax.controllers.validate_gains(gains)
     if g.psi.ndim != 1:
         raise ValueError(f"check-tdc takes one set of gains of shape (5,), got {g.psi.shape}")
