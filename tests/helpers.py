@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import wmr_jax
 from tuning.autotune import RunOptions, Scenarios
 from tuning.cli import main
@@ -69,3 +73,18 @@ def one_line_error(capsys, argv) -> str:
     assert rc == 2, (rc, err)
     assert err and len(err.splitlines()) == 1, err
     return err
+
+
+def python_json(code: str, *args: str, env: dict, timeout: float, cwd=None):
+    """Run ``python -c code ARGS`` in a fresh interpreter, expect exit 0 and return the
+    JSON of its last line of output."""
+    p = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])

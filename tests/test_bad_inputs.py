@@ -653,23 +653,6 @@ def test_gains_file_bad_field(field, value, text, tmp_path):
     assert text in str(e.value), str(e.value)
 
 
-@pytest.mark.parametrize(
-    "content,text", [c[1:] for c in GAINS_FILE_CASES], ids=[c[0] for c in GAINS_FILE_CASES]
-)
-def test_gains_file_bad_file(content, text, tmp_path):
-    f = _write(tmp_path / "g.json", content)
-    with pytest.raises(ValueError) as e:
-        wmr_jax.io.load_gains_file(f)
-    assert text.format(file=f) in str(e.value) and f in str(e.value), str(e.value)
-
-
-def test_gains_file_missing_or_directory(tmp_path):
-    for f in (str(tmp_path / "nope.json"), str(tmp_path)):
-        with pytest.raises(ValueError, match="cannot read gains file") as e:
-            wmr_jax.io.load_gains_file(f)
-        assert f in str(e.value)
-
-
 def test_gains_base_document_is_good(tmp_path):
     f = _write(tmp_path / "g.json", json.dumps(_gains_doc()))
     wmr_jax.io.load_gains_file(f)
@@ -679,31 +662,22 @@ def test_gains_base_document_is_good(tmp_path):
 
 
 # ------------------------------------------------------------------ distribution TOML
+def _toml_file_cases(broken: bytes, good: bytes) -> list:
+    """The cases every TOML reader names the file in: not TOML (``broken``), and the
+    bytes of a ``good`` file behind a byte that is not UTF-8."""
+    return [("not TOML", broken, "not valid TOML"), ("not UTF-8", NOT_UTF8 + good, "{file}")]
+
+
 def dist_fields():
     return {f.name for f in dataclasses.fields(D.Distribution)}
 
 
+# the (lo, hi) range fields
+PAIR_FIELDS = [f.name for f in dataclasses.fields(D.Distribution) if isinstance(f.default, tuple)]
 _PAIR_BAD = ["abc", [True, 1.0], [NAN, 1.0], [0.0, 1.0, 2.0], 5.0, [1.0, 0.0]]
 DIST_CASES = (
     _cases("base", [5, "moon", True])
-    + [
-        c
-        for k in (
-            "payload_mass",
-            "payload_px",
-            "payload_py",
-            "inertia_delta",
-            "step_mass",
-            "viscous",
-            "coulomb",
-            "slip_kappa",
-            "wheel_radius_err",
-            "noise_pos",
-            "delay",
-            "tau_lag",
-        )
-        for c in _cases(k, _PAIR_BAD)
-    ]
+    + [c for k in PAIR_FIELDS for c in _cases(k, _PAIR_BAD)]
     + _cases("payload_mass", [[-1.0, 2.0]])
     + _cases("inertia_delta", [[-1.0, 0.0]])
     + _cases("step_mass", [[-1.0, 0.0]])
@@ -721,8 +695,7 @@ DIST_CASES = (
     + _cases("encoders", [1, "yes"])
 )
 DIST_FILE_CASES = [  # (id, bytes, text)
-    ("not TOML", b"payload_mass = [0, \n", "not valid TOML"),
-    ("not UTF-8", NOT_UTF8 + b"step_prob = 0.5\n", "{file}"),
+    *_toml_file_cases(b"payload_mass = [0, \n", b"step_prob = 0.5\n"),
     ("unknown key", b"payload_mas = [0, 1]\n", "payload_mas"),
     ("unknown key in table", b"[distribution]\nstep_probability = 0.5\n", "step_probability"),
     ("distribution not a table", b"distribution = 5\n", "table"),
@@ -743,23 +716,6 @@ def test_distribution_file_bad_field(field, value, text, tmp_path):
         with pytest.raises(ValueError) as e:
             D.from_toml(f)
         assert text in str(e.value), str(e.value)
-
-
-@pytest.mark.parametrize(
-    "content,text", [c[1:] for c in DIST_FILE_CASES], ids=[c[0] for c in DIST_FILE_CASES]
-)
-def test_distribution_file_bad_file(content, text, tmp_path):
-    f = _write(tmp_path / "d.toml", content)
-    with pytest.raises(ValueError) as e:
-        D.from_toml(f)
-    assert text.format(file=f) in str(e.value), str(e.value)
-
-
-def test_distribution_file_missing_or_directory(tmp_path):
-    for f in (str(tmp_path / "nope.toml"), str(tmp_path)):
-        with pytest.raises(ValueError, match="cannot read distribution file") as e:
-            D.from_toml(f)
-        assert f in str(e.value)
 
 
 # -------------------------------------------------------------------------- robot TOML
@@ -883,13 +839,6 @@ def test_robot_file_bad_file(content, table, text, tmp_path):
     assert text in str(e.value) and f in str(e.value), str(e.value)
 
 
-def test_robot_file_missing_or_directory(tmp_path):
-    for f in (str(tmp_path / "nope.toml"), str(tmp_path)):
-        with pytest.raises(ValueError, match="cannot read robot file") as e:
-            wmr_jax.RobotParams.from_toml(f)
-        assert f in str(e.value)
-
-
 def test_robot_base_tables_are_good(tmp_path):
     for form in ("field", "physical"):
         t = _robot_base(form)
@@ -953,14 +902,6 @@ def test_path_csv_bad_value(col, content, text, tmp_path):
     assert text in msg and f in msg, msg
 
 
-def test_path_csv_missing_or_directory(tmp_path):
-    (tmp_path / "d.csv").mkdir()
-    for f in (str(tmp_path / "nope.csv"), str(tmp_path / "d.csv")):
-        with pytest.raises(ValueError, match="cannot read path file") as e:
-            wmr_jax.paths.from_csv(f)
-        assert f in str(e.value)
-
-
 def test_path_csv_base_is_good(tmp_path):
     p = wmr_jax.paths.from_csv(_write(tmp_path / "p.csv", _csv(_csv_rows())))
     assert p.t_final == pytest.approx(12.0)
@@ -985,8 +926,7 @@ STRESS_CASES = (  # (field, value, text)
     + [("unknown", 1.0, "unknown")]
 )
 STRESS_FILE_CASES = [  # (id, bytes, text)
-    ("not TOML", b"[[stress]\n", "not valid TOML"),
-    ("not UTF-8", NOT_UTF8 + b'[[stress]]\nname = "a"\n', "{file}"),
+    *_toml_file_cases(b"[[stress]\n", b'[[stress]]\nname = "a"\n'),
     ("no stress tables", b"", "[[stress]]"),
     ("stress not tables", b"stress = 5\n", "[[stress]]"),
     ("stress empty", b"stress = []\n", "[[stress]]"),
@@ -1015,23 +955,6 @@ def test_stress_grid_bad_field(field, value, text, tmp_path):
     assert text in str(e.value), str(e.value)
 
 
-@pytest.mark.parametrize(
-    "content,text", [c[1:] for c in STRESS_FILE_CASES], ids=[c[0] for c in STRESS_FILE_CASES]
-)
-def test_stress_grid_bad_file(content, text, tmp_path):
-    f = _write(tmp_path / "g.toml", content)
-    with pytest.raises(ValueError) as e:
-        stress_study.load_grid(f)
-    assert text.format(file=f) in str(e.value) and f in str(e.value), str(e.value)
-
-
-def test_stress_grid_missing_or_directory(tmp_path):
-    for f in (str(tmp_path / "nope.toml"), str(tmp_path)):
-        with pytest.raises(ValueError, match="cannot read stress grid") as e:
-            stress_study.load_grid(f)
-        assert f in str(e.value)
-
-
 def test_stress_grid_base_is_good(tmp_path):
     f = _write(
         tmp_path / "g.toml",
@@ -1039,6 +962,48 @@ def test_stress_grid_base_is_good(tmp_path):
         "nominal_scale = 1.2\ngains_scale = 0.8\n",
     )
     assert stress_study.load_grid(f)[0].tau_lag == 0.02
+
+
+# ------------------------------------------------------------ every file reader, alike
+# name -> (reader, file name ending, start of its message for an unreadable file, whether
+# its messages about the content name the file)
+READERS = {
+    "gains": (wmr_jax.io.load_gains_file, ".json", "cannot read gains file", True),
+    "distribution": (D.from_toml, ".toml", "cannot read distribution file", False),
+    "robot": (wmr_jax.RobotParams.from_toml, ".toml", "cannot read robot file", True),
+    "path": (wmr_jax.paths.from_csv, ".csv", "cannot read path file", True),
+    "stress": (stress_study.load_grid, ".toml", "cannot read stress grid", True),
+    "checkpoint": (ckpt.load, ".npz", "", True),
+}
+BAD_FILE_CASES = [  # (reader, id, bytes, text)
+    *(("gains", *c) for c in GAINS_FILE_CASES),
+    *(("distribution", *c) for c in DIST_FILE_CASES),
+    *(("stress", *c) for c in STRESS_FILE_CASES),
+]
+
+
+@pytest.mark.parametrize("reader", READERS)
+def test_file_missing_or_directory(reader, tmp_path):
+    load, ext, text, _ = READERS[reader]
+    (tmp_path / ("d" + ext)).mkdir()
+    for f in (str(tmp_path / ("nope" + ext)), str(tmp_path / ("d" + ext))):
+        with pytest.raises(ValueError, match=text) as e:
+            load(f)
+        assert f in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "reader,content,text",
+    [(c[0], *c[2:]) for c in BAD_FILE_CASES],
+    ids=[f"{c[0]}: {c[1]}" for c in BAD_FILE_CASES],
+)
+def test_file_bad_content(reader, content, text, tmp_path):
+    load, ext, _, names_file = READERS[reader]
+    f = _write(tmp_path / ("bad" + ext), content)
+    with pytest.raises(ValueError) as e:
+        load(f)
+    msg = str(e.value)
+    assert text.format(file=f) in msg and (f in msg or not names_file), msg
 
 
 # -------------------------------------------------------------------------- checkpoint
@@ -1263,13 +1228,6 @@ def test_checkpoint_bad_file(content, text, tmp_path):
     assert text in str(e.value) and f in str(e.value), str(e.value)
 
 
-def test_checkpoint_missing_or_directory(tmp_path):
-    for f in (str(tmp_path / "nope.npz"), str(tmp_path)):
-        with pytest.raises(ValueError) as e:
-            ckpt.load(f)
-        assert f in str(e.value)
-
-
 def test_checkpoint_of_another_run_is_refused(tmp_path):
     arrays = dict(_good_arrays("*"), meta=np.array(json.dumps({"run": "other"})))
     with pytest.raises(ValueError, match="different run"):
@@ -1374,36 +1332,26 @@ def test_chunk_bad_file_is_recomputed(kind, tmp_path):
 
 
 # ============================================================================== counts
+def _count(fields, cases, field_of, file_cases, n_more):
+    """(a format's fields, those with a bad case, its bad cases: the field cases, the file
+    cases and ``n_more`` others)."""
+    return fields, {field_of(c) for c in cases}, len(cases) + len(file_cases) + n_more
+
+
 def _file_counts():
-    gains_fields_hit = {c[0] for c in GAINS_CASES}
+    def first(c):
+        return c[0]
+
     return {
-        "gains JSON": (
-            gains_fields(),
-            gains_fields_hit,
-            len(GAINS_CASES) + len(GAINS_FILE_CASES) + 2,
-        ),
-        "distribution TOML": (
-            dist_fields(),
-            {c[0] for c in DIST_CASES},
-            len(DIST_CASES) + len(DIST_FILE_CASES) + 2,
-        ),
-        "robot TOML": (
-            robot_fields(),
-            {c[1] for c in ROBOT_CASES},
-            len(ROBOT_CASES) + len(ROBOT_FILE_CASES) + 2,
-        ),
+        "gains JSON": _count(gains_fields(), GAINS_CASES, first, GAINS_FILE_CASES, 2),
+        "distribution TOML": _count(dist_fields(), DIST_CASES, first, DIST_FILE_CASES, 2),
+        "robot TOML": _count(robot_fields(), ROBOT_CASES, lambda c: c[1], ROBOT_FILE_CASES, 2),
         "path CSV": (set(PATH_COLUMNS), {c[0] for c in PATH_CASES} - {"file"}, len(PATH_CASES) + 2),
-        "stress grid TOML": (
-            stress_fields(),
-            {c[0] for c in STRESS_CASES},
-            len(STRESS_CASES) + len(STRESS_FILE_CASES) + 2,
+        "stress grid TOML": _count(stress_fields(), STRESS_CASES, first, STRESS_FILE_CASES, 2),
+        "checkpoint": _count(
+            checkpoint_fields(), CHECKPOINT_CASES, lambda c: c[:2], CHECKPOINT_FILE_CASES, 3
         ),
-        "checkpoint": (
-            checkpoint_fields(),
-            {c[:2] for c in CHECKPOINT_CASES},
-            len(CHECKPOINT_CASES) + len(CHECKPOINT_FILE_CASES) + 3,
-        ),
-        "Monte-Carlo chunk": (chunk_fields(), {c[0] for c in CHUNK_CASES}, len(CHUNK_CASES) + 5),
+        "Monte-Carlo chunk": _count(chunk_fields(), CHUNK_CASES, first, (), 5),
     }
 
 

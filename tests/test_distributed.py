@@ -28,20 +28,17 @@ from tuning.studies import montecarlo as MC
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WORKER = os.path.join(ROOT, "tests", "dist_worker.py")
-STUDY = [
-    "--n",
-    "16",
-    "--t-final",
-    "1.5",
-    "--block",
-    "2",
-    "--chunk",
-    "8",
-    "--sens-n",
-    "0",
-    "--no-plots",
-    "--no-progress",
-]
+
+
+def _mc_flags(n, t_final, block, chunk):
+    """A montecarlo study's flags: no sensitivity, plots or progress bar."""
+    return (
+        f"--n {n} --t-final {t_final} --block {block} --chunk {chunk} "
+        "--sens-n 0 --no-plots --no-progress"
+    ).split()
+
+
+STUDY = _mc_flags(16, 1.5, 2, 8)
 TIMEOUT = 600  # s, for any one group of processes (a loaded 2-core machine)
 
 
@@ -61,31 +58,48 @@ def _env(**kw):
     return env
 
 
+def _cmd(args, n=None, i=None, port=None):
+    """`python -m tuning ARGS`, as process i of n with the coordinator at 127.0.0.1:port
+    when n is given."""
+    cmd = [sys.executable, "-m", "tuning", *args]
+    if n is not None:
+        cmd += ["--coordinator", f"127.0.0.1:{port}", "--num-processes", str(n)]
+        cmd += ["--process-id", str(i)]
+    return cmd
+
+
+def _start(cmd, env=None):
+    """Start ``cmd`` in the repository with pipes for stdout and stderr."""
+    return subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        env=_env() if env is None else env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _run(cmd, timeout=TIMEOUT):
+    """Run ``cmd`` in the repository to its end: a CompletedProcess."""
+    return subprocess.run(
+        cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _all_ok(res):
+    _all_ok(res)
+
+
 def _wmr(n, args, *, port=None, timeout=TIMEOUT, per_process=None):
     """Start n processes of `python -m tuning ARGS --coordinator ... --process-id i`;
     [(returncode, stdout, stderr, seconds)] in process order."""
     port = _port() if port is None else port
-    procs, t0 = [], time.monotonic()
-    for i in range(n):
-        extra = per_process(i) if per_process else []
-        cmd = [
-            sys.executable,
-            "-m",
-            "tuning",
-            *args,
-            *extra,
-            "--coordinator",
-            f"127.0.0.1:{port}",
-            "--num-processes",
-            str(n),
-            "--process-id",
-            str(i),
-        ]
-        procs.append(
-            subprocess.Popen(
-                cmd, cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-            )
-        )
+    t0 = time.monotonic()
+    procs = [
+        _start(_cmd([*args, *(per_process(i) if per_process else [])], n, i, port))
+        for i in range(n)
+    ]
     return _collect(procs, t0, timeout)
 
 
@@ -105,27 +119,21 @@ def _collect(procs, t0, timeout):
 
 def _api(n, spec, timeout=TIMEOUT):
     """n processes of tests/dist_worker.py (the Python API); process 0's JSON."""
-    port, procs, t0 = _port(), [], time.monotonic()
-    for i in range(n):
-        env = _env(
-            JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}",
-            JAX_NUM_PROCESSES=str(n),
-            JAX_PROCESS_ID=str(i),
+    port, t0 = _port(), time.monotonic()
+    procs = [
+        _start(
+            [sys.executable, WORKER, json.dumps(spec)],
+            _env(
+                JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}",
+                JAX_NUM_PROCESSES=str(n),
+                JAX_PROCESS_ID=str(i),
+            ),
         )
-        procs.append(
-            subprocess.Popen(
-                [sys.executable, WORKER, json.dumps(spec)],
-                cwd=ROOT,
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-        )
+        for i in range(n)
+    ]
     res = _collect(procs, t0, timeout)
-    for rc, _, err, _ in res:
-        assert rc == 0, err[-2000:]
-    return json.loads([ln for ln in res[0][1].splitlines() if ln.startswith("{")][-1])
+    _all_ok(res)
+    return _json(res[0][1])
 
 
 def _json(stdout: str) -> dict:
@@ -199,8 +207,7 @@ def test_two_processes_equal_one_bit_for_bit(tmp_path, reference):
         ["montecarlo", *STUDY, "--json"],
         per_process=lambda i: ["--out", out if i == 0 else "/proc/not-a-dir/two"],
     )
-    for rc, _, err, _ in res:
-        assert rc == 0, err[-2000:]
+    _all_ok(res)
     assert res[1][1].strip() == ""  # process 0 reports for the run
     s = _json(res[0][1])
     assert s["timing"]["devices"] == 2 and s["timing"]["chunks_computed"] == 2
@@ -214,42 +221,10 @@ def test_two_processes_equal_one_process_with_two_devices(tmp_path):
     may differ in the last bits at wide blocks: measured at --block 128, 1 of 512
     scenarios by 1.1e-6 relative (benchmarks/bench_distributed.py), in one process as
     in two (a 2-device mesh is compiled differently from a 1-device one)."""
-    study = [
-        "--n",
-        "512",
-        "--t-final",
-        "3",
-        "--block",
-        "128",
-        "--chunk",
-        "256",
-        "--sens-n",
-        "0",
-        "--no-plots",
-        "--no-progress",
-        "--json",
-    ]
+    study = [*_mc_flags(512, 3, 128, 256), "--json"]
     two = _wmr(2, ["montecarlo", *study, "--out", str(tmp_path / "two")])
-    for rc, _, err, _ in two:
-        assert rc == 0, err[-2000:]
-    one = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tuning",
-            "montecarlo",
-            *study,
-            "--out",
-            str(tmp_path / "one"),
-            "--host-devices",
-            "2",
-        ],
-        cwd=ROOT,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT,
-    )
+    _all_ok(two)
+    one = _run(_cmd(["montecarlo", *study, "--out", str(tmp_path / "one"), "--host-devices", "2"]))
     assert one.returncode == 0, one.stderr[-2000:]
     a = load_npz(str(tmp_path / "two" / "scenarios.npz"))
     b = load_npz(str(tmp_path / "one" / "scenarios.npz"))
@@ -275,8 +250,7 @@ def test_resume_with_another_process_count(tmp_path, reference):
     b = str(tmp_path / "b")
     assert MC.run_study(_study(b), b, progress=False, sens_n=0, plots=False, stop_after=1) is None
     res = _wmr(2, ["montecarlo", *STUDY, "--json", "--out", b, "--resume"])
-    for rc, _, err, _ in res:
-        assert rc == 0, err[-2000:]
+    _all_ok(res)
     assert _json(res[0][1])["timing"]["chunks_computed"] == 1
     _same_results(b, reference)
 
@@ -312,17 +286,9 @@ def test_two_process_tuning_equals_one(tmp_path):
         "--json",
     ]
     two = _wmr(2, args, per_process=lambda i: ["--out", str(tmp_path / f"two{i}")])
-    for rc, _, err, _ in two:
-        assert rc == 0, err[-2000:]
+    _all_ok(two)
     assert not os.path.exists(tmp_path / "two1")  # only process 0 writes
-    one = subprocess.run(
-        [sys.executable, "-m", "tuning", *args, "--out", str(tmp_path / "one")],
-        cwd=ROOT,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT,
-    )
+    one = _run(_cmd([*args, "--out", str(tmp_path / "one")]))
     assert one.returncode == 0, one.stderr[-2000:]
     r2, r1 = _json(two[0][1]), _json(one.stdout)
     assert r2["steps_done"] == r1["steps_done"] == 3
@@ -347,26 +313,7 @@ BAD = [*STUDY, "--dist-timeout", "5"]
 
 def test_unreachable_coordinator_exits_2():
     port = _port()  # nobody listens there
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tuning",
-            "montecarlo",
-            *BAD,
-            "--coordinator",
-            f"127.0.0.1:{port}",
-            "--num-processes",
-            "2",
-            "--process-id",
-            "1",
-        ],
-        cwd=ROOT,
-        env=_env(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    p = _run(_cmd(["montecarlo", *BAD], 2, 1, port), timeout=120)
     _one_line_exit_2(
         [(p.returncode, p.stdout, p.stderr, 0.0)], 120, "no coordinator answered within 5 s"
     )
@@ -374,30 +321,8 @@ def test_unreachable_coordinator_exits_2():
 
 def test_mismatched_process_counts_exit_2():
     port = _port()
-    procs, t0 = [], time.monotonic()
-    for n, i in ((2, 0), (3, 1)):
-        procs.append(
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "tuning",
-                    "montecarlo",
-                    *BAD,
-                    "--coordinator",
-                    f"127.0.0.1:{port}",
-                    "--num-processes",
-                    str(n),
-                    "--process-id",
-                    str(i),
-                ],
-                cwd=ROOT,
-                env=_env(),
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-        )
+    t0 = time.monotonic()
+    procs = [_start(_cmd(["montecarlo", *BAD], n, i, port)) for n, i in ((2, 0), (3, 1))]
     _one_line_exit_2(_collect(procs, t0, 180), 180, "the processes disagree")
 
 
@@ -407,28 +332,7 @@ def test_duplicate_process_id_exits_2():
     port = _port()
     procs, t0 = [], time.monotonic()
     for i in (0, 0):
-        procs.append(
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "tuning",
-                    "montecarlo",
-                    *BAD,
-                    "--coordinator",
-                    f"127.0.0.1:{port}",
-                    "--num-processes",
-                    "2",
-                    "--process-id",
-                    str(i),
-                ],
-                cwd=ROOT,
-                env=_env(),
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-        )
+        procs.append(_start(_cmd(["montecarlo", *BAD], 2, i, port)))
         time.sleep(3 if not procs[1:] else 0)
     res = _collect(procs, t0, 180)
     msgs = sorted(r[2].strip() for r in res)
@@ -441,47 +345,9 @@ def test_a_process_that_dies_stops_the_other(tmp_path):
     """Process 1's worker is killed mid-study: both exit with one line, in bounded time
     (the heartbeat timeout, 30 s, plus the chunk in flight)."""
     port = _port()
-    args = [
-        "montecarlo",
-        "--n",
-        "64",
-        "--t-final",
-        "5",
-        "--block",
-        "2",
-        "--chunk",
-        "8",
-        "--sens-n",
-        "0",
-        "--no-plots",
-        "--no-progress",
-        "--json",
-    ]
-    procs, t0 = [], time.monotonic()
-    for i in range(2):
-        procs.append(
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "tuning",
-                    *args,
-                    "--coordinator",
-                    f"127.0.0.1:{port}",
-                    "--num-processes",
-                    "2",
-                    "--process-id",
-                    str(i),
-                    "--out",
-                    str(tmp_path / f"d{i}"),
-                ],
-                cwd=ROOT,
-                env=_env(),
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-        )
+    args = ["montecarlo", *_mc_flags(64, 5, 2, 8), "--json"]
+    t0 = time.monotonic()
+    procs = [_start(_cmd([*args, "--out", str(tmp_path / f"d{i}")], 2, i, port)) for i in range(2)]
     deadline = time.monotonic() + 300
     while not os.path.exists(tmp_path / "d0" / "chunks" / "chunk_000000.npz"):
         assert time.monotonic() < deadline and procs[0].poll() is None

@@ -29,6 +29,13 @@ def _random_states(n, seed=0):
     return jnp.asarray(q), jnp.asarray(eta), jnp.asarray(tau)
 
 
+def _rolling_samples(Ky, seed, n=10):
+    """(params, the ideal rolling contact, n random (q, eta, tau) samples)."""
+    p = _params(Ky)
+    q, eta, tau = _random_states(n, seed=seed)
+    return p, D.Contact.ideal(p.r), list(zip(q, eta, tau, strict=True))
+
+
 def _contact(seed):
     rng = np.random.default_rng(seed)
     r = 0.096
@@ -122,13 +129,11 @@ def test_reduced_equals_constrained_and_multipliers_satisfy_eq9(Ky, slip):
 
 
 def test_constraint_forces_do_no_work():
-    p = _params(0.5)
-    q, eta, tau = _random_states(10, seed=2)
-    c = D.Contact.ideal(p.r)
-    for i in range(10):
-        qd = D.qdot(p, c, q[i], eta[i])
-        _, lam = D.constrained_accel(p, q[i], qd, tau[i])
-        assert abs(float(qd @ (D.constraint_matrix(p, q[i]).T @ lam))) < 1e-10 * (
+    p, c, samples = _rolling_samples(0.5, seed=2)
+    for q, eta, tau in samples:
+        qd = D.qdot(p, c, q, eta)
+        _, lam = D.constrained_accel(p, q, qd, tau)
+        assert abs(float(qd @ (D.constraint_matrix(p, q).T @ lam))) < 1e-10 * (
             1 + float(jnp.abs(lam).max())
         )
 
@@ -197,18 +202,16 @@ def test_power_balance_with_friction():
 
 
 def test_energy_rate_is_input_power_instantaneous():
-    p = _params(0.7)
-    q, eta, tau = _random_states(10, seed=5)
-    c = D.Contact.ideal(p.r)
-    for i in range(10):
-        etad = D.wheel_accel(p, c, eta[i], tau[i])
-        dq = D.qdot(p, c, q[i], eta[i])
+    p, c, samples = _rolling_samples(0.7, seed=5)
 
-        def T(qq, ee):
-            return D.kinetic_energy(p, qq, D.qdot(p, c, qq, ee))
+    def T(qq, ee):
+        return D.kinetic_energy(p, qq, D.qdot(p, c, qq, ee))
 
-        dT = jax.jvp(T, (q[i], eta[i]), (dq, etad))[1]
-        np.testing.assert_allclose(float(dT), float(tau[i] @ eta[i]), rtol=1e-10, atol=1e-10)
+    for q, eta, tau in samples:
+        etad = D.wheel_accel(p, c, eta, tau)
+        dq = D.qdot(p, c, q, eta)
+        dT = jax.jvp(T, (q, eta), (dq, etad))[1]
+        np.testing.assert_allclose(float(dT), float(tau @ eta), rtol=1e-10, atol=1e-10)
 
 
 def test_mirror_symmetry():

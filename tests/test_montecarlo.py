@@ -9,15 +9,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import subprocess
-import sys
 import textwrap
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import run_cli
+from helpers import python_json, run_cli
 
 import wmr_jax
 from tuning.store.files import load_npz
@@ -182,16 +180,7 @@ def test_sharded_over_four_host_devices_equals_one_device():
         JAX_ENABLE_X64="0",
         JAX_PLATFORMS="cpu",
     )
-    p = subprocess.run(
-        [sys.executable, "-c", SHARD_SCRIPT],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert p.returncode == 0, p.stderr[-2000:]
-    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out = python_json(SHARD_SCRIPT, cwd=ROOT, env=env, timeout=600)
     assert "'s': 4" in out["four_sharding"], out["four_sharding"]
     assert out["one"]["index"] == list(range(16))
     for k in ("avg_path_err_mm", "max_path_err_mm", "status"):

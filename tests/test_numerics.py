@@ -3,13 +3,12 @@
 
 import json
 import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import python_json
 
 import wmr_jax as W
 from wmr_jax import distributions as TS
@@ -170,15 +169,7 @@ print(json.dumps(out))
 
 def _study(x64: bool, paths, ctrls, t_final):
     env = {**os.environ, "JAX_ENABLE_X64": "1" if x64 else "0", "JAX_PLATFORMS": "cpu"}
-    p = subprocess.run(
-        [sys.executable, "-c", _STUDY, json.dumps([paths, ctrls, t_final])],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=1200,
-    )
-    assert p.returncode == 0, p.stderr[-2000:]
-    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out = python_json(_STUDY, json.dumps([paths, ctrls, t_final]), env=env, timeout=1200)
     assert out.pop("x64") is x64
     return out
 

@@ -19,6 +19,18 @@ def _residual(p, ref):
     return float(jnp.max(jnp.abs(jnp.einsum("tij,tj->ti", A, ref.qd))))
 
 
+def _assert_consistent(p, ref, td):
+    """The reference meets the constraints, and its qd and qdd are the time derivatives of
+    q and qd (central differences agree to O(td^2))."""
+    assert _residual(p, ref) < 1e-12
+    fd_q = (ref.q[2:] - ref.q[:-2]) / (2 * td)
+    fd_qd = (ref.qd[2:] - ref.qd[:-2]) / (2 * td)
+    scale_q = float(jnp.max(jnp.abs(ref.qd))) + 1
+    scale_qd = float(jnp.max(jnp.abs(ref.qdd))) + 1
+    assert float(jnp.max(jnp.abs(fd_q - ref.qd[1:-1]))) < 2e-3 * scale_q
+    assert float(jnp.max(jnp.abs(fd_qd - ref.qdd[1:-1]))) < 5e-3 * scale_qd
+
+
 @pytest.mark.parametrize("make", [paths.circle, paths.lawnmower, paths.figure8])
 def test_consistent_references_satisfy_constraints_and_derivatives(make):
     p = P()
@@ -26,14 +38,7 @@ def test_consistent_references_satisfy_constraints_and_derivatives(make):
     td = 0.05
     ref = path.sample(p, path.t_final, td)
     assert ref.q.shape == (int(round(path.t_final / td)) + 1, 5)
-    assert _residual(p, ref) < 1e-12
-    # qd and qdd are the time derivatives of q and qd (central differences, O(td^2))
-    fd_q = (ref.q[2:] - ref.q[:-2]) / (2 * td)
-    fd_qd = (ref.qd[2:] - ref.qd[:-2]) / (2 * td)
-    scale_q = float(jnp.max(jnp.abs(ref.qd))) + 1
-    scale_qd = float(jnp.max(jnp.abs(ref.qdd))) + 1
-    assert float(jnp.max(jnp.abs(fd_q - ref.qd[1:-1]))) < 2e-3 * scale_q
-    assert float(jnp.max(jnp.abs(fd_qd - ref.qdd[1:-1]))) < 5e-3 * scale_qd
+    _assert_consistent(p, ref, td)
 
 
 def test_circle_geometry():
@@ -157,14 +162,7 @@ def test_csv_path_is_constraint_consistent_with_exact_derivatives(d):
     assert path.name == "path_s_curve" and path.t_final == 45.0
     td = 0.05
     ref = path.sample(p, 45.0, td)
-    assert _residual(p, ref) < 1e-12
-    # qd, qdd are the derivatives of q, qd: central differences agree to O(td^2)
-    fd_q = (ref.q[2:] - ref.q[:-2]) / (2 * td)
-    fd_qd = (ref.qd[2:] - ref.qd[:-2]) / (2 * td)
-    scale_q = float(jnp.max(jnp.abs(ref.qd))) + 1
-    scale_qd = float(jnp.max(jnp.abs(ref.qdd))) + 1
-    assert float(jnp.max(jnp.abs(fd_q - ref.qd[1:-1]))) < 2e-3 * scale_q
-    assert float(jnp.max(jnp.abs(fd_qd - ref.qdd[1:-1]))) < 5e-3 * scale_qd
+    _assert_consistent(p, ref, td)
     # the reference passes through the waypoints
     data = np.loadtxt(
         os.path.join(EXAMPLES, "path_s_curve.csv"), delimiter=",", comments="#", skiprows=3

@@ -9,6 +9,8 @@ the dynamics invariants hold for every draw, not only for Drishti.
 - the kinetic-energy rate equals the input power tau . eta (constraint forces do no work).
 """
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -76,6 +78,24 @@ def _contact(p, c):
     return D.Contact(p.r * fr, p.r * fl_, p.r * dr, p.r * dl, vsk, vskd)
 
 
+class Forms(NamedTuple):
+    """Every form of the dynamics at one state (the scale of (9)'s terms last)."""
+
+    qd: jax.Array
+    etad: jax.Array
+    etad_mat: jax.Array
+    qdd_red: jax.Array
+    qdd_kkt: jax.Array
+    lam: jax.Array
+    M: jax.Array
+    V: jax.Array
+    A: jax.Array
+    S: jax.Array
+    eq9: jax.Array
+    Tdot: jax.Array
+    scale9: jax.Array
+
+
 @jax.jit
 def _all_forms(p, c, q, eta, tau):
     qd = D.qdot(p, c, q, eta)
@@ -89,24 +109,9 @@ def _all_forms(p, c, q, eta, tau):
     eq9 = M @ qdd_kkt + V - (D.input_matrix(M.dtype) @ tau - A.T @ lam)
     # dT/dt along the motion: d/ds T(q + s qd, qd + s qdd) at s = 0
     _, Tdot = jax.jvp(lambda a, b: D.kinetic_energy(p, a, b), (q, qd), (qd, qdd_red))
-    return dict(
-        qd=qd,
-        etad=etad,
-        etad_mat=etad_mat,
-        qdd_red=qdd_red,
-        qdd_kkt=qdd_kkt,
-        lam=lam,
-        M=M,
-        V=V,
-        A=A,
-        S=S,
-        eq9=eq9,
-        Tdot=Tdot,
-        scale9=jnp.abs(M) @ jnp.abs(qdd_kkt)
-        + jnp.abs(V)
-        + jnp.abs(A.T) @ jnp.abs(lam)
-        + jnp.sum(jnp.abs(tau)),
-    )
+    scale9 = jnp.abs(M) @ jnp.abs(qdd_kkt) + jnp.abs(V) + jnp.abs(A.T) @ jnp.abs(lam)
+    scale9 = scale9 + jnp.sum(jnp.abs(tau))
+    return Forms(qd, etad, etad_mat, qdd_red, qdd_kkt, lam, M, V, A, S, eq9, Tdot, scale9)
 
 
 def _eval(robot, state, contact):
@@ -114,7 +119,7 @@ def _eval(robot, state, contact):
         p = W.RobotParams.from_com(**robot)
         q, eta, tau = (jnp.asarray(x, jnp.float64) for x in state)
         c = _contact(p, contact)
-        out = {k: np.asarray(v) for k, v in _all_forms(p, c, q, eta, tau).items()}
+        out = Forms(*(np.asarray(v) for v in _all_forms(p, c, q, eta, tau)))
         return p, c, (np.asarray(q), np.asarray(eta), np.asarray(tau)), out
 
 
@@ -122,20 +127,20 @@ def _eval(robot, state, contact):
 @given(robots(), states(), contacts())
 def test_reduced_equals_matrix_and_kkt_forms(robot, state, contact):
     _, _, _, o = _eval(robot, state, contact)
-    scale = 1.0 + np.max(np.abs(o["etad"]))
-    np.testing.assert_allclose(o["etad"], o["etad_mat"], rtol=1e-9, atol=1e-9 * scale)
-    np.testing.assert_allclose(o["qdd_kkt"][3:5], o["etad"], rtol=1e-8, atol=1e-8 * scale)
-    qscale = 1.0 + np.max(np.abs(o["qdd_red"]))
-    np.testing.assert_allclose(o["qdd_kkt"], o["qdd_red"], rtol=1e-8, atol=1e-8 * qscale)
+    scale = 1.0 + np.max(np.abs(o.etad))
+    np.testing.assert_allclose(o.etad, o.etad_mat, rtol=1e-9, atol=1e-9 * scale)
+    np.testing.assert_allclose(o.qdd_kkt[3:5], o.etad, rtol=1e-8, atol=1e-8 * scale)
+    qscale = 1.0 + np.max(np.abs(o.qdd_red))
+    np.testing.assert_allclose(o.qdd_kkt, o.qdd_red, rtol=1e-8, atol=1e-8 * qscale)
 
 
 @SETTINGS
 @given(robots(), states(), contacts())
 def test_multipliers_satisfy_eq9_row_by_row(robot, state, contact):
     _, _, _, o = _eval(robot, state, contact)
-    assert np.all(np.isfinite(o["lam"]))
+    assert np.all(np.isfinite(o.lam))
     # each of the five rows of (9), relative to the size of its own terms
-    assert np.all(np.abs(o["eq9"]) <= 1e-9 * (1.0 + o["scale9"])), (o["eq9"], o["scale9"])
+    assert np.all(np.abs(o.eq9) <= 1e-9 * (1.0 + o.scale9)), (o.eq9, o.scale9)
 
 
 @SETTINGS
@@ -143,21 +148,21 @@ def test_multipliers_satisfy_eq9_row_by_row(robot, state, contact):
 def test_constraints_hold_and_null_space(robot, state, contact):
     p, c, _, o = _eval(robot, state, contact)
     a = np.asarray([float(c.v_sk), 0.0, 0.0])  # (6) carries the skid velocity
-    np.testing.assert_allclose(o["A"] @ o["qd"], a, atol=1e-10 * (1 + np.max(np.abs(o["qd"]))))
-    np.testing.assert_allclose(o["A"] @ o["S"], 0.0, atol=1e-12)
-    np.testing.assert_allclose(o["S"][3:5], np.eye(2), atol=0)
+    np.testing.assert_allclose(o.A @ o.qd, a, atol=1e-10 * (1 + np.max(np.abs(o.qd))))
+    np.testing.assert_allclose(o.A @ o.S, 0.0, atol=1e-12)
+    np.testing.assert_allclose(o.S[3:5], np.eye(2), atol=0)
 
 
 @SETTINGS
 @given(robots(), states())
 def test_mass_matrix_symmetric_positive_definite(robot, state):
     _, _, _, o = _eval(robot, state, None)
-    M = o["M"]
+    M = o.M
     np.testing.assert_array_equal(M, M.T)
     ev = np.linalg.eigvalsh(M)
     assert ev.min() > 0, ev
     # the reduced inertia H = S^T M S is positive definite too
-    assert np.linalg.eigvalsh(o["S"].T @ M @ o["S"]).min() > 0
+    assert np.linalg.eigvalsh(o.S.T @ M @ o.S).min() > 0
 
 
 @SETTINGS
@@ -166,5 +171,5 @@ def test_energy_rate_equals_input_power(robot, state):
     """Ideal contact, no friction: dT/dt = tau . eta (the constraint forces do no work)."""
     _, _, (q, eta, tau), o = _eval(robot, state, None)
     power = float(tau @ eta)
-    scale = 1.0 + float(np.abs(tau) @ np.abs(eta)) + abs(float(o["Tdot"]))
-    assert abs(float(o["Tdot"]) - power) <= 1e-9 * scale, (float(o["Tdot"]), power)
+    scale = 1.0 + float(np.abs(tau) @ np.abs(eta)) + abs(float(o.Tdot))
+    assert abs(float(o.Tdot) - power) <= 1e-9 * scale, (float(o.Tdot), power)

@@ -106,6 +106,18 @@ def check_number(
     return value
 
 
+def by_name(value, table: dict, cls: type, what: str):
+    """``value`` itself if it is a ``cls``, else the ``table`` entry of its name; anything
+    else is a ValueError naming ``what`` and the choices."""
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, str) and value in table:
+        return table[value]
+    article = "an" if cls.__name__[0] in "AEIOU" else "a"
+    names = " or ".join(repr(k) for k in table)
+    raise ValueError(f"{what} must be {names} (or {article} {cls.__name__}), got {value!r}")
+
+
 def check_finite(name: str, value) -> None:
     if not is_concrete(value):
         return

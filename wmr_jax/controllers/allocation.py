@@ -16,6 +16,7 @@ from typing import Callable
 
 import jax.numpy as jnp
 
+from .._util import by_name
 from ..dynamics import Contact, qddot, reduced_inertia, wheel_accel
 from ..params import RobotParams
 
@@ -115,10 +116,4 @@ ALLOCATIONS = {"weighted": WEIGHTED, "literal": LITERAL}
 
 def get(name) -> Allocation:
     """An ``Allocation`` from itself or its name 'weighted' | 'literal'."""
-    if isinstance(name, Allocation):
-        return name
-    if isinstance(name, str) and name in ALLOCATIONS:
-        return ALLOCATIONS[name]
-    raise ValueError(
-        f"unknown allocation {name!r}; choose from {sorted(ALLOCATIONS)} (or pass an Allocation)"
-    )
+    return by_name(name, ALLOCATIONS, Allocation, "allocation")

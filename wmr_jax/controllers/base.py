@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._util import _fmt, as_float, float_dtype, is_concrete
+from .._util import _fmt, as_float, by_name, float_dtype, is_concrete
 
 
 class Gains(NamedTuple):
@@ -124,11 +124,7 @@ SATURATIONS = {"smooth": SMOOTH, "hard": HARD}
 
 def saturation(kind) -> Saturation:
     """A ``Saturation`` from itself or its name 'smooth' | 'hard' (converted once, eagerly)."""
-    if isinstance(kind, Saturation):
-        return kind
-    if isinstance(kind, str) and kind in SATURATIONS:
-        return SATURATIONS[kind]
-    raise ValueError(f"sat must be 'smooth' or 'hard' (or a Saturation), got {kind!r}")
+    return by_name(kind, SATURATIONS, Saturation, "sat")
 
 
 def sat_fn(kind) -> Saturation:
