@@ -13,7 +13,8 @@ that names the flag, the file or the key, before any simulation: the functions t
 simulations or tuning are replaced by a tripwire (``WORK``), so a value that is accepted
 up to the work fails fast (and a good command line is checked to reach the tripwire).
 Files: each bad file must raise a ValueError naming the field/key (or the file) through the
-public loader; a bad Monte-Carlo chunk must be recomputed (``_load_chunk`` returns None).
+public loader; a bad Monte-Carlo chunk must be recomputed (``mc_chunks.load_chunk`` returns
+None).
 
 Counts: ``python -m pytest tests/test_bad_inputs.py -q -s -k counts``.
 """
@@ -37,8 +38,7 @@ import wmr_jax
 from tuning import cli
 from tuning.store import checkpoint as ckpt
 from tuning.store.files import load_npz, save_npz
-from tuning.studies import mc_outputs
-from tuning.studies import montecarlo as MC
+from tuning.studies import mc_chunks, mc_outputs
 from tuning.studies import stress as stress_study
 from tuning.tuners import harness
 from tuning.tuners.base import Context, StepInfo, Stopping
@@ -1283,7 +1283,7 @@ CHUNK_CASES = _chunk_cases()
 
 
 def _load_chunk(path):
-    return MC._load_chunk(path, CHUNK_START, CHUNK_COUNT, IDENT)
+    return mc_chunks.load_chunk(path, CHUNK_START, CHUNK_COUNT, IDENT)
 
 
 def test_chunk_good_is_used(tmp_path):

@@ -26,7 +26,6 @@ import numpy as np
 import wmr_jax
 from wmr_jax import Batch, Gains, Problem, RobotParams
 from wmr_jax import distributions as _dists
-from wmr_jax.summary import improvement, summarize
 
 from . import report as _report
 from .report import TuneResult
@@ -138,44 +137,22 @@ class RunOptions:
             )
 
 
-def robot_dict(p: RobotParams) -> dict:
-    return {f.name: float(getattr(p, f.name)) for f in dataclasses.fields(p)}
-
-
-def describe_problem(problem: Problem) -> dict:
-    """The configuration a problem was built from (JSON-able)."""
-    return {
-        "path": problem.path_name,
-        "spec": problem.spec._asdict(),
-        "t_final": problem.t_final,
-        "size_m": problem.size_m,
-        "div_bound_m": float(problem.div_bound),
-        "metrics_from_s": float(problem.metrics_from),
-        "nominal": robot_dict(problem.nominal),
-        "dtype": str(problem.q0.dtype),
-    }
-
-
-def _gains_dict(g: Gains) -> dict:
-    return {k: np.asarray(getattr(g, k), float).tolist() for k in Gains._fields}
-
-
 def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dict:
     dist = scenarios.resolve(problem.t_final)
     return {
-        "problem": describe_problem(problem),
+        "problem": _report.describe_problem(problem),
         "scenarios": {
             "distribution": dataclasses.asdict(dist),
             "n_train": scenarios.n_train,
             "n_heldout": scenarios.n_heldout,
             "n_test": scenarios.test_size,
             "seed": scenarios.seed,
-            "robot": None if scenarios.robot is None else robot_dict(scenarios.robot),
+            "robot": None if scenarios.robot is None else _report.robot_dict(scenarios.robot),
         },
         "tuner": {"name": tuner.name, **dataclasses.asdict(tuner)},
         "objective": dataclasses.asdict(objective),
         "search": {
-            "init": _gains_dict(param.base),
+            "init": _report.gains_dict(param.base),
             "bounds": [list(b) for b in param.bounds],
             "tune_w": param.tune_w,
             "names": param.names,
@@ -234,12 +211,11 @@ def tune(
     param = search.parameterization(problem.spec.controller)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     config = _config(problem, scenarios, tuner, objective, param, stopping, steps)
+    args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)
     if run.out is None:
         if run.resume:
             raise ValueError("RunOptions.resume needs RunOptions.out (the run to continue)")
-        return _tune(
-            problem, scenarios, tuner, objective, param, stopping, run, steps, config, None, t_start
-        )
+        return _tune(*args, None, t_start)
     writer = jax.process_index() == 0
     if run.resume and jax.process_count() > 1:
         raise ValueError(
@@ -249,19 +225,7 @@ def tune(
     with _dist.run_dir(
         lambda: RunDir(run.out, "tune", config, resume=run.resume, force=run.force, writer=writer)
     ) as rd:
-        return _tune(
-            problem,
-            scenarios,
-            tuner,
-            objective,
-            param,
-            stopping,
-            run,
-            steps,
-            config,
-            rd if writer else None,
-            t_start,
-        )
+        return _tune(*args, rd if writer else None, t_start)
 
 
 def _data(problem, hard, objective, param, train, heldout):
@@ -278,14 +242,7 @@ def _stress(run, hard, default, tuned, test):
     if not run.stress:
         return None
     rep = _stress_study.run(hard, {"default": default, "tuned": tuned}, test, run.stress)
-    w, m = rep["worst"], rep.get("delay_margin", {}).get("tuned")
-    fac = "undefined" if w["factor"] is None else f"{w['factor']:.1f}x"
-    rep["line"] = (
-        f"worst stress for the tuned gains: {w['name']} ({fac} better than default, "
-        f"{w['diverged']} diverged, torque TV {_report.ratio_text(w['tv_ratio'])} "
-        f"the default's); delay margin "
-        f"{'>= ' if m and m['at_least'] else ''}{1000 * m['delay_margin_s']:.0f} ms"
-    )
+    rep["line"] = _report.stress_line(rep)
     return rep
 
 
@@ -321,42 +278,19 @@ def _tune(
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
     tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
-    before, after = summarize(tb, tb["status"]), summarize(ta, ta["status"])
-    rep = {
-        "schema": 1,
-        "config": config,
-        "controller": problem.spec.controller,
-        "path": problem.path_name,
-        "td": problem.spec.td,
-        "t_final": problem.t_final,
-        "method": tuner.name,
-        "seed": scenarios.seed,
-        "dtype": str(problem.q0.dtype),
-        "n_train": scenarios.n_train,
-        "n_heldout": scenarios.n_heldout,
-        "n_test": scenarios.test_size,
-        "steps": steps,
-        "steps_done": int(rr.history.shape[0]),
-        "stop_reason": rr.stop_reason,
-        "test_default": before,
-        "test_tuned": after,
-        "improvement": improvement((tb, tb["status"]), (ta, ta["status"])),
-        "heldout_loss_default": heldout_loss(np.asarray(z0)),
-        "heldout_loss_tuned": rr.best_heldout,
-        "wall_clock_s": rr.elapsed_s,
-        "total_s": time.perf_counter() - t_start,
-        "simulations": int(rr.counters["sims"]),
-        "gradient_evaluations": int(rr.counters["grads"]),
-        "heldout_evaluations": int(rr.counters["heldout_evals"]),
-        "heldout_simulations": int(rr.counters["heldout_evals"]) * scenarios.n_heldout,
-        "nonfinite_steps": int(rr.counters["nonfinite"]),
-        "gains_default": _gains_dict(default),
-        "gains_tuned": _gains_dict(tuned),
-        "stress": _stress(run, hard, default, tuned, test),
-        "environment": _report.environment(),
-        "note": "test_* summarise the test scenarios (never used in tuning), hard saturation; "
-        "diverged scenarios are excluded from the statistics and counted",
-    }
+    rep = _report.tune_report(
+        config,
+        problem,
+        scenarios,
+        method=tuner.name,
+        steps=steps,
+        rr=rr,
+        default=(default, tb),
+        tuned=(tuned, ta),
+        heldout_loss_default=heldout_loss(np.asarray(z0)),
+        stress=_stress(run, hard, default, tuned, test),
+        t_start=t_start,
+    )
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
     if rd is not None:
         track = _tracks(hard, default, tuned, test) if run.plots else None

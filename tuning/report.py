@@ -7,16 +7,19 @@ code never switches the caller's backend.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import math
 import os
 import platform
+import time
 from typing import NamedTuple
 
 import numpy as np
 
 from wmr_jax import Gains
 from wmr_jax.io import gains_to_dict, load_gains
+from wmr_jax.summary import improvement, summarize
 
 from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
 from .studies.stress import plot as _stress_plot
@@ -43,6 +46,96 @@ class TuneResult(NamedTuple):
     @property
     def table(self) -> str:
         return table(self.report)
+
+
+def robot_dict(p) -> dict:
+    """A RobotParams as {field: float}."""
+    return {f.name: float(getattr(p, f.name)) for f in dataclasses.fields(p)}
+
+
+def describe_problem(problem) -> dict:
+    """The configuration a problem was built from (JSON-able)."""
+    return {
+        "path": problem.path_name,
+        "spec": problem.spec._asdict(),
+        "t_final": problem.t_final,
+        "size_m": problem.size_m,
+        "div_bound_m": float(problem.div_bound),
+        "metrics_from_s": float(problem.metrics_from),
+        "nominal": robot_dict(problem.nominal),
+        "dtype": str(problem.q0.dtype),
+    }
+
+
+def gains_dict(g: Gains) -> dict:
+    return {k: np.asarray(getattr(g, k), float).tolist() for k in Gains._fields}
+
+
+def stress_line(rep: dict) -> str:
+    """The stress report in one line: the tuned gains' worst point and delay margin."""
+    w, m = rep["worst"], rep.get("delay_margin", {}).get("tuned")
+    fac = "undefined" if w["factor"] is None else f"{w['factor']:.1f}x"
+    return (
+        f"worst stress for the tuned gains: {w['name']} ({fac} better than default, "
+        f"{w['diverged']} diverged, torque TV {ratio_text(w['tv_ratio'])} "
+        f"the default's); delay margin "
+        f"{'>= ' if m and m['at_least'] else ''}{1000 * m['delay_margin_s']:.0f} ms"
+    )
+
+
+def tune_report(
+    config,
+    problem,
+    scenarios,
+    *,
+    method,
+    steps,
+    rr,
+    default,
+    tuned,
+    heldout_loss_default,
+    stress,
+    t_start,
+) -> dict:
+    """What report.json holds. ``rr``: the harness's RunResult; ``default``, ``tuned``:
+    (gains, test metrics with 'status'); ``stress``: the stress report or None."""
+    (g0, tb), (g1, ta) = default, tuned
+    c = rr.counters
+    return {
+        "schema": 1,
+        "config": config,
+        "controller": problem.spec.controller,
+        "path": problem.path_name,
+        "td": problem.spec.td,
+        "t_final": problem.t_final,
+        "method": method,
+        "seed": scenarios.seed,
+        "dtype": str(problem.q0.dtype),
+        "n_train": scenarios.n_train,
+        "n_heldout": scenarios.n_heldout,
+        "n_test": scenarios.test_size,
+        "steps": steps,
+        "steps_done": int(rr.history.shape[0]),
+        "stop_reason": rr.stop_reason,
+        "test_default": summarize(tb, tb["status"]),
+        "test_tuned": summarize(ta, ta["status"]),
+        "improvement": improvement((tb, tb["status"]), (ta, ta["status"])),
+        "heldout_loss_default": heldout_loss_default,
+        "heldout_loss_tuned": rr.best_heldout,
+        "wall_clock_s": rr.elapsed_s,
+        "total_s": time.perf_counter() - t_start,
+        "simulations": int(c["sims"]),
+        "gradient_evaluations": int(c["grads"]),
+        "heldout_evaluations": int(c["heldout_evals"]),
+        "heldout_simulations": int(c["heldout_evals"]) * scenarios.n_heldout,
+        "nonfinite_steps": int(c["nonfinite"]),
+        "gains_default": gains_dict(g0),
+        "gains_tuned": gains_dict(g1),
+        "stress": stress,
+        "environment": environment(),
+        "note": "test_* summarise the test scenarios (never used in tuning), hard saturation; "
+        "diverged scenarios are excluded from the statistics and counted",
+    }
 
 
 def environment() -> dict:

@@ -313,6 +313,29 @@ def from_csv(
     import os
 
     fname = os.fspath(file)
+    header, rows, lines = _read_csv(fname)
+    a = np.asarray(rows, dtype=float).reshape(-1, 3)
+    col = {h: a[:, i] for i, h in enumerate(header)}
+    base = os.path.splitext(os.path.basename(fname))[0]
+    try:
+        return from_waypoints(
+            np.stack([col["x"], col["y"]], 1),
+            col["t"],
+            params=params,
+            v_max=v_max,
+            min_speed=min_speed,
+            wheel_rate_max=wheel_rate_max,
+            name=name or base,
+            size_m=size_m,
+            _label_row=lambda i: f"line {lines[int(i)]}",
+        )
+    except ValueError as e:
+        raise ValueError(f"path file {fname!r}: {str(e).removeprefix('path ')}") from None
+
+
+def _read_csv(fname: str):
+    """(header, the rows of numbers, the file's line number of each row) of a path CSV;
+    errors name the file and the line."""
     text = read_text(fname, "path file", encoding="utf-8-sig")
     rows, lines = [], []
     header = None
@@ -345,20 +368,4 @@ def from_csv(
         lines.append(ln)
     if header is None:
         raise ValueError(f"path file {fname!r} is empty (no header t,x,y)")
-    a = np.asarray(rows, dtype=float).reshape(-1, 3)
-    col = {h: a[:, i] for i, h in enumerate(header)}
-    base = os.path.splitext(os.path.basename(fname))[0]
-    try:
-        return from_waypoints(
-            np.stack([col["x"], col["y"]], 1),
-            col["t"],
-            params=params,
-            v_max=v_max,
-            min_speed=min_speed,
-            wheel_rate_max=wheel_rate_max,
-            name=name or base,
-            size_m=size_m,
-            _label_row=lambda i: f"line {lines[int(i)]}",
-        )
-    except ValueError as e:
-        raise ValueError(f"path file {fname!r}: {str(e).removeprefix('path ')}") from None
+    return header, rows, lines

@@ -69,34 +69,8 @@ def golden_vectors(
         nominal64 = RobotParams(**nom)
         g64 = Gains(*(jnp.asarray(gv[k], jnp.float64) for k in Gains._fields))
         ctrl = _ctrl.make(controller_name, nominal64, td, sat=sat, alloc=alloc)
-        obs, (rq, rqd, rqdd) = _inputs(nominal64, n, seed, td)
-        tau_prev = np.zeros(2)
-        state = ctrl.init(Obs(jnp.asarray(obs[0][0]), jnp.asarray(obs[0][1]), jnp.zeros(2)))
-        step = jax.jit(ctrl.step)
-        steps = []
-        for k in range(n):
-            q, qd = obs[k + 1]
-            tau, state = step(
-                state,
-                Obs(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau_prev)),
-                RefSample(jnp.asarray(rq[k]), jnp.asarray(rqd[k]), jnp.asarray(rqdd[k])),
-                g64,
-            )
-            leaves = [np.ravel(np.asarray(a, float)) for a in jax.tree_util.tree_leaves(state)]
-            flat = np.concatenate(leaves) if leaves else np.zeros(0)
-            steps.append(
-                {
-                    "q": q.tolist(),
-                    "qd": qd.tolist(),
-                    "tau_prev": tau_prev.tolist(),
-                    "ref_q": rq[k].tolist(),
-                    "ref_qd": rqd[k].tolist(),
-                    "ref_qdd": rqdd[k].tolist(),
-                    "tau": np.asarray(tau, float).tolist(),
-                    "state": flat.tolist(),
-                }
-            )
-            tau_prev = np.asarray(tau, float)
+        obs, refs = _inputs(nominal64, n, seed, td)
+        steps = _steps(ctrl, g64, obs, refs, n)
     for s in steps:
         if not all(math.isfinite(v) for key in s for v in s[key]):
             raise ValueError(
@@ -113,6 +87,40 @@ def golden_vectors(
         "steps": steps,
         "state_size": len(steps[0]["state"]),
     }
+
+
+def _steps(ctrl, g64, obs, refs, n: int) -> list:
+    """The ``n`` controller steps from ``obs[0]`` (float64: call with x64 enabled), each as
+    its inputs, its torque and its state's leaves, flattened."""
+    rq, rqd, rqdd = refs
+    tau_prev = np.zeros(2)
+    state = ctrl.init(Obs(jnp.asarray(obs[0][0]), jnp.asarray(obs[0][1]), jnp.zeros(2)))
+    step = jax.jit(ctrl.step)
+    steps = []
+    for k in range(n):
+        q, qd = obs[k + 1]
+        tau, state = step(
+            state,
+            Obs(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau_prev)),
+            RefSample(jnp.asarray(rq[k]), jnp.asarray(rqd[k]), jnp.asarray(rqdd[k])),
+            g64,
+        )
+        leaves = [np.ravel(np.asarray(a, float)) for a in jax.tree_util.tree_leaves(state)]
+        flat = np.concatenate(leaves) if leaves else np.zeros(0)
+        steps.append(
+            {
+                "q": q.tolist(),
+                "qd": qd.tolist(),
+                "tau_prev": tau_prev.tolist(),
+                "ref_q": rq[k].tolist(),
+                "ref_qd": rqd[k].tolist(),
+                "ref_qdd": rqdd[k].tolist(),
+                "tau": np.asarray(tau, float).tolist(),
+                "state": flat.tolist(),
+            }
+        )
+        tau_prev = np.asarray(tau, float)
+    return steps
 
 
 def _content(gains: Gains, td: float, nominal: RobotParams, golden: dict) -> dict:

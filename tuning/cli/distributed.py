@@ -88,16 +88,29 @@ def _reason(fatal: list[str]) -> str:
 
 
 def supervise(command: str, argv: list, timeout_s: float) -> int:
-    env = dict(os.environ, **{CHILD_ENV: "1"})
+    """Run ``python -m tuning ARGV`` as a child, pass its output on (without the runtime's
+    log noise), and turn its end into this process's exit code and one error line."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "tuning", *argv],
-        env=env,
+        env=dict(os.environ, **{CHILD_ENV: "1"}),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         errors="replace",
     )
     state = {"joined": False, "error_line": 0, "fatal": []}
+    threads = _pumps(proc, command, state)
+    early = _wait(proc, command, state, timeout_s, threads[0])
+    if early is not None:
+        return early
+    for t in threads:
+        t.join(10)
+    return _exit_code(command, proc.returncode, state)
+
+
+def _pumps(proc, command: str, state: dict) -> tuple:
+    """Threads passing the child's stdout and stderr on; stderr also sets ``state``
+    (joined, the error line's kind, the runtime's fatal log lines)."""
 
     def pump_out():  # gloo announces its connections on stdout, which may be --json
         for line in proc.stdout:
@@ -121,17 +134,22 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
             sys.stderr.write(line)
             sys.stderr.flush()
 
-    t = threading.Thread(target=pump, daemon=True)
-    t.start()
-    t_out = threading.Thread(target=pump_out, daemon=True)
-    t_out.start()
+    threads = tuple(threading.Thread(target=f, daemon=True) for f in (pump, pump_out))
+    for t in threads:
+        t.start()
+    return threads
+
+
+def _wait(proc, command: str, state: dict, timeout_s: float, t_err) -> int | None:
+    """Wait for the child; an exit code when it never joined in time (2) or on Ctrl-C
+    (130), else None."""
     deadline = time.monotonic() + timeout_s + STARTUP_SLACK_S
     try:
         while proc.poll() is None:
             if not state["joined"] and time.monotonic() > deadline:
                 proc.kill()
                 proc.wait()
-                t.join(5)
+                t_err.join(5)
                 print(
                     f"wmr {command}: error: did not join the distributed run within "
                     f"{timeout_s:g} s (+{STARTUP_SLACK_S:g} s start-up): check --coordinator, "
@@ -144,9 +162,12 @@ def supervise(command: str, argv: list, timeout_s: float) -> int:
         proc.send_signal(signal.SIGINT)
         proc.wait()
         return 130
-    t.join(10)
-    t_out.join(10)
-    rc = proc.returncode
+    return None
+
+
+def _exit_code(command: str, rc: int, state: dict) -> int:
+    """The exit code for the child's return code ``rc``, with one error line when the
+    runtime (not the command) ended it."""
     if rc >= 0:  # the child's own exit (its error line or traceback went through)
         return rc
     if rc == -signal.SIGTERM:

@@ -23,7 +23,6 @@ configuration), checked on load; the directory is locked while the study runs.
 from __future__ import annotations
 
 import dataclasses
-import io
 import os
 import time
 from typing import Callable
@@ -38,9 +37,10 @@ from wmr_jax import distributions as _dists
 from wmr_jax.controllers.base import Gains
 
 from ..store import distributed as _dist
-from ..store.files import load_npz, save_npz, write_json
+from ..store.files import save_npz, write_json
 from ..store.progress import Progress
 from ..store.rundir import RunDir
+from . import mc_chunks as _chunks
 from . import mc_outputs as _out
 from .mc_outputs import METRIC_KEYS, SENS_PARAMS  # noqa: F401 (re-exported)
 
@@ -229,67 +229,6 @@ def run_chunk(fn, start: int, size: int, block: int, mesh: Mesh) -> dict:
 
 
 # ------------------------------------------------------------------------------ files
-def _chunk_path(out_dir: str, c: int) -> str:
-    return os.path.join(out_dir, "chunks", f"chunk_{c:06d}.npz")
-
-
-def _chunk_keys() -> tuple:
-    """The arrays of a finished chunk (what ``chunk_function`` returns)."""
-    return (
-        METRIC_KEYS + ("status", "t_fail", "index") + tuple("param_" + k for k in _dists.TABLE_KEYS)
-    )
-
-
-def _load_chunk(path: str, start: int, count: int, ident: str):
-    """A finished chunk of this study, or None when missing, unreadable, another study's
-    or not of the chunk layout (every key of ``_chunk_keys``, each a numeric array of
-    length ``count``, index = start .. start+count-1, status codes of ``Status``); it is
-    then recomputed."""
-    if not os.path.isfile(path):
-        return None
-    try:
-        d = load_npz(path)
-    except ValueError:
-        return None
-    if str(d.pop("identity", "")) != ident:
-        return None
-    out = {}
-    for k in _chunk_keys():
-        v = d.get(k)
-        if (
-            v is None
-            or v.shape != (count,)
-            or v.dtype == bool
-            or not np.issubdtype(v.dtype, np.number)
-        ):
-            return None
-        out[k] = v
-    if (
-        not np.issubdtype(out["status"].dtype, np.integer)
-        or not np.isin(out["status"], [int(s) for s in wmr_jax.status.Status]).all()
-    ):
-        return None
-    if not np.array_equal(out["index"], np.arange(start, start + count)):
-        return None
-    return out
-
-
-def _load_shared(path: str, start: int, count: int, ident: str):
-    """``_load_chunk`` as process 0 sees it, on every process (one process: itself), so
-    all processes agree on what to compute and only process 0 reads the directory."""
-    if jax.process_count() == 1:
-        return _load_chunk(path, start, count, ident)
-    data = None
-    if jax.process_index() == 0:
-        d = _load_chunk(path, start, count, ident)
-        if d is not None:
-            buf = io.BytesIO()
-            np.savez(buf, **d)
-            data = buf.getvalue()
-    data = _dist.broadcast_bytes(data)
-    return None if data is None else dict(load_npz(io.BytesIO(data)))
-
-
 def estimate(study: Study, n_dev: int = 1, rate: float = 4e6) -> dict:
     """Host memory [bytes] the results need and a rough time [s] at ``rate`` RK4
     substeps/s per device (this 2-core machine does 4-7 M/s in float32)."""
@@ -359,7 +298,6 @@ def run_study(
 def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est):
     n_dev = mesh.devices.size
     size = chunk_size(study, n_dev)
-    n_chunks = -(-study.n // size)
     writer = jax.process_index() == 0
     t_start = time.perf_counter()
     bar = Progress(study.n, "montecarlo", progress)
@@ -370,26 +308,10 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     prob, fn, t_compile = compile_chunk(study, mesh, size)
     _dist.barrier("chunk function compiled")  # chunks_s times the same work on every process
     t_after_compile, cpu_after_compile = time.perf_counter(), time.process_time()
-    chunks, done, computed = [], 0, 0
-    for c in range(n_chunks):
-        start = c * size
-        count = min(size, study.n - start)
-        d = None
-        if rd is not None and resume:
-            d = _load_shared(_chunk_path(rd.path, c), start, count, rd.identity)
-        if d is None:
-            if stop_after is not None and computed >= stop_after:
-                bar.close()
-                return None
-            full = run_chunk(fn, start, size, study.block, mesh)
-            d = {k: v[:count] for k, v in full.items()}
-            if rd is not None and writer:
-                save_npz(_chunk_path(rd.path, c), dict(d, identity=np.array(rd.identity)))
-            computed += 1
-        chunks.append(d)
-        done += count
-        bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
-    bar.close()
+    done = _chunks_of(study, rd, resume, fn, size, mesh, bar, stop_after)
+    if done is None:
+        return None
+    chunks, computed = done
     t_run = time.perf_counter() - t_after_compile
     cpu_run = time.process_time() - cpu_after_compile  # this process's threads, all cores
     t0 = time.perf_counter()
@@ -421,3 +343,31 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     if rd is not None and writer:
         write_json(os.path.join(rd.path, "timing.json"), timing)
     return dict(summary, timing=timing)
+
+
+def _chunks_of(study, rd, resume, fn, size, mesh, bar, stop_after):
+    """(every chunk's results, how many were computed rather than read back), or None
+    once ``stop_after`` chunks were computed; process 0 writes each computed chunk."""
+    n_chunks = -(-study.n // size)
+    chunks, done, computed = [], 0, 0
+    for c in range(n_chunks):
+        start = c * size
+        count = min(size, study.n - start)
+        d = None
+        if rd is not None and resume:
+            d = _chunks.load_shared(_chunks.chunk_path(rd.path, c), start, count, rd.identity)
+        if d is None:
+            if stop_after is not None and computed >= stop_after:
+                bar.close()
+                return None
+            full = run_chunk(fn, start, size, study.block, mesh)
+            d = {k: v[:count] for k, v in full.items()}
+            if rd is not None and jax.process_index() == 0:
+                d_id = dict(d, identity=np.array(rd.identity))
+                save_npz(_chunks.chunk_path(rd.path, c), d_id)
+            computed += 1
+        chunks.append(d)
+        done += count
+        bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
+    bar.close()
+    return chunks, computed

@@ -288,23 +288,10 @@ def check(
 
 
 def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
-    worst = {
-        k: max(r[f"cond27_{k}"] for r in rows)
-        for k in ("full_norm", "full_radius", "reduced_norm", "reduced_radius")
-    }
-    # samples from before a divergence count too: they are what the estimate saw
-    delta_all = np.full(5, np.nan)
-    for r in rows:
-        delta_all = np.fmax(delta_all, np.asarray(r["delta"]))
+    delta_all, delta = _delta(rows)
     fail27 = [r["index"] for r in rows if not (r["holds_27_full"] and r["holds_27_reduced"])]
     fail36 = [r["index"] for r in rows if not all(r["holds_36"])]
     diverged = [r["index"] for r in rows if r["status"] != "ok"]
-    worst_delta_scen = [
-        None
-        if np.isnan(delta_all[j])
-        else max(rows, key=lambda r: np.nan_to_num(r["delta"][j], nan=-1.0))["index"]
-        for j in range(5)
-    ]
     spec = problem.spec
     return {
         "path": problem.path_name,
@@ -321,28 +308,8 @@ def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
         "nominal_mass_kg": float(problem.nominal.m),
         "gains": {k: np.asarray(getattr(g, k), dtype=float).tolist() for k in g._fields},
         "coords": list(COORDS),
-        "condition_27": {
-            "full_5x5": {
-                "worst_norm": worst["full_norm"],
-                "worst_spectral_radius": worst["full_radius"],
-                "holds": worst["full_norm"] < 1.0,
-                "what": "max over scenarios and samples of ||I - M^-1(q) M_hat(q)||_2, "
-                "true M with payload at t",
-            },
-            "reduced_2x2": {
-                "worst_norm": worst["reduced_norm"],
-                "worst_spectral_radius": worst["reduced_radius"],
-                "holds": worst["reduced_norm"] < 1.0,
-                "what": "||I - H^-1 H_hat||_2, H = S^T M S (true, contact radii), "
-                "H_hat the allocation's nominal reduced inertia",
-            },
-        },
-        "delta": {
-            "per_coordinate": delta_all.tolist(),
-            "worst_scenario": worst_delta_scen,
-            "what": "max_k |xi_{k+1} - xi_k| per coordinate over all scenarios (samples "
-            "before a divergence), xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}",
-        },
+        "condition_27": _condition_27(rows),
+        "delta": delta,
         "condition_36": {
             "psi": psi.tolist(),
             "margin": (need - delta_all).tolist(),
@@ -352,4 +319,48 @@ def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
         "failing": {"condition_27": fail27, "condition_36": fail36, "diverged": diverged},
         "holds": not (fail27 or fail36 or diverged),
         "per_scenario": rows,
+    }
+
+
+def _condition_27(rows) -> dict:
+    """(27) in the printed 5x5 form and the reduced 2x2 form: the worst over the rows."""
+    worst = {
+        k: max(r[f"cond27_{k}"] for r in rows)
+        for k in ("full_norm", "full_radius", "reduced_norm", "reduced_radius")
+    }
+    return {
+        "full_5x5": {
+            "worst_norm": worst["full_norm"],
+            "worst_spectral_radius": worst["full_radius"],
+            "holds": worst["full_norm"] < 1.0,
+            "what": "max over scenarios and samples of ||I - M^-1(q) M_hat(q)||_2, "
+            "true M with payload at t",
+        },
+        "reduced_2x2": {
+            "worst_norm": worst["reduced_norm"],
+            "worst_spectral_radius": worst["reduced_radius"],
+            "holds": worst["reduced_norm"] < 1.0,
+            "what": "||I - H^-1 H_hat||_2, H = S^T M S (true, contact radii), "
+            "H_hat the allocation's nominal reduced inertia",
+        },
+    }
+
+
+def _delta(rows):
+    """(the TDE error delta (32) per coordinate, worst over the rows; its report entry)."""
+    # samples from before a divergence count too: they are what the estimate saw
+    delta_all = np.full(5, np.nan)
+    for r in rows:
+        delta_all = np.fmax(delta_all, np.asarray(r["delta"]))
+    worst_delta_scen = [
+        None
+        if np.isnan(delta_all[j])
+        else max(rows, key=lambda r: np.nan_to_num(r["delta"][j], nan=-1.0))["index"]
+        for j in range(5)
+    ]
+    return delta_all, {
+        "per_coordinate": delta_all.tolist(),
+        "worst_scenario": worst_delta_scen,
+        "what": "max_k |xi_{k+1} - xi_k| per coordinate over all scenarios (samples "
+        "before a divergence), xi_k = (qd_k - qd_{k-1})/td - G(q_k) tau_{k-1}",
     }

@@ -106,6 +106,89 @@ def _resume(path, out_dir, meta, method, z0, steps: int, width: int, counters: d
     )
 
 
+class _Run:
+    """The harness's own state of one run (what its checkpoint arrays h_* hold)."""
+
+    def __init__(
+        self,
+        width,
+        counters,
+        best_z,
+        best_val=math.inf,
+        since=0,
+        history=None,
+        stop=None,
+        elapsed0=0.0,
+    ):
+        self.width, self.counters = width, counters
+        self.best_z, self.best_val, self.since = best_z, best_val, since
+        self.history = [] if history is None else history
+        self.stop, self.elapsed0, self.t0 = stop, elapsed0, time.perf_counter()
+
+    def elapsed(self) -> float:
+        return self.elapsed0 + (time.perf_counter() - self.t0)
+
+    def history_array(self) -> np.ndarray:
+        return np.asarray(self.history, float).reshape(-1, self.width)
+
+    def arrays(self, k_next: int) -> dict:
+        """The h_* arrays of a checkpoint taken before step ``k_next``."""
+        harness = {
+            "k_next": k_next,
+            "elapsed": self.elapsed(),
+            "best_z": self.best_z,
+            "best_val": self.best_val,
+            "since": self.since,
+            "history": self.history_array(),
+            "stop": self.stop or "",
+        }
+        harness.update({f"c_{k}": v for k, v in self.counters.items()})
+        return harness
+
+    def step(self, k: int, info, heldout_loss, o: Stopping, last: bool) -> float:
+        """Count step ``k``'s work, score it on the held-out batch when due (keeping the
+        best, counting towards early stopping), stop after too many non-finite retries,
+        and append its history row. Returns its held-out loss (NaN when not scored)."""
+        c = self.counters
+        c["sims"] += info.sims
+        c["grads"] += info.grads
+        c["nonfinite"] += info.nonfinite
+        c["retries_in_row"] = c["retries_in_row"] + 1 if info.nonfinite else 0
+        held = math.nan
+        if (k % o.eval_every == 0 or last) and math.isfinite(info.train):
+            held = float(heldout_loss(info.z))
+            c["heldout_evals"] += 1
+            if math.isfinite(held) and held < self.best_val * (1 - o.min_delta):
+                self.best_z, self.best_val, self.since = np.asarray(info.z), held, 0
+            else:
+                self.since += 1
+                if self.since >= o.patience:
+                    self.stop = "early stopping"
+        if c["retries_in_row"] >= o.max_retries:
+            self.stop = "non-finite"
+        row = [k, info.train, held, info.grad_norm, self.elapsed(), c["sims"], c["nonfinite"]]
+        self.history.append(row + list(np.asarray(info.z, float).ravel()))
+        return held
+
+
+def _start(method, z0, heldout_loss, width: int, steps: int, resume_from, out_dir, meta):
+    """(the run's state, the first step, the method's state): resumed from the checkpoint
+    ``resume_from`` when given, else fresh."""
+    counters = {"sims": 0, "grads": 0, "nonfinite": 0, "heldout_evals": 0, "retries_in_row": 0}
+    if resume_from is not None:
+        k0, elapsed0, best_z, best_val, since, history, stop, state = _resume(
+            resume_from, out_dir, meta, method, z0, steps, width, counters
+        )
+        return _Run(width, counters, best_z, best_val, since, history, stop, elapsed0), k0, state
+    run_state = _Run(width, counters, np.asarray(z0))
+    if not method.cfg.gradient:
+        # gradient-free candidates never include the start: score it too, so a short
+        # search never returns gains worse on the held-out batch than it started from
+        run_state.best_val = float(heldout_loss(np.asarray(z0)))
+        counters["heldout_evals"] += 1
+    return run_state, 0, method.init(z0)
+
+
 def run(
     method,
     ctx: Context,
@@ -130,95 +213,30 @@ def run(
     width = len(HISTORY_COLUMNS) + int(np.asarray(z0).size)
     meta = json.loads(canonical_json(meta or {}))  # as stored: plain JSON types
     path = None if out_dir is None else f"{out_dir}/{ckpt.FILENAME}"
-    counters = {"sims": 0, "grads": 0, "nonfinite": 0, "heldout_evals": 0, "retries_in_row": 0}
-    history: list = []
-    best_z, best_val, since = np.asarray(z0), math.inf, 0
-    k0, elapsed0, stop = 0, 0.0, None
-    state = None
-    if resume and path is not None and ckpt.exists(out_dir):
-        r = _resume(path, out_dir, meta, method, z0, ctx.steps, width, counters)
-        k0, elapsed0, best_z, best_val, since, history, stop, state = r
-    if state is None:
-        state = method.init(z0)
-        if not method.cfg.gradient:
-            # gradient-free candidates never include the start: score it too, so a short
-            # search never returns gains worse on the held-out batch than it started from
-            best_val = float(heldout_loss(np.asarray(z0)))
-            counters["heldout_evals"] += 1
+    resume_from = path if resume and path is not None and ckpt.exists(out_dir) else None
+    st, k0, state = _start(method, z0, heldout_loss, width, ctx.steps, resume_from, out_dir, meta)
 
     def save(k_next):
-        if path is None:
-            return
-        harness = {
-            "k_next": k_next,
-            "elapsed": elapsed0 + (time.perf_counter() - t0),
-            "best_z": best_z,
-            "best_val": best_val,
-            "since": since,
-            "history": np.asarray(history, float).reshape(-1, width),
-            "stop": stop or "",
-        }
-        harness.update({f"c_{k}": v for k, v in counters.items()})
-        ckpt.save(path, meta, harness, method.to_arrays(state))
+        if path is not None:
+            ckpt.save(path, meta, st.arrays(k_next), method.to_arrays(state))
 
     bar = TuneProgress(ctx.steps, label, progress, start=k0)
-    t0 = time.perf_counter()
+    st.t0 = time.perf_counter()
     k = k0
-    while stop is None and k < ctx.steps:
-        if o.budget_s is not None and elapsed0 + time.perf_counter() - t0 >= o.budget_s:
-            stop = "budget"
+    while st.stop is None and k < ctx.steps:
+        if o.budget_s is not None and st.elapsed() >= o.budget_s:
+            st.stop = "budget"
             break
         state, info = method.step(state, k)
-        counters["sims"] += info.sims
-        counters["grads"] += info.grads
-        counters["nonfinite"] += info.nonfinite
-        counters["retries_in_row"] = counters["retries_in_row"] + 1 if info.nonfinite else 0
-        held = math.nan
-        last = k == ctx.steps - 1
-        if (k % o.eval_every == 0 or last) and math.isfinite(info.train):
-            held = float(heldout_loss(info.z))
-            counters["heldout_evals"] += 1
-            if math.isfinite(held) and held < best_val * (1 - o.min_delta):
-                best_z, best_val, since = np.asarray(info.z), held, 0
-            else:
-                since += 1
-                if since >= o.patience:
-                    stop = "early stopping"
-        if counters["retries_in_row"] >= o.max_retries:
-            stop = "non-finite"
-        el = elapsed0 + time.perf_counter() - t0
-        history.append(
-            [
-                k,
-                info.train,
-                held,
-                info.grad_norm,
-                el,
-                counters["sims"],
-                counters["nonfinite"],
-                *np.asarray(info.z, float).ravel(),
-            ]
-        )
-        bar.update(k, info.train, held, best_val)
+        held = st.step(k, info, heldout_loss, o, last=k == ctx.steps - 1)
+        bar.update(k, info.train, held, st.best_val)
         k += 1
-        if stop is not None or k % o.checkpoint_every == 0 or k == ctx.steps:
+        if st.stop is not None or k % o.checkpoint_every == 0 or k == ctx.steps:
             save(k)
         if callback is not None:
             callback(k - 1, info, held)
     bar.close()
-    if stop is None:
-        stop = "steps"
-    if stop == "budget":  # resumable with a larger budget
-        stop = None
-        save(k)
-        stop = "budget"
-    else:
-        save(k)
-    return RunResult(
-        best_z,
-        best_val,
-        np.asarray(history, float).reshape(-1, width),
-        counters,
-        stop,
-        elapsed0 + time.perf_counter() - t0,
-    )
+    stop = st.stop or "steps"
+    st.stop = None if stop == "budget" else stop  # a budget stop stays resumable
+    save(k)
+    return RunResult(st.best_z, st.best_val, st.history_array(), st.counters, stop, st.elapsed())
