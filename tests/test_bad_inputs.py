@@ -973,7 +973,7 @@ READERS = {
     "robot": (wmr_jax.RobotParams.from_toml, ".toml", "cannot read robot file", True),
     "path": (wmr_jax.paths.from_csv, ".csv", "cannot read path file", True),
     "stress": (stress_study.load_grid, ".toml", "cannot read stress grid", True),
-    "checkpoint": (ckpt.load, ".npz", "", True),
+    "checkpoint": (ckpt.load, ".npz", "cannot read checkpoint", True),
 }
 BAD_FILE_CASES = [  # (reader, id, bytes, text)
     *(("gains", *c) for c in GAINS_FILE_CASES),
