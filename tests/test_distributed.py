@@ -88,7 +88,9 @@ def _run(cmd, timeout=TIMEOUT):
 
 
 def _all_ok(res):
-    _all_ok(res)
+    """Every process of ``res`` (see ``_collect``) exited 0."""
+    for rc, _, err, _ in res:
+        assert rc == 0, err[-2000:]
 
 
 def _wmr(n, args, *, port=None, timeout=TIMEOUT, per_process=None):
