@@ -45,10 +45,7 @@ def _read(path):
 MODULES = sorted(_modules())
 # Modules another branch is changing now (performance work on main): expected to fail until
 # that work splits the function or states its reason; strict, so the entry must go then.
-PENDING = {
-    "wmr_jax/sim.py": "simulate: 92 lines without the marker; sim.py is being changed for "
-    "performance on main",
-}
+PENDING = {}
 
 
 def test_the_walk_finds_the_packages():

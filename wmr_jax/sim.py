@@ -72,6 +72,62 @@ def _compiled(spec: Spec, plant_b: bool, gains_b: bool, scen_b: bool):
     return jax.jit(f)
 
 
+def _models(params, nominal, gains, scenario):
+    """The run's (params, nominal, gains, scenario): types checked, defaults filled in
+    (Drishti, the default gains, the ideal plant), values validated."""
+    for name, p in (
+        ("params", params),
+        ("nominal", nominal),
+        ("gains", gains),
+        ("scenario", scenario),
+    ):
+        want = {"gains": Gains, "scenario": Scenario}.get(name, RobotParams)
+        if p is not None and not isinstance(p, want):
+            raise ValueError(f"{name} must be a wmr_jax.{want.__name__}, got {type(p).__name__}")
+    params = RobotParams.drishti() if params is None else params.validate()
+    nominal = RobotParams.drishti() if nominal is None else nominal.validate()
+    gains = _ctrl.gains() if gains is None else _ctrl.validate_gains(gains)
+    scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
+    return params, nominal, gains, scenario
+
+
+def _initial_state(ref, q0, eta0):
+    """(q0, eta0): the reference's start where not given; shapes (5,), (2,) and finite."""
+    q0 = ref.q[0] if q0 is None else as_float(q0, "q0")
+    eta0 = ref.qd[0, 3:5] if eta0 is None else as_float(eta0, "eta0")
+    if q0.shape != (5,) or eta0.shape != (2,):
+        raise ValueError(
+            f"q0 must have shape (5,) and eta0 shape (2,), got {q0.shape}, {eta0.shape}"
+        )
+    for name, v in (("q0", q0), ("eta0", eta0)):
+        if is_concrete(v) and not bool(jnp.all(jnp.isfinite(v))):
+            raise ValueError(f"{name} must be finite, got {v}")
+    return q0, eta0
+
+
+def _run(spec, params, nominal, gains, scenario, ref, q0, eta0, div_bound, metrics_from):
+    """The compiled closed loop for the batch axes the inputs carry, called."""
+    plant_b = _batched(params.m, 0)
+    gains_b = _batched(gains.lam, 1)
+    scen_b = _batched(scenario.tau_max, 1)
+    if plant_b and scen_b and params.m.shape[0] != scenario.tau_max.shape[0]:
+        raise ValueError("batched params and scenarios must have the same batch size")
+    f = _compiled(spec, plant_b, gains_b, scen_b)
+    dt = float_dtype()
+    res = f(
+        params,
+        nominal,
+        gains,
+        scenario,
+        ref,
+        q0,
+        eta0,
+        jnp.asarray(div_bound, dt),
+        jnp.asarray(metrics_from, dt),
+    )
+    return res
+
+
 def simulate(
     path: Path | str = "circle",
     controller: str = "smctd",
@@ -116,19 +172,7 @@ def simulate(
     if t_final < td:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     div_bound = check_time_step("div_bound", div_bound)
-    for name, p in (
-        ("params", params),
-        ("nominal", nominal),
-        ("gains", gains),
-        ("scenario", scenario),
-    ):
-        want = {"gains": Gains, "scenario": Scenario}.get(name, RobotParams)
-        if p is not None and not isinstance(p, want):
-            raise ValueError(f"{name} must be a wmr_jax.{want.__name__}, got {type(p).__name__}")
-    params = RobotParams.drishti() if params is None else params.validate()
-    nominal = RobotParams.drishti() if nominal is None else nominal.validate()
-    gains = _ctrl.gains() if gains is None else _ctrl.validate_gains(gains)
-    scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
+    params, nominal, gains, scenario = _models(params, nominal, gains, scenario)
     check_delay(scenario.actuator, td)
     spec = Spec.for_scenario(
         scenario, controller=controller, sat=sat, alloc=alloc, td=td, substeps=substeps, save=save
@@ -136,33 +180,8 @@ def simulate(
     _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
     if ref is None:
         ref = path.sample(nominal, t_final, td)
-    q0 = ref.q[0] if q0 is None else as_float(q0, "q0")
-    eta0 = ref.qd[0, 3:5] if eta0 is None else as_float(eta0, "eta0")
-    if q0.shape != (5,) or eta0.shape != (2,):
-        raise ValueError(
-            f"q0 must have shape (5,) and eta0 shape (2,), got {q0.shape}, {eta0.shape}"
-        )
-    for name, v in (("q0", q0), ("eta0", eta0)):
-        if is_concrete(v) and not bool(jnp.all(jnp.isfinite(v))):
-            raise ValueError(f"{name} must be finite, got {v}")
-    plant_b = _batched(params.m, 0)
-    gains_b = _batched(gains.lam, 1)
-    scen_b = _batched(scenario.tau_max, 1)
-    if plant_b and scen_b and params.m.shape[0] != scenario.tau_max.shape[0]:
-        raise ValueError("batched params and scenarios must have the same batch size")
-    f = _compiled(spec, plant_b, gains_b, scen_b)
-    dt = float_dtype()
-    res = f(
-        params,
-        nominal,
-        gains,
-        scenario,
-        ref,
-        q0,
-        eta0,
-        jnp.asarray(div_bound, dt),
-        jnp.asarray(metrics_from, dt),
-    )
+    q0, eta0 = _initial_state(ref, q0, eta0)
+    res = _run(spec, params, nominal, gains, scenario, ref, q0, eta0, div_bound, metrics_from)
     return res._replace(metrics=with_percent(res.metrics, path.size_m))
 
 
