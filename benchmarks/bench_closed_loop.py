@@ -41,6 +41,11 @@ ap.add_argument(
     help="only the minimal reproducer of the one-substep cliff (docs/performance.md)",
 )
 ap.add_argument("--horizon", type=float, default=None, help="horizon of the substeps sweep [s]")
+ap.add_argument(
+    "--numba",
+    action="store_true",
+    help="only the hand-written Numba peer (benchmarks/numba_loop.py; needs numba)",
+)
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (
     os.environ.get("XLA_FLAGS", "")
@@ -283,5 +288,67 @@ def main():
         )
 
 
+# ------------------------------------------ the hand-written peer: a Numba loop (issue 15)
+def numba_peer(batch, t_final, threads, substeps=SUB):
+    """The closed loop as a plain scalar Numba ``@njit(parallel=True)`` loop over the
+    scenarios, float64 (benchmarks/numba_loop.py): circle, SMC-TD, the paper's |sin|
+    payload and typical wheel friction (Friction.typical: the Numba loop computes friction
+    whatever its values, as wmr_jax's fast plant does), ``threads`` Numba threads.
+    Returns (RK4 substeps/s, best of REPEAT after a warm-up call; warm-up seconds, which
+    include the compilation on the first call of the process)."""
+    import numba
+
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import numba_loop as NL
+
+    nominal, ref, _ = setup(1, t_final, True)
+    sc = S.paper()._replace(friction=wmr_jax.disturbances.Friction.typical())
+    f64 = np.float64
+
+    def per_scenario(x):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, f64), (batch,) + np.shape(x)))
+
+    pl, fr = sc.payload, sc.friction
+    args_ = (
+        NL.params_array(nominal),
+        NL.gains_array(wmr_jax.gains()),
+        *(np.asarray(a, f64) for a in (ref.t, ref.q, ref.qd, ref.qdd)),
+        TD,
+        substeps,
+        *(per_scenario(a) for a in (pl.sin_amp, pl.sin_freq, pl.sin_px, pl.sin_py)),
+        *(per_scenario(a) for a in (fr.viscous, fr.coulomb, fr.omega_c)),
+    )
+    numba.set_num_threads(threads)
+    t0 = time.perf_counter()
+    _, _, status = NL.closed_loop(*args_)
+    t_warm = time.perf_counter() - t0
+    if np.any(status != 0):
+        raise RuntimeError(f"Numba peer: {int(np.sum(status != 0))} scenarios diverged")
+    best = float("inf")
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        NL.closed_loop(*args_)
+        best = min(best, time.perf_counter() - t0)
+    n = ref.t.shape[0] - 1
+    return batch * n * substeps / best, t_warm
+
+
+def numba_main():
+    """--numba: the Numba peer's rows, 1 thread and all of Numba's threads."""
+    import numba
+
+    B = args.batch if not args.quick else min(args.batch, 1024)
+    T = 25.0 if not args.quick else 10.0
+    print(f"numba {numba.__version__}, {os.cpu_count()} cores; load average {os.getloadavg()}")
+    print(f"{'measurement':58s} {'value':>14s}  note")
+    for th in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+        rate, tw = numba_peer(B, T, th)
+        row(
+            f"Numba @njit(parallel) loop, float64, batch {B}, {th} threads",
+            f"{rate / 1e6:.2f} M/s",
+            f"horizon {T:g} s; warm-up {tw:.1f} s (compiles on the first)",
+        )
+
+
 if __name__ == "__main__":
-    main()
+    numba_main() if args.numba else main()
