@@ -295,7 +295,8 @@ def numba_peer(batch, t_final, threads, substeps=SUB):
     payload and typical wheel friction (Friction.typical: the Numba loop computes friction
     whatever its values, as wmr_jax's fast plant does), ``threads`` Numba threads.
     Returns (RK4 substeps/s, best of REPEAT after a warm-up call; warm-up seconds, which
-    include the compilation on the first call of the process)."""
+    include compiling the loop, or loading it from Numba's cache, on the first call of
+    the process)."""
     import numba
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -346,7 +347,7 @@ def numba_main():
         row(
             f"Numba @njit(parallel) loop, float64, batch {B}, {th} threads",
             f"{rate / 1e6:.2f} M/s",
-            f"horizon {T:g} s; warm-up {tw:.1f} s (compiles on the first)",
+            f"horizon {T:g} s; warm-up {tw:.1f} s (the first compiles or loads the cache)",
         )
 
 

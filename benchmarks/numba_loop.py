@@ -23,6 +23,9 @@ sin_freq, sin_px, sin_py, viscous, coulomb, omega_c)`` with ``params_array``/``g
 for the first two; returns (avg_path_err_mm (B,), final state (B, 7) = (x, y, phi,
 theta_r, theta_l, thd_r, thd_l), status (B,) int).
 numba is an optional benchmark extra (pip install "wmr-jax[bench]"), not a dependency.
+Numba's defaults otherwise (no fastmath, error_model 'python'); the compiled loop is cached
+in benchmarks/__pycache__ (``cache=True``): it compiles (about 10 s) on the first call
+after an edit, and later processes load it.
 """
 
 from __future__ import annotations
@@ -205,7 +208,7 @@ def _nominal_hinv(p):
     return h22 / det, -h12 / det, h11 / det
 
 
-@njit(parallel=True)
+@njit(parallel=True, cache=True)
 def closed_loop(
     params,
     gains,
