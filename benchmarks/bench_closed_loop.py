@@ -68,6 +68,14 @@ import wmr_jax  # noqa: E402
 from wmr_jax import scenario as S  # noqa: E402
 
 TD, SUB = 0.1, 10
+
+
+def SCENARIO():
+    """The benchmark's scenario, the same for JAX and the Numba peer: the paper's |sin|
+    payload (section IV) and typical wheel friction."""
+    return S.paper()._replace(friction=wmr_jax.disturbances.Friction.typical())
+
+
 REPEAT = 2 if args.quick else 3
 rows = []
 
@@ -81,7 +89,7 @@ def setup(batch, t_final, x64):
     jax.config.update("jax_enable_x64", x64)
     nominal = wmr_jax.RobotParams.drishti()
     ref = wmr_jax.paths.get("circle").sample(nominal, t_final, TD)
-    sc = S.paper()
+    sc = SCENARIO()
     scb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + x.shape), sc)
     return nominal, ref, scb
 
@@ -89,7 +97,7 @@ def setup(batch, t_final, x64):
 def batched(nominal, ref, save=False, substeps=SUB):
     # the paper scenario has no sensor noise and no actuator: the static flags drop both
     spec = wmr_jax.Spec.for_scenario(
-        S.paper(), controller="smctd", td=TD, substeps=substeps, save=save
+        SCENARIO(), controller="smctd", td=TD, substeps=substeps, save=save
     )
 
     def one(gains, sc):
@@ -211,6 +219,8 @@ def main():
             fwd[(name, dn)] = rate
             row(f"forward {name}, batch {B}, {dn}", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
     best_dn = f"{nd} devices" if nd > 1 else "1 device"
+    if not args.substeps_only:
+        numba_rows(B, T, fwd, best_dn)
     # substeps per control period: per-substep throughput (float32, all devices)
     T_sub = args.horizon or (5.0 if args.quick else 10.0)
     sub_rates = {}
@@ -303,7 +313,7 @@ def numba_peer(batch, t_final, threads, substeps=SUB):
     import numba_loop as NL
 
     nominal, ref, _ = setup(1, t_final, True)
-    sc = S.paper()._replace(friction=wmr_jax.disturbances.Friction.typical())
+    sc = SCENARIO()
     f64 = np.float64
 
     def per_scenario(x):
@@ -332,6 +342,29 @@ def numba_peer(batch, t_final, threads, substeps=SUB):
         best = min(best, time.perf_counter() - t0)
     n = ref.t.shape[0] - 1
     return batch * n * substeps / best, t_warm
+
+
+def numba_rows(B, T, fwd, best_dn):
+    """The Numba peer in the main table, with the JAX/Numba ratios (skipped, with a row
+    saying so, when numba is not installed: pip install -e ".[bench]")."""
+    try:
+        import numba
+    except ImportError:
+        row("Numba peer", "skipped", 'numba not installed (pip install -e ".[bench]")')
+        return
+    th = numba.config.NUMBA_NUM_THREADS
+    rate, tw = numba_peer(B, T, th)
+    row(
+        f"Numba @njit(parallel) loop, float64, batch {B}, {th} threads",
+        f"{rate / 1e6:.2f} M/s",
+        f"numba {numba.__version__}; warm-up {tw:.1f} s",
+    )
+    for name in ("float64", "float32"):
+        row(
+            f"JAX {name} ({best_dn}) / Numba float64",
+            f"{fwd[(name, best_dn)] / rate:.2f}x",
+            "same closed loop, same process",
+        )
 
 
 def numba_main():
