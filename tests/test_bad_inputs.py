@@ -1379,3 +1379,13 @@ def test_counts():
     lines.append(f"files: {total} bad cases")
     print("\n" + "\n".join(lines))
     assert n_opts == len({(s, o) for s, t in CLI_TABLE.items() for o in t})
+
+
+def test_bad_compile_cache_directory_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
+    """WMR_COMPILE_CACHE (docs/performance.md, 5.) that cannot be a directory: one line."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    monkeypatch.setenv("WMR_COMPILE_CACHE", str(blocker / "cache"))
+    rc, _, err = run_cli(["simulate", "--t-final", "0.3"], capsys)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "compile cache" in lines[0], err

@@ -299,13 +299,16 @@ def _tune(
     return result
 
 
+_simulate_batch = jax.jit(wmr_jax.simulate_batch)  # one program for both gain sets
+
+
 def _tracks(hard, default, tuned, test):
     """Trajectories of test scenario 0 with the default and the tuned gains (for plots)."""
     one = test.take(jnp.asarray([0]))
     p = hard.with_spec(save=True).for_batch(one)
     out = {}
     for name, g in (("default", default), ("tuned", tuned)):
-        r = wmr_jax.simulate_batch(p, g, one)
+        r = _simulate_batch(p, g, one)
         out[name] = (
             jax.tree_util.tree_map(lambda x: x[0], r),  # the batch of one, unbatched
             g,

@@ -140,7 +140,14 @@ class Batch(NamedTuple):
         return int(self.scenario.tau_max.shape[0])
 
     def take(self, idx) -> "Batch":
-        return jax.tree_util.tree_map(lambda x: x[idx], self)
+        """The scenarios ``idx`` (an index array) of the batch, in one compiled gather
+        (eagerly, each of the ~40 leaves would be a dispatch of its own)."""
+        return _take(self, jnp.asarray(idx))
+
+
+@jax.jit
+def _take(batch: "Batch", idx) -> "Batch":
+    return jax.tree_util.tree_map(lambda x: x[idx], batch)
 
 
 def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:

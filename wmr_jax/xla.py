@@ -15,7 +15,7 @@ A flag the user already set in ``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLA
 makes ``configure`` a no-op.
 
 ``enable_compile_cache(DIR)`` turns on JAX's persistent compilation cache (opt-in; the
-CLI's ``wmr --compile-cache DIR`` or ``WMR_COMPILE_CACHE=DIR``): a second run of the same
+CLI reads ``WMR_COMPILE_CACHE=DIR``): a second run of the same
 job loads its compiled programs instead of compiling them (docs/performance.md, 5.).
 """
 

@@ -38,13 +38,6 @@ def build_parser():
 
     parser = _Parser(prog="wmr", description="wmr-jax: differentiable WMR simulator and gain tuner")
     parser.add_argument("--version", action="version", version=f"wmr-jax {__version__}")
-    parser.add_argument(
-        "--compile-cache",
-        default=None,
-        metavar="DIR",
-        help="keep compiled programs in DIR so that the next run skips compiling them "
-        "(default: $WMR_COMPILE_CACHE; none)",
-    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for _name, modname in COMMANDS.items():
@@ -75,7 +68,7 @@ def main(argv=None) -> int:
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
     try:
         set_precision(getattr(args, "dtype", None))
-        cache = args.compile_cache or os.environ.get("WMR_COMPILE_CACHE") or None
+        cache = os.environ.get("WMR_COMPILE_CACHE") or None  # docs/performance.md, 5.
         if cache:
             from wmr_jax.xla import enable_compile_cache
 
