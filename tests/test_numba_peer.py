@@ -2,9 +2,14 @@
 same closed loop as wmr_jax.closed_loop: final state and mean path error agree to
 round-off in float64 on the circle, SMC-TD, |sin| payload and wheel friction varied.
 
-Skipped without numba (an optional benchmark extra: pip install "wmr-jax[bench]")."""
+Skipped without numba (an optional benchmark extra: pip install "wmr-jax[bench]"). The
+Numba loop runs in a subprocess: numba's LLVM (llvmlite) is never loaded into the test
+process, where XLA compiles with its own LLVM (the suite's process aborted inside an XLA
+compilation after this test had imported numba in it)."""
 
+import importlib.util
 import os
+import subprocess
 import sys
 
 import jax
@@ -16,9 +21,42 @@ import wmr_jax
 from wmr_jax import scenario as S
 from wmr_jax.disturbances import Friction
 
-pytest.importorskip("numba")
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
-import numba_loop as NL  # noqa: E402
+if importlib.util.find_spec("numba") is None:
+    pytest.skip("numba is not installed", allow_module_level=True)
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
+PEER = """
+import sys
+from types import SimpleNamespace as NS
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+import numba_loop as NL
+a = dict(np.load(sys.argv[2]))
+p = NS(**{k[2:]: a[k] for k in a if k.startswith("p_")})
+g = NS(**{k[2:]: a[k] for k in a if k.startswith("g_")})
+err, final, status = NL.closed_loop(
+    NL.params_array(p), NL.gains_array(g), a["t"], a["q"], a["qd"], a["qdd"],
+    float(a["td"]), int(a["sub"]),
+    a["sin_amp"], a["sin_freq"], a["sin_px"], a["sin_py"], a["viscous"], a["coulomb"],
+    a["omega_c"],
+)
+np.savez(sys.argv[3], err=err, final=final, status=status)
+"""
+
+
+def _numba_closed_loop(tmp_path, **arrays):
+    """benchmarks/numba_loop.closed_loop on ``arrays``, in a fresh Python process."""
+    src, dst = tmp_path / "in.npz", tmp_path / "out.npz"
+    np.savez(src, **arrays)
+    r = subprocess.run(
+        [sys.executable, "-c", PEER, BENCH, str(src), str(dst)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = np.load(dst)
+    return out["err"], out["final"], out["status"]
+
 
 TD, SUB, T = 0.1, 10, 3.0
 # (sin_amp kg, sin_freq Hz, sin_px m, sin_py m, viscous (r, l), coulomb (r, l), omega_c)
@@ -48,7 +86,7 @@ def _scenarios():
     return S.stack(out)
 
 
-def test_numba_loop_agrees_with_jax_closed_loop(x64):
+def test_numba_loop_agrees_with_jax_closed_loop(x64, tmp_path):
     nominal = wmr_jax.RobotParams.drishti()
     ref = wmr_jax.paths.get("circle").sample(nominal, T, TD)
     scb = _scenarios()
@@ -66,14 +104,26 @@ def test_numba_loop_agrees_with_jax_closed_loop(x64):
     err_jax = np.asarray(r.metrics["avg_path_err_mm"])
 
     pl, fr = scb.payload, scb.friction
-    err, final, status = NL.closed_loop(
-        NL.params_array(nominal),
-        NL.gains_array(g),
-        *(np.asarray(a, np.float64) for a in (ref.t, ref.q, ref.qd, ref.qdd)),
-        TD,
-        SUB,
-        *(np.asarray(a, np.float64) for a in (pl.sin_amp, pl.sin_freq, pl.sin_px, pl.sin_py)),
-        *(np.asarray(a, np.float64) for a in (fr.viscous, fr.coulomb, fr.omega_c)),
+    f64 = {
+        "t": ref.t,
+        "q": ref.q,
+        "qd": ref.qd,
+        "qdd": ref.qdd,
+        "sin_amp": pl.sin_amp,
+        "sin_freq": pl.sin_freq,
+        "sin_px": pl.sin_px,
+        "sin_py": pl.sin_py,
+        "viscous": fr.viscous,
+        "coulomb": fr.coulomb,
+        "omega_c": fr.omega_c,
+    }
+    err, final, status = _numba_closed_loop(
+        tmp_path,
+        **{"p_" + k: np.asarray(v, np.float64) for k, v in nominal.to_dict().items()},
+        **{"g_" + k: np.asarray(getattr(g, k), np.float64) for k in ("lam", "psi", "eps", "w")},
+        td=np.float64(TD),
+        sub=np.int64(SUB),
+        **{k: np.asarray(v, np.float64) for k, v in f64.items()},
     )
     assert np.all(status == 0)
     # the cases differ from each other: the comparison below is not between constants
