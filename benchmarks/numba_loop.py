@@ -104,38 +104,28 @@ def _plant(p, pay, fr, t, phi, wr, wl, tau_r, tau_l):
 
 
 @njit(inline="always")
+def _axpy(a, k, y):
+    """y + a k for 7-tuples."""
+    return (
+        y[0] + a * k[0],
+        y[1] + a * k[1],
+        y[2] + a * k[2],
+        y[3] + a * k[3],
+        y[4] + a * k[4],
+        y[5] + a * k[5],
+        y[6] + a * k[6],
+    )
+
+
+@njit(inline="always")
 def _rk4(p, pay, fr, t, h, y, tau_r, tau_l):
     """One classical RK4 step of size h from (t, y), torque held; y a 7-tuple."""
     k1 = _plant(p, pay, fr, t, y[2], y[5], y[6], tau_r, tau_l)
-    y2 = (
-        y[0] + 0.5 * h * k1[0],
-        y[1] + 0.5 * h * k1[1],
-        y[2] + 0.5 * h * k1[2],
-        y[3] + 0.5 * h * k1[3],
-        y[4] + 0.5 * h * k1[4],
-        y[5] + 0.5 * h * k1[5],
-        y[6] + 0.5 * h * k1[6],
-    )
+    y2 = _axpy(0.5 * h, k1, y)
     k2 = _plant(p, pay, fr, t + 0.5 * h, y2[2], y2[5], y2[6], tau_r, tau_l)
-    y3 = (
-        y[0] + 0.5 * h * k2[0],
-        y[1] + 0.5 * h * k2[1],
-        y[2] + 0.5 * h * k2[2],
-        y[3] + 0.5 * h * k2[3],
-        y[4] + 0.5 * h * k2[4],
-        y[5] + 0.5 * h * k2[5],
-        y[6] + 0.5 * h * k2[6],
-    )
+    y3 = _axpy(0.5 * h, k2, y)
     k3 = _plant(p, pay, fr, t + 0.5 * h, y3[2], y3[5], y3[6], tau_r, tau_l)
-    y4 = (
-        y[0] + h * k3[0],
-        y[1] + h * k3[1],
-        y[2] + h * k3[2],
-        y[3] + h * k3[3],
-        y[4] + h * k3[4],
-        y[5] + h * k3[5],
-        y[6] + h * k3[6],
-    )
+    y4 = _axpy(h, k3, y)
     k4 = _plant(p, pay, fr, t + h, y4[2], y4[5], y4[6], tau_r, tau_l)
     c = h / 6.0
     return (
