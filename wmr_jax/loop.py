@@ -138,6 +138,25 @@ def scan_remat(body, carry0, n: int):
 _scan_remat = scan_remat  # the name used before the split of rollout.py
 
 
+def _carry_start(carry0, gains, b):
+    """``carry0`` unchanged in value, each leaf made to depend on the gains and on ``b`` (a
+    scenario leaf). The scan rules of vmap and of differentiation find which carries are
+    batched / have a tangent by a fixed point: a carry that starts unbatched or
+    tangent-free but leaves the body batched or with a tangent makes them trace the body
+    again, and each nested scan (substeps, the sqrt-nested checkpoint) once more per trace
+    of its parent. Starting every carry batched and tangent-carrying when the scenario or
+    the gains are, the body is traced once: vmap(value_and_grad) traces in 2.3 s instead of
+    5.3 s (docs/performance.md, 5.). Costs one select and one add per leaf per run."""
+    floats = [x for x in jax.tree_util.tree_leaves(gains) if jnp.issubdtype(x.dtype, jnp.floating)]
+    g = sum(jnp.ravel(x)[0] for x in floats) if floats else jnp.zeros(())
+    zero = jnp.where(b == b, g, g) * 0  # 0 for finite gains; batched if b or the gains are
+
+    def start(x):
+        return x + zero.astype(x.dtype) if x.dtype != jnp.bool_ else x
+
+    return jax.tree_util.tree_map(start, carry0)
+
+
 def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):
     """Per-scenario divergence check at t_{k+1} on the new state y1 (a tuple of scalars):
     (new status, t_fail, ok, ex, ey)."""
@@ -266,7 +285,7 @@ def closed_loop(
         jnp.asarray(OK, jnp.int32),
         jnp.asarray(jnp.inf, dt),
     )
-    carry, outs = scan_remat(body, carry0, n)
+    carry, outs = scan_remat(body, _carry_start(carry0, gains, scenario.tau_max[0]), n)
     acc, status, t_fail = carry[-3:]
     res = SimResult(finalize(acc), status, t_fail)
     if spec.save:
