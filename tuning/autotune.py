@@ -96,9 +96,9 @@ class Scenarios:
         _dists.check_index_range(0, sum(sizes))
         starts = np.cumsum((0,) + sizes)
         robot = self.robot.validate() if self.robot is not None else None
+        everything = _dists.sample(dist, key, _dists.index_array(np.arange(starts[-1])), robot)[0]
         return tuple(
-            _dists.sample(dist, key, _dists.index_array(np.arange(a, a + n)), robot)[0]
-            for a, n in zip(starts, sizes, strict=False)
+            everything.take(np.arange(a, a + n)) for a, n in zip(starts, sizes, strict=False)
         )
 
 
@@ -255,6 +255,8 @@ def _tune(
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
     if jax.process_count() > 1:  # data-parallel loss and gradient over all processes
         train_d = train_d._replace(batch=_dist.shard_batch(train_d.batch))
+    else:  # over this process's devices, when there are several (wmr_jax.xla.host_devices)
+        train_d = train_d._replace(batch=wmr_jax.spread(train_d.batch))
     ctx = Context(problem, objective, param, train_d, steps, scenarios.seed)
     z0 = np.asarray(param.from_gains(param.base))
 

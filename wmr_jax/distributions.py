@@ -301,7 +301,14 @@ def sample(dist: Distribution, key, index, base_params: RobotParams | None = Non
     elif isinstance(index, (bool, float)) or index is None:
         raise ValueError(f"number of scenarios must be an integer >= 1, got {index!r}")
     base_params = RobotParams.drishti() if base_params is None else base_params
+    try:
+        hash(dist)
+    except TypeError:  # a field holds a list: draw eagerly (one dispatch per operation)
+        return _sample(dist, key, index, base_params)
+    return _sample_jit(dist, key, index, base_params)
 
+
+def _sample(dist, key, index, base_params):
     def one(i):
         x = _draw_one(dist, jax.random.fold_in(key, i))
         params, scen = _build(dist, base_params, x)
@@ -309,6 +316,12 @@ def sample(dist: Distribution, key, index, base_params: RobotParams | None = Non
 
     params, scen, table = jax.vmap(one)(index)
     return Batch(params, scen), table
+
+
+# one compiled program per distribution and batch size (eagerly, the ~400 operations of
+# a draw were each a dispatch, and each new batch size compiled each of them: 2.6 s of a
+# tuning run's three batches)
+_sample_jit = jax.jit(_sample, static_argnums=0)
 
 
 def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:

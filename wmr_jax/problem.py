@@ -173,23 +173,43 @@ def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:
     return jax.vmap(one)(batch.params, batch.scenario)
 
 
+def _spread_devices() -> int:
+    """How many devices ``spread`` uses: this process's, when one process has several."""
+    n = jax.local_device_count()
+    return n if n > 1 and jax.process_count() == 1 else 1
+
+
+def spread(batch: Batch) -> Batch:
+    """``batch`` sharded over this process's devices along its scenario axis when there
+    are several and they divide it (a CPU split by ``wmr_jax.xla.host_devices``, or
+    several GPUs); else unchanged. One process only: a run of several processes shards
+    its own way (tuning.store.distributed)."""
+    n = _spread_devices()
+    if n == 1 or batch.n % n:
+        return batch
+    mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("s",))
+    return jax.device_put(batch, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s")))
+
+
 @jax.jit
 def _metrics_status(problem: Problem, gains: Gains, batch: Batch):
     res = simulate_batch(problem, gains, batch)
     return res.metrics, res.status
 
 
-def evaluate(problem: Problem, gains: Gains, batch: Batch, *, chunk: int = 16):
+def evaluate(problem: Problem, gains: Gains, batch: Batch, *, chunk: int | None = None):
     """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains.
 
     Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
-    compiled function serves every batch size; trajectories are never kept."""
+    compiled function serves every batch size; trajectories are never kept. Default
+    chunk: 16 per device, the chunk spread over this process's devices (``spread``)."""
     problem = problem.with_spec(save=False).for_batch(batch)
     n = batch.n
+    chunk = 16 * _spread_devices() if chunk is None else chunk
     outs, stats = [], []
     for s in range(0, n, chunk):
         idx = np.arange(s, s + chunk) % n
-        m, st = _metrics_status(problem, gains, batch.take(jnp.asarray(idx)))
+        m, st = _metrics_status(problem, gains, spread(batch.take(jnp.asarray(idx))))
         k = min(chunk, n - s)
         outs.append({key: np.asarray(v)[:k] for key, v in m.items()})
         stats.append(np.asarray(st)[:k])

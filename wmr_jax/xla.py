@@ -17,6 +17,11 @@ makes ``configure`` a no-op.
 ``enable_compile_cache(DIR)`` turns on JAX's persistent compilation cache (opt-in; the
 CLI reads ``WMR_COMPILE_CACHE=DIR``): a second run of the same
 job loads its compiled programs instead of compiling them (docs/performance.md, 5.).
+
+``host_devices(n)`` splits the CPU into ``n`` JAX devices (XLA's
+``--xla_force_host_platform_device_count``), before JAX starts: ``evaluate`` and the tuner
+then spread a batch over them (``wmr tune`` does this by default with 2 devices;
+docs/performance.md, 6.).
 """
 
 from __future__ import annotations
@@ -60,3 +65,17 @@ def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+HOST_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+
+
+def host_devices(n: int, environ=os.environ) -> str:
+    """Ask XLA for ``n`` CPU devices (replacing a count already in ``XLA_FLAGS``); returns
+    the new ``XLA_FLAGS``. Takes effect only if JAX has not yet started its CPU backend
+    (the first computation); check ``jax.local_device_count()`` afterwards."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"the number of host devices must be a positive integer, got {n!r}")
+    flags = [f for f in environ.get("XLA_FLAGS", "").split() if HOST_DEVICES_FLAG not in f]
+    environ["XLA_FLAGS"] = " ".join(flags + [f"{HOST_DEVICES_FLAG}={n}"])
+    return environ["XLA_FLAGS"]

@@ -319,3 +319,26 @@ def load_gains_arg(spec: str):
     if spec in (None, "default"):
         return wmr_jax.gains()
     return wmr_jax.io.load_gains(spec)
+
+
+def set_host_devices(n, default=None) -> None:
+    """Before JAX starts its backend: ask XLA for ``n`` CPU devices (``--host-devices``),
+    or for ``default`` when ``n`` is None and ``XLA_FLAGS`` names no count of its own."""
+    from wmr_jax.xla import HOST_DEVICES_FLAG, host_devices
+
+    if n is None:
+        if default is None or default < 2 or HOST_DEVICES_FLAG in os.environ.get("XLA_FLAGS", ""):
+            return
+        n = default
+    host_devices(n)
+
+
+def check_host_devices(n) -> None:
+    """After JAX started: an explicit ``--host-devices n`` took effect (ValueError if not)."""
+    import jax
+
+    if n is not None and jax.local_device_count() != n:
+        raise ValueError(
+            f"--host-devices {n}: JAX started with {jax.local_device_count()} devices "
+            "(set XLA_FLAGS before it starts)"
+        )

@@ -6,16 +6,17 @@ See tuning/studies/montecarlo.py and docs/montecarlo.md.
 from __future__ import annotations
 
 import json
-import os
 
 from .common import (
     add_model_args,
     add_shared,
+    check_host_devices,
     distribution,
     gains_and_settings,
     path_arg,
     positive_int,
     robots,
+    set_host_devices,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
@@ -71,16 +72,6 @@ def add_parser(sub):
     add_shared(p, "json")
     add_distributed_flags(p)
     p.set_defaults(func=run)
-
-
-def _set_host_devices(n: int) -> None:
-    """Ask XLA for n CPU devices (read when JAX starts its backend, which the CLI has not
-    done yet); checked after start-up."""
-    flag = f"--xla_force_host_platform_device_count={n}"
-    flags = [
-        f for f in os.environ.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f
-    ]
-    os.environ["XLA_FLAGS"] = " ".join(flags + [flag])
 
 
 def build(args):
@@ -139,22 +130,17 @@ def _print_summary(args, s):
 
 
 def run(args) -> int:
-    if args.host_devices is not None:
-        _set_host_devices(args.host_devices)
+    set_host_devices(args.host_devices)
     joined = start_distributed(args, "montecarlo")  # before JAX starts
     if isinstance(joined, int):  # the supervisor's exit code (tuning/cli/distributed.py)
         return joined
     import jax
 
+    check_host_devices(args.host_devices)
+
+    from tuning.store.distributed import peer_errors
     from tuning.store.files import jsonable
     from tuning.studies import montecarlo as MC
-
-    if args.host_devices is not None and jax.local_device_count() != args.host_devices:
-        raise ValueError(
-            f"--host-devices {args.host_devices}: JAX started with "
-            f"{jax.local_device_count()} devices (set XLA_FLAGS before it starts)"
-        )
-    from tuning.store.distributed import peer_errors
 
     study = build(args)
     with peer_errors():

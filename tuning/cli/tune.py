@@ -7,6 +7,7 @@ import os
 from .common import (
     add_model_args,
     add_shared,
+    check_host_devices,
     distribution,
     load_gains_arg,
     nonneg_float,
@@ -16,6 +17,7 @@ from .common import (
     positive_float,
     positive_int,
     robots,
+    set_host_devices,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
@@ -139,6 +141,14 @@ def _output_args(p):
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--plot-format", choices=("png", "svg", "pdf"), default="png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    number(
+        p,
+        "--host-devices",
+        positive_int,
+        None,
+        "split the CPU into this many JAX devices that share each batch (default 2 on a "
+        "machine of 2 or more cores, one process; 1: off)",
+    )
     add_shared(p, "json", json={"help": "print report.json instead of the table"})
 
 
@@ -245,10 +255,16 @@ def run(args) -> int:
     import dataclasses
     import json
 
+    from tuning.store.distributed import settings
+
+    one = settings(args.coordinator, args.num_processes, args.process_id).num_processes == 1
+    set_host_devices(args.host_devices, default=min(2, os.cpu_count() or 1) if one else None)
     joined = start_distributed(args, "tune")  # before JAX starts
     if isinstance(joined, int):  # the supervisor's exit code (tuning/cli/distributed.py)
         return joined
     import jax
+
+    check_host_devices(args.host_devices)
 
     from tuning.autotune import tune
     from tuning.store.distributed import peer_errors
