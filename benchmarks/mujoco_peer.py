@@ -1,0 +1,236 @@
+"""The MuJoCo peer of benchmarks/bench_closed_loop.py: the default robot (wmr_jax's Drishti,
+``wmr_jax.RobotParams.drishti()``, the nominal of ``wmr_jax.make_problem()``) as an MJCF
+model, rolled out by ``mujoco.rollout`` over a batch of scenarios with MuJoCo's threads.
+
+The model (``MJCF``, filled in from the parameters by ``model()``): a chassis free body on a
+ground plane, two hinge-jointed wheels (b apart on the axle) driven by torque motors
+(``<motor>``: the torque acts between chassis and wheel, as tau in eq. (9) of
+docs/model.md §2), and one frictionless caster sphere 0.374 m behind the axle (the paper's
+caster position). The tyres collide as spheres of radius r: one contact point under the
+axle, as in the rolling constraints (7)-(8); a cylinder's line contact across its width
+adds a scrub torque against turning that the reduced model has not got (under the
+circle's 0.04 N m torques it stopped the robot turning: heading unchanged after 5 s).
+Masses and inertias reproduce RobotParams (docs/model.md §1): total mass m, centre of mass
+x_G = d - K/m ahead of the axle, yaw inertia I about P (parallel axis), wheel spin inertia
+Iw = solid 1.5 kg wheel + the gearbox-reflected rotor as the hinge's ``armature``.
+Integrator RK4, timestep h = td / substeps = 0.01 s, the JAX loop's RK4 substep; everything
+else (contact solver, soft contacts, friction 1) is MuJoCo's default, as a new user would leave it.
+
+The open-loop controls are the steady-state torques of the benchmark's circle (R = 1.5 m,
+omega = 0.25 rad/s, ``wmr_jax.paths.circle``): from docs/model.md §2 with vd = wd = 0,
+    F_f = -m x_G w^2,  N_Q = m x_G w v,  tau_(r,l) = (r/2) F_f +- (r/b) N_Q,
+which is what the JAX loop's SMC-TD commands on the ideal plant once it has converged
+(about -0.033 and 0.043 N m), held constant; every scenario starts on the circle at the
+reference speed (the JAX loop's q0, eta0), after the robot has settled on its contacts.
+
+What is and is not comparable with the JAX closed loop and the Numba peer:
+- the same robot (masses, inertias, geometry), float64, one physics step = one RK4 step of
+  h = 0.01 s with four evaluations of the dynamics, the same batch of scenarios;
+- but MuJoCo integrates a different model: generalised coordinates of a free body and two
+  hinges (nq = 9, nv = 8) with soft wheel-ground and caster-ground contacts (collision
+  detection and a constraint solve at every RK4 stage), where wmr_jax integrates the
+  reduced constrained-Lagrangian model (7 states, rolling and no-skid are exact);
+- no controller in the loop: ``mujoco.rollout`` takes a control sequence (open loop), so
+  there is no SMC-TD, no reference, no path-error metric; no payload, no wheel friction
+  (the benchmark's JAX and Numba runs have the |sin| payload and typical friction);
+- ``rollout`` writes the full physics state of every step to an output array (the JAX
+  loop with save=False keeps only metrics); the horizon is rolled out in segments of
+  ``SEGMENT`` steps so that array stays small, each segment starting from the last state
+  of the one before (the solver's warm start is not carried across segments).
+So the MuJoCo rate is a plant-only rate of a general contact simulator on the same robot,
+not the same computation: the ratio says what a user gets from the off-the-shelf tool.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+import wmr_jax
+
+H = 0.01  # timestep [s]: td / substeps of the benchmark (0.1 s / 10)
+SEGMENT = 100  # physics steps per rollout call
+CASTER_X, CASTER_R = -0.374, 0.04  # caster position (paper) and sphere radius [m]
+WHEEL_MASS, WHEEL_HALF_WIDTH = 1.5, 0.02  # each wheel [kg], half-width [m] (its inertia)
+CHASSIS_BOX = (0.60, 0.50, 0.20)  # for the roll/pitch inertias only [m]
+
+MJCF = """
+<mujoco model="wmr_drishti">
+  <option timestep="{h}" integrator="RK4"/>
+  <worldbody>
+    <geom name="ground" type="plane" size="0 0 1" condim="1"/>
+    <body name="chassis" pos="0 0 {r}">
+      <freejoint name="root"/>
+      <inertial pos="{xc} 0 0" mass="{mc}" diaginertia="{ixx} {iyy} {izz}"/>
+      <geom name="caster" type="sphere" size="{rc}" pos="{cx} 0 {cz}" condim="1"
+            contype="1" conaffinity="1" mass="0"/>
+      <body name="right_wheel" pos="0 {yr} 0">
+        <joint name="right" type="hinge" axis="0 1 0" armature="{arm}"/>
+        <inertial pos="0 0 0" mass="{mw}" diaginertia="{iwt} {iws} {iwt}"/>
+        <geom name="right_tyre" type="sphere" size="{r}" mass="0"/>
+      </body>
+      <body name="left_wheel" pos="0 {yl} 0">
+        <joint name="left" type="hinge" axis="0 1 0" armature="{arm}"/>
+        <inertial pos="0 0 0" mass="{mw}" diaginertia="{iwt} {iws} {iwt}"/>
+        <geom name="left_tyre" type="sphere" size="{r}" mass="0"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="tau_r" joint="right"/>
+    <motor name="tau_l" joint="left"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def _fields(p):
+    """The MJCF's numbers from RobotParams ``p`` (docs/model.md §1): the chassis gets the
+    mass, first moment and yaw inertia that the two wheels leave, so that the whole robot
+    has m, x_G = d - K/m and I_G = I - m (x_G - d)^2 (K_y = 0: laterally centred)."""
+    m, K, I, Iw, d, b, r = (float(getattr(p, f)) for f in ("m", "K", "I", "Iw", "d", "b", "r"))
+    if float(p.K_y) != 0.0:
+        raise ValueError(f"RobotParams.K_y must be 0 for the MuJoCo peer, got {float(p.K_y)}")
+    x_g = d - K / m
+    i_g = I - m * (x_g - d) ** 2
+    mw, hw = WHEEL_MASS, WHEEL_HALF_WIDTH
+    iws = 0.5 * mw * r**2  # solid wheel about its spin axis
+    iwt = mw * (3 * r**2 + (2 * hw) ** 2) / 12  # about a diameter
+    mc = m - 2 * mw
+    xc = m * x_g / mc  # wheels sit on the axle (x = 0)
+    izz = i_g - mc * (xc - x_g) ** 2 - 2 * (iwt + mw * (x_g**2 + (b / 2) ** 2))
+    lx, ly, lz = CHASSIS_BOX
+    return dict(
+        h=H, r=r, xc=xc, mc=mc, izz=izz, ixx=mc * (ly**2 + lz**2) / 12,
+        iyy=mc * (lx**2 + lz**2) / 12, rc=CASTER_R, cx=CASTER_X, cz=CASTER_R - r,
+        yr=-b / 2, yl=b / 2, arm=Iw - iws, mw=mw, iwt=iwt, iws=iws, hw=hw,
+    )  # fmt: skip
+
+
+def model(params=None) -> mujoco.MjModel:
+    """The MjModel of the robot ``params`` (default: wmr_jax's default, Drishti)."""
+    p = wmr_jax.RobotParams.drishti() if params is None else params
+    return mujoco.MjModel.from_xml_string(MJCF.format(**_fields(p)))
+
+
+def circle_start(params=None, t_final=25.0):
+    """(q0, eta0) of the benchmark's circle, as the JAX loop starts: P = (x_c, y_c), phi,
+    wheel angles, wheel rates (wmr_jax.paths.circle sampled at td = 0.1 s)."""
+    p = wmr_jax.RobotParams.drishti() if params is None else params
+    ref = wmr_jax.paths.get("circle").sample(p, t_final, 0.1)
+    return np.asarray(ref.q[0], np.float64), np.asarray(ref.qd[0, 3:5], np.float64)
+
+
+def circle_torques(params=None, R=1.5, omega=0.25):
+    """Steady-state (tau_r, tau_l) on the circle of the tracked point (radius R, rate omega):
+    docs/model.md §2 with vd = wd = 0 (module docstring)."""
+    p = wmr_jax.RobotParams.drishti() if params is None else params
+    m, K, d, b, r = (float(getattr(p, f)) for f in ("m", "K", "d", "b", "r"))
+    mx = m * d - K  # m x_G
+    v = omega * math.sqrt(R**2 - d**2)  # speed of the axle midpoint Q
+    f, n = -mx * omega**2, mx * omega * v
+    return np.array([r / 2 * f + r / b * n, r / 2 * f - r / b * n])
+
+
+def initial_state(m: mujoco.MjModel, q0, eta0, params=None, settle_s=1.0) -> np.ndarray:
+    """The full physics state (mjSTATE_FULLPHYSICS) of the robot ``params`` (model ``m``) at
+    planar pose and wheel rates (q0, eta0) = ((x_c, y_c, phi, theta_r, theta_l),
+    (thd_r, thd_l)): first settled on its contacts at rest for ``settle_s``, then placed
+    with Q = P - d (cos phi, sin phi), turned by phi, and given the rolling velocities
+    v = r (thd_r + thd_l) / 2, w = r (thd_r - thd_l) / b (docs/model.md §2)."""
+    p = wmr_jax.RobotParams.drishti() if params is None else params
+    d, b, r = (float(getattr(p, f)) for f in ("d", "b", "r"))
+    data = mujoco.MjData(m)
+    for _ in range(round(settle_s / m.opt.timestep)):
+        mujoco.mj_step(m, data)
+    x, y, phi, th_r, th_l = (float(v) for v in q0)
+    v, w = r * (eta0[0] + eta0[1]) / 2, r * (eta0[0] - eta0[1]) / b
+    yaw, quat = np.array([math.cos(phi / 2), 0, 0, math.sin(phi / 2)]), np.empty(4)
+    mujoco.mju_mulQuat(quat, yaw, data.qpos[3:7].copy())
+    c, s = math.cos(phi), math.sin(phi)
+    data.qpos[:] = [x - d * c, y - d * s, data.qpos[2], *quat, th_r, th_l]
+    data.qvel[:] = [v * c, v * s, 0.0, 0.0, 0.0, w, eta0[0], eta0[1]]
+    data.time = 0.0
+    return get_state(m, data)
+
+
+FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def get_state(m, data) -> np.ndarray:
+    state = np.empty(mujoco.mj_stateSize(m, FULL))
+    mujoco.mj_getState(m, data, state, FULL)
+    return state
+
+
+def run(m, state0, ctrl, nstep, pool, datas) -> np.ndarray:
+    """Roll out ``nstep`` steps from the states ``state0`` (batch, nstate) under the
+    controls ``ctrl`` ((batch or 1), (nstep or 1), 2), in segments of SEGMENT steps with
+    the thread pool ``pool`` (mujoco.rollout.Rollout) and one MjData per thread. Returns
+    the final states (batch, nstate)."""
+    state = np.ascontiguousarray(state0, np.float64)
+    ctrl = np.asarray(ctrl, np.float64)
+    done = 0
+    while done < nstep:
+        k = min(SEGMENT, nstep - done)
+        c = ctrl if ctrl.shape[1] == 1 else ctrl[:, done : done + k]
+        out, _ = pool.rollout(m, datas, state, c, nstep=k)
+        state = np.ascontiguousarray(out[:, -1])
+        done += k
+    return state
+
+
+def qpos(m, states) -> np.ndarray:
+    """qpos (batch, nq) of full physics states: time comes first, then qpos."""
+    return states[:, 1 : 1 + m.nq]
+
+
+def check(m, states, t_final, eta0):
+    """Raise RuntimeError unless every final state is finite, the chassis still stands on
+    the plane (axle height r within 1 cm, roll and pitch under 0.1 rad) and the wheels have
+    turned through at least half the angle of the reference rates."""
+    if not np.all(np.isfinite(states)):
+        raise RuntimeError(f"MuJoCo peer: {int(np.sum(~np.isfinite(states)))} non-finite values")
+    q = qpos(m, states)
+    r = float(m.geom("right_tyre").size[0])
+    bad = []
+    if np.any(np.abs(q[:, 2] - r) > 0.01):
+        bad.append(f"axle height {q[:, 2].min():.4f}..{q[:, 2].max():.4f} m, r = {r} m")
+    tilt = 2 * np.arcsin(np.clip(np.hypot(q[:, 4], q[:, 5]), 0, 1))  # quaternion x, y
+    if np.any(tilt > 0.1):
+        bad.append(f"chassis tilted by up to {tilt.max():.3f} rad")
+    turned = np.abs(q[:, 7:9]).min(axis=1)
+    need = 0.5 * np.abs(np.asarray(eta0)).min() * t_final
+    if np.any(turned < need):
+        bad.append(f"wheels turned {turned.min():.2f} rad, expected at least {need:.2f}")
+    if bad:
+        raise RuntimeError("MuJoCo peer: implausible physics: " + "; ".join(bad))
+
+
+def rollout_rate(batch, t_final, nthread, repeat=3):
+    """Physics steps per second of ``mujoco.rollout`` on ``batch`` copies of the circle
+    start under the circle's steady-state torques (module docstring), ``nthread`` threads
+    (a persistent ``rollout.Rollout`` pool; 1 runs on the calling thread), horizon
+    ``t_final``: batch * steps / best wall time of ``repeat`` runs after one warm-up run.
+    Returns (steps/s, warm-up seconds); checks the physics of the warm-up (``check``)."""
+    m = model()
+    q0, eta0 = circle_start(t_final=t_final)
+    s0 = np.tile(initial_state(m, q0, eta0), (batch, 1))
+    ctrl = circle_torques()[None, None, :]
+    nstep = round(t_final / m.opt.timestep)
+    datas = [mujoco.MjData(m) for _ in range(max(1, nthread))]
+    with mj_rollout.Rollout(nthread=nthread if nthread > 1 else 0) as pool:
+        t0 = time.perf_counter()
+        final = run(m, s0, ctrl, nstep, pool, datas)
+        t_warm = time.perf_counter() - t0
+        check(m, final, t_final, eta0)
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            run(m, s0, ctrl, nstep, pool, datas)
+            best = min(best, time.perf_counter() - t0)
+    return batch * nstep / best, t_warm
