@@ -19,6 +19,7 @@ Throughput in RK4 substeps per second = scenarios * control steps * substeps / w
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import sys
 import time
@@ -40,12 +41,13 @@ ap.add_argument(
     action="store_true",
     help="only the minimal reproducer of the one-substep cliff (docs/performance.md)",
 )
-ap.add_argument("--horizon", type=float, default=None, help="horizon of the substeps sweep [s]")
+ap.add_argument("--horizon", type=float, default=None, help="substeps sweep/--mujoco horizon [s]")
 ap.add_argument(
     "--numba",
     action="store_true",
     help="only the hand-written Numba peer (benchmarks/numba_loop.py; needs numba)",
 )
+ap.add_argument("--mujoco", action="store_true", help="only the MuJoCo peer (mujoco_peer.py)")
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (
     os.environ.get("XLA_FLAGS", "")
@@ -221,6 +223,7 @@ def main():
     best_dn = f"{nd} devices" if nd > 1 else "1 device"
     if not args.substeps_only:
         numba_rows(B, T, fwd, best_dn)
+        mujoco_rows(B, T, fwd, best_dn)
     # substeps per control period: per-substep throughput (float32, all devices)
     T_sub = args.horizon or (5.0 if args.quick else 10.0)
     sub_rates = {}
@@ -384,5 +387,14 @@ def numba_main():
         )
 
 
+def mujoco_rows(B, T, fwd=None, best_dn=None):
+    """The MuJoCo peer's rows and ratios (benchmarks/mujoco_peer.py: table_rows), or skipped."""
+    if importlib.util.find_spec("mujoco") is None:
+        return row("MuJoCo peer", "skipped", 'mujoco not installed (pip install -e ".[bench]")')
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    MP = importlib.import_module("mujoco_peer")
+    MP.table_rows(row, B, T, REPEAT, fwd, best_dn, quick=args.quick)
+
+
 if __name__ == "__main__":
-    numba_main() if args.numba else main()
+    numba_main() if args.numba else mujoco_rows(args.batch, args.horizon) if args.mujoco else main()

@@ -44,6 +44,7 @@ not the same computation: the ratio says what a user gets from the off-the-shelf
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import mujoco
@@ -234,3 +235,37 @@ def rollout_rate(batch, t_final, nthread, repeat=3):
             run(m, s0, ctrl, nstep, pool, datas)
             best = min(best, time.perf_counter() - t0)
     return batch * nstep / best, t_warm
+
+
+MJ_T = 2.5  # horizon [s] of the main table's row at most: the per-step cost does not depend
+# on the horizon (nothing compiles), and batch 4096 over 25 s (10 M steps) takes minutes
+
+
+def table_rows(row, batch, t_final, repeat, fwd=None, best_dn=None, quick=False):
+    """Rows of benchmarks/bench_closed_loop.py (``row(what, value, note)``). With ``fwd``
+    (the main table's JAX forward rates by (dtype, devices)): the rate with all cores as
+    threads over min(t_final, MJ_T) and the JAX / MuJoCo ratios against ``fwd[(dtype,
+    best_dn)]``. Without (--mujoco): a header, then 1 thread and all cores over t_final
+    (default MJ_T; quick: batch at most 256, 1 s)."""
+    ncpu = os.cpu_count() or 1
+    if fwd is None:
+        batch = min(batch, 256) if quick else batch
+        t_final = t_final or (1.0 if quick else MJ_T)
+        print(f"mujoco {mujoco.__version__}, {ncpu} cores; load average {os.getloadavg()}")
+        print(f"{'measurement':58s} {'value':>14s}  note")
+    else:
+        t_final = min(t_final, MJ_T)
+    for th in sorted({1, ncpu}) if fwd is None else (ncpu,):
+        rate, tw = rollout_rate(batch, t_final, th, repeat=repeat)
+        row(
+            f"MuJoCo rollout, float64, batch {batch}, {th} threads",
+            f"{rate / 1e6:.3f} M/s",
+            f"mujoco {mujoco.__version__}; horizon {t_final:g} s; warm-up {tw:.1f} s; "
+            "plant only, open-loop controls",
+        )
+    for name in ("float64", "float32") if fwd is not None else ():
+        row(
+            f"JAX {name} ({best_dn}) / MuJoCo",
+            f"{fwd[(name, best_dn)] / rate:.1f}x",
+            "closed-loop RK4 substeps / MuJoCo RK4 steps (h = 0.01 s), same process",
+        )
