@@ -303,6 +303,7 @@ CLI_TABLE = {
         "--dtype": CHOICE,
         "--plot-format": CHOICE,
         "--train-sat": CHOICE,
+        "--host-devices": POS_INT + [("3", "--host-devices")],
         **DISTRIBUTED,
     },
     "montecarlo": {

@@ -25,10 +25,10 @@ NAMES = (
 )
 
 
-def _setup():
+def _setup(remat=True):
     nom = W.RobotParams.drishti()
     ref = W.paths.get("circle").sample(nom, T_FINAL, TD)
-    spec = W.Spec(controller="smctd", sat="smooth", td=TD, substeps=NS, save=False)
+    spec = W.Spec(controller="smctd", sat="smooth", td=TD, substeps=NS, save=False, remat=remat)
     base = S.paper()
     theta0 = jnp.concatenate(
         [
@@ -109,3 +109,26 @@ def test_reverse_mode_matches_forward_mode(x64_loss):
     jv = np.asarray(jax.jit(jax.vmap(lambda d: jax.jvp(loss, (theta0,), (d,))[1]))(dirs))
     np.testing.assert_allclose(g, jv[:-1], rtol=1e-8, atol=1e-10 * np.max(np.abs(g)))
     np.testing.assert_allclose(g @ np.asarray(dirs[-1]), jv[-1], rtol=1e-8)
+
+
+def test_reverse_mode_storing_every_step_is_the_same_gradient(x64_loss):
+    """Spec.remat=False (reverse mode stores each control step instead of recomputing it)
+    is the same derivative, and the compiled gradient really holds more temporaries."""
+    loss, theta0, _ = x64_loss
+    with jax.enable_x64(True):
+        stored, _ = _setup(remat=False)
+        f_re, f_st = jax.jit(jax.grad(loss)), jax.jit(jax.grad(stored))
+        g_re, g_st = np.asarray(f_re(theta0)), np.asarray(f_st(theta0))
+        mem = [f.lower(theta0).compile().memory_analysis().temp_size_in_bytes for f in (f_re, f_st)]
+    assert np.linalg.norm(g_re) > 0
+    np.testing.assert_allclose(g_st, g_re, rtol=1e-10, atol=1e-12 * np.max(np.abs(g_re)))
+    assert mem[1] > 2 * mem[0], mem
+
+
+def test_for_batch_stores_the_steps_of_small_batches_only(monkeypatch):
+    prob = W.make_problem("circle", "smctd", t_final=2.0)
+    batch, _ = W.distributions.sample(W.Distribution(t_final=2.0), jax.random.PRNGKey(0), 4)
+    assert prob.for_batch(batch).spec.remat is False
+    # 4 scenarios x 20 steps x 10 substeps x 1 KiB (float32) = 800 KiB
+    monkeypatch.setattr(W.problem, "STORE_BYTES", 700 * 1024)
+    assert prob.for_batch(batch).spec.remat is True

@@ -48,6 +48,7 @@ class Spec(NamedTuple):
     save: bool = True  # keep the trajectory (else metrics only)
     noise: bool | None = None  # sensor-noise path (None: decide from the scenario)
     actuator: bool | None = None  # actuator path (None: decide from the scenario)
+    remat: bool = True  # reverse mode recomputes each control step (False: stores them)
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, **fields) -> "Spec":
@@ -106,8 +107,10 @@ _UNROLL = 1  # unroll factor of the RK4 substep loop
 _NEST_MIN = 1024  # horizons (control steps) above which the scan is nested for memory
 
 
-def scan_remat(body, carry0, n: int):
-    """lax.scan of ``body`` over k = 0 .. n-1 with rematerialisation for reverse mode.
+def scan_remat(body, carry0, n: int, remat: bool = True):
+    """lax.scan of ``body`` over k = 0 .. n-1 with rematerialisation for reverse mode
+    (``remat=False``: a plain scan; reverse mode then stores every step's intermediates,
+    ~0.7 KB per RK4 substep and scenario in float32, and skips the recomputation).
 
     Up to _NEST_MIN steps: one checkpointed scan; reverse mode stores one carry per step
     (~100 B per scenario), not the substeps' intermediates, and recomputes each step once.
@@ -115,6 +118,8 @@ def scan_remat(body, carry0, n: int):
     stores ~2 sqrt(n) carries (one per block plus one block being recomputed) for one
     extra forward pass: memory grows like sqrt(n), not n. The last block is padded with
     masked steps that leave the carry unchanged."""
+    if not remat:
+        return lax.scan(body, carry0, jnp.arange(n))
     if n <= _NEST_MIN:
         return lax.scan(jax.checkpoint(body), carry0, jnp.arange(n))
     blk = math.isqrt(n - 1) + 1
@@ -285,7 +290,7 @@ def closed_loop(
         jnp.asarray(OK, jnp.int32),
         jnp.asarray(jnp.inf, dt),
     )
-    carry, outs = scan_remat(body, _carry_start(carry0, gains, scenario.tau_max[0]), n)
+    carry, outs = scan_remat(body, _carry_start(carry0, gains, scenario.tau_max[0]), n, spec.remat)
     acc, status, t_fail = carry[-3:]
     res = SimResult(finalize(acc), status, t_fail)
     if spec.save:

@@ -29,6 +29,7 @@ from .paths import get as _get_path
 from .scenario import Scenario
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
+STORE_BYTES = 256 * 2**20  # reverse mode stores the steps below this (Problem.for_batch)
 
 
 def check_horizon(td: float, t_final: float) -> int:
@@ -72,9 +73,15 @@ class Problem:
 
     def for_batch(self, batch: "Batch") -> "Problem":
         """The problem with the model flags (sensor noise, actuator) decided from a concrete
-        batch: the fastest compiled path that still simulates every effect it holds."""
+        batch: the fastest compiled path that still simulates every effect it holds; and
+        ``spec.remat`` off when reverse mode can store the batch's steps in
+        ``STORE_BYTES`` (gradients ~20 % faster, one trace less: a tuning batch of 16
+        scenarios and 2,510 substeps needs ~28 MiB)."""
         s = Spec.for_scenario(batch.scenario)
-        return self.with_spec(noise=s.noise, actuator=s.actuator)
+        n = self.ref.t.shape[0] - 1
+        itemsize = jnp.dtype(self.ref.t.dtype).itemsize
+        stored = batch.n * n * self.spec.substeps * 256 * itemsize  # ~0.7 KB measured, f32
+        return self.with_spec(noise=s.noise, actuator=s.actuator, remat=stored > STORE_BYTES)
 
 
 jax.tree_util.register_dataclass(

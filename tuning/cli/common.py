@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 
 PATHS = ("circle", "lawnmower", "figure8")
@@ -321,22 +322,31 @@ def load_gains_arg(spec: str):
     return wmr_jax.io.load_gains(spec)
 
 
-def set_host_devices(n, default=None) -> None:
-    """Before JAX starts its backend: ask XLA for ``n`` CPU devices (``--host-devices``),
-    or for ``default`` when ``n`` is None and ``XLA_FLAGS`` names no count of its own."""
-    from wmr_jax.xla import HOST_DEVICES_FLAG, host_devices
-
-    if n is None:
-        if default is None or default < 2 or HOST_DEVICES_FLAG in os.environ.get("XLA_FLAGS", ""):
-            return
-        n = default
-    host_devices(n)
-
-
-def check_host_devices(n) -> None:
-    """After JAX started: an explicit ``--host-devices n`` took effect (ValueError if not)."""
+@contextlib.contextmanager
+def host_devices(n, default=None):
+    """A block in which JAX starts its backend with ``n`` CPU devices (``--host-devices``),
+    or ``default`` when ``n`` is None and ``XLA_FLAGS`` names no count of its own; the
+    block must start JAX (``jax.local_device_count()``). ``XLA_FLAGS`` is restored after
+    it, so processes started later do not inherit the split. An explicit ``n`` that did
+    not take effect (JAX had already started) is a ValueError."""
     import jax
 
+    from wmr_jax.xla import HOST_DEVICES_FLAG
+    from wmr_jax.xla import host_devices as ask
+
+    before = os.environ.get("XLA_FLAGS")
+    want = n
+    if want is None and default is not None and default > 1:
+        want = None if HOST_DEVICES_FLAG in (before or "") else default
+    if want is not None:
+        ask(want)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("XLA_FLAGS", None)
+        else:
+            os.environ["XLA_FLAGS"] = before
     if n is not None and jax.local_device_count() != n:
         raise ValueError(
             f"--host-devices {n}: JAX started with {jax.local_device_count()} devices "

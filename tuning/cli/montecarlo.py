@@ -10,13 +10,12 @@ import json
 from .common import (
     add_model_args,
     add_shared,
-    check_host_devices,
     distribution,
     gains_and_settings,
+    host_devices,
     path_arg,
     positive_int,
     robots,
-    set_host_devices,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
@@ -130,13 +129,13 @@ def _print_summary(args, s):
 
 
 def run(args) -> int:
-    set_host_devices(args.host_devices)
-    joined = start_distributed(args, "montecarlo")  # before JAX starts
-    if isinstance(joined, int):  # the supervisor's exit code (tuning/cli/distributed.py)
-        return joined
     import jax
 
-    check_host_devices(args.host_devices)
+    with host_devices(args.host_devices):
+        joined = start_distributed(args, "montecarlo")  # before JAX starts
+        if isinstance(joined, int):  # the supervisor's exit code (cli/distributed.py)
+            return joined
+        jax.local_device_count()  # JAX starts here
 
     from tuning.store.distributed import peer_errors
     from tuning.store.files import jsonable

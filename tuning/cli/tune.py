@@ -7,8 +7,8 @@ import os
 from .common import (
     add_model_args,
     add_shared,
-    check_host_devices,
     distribution,
+    host_devices,
     load_gains_arg,
     nonneg_float,
     not_a_file,
@@ -17,7 +17,6 @@ from .common import (
     positive_float,
     positive_int,
     robots,
-    set_host_devices,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
@@ -255,16 +254,16 @@ def run(args) -> int:
     import dataclasses
     import json
 
+    import jax
+
     from tuning.store.distributed import settings
 
     one = settings(args.coordinator, args.num_processes, args.process_id).num_processes == 1
-    set_host_devices(args.host_devices, default=min(2, os.cpu_count() or 1) if one else None)
-    joined = start_distributed(args, "tune")  # before JAX starts
-    if isinstance(joined, int):  # the supervisor's exit code (tuning/cli/distributed.py)
-        return joined
-    import jax
-
-    check_host_devices(args.host_devices)
+    with host_devices(args.host_devices, default=min(2, os.cpu_count() or 1) if one else None):
+        joined = start_distributed(args, "tune")  # before JAX starts
+        if isinstance(joined, int):  # the supervisor's exit code (cli/distributed.py)
+            return joined
+        jax.local_device_count()  # JAX starts here
 
     from tuning.autotune import tune
     from tuning.store.distributed import peer_errors

@@ -41,7 +41,7 @@ class Stopping:
 
     steps: int | None = None  # iterations (None: the tuner's default_steps)
     eval_every: int = 5  # held-out evaluation period (steps)
-    patience: int = 12  # evaluations without improvement before stopping
+    patience: int = 6  # evaluations without improvement before stopping (30 steps)
     min_delta: float = 1e-3  # relative held-out improvement that counts
     checkpoint_every: int = 5
     budget_s: float | None = None  # wall-clock budget (a run stopped by it is resumable,

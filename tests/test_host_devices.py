@@ -1,0 +1,105 @@
+"""A CPU split into host devices (``wmr_jax.xla.host_devices``; ``wmr tune`` splits into 2
+by default): ``wmr_jax.spread`` shards a batch over them, and evaluation, the training
+loss and its gradient, and a whole tuning run give the one-device numbers (to round-off:
+XLA vectorises a narrower batch per device). Each check runs in a fresh process, since the
+split must be asked for before JAX starts."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from wmr_jax.xla import host_devices
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+SCRIPT = r"""
+import json, sys
+import jax, jax.numpy as jnp, numpy as np
+import wmr_jax
+from wmr_jax import problem as P
+from tuning.autotune import Scenarios
+from tuning.tuners import objective as O
+from tuning.tuners.objective import Data, Objective
+from tuning.tuners.parameterize import Parameterization
+from tuning.tuners.parameterize import Bounds
+assert jax.local_device_count() == 2, jax.devices()
+prob = wmr_jax.make_problem("circle", "smctd", t_final=2.0, sat="hard")
+train, held, _ = Scenarios(n_train=4, n_heldout=6, seed=3).batches(prob.t_final)
+g = wmr_jax.gains()
+spread = wmr_jax.spread(held)
+odd = wmr_jax.spread(held.take(np.arange(5)))
+out = {
+    "spread_devices": len(spread.scenario.tau_max.sharding.device_set),
+    "odd_devices": len(odd.scenario.tau_max.sharding.device_set),
+}
+m2, s2 = wmr_jax.evaluate(prob, g, held)  # chunks of 32, spread over both devices
+P.spread = lambda b: b  # the same chunks on device 0 alone
+m1, s1 = wmr_jax.evaluate(prob, g, held, chunk=32)
+out["eval"] = {k: [np.asarray(m1[k]).tolist(), np.asarray(m2[k]).tolist()] for k in m1}
+out["status"] = [s1.tolist(), s2.tolist()]
+param = Parameterization("smctd", False, Bounds(), g)
+z = jnp.asarray(param.from_gains(g))
+p = prob.for_batch(train)
+vg = jax.jit(jax.value_and_grad(O.z_loss))
+obj = Objective(tv_budget=None)
+v1, g1 = vg(z, p, param, obj, Data(train))
+v2, g2 = vg(z, p, param, obj, Data(wmr_jax.spread(train)))
+out["loss"] = [float(v1), float(v2)]
+out["grad"] = [np.asarray(g1).tolist(), np.asarray(g2).tolist()]
+print(json.dumps(out))
+"""
+
+
+def _run(argv, env, timeout=900):
+    r = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def _env(**kw):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="0", MPLBACKEND="Agg", **kw)
+    env.pop("XLA_FLAGS", None)
+    return env
+
+
+def test_two_host_devices_give_the_one_device_numbers():
+    env = _env()
+    host_devices(2, env)
+    out = json.loads(_run([sys.executable, "-c", SCRIPT], env).strip().splitlines()[-1])
+    assert out["spread_devices"] == 2 and out["odd_devices"] == 1
+    assert out["status"][0] == out["status"][1]
+    for k, (one, two) in out["eval"].items():
+        np.testing.assert_allclose(two, one, rtol=2e-5, atol=1e-6, err_msg=k)
+    np.testing.assert_allclose(out["loss"][1], out["loss"][0], rtol=2e-5)
+    np.testing.assert_allclose(out["grad"][1], out["grad"][0], rtol=1e-4, atol=1e-6)
+    assert np.linalg.norm(out["grad"][0]) > 0
+
+
+def test_host_devices_bad_count_is_named():
+    for bad in (0, -1, 2.0, True, "2"):
+        with pytest.raises(ValueError, match="host devices"):
+            host_devices(bad, {})
+    env = {"XLA_FLAGS": "--foo --xla_force_host_platform_device_count=4"}
+    assert host_devices(3, env) == "--foo --xla_force_host_platform_device_count=3"
+
+
+@pytest.mark.slow
+def test_wmr_tune_on_two_host_devices_matches_one(tmp_path):
+    """``wmr tune`` (default: 2 host devices on this machine kind) against --host-devices
+    1: same steps, gains equal to round-off."""
+    small = ["--t-final", "2", "--scenarios", "4", "--heldout", "4", "--steps", "3",
+             "--eval-every", "1", "--no-stress", "--no-plots", "--quiet", "--json"]
+    rep = {}
+    for n in (1, 2):
+        out = _run([sys.executable, "-m", "tuning", "tune", "--out", str(tmp_path / str(n)),
+                    "--host-devices", str(n), *small], _env())
+        rep[n] = json.loads(out.strip().splitlines()[-1])
+    assert rep[1]["steps_done"] == rep[2]["steps_done"] == 3
+    for k in ("lam", "psi", "eps"):
+        np.testing.assert_allclose(
+            rep[2]["gains_tuned"][k], rep[1]["gains_tuned"][k], rtol=1e-4, err_msg=k
+        )
