@@ -91,12 +91,38 @@ def test_host_devices_bad_count_is_named():
 def test_wmr_tune_on_two_host_devices_matches_one(tmp_path):
     """``wmr tune`` (default: 2 host devices on this machine kind) against --host-devices
     1: same steps, gains equal to round-off."""
-    small = ["--t-final", "2", "--scenarios", "4", "--heldout", "4", "--steps", "3",
-             "--eval-every", "1", "--no-stress", "--no-plots", "--quiet", "--json"]
+    small = [
+        "--t-final",
+        "2",
+        "--scenarios",
+        "4",
+        "--heldout",
+        "4",
+        "--steps",
+        "3",
+        "--eval-every",
+        "1",
+        "--no-stress",
+        "--no-plots",
+        "--quiet",
+        "--json",
+    ]
     rep = {}
     for n in (1, 2):
-        out = _run([sys.executable, "-m", "tuning", "tune", "--out", str(tmp_path / str(n)),
-                    "--host-devices", str(n), *small], _env())
+        out = _run(
+            [
+                sys.executable,
+                "-m",
+                "tuning",
+                "tune",
+                "--out",
+                str(tmp_path / str(n)),
+                "--host-devices",
+                str(n),
+                *small,
+            ],
+            _env(),
+        )
         rep[n] = json.loads(out.strip().splitlines()[-1])
     assert rep[1]["steps_done"] == rep[2]["steps_done"] == 3
     for k in ("lam", "psi", "eps"):
