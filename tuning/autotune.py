@@ -26,6 +26,7 @@ import numpy as np
 import wmr_jax
 from wmr_jax import Batch, Gains, Problem, RobotParams
 from wmr_jax import distributions as _dists
+from wmr_jax.traces import reusable
 
 from . import report as _report
 from .report import TuneResult
@@ -301,7 +302,7 @@ def _tune(
     return result
 
 
-_simulate_batch = jax.jit(wmr_jax.simulate_batch)  # one program for both gain sets
+_simulate_batch = reusable(wmr_jax.simulate_batch)  # one program for both gain sets
 
 
 def _tracks(hard, default, tuned, test):

@@ -23,6 +23,7 @@ from ._files import read_toml
 from ._util import check_number, float_dtype, is_real
 from .params import RobotParams
 from .problem import Batch
+from .traces import reusable
 
 
 @dataclasses.dataclass(frozen=True)
@@ -321,7 +322,7 @@ def _sample(dist, key, index, base_params):
 # one compiled program per distribution and batch size (eagerly, the ~400 operations of
 # a draw were each a dispatch, and each new batch size compiled each of them: 2.6 s of a
 # tuning run's three batches)
-_sample_jit = jax.jit(_sample, static_argnums=0)
+_sample_jit = reusable(_sample, static_argnums=(0,))  # jax.jit, trace kept across runs
 
 
 def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:

@@ -27,6 +27,7 @@ from .params import RobotParams
 from .paths import Path, Reference
 from .paths import get as _get_path
 from .scenario import Scenario
+from .traces import reusable
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
 STORE_BYTES = 256 * 2**20  # reverse mode stores the steps below this (Problem.for_batch)
@@ -198,10 +199,12 @@ def spread(batch: Batch) -> Batch:
     return jax.device_put(batch, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s")))
 
 
-@jax.jit
 def _metrics_status(problem: Problem, gains: Gains, batch: Batch):
     res = simulate_batch(problem, gains, batch)
     return res.metrics, res.status
+
+
+_metrics_status = reusable(_metrics_status)  # jax.jit, its trace kept across runs
 
 
 def evaluate(problem: Problem, gains: Gains, batch: Batch, *, chunk: int | None = None):

@@ -51,7 +51,8 @@ def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
     jax issue #38445 reports entries rejected on reload on some hosts (LLVM tuning
     attributes taken for CPU features); on this project's pinned jax (0.10.2) and CI's
     machine kind they load (measured, docs/performance.md), and a rejected entry is only
-    recompiled, never wrong."""
+    recompiled, never wrong. The traced and lowered programs of ``wmr_jax.traces.reusable``
+    functions are kept in ``path/traces`` (a second run skips tracing too)."""
     import jax
 
     if not isinstance(path, str) or not path.strip():
@@ -64,6 +65,9 @@ def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    from . import traces
+
+    traces.enable(os.path.join(path, "traces"))  # and the traced programs (traces.py)
     return path
 
 

@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from wmr_jax.traces import reusable
+
 from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong
 from .objective import z_loss
 
@@ -45,7 +47,6 @@ def adam_transform(clip_norm: float):
     return optax.chain(optax.clip_by_global_norm(clip_norm), optax.scale_by_adam())
 
 
-@functools.partial(jax.jit, static_argnames=("clip_norm",))
 def _adam_step(z, prev_z, opt_state, lr, problem, param, objective, batch, *, clip_norm):
     v, g = jax.value_and_grad(z_loss)(z, problem, param, objective, batch)
     ok = finite(v, g)
@@ -55,6 +56,9 @@ def _adam_step(z, prev_z, opt_state, lr, problem, param, objective, batch, *, cl
     z_out = jnp.where(ok, z_new, 0.5 * (z + prev_z))
     prev_out = jnp.where(ok, z, prev_z)
     return z_out, prev_out, select(ok, new_state, opt_state), v, norm(g), ok
+
+
+_adam_step = reusable(_adam_step, static_argnames=("clip_norm",))  # jax.jit, trace kept
 
 
 @dataclasses.dataclass(frozen=True)

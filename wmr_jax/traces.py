@@ -1,0 +1,163 @@
+"""Traces kept across runs: a jitted function whose traced and lowered program is saved
+(``jax.export``) next to the persistent compilation cache, so that a second run of the
+same job skips Python tracing and lowering as well as XLA (docs/performance.md, 5.).
+
+Off unless ``enable(DIR)`` was called (``wmr_jax.xla.enable_compile_cache`` does it, with
+``DIR/traces``). ``reusable(fun, static_argnums=..., static_argnames=...)`` is then a
+drop-in for ``jax.jit(fun, ...)``: the first call with a given signature exports the
+program and stores it; later calls, in this process or another, run the stored program
+(loaded by ``jax.export.deserialize``, compiled or loaded from the compilation cache).
+
+A stored program is only reused for the same signature: the function's name, the tree
+structure of its arguments (with the static fields of their pytrees, e.g. ``Spec``), the
+shape, dtype and sharding of every leaf, the static arguments, the JAX and jaxlib
+versions, the x64 flag, ``XLA_FLAGS``, the devices, and a hash of the source of
+``wmr_jax`` and of the package that defines the function. Anything that fails on the
+stored path (an unreadable file, an argument export does not support) falls back to the
+plain ``jax.jit`` call, so a stored program can cost time, never a wrong result.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import pickle
+import sys
+
+import jax
+import numpy as np
+
+_DIR: str | None = None
+_SOURCES: dict[str, str] = {}
+
+
+def enable(path: str | None) -> None:
+    """Store and reuse traces in ``path`` (None: off)."""
+    global _DIR
+    if path is not None:
+        os.makedirs(path, exist_ok=True)
+    _DIR = path
+
+
+def _source_hash(module: str) -> str:
+    """Hash of every .py file of the top-level package of ``module`` and of wmr_jax."""
+    top = module.split(".")[0]
+    if top not in _SOURCES:
+        h = hashlib.sha256()
+        for pkg in sorted({top, "wmr_jax"}):
+            root = os.path.dirname(os.path.abspath(sys.modules[pkg].__file__))
+            for d, dirs, files in sorted(os.walk(root)):
+                dirs.sort()
+                for f in sorted(files):
+                    if f.endswith(".py"):
+                        p = os.path.join(d, f)
+                        h.update(os.path.relpath(p, root).encode())
+                        with open(p, "rb") as fh:
+                            h.update(fh.read())
+        _SOURCES[top] = h.hexdigest()
+    return _SOURCES[top]
+
+
+def _leaf_spec(x):
+    sharding = getattr(x, "sharding", None)
+    return (tuple(np.shape(x)), str(jax.numpy.result_type(x)), repr(sharding))
+
+
+def reusable(fun, *, static_argnums=(), static_argnames=()):
+    """``jax.jit(fun, static_argnums, static_argnames)`` whose traces are kept across runs
+    while ``enable`` is on (see the module doc)."""
+    static_argnums = tuple(static_argnums)
+    static_argnames = tuple(static_argnames)
+    jitted = jax.jit(fun, static_argnums=static_argnums, static_argnames=static_argnames)
+    calls: dict = {}  # signature -> (jitted exported call, output treedef)
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        if _DIR is None:
+            return jitted(*args, **kwargs)
+        try:
+            return _stored_call(fun, calls, static_argnums, static_argnames, args, kwargs)
+        except Exception:  # noqa: BLE001 - the plain path re-raises what is the caller's
+            return jitted(*args, **kwargs)
+
+    call.plain = jitted
+    return call
+
+
+def _split(static_argnums, static_argnames, args, kwargs):
+    static = tuple((i, args[i]) for i in static_argnums) + tuple(
+        sorted((k, v) for k, v in kwargs.items() if k in static_argnames)
+    )
+    dyn_args = tuple(a for i, a in enumerate(args) if i not in static_argnums)
+    dyn_kwargs = {k: v for k, v in kwargs.items() if k not in static_argnames}
+    return static, dyn_args, dyn_kwargs
+
+
+def _stored_call(fun, calls, static_argnums, static_argnames, args, kwargs):
+    static, dyn_args, dyn_kwargs = _split(static_argnums, static_argnames, args, kwargs)
+    leaves, treedef = jax.tree_util.tree_flatten((dyn_args, dyn_kwargs))
+    specs = tuple(_leaf_spec(x) for x in leaves)
+    sig = (treedef, specs, repr(static))
+    hit = calls.get(sig)
+    if hit is None:
+        hit = calls[sig] = _load_or_export(fun, static, treedef, leaves, sig)
+    run, out_tree = hit
+    return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
+
+
+def _key(fun, sig) -> str:
+    treedef, specs, static = sig
+    parts = (
+        fun.__module__,
+        fun.__qualname__,
+        repr(treedef),
+        repr(specs),
+        static,
+        jax.__version__,
+        jax.lib.__version__ if hasattr(jax.lib, "__version__") else "",
+        str(bool(jax.config.jax_enable_x64)),
+        os.environ.get("XLA_FLAGS", ""),
+        repr([(d.platform, d.id) for d in jax.devices()]),
+        _source_hash(fun.__module__),
+    )
+    return hashlib.sha256("\x00".join(parts).encode()).hexdigest()[:32]
+
+
+def _load_or_export(fun, static, treedef, leaves, sig):
+    path = os.path.join(_DIR, _key(fun, sig))
+    try:
+        with open(path + ".bin", "rb") as f:
+            exp = jax.export.deserialize(bytearray(f.read()))
+        with open(path + ".tree", "rb") as f:
+            out_tree = pickle.load(f)
+    except (OSError, ValueError, EOFError, pickle.UnpicklingError):
+        exp, out_tree = _export(fun, static, treedef, leaves)
+        _write(path + ".tree", pickle.dumps(out_tree))
+        _write(path + ".bin", bytes(exp.serialize()))
+    return jax.jit(exp.call), out_tree
+
+
+def _export(fun, static, treedef, leaves):
+    out_tree = []
+
+    def flat(*ls):
+        dyn_args, dyn_kwargs = jax.tree_util.tree_unflatten(treedef, ls)
+        args, it = [], iter(dyn_args)
+        pos = dict(s for s in static if isinstance(s[0], int))
+        for i in range(len(dyn_args) + len(pos)):
+            args.append(pos[i] if i in pos else next(it))
+        kw = dict(dyn_kwargs, **{k: v for k, v in static if isinstance(k, str)})
+        outs, tree = jax.tree_util.tree_flatten(fun(*args, **kw))
+        out_tree.append(tree)
+        return outs
+
+    exp = jax.export.export(jax.jit(flat))(*leaves)
+    return exp, out_tree[0]
+
+
+def _write(path: str, data: bytes) -> None:
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
