@@ -281,6 +281,12 @@ def _tune(
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
     tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
+    early = None
+    if rd is not None and run.plots:  # drawn while the stress report computes
+        title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
+        early = _report.early_plots(
+            rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format
+        )
     rep = _report.tune_report(
         config,
         problem,
@@ -298,7 +304,9 @@ def _tune(
     if rd is not None:
         track = _tracks(hard, default, tuned, test) if run.plots else None
         rep["total_s"] = time.perf_counter() - t_start
-        _report.write_all(rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format)
+        _report.write_all(
+            rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format, early=early
+        )
     return result
 
 

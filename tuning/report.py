@@ -12,6 +12,7 @@ import io
 import math
 import os
 import platform
+import threading
 import time
 from typing import NamedTuple
 
@@ -290,9 +291,49 @@ def gains_record(report: dict, gains: Gains) -> dict:
     )
 
 
-def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png") -> list:
+def _basic_plots(out, history, before, after, title, train_sat, fmt) -> dict:
+    files = {
+        "loss_plot": os.path.join(out, f"loss.{fmt}"),
+        "path_error_plot": os.path.join(out, f"path_error.{fmt}"),
+    }
+    h = np.asarray(history)[:, : len(HISTORY_COLUMNS)]
+    plot_losses(files["loss_plot"], h, title, train_sat)
+    plot_before_after(files["path_error_plot"], before, after, title)
+    return files
+
+
+def early_plots(out, history, before, after, title, train_sat, fmt="png"):
+    """Draw the loss and path-error figures in a background thread (while the caller
+    computes the stress report: JAX releases the GIL as it runs); returns a function that
+    waits for them and returns their paths, or raises what the thread raised. Figures are
+    ``matplotlib.figure.Figure`` objects of their own (no pyplot state is shared)."""
+    box = {}
+
+    def work():
+        try:
+            box["files"] = _basic_plots(out, history, before, after, title, train_sat, fmt)
+        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+            box["error"] = e
+
+    th = threading.Thread(target=work, name="wmr-plots", daemon=True)
+    th.start()
+
+    def join():
+        th.join()
+        if "error" in box:
+            raise box["error"]
+        return box["files"]
+
+    return join
+
+
+def write_all(
+    out: str, result, plots: bool = True, tracks=None, fmt: str = "png", early=None
+) -> list:
     """Every file of a tuning run; returns the paths written. ``tracks``: ({name: (one
-    unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures."""
+    unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures;
+    ``early``: the joiner of ``early_plots`` when the loss and path-error figures are
+    being drawn already."""
     rep = result.report
     names = tuple(rep["config"]["search"]["names"])
     files = {
@@ -317,13 +358,13 @@ def write_all(out: str, result, plots: bool = True, tracks=None, fmt: str = "png
     if plots and rep.get("stress"):
         files["stress_plot"] = os.path.join(out, f"stress.{fmt}")
         _stress_plot(rep["stress"]).savefig(files["stress_plot"], dpi=100)
-    if plots:
-        files["loss_plot"] = os.path.join(out, f"loss.{fmt}")
-        files["path_error_plot"] = os.path.join(out, f"path_error.{fmt}")
+    if plots and early is not None:
+        files.update(early())
+    elif plots:
         t = f"{rep['controller']} on {rep['path']}, {rep['method']}"
-        h = np.asarray(result.history)[:, : len(HISTORY_COLUMNS)]
-        plot_losses(files["loss_plot"], h, t, rep["config"]["problem"]["spec"]["sat"])
-        plot_before_after(files["path_error_plot"], result.test_default, result.test_tuned, t)
+        sat = rep["config"]["problem"]["spec"]["sat"]
+        before, after = result.test_default, result.test_tuned
+        files.update(_basic_plots(out, result.history, before, after, t, sat, fmt))
     if plots and tracks is not None:
         from wmr_jax.plots import plot_run
 
