@@ -281,12 +281,7 @@ def _tune(
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
     tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
-    early = None
-    if rd is not None and run.plots:  # drawn while the stress report computes
-        title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
-        early = _report.early_plots(
-            rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format
-        )
+    early = _early_plots(rd, run, problem, tuner, history, tb, ta)
     rep = _report.tune_report(
         config,
         problem,
@@ -308,6 +303,14 @@ def _tune(
             rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format, early=early
         )
     return result
+
+
+def _early_plots(rd, run, problem, tuner, history, tb, ta):
+    """The loss and path-error figures, drawn while the stress report computes."""
+    if rd is None or not run.plots:
+        return None
+    title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
+    return _report.early_plots(rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format)
 
 
 _simulate_batch = reusable(wmr_jax.simulate_batch)  # one program for both gain sets
