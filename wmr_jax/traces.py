@@ -3,10 +3,12 @@
 same job skips Python tracing and lowering as well as XLA (docs/performance.md, 5.).
 
 Off unless ``enable(DIR)`` was called (``wmr_jax.xla.enable_compile_cache`` does it, with
-``DIR/traces``). ``reusable(fun, static_argnums=..., static_argnames=...)`` is then a
-drop-in for ``jax.jit(fun, ...)``: the first call with a given signature exports the
-program and stores it; later calls, in this process or another, run the stored program
-(loaded by ``jax.export.deserialize``, compiled or loaded from the compilation cache).
+``DIR/traces``), and in a run of several processes (each must run the same program: a
+stored program in one and a fresh trace in another could differ).
+``reusable(fun, static_argnums=..., static_argnames=...)`` is then a drop-in for
+``jax.jit(fun, ...)``: the first call with a given signature exports the program and
+stores it; later calls, in this process or another, run the stored program (loaded by
+``jax.export.deserialize``, compiled or loaded from the compilation cache).
 
 A stored program is only reused for the same signature: the function's name, the tree
 structure of its arguments (with the static fields of their pytrees, e.g. ``Spec``), the
@@ -74,7 +76,7 @@ def reusable(fun, *, static_argnums=(), static_argnames=()):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        if _DIR is None:
+        if _DIR is None or jax.process_count() > 1:  # processes must run one program
             return jitted(*args, **kwargs)
         try:
             return _stored_call(fun, calls, static_argnums, static_argnames, args, kwargs)
