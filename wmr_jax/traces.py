@@ -16,7 +16,9 @@ shape, dtype and sharding of every leaf, the static arguments, the JAX and jaxli
 versions, the x64 flag, ``XLA_FLAGS``, the devices, and a hash of the source of
 ``wmr_jax`` and of the package that defines the function. Anything that fails on the
 stored path (an unreadable file, an argument export does not support) falls back to the
-plain ``jax.jit`` call, so a stored program can cost time, never a wrong result.
+plain ``jax.jit`` call, so a stored program can cost time, not a wrong result.
+Module-level settings changed while a program runs (``loop._NEST_MIN``, which tests and
+benchmarks set) are not part of the key: change them with the store off.
 """
 
 from __future__ import annotations
