@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import threading
 import time
 from typing import Callable
 
@@ -266,7 +265,6 @@ def _tune(
         m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
         return objective_value(objective, m, st, heldout_d.tv_ref)
 
-    warm = _warm(run, rd, hard, param.base, test)
     rr = run_harness(
         tuner.build(ctx),
         ctx,
@@ -284,7 +282,6 @@ def _tune(
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
     tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
     early = _early_plots(rd, run, problem, tuner, history, tb, ta)
-    warm.join()
     rep = _report.tune_report(
         config,
         problem,
@@ -300,31 +297,12 @@ def _tune(
     )
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
     if rd is not None:
-        track = _tracks(hard, {"default": default, "tuned": tuned}, test) if run.plots else None
+        track = _tracks(hard, default, tuned, test) if run.plots else None
         rep["total_s"] = time.perf_counter() - t_start
         _report.write_all(
             rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format, early=early
         )
     return result
-
-
-def _warm(run, rd, hard, gains, test):
-    """A thread that compiles (or loads) the programs of the stress report and of the
-    tracking figures while the tuner runs (XLA compiles without holding the GIL, on the
-    core the training step leaves free; errors are left to the real calls)."""
-
-    def work():
-        try:
-            if run.stress:
-                _stress_study.warm(hard, gains, test, run.stress)
-            if rd is not None and run.plots:
-                _tracks(hard, {"default": gains}, test)
-        except Exception:  # noqa: BLE001, S110 - only a warm-up: the real call reports it
-            pass
-
-    th = threading.Thread(target=work, name="wmr-warm", daemon=True)
-    th.start()
-    return th
 
 
 def _early_plots(rd, run, problem, tuner, history, tb, ta):
@@ -338,12 +316,12 @@ def _early_plots(rd, run, problem, tuner, history, tb, ta):
 _simulate_batch = reusable(wmr_jax.simulate_batch)  # one program for both gain sets
 
 
-def _tracks(hard, gains: dict, test):
-    """Trajectories of test scenario 0 with each named set of gains (for plots)."""
+def _tracks(hard, default, tuned, test):
+    """Trajectories of test scenario 0 with the default and the tuned gains (for plots)."""
     one = test.take(jnp.asarray([0]))
     p = hard.with_spec(save=True).for_batch(one)
     out = {}
-    for name, g in gains.items():
+    for name, g in (("default", default), ("tuned", tuned)):
         r = _simulate_batch(p, g, one)
         out[name] = (
             jax.tree_util.tree_map(lambda x: x[0], r),  # the batch of one, unbatched

@@ -28,7 +28,6 @@ import hashlib
 import os
 import pickle
 import sys
-import threading
 
 import jax
 import numpy as np
@@ -162,7 +161,7 @@ def _export(fun, static, treedef, leaves):
 
 
 def _write(path: str, data: bytes) -> None:
-    tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"  # one writer per file
+    tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "wb") as f:
         f.write(data)
     os.replace(tmp, path)

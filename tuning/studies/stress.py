@@ -118,20 +118,6 @@ def _evaluate(stress, problem, gains, batch):
     return dict(m, status=st)
 
 
-def warm(problem: Problem, gains: Gains, batch: Batch, grid=DEFAULT_GRID) -> None:
-    """Compile (or load) the evaluation programs the report on ``grid`` will run: one
-    evaluation per distinct compiled form (a stress with no delay and no lag drops the
-    actuator path, and so on), for a caller that can do this early, in the background."""
-    problem = problem.with_spec(sat="hard")
-    seen = set()
-    for st in grid:
-        p, g, b = apply(st, problem, gains, batch)
-        spec = p.with_spec(save=False).for_batch(b).spec
-        if spec not in seen:
-            seen.add(spec)
-            wmr_jax.evaluate(p, g, b)
-
-
 def delay_margin(
     problem: Problem,
     gains: Gains,
