@@ -28,6 +28,7 @@ import hashlib
 import os
 import pickle
 import sys
+import threading
 
 import jax
 import numpy as np
@@ -161,7 +162,7 @@ def _export(fun, static, treedef, leaves):
 
 
 def _write(path: str, data: bytes) -> None:
-    tmp = f"{path}.{os.getpid()}.tmp"
+    tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"  # one writer per file
     with open(tmp, "wb") as f:
         f.write(data)
     os.replace(tmp, path)
