@@ -4,17 +4,16 @@ loss and its gradient, and a whole tuning run give the one-device numbers (to ro
 XLA vectorises a narrower batch per device). Each check runs in a fresh process, since the
 split must be asked for before JAX starts."""
 
-import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from helpers import python_json
 
 from wmr_jax.xla import host_devices
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CLI = "import sys; from tuning.cli import main; sys.exit(main(sys.argv[1:]))"  # wmr ARGS
 
 SCRIPT = r"""
 import json, sys
@@ -54,12 +53,6 @@ print(json.dumps(out))
 """
 
 
-def _run(argv, env, timeout=900):
-    r = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
-    assert r.returncode == 0, r.stderr[-3000:]
-    return r.stdout
-
-
 def _env(**kw):
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="0", MPLBACKEND="Agg", **kw)
     env.pop("XLA_FLAGS", None)
@@ -69,7 +62,7 @@ def _env(**kw):
 def test_two_host_devices_give_the_one_device_numbers():
     env = _env()
     host_devices(2, env)
-    out = json.loads(_run([sys.executable, "-c", SCRIPT], env).strip().splitlines()[-1])
+    out = python_json(SCRIPT, env=env, timeout=900, cwd=ROOT)
     assert out["spread_devices"] == 2 and out["odd_devices"] == 1
     assert out["status"][0] == out["status"][1]
     for k, (one, two) in out["eval"].items():
@@ -109,21 +102,19 @@ def test_wmr_tune_on_two_host_devices_matches_one(tmp_path):
     ]
     rep = {}
     for n in (1, 2):
-        out = _run(
-            [
-                sys.executable,
-                "-m",
-                "tuning",
-                "tune",
-                "--out",
-                str(tmp_path / str(n)),
-                "--host-devices",
-                str(n),
-                *small,
-            ],
-            _env(),
+        out = str(tmp_path / str(n))
+        rep[n] = python_json(
+            CLI,
+            "tune",
+            "--out",
+            out,
+            "--host-devices",
+            str(n),
+            *small,
+            env=_env(),
+            timeout=900,
+            cwd=ROOT,
         )
-        rep[n] = json.loads(out.strip().splitlines()[-1])
     assert rep[1]["steps_done"] == rep[2]["steps_done"] == 3
     for k in ("lam", "psi", "eps"):
         np.testing.assert_allclose(

@@ -86,7 +86,6 @@ def reusable(fun, *, static_argnums=(), static_argnames=()):
         except Exception:  # noqa: BLE001 - the plain path re-raises what is the caller's
             return jitted(*args, **kwargs)
 
-    call.plain = jitted
     return call
 
 
