@@ -136,6 +136,26 @@ def test_everything_off_reproduces_todays_loop():
         np.testing.assert_allclose(on.metrics[k], v, rtol=1e-11, err_msg=k)
 
 
+def test_evaluate_can_keep_the_actuator_path_for_a_batch_without_one():
+    """``evaluate(..., actuator=True)`` (the stress grid's unstressed points) runs the
+    actuator path at zero delay and lag: today's numbers to round-off; asking to drop an
+    actuator a batch has is an error that names it."""
+    from tuning.autotune import Scenarios
+
+    prob = W.make_problem("circle", "smctd", t_final=1.0, sat="hard")
+    _, off, _ = Scenarios(n_train=1, n_heldout=3, actuator=False, seed=4).batches(1.0)
+    _, on, _ = Scenarios(n_train=1, n_heldout=3, actuator=True, seed=4).batches(1.0)
+    assert prob.for_batch(off).spec.actuator is False
+    assert prob.for_batch(off, actuator=True).spec.actuator is True
+    plain, st0 = W.evaluate(prob, W.gains(), off)
+    kept, st1 = W.evaluate(prob, W.gains(), off, actuator=True)
+    assert st0.tolist() == st1.tolist()
+    for k, v in plain.items():
+        np.testing.assert_allclose(kept[k], v, rtol=1e-10, atol=1e-12, err_msg=k)
+    with pytest.raises(ValueError, match="actuator=False but the batch has an actuator"):
+        prob.for_batch(on, actuator=False)
+
+
 def test_gradients_wrt_delay_and_lag_match_central_differences():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 2.0, 0.1)

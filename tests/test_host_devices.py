@@ -72,6 +72,47 @@ def test_two_host_devices_give_the_one_device_numbers():
     assert np.linalg.norm(out["grad"][0]) > 0
 
 
+COMPILES = r"""
+import collections, json
+import jax
+import tuning as T
+import wmr_jax as W
+from tuning.studies.stress import Stress
+from tuning.tuners.objective import Objective
+assert jax.local_device_count() == 2, jax.devices()
+seen = collections.Counter()
+def listener(event, duration, **kw):
+    if event == "/jax/core/compile/backend_compile_duration":
+        seen[kw.get("fun_name", "?")] += 1
+jax.monitoring.register_event_duration_secs_listener(listener)
+grid = (Stress("none"), Stress("delay 10 ms", delay=0.01), Stress("gains x0.8", gains_scale=0.8))
+res = T.tune(
+    W.make_problem(t_final=1.5, sat="hard"),
+    T.Scenarios(n_train=4, n_heldout=4, n_test=4, actuator=True),
+    tuner="adam",
+    objective=Objective(tv_budget=None),
+    stopping=T.Stopping(steps=4, eval_every=1, checkpoint_every=100),
+    run=T.RunOptions(progress=False, plots=False, stress=grid),
+)
+print(json.dumps({"compiles": dict(seen), "steps": len(res.history), "stress": "stress" in res.report}))
+"""
+
+
+def test_two_devices_compile_the_training_step_and_the_evaluation_once():
+    """On 2 host devices the training step's outputs come back replicated over both, so
+    its inputs are placed that way from the first step (``wmr_jax.replicate``); and the
+    stress grid's unstressed points run the actuator path, so held-out, test and stress
+    evaluations share one program. Before either, each compiled twice (~9 s and ~3.5 s
+    of the main job's first run)."""
+    env = _env()
+    host_devices(2, env)
+    out = python_json(COMPILES, env=env, timeout=900, cwd=ROOT)
+    c = out["compiles"]
+    assert out["steps"] == 4 and out["stress"]
+    assert c.get("jit(_adam_step)") == 1, c
+    assert c.get("jit(_metrics_status)") == 1, c
+
+
 def test_host_devices_bad_count_is_named():
     for bad in (0, -1, 2.0, True, "2"):
         with pytest.raises(ValueError, match="host devices"):

@@ -86,8 +86,10 @@ def test_stress_grid_file(tmp_path):
 
 
 def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
-    """The 'none' point equals an evaluation with the actuator off; a 50 ms delay with
-    aggressive gains is worse than none; the CLI writes stress.json and stress.png."""
+    """The 'none' point equals a direct evaluation on the actuator path at zero delay
+    and lag (the grid runs that path at every point, one program; it equals the plain
+    path to round-off, tests/test_actuator.py); a 50 ms delay with aggressive gains is
+    worse than none; the CLI writes stress.json and stress.png."""
     problem = wmr_jax.make_problem(t_final=2.0, sat="hard")
     batch, _ = D.sample(D.preset("paper", 2.0), jax.random.PRNGKey(1), 2)
     hot = wmr_jax.gains(lam=5.0, psi=2.0, eps=0.05)
@@ -95,7 +97,7 @@ def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     rep = stress.run(
         problem, {"default": wmr_jax.gains(), "tuned": hot}, batch, grid, margin_for=None
     )
-    m, st = wmr_jax.evaluate(problem, hot, batch)
+    m, st = wmr_jax.evaluate(problem, hot, batch, actuator=True)
     none = rep["points"][0]["summary"]["tuned"]["avg_path_err_mm"]["mean"]
     assert none == pytest.approx(float(np.mean(m["avg_path_err_mm"])), rel=1e-6)
     late = rep["points"][1]["summary"]["tuned"]

@@ -31,7 +31,7 @@ from .distributions import Distribution
 from .loop import SimResult, Spec, closed_loop
 from .params import RobotParams
 from .paths import Path, Reference, circle, figure8, lawnmower, planar
-from .problem import Batch, Problem, evaluate, simulate_batch, spread
+from .problem import Batch, Problem, evaluate, replicate, simulate_batch, spread
 from .problem import build as make_problem
 from .scenario import Scenario
 from .sim import OpenLoopResult, simulate, simulate_open_loop
@@ -61,6 +61,7 @@ __all__ = [
     "simulate_batch",
     "evaluate",
     "spread",
+    "replicate",
     "Distribution",
     "summarize",
     "circle",

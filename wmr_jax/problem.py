@@ -72,17 +72,24 @@ class Problem:
         """The same problem with some ``Spec`` fields replaced (e.g. sat='hard')."""
         return dataclasses.replace(self, spec=self.spec._replace(**fields))
 
-    def for_batch(self, batch: "Batch") -> "Problem":
+    def for_batch(self, batch: "Batch", *, actuator: bool | None = None) -> "Problem":
         """The problem with the model flags (sensor noise, actuator) decided from a concrete
         batch: the fastest compiled path that still simulates every effect it holds; and
         ``spec.remat`` off when reverse mode can store the batch's steps in
         ``STORE_BYTES`` (gradients ~20 % faster, one trace less: a tuning batch of 16
-        scenarios and 2,510 substeps needs ~28 MiB)."""
+        scenarios and 2,510 substeps needs ~28 MiB).
+
+        ``actuator=True`` keeps the actuator path even for a batch without delay or lag,
+        so that batches with and without share one compiled program (its results at zero
+        delay and lag equal the plain path's to round-off: tests/test_actuator.py)."""
         s = Spec.for_scenario(batch.scenario)
+        if actuator is not None and not actuator and s.actuator:
+            raise ValueError("actuator=False but the batch has an actuator delay or lag")
+        act = s.actuator if actuator is None else bool(actuator)
         n = self.ref.t.shape[0] - 1
         itemsize = jnp.dtype(self.ref.t.dtype).itemsize
         stored = batch.n * n * self.spec.substeps * 256 * itemsize  # ~0.7 KB measured, f32
-        return self.with_spec(noise=s.noise, actuator=s.actuator, remat=stored > STORE_BYTES)
+        return self.with_spec(noise=s.noise, actuator=act, remat=stored > STORE_BYTES)
 
 
 jax.tree_util.register_dataclass(
@@ -199,6 +206,19 @@ def spread(batch: Batch) -> Batch:
     return jax.device_put(batch, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s")))
 
 
+def replicate(tree, like: Batch):
+    """``tree`` held whole by every device ``like`` (a batch from ``spread``) is sharded
+    over; unchanged when ``like`` is on one device. Arrays passed to a jitted function
+    beside a spread batch then have the placement its outputs get, so feeding the
+    outputs back (an optimiser's parameters and state) compiles nothing new: uncommitted
+    inputs on the first call and mesh-replicated outputs on the second would compile the
+    function twice."""
+    s = getattr(jax.tree_util.tree_leaves(like)[0], "sharding", None)
+    if not isinstance(s, jax.sharding.NamedSharding) or len(s.device_set) < 2:
+        return tree
+    return jax.device_put(tree, jax.sharding.NamedSharding(s.mesh, jax.sharding.PartitionSpec()))
+
+
 def _metrics_status(problem: Problem, gains: Gains, batch: Batch):
     res = simulate_batch(problem, gains, batch)
     return res.metrics, res.status
@@ -207,13 +227,22 @@ def _metrics_status(problem: Problem, gains: Gains, batch: Batch):
 _metrics_status = reusable(_metrics_status)  # jax.jit, its trace kept across runs
 
 
-def evaluate(problem: Problem, gains: Gains, batch: Batch, *, chunk: int | None = None):
+def evaluate(
+    problem: Problem,
+    gains: Gains,
+    batch: Batch,
+    *,
+    chunk: int | None = None,
+    actuator: bool | None = None,
+):
     """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains.
 
     Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
     compiled function serves every batch size; trajectories are never kept. Default
-    chunk: 16 per device, the chunk spread over this process's devices (``spread``)."""
-    problem = problem.with_spec(save=False).for_batch(batch)
+    chunk: 16 per device, the chunk spread over this process's devices (``spread``).
+    ``actuator``: as in ``Problem.for_batch`` (True: one program for batches with and
+    without actuator delay, e.g. the points of a stress grid)."""
+    problem = problem.with_spec(save=False).for_batch(batch, actuator=actuator)
     n = batch.n
     chunk = 16 * _spread_devices() if chunk is None else chunk
     outs, stats = [], []

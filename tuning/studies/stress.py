@@ -114,7 +114,9 @@ def apply(stress: Stress, problem: Problem, gains: Gains, batch: Batch):
 
 def _evaluate(stress, problem, gains, batch):
     p, g, b = apply(stress, problem, gains, batch)
-    m, st = wmr_jax.evaluate(p, g, b)
+    # the actuator path at every point, the unstressed ones too: one compiled program
+    # for the whole grid (the held-out evaluation's, when that batch has an actuator)
+    m, st = wmr_jax.evaluate(p, g, b, actuator=True)
     return dict(m, status=st)
 
 

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from wmr_jax.problem import replicate
 from wmr_jax.traces import reusable
 
 from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong
@@ -101,6 +102,12 @@ class _GradientRun:
         c = self.ctx
         return c.problem, c.param, c.objective, c.train
 
+    def _placed(self, state):
+        """The iterate and optimiser state placed as the step's outputs are (replicated
+        over the training batch's devices), so the second step does not recompile."""
+        train = self.ctx.train
+        return replicate(state, getattr(train, "batch", train))
+
     def to_arrays(self, state):
         z, prev, opt_state = state[:3]
         d = {"z": np.asarray(z), "prev_z": np.asarray(prev)}
@@ -143,6 +150,7 @@ class _AdamRun(_GradientRun):
 
     def step(self, state, k):
         z, prev, opt_state, guard = state
+        z, prev, opt_state = self._placed((z, prev, opt_state))
         lr = jnp.asarray(float(self.schedule(k)) * guard["scale"], z.dtype)
         z1, prev1, s1, v, gn, ok = _adam_step(
             z, prev, opt_state, lr, *self._args(), clip_norm=self.cfg.clip_norm
@@ -249,7 +257,7 @@ class _LBFGSRun(_GradientRun):
         return z0, z0, strong(self.opt.init(z0))
 
     def step(self, state, k):
-        z, prev, opt_state = state
+        z, prev, opt_state = self._placed(state)
         z1, prev1, s1, v, gn, ok, n_ls = _lbfgs_step(
             z,
             prev,
