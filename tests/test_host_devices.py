@@ -94,7 +94,8 @@ res = T.tune(
     stopping=T.Stopping(steps=4, eval_every=1, checkpoint_every=100),
     run=T.RunOptions(progress=False, plots=False, stress=grid),
 )
-print(json.dumps({"compiles": dict(seen), "steps": len(res.history), "stress": "stress" in res.report}))
+out = {"compiles": dict(seen), "steps": len(res.history), "stress": "stress" in res.report}
+print(json.dumps(out))
 """
 
 
