@@ -57,7 +57,7 @@ class ReachedWork(BaseException):
 WORK = [
     ("wmr_jax.distributions", "sample"),  # scenario batches (tune, stress, check-tdc)
     ("wmr_jax.sim", "_compiled"),  # wmr_jax.simulate (simulate, reproduce)
-    ("wmr_jax.problem", "_metrics_status"),  # wmr_jax.evaluate (tune, stress)
+    ("wmr_jax.problem", "_evaluate_chunk"),  # wmr_jax.evaluate (tune, stress)
     ("tuning.studies.tdc_check", "_runs"),  # check-tdc
     ("tuning.studies.montecarlo", "compile_chunk"),  # montecarlo
     ("tuning.autotune", "run_harness"),  # tune (the tuner's loop)

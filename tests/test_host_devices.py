@@ -73,7 +73,7 @@ def test_two_host_devices_give_the_one_device_numbers():
 
 
 COMPILES = r"""
-import collections, json
+import collections, json, sys
 import jax
 import tuning as T
 import wmr_jax as W
@@ -92,26 +92,29 @@ res = T.tune(
     tuner="adam",
     objective=Objective(tv_budget=None),
     stopping=T.Stopping(steps=4, eval_every=1, checkpoint_every=100),
-    run=T.RunOptions(progress=False, plots=False, stress=grid),
+    run=T.RunOptions(out=sys.argv[1], progress=False, plots=True, stress=grid),
 )
 out = {"compiles": dict(seen), "steps": len(res.history), "stress": "stress" in res.report}
 print(json.dumps(out))
 """
 
 
-def test_two_devices_compile_the_training_step_and_the_evaluation_once():
+def test_two_devices_compile_the_training_step_and_the_evaluation_once(tmp_path):
     """On 2 host devices the training step's outputs come back replicated over both, so
     its inputs are placed that way from the first step (``wmr_jax.replicate``); and the
     stress grid's unstressed points run the actuator path, so held-out, test and stress
     evaluations share one program. Before either, each compiled twice (~9 s and ~3.5 s
-    of the main job's first run)."""
+    of the main job's first run). The tracking figures' runs come out of the test
+    evaluation (``evaluate(..., keep=(0,))``): no program of their own (2.9 s)."""
     env = _env()
     host_devices(2, env)
-    out = python_json(COMPILES, env=env, timeout=900, cwd=ROOT)
+    out = python_json(COMPILES, str(tmp_path / "run"), env=env, timeout=900, cwd=ROOT)
     c = out["compiles"]
     assert out["steps"] == 4 and out["stress"]
     assert c.get("jit(_adam_step)") == 1, c
-    assert c.get("jit(_metrics_status)") == 1, c
+    assert c.get("jit(_evaluate_chunk)") == 1, c
+    assert not any("simulate_batch" in k for k in c), c
+    assert (tmp_path / "run" / "tracking_tuned.png").stat().st_size > 1000
 
 
 def test_host_devices_bad_count_is_named():

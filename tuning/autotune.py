@@ -26,7 +26,6 @@ import numpy as np
 import wmr_jax
 from wmr_jax import Batch, Gains, Problem, RobotParams
 from wmr_jax import distributions as _dists
-from wmr_jax.traces import reusable
 
 from . import report as _report
 from .report import TuneResult
@@ -174,8 +173,10 @@ def _history_gains(h: np.ndarray, param: Parameterization) -> np.ndarray:
 
 
 def _test_metrics(problem, gains, batch):
-    m, st = wmr_jax.evaluate(problem, gains, batch)
-    return dict(m, status=st)
+    """The test metrics (and "status") of ``gains``, and the run of test scenario 0 with
+    its trajectory (for the tracking figures; the same compiled program)."""
+    m, st, runs = wmr_jax.evaluate(problem, gains, batch, keep=(0,))
+    return dict(m, status=st), runs[0]
 
 
 def tune(
@@ -280,7 +281,7 @@ def _tune(
     )
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
-    tb, ta = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
+    (tb, run_b), (ta, run_a) = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
     early = _early_plots(rd, run, problem, tuner, history, tb, ta)
     rep = _report.tune_report(
         config,
@@ -297,7 +298,10 @@ def _tune(
     )
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
     if rd is not None:
-        track = _tracks(hard, default, tuned, test) if run.plots else None
+        track = None
+        if run.plots:  # test scenario 0 with each set of gains
+            tau_max = np.asarray(test.scenario.tau_max[0])
+            track = ({"default": (run_b, default), "tuned": (run_a, tuned)}, tau_max)
         rep["total_s"] = time.perf_counter() - t_start
         _report.write_all(
             rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format, early=early
@@ -311,23 +315,6 @@ def _early_plots(rd, run, problem, tuner, history, tb, ta):
         return None
     title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
     return _report.early_plots(rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format)
-
-
-_simulate_batch = reusable(wmr_jax.simulate_batch)  # one program for both gain sets
-
-
-def _tracks(hard, default, tuned, test):
-    """Trajectories of test scenario 0 with the default and the tuned gains (for plots)."""
-    one = test.take(jnp.asarray([0]))
-    p = hard.with_spec(save=True).for_batch(one)
-    out = {}
-    for name, g in (("default", default), ("tuned", tuned)):
-        r = _simulate_batch(p, g, one)
-        out[name] = (
-            jax.tree_util.tree_map(lambda x: x[0], r),  # the batch of one, unbatched
-            g,
-        )
-    return out, np.asarray(one.scenario.tau_max[0])
 
 
 def improvement_factor(report: dict) -> float:

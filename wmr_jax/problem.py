@@ -31,6 +31,7 @@ from .traces import reusable
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
 STORE_BYTES = 256 * 2**20  # reverse mode stores the steps below this (Problem.for_batch)
+TRAJ_BYTES = 64 * 2**20  # evaluate's chunks keep their trajectories below this (evaluate)
 
 
 def check_horizon(td: float, t_final: float) -> int:
@@ -219,12 +220,11 @@ def replicate(tree, like: Batch):
     return jax.device_put(tree, jax.sharding.NamedSharding(s.mesh, jax.sharding.PartitionSpec()))
 
 
-def _metrics_status(problem: Problem, gains: Gains, batch: Batch):
-    res = simulate_batch(problem, gains, batch)
-    return res.metrics, res.status
+def _evaluate_chunk(problem: Problem, gains: Gains, batch: Batch):
+    return simulate_batch(problem, gains, batch)
 
 
-_metrics_status = reusable(_metrics_status)  # jax.jit, its trace kept across runs
+_evaluate_chunk = reusable(_evaluate_chunk)  # jax.jit, its trace kept across runs
 
 
 def evaluate(
@@ -234,23 +234,53 @@ def evaluate(
     *,
     chunk: int | None = None,
     actuator: bool | None = None,
+    keep=(),
 ):
-    """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains.
+    """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains;
+    with ``keep`` (scenario indices), also {i: the unbatched ``SimResult`` of scenario i,
+    its trajectory included}, as a third value.
 
     Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
-    compiled function serves every batch size; trajectories are never kept. Default
-    chunk: 16 per device, the chunk spread over this process's devices (``spread``).
-    ``actuator``: as in ``Problem.for_batch`` (True: one program for batches with and
-    without actuator delay, e.g. the points of a stress grid)."""
-    problem = problem.with_spec(save=False).for_batch(batch, actuator=actuator)
+    compiled function serves every batch size. Default chunk: 16 per device, the chunk
+    spread over this process's devices (``spread``). A chunk computes its trajectories
+    when they take at most ``TRAJ_BYTES`` (the metrics are bitwise the same, the run time
+    within noise: docs/performance.md, 6.), so the runs ``keep`` asks for come out of the
+    same program; only those are kept. Above that, the metrics-only program runs and the
+    kept scenarios are run again with their trajectories. ``actuator``: as in
+    ``Problem.for_batch`` (True: one program for batches with and without actuator delay,
+    e.g. the points of a stress grid)."""
     n = batch.n
     chunk = 16 * _spread_devices() if chunk is None else chunk
-    outs, stats = [], []
+    keep = _keep_indices(keep, n)
+    steps = problem.ref.t.shape[0]
+    itemsize = jnp.dtype(problem.ref.t.dtype).itemsize
+    save = chunk * steps * 13 * itemsize <= TRAJ_BYTES  # q, qdot (5 each), tau (2), t
+    problem = problem.with_spec(save=save).for_batch(batch, actuator=actuator)
+    outs, stats, runs = [], [], {}
     for s in range(0, n, chunk):
         idx = np.arange(s, s + chunk) % n
-        m, st = _metrics_status(problem, gains, spread(batch.take(jnp.asarray(idx))))
+        res = _evaluate_chunk(problem, gains, spread(batch.take(jnp.asarray(idx))))
         k = min(chunk, n - s)
-        outs.append({key: np.asarray(v)[:k] for key, v in m.items()})
-        stats.append(np.asarray(st)[:k])
+        outs.append({key: np.asarray(v)[:k] for key, v in res.metrics.items()})
+        stats.append(np.asarray(res.status)[:k])
+        for i in keep if save else ():
+            if s <= i < s + k:
+                runs[i] = jax.tree_util.tree_map(lambda x, j=i - s: x[j], res)
     metrics = {key: np.concatenate([o[key] for o in outs]) for key in outs[0]}
-    return metrics, np.concatenate(stats)
+    if not keep:
+        return metrics, np.concatenate(stats)
+    if not save:  # long runs in wide chunks: only the kept scenarios, with trajectories
+        p = problem.with_spec(save=True)
+        one = _evaluate_chunk(p, gains, batch.take(jnp.asarray(keep)))
+        runs = {i: jax.tree_util.tree_map(lambda x, j=j: x[j], one) for j, i in enumerate(keep)}
+    return metrics, np.concatenate(stats), runs
+
+
+def _keep_indices(keep, n: int) -> list:
+    try:
+        out = [int(i) for i in keep]
+    except (TypeError, ValueError):
+        raise ValueError(f"keep must be scenario indices, got {keep!r}") from None
+    if any(isinstance(i, bool) or not 0 <= int(i) < n for i in keep):
+        raise ValueError(f"keep must be scenario indices in [0, {n}), got {list(keep)!r}")
+    return out

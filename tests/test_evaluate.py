@@ -1,0 +1,76 @@
+"""``wmr_jax.evaluate``: the chunks compute their trajectories when they are small
+(``TRAJ_BYTES``), with metrics bitwise those of the metrics-only program; ``keep`` returns
+the runs of chosen scenarios (the tracking figures of ``wmr tune``) from the same
+program, or, above ``TRAJ_BYTES``, by running those scenarios again. Checked against a
+direct ``simulate_batch`` of each kept scenario (float64)."""
+
+import jax
+import numpy as np
+import pytest
+
+import wmr_jax
+from wmr_jax import problem as P
+
+pytestmark = pytest.mark.usefixtures("x64")
+
+
+@pytest.fixture(scope="module")
+def case():
+    with jax.enable_x64(True):
+        prob = wmr_jax.make_problem("circle", "smctd", t_final=1.5, sat="hard")
+        batch, _ = wmr_jax.distributions.sample(
+            wmr_jax.Distribution(t_final=1.5), jax.random.PRNGKey(5), 5
+        )
+    return prob, batch, wmr_jax.gains()
+
+
+def _direct(prob, g, batch, i):
+    one = batch.take(np.asarray([i]))
+    res = wmr_jax.simulate_batch(prob.with_spec(save=True).for_batch(batch), g, one)
+    return jax.tree_util.tree_map(lambda x: x[0], res)
+
+
+def _check_runs(runs, metrics, status, prob, g, batch):
+    assert sorted(runs) == [1, 4]
+    for i, r in runs.items():
+        assert int(r.status) == int(status[i])
+        for k in metrics:  # the same program's numbers
+            np.testing.assert_array_equal(np.asarray(r.metrics[k]), metrics[k][i], err_msg=k)
+        d = _direct(prob, g, batch, i)
+        assert r.q.shape == d.q.shape == (prob.ref.t.shape[0], 5)
+        for f in ("q", "qdot", "tau"):
+            np.testing.assert_allclose(getattr(r, f), getattr(d, f), rtol=0, atol=1e-11)
+
+
+def test_keep_returns_the_runs_from_the_same_program(case):
+    prob, batch, g = case
+    m, st, runs = wmr_jax.evaluate(prob, g, batch, keep=(4, 1))
+    _check_runs(runs, m, st, prob, g, batch)
+    m0, st0 = wmr_jax.evaluate(prob, g, batch)  # without keep: the same numbers
+    assert st0.tolist() == st.tolist()
+    for k in m:
+        np.testing.assert_array_equal(m0[k], m[k], err_msg=k)
+
+
+def test_wide_chunks_skip_trajectories_with_the_same_metrics(case, monkeypatch):
+    prob, batch, g = case
+    m1, st1 = wmr_jax.evaluate(prob, g, batch)
+    monkeypatch.setattr(P, "TRAJ_BYTES", 0)  # every chunk too big: metrics-only program
+    m0, st0 = wmr_jax.evaluate(prob, g, batch)
+    assert st0.tolist() == st1.tolist()
+    for k in m0:
+        np.testing.assert_array_equal(m0[k], m1[k], err_msg=k)
+    m, st, runs = wmr_jax.evaluate(prob, g, batch, keep=[1, 4])  # kept ones run again
+    for i, r in runs.items():
+        for k in m:
+            np.testing.assert_allclose(np.asarray(r.metrics[k]), m[k][i], rtol=1e-10, err_msg=k)
+    for i, r in runs.items():
+        d = _direct(prob, g, batch, i)
+        np.testing.assert_allclose(r.q, d.q, rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize("bad", [(5,), (-1,), (True,), ("a",), 3])
+def test_bad_keep_is_named(case, bad):
+    prob, batch, g = case
+    with pytest.raises(ValueError, match="keep must be scenario indices"):
+        wmr_jax.evaluate(prob, g, batch, keep=bad)
