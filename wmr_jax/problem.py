@@ -244,7 +244,7 @@ def evaluate(
     compiled function serves every batch size. Default chunk: 16 per device, the chunk
     spread over this process's devices (``spread``). A chunk computes its trajectories
     when they take at most ``TRAJ_BYTES`` (the metrics are bitwise the same, the run time
-    within noise: docs/performance.md, 6.), so the runs ``keep`` asks for come out of the
+    0-4 % longer: docs/performance.md, 6.), so the runs ``keep`` asks for come out of the
     same program; only those are kept. Above that, the metrics-only program runs and the
     kept scenarios are run again with their trajectories. ``actuator``: as in
     ``Problem.for_batch`` (True: one program for batches with and without actuator delay,
