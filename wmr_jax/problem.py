@@ -278,9 +278,10 @@ def evaluate(
 
 def _keep_indices(keep, n: int) -> list:
     try:
-        out = [int(i) for i in keep]
+        items = list(keep)  # once: a generator is read a single time
+        out = [int(i) for i in items]
     except (TypeError, ValueError):
         raise ValueError(f"keep must be scenario indices, got {keep!r}") from None
-    if any(isinstance(i, bool) or not 0 <= int(i) < n for i in keep):
-        raise ValueError(f"keep must be scenario indices in [0, {n}), got {list(keep)!r}")
+    if any(isinstance(i, bool) or not 0 <= j < n for i, j in zip(items, out, strict=True)):
+        raise ValueError(f"keep must be scenario indices in [0, {n}), got {items!r}")
     return out
