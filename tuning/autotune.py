@@ -252,7 +252,9 @@ def _tune(
     problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
-    problem = problem.for_batch(train)
+    # one slot layout for all three batches: the held-out, test and stress evaluations
+    # share one compiled program (wmr_jax.Spec.slots)
+    problem = problem.with_slots(train, heldout, test).for_batch(train)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
     if jax.process_count() > 1:  # data-parallel loss and gradient over all processes

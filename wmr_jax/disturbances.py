@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._util import float_dtype
+from ._util import float_dtype, last_active
 from .dynamics import Contact
 
 N_EVENTS = 4  # fixed number of slip and skid event slots
@@ -185,21 +185,35 @@ class ContactCoeffs(NamedTuple):
     skid_v: tuple
 
 
-def contact_coefficients(r, slip: Slip, skid: Skid) -> ContactCoeffs:
-    def split(a):
-        return tuple(a[i] for i in range(N_EVENTS))
+def contact_coefficients(
+    r, slip: Slip, skid: Skid, n_slip: int = N_EVENTS, n_skid: int = N_EVENTS
+) -> ContactCoeffs:
+    """The coefficients of the first ``n_slip`` slip and ``n_skid`` skid event slots
+    (``Spec.slots``: the slots after them are off, and their terms, exact zeros, are left
+    out of the hot path)."""
+
+    def split(a, n):
+        return tuple(a[i] for i in range(n))
 
     return ContactCoeffs(
         r * (1.0 + slip.r_err[0]),
         r * (1.0 + slip.r_err[1]),
-        split(slip.t0),
-        split(1.0 / slip.dur),
-        split(slip.kappa_r),
-        split(slip.kappa_l),
-        split(skid.t0),
-        split(1.0 / skid.dur),
-        split(skid.v),
+        split(slip.t0, n_slip),
+        split(1.0 / slip.dur, n_slip),
+        split(slip.kappa_r, n_slip),
+        split(slip.kappa_l, n_slip),
+        split(skid.t0, n_skid),
+        split(1.0 / skid.dur, n_skid),
+        split(skid.v, n_skid),
     )
+
+
+def active_events(slip: Slip, skid: Skid) -> tuple[int, int]:
+    """The number of leading slip and skid event slots in use (concrete values, batched
+    or not): one past the last slot with a non-zero slip ratio (either wheel) or skid
+    velocity in any scenario."""
+    kap = (np.asarray(slip.kappa_r) != 0) | (np.asarray(slip.kappa_l) != 0)
+    return last_active(kap), last_active(np.asarray(skid.v) != 0)
 
 
 def contact_from(co: ContactCoeffs, t) -> Contact:
@@ -211,10 +225,11 @@ def contact_from(co: ContactCoeffs, t) -> Contact:
         return 16.0 * v * v, 32.0 * v * (1.0 - 2.0 * u) * inv
 
     fr = fl = dfr = dfl = vs = dvs = 0.0
-    for i in range(N_EVENTS):
+    for i in range(len(co.slip_t0)):
         b, db = bump(co.slip_t0[i], co.slip_inv_dur[i])
         fr, dfr = fr + co.kappa_r[i] * b, dfr + co.kappa_r[i] * db
         fl, dfl = fl + co.kappa_l[i] * b, dfl + co.kappa_l[i] * db
+    for i in range(len(co.skid_t0)):
         b, db = bump(co.skid_t0[i], co.skid_inv_dur[i])
         vs, dvs = vs + co.skid_v[i] * b, dvs + co.skid_v[i] * db
     return Contact(

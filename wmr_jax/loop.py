@@ -13,20 +13,22 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 from . import controllers as _ctrl
 from ._util import is_concrete
 from .actuator import check_delay, is_active
 from .controllers.base import Gains, Obs, RefSample
-from .disturbances import has_noise, measure
+from .disturbances import N_EVENTS, has_noise, measure
 from .dynamics import reduced_qdot
 from .integrate import rk4_substeps_exo, store_token
 from .metrics import finalize, init_acc, update
 from .params import RobotParams
 from .paths import Reference
+from .payload import N_ITEMS
 from .plant import actuated_interval, fast_plant, qdot_at
-from .scenario import Scenario
+from .scenario import Scenario, active_slots
 from .status import ERROR_BOUND, NONFINITE, OK
 
 
@@ -38,7 +40,16 @@ class Spec(NamedTuple):
     concrete scenario values and takes the general path for traced ones; False drops the
     effect from the compiled code (no PRNG work; today's loop without the actuator), and a
     scenario that has the effect then raises where its values are concrete.
-    ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s)."""
+    ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s).
+
+    ``slots`` (static): (payload items, slip events, skid events), how many leading slots
+    of each the plant evaluates at its 2 substeps + 1 stage times per control step. None
+    decides from concrete values (``scenario.active_slots``) and evaluates all slots for
+    traced ones. The slots left out must be empty (zero mass, slip ratio, skid velocity):
+    their terms are exact zeros, so the results are those of all slots to round-off
+    (tests/test_slots.py); a concrete scenario with an effect in a left-out slot raises.
+    A derivative with respect to an empty slot's values is then zero: leave ``slots`` None
+    (or set all) to differentiate with respect to them."""
 
     controller: str = "smctd"  # 'smc' | 'smctd' | 'tdc'
     sat: str = "smooth"  # 'smooth' | 'hard'
@@ -49,6 +60,7 @@ class Spec(NamedTuple):
     noise: bool | None = None  # sensor-noise path (None: decide from the scenario)
     actuator: bool | None = None  # actuator path (None: decide from the scenario)
     remat: bool = True  # reverse mode recomputes each control step (False: stores them)
+    slots: tuple | None = None  # (payload items, slip events, skid events) evaluated
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, **fields) -> "Spec":
@@ -59,7 +71,9 @@ class Spec(NamedTuple):
         if not all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario)):
             return spec
         return spec._replace(
-            noise=has_noise(scenario.sensing), actuator=is_active(scenario.actuator)
+            noise=has_noise(scenario.sensing),
+            actuator=is_active(scenario.actuator),
+            slots=active_slots(scenario),
         )
 
 
@@ -85,7 +99,45 @@ def resolve(spec: Spec, scenario: Scenario) -> Spec:
     return spec._replace(
         noise=_flag(spec.noise, scenario.sensing, has_noise, "sensing", "noise"),
         actuator=_flag(spec.actuator, act, is_active, "actuator", "actuator"),
+        slots=_slots(spec.slots, scenario),
     )
+
+
+ALL_SLOTS = (N_ITEMS, N_EVENTS, N_EVENTS)
+_SLOT_NAMES = ("payload items", "slip events", "skid events")
+
+
+def check_slots(slots) -> tuple:
+    """``slots`` as a tuple of 3 ints in [0, ALL_SLOTS]; ValueError naming it otherwise."""
+    try:
+        ok = len(slots) == 3 and all(
+            isinstance(n, int | np.integer) and not isinstance(n, bool) and 0 <= n <= m
+            for n, m in zip(slots, ALL_SLOTS, strict=True)
+        )
+    except TypeError:
+        ok = False
+    if not ok:
+        raise ValueError(
+            "spec.slots must be (payload items, slip events, skid events), integers from "
+            f"0 to {ALL_SLOTS}, got {slots!r}"
+        )
+    return tuple(int(n) for n in slots)
+
+
+def _slots(value, scenario):
+    concrete = all(is_concrete(x) for x in jax.tree_util.tree_leaves(scenario))
+    if value is None:
+        return active_slots(scenario) if concrete else ALL_SLOTS
+    value = check_slots(value)
+    if concrete:
+        need = active_slots(scenario)
+        for name, n, m in zip(_SLOT_NAMES, value, need, strict=True):
+            if m > n:
+                raise ValueError(
+                    f"the scenario uses {m} {name} but spec.slots evaluates {n}; "
+                    "use Spec.for_scenario(scenario, ...) or slots=None"
+                )
+    return value
 
 
 class SimResult(NamedTuple):
@@ -230,7 +282,7 @@ def closed_loop(
     qm0, qdm0 = sense(q0, qd0, 0)
     tau0 = jnp.zeros(2, dt)
     cstate0 = ctrl.init(Obs(qm0, qdm0, tau0))
-    exo, rhs = fast_plant(plant, scenario)
+    exo, rhs = fast_plant(plant, scenario, spec.slots)
     act = scenario.actuator
 
     def advance(y, t, tau_prev, tau, applied, a_t, tok):

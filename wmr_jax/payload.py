@@ -14,8 +14,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ._util import float_dtype, materialize
+from ._util import float_dtype, last_active, materialize
 from .params import RobotParams
 
 N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batch
@@ -108,6 +109,12 @@ def masses_at(pl: Payload, t):
     return m_items, m_sin
 
 
+def active_items(pl: Payload) -> int:
+    """The number of leading item slots in use (concrete payload, batched or not): one
+    past the last slot that holds a mass in any scenario, 0 when none does."""
+    return last_active(np.asarray(pl.mass) != 0)
+
+
 def total_mass(pl: Payload, t):
     m_items, m_sin = masses_at(pl, t)
     return jnp.sum(m_items, axis=-1) + m_sin
@@ -156,12 +163,14 @@ class Coeffs(NamedTuple):
     sin_dKy: jax.Array
 
 
-def coefficients(p: RobotParams, pl: Payload) -> Coeffs:
+def coefficients(p: RobotParams, pl: Payload, n: int = N_ITEMS) -> Coeffs:
+    """The coefficients of the first ``n`` item slots (``Spec.slots``: the slots after
+    them hold no mass, and their terms, exact zeros, are left out of the hot path)."""
     gx, gy = pl.px - p.d, pl.py
     sgx, sgy = pl.sin_px - p.d, pl.sin_py
 
     def split(a):
-        return tuple(a[i] for i in range(N_ITEMS))
+        return tuple(a[i] for i in range(n))
 
     return Coeffs(
         split(pl.t_on),
@@ -190,7 +199,7 @@ def apply_coeffs(p: RobotParams, co: Coeffs, t, token=None) -> RobotParams:
         p.I + m_sin * co.sin_dI,
         p.K_y + m_sin * co.sin_dKy,
     )
-    for i in range(N_ITEMS):
+    for i in range(len(co.dm)):
         on = (t >= co.t_on[i]) & (t < co.t_off[i])
         m = m + jnp.where(on, co.dm[i], 0.0)
         K = K + jnp.where(on, co.dK[i], 0.0)

@@ -13,7 +13,13 @@ import jax.numpy as jnp
 from . import payload as _payload
 from ._util import materialize
 from .actuator import Actuator, response
-from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
+from .disturbances import (
+    N_EVENTS,
+    contact_at,
+    contact_coefficients,
+    contact_from,
+    friction_torque,
+)
 from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
 from .integrate import rk4_split_exo
 from .params import RobotParams
@@ -49,7 +55,7 @@ def plant_rhs_tv(scenario: Scenario, tau):
     return f
 
 
-def fast_plant(plant: RobotParams, scenario: Scenario):
+def fast_plant(plant: RobotParams, scenario: Scenario, slots=None):
     """The hot path's (exo(t), rhs(tau)(y, R)): the same plant as ``exogenous`` and
     ``plant_rhs_tv`` (equal to round-off), with the time-independent parts precomputed
     once per run and the state y = (x, y, phi, theta_r, theta_l, thd_r, thd_l) a tuple of
@@ -57,9 +63,14 @@ def fast_plant(plant: RobotParams, scenario: Scenario):
 
     exo(t, token=None) returns the reduced coefficients ``dynamics.Reduced`` at time t
     (``token``: ``_util.materialize``); rhs(tau, token=None) takes
-    the applied torque as a pair of scalars (tau_r, tau_l) or a (2,) array."""
-    pco = _payload.coefficients(plant, scenario.payload)
-    cco = contact_coefficients(plant.r, scenario.slip, scenario.skid)
+    the applied torque as a pair of scalars (tau_r, tau_l) or a (2,) array.
+
+    ``slots`` (``Spec.slots``): (payload items, slip events, skid events), how many
+    leading slots of each the plant evaluates; the caller guarantees that the others are
+    empty (zero mass, slip ratio, skid velocity), whose terms are exact zeros. None: all."""
+    n_items, n_slip, n_skid = (_payload.N_ITEMS, N_EVENTS, N_EVENTS) if slots is None else slots
+    pco = _payload.coefficients(plant, scenario.payload, n_items)
+    cco = contact_coefficients(plant.r, scenario.slip, scenario.skid, n_slip, n_skid)
     fr = scenario.friction
     vis, cou = (fr.viscous[0], fr.viscous[1]), (fr.coulomb[0], fr.coulomb[1])
     inv_wc = 1.0 / fr.omega_c

@@ -22,11 +22,11 @@ import numpy as np
 from . import controllers as _ctrl
 from ._util import check_number, check_positive_int, check_time_step
 from .controllers.base import Gains
-from .loop import SimResult, Spec, closed_loop
+from .loop import SimResult, Spec, check_slots, closed_loop
 from .params import RobotParams
 from .paths import Path, Reference
 from .paths import get as _get_path
-from .scenario import Scenario
+from .scenario import Scenario, active_slots
 from .traces import reusable
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
@@ -82,7 +82,11 @@ class Problem:
 
         ``actuator=True`` keeps the actuator path even for a batch without delay or lag,
         so that batches with and without share one compiled program (its results at zero
-        delay and lag equal the plain path's to round-off: tests/test_actuator.py)."""
+        delay and lag equal the plain path's to round-off: tests/test_actuator.py).
+
+        ``spec.slots`` becomes the payload, slip and skid slots the batch uses
+        (``Spec.slots``), at least those ``spec.slots`` already holds: a problem made
+        with ``with_slots(*batches)`` keeps one compiled program for all of them."""
         s = Spec.for_scenario(batch.scenario)
         if actuator is not None and not actuator and s.actuator:
             raise ValueError("actuator=False but the batch has an actuator delay or lag")
@@ -90,7 +94,21 @@ class Problem:
         n = self.ref.t.shape[0] - 1
         itemsize = jnp.dtype(self.ref.t.dtype).itemsize
         stored = batch.n * n * self.spec.substeps * 256 * itemsize  # ~0.7 KB measured, f32
-        return self.with_spec(noise=s.noise, actuator=act, remat=stored > STORE_BYTES)
+        slots = s.slots if self.spec.slots is None else _union(self.spec.slots, s.slots)
+        return self.with_spec(noise=s.noise, actuator=act, remat=stored > STORE_BYTES, slots=slots)
+
+    def with_slots(self, *batches: "Batch") -> "Problem":
+        """The problem with ``spec.slots`` covering every batch given (and what it already
+        holds): ``for_batch`` and ``evaluate`` then compile one program for all of them,
+        e.g. a tuner's training, held-out and test batches."""
+        slots = active_slots(*(b.scenario for b in batches))
+        return self.with_spec(
+            slots=slots if self.spec.slots is None else _union(self.spec.slots, slots)
+        )
+
+
+def _union(a, b) -> tuple:
+    return tuple(max(x, y) for x, y in zip(check_slots(a), b, strict=True))
 
 
 jax.tree_util.register_dataclass(

@@ -16,7 +16,7 @@ from . import payload as _payload
 from ._util import _fmt, float_dtype, is_concrete
 from .actuator import VALIDATION as _ACT_CHECKS
 from .actuator import Actuator
-from .disturbances import Friction, Sensing, Skid, Slip, random_slip
+from .disturbances import Friction, Sensing, Skid, Slip, active_events, random_slip
 
 
 class Scenario(NamedTuple):
@@ -92,6 +92,17 @@ def validate(sc: Scenario) -> Scenario:
             f"scenario.tau_max must have shape (2,) (or (batch, 2)), got {sc.tau_max.shape}"
         )
     return sc
+
+
+def active_slots(*scenarios: Scenario) -> tuple[int, int, int]:
+    """(payload items, slip events, skid events): how many leading slots of each are in
+    use by any of the concrete (batches of) ``scenarios``, the value of ``Spec.slots``
+    that simulates every effect they hold (docs/performance.md, 9.)."""
+    n = (0, 0, 0)
+    for sc in scenarios:
+        one = (_payload.active_items(sc.payload),) + active_events(sc.slip, sc.skid)
+        n = tuple(max(a, b) for a, b in zip(n, one, strict=True))
+    return n
 
 
 def nominal(seed: int = 0) -> Scenario:

@@ -75,7 +75,7 @@ def run(
     """The front over ``front.weights``; returns a JSON-able dict (points, chosen)."""
     objective = dataclasses.replace(objective or Objective(), tv_budget=None)
     front = front or Front()
-    problem = problem.for_batch(train)
+    problem = problem.with_slots(train, heldout, test).for_batch(train)  # one slot layout
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     base = param.base
     tv_tr = jnp.asarray(wmr_jax.evaluate(problem, base, train)[0]["torque_tv"])
