@@ -25,6 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._trig import sincos
 from ._util import materialize
 from .params import RobotParams
 
@@ -140,7 +141,7 @@ def reduced_qdot(R: Reduced, q, eta, token=None):
     ``token`` (``_util.materialize``): sin and cos of the heading computed once."""
     v = R.al_r * eta[0] + R.al_l * eta[1]
     w = R.be_r * eta[0] + R.be_l * eta[1]
-    s, co = materialize((jnp.sin(q[2]), jnp.cos(q[2])), token)
+    s, co = materialize(sincos(q[2]), token)
     lat = R.d * w + R.v_sk
     return (v * co - lat * s, v * s + lat * co, w, eta[0], eta[1])
 

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _trig
 from ._util import float_dtype, last_active, materialize
 from .params import RobotParams
 
@@ -192,7 +193,7 @@ def apply_coeffs(p: RobotParams, co: Coeffs, t, token=None) -> RobotParams:
 
     Written as unrolled elementwise sums over the item slots (no minor-axis reductions).
     ``token`` (``_util.materialize``): the |sin| mass, read by four fields, computed once."""
-    m_sin = materialize(co.sin_amp * jnp.abs(jnp.sin(co.sin_w * t)), token)
+    m_sin = materialize(co.sin_amp * jnp.abs(_trig.sin(co.sin_w * t)), token)
     m, K, I, Ky = (
         p.m + m_sin,
         p.K + m_sin * co.sin_dK,
