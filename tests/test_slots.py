@@ -30,9 +30,9 @@ def _scenario(actuator=False):
         t_on=sc.payload.t_on.at[3].set(1.0),
         t_off=sc.payload.t_off.at[0].set(jnp.inf).at[3].set(2.2),
     )
-    sl = sc.slip._replace(
-        t0=sc.slip.t0.at[1].set(0.7), dur=sc.slip.dur.at[1].set(0.5)
-    )._replace(kappa_l=sc.slip.kappa_l.at[1].set(0.3))
+    sl = sc.slip._replace(t0=sc.slip.t0.at[1].set(0.7), dur=sc.slip.dur.at[1].set(0.5))._replace(
+        kappa_l=sc.slip.kappa_l.at[1].set(0.3)
+    )
     sk = sc.skid._replace(
         t0=sc.skid.t0.at[0].set(1.5), dur=sc.skid.dur.at[0].set(0.4), v=sc.skid.v.at[0].set(0.05)
     )
