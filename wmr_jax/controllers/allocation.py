@@ -16,49 +16,32 @@ from typing import Callable
 
 import jax.numpy as jnp
 
-from .._trig import sincos
 from .._util import by_name
 from ..dynamics import Contact, qddot, reduced_inertia, wheel_accel
 from ..params import RobotParams
-from .base import parts
 
 
 def input_map(p: RobotParams, phi):
     """Columns (g1, g2) of G(q) = S(q) H^-1, each (5,)."""
-    g1, g2 = input_columns(p, phi)
-    return jnp.stack(jnp.broadcast_arrays(*g1)), jnp.stack(jnp.broadcast_arrays(*g2))
-
-
-def input_columns(p: RobotParams, phi):
-    """``input_map`` as two lists of 5 scalars. The wheel rows of S are (1, 0) and (0, 1),
-    so the wheel rows of G are those of H^-1 (exact: the zero products left out)."""
     h11, h12, h22 = reduced_inertia(p)
     det = h11 * h22 - h12 * h12
     i11, i12, i22 = h22 / det, -h12 / det, h11 / det
-    s, c = sincos(phi)
+    s, c = jnp.sin(phi), jnp.cos(phi)
     k = p.d / p.b
-    s1 = (p.r * (0.5 * c - k * s), p.r * (0.5 * s + k * c), p.r / p.b)
-    s2 = (p.r * (0.5 * c + k * s), p.r * (0.5 * s - k * c), -p.r / p.b)
-    g1 = [a * i11 + b * i12 for a, b in zip(s1, s2, strict=True)] + [i11 + 0.0 * s, i12 + 0.0 * s]
-    g2 = [a * i12 + b * i22 for a, b in zip(s1, s2, strict=True)] + [i12 + 0.0 * s, i22 + 0.0 * s]
-    return g1, g2
+    z, o = 0.0 * s, 1.0 + 0.0 * s
+    S1 = jnp.stack([p.r * (0.5 * c - k * s), p.r * (0.5 * s + k * c), p.r / p.b + z, o, z])
+    S2 = jnp.stack([p.r * (0.5 * c + k * s), p.r * (0.5 * s - k * c), -p.r / p.b + z, z, o])
+    return S1 * i11 + S2 * i12, S1 * i12 + S2 * i22
 
 
 def weighted(p: RobotParams, phi, a, w):
-    """tau = argmin sum_i w_i ((G tau)_i - a_i)^2 = (G^T W G)^-1 G^T W a (per coordinate
-    on scalars: ``a`` and ``w`` are (5,) arrays or lists of 5 scalars)."""
-    g1, g2 = input_columns(p, phi)
-    a = parts(a) if hasattr(a, "shape") else list(a)
-    w = parts(w) if hasattr(w, "shape") else list(w)
-
-    def dot(u, v):
-        out = w[0] * u[0] * v[0]
-        for i in range(1, 5):
-            out = out + w[i] * u[i] * v[i]
-        return out
-
-    a11, a12, a22 = dot(g1, g1), dot(g1, g2), dot(g2, g2)
-    b1, b2 = dot(g1, a), dot(g2, a)
+    """tau = argmin sum_i w_i ((G tau)_i - a_i)^2 = (G^T W G)^-1 G^T W a."""
+    g1, g2 = input_map(p, phi)
+    a11 = jnp.sum(w * g1 * g1)
+    a12 = jnp.sum(w * g1 * g2)
+    a22 = jnp.sum(w * g2 * g2)
+    b1 = jnp.sum(w * g1 * a)
+    b2 = jnp.sum(w * g2 * a)
     det = a11 * a22 - a12 * a12
     return jnp.stack([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det])
 

@@ -133,31 +133,13 @@ def sat_fn(kind) -> Saturation:
     return saturation(kind)
 
 
-def parts(x, n: int = 5) -> list:
-    """The components of a (n,) vector as n scalars. The controllers compute per
-    coordinate on scalars (under vmap each a contiguous batch vector), not on (batch, 5)
-    arrays with minor-axis sums and scatters: the SMC-TD step ran 3x as long that way
-    (docs/performance.md, 10.)."""
-    return [x[..., i] for i in range(n)]
-
-
 def sliding_target(obs: Obs, ref: RefSample, g: Gains, sat, switch_gain):
     """Desired acceleration a* = qdd^d - Lambda ed - k sat(s / eps), s = ed + Lambda e (20).
 
-    e = q - q^d throughout (the paper's (29) silently flips this sign). Returns (a*, s) as
-    (5,) arrays; ``sliding_target_parts`` gives them as lists of 5 scalars."""
-    a, s = sliding_target_parts(obs, ref, g, sat, switch_gain)
-    return jnp.stack(a), jnp.stack(s)
-
-
-def sliding_target_parts(obs: Obs, ref: RefSample, g: Gains, sat, switch_gain):
-    """``sliding_target`` per coordinate: (a*, s) as lists of 5 scalars."""
-    q, qd, rq, rqd, rqdd = (parts(v) for v in (obs.q, obs.qd, ref.q, ref.qd, ref.qdd))
-    lam, eps, k = parts(g.lam), parts(g.eps), parts(switch_gain)
-    e = [a - b for a, b in zip(q, rq, strict=True)]
+    e = q - q^d throughout (the paper's (29) silently flips this sign)."""
+    e = obs.q - ref.q
     # wrap the heading error so a full turn is not an error
-    e[2] = wrap_angle(e[2])
-    ed = [a - b for a, b in zip(qd, rqd, strict=True)]
-    s = [ed[i] + lam[i] * e[i] for i in range(5)]
-    a = [rqdd[i] - lam[i] * ed[i] - k[i] * sat(s[i] / eps[i]) for i in range(5)]
-    return a, s
+    e = e.at[2].set(wrap_angle(e[2]))
+    ed = obs.qd - ref.qd
+    s = ed + g.lam * e
+    return ref.qdd - g.lam * ed - switch_gain * sat(s / g.eps), s

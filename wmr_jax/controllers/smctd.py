@@ -19,7 +19,7 @@ import jax.numpy as jnp
 
 from ..params import RobotParams
 from . import allocation
-from .base import Controller, Gains, Obs, RefSample, parts, saturation, sliding_target_parts
+from .base import Controller, Gains, Obs, RefSample, saturation, sliding_target
 
 
 class TDState(NamedTuple):
@@ -39,12 +39,9 @@ def smctd(
 
     def step(state: TDState, obs: Obs, ref: RefSample, g: Gains):
         k = jnp.zeros_like(g.psi) if tdc else g.psi
-        a_star, _ = sliding_target_parts(obs, ref, g, satf, k)
-        qd, qd_prev = parts(obs.qd), parts(state.qd_prev)
-        target = [a_star[i] - (qd[i] - qd_prev[i]) / td for i in range(5)]  # a* - qdd_est
-        if allo.solve is not allocation.weighted:  # takes scalars; others a (5,) array
-            target = jnp.stack(target)
-        tau = obs.tau_prev + allo.apply(nominal, obs.q[2], target, g.w)
+        a_star, _ = sliding_target(obs, ref, g, satf, k)
+        qdd_est = (obs.qd - state.qd_prev) / td
+        tau = obs.tau_prev + allo.apply(nominal, obs.q[2], a_star - qdd_est, g.w)
         return tau, TDState(obs.qd)
 
     return Controller("tdc" if tdc else "smctd", init, step)
