@@ -48,6 +48,12 @@ ap.add_argument(
     help="only the hand-written Numba peer (benchmarks/numba_loop.py; needs numba)",
 )
 ap.add_argument("--mujoco", action="store_true", help="only the MuJoCo peer (mujoco_peer.py)")
+ap.add_argument(
+    "--parts",
+    action="store_true",
+    help="only the cost of sin/cos per element (XLA's and wmr_jax._trig's) and the forward "
+    "rate with all payload/slip/skid slots against only those used (docs/performance.md, 9-10)",
+)
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (
     os.environ.get("XLA_FLAGS", "")
@@ -96,11 +102,14 @@ def setup(batch, t_final, x64):
     return nominal, ref, scb
 
 
-def batched(nominal, ref, save=False, substeps=SUB):
-    # the paper scenario has no sensor noise and no actuator: the static flags drop both
+def batched(nominal, ref, save=False, substeps=SUB, slots=None):
+    # the paper scenario has no sensor noise and no actuator: the static flags drop both,
+    # and its slots (no payload items, slip or skid events): Spec.slots = (0, 0, 0)
     spec = wmr_jax.Spec.for_scenario(
         SCENARIO(), controller="smctd", td=TD, substeps=substeps, save=save
     )
+    if slots is not None:
+        spec = spec._replace(slots=slots)
 
     def one(gains, sc):
         return wmr_jax.closed_loop(nominal, nominal, gains, sc, ref, spec)
@@ -121,10 +130,10 @@ def timed(f, *a):
     return best
 
 
-def forward(batch, t_final, x64, devices, substeps=SUB):
+def forward(batch, t_final, x64, devices, substeps=SUB, slots=None):
     nominal, ref, scb = setup(batch, t_final, x64)
     mesh = Mesh(np.array(devices), ("s",))
-    run = batched(nominal, ref, substeps=substeps)
+    run = batched(nominal, ref, substeps=substeps, slots=slots)
     f = jax.jit(lambda g, sc: run(g, sc).metrics["avg_path_err_mm"])
     g = wmr_jax.gains()
     scb = place(scb, mesh)
@@ -396,5 +405,43 @@ def mujoco_rows(B, T, fwd=None, best_dn=None):
     MP.table_rows(row, B, T, REPEAT, fwd, best_dn, quick=args.quick)
 
 
+def parts_main():
+    """--parts: what sections 9 and 10 of docs/performance.md measure."""
+    from wmr_jax import _trig
+    from wmr_jax.loop import ALL_SLOTS
+
+    print(f"jax {jax.__version__}; load average {os.getloadavg()}")
+    for x64, name in ((False, "float32"), (True, "float64")):
+        jax.config.update("jax_enable_x64", x64)
+        x = jnp.asarray(np.random.default_rng(0).uniform(-10, 10, 1 << 20))
+        for what, f in (
+            ("jnp.tanh", jnp.tanh),
+            ("jnp.sin", jnp.sin),
+            ("jnp.cos", jnp.cos),
+            ("jnp.arctan2", lambda v: jnp.arctan2(v, 1.5)),
+            ("_trig.sincos (both)", lambda v: _trig.sincos(v)[0] + _trig.sincos(v)[1]),
+        ):
+            g = jax.jit(f)
+            jax.block_until_ready(g(x))
+            best = min(timed(g, x) for _ in range(5))
+            row(f"{what}, {name}", f"{1e9 * best / x.size:.2f} ns", "per element, 2^20 values")
+    B, T = args.batch, args.horizon or 5.0
+    for x64, name in ((False, "float32"), (True, "float64")):
+        for label, slots in (("all slots", ALL_SLOTS), ("the slots used (none)", None)):
+            rate, tc, _ = forward(B, T, x64, jax.devices(), slots=slots)
+            row(
+                f"forward {name}, batch {B}, horizon {T:g} s, {label}",
+                f"{rate / 1e6:.2f} M/s",
+                f"compile {tc:.1f} s",
+            )
+
+
 if __name__ == "__main__":
-    numba_main() if args.numba else mujoco_rows(args.batch, args.horizon) if args.mujoco else main()
+    if args.parts:
+        parts_main()
+    elif args.numba:
+        numba_main()
+    elif args.mujoco:
+        mujoco_rows(args.batch, args.horizon)
+    else:
+        main()
