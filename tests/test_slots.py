@@ -147,3 +147,24 @@ def test_problem_slots_cover_every_batch_given():
     # for_batch keeps what the problem holds, so both batches take one program
     assert both.for_batch(a).spec.slots == both.for_batch(b).spec.slots == (7, 3, 1)
     assert prob.with_spec(slots=(8, 0, 0)).for_batch(a).spec.slots == (8, 2, 1)
+
+
+def test_a_traced_effect_beyond_the_slots_is_reported_not_simulated():
+    """A problem whose slots came from the paper scenario (none), then run on a traced
+    batch with a payload item: the run is marked UNSIMULATED, never silently wrong; with
+    slots=None the item is simulated."""
+    prob = W.make_problem(t_final=1.0).with_spec(substeps=2)
+    paper = _batch(S.paper())
+    prob0 = prob.for_batch(paper)
+    assert prob0.spec.slots == (0, 0, 0)
+    item = _batch(_scenario())
+    run = jax.jit(lambda p, b: W.simulate_batch(p, W.gains(), b))
+    bad = run(prob0, item)
+    assert int(bad.status[0]) == W.Status.UNSIMULATED
+    assert W.STATUS_NAMES[int(bad.status[0])] == "effect beyond spec.slots, not simulated"
+    assert np.all(np.isfinite(np.asarray(bad.metrics["avg_path_err_mm"])))
+    ok = run(prob0.with_spec(slots=None), item)
+    assert int(ok.status[0]) == W.Status.OK
+    assert int(run(prob0, paper).status[0]) == W.Status.OK  # the slots' own scenario runs
+    with pytest.raises(ValueError, match="spec.slots evaluates 0"):
+        resolve(prob0.spec, _scenario())  # concrete: refused before building

@@ -29,7 +29,7 @@ from .paths import Reference
 from .payload import N_ITEMS
 from .plant import actuated_interval, fast_plant, qdot_at
 from .scenario import Scenario, active_slots
-from .status import ERROR_BOUND, NONFINITE, OK
+from .status import ERROR_BOUND, NONFINITE, OK, UNSIMULATED
 
 
 class Spec(NamedTuple):
@@ -48,8 +48,11 @@ class Spec(NamedTuple):
     traced ones. The slots left out must be empty (zero mass, slip ratio, skid velocity):
     their terms are exact zeros, so the results are those of all slots to round-off
     (tests/test_slots.py); a concrete scenario with an effect in a left-out slot raises.
-    A derivative with respect to an empty slot's values is then zero: leave ``slots`` None
-    (or set all) to differentiate with respect to them."""
+    A traced scenario cannot be checked when the program is built: one with an effect in a
+    left-out slot (e.g. a payload mass made a traced argument, on a problem whose slots
+    came from a scenario without items) is not simulated and gets the status
+    ``Status.UNSIMULATED``. To vary or differentiate such values, leave ``slots`` None (all
+    slots for traced scenarios) or set enough of them."""
 
     controller: str = "smctd"  # 'smc' | 'smctd' | 'tdc'
     sat: str = "smooth"  # 'smooth' | 'hard'
@@ -142,7 +145,8 @@ def _slots(value, scenario):
 
 class SimResult(NamedTuple):
     metrics: dict  # Tables I/II metrics (mm, N m, ...), each shape batch
-    status: jax.Array  # int32 per scenario: wmr_jax.Status (0 ok, 1 non-finite, 2 bound)
+    status: jax.Array  # int32 per scenario: wmr_jax.Status (0 ok, 1 non-finite, 2 bound,
+    # 3 an effect beyond spec.slots, not simulated)
     t_fail: jax.Array  # time of divergence (inf when none)
     t: jax.Array | None = None  # (N+1,)
     q: jax.Array | None = None  # (..., N+1, 5) at the controller instants
@@ -212,6 +216,22 @@ def _carry_start(carry0, gains, b):
         return x + zero.astype(x.dtype) if x.dtype != jnp.bool_ else x
 
     return jax.tree_util.tree_map(start, carry0)
+
+
+def _beyond_slots(scenario: Scenario, slots):
+    """Whether the scenario has an effect in a slot that ``slots`` leaves out (False when
+    all are kept). Concrete scenarios were refused by ``resolve``; a traced one is marked
+    ``UNSIMULATED`` (never simulated without it, never silently)."""
+    if tuple(slots) == ALL_SLOTS:
+        return jnp.zeros((), bool)
+    n_items, n_slip, n_skid = slots
+    pl, sl, sk = scenario.payload, scenario.slip, scenario.skid
+    return (
+        jnp.any(pl.mass[n_items:] != 0)
+        | jnp.any(sl.kappa_r[n_slip:] != 0)
+        | jnp.any(sl.kappa_l[n_slip:] != 0)
+        | jnp.any(sk.v[n_skid:] != 0)
+    )
 
 
 def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):
@@ -333,14 +353,15 @@ def closed_loop(
 
     # the applied torque at t_0 is zero, like the command before t_0
     y0 = tuple(q0[i] for i in range(5)) + (eta0[0], eta0[1])
+    beyond = _beyond_slots(scenario, spec.slots)
     carry0 = (
         y0,
         cstate0,
         tau0,
         tau0 if spec.actuator else None,
         init_acc(dt),
-        jnp.asarray(OK, jnp.int32),
-        jnp.asarray(jnp.inf, dt),
+        jnp.where(beyond, UNSIMULATED, OK).astype(jnp.int32),
+        jnp.where(beyond, 0.0, jnp.inf).astype(dt),
     )
     carry, outs = scan_remat(body, _carry_start(carry0, gains, scenario.tau_max[0]), n, spec.remat)
     acc, status, t_fail = carry[-3:]

@@ -15,6 +15,7 @@ class Status(enum.IntEnum):
     OK = 0  # ran to the end inside the error bound
     NONFINITE = 1  # a state or torque became NaN/inf
     ERROR_BOUND = 2  # the path error left the divergence bound
+    UNSIMULATED = 3  # a payload/slip/skid effect in a slot that spec.slots leaves out
 
     @property
     def message(self) -> str:
@@ -25,6 +26,7 @@ _MESSAGES = {
     Status.OK: "ok",
     Status.NONFINITE: "non-finite state",
     Status.ERROR_BOUND: "error above bound",
+    Status.UNSIMULATED: "effect beyond spec.slots, not simulated",
 }
 
 
@@ -40,4 +42,5 @@ def message(code) -> str:
 
 # plain-int constants and the name table, kept for today's callers
 OK, NONFINITE, ERROR_BOUND = int(Status.OK), int(Status.NONFINITE), int(Status.ERROR_BOUND)
+UNSIMULATED = int(Status.UNSIMULATED)
 STATUS_NAMES = {int(s): s.message for s in Status}
