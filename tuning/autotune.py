@@ -252,8 +252,7 @@ def _tune(
     problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
-    # one slot layout for all three batches: the held-out, test and stress evaluations
-    # share one compiled program (wmr_jax.Spec.slots)
+    # one slot layout (Spec.slots) for all three batches: one evaluation program for all
     problem = problem.with_slots(train, heldout, test).for_batch(train)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
