@@ -408,7 +408,7 @@ def mujoco_rows(B, T, fwd=None, best_dn=None):
 def parts_main():
     """--parts: what sections 9 and 10 of docs/performance.md measure."""
     from wmr_jax import _trig
-    from wmr_jax.loop import ALL_SLOTS
+    from wmr_jax.scenario import ALL_SLOTS
 
     print(f"jax {jax.__version__}; load average {os.getloadavg()}")
     for x64, name in ((False, "float32"), (True, "float64")):
@@ -419,7 +419,7 @@ def parts_main():
             ("jnp.sin", jnp.sin),
             ("jnp.cos", jnp.cos),
             ("jnp.arctan2", lambda v: jnp.arctan2(v, 1.5)),
-            ("_trig.sincos (both)", lambda v: _trig.sincos(v)[0] + _trig.sincos(v)[1]),
+            ("_trig.sincos (both)", lambda v: jnp.add(*_trig.sincos(v))),
         ):
             g = jax.jit(f)
             jax.block_until_ready(g(x))

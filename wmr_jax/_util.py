@@ -232,11 +232,3 @@ def materialize(tree, token=None):
     if token is None:
         return tree
     return lax.cond(token, lambda x: x, lambda x: jax.tree_util.tree_map(jnp.zeros_like, x), tree)
-
-
-def last_active(mask) -> int:
-    """One past the last index of the minor axis of a boolean array (leading axes: a
-    batch) that is True anywhere, 0 when none is: the number of leading slots in use."""
-    mask = np.asarray(mask)
-    used = np.flatnonzero(np.any(mask.reshape(-1, mask.shape[-1]), axis=0))
-    return int(used[-1]) + 1 if used.size else 0

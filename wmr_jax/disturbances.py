@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._util import float_dtype, last_active
+from ._util import float_dtype
 from .dynamics import Contact
 
 N_EVENTS = 4  # fixed number of slip and skid event slots
@@ -206,14 +206,6 @@ def contact_coefficients(
         split(1.0 / skid.dur, n_skid),
         split(skid.v, n_skid),
     )
-
-
-def active_events(slip: Slip, skid: Skid) -> tuple[int, int]:
-    """The number of leading slip and skid event slots in use (concrete values, batched
-    or not): one past the last slot with a non-zero slip ratio (either wheel) or skid
-    velocity in any scenario."""
-    kap = (np.asarray(slip.kappa_r) != 0) | (np.asarray(slip.kappa_l) != 0)
-    return last_active(kap), last_active(np.asarray(skid.v) != 0)
 
 
 def contact_from(co: ContactCoeffs, t) -> Contact:

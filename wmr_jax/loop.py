@@ -20,15 +20,14 @@ from . import controllers as _ctrl
 from ._util import is_concrete
 from .actuator import check_delay, is_active
 from .controllers.base import Gains, Obs, RefSample
-from .disturbances import N_EVENTS, has_noise, measure
+from .disturbances import has_noise, measure
 from .dynamics import reduced_qdot
 from .integrate import rk4_substeps_exo, store_token
 from .metrics import finalize, init_acc, update
 from .params import RobotParams
 from .paths import Reference
-from .payload import N_ITEMS
 from .plant import actuated_interval, fast_plant, qdot_at
-from .scenario import Scenario, active_slots
+from .scenario import ALL_SLOTS, Scenario, active_slots, slot_masks
 from .status import ERROR_BOUND, NONFINITE, OK, UNSIMULATED
 
 
@@ -106,7 +105,6 @@ def resolve(spec: Spec, scenario: Scenario) -> Spec:
     )
 
 
-ALL_SLOTS = (N_ITEMS, N_EVENTS, N_EVENTS)
 _SLOT_NAMES = ("payload items", "slip events", "skid events")
 
 
@@ -222,16 +220,10 @@ def _beyond_slots(scenario: Scenario, slots):
     """Whether the scenario has an effect in a slot that ``slots`` leaves out (False when
     all are kept). Concrete scenarios were refused by ``resolve``; a traced one is marked
     ``UNSIMULATED`` (never simulated without it, never silently)."""
-    if tuple(slots) == ALL_SLOTS:
-        return jnp.zeros((), bool)
-    n_items, n_slip, n_skid = slots
-    pl, sl, sk = scenario.payload, scenario.slip, scenario.skid
-    return (
-        jnp.any(pl.mass[n_items:] != 0)
-        | jnp.any(sl.kappa_r[n_slip:] != 0)
-        | jnp.any(sl.kappa_l[n_slip:] != 0)
-        | jnp.any(sk.v[n_skid:] != 0)
-    )
+    out = jnp.zeros((), bool)
+    for mask, n in zip(slot_masks(scenario, jnp), slots, strict=True):
+        out = out | jnp.any(mask[..., n:])
+    return out
 
 
 def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):

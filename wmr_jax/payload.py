@@ -14,10 +14,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from . import _trig
-from ._util import float_dtype, last_active, materialize
+from ._util import float_dtype, materialize
 from .params import RobotParams
 
 N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batch
@@ -108,12 +107,6 @@ def masses_at(pl: Payload, t):
     m_items = jnp.where(on, pl.mass, 0.0)
     m_sin = pl.sin_amp * jnp.abs(jnp.sin(2.0 * jnp.pi * pl.sin_freq * t))
     return m_items, m_sin
-
-
-def active_items(pl: Payload) -> int:
-    """The number of leading item slots in use (concrete payload, batched or not): one
-    past the last slot that holds a mass in any scenario, 0 when none does."""
-    return last_active(np.asarray(pl.mass) != 0)
 
 
 def total_mass(pl: Payload, t):

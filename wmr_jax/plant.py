@@ -13,17 +13,11 @@ import jax.numpy as jnp
 from . import payload as _payload
 from ._util import materialize
 from .actuator import Actuator, response
-from .disturbances import (
-    N_EVENTS,
-    contact_at,
-    contact_coefficients,
-    contact_from,
-    friction_torque,
-)
+from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
 from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
 from .integrate import rk4_split_exo
 from .params import RobotParams
-from .scenario import Scenario
+from .scenario import ALL_SLOTS, Scenario
 
 
 def plant_rhs(plant: RobotParams, scenario: Scenario, tau):
@@ -68,7 +62,7 @@ def fast_plant(plant: RobotParams, scenario: Scenario, slots=None):
     ``slots`` (``Spec.slots``): (payload items, slip events, skid events), how many
     leading slots of each the plant evaluates; the caller guarantees that the others are
     empty (zero mass, slip ratio, skid velocity), whose terms are exact zeros. None: all."""
-    n_items, n_slip, n_skid = (_payload.N_ITEMS, N_EVENTS, N_EVENTS) if slots is None else slots
+    n_items, n_slip, n_skid = ALL_SLOTS if slots is None else slots
     pco = _payload.coefficients(plant, scenario.payload, n_items)
     cco = contact_coefficients(plant.r, scenario.slip, scenario.skid, n_slip, n_skid)
     fr = scenario.friction

@@ -94,21 +94,23 @@ class Problem:
         n = self.ref.t.shape[0] - 1
         itemsize = jnp.dtype(self.ref.t.dtype).itemsize
         stored = batch.n * n * self.spec.substeps * 256 * itemsize  # ~0.7 KB measured, f32
-        slots = s.slots if self.spec.slots is None else _union(self.spec.slots, s.slots)
+        slots = _cover(self.spec.slots, s.slots)
         return self.with_spec(noise=s.noise, actuator=act, remat=stored > STORE_BYTES, slots=slots)
 
     def with_slots(self, *batches: "Batch") -> "Problem":
         """The problem with ``spec.slots`` covering every batch given (and what it already
         holds): ``for_batch`` and ``evaluate`` then compile one program for all of them,
         e.g. a tuner's training, held-out and test batches."""
-        slots = active_slots(*(b.scenario for b in batches))
         return self.with_spec(
-            slots=slots if self.spec.slots is None else _union(self.spec.slots, slots)
+            slots=_cover(self.spec.slots, active_slots(*(b.scenario for b in batches)))
         )
 
 
-def _union(a, b) -> tuple:
-    return tuple(max(x, y) for x, y in zip(check_slots(a), b, strict=True))
+def _cover(have, need) -> tuple:
+    """The slots ``need`` asks for, and at least those ``have`` holds (None: nothing)."""
+    if have is None:
+        return need
+    return tuple(max(x, y) for x, y in zip(check_slots(have), need, strict=True))
 
 
 jax.tree_util.register_dataclass(

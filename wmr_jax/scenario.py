@@ -16,7 +16,7 @@ from . import payload as _payload
 from ._util import _fmt, float_dtype, is_concrete
 from .actuator import VALIDATION as _ACT_CHECKS
 from .actuator import Actuator
-from .disturbances import Friction, Sensing, Skid, Slip, active_events, random_slip
+from .disturbances import N_EVENTS, Friction, Sensing, Skid, Slip, random_slip
 
 
 class Scenario(NamedTuple):
@@ -94,15 +94,33 @@ def validate(sc: Scenario) -> Scenario:
     return sc
 
 
+ALL_SLOTS = (_payload.N_ITEMS, N_EVENTS, N_EVENTS)  # (payload items, slip, skid events)
+
+
+def slot_masks(sc: Scenario, xp=np):
+    """Which slots hold an effect, per slot (leading axes: a batch): (item mass != 0,
+    slip ratio != 0 on either wheel, skid velocity != 0). ``xp``: numpy for concrete
+    values, jax.numpy for traced ones; the one definition of a slot in use."""
+    pl, sl, sk = sc.payload, sc.slip, sc.skid
+    kap = (xp.asarray(sl.kappa_r) != 0) | (xp.asarray(sl.kappa_l) != 0)
+    return xp.asarray(pl.mass) != 0, kap, xp.asarray(sk.v) != 0
+
+
 def active_slots(*scenarios: Scenario) -> tuple[int, int, int]:
     """(payload items, slip events, skid events): how many leading slots of each are in
     use by any of the concrete (batches of) ``scenarios``, the value of ``Spec.slots``
     that simulates every effect they hold (docs/performance.md, 9.)."""
     n = (0, 0, 0)
     for sc in scenarios:
-        one = (_payload.active_items(sc.payload),) + active_events(sc.slip, sc.skid)
+        one = tuple(_last_active(m) for m in slot_masks(sc))
         n = tuple(max(a, b) for a, b in zip(n, one, strict=True))
     return n
+
+
+def _last_active(mask) -> int:
+    """One past the last index of the minor axis that is True anywhere, 0 when none is."""
+    used = np.flatnonzero(np.any(mask.reshape(-1, mask.shape[-1]), axis=0))
+    return int(used[-1]) + 1 if used.size else 0
 
 
 def nominal(seed: int = 0) -> Scenario:
