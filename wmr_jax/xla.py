@@ -83,3 +83,37 @@ def host_devices(n: int, environ=os.environ) -> str:
     flags = [f for f in environ.get("XLA_FLAGS", "").split() if HOST_DEVICES_FLAG not in f]
     environ["XLA_FLAGS"] = " ".join(flags + [f"{HOST_DEVICES_FLAG}={n}"])
     return environ["XLA_FLAGS"]
+
+
+# Compiler options for programs that run once per job (a figure's trajectories, a one-off
+# derivative, a scenario draw): LLVM at -O0 and XLA's classic CPU emitters compile such a
+# program in about half the time, and its single run is short anyway (docs/performance.md,
+# 11.). Applied on the CPU only; a jaxlib that no longer knows an option gets none.
+ONE_SHOT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
+_one_shot_ok: dict = {}
+
+
+def one_shot_options() -> dict:
+    """``ONE_SHOT_OPTIONS`` when the default backend is the CPU and this jaxlib accepts
+    them (checked once by compiling a trivial program), else {}."""
+    import jax
+
+    backend = jax.default_backend()
+    if backend != "cpu":
+        return {}
+    if backend not in _one_shot_ok:
+        try:
+            jax.jit(lambda x: x + 1).lower(1.0).compile(compiler_options=ONE_SHOT_OPTIONS)
+            _one_shot_ok[backend] = True
+        except Exception:  # noqa: BLE001 - an option this jaxlib does not have: compile plainly
+            _one_shot_ok[backend] = False
+    return dict(ONE_SHOT_OPTIONS) if _one_shot_ok[backend] else {}
+
+
+def one_shot_jit(fun, **jit_kwargs):
+    """``jax.jit(fun, **jit_kwargs)`` compiled with ``one_shot_options()``: for a program
+    that runs once (compile time matters, not its run time). The results agree with the
+    default compilation to round-off, not bit for bit."""
+    import jax
+
+    return jax.jit(fun, compiler_options=one_shot_options() or None, **jit_kwargs)

@@ -15,6 +15,7 @@ import wmr_jax
 from wmr_jax import distributions as _dists
 from wmr_jax.metrics import KEYS, PATH_KEYS
 from wmr_jax.summary import summarize as _summarize
+from wmr_jax.xla import one_shot_jit
 
 from ..store.files import atomic_write_bytes, save_npz, write_json
 
@@ -36,6 +37,23 @@ def worst_indices(res: dict, k: int) -> np.ndarray:
     return order[:k]
 
 
+DRAW_BLOCK = 256  # the re-drawn scenarios (sensitivity, worst paths) in one compiled size
+
+
+def redraw(prob, res: dict, pos) -> "wmr_jax.Batch":
+    """The scenarios at positions ``pos`` of the study's results, drawn again from their
+    indices (the draw is a pure function of the index). The index list is padded to a
+    multiple of DRAW_BLOCK, so the sensitivity's and the worst paths' draws share one
+    compiled program instead of compiling one per size."""
+    idx = np.asarray(res["index"])[np.asarray(pos, dtype=np.int64)]
+    if idx.size == 0:
+        raise ValueError("redraw: no scenarios to draw (empty position list)")
+    size = -(-idx.size // DRAW_BLOCK) * DRAW_BLOCK
+    padded = np.concatenate([idx, np.full(size - idx.size, idx[-1], idx.dtype)])
+    batch, _ = prob.sample(_dists.index_array(padded))
+    return batch if size == idx.size else batch.take(np.arange(idx.size))
+
+
 def sensitivity(prob, res: dict, m: int) -> dict:
     """d(mean avg path error [mm]) / d(parameter) over the first m scenarios that did not
     diverge, by forward-mode differentiation w.r.t. a common shift of every scenario's
@@ -43,7 +61,7 @@ def sensitivity(prob, res: dict, m: int) -> dict:
     pos = np.nonzero(res["status"] == wmr_jax.OK)[0][:m]
     if pos.size == 0:
         return {"n": 0, **{k: None for k in SENS_PARAMS}}
-    batch, _ = prob.sample(_dists.index_array(res["index"][pos]))
+    batch = redraw(prob, res, pos)
 
     def mean_err(delta):
         r = prob.run(_dists.shift(batch, mass=delta[0], px=delta[1], py=delta[2], r=delta[3]))
@@ -51,7 +69,8 @@ def sensitivity(prob, res: dict, m: int) -> dict:
         e = jnp.where(ok, r.metrics["avg_path_err_mm"], 0.0)
         return jnp.sum(e) / jnp.maximum(jnp.sum(ok), 1)
 
-    g = jax.jit(jax.jacfwd(mean_err))(jnp.zeros(4, prob.ref.t.dtype))
+    # a program run once: compiled for compile time (to round-off the default's result)
+    g = one_shot_jit(jax.jacfwd(mean_err))(jnp.zeros(4, prob.ref.t.dtype))
     out = {"n": int(pos.size), "units": "mm per unit of the parameter"}
     out.update({k: float(v) for k, v in zip(SENS_PARAMS, np.asarray(g), strict=False)})
     return out
@@ -126,8 +145,7 @@ def _plot_vs_payload(path, res, ok):
 
 
 def _plot_worst(path, res, prob, worst):
-    batch, _ = prob.sample(_dists.index_array(res["index"][worst]))
-    r = jax.jit(lambda b: prob.run(b, save=True))(batch)
+    r = one_shot_jit(lambda b: prob.run(b, save=True))(redraw(prob, res, worst))
     fig = _fig(figsize=(6, 6))
     ax = fig.add_subplot()
     ax.plot(
