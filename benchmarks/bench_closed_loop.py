@@ -250,6 +250,7 @@ def main():
         f"{max(sub_rates.values()) / sub_rates[worst]:.2f}x",
         f"worst at {worst} substeps",
     )
+    numba_substeps(B, T_sub)
     if args.substeps_only:
         return
     for x64, name in ((False, "float32"), (True, "float64")):
@@ -377,6 +378,26 @@ def numba_rows(B, T, fwd, best_dn):
             f"{fwd[(name, best_dn)] / rate:.2f}x",
             "same closed loop, same process",
         )
+
+
+def numba_substeps(B, T):
+    """The Numba peer's per-substep rate at 1 and at 50 substeps (float64): how much of a
+    control step the hand-written loop spends outside the RK4 substeps, the bar for the
+    JAX sweep's best / worst ratio (skipped without numba)."""
+    try:
+        import numba
+    except ImportError:
+        row("Numba substeps sweep", "skipped", 'numba not installed (pip install -e ".[bench]")')
+        return
+    th = numba.config.NUMBA_NUM_THREADS
+    rates = {ns: numba_peer(B, T, th, substeps=ns)[0] for ns in (1, 50)}
+    for ns, rate in rates.items():
+        row(
+            f"Numba loop, float64, batch {B}, {ns} substeps, horizon {T:g} s",
+            f"{rate / 1e6:.2f} M/s",
+            f"{th} threads",
+        )
+    row("Numba substeps 50 / 1 per-substep rate", f"{rates[50] / rates[1]:.2f}x", "same process")
 
 
 def numba_main():

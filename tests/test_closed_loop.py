@@ -198,13 +198,17 @@ def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
     ref = W.circle().sample(p, 0.3, 0.1)
     with pytest.raises(ValueError, match="scenario.sensing"):
         closed_loop(p, p, W.gains(), S.experiment(0, 2.0), ref, Spec(noise=False))
-    # zero noise: the noise-free path is the noisy path bit for bit
-    sc = S.experiment(0, 2.0)
-    sc = sc._replace(
-        sensing=sc.sensing._replace(
-            noise_q=0 * sc.sensing.noise_q, noise_qd=0 * sc.sensing.noise_qd
-        )
+    # quantisation alone (the encoders) keeps the sensing path: refused when False
+    sn = S.experiment(0, 2.0).sensing
+    quant_only = S.experiment(0, 2.0)._replace(
+        sensing=sn._replace(noise_q=0 * sn.noise_q, noise_qd=0 * sn.noise_qd)
     )
+    assert Spec.for_scenario(quant_only).noise is True
+    with pytest.raises(ValueError, match="scenario.sensing"):
+        closed_loop(p, p, W.gains(), quant_only, ref, Spec(noise=False))
+    # zero noise and no quantisation: the noise-free path is the noisy path bit for bit
+    sc = quant_only._replace(sensing=quant_only.sensing._replace(quant_q=0 * sn.quant_q))
+    assert Spec.for_scenario(sc).noise is False
     f = jax.jit(closed_loop, static_argnums=5)
     a = f(p, p, W.gains(), sc, ref, Spec(noise=True))
     b = f(p, p, W.gains(), sc, ref, Spec(noise=False))

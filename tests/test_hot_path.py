@@ -19,6 +19,7 @@ from wmr_jax.disturbances import (
     contact_at,
     contact_coefficients,
     contact_from,
+    has_noise,
     measure,
 )
 from wmr_jax.plant import exogenous, fast_plant, plant_rhs_tv
@@ -126,16 +127,30 @@ def test_fast_plant_equals_reference_rhs(seed):
 def test_noise_free_measurement_is_the_noisy_one_at_zero_noise():
     rng = np.random.default_rng(0)
     sn = Sensing.drishti()
-    sn = sn._replace(noise_q=jnp.zeros(5), noise_qd=jnp.zeros(5))
+    quiet = sn._replace(noise_q=jnp.zeros(5), noise_qd=jnp.zeros(5), quant_q=jnp.zeros(5))
+    assert not has_noise(quiet)
     key = jax.random.PRNGKey(3)
     for k in range(5):
         q, qd = jnp.asarray(rng.normal(size=5)), jnp.asarray(rng.normal(size=5))
-        a = measure(sn, key, q, qd, k, noise=True)
-        b = measure(sn, key, q, qd, k, noise=False)
-        for x, y in zip(a, b, strict=False):
+        a = measure(quiet, key, q, qd, k, noise=True)
+        b = measure(quiet, key, q, qd, k, noise=False)
+        for x, y in zip(a, b, strict=True):
             assert np.array_equal(np.asarray(x), np.asarray(y))
-    # and with noise the two differ (the flag matters)
-    noisy = Sensing.drishti()
-    a = measure(noisy, key, q, qd, 0, noise=True)
-    b = measure(noisy, key, q, qd, 0, noise=False)
-    assert not np.array_equal(np.asarray(a[0]), np.asarray(b[0]))
+    # noise, or quantisation alone (the encoders), makes the sensing path active: the flag
+    # then matters, and has_noise says so (Spec.for_scenario keeps the path)
+    quant_only = sn._replace(noise_q=jnp.zeros(5), noise_qd=jnp.zeros(5))
+    for active in (Sensing.drishti(), quant_only):
+        assert has_noise(active)
+        a = measure(active, key, q, qd, 0, noise=True)
+        b = measure(active, key, q, qd, 0, noise=False)
+        assert not np.array_equal(np.asarray(a[0]), np.asarray(b[0]))
+    # quantisation alone: no noise added, q on the encoder grid
+    a = measure(quant_only, key, q, qd, 0, noise=True)
+    step = np.asarray(quant_only.quant_q)
+    grid = step > 0
+    np.testing.assert_allclose(
+        np.asarray(a[0])[grid] / step[grid],
+        np.round(np.asarray(a[0])[grid] / step[grid]),
+        atol=1e-9,
+    )
+    np.testing.assert_array_equal(np.asarray(a[1]), np.asarray(qd))

@@ -104,21 +104,28 @@ class Sensing(NamedTuple):
 
 def measure(sn: Sensing, key, q, qd, k, noise: bool = True):
     """The controller's measurement at control step k: q, qd plus Gaussian noise (drawn
-    from fold_in(key, k)) and q quantised by ``quant_q``. ``noise=False`` (a static flag)
-    skips the random draws: for sensing whose noise_q and noise_qd are zero it returns
-    the same values without any PRNG work."""
-    if noise:
-        kq, kd = jax.random.split(jax.random.fold_in(key, k))
-        q = q + sn.noise_q * jax.random.normal(kq, (5,), jnp.float32).astype(q.dtype)
-        qd = qd + sn.noise_qd * jax.random.normal(kd, (5,), jnp.float32).astype(q.dtype)
+    from fold_in(key, k)) and q quantised by ``quant_q``. ``noise=False`` (a static flag:
+    the sensing path is off) returns q, qd as they are, without PRNG work or
+    quantisation: the same values for sensing whose noise_q, noise_qd and quant_q are
+    all zero (``has_noise`` False)."""
+    if not noise:
+        return q, qd
+    kq, kd = jax.random.split(jax.random.fold_in(key, k))
+    q = q + sn.noise_q * jax.random.normal(kq, (5,), jnp.float32).astype(q.dtype)
+    qd = qd + sn.noise_qd * jax.random.normal(kd, (5,), jnp.float32).astype(q.dtype)
     step = jnp.where(sn.quant_q > 0, sn.quant_q, 1.0)
     q = jnp.where(sn.quant_q > 0, jnp.round(q / step) * step, q)
     return q, qd
 
 
 def has_noise(sn: Sensing) -> bool:
-    """Whether concrete sensing values draw any noise (any std non-zero, over a batch)."""
-    return bool(np.any(np.asarray(sn.noise_q) != 0) or np.any(np.asarray(sn.noise_qd) != 0))
+    """Whether concrete sensing values alter the measurement: any noise std or
+    quantisation step non-zero (over a batch). False: ``measure(..., noise=False)``."""
+    return bool(
+        np.any(np.asarray(sn.noise_q) != 0)
+        or np.any(np.asarray(sn.noise_qd) != 0)
+        or np.any(np.asarray(sn.quant_q) != 0)
+    )
 
 
 def _bump(t, t0, dur):

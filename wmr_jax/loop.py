@@ -34,10 +34,11 @@ from .status import ERROR_BOUND, NONFINITE, OK, UNSIMULATED
 class Spec(NamedTuple):
     """Static description of the closed loop (hashable: part of the compilation key).
 
-    Model flags (static): ``noise`` (the sensing draws noise) and ``actuator`` (input
-    delay, torque lag, rate limit of ``scenario.actuator``). None (default) decides from
-    concrete scenario values and takes the general path for traced ones; False drops the
-    effect from the compiled code (no PRNG work; today's loop without the actuator), and a
+    Model flags (static): ``noise`` (the sensing path: noise draws and quantisation of
+    ``scenario.sensing``) and ``actuator`` (input delay, torque lag, rate limit of
+    ``scenario.actuator``). None (default) decides from concrete scenario values and takes
+    the general path for traced ones; False drops the effect from the compiled code (no
+    PRNG work or quantisation; today's loop without the actuator), and a
     scenario that has the effect then raises where its values are concrete.
     ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s).
 
@@ -59,7 +60,7 @@ class Spec(NamedTuple):
     td: float = 0.1
     substeps: int = 10
     save: bool = True  # keep the trajectory (else metrics only)
-    noise: bool | None = None  # sensor-noise path (None: decide from the scenario)
+    noise: bool | None = None  # sensing path: noise, quantisation (None: from the scenario)
     actuator: bool | None = None  # actuator path (None: decide from the scenario)
     remat: bool = True  # reverse mode recomputes each control step (False: stores them)
     slots: tuple | None = None  # (payload items, slip events, skid events) evaluated
