@@ -34,14 +34,36 @@ def input_map(p: RobotParams, phi):
     return S1 * i11 + S2 * i12, S1 * i12 + S2 * i22
 
 
+def _columns(p: RobotParams, phi):
+    """The columns of ``input_map`` for a scalar heading, as tuples of 5 scalars (the same
+    values): under vmap each is a batch vector, so the 2x2 normal equation below is
+    elementwise code, not a stacked (batch, 5) array transposed and reduced over its short
+    axis (docs/performance.md, 11.)."""
+    h11, h12, h22 = reduced_inertia(p)
+    det = h11 * h22 - h12 * h12
+    i11, i12, i22 = h22 / det, -h12 / det, h11 / det
+    s, c = jnp.sin(phi), jnp.cos(phi)
+    k = p.d / p.b
+    S1 = (p.r * (0.5 * c - k * s), p.r * (0.5 * s + k * c), p.r / p.b, 1.0, 0.0)
+    S2 = (p.r * (0.5 * c + k * s), p.r * (0.5 * s - k * c), -p.r / p.b, 0.0, 1.0)
+    g1 = tuple(u * i11 + v * i12 for u, v in zip(S1, S2, strict=True))
+    g2 = tuple(u * i12 + v * i22 for u, v in zip(S1, S2, strict=True))
+    return g1, g2
+
+
 def weighted(p: RobotParams, phi, a, w):
     """tau = argmin sum_i w_i ((G tau)_i - a_i)^2 = (G^T W G)^-1 G^T W a."""
-    g1, g2 = input_map(p, phi)
-    a11 = jnp.sum(w * g1 * g1)
-    a12 = jnp.sum(w * g1 * g2)
-    a22 = jnp.sum(w * g2 * g2)
-    b1 = jnp.sum(w * g1 * a)
-    b2 = jnp.sum(w * g2 * a)
+    g1, g2 = _columns(p, phi)
+    wi, ai = [w[i] for i in range(5)], [a[i] for i in range(5)]
+
+    def dot(u, v):  # sum_i w_i u_i v_i, left to right
+        out = wi[0] * u[0] * v[0]
+        for i in range(1, 5):
+            out = out + wi[i] * u[i] * v[i]
+        return out
+
+    a11, a12, a22 = dot(g1, g1), dot(g1, g2), dot(g2, g2)
+    b1, b2 = dot(g1, ai), dot(g2, ai)
     det = a11 * a22 - a12 * a12
     return jnp.stack([(a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det])
 
