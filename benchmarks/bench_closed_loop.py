@@ -54,11 +54,21 @@ ap.add_argument(
     help="only the cost of sin/cos per element (XLA's and wmr_jax._trig's) and the forward "
     "rate with all payload/slip/skid slots against only those used (docs/performance.md, 9-10)",
 )
+ap.add_argument(
+    "--kernels",
+    type=int,
+    metavar="SUBSTEPS",
+    default=None,
+    help="only a per-kernel profile of the forward program (batch --batch, 1 device, 2 s "
+    "horizon) at SUBSTEPS substeps: XLA's CPU kernel timings via jax.profiler "
+    "(docs/performance.md, 11.)",
+)
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (
     os.environ.get("XLA_FLAGS", "")
     + f" --xla_force_host_platform_device_count={args.devices}"
     + (" --xla_cpu_use_fusion_emitters=false" if args.classic_emitters else "")
+    + (" --xla_cpu_enable_xprof_traceme=true" if args.kernels is not None else "")
 ).strip()
 
 import jax  # noqa: E402
@@ -457,8 +467,46 @@ def parts_main():
             )
 
 
+def kernels_main(substeps: int, top: int = 15):
+    """--kernels: XLA's CPU runtime times each kernel (--xla_cpu_enable_xprof_traceme);
+    jax.profiler writes the times to a Perfetto JSON trace, summed here per kernel name."""
+    import collections
+    import glob
+    import gzip
+    import json
+    import tempfile
+
+    nominal, ref, scb = setup(args.batch, 2.0, False)
+    run = batched(nominal, ref, substeps=substeps)
+    g = wmr_jax.gains()
+    c = jax.jit(lambda gains, sc: run(gains, sc).metrics).lower(g, scb).compile()
+    jax.block_until_ready(c(g, scb))
+    with tempfile.TemporaryDirectory() as d:
+        with jax.profiler.trace(d, create_perfetto_trace=True):
+            jax.block_until_ready(c(g, scb))
+        paths = glob.glob(os.path.join(d, "**", "*trace.json.gz"), recursive=True)
+        with gzip.open(paths[0]) as fh:  # the Perfetto trace (the other is xplane's)
+            trace = json.load(fh)
+    events = trace["traceEvents"] if isinstance(trace, dict) else trace
+    dur, calls = collections.Counter(), collections.Counter()
+    for e in events:
+        # kernels and conditionals; not the loops, executions and Python frames holding them
+        skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while")
+        if e.get("ph") == "X" and not e["name"].startswith(skip):
+            dur[e["name"]] += e["dur"]
+            calls[e["name"]] += 1
+    total = sum(dur.values())
+    n = ref.t.shape[0] - 1
+    print(f"batch {args.batch}, {substeps} substeps, {n} control steps, 1 device, float32")
+    row("all kernels", f"{total / 1e3:.2f} ms", f"{len(dur)} kernels")
+    for name, us in dur.most_common(top):
+        row(name[:58], f"{us / 1e3:.2f} ms", f"{100 * us / total:.0f} %, {calls[name]} calls")
+
+
 if __name__ == "__main__":
-    if args.parts:
+    if args.kernels is not None:
+        kernels_main(args.kernels)
+    elif args.parts:
         parts_main()
     elif args.numba:
         numba_main()
