@@ -21,31 +21,32 @@ from ..dynamics import Contact, qddot, reduced_inertia, wheel_accel
 from ..params import RobotParams
 
 
-def input_map(p: RobotParams, phi):
-    """Columns (g1, g2) of G(q) = S(q) H^-1, each (5,)."""
+def _rows(p: RobotParams, phi):
+    """S(q)'s two columns as tuples of 5 values (the constant rows as Python numbers) and
+    the entries (i11, i12, i22) of H^-1: the pieces of G(q) = S(q) H^-1."""
     h11, h12, h22 = reduced_inertia(p)
     det = h11 * h22 - h12 * h12
-    i11, i12, i22 = h22 / det, -h12 / det, h11 / det
-    s, c = jnp.sin(phi), jnp.cos(phi)
-    k = p.d / p.b
-    z, o = 0.0 * s, 1.0 + 0.0 * s
-    S1 = jnp.stack([p.r * (0.5 * c - k * s), p.r * (0.5 * s + k * c), p.r / p.b + z, o, z])
-    S2 = jnp.stack([p.r * (0.5 * c + k * s), p.r * (0.5 * s - k * c), -p.r / p.b + z, z, o])
-    return S1 * i11 + S2 * i12, S1 * i12 + S2 * i22
-
-
-def _columns(p: RobotParams, phi):
-    """The columns of ``input_map`` for a scalar heading, as tuples of 5 scalars (the same
-    values): under vmap each is a batch vector, so the 2x2 normal equation below is
-    elementwise code, not a stacked (batch, 5) array transposed and reduced over its short
-    axis (docs/performance.md, 11.)."""
-    h11, h12, h22 = reduced_inertia(p)
-    det = h11 * h22 - h12 * h12
-    i11, i12, i22 = h22 / det, -h12 / det, h11 / det
     s, c = jnp.sin(phi), jnp.cos(phi)
     k = p.d / p.b
     S1 = (p.r * (0.5 * c - k * s), p.r * (0.5 * s + k * c), p.r / p.b, 1.0, 0.0)
     S2 = (p.r * (0.5 * c + k * s), p.r * (0.5 * s - k * c), -p.r / p.b, 0.0, 1.0)
+    return S1, S2, (h22 / det, -h12 / det, h11 / det)
+
+
+def input_map(p: RobotParams, phi):
+    """Columns (g1, g2) of G(q) = S(q) H^-1, each (5,) (each (5, n) for n headings)."""
+    S1, S2, (i11, i12, i22) = _rows(p, phi)
+    z = 0.0 * S1[0]  # the constant rows take phi's shape (and a non-finite heading)
+    S1, S2 = (jnp.stack([x + z for x in S]) for S in (S1, S2))
+    return S1 * i11 + S2 * i12, S1 * i12 + S2 * i22
+
+
+def _columns(p: RobotParams, phi):
+    """``input_map``'s columns as tuples of 5 values: under vmap each is a batch vector,
+    so the 2x2 normal equation of ``weighted`` is elementwise code, not a stacked
+    (batch, 5) array transposed and reduced over its short axis (docs/performance.md,
+    11.)."""
+    S1, S2, (i11, i12, i22) = _rows(p, phi)
     g1 = tuple(u * i11 + v * i12 for u, v in zip(S1, S2, strict=True))
     g2 = tuple(u * i12 + v * i22 for u, v in zip(S1, S2, strict=True))
     return g1, g2
