@@ -489,9 +489,9 @@ def kernels_main(substeps: int, top: int = 15):
             trace = json.load(fh)
     events = trace["traceEvents"] if isinstance(trace, dict) else trace
     dur, calls = collections.Counter(), collections.Counter()
+    # kernels and conditionals; not the loops, executions and Python frames holding them
+    skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while")
     for e in events:
-        # kernels and conditionals; not the loops, executions and Python frames holding them
-        skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while")
         if e.get("ph") == "X" and not e["name"].startswith(skip):
             dur[e["name"]] += e["dur"]
             calls[e["name"]] += 1

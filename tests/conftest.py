@@ -1,6 +1,7 @@
 """Shared fixtures. The suite runs in float32 (JAX's default) unless a test asks for x64
 with the ``x64`` fixture (physics invariants are checked in float64)."""
 
+import collections
 import gc
 import os
 
@@ -14,6 +15,26 @@ import pytest
 def x64():
     with jax.enable_x64(True):
         yield
+
+
+COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+
+
+@pytest.fixture
+def compiles():
+    """A Counter of the XLA compilations during the test, by program name (e.g.
+    "jit(_adam_step)"), from ``jax.monitoring``."""
+    seen = collections.Counter()
+
+    def listener(event, duration, **kw):
+        if event == COMPILE_EVENT:
+            seen[kw.get("fun_name", "?")] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -8,29 +8,11 @@ compiles the small eager operations (PRNG draws, broadcasts) that later runs reu
 
 import collections
 
-import jax
 import pytest
 
 import tuning as T
 import wmr_jax as W
 from tuning.tuners.objective import Objective
-
-EVENT = "/jax/core/compile/backend_compile_duration"
-
-
-@pytest.fixture
-def compiles():
-    seen = collections.Counter()
-
-    def listener(event, duration, **kw):
-        if event == EVENT:
-            seen[kw.get("fun_name", "?")] += 1
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        yield seen
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 def _tune(t_final: float, steps: int):

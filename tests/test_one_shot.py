@@ -3,8 +3,6 @@ compiled with ``wmr_jax.xla.one_shot_options`` (LLVM -O0, the classic CPU emitte
 results to round-off, and the study draws its re-drawn scenarios with one compiled
 program for both (issue 15, item 3)."""
 
-import collections
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,13 +15,12 @@ from tuning.studies import montecarlo as MC
 from wmr_jax import distributions as TS
 
 DTYPE = "float64" if jax.config.jax_enable_x64 else "float32"
-EVENT = "/jax/core/compile/backend_compile_duration"
 
 
 def test_one_shot_options_on_the_cpu_and_dropped_when_unknown(monkeypatch):
     assert X.one_shot_options() == X.ONE_SHOT_OPTIONS  # CI and this suite run on the CPU
     monkeypatch.setattr(X, "ONE_SHOT_OPTIONS", {"xla_no_such_option_anywhere": 1})
-    monkeypatch.setattr(X, "_one_shot_ok", {})
+    monkeypatch.setattr(X, "_one_shot_ok", None)
     assert X.one_shot_options() == {}
     assert float(X.one_shot_jit(lambda x: 2 * x)(jnp.asarray(1.5))) == 3.0
 
@@ -43,24 +40,15 @@ def test_one_shot_closed_loop_agrees_with_the_default_compilation():
     np.testing.assert_allclose(b, a, rtol=tol, atol=tol)
 
 
-def test_redraw_is_the_study_draw_in_one_compiled_size():
+def test_redraw_is_the_study_draw_in_one_compiled_size(compiles):
     dist = TS.Distribution(t_final=1.7, slip_prob=1.0, step_prob=1.0)  # its own programs
     st = MC.Study(n=8, chunk=8, block=2, t_final=1.7, dist=dist, dtype=DTYPE)
     prob = MC.StudyProblem(st)
     res = {"index": np.arange(10, 18, dtype=np.uint32)}
-    seen = collections.Counter()
-
-    def listener(event, duration, **kw):
-        if event == EVENT:
-            seen[kw.get("fun_name", "?")] += 1
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        four = mc_outputs.redraw(prob, res, [6, 1, 3, 0])
-        six = mc_outputs.redraw(prob, res, np.arange(6))
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
-    assert seen["jit(_sample)"] == 1, seen  # both sizes padded to one program
+    compiles.clear()
+    four = mc_outputs.redraw(prob, res, [6, 1, 3, 0])
+    six = mc_outputs.redraw(prob, res, np.arange(6))
+    assert compiles["jit(_sample)"] == 1, compiles  # both sizes padded to one program
     assert four.n == 4 and six.n == 6
     direct, _ = prob.sample(TS.index_array([16, 11, 13, 10]))
     leaves = jax.tree_util.tree_leaves

@@ -85,29 +85,30 @@ def host_devices(n: int, environ=os.environ) -> str:
     return environ["XLA_FLAGS"]
 
 
-# Compiler options for programs that run once per job (a figure's trajectories, a one-off
-# derivative, a scenario draw): LLVM at -O0 and XLA's classic CPU emitters compile such a
-# program in about half the time, and its single run is short anyway (docs/performance.md,
-# 11.). Applied on the CPU only; a jaxlib that no longer knows an option gets none.
+# Compiler options for programs that run once per job (a Monte-Carlo study's sensitivity
+# and its worst paths' trajectories): LLVM at -O0 and XLA's classic CPU emitters compile
+# such a program in a third to a half of the time, and its single run is short anyway
+# (docs/performance.md, 11.). Applied on the CPU only; a jaxlib that no longer knows an
+# option gets none.
 ONE_SHOT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
-_one_shot_ok: dict = {}
+_one_shot_ok: bool | None = None  # whether this jaxlib accepts them (checked once)
 
 
 def one_shot_options() -> dict:
     """``ONE_SHOT_OPTIONS`` when the default backend is the CPU and this jaxlib accepts
     them (checked once by compiling a trivial program), else {}."""
+    global _one_shot_ok
     import jax
 
-    backend = jax.default_backend()
-    if backend != "cpu":
+    if jax.default_backend() != "cpu":
         return {}
-    if backend not in _one_shot_ok:
+    if _one_shot_ok is None:
         try:
             jax.jit(lambda x: x + 1).lower(1.0).compile(compiler_options=ONE_SHOT_OPTIONS)
-            _one_shot_ok[backend] = True
+            _one_shot_ok = True
         except Exception:  # noqa: BLE001 - an option this jaxlib does not have: compile plainly
-            _one_shot_ok[backend] = False
-    return dict(ONE_SHOT_OPTIONS) if _one_shot_ok[backend] else {}
+            _one_shot_ok = False
+    return dict(ONE_SHOT_OPTIONS) if _one_shot_ok else {}
 
 
 def one_shot_jit(fun, **jit_kwargs):
