@@ -301,7 +301,7 @@ def _tune(
     if rd is not None:
         track = None
         if run.plots:  # test scenario 0 with each set of gains
-            tau_max = np.asarray(test.scenario.tau_max[0])
+            tau_max = np.asarray(test.scenario.tau_max)[0]
             track = ({"default": (run_b, default), "tuned": (run_a, tuned)}, tau_max)
         rep["total_s"] = time.perf_counter() - t_start
         _report.write_all(

@@ -63,7 +63,7 @@ class Problem:
 
     @property
     def t_final(self) -> float:
-        return float(self.ref.t[-1])
+        return float(np.asarray(self.ref.t)[-1])
 
     @property
     def n_steps(self) -> int:
@@ -152,11 +152,12 @@ def build(
     ref = p.sample(nominal, t_final, td)
     dt = ref.t.dtype
     spec = Spec(controller, sat, alloc, float(td), int(substeps), False)
+    q, qd = np.asarray(ref.q), np.asarray(ref.qd)  # host slices: no eager programs
     return Problem(
         ref,
         nominal,
-        ref.q[0],
-        ref.qd[0, 3:5],
+        jnp.asarray(q[0]),
+        jnp.asarray(qd[0, 3:5]),
         jnp.asarray(div_bound, dt),
         jnp.asarray(float(metrics_from), dt),
         spec,
@@ -176,14 +177,15 @@ class Batch(NamedTuple):
         return int(self.scenario.tau_max.shape[0])
 
     def take(self, idx) -> "Batch":
-        """The scenarios ``idx`` (an index array) of the batch, in one compiled gather
-        (eagerly, each of the ~40 leaves would be a dispatch of its own)."""
-        return _take(self, jnp.asarray(idx))
-
-
-@jax.jit
-def _take(batch: "Batch", idx) -> "Batch":
-    return jax.tree_util.tree_map(lambda x: x[idx], batch)
+        """The scenarios ``idx`` (an index array) of the batch. Concrete (the usual case:
+        evaluation chunks, batch splits) it is a gather on the host and one transfer, so
+        nothing is compiled for each new batch size (an eager jnp gather compiles a
+        program per leaf shape, ~30 ms each); traced, a jnp gather."""
+        leaves = jax.tree_util.tree_leaves((self, idx))
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
+        idx = np.asarray(idx)
+        return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], self))
 
 
 def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:
@@ -224,7 +226,12 @@ def spread(batch: Batch) -> Batch:
     if n == 1 or batch.n % n:
         return batch
     mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("s",))
-    return jax.device_put(batch, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s")))
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s"))
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(batch)):
+        return jax.device_put(batch, sharding)
+    # from the host: a device array resharded by device_put compiles a slicing program
+    # per leaf shape (~30 ms each); host slices are copied without compiling anything
+    return jax.device_put(jax.tree_util.tree_map(np.asarray, batch), sharding)
 
 
 def replicate(tree, like: Batch):
@@ -285,14 +292,17 @@ def evaluate(
         stats.append(np.asarray(res.status)[:k])
         for i in keep if save else ():
             if s <= i < s + k:
-                runs[i] = jax.tree_util.tree_map(lambda x, j=i - s: x[j], res)
+                runs[i] = jax.tree_util.tree_map(lambda x, j=i - s: np.asarray(x)[j], res)
     metrics = {key: np.concatenate([o[key] for o in outs]) for key in outs[0]}
     if not keep:
         return metrics, np.concatenate(stats)
     if not save:  # long runs in wide chunks: only the kept scenarios, with trajectories
         p = problem.with_spec(save=True)
         one = _evaluate_chunk(p, gains, batch.take(jnp.asarray(keep)))
-        runs = {i: jax.tree_util.tree_map(lambda x, j=j: x[j], one) for j, i in enumerate(keep)}
+        runs = {
+            i: jax.tree_util.tree_map(lambda x, j=j: np.asarray(x)[j], one)
+            for j, i in enumerate(keep)
+        }
     return metrics, np.concatenate(stats), runs
 
 

@@ -98,17 +98,26 @@ def apply(stress: Stress, problem: Problem, gains: Gains, batch: Batch):
         )
     sc = batch.scenario
     dt = sc.tau_max.dtype
+    # on the host (numpy): eagerly, each jnp operation here would compile a program
     act = sc.actuator._replace(
-        delay=jnp.full_like(sc.actuator.delay, stress.delay),
-        tau_lag=jnp.full_like(sc.actuator.tau_lag, stress.tau_lag),
+        delay=np.full(np.shape(sc.actuator.delay), stress.delay, dt),
+        tau_lag=np.full(np.shape(sc.actuator.tau_lag), stress.tau_lag, dt),
     )
     batch = Batch(batch.params, sc._replace(actuator=act))
+
+    def scaled(x, k):
+        return jnp.asarray(np.asarray(x) * np.asarray(k, np.asarray(x).dtype))
+
     if stress.nominal_scale != 1.0:
-        n, s = problem.nominal, jnp.asarray(stress.nominal_scale, dt)
-        problem = dataclasses.replace(problem, nominal=n.replace(m=n.m * s, K=n.K * s, I=n.I * s))
+        n, s = problem.nominal, stress.nominal_scale
+        problem = dataclasses.replace(
+            problem, nominal=n.replace(m=scaled(n.m, s), K=scaled(n.K, s), I=scaled(n.I, s))
+        )
     if stress.gains_scale != 1.0:
         k = stress.gains_scale
-        gains = gains._replace(lam=gains.lam * k, psi=gains.psi * k, eps=gains.eps * k)
+        gains = gains._replace(
+            lam=scaled(gains.lam, k), psi=scaled(gains.psi, k), eps=scaled(gains.eps, k)
+        )
     return problem, gains, batch
 
 

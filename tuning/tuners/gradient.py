@@ -142,6 +142,9 @@ class _AdamRun(_GradientRun):
     def __init__(self, cfg: Adam, ctx: Context):
         super().__init__(cfg, ctx, adam_transform(cfg.clip_norm))
         self.schedule = adam_schedule(cfg.lr, cfg.warmup, cfg.lr_end, ctx.steps)
+        # every step's size in one compiled program (eagerly, each call of the optax
+        # schedule is ~12 operations, each compiled on first use)
+        self._lrs = np.asarray(jax.jit(jax.vmap(self.schedule))(np.arange(max(ctx.steps, 1))))
 
     def init(self, z0):
         z0 = jnp.asarray(z0)
@@ -151,7 +154,7 @@ class _AdamRun(_GradientRun):
     def step(self, state, k):
         z, prev, opt_state, guard = state
         z, prev, opt_state = self._placed((z, prev, opt_state))
-        lr = jnp.asarray(float(self.schedule(k)) * guard["scale"], z.dtype)
+        lr = jnp.asarray(float(self._lrs[k]) * guard["scale"], z.dtype)
         z1, prev1, s1, v, gn, ok = _adam_step(
             z, prev, opt_state, lr, *self._args(), clip_norm=self.cfg.clip_norm
         )

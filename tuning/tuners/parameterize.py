@@ -134,7 +134,13 @@ class Parameterization:
 
     # -- maps
     def to_gains(self, z) -> Gains:
-        """z (..., D) -> Gains with leaves (..., 5). Traceable."""
+        """z (..., D) -> Gains with leaves (..., 5). Traceable; a concrete z runs one
+        compiled program (eagerly, each of the ~15 operations compiles its own)."""
+        if not isinstance(z, jax.core.Tracer):
+            return _to_gains(self, jnp.asarray(z))
+        return self._to_gains(z)
+
+    def _to_gains(self, z) -> Gains:
         z = jnp.asarray(z)
         lo, hi = self._lohi()
         lo, hi = jnp.asarray(lo, z.dtype), jnp.asarray(hi, z.dtype)
@@ -178,3 +184,8 @@ class Parameterization:
 jax.tree_util.register_dataclass(
     Parameterization, data_fields=["base"], meta_fields=["controller", "tune_w", "bounds"]
 )
+
+
+@jax.jit
+def _to_gains(param: Parameterization, z) -> Gains:
+    return param._to_gains(z)

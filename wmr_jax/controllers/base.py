@@ -50,7 +50,8 @@ def gains(lam=2.0, psi=0.5, eps=0.5, w=DEFAULT_W) -> Gains:
     for name, v in (("lam", lam), ("psi", psi), ("eps", eps), ("w", w)):
         a = as_float(v, f"gains.{name}")
         if a.ndim == 0:
-            a = jnp.full((5,), a, dt)
+            traced = isinstance(a, jax.core.Tracer)  # concrete: on the host, no eager program
+            a = jnp.full((5,), a, dt) if traced else jnp.asarray(np.full((5,), np.asarray(a), dt))
         out.append(a)
     return validate_gains(Gains(*out))
 
