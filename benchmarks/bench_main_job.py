@@ -1,0 +1,101 @@
+"""Where the main job's time goes: python benchmarks/bench_main_job.py [wmr tune flags]
+
+Runs ``wmr tune --out TMP --quiet`` (the default problem unless flags are given) once, in
+this process and cold (nothing compiled before it), and prints a table: the wall time,
+the phases of ``tuning.autotune`` (reference torque TV, tuning loop, test evaluations,
+stress report, files and figures), and XLA's compile time per program, the small
+programs of eager jnp operations summed in one row (docs/performance.md, 12.). One run
+per process: a second run in the same process would find everything compiled.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+T0 = time.perf_counter()
+
+import jax  # noqa: E402
+from jax._src import compiler  # noqa: E402 - private: the one place every compile passes
+
+import tuning.autotune as A  # noqa: E402
+from tuning import report as R  # noqa: E402
+from tuning.cli import main as cli_main  # noqa: E402
+
+BIG_S = 0.5  # programs compiling longer than this get a row of their own
+compiles = collections.defaultdict(lambda: [0, 0.0])  # program name -> [count, seconds]
+phases = []  # (label, seconds)
+
+
+def _count_compiles():
+    orig = compiler.compile_or_get_cached
+
+    def timed(backend, computation, *a, **k):
+        t = time.perf_counter()
+        out = orig(backend, computation, *a, **k)
+        op = getattr(computation, "operation", None)
+        name = str(op.attributes["sym_name"]).strip('"') if op is not None else "?"
+        compiles[name][0] += 1
+        compiles[name][1] += time.perf_counter() - t
+        return out
+
+    compiler.compile_or_get_cached = timed
+
+
+def _time_phases():
+    for mod, name, label in (
+        (A, "_data", "reference torque TV (starting gains)"),
+        (A, "run_harness", "tuning loop (compile + steps + held-out)"),
+        (A, "_test_metrics", "test evaluations"),
+        (A, "_stress", "stress report"),
+        (R, "write_all", "files and figures"),
+    ):
+        fun = getattr(mod, name)
+
+        def timed(*a, _fun=fun, _label=label, **k):
+            t = time.perf_counter()
+            out = _fun(*a, **k)
+            phases.append((_label, time.perf_counter() - t))
+            return out
+
+        setattr(mod, name, timed)
+
+
+def main(argv):
+    _count_compiles()
+    _time_phases()
+    t_import = time.perf_counter() - T0
+    out = tempfile.mkdtemp(prefix="wmr-bench-main-")
+    sys.argv = ["wmr", "tune", "--out", os.path.join(out, "run"), "--quiet", *argv]
+    t = time.perf_counter()
+    try:
+        cli_main()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    wall = time.perf_counter() - t
+    print(f"jax {jax.__version__}, {jax.device_count()} device(s); wmr tune {' '.join(argv)}")
+    print(f"{'measurement':<52}{'value':>10}")
+    print(f"{'imports (jax, wmr_jax, tuning)':<52}{t_import:>9.1f}s")
+    print(f"{'wmr tune, in process':<52}{wall:>9.1f}s")
+    labels = [p[0] for p in phases]
+    for label in dict.fromkeys(labels):
+        s = sum(v for lab, v in phases if lab == label)
+        n = labels.count(label)
+        print(f"{'  ' + label + (f' (x{n})' if n > 1 else ''):<52}{s:>9.1f}s")
+    small = [(n, c, s) for n, (c, s) in compiles.items() if s < BIG_S]
+    total = sum(s for _, s in compiles.values())
+    print(f"{'XLA compile, all programs':<52}{total:>9.1f}s")
+    for name, (c, s) in sorted(compiles.items(), key=lambda kv: -kv[1][1]):
+        if s >= BIG_S:
+            print(f"{'  ' + name + (f' (x{c})' if c > 1 else ''):<52}{s:>9.1f}s")
+    n_small = sum(c for _, c, _ in small)
+    label = f"  {len(small)} other programs, {n_small} compiles"
+    print(f"{label:<52}{sum(s for *_, s in small):>9.1f}s")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
