@@ -74,3 +74,28 @@ def test_bad_keep_is_named(case, bad):
     prob, batch, g = case
     with pytest.raises(ValueError, match="keep must be scenario indices"):
         wmr_jax.evaluate(prob, g, batch, keep=bad)
+
+
+def test_new_batch_sizes_compile_only_the_chunk_program(case, compiles):
+    """Splitting a batch into chunks and returning kept runs happens on the host: batches
+    of sizes this process has not seen compile the chunk program and nothing else (an
+    eager gather or reshard compiled a program per leaf shape, ~30 ms each: 3 s of the
+    main job, docs/performance.md, 12.)."""
+    prob, batch, g = case
+    wmr_jax.evaluate(prob, g, batch.take(np.arange(3)), chunk=4, keep=(1,))  # compiles
+    compiles.clear()
+    for n in (2, 5):  # new sizes: a partial chunk, a chunk and a padded one
+        m, st, runs = wmr_jax.evaluate(prob, g, batch.take(np.arange(n)), chunk=4, keep=(n - 1,))
+        assert st.shape == (n,) and sorted(runs) == [n - 1]
+    assert dict(compiles) == {}, dict(compiles)
+
+
+def test_concrete_take_is_a_host_gather_and_traced_take_a_jnp_one(case):
+    prob, batch, g = case
+    idx = np.array([4, 0, 4])
+    host = batch.take(idx)
+    traced = jax.jit(lambda b, i: b.take(i))(batch, idx)
+    for a, b, x in zip(*map(jax.tree_util.tree_leaves, (host, traced, batch)), strict=True):
+        assert isinstance(a, jax.Array) and a.dtype == x.dtype
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(x)[idx])
+        np.testing.assert_array_equal(np.asarray(b), np.asarray(x)[idx])
