@@ -6,6 +6,11 @@ the phases of ``tuning.autotune`` (reference torque TV, tuning loop, test evalua
 stress report, files and figures), and XLA's compile time per program, the small
 programs of eager jnp operations summed in one row (docs/performance.md, 12.). One run
 per process: a second run in the same process would find everything compiled.
+
+``--kernels``: instead, profile the third training step of a 3-step run (XLA's CPU
+kernel timings through jax.profiler, as ``bench_closed_loop.py --kernels``): how many
+kernel calls one step executes, and the kernels that take longest. The profiler's own
+cost makes that step much slower; the call counts are what it is for.
 """
 
 from __future__ import annotations
@@ -18,6 +23,9 @@ import tempfile
 import time
 
 T0 = time.perf_counter()
+KERNELS = "--kernels" in sys.argv
+if KERNELS:  # before jax starts: XLA's CPU runtime then reports each kernel to the profiler
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_xprof_traceme"
 
 import jax  # noqa: E402
 from jax._src import compiler  # noqa: E402 - private: the one place every compile passes
@@ -65,7 +73,44 @@ def _time_phases():
         setattr(mod, name, timed)
 
 
+def _profile_third_step(top: int = 12):
+    import glob
+    import gzip
+    import json
+
+    from tuning.tuners import gradient as G
+
+    step, calls = G._adam_step, [0]
+
+    def profiled(*a, **k):
+        calls[0] += 1
+        if calls[0] != 3:
+            return step(*a, **k)
+        with tempfile.TemporaryDirectory() as d:
+            with jax.profiler.trace(d, create_perfetto_trace=True):
+                out = jax.block_until_ready(step(*a, **k))
+            path = glob.glob(os.path.join(d, "**", "*trace.json.gz"), recursive=True)[0]
+            with gzip.open(path) as fh:
+                trace = json.load(fh)
+        events = trace["traceEvents"] if isinstance(trace, dict) else trace
+        dur, n = collections.Counter(), collections.Counter()
+        skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while")  # not kernels
+        for e in events:
+            if e.get("ph") == "X" and not e["name"].startswith(skip):
+                dur[e["name"]] += e["dur"]
+                n[e["name"]] += 1
+        print(f"one training step: {sum(n.values())} kernel calls of {len(n)} kernels")
+        for name, us in dur.most_common(top):
+            print(f"  {name[:50]:<50}{us / 1e3:>9.2f} ms {n[name]:>8} calls")
+        return out
+
+    G._adam_step = profiled
+
+
 def main(argv):
+    if KERNELS:
+        argv = [a for a in argv if a != "--kernels"] + ["--steps", "3", "--no-stress"]
+        _profile_third_step()
     _count_compiles()
     _time_phases()
     t_import = time.perf_counter() - T0
