@@ -498,7 +498,7 @@ def kernels_main(substeps: int, top: int = 15):
     total = sum(dur.values())
     n = ref.t.shape[0] - 1
     print(f"batch {args.batch}, {substeps} substeps, {n} control steps, 1 device, float32")
-    row("all kernels", f"{total / 1e3:.2f} ms", f"{len(dur)} kernels")
+    row("all kernels", f"{total / 1e3:.2f} ms", f"{len(dur)} kernels, {sum(calls.values())} calls")
     for name, us in dur.most_common(top):
         row(name[:58], f"{us / 1e3:.2f} ms", f"{100 * us / total:.0f} %, {calls[name]} calls")
 
