@@ -490,7 +490,8 @@ def kernels_main(substeps: int, top: int = 15):
     events = trace["traceEvents"] if isinstance(trace, dict) else trace
     dur, calls = collections.Counter(), collections.Counter()
     # kernels and conditionals; not the loops, executions and Python frames holding them
-    skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while")
+    # "end: X" is a marker the runtime nests in each kernel X's event: not a kernel call
+    skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while", "end: ")
     for e in events:
         if e.get("ph") == "X" and not e["name"].startswith(skip):
             dur[e["name"]] += e["dur"]
@@ -498,7 +499,9 @@ def kernels_main(substeps: int, top: int = 15):
     total = sum(dur.values())
     n = ref.t.shape[0] - 1
     print(f"batch {args.batch}, {substeps} substeps, {n} control steps, 1 device, float32")
-    row("all kernels", f"{total / 1e3:.2f} ms", f"{len(dur)} kernels, {sum(calls.values())} calls")
+    copies = sum(c for k, c in calls.items() if k.startswith("copy"))
+    note = f"{len(dur)} kernels, {sum(calls.values())} calls ({copies} copies)"
+    row("all kernels", f"{total / 1e3:.2f} ms", note)
     for name, us in dur.most_common(top):
         row(name[:58], f"{us / 1e3:.2f} ms", f"{100 * us / total:.0f} %, {calls[name]} calls")
 

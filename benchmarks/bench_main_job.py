@@ -94,12 +94,15 @@ def _profile_third_step(top: int = 12):
                 trace = json.load(fh)
         events = trace["traceEvents"] if isinstance(trace, dict) else trace
         dur, n = collections.Counter(), collections.Counter()
-        skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while")  # not kernels
+        # not kernels; "end: X" is a marker the runtime nests in each kernel X's event
+        skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while", "end: ")
         for e in events:
             if e.get("ph") == "X" and not e["name"].startswith(skip):
                 dur[e["name"]] += e["dur"]
                 n[e["name"]] += 1
+        copies = sum(c for k, c in n.items() if k.startswith("copy"))
         print(f"one training step: {sum(n.values())} kernel calls of {len(n)} kernels")
+        print(f"  of them copies: {copies} calls")
         for name, us in dur.most_common(top):
             print(f"  {name[:50]:<50}{us / 1e3:>9.2f} ms {n[name]:>8} calls")
         return out
