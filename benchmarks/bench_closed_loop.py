@@ -468,39 +468,19 @@ def parts_main():
 
 
 def kernels_main(substeps: int, top: int = 15):
-    """--kernels: XLA's CPU runtime times each kernel (--xla_cpu_enable_xprof_traceme);
-    jax.profiler writes the times to a Perfetto JSON trace, summed here per kernel name."""
-    import collections
-    import glob
-    import gzip
-    import json
-    import tempfile
+    """--kernels: XLA's CPU runtime times each kernel (benchmarks/_kernels.py)."""
+    import _kernels
 
     nominal, ref, scb = setup(args.batch, 2.0, False)
     run = batched(nominal, ref, substeps=substeps)
     g = wmr_jax.gains()
     c = jax.jit(lambda gains, sc: run(gains, sc).metrics).lower(g, scb).compile()
     jax.block_until_ready(c(g, scb))
-    with tempfile.TemporaryDirectory() as d:
-        with jax.profiler.trace(d, create_perfetto_trace=True):
-            jax.block_until_ready(c(g, scb))
-        paths = glob.glob(os.path.join(d, "**", "*trace.json.gz"), recursive=True)
-        with gzip.open(paths[0]) as fh:  # the Perfetto trace (the other is xplane's)
-            trace = json.load(fh)
-    events = trace["traceEvents"] if isinstance(trace, dict) else trace
-    dur, calls = collections.Counter(), collections.Counter()
-    # kernels and conditionals; not the loops, executions and Python frames holding them
-    # "end: X" is a marker the runtime nests in each kernel X's event: not a kernel call
-    skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while", "end: ")
-    for e in events:
-        if e.get("ph") == "X" and not e["name"].startswith(skip):
-            dur[e["name"]] += e["dur"]
-            calls[e["name"]] += 1
+    _, dur, calls = _kernels.profile(lambda: c(g, scb))
     total = sum(dur.values())
     n = ref.t.shape[0] - 1
     print(f"batch {args.batch}, {substeps} substeps, {n} control steps, 1 device, float32")
-    copies = sum(c for k, c in calls.items() if k.startswith("copy"))
-    note = f"{len(dur)} kernels, {sum(calls.values())} calls ({copies} copies)"
+    note = f"{len(dur)} kernels, {sum(calls.values())} calls ({_kernels.copies(calls)} copies)"
     row("all kernels", f"{total / 1e3:.2f} ms", note)
     for name, us in dur.most_common(top):
         row(name[:58], f"{us / 1e3:.2f} ms", f"{100 * us / total:.0f} %, {calls[name]} calls")

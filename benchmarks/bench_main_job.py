@@ -74,9 +74,7 @@ def _time_phases():
 
 
 def _profile_third_step(top: int = 12):
-    import glob
-    import gzip
-    import json
+    import _kernels
 
     from tuning.tuners import gradient as G
 
@@ -86,23 +84,9 @@ def _profile_third_step(top: int = 12):
         calls[0] += 1
         if calls[0] != 3:
             return step(*a, **k)
-        with tempfile.TemporaryDirectory() as d:
-            with jax.profiler.trace(d, create_perfetto_trace=True):
-                out = jax.block_until_ready(step(*a, **k))
-            path = glob.glob(os.path.join(d, "**", "*trace.json.gz"), recursive=True)[0]
-            with gzip.open(path) as fh:
-                trace = json.load(fh)
-        events = trace["traceEvents"] if isinstance(trace, dict) else trace
-        dur, n = collections.Counter(), collections.Counter()
-        # not kernels; "end: X" is a marker the runtime nests in each kernel X's event
-        skip = ("$", "ThunkExecutor", "Pjit", "CommonPjRt", "while", "end: ")
-        for e in events:
-            if e.get("ph") == "X" and not e["name"].startswith(skip):
-                dur[e["name"]] += e["dur"]
-                n[e["name"]] += 1
-        copies = sum(c for k, c in n.items() if k.startswith("copy"))
+        out, dur, n = _kernels.profile(lambda: step(*a, **k))
         print(f"one training step: {sum(n.values())} kernel calls of {len(n)} kernels")
-        print(f"  of them copies: {copies} calls")
+        print(f"  of them copies: {_kernels.copies(n)} calls")
         for name, us in dur.most_common(top):
             print(f"  {name[:50]:<50}{us / 1e3:>9.2f} ms {n[name]:>8} calls")
         return out

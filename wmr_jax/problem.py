@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controllers as _ctrl
-from ._util import check_number, check_positive_int, check_time_step
+from ._util import check_number, check_positive_int, check_time_step, is_concrete
 from .controllers.base import Gains
 from .loop import SimResult, Spec, check_slots, closed_loop
 from .params import RobotParams
@@ -181,8 +181,7 @@ class Batch(NamedTuple):
         evaluation chunks, batch splits) it is a gather on the host and one transfer, so
         nothing is compiled for each new batch size (an eager jnp gather compiles a
         program per leaf shape, ~30 ms each); traced, a jnp gather."""
-        leaves = jax.tree_util.tree_leaves((self, idx))
-        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        if not all(map(is_concrete, jax.tree_util.tree_leaves((self, idx)))):
             return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
         idx = np.asarray(idx)
         return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], self))
@@ -227,7 +226,7 @@ def spread(batch: Batch) -> Batch:
         return batch
     mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("s",))
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s"))
-    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(batch)):
+    if not all(map(is_concrete, jax.tree_util.tree_leaves(batch))):
         return jax.device_put(batch, sharding)
     # from the host: a device array resharded by device_put compiles a slicing program
     # per leaf shape (~30 ms each); host slices are copied without compiling anything
@@ -286,7 +285,7 @@ def evaluate(
     outs, stats, runs = [], [], {}
     for s in range(0, n, chunk):
         idx = np.arange(s, s + chunk) % n
-        res = _evaluate_chunk(problem, gains, spread(batch.take(jnp.asarray(idx))))
+        res = _evaluate_chunk(problem, gains, spread(batch.take(idx)))
         k = min(chunk, n - s)
         outs.append({key: np.asarray(v)[:k] for key, v in res.metrics.items()})
         stats.append(np.asarray(res.status)[:k])
@@ -298,7 +297,7 @@ def evaluate(
         return metrics, np.concatenate(stats)
     if not save:  # long runs in wide chunks: only the kept scenarios, with trajectories
         p = problem.with_spec(save=True)
-        one = _evaluate_chunk(p, gains, batch.take(jnp.asarray(keep)))
+        one = _evaluate_chunk(p, gains, batch.take(np.asarray(keep)))
         runs = {
             i: jax.tree_util.tree_map(lambda x, j=j: np.asarray(x)[j], one)
             for j, i in enumerate(keep)

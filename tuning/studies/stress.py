@@ -106,7 +106,8 @@ def apply(stress: Stress, problem: Problem, gains: Gains, batch: Batch):
     batch = Batch(batch.params, sc._replace(actuator=act))
 
     def scaled(x, k):
-        return jnp.asarray(np.asarray(x) * np.asarray(k, np.asarray(x).dtype))
+        a = np.asarray(x)
+        return jnp.asarray(a * a.dtype.type(k))
 
     if stress.nominal_scale != 1.0:
         n, s = problem.nominal, stress.nominal_scale

@@ -142,9 +142,7 @@ def z_loss(z, problem: Problem, param, objective: Objective, data):
 def value(objective: Objective, metrics: dict, status, tv_ref=None) -> float:
     """The loss of evaluated (numpy) per-scenario results, as a Python float (one compiled
     program; eagerly, each of its operations would compile its own)."""
-    keys = {METRIC_KEY[objective.metric], "torque_tv", "control_energy"}
-    used = {k: v for k, v in metrics.items() if k in keys}
-    return float(_value(objective, used, status, tv_ref))
+    return float(_value(objective, metrics, status, tv_ref))
 
 
 @jax.jit

@@ -136,7 +136,7 @@ class Parameterization:
     def to_gains(self, z) -> Gains:
         """z (..., D) -> Gains with leaves (..., 5). Traceable; a concrete z runs one
         compiled program (eagerly, each of the ~15 operations compiles its own)."""
-        if not isinstance(z, jax.core.Tracer):
+        if wmr_jax._util.is_concrete(z):
             return _to_gains(self, jnp.asarray(z))
         return self._to_gains(z)
 

@@ -50,8 +50,8 @@ def gains(lam=2.0, psi=0.5, eps=0.5, w=DEFAULT_W) -> Gains:
     for name, v in (("lam", lam), ("psi", psi), ("eps", eps), ("w", w)):
         a = as_float(v, f"gains.{name}")
         if a.ndim == 0:
-            traced = isinstance(a, jax.core.Tracer)  # concrete: on the host, no eager program
-            a = jnp.full((5,), a, dt) if traced else jnp.asarray(np.full((5,), np.asarray(a), dt))
+            # concrete: filled on the host (no eager program); traced: jnp
+            a = jnp.asarray(np.full((5,), a, dt)) if is_concrete(a) else jnp.full((5,), a, dt)
         out.append(a)
     return validate_gains(Gains(*out))
 
