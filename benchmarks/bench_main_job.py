@@ -7,6 +7,10 @@ stress report, files and figures), and XLA's compile time per program, the small
 programs of eager jnp operations summed in one row (docs/performance.md, 12.). One run
 per process: a second run in the same process would find everything compiled.
 
+``--hlo``: also count the optimized HLO instructions of the programs that take longest
+to compile, per Python function that emitted them (benchmarks/_hlo.py): what the
+compiler's time is spent on.
+
 ``--kernels``: instead, profile the third training step of a 3-step run (XLA's CPU
 kernel timings through jax.profiler, as ``bench_closed_loop.py --kernels``): how many
 kernel calls one step executes, and the kernels that take longest. The profiler's own
@@ -24,6 +28,7 @@ import time
 
 T0 = time.perf_counter()
 KERNELS = "--kernels" in sys.argv
+HLO = "--hlo" in sys.argv
 if KERNELS:  # before jax starts: XLA's CPU runtime then reports each kernel to the profiler
     os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_cpu_enable_xprof_traceme"
 
@@ -36,6 +41,7 @@ from tuning.cli import main as cli_main  # noqa: E402
 
 BIG_S = 0.5  # programs compiling longer than this get a row of their own
 compiles = collections.defaultdict(lambda: [0, 0.0])  # program name -> [count, seconds]
+hlo_text = {}  # program name -> optimized HLO text (--hlo)
 phases = []  # (label, seconds)
 
 
@@ -49,6 +55,8 @@ def _count_compiles():
         name = str(op.attributes["sym_name"]).strip('"') if op is not None else "?"
         compiles[name][0] += 1
         compiles[name][1] += time.perf_counter() - t
+        if HLO and name not in hlo_text:
+            hlo_text[name] = out.hlo_modules()[0].to_string()
         return out
 
     compiler.compile_or_get_cached = timed
@@ -94,7 +102,22 @@ def _profile_third_step(top: int = 12):
     G._adam_step = profiled
 
 
+def _hlo_rows(top: int = 12):
+    import _hlo
+
+    for name, (_, s) in sorted(compiles.items(), key=lambda kv: -kv[1][1]):
+        if s < BIG_S or name not in hlo_text:
+            continue
+        every, unfused = _hlo.by_source(hlo_text[name])
+        n_all = sum(1 for line in hlo_text[name].splitlines() if " = " in line)
+        print(f"{name}: {n_all} HLO instructions, {sum(every.values())} with a source frame")
+        print(f"  {'emitted by':<50}{'all':>8}{'unfused':>9}")
+        for src, n in every.most_common(top):
+            print(f"  {src[:50]:<50}{n:>8}{unfused[src]:>9}")
+
+
 def main(argv):
+    argv = [a for a in argv if a != "--hlo"]
     if KERNELS:
         argv = [a for a in argv if a != "--kernels"] + ["--steps", "3", "--no-stress"]
         _profile_third_step()
@@ -127,6 +150,8 @@ def main(argv):
     n_small = sum(c for _, c, _ in small)
     label = f"  {len(small)} other programs, {n_small} compiles"
     print(f"{label:<52}{sum(s for *_, s in small):>9.1f}s")
+    if HLO:
+        _hlo_rows()
 
 
 if __name__ == "__main__":
