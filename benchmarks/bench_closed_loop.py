@@ -3,7 +3,8 @@
 SMC-TD, td = 0.1 s, 10 RK4 substeps, circle, paper payload (section IV |sin| profile).
 Prints one table:
   forward substeps/s in float32 and float64 at batch 4096 (1 device and N host devices,
-  the batch sharded over a Mesh), compile time; value_and_grad of the mean path error
+  the batch sharded over a Mesh), compile time; the tuner's batch (16 scenarios) over the
+  same horizon, best and median of 30 runs per device count; value_and_grad of the mean path error
   w.r.t. the gains and its share of the forward rate; the compiled temp memory of forward
   and reverse mode against the horizon (memory_analysis()); the plain NumPy closed loop
   (tests/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
@@ -131,16 +132,23 @@ def place(tree, mesh):
     return jax.device_put(tree, NamedSharding(mesh, P("s")))
 
 
-def timed(f, *a):
-    best = float("inf")
-    for _ in range(REPEAT):
+def times(f, *a, repeat=None):
+    """Wall seconds of ``repeat`` (default REPEAT) calls of f(*a), each to completion."""
+    out = []
+    for _ in range(REPEAT if repeat is None else repeat):
         t0 = time.perf_counter()
         jax.block_until_ready(f(*a))
-        best = min(best, time.perf_counter() - t0)
-    return best
+        out.append(time.perf_counter() - t0)
+    return np.array(out)
 
 
-def forward(batch, t_final, x64, devices, substeps=SUB, slots=None):
+def timed(f, *a):
+    return times(f, *a).min()
+
+
+def forward(batch, t_final, x64, devices, substeps=SUB, slots=None, repeat=None):
+    """(RK4 substeps/s of the best run, compile seconds, memory analysis); with ``repeat``
+    the rate of every one of that many runs instead of the best."""
     nominal, ref, scb = setup(batch, t_final, x64)
     mesh = Mesh(np.array(devices), ("s",))
     run = batched(nominal, ref, substeps=substeps, slots=slots)
@@ -150,8 +158,23 @@ def forward(batch, t_final, x64, devices, substeps=SUB, slots=None):
     t0 = time.perf_counter()
     c = f.lower(g, scb).compile()
     t_comp = time.perf_counter() - t0
-    n = ref.t.shape[0] - 1
-    return batch * n * substeps / timed(c, g, scb), t_comp, c.memory_analysis()
+    work = batch * (ref.t.shape[0] - 1) * substeps
+    if repeat is not None:
+        return work / times(c, g, scb, repeat=repeat), t_comp, c.memory_analysis()
+    return work / timed(c, g, scb), t_comp, c.memory_analysis()
+
+
+def tuner_batch_rows(t_final, one_dev, all_dev, n=30):
+    """The tuner's batch (16 scenarios) over the tuning horizon: one run is 10-20 ms, so
+    the best of a few runs is the machine's noise; best and median of n runs, per device
+    count."""
+    for devs in (one_dev, all_dev) if len(all_dev) > 1 else (one_dev,):
+        r, tc, _ = forward(16, t_final, False, devs, repeat=n)
+        row(
+            f"forward float32, batch 16, horizon {t_final:g} s, {len(devs)} device(s)",
+            f"{r.max() / 1e6:.2f} M/s",
+            f"best of {n}; median {np.median(r) / 1e6:.2f} M/s; compile {tc:.1f} s",
+        )
 
 
 def grad(batch, t_final, x64, devices, only_memory=False):
@@ -241,6 +264,7 @@ def main():
             row(f"forward {name}, batch {B}, {dn}", f"{rate / 1e6:.2f} M/s", f"compile {tc:.1f} s")
     best_dn = f"{nd} devices" if nd > 1 else "1 device"
     if not args.substeps_only:
+        tuner_batch_rows(T, one_dev, all_dev)
         numba_rows(B, T, fwd, best_dn)
         mujoco_rows(B, T, fwd, best_dn)
     # substeps per control period: per-substep throughput (float32, all devices)
