@@ -4,10 +4,11 @@ SMC-TD, td = 0.1 s, 10 RK4 substeps, circle, paper payload (section IV |sin| pro
 Prints one table:
   forward substeps/s in float32 and float64 at batch 4096 (1 device and N host devices,
   the batch sharded over a Mesh), compile time; the tuner's batch (16 scenarios) over the
-  same horizon, best and median of 30 runs per device count; value_and_grad of the mean path error
-  w.r.t. the gains and its share of the forward rate; the compiled temp memory of forward
-  and reverse mode against the horizon (memory_analysis()); the plain NumPy closed loop
-  (tests/numpy_reference.py) and the speed ratio; scaling with batch size and horizon.
+  same horizon, best and median of 30 runs per device count; value_and_grad of the mean
+  path error w.r.t. the gains and its share of the forward rate; the compiled temp memory
+  of forward and reverse mode against the horizon (memory_analysis()); the plain NumPy
+  closed loop (tests/numpy_reference.py) and the speed ratio; scaling with batch size and
+  horizon.
 
 XLA flags are set here, before JAX starts: the CPU is split into N devices (default: all
 cores) with --xla_force_host_platform_device_count; --classic-emitters adds the flag of
@@ -158,10 +159,8 @@ def forward(batch, t_final, x64, devices, substeps=SUB, slots=None, repeat=None)
     t0 = time.perf_counter()
     c = f.lower(g, scb).compile()
     t_comp = time.perf_counter() - t0
-    work = batch * (ref.t.shape[0] - 1) * substeps
-    if repeat is not None:
-        return work / times(c, g, scb, repeat=repeat), t_comp, c.memory_analysis()
-    return work / timed(c, g, scb), t_comp, c.memory_analysis()
+    rates = batch * (ref.t.shape[0] - 1) * substeps / times(c, g, scb, repeat=repeat)
+    return (rates.max() if repeat is None else rates), t_comp, c.memory_analysis()
 
 
 def tuner_batch_rows(t_final, one_dev, all_dev, n=30):

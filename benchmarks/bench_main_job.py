@@ -53,9 +53,10 @@ def _count_compiles():
         out = orig(backend, computation, *a, **k)
         op = getattr(computation, "operation", None)
         name = str(op.attributes["sym_name"]).strip('"') if op is not None else "?"
+        dt = time.perf_counter() - t
         compiles[name][0] += 1
-        compiles[name][1] += time.perf_counter() - t
-        if HLO and name not in hlo_text:
+        compiles[name][1] += dt
+        if HLO and dt >= BIG_S and name not in hlo_text:  # only the programs _hlo_rows shows
             hlo_text[name] = out.hlo_modules()[0].to_string()
         return out
 
