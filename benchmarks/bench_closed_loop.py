@@ -54,7 +54,8 @@ ap.add_argument(
     "--parts",
     action="store_true",
     help="only the cost of sin/cos per element (XLA's and wmr_jax._trig's) and the forward "
-    "rate with all payload/slip/skid slots against only those used (docs/performance.md, 9-10)",
+    "rate with all payload/slip/skid slots against only those used "
+    "(docs/performance_log.md#only-the-slots-in-use-specslots)",
 )
 ap.add_argument(
     "--kernels",
@@ -63,7 +64,7 @@ ap.add_argument(
     default=None,
     help="only a per-kernel profile of the forward program (batch --batch, 1 device, 2 s "
     "horizon) at SUBSTEPS substeps: XLA's CPU kernel timings via jax.profiler "
-    "(docs/performance.md, 11.)",
+    "(docs/performance_log.md#per-kernel-profiles-2026-12-15)",
 )
 args = ap.parse_args()
 os.environ["XLA_FLAGS"] = (
@@ -114,7 +115,7 @@ def setup(batch, t_final, x64):
     return nominal, ref, scb
 
 
-def batched(nominal, ref, save=False, substeps=SUB, slots=None):
+def batched(nominal, ref, save=False, substeps=SUB, slots=None, nest_min=None):
     # the paper scenario has no sensor noise and no actuator: the static flags drop both,
     # and its slots (no payload items, slip or skid events): Spec.slots = (0, 0, 0)
     spec = wmr_jax.Spec.for_scenario(
@@ -122,9 +123,13 @@ def batched(nominal, ref, save=False, substeps=SUB, slots=None):
     )
     if slots is not None:
         spec = spec._replace(slots=slots)
+    if nest_min is not None:
+        spec = spec._replace(nest_min=nest_min)
 
     def one(gains, sc):
-        return wmr_jax.closed_loop(nominal, nominal, gains, sc, ref, spec)
+        return wmr_jax.closed_loop(
+            wmr_jax.Problem.from_reference(ref, nominal, spec), nominal, gains, sc
+        )
 
     return jax.vmap(one, in_axes=(None, 0))
 
@@ -176,10 +181,10 @@ def tuner_batch_rows(t_final, one_dev, all_dev, n=30):
         )
 
 
-def grad(batch, t_final, x64, devices, only_memory=False):
+def grad(batch, t_final, x64, devices, only_memory=False, nest_min=None):
     nominal, ref, scb = setup(batch, t_final, x64)
     mesh = Mesh(np.array(devices), ("s",))
-    run = batched(nominal, ref)
+    run = batched(nominal, ref, nest_min=nest_min)
 
     def loss(lam, sc):
         return jnp.mean(run(wmr_jax.gains()._replace(lam=lam), sc).metrics["avg_path_err_mm"])
@@ -205,9 +210,9 @@ def cliff(batch=1024):
     from jax import lax
 
     from wmr_jax.integrate import rk4_step_tv
-    from wmr_jax.plant import fast_plant
+    from wmr_jax.plant import make_plant
 
-    exo, rhs = fast_plant(wmr_jax.RobotParams.drishti(), S.paper())
+    exo, rhs = make_plant(wmr_jax.RobotParams.drishti(), S.paper())
     R = exo(jnp.asarray(1.0))
 
     def step(y, tau):
@@ -297,12 +302,8 @@ def main():
     for Th in (25.0, 200.0) if args.quick else (12.5, 25.0, 50.0, 100.0, 200.0, 400.0):
         _, _, mf = forward(256, Th, False, one_dev) if not args.quick else (None, None, None)
         _, _, mg = grad(256, Th, False, one_dev, only_memory=True)
-        nest = wmr_jax.loop._NEST_MIN
-        wmr_jax.loop._NEST_MIN = 10**9  # contrast: one checkpointed scan (O(N) memory)
-        try:
-            _, _, mflat = grad(256, Th, False, one_dev, only_memory=True)
-        finally:
-            wmr_jax.loop._NEST_MIN = nest
+        # contrast: one checkpointed scan (O(N) memory)
+        _, _, mflat = grad(256, Th, False, one_dev, only_memory=True, nest_min=10**9)
         row(
             f"temp memory, batch 256, horizon {Th:g} s ({int(Th / TD)} steps)",
             mib(mg),
@@ -460,7 +461,8 @@ def mujoco_rows(B, T, fwd=None, best_dn=None):
 
 
 def parts_main():
-    """--parts: what sections 9 and 10 of docs/performance.md measure."""
+    """--parts: what the log measures in docs/performance_log.md, sections "Only the slots
+    in use" and "sin and cos as polynomials"."""
     from wmr_jax import _trig
     from wmr_jax.scenario import ALL_SLOTS
 

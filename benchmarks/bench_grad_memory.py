@@ -23,7 +23,7 @@ from wmr_jax import distributions
 
 
 def one(T, S=16):
-    problem = wmr_jax.make_problem("circle", "smctd", t_final=T)
+    problem = wmr_jax.Problem.build("circle", "smctd", t_final=T)
     batch, _ = distributions.sample(distributions.preset("paper", T), jax.random.PRNGKey(0), S)
     param = Parameterization("smctd")
     # the budget's reference torque TV per scenario: its values do not change the cost

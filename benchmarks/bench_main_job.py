@@ -4,7 +4,8 @@ Runs ``wmr tune --out TMP --quiet`` (the default problem unless flags are given)
 this process and cold (nothing compiled before it), and prints a table: the wall time,
 the phases of ``tuning.autotune`` (reference torque TV, tuning loop, test evaluations,
 stress report, files and figures), and XLA's compile time per program, the small
-programs of eager jnp operations summed in one row (docs/performance.md, 12.). One run
+programs of eager jnp operations summed in one
+row (docs/performance_log.md#the-main-jobs-small-programs-2026-12-17). One run
 per process: a second run in the same process would find everything compiled.
 
 ``--hlo``: also count the optimized HLO instructions of the programs that take longest

@@ -54,7 +54,7 @@ def main(argv=None):
     from tuning.tuners.harness import HISTORY_COLUMNS
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    problem = wmr_jax.make_problem(args.path, args.controller, t_final=args.t_final)
+    problem = wmr_jax.Problem.build(args.path, args.controller, t_final=args.t_final)
     scenarios = Scenarios(
         args.payload, n_train=args.scenarios, n_heldout=args.heldout, seed=args.seed
     )

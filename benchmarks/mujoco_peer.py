@@ -1,5 +1,5 @@
 """The MuJoCo peer of benchmarks/bench_closed_loop.py: the default robot (wmr_jax's Drishti,
-``wmr_jax.RobotParams.drishti()``, the nominal of ``wmr_jax.make_problem()``) as an MJCF
+``wmr_jax.RobotParams.drishti()``, the nominal of ``wmr_jax.Problem.build()``) as an MJCF
 model, rolled out by ``mujoco.rollout`` over a batch of scenarios with MuJoCo's threads.
 
 The model (``MJCF``, filled in from the parameters by ``model()``): a chassis free body on a

@@ -36,7 +36,7 @@ ax[1].set(xlabel="time [s]", ylabel="path error [mm]")
 print({k: round(float(v), 3) for k, v in res.metrics.items() if k.endswith("_mm")})""",
     """md:## A differentiable cost
 
-`make_problem` fixes everything about a closed loop that is neither tuned nor sampled: the
+`Problem.build` fixes everything about a closed loop that is neither tuned nor sampled: the
 reference sampled on the control grid, the controller and its options (smooth saturation,
 t_d = 0.1 s, 10 RK4 substeps), the nominal model and the initial state. `simulate_batch` is
 the batched closed loop that the tuners and studies use: it runs one set of gains over a
@@ -47,7 +47,7 @@ gain vectors. The smooth saturation (tanh) keeps the cost differentiable everywh
 sc = scenario.paper()
 batch_of_one = lambda tree: jax.tree_util.tree_map(lambda x: x[None], tree)
 # for_batch compiles only the effects this scenario has (no sensor noise, no actuator model)
-problem = W.make_problem("circle", "smctd", t_final=T_FINAL, sat="smooth").for_batch(
+problem = W.Problem.build("circle", "smctd", t_final=T_FINAL, sat="smooth").for_batch(
     W.Batch(batch_of_one(p), batch_of_one(sc)))
 
 def cost(lam, psi, eps, sc=sc, problem=problem):

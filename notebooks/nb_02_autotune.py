@@ -10,7 +10,7 @@ controller's paths and torques against the default's.
 
 The API is one call with a few configuration objects:
 `tune(problem, Scenarios(...), tuner=Adam(), stopping=Stopping(...), run=RunOptions(...))`,
-where the `problem` (`wmr_jax.make_problem`) fixes what is simulated and `Scenarios` the
+where the `problem` (`wmr_jax.Problem.build`) fixes what is simulated and `Scenarios` the
 scenario distribution and the sizes of the training, held-out and test batches.""",
     """# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects a tiny problem.
 import os
@@ -43,9 +43,9 @@ delay, torque lag, nominal-model and gain errors); that costs a few compilations
 quick run leaves it out.
 
 `wmr tune` differs from this cell in two defaults (docs/robustness.md): it trains with the
-hard saturation (`make_problem(..., sat="hard")`) and it also draws an actuator delay and
+hard saturation (`Problem.build(..., sat="hard")`) and it also draws an actuator delay and
 lag per scenario (`Scenarios(distributions.preset("paper", T, actuator=True))`).""",
-    """problem = W.make_problem("circle", "smctd", t_final=T_FINAL, sat="smooth")   # training
+    """problem = W.Problem.build("circle", "smctd", t_final=T_FINAL, sat="smooth")   # training
 scenarios = Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELDOUT, seed=0)
 # RunOptions(out=...) writes a run directory (gains.json, report.json, history.csv, plots)
 quiet = RunOptions(progress=False, plots=False, **({"stress": None} if QUICK else {}))

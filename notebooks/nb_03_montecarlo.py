@@ -29,7 +29,7 @@ from tuning import Adam, RunOptions, Scenarios, Stopping, tune""",
 The default gains (Λ = 2 like the paper, ψ = ε = 0.5) and gains tuned with Adam on a few
 training scenarios from the tuner's distribution.""",
     """# trained with the hard saturation, like wmr tune
-tuned = tune(W.make_problem("circle", "smctd", t_final=T_FINAL, sat="hard"),
+tuned = tune(W.Problem.build("circle", "smctd", t_final=T_FINAL, sat="hard"),
              Scenarios("paper", n_train=4 if QUICK else 16, n_heldout=4 if QUICK else 32),
              tuner=Adam(), stopping=Stopping(steps=TUNE_STEPS),
              run=RunOptions(progress=False, plots=False, stress=None))

@@ -66,7 +66,7 @@ The same call as `wmr tune --robot robot.toml --path path.csv`: the problem is b
 the robot as the controller's nominal model, the scenarios perturb the robot (payloads,
 friction, slip, radius errors, pose noise, actuator delay and lag), and the tuner keeps
 the torque chatter within its budget.""",
-    """problem = W.make_problem(path, "smctd", sat="hard", nominal=robot)
+    """problem = W.Problem.build(path, "smctd", sat="hard", nominal=robot)
 res = tune(problem, Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELD, robot=robot),
            tuner=Adam(), stopping=Stopping(steps=STEPS, eval_every=1 if QUICK else 5),
            run=RunOptions(out=os.path.join(work, "run"), progress=False, plots=False))

@@ -1,5 +1,11 @@
 """Shared fixtures. The suite runs in float32 (JAX's default) unless a test asks for x64
-with the ``x64`` fixture (physics invariants are checked in float64)."""
+with the ``x64`` fixture (physics invariants are checked in float64).
+
+Tiers: ``python -m pytest`` runs the default tier (``-m "not slow"`` in pyproject.toml);
+``python -m pytest -m slow`` the slow one (notebooks, spawned processes, the peers, long
+tuning runs); .ci/run runs both. The session uses JAX's persistent compilation cache in
+``.pytest_cache/jax`` (``WMR_TEST_JAX_CACHE=DIR`` elsewhere, ``=off`` for none), so a
+program compiled by an earlier module, tier or run is loaded instead of compiled again."""
 
 import collections
 import gc
@@ -9,6 +15,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import jax
 import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_CACHE = os.environ.get("WMR_TEST_JAX_CACHE", os.path.join(ROOT, ".pytest_cache", "jax"))
+if _CACHE != "off":
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.3)
 
 
 @pytest.fixture
@@ -23,18 +35,22 @@ COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 @pytest.fixture
 def compiles():
     """A Counter of the XLA compilations during the test, by program name (e.g.
-    "jit(_adam_step)"), from ``jax.monitoring``."""
+    "jit(_adam_step)"), from ``jax.monitoring``; the persistent cache is off meanwhile, so
+    that every compilation is counted whatever an earlier test or run left there."""
     seen = collections.Counter()
 
     def listener(event, duration, **kw):
         if event == COMPILE_EVENT:
             seen[kw.get("fun_name", "?")] += 1
 
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
     jax.monitoring.register_event_duration_secs_listener(listener)
     try:
         yield seen
     finally:
         jax.monitoring.unregister_event_duration_listener(listener)
+        jax.config.update("jax_enable_compilation_cache", was)
 
 
 @pytest.fixture(autouse=True, scope="module")

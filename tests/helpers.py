@@ -15,7 +15,7 @@ T_SHORT = 3.0  # s: the horizon of unit-test tuning runs
 
 
 def small_problem(controller: str = "smctd", path: str = "circle", **kw) -> wmr_jax.Problem:
-    return wmr_jax.make_problem(path, controller, t_final=T_SHORT, sat="smooth", **kw)
+    return wmr_jax.Problem.build(path, controller, t_final=T_SHORT, sat="smooth", **kw)
 
 
 def small_tune(
@@ -88,3 +88,21 @@ def python_json(code: str, *args: str, env: dict, timeout: float, cwd=None):
     )
     assert p.returncode == 0, p.stderr[-2000:]
     return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def plant_rhs(params, scenario, tau):
+    """f(t, (q, eta)) -> (qdot, eta_dot) of ``wmr_jax.plant.make_plant`` under the held
+    torque ``tau``: the plant in the (t, y) form of ``integrate.rk4_step``."""
+    import jax.numpy as jnp
+
+    from wmr_jax.plant import make_plant
+
+    plant = make_plant(params, scenario)
+
+    def f(t, y):
+        q, eta = y
+        state = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
+        d = plant.rhs(tau)(state, plant.exo(t))
+        return jnp.stack(d[:5]), jnp.stack(d[5:])
+
+    return f

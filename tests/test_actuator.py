@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import plant_rhs
 
 import wmr_jax as W
 from wmr_jax import controllers as C
@@ -16,7 +17,7 @@ from wmr_jax.controllers.base import Obs, RefSample
 from wmr_jax.disturbances import measure
 from wmr_jax.dynamics import reduced_inertia
 from wmr_jax.integrate import rk4_substeps
-from wmr_jax.plant import plant_rhs, qdot_at
+from wmr_jax.plant import make_plant, qdot_at
 
 pytestmark = pytest.mark.usefixtures("x64")
 U = 2.0  # N m on each wheel
@@ -91,10 +92,11 @@ def _one_period_late(p, sc, ref, g, substeps):
     td = 0.1
     ctrl = C.make("smctd", p, td)
     h = td / substeps
+    plant = make_plant(p, sc)
 
     def body(carry, k):
         q, eta, cs, u_prev = carry
-        qd = qdot_at(p, sc, ref.t[k], q, eta)
+        qd = qdot_at(plant, ref.t[k], q, eta)
         qm, qdm = measure(sc.sensing, sc.key, q, qd, k, noise=False)
         u, cs = ctrl.step(cs, Obs(qm, qdm, u_prev), RefSample(ref.q[k], ref.qd[k], ref.qdd[k]), g)
         u = jnp.clip(u, -sc.tau_max, sc.tau_max)
@@ -102,7 +104,7 @@ def _one_period_late(p, sc, ref, g, substeps):
         return (q1, eta1, cs, u), (q1, u)
 
     q0, eta0 = ref.q[0], ref.qd[0, 3:5]
-    cs0 = ctrl.init(Obs(q0, qdot_at(p, sc, ref.t[0], q0, eta0), jnp.zeros(2)))
+    cs0 = ctrl.init(Obs(q0, qdot_at(plant, ref.t[0], q0, eta0), jnp.zeros(2)))
     _, (qs, us) = jax.lax.scan(body, (q0, eta0, cs0, jnp.zeros(2)), jnp.arange(ref.t.shape[0] - 1))
     return jnp.concatenate([q0[None], qs]), us
 
@@ -114,11 +116,11 @@ def test_delay_equal_to_td_is_the_controller_one_period_late():
     g = W.gains()
     q_late, u_late = jax.jit(lambda: _one_period_late(p, sc, ref, g, 4))()
     late = sc._replace(actuator=Actuator.make(0.1, 0.0))
-    res = W.closed_loop(p, p, g, late, ref, W.Spec(substeps=4))
+    res = W.closed_loop(W.Problem.from_reference(ref, p, W.Spec(substeps=4)), p, g, late)
     np.testing.assert_allclose(res.tau, u_late, rtol=0, atol=1e-9)
     np.testing.assert_allclose(res.q, q_late, rtol=0, atol=1e-11)
     # and it is not today's loop (the delay matters)
-    now = W.closed_loop(p, p, g, sc, ref, W.Spec(substeps=4))
+    now = W.closed_loop(W.Problem.from_reference(ref, p, W.Spec(substeps=4)), p, g, sc)
     assert float(jnp.max(jnp.abs(now.q - res.q))) > 1e-5
 
 
@@ -127,9 +129,9 @@ def test_everything_off_reproduces_todays_loop():
     ref = W.lawnmower().sample(p, 2.0, 0.1)
     sc = S.experiment(3, 2.0)
     assert W.Spec.for_scenario(sc).actuator is False
-    f = jax.jit(W.closed_loop, static_argnums=5)
-    off = f(p, p, W.gains(), sc, ref, W.Spec(substeps=3, actuator=False))
-    on = f(p, p, W.gains(), sc, ref, W.Spec(substeps=3, actuator=True))  # zero delay/lag
+    f = jax.jit(W.closed_loop)
+    off = f(W.Problem.from_reference(ref, p, W.Spec(substeps=3, actuator=False)), p, W.gains(), sc)
+    on = f(W.Problem.from_reference(ref, p, W.Spec(substeps=3, actuator=True)), p, W.gains(), sc)
     np.testing.assert_allclose(on.q, off.q, rtol=0, atol=1e-13)
     np.testing.assert_allclose(on.tau, off.tau, rtol=0, atol=1e-11)
     for k, v in off.metrics.items():
@@ -142,7 +144,7 @@ def test_evaluate_can_keep_the_actuator_path_for_a_batch_without_one():
     actuator a batch has is an error that names it."""
     from tuning.autotune import Scenarios
 
-    prob = W.make_problem("circle", "smctd", t_final=1.0, sat="hard")
+    prob = W.Problem.build("circle", "smctd", t_final=1.0, sat="hard")
     _, off, _ = Scenarios(n_train=1, n_heldout=3, actuator=False, seed=4).batches(1.0)
     _, on, _ = Scenarios(n_train=1, n_heldout=3, actuator=True, seed=4).batches(1.0)
     assert prob.for_batch(off).spec.actuator is False
@@ -164,7 +166,7 @@ def test_gradients_wrt_delay_and_lag_match_central_differences():
 
     def loss(delay, lag):
         sc = base._replace(actuator=Actuator(delay, lag, jnp.asarray(jnp.inf)))
-        m = W.closed_loop(p, p, W.gains(lam=3.0), sc, ref, spec).metrics
+        m = W.closed_loop(W.Problem.from_reference(ref, p, spec), p, W.gains(lam=3.0), sc).metrics
         return m["avg_path_err_mm"] + 0.01 * m["torque_tv"]
 
     x = (jnp.asarray(0.037), jnp.asarray(0.021))
@@ -203,10 +205,13 @@ def test_delay_above_td_and_dropped_actuator_raise():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 0.3, 0.1)
     with pytest.raises(ValueError, match=r"actuator.delay must be in \[0, td\]"):
-        W.closed_loop(p, p, W.gains(), sc, ref)
+        W.closed_loop(W.Problem.from_reference(ref, p), p, W.gains(), sc)
     with pytest.raises(ValueError, match="spec.actuator is False"):
         W.closed_loop(
-            p, p, W.gains(), sc._replace(actuator=Actuator.make(0.05)), ref, W.Spec(actuator=False)
+            W.Problem.from_reference(ref, p, W.Spec(actuator=False)),
+            p,
+            W.gains(),
+            sc._replace(actuator=Actuator.make(0.05)),
         )
     with pytest.raises(ValueError, match=r"actuator.delay must be in \[0, td\]"):
         W.simulate_open_loop(p, jnp.ones((3, 2)), 0.1, scenario=sc)

@@ -56,8 +56,7 @@ class ReachedWork(BaseException):
 # (module, attribute): every simulation or tuning run starts in one of these
 WORK = [
     ("wmr_jax.distributions", "sample"),  # scenario batches (tune, stress, check-tdc)
-    ("wmr_jax.sim", "_compiled"),  # wmr_jax.simulate (simulate, reproduce)
-    ("wmr_jax.problem", "_evaluate_chunk"),  # wmr_jax.evaluate (tune, stress)
+    ("wmr_jax.sim", "_run"),  # wmr_jax.simulate and wmr_jax.evaluate (all commands)
     ("tuning.studies.tdc_check", "_runs"),  # check-tdc
     ("tuning.studies.montecarlo", "compile_chunk"),  # montecarlo
     ("tuning.autotune", "run_harness"),  # tune (the tuner's loop)
@@ -480,12 +479,21 @@ def _expand(sub, opt, case):
     return f"{sub} {opt}={arg}", sub, [f"{opt}={arg}"], texts
 
 
-CLI_CASES = [
-    _expand(sub, opt, c)
-    for sub, opts in CLI_TABLE.items()
-    for opt, cases in opts.items()
-    for c in cases
-]
+def _distinct_cases(table) -> list:
+    """The CLI cases, each distinct one once: an option whose bad values are the same on
+    several subcommands (one shared converter, e.g. ``--td`` or ``--seed``) has all of
+    them on its first subcommand and one on each other, which proves that subcommand
+    validates it before any work."""
+    seen, out = set(), []
+    for sub, opts in table.items():
+        for opt, cases in opts.items():
+            key = (opt, repr(cases))
+            out += [_expand(sub, opt, c) for c in (cases[:1] if key in seen else cases)]
+            seen.add(key)
+    return out
+
+
+CLI_CASES = _distinct_cases(CLI_TABLE)
 EXTRA_CLI_CASES = [  # not about one option
     ("unknown command", ["fly"], ("fly",)),
     ("unknown option", ["simulate", "--frobnicate"], ("--frobnicate",)),
@@ -1383,7 +1391,8 @@ def test_counts():
 
 
 def test_bad_compile_cache_directory_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
-    """WMR_COMPILE_CACHE (docs/performance.md, 5.) that cannot be a directory: one line."""
+
+    """WMR_COMPILE_CACHE that cannot be a directory: one line."""
     blocker = tmp_path / "file"
     blocker.write_text("x")
     monkeypatch.setenv("WMR_COMPILE_CACHE", str(blocker / "cache"))

@@ -92,8 +92,8 @@ def test_jit_equals_no_jit():
     ref = W.circle().sample(p, 0.3, 0.1)
     spec = Spec("smctd", "smooth", "weighted", 0.1, 1, True)
     sc = S.experiment(seed=2, t_final=0.3)
-    args = (p, p, W.gains(), sc, ref, spec)
-    jitted = jax.jit(closed_loop, static_argnums=5)(*args)
+    args = (W.Problem.from_reference(ref, p, spec), p, W.gains(), sc)
+    jitted = jax.jit(closed_loop)(*args)
     with jax.disable_jit():
         eager = closed_loop(*args)
     np.testing.assert_allclose(jitted.q, eager.q, rtol=1e-12, atol=1e-13)
@@ -125,7 +125,9 @@ def test_gradient_wrt_gains_matches_finite_differences():
 
     def loss(lam, psi, eps):
         g = W.gains()._replace(lam=lam, psi=psi, eps=eps)
-        return closed_loop(p, p, g, sc, ref, spec).metrics["avg_path_err_mm"]
+        return closed_loop(W.Problem.from_reference(ref, p, spec), p, g, sc).metrics[
+            "avg_path_err_mm"
+        ]
 
     x = (jnp.full(5, 2.0), jnp.full(5, 0.5), jnp.full(5, 0.5))
     grads = jax.jit(jax.grad(loss, argnums=(0, 1, 2)))(*x)
@@ -177,17 +179,19 @@ def test_weighted_allocation_removes_position_error_literal_does_not(controller)
     assert float(literal.metrics["max_path_err_mm"]) > 40.0
 
 
-def test_signature_defaults_and_legacy_positional_form_agree():
+def test_the_problem_initial_state_defaults_to_the_reference_start_and_is_used():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 0.5, 0.1)
     spec = Spec(substeps=2)
     sc = S.paper()
-    new = closed_loop(p, p, W.gains(), sc, ref, spec)
+    new = closed_loop(W.Problem.from_reference(ref, p, spec), p, W.gains(), sc)
     q0 = ref.q[0] + jnp.asarray([0.01, 0, 0, 0, 0])
-    legacy = closed_loop(p, p, W.gains(), sc, ref, q0, ref.qd[0, 3:5], spec, 1.0, 0.0)
-    kw = closed_loop(p, p, W.gains(), sc, ref, spec, q0=q0, eta0=ref.qd[0, 3:5])
-    np.testing.assert_array_equal(np.asarray(legacy.q), np.asarray(kw.q))
-    assert float(jnp.max(jnp.abs(new.q - kw.q))) > 1e-4  # q0 was used
+    start = closed_loop(
+        W.Problem.from_reference(ref, p, spec, q0=ref.q[0], eta0=ref.qd[0, 3:5]), p, W.gains(), sc
+    )
+    moved = closed_loop(W.Problem.from_reference(ref, p, spec, q0=q0), p, W.gains(), sc)
+    np.testing.assert_array_equal(np.asarray(new.q), np.asarray(start.q))
+    assert float(jnp.max(jnp.abs(new.q - moved.q))) > 1e-4  # q0 was used
 
 
 def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
@@ -197,7 +201,9 @@ def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 0.3, 0.1)
     with pytest.raises(ValueError, match="scenario.sensing"):
-        closed_loop(p, p, W.gains(), S.experiment(0, 2.0), ref, Spec(noise=False))
+        closed_loop(
+            W.Problem.from_reference(ref, p, Spec(noise=False)), p, W.gains(), S.experiment(0, 2.0)
+        )
     # quantisation alone (the encoders) keeps the sensing path: refused when False
     sn = S.experiment(0, 2.0).sensing
     quant_only = S.experiment(0, 2.0)._replace(
@@ -205,13 +211,13 @@ def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
     )
     assert Spec.for_scenario(quant_only).noise is True
     with pytest.raises(ValueError, match="scenario.sensing"):
-        closed_loop(p, p, W.gains(), quant_only, ref, Spec(noise=False))
+        closed_loop(W.Problem.from_reference(ref, p, Spec(noise=False)), p, W.gains(), quant_only)
     # zero noise and no quantisation: the noise-free path is the noisy path bit for bit
     sc = quant_only._replace(sensing=quant_only.sensing._replace(quant_q=0 * sn.quant_q))
     assert Spec.for_scenario(sc).noise is False
-    f = jax.jit(closed_loop, static_argnums=5)
-    a = f(p, p, W.gains(), sc, ref, Spec(noise=True))
-    b = f(p, p, W.gains(), sc, ref, Spec(noise=False))
+    f = jax.jit(closed_loop)
+    a = f(W.Problem.from_reference(ref, p, Spec(noise=True)), p, W.gains(), sc)
+    b = f(W.Problem.from_reference(ref, p, Spec(noise=False)), p, W.gains(), sc)
     np.testing.assert_array_equal(np.asarray(a.q), np.asarray(b.q))
 
 

@@ -16,7 +16,7 @@ from tuning.tuners.objective import Objective
 
 
 def _tune(t_final: float, steps: int):
-    problem = W.make_problem(t_final=t_final, sat="hard")
+    problem = W.Problem.build(t_final=t_final, sat="hard")
     return T.tune(
         problem,
         T.Scenarios(n_train=2, n_heldout=2, n_test=2, actuator=False),

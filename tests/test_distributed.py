@@ -26,6 +26,8 @@ from tuning.store import distributed as D
 from tuning.store.files import load_npz
 from tuning.studies import montecarlo as MC
 
+pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 WORKER = os.path.join(ROOT, "tests", "dist_worker.py")
 

@@ -5,13 +5,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import plant_rhs
 
 import wmr_jax as W
 from wmr_jax import dynamics as D
 from wmr_jax import payload as P
 from wmr_jax.disturbances import Friction, friction_torque
 from wmr_jax.integrate import rk4_step
-from wmr_jax.plant import plant_rhs
 from wmr_jax.scenario import nominal
 
 pytestmark = pytest.mark.usefixtures("x64")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import wmr_jax
-from wmr_jax import problem as P
+from wmr_jax import sim as P
 
 pytestmark = pytest.mark.usefixtures("x64")
 
@@ -17,7 +17,7 @@ pytestmark = pytest.mark.usefixtures("x64")
 @pytest.fixture(scope="module")
 def case():
     with jax.enable_x64(True):
-        prob = wmr_jax.make_problem("circle", "smctd", t_final=1.5, sat="hard")
+        prob = wmr_jax.Problem.build("circle", "smctd", t_final=1.5, sat="hard")
         batch, _ = wmr_jax.distributions.sample(
             wmr_jax.Distribution(t_final=1.5), jax.random.PRNGKey(5), 5
         )
@@ -80,7 +80,7 @@ def test_new_batch_sizes_compile_only_the_chunk_program(case, compiles):
     """Splitting a batch into chunks and returning kept runs happens on the host: batches
     of sizes this process has not seen compile the chunk program and nothing else (an
     eager gather or reshard compiled a program per leaf shape, ~30 ms each: 3 s of the
-    main job, docs/performance.md, 12.)."""
+    main job, docs/performance_log.md#the-main-jobs-small-programs-2026-12-17)."""
     prob, batch, g = case
     wmr_jax.evaluate(prob, g, batch.take(np.arange(3)), chunk=4, keep=(1,))  # compiles
     compiles.clear()

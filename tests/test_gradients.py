@@ -49,7 +49,7 @@ def _setup(remat=True):
         )
         plant = nom.replace(r=theta[22])
         r = W.closed_loop(
-            plant, nom, g, base._replace(payload=pl), ref, ref.q[0], ref.qd[0, 3:5], spec
+            W.Problem.from_reference(ref, nom, spec), plant, g, base._replace(payload=pl)
         )
         m = r.metrics
         # smooth in theta: rms path error [mm] plus a little control energy
@@ -126,7 +126,7 @@ def test_reverse_mode_storing_every_step_is_the_same_gradient(x64_loss):
 
 
 def test_for_batch_stores_the_steps_of_small_batches_only(monkeypatch):
-    prob = W.make_problem("circle", "smctd", t_final=2.0)
+    prob = W.Problem.build("circle", "smctd", t_final=2.0)
     batch, _ = W.distributions.sample(W.Distribution(t_final=2.0), jax.random.PRNGKey(0), 4)
     assert prob.for_batch(batch).spec.remat is False
     # 4 scenarios x 20 steps x 10 substeps x 1 KiB (float32) = 800 KiB

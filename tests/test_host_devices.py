@@ -12,6 +12,8 @@ from helpers import python_json
 
 from wmr_jax.xla import host_devices
 
+pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = "import sys; from tuning.cli import main; sys.exit(main(sys.argv[1:]))"  # wmr ARGS
 
@@ -19,14 +21,14 @@ SCRIPT = r"""
 import json, sys
 import jax, jax.numpy as jnp, numpy as np
 import wmr_jax
-from wmr_jax import problem as P
+from wmr_jax import sim as P
 from tuning.autotune import Scenarios
 from tuning.tuners import objective as O
 from tuning.tuners.objective import Data, Objective
 from tuning.tuners.parameterize import Parameterization
 from tuning.tuners.parameterize import Bounds
 assert jax.local_device_count() == 2, jax.devices()
-prob = wmr_jax.make_problem("circle", "smctd", t_final=2.0, sat="hard")
+prob = wmr_jax.Problem.build("circle", "smctd", t_final=2.0, sat="hard")
 train, held, _ = Scenarios(n_train=4, n_heldout=6, seed=3).batches(prob.t_final)
 g = wmr_jax.gains()
 spread = wmr_jax.spread(held)
@@ -87,7 +89,7 @@ def listener(event, duration, **kw):
 jax.monitoring.register_event_duration_secs_listener(listener)
 grid = (Stress("none"), Stress("delay 10 ms", delay=0.01), Stress("gains x0.8", gains_scale=0.8))
 res = T.tune(
-    W.make_problem(t_final=1.5, sat="hard"),
+    W.Problem.build(t_final=1.5, sat="hard"),
     T.Scenarios(n_train=4, n_heldout=4, n_test=4, actuator=True),
     tuner="adam",
     objective=Objective(tv_budget=None),

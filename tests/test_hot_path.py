@@ -1,11 +1,13 @@
-"""Every hot-path twin pinned to its reference version on random inputs, to round-off
-(float64): payload.apply_coeffs vs payload.apply, contact_from vs contact_at, the fast
-plant vs exogenous + plant_rhs_tv, and the noise-free measurement vs the noisy one at
-zero noise (bit for bit)."""
+"""The one JAX expression of each time-varying effect pinned to the independent NumPy
+reference (tests/numpy_reference.py) on random inputs, to round-off (float64): the
+payload (``payload.apply``), the contact (``contact_at``), the plant's right-hand side
+(``plant.make_plant``); and the noise-free measurement vs the noisy one at zero noise
+(bit for bit)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy_reference as NR  # tests/numpy_reference.py
 import pytest
 
 import wmr_jax as W
@@ -17,12 +19,10 @@ from wmr_jax.disturbances import (
     Skid,
     Slip,
     contact_at,
-    contact_coefficients,
-    contact_from,
     has_noise,
     measure,
 )
-from wmr_jax.plant import exogenous, fast_plant, plant_rhs_tv
+from wmr_jax.plant import make_plant
 from wmr_jax.scenario import nominal
 
 pytestmark = pytest.mark.usefixtures("x64")
@@ -78,32 +78,39 @@ def _close(a, b, rtol=1e-13):
         np.testing.assert_allclose(x, y, rtol=rtol, atol=rtol * (1.0 + np.max(np.abs(y))))
 
 
+def _np(tree) -> dict:
+    return {k: np.asarray(v, np.float64) for k, v in tree._asdict().items()}
+
+
 @pytest.mark.parametrize("seed", range(4))
-def test_apply_coeffs_equals_apply(seed):
+def test_payload_equals_the_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     p, pl = _params(rng), _payload(rng)
-    co = P.coefficients(p, pl)
-    fast = jax.vmap(lambda t: P.apply_coeffs(p, co, t))(jnp.asarray(TIMES))
-    ref = jax.vmap(lambda t: P.apply(p, pl, t))(jnp.asarray(TIMES))
-    _close(fast, ref)
+    got = jax.vmap(lambda t: P.apply(p, pl, t))(jnp.asarray(TIMES))
+    for i, t in enumerate(TIMES):
+        want = NR.with_payload(NR.params_dict(p), _np(pl), float(t))
+        for k in ("m", "K", "I", "K_y"):
+            np.testing.assert_allclose(float(getattr(got, k)[i]), want[k], rtol=1e-12, atol=1e-12)
     # the payload really varies over these times (the comparison is not of constants)
-    assert float(jnp.std(ref.m)) > 0.1 and float(jnp.std(ref.I)) > 0
+    assert float(jnp.std(got.m)) > 0.1 and float(jnp.std(got.I)) > 0
+    total = jax.vmap(lambda t: P.total_mass(pl, t))(jnp.asarray(TIMES))
+    np.testing.assert_allclose(np.asarray(total), np.asarray(got.m) - float(p.m), rtol=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_contact_from_equals_contact_at(seed):
+def test_contact_equals_the_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     slip, skid = _events(rng)
     r = 0.096 * rng.uniform(0.9, 1.1)
-    co = contact_coefficients(r, slip, skid)
-    fast = jax.vmap(lambda t: contact_from(co, t))(jnp.asarray(TIMES))
-    ref = jax.vmap(lambda t: contact_at(r, slip, skid, t))(jnp.asarray(TIMES))
-    _close(fast, ref)
-    assert float(jnp.std(ref.a_r)) > 0 and float(jnp.max(jnp.abs(ref.v_sk_dot))) > 0
+    got = jax.vmap(lambda t: contact_at(r, slip, skid, t))(jnp.asarray(TIMES))
+    for i, t in enumerate(TIMES):
+        want = NR.contact(r, _np(slip), _np(skid), float(t))
+        np.testing.assert_allclose([float(x[i]) for x in got], want, rtol=1e-12, atol=1e-12)
+    assert float(jnp.std(got.a_r)) > 0 and float(jnp.max(jnp.abs(got.v_sk_dot))) > 0
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_fast_plant_equals_reference_rhs(seed):
+def test_plant_equals_the_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     p = _params(rng)
     slip, skid = _events(rng)
@@ -113,15 +120,17 @@ def test_fast_plant_equals_reference_rhs(seed):
         jnp.asarray(rng.uniform(0.02, 0.2)),
     )
     sc = nominal()._replace(payload=_payload(rng), friction=fr, slip=slip, skid=skid)
-    exo, rhs = fast_plant(p, sc)
+    plant = make_plant(p, sc)
     for t in rng.uniform(0, 12, 8):
         q = jnp.asarray(rng.uniform(-2, 2, 5))
         eta = jnp.asarray(rng.uniform(-5, 5, 2))
         tau = jnp.asarray(rng.uniform(-10, 10, 2))
         y = tuple(q[i] for i in range(5)) + (eta[0], eta[1])
-        fast = jnp.stack(rhs(tau)(y, exo(jnp.asarray(t))))
-        qd, etad = plant_rhs_tv(sc, tau)((q, eta), exogenous(p, sc, jnp.asarray(t)))
-        _close(fast, jnp.concatenate([qd, etad]), rtol=1e-12)
+        got = jnp.stack(plant.rhs(tau)(y, plant.exo(jnp.asarray(t))))
+        pt = NR.with_payload(NR.params_dict(p), _np(sc.payload), float(t))
+        c = NR.contact(float(p.r), _np(slip), _np(skid), float(t))
+        qd, etad = NR.plant(pt, c, _np(fr), np.asarray(tau), np.asarray(q), np.asarray(eta))
+        _close(got, jnp.asarray(np.concatenate([qd, etad])), rtol=1e-11)
 
 
 def test_noise_free_measurement_is_the_noisy_one_at_zero_noise():

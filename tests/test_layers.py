@@ -1,7 +1,9 @@
 """The architecture as a test: imports go one way through the layers, with no cycles.
 
-    wmr_jax  <  tuning.store  <  tuning.studies  <  tuning.tuners  <  tuning.autotune/report
-             <  tuning.reproduce  <  tuning.cli
+    wmr_jax._util/_files/xla  <  wmr_jax.model  <  wmr_jax.paths, wmr_jax.controllers
+      <  wmr_jax.simulation  <  wmr_jax.io  <  wmr_jax (its __init__)
+      <  tuning.store  <  tuning.studies  <  tuning.tuners  <  tuning.autotune/report
+      <  tuning.reproduce  <  tuning.cli
 
 A module may import from its own layer or any layer to its left, never to its right
 (function-level imports included), and the module import graph has no cycle."""
@@ -13,7 +15,12 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAYERS = [
-    ("wmr_jax",),
+    ("wmr_jax._util", "wmr_jax._files", "wmr_jax.xla"),
+    ("wmr_jax.model",),
+    ("wmr_jax.paths", "wmr_jax.controllers"),
+    ("wmr_jax.simulation",),
+    ("wmr_jax.io",),
+    ("=wmr_jax",),  # the package's __init__: the public names
     ("tuning.store",),
     ("tuning.studies",),
     ("tuning.tuners",),
@@ -48,15 +55,18 @@ def _imports(name, path, is_pkg):
                 mod = f"{root}.{node.module}" if node.module else root
             else:
                 mod = node.module
-            found.add(mod)
-            found |= {f"{mod}.{a.name}" for a in node.names}  # 'from pkg import module'
+            subs = {f"{mod}.{a.name}" for a in node.names}  # 'from pkg import module'
+            found |= subs
+            if not all(m in MODS for m in subs):  # names of the module itself
+                found.add(mod)
     return {m for m in found if m and m.split(".")[0] in ("wmr_jax", "tuning")}
 
 
 def _layer(mod):
     for i, prefixes in enumerate(LAYERS):
-        if any(mod == p or mod.startswith(p + ".") for p in prefixes):
-            return i
+        for p in prefixes:
+            if mod == p.lstrip("=") or (not p.startswith("=") and mod.startswith(p + ".")):
+                return i
     return None  # tuning/__init__ (lazy names only)
 
 
@@ -77,6 +87,9 @@ def test_no_upward_import(mod):
         return
     up = sorted(i for i in GRAPH[mod] if _layer(i) is not None and _layer(i) > me)
     assert not up, f"{mod} (layer {me}) imports from higher layers: {up}"
+    # inside wmr_jax only the public names of the package __init__ are above its layers
+    if mod.startswith("wmr_jax."):
+        assert "wmr_jax" not in GRAPH[mod], f"{mod} imports the package's __init__"
     assert not (mod.startswith("wmr_jax") and any(i.startswith("tuning") for i in GRAPH[mod]))
 
 

@@ -1,8 +1,9 @@
 """``_util.materialize``: the stores that keep XLA's CPU fusion from recomputing the RK4
-stages and the time-varying plant (docs/performance.md, 3.) change no number.
+stages and the time-varying
+plant (docs/performance_log.md#stores-against-recomputation) change no number.
 
-The closed loop with the stores (the CPU default) and without them (``store_token``
-returning None, the GPU path) must agree to round-off, forward and in the gradient, with
+The closed loop with the stores (the CPU default) and without them (``store_for``
+returning the identity, the GPU path) must agree to round-off, forward and in the gradient, with
 every effect of the plant switched on. Not bit for bit: the stores move XLA's fusion
 boundaries, and with them where LLVM contracts a multiply and an add into one FMA and
 the order in which reverse mode sums cotangents (measured, 1 s horizon: float32 up to
@@ -19,7 +20,6 @@ import pytest
 
 import wmr_jax as W
 from wmr_jax import _util
-from wmr_jax import integrate as I
 from wmr_jax import loop as L
 from wmr_jax.distributions import Distribution, sample
 
@@ -37,13 +37,14 @@ def _setup():
 def _run(setup, stores: bool, monkeypatch, actuator=True):
     p, ref, sc = setup
     if not stores:
-        monkeypatch.setattr(I, "store_token", lambda i: None)
-        monkeypatch.setattr(L, "store_token", lambda i: None)
+        monkeypatch.setattr(L, "store_for", lambda i: _util.identity)
     spec = W.Spec(td=0.1, substeps=SUB, save=True, noise=True, actuator=actuator)
 
     def loss(lam, sc):
         def one(s):
-            return W.closed_loop(p, p, W.gains()._replace(lam=lam), s, ref, spec)
+            return W.closed_loop(
+                W.Problem.from_reference(ref, p, spec), p, W.gains()._replace(lam=lam), s
+            )
 
         r = jax.vmap(one)(sc)
         return jnp.mean(r.metrics["avg_path_err_mm"]), r
@@ -101,12 +102,17 @@ def test_the_stores_are_in_the_compiled_loop(monkeypatch):
     sc = sc._replace(actuator=off)
 
     def text():
-        f = jax.jit(jax.vmap(lambda s: W.closed_loop(p, p, W.gains(), s, ref, spec).metrics))
+        f = jax.jit(
+            jax.vmap(
+                lambda s: (
+                    W.closed_loop(W.Problem.from_reference(ref, p, spec), p, W.gains(), s).metrics
+                )
+            )
+        )
         return f.lower(sc._replace(sensing=jax.tree_util.tree_map(jnp.zeros_like, sc.sensing)))
 
     with_stores = text().compile().as_text()
-    monkeypatch.setattr(I, "store_token", lambda i: None)
-    monkeypatch.setattr(L, "store_token", lambda i: None)
+    monkeypatch.setattr(L, "store_for", lambda i: _util.identity)
     without = text().compile().as_text()
     assert " conditional(" in with_stores and " conditional(" not in without
     assert _arith_ops(with_stores) < 0.7 * _arith_ops(without)

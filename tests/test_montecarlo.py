@@ -356,28 +356,22 @@ def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
 
 
 # ------------------------------------------------------ nested checkpointing (hot path)
-def test_nested_checkpointed_scan_equals_plain_scan(monkeypatch):
+def test_nested_checkpointed_scan_equals_plain_scan():
     """Long horizons are scanned in sqrt(N) blocks (the last one padded with masked
     steps): same trajectory, metrics and gradient as the single checkpointed scan."""
     nom = wmr_jax.RobotParams.drishti()
     ref = wmr_jax.paths.get("lawnmower").sample(nom, 5.0, 0.1)  # 50 steps
     sc = wmr_jax.scenario.experiment(1, 5.0)
 
-    def make():
-        spec = wmr_jax.Spec(save=True)
+    def make(nest_min=1024):
+        spec = wmr_jax.Spec(save=True, nest_min=nest_min)
 
         def f(lam):
             return wmr_jax.closed_loop(
-                nom,
+                wmr_jax.Problem.from_reference(ref, nom, spec),
                 nom,
                 wmr_jax.gains()._replace(lam=lam),
                 sc,
-                ref,
-                ref.q[0],
-                ref.qd[0, 3:5],
-                spec,
-                1.0,
-                0.0,
             )
 
         def loss(lam):
@@ -388,8 +382,7 @@ def test_nested_checkpointed_scan_equals_plain_scan(monkeypatch):
     lam = wmr_jax.gains().lam * 1.3
     f_plain, g_plain = make()
     r0, d0 = f_plain(lam), g_plain(lam)
-    monkeypatch.setattr(wmr_jax.rollout, "_NEST_MIN", 16)  # 50 steps -> 7 blocks of 8, 6 masked
-    f_nest, g_nest = make()
+    f_nest, g_nest = make(nest_min=16)  # 50 steps -> 7 blocks of 8, 6 masked
     r1, d1 = f_nest(lam), g_nest(lam)
     assert r1.q.shape == r0.q.shape == (51, 5) and r1.tau.shape == (50, 2)
     np.testing.assert_allclose(r1.q, r0.q, rtol=1e-6, atol=1e-6)

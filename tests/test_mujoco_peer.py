@@ -25,6 +25,8 @@ sys.path.insert(
 )
 import mujoco_peer as MP  # noqa: E402
 
+pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
+
 P = wmr_jax.RobotParams.drishti()
 T, TD = 1.0, 0.1
 

@@ -7,6 +7,8 @@ import re
 
 import pytest
 
+pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
+
 HERE = os.path.join(os.path.dirname(__file__), "..", "notebooks")
 NOTEBOOKS = sorted(glob.glob(os.path.join(HERE, "*.ipynb")))
 

@@ -21,6 +21,8 @@ import wmr_jax
 from wmr_jax import scenario as S
 from wmr_jax.disturbances import Friction
 
+pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
+
 if importlib.util.find_spec("numba") is None:
     pytest.skip("numba is not installed", allow_module_level=True)
 BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks")
@@ -96,7 +98,9 @@ def test_numba_loop_agrees_with_jax_closed_loop(x64, tmp_path):
     g = wmr_jax.gains()
 
     def one(sc):
-        return wmr_jax.closed_loop(nominal, nominal, g, sc, ref, spec)
+        return wmr_jax.closed_loop(
+            wmr_jax.Problem.from_reference(ref, nominal, spec), nominal, g, sc
+        )
 
     r = jax.jit(jax.vmap(one))(scb)
     assert np.all(np.asarray(r.status) == 0)

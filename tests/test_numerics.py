@@ -74,7 +74,7 @@ def test_closed_loop_gradient_finite_starting_exactly_on_the_reference(sat):
 
     def loss(gv):
         g = W.Gains(gv[0], gv[1], gv[2], gv[3])
-        r = W.closed_loop(nom, nom, g, S.nominal(), ref, ref.q[0], ref.qd[0, 3:5], spec)
+        r = W.closed_loop(W.Problem.from_reference(ref, nom, spec), nom, g, S.nominal())
         return (
             r.metrics["avg_path_err_mm"]
             + r.metrics["max_path_err_mm"]

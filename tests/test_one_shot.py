@@ -27,7 +27,7 @@ def test_one_shot_options_on_the_cpu_and_dropped_when_unknown(monkeypatch):
 
 def test_one_shot_closed_loop_agrees_with_the_default_compilation():
     batch, _ = TS.sample(TS.Distribution(t_final=2.0), jax.random.PRNGKey(3), 2)
-    problem = wmr_jax.make_problem(t_final=2.0, sat="hard").for_batch(batch)
+    problem = wmr_jax.Problem.build(t_final=2.0, sat="hard").for_batch(batch)
     g = wmr_jax.gains()
 
     def run(gains):

@@ -47,7 +47,7 @@ def test_chatter_budget_penalises_only_the_excess_of_the_mean():
 
 
 def test_stress_apply_sets_every_scenario_and_refuses_a_delay_above_td():
-    problem = wmr_jax.make_problem(t_final=1.0, sat="hard")
+    problem = wmr_jax.Problem.build(t_final=1.0, sat="hard")
     batch, _ = D.sample(D.preset("paper", 1.0, actuator=True), jax.random.PRNGKey(0), 3)
     g = wmr_jax.gains()
     p, g2, b = stress.apply(
@@ -90,7 +90,7 @@ def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     and lag (the grid runs that path at every point, one program; it equals the plain
     path to round-off, tests/test_actuator.py); a 50 ms delay with aggressive gains is
     worse than none; the CLI writes stress.json and stress.png."""
-    problem = wmr_jax.make_problem(t_final=2.0, sat="hard")
+    problem = wmr_jax.Problem.build(t_final=2.0, sat="hard")
     batch, _ = D.sample(D.preset("paper", 2.0), jax.random.PRNGKey(1), 2)
     hot = wmr_jax.gains(lam=5.0, psi=2.0, eps=0.05)
     grid = (stress.Stress("none"), stress.Stress("delay 50 ms", delay=0.05))
@@ -171,7 +171,7 @@ def test_pareto_front_runs_in_one_compiled_step(tmp_path):
     from tuning.tuners.pareto import Front
 
     rep = pareto(
-        wmr_jax.make_problem(t_final=2.0),
+        wmr_jax.Problem.build(t_final=2.0),
         Scenarios(n_train=2, n_heldout=2),
         front=Front(weights=(0.0, 30.0), steps=3, eval_every=1),
         out=str(tmp_path),

@@ -13,8 +13,9 @@ import pytest
 import wmr_jax as W
 from wmr_jax import scenario as S
 from wmr_jax.actuator import Actuator
-from wmr_jax.loop import ALL_SLOTS, check_slots, resolve
 from wmr_jax.payload import N_ITEMS
+from wmr_jax.scenario import ALL_SLOTS
+from wmr_jax.spec import check_slots, resolve
 
 T_FINAL, SUB = 3.0, 4
 
@@ -47,7 +48,7 @@ def _run(sc, slots, gains=None):
     ref = W.paths.get("circle").sample(nominal, T_FINAL, 0.1)
     spec = W.Spec.for_scenario(sc, substeps=SUB)._replace(slots=slots)
     g = W.gains() if gains is None else gains
-    return W.closed_loop(nominal, nominal, g, sc, ref, spec)
+    return W.closed_loop(W.Problem.from_reference(ref, nominal, spec), nominal, g, sc)
 
 
 def test_active_slots_counts_up_to_the_last_slot_in_use():
@@ -100,7 +101,11 @@ def test_the_trimmed_program_is_smaller():
 
     def ops(slots):
         spec = W.Spec.for_scenario(sc, substeps=2, save=False)._replace(slots=slots)
-        f = jax.jit(lambda g: W.closed_loop(nominal, nominal, g, sc, ref, spec).metrics)
+        f = jax.jit(
+            lambda g: (
+                W.closed_loop(W.Problem.from_reference(ref, nominal, spec), nominal, g, sc).metrics
+            )
+        )
         return f.lower(W.gains()).as_text().count(" = ")
 
     full, trim = ops(ALL_SLOTS), ops((0, 0, 0))
@@ -138,7 +143,7 @@ def _batch(*scenarios):
 
 
 def test_problem_slots_cover_every_batch_given():
-    prob = W.make_problem(t_final=2.0)
+    prob = W.Problem.build(t_final=2.0)
     a = _batch(S.paper(), _scenario())
     b = _batch(S.experiment(0, 2.0), S.experiment(1, 2.0))
     assert prob.for_batch(a).spec.slots == (4, 2, 1)
@@ -153,7 +158,7 @@ def test_a_traced_effect_beyond_the_slots_is_reported_not_simulated():
     """A problem whose slots came from the paper scenario (none), then run on a traced
     batch with a payload item: the run is marked UNSIMULATED, never silently wrong; with
     slots=None the item is simulated."""
-    prob = W.make_problem(t_final=1.0).with_spec(substeps=2)
+    prob = W.Problem.build(t_final=1.0).with_spec(substeps=2)
     paper = _batch(S.paper())
     prob0 = prob.for_batch(paper)
     assert prob0.spec.slots == (0, 0, 0)

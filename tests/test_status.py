@@ -112,7 +112,7 @@ def test_gradient_of_batch_not_poisoned_by_nonfinite_scenario():
         gb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), g)
         run = jax.vmap(
             lambda g, sc: W.closed_loop(
-                nom, nom, finite_grad(g), sc, ref, ref.q[0], ref.qd[0, 3:5], spec, DIV
+                W.Problem.from_reference(ref, nom, spec, div_bound=DIV), nom, finite_grad(g), sc
             )
         )
         return batch_summary(run(gb, scs))["avg_path_err_mm"]

@@ -23,7 +23,7 @@ T_FINAL = 4.0  # one compiled closed loop shared by all the runs below
 
 
 def chk(mass=None, gamma=0.0, keep_runs=False, **kw):
-    problem = W.make_problem(
+    problem = W.Problem.build(
         "circle", t_final=T_FINAL, sat="hard", nominal=T.nominal_params(mass), **kw
     )
     return T.check(problem, None, T.CheckBatch(n=1), gamma=gamma, keep_runs=keep_runs)

@@ -65,7 +65,7 @@ def test_bad_stored_file_falls_back_to_tracing(store):
 
 
 def test_evaluate_through_a_stored_trace_is_bit_for_bit(store):
-    prob = wmr_jax.make_problem("circle", "smctd", t_final=1.0, sat="hard")
+    prob = wmr_jax.Problem.build("circle", "smctd", t_final=1.0, sat="hard")
     batch, _ = wmr_jax.distributions.sample(
         wmr_jax.Distribution(t_final=1.0), jax.random.PRNGKey(1), 3
     )

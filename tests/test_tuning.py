@@ -344,7 +344,7 @@ def test_api_rejects_bad_arguments():
         lambda: Adam(lr=-1.0),
         lambda: Adam(bogus=1),
         lambda: CMA(popsize=-2),
-        lambda: wmr_jax.make_problem("square"),
+        lambda: wmr_jax.Problem.build("square"),
     ]
     for f in bad:
         with pytest.raises((ValueError, TypeError)):

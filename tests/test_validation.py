@@ -158,7 +158,7 @@ API_CASES = [
     ("check-tdc gamma negative", lambda: tdc_check.check(gamma=-0.1), "gamma"),
     ("check-tdc gamma boolean", lambda: tdc_check.check(gamma=True), "gamma"),
     ("check-tdc nominal mass", lambda: tdc_check.nominal_params(-5.0), "nominal mass"),
-    ("check-tdc controller", lambda: tdc_check.check(W.make_problem(controller="smc")), "smc"),
+    ("check-tdc controller", lambda: tdc_check.check(W.Problem.build(controller="smc")), "smc"),
     ("check-tdc scenarios", lambda: tdc_check.CheckBatch(n=0), "scenarios"),
     ("check-tdc payload", lambda: tdc_check.CheckBatch(payload="heavy"), "heavy"),
     ("distribution probability string", lambda: TS.Distribution(step_prob="abc"), "step_prob"),
@@ -166,7 +166,7 @@ API_CASES = [
     ("distribution not a table", lambda: TS.from_dict(5), "table"),
     ("distribution boolean pair", lambda: TS.from_dict({"viscous": [True, 1]}), "viscous"),
     ("sample index range", lambda: TS.check_index_range(0, 2**33), "range"),
-    ("problem horizon", lambda: W.make_problem(td=1e-9, t_final=1.0), "control steps"),
+    ("problem horizon", lambda: W.Problem.build(td=1e-9, t_final=1.0), "control steps"),
 ]
 
 

@@ -1,6 +1,6 @@
 """``tune``: the Python entry point of gain tuning (used by ``wmr tune`` and notebooks).
 
-    result = tune(wmr_jax.make_problem("circle", "smctd"), Scenarios(n_train=16),
+    result = tune(wmr_jax.Problem.build("circle", "smctd"), Scenarios(n_train=16),
                   tuner=Adam(lr=0.1), stopping=Stopping(steps=120))
 
 Three disjoint batches are drawn from one distribution, as scenarios number
@@ -200,7 +200,7 @@ def tune(
     stopping   ``Stopping`` (steps, held-out period, patience, budget); run: ``RunOptions``
     For SMC, psi is the switching gain G; for TDC psi is not tuned (no switching term)."""
     t_start = time.perf_counter()
-    problem = wmr_jax.make_problem(sat="hard") if problem is None else problem
+    problem = wmr_jax.Problem.build(sat="hard") if problem is None else problem
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a wmr_jax.Problem, got {type(problem).__name__}")
     scenarios = Scenarios() if scenarios is None else scenarios
@@ -338,7 +338,7 @@ def pareto(
     ``tune``; with ``out`` (an existing run directory), pareto.csv and the figure."""
     from .tuners import pareto as _pareto
 
-    problem = wmr_jax.make_problem() if problem is None else problem
+    problem = wmr_jax.Problem.build() if problem is None else problem
     scenarios = Scenarios() if scenarios is None else scenarios
     param = (search or Search()).parameterization(problem.spec.controller)
     train, heldout, test = scenarios.batches(problem.t_final)

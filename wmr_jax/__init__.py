@@ -1,40 +1,23 @@
 """wmr-jax: a differentiable simulator of a nonholonomic wheeled mobile robot with the
 SMC and SMC-TD controllers of Roy et al., for gradient-based gain tuning.
 
-Pipeline: RobotParams, Path/Reference, Scenario and Gains are pytrees; dynamics,
-controllers and the closed loop are pure functions; ``simulate`` is the entry point.
+Pipeline: ``RobotParams``, ``Path``/``Reference``, ``Scenario`` and ``Gains`` are pytrees;
+``Problem`` fixes what is simulated; ``closed_loop(problem, plant, gains, scenario)`` is
+the one closed loop, ``simulate_batch`` its vmap, ``evaluate`` and ``simulate`` the host
+entry points. docs/architecture.md has the layers.
 """
 
-from . import (
-    actuator,
-    controllers,
-    distributions,
-    disturbances,
-    dynamics,
-    io,
-    loop,
-    metrics,
-    paths,
-    payload,
-    plant,
-    problem,
-    rollout,
-    scenario,
-    sim,
-    status,
-    summary,
-    xla,
-)
 from .actuator import Actuator
 from .controllers import Controller, Gains, gains
 from .distributions import Distribution
-from .loop import SimResult, Spec, closed_loop
+from .loop import SimResult, closed_loop
+from .open_loop import OpenLoopResult, simulate_open_loop
 from .params import RobotParams
 from .paths import Path, Reference, circle, figure8, lawnmower, planar
-from .problem import Batch, Problem, evaluate, replicate, simulate_batch, spread
-from .problem import build as make_problem
-from .scenario import Scenario
-from .sim import OpenLoopResult, simulate, simulate_open_loop
+from .problem import Problem
+from .scenario import Batch, Scenario
+from .sim import evaluate, replicate, simulate, simulate_batch, spread
+from .spec import Spec
 from .status import ERROR_BOUND, NONFINITE, OK, STATUS_NAMES, Status
 from .summary import summarize
 
@@ -57,7 +40,6 @@ __all__ = [
     "closed_loop",
     "Problem",
     "Batch",
-    "make_problem",
     "simulate_batch",
     "evaluate",
     "spread",
@@ -68,24 +50,6 @@ __all__ = [
     "lawnmower",
     "figure8",
     "planar",
-    "actuator",
-    "controllers",
-    "disturbances",
-    "distributions",
-    "dynamics",
-    "io",
-    "loop",
-    "metrics",
-    "paths",
-    "payload",
-    "plant",
-    "problem",
-    "rollout",
-    "scenario",
-    "sim",
-    "status",
-    "summary",
-    "xla",
     "Status",
     "OK",
     "NONFINITE",

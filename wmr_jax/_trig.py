@@ -16,7 +16,8 @@ d sin = cos dx).
 Use it where the result is stored once (``_util.materialize``): XLA's fusion copies cheap
 elementwise producers into every consumer, and the polynomial with them (in the
 allocation, whose sin/cos of the heading feed ~15 values, that made the evaluation 4x
-slower, so the allocation keeps ``jnp.sin``). docs/performance.md, 10.
+slower, so the allocation keeps ``jnp.sin``).
+docs/performance_log.md#sin-and-cos-as-polynomials-wmr_jax_trig
 """
 
 from __future__ import annotations

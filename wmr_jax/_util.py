@@ -212,11 +212,19 @@ def _finite_grad_bwd(_, ct):
 finite_grad.defvjp(_finite_grad_fwd, _finite_grad_bwd)
 
 
-def store_token(i):
-    """The token of ``materialize`` from a loop index ``i`` (>= 0): an unbatched traced
-    true, or None (materialize does nothing) off the CPU, where XLA fuses differently and
-    a conditional costs a device-host round trip."""
-    return (i >= 0) if jax.default_backend() == "cpu" else None
+def identity(tree):
+    """``tree`` unchanged: the ``store`` of code paths that need no materialization."""
+    return tree
+
+
+def store_for(i):
+    """The ``store`` callable of one step of a loop with index ``i`` (>= 0, traced):
+    ``materialize`` with the token ``i >= 0`` on the CPU; the identity elsewhere, where
+    XLA fuses differently and a conditional costs a device-host round trip."""
+    if jax.default_backend() != "cpu":
+        return identity
+    token = i >= 0
+    return lambda tree: materialize(tree, token)
 
 
 def materialize(tree, token=None):
@@ -225,9 +233,10 @@ def materialize(tree, token=None):
     XLA's CPU fusion copies cheap producers into every consumer fusion: the k_i of an RK4
     step (each read by the next stage and by the update of all seven states) and the
     time-varying plant (read by every coefficient of ``dynamics.reduced``) were computed
-    several times over, about 3x the arithmetic of the loop (docs/performance.md, 3.).
+    several times over, about 3x the arithmetic of the
+    loop (docs/performance_log.md#stores-against-recomputation).
     An optimization barrier does not survive to fusion; a conditional on an unbatched,
-    traced predicate ``token`` (true, from ``store_token``) does: its operands and results
+    traced predicate ``token`` (true: ``store_for``) does: its operands and results
     are buffers. With ``token`` None this is the identity."""
     if token is None:
         return tree

@@ -22,7 +22,7 @@ from . import scenario as _scen
 from ._files import read_toml
 from ._util import check_number, float_dtype, is_real
 from .params import RobotParams
-from .problem import Batch
+from .scenario import Batch
 from .traces import reusable
 
 

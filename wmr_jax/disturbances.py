@@ -128,29 +128,12 @@ def has_noise(sn: Sensing) -> bool:
     )
 
 
-def _bump(t, t0, dur):
-    """Polynomial bump 16 u^2 (1-u)^2 on [t0, t0 + dur] and its time derivative."""
-    u = jnp.clip((t - t0) / dur, 0.0, 1.0)
-    v = u * (1.0 - u)
-    return 16.0 * v * v, 32.0 * v * (1.0 - 2.0 * u) / dur
-
-
 def contact_at(r, slip: Slip, skid: Skid, t) -> Contact:
-    """The wheel-ground contact at time t for true wheel radius r."""
-    b, db = _bump(t, slip.t0, slip.dur)
-    fr = 1.0 - jnp.sum(slip.kappa_r * b)
-    fl = 1.0 - jnp.sum(slip.kappa_l * b)
-    r_r = r * (1.0 + slip.r_err[0])
-    r_l = r * (1.0 + slip.r_err[1])
-    bs, dbs = _bump(t, skid.t0, skid.dur)
-    return Contact(
-        a_r=r_r * fr,
-        a_l=r_l * fl,
-        a_r_dot=-r_r * jnp.sum(slip.kappa_r * db),
-        a_l_dot=-r_l * jnp.sum(slip.kappa_l * db),
-        v_sk=jnp.sum(skid.v * bs),
-        v_sk_dot=jnp.sum(skid.v * dbs),
-    )
+    """The wheel-ground contact at time t for true wheel radius r.
+
+    One expression of the contact: ``contact_coefficients`` once, then ``contact_from``
+    for each time (the closed loop keeps the coefficients for the whole run)."""
+    return contact_from(contact_coefficients(r, slip, skid), t)
 
 
 def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0)) -> Slip:
@@ -176,10 +159,9 @@ def random_slip(key, t_final: float, n: int = 3, kappa=(0.2, 0.6), dur=(0.3, 1.0
     )
 
 
-# ------------------------------------------------------------------ hot path (closed loop)
 class ContactCoeffs(NamedTuple):
-    """Time-independent part of ``contact_at`` (tuples of N_EVENTS scalars; see
-    payload.Coeffs for why)."""
+    """The time-independent part of the contact (tuples of scalars; see payload.Coeffs
+    for why)."""
 
     r_r: jax.Array
     r_l: jax.Array
@@ -216,7 +198,8 @@ def contact_coefficients(
 
 
 def contact_from(co: ContactCoeffs, t) -> Contact:
-    """``contact_at(r, slip, skid, t)`` from ``contact_coefficients``: equal to round-off."""
+    """The contact at time t from ``contact_coefficients``: each event the polynomial
+    bump 16 u^2 (1 - u)^2 of u = (t - t0) / dur on [0, 1] and its time derivative."""
 
     def bump(t0, inv):
         u = jnp.clip((t - t0) * inv, 0.0, 1.0)

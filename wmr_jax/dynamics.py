@@ -26,7 +26,6 @@ import jax
 import jax.numpy as jnp
 
 from ._trig import sincos
-from ._util import materialize
 from .params import RobotParams
 
 
@@ -125,23 +124,18 @@ def reduced(p: RobotParams, c: Contact) -> Reduced:
 
 def qdot(p: RobotParams, c: Contact, q, eta):
     """qd = S(q) eta + n(q) v_sk: generalized velocity satisfying A(q) qd = a exactly."""
-    return jnp.stack(qdot_parts(p, c, q, eta))
+    return jnp.stack(reduced_qdot(reduced(p, c), q, eta))
 
 
-def qdot_parts(p: RobotParams, c: Contact, q, eta):
-    """``qdot`` as a tuple of its five components; q, eta may be tuples of scalars."""
-    return reduced_qdot(reduced(p, c), q, eta)
-
-
-def reduced_qdot(R: Reduced, q, eta, token=None):
+def reduced_qdot(R: Reduced, q, eta, heading=None):
     """``qdot`` from the coefficients ``reduced(p, c)`` (a tuple of five components).
 
     With q, eta tuples of scalars, every component is a contiguous batch vector under
     vmap: the form the integrator's hot path wants (no stack, no strided slices).
-    ``token`` (``_util.materialize``): sin and cos of the heading computed once."""
+    ``heading``: (sin, cos) of q[2] when the caller has them."""
     v = R.al_r * eta[0] + R.al_l * eta[1]
     w = R.be_r * eta[0] + R.be_l * eta[1]
-    s, co = materialize(sincos(q[2]), token)
+    s, co = sincos(q[2]) if heading is None else heading
     lat = R.d * w + R.v_sk
     return (v * co - lat * s, v * s + lat * co, w, eta[0], eta[1])
 
@@ -151,12 +145,7 @@ def wheel_accel(p: RobotParams, c: Contact, eta, tau_net):
 
     Independent of (x, y, phi): the robot's dynamics are invariant under planar motions.
     """
-    return jnp.stack(wheel_accel_parts(p, c, eta, tau_net))
-
-
-def wheel_accel_parts(p: RobotParams, c: Contact, eta, tau_net):
-    """``wheel_accel`` as a tuple (thdd_r, thdd_l); eta, tau_net may be tuples."""
-    return reduced_wheel_accel(reduced(p, c), eta, tau_net)
+    return jnp.stack(reduced_wheel_accel(reduced(p, c), eta, tau_net))
 
 
 def reduced_wheel_accel(R: Reduced, eta, tau_net):

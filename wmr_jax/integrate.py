@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._util import materialize, store_token
+from ._util import identity
 
 
 def _axpy(a, x, y):
@@ -24,56 +24,39 @@ def rk4_step(f, t, y, h):
     )
 
 
-def rk4_step_tv(f, y, h, a0, am, a1, token=None):
+def rk4_step_tv(f, y, h, a0, am, a1, store=identity):
     """RK4 step of dy/dt = f(y, a(t)) with the time-varying arguments a precomputed at the
-    step's start, midpoint and end (a is exogenous: it does not depend on y). With a
-    ``token`` (``store_token``) the stages k1..k3 are materialized once each."""
-    k1 = materialize(f(y, a0), token)
-    k2 = materialize(f(_axpy(0.5 * h, k1, y), am), token)
-    k3 = materialize(f(_axpy(0.5 * h, k2, y), am), token)
+    step's start, midpoint and end (a is exogenous: it does not depend on y). ``store``
+    (``_util.store_for``): applied to the stages k1..k3, each read by the next stage and
+    by the update."""
+    k1 = store(f(y, a0))
+    k2 = store(f(_axpy(0.5 * h, k1, y), am))
+    k3 = store(f(_axpy(0.5 * h, k2, y), am))
     k4 = f(_axpy(h, k3, y), a1)
     return jax.tree_util.tree_map(
         lambda yi, a, b, c, d: yi + (h / 6.0) * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4
     )
 
 
-def rk4_substeps_tv(f, y0, h, a_stages, substeps: int):
-    """``substeps`` RK4 steps with exogenous arguments ``a_stages`` sampled at the
-    2 substeps + 1 half-step times t0, t0 + h/2, ..., t0 + substeps h (leading axis)."""
-
-    def take(start):
-        return jax.tree_util.tree_map(lambda a: a[start::2][:substeps], a_stages)
-
-    xs = (take(0), take(1), jax.tree_util.tree_map(lambda a: a[2::2], a_stages))
-
-    def body(y, a):
-        return rk4_step_tv(f, y, h, *a), None
-
-    y, _ = lax.scan(body, y0, xs)
-    return y
-
-
-def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1, token=None):
-    """``substeps`` RK4 steps of dy/dt = f(y, a(t)) where a = a_of(t, token) depends on
-    time only (``token``: see ``materialize``; a_of may pass it on or ignore it).
+def rk4_substeps_exo(f, a_of, y0, t0, h, substeps: int, a0=None, unroll: int = 1, store=identity):
+    """``substeps`` RK4 steps of dy/dt = f(y, a(t)) where a = a_of(t, store) depends on
+    time only.
 
     a is evaluated once at each of the 2 substeps + 1 half-step times t0 + j h/2 (the
     start value ``a0`` may be passed in when the caller has it); the end of one substep is
     carried as the start of the next, so nothing is stacked or sliced in the hot loop and,
-    under vmap, every leaf stays a contiguous batch vector. ``token``: the caller's (e.g.
-    from its own loop), so that materialization survives when XLA removes a one-step
-    loop; by default one from the substep index."""
+    under vmap, every leaf stays a contiguous batch vector. ``unroll``: of the substep
+    loop. ``store``: see ``rk4_step_tv``."""
     half = 0.5 * h
     dt = jnp.result_type(t0)
-    a0 = a_of(t0) if a0 is None else a0
+    a0 = a_of(t0, store) if a0 is None else a0
 
     def body(carry, i):
         y, a_start = carry
         j = (2 * i).astype(dt)
-        tok = store_token(i) if token is None else token
-        am = a_of(t0 + half * (j + 1.0), tok)
-        a1 = a_of(t0 + half * (j + 2.0), tok)
-        return (rk4_step_tv(f, y, h, a_start, am, a1, tok), a1), None
+        am = a_of(t0 + half * (j + 1.0), store)
+        a1 = a_of(t0 + half * (j + 2.0), store)
+        return (rk4_step_tv(f, y, h, a_start, am, a1, store), a1), None
 
     (y, _), _ = lax.scan(body, (y0, a0), jnp.arange(substeps), unroll=unroll)
     return y
@@ -99,19 +82,19 @@ def rk4_trajectory(f, t0, y0, h, n: int):
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
 
 
-def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None, token=None):
+def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None, store=identity):
     """``substeps`` RK4 steps of size h of dy/dt = f(y, (a(t), u)) over [t0, t0 + substeps
     h], with the step that contains t0 + split (0 <= split <= substeps h) divided into two
     at that point: substeps + 1 steps, one of them possibly of length 0 (the identity).
 
-    a = a_of(t) is continuous in time (evaluated once per stage time, the end of one step
-    carried as the start of the next). u = u_of(after, s) is piecewise smooth in the time
-    s since t0 and may jump at the split: ``after`` is False on steps before it, True after.
-    The split point is a step boundary, so the result is smooth in ``split``. ``token``:
-    as in ``rk4_substeps_exo``."""
+    a = a_of(t, store) is continuous in time (evaluated once per stage time, the end of
+    one step carried as the start of the next). u = u_of(after, s) is piecewise smooth in
+    the time s since t0 and may jump at the split: ``after`` is False on steps before it,
+    True after. The split point is a step boundary, so the result is smooth in ``split``.
+    ``store``: see ``rk4_step_tv``."""
     dt = jnp.result_type(t0)
     j = jnp.clip(jnp.floor(split / h), 0.0, substeps - 1.0)  # the step holding the split
-    a0 = a_of(t0) if a0 is None else a0
+    a0 = a_of(t0, store) if a0 is None else a0
 
     def bound(i):
         return jnp.where(i <= j, i * h, jnp.where(i == j + 1.0, split, (i - 1.0) * h))
@@ -123,8 +106,7 @@ def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None, token
         hi = s1 - s0
         sm = s0 + 0.5 * hi
         after = i > j
-        tok = store_token(i) if token is None else token
-        am, a1 = a_of(t0 + sm, tok), a_of(t0 + s1, tok)
+        am, a1 = a_of(t0 + sm, store), a_of(t0 + s1, store)
         y = rk4_step_tv(
             f,
             y,
@@ -132,7 +114,7 @@ def rk4_split_exo(f, a_of, u_of, y0, t0, h, substeps: int, split, a0=None, token
             (a_start, u_of(after, s0)),
             (am, u_of(after, sm)),
             (a1, u_of(after, s1)),
-            token=tok,
+            store,
         )
         return (y, a1), None
 

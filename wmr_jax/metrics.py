@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ._util import safe_norm2
@@ -18,16 +19,16 @@ from .status import ERROR_BOUND, NONFINITE, OK
 
 
 class Acc(NamedTuple):
-    n: object
-    sum_ex: object
-    max_ex: object
-    sum_ey: object
-    max_ey: object
-    sum_ep: object
-    max_ep: object
-    sum_ep2: object
-    tv: object
-    energy: object
+    n: jax.Array
+    sum_ex: jax.Array
+    max_ex: jax.Array
+    sum_ey: jax.Array
+    max_ey: jax.Array
+    sum_ep: jax.Array
+    max_ep: jax.Array
+    sum_ep2: jax.Array
+    tv: jax.Array
+    energy: jax.Array
 
 
 def init_acc(dtype) -> Acc:

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from . import _trig
-from ._util import float_dtype, materialize
+from ._util import float_dtype
 from .params import RobotParams
 
 N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batch
@@ -101,48 +101,26 @@ def experiment(
     )
 
 
-def masses_at(pl: Payload, t):
-    """Per-item masses present at time t: (N_ITEMS + 1,) with the |sin| mass last."""
-    on = (t >= pl.t_on) & (t < pl.t_off)
-    m_items = jnp.where(on, pl.mass, 0.0)
-    m_sin = pl.sin_amp * jnp.abs(jnp.sin(2.0 * jnp.pi * pl.sin_freq * t))
-    return m_items, m_sin
-
-
 def total_mass(pl: Payload, t):
-    m_items, m_sin = masses_at(pl, t)
-    return jnp.sum(m_items, axis=-1) + m_sin
+    """The payload's mass present at time t [kg]."""
+    co = _coefficients(0.0, pl, N_ITEMS)
+    return _sums(co, t, sin_mass(co, t))[0]
 
 
 def apply(p: RobotParams, pl: Payload, t) -> RobotParams:
-    """Robot parameters with the payload present at time t (point masses, parallel axis)."""
-    m_items, m_sin = masses_at(pl, t)
-    mp = jnp.concatenate([m_items, m_sin[None]])
-    px = jnp.concatenate([pl.px, pl.sin_px[None]])
-    py = jnp.concatenate([pl.py, pl.sin_py[None]])
-    gx, gy = px - p.d, py  # position relative to the reference point P
-    return jax.tree_util.tree_unflatten(
-        jax.tree_util.tree_structure(p),
-        [
-            p.m + jnp.sum(mp),
-            p.K - jnp.sum(mp * gx),
-            p.I + jnp.sum(mp * (gx**2 + gy**2)),
-            p.Iw,
-            p.d,
-            p.b,
-            p.r,
-            p.K_y - jnp.sum(mp * gy),
-        ],
-    )
+    """Robot parameters with the payload present at time t (point masses, parallel axis).
+
+    One expression of the payload: ``coefficients`` once, then ``at`` for each time
+    (the closed loop keeps the coefficients for the whole run)."""
+    return at(p, coefficients(p, pl), t)
 
 
-# ------------------------------------------------------------------ hot path (closed loop)
 class Coeffs(NamedTuple):
-    """Time-independent part of ``apply``: each item's contribution to (m, K, I, K_y),
-    as tuples of N_ITEMS scalars so that under vmap every entry is a batch vector.
+    """The time-independent part of the payload: each item's contribution to (m, K, I,
+    K_y), as tuples of scalars so that under vmap every entry is a batch vector.
 
-    ``apply`` recomputes these at every call; the closed loop evaluates the payload at
-    21 RK4 stage times per control interval, so it precomputes them once per run."""
+    The closed loop evaluates the payload at every RK4 stage time, so it computes these
+    once per run (``coefficients``) and the time-dependent part with ``at``."""
 
     t_on: tuple
     t_off: tuple
@@ -160,8 +138,12 @@ class Coeffs(NamedTuple):
 def coefficients(p: RobotParams, pl: Payload, n: int = N_ITEMS) -> Coeffs:
     """The coefficients of the first ``n`` item slots (``Spec.slots``: the slots after
     them hold no mass, and their terms, exact zeros, are left out of the hot path)."""
-    gx, gy = pl.px - p.d, pl.py
-    sgx, sgy = pl.sin_px - p.d, pl.sin_py
+    return _coefficients(p.d, pl, n)
+
+
+def _coefficients(d, pl: Payload, n: int) -> Coeffs:
+    gx, gy = pl.px - d, pl.py
+    sgx, sgy = pl.sin_px - d, pl.sin_py
 
     def split(a):
         return tuple(a[i] for i in range(n))
@@ -181,24 +163,32 @@ def coefficients(p: RobotParams, pl: Payload, n: int = N_ITEMS) -> Coeffs:
     )
 
 
-def apply_coeffs(p: RobotParams, co: Coeffs, t, token=None) -> RobotParams:
-    """``apply(p, pl, t)`` from ``coefficients(p, pl)``: equal to round-off.
+def sin_mass(co: Coeffs, t):
+    """The |sin| profile's mass at time t."""
+    return co.sin_amp * jnp.abs(_trig.sin(co.sin_w * t))
 
-    Written as unrolled elementwise sums over the item slots (no minor-axis reductions).
-    ``token`` (``_util.materialize``): the |sin| mass, read by four fields, computed once."""
-    m_sin = materialize(co.sin_amp * jnp.abs(_trig.sin(co.sin_w * t)), token)
-    m, K, I, Ky = (
-        p.m + m_sin,
-        p.K + m_sin * co.sin_dK,
-        p.I + m_sin * co.sin_dI,
-        p.K_y + m_sin * co.sin_dKy,
+
+def at(p: RobotParams, co: Coeffs, t, m_sin=None) -> RobotParams:
+    """Robot parameters with the payload of ``co`` present at time t.
+
+    ``m_sin``: ``sin_mass(co, t)`` when the caller has it (the closed loop computes it
+    once, as it is read by four fields)."""
+    m_sin = sin_mass(co, t) if m_sin is None else m_sin
+    dm, dK, dI, dKy = _sums(co, t, m_sin)
+    m, K, I, Ky = p.m + dm, p.K + dK, p.I + dI, p.K_y + dKy
+    return jax.tree_util.tree_unflatten(
+        jax.tree_util.tree_structure(p), [m, K, I, p.Iw, p.d, p.b, p.r, Ky]
     )
+
+
+def _sums(co: Coeffs, t, m_sin):
+    """The payload's (m, K, I, K_y) contributions at time t, elementwise sums over the
+    item slots (no minor-axis reductions)."""
+    m, K, I, Ky = m_sin, m_sin * co.sin_dK, m_sin * co.sin_dI, m_sin * co.sin_dKy
     for i in range(len(co.dm)):
         on = (t >= co.t_on[i]) & (t < co.t_off[i])
         m = m + jnp.where(on, co.dm[i], 0.0)
         K = K + jnp.where(on, co.dK[i], 0.0)
         I = I + jnp.where(on, co.dI[i], 0.0)
         Ky = Ky + jnp.where(on, co.dKy[i], 0.0)
-    return jax.tree_util.tree_unflatten(
-        jax.tree_util.tree_structure(p), [m, K, I, p.Iw, p.d, p.b, p.r, Ky]
-    )
+    return m, K, I, Ky

@@ -1,80 +1,65 @@
-"""The true plant of the closed loop: its right-hand side and the hot path's fast twin.
+"""The true plant of the closed loop: one expression of its right-hand side.
 
-The reference form (``exogenous`` + ``plant_rhs_tv``) builds the time-varying parameters
-and contact from the scenario at every call; ``fast_plant`` is the same plant with the
-time-independent parts precomputed once per run (tests/test_hot_path.py pins the two
-together). Dynamics: docs/model.md, eq. (9) in reduced form.
+``make_plant(params, scenario, slots)`` precomputes the time-independent parts of the
+payload, contact and friction once per run and returns the plant as two closures: the
+time-varying coefficients ``exo(t)`` (``dynamics.Reduced``: they depend on time only) and
+the right-hand side ``rhs(tau)(y, R)`` of the state y = (x, y, phi, theta_r, theta_l,
+thd_r, thd_l), a tuple of scalars so that a vmapped batch runs as contiguous elementwise
+vector code. Every caller (closed loop, open loop, actuator) uses these; the NumPy
+reference (tests/numpy_reference.py) and the matrix form of ``dynamics`` are the
+independent checks. Dynamics: docs/model.md, eq. (9) in reduced form.
+
+``store`` arguments: a callable returning its argument unchanged, computed once into
+buffers where XLA's CPU fusion would recompute it (``_util.store_for``); the identity by
+default. The closed loop builds one per control step.
 """
 
 from __future__ import annotations
 
+from typing import Callable, NamedTuple
+
 import jax.numpy as jnp
 
 from . import payload as _payload
-from ._util import materialize
+from ._trig import sincos
+from ._util import identity
 from .actuator import Actuator, response
-from .disturbances import contact_at, contact_coefficients, contact_from, friction_torque
-from .dynamics import qdot, reduced, reduced_qdot, reduced_wheel_accel, wheel_accel
+from .disturbances import contact_coefficients, contact_from
+from .dynamics import reduced, reduced_qdot, reduced_wheel_accel
 from .integrate import rk4_split_exo
 from .params import RobotParams
 from .scenario import ALL_SLOTS, Scenario
 
 
-def plant_rhs(plant: RobotParams, scenario: Scenario, tau):
-    """Right-hand side f(t, (q, eta)) of the true plant under a held torque."""
-    g = plant_rhs_tv(scenario, tau)
+class Plant(NamedTuple):
+    """The plant of one run: ``exo(t, store)`` -> ``dynamics.Reduced`` at time t;
+    ``rhs(tau, store)`` -> f(y, R), the state derivative under the held torque ``tau``
+    (a pair of scalars or a (2,) array) as a tuple of 7 scalars."""
 
-    def f(t, y):
-        return g(y, exogenous(plant, scenario, t))
-
-    return f
-
-
-def exogenous(plant: RobotParams, scenario: Scenario, t):
-    """The time-varying plant at time t: (parameters with payload, wheel contact)."""
-    return (
-        _payload.apply(plant, scenario.payload, t),
-        contact_at(plant.r, scenario.slip, scenario.skid, t),
-    )
+    exo: Callable
+    rhs: Callable
 
 
-def plant_rhs_tv(scenario: Scenario, tau):
-    """f((q, eta), (params_t, contact_t)) of the true plant under a held torque."""
-
-    def f(y, a):
-        (q, eta), (p, c) = y, a
-        tau_net = tau - friction_torque(scenario.friction, eta)
-        return qdot(p, c, q, eta), wheel_accel(p, c, eta, tau_net)
-
-    return f
-
-
-def fast_plant(plant: RobotParams, scenario: Scenario, slots=None):
-    """The hot path's (exo(t), rhs(tau)(y, R)): the same plant as ``exogenous`` and
-    ``plant_rhs_tv`` (equal to round-off), with the time-independent parts precomputed
-    once per run and the state y = (x, y, phi, theta_r, theta_l, thd_r, thd_l) a tuple of
-    scalars, so that a vmapped batch runs as contiguous elementwise vector code.
-
-    exo(t, token=None) returns the reduced coefficients ``dynamics.Reduced`` at time t
-    (``token``: ``_util.materialize``); rhs(tau, token=None) takes
-    the applied torque as a pair of scalars (tau_r, tau_l) or a (2,) array.
+def make_plant(params: RobotParams, scenario: Scenario, slots=None) -> Plant:
+    """The plant ``params`` under ``scenario`` (payload, slip/skid, friction).
 
     ``slots`` (``Spec.slots``): (payload items, slip events, skid events), how many
     leading slots of each the plant evaluates; the caller guarantees that the others are
     empty (zero mass, slip ratio, skid velocity), whose terms are exact zeros. None: all."""
     n_items, n_slip, n_skid = ALL_SLOTS if slots is None else slots
-    pco = _payload.coefficients(plant, scenario.payload, n_items)
-    cco = contact_coefficients(plant.r, scenario.slip, scenario.skid, n_slip, n_skid)
+    pco = _payload.coefficients(params, scenario.payload, n_items)
+    cco = contact_coefficients(params.r, scenario.slip, scenario.skid, n_slip, n_skid)
     fr = scenario.friction
     vis, cou = (fr.viscous[0], fr.viscous[1]), (fr.coulomb[0], fr.coulomb[1])
     inv_wc = 1.0 / fr.omega_c
 
-    def exo(t, token=None):
-        # the plant and contact at t, stored once before the 18 coefficients read them
-        pc = materialize((_payload.apply_coeffs(plant, pco, t, token), contact_from(cco, t)), token)
-        return reduced(*pc)
+    def exo(t, store=identity):
+        # the |sin| mass is read by four fields and the plant and contact by the 18
+        # coefficients: each stored once
+        p_t = _payload.at(params, pco, t, store(_payload.sin_mass(pco, t)))
+        return reduced(*store((p_t, contact_from(cco, t))))
 
-    def rhs(tau, token=None):
+    def rhs(tau, store=identity):
         tau_r, tau_l = tau[0], tau[1]
 
         def f(y, R):
@@ -83,26 +68,34 @@ def fast_plant(plant: RobotParams, scenario: Scenario, slots=None):
                 tau_r - (vis[0] * eta[0] + cou[0] * jnp.tanh(eta[0] * inv_wc)),
                 tau_l - (vis[1] * eta[1] + cou[1] * jnp.tanh(eta[1] * inv_wc)),
             )
-            return reduced_qdot(R, y[:5], eta, token) + reduced_wheel_accel(R, eta, tau_net)
+            heading = store(sincos(y[2]))
+            return reduced_qdot(R, y[:5], eta, heading) + reduced_wheel_accel(R, eta, tau_net)
 
         return f
 
-    return exo, rhs
+    return Plant(exo, rhs)
 
 
-_fast_plant = fast_plant  # the name used before the split of rollout.py
-
-
-def qdot_at(plant: RobotParams, scenario: Scenario, t, q, eta):
-    """Generalized velocity of the true plant at time t (reference form)."""
-    p, c = exogenous(plant, scenario, t)
-    return qdot(p, c, q, eta)
+def qdot_at(plant: Plant, t, q, eta):
+    """Generalized velocity (5,) of the plant at time t in configuration q (5,) with
+    wheel rates eta (2,)."""
+    return jnp.stack(reduced_qdot(plant.exo(t), q, eta))
 
 
 def actuated_interval(
-    exo, rhs, act: Actuator, y, t, h, substeps: int, u_prev, u, applied, a0=None, token=None
+    plant: Plant,
+    act: Actuator,
+    y,
+    t,
+    h,
+    substeps: int,
+    u_prev,
+    u,
+    applied,
+    a0=None,
+    store=identity,
 ):
-    """One control interval [t, t + substeps h] of the fast plant behind the actuator
+    """One control interval [t, t + substeps h] of the plant behind the actuator
     (docs/actuator.md): the command u_prev acts on [t, t + delay), u after, each through
     the lag/rate limit from the applied torque ``applied`` at t. RK4 substeps of size h,
     the one holding t + delay split there. Returns (y at the end, applied torque there)."""
@@ -119,7 +112,7 @@ def actuated_interval(
 
     def f(y, a):
         R, tau = a
-        return rhs(tau, token)(y, R)
+        return plant.rhs(tau, store)(y, R)
 
-    y = rk4_split_exo(f, exo, u_of, y, t, h, substeps, delay, a0=a0, token=token)
+    y = rk4_split_exo(f, plant.exo, u_of, y, t, h, substeps, delay, a0=a0, store=store)
     return y, response(act, u, a_mid, substeps * h - delay)

@@ -1,37 +1,33 @@
 """A ``Problem``: everything about a closed-loop study that is not tuned or sampled.
 
 A ``Problem`` fixes the path (sampled on the control grid), the controller and its static
-options (``Spec``), the controller's nominal model and the initial state; a ``Batch`` holds
-the true plants and scenarios (leading axis S). ``simulate_batch`` is the one batched closed loop
-every study and tuner uses (traceable: jit, vmap and differentiate it); ``evaluate`` runs
-it on the host in fixed-size chunks and returns per-scenario numpy metrics.
+options (``Spec``), the controller's nominal model and the initial state. The true plants
+and scenarios are a ``scenario.Batch``; ``wmr_jax.closed_loop(problem, plant, gains,
+scenario)`` is the closed loop of one of them.
 
 ``Problem`` is a pytree whose static fields (``spec``, ``size_m``, ``path_name``) are part
 of the compilation key, so a plain ``jax.jit`` caches correctly across problems.
+``Problem.build`` is the one validation path of every entry point.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import controllers as _ctrl
-from ._util import check_number, check_positive_int, check_time_step, is_concrete
-from .controllers.base import Gains
-from .loop import SimResult, Spec, check_slots, closed_loop
+from ._util import as_float, check_number, check_positive_int, check_time_step, is_concrete
 from .params import RobotParams
 from .paths import Path, Reference
 from .paths import get as _get_path
-from .scenario import Scenario, active_slots
-from .traces import reusable
+from .scenario import Batch, active_slots
+from .spec import Spec, check_slots
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
 STORE_BYTES = 256 * 2**20  # reverse mode stores the steps below this (Problem.for_batch)
-TRAJ_BYTES = 64 * 2**20  # evaluate's chunks keep their trajectories below this (evaluate)
 
 
 def check_horizon(td: float, t_final: float) -> int:
@@ -61,6 +57,40 @@ class Problem:
     size_m: float = 1.0  # static: the path's size (Table II percentages)
     path_name: str = ""  # static: for reports
 
+    @classmethod
+    def from_reference(
+        cls,
+        ref: Reference,
+        nominal: RobotParams,
+        spec: Spec = Spec(),
+        *,
+        q0=None,
+        eta0=None,
+        div_bound=1.0,
+        metrics_from=0.0,
+        size_m: float = 1.0,
+        path_name: str = "",
+    ) -> "Problem":
+        """A ``Problem`` around a reference already sampled on the control grid (no checks:
+        traceable; ``build`` validates). q0, eta0 default to the reference's start."""
+        dt = ref.t.dtype
+        if q0 is None or eta0 is None:
+            concrete = is_concrete(ref.q)
+            q, qd = (np.asarray(ref.q), np.asarray(ref.qd)) if concrete else (ref.q, ref.qd)
+            q0 = jnp.asarray(q[0]) if q0 is None else q0  # host slices: no eager programs
+            eta0 = jnp.asarray(qd[0, 3:5]) if eta0 is None else eta0
+        return cls(
+            ref,
+            nominal,
+            jnp.asarray(q0, dt),
+            jnp.asarray(eta0, dt),
+            jnp.asarray(div_bound, dt),
+            jnp.asarray(metrics_from, dt),
+            spec,
+            size_m,
+            path_name,
+        )
+
     @property
     def t_final(self) -> float:
         return float(np.asarray(self.ref.t)[-1])
@@ -73,7 +103,7 @@ class Problem:
         """The same problem with some ``Spec`` fields replaced (e.g. sat='hard')."""
         return dataclasses.replace(self, spec=self.spec._replace(**fields))
 
-    def for_batch(self, batch: "Batch", *, actuator: bool | None = None) -> "Problem":
+    def for_batch(self, batch: Batch, *, actuator: bool | None = None) -> "Problem":
         """The problem with the model flags (sensor noise, actuator) decided from a concrete
         batch: the fastest compiled path that still simulates every effect it holds; and
         ``spec.remat`` off when reverse mode can store the batch's steps in
@@ -97,7 +127,7 @@ class Problem:
         slots = _cover(self.spec.slots, s.slots)
         return self.with_spec(noise=s.noise, actuator=act, remat=stored > STORE_BYTES, slots=slots)
 
-    def with_slots(self, *batches: "Batch") -> "Problem":
+    def with_slots(self, *batches: Batch) -> "Problem":
         """The problem with ``spec.slots`` covering every batch given (and what it already
         holds): ``for_batch`` and ``evaluate`` then compile one program for all of them,
         e.g. a tuner's training, held-out and test batches."""
@@ -132,11 +162,31 @@ def build(
     nominal: RobotParams | None = None,
     div_bound: float = 1.0,
     metrics_from: float = 0.0,
+    save: bool = False,
+    q0=None,
+    eta0=None,
+    literal: bool = False,
+    ref: Reference | None = None,
 ) -> Problem:
-    """A ``Problem`` for a path (a ``Path`` or a built-in name) and a controller name.
+    """A ``Problem`` for a path and a controller: the one validation path of every entry
+    point (ValueError names the argument).
 
-    Eager checks; ValueError names the argument. ``t_final`` defaults to the path's."""
-    p = _get_path(path) if isinstance(path, str) else path
+    Args:
+      path: a ``Path`` or a built-in name ('circle', 'lawnmower', 'figure8'); ``literal``
+        picks the paper-literal circle / lawn mower.
+      controller: 'smc' | 'smctd' | 'tdc'; ``sat`` 'smooth' | 'hard' and ``alloc``
+        'weighted' | 'literal' its options.
+      td: the control period [s]; ``substeps`` RK4 substeps of the plant per period.
+      t_final: the horizon [s] (default: the path's).
+      nominal: the controller's model (default Drishti, 35 kg); the path is sampled for it.
+      div_bound: a run whose path error exceeds this [m] has diverged.
+      metrics_from: metrics count samples from this time [s] on.
+      save: keep the trajectories (else metrics only).
+      q0, eta0: the initial configuration (5,) and wheel rates (2,) (default: the
+        reference's start).
+      ref: a reference already sampled on the control grid, used instead of sampling.
+    """
+    p = _get_path(path, literal=literal) if isinstance(path, str) else path
     if not isinstance(p, Path):
         raise ValueError(f"path must be a wmr_jax.Path or a path name, got {type(path).__name__}")
     td = check_time_step("td", td)
@@ -149,168 +199,31 @@ def build(
         raise ValueError(f"nominal must be a wmr_jax.RobotParams, got {type(nominal).__name__}")
     nominal = RobotParams.drishti() if nominal is None else nominal.validate()
     _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
-    ref = p.sample(nominal, t_final, td)
-    dt = ref.t.dtype
-    spec = Spec(controller, sat, alloc, float(td), int(substeps), False)
-    q, qd = np.asarray(ref.q), np.asarray(ref.qd)  # host slices: no eager programs
-    return Problem(
+    ref = p.sample(nominal, t_final, td) if ref is None else ref
+    spec = Spec(controller, sat, alloc, float(td), int(substeps), bool(save))
+    return Problem.from_reference(
         ref,
         nominal,
-        jnp.asarray(q[0]),
-        jnp.asarray(qd[0, 3:5]),
-        jnp.asarray(div_bound, dt),
-        jnp.asarray(float(metrics_from), dt),
         spec,
-        float(p.size_m),
-        p.name,
+        q0=_initial("q0", q0, (5,)),
+        eta0=_initial("eta0", eta0, (2,)),
+        div_bound=div_bound,
+        metrics_from=float(metrics_from),
+        size_m=float(p.size_m),
+        path_name=p.name,
     )
 
 
-class Batch(NamedTuple):
-    """True plants and scenarios with a leading scenario axis S."""
-
-    params: RobotParams
-    scenario: Scenario
-
-    @property
-    def n(self) -> int:
-        return int(self.scenario.tau_max.shape[0])
-
-    def take(self, idx) -> "Batch":
-        """The scenarios ``idx`` (an index array) of the batch. Concrete (the usual case:
-        evaluation chunks, batch splits) it is a gather on the host and one transfer, so
-        nothing is compiled for each new batch size (an eager jnp gather compiles a
-        program per leaf shape, ~30 ms each); traced, a jnp gather."""
-        if not all(map(is_concrete, jax.tree_util.tree_leaves((self, idx)))):
-            return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
-        idx = np.asarray(idx)
-        return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], self))
+def _initial(name: str, v, shape):
+    """An initial state given by the user: a finite float array of ``shape`` (or None)."""
+    if v is None:
+        return None
+    v = as_float(v, name)
+    if v.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {v.shape}")
+    if is_concrete(v) and not bool(jnp.all(jnp.isfinite(v))):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return v
 
 
-def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:
-    """The closed loop of one set of gains over every scenario of ``batch`` (traceable).
-
-    Leaves of the result have a leading axis S; trajectories are kept when
-    ``problem.spec.save`` is True."""
-
-    def one(plant, scen):
-        return closed_loop(
-            plant,
-            problem.nominal,
-            gains,
-            scen,
-            problem.ref,
-            q0=problem.q0,
-            eta0=problem.eta0,
-            spec=problem.spec,
-            div_bound=problem.div_bound,
-            metrics_from=problem.metrics_from,
-        )
-
-    return jax.vmap(one)(batch.params, batch.scenario)
-
-
-def _spread_devices() -> int:
-    """How many devices ``spread`` uses: this process's, when one process has several."""
-    n = jax.local_device_count()
-    return n if n > 1 and jax.process_count() == 1 else 1
-
-
-def spread(batch: Batch) -> Batch:
-    """``batch`` sharded over this process's devices along its scenario axis when there
-    are several and they divide it (a CPU split by ``wmr_jax.xla.host_devices``, or
-    several GPUs); else unchanged. One process only: a run of several processes shards
-    its own way (tuning.store.distributed)."""
-    n = _spread_devices()
-    if n == 1 or batch.n % n:
-        return batch
-    mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("s",))
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("s"))
-    if not all(map(is_concrete, jax.tree_util.tree_leaves(batch))):
-        return jax.device_put(batch, sharding)
-    # from the host: a device array resharded by device_put compiles a slicing program
-    # per leaf shape (~30 ms each); host slices are copied without compiling anything
-    return jax.device_put(jax.tree_util.tree_map(np.asarray, batch), sharding)
-
-
-def replicate(tree, like: Batch):
-    """``tree`` held whole by every device ``like`` (a batch from ``spread``) is sharded
-    over; unchanged when ``like`` is on one device. Arrays passed to a jitted function
-    beside a spread batch then have the placement its outputs get, so feeding the
-    outputs back (an optimiser's parameters and state) compiles nothing new: uncommitted
-    inputs on the first call and mesh-replicated outputs on the second would compile the
-    function twice."""
-    s = getattr(jax.tree_util.tree_leaves(like)[0], "sharding", None)
-    if not isinstance(s, jax.sharding.NamedSharding) or len(s.device_set) < 2:
-        return tree
-    return jax.device_put(tree, jax.sharding.NamedSharding(s.mesh, jax.sharding.PartitionSpec()))
-
-
-def _evaluate_chunk(problem: Problem, gains: Gains, batch: Batch):
-    return simulate_batch(problem, gains, batch)
-
-
-_evaluate_chunk = reusable(_evaluate_chunk)  # jax.jit, its trace kept across runs
-
-
-def evaluate(
-    problem: Problem,
-    gains: Gains,
-    batch: Batch,
-    *,
-    chunk: int | None = None,
-    actuator: bool | None = None,
-    keep=(),
-):
-    """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains;
-    with ``keep`` (scenario indices), also {i: the unbatched ``SimResult`` of scenario i,
-    its trajectory included}, as a third value.
-
-    Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
-    compiled function serves every batch size. Default chunk: 16 per device, the chunk
-    spread over this process's devices (``spread``). A chunk computes its trajectories
-    when they take at most ``TRAJ_BYTES`` (the metrics are bitwise the same, the run time
-    0-4 % longer: docs/performance.md, 6.), so the runs ``keep`` asks for come out of the
-    same program; only those are kept. Above that, the metrics-only program runs and the
-    kept scenarios are run again with their trajectories. ``actuator``: as in
-    ``Problem.for_batch`` (True: one program for batches with and without actuator delay,
-    e.g. the points of a stress grid)."""
-    n = batch.n
-    chunk = 16 * _spread_devices() if chunk is None else chunk
-    keep = _keep_indices(keep, n)
-    steps = problem.ref.t.shape[0]
-    itemsize = jnp.dtype(problem.ref.t.dtype).itemsize
-    save = chunk * steps * 13 * itemsize <= TRAJ_BYTES  # q, qdot (5 each), tau (2), t
-    problem = problem.with_spec(save=save).for_batch(batch, actuator=actuator)
-    outs, stats, runs = [], [], {}
-    for s in range(0, n, chunk):
-        idx = np.arange(s, s + chunk) % n
-        res = _evaluate_chunk(problem, gains, spread(batch.take(idx)))
-        k = min(chunk, n - s)
-        outs.append({key: np.asarray(v)[:k] for key, v in res.metrics.items()})
-        stats.append(np.asarray(res.status)[:k])
-        for i in keep if save else ():
-            if s <= i < s + k:
-                runs[i] = jax.tree_util.tree_map(lambda x, j=i - s: np.asarray(x)[j], res)
-    metrics = {key: np.concatenate([o[key] for o in outs]) for key in outs[0]}
-    if not keep:
-        return metrics, np.concatenate(stats)
-    if not save:  # long runs in wide chunks: only the kept scenarios, with trajectories
-        p = problem.with_spec(save=True)
-        one = _evaluate_chunk(p, gains, batch.take(np.asarray(keep)))
-        runs = {
-            i: jax.tree_util.tree_map(lambda x, j=j: np.asarray(x)[j], one)
-            for j, i in enumerate(keep)
-        }
-    return metrics, np.concatenate(stats), runs
-
-
-def _keep_indices(keep, n: int) -> list:
-    try:
-        items = list(keep)  # once: a generator is read a single time
-        out = [int(i) for i in items]
-    except (TypeError, ValueError):
-        raise ValueError(f"keep must be scenario indices, got {keep!r}") from None
-    if any(isinstance(i, bool) or not 0 <= j < n for i, j in zip(items, out, strict=True)):
-        raise ValueError(f"keep must be scenario indices in [0, {n}), got {items!r}")
-    return out
+Problem.build = staticmethod(build)  # type: ignore[attr-defined]

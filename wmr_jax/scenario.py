@@ -17,6 +17,7 @@ from ._util import _fmt, float_dtype, is_concrete
 from .actuator import VALIDATION as _ACT_CHECKS
 from .actuator import Actuator
 from .disturbances import N_EVENTS, Friction, Sensing, Skid, Slip, random_slip
+from .params import RobotParams
 
 
 class Scenario(NamedTuple):
@@ -109,7 +110,8 @@ def slot_masks(sc: Scenario, xp=np):
 def active_slots(*scenarios: Scenario) -> tuple[int, int, int]:
     """(payload items, slip events, skid events): how many leading slots of each are in
     use by any of the concrete (batches of) ``scenarios``, the value of ``Spec.slots``
-    that simulates every effect they hold (docs/performance.md, 9.)."""
+    that simulates every effect they
+    hold (docs/performance_log.md#only-the-slots-in-use-specslots)."""
     n = (0, 0, 0)
     for sc in scenarios:
         one = tuple(_last_active(m) for m in slot_masks(sc))
@@ -186,3 +188,24 @@ def stack(scenarios) -> Scenario:
 
 def index(batch: Scenario, i) -> Scenario:
     return jax.tree_util.tree_map(lambda x: x[i], batch)
+
+
+class Batch(NamedTuple):
+    """True plants and scenarios with a leading scenario axis S."""
+
+    params: RobotParams
+    scenario: Scenario
+
+    @property
+    def n(self) -> int:
+        return int(self.scenario.tau_max.shape[0])
+
+    def take(self, idx) -> "Batch":
+        """The scenarios ``idx`` (an index array) of the batch. Concrete (the usual case:
+        evaluation chunks, batch splits) it is a gather on the host and one transfer, so
+        nothing is compiled for each new batch size (an eager jnp gather compiles a
+        program per leaf shape, ~30 ms each); traced, a jnp gather."""
+        if not all(map(is_concrete, jax.tree_util.tree_leaves((self, idx)))):
+            return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
+        idx = np.asarray(idx)
+        return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], self))

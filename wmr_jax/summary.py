@@ -84,7 +84,7 @@ def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -
     status = np.asarray(status).ravel()
     ok = status == OK
     n, n_ok = int(status.size), int(np.sum(ok))
-    out = {
+    out: dict = {
         "n": n,
         "ok": n_ok,
         "diverged": n - n_ok,

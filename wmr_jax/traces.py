@@ -1,6 +1,7 @@
 """Traces kept across runs: a jitted function whose traced and lowered program is saved
 (``jax.export``) next to the persistent compilation cache, so that a second run of the
-same job skips Python tracing and lowering as well as XLA (docs/performance.md, 5.).
+same job skips Python tracing and lowering as well as
+XLA (docs/performance_log.md#compile-time-and-the-caches).
 
 Off unless ``enable(DIR)`` was called (``wmr_jax.xla.enable_compile_cache`` does it, with
 ``DIR/traces``), and in a run of several processes (each must run the same program: a

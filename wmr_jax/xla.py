@@ -16,12 +16,13 @@ makes ``configure`` a no-op.
 
 ``enable_compile_cache(DIR)`` turns on JAX's persistent compilation cache (opt-in; the
 CLI reads ``WMR_COMPILE_CACHE=DIR``): a second run of the same
-job loads its compiled programs instead of compiling them (docs/performance.md, 5.).
+job loads its compiled programs instead of compiling
+them (docs/performance_log.md#compile-time-and-the-caches).
 
 ``host_devices(n)`` splits the CPU into ``n`` JAX devices (XLA's
 ``--xla_force_host_platform_device_count``), before JAX starts: ``evaluate`` and the tuner
 then spread a batch over them (``wmr tune`` does this by default with 2 devices;
-docs/performance.md, 6.).
+docs/performance_log.md#the-main-job).
 """
 
 from __future__ import annotations
@@ -88,8 +89,8 @@ def host_devices(n: int, environ=os.environ) -> str:
 # Compiler options for programs that run once per job (a Monte-Carlo study's sensitivity
 # and its worst paths' trajectories): LLVM at -O0 and XLA's classic CPU emitters compile
 # such a program in a third to a half of the time, and its single run is short anyway
-# (docs/performance.md, 11.). Applied on the CPU only; a jaxlib that no longer knows an
-# option gets none.
+# (docs/performance_log.md#per-kernel-profiles-2026-12-15). Applied on the CPU only; a
+# jaxlib that no longer knows an option gets none.
 ONE_SHOT_OPTIONS = {"xla_backend_optimization_level": 0, "xla_cpu_use_fusion_emitters": False}
 _one_shot_ok: bool | None = None  # whether this jaxlib accepts them (checked once)
 

@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
     try:
         set_precision(getattr(args, "dtype", None))
-        cache = os.environ.get("WMR_COMPILE_CACHE") or None  # docs/performance.md, 5.
+        cache = os.environ.get("WMR_COMPILE_CACHE") or None  # docs/tuning.md
         if cache:
             from wmr_jax.xla import enable_compile_cache
 

@@ -260,11 +260,11 @@ def not_a_file(flag: str, path) -> None:
 
 
 def make_problem(args, st: dict, nominal, **kw):
-    """``wmr_jax.make_problem`` for --path and --t-final with the resolved settings ``st``
+    """``wmr_jax.Problem.build`` for --path and --t-final with the resolved settings ``st``
     of ``gains_and_settings`` (controller, td, sat, alloc)."""
     import wmr_jax
 
-    return wmr_jax.make_problem(
+    return wmr_jax.Problem.build(
         path_arg(args.path, nominal),
         st["controller"],
         td=st["td"],

@@ -202,7 +202,7 @@ def _problem_and_scenarios(args):
     from tuning.autotune import Scenarios
 
     robot, nominal = robots(args)
-    problem = wmr_jax.make_problem(
+    problem = wmr_jax.Problem.build(
         path_arg(args.path, nominal),
         args.controller or "smctd",
         td=args.td,

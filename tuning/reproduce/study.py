@@ -61,7 +61,7 @@ def _tuned_gains(cfg: Config, paths: dict, log, tune=None) -> tuple[dict, dict]:
         gains[name], info[name] = {}, {}
         for c in ("smc", "smctd"):
             t0 = time.time()
-            problem = wmr_jax.make_problem(name, c, t_final=t_final, sat="smooth")
+            problem = wmr_jax.Problem.build(name, c, t_final=t_final, sat="smooth")
             res = tune(
                 problem,
                 scen,

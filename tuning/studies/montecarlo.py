@@ -103,7 +103,7 @@ class Study:
         return wmr_jax.paths.get(self.path)
 
     def problem(self) -> wmr_jax.Problem:
-        return wmr_jax.make_problem(
+        return wmr_jax.Problem.build(
             self.path_obj(),
             self.controller,
             td=self.td,

@@ -268,7 +268,7 @@ def check(
 
     problem  default: SMC-TD on the circle, hard sat; its ``nominal`` is the controller's
              model (``nominal_params(mass)`` scales Drishti's chassis)."""
-    problem = wmr_jax.make_problem(sat="hard") if problem is None else problem
+    problem = wmr_jax.Problem.build(sat="hard") if problem is None else problem
     batch = CheckBatch() if batch is None else batch
     g = _check_args(problem, gains, gamma, skip)
     scen_batch, table = batch.build(problem.t_final)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from wmr_jax.problem import replicate
+from wmr_jax import replicate
 from wmr_jax.traces import reusable
 
 from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong

@@ -44,8 +44,8 @@ def input_map(p: RobotParams, phi):
 def _columns(p: RobotParams, phi):
     """``input_map``'s columns as tuples of 5 values: under vmap each is a batch vector,
     so the 2x2 normal equation of ``weighted`` is elementwise code, not a stacked
-    (batch, 5) array transposed and reduced over its short axis (docs/performance.md,
-    11.)."""
+    (batch, 5) array transposed and reduced over its short
+    axis (docs/performance_log.md#per-kernel-profiles-2026-12-15)."""
     S1, S2, (i11, i12, i22) = _rows(p, phi)
     g1 = tuple(u * i11 + v * i12 for u, v in zip(S1, S2, strict=True))
     g2 = tuple(u * i12 + v * i22 for u, v in zip(S1, S2, strict=True))
