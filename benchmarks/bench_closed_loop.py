@@ -12,7 +12,7 @@ Prints one table:
 
 XLA flags are set here, before JAX starts: the CPU is split into N devices (default: all
 cores) with --xla_force_host_platform_device_count; --classic-emitters adds the flag of
-wmr_jax/xla.py (XLA's classic CPU fusion emitters) to compare.
+wmr_jax/xla/__init__.py (XLA's classic CPU fusion emitters) to compare.
 Also prints the per-substep rate for 1, 2, 5, 10, 20, 50 RK4 substeps per control period.
 Throughput in RK4 substeps per second = scenarios * control steps * substeps / wall time
 (best of a few runs, after compilation).
@@ -36,7 +36,7 @@ ap.add_argument("--substeps-only", action="store_true", help="only the substeps 
 ap.add_argument(
     "--classic-emitters",
     action="store_true",
-    help="--xla_cpu_use_fusion_emitters=false (wmr_jax/xla.py)",
+    help="--xla_cpu_use_fusion_emitters=false (wmr_jax/xla/__init__.py)",
 )
 ap.add_argument(
     "--cliff",
@@ -53,7 +53,7 @@ ap.add_argument("--mujoco", action="store_true", help="only the MuJoCo peer (muj
 ap.add_argument(
     "--parts",
     action="store_true",
-    help="only the cost of sin/cos per element (XLA's and wmr_jax._trig's) and the forward "
+    help="only the cost of sin/cos per element (XLA's and wmr_jax.xla._trig's) and the forward "
     "rate with all payload/slip/skid slots against only those used "
     "(docs/performance_log.md#only-the-slots-in-use-specslots)",
 )
@@ -94,7 +94,7 @@ TD, SUB = 0.1, 10
 def SCENARIO():
     """The benchmark's scenario, the same for JAX and the Numba peer: the paper's |sin|
     payload (section IV) and typical wheel friction."""
-    return S.paper()._replace(friction=wmr_jax.disturbances.Friction.typical())
+    return S.paper()._replace(friction=wmr_jax.model.disturbances.Friction.typical())
 
 
 REPEAT = 2 if args.quick else 3
@@ -209,8 +209,8 @@ def cliff(batch=1024):
     stacked into a (batch, 7) array, as the body of a 2-step scan, and on tuples."""
     from jax import lax
 
-    from wmr_jax.integrate import rk4_step_tv
-    from wmr_jax.plant import make_plant
+    from wmr_jax.model.integrate import rk4_step_tv
+    from wmr_jax.model.plant import make_plant
 
     exo, rhs = make_plant(wmr_jax.RobotParams.drishti(), S.paper())
     R = exo(jnp.asarray(1.0))
@@ -463,8 +463,8 @@ def mujoco_rows(B, T, fwd=None, best_dn=None):
 def parts_main():
     """--parts: what the log measures in docs/performance_log.md, sections "Only the slots
     in use" and "sin and cos as polynomials"."""
-    from wmr_jax import _trig
-    from wmr_jax.scenario import ALL_SLOTS
+    from wmr_jax.model.scenario import ALL_SLOTS
+    from wmr_jax.xla import _trig
 
     print(f"jax {jax.__version__}; load average {os.getloadavg()}")
     for x64, name in ((False, "float32"), (True, "float64")):

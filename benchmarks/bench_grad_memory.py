@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import wmr_jax
 from tuning.tuners import Objective, Parameterization
 from tuning.tuners.objective import Data, z_loss
-from wmr_jax import distributions
+from wmr_jax.model import distributions
 
 
 def one(T, S=16):

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
-from wmr_jax import distributions
+from wmr_jax.model import distributions
 from tuning import CMA, Adam, RunOptions, Scenarios, Stopping, tune
 from tuning.tuners.harness import HISTORY_COLUMNS""",
     """md:## Tune with Adam

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
-from wmr_jax import distributions
+from wmr_jax.model import distributions
 from tuning.store.files import load_npz
 from tuning.studies import montecarlo as mc
 from tuning.studies.mc_outputs import worst_indices

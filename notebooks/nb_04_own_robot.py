@@ -17,7 +17,7 @@ N_TRAIN, N_HELD = (2, 2) if QUICK else (16, 32)""",
 import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
-from wmr_jax import export
+from wmr_jax.io import export
 from tuning import Adam, RunOptions, Scenarios, Stopping, tune
 from tuning.studies import stress
 

@@ -91,11 +91,11 @@ def python_json(code: str, *args: str, env: dict, timeout: float, cwd=None):
 
 
 def plant_rhs(params, scenario, tau):
-    """f(t, (q, eta)) -> (qdot, eta_dot) of ``wmr_jax.plant.make_plant`` under the held
+    """f(t, (q, eta)) -> (qdot, eta_dot) of ``wmr_jax.model.plant.make_plant`` under the held
     torque ``tau``: the plant in the (t, y) form of ``integrate.rk4_step``."""
     import jax.numpy as jnp
 
-    from wmr_jax.plant import make_plant
+    from wmr_jax.model.plant import make_plant
 
     plant = make_plant(params, scenario)
 

@@ -11,13 +11,13 @@ from helpers import plant_rhs
 
 import wmr_jax as W
 from wmr_jax import controllers as C
-from wmr_jax import scenario as S
-from wmr_jax.actuator import Actuator, response
 from wmr_jax.controllers.base import Obs, RefSample
-from wmr_jax.disturbances import measure
-from wmr_jax.dynamics import reduced_inertia
-from wmr_jax.integrate import rk4_substeps
-from wmr_jax.plant import make_plant, qdot_at
+from wmr_jax.model import scenario as S
+from wmr_jax.model.actuator import Actuator, response
+from wmr_jax.model.disturbances import measure
+from wmr_jax.model.dynamics import reduced_inertia
+from wmr_jax.model.integrate import rk4_substeps
+from wmr_jax.model.plant import make_plant, qdot_at
 
 pytestmark = pytest.mark.usefixtures("x64")
 U = 2.0  # N m on each wheel

@@ -42,8 +42,8 @@ from tuning.studies import mc_chunks, mc_outputs
 from tuning.studies import stress as stress_study
 from tuning.tuners import harness
 from tuning.tuners.base import Context, StepInfo, Stopping
-from wmr_jax import _robot_file as RF
-from wmr_jax import distributions as D
+from wmr_jax.model import _robot_file as RF
+from wmr_jax.model import distributions as D
 
 NOT_UTF8 = b"# caf\xe9\n"
 
@@ -55,8 +55,8 @@ class ReachedWork(BaseException):
 
 # (module, attribute): every simulation or tuning run starts in one of these
 WORK = [
-    ("wmr_jax.distributions", "sample"),  # scenario batches (tune, stress, check-tdc)
-    ("wmr_jax.sim", "_run"),  # wmr_jax.simulate and wmr_jax.evaluate (all commands)
+    ("wmr_jax.model.distributions", "sample"),  # scenario batches (tune, stress, check-tdc)
+    ("wmr_jax.simulation.run", "_run"),  # wmr_jax.simulate and wmr_jax.evaluate (all commands)
     ("tuning.studies.tdc_check", "_runs"),  # check-tdc
     ("tuning.studies.montecarlo", "compile_chunk"),  # montecarlo
     ("tuning.autotune", "run_harness"),  # tune (the tuner's loop)
@@ -626,7 +626,7 @@ GAINS_CASES = (
         "nominal", [{"m": -35.0}, 5, {**wmr_jax.RobotParams.drishti().to_dict(), "mass": 35.0}]
     )
 )
-# keys only readers beyond load_gains_file interpret: tried through wmr_jax.export
+# keys only readers beyond load_gains_file interpret: tried through wmr_jax.io.export
 GAINS_VIA_EXPORT = {"sat", "alloc", "nominal"}
 GAINS_FILE_CASES = [  # (id, bytes, text)
     ("truncated", b'{"lam": [2, 2, 2, 2, 2], "psi": [0.5', "not valid JSON"),
@@ -641,7 +641,7 @@ GAINS_FILE_CASES = [  # (id, bytes, text)
 
 def _load_gains_case(path, field):
     if field in GAINS_VIA_EXPORT:
-        from wmr_jax.export import export_gains_file
+        from wmr_jax.io.export import export_gains_file
 
         return export_gains_file(path, "yaml", n=1)
     return wmr_jax.io.load_gains_file(path)
@@ -665,7 +665,7 @@ def test_gains_file_bad_field(field, value, text, tmp_path):
 def test_gains_base_document_is_good(tmp_path):
     f = _write(tmp_path / "g.json", json.dumps(_gains_doc()))
     wmr_jax.io.load_gains_file(f)
-    from wmr_jax.export import export_gains_file
+    from wmr_jax.io.export import export_gains_file
 
     assert "lam" in export_gains_file(f, "yaml", n=1)
 
@@ -1391,7 +1391,6 @@ def test_counts():
 
 
 def test_bad_compile_cache_directory_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
-
     """WMR_COMPILE_CACHE that cannot be a directory: one line."""
     blocker = tmp_path / "file"
     blocker.write_text("x")

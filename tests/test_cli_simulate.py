@@ -8,7 +8,7 @@ import pytest
 from helpers import run_cli
 
 from tuning.cli import main
-from wmr_jax.metrics import ERROR_KEYS
+from wmr_jax.simulation.metrics import ERROR_KEYS
 
 KEYS = set(ERROR_KEYS) | {"diverged"}
 

@@ -8,7 +8,7 @@ import pytest
 
 import wmr_jax as W
 from wmr_jax import Spec, closed_loop
-from wmr_jax import scenario as S
+from wmr_jax.model import scenario as S
 
 pytestmark = pytest.mark.usefixtures("x64")
 

@@ -315,7 +315,7 @@ def test_plot_run_uses_the_object_api_and_draws_torques_with_limits(tmp_path):
     backend = matplotlib.get_backend()
     g = W.gains()
     res = W.simulate("circle", "smctd", g, t_final=1.0, td=0.1)
-    from wmr_jax.plots import plot_run, sliding_variables
+    from wmr_jax.io.plots import plot_run, sliding_variables
 
     fig = plot_run(res, "t", tau_max=5.0, gains=g)
     assert matplotlib.get_backend() == backend  # no backend switching

@@ -8,11 +8,11 @@ import pytest
 from helpers import plant_rhs
 
 import wmr_jax as W
-from wmr_jax import dynamics as D
-from wmr_jax import payload as P
-from wmr_jax.disturbances import Friction, friction_torque
-from wmr_jax.integrate import rk4_step
-from wmr_jax.scenario import nominal
+from wmr_jax.model import dynamics as D
+from wmr_jax.model import payload as P
+from wmr_jax.model.disturbances import Friction, friction_torque
+from wmr_jax.model.integrate import rk4_step
+from wmr_jax.model.scenario import nominal
 
 pytestmark = pytest.mark.usefixtures("x64")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import wmr_jax
-from wmr_jax import sim as P
+from wmr_jax.simulation import run as P
 
 pytestmark = pytest.mark.usefixtures("x64")
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.usefixtures("x64")
 def case():
     with jax.enable_x64(True):
         prob = wmr_jax.Problem.build("circle", "smctd", t_final=1.5, sat="hard")
-        batch, _ = wmr_jax.distributions.sample(
+        batch, _ = wmr_jax.model.distributions.sample(
             wmr_jax.Distribution(t_final=1.5), jax.random.PRNGKey(5), 5
         )
     return prob, batch, wmr_jax.gains()

@@ -11,8 +11,8 @@ import pytest
 from test_controllers import _np_G_and_drift, _np_wls  # NumPy from equations
 
 import wmr_jax as W
-from wmr_jax import export as E
 from wmr_jax import io
+from wmr_jax.io import export as E
 
 HERE = os.path.dirname(__file__)
 CHECK_C = os.path.join(HERE, "..", "examples", "smctd_check.c")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from wmr_jax import scenario as S
+from wmr_jax.model import scenario as S
 
 T_FINAL, TD, NS = 1.5, 0.1, 2
 NAMES = (
@@ -127,7 +127,7 @@ def test_reverse_mode_storing_every_step_is_the_same_gradient(x64_loss):
 
 def test_for_batch_stores_the_steps_of_small_batches_only(monkeypatch):
     prob = W.Problem.build("circle", "smctd", t_final=2.0)
-    batch, _ = W.distributions.sample(W.Distribution(t_final=2.0), jax.random.PRNGKey(0), 4)
+    batch, _ = W.model.distributions.sample(W.Distribution(t_final=2.0), jax.random.PRNGKey(0), 4)
     assert prob.for_batch(batch).spec.remat is False
     # 4 scenarios x 20 steps x 10 substeps x 1 KiB (float32) = 800 KiB
     monkeypatch.setattr(W.problem, "STORE_BYTES", 700 * 1024)

@@ -21,7 +21,7 @@ SCRIPT = r"""
 import json, sys
 import jax, jax.numpy as jnp, numpy as np
 import wmr_jax
-from wmr_jax import sim as P
+from wmr_jax.simulation import run as P
 from tuning.autotune import Scenarios
 from tuning.tuners import objective as O
 from tuning.tuners.objective import Data, Objective

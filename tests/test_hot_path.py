@@ -11,8 +11,8 @@ import numpy_reference as NR  # tests/numpy_reference.py
 import pytest
 
 import wmr_jax as W
-from wmr_jax import payload as P
-from wmr_jax.disturbances import (
+from wmr_jax.model import payload as P
+from wmr_jax.model.disturbances import (
     N_EVENTS,
     Friction,
     Sensing,
@@ -22,8 +22,8 @@ from wmr_jax.disturbances import (
     has_noise,
     measure,
 )
-from wmr_jax.plant import make_plant
-from wmr_jax.scenario import nominal
+from wmr_jax.model.plant import make_plant
+from wmr_jax.model.scenario import nominal
 
 pytestmark = pytest.mark.usefixtures("x64")
 TIMES = np.linspace(-0.5, 12.0, 97)

@@ -8,8 +8,6 @@ from __future__ import annotations
 import ast
 import os
 
-import pytest
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGES = ("wmr_jax", "tuning")
 MAX_MODULE = 400  # lines
@@ -43,34 +41,27 @@ def _read(path):
 
 
 MODULES = sorted(_modules())
-# Modules another branch is changing now (performance work on main): expected to fail until
-# that work splits the function or states its reason; strict, so the entry must go then.
-PENDING = {}
 
 
 def test_the_walk_finds_the_packages():
     assert len(MODULES) > 50 and "wmr_jax/__init__.py" in MODULES
 
 
-@pytest.mark.parametrize(
-    "path",
-    [
-        pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=PENDING[m]))
-        if m in PENDING
-        else m
-        for m in MODULES
-    ],
-)
-def test_module_and_function_sizes(path):
-    src = _read(path)
-    n = len(src.splitlines())
-    assert n <= MAX_MODULE, f"{path}: {n} lines (at most {MAX_MODULE})"
-    bad = long_functions(src)
-    assert not bad, f"{path}: " + ", ".join(
-        f"{name} (line {line}, {k} lines) over {MAX_FUNCTION} lines without "
-        f"'{MARKER}' in its docstring"
-        for name, line, k in bad
-    )
+def test_module_and_function_sizes():
+    """Every module at most MAX_MODULE lines and every function at most MAX_FUNCTION
+    lines (or marked with its reason): all offenders reported at once."""
+    offenders = []
+    for path in MODULES:
+        src = _read(path)
+        n = len(src.splitlines())
+        if n > MAX_MODULE:
+            offenders.append(f"{path}: {n} lines (at most {MAX_MODULE})")
+        offenders += [
+            f"{path}: {name} (line {line}, {k} lines) over {MAX_FUNCTION} lines without "
+            f"'{MARKER}' in its docstring"
+            for name, line, k in long_functions(src)
+        ]
+    assert not offenders, "\n".join(offenders)
 
 
 def test_the_function_check_can_fail():

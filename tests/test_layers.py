@@ -11,8 +11,6 @@ A module may import from its own layer or any layer to its left, never to its ri
 import ast
 import os
 
-import pytest
-
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAYERS = [
     ("wmr_jax._util", "wmr_jax._files", "wmr_jax.xla"),
@@ -80,17 +78,22 @@ def test_every_module_has_a_layer():
     assert [m for m in MODS if _layer(m) is None] == ["tuning"]
 
 
-@pytest.mark.parametrize("mod", sorted(MODS))
-def test_no_upward_import(mod):
-    me = _layer(mod)
-    if me is None:
-        return
-    up = sorted(i for i in GRAPH[mod] if _layer(i) is not None and _layer(i) > me)
-    assert not up, f"{mod} (layer {me}) imports from higher layers: {up}"
-    # inside wmr_jax only the public names of the package __init__ are above its layers
-    if mod.startswith("wmr_jax."):
-        assert "wmr_jax" not in GRAPH[mod], f"{mod} imports the package's __init__"
-    assert not (mod.startswith("wmr_jax") and any(i.startswith("tuning") for i in GRAPH[mod]))
+def test_no_upward_import():
+    """Every module imports from its own layer or below: all offenders at once."""
+    bad = []
+    for mod in sorted(MODS):
+        me = _layer(mod)
+        if me is None:
+            continue
+        up = sorted(i for i in GRAPH[mod] if _layer(i) is not None and _layer(i) > me)
+        if up:
+            bad.append(f"{mod} (layer {me}) imports from higher layers: {up}")
+        if mod.startswith("wmr_jax") and any(i.startswith("tuning") for i in GRAPH[mod]):
+            bad.append(f"{mod} imports tuning")
+        # inside wmr_jax only the package __init__ (the public names) is above its layers
+        if mod.startswith("wmr_jax.") and "wmr_jax" in GRAPH[mod]:
+            bad.append(f"{mod} imports the package's __init__")
+    assert not bad, "\n".join(bad)
 
 
 def test_no_import_cycle():

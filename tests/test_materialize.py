@@ -20,8 +20,8 @@ import pytest
 
 import wmr_jax as W
 from wmr_jax import _util
-from wmr_jax import loop as L
-from wmr_jax.distributions import Distribution, sample
+from wmr_jax.model.distributions import Distribution, sample
+from wmr_jax.simulation import loop as L
 
 T_FINAL, SUB = 1.0, 3
 

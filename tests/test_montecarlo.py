@@ -21,7 +21,7 @@ import wmr_jax
 from tuning.store.files import load_npz
 from tuning.studies import mc_outputs
 from tuning.studies import montecarlo as MC
-from wmr_jax import distributions as TS
+from wmr_jax.model import distributions as TS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DTYPE = "float64" if jax.config.jax_enable_x64 else "float32"
@@ -317,7 +317,7 @@ def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
     and a skid event, friction, encoder quantisation and torque limits, 3 s of SMC-TD."""
     import numpy_reference as NR  # tests/numpy_reference.py
 
-    sc = wmr_jax.scenario.experiment(2, 3.0)
+    sc = wmr_jax.model.scenario.experiment(2, 3.0)
     sc = sc._replace(
         sensing=sc.sensing._replace(
             noise_q=jnp.zeros_like(sc.sensing.noise_q), noise_qd=jnp.zeros_like(sc.sensing.noise_qd)
@@ -361,7 +361,7 @@ def test_nested_checkpointed_scan_equals_plain_scan():
     steps): same trajectory, metrics and gradient as the single checkpointed scan."""
     nom = wmr_jax.RobotParams.drishti()
     ref = wmr_jax.paths.get("lawnmower").sample(nom, 5.0, 0.1)  # 50 steps
-    sc = wmr_jax.scenario.experiment(1, 5.0)
+    sc = wmr_jax.model.scenario.experiment(1, 5.0)
 
     def make(nest_min=1024):
         spec = wmr_jax.Spec(save=True, nest_min=nest_min)

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import wmr_jax
-from wmr_jax import scenario as S
-from wmr_jax.disturbances import Friction
+from wmr_jax.model import scenario as S
+from wmr_jax.model.disturbances import Friction
 
 pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
 

@@ -11,11 +11,11 @@ import pytest
 from helpers import python_json
 
 import wmr_jax as W
-from wmr_jax import distributions as TS
-from wmr_jax import metrics as Mx
-from wmr_jax import scenario as S
 from wmr_jax._util import safe_norm2
 from wmr_jax.controllers.base import Obs, RefSample, sat_fn, sliding_target
+from wmr_jax.model import distributions as TS
+from wmr_jax.model import scenario as S
+from wmr_jax.simulation import metrics as Mx
 
 
 # ------------------------------------------------------------------------ edges: e == 0
@@ -151,7 +151,7 @@ _STUDY = r"""
 import json, sys
 import jax
 import wmr_jax as W
-from wmr_jax import scenario as S
+from wmr_jax.model import scenario as S
 paths, ctrls, t_final = json.loads(sys.argv[1])
 out = {}
 for path in paths:

@@ -12,7 +12,7 @@ import wmr_jax
 import wmr_jax.xla as X
 from tuning.studies import mc_outputs
 from tuning.studies import montecarlo as MC
-from wmr_jax import distributions as TS
+from wmr_jax.model import distributions as TS
 
 DTYPE = "float64" if jax.config.jax_enable_x64 else "float32"
 

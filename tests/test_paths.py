@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from wmr_jax import dynamics as D
 from wmr_jax import paths
+from wmr_jax.model import dynamics as D
 
 pytestmark = pytest.mark.usefixtures("x64")
 

@@ -157,8 +157,8 @@ def test_finite_numbers_finds_nan_and_skips_bools():
 def test_model_error_of_bound_23(x64):
     """Delta of (23) is zero for the ideal plant and grows with payload and friction."""
     import wmr_jax
-    from wmr_jax import disturbances as D
-    from wmr_jax import scenario as S
+    from wmr_jax.model import disturbances as D
+    from wmr_jax.model import scenario as S
 
     p = wmr_jax.RobotParams.drishti()
     ref = wmr_jax.paths.circle().sample(p, 5.0, 0.1)

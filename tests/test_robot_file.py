@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from wmr_jax import dynamics as D
+from wmr_jax.model import dynamics as D
 
 pytestmark = pytest.mark.usefixtures("x64")
 

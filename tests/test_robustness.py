@@ -14,7 +14,7 @@ from tuning.autotune import Scenarios
 from tuning.cli import main
 from tuning.studies import stress
 from tuning.tuners import Objective
-from wmr_jax import distributions as D
+from wmr_jax.model import distributions as D
 
 
 def test_tuning_presets_draw_actuator_effects_without_moving_other_draws():

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from wmr_jax import scenario as S
-from wmr_jax.actuator import Actuator
-from wmr_jax.payload import N_ITEMS
-from wmr_jax.scenario import ALL_SLOTS
-from wmr_jax.spec import check_slots, resolve
+from wmr_jax.model import scenario as S
+from wmr_jax.model.actuator import Actuator
+from wmr_jax.model.payload import N_ITEMS
+from wmr_jax.model.scenario import ALL_SLOTS
+from wmr_jax.simulation.spec import check_slots, resolve
 
 T_FINAL, SUB = 3.0, 4
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
-from wmr_jax import scenario as S
 from wmr_jax._util import finite_grad
-from wmr_jax.disturbances import Friction
-from wmr_jax.metrics import batch_summary
+from wmr_jax.model import scenario as S
+from wmr_jax.model.disturbances import Friction
+from wmr_jax.simulation.metrics import batch_summary
 
 T_FINAL, DIV = 2.0, 0.01
 GOOD = S.paper()

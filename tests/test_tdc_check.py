@@ -15,9 +15,9 @@ import pytest
 import wmr_jax as W
 from tuning import cli
 from tuning.studies import tdc_check as T
-from wmr_jax import dynamics as D
 from wmr_jax.controllers.allocation import input_map
-from wmr_jax.disturbances import Friction
+from wmr_jax.model import dynamics as D
+from wmr_jax.model.disturbances import Friction
 
 T_FINAL = 4.0  # one compiled closed loop shared by all the runs below
 
@@ -82,7 +82,7 @@ def test_underestimated_nominal_inflates_delta_and_fails_36_for_a_margin(runs):
 
 def test_cond27_exact_model_zero_and_independent_of_heading():
     p = W.RobotParams.drishti()
-    sc = W.scenario.nominal()
+    sc = W.model.scenario.nominal()
     t = jnp.zeros(3)
     q = jnp.asarray([[0.0, 0, 0.0, 0, 0], [1.0, 2, 1.3, 4, 5], [-3.0, 1, -2.7, 0, 1]])
     c = T.cond27(p, p, sc, t, q)
@@ -116,7 +116,7 @@ def test_xi_is_formed_as_the_controller_forms_it():
     with jax.enable_x64(True):
         p = W.RobotParams.drishti()
         c = 0.3
-        sc = W.scenario.nominal()._replace(
+        sc = W.model.scenario.nominal()._replace(
             friction=Friction(jnp.zeros(2), jnp.full(2, c), jnp.asarray(1e-4))
         )
         rng = np.random.default_rng(0)

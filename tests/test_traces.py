@@ -1,4 +1,4 @@
-"""wmr_jax.traces: a jitted function whose traced program is kept on disk gives the plain
+"""wmr_jax.xla.traces: a jitted function whose traced program is kept on disk gives the plain
 jax.jit results bit for bit, is not traced again by a fresh process (a new wrapper with
 the in-process table empty), keys on what changes the program, and survives a bad file."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import wmr_jax
-from wmr_jax import traces
+from wmr_jax.xla import traces
 
 TRACED = []
 
@@ -66,7 +66,7 @@ def test_bad_stored_file_falls_back_to_tracing(store):
 
 def test_evaluate_through_a_stored_trace_is_bit_for_bit(store):
     prob = wmr_jax.Problem.build("circle", "smctd", t_final=1.0, sat="hard")
-    batch, _ = wmr_jax.distributions.sample(
+    batch, _ = wmr_jax.model.distributions.sample(
         wmr_jax.Distribution(t_final=1.0), jax.random.PRNGKey(1), 3
     )
     g = wmr_jax.gains()

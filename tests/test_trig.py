@@ -1,4 +1,4 @@
-"""The hot path's sin / cos (wmr_jax._trig) against float64 NumPy: accuracy in ulp over
+"""The hot path's sin / cos (wmr_jax.xla._trig) against float64 NumPy: accuracy in ulp over
 the documented ranges, the quadrants, nan and inf, exact-formula derivatives against
 central differences, and the heading wrap against atan2(sin, cos)."""
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wmr_jax import _trig
+from wmr_jax.xla import _trig
 
 RANGES = {np.float32: 1e4, np.float64: 1e6}
 

@@ -15,8 +15,8 @@ from helpers import run_cli
 import wmr_jax as W
 from tuning import cli
 from tuning.studies import tdc_check
-from wmr_jax import distributions as TS
-from wmr_jax import scenario as S
+from wmr_jax.model import distributions as TS
+from wmr_jax.model import scenario as S
 
 P = W.RobotParams.drishti()
 GOOD = dict(m=35.0, K=5.25, I=2.57, Iw=0.12, d=0.1, b=0.414, r=0.096)
@@ -84,7 +84,7 @@ API_CASES = [
     (
         "scenario omega_c in simulate",
         lambda: bad_scenario(
-            friction=W.disturbances.Friction(jnp.zeros(2), jnp.zeros(2), jnp.asarray(0.0))
+            friction=W.model.disturbances.Friction(jnp.zeros(2), jnp.zeros(2), jnp.asarray(0.0))
         ),
         "scenario.friction.omega_c",
     ),
@@ -118,7 +118,9 @@ API_CASES = [
         "scenario friction negative",
         lambda: S.validate(
             S.nominal()._replace(
-                friction=W.disturbances.Friction(jnp.full(2, -0.5), jnp.zeros(2), jnp.asarray(0.05))
+                friction=W.model.disturbances.Friction(
+                    jnp.full(2, -0.5), jnp.zeros(2), jnp.asarray(0.05)
+                )
             )
         ),
         "scenario.friction.viscous",
@@ -126,14 +128,16 @@ API_CASES = [
     (
         "scenario slip kappa >= 1",
         lambda: S.validate(
-            S.nominal()._replace(slip=W.disturbances.Slip.off()._replace(kappa_r=jnp.full(4, 1.5)))
+            S.nominal()._replace(
+                slip=W.model.disturbances.Slip.off()._replace(kappa_r=jnp.full(4, 1.5))
+            )
         ),
         "scenario.slip.kappa_r",
     ),
     (
         "scenario payload NaN mass",
         lambda: S.validate(
-            S.nominal()._replace(payload=W.payload.none()._replace(mass=jnp.full(8, jnp.nan)))
+            S.nominal()._replace(payload=W.model.payload.none()._replace(mass=jnp.full(8, jnp.nan)))
         ),
         "scenario.payload.mass",
     ),

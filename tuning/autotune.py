@@ -5,7 +5,7 @@
 
 Three disjoint batches are drawn from one distribution, as scenarios number
 [0, n_train), [n_train, n_train + n_heldout) and the next n_test of its seeded sequence
-(``wmr_jax.distributions.sample``): the training batch (the only one the tuner's loss
+(``wmr_jax.model.distributions.sample``): the training batch (the only one the tuner's loss
 sees), the held-out batch (early stopping and the choice of the best iterate, hard
 saturation) and the test batch (the default-vs-tuned report, hard saturation, used for
 nothing else).
@@ -25,7 +25,7 @@ import numpy as np
 
 import wmr_jax
 from wmr_jax import Batch, Gains, Problem, RobotParams
-from wmr_jax import distributions as _dists
+from wmr_jax.model import distributions as _dists
 
 from . import report as _report
 from .report import TuneResult
@@ -59,7 +59,7 @@ class Scenarios:
     seed: int = 0
     robot: RobotParams | None = None  # the true robot before each scenario's changes
     actuator: bool = True  # presets add the drive's delay and lag ranges
-    # (wmr_jax.distributions.ACTUATOR_RANGES)
+    # (wmr_jax.model.distributions.ACTUATOR_RANGES)
 
     def __post_init__(self):
         d = self.distribution

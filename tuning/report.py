@@ -20,7 +20,7 @@ import numpy as np
 
 from wmr_jax import Gains
 from wmr_jax.io import gains_to_dict, load_gains
-from wmr_jax.summary import improvement, summarize
+from wmr_jax.simulation.summary import improvement, summarize
 
 from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
 from .studies.stress import plot as _stress_plot
@@ -366,7 +366,7 @@ def write_all(
         before, after = result.test_default, result.test_tuned
         files.update(_basic_plots(out, result.history, before, after, t, sat, fmt))
     if plots and tracks is not None:
-        from wmr_jax.plots import plot_run
+        from wmr_jax.io.plots import plot_run
 
         runs, tau_max = tracks
         for name, (res, g) in runs.items():

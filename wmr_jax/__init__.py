@@ -7,19 +7,19 @@ the one closed loop, ``simulate_batch`` its vmap, ``evaluate`` and ``simulate`` 
 entry points. docs/architecture.md has the layers.
 """
 
-from .actuator import Actuator
-from .controllers import Controller, Gains, gains
-from .distributions import Distribution
-from .loop import SimResult, closed_loop
-from .open_loop import OpenLoopResult, simulate_open_loop
-from .params import RobotParams
-from .paths import Path, Reference, circle, figure8, lawnmower, planar
-from .problem import Problem
-from .scenario import Batch, Scenario
-from .sim import evaluate, replicate, simulate, simulate_batch, spread
-from .spec import Spec
-from .status import ERROR_BOUND, NONFINITE, OK, STATUS_NAMES, Status
-from .summary import summarize
+from wmr_jax.controllers import Controller, Gains, gains
+from wmr_jax.model.actuator import Actuator
+from wmr_jax.model.distributions import Distribution
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.scenario import Batch, Scenario
+from wmr_jax.paths import Path, Reference, circle, figure8, lawnmower, planar
+from wmr_jax.simulation.loop import SimResult, closed_loop
+from wmr_jax.simulation.open_loop import OpenLoopResult, simulate_open_loop
+from wmr_jax.simulation.problem import Problem
+from wmr_jax.simulation.run import evaluate, replicate, simulate, simulate_batch, spread
+from wmr_jax.simulation.spec import Spec
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, STATUS_NAMES, Status
+from wmr_jax.simulation.summary import summarize
 
 __version__ = "0.1.0"
 

@@ -99,7 +99,7 @@ def run(args) -> int:
         raise ValueError("give --nominal FILE or --nominal-mass, not both")
     if args.nominal_mass is not None or not (args.robot or args.nominal):
         nominal = tdc_check.nominal_params(args.nominal_mass)
-    dist = wmr_jax.distributions.from_toml(args.distribution) if args.distribution else None
+    dist = wmr_jax.model.distributions.from_toml(args.distribution) if args.distribution else None
     not_a_file("--out", args.out)
     problem = make_problem(args, st, nominal, substeps=args.substeps)
     _check_skip(args.skip, problem)

@@ -305,7 +305,7 @@ def distribution(spec, horizon, default=None):
     import wmr_jax
 
     if spec:
-        dist, sets = wmr_jax.distributions.from_toml(spec), sets_t_final(spec)
+        dist, sets = wmr_jax.model.distributions.from_toml(spec), sets_t_final(spec)
     elif default is not None:
         return default
     else:

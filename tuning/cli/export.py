@@ -30,7 +30,7 @@ def add_parser(sub):
 def run(args) -> int:
     import wmr_jax
     from tuning.store.files import atomic_write_bytes
-    from wmr_jax.export import export_gains_file
+    from wmr_jax.io.export import export_gains_file
 
     nominal = wmr_jax.RobotParams.from_toml(args.nominal) if args.nominal else None
     text = export_gains_file(

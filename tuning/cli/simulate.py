@@ -34,7 +34,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     import wmr_jax
-    from wmr_jax import scenario
+    from wmr_jax.model import scenario
 
     if args.plot:
         output_file("--plot", args.plot)
@@ -42,7 +42,7 @@ def run(args) -> int:
     path = path_arg(args.path, nominal, literal=args.literal)
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc)
     t_final = path.t_final if args.t_final is None else args.t_final
-    wmr_jax.problem.check_horizon(st["td"], t_final)
+    wmr_jax.simulation.problem.check_horizon(st["td"], t_final)
     sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
     res = wmr_jax.simulate(
         path,
@@ -59,7 +59,7 @@ def run(args) -> int:
     )
     out = _result(res, args, path, st, t_final)
     if args.plot:
-        from wmr_jax.plots import plot_run
+        from wmr_jax.io.plots import plot_run
 
         title = f"{st['controller']} on {path.name}, payload {args.payload}"
         plot_run(res, title=title, tau_max=sc.tau_max, gains=g).savefig(args.plot, dpi=120)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from wmr_jax.metrics import KEYS, PCT_KEYS
+from wmr_jax.simulation.metrics import KEYS, PCT_KEYS
 
 __all__ = [  # what tuning.reproduce re-exports
     "PAPER_TABLE1",

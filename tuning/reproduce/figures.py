@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from wmr_jax import payload as P
+from wmr_jax.model import payload as P
 
 from .config import CONTROLLERS, PATHS, STUDIES, Config
 

@@ -15,11 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
-from wmr_jax import disturbances as D
-from wmr_jax import payload as P
-from wmr_jax import scenario as S
-from wmr_jax.disturbances import contact_at, friction_torque
-from wmr_jax.dynamics import Contact, qddot, reduced_inertia, wheel_accel, wheel_bias
+from wmr_jax.model import disturbances as D
+from wmr_jax.model import payload as P
+from wmr_jax.model import scenario as S
+from wmr_jax.model.disturbances import contact_at, friction_torque
+from wmr_jax.model.dynamics import Contact, qddot, reduced_inertia, wheel_accel, wheel_bias
 
 from .config import ABLATIONS, CHECK_KEYS, LOST_MM, METRIC_KEYS, PATHS, Config
 

@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 import wmr_jax
-from wmr_jax import distributions as _dists
+from wmr_jax.model import distributions as _dists
 
 from ..store import distributed as _dist
 from ..store.files import load_npz
@@ -55,7 +55,7 @@ def load_chunk(path: str, start: int, count: int, ident: str):
         out[k] = v
     if (
         not np.issubdtype(out["status"].dtype, np.integer)
-        or not np.isin(out["status"], [int(s) for s in wmr_jax.status.Status]).all()
+        or not np.isin(out["status"], [int(s) for s in wmr_jax.simulation.status.Status]).all()
     ):
         return None
     if not np.array_equal(out["index"], np.arange(start, start + count)):

@@ -1,4 +1,4 @@
-"""What a Monte-Carlo study reports: the summary (``wmr_jax.summary``: diverged scenarios
+"""What a Monte-Carlo study reports: the summary (``wmr_jax.simulation.summary``: diverged scenarios
 excluded and counted, intervals of the mean and p95, Wilson interval of the divergence
 rate, CVaR), the worst scenarios, sensitivities, and the files (npz, CSV, PNGs)."""
 
@@ -12,21 +12,21 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
-from wmr_jax import distributions as _dists
-from wmr_jax.metrics import KEYS, PATH_KEYS
-from wmr_jax.summary import summarize as _summarize
+from wmr_jax.model import distributions as _dists
+from wmr_jax.simulation.metrics import KEYS, PATH_KEYS
+from wmr_jax.simulation.summary import summarize as _summarize
 from wmr_jax.xla import one_shot_jit
 
 from ..store.files import atomic_write_bytes, save_npz, write_json
 
-# the CSV's metric columns: the path errors first, then the rest in wmr_jax.metrics order
+# the CSV's metric columns: the path errors first, then the rest in wmr_jax.simulation.metrics order
 METRIC_KEYS = PATH_KEYS + tuple(k for k in KEYS if k not in PATH_KEYS)
 STAT_KEYS = ("avg_path_err_mm", "max_path_err_mm", "torque_tv")
 SENS_PARAMS = ("payload_mass_kg", "payload_px_m", "payload_py_m", "wheel_radius_m")
 
 
 def summarize(res: dict) -> dict:
-    """The one project summary over the study's scenarios (see ``wmr_jax.summary``)."""
+    """The one project summary over the study's scenarios (see ``wmr_jax.simulation.summary``)."""
     return _summarize(res, res["status"], STAT_KEYS)
 
 

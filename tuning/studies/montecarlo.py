@@ -1,6 +1,6 @@
 """Monte-Carlo payload studies: many seeded scenarios, one set of gains, in bounded memory.
 
-Scenario i is drawn from fold_in(key(seed), i) (``wmr_jax.distributions.sample``), so the
+Scenario i is drawn from fold_in(key(seed), i) (``wmr_jax.model.distributions.sample``), so the
 study is a deterministic function of (distribution, seed, i).
 
 Exactness. The closed loop runs in blocks of ``block`` scenarios (one vmapped program of
@@ -33,8 +33,8 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 import wmr_jax
-from wmr_jax import distributions as _dists
 from wmr_jax.controllers.base import Gains
+from wmr_jax.model import distributions as _dists
 
 from ..store import distributed as _dist
 from ..store.files import save_npz, write_json

@@ -22,8 +22,8 @@ import wmr_jax
 from wmr_jax import Batch, Gains, Problem
 from wmr_jax._util import check_number
 from wmr_jax.io import read_toml
-from wmr_jax.metrics import SUMMARY_KEYS
-from wmr_jax.summary import improvement, summarize
+from wmr_jax.simulation.metrics import SUMMARY_KEYS
+from wmr_jax.simulation.summary import improvement, summarize
 
 KEYS = SUMMARY_KEYS  # what each stress point reports
 

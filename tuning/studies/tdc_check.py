@@ -45,13 +45,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
-from wmr_jax import distributions as _dists
-from wmr_jax import payload as _payload
-from wmr_jax import scenario as _scenario
 from wmr_jax._util import check_number
 from wmr_jax.controllers.allocation import input_map
-from wmr_jax.disturbances import contact_at
-from wmr_jax.dynamics import mass_matrix, reduced_inertia
+from wmr_jax.model import distributions as _dists
+from wmr_jax.model import payload as _payload
+from wmr_jax.model import scenario as _scenario
+from wmr_jax.model.disturbances import contact_at
+from wmr_jax.model.dynamics import mass_matrix, reduced_inertia
 
 COORDS = ("x_c", "y_c", "phi", "theta_r", "theta_l")
 NOMINAL_MASS = 35.0

@@ -23,7 +23,7 @@ import numpy as np
 import optax
 
 from wmr_jax import replicate
-from wmr_jax.traces import reusable
+from wmr_jax.xla.traces import reusable
 
 from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong
 from .objective import z_loss

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
-from wmr_jax.summary import summarize
+from wmr_jax.simulation.summary import summarize
 
 from .gradient import adam_transform
 from .objective import Objective

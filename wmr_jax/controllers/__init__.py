@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Callable
 
-from . import allocation
-from .allocation import LITERAL, WEIGHTED, Allocation
-from .base import (
+from wmr_jax.controllers import allocation
+from wmr_jax.controllers.allocation import LITERAL, WEIGHTED, Allocation
+from wmr_jax.controllers.base import (
     DEFAULT_W,
     HARD,
     SMOOTH,
@@ -26,8 +26,8 @@ from .base import (
     saturation,
     validate_gains,
 )
-from .smc import smc
-from .smctd import smctd, tdc
+from wmr_jax.controllers.smc import smc
+from wmr_jax.controllers.smctd import smctd, tdc
 
 BUILTINS = ("smc", "smctd", "tdc")
 CONTROLLERS: dict[str, Callable] = {"smc": smc, "smctd": smctd, "tdc": tdc}

@@ -16,9 +16,9 @@ from typing import Callable
 
 import jax.numpy as jnp
 
-from .._util import by_name
-from ..dynamics import Contact, qddot, reduced_inertia, wheel_accel
-from ..params import RobotParams
+from wmr_jax._util import by_name
+from wmr_jax.model.dynamics import Contact, qddot, reduced_inertia, wheel_accel
+from wmr_jax.model.params import RobotParams
 
 
 def _rows(p: RobotParams, phi):

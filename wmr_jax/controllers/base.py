@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._trig import wrap_angle
-from .._util import _fmt, as_float, by_name, float_dtype, is_concrete
+from wmr_jax._util import _fmt, as_float, by_name, float_dtype, is_concrete
+from wmr_jax.xla._trig import wrap_angle
 
 
 class Gains(NamedTuple):

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ..params import RobotParams
-from . import allocation
-from .allocation import reduced_drift as drift  # noqa: F401  (public name kept)
-from .base import Controller, Gains, Obs, RefSample, saturation, sliding_target
+from wmr_jax.controllers import allocation
+from wmr_jax.controllers.allocation import reduced_drift as drift  # noqa: F401  (public name kept)
+from wmr_jax.controllers.base import Controller, Gains, Obs, RefSample, saturation, sliding_target
+from wmr_jax.model.params import RobotParams
 
 
 class SMCState(NamedTuple):

@@ -17,9 +17,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..params import RobotParams
-from . import allocation
-from .base import Controller, Gains, Obs, RefSample, saturation, sliding_target
+from wmr_jax.controllers import allocation
+from wmr_jax.controllers.base import Controller, Gains, Obs, RefSample, saturation, sliding_target
+from wmr_jax.model.params import RobotParams
 
 
 class TDState(NamedTuple):

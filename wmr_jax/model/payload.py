@@ -15,9 +15,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import _trig
-from ._util import float_dtype
-from .params import RobotParams
+from wmr_jax._util import float_dtype
+from wmr_jax.model.params import RobotParams
+from wmr_jax.xla import _trig
 
 N_ITEMS = 8  # fixed number of payload slots so that scenarios stack into a batch
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from ._files import read_toml
+from wmr_jax._files import read_toml
 
 FIELD_KEYS = {
     "m": "kg",

@@ -20,10 +20,10 @@ import tempfile
 
 import numpy as np
 
-from ._files import read_json, read_text, read_toml  # noqa: F401 (public here too)
-from ._util import clean_floats, has_bool, short_repr
-from .controllers.base import Gains
-from .controllers.base import gains as _make_gains
+from wmr_jax._files import read_json, read_text, read_toml  # noqa: F401 (public here too)
+from wmr_jax._util import clean_floats, has_bool, short_repr
+from wmr_jax.controllers.base import Gains
+from wmr_jax.controllers.base import gains as _make_gains
 
 SCHEMA = 1
 COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._util import identity
+from wmr_jax._util import identity
 
 
 def _axpy(a, x, y):

@@ -15,9 +15,9 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._util import float_dtype
-from .integrate import rk4_trajectory
-from .params import RobotParams
+from wmr_jax._util import float_dtype
+from wmr_jax.model.integrate import rk4_trajectory
+from wmr_jax.model.params import RobotParams
 
 MAX_STEPS = 10_000_000  # controller samples one reference may hold (10^7 x 5 x 3 floats)
 

@@ -18,8 +18,8 @@ import math
 
 import numpy as np
 
-from .metrics import SUMMARY_KEYS
-from .status import ERROR_BOUND, NONFINITE, OK
+from wmr_jax.simulation.metrics import SUMMARY_KEYS
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
 
 Z95 = 1.959963984540054
 
@@ -78,7 +78,7 @@ DEFAULT_KEYS = SUMMARY_KEYS
 def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -> dict:
     """Counts and per-metric statistics over the scenarios that finished (status OK).
 
-    metrics: name -> (S,) per-scenario values; status: (S,) codes of ``wmr_jax.status``.
+    metrics: name -> (S,) per-scenario values; status: (S,) codes of ``wmr_jax.simulation.status``.
     Returns {"n", "ok", "diverged", "nonfinite", "error_bound", "divergence_rate",
     "divergence_rate_ci95", "cvar_alpha", name: stats(...) for each key in ``keys``}."""
     status = np.asarray(status).ravel()

@@ -22,9 +22,9 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ._util import float_dtype
-from .params import RobotParams
-from .reference import MAX_STEPS, Path, Reference  # noqa: F401 (the classes live there)
+from wmr_jax._util import float_dtype
+from wmr_jax.model.params import RobotParams
+from wmr_jax.paths.reference import MAX_STEPS, Path, Reference  # noqa: F401 (the classes live there)
 
 
 def _wheel_rates_to_q(p: RobotParams, phi, wr, wl):
@@ -210,4 +210,4 @@ def get(name: str, literal: bool = False) -> Path:
     raise ValueError(f"unknown path {name!r}; choose from circle, lawnmower, figure8")
 
 
-from ._waypoints import from_csv, from_waypoints  # noqa: E402,F401  (they build Path objects)
+from wmr_jax.paths._waypoints import from_csv, from_waypoints  # noqa: E402,F401  (they build Path objects)

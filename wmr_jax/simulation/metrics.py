@@ -14,8 +14,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._util import safe_norm2
-from .status import ERROR_BOUND, NONFINITE, OK
+from wmr_jax._util import safe_norm2
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
 
 
 class Acc(NamedTuple):

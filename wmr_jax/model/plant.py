@@ -20,15 +20,15 @@ from typing import Callable, NamedTuple
 
 import jax.numpy as jnp
 
-from . import payload as _payload
-from ._trig import sincos
-from ._util import identity
-from .actuator import Actuator, response
-from .disturbances import contact_coefficients, contact_from
-from .dynamics import reduced, reduced_qdot, reduced_wheel_accel
-from .integrate import rk4_split_exo
-from .params import RobotParams
-from .scenario import ALL_SLOTS, Scenario
+from wmr_jax._util import identity
+from wmr_jax.model import payload as _payload
+from wmr_jax.model.actuator import Actuator, response
+from wmr_jax.model.disturbances import contact_coefficients, contact_from
+from wmr_jax.model.dynamics import reduced, reduced_qdot, reduced_wheel_accel
+from wmr_jax.model.integrate import rk4_split_exo
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.scenario import ALL_SLOTS, Scenario
+from wmr_jax.xla._trig import sincos
 
 
 class Plant(NamedTuple):

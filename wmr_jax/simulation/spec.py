@@ -9,10 +9,10 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from ._util import is_concrete
-from .actuator import check_delay, is_active
-from .disturbances import has_noise
-from .scenario import ALL_SLOTS, Scenario, active_slots
+from wmr_jax._util import is_concrete
+from wmr_jax.model.actuator import check_delay, is_active
+from wmr_jax.model.disturbances import has_noise
+from wmr_jax.model.scenario import ALL_SLOTS, Scenario, active_slots
 
 
 class Spec(NamedTuple):

@@ -10,17 +10,17 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from ._util import as_float, check_positive_int, check_time_step, float_dtype, is_concrete
-from .actuator import check_delay, is_active
-from .disturbances import contact_at, friction_torque
-from .dynamics import constrained_accel, constraint_matrix
-from .integrate import rk4_substeps_exo
-from .params import RobotParams
-from .payload import apply as _with_payload
-from .plant import actuated_interval, make_plant, qdot_at
-from .scenario import Scenario
-from .scenario import nominal as _nominal_scenario
-from .scenario import validate as _validate_scenario
+from wmr_jax._util import as_float, check_positive_int, check_time_step, float_dtype, is_concrete
+from wmr_jax.model.actuator import check_delay, is_active
+from wmr_jax.model.disturbances import contact_at, friction_torque
+from wmr_jax.model.dynamics import constrained_accel, constraint_matrix
+from wmr_jax.model.integrate import rk4_substeps_exo
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.payload import apply as _with_payload
+from wmr_jax.model.plant import actuated_interval, make_plant, qdot_at
+from wmr_jax.model.scenario import Scenario
+from wmr_jax.model.scenario import nominal as _nominal_scenario
+from wmr_jax.model.scenario import validate as _validate_scenario
 
 
 class OpenLoopResult(NamedTuple):

@@ -25,10 +25,10 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ._files import read_text
-from ._util import float_dtype
-from .params import RobotParams
-from .reference import Path
+from wmr_jax._files import read_text
+from wmr_jax._util import float_dtype
+from wmr_jax.model.params import RobotParams
+from wmr_jax.paths.reference import Path
 
 _DENSE = 8  # check points per spline interval
 

@@ -25,8 +25,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._trig import sincos
-from .params import RobotParams
+from wmr_jax.model.params import RobotParams
+from wmr_jax.xla._trig import sincos
 
 
 class Contact(NamedTuple):

@@ -18,13 +18,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import controllers as _ctrl
-from ._util import as_float, check_number, check_positive_int, check_time_step, is_concrete
-from .params import RobotParams
-from .paths import Path, Reference
-from .paths import get as _get_path
-from .scenario import Batch, active_slots
-from .spec import Spec, check_slots
+from wmr_jax import controllers as _ctrl
+from wmr_jax._util import as_float, check_number, check_positive_int, check_time_step, is_concrete
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.scenario import Batch, active_slots
+from wmr_jax.paths import Path, Reference
+from wmr_jax.paths import get as _get_path
+from wmr_jax.simulation.spec import Spec, check_slots
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
 STORE_BYTES = 256 * 2**20  # reverse mode stores the steps below this (Problem.for_batch)
@@ -169,7 +169,7 @@ def build(
     ref: Reference | None = None,
 ) -> Problem:
     """A ``Problem`` for a path and a controller: the one validation path of every entry
-    point (ValueError names the argument).
+    point (ValueError names the argument). Over 60 lines: the arguments' docs.
 
     Args:
       path: a ``Path`` or a built-in name ('circle', 'lawnmower', 'figure8'); ``literal``

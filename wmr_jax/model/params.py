@@ -18,7 +18,7 @@ import dataclasses
 import jax
 import numpy as np
 
-from ._util import _fmt, as_float, is_concrete
+from wmr_jax._util import _fmt, as_float, is_concrete
 
 _FIELDS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
 

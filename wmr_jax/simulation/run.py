@@ -11,19 +11,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import controllers as _ctrl
-from ._util import is_concrete
-from .actuator import check_delay
-from .controllers.base import Gains
-from .loop import SimResult, closed_loop
-from .metrics import with_percent
-from .params import RobotParams
-from .paths import Path, Reference
-from .problem import Problem, build
-from .scenario import Batch, Scenario
-from .scenario import nominal as _nominal_scenario
-from .scenario import validate as _validate_scenario
-from .traces import reusable
+from wmr_jax import controllers as _ctrl
+from wmr_jax._util import is_concrete
+from wmr_jax.controllers.base import Gains
+from wmr_jax.model.actuator import check_delay
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.scenario import Batch, Scenario
+from wmr_jax.model.scenario import nominal as _nominal_scenario
+from wmr_jax.model.scenario import validate as _validate_scenario
+from wmr_jax.paths import Path, Reference
+from wmr_jax.simulation.loop import SimResult, closed_loop
+from wmr_jax.simulation.metrics import with_percent
+from wmr_jax.simulation.problem import Problem, build
+from wmr_jax.xla.traces import reusable
 
 TRAJ_BYTES = 64 * 2**20  # evaluate's chunks keep their trajectories below this (evaluate)
 

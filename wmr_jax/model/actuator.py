@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._util import _fmt, float_dtype
+from wmr_jax._util import _fmt, float_dtype
 
 
 class Actuator(NamedTuple):

@@ -52,7 +52,7 @@ def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
     jax issue #38445 reports entries rejected on reload on some hosts (LLVM tuning
     attributes taken for CPU features); on this project's pinned jax (0.10.2) and CI's
     machine kind they load (measured, docs/performance.md), and a rejected entry is only
-    recompiled, never wrong. The traced and lowered programs of ``wmr_jax.traces.reusable``
+    recompiled, never wrong. The traced and lowered programs of ``wmr_jax.xla.traces.reusable``
     functions are kept in ``path/traces`` (a second run skips tracing too)."""
     import jax
 

@@ -15,21 +15,21 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from . import controllers as _ctrl
-from ._trig import sincos
-from ._util import store_for
-from .controllers.base import Gains, Obs, RefSample
-from .disturbances import measure
-from .dynamics import reduced_qdot
-from .integrate import rk4_substeps_exo
-from .metrics import finalize, init_acc, update
-from .params import RobotParams
-from .paths import Reference
-from .plant import actuated_interval, make_plant, qdot_at
-from .problem import Problem
-from .scenario import Scenario, slot_masks
-from .spec import resolve
-from .status import ERROR_BOUND, NONFINITE, OK, UNSIMULATED
+from wmr_jax import controllers as _ctrl
+from wmr_jax._util import store_for
+from wmr_jax.controllers.base import Gains, Obs, RefSample
+from wmr_jax.model.disturbances import measure
+from wmr_jax.model.dynamics import reduced_qdot
+from wmr_jax.model.integrate import rk4_substeps_exo
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.plant import actuated_interval, make_plant, qdot_at
+from wmr_jax.model.scenario import Scenario, slot_masks
+from wmr_jax.paths import Reference
+from wmr_jax.simulation.metrics import finalize, init_acc, update
+from wmr_jax.simulation.problem import Problem
+from wmr_jax.simulation.spec import resolve
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, UNSIMULATED
+from wmr_jax.xla._trig import sincos
 
 
 class SimResult(NamedTuple):

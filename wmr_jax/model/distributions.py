@@ -17,13 +17,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import disturbances as _dist
-from . import scenario as _scen
-from ._files import read_toml
-from ._util import check_number, float_dtype, is_real
-from .params import RobotParams
-from .scenario import Batch
-from .traces import reusable
+from wmr_jax._files import read_toml
+from wmr_jax._util import check_number, float_dtype, is_real
+from wmr_jax.model import disturbances as _dist
+from wmr_jax.model import scenario as _scen
+from wmr_jax.model.params import RobotParams
+from wmr_jax.model.scenario import Batch
+from wmr_jax.xla.traces import reusable
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,11 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import controllers as _ctrl
-from ._util import check_positive_int, check_time_step, clean_floats
-from .controllers.base import Gains, Obs, RefSample
-from .io import COORDINATES, load_gains_file, stored_settings
-from .params import RobotParams
+from wmr_jax import controllers as _ctrl
+from wmr_jax._util import check_positive_int, check_time_step, clean_floats
+from wmr_jax.controllers.base import Gains, Obs, RefSample
+from wmr_jax.io import COORDINATES, load_gains_file, stored_settings
+from wmr_jax.model.params import RobotParams
 
 _NOMINAL_KEYS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
 

@@ -12,12 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import payload as _payload
-from ._util import _fmt, float_dtype, is_concrete
-from .actuator import VALIDATION as _ACT_CHECKS
-from .actuator import Actuator
-from .disturbances import N_EVENTS, Friction, Sensing, Skid, Slip, random_slip
-from .params import RobotParams
+from wmr_jax._util import _fmt, float_dtype, is_concrete
+from wmr_jax.model import payload as _payload
+from wmr_jax.model.actuator import VALIDATION as _ACT_CHECKS
+from wmr_jax.model.actuator import Actuator
+from wmr_jax.model.disturbances import N_EVENTS, Friction, Sensing, Skid, Slip, random_slip
+from wmr_jax.model.params import RobotParams
 
 
 class Scenario(NamedTuple):

@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._util import float_dtype
-from .dynamics import Contact
+from wmr_jax._util import float_dtype
+from wmr_jax.model.dynamics import Contact
 
 N_EVENTS = 4  # fixed number of slip and skid event slots
 
