@@ -2,13 +2,18 @@
 
 Every report of the project (``wmr tune``'s table, Monte-Carlo studies, the stress report)
 summarises with ``summarize``; statistics are over the scenarios whose status is OK, and
-the counts say how many did not run to the end. Intervals are 95 %:
+the counts say how many did not run to the end. Intervals are 95 %, from ``scipy.stats``:
 
-- mean: normal approximation, mean +- 1.96 s / sqrt(m) (m >= 2 finished scenarios);
-- p95: distribution-free, from the order statistics whose binomial coverage brackets
-  the 95th percentile;
+- mean: Student's t, mean +- t_{0.975, m-1} s / sqrt(m) (m >= 2 finished scenarios; at
+  m = 2 the factor is 12.71, not the normal 1.96);
+- quantiles (p95): exact and distribution-free, the order statistics (x_(l), x_(u)) with
+  P(B < l) <= 2.5 % and P(B >= u) <= 2.5 % for B ~ Binomial(m, q); an end no order
+  statistic can bound is infinite (the p95's upper end needs m >= 72: below that even the
+  sample maximum lies under the 95th percentile with probability 0.95^m > 2.5 %);
 - divergence rate: Wilson score interval (right for rates near 0 or 1, unlike the
   normal approximation).
+An interval is None where it is undefined (no sample; one sample for the mean); an
+unbounded end is +-inf (written "inf" / "-inf" in JSON by ``io.jsonable``).
 CVaR_alpha is the mean of the worst ceil(alpha m) finished scenarios.
 """
 
@@ -17,35 +22,62 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import stats as _st
 
 from .metrics import SUMMARY_KEYS
 from .status import ERROR_BOUND, NONFINITE, OK
 
-Z95 = 1.959963984540054
+LEVEL = 0.95
+Z95 = float(_st.norm.ppf(0.975))  # 1.959963984540054
 
 
-def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float] | None:
-    """Wilson score interval of a binomial rate k / n; None when n = 0."""
+def _level(level: float) -> float:
+    level = float(level)
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"confidence level must lie in (0, 1), got {level!r}")
+    return level
+
+
+def wilson(k: int, n: int, level: float = LEVEL) -> tuple[float, float] | None:
+    """Wilson score interval of a binomial rate k / n (scipy.stats.binomtest); None when
+    n = 0."""
     if n <= 0:
         return None
-    p = k / n
-    den = 1.0 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
+    ci = _st.binomtest(int(k), int(n)).proportion_ci(_level(level), method="wilson")
+    return (max(0.0, float(ci.low)), min(1.0, float(ci.high)))
 
 
-def quantile_ci(v_sorted: np.ndarray, q: float, z: float = Z95) -> tuple[float, float] | None:
-    """A distribution-free ~95 % interval of the q-quantile from sorted samples: the
-    order statistics (l, u) around n q whose binomial coverage is >= 95 % (normal
-    approximation of the ranks for large n). None when n < 2."""
-    n = v_sorted.size
-    if n < 2:
+def mean_ci(v, level: float = LEVEL) -> tuple[float, float] | None:
+    """Student's t interval of the mean of the samples ``v``; None when fewer than 2."""
+    v = np.asarray(v, dtype=np.float64).ravel()
+    m = v.size
+    if m < 2:
         return None
-    half = z * math.sqrt(n * q * (1 - q))
-    lo = int(math.floor(n * q - half))
-    hi = int(math.ceil(n * q + half))
-    return (float(v_sorted[max(lo, 0)]), float(v_sorted[min(hi, n - 1)]))
+    mean, se = float(np.mean(v)), float(np.std(v, ddof=1)) / math.sqrt(m)
+    half = float(_st.t.ppf(0.5 + 0.5 * _level(level), m - 1)) * se
+    return (mean - half, mean + half)
+
+
+def quantile_ci(v_sorted, q: float, level: float = LEVEL) -> tuple[float, float] | None:
+    """Exact distribution-free interval of the q-quantile from sorted samples: order
+    statistics x_(l) <= x_(u) (1-based) with P(B <= l - 1) <= (1 - level) / 2 and
+    P(B >= u) <= (1 - level) / 2, B ~ Binomial(n, q) the number of samples below the
+    quantile, so the coverage is at least ``level``. An end that no order statistic
+    satisfies is -inf / +inf (unbounded: n too small). None when n = 0."""
+    v_sorted = np.asarray(v_sorted, dtype=np.float64).ravel()
+    n = v_sorted.size
+    if n == 0:
+        return None
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"quantile must lie in (0, 1), got {q!r}")
+    tail = 0.5 * (1.0 - _level(level))
+    j = np.arange(n + 1)
+    cdf, sf = _st.binom.cdf(j, n, q), _st.binom.sf(j, n, q)  # P(B <= j), P(B > j)
+    low_ok = np.nonzero(cdf[:n] <= tail)[0]  # l - 1 = j: P(B <= l - 1) <= tail
+    high_ok = np.nonzero(sf[:n] <= tail)[0]  # u - 1 = j: P(B >= u) <= tail
+    lo = float(v_sorted[low_ok[-1]]) if low_ok.size else -math.inf  # x_(l), 0-based l - 1
+    hi = float(v_sorted[high_ok[0]]) if high_ok.size else math.inf  # x_(u), 0-based u - 1
+    return (lo, hi)
 
 
 def stats(v, *, alpha: float = 0.2) -> dict:
@@ -55,14 +87,10 @@ def stats(v, *, alpha: float = 0.2) -> dict:
     if m == 0:
         keys = ("mean", "mean_ci95", "median", "p95", "p95_ci95", "p99", "max", "cvar")
         return dict.fromkeys(keys)
-    mean = float(np.mean(v))
-    sd = float(np.std(v, ddof=1)) if m > 1 else math.nan
     k = max(1, int(math.ceil(alpha * m)))
     return {
-        "mean": mean,
-        "mean_ci95": None
-        if m < 2
-        else (mean - Z95 * sd / math.sqrt(m), mean + Z95 * sd / math.sqrt(m)),
+        "mean": float(np.mean(v)),
+        "mean_ci95": mean_ci(v),
         "median": float(np.median(v)),
         "p95": float(np.percentile(v, 95)),
         "p95_ci95": quantile_ci(v, 0.95),
