@@ -1,44 +1,73 @@
-"""Carry tuned gains to a robot: a ROS 2 style YAML parameter file and a C header, each
-with the gains, t_d, the nominal model and golden vectors (controller inputs and the
-torques the JAX controller computes for them), so an embedded implementation can be
-checked against the simulator (docs/your_robot.md; an example C check is
-examples/smctd_check.c).
+"""Carry tuned gains to a robot: a ROS 2 parameter file (with its golden vectors in a
+second YAML file) and a C99 header with the law itself and a test main
+(wmr_jax/export_c.py), docs/your_robot.md.
 
-Golden vectors are computed in float64 from the float64 values of the gains and the
-nominal model as they are written, so a float64 firmware implementation of the same law
-should match them to round-off (about 1e-12 relative).
+Golden vectors are controller inputs and the torques the JAX controller computes for them,
+stepped as ``loop.closed_loop`` steps it (the first step, the torque limit), in float64
+from the float64 values of the gains and the nominal model as they are written: a float64
+firmware implementation of the same law matches them to round-off (about 1e-12
+relative); ``law_numpy.Law`` is the same law in plain NumPy.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import controllers as _ctrl
+from . import export_c
 from ._util import check_positive_int, check_time_step, clean_floats
 from .controllers.base import Gains, Obs, RefSample
+from .export_c import num as _num
 from .io import COORDINATES, load_gains_file, stored_settings
 from .params import RobotParams
 
-_NOMINAL_KEYS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
+FORMATS = ("yaml", "yaml-golden", "c", "c-test")
+# the ROS 2 file's names for the model: diff_drive_controller's for b and r, and the rest
+# under ``nominal`` (symbol, name, unit)
+ROS_MODEL = (("b", "wheel_separation", "m"), ("r", "wheel_radius", "m"))
+ROS_NOMINAL = (
+    ("m", "mass", "kg"),
+    ("K", "first_moment_x", "kg m, K = m (d - x_G)"),
+    ("K_y", "first_moment_y", "kg m, K_y = -m g_y"),
+    ("I", "yaw_inertia", "kg m^2, about the tracked point P"),
+    ("Iw", "wheel_inertia", "kg m^2, incl. the reflected rotor"),
+    ("d", "point_offset", "m, P ahead of the axle midpoint"),
+)
+_NODE = re.compile(r"/\*\*|/?([A-Za-z_][A-Za-z0-9_]*/)*[A-Za-z_][A-Za-z0-9_]*")
+
+
+WRAP_STEPS = {2: 1, 5: -1}  # steps whose measured heading is a full turn off (+1 / -1)
+LIMIT_STEP = 3  # the step driven past the torque limit
 
 
 def _inputs(nominal64: RobotParams, n: int, seed: int, td: float):
-    """n + 1 measured states near the consistent circle and n reference samples (float64)."""
+    """n measured states near the consistent circle and the n reference samples at the same
+    instants (float64); at WRAP_STEPS the measured heading is a full turn off (the wrap)."""
     from .paths import circle
 
     rng = np.random.default_rng(seed)
-    ref = circle().sample(nominal64, (n + 1) * td, td)
-    q_r, qd_r, qdd_r = (np.asarray(a) for a in (ref.q, ref.qd, ref.qdd))
+    ref = circle().sample(nominal64, n * td, td)
+    q_r, qd_r, qdd_r = (np.asarray(a)[:n] for a in (ref.q, ref.qd, ref.qdd))
+    scale = np.array([0.02, 0.02, 0.05, 0.3, 0.3])
     obs = []
-    for k in range(n + 1):
-        q = q_r[k] + rng.normal(size=5) * np.array([0.02, 0.02, 0.05, 0.3, 0.3])
-        qd = qd_r[k] + rng.normal(size=5) * np.array([0.02, 0.02, 0.05, 0.3, 0.3])
-        obs.append((q, qd))
-    return obs, (q_r[1 : n + 1], qd_r[1 : n + 1], qdd_r[1 : n + 1])
+    for k in range(n):
+        q = q_r[k] + rng.normal(size=5) * scale
+        q[2] += 2.0 * math.pi * WRAP_STEPS.get(k, 0)
+        obs.append((q, qd_r[k] + rng.normal(size=5) * scale))
+    return obs, (q_r, qd_r, qdd_r)
+
+
+def _push(obs, k: int, f: float):
+    """obs with step k's position off by f * (0.2 m, 0.2 m) and wheel rates by f * 2 rad/s."""
+    q, qd = (a.copy() for a in obs[k])
+    q[:2] += 0.2 * f
+    qd[3:] += np.array([2.0, -2.0]) * f
+    return obs[:k] + [(q, qd)] + obs[k + 1 :]
 
 
 def golden_vectors(
@@ -46,31 +75,42 @@ def golden_vectors(
     nominal: RobotParams,
     gains: Gains,
     td: float,
-    n: int = 4,
+    n: int = 6,
     seed: int = 0,
     *,
     sat="hard",
     alloc="weighted",
+    torque_max: float | None = None,
 ) -> dict:
-    """Inputs and outputs of ``n`` consecutive controller steps, computed in float64.
+    """Inputs and outputs of ``n`` consecutive controller steps as the closed loop runs them,
+    computed in float64 by the JAX controller.
 
-    Returns {"controller", "td", "sat", "alloc", "coordinates", "init": {q, qd, tau_prev},
-    "steps": [{q, qd, tau_prev, ref_q, ref_qd, ref_qdd, tau, state}, ...], "state_size"}:
-    ``init`` is passed to init(obs0); step k gets obs (q, qd, tau_prev = the previous step's
-    tau, zeros first) and the reference sample, and returns tau (N m) and the controller
-    state (its leaves flattened, e.g. SMC-TD's previous velocity)."""
+    As in ``loop.closed_loop``: init(obs_0) with the first step's measurement, then step k
+    gets obs (q_k, qd_k, tau_prev = the previous step's torque after the limit, zeros
+    first) and the reference sample at t_k, and its command is clipped to +-torque_max
+    (None: no limit). Step 2 (and 5) measure the heading a full turn off (+2 pi, -2 pi);
+    step 3 is pushed off the path until its command exceeds the limit on both sides
+    (one wheel above +torque_max, the other below -torque_max).
+
+    Returns {"controller", "td", "sat", "alloc", "torque_max", "coordinates", "init": {q,
+    qd, tau_prev}, "steps": [{q, qd, tau_prev, ref_q, ref_qd, ref_qdd, tau_cmd, tau,
+    state}, ...], "state_size"} (state: the controller state's leaves after the step,
+    flattened, e.g. SMC-TD's previous velocity; torque_max None or a float)."""
     td = check_time_step("td", td)
     n = check_positive_int("n", n)
+    tmax = math.inf if torque_max is None else float(torque_max)
+    if not tmax > 0:
+        raise ValueError(f"torque_max must be positive (N m), got {torque_max!r}")
     sat_name = _ctrl.saturation(sat).name
     alloc_name = _ctrl.allocation.get(alloc).name
-    nom = {k: v for k, v in nominal.to_dict().items()}
     gv = {k: np.asarray(clean_floats(np.asarray(getattr(gains, k))), float) for k in Gains._fields}
     with jax.enable_x64(True):
-        nominal64 = RobotParams(**nom)
+        nominal64 = RobotParams(**nominal.to_dict())
         g64 = Gains(*(jnp.asarray(gv[k], jnp.float64) for k in Gains._fields))
         ctrl = _ctrl.make(controller_name, nominal64, td, sat=sat, alloc=alloc)
+        ctrl = ctrl._replace(step=jax.jit(ctrl.step))
         obs, refs = _inputs(nominal64, n, seed, td)
-        steps = _steps(ctrl, g64, obs, refs, n)
+        steps = _past_limit(ctrl, g64, obs, refs, tmax)
     for s in steps:
         if not all(math.isfinite(v) for key in s for v in s[key]):
             raise ValueError(
@@ -82,29 +122,47 @@ def golden_vectors(
         "td": td,
         "sat": sat_name,
         "alloc": alloc_name,
+        "torque_max": None if math.isinf(tmax) else tmax,
         "coordinates": list(COORDINATES),
-        "init": {"q": obs[0][0].tolist(), "qd": obs[0][1].tolist(), "tau_prev": [0.0, 0.0]},
+        "init": {"q": steps[0]["q"], "qd": steps[0]["qd"], "tau_prev": [0.0, 0.0]},
         "steps": steps,
         "state_size": len(steps[0]["state"]),
     }
 
 
-def _steps(ctrl, g64, obs, refs, n: int) -> list:
-    """The ``n`` controller steps from ``obs[0]`` (float64: call with x64 enabled), each as
-    its inputs, its torque and its state's leaves, flattened."""
-    rq, rqd, rqdd = refs
+def _past_limit(ctrl, g64, obs, refs, tmax: float) -> list:
+    """``_steps`` with step LIMIT_STEP pushed off the path (doubling) until its command
+    passes both limits (no push without a limit or with fewer steps)."""
+    steps, f = _steps(ctrl, g64, obs, refs, tmax), 1.0
+    while LIMIT_STEP < len(obs) and math.isfinite(tmax) and _within(steps[LIMIT_STEP], tmax):
+        f *= 2.0
+        if f > 1e6:
+            raise ValueError(f"cannot drive a golden vector past torque_max = {tmax}")
+        steps = _steps(ctrl, g64, _push(obs, LIMIT_STEP, f), refs, tmax)
+    return steps
+
+
+def _within(step: dict, tmax: float) -> bool:
+    """Whether the step's command stays off one of the limits (+torque_max or -torque_max)."""
+    return max(step["tau_cmd"]) <= tmax or min(step["tau_cmd"]) >= -tmax
+
+
+def _steps(ctrl, g64, obs, refs, tmax: float) -> list:
+    """The controller steps over ``obs`` (float64: call with x64 enabled), each as its
+    inputs, its command, its torque after the limit and its state's leaves, flattened."""
     tau_prev = np.zeros(2)
     state = ctrl.init(Obs(jnp.asarray(obs[0][0]), jnp.asarray(obs[0][1]), jnp.zeros(2)))
-    step = jax.jit(ctrl.step)
     steps = []
-    for k in range(n):
-        q, qd = obs[k + 1]
-        tau, state = step(
+    for k, (q, qd) in enumerate(obs):
+        ref = tuple(np.asarray(r[k]) for r in refs)
+        cmd, state = ctrl.step(
             state,
             Obs(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau_prev)),
-            RefSample(jnp.asarray(rq[k]), jnp.asarray(rqd[k]), jnp.asarray(rqdd[k])),
+            RefSample(*(jnp.asarray(r) for r in ref)),
             g64,
         )
+        cmd = np.asarray(cmd, float)
+        tau = np.clip(cmd, -tmax, tmax)  # loop.closed_loop: the applied torque
         leaves = [np.ravel(np.asarray(a, float)) for a in jax.tree_util.tree_leaves(state)]
         flat = np.concatenate(leaves) if leaves else np.zeros(0)
         steps.append(
@@ -112,126 +170,108 @@ def _steps(ctrl, g64, obs, refs, n: int) -> list:
                 "q": q.tolist(),
                 "qd": qd.tolist(),
                 "tau_prev": tau_prev.tolist(),
-                "ref_q": rq[k].tolist(),
-                "ref_qd": rqd[k].tolist(),
-                "ref_qdd": rqdd[k].tolist(),
-                "tau": np.asarray(tau, float).tolist(),
+                "ref_q": ref[0].tolist(),
+                "ref_qd": ref[1].tolist(),
+                "ref_qdd": ref[2].tolist(),
+                "tau_cmd": cmd.tolist(),
+                "tau": tau.tolist(),
                 "state": flat.tolist(),
             }
         )
-        tau_prev = np.asarray(tau, float)
+        tau_prev = tau
     return steps
 
 
-def _content(gains: Gains, td: float, nominal: RobotParams, golden: dict) -> dict:
+def _content(gains: Gains, td: float, nominal: RobotParams) -> dict:
     return {
         "gains": {k: clean_floats(np.asarray(getattr(gains, k))) for k in Gains._fields},
         "td": check_time_step("td", td),
         "nominal": nominal.to_dict(),
-        "golden": golden,
     }
 
 
 # ------------------------------------------------------------------------------- YAML
-def _num(v: float) -> str:
-    """A float as YAML 1.1/1.2 both read as a double (always a '.' in the mantissa)."""
-    v = float(v)
-    if not math.isfinite(v):
-        raise ValueError(f"cannot export a non-finite value ({v})")
-    s = repr(v)
-    mant, _, exp = s.partition("e")
-    if "." not in mant:
-        mant += ".0"
-    return mant + ("e" + exp if exp else "")
-
-
 def _seq(a) -> str:
     return "[" + ", ".join(_num(v) for v in a) + "]"
+
+
+def check_node(node: str) -> str:
+    """A ROS 2 node name ('wmr_controller'), a fully qualified one ('/robot/wmr') or '/**'."""
+    if not isinstance(node, str) or not _NODE.fullmatch(node):
+        raise ValueError(
+            f"node must be a ROS 2 node name (letters, digits, '_', not starting with a "
+            f"digit; '/ns/name' or '/**' also), got {node!r}"
+        )
+    return node
 
 
 def to_yaml(
     gains: Gains, td: float, nominal: RobotParams, golden: dict, *, node: str = "wmr_controller"
 ) -> str:
-    """A ROS 2 parameter file (``node: ros__parameters: ...``); nested maps become dotted
-    parameter names (gains.lam, golden.step_0.tau, ...); every number is a double."""
-    c = _content(gains, td, nominal, golden)
+    """A ROS 2 parameter file ``node: {ros__parameters: {...}}``: controller, sat, alloc,
+    ``update_rate`` [Hz] = 1 / td, diff_drive_controller's ``wheel_separation`` and
+    ``wheel_radius``, ``torque_max`` (absent: no limit), the gains and the other model
+    parameters under ``nominal`` by name (ROS_NOMINAL). Every number is a double. ``golden``
+    (``golden_vectors``) gives the settings; its vectors go to ``to_golden_yaml``."""
+    c, node = _content(gains, td, nominal), check_node(node)
+    tmax = golden.get("torque_max")
     L = [
-        f"# wmr-jax export: {golden['controller']} gains, td, nominal model, golden vectors",
-        "# coordinates: " + ", ".join(COORDINATES),
+        f"# wmr-jax export: {golden['controller']} parameters (golden vectors: a separate file,"
+        " wmr export --format yaml-golden)",
+        "# coordinates: " + ", ".join(COORDINATES) + "; SI units",
         f"{node}:",
         "  ros__parameters:",
         f'    controller: "{golden["controller"]}"',
-        f"    td: {_num(c['td'])}",
         f'    sat: "{golden["sat"]}"',
         f'    alloc: "{golden["alloc"]}"',
-        "    coordinates: [" + ", ".join(f'"{k}"' for k in COORDINATES) + "]",
-        "    gains:",
+        f"    update_rate: {_num(1.0 / c['td'])}  # Hz, the controller runs every 1/rate s",
     ]
+    L += [f"    {name}: {_num(c['nominal'][k])}  # {unit}" for k, name, unit in ROS_MODEL]
+    L.append(
+        "    # no torque limit"
+        if tmax is None
+        else f"    torque_max: {_num(tmax)}  # N m per wheel"
+    )
+    L += ["    coordinates: [" + ", ".join(f'"{k}"' for k in COORDINATES) + "]", "    gains:"]
     L += [f"      {k}: {_seq(v)}" for k, v in c["gains"].items()]
-    L += ["    nominal:"] + [f"      {k}: {_num(v)}" for k, v in c["nominal"].items()]
-    L += [
-        "    golden:",
-        f"      n: {len(golden['steps'])}",
-        f"      state_size: {golden['state_size']}",
-    ]
-    L += [f"      init_{k}: {_seq(v)}" for k, v in golden["init"].items()]
-    for i, s in enumerate(golden["steps"]):
-        L.append(f"      step_{i}:")
-        L += [f"        {k}: {_seq(v)}" for k, v in s.items() if len(v) or k != "state"]
+    L.append("    nominal:  # the controller's model besides wheel_separation and wheel_radius")
+    L += [f"      {name}: {_num(c['nominal'][k])}  # {unit}" for k, name, unit in ROS_NOMINAL]
     return "\n".join(L) + "\n"
 
 
-# ---------------------------------------------------------------------------- C header
-def _c(v) -> str:
-    s = _num(v)
-    return s
-
-
-def _carr(name: str, rows) -> str:
-    rows = [list(r) for r in rows]
-    if len(rows) == 1:
-        return f"static const double {name}[{len(rows[0])}] = {{{', '.join(map(_c, rows[0]))}}};"
-    body = ",\n    ".join("{" + ", ".join(map(_c, r)) + "}" for r in rows)
-    return f"static const double {name}[{len(rows)}][{len(rows[0])}] = {{\n    {body}}};"
-
-
-def to_c_header(
-    gains: Gains, td: float, nominal: RobotParams, golden: dict, *, prefix: str = "WMR"
-) -> str:
-    """A C header of static const arrays (C99), with an include guard: gains, td, nominal
-    model and golden vectors (``PREFIX_GOLDEN_Q[n][5]``, ``..._TAU[n][2]``, ...)."""
-    if not prefix.isidentifier() or not prefix.isupper():
-        raise ValueError(f"prefix must be an upper-case C identifier, got {prefix!r}")
-    c = _content(gains, td, nominal, golden)
-    P, steps = prefix, golden["steps"]
+def to_golden_yaml(golden: dict) -> str:
+    """The golden vectors as a plain YAML document (not a parameter file): the settings and
+    ``steps``, a list of {q, qd, tau_prev, ref_q, ref_qd, ref_qdd, tau_cmd, tau, state}."""
+    tmax = golden.get("torque_max")
     L = [
-        f"/* wmr-jax export: {golden['controller']} gains, td, nominal model, golden vectors.",
-        "   Coordinates: " + ", ".join(COORDINATES) + "; SI units. */",
-        f"#ifndef {P}_GAINS_H",
-        f"#define {P}_GAINS_H",
-        "",
-        f"#define {P}_N_COORD 5",
-        f"#define {P}_N_GOLDEN {len(steps)}",
-        f"#define {P}_STATE_SIZE {golden['state_size']}",
-        f'static const char {P}_CONTROLLER[] = "{golden["controller"]}";',
-        f'static const char {P}_SAT[] = "{golden["sat"]}";',
-        f'static const char {P}_ALLOC[] = "{golden["alloc"]}";',
-        f"static const double {P}_TD = {_c(c['td'])};",
+        "# wmr-jax golden vectors: the law's inputs and torques, computed by the JAX controller"
+        " in float64;",
+        "# step 0 is a first step (init on its own measurement); tau = clip(tau_cmd, torque_max)",
+        f'controller: "{golden["controller"]}"',
+        f"td: {_num(golden['td'])}",
+        f'sat: "{golden["sat"]}"',
+        f'alloc: "{golden["alloc"]}"',
+        "torque_max: " + ("null" if tmax is None else _num(tmax)),
+        "coordinates: [" + ", ".join(f'"{k}"' for k in COORDINATES) + "]",
+        "steps:",
     ]
-    L += [_carr(f"{P}_{k.upper()}", [v]) for k, v in c["gains"].items()]
-    L += [
-        f"static const double {P}_NOMINAL_{k.upper()} = {_c(v)};" for k, v in c["nominal"].items()
-    ]
-    L += [_carr(f"{P}_GOLDEN_INIT_{k.upper()}", [v]) for k, v in golden["init"].items()]
-    for k in ("q", "qd", "tau_prev", "ref_q", "ref_qd", "ref_qdd", "tau"):
-        L.append(_carr(f"{P}_GOLDEN_{k.upper()}", [s[k] for s in steps]))
-    if golden["state_size"]:
-        L.append(_carr(f"{P}_GOLDEN_STATE", [s["state"] for s in steps]))
-    L += ["", f"#endif /* {P}_GAINS_H */"]
+    for s in golden["steps"]:
+        items = [(k, v) for k, v in s.items() if len(v) or k != "state"]
+        L += [("  - " if i == 0 else "    ") + f"{k}: {_seq(v)}" for i, (k, v) in enumerate(items)]
     return "\n".join(L) + "\n"
 
 
 # ----------------------------------------------------------------------- from a file
+def _torque_max(meta: dict, given):
+    """The torque limit: given, else the gains file's (``torque_max`` or ``limits.torque_max``),
+    else None (no limit)."""
+    if given is not None:
+        return float(given)
+    lim = meta.get("limits")
+    stored = lim.get("torque_max") if isinstance(lim, dict) else meta.get("torque_max")
+    return None if stored is None or not math.isfinite(float(stored)) else float(stored)
+
+
 def export_gains_file(
     gains_path,
     fmt: str,
@@ -241,17 +281,24 @@ def export_gains_file(
     td: float | None = None,
     sat=None,
     alloc=None,
-    n: int = 4,
+    n: int = 6,
     seed: int = 0,
+    node: str = "wmr_controller",
+    torque_max: float | None = None,
+    header: str = "wmr_gains.h",
 ) -> str:
-    """The YAML (``fmt='yaml'``) or C header (``fmt='c'``) text for a gains file.
+    """The text of one export of a gains file, ``fmt`` one of FORMATS: 'yaml' (the ROS 2
+    parameter file, node ``node``), 'yaml-golden' (its golden vectors), 'c' (the C header
+    with the law), 'c-test' (the C test main that includes ``header``).
 
     controller, td, sat and alloc default to the values stored in the file (schema 1); an
     argument that contradicts a stored value is refused; with neither, controller and td
     are required and sat/alloc default to 'hard'/'weighted'. ``nominal`` defaults to the
-    model stored in the file (the one the gains were tuned with), else Drishti."""
-    if fmt not in ("yaml", "c"):
-        raise ValueError(f"format must be 'yaml' or 'c', got {fmt!r}")
+    model stored in the file (the one the gains were tuned with), else Drishti;
+    ``torque_max`` [N m per wheel] to the file's (``limits.torque_max``), else no limit."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    check_node(node)
     g, meta = load_gains_file(gains_path)
     vals = stored_settings(meta, {"controller": controller, "td": td, "sat": sat, "alloc": alloc})
     vals["sat"] = vals["sat"] or "hard"
@@ -263,7 +310,20 @@ def export_gains_file(
         nominal = RobotParams.from_dict(meta["nominal"], where=f"{str(gains_path)!r} nominal")
     nominal = RobotParams.drishti() if nominal is None else nominal
     gold = golden_vectors(
-        vals["controller"], nominal, g, vals["td"], n, seed, sat=vals["sat"], alloc=vals["alloc"]
+        vals["controller"],
+        nominal,
+        g,
+        vals["td"],
+        n,
+        seed,
+        sat=vals["sat"],
+        alloc=vals["alloc"],
+        torque_max=_torque_max(meta, torque_max),
     )
-    out = to_yaml if fmt == "yaml" else to_c_header
-    return out(g, vals["td"], nominal, gold)
+    if fmt == "yaml":
+        return to_yaml(g, vals["td"], nominal, gold, node=node)
+    if fmt == "yaml-golden":
+        return to_golden_yaml(gold)
+    if fmt == "c":
+        return export_c.to_c_header(_content(g, vals["td"], nominal), gold)
+    return export_c.to_c_test(gold, header=header)

@@ -1,17 +1,28 @@
-"""wmr export: carry tuned gains to the robot as a ROS 2 parameter file or a C header, with
-golden vectors (controller inputs and the torques the JAX controller computes for them)."""
+"""wmr export: carry tuned gains to the robot: a ROS 2 parameter file and its golden
+vectors (two YAML files), or a C99 header with the law itself and a test main that checks
+it against golden vectors (controller inputs and the torques the JAX controller computes
+for them). One file per call: --format picks which (docs/your_robot.md)."""
 
 from __future__ import annotations
 
 import os
 
-from .common import named, number, positive_int
+from .common import named, number, positive_float, positive_int
+
+FORMAT_HELP = (
+    "yaml: ROS 2 parameter file; yaml-golden: its golden vectors; c: C99 header with the "
+    "SMC-TD/TDC law; c-test: C test main for that header (default: yaml)"
+)
 
 
 def add_parser(sub):
-    p = sub.add_parser("export", help="write gains as a ROS 2 YAML parameter file or a C header")
+    p = sub.add_parser(
+        "export", help="write gains as a ROS 2 parameter file or a C header with the law"
+    )
     p.add_argument("--gains", required=True, help="a gains.json written by wmr tune")
-    p.add_argument("--format", choices=("yaml", "c"), default="yaml")
+    p.add_argument(
+        "--format", choices=("yaml", "yaml-golden", "c", "c-test"), default="yaml", help=FORMAT_HELP
+    )
     named(
         p,
         "--nominal",
@@ -22,7 +33,25 @@ def add_parser(sub):
     p.add_argument(
         "--td", type=float, default=None, help="only if the gains file does not store it"
     )
-    number(p, "--vectors", positive_int, 4, "golden input/torque vectors to include (default 4)")
+    number(
+        p,
+        "--torque-max",
+        positive_float,
+        None,
+        "torque limit per wheel [N m] of the law and its golden vectors (default: the gains "
+        "file's limits.torque_max, else none)",
+    )
+    p.add_argument(
+        "--node",
+        default="wmr_controller",
+        help="ROS 2 node name of the yaml parameter file (default: wmr_controller)",
+    )
+    p.add_argument(
+        "--header",
+        default="wmr_gains.h",
+        help="the header's file name that the c-test main includes (default: wmr_gains.h)",
+    )
+    number(p, "--vectors", positive_int, 6, "golden vectors (controller steps) (default 6)")
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")
     p.set_defaults(func=run)
 
@@ -40,6 +69,9 @@ def run(args) -> int:
         controller=args.controller,
         td=args.td,
         n=args.vectors,
+        node=args.node,
+        torque_max=args.torque_max,
+        header=args.header,
     )
     if args.out is None:
         print(text, end="" if text.endswith("\n") else "\n")
