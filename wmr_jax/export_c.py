@@ -26,12 +26,12 @@ from .io import COORDINATES
 
 # float builds (-DWMR_REAL=float) against the float64 golden vectors: the error has a part
 # from rounding the inputs (1.7e-6 N m at most with torques near 1 N m) and one that grows
-# with the torque (7.2e-6 at 25 N m, 1.8e-5 at 120 N m), measured over 288 exports (three
-# robots, two gain sets, hard/smooth, weighted/literal, no limit or 5, 25, 120 N m, three
-# seeds; docs/your_robot.md). The tolerance: FLOAT_ABS + FLOAT_REL max |tau| (2.4-3.6x the
-# worst measured; FLOAT_REL is about 4 float32 epsilons)
+# with the torque carried from step to step (7.2e-6 N m at 25 N m, 3.9e-5 at 120 N m: 2.7
+# float32 epsilons of it), measured over 288 exports (three robots, two gain sets,
+# hard/smooth, weighted/literal, no limit or 5, 25, 120 N m, three seeds; docs/your_robot.md).
+# The tolerance FLOAT_ABS + FLOAT_REL max |tau| is 3-4x the worst measured at every size
 FLOAT_ABS = 5e-6
-FLOAT_REL = 5e-7
+FLOAT_REL = 1e-6
 DOUBLE_TOL = 1e-9
 LAW_CONTROLLERS = ("smctd", "tdc")
 
