@@ -24,7 +24,8 @@ from wmr_jax import law_numpy as LN
 
 G = W.gains(lam=[0.01, 2.0, 1.5, 2.0, 2.0], psi=0.3, eps=0.2)
 CC = shutil.which("gcc") or shutil.which("cc")
-C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# the flags, and stricter ones a firmware build may use (-Wconversion for float)
+C_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wconversion", "-Wshadow"]
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
 
 
@@ -228,7 +229,7 @@ def test_c_export_refuses_a_controller_without_a_c_law(tmp_path):
 
 def test_torque_limit_comes_from_the_gains_file(tmp_path):
     f = _gains_file(tmp_path, limits={"torque_max": 12.5})
-    assert "WMR_TORQUE_MAX = 12.5;" in E.export_gains_file(f, "c")
-    assert "WMR_TORQUE_MAX = 7.0;" in E.export_gains_file(f, "c", torque_max=7.0)
+    assert "WMR_TORQUE_MAX = WMR_R(12.5);" in E.export_gains_file(f, "c")
+    assert "WMR_TORQUE_MAX = WMR_R(7.0);" in E.export_gains_file(f, "c", torque_max=7.0)
     assert "WMR_HAS_TORQUE_MAX 0" in E.export_gains_file(_gains_file(tmp_path), "c")
     assert math.isclose(EC.DOUBLE_TOL, 1e-9)

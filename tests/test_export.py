@@ -140,7 +140,7 @@ def test_cli_writes_each_format_with_node_and_torque_limit(tmp_path, capsys):
     assert yaml.safe_load(out["yaml"])["base"]["ros__parameters"]["torque_max"] == 15.0
     golden = yaml.safe_load(out["yaml-golden"])
     assert len(golden["steps"]) == 5 and golden["torque_max"] == 15.0
-    assert "WMR_TORQUE_MAX = 15.0;" in out["c"] and "#define WMR_TEST_N 5" in out["c-test"]
+    assert "WMR_TORQUE_MAX = WMR_R(15.0);" in out["c"] and "#define WMR_TEST_N 5" in out["c-test"]
     assert math.isclose(max(abs(v) for s in golden["steps"] for v in s["tau"]), 15.0)
     capsys.readouterr()
     assert main(["export", "--gains", str(f), "--format", "c", "--node", "x y"]) != 0

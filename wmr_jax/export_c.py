@@ -26,10 +26,10 @@ from .io import COORDINATES
 
 # float builds (-DWMR_REAL=float) against the float64 golden vectors: the error has a part
 # from rounding the inputs (1.7e-6 N m at most with torques near 1 N m) and one that grows
-# with the torque carried from step to step (7.2e-6 N m at 25 N m, 3.9e-5 at 120 N m: 2.7
-# float32 epsilons of it), measured over 288 exports (three robots, two gain sets,
+# with the torque carried from step to step (9.7e-6 N m at 25 N m, 3.9e-5 at 120 N m: about
+# 2.7 float32 epsilons of it), measured over 324 exports (three robots, two gain sets,
 # hard/smooth, weighted/literal, no limit or 5, 25, 120 N m, three seeds; docs/your_robot.md).
-# The tolerance FLOAT_ABS + FLOAT_REL max |tau| is 3-4x the worst measured at every size
+# The tolerance FLOAT_ABS + FLOAT_REL max |tau|: the worst measured is 0.32 of it
 FLOAT_ABS = 5e-6
 FLOAT_REL = 1e-6
 DOUBLE_TOL = 1e-9
@@ -165,7 +165,8 @@ static inline void wmr_smctd_step(wmr_smctd_state *s, const double q[5], const d
 
 def _arr(name: str, values) -> str:
     """A 1-D ``static const wmr_real`` array."""
-    return f"static const wmr_real {name}[{len(values)}] = {{{', '.join(map(_num, values))}}};"
+    vals = ", ".join(f"WMR_R({_num(v)})" for v in values)
+    return f"static const wmr_real {name}[{len(values)}] = {{{vals}}};"
 
 
 def _arr2(name: str, rows) -> str:
@@ -215,13 +216,13 @@ def to_c_header(content: dict, golden: dict) -> str:
         f"#define WMR_ALLOC_WEIGHTED {int(golden['alloc'] == 'weighted')}",
         f"#define WMR_SWITCH WMR_R({_num(0.0 if golden['controller'] == 'tdc' else 1.0)})",
         f"#define WMR_HAS_TORQUE_MAX {int(tmax is not None)}",
-        f"static const wmr_real WMR_TD = {_num(check_time_step('td', c['td']))}; /* s */",
+        f"static const wmr_real WMR_TD = WMR_R({_num(check_time_step('td', c['td']))}); /* s */",
     ]
     if tmax is not None:
-        L.append(f"static const wmr_real WMR_TORQUE_MAX = {_num(tmax)}; /* N m per wheel */")
+        L.append(f"static const wmr_real WMR_TORQUE_MAX = WMR_R({_num(tmax)}); /* N m per wheel */")
     L += [_arr(f"WMR_{k.upper()}", v) for k, v in c["gains"].items()]
     L += [
-        f"static const wmr_real WMR_NOMINAL_{k.upper()} = {_num(v)};"
+        f"static const wmr_real WMR_NOMINAL_{k.upper()} = WMR_R({_num(v)});"
         for k, v in c["nominal"].items()
     ]
     L += [_LAW, "#endif /* WMR_GAINS_H */"]
