@@ -51,7 +51,14 @@ def add_parser(sub):
         default="wmr_gains.h",
         help="the header's file name that the c-test main includes (default: wmr_gains.h)",
     )
-    number(p, "--vectors", positive_int, 6, "golden vectors (controller steps) (default 6)")
+    number(
+        p,
+        "--vectors",
+        positive_int,
+        6,
+        "golden vectors, controller steps (default 6: fewer leave out the wrap at step 5, the "
+        "torque limit at step 3 below 4)",
+    )
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")
     p.set_defaults(func=run)
 
