@@ -10,6 +10,7 @@ import math
 import re
 import shutil
 import subprocess
+import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -221,10 +222,27 @@ def test_header_is_one_header_in_several_units(tmp_path):
 
 def test_c_export_refuses_a_controller_without_a_c_law(tmp_path):
     f = _gains_file(tmp_path, controller="smc")
-    for fmt in ("c", "c-test"):
+    for fmt in ("c", "c-test", "py"):
         with pytest.raises(ValueError, match="SMC-TD / TDC law"):
             E.export_gains_file(f, fmt)
     assert "gains:" in E.export_gains_file(f, "yaml")
+
+
+def test_python_export_checks_itself_and_fails_on_a_broken_law(tmp_path):
+    """--format py: the NumPy law with its golden vectors, run as a script in a fresh
+    interpreter (NumPy only: -I ignores PYTHONPATH and the working directory)."""
+    f = _gains_file(tmp_path, sat="smooth")
+    text = E.export_gains_file(f, "py", torque_max=25.0)
+    script = tmp_path / "law.py"
+    for src, rc in (
+        (text, 0),
+        (text.replace('- self.switch * g["psi"]', '+ self.switch * g["psi"]'), 1),
+    ):
+        assert src.count("self.switch * g") == 1
+        script.write_text(src)
+        out = subprocess.run([sys.executable, "-I", str(script)], capture_output=True, text=True)
+        assert out.returncode == rc, out.stdout + out.stderr
+        assert "over 6 golden steps" in out.stdout
 
 
 def test_torque_limit_comes_from_the_gains_file(tmp_path):

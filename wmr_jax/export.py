@@ -19,14 +19,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import controllers as _ctrl
-from . import export_c
+from . import export_c, export_py
 from ._util import check_positive_int, check_time_step, clean_floats
 from .controllers.base import Gains, Obs, RefSample
 from .export_c import num as _num
 from .io import COORDINATES, load_gains_file, stored_settings
 from .params import RobotParams
 
-FORMATS = ("yaml", "yaml-golden", "c", "c-test")
+FORMATS = ("yaml", "yaml-golden", "c", "c-test", "py")
 # the ROS 2 file's names for the model: diff_drive_controller's for b and r, and the rest
 # under ``nominal`` (symbol, name, unit)
 ROS_MODEL = (("b", "wheel_separation", "m"), ("r", "wheel_radius", "m"))
@@ -289,7 +289,8 @@ def export_gains_file(
 ) -> str:
     """The text of one export of a gains file, ``fmt`` one of FORMATS: 'yaml' (the ROS 2
     parameter file, node ``node``), 'yaml-golden' (its golden vectors), 'c' (the C header
-    with the law), 'c-test' (the C test main that includes ``header``).
+    with the law), 'c-test' (the C test main that includes ``header``), 'py' (the law in
+    NumPy with its golden vectors, a script that checks itself).
 
     controller, td, sat and alloc default to the values stored in the file (schema 1); an
     argument that contradicts a stored value is refused; with neither, controller and td
@@ -326,4 +327,6 @@ def export_gains_file(
         return to_golden_yaml(gold)
     if fmt == "c":
         return export_c.to_c_header(_content(g, vals["td"], nominal), gold)
+    if fmt == "py":
+        return export_py.to_python(_content(g, vals["td"], nominal), gold)
     return export_c.to_c_test(gold, header=header)

@@ -11,7 +11,8 @@ from .common import named, number, positive_float, positive_int
 
 FORMAT_HELP = (
     "yaml: ROS 2 parameter file; yaml-golden: its golden vectors; c: C99 header with the "
-    "SMC-TD/TDC law; c-test: C test main for that header (default: yaml)"
+    "SMC-TD/TDC law; c-test: C test main for that header; py: the law in NumPy with its "
+    "golden vectors, a script that checks itself (default: yaml)"
 )
 
 
@@ -21,7 +22,10 @@ def add_parser(sub):
     )
     p.add_argument("--gains", required=True, help="a gains.json written by wmr tune")
     p.add_argument(
-        "--format", choices=("yaml", "yaml-golden", "c", "c-test"), default="yaml", help=FORMAT_HELP
+        "--format",
+        choices=("yaml", "yaml-golden", "c", "c-test", "py"),
+        default="yaml",
+        help=FORMAT_HELP,
     )
     named(
         p,
