@@ -261,6 +261,16 @@ def to_golden_yaml(golden: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def to_c_header(gains: Gains, td: float, nominal: RobotParams, golden: dict) -> str:
+    """The C99 header with the law (``export_c.to_c_header``) for these gains."""
+    return export_c.to_c_header(_content(gains, td, nominal), golden)
+
+
+def to_c_test(golden: dict, *, header: str = "wmr_gains.h") -> str:
+    """The C99 test main over ``golden`` (``export_c.to_c_test``)."""
+    return export_c.to_c_test(golden, header=header)
+
+
 # ----------------------------------------------------------------------- from a file
 def _torque_max(meta: dict, given):
     """The torque limit: given, else the gains file's (``torque_max`` or ``limits.torque_max``),
@@ -326,7 +336,7 @@ def export_gains_file(
     if fmt == "yaml-golden":
         return to_golden_yaml(gold)
     if fmt == "c":
-        return export_c.to_c_header(_content(g, vals["td"], nominal), gold)
+        return to_c_header(g, vals["td"], nominal, gold)
     if fmt == "py":
         return export_py.to_python(_content(g, vals["td"], nominal), gold)
-    return export_c.to_c_test(gold, header=header)
+    return to_c_test(gold, header=header)
