@@ -122,3 +122,23 @@ def test_the_check_can_fail(tmp_path):
     p = tmp_path / "m.py"
     p.write_text("def f():\n    from tuning.cli import main\n")
     assert "tuning.cli" in _imports("tuning.studies.m", str(p), False)
+
+
+def test_every_import_of_the_packages_resolves():
+    """Each ``from X import`` of wmr_jax or tuning (function-level included) names a module
+    that exists: a module moved without its relative imports fails here, not at run time."""
+    missing = []
+    for mod, path in sorted(MODS.items()):
+        tree = ast.parse(open(path, encoding="utf-8").read())
+        base = mod if path.endswith("__init__.py") else mod.rpartition(".")[0]
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    parts = base.split(".")
+                    root = ".".join(parts[: len(parts) - node.level + 1])
+                    target = f"{root}.{node.module}" if node.module else root
+                else:
+                    target = node.module or ""
+                if target.split(".")[0] in ("wmr_jax", "tuning") and target not in MODS:
+                    missing.append(f"{mod}: from {target} import ...")
+    assert not missing, "\n".join(missing)

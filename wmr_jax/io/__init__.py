@@ -93,7 +93,7 @@ def gains_to_dict(g: Gains, /, **meta) -> dict:
     if bad:
         raise ValueError(f"gains metadata may not set {', '.join(bad)} (written by the library)")
     if "td" in meta and meta["td"] is not None:
-        from ._util import check_time_step
+        from wmr_jax._util import check_time_step
 
         meta = dict(meta, td=check_time_step("td", meta["td"]))
     if (
@@ -141,8 +141,8 @@ def _vector(path, k, v):
 def _check_settings(where: str, meta: dict) -> None:
     """The stored run settings: controller (a registered name), sat, alloc (names) and
     nominal (a robot table, RobotParams.from_dict); each may be absent or null."""
-    from . import controllers as _ctrl
-    from .params import RobotParams
+    from wmr_jax import controllers as _ctrl
+    from wmr_jax.model.params import RobotParams
 
     c = meta.get("controller")
     if c is not None and not isinstance(c, str):

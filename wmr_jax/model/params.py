@@ -109,21 +109,21 @@ class RobotParams:
         axle; if given, the COM must lie inside the wheel/caster support triangle).
         Optional string keys: name, notes. Errors are ValueErrors naming ``where`` and the key.
         """
-        from ._robot_file import params_kwargs
+        from wmr_jax.model._robot_file import params_kwargs
 
         return cls(**params_kwargs(table, where))
 
     @classmethod
     def from_toml(cls, path, *, table: str = "robot") -> "RobotParams":
         """Read the ``[table]`` (default ``[robot]``) of a TOML file (``from_dict`` format)."""
-        from ._robot_file import read_toml_table
+        from wmr_jax.model._robot_file import read_toml_table
 
         return cls.from_dict(read_toml_table(path, table), where=f"{path}: [{table}]")
 
     def to_dict(self) -> dict:
         """The fields as plain floats (unbatched parameters only); float32 fields become the
         shortest decimal that reads back to the same float32 (0.1, not 0.10000000149)."""
-        from ._util import clean_float
+        from wmr_jax._util import clean_float
 
         return {f: clean_float(getattr(self, f), f"RobotParams.{f}") + 0.0 for f in _FIELDS}
 

@@ -66,7 +66,7 @@ def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    from . import traces
+    from wmr_jax.xla import traces
 
     traces.enable(os.path.join(path, "traces"))  # and the traced programs (traces.py)
     return path
