@@ -488,9 +488,25 @@ def _distinct_cases(table) -> list:
     for sub, opts in table.items():
         for opt, cases in opts.items():
             key = (opt, repr(cases))
-            out += [_expand(sub, opt, c) for c in (cases[:1] if key in seen else cases)]
+            out += [_expand(sub, opt, c) for c in ([_telling(cases)] if key in seen else cases)]
             seen.add(key)
     return out
+
+
+def _telling(cases):
+    """The case that proves a subcommand uses the shared validator: the first whose value
+    is a well-formed number (so a plain ``type=float`` or ``int`` would accept it), else
+    the first."""
+
+    def numeric(c):
+        arg = c if isinstance(c, str) else c[0]
+        try:
+            float(arg)
+            return True
+        except (TypeError, ValueError):
+            return False
+
+    return next((c for c in cases if numeric(c)), cases[0])
 
 
 CLI_CASES = _distinct_cases(CLI_TABLE)
