@@ -14,9 +14,13 @@ Flags only take effect if set before JAX creates its CPU backend (the first comp
 A flag the user already set in ``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1``
 makes ``configure`` a no-op.
 
-``enable_compile_cache(DIR)`` turns on JAX's persistent compilation cache (opt-in; the
-CLI reads ``WMR_COMPILE_CACHE=DIR``): a second run of the same
-job loads its compiled programs instead of compiling them (docs/performance.md, 5.).
+``enable_compile_cache(DIR)`` turns on JAX's persistent compilation cache: a second run of
+the same job loads its compiled programs instead of compiling them (docs/performance.md,
+5.). The ``wmr`` command turns it on by default in ``default_cache_dir()``
+(``$XDG_CACHE_HOME/wmr-jax``, else ``~/.cache/wmr-jax``), bounded in size;
+``compile_cache_setting()`` reads ``WMR_COMPILE_CACHE`` (a directory, or ``0``/``off`` for
+none) and ``WMR_COMPILE_CACHE_MAX_MB`` (the bound, default ``DEFAULT_MAX_MB``;
+docs/tuning.md, "Compilation cache").
 
 ``host_devices(n)`` splits the CPU into ``n`` JAX devices (XLA's
 ``--xla_force_host_platform_device_count``), before JAX starts: ``evaluate`` and the tuner
@@ -42,9 +46,63 @@ def configure(environ=os.environ) -> str:
     return environ.get("XLA_FLAGS", "")
 
 
-def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
+DEFAULT_MAX_MB = 512  # the bound of the CLI's default cache (compiled + traced programs)
+OFF = ("0", "off", "false", "no", "none")
+
+
+def default_cache_dir(environ=os.environ) -> str:
+    """``$XDG_CACHE_HOME/wmr-jax`` when XDG_CACHE_HOME is set (and absolute), else
+    ``~/.cache/wmr-jax``."""
+    xdg = environ.get("XDG_CACHE_HOME", "")
+    base = xdg if os.path.isabs(xdg) else os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "wmr-jax")
+
+
+def compile_cache_setting(environ=os.environ) -> tuple[str | None, int]:
+    """(directory or None, bound in bytes) of the CLI's compilation cache, from
+    ``WMR_COMPILE_CACHE`` (unset or empty: ``default_cache_dir()``; 0/off/false/no/none:
+    no cache; else a directory) and ``WMR_COMPILE_CACHE_MAX_MB`` (a positive number of
+    MiB; default ``DEFAULT_MAX_MB``). ValueError for a bad bound."""
+    raw = environ.get("WMR_COMPILE_CACHE", "").strip()
+    mb = environ.get("WMR_COMPILE_CACHE_MAX_MB", "").strip() or str(DEFAULT_MAX_MB)
+    try:
+        max_mb = float(mb)
+    except ValueError:
+        max_mb = -1.0
+    if not max_mb > 0 or max_mb == float("inf"):
+        raise ValueError(f"WMR_COMPILE_CACHE_MAX_MB must be a positive number of MiB, got {mb!r}")
+    if raw.lower() in OFF:
+        return None, int(max_mb * 2**20)
+    return (raw or default_cache_dir(environ)), int(max_mb * 2**20)
+
+
+def prune(path: str, max_bytes: int) -> int:
+    """Delete the least recently modified files of the directory ``path`` (not its
+    subdirectories) until their total is at most ``max_bytes``; returns the bytes left."""
+    try:
+        entries = [e for e in os.scandir(path) if e.is_file(follow_symlinks=False)]
+    except OSError:
+        return 0
+    files = sorted(((e.stat().st_mtime, e.stat().st_size, e.path) for e in entries), reverse=True)
+    total = sum(f[1] for f in files)
+    while files and total > max_bytes:
+        _, size, p = files.pop()  # the oldest
+        try:
+            os.remove(p)
+            total -= size
+        except OSError:
+            pass
+    return total
+
+
+def enable_compile_cache(
+    path: str, min_compile_s: float = 0.1, max_bytes: int | None = None
+) -> str:
     """Use ``path`` (created if missing) as JAX's persistent compilation cache for every
     program that takes at least ``min_compile_s`` to compile; returns the absolute path.
+    ``max_bytes`` bounds it (None: unbounded): three quarters go to JAX's cache
+    (``jax_compilation_cache_max_size``, least recently used entries evicted), a quarter
+    to the traced programs in ``path/traces`` (the oldest pruned here).
 
     Call before the first compilation. The cache key covers the program, the JAX/jaxlib
     versions, the backend and the XLA flags, so a changed model recompiles. On CPU,
@@ -65,9 +123,14 @@ def enable_compile_cache(path: str, min_compile_s: float = 0.1) -> str:
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if max_bytes is not None:
+        jax.config.update("jax_compilation_cache_max_size", int(max_bytes) * 3 // 4)
     from . import traces
 
-    traces.enable(os.path.join(path, "traces"))  # and the traced programs (traces.py)
+    trace_dir = os.path.join(path, "traces")
+    if max_bytes is not None:
+        prune(trace_dir, int(max_bytes) // 4)
+    traces.enable(trace_dir)  # and the traced programs (traces.py)
     return path
 
 

@@ -62,17 +62,23 @@ def set_precision(dtype: str | None) -> None:
     jax.config.update("jax_enable_x64", dtype == "float64")
 
 
+def _compile_cache() -> str | None:
+    """The persistent compilation cache, on by default in the user's cache directory
+    (``wmr_jax.xla.compile_cache_setting``: WMR_COMPILE_CACHE=DIR elsewhere, =0 or off
+    for none; docs/tuning.md, "Compilation cache")."""
+    from wmr_jax.xla import compile_cache_setting, enable_compile_cache
+
+    path, max_bytes = compile_cache_setting(os.environ)
+    return None if path is None else enable_compile_cache(path, max_bytes=max_bytes)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
     try:
         set_precision(getattr(args, "dtype", None))
-        cache = os.environ.get("WMR_COMPILE_CACHE") or None  # docs/performance.md, 5.
-        if cache:
-            from wmr_jax.xla import enable_compile_cache
-
-            enable_compile_cache(cache)
+        _compile_cache()
         return int(args.func(args) or 0)
     except (ValueError, OSError, UsageError) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

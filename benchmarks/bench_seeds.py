@@ -1,0 +1,159 @@
+"""Tuner configurations over seeds, each judged on one Monte-Carlo yardstick.
+
+    python benchmarks/bench_seeds.py --configs old,new,cma [--seeds 0,1,2,3,4]
+                                     [--mc-n 256] [--mc-seed 4242] [--jsonl FILE]
+
+Every configuration runs ``tuning.tune`` (the configuration objects ``wmr tune`` builds
+from its command line, with the changes the configuration names) for each seed in one
+Python process (compiled programs are shared), then scores the tuned gains with the
+yardstick of issue 25, ``wmr montecarlo --gains G --n 256 --seed 4242`` (the same
+``tuning.studies.montecarlo`` study, hard saturation, the default distribution): the mean
+avg path error over the scenarios that finished. One JSON line per run goes to ``--jsonl``
+(partial results survive an interrupted sweep); the table gives per-seed values and the
+median, min, max and max/min over seeds. Timings on a shared machine are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import sys
+import time
+
+
+def configs():
+    """name -> (tune-kwargs transform). Each gets the ``wmr tune`` defaults first."""
+    from tuning import tuners
+
+    def old(cfg):  # the pre-issue-25 default: Adam on 16 fixed scenarios
+        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=120))
+
+    def new(cfg):  # this version's default (whatever wmr tune builds)
+        return cfg
+
+    def cma(cfg):
+        return dict(cfg, tuner=tuners.CMA(), stopping=dataclasses.replace(cfg["stopping"]))
+
+    def no_early(cfg):  # old Adam, all 120 steps scored, no early stopping
+        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=120, patience=10**6))
+
+    def no_guard(cfg):
+        return dict(cfg, tuner=tuners.Adam(spike=0), stopping=tuners.Stopping(steps=120))
+
+    return {"old": old, "new": new, "cma": cma, "no_early": no_early, "no_guard": no_guard}
+
+
+def base_config(seed: int, extra: list[str]):
+    from tuning.cli import build_parser
+    from tuning.cli.tune import build
+
+    args = build_parser().parse_args(
+        ["tune", "--seed", str(seed), "--out", "/tmp/unused", "--quiet", "--no-plots"] + extra
+    )
+    cfg = build(args)
+    return dict(cfg, run=dataclasses.replace(cfg["run"], out=None, stress=None, progress=False))
+
+
+def yardstick(gains, n: int, seed: int) -> dict:
+    """``wmr montecarlo --gains G --n N --seed SEED`` as a study (no files)."""
+    import jax
+
+    import wmr_jax
+    from tuning.studies import montecarlo as MC
+
+    path = wmr_jax.make_problem().t_final
+    study = MC.Study(
+        gains=MC.gains_tuple(gains),
+        n=n,
+        seed=seed,
+        dist=dataclasses.replace(wmr_jax.Distribution(), t_final=float(path)),
+        dtype="float64" if jax.config.jax_enable_x64 else "float32",
+    )
+    s = MC.run_study(study, None, progress=False, sens_n=0, plots=False)
+    return {"mc_mean_mm": s["avg_path_err_mm"]["mean"], "mc_diverged": s["diverged"]}
+
+
+def one(name, transform, seed, extra, mc_n, mc_seed) -> dict:
+    from tuning import tune
+
+    cfg = transform(base_config(seed, extra))
+    t0 = time.perf_counter()
+    res = tune(**cfg)
+    wall = time.perf_counter() - t0
+    rep = res.report
+    hist = res.history
+    best = rep["heldout_loss_tuned"]
+    tv_d = rep["test_default"]["torque_tv"]["mean"]
+    tv_t = rep["test_tuned"]["torque_tv"]["mean"]
+    row = {
+        "config": name,
+        "seed": seed,
+        "steps_done": rep["steps_done"],
+        "stop": rep["stop_reason"],
+        "best_heldout": best,
+        "best_step": _best_step(hist, best),
+        "tune_s": rep["wall_clock_s"],
+        "total_s": wall,
+        "test_factor": rep["improvement"]["factor"],
+        "test_tv_ratio": tv_t / tv_d,
+    }
+    row.update(yardstick(res.gains, mc_n, mc_seed))
+    return row
+
+
+def _best_step(hist, best):
+    import numpy as np
+
+    col = hist[:, 2]
+    hit = np.flatnonzero(np.isclose(col, best))
+    return int(hist[hit[0], 0]) if hit.size else -1
+
+
+def table(rows):
+    by = {}
+    for r in rows:
+        by.setdefault(r["config"], []).append(r)
+    out = [f"{'config':10s}{'seeds':>8s}  per-seed MC mean [mm]" + " " * 24 + "median  max/min"]
+    for name, rs in by.items():
+        v = [r["mc_mean_mm"] for r in rs]
+        seeds = ",".join(str(r["seed"]) for r in rs)
+        per = " ".join(f"{x:6.3f}" for x in v)
+        out.append(
+            f"{name:10s}{seeds:>8s}  {per:44s}{statistics.median(v):7.3f}{max(v) / min(v):8.2f}"
+        )
+    return "\n".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--configs", default="old,new,cma")
+    ap.add_argument("--seeds", default="0,1,2,3,4")
+    ap.add_argument("--mc-n", type=int, default=256)
+    ap.add_argument("--mc-seed", type=int, default=4242)
+    ap.add_argument("--jsonl", default=None)
+    ap.add_argument("--extra", default="", help="extra wmr tune flags, e.g. '--train-sat smooth'")
+    args = ap.parse_args(argv)
+    from tuning.cli.common import host_devices
+
+    with host_devices(None, default=2):  # as wmr tune on this machine
+        import jax
+
+        jax.local_device_count()
+    known = configs()
+    rows = []
+    for name in args.configs.split(","):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            row = one(name, known[name], seed, args.extra.split(), args.mc_n, args.mc_seed)
+            rows.append(row)
+            print(json.dumps(row), file=sys.stderr, flush=True)
+            if args.jsonl:
+                with open(args.jsonl, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
