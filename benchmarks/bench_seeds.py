@@ -42,7 +42,23 @@ def configs():
     def no_guard(cfg):
         return dict(cfg, tuner=tuners.Adam(spike=0), stopping=tuners.Stopping(steps=120))
 
-    return {"old": old, "new": new, "cma": cma, "no_early": no_early, "no_guard": no_guard}
+    def rs_ema(cfg):  # fresh batch every step, averaged iterate, decaying step
+        t = tuners.Adam(resample=1, ema=0.9, spike=2.0, lr_end=0.1)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_only(cfg):  # fresh batch every step, no averaging
+        t = tuners.Adam(resample=1, spike=2.0, lr_end=0.1)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    return {
+        "old": old,
+        "new": new,
+        "cma": cma,
+        "no_early": no_early,
+        "no_guard": no_guard,
+        "rs_ema": rs_ema,
+        "rs_only": rs_only,
+    }
 
 
 def base_config(seed: int, extra: list[str]):
@@ -75,7 +91,37 @@ def yardstick(gains, n: int, seed: int) -> dict:
     return {"mc_mean_mm": s["avg_path_err_mm"]["mean"], "mc_diverged": s["diverged"]}
 
 
-def one(name, transform, seed, extra, mc_n, mc_seed) -> dict:
+def trajectory(res, cfg, n: int, every: int) -> list:
+    """The iterates at steps 0, every, 2 every, ... scored on ``n`` fresh scenarios of the
+    tuning distribution (indices from 10**6, hard saturation): the population loss the
+    training and held-out losses estimate. Rows: step, train, held-out, fresh-n loss."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import wmr_jax
+    from tuning.tuners.objective import value
+
+    sc = cfg["scenarios"]
+    problem = cfg["problem"].with_spec(sat="hard")
+    dist = sc.resolve(problem.t_final)
+    key = wmr_jax.distributions.index_array(np.arange(10**6, 10**6 + n))
+    batch = wmr_jax.distributions.sample(dist, jax.random.PRNGKey(sc.seed), key)[0]
+    problem = problem.with_slots(batch).for_batch(batch)
+    param = cfg["search"].parameterization(problem.spec.controller)
+    obj = cfg["objective"]
+    m0, st0 = wmr_jax.evaluate(problem, param.base, batch)
+    h = res.history
+    rows = []
+    for r in h[:: max(1, every)]:
+        z = jnp.asarray(r[7:], jnp.float32)
+        m, st = wmr_jax.evaluate(problem, param.to_gains(z), batch)
+        tv = float(np.mean(m["torque_tv"]) / np.mean(m0["torque_tv"]))
+        rows.append([float(r[0]), float(r[1]), float(r[2]), value(obj, m, st, m0["torque_tv"]), tv])
+    return rows
+
+
+def one(name, transform, seed, extra, mc_n, mc_seed, traj=0) -> dict:
     from tuning import tune
 
     cfg = transform(base_config(seed, extra))
@@ -100,6 +146,9 @@ def one(name, transform, seed, extra, mc_n, mc_seed) -> dict:
         "test_tv_ratio": tv_t / tv_d,
     }
     row.update(yardstick(res.gains, mc_n, mc_seed))
+    row["history"] = res.history[:, :4].tolist()
+    if traj:
+        row["trajectory"] = trajectory(res, cfg, traj, 5)
     return row
 
 
@@ -133,6 +182,7 @@ def main(argv=None):
     ap.add_argument("--mc-n", type=int, default=256)
     ap.add_argument("--mc-seed", type=int, default=4242)
     ap.add_argument("--jsonl", default=None)
+    ap.add_argument("--traj", type=int, default=0, help="score iterates on N fresh scenarios")
     ap.add_argument("--extra", default="", help="extra wmr tune flags, e.g. '--train-sat smooth'")
     args = ap.parse_args(argv)
     from tuning.cli.common import host_devices
@@ -145,9 +195,12 @@ def main(argv=None):
     rows = []
     for name in args.configs.split(","):
         for seed in (int(s) for s in args.seeds.split(",")):
-            row = one(name, known[name], seed, args.extra.split(), args.mc_n, args.mc_seed)
+            row = one(
+                name, known[name], seed, args.extra.split(), args.mc_n, args.mc_seed, args.traj
+            )
             rows.append(row)
-            print(json.dumps(row), file=sys.stderr, flush=True)
+            short = {k: v for k, v in row.items() if k not in ("history", "trajectory")}
+            print(json.dumps(short), file=sys.stderr, flush=True)
             if args.jsonl:
                 with open(args.jsonl, "a") as f:
                     f.write(json.dumps(row) + "\n")

@@ -35,6 +35,7 @@ from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
 from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
+from .tuners import stochastic as _stoch
 from .tuners.base import Context
 from .tuners.harness import HISTORY_COLUMNS
 from .tuners.harness import run as run_harness
@@ -252,15 +253,27 @@ def _tune(
     problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
     train, heldout, test = scenarios.batches(problem.t_final)
-    # one slot layout (Spec.slots) for all three batches: one evaluation program for all
-    problem = problem.with_slots(train, heldout, test).for_batch(train)
+    k_res = getattr(tuner, "resample", 0)  # fresh training batches (tuners/stochastic.py)
+    pool = _stoch.draw_pool(scenarios, problem.t_final, _stoch.pool_size(steps, k_res or steps))
+    extra = () if pool is None else (pool,)
+    # one slot layout (Spec.slots) for all the batches: one evaluation program for all
+    problem = problem.with_slots(train, heldout, test, *extra).for_batch(train)
+    if pool is not None:  # the model flags (noise, actuator) every training batch needs
+        s = problem.for_batch(pool).spec
+        problem = problem.with_spec(
+            noise=problem.spec.noise or s.noise, actuator=problem.spec.actuator or s.actuator
+        )
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
-    if jax.process_count() > 1:  # data-parallel loss and gradient over all processes
-        train_d = train_d._replace(batch=_dist.shard_batch(train_d.batch))
-    else:  # over this process's devices, when there are several (wmr_jax.xla.host_devices)
-        train_d = train_d._replace(batch=wmr_jax.spread(train_d.batch))
-    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed)
+    # data-parallel loss and gradient over all processes, else over this process's
+    # devices when there are several (wmr_jax.xla.host_devices)
+    place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
+    train_d = train_d._replace(batch=place(train_d.batch))
+    sampler = None
+    if k_res:  # one chatter reference for every batch: the held-out mean (stochastic.py)
+        ref = None if heldout_d.tv_ref is None else float(np.mean(heldout_d.tv_ref))
+        sampler = _stoch.Sampler(train_d, pool, ref, place)
+    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
     z0 = np.asarray(param.from_gains(param.base))
 
     def heldout_loss(z):

@@ -77,6 +77,7 @@ class Context(NamedTuple):
     train: Any  # objective.Data (the training batch and its references)
     steps: int
     seed: int
+    sampler: Any = None  # stochastic.Sampler: training batch j (resampling tuners)
 
 
 def finite(*xs):

@@ -27,6 +27,7 @@ from wmr_jax.traces import reusable
 
 from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong
 from .objective import z_loss
+from .stochastic import ema_update
 
 
 # ----------------------------------------------------------------------------------- Adam
@@ -76,6 +77,8 @@ class Adam:
     warmup: int = 5  # linear warm-up steps
     lr_end: float = 1.0  # cosine decay to lr * lr_end (1: constant after warm-up)
     clip_norm: float = 100.0  # global-norm gradient clip (loss is in mm)
+    resample: int = 0  # fresh training scenarios every this many steps (0: one fixed batch)
+    ema: float = 0.0  # held-out candidate: the average of the iterates with this decay (0: z)
     name: ClassVar[str] = "adam"
     default_steps: ClassVar[int] = 120
     gradient: ClassVar[bool] = True
@@ -88,6 +91,10 @@ class Adam:
         if not 0 < self.lr_end <= 1:
             raise ValueError(f"Adam.lr_end must be in (0, 1], got {self.lr_end}")
         _positive_int("Adam", "warmup", self.warmup, lo=0)
+        _positive_int("Adam", "resample", self.resample, lo=0)
+        e = self.ema
+        if isinstance(e, bool) or not isinstance(e, (int, float)) or not 0 <= e < 1:
+            raise ValueError(f"Adam.ema must be in [0, 1), got {e!r}")
 
     def build(self, ctx: Context) -> "_AdamRun":
         return _AdamRun(self, ctx)
@@ -98,9 +105,12 @@ class _GradientRun:
         self.cfg, self.ctx, self.opt, self.n = cfg, ctx, opt, ctx.train.n
         self.name = cfg.name
 
-    def _args(self):
+    def _args(self, k: int = 0):
+        """The step's arguments; with ``resample`` its training batch (stochastic.py)."""
         c = self.ctx
-        return c.problem, c.param, c.objective, c.train
+        k_res = getattr(self.cfg, "resample", 0)
+        data = c.sampler(k // k_res) if k_res and c.sampler is not None else c.train
+        return c.problem, c.param, c.objective, data
 
     def _placed(self, state):
         """The iterate and optimiser state placed as the step's outputs are (replicated
@@ -149,6 +159,7 @@ class _AdamRun(_GradientRun):
     def init(self, z0):
         z0 = jnp.asarray(z0)
         guard = {"best_f": math.inf, "best_z": np.asarray(z0), "scale": 1.0, "rollbacks": 0}
+        guard.update(ema_m=np.zeros(np.shape(z0)), ema_t=0, ema_f=math.inf)
         return z0, z0, strong(self.opt.init(z0)), guard
 
     def step(self, state, k):
@@ -156,20 +167,45 @@ class _AdamRun(_GradientRun):
         z, prev, opt_state = self._placed((z, prev, opt_state))
         lr = jnp.asarray(float(self._lrs[k]) * guard["scale"], z.dtype)
         z1, prev1, s1, v, gn, ok = _adam_step(
-            z, prev, opt_state, lr, *self._args(), clip_norm=self.cfg.clip_norm
+            z, prev, opt_state, lr, *self._args(k), clip_norm=self.cfg.clip_norm
         )
         ok, v = bool(ok), float(v)
-        guard = dict(guard)
-        spike = self.cfg.spike
-        if ok and spike and math.isfinite(guard["best_f"]) and v > spike * guard["best_f"]:
-            zb = jnp.asarray(guard["best_z"], z.dtype)
-            guard.update(scale=0.5 * guard["scale"], rollbacks=guard["rollbacks"] + 1)
-            z1, prev1, s1 = zb, zb, strong(self.opt.init(zb))
-        elif ok and v < guard["best_f"]:
-            guard.update(best_f=v, best_z=np.asarray(z))
+        guard, z1, prev1, s1 = self._guard(dict(guard), ok, v, z, z1, prev1, s1)
+        cand = np.asarray(z)
+        if self.cfg.ema and ok:
+            m, t, cand = ema_update(guard["ema_m"], guard["ema_t"], z, self.cfg.ema)
+            guard.update(ema_m=m, ema_t=t)
+        elif self.cfg.ema:
+            cand = guard["ema_m"] / (1.0 - self.cfg.ema ** guard["ema_t"])
         return (z1, prev1, s1, guard), StepInfo(
-            np.asarray(z), v if ok else math.nan, float(gn), self.n, 1, 0 if ok else 1
+            cand.astype(np.asarray(z).dtype),
+            v if ok else math.nan,
+            float(gn),
+            self.n,
+            1,
+            0 if ok else 1,
         )
+
+    def _guard(self, guard, ok, v, z, z1, prev1, s1):
+        """The divergence guard. On one fixed batch the reference is the best training
+        loss; with ``resample`` (a new batch's loss is not comparable with the best of
+        others) it is the running average of the training losses (decay 0.9), and a
+        rollback returns to the averaged iterate when there is one."""
+        spike, resampled = self.cfg.spike, bool(self.cfg.resample)
+        ref = guard["ema_f"] if resampled else guard["best_f"]
+        if ok and spike and math.isfinite(ref) and v > spike * ref:
+            zb = guard["best_z"]
+            if resampled and self.cfg.ema and guard["ema_t"]:
+                zb = guard["ema_m"] / (1.0 - self.cfg.ema ** guard["ema_t"])
+            zb = jnp.asarray(zb, z.dtype)
+            guard.update(scale=0.5 * guard["scale"], rollbacks=guard["rollbacks"] + 1)
+            return guard, zb, zb, strong(self.opt.init(zb))
+        if ok and v < guard["best_f"]:
+            guard.update(best_f=v, best_z=np.asarray(z))
+        if ok:
+            f = guard["ema_f"]
+            guard["ema_f"] = v if not math.isfinite(f) else 0.9 * f + 0.1 * v
+        return guard, z1, prev1, s1
 
     def to_arrays(self, state):
         d = super().to_arrays(state)
@@ -179,6 +215,9 @@ class _AdamRun(_GradientRun):
             g_best_z=g["best_z"],
             g_scale=g["scale"],
             g_rollbacks=g["rollbacks"],
+            g_ema_m=g["ema_m"],
+            g_ema_t=g["ema_t"],
+            g_ema_f=g["ema_f"],
         )
         return d
 
@@ -191,6 +230,9 @@ class _AdamRun(_GradientRun):
             "best_z": np.asarray(d["g_best_z"]),
             "scale": float(d["g_scale"]),
             "rollbacks": int(d["g_rollbacks"]),
+            "ema_m": np.asarray(d["g_ema_m"], float),
+            "ema_t": int(d["g_ema_t"]),
+            "ema_f": float(d["g_ema_f"]),
         }
         if math.isnan(g["best_f"]) or g["best_f"] == -math.inf:
             raise ValueError(f"m_g_best_f must be a loss or inf, got {g['best_f']}")
@@ -198,6 +240,8 @@ class _AdamRun(_GradientRun):
             raise ValueError(f"m_g_best_z must be {z.shape} finite numbers")
         if not (math.isfinite(g["scale"]) and g["scale"] > 0):
             raise ValueError(f"m_g_scale must be a positive step-size factor, got {g['scale']}")
+        if g["ema_t"] < 0 or not np.all(np.isfinite(g["ema_m"])) or math.isnan(g["ema_f"]):
+            raise ValueError("m_g_ema_*: the iterate average must be finite, its count >= 0")
         if g["rollbacks"] < 0:
             raise ValueError(f"m_g_rollbacks must be >= 0, got {g['rollbacks']}")
         return z, prev, s, g

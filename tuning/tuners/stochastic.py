@@ -1,0 +1,81 @@
+"""Stochastic optimisation of the distribution's risk: fresh training scenarios every few
+steps, and the averaged iterate (docs/tuning.md, "Why the answer depended on the seed").
+
+A fixed batch of 16 scenarios makes the tuned gains those of 16 draws: the training loss
+keeps falling while the held-out loss swings, and which iterate early stopping keeps
+depends on the seed. With ``Adam(resample=K)`` step k trains on batch ``k // K`` of a
+pool drawn once from the same seeded sequence as the three batches of ``tune`` (scenario
+indices after the test batch's, so disjoint from held-out and test; batch 0 is the
+training batch itself), so the gradient is an unbiased estimate of the gradient of the
+distribution's mean loss. With ``Adam(ema=beta)`` the candidate the harness scores on the
+held-out batch (and returns) is the bias-corrected exponential moving average of the
+iterates, ``m_k / (1 - beta^k)`` with ``m_k = beta m_{k-1} + (1 - beta) z_k``, which
+averages out the batch-to-batch noise of the steps.
+
+With resampling, the chatter budget's reference is one number for every training batch:
+the starting gains' mean torque TV on the held-out batch (hard saturation), the same
+constraint the stress report checks on the test batch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wmr_jax import distributions as _dists
+
+from .objective import Data
+
+
+def pool_size(steps: int, resample: int) -> int:
+    """Batches a run of ``steps`` steps uses when it resamples every ``resample`` steps."""
+    return max(1, math.ceil(steps / resample))
+
+
+def draw_pool(scenarios, t_final: float, n_batches: int):
+    """Batches 1 .. n_batches-1 of the pool as one Batch of (n_batches - 1) * n_train
+    scenarios (None when n_batches is 1): the scenarios after the test batch's in the
+    sequence of ``scenarios`` (``Scenarios``)."""
+    if n_batches <= 1:
+        return None
+    start = scenarios.n_train + scenarios.n_heldout + scenarios.test_size
+    n = (n_batches - 1) * scenarios.n_train
+    _dists.check_index_range(start, n)
+    dist, key = scenarios.resolve(t_final), jax.random.PRNGKey(scenarios.seed)
+    robot = scenarios.robot.validate() if scenarios.robot is not None else None
+    idx = _dists.index_array(np.arange(start, start + n))
+    return jax.tree_util.tree_map(np.asarray, _dists.sample(dist, key, idx, robot)[0])
+
+
+class Sampler:
+    """Training batch j of a run: batch 0 is ``train`` (a Data), batch j >= 1 the j-th
+    slice of ``pool``, each with the constant chatter reference ``tv_ref_mean`` (None: no
+    budget) and placed by ``place`` (a Batch -> Batch, e.g. ``wmr_jax.spread``)."""
+
+    def __init__(self, train: Data, pool, tv_ref_mean, place):
+        self.n, self.pool, self.place = train.n, pool, place
+        self.ref = None if tv_ref_mean is None else np.full(self.n, float(tv_ref_mean))
+        self.first = Data(train.batch, None if self.ref is None else jnp.asarray(self.ref))
+        self._j, self._data = 0, self.first
+
+    def __call__(self, j: int) -> Data:
+        if j == self._j:
+            return self._data
+        if j == 0 or self.pool is None:
+            data = self.first
+        else:
+            i = (j - 1) % (self.pool.n // self.n)
+            batch = self.pool.take(np.arange(i * self.n, (i + 1) * self.n))
+            data = Data(self.place(batch), None if self.ref is None else jnp.asarray(self.ref))
+        self._j, self._data = j, data
+        return data
+
+
+def ema_update(m, t: int, z, beta: float):
+    """(m', t', the bias-corrected average) after averaging in iterate ``z``."""
+    m = beta * np.asarray(m, float) + (1.0 - beta) * np.asarray(z, float)
+    t = t + 1
+    return m, t, m / (1.0 - beta**t)
