@@ -33,8 +33,11 @@ def configs():
     def new(cfg):  # this version's default (whatever wmr tune builds)
         return cfg
 
-    def cma(cfg):
-        return dict(cfg, tuner=tuners.CMA(), stopping=dataclasses.replace(cfg["stopping"]))
+    def cma(cfg):  # CMA-ES as wmr tune --method cma runs it (early stopping)
+        return dict(cfg, tuner=tuners.CMA(), stopping=tuners.Stopping())
+
+    def cma_eq(cfg):  # CMA-ES for BUDGET_S seconds of tuning, no early stopping
+        return dict(cfg, tuner=tuners.CMA(), stopping=_budget())
 
     def no_early(cfg):  # old Adam, all 120 steps scored, no early stopping
         return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=120, patience=10**6))
@@ -50,15 +53,34 @@ def configs():
         t = tuners.Adam(resample=1, spike=2.0, lr_end=0.1)
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
+    def rs_b(cfg):  # constant step after warm-up, guard at 3x the running loss
+        t = tuners.Adam(resample=1, ema=0.9, spike=3.0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_c(cfg):  # a larger step, decaying to 0.3x
+        t = tuners.Adam(lr=0.2, resample=1, ema=0.9, spike=3.0, lr_end=0.3)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
     return {
+        "rs_b": rs_b,
+        "rs_c": rs_c,
         "old": old,
         "new": new,
         "cma": cma,
+        "cma_eq": cma_eq,
         "no_early": no_early,
         "no_guard": no_guard,
         "rs_ema": rs_ema,
         "rs_only": rs_only,
     }
+
+
+def _budget():
+    import os
+
+    from tuning import tuners
+
+    return tuners.Stopping(steps=10**6, patience=10**6, budget_s=float(os.environ["BUDGET_S"]))
 
 
 def base_config(seed: int, extra: list[str]):

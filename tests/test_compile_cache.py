@@ -44,6 +44,26 @@ def test_prune_removes_the_oldest_files_first(tmp_path):
     assert xla.prune(str(tmp_path / "missing"), 10) == 0
 
 
+def test_opening_the_cache_prunes_it_to_its_bound(tmp_path):
+    """Compiled programs over 3/4 of the bound and traces over 1/4 are pruned, oldest
+    first, when the cache is opened (a subprocess: the cache is process-wide)."""
+    (tmp_path / "traces").mkdir()
+    for i in range(4):
+        for name in (f"jit_f{i}-cache", f"traces/t{i}.bin"):
+            p = tmp_path / name
+            p.write_bytes(b"x" * 1000)
+            os.utime(p, (1000 + i, 1000 + i))
+    code = f"from wmr_jax import xla; xla.enable_compile_cache({str(tmp_path)!r}, max_bytes=4000)"
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert sorted(os.listdir(tmp_path)) == [
+        "jit_f1-cache",
+        "jit_f2-cache",
+        "jit_f3-cache",
+        "traces",
+    ]
+    assert os.listdir(tmp_path / "traces") == ["t3.bin"]
+
+
 def test_cli_turns_it_on_bounded_in_the_user_cache_dir(tmp_path):
     """A ``wmr`` process with no setting uses $XDG_CACHE_HOME/wmr-jax with JAX's size
     bound; WMR_COMPILE_CACHE=off leaves JAX's cache unset."""
@@ -56,7 +76,8 @@ def test_cli_turns_it_on_bounded_in_the_user_cache_dir(tmp_path):
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
     ).stdout.split()
     want = str(tmp_path / "wmr-jax")
-    assert out == [want, want, str(xla.DEFAULT_MAX_MB * 2**20 * 3 // 4)]
+    bound = str(xla.DEFAULT_MAX_MB * 2**20 * 3 // 4) if xla._has_filelock() else "-1"
+    assert out == [want, want, bound]
     assert os.path.isdir(os.path.join(want, "traces"))
     env["WMR_COMPILE_CACHE"] = "off"
     out = subprocess.run(

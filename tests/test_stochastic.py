@@ -39,6 +39,7 @@ def test_pool_batches_are_the_indexed_samplers_next_scenarios():
     t = 3.0
     train, _, _ = sc.batches(t)
     assert S.pool_size(7, 2) == 4 and S.pool_size(3, 5) == 1
+    assert S.pool_size(10**6, 1) == S.MAX_POOL
     assert S.draw_pool(sc, t, 1) is None
     pool = S.draw_pool(sc, t, 4)  # batches 1..3: scenarios 6..11 of the sequence
     assert pool.n == 6

@@ -95,14 +95,26 @@ def prune(path: str, max_bytes: int) -> int:
     return total
 
 
+def _has_filelock() -> bool:
+    try:
+        import filelock  # noqa: F401
+
+        return True
+    except ImportError:
+        return False
+
+
 def enable_compile_cache(
     path: str, min_compile_s: float = 0.1, max_bytes: int | None = None
 ) -> str:
     """Use ``path`` (created if missing) as JAX's persistent compilation cache for every
     program that takes at least ``min_compile_s`` to compile; returns the absolute path.
-    ``max_bytes`` bounds it (None: unbounded): three quarters go to JAX's cache
-    (``jax_compilation_cache_max_size``, least recently used entries evicted), a quarter
-    to the traced programs in ``path/traces`` (the oldest pruned here).
+    ``max_bytes`` bounds it (None: unbounded): three quarters go to JAX's compiled
+    programs, a quarter to the traced programs in ``path/traces``, each pruned here to
+    its share (the least recently written files first) when the cache is opened; with
+    the ``filelock`` package, JAX also evicts its least recently used entries while it
+    runs (``jax_compilation_cache_max_size``, which without ``filelock`` makes JAX refuse
+    to read the cache, so it is only set then).
 
     Call before the first compilation. The cache key covers the program, the JAX/jaxlib
     versions, the backend and the XLA flags, so a changed model recompiles. On CPU,
@@ -124,7 +136,9 @@ def enable_compile_cache(
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     if max_bytes is not None:
-        jax.config.update("jax_compilation_cache_max_size", int(max_bytes) * 3 // 4)
+        prune(path, int(max_bytes) * 3 // 4)
+        if _has_filelock():
+            jax.config.update("jax_compilation_cache_max_size", int(max_bytes) * 3 // 4)
     from . import traces
 
     trace_dir = os.path.join(path, "traces")

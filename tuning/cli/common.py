@@ -46,6 +46,13 @@ def nonneg_float(name):
     )
 
 
+def unit_float(name):
+    """A number in [0, 1)."""
+    return _converter(
+        name, float, "a number", lambda v, s: None if 0 <= v < 1 else f"in [0, 1), got {s}"
+    )
+
+
 def positive_int(name, minimum=1, maximum=None):
     def problem(v, s):
         if v < minimum:

@@ -17,6 +17,7 @@ from .common import (
     positive_float,
     positive_int,
     robots,
+    unit_float,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
@@ -109,6 +110,21 @@ def _search_args(p):
     p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
     p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
     number(p, "--lr", positive_float, None, "Adam step size in log-gain units (default 0.1)")
+    number(
+        p,
+        "--resample",
+        positive_int,
+        None,
+        "Adam: fresh training scenarios every K steps (default 1; 0: one fixed batch)",
+        minimum=0,
+    )
+    number(
+        p,
+        "--ema",
+        unit_float,
+        None,
+        "Adam: score and return the average of the iterates with this decay (0: the iterate)",
+    )
     number(p, "--popsize", positive_int)
     number(
         p,
@@ -157,6 +173,8 @@ def _tuner(args):
     hyper = {}
     for a, k, methods in (
         ("lr", "lr", ("adam",)),
+        ("resample", "resample", ("adam",)),
+        ("ema", "ema", ("adam",)),
         ("popsize", "popsize", ("cma", "random", "grid")),
     ):
         v = getattr(args, a)

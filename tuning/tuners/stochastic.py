@@ -29,10 +29,13 @@ from wmr_jax import distributions as _dists
 
 from .objective import Data
 
+MAX_POOL = 128  # batches drawn at most; a longer run cycles through them
+
 
 def pool_size(steps: int, resample: int) -> int:
-    """Batches a run of ``steps`` steps uses when it resamples every ``resample`` steps."""
-    return max(1, math.ceil(steps / resample))
+    """Batches a run of ``steps`` steps uses when it resamples every ``resample`` steps
+    (at most ``MAX_POOL``)."""
+    return max(1, min(MAX_POOL, math.ceil(steps / resample)))
 
 
 def draw_pool(scenarios, t_final: float, n_batches: int):
