@@ -27,8 +27,10 @@ def configs():
     """name -> (tune-kwargs transform). Each gets the ``wmr tune`` defaults first."""
     from tuning import tuners
 
+    fixed = tuners.Adam(resample=0, ema=0.0, spike=1.5)  # the tuner before issue 25
+
     def old(cfg):  # the pre-issue-25 default: Adam on 16 fixed scenarios
-        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=120))
+        return dict(cfg, tuner=fixed, stopping=tuners.Stopping(steps=120))
 
     def new(cfg):  # this version's default (whatever wmr tune builds)
         return cfg
@@ -40,13 +42,14 @@ def configs():
         return dict(cfg, tuner=tuners.CMA(), stopping=_budget())
 
     def no_early(cfg):  # old Adam, all 120 steps scored, no early stopping
-        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=120, patience=10**6))
+        return dict(cfg, tuner=fixed, stopping=tuners.Stopping(steps=120, patience=10**6))
 
     def no_guard(cfg):
-        return dict(cfg, tuner=tuners.Adam(spike=0), stopping=tuners.Stopping(steps=120))
+        t = dataclasses.replace(fixed, spike=0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
     def rs_ema(cfg):  # fresh batch every step, averaged iterate, decaying step
-        t = tuners.Adam(resample=1, ema=0.9, spike=2.0, lr_end=0.1)
+        t = tuners.Adam(resample=1, ema=0.9, spike=2.0, lr_end=0.1)  # (guard without recovery then)
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
     def rs_only(cfg):  # fresh batch every step, no averaging
@@ -91,7 +94,10 @@ def base_config(seed: int, extra: list[str]):
         ["tune", "--seed", str(seed), "--out", "/tmp/unused", "--quiet", "--no-plots"] + extra
     )
     cfg = build(args)
-    return dict(cfg, run=dataclasses.replace(cfg["run"], out=None, stress=None, progress=False))
+    import os
+
+    stress = cfg["run"].stress if os.environ.get("STRESS") == "1" else None
+    return dict(cfg, run=dataclasses.replace(cfg["run"], out=None, stress=stress, progress=False))
 
 
 def yardstick(gains, n: int, seed: int) -> dict:
@@ -133,11 +139,14 @@ def trajectory(res, cfg, n: int, every: int) -> list:
     param = cfg["search"].parameterization(problem.spec.controller)
     obj = cfg["objective"]
     m0, st0 = wmr_jax.evaluate(problem, param.base, batch)
-    h = res.history
+    names = res.report["config"]["search"]["names"]
     rows = []
-    for r in h[:: max(1, every)]:
-        z = jnp.asarray(r[7:], jnp.float32)
-        m, st = wmr_jax.evaluate(problem, param.to_gains(z), batch)
+    for r in res.history[:: max(1, every)]:  # history columns 7..: the gains (names)
+        g = param.base._asdict()
+        for key in ("lam", "psi", "eps"):
+            cols = [7 + i for i, nm in enumerate(names) if nm.startswith(key)]
+            g[key] = jnp.asarray(r[cols], g[key].dtype)
+        m, st = wmr_jax.evaluate(problem, wmr_jax.Gains(**g), batch)
         tv = float(np.mean(m["torque_tv"]) / np.mean(m0["torque_tv"]))
         rows.append([float(r[0]), float(r[1]), float(r[2]), value(obj, m, st, m0["torque_tv"]), tv])
     return rows
@@ -167,6 +176,9 @@ def one(name, transform, seed, extra, mc_n, mc_seed, traj=0) -> dict:
         "test_factor": rep["improvement"]["factor"],
         "test_tv_ratio": tv_t / tv_d,
     }
+    if rep.get("stress"):
+        w = rep["stress"]["worst"]
+        row.update(stress_worst=w["name"], stress_factor=w["factor"], stress_tv=w["tv_ratio"])
     row.update(yardstick(res.gains, mc_n, mc_seed))
     row["history"] = res.history[:, :4].tolist()
     if traj:

@@ -65,20 +65,28 @@ _adam_step = reusable(_adam_step, static_argnames=("clip_norm",))  # jax.jit, tr
 
 @dataclasses.dataclass(frozen=True)
 class Adam:
-    """Adam with a divergence guard: if the training loss at the current iterate exceeds
-    ``spike`` x the best training loss seen, the iterate returns to that best point, the
-    step size is halved for the rest of the run and the moments are reset (a rollback).
-    The optimum of these gains sits near the discrete-time stability edge (large Lambda,
-    psi / eps against t_d), where a fixed step overshoots into a region of much larger
-    error and momentum keeps it there."""
+    """Adam on the distribution's risk, with a divergence guard.
+
+    By default (``resample=1, ema=0.9``) every step trains on a fresh batch of scenarios
+    and the harness scores (and returns) the average of the iterates (stochastic.py;
+    docs/tuning.md, "Why the answer depended on the seed"); ``resample=0, ema=0,
+    spike=1.5`` is the tuner before issue 25 (one fixed batch, the last iterate).
+
+    The guard: if the training loss exceeds ``spike`` x the best training loss seen (with
+    resampling: x the running average), the iterate returns to that best point (the
+    average), the step size is halved (for the rest of the run on a fixed batch; with
+    resampling it recovers) and the moments are reset (a rollback). The optimum of these
+    gains sits near the discrete-time stability edge (large Lambda, psi / eps against
+    t_d), where a fixed step overshoots into a region of much larger error and momentum
+    keeps it there."""
 
     lr: float = 0.1  # peak step size, in z (log-gain) units
-    spike: float = 1.5  # rollback when train loss > spike x best (0: off)
+    spike: float = 3.0  # rollback when train loss > spike x best (resample: x running; 0: off)
     warmup: int = 5  # linear warm-up steps
     lr_end: float = 1.0  # cosine decay to lr * lr_end (1: constant after warm-up)
     clip_norm: float = 100.0  # global-norm gradient clip (loss is in mm)
-    resample: int = 0  # fresh training scenarios every this many steps (0: one fixed batch)
-    ema: float = 0.0  # held-out candidate: the average of the iterates with this decay (0: z)
+    resample: int = 1  # fresh training scenarios every this many steps (0: one fixed batch)
+    ema: float = 0.9  # held-out candidate: the average of the iterates with this decay (0: z)
     name: ClassVar[str] = "adam"
     default_steps: ClassVar[int] = 120
     gradient: ClassVar[bool] = True
@@ -189,8 +197,10 @@ class _AdamRun(_GradientRun):
     def _guard(self, guard, ok, v, z, z1, prev1, s1):
         """The divergence guard. On one fixed batch the reference is the best training
         loss; with ``resample`` (a new batch's loss is not comparable with the best of
-        others) it is the running average of the training losses (decay 0.9), and a
-        rollback returns to the averaged iterate when there is one."""
+        others) it is the running average of the training losses (decay 0.9), a rollback
+        returns to the averaged iterate when there is one, and the halved step recovers
+        (x1.1 per step without a spike, up to the schedule's): a spike there is as often
+        a hard batch as an overshoot."""
         spike, resampled = self.cfg.spike, bool(self.cfg.resample)
         ref = guard["ema_f"] if resampled else guard["best_f"]
         if ok and spike and math.isfinite(ref) and v > spike * ref:
@@ -202,6 +212,8 @@ class _AdamRun(_GradientRun):
             return guard, zb, zb, strong(self.opt.init(zb))
         if ok and v < guard["best_f"]:
             guard.update(best_f=v, best_z=np.asarray(z))
+        if ok and resampled:
+            guard["scale"] = min(1.0, 1.1 * guard["scale"])
         if ok:
             f = guard["ema_f"]
             guard["ema_f"] = v if not math.isfinite(f) else 0.9 * f + 0.1 * v
