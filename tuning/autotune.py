@@ -241,6 +241,35 @@ def _data(problem, hard, objective, param, train, heldout):
     return Data(train, jnp.asarray(m_tr["torque_tv"])), Data(heldout, m_ho["torque_tv"])
 
 
+def _batches(problem, scenarios, tuner, steps):
+    """(the training problem, (train, held-out, test), the pool of fresh training batches
+    or None): one slot layout (Spec.slots) for every batch, so one evaluation program."""
+    train, heldout, test = scenarios.batches(problem.t_final)
+    k_res = getattr(tuner, "resample", 0)  # fresh training batches (tuners/stochastic.py)
+    pool = _stoch.draw_pool(scenarios, problem.t_final, _stoch.pool_size(steps, k_res or steps))
+    extra = () if pool is None else (pool,)
+    problem = problem.with_slots(train, heldout, test, *extra).for_batch(train)
+    if pool is not None:  # the model flags (noise, actuator) every training batch needs
+        s = problem.for_batch(pool).spec
+        problem = problem.with_spec(
+            noise=problem.spec.noise or s.noise, actuator=problem.spec.actuator or s.actuator
+        )
+    return problem, (train, heldout, test), pool
+
+
+def _placed(train_d, heldout_d, pool, tuner):
+    """The training data placed for the loss and gradient (sharded over all processes,
+    else over this process's devices when there are several: wmr_jax.xla.host_devices),
+    and the resampling tuner's Sampler (None without one). With resampling the chatter
+    reference is one number for every batch, the held-out mean (tuners/stochastic.py)."""
+    place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
+    train_d = train_d._replace(batch=place(train_d.batch))
+    if not getattr(tuner, "resample", 0):
+        return train_d, None
+    ref = None if heldout_d.tv_ref is None else float(np.mean(heldout_d.tv_ref))
+    return train_d, _stoch.Sampler(train_d, pool, ref, place)
+
+
 def _stress(run, hard, default, tuned, test):
     if not run.stress:
         return None
@@ -252,27 +281,10 @@ def _stress(run, hard, default, tuned, test):
 def _tune(
     problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
-    train, heldout, test = scenarios.batches(problem.t_final)
-    k_res = getattr(tuner, "resample", 0)  # fresh training batches (tuners/stochastic.py)
-    pool = _stoch.draw_pool(scenarios, problem.t_final, _stoch.pool_size(steps, k_res or steps))
-    extra = () if pool is None else (pool,)
-    # one slot layout (Spec.slots) for all the batches: one evaluation program for all
-    problem = problem.with_slots(train, heldout, test, *extra).for_batch(train)
-    if pool is not None:  # the model flags (noise, actuator) every training batch needs
-        s = problem.for_batch(pool).spec
-        problem = problem.with_spec(
-            noise=problem.spec.noise or s.noise, actuator=problem.spec.actuator or s.actuator
-        )
+    problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
-    # data-parallel loss and gradient over all processes, else over this process's
-    # devices when there are several (wmr_jax.xla.host_devices)
-    place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
-    train_d = train_d._replace(batch=place(train_d.batch))
-    sampler = None
-    if k_res:  # one chatter reference for every batch: the held-out mean (stochastic.py)
-        ref = None if heldout_d.tv_ref is None else float(np.mean(heldout_d.tv_ref))
-        sampler = _stoch.Sampler(train_d, pool, ref, place)
+    train_d, sampler = _placed(train_d, heldout_d, pool, tuner)
     ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
     z0 = np.asarray(param.from_gains(param.base))
 
