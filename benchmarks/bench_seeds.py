@@ -49,22 +49,26 @@ def configs():
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
     def rs_ema(cfg):  # fresh batch every step, averaged iterate, decaying step
-        t = tuners.Adam(resample=1, ema=0.9, spike=2.0, lr_end=0.1)  # (guard without recovery then)
+        t = tuners.Adam(resample=1, ema=0.9, spike=2.0, lr_end=0.1, drift=0)
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
     def rs_only(cfg):  # fresh batch every step, no averaging
-        t = tuners.Adam(resample=1, spike=2.0, lr_end=0.1)
+        t = tuners.Adam(resample=1, ema=0, spike=2.0, lr_end=0.1, drift=0)
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
     def rs_b(cfg):  # constant step after warm-up, guard at 3x the running loss
-        t = tuners.Adam(resample=1, ema=0.9, spike=3.0)
+        t = tuners.Adam(resample=1, ema=0.9, spike=3.0, drift=0)
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
     def rs_c(cfg):  # a larger step, decaying to 0.3x
-        t = tuners.Adam(lr=0.2, resample=1, ema=0.9, spike=3.0, lr_end=0.3)
+        t = tuners.Adam(lr=0.2, resample=1, ema=0.9, spike=3.0, lr_end=0.3, drift=0)
         return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
 
+    def rs_e(cfg):  # the default with a cosine decay to 0.3x
+        return dict(cfg, tuner=tuners.Adam(lr_end=0.3), stopping=tuners.Stopping(steps=120))
+
     return {
+        "rs_e": rs_e,
         "rs_b": rs_b,
         "rs_c": rs_c,
         "old": old,

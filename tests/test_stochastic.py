@@ -65,7 +65,7 @@ def test_resampling_adam_trains_step_k_on_batch_k_div_K():
     train, heldout, test = sc.batches(prob.t_final)
     pool = S.draw_pool(sc, prob.t_final, 2)
     batches = [train, pool.take(np.arange(0, 2))]
-    param = Parameterization("smctd", init=wmr_jax.gains())
+    param = Parameterization("smctd")
     for row in res.history:
         k, b = int(row[0]), batches[int(row[0]) // 2]
         p = prob.with_slots(train, heldout, test, pool).for_batch(b)

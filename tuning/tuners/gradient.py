@@ -73,12 +73,12 @@ class Adam:
     spike=1.5`` is the tuner before issue 25 (one fixed batch, the last iterate).
 
     The guard: if the training loss exceeds ``spike`` x the best training loss seen (with
-    resampling: x the running average), the iterate returns to that best point (the
-    average), the step size is halved (for the rest of the run on a fixed batch; with
-    resampling it recovers) and the moments are reset (a rollback). The optimum of these
-    gains sits near the discrete-time stability edge (large Lambda, psi / eps against
-    t_d), where a fixed step overshoots into a region of much larger error and momentum
-    keeps it there."""
+    resampling: x the running average of the training losses, or that average exceeds
+    ``drift`` x its lowest value: ``_guard_resampled``), the iterate returns to the best
+    point (the average), the step size is halved for the rest of the run and the moments
+    are reset (a rollback). The optimum of these gains sits near the discrete-time
+    stability edge (large Lambda, psi / eps against t_d), where a fixed step overshoots
+    into a region of much larger error and momentum keeps it there."""
 
     lr: float = 0.1  # peak step size, in z (log-gain) units
     spike: float = 3.0  # rollback when train loss > spike x best (resample: x running; 0: off)
@@ -87,6 +87,7 @@ class Adam:
     clip_norm: float = 100.0  # global-norm gradient clip (loss is in mm)
     resample: int = 1  # fresh training scenarios every this many steps (0: one fixed batch)
     ema: float = 0.9  # held-out candidate: the average of the iterates with this decay (0: z)
+    drift: float = 1.5  # resample: rollback when the running loss > drift x its best (0: off)
     name: ClassVar[str] = "adam"
     default_steps: ClassVar[int] = 120
     gradient: ClassVar[bool] = True
@@ -94,8 +95,10 @@ class Adam:
     def __post_init__(self):
         for n in ("lr", "clip_norm"):
             _positive("Adam", n, getattr(self, n))
-        if not (self.spike == 0 or self.spike > 1):
-            raise ValueError(f"Adam.spike must be 0 (off) or > 1, got {self.spike}")
+        for n in ("spike", "drift"):
+            v = getattr(self, n)
+            if not (v == 0 or v > 1):
+                raise ValueError(f"Adam.{n} must be 0 (off) or > 1, got {v}")
         if not 0 < self.lr_end <= 1:
             raise ValueError(f"Adam.lr_end must be in (0, 1], got {self.lr_end}")
         _positive_int("Adam", "warmup", self.warmup, lo=0)
@@ -195,29 +198,43 @@ class _AdamRun(_GradientRun):
         )
 
     def _guard(self, guard, ok, v, z, z1, prev1, s1):
-        """The divergence guard. On one fixed batch the reference is the best training
-        loss; with ``resample`` (a new batch's loss is not comparable with the best of
-        others) it is the running average of the training losses (decay 0.9), a rollback
-        returns to the averaged iterate when there is one, and the halved step recovers
-        (x1.1 per step without a spike, up to the schedule's): a spike there is as often
-        a hard batch as an overshoot."""
-        spike, resampled = self.cfg.spike, bool(self.cfg.resample)
-        ref = guard["ema_f"] if resampled else guard["best_f"]
-        if ok and spike and math.isfinite(ref) and v > spike * ref:
-            zb = guard["best_z"]
-            if resampled and self.cfg.ema and guard["ema_t"]:
-                zb = guard["ema_m"] / (1.0 - self.cfg.ema ** guard["ema_t"])
-            zb = jnp.asarray(zb, z.dtype)
-            guard.update(scale=0.5 * guard["scale"], rollbacks=guard["rollbacks"] + 1)
-            return guard, zb, zb, strong(self.opt.init(zb))
+        """The divergence guard on one fixed batch: a training loss above ``spike`` x the
+        best one seen rolls back to the best point with half the step."""
+        spike = self.cfg.spike
+        if self.cfg.resample:
+            return self._guard_resampled(guard, ok, v, z, z1, prev1, s1)
+        if ok and spike and math.isfinite(guard["best_f"]) and v > spike * guard["best_f"]:
+            return self._rollback(guard, guard["best_z"], z.dtype)
         if ok and v < guard["best_f"]:
             guard.update(best_f=v, best_z=np.asarray(z))
-        if ok and resampled:
-            guard["scale"] = min(1.0, 1.1 * guard["scale"])
-        if ok:
-            f = guard["ema_f"]
-            guard["ema_f"] = v if not math.isfinite(f) else 0.9 * f + 0.1 * v
         return guard, z1, prev1, s1
+
+    def _guard_resampled(self, guard, ok, v, z, z1, prev1, s1):
+        """With resampling one batch's loss is not comparable with another's: the guard
+        watches the running average of the training losses (decay 0.9), ``ema_f``. A
+        loss above ``spike`` x ``ema_f`` (an overshoot in one step) rolls back to the
+        averaged iterate; ``ema_f`` above ``drift`` x its lowest value (the iterate has
+        wandered off over several steps, which a constant step does at the stability
+        edge) rolls back to the iterate where it was lowest. Each halves the step."""
+        if not ok:
+            return guard, z1, prev1, s1
+        f, cfg = guard["ema_f"], self.cfg
+        if cfg.spike and math.isfinite(f) and v > cfg.spike * f:
+            zb = guard["ema_m"] / (1.0 - cfg.ema ** guard["ema_t"]) if cfg.ema else z
+            return self._rollback(guard, zb if guard["ema_t"] else z, z.dtype)
+        f = v if not math.isfinite(f) else 0.9 * f + 0.1 * v
+        guard["ema_f"] = f
+        if cfg.drift and math.isfinite(guard["best_f"]) and f > cfg.drift * guard["best_f"]:
+            guard["ema_f"] = guard["best_f"]
+            return self._rollback(guard, guard["best_z"], z.dtype)
+        if f < guard["best_f"]:
+            guard.update(best_f=f, best_z=np.asarray(z))
+        return guard, z1, prev1, s1
+
+    def _rollback(self, guard, zb, dtype):
+        zb = jnp.asarray(zb, dtype)
+        guard.update(scale=0.5 * guard["scale"], rollbacks=guard["rollbacks"] + 1)
+        return guard, zb, zb, strong(self.opt.init(zb))
 
     def to_arrays(self, state):
         d = super().to_arrays(state)
