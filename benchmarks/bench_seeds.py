@@ -67,7 +67,11 @@ def configs():
     def rs_e(cfg):  # the default with a cosine decay to 0.3x
         return dict(cfg, tuner=tuners.Adam(lr_end=0.3), stopping=tuners.Stopping(steps=120))
 
+    def cma_rs(cfg):  # CMA-ES on a fresh batch every generation (CRN), the mean returned
+        return dict(cfg, tuner=tuners.CMA(resample=1), stopping=tuners.Stopping())
+
     return {
+        "cma_rs": cma_rs,
         "rs_e": rs_e,
         "rs_b": rs_b,
         "rs_c": rs_c,

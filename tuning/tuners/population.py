@@ -71,6 +71,8 @@ class CMA:
 
     popsize: int = 0
     sigma0: float = 0.5  # initial step in z
+    resample: int = 0  # a fresh training batch every K generations, shared by the whole
+    # generation (common random numbers); the candidate is then the search mean (0: off)
     name: ClassVar[str] = "cma"
     default_steps: ClassVar[int] = 60
     gradient: ClassVar[bool] = False
@@ -78,6 +80,7 @@ class CMA:
     def __post_init__(self):
         _check_popsize("CMA", self.popsize)
         _positive("CMA", "sigma0", self.sigma0)
+        _positive_int("CMA", "resample", self.resample, lo=0)
 
     def build(self, ctx: Context):
         return _CMARun(self, ctx)
@@ -89,10 +92,13 @@ class _Population:
         self.n = ctx.train.n
         self.popsize = cfg.popsize or (4 + int(3 * math.log(ctx.param.dim)))
 
-    def score(self, Z):
-        c = self.ctx
+    def score(self, Z, k: int = 0):
+        """The population's losses on the training batch (with ``resample``, step k's
+        batch, the same for every candidate: tuners/stochastic.py)."""
+        c, k_res = self.ctx, getattr(self.cfg, "resample", 0)
+        data = c.sampler(k // k_res) if k_res and c.sampler is not None else c.train
         Z = jnp.asarray(np.asarray(Z), c.problem.q0.dtype)
-        f = np.asarray(_population_loss(Z, c.problem, c.param, c.objective, c.train), float)
+        f = np.asarray(_population_loss(Z, c.problem, c.param, c.objective, data), float)
         bad = ~np.isfinite(f)
         return np.where(bad, BAD, f), int(bad.sum())
 
@@ -214,10 +220,14 @@ class _CMARun(_Population):
     def step(self, state, k):
         es = state["es"]
         X = np.asarray(es.ask(), float)
-        f, nf = self.score(X)
+        f, nf = self.score(X, k)
         es.tell(list(X), f.tolist())
         state = self._best(dict(state, X=state["X"] + [X], F=state["F"] + [f]), X, f)
-        return state, self._info(state, len(X), nf)
+        if not self.cfg.resample:
+            return state, self._info(state, len(X), nf)
+        # losses on different batches do not compare: the candidate is the search mean
+        tr = float(np.mean(f)) if np.all(f < BAD) else math.nan
+        return state, StepInfo(np.asarray(es.mean, float), tr, math.nan, len(X) * self.n, 0, nf)
 
     def to_arrays(self, state):
         D, P = self.ctx.param.dim, self.popsize
