@@ -70,7 +70,11 @@ def configs():
     def cma_rs(cfg):  # CMA-ES on a fresh batch every generation (CRN), the mean returned
         return dict(cfg, tuner=tuners.CMA(resample=1), stopping=tuners.Stopping())
 
+    def rs_k4(cfg):  # the default with a fresh batch every 4 steps
+        return dict(cfg, tuner=tuners.Adam(resample=4), stopping=tuners.Stopping(steps=120))
+
     return {
+        "rs_k4": rs_k4,
         "cma_rs": cma_rs,
         "rs_e": rs_e,
         "rs_b": rs_b,

@@ -48,8 +48,9 @@ def test_pool_batches_are_the_indexed_samplers_next_scenarios():
         dist, key, wmr_jax.distributions.index_array(np.arange(6, 12))
     )
     _same(pool, want[0])
-    sampler = S.Sampler(Data(train), pool, 2.5, place=lambda b: b)
-    assert sampler(0).batch is train and np.all(np.asarray(sampler(0).tv_ref) == 2.5)
+    sampler = S.Sampler(Data(train), pool, lambda b: np.full(b.n, 2.5), place=lambda b: b)
+    assert sampler(0).batch is train
+    assert np.all(np.asarray(sampler(2).tv_ref) == 2.5) and sampler(2).tv_ref.shape == (2,)
     _same(sampler(1).batch, pool.take(np.arange(0, 2)))
     _same(sampler(3).batch, pool.take(np.arange(4, 6)))
     _same(sampler(4).batch, pool.take(np.arange(0, 2)))  # past the pool: it cycles

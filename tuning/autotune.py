@@ -257,17 +257,20 @@ def _batches(problem, scenarios, tuner, steps):
     return problem, (train, heldout, test), pool
 
 
-def _placed(train_d, heldout_d, pool, tuner):
+def _placed(problem, param, objective, train_d, pool, tuner):
     """The training data placed for the loss and gradient (sharded over all processes,
     else over this process's devices when there are several: wmr_jax.xla.host_devices),
-    and the resampling tuner's Sampler (None without one). With resampling the chatter
-    reference is one number for every batch, the held-out mean (tuners/stochastic.py)."""
+    and the resampling tuner's Sampler (None without one), whose batches carry the
+    starting gains' torque TV on their own scenarios (tuners/stochastic.py)."""
     place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
     train_d = train_d._replace(batch=place(train_d.batch))
     if not getattr(tuner, "resample", 0):
         return train_d, None
-    ref = None if heldout_d.tv_ref is None else float(np.mean(heldout_d.tv_ref))
-    return train_d, _stoch.Sampler(train_d, pool, ref, place)
+
+    def ref(batch):
+        return np.asarray(wmr_jax.evaluate(problem, param.base, batch)[0]["torque_tv"])
+
+    return train_d, _stoch.Sampler(train_d, pool, ref if objective.tv_budget else None, place)
 
 
 def _stress(run, hard, default, tuned, test):
@@ -284,7 +287,7 @@ def _tune(
     problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
-    train_d, sampler = _placed(train_d, heldout_d, pool, tuner)
+    train_d, sampler = _placed(problem, param, objective, train_d, pool, tuner)
     ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
     z0 = np.asarray(param.from_gains(param.base))
 

@@ -12,9 +12,10 @@ held-out batch (and returns) is the bias-corrected exponential moving average of
 iterates, ``m_k / (1 - beta^k)`` with ``m_k = beta m_{k-1} + (1 - beta) z_k``, which
 averages out the batch-to-batch noise of the steps.
 
-With resampling, the chatter budget's reference is one number for every training batch:
-the starting gains' mean torque TV on the held-out batch (hard saturation), the same
-constraint the stress report checks on the test batch.
+With resampling, each new batch gets its own chatter reference: the starting gains' torque
+TV on the same scenarios (one forward run of the batch), as the fixed batch has. A single
+reference for every batch (the held-out mean) was measured to make the squared budget
+penalty noisy and biased towards a tighter budget (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -54,15 +55,16 @@ def draw_pool(scenarios, t_final: float, n_batches: int):
 
 
 class Sampler:
-    """Training batch j of a run: batch 0 is ``train`` (a Data), batch j >= 1 the j-th
-    slice of ``pool``, each with the constant chatter reference ``tv_ref_mean`` (None: no
-    budget) and placed by ``place`` (a Batch -> Batch, e.g. ``wmr_jax.spread``)."""
+    """Training batch j of a run: batch 0 is ``train`` (a Data, with its reference), batch
+    j >= 1 the j-th slice of ``pool`` (cycling), placed by ``place`` (a Batch -> Batch,
+    e.g. ``wmr_jax.spread``), with the chatter reference ``ref_fn(batch)`` (the starting
+    gains' torque TV per scenario on the same scenarios, so the budget compares like
+    with like; None: no budget)."""
 
-    def __init__(self, train: Data, pool, tv_ref_mean, place):
-        self.n, self.pool, self.place = train.n, pool, place
-        self.ref = None if tv_ref_mean is None else np.full(self.n, float(tv_ref_mean))
-        self.first = Data(train.batch, None if self.ref is None else jnp.asarray(self.ref))
-        self._j, self._data = 0, self.first
+    def __init__(self, train: Data, pool, ref_fn, place):
+        self.n, self.pool, self.place, self.ref_fn = train.n, pool, place, ref_fn
+        self.first = train
+        self._j, self._data = 0, train
 
     def __call__(self, j: int) -> Data:
         if j == self._j:
@@ -72,7 +74,8 @@ class Sampler:
         else:
             i = (j - 1) % (self.pool.n // self.n)
             batch = self.pool.take(np.arange(i * self.n, (i + 1) * self.n))
-            data = Data(self.place(batch), None if self.ref is None else jnp.asarray(self.ref))
+            ref = None if self.ref_fn is None else jnp.asarray(self.ref_fn(batch))
+            data = Data(self.place(batch), ref)
         self._j, self._data = j, data
         return data
 
