@@ -73,7 +73,11 @@ def configs():
     def rs_k4(cfg):  # the default with a fresh batch every 4 steps
         return dict(cfg, tuner=tuners.Adam(resample=4), stopping=tuners.Stopping(steps=120))
 
+    def rs_k1(cfg):  # the default with a fresh batch every step
+        return dict(cfg, tuner=tuners.Adam(resample=1), stopping=tuners.Stopping(steps=120))
+
     return {
+        "rs_k1": rs_k1,
         "rs_k4": rs_k4,
         "cma_rs": cma_rs,
         "rs_e": rs_e,

@@ -115,7 +115,7 @@ def _search_args(p):
         "--resample",
         positive_int,
         None,
-        "Adam: fresh training scenarios every K steps (default 1; 0: one fixed batch)",
+        "Adam: fresh training scenarios every K steps (default 4; 0: one fixed batch)",
         minimum=0,
     )
     number(

@@ -67,7 +67,7 @@ _adam_step = reusable(_adam_step, static_argnames=("clip_norm",))  # jax.jit, tr
 class Adam:
     """Adam on the distribution's risk, with a divergence guard.
 
-    By default (``resample=1, ema=0.9``) every step trains on a fresh batch of scenarios
+    By default (``resample=4, ema=0.9``) every 4 steps train on a fresh batch of scenarios
     and the harness scores (and returns) the average of the iterates (stochastic.py;
     docs/tuning.md, "Why the answer depended on the seed"); ``resample=0, ema=0,
     spike=1.5`` is the tuner before issue 25 (one fixed batch, the last iterate).
@@ -85,7 +85,7 @@ class Adam:
     warmup: int = 5  # linear warm-up steps
     lr_end: float = 1.0  # cosine decay to lr * lr_end (1: constant after warm-up)
     clip_norm: float = 100.0  # global-norm gradient clip (loss is in mm)
-    resample: int = 1  # fresh training scenarios every this many steps (0: one fixed batch)
+    resample: int = 4  # fresh training scenarios every this many steps (0: one fixed batch)
     ema: float = 0.9  # held-out candidate: the average of the iterates with this decay (0: z)
     drift: float = 1.5  # resample: rollback when the running loss > drift x its best (0: off)
     name: ClassVar[str] = "adam"
