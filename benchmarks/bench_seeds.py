@@ -76,7 +76,11 @@ def configs():
     def rs_k1(cfg):  # the default with a fresh batch every step
         return dict(cfg, tuner=tuners.Adam(resample=1), stopping=tuners.Stopping(steps=120))
 
+    def long200(cfg):  # the default tuner for 200 steps
+        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=200))
+
     return {
+        "long200": long200,
         "rs_k1": rs_k1,
         "rs_k4": rs_k4,
         "cma_rs": cma_rs,
