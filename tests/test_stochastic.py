@@ -13,7 +13,7 @@ from tuning.autotune import Scenarios, tune
 from tuning.tuners import Adam, Objective
 from tuning.tuners import stochastic as S
 from tuning.tuners.base import Context
-from tuning.tuners.objective import Data, z_loss
+from tuning.tuners.objective import Data, gains_loss
 from tuning.tuners.parameterize import Parameterization
 
 
@@ -58,20 +58,21 @@ def test_pool_batches_are_the_indexed_samplers_next_scenarios():
 
 
 def test_resampling_adam_trains_step_k_on_batch_k_div_K():
-    """Each step's training loss is the loss at that step's iterate on batch k // K."""
+    """Each step's training loss is the loss at that step's iterate on batch k // K
+    (ema=0: the history holds the iterate itself, as gains)."""
     obj = Objective(tv_budget=None)
-    kw = small_tune(steps=4, eval_every=1, tuner=Adam(resample=2), objective=obj)
+    kw = small_tune(steps=4, eval_every=1, tuner=Adam(resample=2, ema=0.0), objective=obj)
     res = tune(**kw)
     prob, sc = kw["problem"], kw["scenarios"]
     train, heldout, test = sc.batches(prob.t_final)
     pool = S.draw_pool(sc, prob.t_final, 2)
     batches = [train, pool.take(np.arange(0, 2))]
-    param = Parameterization("smctd")
+    w = wmr_jax.gains().w
     for row in res.history:
         k, b = int(row[0]), batches[int(row[0]) // 2]
         p = prob.with_slots(train, heldout, test, pool).for_batch(b)
-        z = jnp.asarray(row[7:], jnp.float32)
-        want = float(z_loss(z, p, param, obj, Data(b)))
+        g = wmr_jax.Gains(*(jnp.asarray(row[c : c + 5], jnp.float32) for c in (7, 12, 17)), w)
+        want = float(gains_loss(p, obj, g, Data(b)))
         np.testing.assert_allclose(row[1], want, rtol=2e-4, err_msg=f"step {k}")
     assert res.history[0, 1] != pytest.approx(res.history[2, 1], rel=1e-3)
 
