@@ -12,6 +12,11 @@ import gc
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the wmr command caches compiled programs in the user's cache directory by default
+# (wmr_jax.xla.compile_cache_setting): off for the tests and the processes they start,
+# unless the caller chose a cache
+if not os.environ.get("WMR_COMPILE_CACHE", "").strip():
+    os.environ["WMR_COMPILE_CACHE"] = "off"
 
 import jax
 import pytest

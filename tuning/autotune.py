@@ -35,6 +35,7 @@ from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
 from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
+from .tuners import stochastic as _stoch
 from .tuners.base import Context
 from .tuners.harness import HISTORY_COLUMNS
 from .tuners.harness import run as run_harness
@@ -240,6 +241,38 @@ def _data(problem, hard, objective, param, train, heldout):
     return Data(train, jnp.asarray(m_tr["torque_tv"])), Data(heldout, m_ho["torque_tv"])
 
 
+def _batches(problem, scenarios, tuner, steps):
+    """(the training problem, (train, held-out, test), the pool of fresh training batches
+    or None): one slot layout (Spec.slots) for every batch, so one evaluation program."""
+    train, heldout, test = scenarios.batches(problem.t_final)
+    k_res = getattr(tuner, "resample", 0)  # fresh training batches (tuners/stochastic.py)
+    pool = _stoch.draw_pool(scenarios, problem.t_final, _stoch.pool_size(steps, k_res or steps))
+    extra = () if pool is None else (pool,)
+    problem = problem.with_slots(train, heldout, test, *extra).for_batch(train)
+    if pool is not None:  # the model flags (noise, actuator) every training batch needs
+        s = problem.for_batch(pool).spec
+        problem = problem.with_spec(
+            noise=problem.spec.noise or s.noise, actuator=problem.spec.actuator or s.actuator
+        )
+    return problem, (train, heldout, test), pool
+
+
+def _placed(problem, param, objective, train_d, pool, tuner):
+    """The training data placed for the loss and gradient (sharded over all processes,
+    else over this process's devices when there are several: wmr_jax.xla.host_devices),
+    and the resampling tuner's Sampler (None without one), whose batches carry the
+    starting gains' torque TV on their own scenarios (tuners/stochastic.py)."""
+    place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
+    train_d = train_d._replace(batch=place(train_d.batch))
+    if not getattr(tuner, "resample", 0):
+        return train_d, None
+
+    def ref(batch):
+        return np.asarray(wmr_jax.evaluate(problem, param.base, batch)[0]["torque_tv"])
+
+    return train_d, _stoch.Sampler(train_d, pool, ref if objective.tv_budget else None, place)
+
+
 def _stress(run, hard, default, tuned, test):
     if not run.stress:
         return None
@@ -251,16 +284,11 @@ def _stress(run, hard, default, tuned, test):
 def _tune(
     problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
-    train, heldout, test = scenarios.batches(problem.t_final)
-    # one slot layout (Spec.slots) for all three batches: one evaluation program for all
-    problem = problem.with_slots(train, heldout, test).for_batch(train)
+    problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
     train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
-    if jax.process_count() > 1:  # data-parallel loss and gradient over all processes
-        train_d = train_d._replace(batch=_dist.shard_batch(train_d.batch))
-    else:  # over this process's devices, when there are several (wmr_jax.xla.host_devices)
-        train_d = train_d._replace(batch=wmr_jax.spread(train_d.batch))
-    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed)
+    train_d, sampler = _placed(problem, param, objective, train_d, pool, tuner)
+    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
     z0 = np.asarray(param.from_gains(param.base))
 
     def heldout_loss(z):

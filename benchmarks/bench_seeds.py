@@ -1,0 +1,266 @@
+"""Tuner configurations over seeds, each judged on one Monte-Carlo yardstick.
+
+    python benchmarks/bench_seeds.py --configs old,new,cma [--seeds 0,1,2,3,4]
+                                     [--mc-n 256] [--mc-seed 4242] [--jsonl FILE]
+
+Every configuration runs ``tuning.tune`` (the configuration objects ``wmr tune`` builds
+from its command line, with the changes the configuration names) for each seed in one
+Python process (compiled programs are shared), then scores the tuned gains with the
+yardstick of issue 25, ``wmr montecarlo --gains G --n 256 --seed 4242`` (the same
+``tuning.studies.montecarlo`` study, hard saturation, the default distribution): the mean
+avg path error over the scenarios that finished. One JSON line per run goes to ``--jsonl``
+(partial results survive an interrupted sweep); the table gives per-seed values and the
+median, min, max and max/min over seeds. Timings on a shared machine are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import sys
+import time
+
+
+def configs():
+    """name -> (tune-kwargs transform). Each gets the ``wmr tune`` defaults first."""
+    from tuning import tuners
+
+    fixed = tuners.Adam(resample=0, ema=0.0, spike=1.5)  # the tuner before issue 25
+
+    def old(cfg):  # the pre-issue-25 default: Adam on 16 fixed scenarios
+        return dict(cfg, tuner=fixed, stopping=tuners.Stopping(steps=120))
+
+    def new(cfg):  # this version's default (whatever wmr tune builds)
+        return cfg
+
+    def cma(cfg):  # CMA-ES as wmr tune --method cma runs it (early stopping)
+        return dict(cfg, tuner=tuners.CMA(), stopping=tuners.Stopping())
+
+    def cma_eq(cfg):  # CMA-ES for BUDGET_S seconds of tuning, no early stopping
+        return dict(cfg, tuner=tuners.CMA(), stopping=_budget())
+
+    def no_early(cfg):  # old Adam, all 120 steps scored, no early stopping
+        return dict(cfg, tuner=fixed, stopping=tuners.Stopping(steps=120, patience=10**6))
+
+    def no_guard(cfg):
+        t = dataclasses.replace(fixed, spike=0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_ema(cfg):  # fresh batch every step, averaged iterate, decaying step
+        t = tuners.Adam(resample=1, ema=0.9, spike=2.0, lr_end=0.1, drift=0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_only(cfg):  # fresh batch every step, no averaging
+        t = tuners.Adam(resample=1, ema=0, spike=2.0, lr_end=0.1, drift=0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_b(cfg):  # constant step after warm-up, guard at 3x the running loss
+        t = tuners.Adam(resample=1, ema=0.9, spike=3.0, drift=0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_c(cfg):  # a larger step, decaying to 0.3x
+        t = tuners.Adam(lr=0.2, resample=1, ema=0.9, spike=3.0, lr_end=0.3, drift=0)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=120))
+
+    def rs_e(cfg):  # the default with a cosine decay to 0.3x
+        return dict(cfg, tuner=tuners.Adam(lr_end=0.3), stopping=tuners.Stopping(steps=120))
+
+    def cma_rs(cfg):  # CMA-ES on a fresh batch every generation (CRN), the mean returned
+        return dict(cfg, tuner=tuners.CMA(resample=1), stopping=tuners.Stopping())
+
+    def rs_k4(cfg):  # the default with a fresh batch every 4 steps
+        return dict(cfg, tuner=tuners.Adam(resample=4), stopping=tuners.Stopping(steps=120))
+
+    def rs_k1(cfg):  # the default with a fresh batch every step
+        return dict(cfg, tuner=tuners.Adam(resample=1), stopping=tuners.Stopping(steps=120))
+
+    def long200(cfg):  # the default tuner for 200 steps
+        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=200))
+
+    return {
+        "long200": long200,
+        "rs_k1": rs_k1,
+        "rs_k4": rs_k4,
+        "cma_rs": cma_rs,
+        "rs_e": rs_e,
+        "rs_b": rs_b,
+        "rs_c": rs_c,
+        "old": old,
+        "new": new,
+        "cma": cma,
+        "cma_eq": cma_eq,
+        "no_early": no_early,
+        "no_guard": no_guard,
+        "rs_ema": rs_ema,
+        "rs_only": rs_only,
+    }
+
+
+def _budget():
+    import os
+
+    from tuning import tuners
+
+    return tuners.Stopping(steps=10**6, patience=10**6, budget_s=float(os.environ["BUDGET_S"]))
+
+
+def base_config(seed: int, extra: list[str]):
+    from tuning.cli import build_parser
+    from tuning.cli.tune import build
+
+    args = build_parser().parse_args(
+        ["tune", "--seed", str(seed), "--out", "/tmp/unused", "--quiet", "--no-plots"] + extra
+    )
+    cfg = build(args)
+    import os
+
+    stress = cfg["run"].stress if os.environ.get("STRESS") == "1" else None
+    return dict(cfg, run=dataclasses.replace(cfg["run"], out=None, stress=stress, progress=False))
+
+
+def yardstick(gains, n: int, seed: int) -> dict:
+    """``wmr montecarlo --gains G --n N --seed SEED`` as a study (no files)."""
+    import jax
+
+    import wmr_jax
+    from tuning.studies import montecarlo as MC
+
+    path = wmr_jax.Problem.build().t_final
+    study = MC.Study(
+        gains=MC.gains_tuple(gains),
+        n=n,
+        seed=seed,
+        dist=dataclasses.replace(wmr_jax.Distribution(), t_final=float(path)),
+        dtype="float64" if jax.config.jax_enable_x64 else "float32",
+    )
+    s = MC.run_study(study, None, progress=False, sens_n=0, plots=False)
+    return {"mc_mean_mm": s["avg_path_err_mm"]["mean"], "mc_diverged": s["diverged"]}
+
+
+def trajectory(res, cfg, n: int, every: int) -> list:
+    """The iterates at steps 0, every, 2 every, ... scored on ``n`` fresh scenarios of the
+    tuning distribution (indices from 10**6, hard saturation): the population loss the
+    training and held-out losses estimate. Rows: step, train, held-out, fresh-n loss."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import wmr_jax
+    from tuning.tuners.objective import value
+
+    sc = cfg["scenarios"]
+    problem = cfg["problem"].with_spec(sat="hard")
+    dist = sc.resolve(problem.t_final)
+    key = wmr_jax.model.distributions.index_array(np.arange(10**6, 10**6 + n))
+    batch = wmr_jax.model.distributions.sample(dist, jax.random.PRNGKey(sc.seed), key)[0]
+    problem = problem.with_slots(batch).for_batch(batch)
+    param = cfg["search"].parameterization(problem.spec.controller)
+    obj = cfg["objective"]
+    m0, st0 = wmr_jax.evaluate(problem, param.base, batch)
+    names = res.report["config"]["search"]["names"]
+    rows = []
+    for r in res.history[:: max(1, every)]:  # history columns 7..: the gains (names)
+        g = param.base._asdict()
+        for key in ("lam", "psi", "eps"):
+            cols = [7 + i for i, nm in enumerate(names) if nm.startswith(key)]
+            g[key] = jnp.asarray(r[cols], g[key].dtype)
+        m, st = wmr_jax.evaluate(problem, wmr_jax.Gains(**g), batch)
+        tv = float(np.mean(m["torque_tv"]) / np.mean(m0["torque_tv"]))
+        rows.append([float(r[0]), float(r[1]), float(r[2]), value(obj, m, st, m0["torque_tv"]), tv])
+    return rows
+
+
+def one(name, transform, seed, extra, mc_n, mc_seed, traj=0) -> dict:
+    from tuning import tune
+
+    cfg = transform(base_config(seed, extra))
+    t0 = time.perf_counter()
+    res = tune(**cfg)
+    wall = time.perf_counter() - t0
+    rep = res.report
+    hist = res.history
+    best = rep["heldout_loss_tuned"]
+    tv_d = rep["test_default"]["torque_tv"]["mean"]
+    tv_t = rep["test_tuned"]["torque_tv"]["mean"]
+    row = {
+        "config": name,
+        "seed": seed,
+        "steps_done": rep["steps_done"],
+        "stop": rep["stop_reason"],
+        "best_heldout": best,
+        "best_step": _best_step(hist, best),
+        "tune_s": rep["wall_clock_s"],
+        "total_s": wall,
+        "test_factor": rep["improvement"]["factor"],
+        "test_tv_ratio": tv_t / tv_d,
+    }
+    if rep.get("stress"):
+        w = rep["stress"]["worst"]
+        row.update(stress_worst=w["name"], stress_factor=w["factor"], stress_tv=w["tv_ratio"])
+    row.update(yardstick(res.gains, mc_n, mc_seed))
+    row["history"] = res.history[:, :4].tolist()
+    if traj:
+        row["trajectory"] = trajectory(res, cfg, traj, 5)
+    return row
+
+
+def _best_step(hist, best):
+    import numpy as np
+
+    col = hist[:, 2]
+    hit = np.flatnonzero(np.isclose(col, best))
+    return int(hist[hit[0], 0]) if hit.size else -1
+
+
+def table(rows):
+    by = {}
+    for r in rows:
+        by.setdefault(r["config"], []).append(r)
+    out = [f"{'config':10s}{'seeds':>8s}  per-seed MC mean [mm]" + " " * 24 + "median  max/min"]
+    for name, rs in by.items():
+        v = [r["mc_mean_mm"] for r in rs]
+        seeds = ",".join(str(r["seed"]) for r in rs)
+        per = " ".join(f"{x:6.3f}" for x in v)
+        out.append(
+            f"{name:10s}{seeds:>8s}  {per:44s}{statistics.median(v):7.3f}{max(v) / min(v):8.2f}"
+        )
+    return "\n".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--configs", default="old,new,cma")
+    ap.add_argument("--seeds", default="0,1,2,3,4")
+    ap.add_argument("--mc-n", type=int, default=256)
+    ap.add_argument("--mc-seed", type=int, default=4242)
+    ap.add_argument("--jsonl", default=None)
+    ap.add_argument("--traj", type=int, default=0, help="score iterates on N fresh scenarios")
+    ap.add_argument("--extra", default="", help="extra wmr tune flags, e.g. '--train-sat smooth'")
+    args = ap.parse_args(argv)
+    from tuning.cli.common import host_devices
+
+    with host_devices(None, default=2):  # as wmr tune on this machine
+        import jax
+
+        jax.local_device_count()
+    known = configs()
+    rows = []
+    for name in args.configs.split(","):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            row = one(
+                name, known[name], seed, args.extra.split(), args.mc_n, args.mc_seed, args.traj
+            )
+            rows.append(row)
+            short = {k: v for k, v in row.items() if k not in ("history", "trajectory")}
+            print(json.dumps(short), file=sys.stderr, flush=True)
+            if args.jsonl:
+                with open(args.jsonl, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
