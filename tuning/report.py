@@ -22,7 +22,14 @@ from wmr_jax import Gains
 from wmr_jax.io import gains_to_dict, load_gains
 from wmr_jax.summary import improvement, summarize
 
-from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
+from .store.files import (
+    atomic_write_bytes,
+    load_npz,
+    read_json,
+    save_figure,
+    save_npz,
+    write_json,
+)
 from .studies.stress import plot as _stress_plot
 from .tuners.harness import HISTORY_COLUMNS
 
@@ -234,7 +241,7 @@ def plot_losses(path: str, history: np.ndarray, title: str = "", train_sat: str 
     ax.set(xlabel="step", ylabel="objective [mm]", title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> None:
@@ -261,7 +268,7 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
         ax.grid(True, which="both", axis="y", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def gains_record(report: dict, gains: Gains) -> dict:
@@ -357,7 +364,7 @@ def write_all(
         write_json(files["stress"], rep["stress"])
     if plots and rep.get("stress"):
         files["stress_plot"] = os.path.join(out, f"stress.{fmt}")
-        _stress_plot(rep["stress"]).savefig(files["stress_plot"], dpi=100)
+        save_figure(_stress_plot(rep["stress"]), files["stress_plot"], dpi=100)
     if plots and early is not None:
         files.update(early())
     elif plots:
@@ -371,9 +378,8 @@ def write_all(
         runs, tau_max = tracks
         for name, (res, g) in runs.items():
             files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
-            plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g).savefig(
-                files[f"tracking_{name}"], dpi=90
-            )
+            fig = plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g)
+            save_figure(fig, files[f"tracking_{name}"], dpi=90)
     write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
 

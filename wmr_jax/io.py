@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 import tempfile
 
 import numpy as np
@@ -43,9 +44,36 @@ def _umask() -> int:
     return m
 
 
+_KINDS = (
+    (stat.S_ISDIR, "directory"),
+    (stat.S_ISCHR, "character device"),
+    (stat.S_ISBLK, "block device"),
+    (stat.S_ISFIFO, "FIFO"),
+    (stat.S_ISSOCK, "socket"),
+)
+
+
+def check_output(path: str) -> None:
+    """Refuse (ValueError naming the path) to replace anything but a regular file: a
+    directory, device node, FIFO or socket, or a symlink to one, is never renamed over."""
+    try:
+        mode = os.stat(path).st_mode  # follows a symlink: what it points to counts
+    except FileNotFoundError:
+        return  # a new path (or a dangling symlink, replaced by the file)
+    except OSError as e:
+        raise ValueError(f"cannot write {str(path)!r}: {e.strerror}") from None
+    if stat.S_ISREG(mode):
+        return
+    kind = next((k for test, k in _KINDS if test(mode)), "special file")
+    link = " (through a symlink)" if os.path.islink(path) else ""
+    raise ValueError(f"refusing to write {str(path)!r}: it is a {kind}{link}, not a regular file")
+
+
 def atomic_write_bytes(path: str, data: bytes) -> None:
     """Write then rename, so a reader never sees a partial file; the file's mode is
-    0666 & ~umask like any other program's (mkstemp alone would leave it 0600)."""
+    0666 & ~umask like any other program's (mkstemp alone would leave it 0600). Only a
+    regular file or a new path is replaced (``check_output``)."""
+    check_output(path)
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))

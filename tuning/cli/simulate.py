@@ -62,7 +62,9 @@ def run(args) -> int:
         from wmr_jax.plots import plot_run
 
         title = f"{st['controller']} on {path.name}, payload {args.payload}"
-        plot_run(res, title=title, tau_max=sc.tau_max, gains=g).savefig(args.plot, dpi=120)
+        from tuning.store.files import save_figure
+
+        save_figure(plot_run(res, title=title, tau_max=sc.tau_max, gains=g), args.plot, dpi=120)
     if args.json:
         print(json.dumps(out))
     else:

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 from wmr_jax import payload as P
 
+from ..store.files import save_figure
 from .config import CONTROLLERS, PATHS, STUDIES, Config
 
 STYLE = {
@@ -28,7 +29,7 @@ ERROR_LABEL = {"x": "|x_c error| [mm]", "y": "|y_c error| [mm]", "path": "path e
 
 # -------------------------------------------------------------------------------- helpers
 def _save(fig, out_dir, name, dpi, written):
-    fig.savefig(os.path.join(out_dir, name), dpi=dpi)
+    save_figure(fig, os.path.join(out_dir, name), dpi=dpi)
     written.append(name)
 
 

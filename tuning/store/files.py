@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import zipfile
 
 import numpy as np
@@ -23,6 +24,7 @@ __all__ = [
     "read_json",
     "identity",
     "canonical_json",
+    "save_figure",
 ]
 
 
@@ -41,6 +43,16 @@ def load_npz(path: str) -> dict:
         raise ValueError(f"cannot read {path!r}: {e.strerror or e}") from None
     except (ValueError, zipfile.BadZipFile, EOFError, KeyError) as e:
         raise ValueError(f"{path!r} is unreadable ({type(e).__name__})") from None
+
+
+def save_figure(fig, path: str, **kw) -> None:
+    """``fig.savefig`` to memory, then written atomically: a full disk or a kill never
+    leaves a truncated image, and only a regular file or a new path is replaced. The
+    format is the file's extension (png when it has none)."""
+    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, **kw)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def canonical_json(obj) -> str:

@@ -17,7 +17,7 @@ from wmr_jax.metrics import KEYS, PATH_KEYS
 from wmr_jax.summary import summarize as _summarize
 from wmr_jax.xla import one_shot_jit
 
-from ..store.files import atomic_write_bytes, save_npz, write_json
+from ..store.files import atomic_write_bytes, save_figure, save_npz, write_json
 
 # the CSV's metric columns: the path errors first, then the rest in wmr_jax.metrics order
 METRIC_KEYS = PATH_KEYS + tuple(k for k in KEYS if k not in PATH_KEYS)
@@ -119,7 +119,7 @@ def _plot_errors(path, res, ok):
     ax[1].set(xlabel="error [mm]", ylabel="fraction of scenarios (CDF)")
     ax[0].legend(), ax[1].legend()
     fig.suptitle(f"{res['status'].size} scenarios, {int(np.sum(~ok))} diverged (excluded)")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def _plot_vs_payload(path, res, ok):
@@ -141,7 +141,7 @@ def _plot_vs_payload(path, res, ok):
         a.scatter(res[k][sub], res["avg_path_err_mm"][sub], s=4, alpha=0.5)
         a.set_xlabel(lab)
     ax[0].set_ylabel("avg path error [mm]")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def _plot_worst(path, res, prob, worst):
@@ -162,7 +162,7 @@ def _plot_worst(path, res, prob, worst):
         )
     ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title="worst scenarios")
     ax.legend(fontsize=7)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def write_plots(out_dir: str, res: dict, prob, n_worst: int) -> None:

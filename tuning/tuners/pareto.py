@@ -23,6 +23,8 @@ import numpy as np
 import wmr_jax
 from wmr_jax.summary import summarize
 
+from ..store.files import save_figure
+
 from .gradient import adam_transform
 from .objective import Objective
 
@@ -193,5 +195,5 @@ def write(out_dir: str, rep: dict, fmt: str = "png") -> list:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     png = os.path.join(out_dir, f"pareto.{fmt}")
-    fig.savefig(png, dpi=110)
+    save_figure(fig, png, dpi=110)
     return [csv, png]
