@@ -24,7 +24,6 @@ import wmr_jax
 from wmr_jax.summary import summarize
 
 from ..store.files import save_figure
-
 from .gradient import adam_transform
 from .objective import Objective
 
