@@ -95,3 +95,124 @@ def test_figures_are_written_atomically(tmp_path, monkeypatch):
     save_figure(fig, str(p), dpi=20)
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(os.listdir(tmp_path)) == ["loss.png"]
+
+
+# ------------------------------------------- 2. --force never deletes what is not ours
+def test_a_directory_with_foreign_files_is_refused_whatever_the_flags(tmp_path):
+    from tuning.store.rundir import RunDir
+
+    d = tmp_path / "thesis"
+    d.mkdir()
+    (d / "chapter1.tex").write_text("precious")
+    (d / "run.json").write_text("{}")  # looks like a run, but holds our user's work too
+    for flags in ({}, {"force": True}, {"resume": True}):
+        with pytest.raises(ValueError, match="'chapter1.tex', which wmr-jax did not write"):
+            RunDir(str(d), "tune", {}, **flags).__enter__()
+    assert (d / "chapter1.tex").read_text() == "precious"
+    (d / "chunks").mkdir()
+    (d / "chunks" / "notes.txt").write_text("mine")
+    os.unlink(d / "chapter1.tex")
+    with pytest.raises(ValueError, match="chunks/notes.txt"):
+        RunDir(str(d), "tune", {}, force=True).__enter__()
+    assert (d / "chunks" / "notes.txt").exists()
+
+
+def test_montecarlo_force_is_only_the_controller_override(tmp_path, capsys):
+    from tuning.store.rundir import RunDir
+
+    smc = tmp_path / "smc.json"
+    io.save_gains(smc, wmr_jax.gains(lam=2.0, psi=0.3, eps=0.2), controller="smc", td=0.1)
+    base = ["montecarlo", "--n", "1", "--t-final", "0.3", "--gains", str(smc)]
+    base += ["--controller", "smctd", "--force", "--no-progress", "--no-plots"]
+    thesis = tmp_path / "thesis"
+    thesis.mkdir()
+    (thesis / "chapter1.tex").write_text("precious")
+    rc, _, err = run_cli([*base, "--out", str(thesis)], capsys)
+    assert rc == 2 and "chapter1.tex" in err and len(err.strip().splitlines()) == 1, err
+    assert (thesis / "chapter1.tex").read_text() == "precious"
+    old = tmp_path / "old"
+    with RunDir(str(old), "montecarlo", {"n": 7}) as rd:
+        atomic_write_bytes(rd.file("summary.json"), b"{}")
+    rc, _, err = run_cli([*base, "--out", str(old)], capsys)
+    assert rc == 2 and "already holds a run" in err and "--force" not in err, err
+    assert (old / "summary.json").read_bytes() == b"{}"  # the earlier study is kept
+
+
+def test_tune_force_replaces_only_the_projects_own_run(tmp_path):
+    from tuning.store.rundir import RunDir
+
+    d = tmp_path / "r"
+    with RunDir(str(d), "tune", {"a": 1}) as rd:
+        for f in ("gains.json", "loss.png", "chunks/chunk_000000.npz"):
+            atomic_write_bytes(rd.file(f), b"x")
+    with RunDir(str(d), "tune", {"a": 2}, force=True):
+        pass
+    assert sorted(os.listdir(d)) == [".lock", "run.json"]
+
+
+# ------------------------------------------------------------ 4. the lock and symlinks
+def test_a_lock_symlink_is_refused_and_its_target_kept(tmp_path):
+    from tuning.store.rundir import RunDir
+
+    important = tmp_path / "important"
+    important.write_text("do not truncate me")
+    d = tmp_path / "r"
+    d.mkdir()
+    os.symlink(important, d / ".lock")
+    with pytest.raises(ValueError, match=r"lock file .*\.lock' is a symlink"):
+        RunDir(str(d), "tune", {}).__enter__()
+    assert important.read_text() == "do not truncate me"
+
+
+# -------------------------------------------------- 5. no resume across program versions
+def test_resume_by_another_version_is_refused_naming_both(tmp_path, monkeypatch):
+    from tuning.store import rundir
+
+    d = str(tmp_path / "r")
+    with rundir.RunDir(d, "montecarlo", {"n": 3}) as rd:
+        here = rd.program
+    assert here["version"] == wmr_jax.__version__ and len(here["digest"]) == 16
+    for other in ({"version": "9.9.9", "digest": here["digest"]}, dict(here, digest="0" * 16)):
+        monkeypatch.setattr(rundir._files, "program_identity", lambda o=other: dict(o))
+        with pytest.raises(ValueError, match="--resume") as e:
+            rundir.RunDir(d, "montecarlo", {"n": 3}, resume=True).__enter__()
+        assert f"wmr-jax {here['version']} (program {here['digest']})" in str(e.value)
+        assert f"wmr-jax {other['version']} (program {other['digest']})" in str(e.value)
+    monkeypatch.undo()
+    with rundir.RunDir(d, "montecarlo", {"n": 3}, resume=True):  # the same program resumes
+        pass
+
+
+def test_the_program_digest_follows_the_source(tmp_path, monkeypatch):
+    from tuning.store import files
+
+    monkeypatch.setattr(files, "_PROGRAM", {})
+    a = files.program_identity()
+    monkeypatch.setattr(files, "_PROGRAM", {})
+    monkeypatch.setattr(wmr_jax, "__version__", "9.9.9")
+    b = files.program_identity()
+    assert a["digest"] == b["digest"] and b["version"] == "9.9.9" != a["version"]
+
+
+# ---------------------------------------------------------------- 10. run directories
+def test_a_corrupt_run_file_does_not_block_force_and_is_named_otherwise(tmp_path):
+    from tuning.store.rundir import RunDir
+
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "run.json").write_text('{"kind": "tu')
+    for flags in ({}, {"resume": True}):
+        with pytest.raises(ValueError, match="run.json") as e:
+            RunDir(str(d), "tune", {}, **flags).__enter__()
+        assert len(str(e.value).splitlines()) == 1
+    with RunDir(str(d), "tune", {"a": 1}, force=True) as rd:
+        assert io.read_json(rd.file("run.json"))["config"] == {"a": 1}
+
+
+def test_resume_on_a_missing_directory_is_refused(tmp_path):
+    from tuning.store.rundir import RunDir
+
+    d = tmp_path / "typo"
+    with pytest.raises(ValueError, match="--resume: run directory .*typo' does not exist"):
+        RunDir(str(d), "tune", {}, resume=True).__enter__()
+    assert not d.exists()

@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from tuning.store.files import atomic_write_bytes, identity
+from tuning.store.files import atomic_write_bytes, identity, program_identity
 from tuning.store.rundir import RunDir
 
 
@@ -17,7 +17,8 @@ def test_lock_refuses_a_second_holder_and_is_released(tmp_path):
         with pytest.raises(ValueError, match="in use by pid"):
             RunDir(d, "tune", {"a": 1}, resume=True).__enter__()
     with RunDir(d, "tune", {"a": 1}, resume=True) as rd:  # released on exit
-        assert rd.identity == identity({"kind": "tune", "config": {"a": 1}})
+        program = program_identity()
+        assert rd.identity == identity({"kind": "tune", "config": {"a": 1}, "program": program})
 
 
 def test_existing_run_needs_resume_or_force(tmp_path):

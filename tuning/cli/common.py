@@ -141,8 +141,8 @@ def add_model_args(p, *, controller=True, gains=True, td=True):
         p.add_argument(
             "--force",
             action="store_true",
-            help="run with a controller/td that contradicts the gains file, and "
-            "overwrite an earlier run in --out",
+            help="run with a controller/td/sat that contradicts the gains file (only "
+            "that: it never replaces or deletes files in --out)",
         )
 
 

@@ -147,7 +147,8 @@ def run(args) -> int:
             study,
             args.out,
             resume=args.resume,
-            force=args.force,
+            force=False,  # --force: the gains file's controller/td/sat only (one meaning)
+            force_flag=None,
             progress=not args.no_progress and jax.process_index() == 0,
             sens_n=args.sens_n,
             plots=not args.no_plots,

@@ -25,6 +25,7 @@ __all__ = [
     "identity",
     "canonical_json",
     "save_figure",
+    "program_identity",
 ]
 
 
@@ -57,6 +58,33 @@ def save_figure(fig, path: str, **kw) -> None:
 
 def canonical_json(obj) -> str:
     return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+_PROGRAM: dict = {}
+
+
+def program_identity() -> dict:
+    """The package version and a digest of the program that runs (every .py file of
+    ``wmr_jax`` and ``tuning``): part of a run's identity, so a resume never mixes results of
+    two versions."""
+    if not _PROGRAM:
+        import wmr_jax
+
+        tuning_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        h = hashlib.sha256()
+        for name, root in (
+            ("wmr_jax", os.path.dirname(os.path.abspath(wmr_jax.__file__))),
+            ("tuning", tuning_root),
+        ):
+            for d, dirs, names in sorted(os.walk(root)):
+                dirs.sort()
+                for f in sorted(n for n in names if n.endswith(".py")):
+                    p = os.path.join(d, f)
+                    h.update(f"{name}/{os.path.relpath(p, root)}\0".encode())
+                    with open(p, "rb") as fh:
+                        h.update(fh.read())
+        _PROGRAM.update(version=wmr_jax.__version__, digest=h.hexdigest()[:16])
+    return dict(_PROGRAM)
 
 
 def identity(config: dict) -> str:

@@ -264,6 +264,7 @@ def run_study(
     *,
     resume: bool = False,
     force: bool = False,
+    force_flag: str | None = "--force",
     progress: bool = True,
     mesh: Mesh | None = None,
     sens_n: int = 256,
@@ -273,7 +274,9 @@ def run_study(
 ) -> dict | None:
     """Run (or resume) a study; returns the summary dict (also DIR/summary.json).
 
-    ``stop_after`` (chunks computed in this call) simulates an interrupted run: the
+    ``force`` replaces an earlier study in ``out_dir`` (only the files the project wrote;
+    ``force_flag`` names the flag that sets it, None: none). ``stop_after`` (chunks computed
+    in this call) simulates an interrupted run: the
     study stops there and returns None (used by the tests)."""
     if study.dtype != ("float64" if jax.config.jax_enable_x64 else "float32"):
         raise ValueError(
@@ -289,7 +292,13 @@ def run_study(
         return _run(study, None, None, mesh, progress, sens_n, plots, n_worst, stop_after, est)
     with _dist.run_dir(
         lambda: RunDir(
-            out_dir, "montecarlo", study.config(), resume=resume, force=force, writer=writer
+            out_dir,
+            "montecarlo",
+            study.config(),
+            resume=resume,
+            force=force,
+            writer=writer,
+            force_flag=force_flag,
         )
     ) as rd:
         return _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, est)
