@@ -7,6 +7,8 @@ import os
 import socket
 import stat
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import run_cli
@@ -216,3 +218,65 @@ def test_resume_on_a_missing_directory_is_refused(tmp_path):
     with pytest.raises(ValueError, match="--resume: run directory .*typo' does not exist"):
         RunDir(str(d), "tune", {}, resume=True).__enter__()
     assert not d.exists()
+
+
+# ------------------------------------------------------ 3. nothing from the cache runs code
+class _Plant:
+    """Unpickling this creates the marker file: proof that the store ran a planted pickle."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def _traced(x, *, k):
+    return {"y": jnp.sin(x) * k, "n": (jnp.sum(x), None)}
+
+
+def test_a_planted_tree_file_runs_no_code_and_the_run_still_works(tmp_path):
+    import pickle
+
+    from wmr_jax import traces
+
+    store, marker = tmp_path / "traces", tmp_path / "MARKER"
+    x = jnp.linspace(0.0, 1.0, 5)
+    want = jax.jit(_traced, static_argnames=("k",))(x, k=2)
+    traces.enable(str(store))
+    try:
+        traces.reusable(_traced, static_argnames=("k",))(x, k=2)
+        (key,) = {n.split(".")[0] for n in os.listdir(store)}
+        for name in (f"{key}.tree", f"{key}.tree.json"):  # the old and the new tree file
+            (store / name).write_bytes(pickle.dumps(_Plant(str(marker))))
+        got = traces.reusable(_traced, static_argnames=("k",))(x, k=2)
+        assert not marker.exists()
+        (store / f"{key}.tree.json").write_text('["subprocess:Popen", null, ["*"]]')
+        again = traces.reusable(_traced, static_argnames=("k",))(x, k=2)
+    finally:
+        traces.enable(None)
+    for r in (got, again):
+        np.testing.assert_array_equal(r["y"], want["y"])
+        np.testing.assert_array_equal(r["n"][0], want["n"][0])
+    assert not marker.exists()
+    src = open(traces.__file__, encoding="utf-8").read()
+    assert "pickle" not in src.replace("unpickled", "")
+
+
+def test_stored_traces_without_flatbuffers_say_so_once(tmp_path, monkeypatch):
+    import sys
+    import warnings
+
+    from wmr_jax import traces
+
+    monkeypatch.setitem(sys.modules, "flatbuffers", None)  # import flatbuffers fails
+    monkeypatch.setattr(traces, "_WARNED", [], raising=False)
+    try:
+        with pytest.warns(RuntimeWarning, match="flatbuffers package is not installed"):
+            traces.enable(str(tmp_path / "t"))
+        assert traces._DIR is None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            traces.enable(str(tmp_path / "t"))  # once
+    finally:
+        traces.enable(None)

@@ -17,6 +17,12 @@ versions, the x64 flag, ``XLA_FLAGS``, the devices, and a hash of the source of
 ``wmr_jax`` and of the package that defines the function. Anything that fails on the
 stored path (an unreadable file, an argument export does not support) falls back to the
 plain ``jax.jit`` call, so a stored program can cost time, not a wrong result.
+
+Nothing read from the store runs code: the program is ``jax.export``'s flatbuffer, and the
+output tree is JSON data (``tree_to_data``) whose node types must be classes already
+imported (a pytree type is looked up, never imported, and nothing is unpickled). Without
+the ``flatbuffers`` package the store cannot serialise a program: ``enable`` then warns
+once and leaves it off.
 Module-level settings changed while a program runs (``loop._NEST_MIN``, which tests and
 benchmarks set) are not part of the key: change them with the store off.
 """
@@ -25,10 +31,11 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import os
-import pickle
 import sys
 import threading
+import warnings
 
 import jax
 import numpy as np
@@ -37,9 +44,26 @@ _DIR: str | None = None
 _SOURCES: dict[str, str] = {}
 
 
+_WARNED: list = []
+
+
 def enable(path: str | None) -> None:
-    """Store and reuse traces in ``path`` (None: off)."""
+    """Store and reuse traces in ``path`` (None: off); off, with a warning (once), when
+    the ``flatbuffers`` package that ``jax.export`` serialises with is missing."""
     global _DIR
+    if path is not None:
+        try:
+            import flatbuffers  # noqa: F401
+        except ImportError:
+            if not _WARNED:
+                _WARNED.append(path)
+                warnings.warn(
+                    f"stored traces in {path!r} are off: the flatbuffers package is not "
+                    "installed (pip install flatbuffers)",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+            path = None
     if path is not None:
         os.makedirs(path, exist_ok=True)
     _DIR = path
@@ -131,15 +155,83 @@ def _key(fun, sig) -> str:
 def _load_or_export(fun, static, treedef, leaves, sig):
     path = os.path.join(_DIR, _key(fun, sig))
     try:
+        with open(path + ".tree.json", "rb") as f:
+            out_tree = data_to_tree(json.loads(f.read()))
         with open(path + ".bin", "rb") as f:
             exp = jax.export.deserialize(bytearray(f.read()))
-        with open(path + ".tree", "rb") as f:
-            out_tree = pickle.load(f)
-    except (OSError, ValueError, EOFError, pickle.UnpicklingError):
+    except (OSError, ValueError, TypeError, KeyError, RuntimeError, RecursionError):
         exp, out_tree = _export(fun, static, treedef, leaves)
-        _write(path + ".tree", pickle.dumps(out_tree))
-        _write(path + ".bin", bytes(exp.serialize()))
+        try:
+            data = tree_to_data(out_tree)
+            stored = data_to_tree(data) == out_tree
+        except (ValueError, TypeError, RuntimeError):
+            stored = False  # not plain data: this process uses it, no other will
+        if stored:
+            _write(path + ".bin", bytes(exp.serialize()))
+            _write(path + ".tree.json", json.dumps(data).encode())
     return jax.jit(exp.call), out_tree
+
+
+# ---------------------------------------------------------- output trees as plain data
+def _type_name(t) -> str:
+    return f"{t.__module__}:{t.__qualname__}"
+
+
+def _type_of(name: str):
+    """A class already imported (never imports: a stored name cannot load code)."""
+    if name == "builtins:NoneType":
+        return type(None)
+    mod, _, qual = name.partition(":")
+    obj = sys.modules[mod] if mod in sys.modules else None
+    for part in qual.split("."):
+        obj = getattr(obj, part, None)
+    if not isinstance(obj, type):
+        raise ValueError(f"stored tree names an unknown type {name!r}")
+    return obj
+
+
+def _aux_to_data(a):
+    if a is None or isinstance(a, (bool, int, float, str)):
+        return a
+    if isinstance(a, tuple) and hasattr(a, "_fields"):  # a NamedTuple value (e.g. Spec)
+        return {"nt": _type_name(type(a)), "v": [_aux_to_data(x) for x in a]}
+    if isinstance(a, (tuple, list)):
+        return {type(a).__name__: [_aux_to_data(x) for x in a]}
+    raise TypeError(f"cannot store {type(a).__name__} in an output tree")
+
+
+def _data_to_aux(d):
+    if not isinstance(d, dict):
+        return d
+    if "nt" in d:
+        cls = _type_of(d["nt"])
+        if not (issubclass(cls, tuple) and hasattr(cls, "_fields")):
+            raise ValueError(f"stored tree names {d['nt']!r}, not a NamedTuple")
+        return cls(*map(_data_to_aux, d["v"]))
+    ((kind, v),) = d.items()
+    return {"tuple": tuple, "list": list}[kind](map(_data_to_aux, v))
+
+
+def tree_to_data(t):
+    """A PyTreeDef as JSON data: "*" for a leaf, else [type, aux data, children]."""
+    nd = t.node_data()
+    if nd is None:
+        return "*"
+    typ, aux = nd
+    return [_type_name(typ), _aux_to_data(aux), [tree_to_data(c) for c in t.children()]]
+
+
+def data_to_tree(d):
+    """The PyTreeDef of ``tree_to_data``'s data (ValueError/TypeError if it is not one; a
+    node type must be a registered pytree or a NamedTuple, else JAX's RuntimeError)."""
+    if d == "*":
+        return jax.tree_util.tree_structure(0)
+    typ, aux, children = d
+    kids = [data_to_tree(c) for c in children]
+    nd = (_type_of(typ), _data_to_aux(aux))
+    return jax.tree_util.PyTreeDef.from_node_data_and_children(
+        jax.tree_util.default_registry, nd, kids
+    )
 
 
 def _export(fun, static, treedef, leaves):
