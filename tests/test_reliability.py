@@ -280,3 +280,75 @@ def test_stored_traces_without_flatbuffers_say_so_once(tmp_path, monkeypatch):
             traces.enable(str(tmp_path / "t"))  # once
     finally:
         traces.enable(None)
+
+
+# ------------------------------------------- 6. one memory estimate, the real memory limit
+def _fake_cgroup(monkeypatch, tmp_path, v2=None, v1=None, own="/job"):
+    from tuning.store import memory
+
+    root = tmp_path / "cgroup"
+    for rel, text in (("job/memory.max", v2), ("memory/job/memory.limit_in_bytes", v1)):
+        if text is not None:
+            (root / rel).parent.mkdir(parents=True, exist_ok=True)
+            (root / rel).write_text(text + "\n")
+    proc = tmp_path / "proc_cgroup"
+    proc.write_text(f"4:memory:{own}\n0::{own}\n")
+    monkeypatch.setattr(memory, "CGROUP_ROOT", str(root))
+    monkeypatch.setattr(memory, "PROC_CGROUP", str(proc))
+    return memory
+
+
+@pytest.mark.parametrize(
+    "v2, v1, want",
+    [
+        (str(4 * 2**30), None, 4 * 2**30),  # cgroup v2
+        (None, str(2 * 2**30), 2 * 2**30),  # cgroup v1
+        ("max", str(9223372036854771712), None),  # no limit in either
+        ("garbage", None, None),
+    ],
+)
+def test_the_cgroup_memory_limit_is_read(monkeypatch, tmp_path, v2, v1, want):
+    memory = _fake_cgroup(monkeypatch, tmp_path, v2, v1)
+    assert memory.cgroup_limit() == want
+    mem, source = memory.available_bytes()
+    if want is not None:
+        assert (mem, source) == (want, "cgroup limit")
+    else:
+        assert source == "physical memory" and mem == memory.physical_memory()
+
+
+class _Work(BaseException):
+    pass
+
+
+def _no_work(monkeypatch):
+    from tuning import autotune
+    from tuning.studies import montecarlo
+
+    def work(*a, **k):
+        raise _Work()
+
+    monkeypatch.setattr(montecarlo, "compile_chunk", work)
+    monkeypatch.setattr(autotune, "run_harness", work)
+    monkeypatch.setattr(wmr_jax.distributions, "sample", work)
+
+
+@pytest.mark.parametrize(
+    "argv, flag, cgroup",
+    [
+        (["montecarlo", "--n", "1", "--block", "20000000"], "--block", None),
+        (["montecarlo", "--n", "1", "--block", "4000000"], "--block", str(4 * 2**30)),
+        (["tune", "--scenarios", "100000000"], "--scenarios", None),
+    ],
+)
+def test_too_large_for_memory_is_refused_before_any_work(
+    argv, flag, cgroup, monkeypatch, tmp_path, capsys
+):
+    _fake_cgroup(monkeypatch, tmp_path, v2=cgroup)
+    _no_work(monkeypatch)
+    out = str(tmp_path / "out")
+    rc, _, err = run_cli([*argv, "--t-final", "0.3", "--out", out], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"{flag}" in err and "GiB" in err, err
+    assert ("cgroup limit" in err) == (cgroup is not None), err
+    assert not os.path.exists(os.path.join(out, "run.json"))

@@ -30,6 +30,7 @@ from wmr_jax import distributions as _dists
 from . import report as _report
 from .report import TuneResult
 from .store import distributed as _dist
+from .store import memory as _memory
 from .store.rundir import RunDir
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
@@ -179,6 +180,29 @@ def _test_metrics(problem, gains, batch):
     return dict(m, status=st), runs[0]
 
 
+def check_memory(problem: Problem, scenarios: Scenarios, tuner) -> int:
+    """Refuse, before any work, a run whose batches cannot fit in the memory this process
+    may use (``tuning.store.memory``): the gradient of the training batch (a population
+    tuner: its forward runs), the held-out/test evaluation chunks, every drawn scenario."""
+    pop = getattr(tuner, "popsize", None)
+    n_all = scenarios.n_train + scenarios.n_heldout + scenarios.test_size
+    terms = _memory.run_terms(
+        block=max(16, 0 if pop is None else (pop or 16) * scenarios.n_train),
+        batch=n_all,
+        grad_batch=scenarios.n_train if pop is None else 0,
+        steps=problem.n_steps,
+        itemsize=8 if jax.config.jax_enable_x64 else 4,
+        results=n_all,
+        result_bytes=256,
+    )
+    big = "Scenarios.n_train (--scenarios)"
+    flags = {"gradient": big, "block": big, "draws": big, "results": big}
+    if scenarios.n_train < scenarios.n_heldout:
+        flags.update(draws="Scenarios.n_heldout (--heldout)", results=flags["draws"])
+    values = {big: scenarios.n_train, "Scenarios.n_heldout (--heldout)": scenarios.n_heldout}
+    return _memory.check(terms, flags, values)
+
+
 def tune(
     problem: Problem | None = None,
     scenarios: Scenarios | None = None,
@@ -211,6 +235,7 @@ def tune(
     search, stopping = search or Search(), stopping or Stopping()
     run = run or RunOptions()
     param = search.parameterization(problem.spec.controller)
+    check_memory(problem, scenarios, tuner)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     config = _config(problem, scenarios, tuner, objective, param, stopping, steps)
     args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)

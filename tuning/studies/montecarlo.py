@@ -37,6 +37,7 @@ from wmr_jax import distributions as _dists
 from wmr_jax.controllers.base import Gains
 
 from ..store import distributed as _dist
+from ..store import memory as _memory
 from ..store.files import save_npz, write_json
 from ..store.progress import Progress
 from ..store.rundir import RunDir
@@ -229,31 +230,35 @@ def run_chunk(fn, start: int, size: int, block: int, mesh: Mesh) -> dict:
 
 
 # ------------------------------------------------------------------------------ files
-def estimate(study: Study, n_dev: int = 1, rate: float = 4e6) -> dict:
-    """Host memory [bytes] the results need and a rough time [s] at ``rate`` RK4
-    substeps/s per device (this 2-core machine does 4-7 M/s in float32)."""
+def estimate(study: Study, n_dev: int = 1, rate: float = 4e6, sens_n: int = 0) -> dict:
+    """Memory [bytes] the study allocates (``tuning.store.memory.run_terms``: its results
+    on the host and of one padded chunk, one vectorised block per device, the sensitivity
+    gradient) and a rough time [s] at ``rate`` RK4 substeps/s per device (this 2-core
+    machine does 4-7 M/s in float32); the padded chunk is what is computed."""
+    size = chunk_size(study, n_dev)
     steps = int(round(study.horizon / study.td))
-    work = float(study.n) * steps * study.substeps
-    return {"bytes": study.n * BYTES_PER_SCENARIO, "seconds": work / (rate * n_dev)}
+    terms = _memory.run_terms(
+        block=study.block * n_dev,
+        batch=study.block * n_dev,
+        grad_batch=min(sens_n, study.n),
+        steps=steps,
+        itemsize=8 if study.dtype == "float64" else 4,
+        results=study.n + size,
+        result_bytes=BYTES_PER_SCENARIO,
+    )
+    work = float(max(study.n, size)) * steps * study.substeps
+    return {"bytes": sum(terms.values()), "terms": terms, "seconds": work / (rate * n_dev)}
 
 
-def _physical_memory() -> int | None:
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return None
-
-
-def check_feasible(study: Study, n_dev: int) -> dict:
-    """Refuse a study whose results cannot fit in this machine's memory."""
-    est = estimate(study, n_dev)
-    mem = _physical_memory()
-    if mem is not None and est["bytes"] > 0.5 * mem:
-        raise ValueError(
-            f"Study.n = {study.n} needs about {est['bytes'] / 2**30:.1f} GiB for its "
-            f"results (and about {est['seconds'] / 86400:.1f} days); this machine has "
-            f"{mem / 2**30:.1f} GiB: split the study into several --seed/--n runs"
-        )
+def check_feasible(study: Study, n_dev: int, sens_n: int = 0) -> dict:
+    """Refuse a study that cannot fit in the memory this process may use (the cgroup
+    limit or the physical memory), naming --n or --block."""
+    est = estimate(study, n_dev, sens_n=sens_n)
+    flags = {"results": "--n", "block": "--block", "draws": "--block", "gradient": "--sens-n"}
+    if chunk_size(study, n_dev) > study.n:  # the padded chunk is the block's doing
+        flags["results"] = "--block"
+    values = {"--n": study.n, "--block": study.block, "--sens-n": sens_n}
+    _memory.check(est["terms"], flags, values)
     return est
 
 
@@ -286,7 +291,7 @@ def run_study(
     if resume and out_dir is None:
         raise ValueError("resume needs an output directory (the study to continue)")
     mesh = mesh_for() if mesh is None else mesh
-    est = check_feasible(study, mesh.devices.size)
+    est = check_feasible(study, mesh.devices.size, sens_n)
     writer = jax.process_index() == 0
     if out_dir is None:
         return _run(study, None, None, mesh, progress, sens_n, plots, n_worst, stop_after, est)
