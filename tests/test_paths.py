@@ -130,7 +130,10 @@ def test_csv_sampled_from_the_circle_reproduces_the_circle(tmp_path):
     R, w, h = 1.5, 0.25, 0.5
     t = np.arange(0.0, 25.0 + 1e-9, h)
     f = _write_csv(tmp_path / "circle.csv", t, R * np.cos(w * t), R + R * np.sin(w * t))
-    ref = paths.from_csv(f).sample(p, 25.0, 0.1)
+    path = paths.from_csv(f)
+    assert path.origin == (R, R)  # the local frame of the first waypoint
+    ref = path.sample(p, 25.0, 0.1)
+    ref = ref._replace(q=ref.q.at[:, :2].add(np.asarray(path.origin)))
     ref0 = paths.circle().sample(p, 25.0, 0.1)
     M4, M5 = R * w**4, R * w**5
     delta = h**4 * M5 / 5

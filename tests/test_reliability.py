@@ -352,3 +352,30 @@ def test_too_large_for_memory_is_refused_before_any_work(
     assert f"{flag}" in err and "GiB" in err, err
     assert ("cgroup limit" in err) == (cgroup is not None), err
     assert not os.path.exists(os.path.join(out, "run.json"))
+
+
+# ---------------------------------------------------------------- 7. map-frame paths
+def _csv(path, t, x, y):
+    rows = "\n".join(",".join(repr(float(v)) for v in r) for r in zip(t, x, y, strict=True))
+    path.write_text("t,x,y\n" + rows + "\n")
+    return str(path)
+
+
+def test_a_path_in_map_coordinates_tracks_as_at_the_origin_in_float32(tmp_path):
+    """The same S-curve at the origin and at a UTM-like offset (500 km, 5,000 km), float32:
+    the path is shifted to its first waypoint, so both runs see the same local numbers.
+    The offsets are exact in float64 up to 1 ulp of 5e6 m (1e-9 m), far below float32's
+    resolution of the local coordinates (about 1e-7 m at 2 m), so the errors agree to
+    1e-4 mm (before the shift they differed by tens of mm)."""
+    assert not jax.config.jax_enable_x64
+    t = np.arange(0.0, 4.01, 0.5)
+    x, y = 0.15 * t, 0.6 * np.sin(2 * np.pi * t / 30)
+    res = {}
+    for name, (ox, oy) in {"origin": (0.0, 0.0), "utm": (5e5, 5e6)}.items():
+        path = wmr_jax.paths.from_csv(_csv(tmp_path / f"{name}.csv", t, x + ox, y + oy))
+        r = wmr_jax.simulate(path, "smctd", t_final=2.0)
+        assert int(r.status) == wmr_jax.OK
+        res[name] = {k: float(r.metrics[k]) for k in ("avg_path_err_mm", "max_path_err_mm")}
+    for k, v in res["origin"].items():
+        assert abs(res["utm"][k] - v) <= 1e-4, (k, res)
+    assert path.origin == (5e5, 5e6)  # kept, to restore map-frame positions

@@ -195,11 +195,15 @@ def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, labe
 
 
 # -------------------------------------------------------------------------------- path
-def _make_path(knots, coef, name, size_m, t_final):
+def _make_path(knots, coef, name, size_m, t_final, origin=(0.0, 0.0)):
 
     @dataclasses.dataclass(frozen=True)
     class WaypointPath(Path):
-        """A spline path; refuses to be sampled past its last waypoint."""
+        """A spline path in the local frame of its first waypoint (``origin``: that
+        point's map-frame position, to add back to a reported or plotted position);
+        refuses to be sampled past its last waypoint."""
+
+        origin: tuple = (0.0, 0.0)
 
         def sample(self, params, t_final, td):
             if t_final > self.t_final * (1 + 1e-9) + 1e-12:
@@ -234,7 +238,7 @@ def _make_path(knots, coef, name, size_m, t_final):
         ph = jnp.arctan2(yd, xd) - jnp.arcsin(jnp.clip(p.d * kappa, -1.0, 1.0))
         return jnp.stack([x0, y0, ph, 0.0 * ph, 0.0 * ph])
 
-    return WaypointPath(name, size_m, t_final, rates=rates, z0=z0, xy=xy)
+    return WaypointPath(name, size_m, t_final, rates=rates, z0=z0, xy=xy, origin=origin)
 
 
 def from_waypoints(
@@ -260,6 +264,9 @@ def from_waypoints(
             sampled with (``Path.sample(params, ...)``).
     v_max, min_speed [m/s], wheel_rate_max [rad/s] (None: unchecked): stated limits.
     size_m  size for % errors (default: the larger side of the bounding box).
+    Positions are shifted to the local frame of the first waypoint (map-frame paths, e.g.
+    UTM coordinates of 5e6 m, would otherwise lose every millimetre in float32); the
+    path's ``origin`` holds that point's map-frame (x, y).
     Returns a ``Path``; heading from (6) (the tangent direction when d = 0), wheel rates
     (v +- b w / 2) / r, q-dot and q-double-dot from the spline's derivatives.
     """
@@ -277,6 +284,8 @@ def from_waypoints(
         raise ValueError(f"path: t has shape {t.shape}, points have {x.shape[0]} rows")
     _check_shape(t, x, y, label_row)
     t = t - t[0]
+    origin = (float(x[0]), float(y[0]))
+    x, y = x - origin[0], y - origin[1]  # exact in float64 for map coordinates
     params = RobotParams.drishti() if params is None else params
     coef = [spline_coefficients(t, x), spline_coefficients(t, y)]
 
@@ -293,7 +302,7 @@ def from_waypoints(
         _check_heading(t, coef, tt, kappa[0], params, wheel_rate_max, label)
     if size_m is None:
         size_m = float(max(np.ptp(x), np.ptp(y))) or 1.0
-    return _make_path(t, coef, name, float(size_m), float(t[-1]))
+    return _make_path(t, coef, name, float(size_m), float(t[-1]), origin)
 
 
 # --------------------------------------------------------------------------------- CSV
