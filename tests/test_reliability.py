@@ -3,6 +3,7 @@ never mix results across versions, and the last bad inputs (docs/reliability.md)
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import stat
@@ -379,3 +380,75 @@ def test_a_path_in_map_coordinates_tracks_as_at_the_origin_in_float32(tmp_path):
     for k, v in res["origin"].items():
         assert abs(res["utm"][k] - v) <= 1e-4, (k, res)
     assert path.origin == (5e5, 5e6)  # kept, to restore map-frame positions
+
+
+# ------------------------------------------------- 8, 9, 10. bad inputs: one line, exit 2
+ROBOT = "[robot]\nm = {m}\nK = 5.25\nI = 2.57\nIw = 0.12\nd = 0.1\nb = {b}\nr = {r}\n"
+PHYSICAL = (
+    "[robot]\nmass = 1e300\ncom_x = -0.05\ninertia_com = 2.0\nwheel_inertia = 0.1\n"
+    "wheel_radius = 0.1\ntrack_width = 0.4\n"
+)
+
+
+def _inputs(d):
+    """The bad input files of the table, in ``d``."""
+    files = {
+        "heavy.toml": ROBOT.format(m="1e300", b=0.414, r=0.096),
+        "heavy_physical.toml": PHYSICAL,
+        "tiny_wheel.toml": ROBOT.format(m=35, b=0.414, r="1e-30"),
+        "thin_track.toml": ROBOT.format(m=35, b="1e-9", r=0.096),
+        "delay.toml": "[distribution]\ndelay = [0.0, 0.5]\n",
+        "long.csv": "t,x,y\n" + "".join(f"{i},{0.1 * i},0\n" for i in range(40)),
+    }
+    for name, text in files.items():
+        (d / name).write_text(text)
+    good = io.gains_to_dict(wmr_jax.gains(), controller="smctd", td=0.1)
+    text = json.dumps(good)
+    (d / "dup.json").write_text(text[:-1] + ', "td": 0.2}')
+    (d / "numstr.json").write_text(json.dumps(dict(good, lam=["1.0"] * 5)))
+    (d / "big.json").write_text(json.dumps(dict(good, lam=[1e39] * 5)))
+    io.save_gains(d / "smc.json", wmr_jax.gains(), controller="smc", td=0.1)
+    return d
+
+
+BAD = [  # (argv, words the one line must hold); {d} is the folder of the files
+    (["simulate", "--robot", "{d}/heavy.toml"], ["heavy.toml", "m = 1e+300"]),
+    (["simulate", "--nominal", "{d}/heavy_physical.toml"], ["heavy_physical.toml", "mass"]),
+    (["export", "--gains", "{d}/smc.json", "--nominal", "{d}/heavy.toml"], ["heavy.toml"]),
+    (["simulate", "--t-final", "1e308"], ["t_final", "control steps"]),
+    (["tune", "--scenarios", "1e8"], ["--scenarios"]),
+    (["simulate", "--robot", "{d}/tiny_wheel.toml"], ["tiny_wheel.toml", "RobotParams.r"]),
+    (["simulate", "--robot", "{d}/thin_track.toml"], ["thin_track.toml", "RobotParams.b"]),
+    (["montecarlo", "--n", "2", "--dist", "{d}/delay.toml"], ["delay", "td = 0.1"]),
+    (["tune", "--dist", "{d}/delay.toml"], ["delay", "td = 0.1"]),
+    (["check-tdc", "--distribution", "{d}/delay.toml"], ["delay.toml", "td = 0.1"]),
+    (["simulate", "--gains", "{d}/dup.json"], ["dup.json", "'td' appears twice"]),
+    (["simulate", "--gains", "{d}/numstr.json"], ["numstr.json", "lam", "string"]),
+    (["simulate", "--gains", "{d}/big.json"], ["big.json", "overflows float32"]),
+    (["tune", "--init", "{d}/smc.json"], ["--init", "smc gains", "smctd"]),
+    (["tune", "--lr", "1e308"], ["--lr", "at most 10"]),
+    (["tune", "--method", "cma", "--popsize", "1"], ["--popsize", "at least 2"]),
+    (["simulate", "--substeps", "100000"], ["--substeps", "<= 1000"]),
+    (["simulate", "--path", "{d}/long.csv"], ["long.csv", "more than 20 waypoints"]),
+]
+
+
+@pytest.mark.parametrize("argv, words", BAD, ids=[" ".join(a).replace("{d}/", "") for a, _ in BAD])
+def test_bad_input_exits_2_with_one_line_before_any_work(
+    argv, words, tmp_path, monkeypatch, capsys
+):
+    from wmr_jax import _waypoints
+
+    monkeypatch.setattr(_waypoints, "MAX_ROWS", 20, raising=False)
+    d = _inputs(tmp_path)
+    _no_work(monkeypatch)
+    out = tmp_path / "out"
+    argv = [a.format(d=d) for a in argv] + ["--t-final", "0.3"] * ("--t-final" not in argv)
+    if argv[0] in ("tune", "montecarlo"):
+        argv += ["--out", str(out)]
+    if argv[0] == "export":
+        argv = [a for a in argv if a not in ("--t-final", "0.3")]
+    rc, _, err = run_cli(argv, capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err and all(w in err for w in words), (words, err)
+    assert not (out / "run.json").exists()

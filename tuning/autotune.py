@@ -236,6 +236,9 @@ def tune(
     run = run or RunOptions()
     param = search.parameterization(problem.spec.controller)
     check_memory(problem, scenarios, tuner)
+    _dists.check_delay(
+        scenarios.resolve(problem.t_final), problem.spec.td, "the distribution's delay"
+    )
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     config = _config(problem, scenarios, tuner, objective, param, stopping, steps)
     args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)

@@ -35,9 +35,27 @@ def _parse(path, what: str, fmt: str, loads, error):
         raise ValueError(f"{what} {str(path)!r} is not valid {fmt} (nested too deeply)") from None
 
 
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique(pairs):
+    d = {}
+    for k, v in pairs:
+        if k in d:
+            raise _DuplicateKey(f"the key {k!r} appears twice")
+        d[k] = v
+    return d
+
+
+def _loads(text):
+    return json.loads(text, object_pairs_hook=_unique)
+
+
 def read_json(path, what: str = "file"):
-    """Parse a JSON file; every failure is a ValueError naming ``what`` and the file."""
-    return _parse(path, what, "JSON", json.loads, json.JSONDecodeError)
+    """Parse a JSON file; every failure (a key given twice included: JSON would keep
+    the last silently) is a ValueError naming ``what`` and the file."""
+    return _parse(path, what, "JSON", _loads, (json.JSONDecodeError, _DuplicateKey))
 
 
 def read_toml(path, what: str = "file") -> dict:

@@ -69,12 +69,20 @@ def read_toml_table(path, table: str) -> dict:
     return doc[table]
 
 
+MAX_ABS = 1e12  # no robot quantity in SI units comes near (and squares stay finite)
+
+
 def _number(where: str, key: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ValueError(f"{where}: {key} must be a number, got {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
+    try:
+        x = float(v)
+    except OverflowError:
+        x = math.inf if v > 0 else -math.inf  # an integer beyond any float
+    if not math.isfinite(x) and isinstance(v, float):
         raise ValueError(f"{where}: {key} must be finite, got {v!r}")
+    if not abs(x) <= MAX_ABS:
+        raise ValueError(f"{where}: {key} = {v:.6g} is not physical (|value| <= {MAX_ABS:g})")
     if key in _POSITIVE and x <= 0:
         raise ValueError(f"{where}: {key} must be positive, got {v!r}")
     if key in _NONNEG and x < 0:

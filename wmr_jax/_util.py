@@ -22,6 +22,22 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def _check_fits(x, name: str) -> None:
+    """A finite value too large for the working dtype is refused (it would become inf
+    with numpy's overflow warnings), naming the value and the dtype."""
+    try:
+        v = np.abs(np.asarray(x, dtype=np.float64))
+    except (TypeError, ValueError, OverflowError):
+        return  # the conversion below names it
+    big = float(np.finfo(float_dtype()).max)
+    over = np.isfinite(v) & (v > big)
+    if np.any(over):
+        raise ValueError(
+            f"{name} = {short_repr(x)} overflows {np.dtype(float_dtype()).name} "
+            f"(largest {big:.3g}; JAX_ENABLE_X64=1 or --dtype float64 for float64)"
+        )
+
+
 def as_float(x, name: str):
     """Convert a user input to the working float dtype.
 
@@ -44,6 +60,7 @@ def as_float(x, name: str):
         )
     if dt is not None and not np.issubdtype(np.dtype(dt), np.number):
         raise ValueError(f"{name}: expected numbers, got dtype {dt}")
+    _check_fits(x, name)
     try:
         return jnp.asarray(x, dtype=float_dtype())
     except (TypeError, ValueError):

@@ -19,6 +19,7 @@ above the limit.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 
@@ -31,6 +32,7 @@ from .params import RobotParams
 from .reference import Path
 
 _DENSE = 8  # check points per spline interval
+MAX_ROWS = 100_000  # waypoints of a path file (a 0.1 s grid for 2.8 hours)
 
 
 # ----------------------------------------------------------------------------- spline
@@ -148,12 +150,25 @@ def _check_motion(tt, vel, acc, p: RobotParams, v_max, min_speed, wheel_rate_max
     return kappa
 
 
+def _velocity(knots, coef):
+    """The spline's (x', y') at a scalar t: ``_eval``'s formula in plain floats (the
+    heading check calls it a million times for a long path)."""
+    kn, cx, cy = knots.tolist(), coef[0].tolist(), coef[1].tolist()
+    last = len(kn) - 2
+
+    def vel(t):
+        i = min(max(bisect.bisect_right(kn, t) - 1, 0), last)
+        u = t - kn[i]
+        a, c = cx[i], cy[i]
+        return (a[1] + u * (2 * a[2] + 3 * u * a[3]), c[1] + u * (2 * c[2] + 3 * u * c[3]))
+
+    return vel
+
+
 def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, label):
     """Integrate the heading of (6) on the dense grid; the axle must move forward."""
     d, b, r = (float(np.asarray(v)) for v in (p.d, p.b, p.r))
-
-    def vel(s):
-        return np.array([_eval(np, knots, coef[0], s)[1], _eval(np, knots, coef[1], s)[1]])
+    vel = _velocity(knots, coef)
 
     v0 = vel(tt[0])
     phi = math.atan2(v0[1], v0[0]) - math.asin(max(-1.0, min(1.0, d * kappa0)))
@@ -180,10 +195,11 @@ def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, labe
         if k + 1 == tt.size:
             break
         h = tt[k + 1] - tt[k]
-        n = max(1, math.ceil(h * float(np.hypot(*vk)) / (0.5 * d)))  # RK4 stable steps
+        n = max(1, math.ceil(h * math.hypot(*vk) / (0.5 * d)))  # RK4 stable steps
 
         def f(sx, ph):
-            return (-vel(sx)[0] * math.sin(ph) + vel(sx)[1] * math.cos(ph)) / d
+            vx, vy = vel(sx)
+            return (-vx * math.sin(ph) + vy * math.cos(ph)) / d
 
         for j in range(n):
             t0, hh = tt[k] + j * h / n, h / n
@@ -375,6 +391,11 @@ def _read_csv(fname: str):
                 ) from None
         rows.append(vals)
         lines.append(ln)
+        if len(rows) > MAX_ROWS:
+            raise ValueError(
+                f"path file {fname!r} line {ln}: more than {MAX_ROWS:,} waypoints; "
+                "resample the path more coarsely (the spline needs far fewer)"
+            )
     if header is None:
         raise ValueError(f"path file {fname!r} is empty (no header t,x,y)")
     return header, rows, lines

@@ -268,6 +268,18 @@ def _draw_actuator(dist: Distribution, key) -> dict:
     return out
 
 
+def check_delay(dist: Distribution, td: float, where: str = "Distribution.delay") -> None:
+    """Refuse a delay range reaching past the control period td (the actuator model holds
+    the previous command for at most one period: a longer delay would be clipped, and its
+    scenarios reported as the controller's failure)."""
+    hi = float(dist.delay[1])
+    if hi > float(td):
+        raise ValueError(
+            f"{where} = {tuple(float(v) for v in dist.delay)} s reaches past the control "
+            f"period td = {float(td):g} s (an input delay must be in [0, td])"
+        )
+
+
 def index_array(index):
     """Scenario indices as the sampler's uint32 array (``check_index_range`` refuses
     studies beyond 2^32 scenarios, which 32-bit fold_in keys could not tell apart)."""

@@ -150,7 +150,23 @@ def save_gains(file, g: Gains, /, **meta) -> None:
     )
 
 
+def _has_str(v) -> bool:
+    """Whether a JSON value holds a string anywhere (iterative: nesting depth is free)."""
+    todo = [v]
+    while todo:
+        x = todo.pop()
+        if isinstance(x, str):
+            return True
+        if isinstance(x, list):
+            todo.extend(x)
+    return False
+
+
 def _vector(path, k, v):
+    if _has_str(v):  # numpy would read "1.0" as a number
+        raise ValueError(
+            f"gains file {str(path)!r}: {k} must be numbers, got a string in {short_repr(v)}"
+        )
     if has_bool(v):
         raise ValueError(
             f"gains file {str(path)!r}: {k} must be numbers, got a boolean in {short_repr(v)}"

@@ -21,6 +21,18 @@ import numpy as np
 from ._util import _fmt, as_float, is_concrete
 
 _FIELDS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
+# physically sensible ranges (SI): outside them a robot is a typo or a unit error, and the
+# simulation would only report DIVERGED or meaningless errors (docs/reliability.md)
+BOUNDS = {
+    "m": (1e-3, 1e6, "kg"),
+    "I": (0.0, 1e8, "kg m^2"),
+    "Iw": (0.0, 1e6, "kg m^2"),
+    "d": (0.0, 100.0, "m"),
+    "b": (1e-3, 100.0, "m"),
+    "r": (1e-3, 10.0, "m"),
+    "K": (-1e8, 1e8, "kg m"),
+    "K_y": (-1e8, 1e8, "kg m"),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +78,12 @@ class RobotParams:
                 raise ValueError(f"RobotParams.{f} must be positive, got {_fmt(arr[f])}")
         if np.any(arr["d"] < 0):
             raise ValueError(f"RobotParams.d must be non-negative, got {_fmt(arr['d'])}")
+        for f, (lo, hi, unit) in BOUNDS.items():
+            if np.any(arr[f] < lo) or np.any(arr[f] > hi):
+                raise ValueError(
+                    f"RobotParams.{f} = {_fmt(arr[f])} {unit} is not physical: it must be "
+                    f"in [{lo:g}, {hi:g}] {unit}"
+                )
         det = arr["m"] * arr["I"] - arr["K"] ** 2 - arr["K_y"] ** 2
         if np.any(det <= 0):
             raise ValueError(
@@ -111,7 +129,11 @@ class RobotParams:
         """
         from ._robot_file import params_kwargs
 
-        return cls(**params_kwargs(table, where))
+        kw = params_kwargs(table, where)
+        try:
+            return cls(**kw)
+        except ValueError as e:  # a field's bound: say which file/table
+            raise ValueError(f"{where}: {e}") from None
 
     @classmethod
     def from_toml(cls, path, *, table: str = "robot") -> "RobotParams":

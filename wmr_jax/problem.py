@@ -38,7 +38,8 @@ def check_horizon(td: float, t_final: float) -> int:
     """The number of control steps of a run; refuses t_final < td and absurd horizons."""
     if t_final < td:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
-    n = int(round(t_final / td))
+    ratio = t_final / td  # inf for t_final = 1e308 (int() would raise OverflowError)
+    n = int(round(ratio)) if ratio <= MAX_STEPS else ratio
     if n > MAX_STEPS:
         raise ValueError(
             f"t_final / td = {t_final:g} / {td:g} = {n:.3g} control steps exceeds "

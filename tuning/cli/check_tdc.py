@@ -103,6 +103,10 @@ def run(args) -> int:
     not_a_file("--out", args.out)
     problem = make_problem(args, st, nominal, substeps=args.substeps)
     _check_skip(args.skip, problem)
+    if dist is not None:
+        wmr_jax.distributions.check_delay(
+            dist, st["td"], f"--distribution {args.distribution}: delay"
+        )
     batch = tdc_check.CheckBatch(
         args.payload, args.scenarios, args.seed, dist, robot if args.robot else None
     )

@@ -58,6 +58,7 @@ def positive_int(name, minimum=1, maximum=None):
 
 
 SEED_MAX = 2**32 - 1  # jax.random.PRNGKey keeps 32 bits of the seed without x64
+SUBSTEPS_MAX = 1000  # RK4 substeps per control period: td / 1000 resolves any drive here
 
 # The flags several subcommands share: name -> argparse keywords (the flag is --name with
 # '_' written '-'). add_shared adds them; a command changes a keyword with add_shared(...,
@@ -66,7 +67,11 @@ SHARED = {
     "payload": dict(choices=PAYLOADS, default="paper"),
     "seed": dict(type=positive_int("--seed", 0, SEED_MAX), default=0),
     "t_final": dict(type=positive_float("--t-final"), default=None, help="duration [s]"),
-    "substeps": dict(type=positive_int("--substeps"), default=10),
+    "substeps": dict(
+        type=positive_int("--substeps", 1, SUBSTEPS_MAX),
+        default=10,
+        help=f"RK4 substeps per control period (1..{SUBSTEPS_MAX}; default 10)",
+    ),
     "sat": dict(
         choices=("hard", "smooth"),
         default=None,

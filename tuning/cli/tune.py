@@ -166,7 +166,28 @@ def _tuner(args):
                     f"--{a} applies to --method {'/'.join(methods)}, not {args.method}"
                 )
             hyper[k] = v
-    return tuners.get(args.method, **hyper)
+    try:
+        return tuners.get(args.method, **hyper)
+    except ValueError as e:  # refused before the run directory: name the flag
+        flags = ", ".join(f"--{k}" for k in hyper)
+        raise ValueError(f"{flags}: {e}" if flags else str(e)) from None
+
+
+def _init(args):
+    """--init's gains; refused when the file stores another controller's gains (the
+    controllers' gains do not mean the same: SMC's psi is a force-level switching gain)."""
+    import wmr_jax
+
+    if args.init in (None, "default"):
+        return load_gains_arg(args.init)
+    g, meta = wmr_jax.io.load_gains_file(args.init)
+    want = args.controller or "smctd"
+    if meta.get("controller") not in (None, want):
+        raise ValueError(
+            f"--init {args.init!r} holds {meta['controller']} gains; this run tunes {want} "
+            "(give --controller " + meta["controller"] + " or gains of " + want + ")"
+        )
+    return g
 
 
 def build(args):
@@ -177,9 +198,7 @@ def build(args):
     not_a_file("--out", args.out)
     problem, scenarios = _problem_and_scenarios(args)
     objective = _objective(args)
-    search = T.Search(
-        init=load_gains_arg(args.init), bounds=parse_bounds(args.bounds), tune_w=args.tune_w
-    )
+    search = T.Search(init=_init(args), bounds=parse_bounds(args.bounds), tune_w=args.tune_w)
     stop = {
         k: getattr(args, k)
         for k in ("eval_every", "patience", "checkpoint_every", "budget_s")

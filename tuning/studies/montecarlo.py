@@ -89,6 +89,7 @@ class Study:
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"Study.dtype must be float32 or float64, got {self.dtype!r}")
         self.problem()  # validates path, controller, td, t_final, substeps, sat
+        _dists.check_delay(self.dist, self.td, "the distribution's delay")
 
     def robots(self) -> tuple[wmr_jax.RobotParams, wmr_jax.RobotParams]:
         """(true robot, nominal model)."""

@@ -28,8 +28,10 @@ from wmr_jax.traces import reusable
 from .base import Context, StepInfo, _positive, _positive_int, finite, norm, select, strong
 from .objective import z_loss
 
-
 # ----------------------------------------------------------------------------------- Adam
+LR_MAX = 10.0  # Adam's largest step size in log-gain units (e^10: a factor of 22,000)
+
+
 def adam_schedule(lr: float, warmup: int, lr_end: float, steps: int):
     """Linear warm-up (from lr / 10) then cosine decay to lr * lr_end at the last step."""
     warm = min(warmup, max(steps - 1, 0))
@@ -83,6 +85,11 @@ class Adam:
     def __post_init__(self):
         for n in ("lr", "clip_norm"):
             _positive("Adam", n, getattr(self, n))
+        if self.lr > LR_MAX:  # z is log-gain: one step of lr scales a gain by up to e^lr
+            raise ValueError(
+                f"Adam.lr must be at most {LR_MAX:g} (log-gain units: a step of lr "
+                f"scales a gain by up to e^lr), got {self.lr:g}"
+            )
         if not (self.spike == 0 or self.spike > 1):
             raise ValueError(f"Adam.spike must be 0 (off) or > 1, got {self.spike}")
         if not 0 < self.lr_end <= 1:

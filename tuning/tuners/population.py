@@ -29,6 +29,8 @@ _population_loss = jax.jit(jax.vmap(z_loss, in_axes=(0, None, None, None, None))
 
 def _check_popsize(owner, v):
     _positive_int(owner, "popsize", v, lo=0)
+    if v == 1 and owner == "CMA":  # one candidate: no parents to recombine, no spread
+        raise ValueError(f"{owner}.popsize must be 0 (automatic) or at least 2, got 1")
 
 
 @dataclasses.dataclass(frozen=True)
