@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import stat
 
@@ -452,3 +453,27 @@ def test_bad_input_exits_2_with_one_line_before_any_work(
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert "Traceback" not in err and all(w in err for w in words), (words, err)
     assert not (out / "run.json").exists()
+
+
+# ------------------------------------------------ 8. the JAX environment, before JAX starts
+def test_jax_platforms_without_its_backend_is_one_line(monkeypatch, capsys):
+    from tuning.cli import environment
+
+    if any(re.fullmatch(environment.PLUGINS["cuda"], m) for m in environment._modules()):
+        pytest.skip("a CUDA plugin is installed here")
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda")
+    _no_work(monkeypatch)
+    rc, _, err = run_cli(["simulate", "--t-final", "0.3"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "JAX_PLATFORMS='cuda'" in err, err
+
+
+def test_xla_flags_xla_would_abort_on_are_one_line(monkeypatch, capsys):
+    from tuning.cli import environment
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1 bogus")
+    rc, _, err = run_cli(["simulate", "--t-final", "0.3"], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "'bogus' is not a flag" in err
+    monkeypatch.setattr(environment, "_jax_started", lambda: False)  # as in a fresh `wmr`
+    with pytest.raises(ValueError, match="Unknown flag in XLA_FLAGS: --xla_no_such_flag=1"):
+        environment.check_xla_flags("--xla_no_such_flag=1")  # probed in a subprocess
+    environment.check_xla_flags("--xla_force_host_platform_device_count=2")  # no probe

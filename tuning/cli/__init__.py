@@ -67,6 +67,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
     try:
+        from .environment import check as check_environment
+
+        check_environment()  # JAX_PLATFORMS, XLA_FLAGS: before JAX starts
         set_precision(getattr(args, "dtype", None))
         cache = os.environ.get("WMR_COMPILE_CACHE") or None  # docs/performance.md, 5.
         if cache:
