@@ -477,3 +477,76 @@ def test_xla_flags_xla_would_abort_on_are_one_line(monkeypatch, capsys):
     with pytest.raises(ValueError, match="Unknown flag in XLA_FLAGS: --xla_no_such_flag=1"):
         environment.check_xla_flags("--xla_no_such_flag=1")  # probed in a subprocess
     environment.check_xla_flags("--xla_force_host_platform_device_count=2")  # no probe
+
+
+# ------------------------------------------------------------- 10. tuning.load_run errors
+def _fake_run(d):
+    """A finished tune directory as the report writer leaves it (the files load_run reads)."""
+    from tuning.report import HISTORY_COLUMNS
+    from tuning.store.files import save_npz, write_json
+
+    d.mkdir()
+    g, g0 = wmr_jax.gains(lam=3.0, psi=0.4, eps=0.2), wmr_jax.gains()
+    meta = dict(controller="smctd", td=0.1, path="circle", method="adam", seed=0)
+    rep = dict(schema=1, **meta, gains_tuned=io.gains_to_dict(g), gains_default={})
+    rep["gains_tuned"] = {k: rep["gains_tuned"][k] for k in g._fields}
+    rep["gains_default"] = {k: np.asarray(getattr(g0, k)).tolist() for k in g0._fields}
+    write_json(str(d / "report.json"), rep)
+    io.save_gains(d / "gains.json", g, **meta)
+    (d / "history.csv").write_text(",".join(HISTORY_COLUMNS) + "\n0,1.5,2.5,0.1,1.0,4,0\n")
+    save_npz(str(d / "test_metrics.npz"), {"default_avg_path_err_mm": np.ones(2)})
+    return rep
+
+
+def test_load_run_names_the_file_for_partial_foreign_or_bad_files(tmp_path):
+    import tuning
+
+    d = tmp_path / "run"
+    rep = _fake_run(d)
+    assert tuning.load_run(str(d)).history.shape == (1, 7)  # the good directory loads
+    bad = {
+        "report.json": json.dumps({k: v for k, v in rep.items() if k != "gains_tuned"}),
+        "history.csv": (d / "history.csv").read_text() + "1,oops,,,,,\n",
+        "gains.json": None,  # the gains of another run
+    }
+    words = {
+        "report.json": "has no 'gains_tuned' (a partial report)",
+        "history.csv": "history.csv' line 3",
+        "gains.json": "is not this run's result: it differs from report.json in lam",
+    }
+    for name, text in bad.items():
+        keep = (d / name).read_bytes()
+        if text is None:
+            io.save_gains(
+                d / name,
+                wmr_jax.gains(lam=9.0, psi=0.4, eps=0.2),
+                **{k: rep[k] for k in ("controller", "td", "path", "method", "seed")},
+            )
+        else:
+            (d / name).write_text(text)
+        with pytest.raises(ValueError) as e:
+            tuning.load_run(str(d))
+        assert name in str(e.value) and words[name] in str(e.value), str(e.value)
+        (d / name).write_bytes(keep)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["check-tdc", "--t-final", "0.3", "--scenarios", "1"],
+        ["reproduce", "--quick"],
+    ],
+)
+def test_check_tdc_and_reproduce_out_take_the_run_lock(argv, tmp_path, monkeypatch, capsys):
+    from tuning.store import rundir
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "check_tdc.json").write_text("earlier results")
+    _no_work(monkeypatch)
+    holder = rundir.RunDir(str(out), "tune", {})
+    holder._lock()  # another run holds the folder's lock
+    rc, _, err = run_cli([*argv, "--out", str(out)], capsys)
+    assert rc == 2 and "is in use by pid" in err and len(err.strip().splitlines()) == 1, err
+    assert (out / "check_tdc.json").read_text() == "earlier results"
+    holder.__exit__(None, None, None)

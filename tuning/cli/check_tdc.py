@@ -112,13 +112,16 @@ def run(args) -> int:
     )
     if args.out is not None:
         output_dir("--out", args.out)
-    rep = tdc_check.check(
-        problem, g, batch, gamma=args.gamma, skip=args.skip, keep_runs=args.out is not None
-    )
-    if args.out is not None:
-        save_png(tdc_report.plot(rep), os.path.join(args.out, "check_tdc.png"), dpi=110)
-        rep.pop("_runs")
-        write_json(os.path.join(args.out, "check_tdc.json"), rep)
+    from tuning.store.rundir import locked
+
+    with locked(args.out):  # a second check-tdc into the same folder is refused
+        rep = tdc_check.check(
+            problem, g, batch, gamma=args.gamma, skip=args.skip, keep_runs=args.out is not None
+        )
+        if args.out is not None:
+            save_png(tdc_report.plot(rep), os.path.join(args.out, "check_tdc.png"), dpi=110)
+            rep.pop("_runs")
+            write_json(os.path.join(args.out, "check_tdc.json"), rep)
     if args.json:
         print(json.dumps(jsonable(rep)))
     else:

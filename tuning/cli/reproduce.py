@@ -63,7 +63,10 @@ def run(args) -> int:
         f"wmr reproduce -> {args.out} ({'quick, ' if cfg.quick else ''}"
         f"{'paper-literal' if cfg.literal else 'constraint-consistent'} references)"
     )
-    res = R.reproduce(cfg, args.out)
+    from tuning.store.rundir import locked
+
+    with locked(args.out):  # a second reproduce into the same folder is refused
+        res = R.reproduce(cfg, args.out)
     print(
         f"wrote {res['files']['figures']} figures, tables.md, results.json in "
         f"{time.time() - t0:.1f} s"

@@ -20,6 +20,7 @@ It also checks up front that the directory is writable, before any expensive wor
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import errno
 import fcntl
@@ -64,6 +65,67 @@ class RunDirError(ValueError):
     pass
 
 
+def _open_lock(path: str) -> int:
+    lock = os.path.join(path, LOCK_FILE)
+    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+    try:
+        fd = os.open(lock, flags, 0o666)  # no O_TRUNC: truncated only once held
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise RunDirError(f"lock file {lock!r} is a symlink; refusing to use it") from None
+        raise RunDirError(f"cannot open lock file {lock!r}: {e.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise RunDirError(f"lock file {lock!r} is not a regular file; refusing to use it")
+    return fd
+
+
+def acquire_lock(path: str) -> int:
+    """Hold DIR/.lock (flock, non-blocking; the kernel releases it if the process dies)
+    and write the holder in it; a held lock is a RunDirError naming the holder."""
+    fd = _open_lock(path)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = os.read(fd, 4096).decode(errors="replace").strip() or "another process"
+        finally:
+            os.close(fd)
+        raise RunDirError(
+            f"run directory {path!r} is in use by {holder}; wait for it or choose another --out"
+        ) from None
+    os.ftruncate(fd, 0)
+    started = datetime.datetime.now().isoformat(timespec="seconds")
+    os.write(fd, f"pid {os.getpid()} on {socket.gethostname()} since {started}".encode())
+    return fd
+
+
+def release_lock(fd: int) -> None:
+    try:
+        os.ftruncate(fd, 0)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def locked(path: str | None):
+    """``with locked(DIR):`` holds DIR/.lock (created with DIR) for outputs written
+    outside a RunDir (check-tdc --out, reproduce --out); None: no lock."""
+    if path is None:
+        yield
+        return
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:
+        raise RunDirError(f"cannot create output folder {path!r}: {e.strerror}") from None
+    fd = acquire_lock(path)
+    try:
+        yield
+    finally:
+        release_lock(fd)
+
+
 def _program_text(p) -> str:
     if not isinstance(p, dict) or "version" not in p:
         return "an unknown version of wmr-jax"
@@ -90,37 +152,8 @@ class RunDir:
         self._fd = None
 
     # -- lock
-    def _open_lock(self):
-        lock = os.path.join(self.path, LOCK_FILE)
-        flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
-        try:
-            fd = os.open(lock, flags, 0o666)  # no O_TRUNC: truncated only once held
-        except OSError as e:
-            if e.errno == errno.ELOOP:
-                raise RunDirError(f"lock file {lock!r} is a symlink; refusing to use it") from None
-            raise RunDirError(f"cannot open lock file {lock!r}: {e.strerror}") from None
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            os.close(fd)
-            raise RunDirError(f"lock file {lock!r} is not a regular file; refusing to use it")
-        return fd
-
     def _lock(self):
-        fd = self._open_lock()
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            try:
-                holder = os.read(fd, 4096).decode(errors="replace").strip() or "another process"
-            finally:
-                os.close(fd)
-            raise RunDirError(
-                f"run directory {self.path!r} is in use by {holder}; "
-                "wait for it or choose another --out"
-            ) from None
-        os.ftruncate(fd, 0)
-        started = datetime.datetime.now().isoformat(timespec="seconds")
-        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()} since {started}".encode())
-        self._fd = fd
+        self._fd = acquire_lock(self.path)
 
     def __enter__(self) -> "RunDir":
         if self.resume and not os.path.isdir(self.path):
@@ -142,12 +175,8 @@ class RunDir:
 
     def __exit__(self, *exc):
         if self._fd is not None:
-            try:
-                os.ftruncate(self._fd, 0)
-                fcntl.flock(self._fd, fcntl.LOCK_UN)
-            finally:
-                os.close(self._fd)
-                self._fd = None
+            fd, self._fd = self._fd, None
+            release_lock(fd)
         return False
 
     # -- contents
