@@ -11,7 +11,6 @@ import dataclasses
 import io
 import math
 import os
-import platform
 import threading
 import time
 from typing import NamedTuple
@@ -30,6 +29,7 @@ from .store.files import (
     save_npz,
     write_json,
 )
+from .store.runfiles import check_run_gains, environment, read_history
 from .studies.stress import plot as _stress_plot
 from .tuners.harness import HISTORY_COLUMNS
 
@@ -143,25 +143,6 @@ def tune_report(
         "environment": environment(),
         "note": "test_* summarise the test scenarios (never used in tuning), hard saturation; "
         "diverged scenarios are excluded from the statistics and counted",
-    }
-
-
-def environment() -> dict:
-    """Package versions and the device, for report.json."""
-    import jax
-    import optax
-
-    import wmr_jax
-
-    return {
-        "wmr_jax": wmr_jax.__version__,
-        "jax": jax.__version__,
-        "optax": optax.__version__,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-        "device": str(jax.devices()[0].device_kind),
-        "platform": jax.default_backend(),
-        "devices": jax.device_count(),
     }
 
 
@@ -384,47 +365,6 @@ def write_all(
     return list(files.values())
 
 
-def _read_history(path: str) -> np.ndarray:
-    """history.csv as an array; a bad file is a ValueError naming it and the line."""
-    from wmr_jax.io import read_text
-
-    text = read_text(path, "history file").splitlines()
-    header = text[0].split(",") if text else []
-    if tuple(header[: len(HISTORY_COLUMNS)]) != HISTORY_COLUMNS:
-        raise ValueError(
-            f"history file {path!r}: the header must start {','.join(HISTORY_COLUMNS)}"
-        )
-    rows = []
-    for ln, line in enumerate(text[1:], start=2):
-        cells = line.split(",")
-        try:
-            if len(cells) != len(header):
-                raise ValueError
-            rows.append([float(x) if x else math.nan for x in cells])
-        except ValueError:
-            raise ValueError(
-                f"history file {path!r} line {ln}: expected {len(header)} numbers"
-            ) from None
-    return np.asarray(rows, float).reshape(len(rows), len(header))
-
-
-def _check_gains_are_the_runs(out: str, rep: dict, gains, meta: dict) -> None:
-    """gains.json must be the tuned gains that report.json records (not a file copied
-    from another run)."""
-
-    def f32(v):  # both files write float32 values as their shortest decimals
-        return np.broadcast_to(np.asarray(v, np.float32), (5,))
-
-    tuned = rep["gains_tuned"]
-    differ = [k for k, v in tuned.items() if not np.array_equal(f32(getattr(gains, k)), f32(v))]
-    differ += [k for k in ("controller", "td", "path", "method", "seed") if meta.get(k) != rep[k]]
-    if differ:
-        raise ValueError(
-            f"{os.path.join(out, 'gains.json')!r} is not this run's result: it differs from "
-            f"report.json in {', '.join(differ)}"
-        )
-
-
 def load_run(out: str):
     """The ``TuneResult`` of a finished run directory; a missing, partial or foreign file
     is a ValueError naming it."""
@@ -436,11 +376,11 @@ def load_run(out: str):
         raise ValueError(f"{out!r}: report.json is not a wmr-jax tuning report (schema 1)")
     try:
         gains, meta = wmr_jax.io.load_gains_file(os.path.join(out, "gains.json"))
-        _check_gains_are_the_runs(out, rep, gains, meta)
+        check_run_gains(out, rep, gains, meta)
         default = wmr_jax.gains(**rep["gains_default"])
     except KeyError as e:
         raise ValueError(f"report file {path!r} has no {e.args[0]!r} (a partial report)") from None
-    hist = _read_history(os.path.join(out, "history.csv"))
+    hist = read_history(os.path.join(out, "history.csv"), HISTORY_COLUMNS)
     tm = load_npz(os.path.join(out, "test_metrics.npz"))
     tb = {k[len("default_") :]: v for k, v in tm.items() if k.startswith("default_")}
     ta = {k[len("tuned_") :]: v for k, v in tm.items() if k.startswith("tuned_")}

@@ -151,8 +151,7 @@ def _check_motion(tt, vel, acc, p: RobotParams, v_max, min_speed, wheel_rate_max
 
 
 def _velocity(knots, coef):
-    """The spline's (x', y') at a scalar t: ``_eval``'s formula in plain floats (the
-    heading check calls it a million times for a long path)."""
+    """(x', y') at a scalar t: ``_eval``'s formula in plain floats (fast for long paths)."""
     kn, cx, cy = knots.tolist(), coef[0].tolist(), coef[1].tolist()
     last = len(kn) - 2
 
@@ -280,9 +279,7 @@ def from_waypoints(
             sampled with (``Path.sample(params, ...)``).
     v_max, min_speed [m/s], wheel_rate_max [rad/s] (None: unchecked): stated limits.
     size_m  size for % errors (default: the larger side of the bounding box).
-    Positions are shifted to the local frame of the first waypoint (map-frame paths, e.g.
-    UTM coordinates of 5e6 m, would otherwise lose every millimetre in float32); the
-    path's ``origin`` holds that point's map-frame (x, y).
+    Positions are in the frame of the first waypoint (``origin``: its map-frame x, y).
     Returns a ``Path``; heading from (6) (the tangent direction when d = 0), wheel rates
     (v +- b w / 2) / r, q-dot and q-double-dot from the spline's derivatives.
     """
