@@ -30,6 +30,7 @@ from wmr_jax.model import distributions as _dists
 from . import report as _report
 from .report import TuneResult
 from .store import distributed as _dist
+from .store import memory as _memory
 from .store.rundir import RunDir
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
@@ -212,6 +213,10 @@ def tune(
     search, stopping = search or Search(), stopping or Stopping()
     run = run or RunOptions()
     param = search.parameterization(problem.spec.controller)
+    _memory.check_tune(problem, scenarios, tuner)
+    _dists.check_delay(
+        scenarios.resolve(problem.t_final), problem.spec.td, "the distribution's delay"
+    )
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     config = _config(problem, scenarios, tuner, objective, param, stopping, steps)
     args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)

@@ -11,7 +11,6 @@ import dataclasses
 import io
 import math
 import os
-import platform
 import threading
 import time
 from typing import NamedTuple
@@ -19,10 +18,18 @@ from typing import NamedTuple
 import numpy as np
 
 from wmr_jax import Gains
-from wmr_jax.io import gains_to_dict, load_gains
+from wmr_jax.io import gains_to_dict
 from wmr_jax.simulation.summary import improvement, summarize
 
-from .store.files import atomic_write_bytes, load_npz, read_json, save_npz, write_json
+from .store.files import (
+    atomic_write_bytes,
+    load_npz,
+    read_json,
+    save_figure,
+    save_npz,
+    write_json,
+)
+from .store.runfiles import check_run_gains, environment, read_history
 from .studies.stress import plot as _stress_plot
 from .tuners.harness import HISTORY_COLUMNS
 
@@ -139,25 +146,6 @@ def tune_report(
     }
 
 
-def environment() -> dict:
-    """Package versions and the device, for report.json."""
-    import jax
-    import optax
-
-    import wmr_jax
-
-    return {
-        "wmr_jax": wmr_jax.__version__,
-        "jax": jax.__version__,
-        "optax": optax.__version__,
-        "numpy": np.__version__,
-        "python": platform.python_version(),
-        "device": str(jax.devices()[0].device_kind),
-        "platform": jax.default_backend(),
-        "devices": jax.device_count(),
-    }
-
-
 def ratio_text(r) -> str:
     return "n/a x" if r is None else f"{r:.1f}x"
 
@@ -234,7 +222,7 @@ def plot_losses(path: str, history: np.ndarray, title: str = "", train_sat: str 
     ax.set(xlabel="step", ylabel="objective [mm]", title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> None:
@@ -261,7 +249,7 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
         ax.grid(True, which="both", axis="y", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def gains_record(report: dict, gains: Gains) -> dict:
@@ -357,7 +345,7 @@ def write_all(
         write_json(files["stress"], rep["stress"])
     if plots and rep.get("stress"):
         files["stress_plot"] = os.path.join(out, f"stress.{fmt}")
-        _stress_plot(rep["stress"]).savefig(files["stress_plot"], dpi=100)
+        save_figure(_stress_plot(rep["stress"]), files["stress_plot"], dpi=100)
     if plots and early is not None:
         files.update(early())
     elif plots:
@@ -371,26 +359,29 @@ def write_all(
         runs, tau_max = tracks
         for name, (res, g) in runs.items():
             files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
-            plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g).savefig(
-                files[f"tracking_{name}"], dpi=90
-            )
+            fig = plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g)
+            save_figure(fig, files[f"tracking_{name}"], dpi=90)
     write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
 
 
 def load_run(out: str):
-    """The ``TuneResult`` of a finished run directory."""
-    rep = read_json(os.path.join(out, "report.json"), "report file")
+    """The ``TuneResult`` of a finished run directory; a missing, partial or foreign file
+    is a ValueError naming it."""
+    import wmr_jax
+
+    path = os.path.join(out, "report.json")
+    rep = read_json(path, "report file")
     if not isinstance(rep, dict) or rep.get("schema") != 1:
         raise ValueError(f"{out!r}: report.json is not a wmr-jax tuning report (schema 1)")
-    gains = load_gains(os.path.join(out, "gains.json"))
-    text = open(os.path.join(out, "history.csv"), encoding="utf-8").read().splitlines()
-    rows = [[float(x) if x else math.nan for x in ln.split(",")] for ln in text[1:]]
-    hist = np.asarray(rows, float).reshape(len(rows), -1)
+    try:
+        gains, meta = wmr_jax.io.load_gains_file(os.path.join(out, "gains.json"))
+        check_run_gains(out, rep, gains, meta)
+        default = wmr_jax.gains(**rep["gains_default"])
+    except KeyError as e:
+        raise ValueError(f"report file {path!r} has no {e.args[0]!r} (a partial report)") from None
+    hist = read_history(os.path.join(out, "history.csv"), HISTORY_COLUMNS)
     tm = load_npz(os.path.join(out, "test_metrics.npz"))
     tb = {k[len("default_") :]: v for k, v in tm.items() if k.startswith("default_")}
     ta = {k[len("tuned_") :]: v for k, v in tm.items() if k.startswith("tuned_")}
-    import wmr_jax
-
-    default = wmr_jax.gains(**rep["gains_default"])
     return TuneResult(gains, hist, rep, default, tb, ta, out)

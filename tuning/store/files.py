@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import zipfile
 
 import numpy as np
@@ -23,6 +24,8 @@ __all__ = [
     "read_json",
     "identity",
     "canonical_json",
+    "save_figure",
+    "program_identity",
 ]
 
 
@@ -43,8 +46,45 @@ def load_npz(path: str) -> dict:
         raise ValueError(f"{path!r} is unreadable ({type(e).__name__})") from None
 
 
+def save_figure(fig, path: str, **kw) -> None:
+    """``fig.savefig`` to memory, then written atomically: a full disk or a kill never
+    leaves a truncated image, and only a regular file or a new path is replaced. The
+    format is the file's extension (png when it has none)."""
+    fmt = os.path.splitext(path)[1].lstrip(".").lower() or "png"
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, **kw)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def canonical_json(obj) -> str:
     return json.dumps(jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+_PROGRAM: dict = {}
+
+
+def program_identity() -> dict:
+    """The package version and a digest of the program that runs (every .py file of
+    ``wmr_jax`` and ``tuning``): part of a run's identity, so a resume never mixes results of
+    two versions."""
+    if not _PROGRAM:
+        import wmr_jax
+
+        tuning_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        h = hashlib.sha256()
+        for name, root in (
+            ("wmr_jax", os.path.dirname(os.path.abspath(wmr_jax.__file__))),
+            ("tuning", tuning_root),
+        ):
+            for d, dirs, names in sorted(os.walk(root)):
+                dirs.sort()
+                for f in sorted(n for n in names if n.endswith(".py")):
+                    p = os.path.join(d, f)
+                    h.update(f"{name}/{os.path.relpath(p, root)}\0".encode())
+                    with open(p, "rb") as fh:
+                        h.update(fh.read())
+        _PROGRAM.update(version=wmr_jax.__version__, digest=h.hexdigest()[:16])
+    return dict(_PROGRAM)
 
 
 def identity(config: dict) -> str:

@@ -19,6 +19,7 @@ above the limit.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 
@@ -31,6 +32,7 @@ from wmr_jax.model.params import RobotParams
 from wmr_jax.paths.reference import Path
 
 _DENSE = 8  # check points per spline interval
+MAX_ROWS = 100_000  # waypoints of a path file (a 0.1 s grid for 2.8 hours)
 
 
 # ----------------------------------------------------------------------------- spline
@@ -148,12 +150,24 @@ def _check_motion(tt, vel, acc, p: RobotParams, v_max, min_speed, wheel_rate_max
     return kappa
 
 
+def _velocity(knots, coef):
+    """(x', y') at a scalar t: ``_eval``'s formula in plain floats (fast for long paths)."""
+    kn, cx, cy = knots.tolist(), coef[0].tolist(), coef[1].tolist()
+    last = len(kn) - 2
+
+    def vel(t):
+        i = min(max(bisect.bisect_right(kn, t) - 1, 0), last)
+        u = t - kn[i]
+        a, c = cx[i], cy[i]
+        return (a[1] + u * (2 * a[2] + 3 * u * a[3]), c[1] + u * (2 * c[2] + 3 * u * c[3]))
+
+    return vel
+
+
 def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, label):
     """Integrate the heading of (6) on the dense grid; the axle must move forward."""
     d, b, r = (float(np.asarray(v)) for v in (p.d, p.b, p.r))
-
-    def vel(s):
-        return np.array([_eval(np, knots, coef[0], s)[1], _eval(np, knots, coef[1], s)[1]])
+    vel = _velocity(knots, coef)
 
     v0 = vel(tt[0])
     phi = math.atan2(v0[1], v0[0]) - math.asin(max(-1.0, min(1.0, d * kappa0)))
@@ -180,10 +194,11 @@ def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, labe
         if k + 1 == tt.size:
             break
         h = tt[k + 1] - tt[k]
-        n = max(1, math.ceil(h * float(np.hypot(*vk)) / (0.5 * d)))  # RK4 stable steps
+        n = max(1, math.ceil(h * math.hypot(*vk) / (0.5 * d)))  # RK4 stable steps
 
         def f(sx, ph):
-            return (-vel(sx)[0] * math.sin(ph) + vel(sx)[1] * math.cos(ph)) / d
+            vx, vy = vel(sx)
+            return (-vx * math.sin(ph) + vy * math.cos(ph)) / d
 
         for j in range(n):
             t0, hh = tt[k] + j * h / n, h / n
@@ -195,11 +210,15 @@ def _check_heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max, labe
 
 
 # -------------------------------------------------------------------------------- path
-def _make_path(knots, coef, name, size_m, t_final):
+def _make_path(knots, coef, name, size_m, t_final, origin=(0.0, 0.0)):
 
     @dataclasses.dataclass(frozen=True)
     class WaypointPath(Path):
-        """A spline path; refuses to be sampled past its last waypoint."""
+        """A spline path in the local frame of its first waypoint (``origin``: that
+        point's map-frame position, to add back to a reported or plotted position);
+        refuses to be sampled past its last waypoint."""
+
+        origin: tuple = (0.0, 0.0)
 
         def sample(self, params, t_final, td):
             if t_final > self.t_final * (1 + 1e-9) + 1e-12:
@@ -234,7 +253,7 @@ def _make_path(knots, coef, name, size_m, t_final):
         ph = jnp.arctan2(yd, xd) - jnp.arcsin(jnp.clip(p.d * kappa, -1.0, 1.0))
         return jnp.stack([x0, y0, ph, 0.0 * ph, 0.0 * ph])
 
-    return WaypointPath(name, size_m, t_final, rates=rates, z0=z0, xy=xy)
+    return WaypointPath(name, size_m, t_final, rates=rates, z0=z0, xy=xy, origin=origin)
 
 
 def from_waypoints(
@@ -260,6 +279,7 @@ def from_waypoints(
             sampled with (``Path.sample(params, ...)``).
     v_max, min_speed [m/s], wheel_rate_max [rad/s] (None: unchecked): stated limits.
     size_m  size for % errors (default: the larger side of the bounding box).
+    Positions are in the frame of the first waypoint (``origin``: its map-frame x, y).
     Returns a ``Path``; heading from (6) (the tangent direction when d = 0), wheel rates
     (v +- b w / 2) / r, q-dot and q-double-dot from the spline's derivatives.
     """
@@ -277,6 +297,8 @@ def from_waypoints(
         raise ValueError(f"path: t has shape {t.shape}, points have {x.shape[0]} rows")
     _check_shape(t, x, y, label_row)
     t = t - t[0]
+    origin = (float(x[0]), float(y[0]))
+    x, y = x - origin[0], y - origin[1]  # exact in float64 for map coordinates
     params = RobotParams.drishti() if params is None else params
     coef = [spline_coefficients(t, x), spline_coefficients(t, y)]
 
@@ -293,7 +315,7 @@ def from_waypoints(
         _check_heading(t, coef, tt, kappa[0], params, wheel_rate_max, label)
     if size_m is None:
         size_m = float(max(np.ptp(x), np.ptp(y))) or 1.0
-    return _make_path(t, coef, name, float(size_m), float(t[-1]))
+    return _make_path(t, coef, name, float(size_m), float(t[-1]), origin)
 
 
 # --------------------------------------------------------------------------------- CSV
@@ -366,6 +388,11 @@ def _read_csv(fname: str):
                 ) from None
         rows.append(vals)
         lines.append(ln)
+        if len(rows) > MAX_ROWS:
+            raise ValueError(
+                f"path file {fname!r} line {ln}: more than {MAX_ROWS:,} waypoints; "
+                "resample the path more coarsely (the spline needs far fewer)"
+            )
     if header is None:
         raise ValueError(f"path file {fname!r} is empty (no header t,x,y)")
     return header, rows, lines
