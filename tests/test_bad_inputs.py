@@ -266,6 +266,8 @@ CLI_TABLE = {
         "--scenarios": POS_INT,
         "--heldout": POS_INT,
         "--steps": POS_INT,
+        "--resample": NONNEG_INT,
+        "--ema": ["abc", "nan", "-0.1", "1", "1.5"],
         "--method": CHOICE,
         "--seed": SEED,
         "--out": OUT_DIR,
@@ -353,6 +355,9 @@ CLI_TABLE = {
             ("{missing_toml}", "{missing_toml}"),
             ("{robot_neg}", ("{robot_neg}", "m must be positive")),
         ],
+        "--node": ["1bad", "a//b", "a b"],
+        "--header": ['a".h', "x.c", "../x.h"],
+        "--torque-max": POS_FLOAT,
         "--controller": [("bogus", "bogus"), ("smc", "contradicts")],
         "--td": [
             (["--gains", "{gains_nostore}", "--controller", "smctd", f"--td={v}"], "td")

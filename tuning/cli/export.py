@@ -6,6 +6,7 @@ for them). One file per call: --format picks which (docs/your_robot.md)."""
 from __future__ import annotations
 
 import os
+import re
 
 from .common import named, number, positive_float, positive_int
 
@@ -67,11 +68,30 @@ def add_parser(sub):
     p.set_defaults(func=run)
 
 
+_HEADER = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*\.h")
+
+
+def check_names(args) -> None:
+    """--node and --header, whatever the format, before any file is read."""
+    from wmr_jax.io.export import check_node
+
+    try:
+        check_node(args.node)
+    except ValueError as e:
+        raise ValueError(f"--node: {e}") from None
+    if not _HEADER.fullmatch(args.header):
+        raise ValueError(
+            "--header must be a C header's file name (letters, digits, '_', '-', '.', "
+            f"ending in .h), got {args.header!r}"
+        )
+
+
 def run(args) -> int:
     import wmr_jax
     from tuning.store.files import atomic_write_bytes
     from wmr_jax.io.export import export_gains_file
 
+    check_names(args)
     nominal = wmr_jax.RobotParams.from_toml(args.nominal) if args.nominal else None
     text = export_gains_file(
         args.gains,
