@@ -67,3 +67,13 @@ def _free_compiled_programs():
     yield
     jax.clear_caches()
     gc.collect()
+
+
+@pytest.fixture(autouse=True)
+def _restore_precision():
+    """A test that runs a command in process (``--dtype``, reproduce's float64) sets JAX's
+    x64 flag for the process: put it back, so no later test runs in the wrong dtype."""
+    x64 = bool(jax.config.jax_enable_x64)
+    yield
+    if bool(jax.config.jax_enable_x64) != x64:
+        jax.config.update("jax_enable_x64", x64)

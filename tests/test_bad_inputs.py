@@ -35,6 +35,7 @@ import pytest
 from helpers import run_cli
 
 import wmr_jax
+import wmr_jax.io
 from tuning import cli
 from tuning.store import checkpoint as ckpt
 from tuning.store.files import load_npz, save_npz

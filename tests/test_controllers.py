@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
+import wmr_jax.io
 from wmr_jax import controllers as C
 from wmr_jax.controllers import allocation as A
 from wmr_jax.controllers.base import Obs, RefSample

@@ -15,6 +15,7 @@ import pytest
 from helpers import one_line_error, run_cli, small_problem, small_tune
 
 import wmr_jax
+import wmr_jax.io
 from tuning.autotune import Scenarios, tune
 from tuning.store import checkpoint
 from tuning.tuners import CMA, LBFGS, Adam, Grid, Objective, RandomSearch, Stopping

@@ -13,6 +13,7 @@ import pytest
 from helpers import run_cli
 
 import wmr_jax as W
+import wmr_jax.io
 from tuning import cli
 from tuning.studies import tdc_check
 from wmr_jax.model import distributions as TS

@@ -161,6 +161,7 @@ def add_model_args(p, *, controller=True, gains=True, td=True):
 def robots(args):
     """(true robot, nominal model) from --robot / --nominal (Drishti when not given)."""
     import wmr_jax
+    import wmr_jax.io
 
     robot = (
         wmr_jax.RobotParams.drishti()
@@ -174,6 +175,7 @@ def robots(args):
 def path_arg(spec: str, nominal, literal: bool = False):
     """A built-in path by name or a CSV file (made consistent with the nominal robot)."""
     import wmr_jax
+    import wmr_jax.io
 
     if spec in PATHS:
         return wmr_jax.paths.get(spec, literal=literal)
@@ -191,6 +193,7 @@ def gains_and_settings(args, *, sat=None, alloc=None, controllers=None):
     hard / weighted. ``controllers``: the controllers this command accepts (None: any
     registered one)."""
     import wmr_jax
+    import wmr_jax.io
 
     if args.gains in (None, "default"):
         g, meta, file = wmr_jax.gains(), {}, None
@@ -275,6 +278,7 @@ def make_problem(args, st: dict, nominal, **kw):
     """``wmr_jax.Problem.build`` for --path and --t-final with the resolved settings ``st``
     of ``gains_and_settings`` (controller, td, sat, alloc)."""
     import wmr_jax
+    import wmr_jax.io
 
     return wmr_jax.Problem.build(
         path_arg(args.path, nominal),
@@ -315,6 +319,7 @@ def distribution(spec, horizon, default=None):
     import dataclasses
 
     import wmr_jax
+    import wmr_jax.io
 
     if spec:
         dist, sets = wmr_jax.model.distributions.from_toml(spec), sets_t_final(spec)
@@ -328,6 +333,7 @@ def distribution(spec, horizon, default=None):
 def load_gains_arg(spec: str):
     """'default' or a gains.json path -> Gains."""
     import wmr_jax
+    import wmr_jax.io
 
     if spec in (None, "default"):
         return wmr_jax.gains()

@@ -88,6 +88,7 @@ def check_names(args) -> None:
 
 def run(args) -> int:
     import wmr_jax
+    import wmr_jax.io
     from tuning.store.files import atomic_write_bytes
     from wmr_jax.io.export import export_gains_file
 

@@ -34,6 +34,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     import wmr_jax
+    import wmr_jax.io
     from wmr_jax.model import scenario
 
     if args.plot:
@@ -77,6 +78,7 @@ def _result(res, args, path, st, t_final) -> dict:
     import numpy as np
 
     import wmr_jax
+    import wmr_jax.io
 
     out = {k: float(v) for k, v in res.metrics.items()}
     out.update(

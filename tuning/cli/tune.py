@@ -195,6 +195,7 @@ def _init(args):
     """--init's gains; refused when the file stores another controller's gains (the
     controllers' gains do not mean the same: SMC's psi is a force-level switching gain)."""
     import wmr_jax
+    import wmr_jax.io
 
     if args.init in (None, "default"):
         return load_gains_arg(args.init)
@@ -236,6 +237,7 @@ def build(args):
 def _problem_and_scenarios(args):
     """The training Problem (--train-sat) and the Scenarios of --payload or --dist."""
     import wmr_jax
+    import wmr_jax.io
     from tuning.autotune import Scenarios
 
     robot, nominal = robots(args)
