@@ -86,7 +86,7 @@ sys.path.insert(
 import numpy_reference as NR  # noqa: E402
 
 import wmr_jax  # noqa: E402
-from wmr_jax import scenario as S  # noqa: E402
+from wmr_jax.model import scenario as S  # noqa: E402
 
 TD, SUB = 0.1, 10
 

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
-from wmr_jax import scenario, payload""",
+from wmr_jax.model import payload, scenario""",
     """md:## One run on the circle
 
 The section IV setting: Λ = 2 on all coordinates, t_d = 0.1 s, 35 kg nominal mass and the
