@@ -33,6 +33,7 @@ def _straight(act, dt=0.05, steps=8, substeps=10):
     return res, float(h11 + h12), float(p.r)
 
 
+@pytest.mark.slow
 def test_lag_step_response_is_the_exponential():
     L = 0.03
     errs = []
@@ -47,6 +48,7 @@ def test_lag_step_response_is_the_exponential():
     assert errs[0] / errs[1] > 10  # RK4's fourth order on the exponential forcing
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.0137, 0.05, 0.0])
 def test_delay_shifts_the_step_exactly(delay):
     """With a pure delay the wheel rate is piecewise linear, U/H (t - d)^+, and the path
@@ -109,6 +111,7 @@ def _one_period_late(p, sc, ref, g, substeps):
     return jnp.concatenate([q0[None], qs]), us
 
 
+@pytest.mark.slow
 def test_delay_equal_to_td_is_the_controller_one_period_late():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 2.0, 0.1)
@@ -124,6 +127,7 @@ def test_delay_equal_to_td_is_the_controller_one_period_late():
     assert float(jnp.max(jnp.abs(now.q - res.q))) > 1e-5
 
 
+@pytest.mark.slow
 def test_everything_off_reproduces_todays_loop():
     p = W.RobotParams.drishti()
     ref = W.lawnmower().sample(p, 2.0, 0.1)
@@ -138,6 +142,7 @@ def test_everything_off_reproduces_todays_loop():
         np.testing.assert_allclose(on.metrics[k], v, rtol=1e-11, err_msg=k)
 
 
+@pytest.mark.slow
 def test_evaluate_can_keep_the_actuator_path_for_a_batch_without_one():
     """``evaluate(..., actuator=True)`` (the stress grid's unstressed points) runs the
     actuator path at zero delay and lag: today's numbers to round-off; asking to drop an
@@ -158,6 +163,7 @@ def test_evaluate_can_keep_the_actuator_path_for_a_batch_without_one():
         prob.for_batch(on, actuator=False)
 
 
+@pytest.mark.slow
 def test_gradients_wrt_delay_and_lag_match_central_differences():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 2.0, 0.1)

@@ -22,6 +22,7 @@ def test_smctd_tracks_consistent_circle_well_under_1mm():
     assert 0.3 < float(full.metrics["max_path_err_mm"]) < 5.0
 
 
+@pytest.mark.slow
 def test_smc_with_exact_model_tracks_to_roundoff():
     """Nominal model == plant, ideal contact, start on the reference of the circle (whose
     wheel rates are constant, so a zero-order-held torque is exact): the computed-torque
@@ -44,6 +45,7 @@ def test_literal_circle_is_not_trackable():
     assert float(lit.metrics["avg_path_err_mm"]) > 20 * float(ok.metrics["avg_path_err_mm"])
 
 
+@pytest.mark.slow
 def test_metrics_in_scan_match_trajectory():
     res = W.simulate(
         "lawnmower", "smctd", scenario=S.experiment(seed=3, t_final=10.0), t_final=10.0
@@ -61,6 +63,7 @@ def test_metrics_in_scan_match_trajectory():
     np.testing.assert_allclose(m["avg_path_err_pct"], ep.mean() / (10 * 2.4), rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_vmap_over_scenarios_equals_loop():
     scs = [S.experiment(seed=i, t_final=4.0) for i in range(3)]
     batch = W.simulate("circle", "smctd", scenario=S.stack(scs), t_final=4.0)
@@ -73,6 +76,7 @@ def test_vmap_over_scenarios_equals_loop():
     assert float(jnp.std(batch.metrics["avg_path_err_mm"])) > 0
 
 
+@pytest.mark.slow
 def test_vmap_over_gains_and_scenarios():
     g = W.gains()
     gb = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), g, W.gains(lam=3.0, eps=0.2))
@@ -87,6 +91,7 @@ def test_vmap_over_gains_and_scenarios():
     )
 
 
+@pytest.mark.slow
 def test_jit_equals_no_jit():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 0.3, 0.1)
@@ -102,6 +107,7 @@ def test_jit_equals_no_jit():
     )
 
 
+@pytest.mark.slow
 def test_divergence_is_flagged_per_scenario_not_averaged():
     good = S.paper(0)
     bad = good._replace(friction=good.friction._replace(coulomb=jnp.asarray([40.0, 0.0])))
@@ -117,6 +123,7 @@ def test_divergence_is_flagged_per_scenario_not_averaged():
     )
 
 
+@pytest.mark.slow
 def test_gradient_wrt_gains_matches_finite_differences():
     p = W.RobotParams.drishti()
     ref = W.circle().sample(p, 3.0, 0.1)
@@ -143,6 +150,7 @@ def test_gradient_wrt_gains_matches_finite_differences():
             np.testing.assert_allclose(grads[a][i], fd, rtol=1e-4, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_open_loop_shapes_and_input_checks():
     p = W.RobotParams.drishti()
     res = W.simulate_open_loop(p, jnp.ones((7, 2)), 0.05, substeps=2)
@@ -155,6 +163,7 @@ def test_open_loop_shapes_and_input_checks():
         W.simulate_open_loop(p, jnp.ones((7, 2)), 0.0)
 
 
+@pytest.mark.slow
 def test_float32_default_and_no_silent_downcast():
     with jax.enable_x64(False):
         res = W.simulate("circle", "smctd", t_final=1.0, save=False)
@@ -194,6 +203,7 @@ def test_the_problem_initial_state_defaults_to_the_reference_start_and_is_used()
     assert float(jnp.max(jnp.abs(new.q - moved.q))) > 1e-4  # q0 was used
 
 
+@pytest.mark.slow
 def test_spec_for_scenario_sets_the_noise_flag_and_false_never_drops_noise():
     assert Spec.for_scenario(S.paper()).noise is False
     assert Spec.for_scenario(S.experiment(0, 2.0), substeps=3).noise is True

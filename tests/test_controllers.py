@@ -283,6 +283,7 @@ def test_register_refuses_builtins_and_duplicates():
         C.unregister("bad_factory")
 
 
+@pytest.mark.slow
 def test_registered_controller_runs_through_simulate():
     """A computed-torque PD law on the exact nominal model, run by ``simulate`` by name.
 

@@ -143,6 +143,7 @@ def _random_torques(n, seed):
     return jnp.asarray(rng.uniform(-4, 4, (n, 2)))
 
 
+@pytest.mark.slow
 def test_constraint_residual_long_random_torque_rollout():
     p = _params()
     res = W.simulate_open_loop(p, _random_torques(3000, 3), 0.01, substeps=2)
@@ -185,6 +186,7 @@ def _energy_budget(p, sc, torques, hold, sub):
     return T_of(y[0], y[1]) - T_of(y0[0], y0[1]), y[2], y[3]
 
 
+@pytest.mark.slow
 def test_power_balance_with_friction():
     """T(t) - T(0) equals the work of the wheel torques minus the friction losses, to
     integration accuracy (the mismatch falls at RK4's order when the step is halved)."""
@@ -214,6 +216,7 @@ def test_energy_rate_is_input_power_instantaneous():
         np.testing.assert_allclose(float(dT), float(tau @ eta), rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_mirror_symmetry():
     p = _params()
     tau = _random_torques(300, 6)
@@ -226,6 +229,7 @@ def test_mirror_symmetry():
     assert float(jnp.max(jnp.abs(a.q[:, 1]))) > 0.1
 
 
+@pytest.mark.slow
 def test_straight_line_analytic():
     """Equal torques from rest: phi = y = 0 and x = r thd' t^2 / 2, thd' = tau/(m r^2/2 + Iw)."""
     p = _params()
@@ -259,6 +263,7 @@ def test_pure_spin_analytic():
     assert float(res.q[-1, 2]) > 1.0
 
 
+@pytest.mark.slow
 def test_rk4_fourth_order_convergence():
     p = _params(0.4)
     T, coarse = 2.0, 20

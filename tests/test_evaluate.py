@@ -42,6 +42,7 @@ def _check_runs(runs, metrics, status, prob, g, batch):
             np.testing.assert_allclose(getattr(r, f), getattr(d, f), rtol=0, atol=1e-11)
 
 
+@pytest.mark.slow
 def test_keep_returns_the_runs_from_the_same_program(case):
     prob, batch, g = case
     m, st, runs = wmr_jax.evaluate(prob, g, batch, keep=(4, 1))
@@ -52,6 +53,7 @@ def test_keep_returns_the_runs_from_the_same_program(case):
         np.testing.assert_array_equal(m0[k], m[k], err_msg=k)
 
 
+@pytest.mark.slow
 def test_wide_chunks_skip_trajectories_with_the_same_metrics(case, monkeypatch):
     prob, batch, g = case
     m1, st1 = wmr_jax.evaluate(prob, g, batch)

@@ -80,6 +80,7 @@ def _fd(loss, theta0, dirs, h):
     return np.asarray((vals[:n] - vals[n:]) / (2 * hn)), np.asarray(hn)
 
 
+@pytest.mark.slow
 def test_jvp_matches_central_differences_gains_and_plant(x64_loss):
     loss, theta0, dirs = x64_loss
     assert theta0.dtype == jnp.float64
@@ -111,6 +112,7 @@ def test_reverse_mode_matches_forward_mode(x64_loss):
     np.testing.assert_allclose(g @ np.asarray(dirs[-1]), jv[-1], rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_reverse_mode_storing_every_step_is_the_same_gradient(x64_loss):
     """Spec.remat=False (reverse mode stores each control step instead of recomputing it)
     is the same derivative, and the compiled gradient really holds more temporaries."""
@@ -130,5 +132,5 @@ def test_for_batch_stores_the_steps_of_small_batches_only(monkeypatch):
     batch, _ = W.model.distributions.sample(W.Distribution(t_final=2.0), jax.random.PRNGKey(0), 4)
     assert prob.for_batch(batch).spec.remat is False
     # 4 scenarios x 20 steps x 10 substeps x 1 KiB (float32) = 800 KiB
-    monkeypatch.setattr(W.problem, "STORE_BYTES", 700 * 1024)
+    monkeypatch.setattr(W.simulation.problem, "STORE_BYTES", 700 * 1024)
     assert prob.for_batch(batch).spec.remat is True

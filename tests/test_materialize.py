@@ -54,6 +54,7 @@ def _run(setup, stores: bool, monkeypatch, actuator=True):
     return v, r, g
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("actuator", [True, False])
 def test_stores_change_nothing_but_round_off(monkeypatch, actuator, x64):
     if jax.default_backend() != "cpu":
@@ -90,6 +91,7 @@ def _arith_ops(hlo: str) -> int:
     return len(re.findall(r"= \S+ (?:multiply|add|subtract|divide|sine|cosine|select)\(", hlo))
 
 
+@pytest.mark.slow
 def test_the_stores_are_in_the_compiled_loop(monkeypatch):
     """Deterministic for a given XLA: the program with the stores has conditionals and
     clearly fewer arithmetic instructions (XLA recomputed the stages several times)."""

@@ -90,6 +90,7 @@ def test_summary_excludes_and_counts_diverged():
     assert all_div["diverged"] == 5 and all_div["avg_path_err_mm"]["mean"] is None
 
 
+@pytest.mark.slow
 # ------------------------------------------------------------------ chunk / resume
 def test_chunked_equals_unchunked(chunked, tmp_path):
     _, s_chunked, r_chunked = chunked
@@ -105,6 +106,7 @@ def test_chunked_equals_unchunked(chunked, tmp_path):
     assert len(np.unique(r_chunked["avg_path_err_mm"])) == 6  # the scenarios differ
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(chunked, tmp_path):
     d_full, s_full, r_full = chunked
     d = str(tmp_path / "killed")
@@ -173,6 +175,7 @@ SHARD_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_sharded_over_four_host_devices_equals_one_device():
     env = dict(
         os.environ,
@@ -311,6 +314,7 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
         assert sens[name] == pytest.approx(fd, rel=0.2, abs=0.02 * abs(fd) + 1e-3), name
 
 
+@pytest.mark.slow
 # ------------------------------------------------------- independent NumPy closed loop
 def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
     """benchmarks/numpy_reference.py shares no code with wmr_jax: payload items, a slip
@@ -355,6 +359,7 @@ def test_jax_closed_loop_agrees_with_plain_numpy_implementation(x64):
     assert float(jnp.max(jnp.abs(r.tau))) == pytest.approx(2.5)
 
 
+@pytest.mark.slow
 # ------------------------------------------------------ nested checkpointing (hot path)
 def test_nested_checkpointed_scan_equals_plain_scan():
     """Long horizons are scanned in sqrt(N) blocks (the last one padded with masked
@@ -393,6 +398,7 @@ def test_nested_checkpointed_scan_equals_plain_scan():
     assert float(jnp.max(jnp.abs(d0))) > 0
 
 
+@pytest.mark.slow
 # ------------------------------------------------------------- exactness (issue 11.3)
 def test_per_scenario_results_do_not_depend_on_the_chunk_split(tmp_path):
     """Chunks of 48 vs 16 (3 x 16 blocks vs 1): every scenario bit-identical in float32.

@@ -114,6 +114,7 @@ def test_same_seed_same_scenarios_different_seed_different():
     assert not np.array_equal(np.asarray(e0.key), np.asarray(e1.key))
 
 
+@pytest.mark.slow
 def test_same_seed_identical_simulation_different_seed_different():
     """The experiment preset (payload steps, slip, sensor noise) twice with one seed gives
     bit-identical results; another seed gives another run."""
@@ -127,6 +128,7 @@ def test_same_seed_identical_simulation_different_seed_different():
     assert float(r0.metrics["avg_path_err_mm"]) != float(r1.metrics["avg_path_err_mm"])
 
 
+@pytest.mark.slow
 def test_same_seed_same_scenario_in_float32_and_float64():
     """Random draws do not depend on the working precision: a float64 run of seed 0 sees
     the same payload steps, slip events (and wheels) and distribution samples."""
@@ -186,6 +188,7 @@ def _compare(paths, ctrls, t_final):
         np.testing.assert_allclose(a, b, rtol=0.01, err_msg=k)
 
 
+@pytest.mark.slow
 def test_float32_matches_float64_short():
     _compare(["circle"], ["smctd"], 5.0)
 

@@ -25,6 +25,7 @@ def test_one_shot_options_on_the_cpu_and_dropped_when_unknown(monkeypatch):
     assert float(X.one_shot_jit(lambda x: 2 * x)(jnp.asarray(1.5))) == 3.0
 
 
+@pytest.mark.slow
 def test_one_shot_closed_loop_agrees_with_the_default_compilation():
     batch, _ = TS.sample(TS.Distribution(t_final=2.0), jax.random.PRNGKey(3), 2)
     problem = wmr_jax.Problem.build(t_final=2.0, sat="hard").for_batch(batch)

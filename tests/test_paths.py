@@ -181,6 +181,7 @@ def test_csv_path_is_constraint_consistent_with_exact_derivatives(d):
         path.sample(p, 46.0, td)
 
 
+@pytest.mark.slow
 def test_waypoints_with_speed_and_in_simulate():
     pts = np.array([[0, 0], [1, 0.2], [2, 0.0], [3, -0.2], [4, 0.0]], float)
     path = paths.from_waypoints(pts, speed=0.25)

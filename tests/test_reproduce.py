@@ -101,6 +101,7 @@ def _check_outputs(out, seen):
     return res
 
 
+@pytest.mark.slow
 def test_quick_writes_every_file_and_finite_numbers(tmp_path, capsys, labelled):
     out = str(tmp_path / "rep")
     rc = cli.main(["reproduce", "--out", out, "--quick", "--dtype", "float32"])
@@ -154,6 +155,7 @@ def test_finite_numbers_finds_nan_and_skips_bools():
     assert math.isnan(found["results.a[1]"])
 
 
+@pytest.mark.slow
 def test_model_error_of_bound_23(x64):
     """Delta of (23) is zero for the ideal plant and grows with payload and friction."""
     import wmr_jax

@@ -17,6 +17,7 @@ from tuning.tuners import Objective
 from wmr_jax.model import distributions as D
 
 
+@pytest.mark.slow
 def test_tuning_presets_draw_actuator_effects_without_moving_other_draws():
     d0, d1 = D.preset("paper", 5.0), D.preset("paper", 5.0, actuator=True)
     (b0, t0), (b1, t1) = (D.sample(d, jax.random.PRNGKey(2), 64) for d in (d0, d1))
@@ -85,6 +86,7 @@ def test_stress_grid_file(tmp_path):
         stress.load_grid(str(f))
 
 
+@pytest.mark.slow
 def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     """The 'none' point equals a direct evaluation on the actuator path at zero delay
     and lag (the grid runs that path at every point, one program; it equals the plain
@@ -129,6 +131,7 @@ def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     assert "delay exceeds td" in one_line_error(capsys, ["stress", "--grid", str(bad)])
 
 
+@pytest.mark.slow
 def test_tune_report_excludes_diverged_scenarios(tmp_path, capsys):
     """Gains of 1e30 diverge on every test scenario: the default column is 'n/a' with
     4 diverged, and the improvement factor is undefined (no scenario finished in both)."""

@@ -62,6 +62,7 @@ def test_active_slots_counts_up_to_the_last_slot_in_use():
     assert W.Spec.for_scenario(_scenario()).slots == (4, 2, 1)
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parametrize("actuator", [False, True])
 def test_trimmed_slots_are_all_slots_to_round_off(actuator):
@@ -77,6 +78,7 @@ def test_trimmed_slots_are_all_slots_to_round_off(actuator):
         np.testing.assert_allclose(trim.metrics[k], full.metrics[k], rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("x64")
 def test_gradient_with_trimmed_slots_is_the_full_gradient():
     sc = _scenario(actuator=True)
@@ -154,6 +156,7 @@ def test_problem_slots_cover_every_batch_given():
     assert prob.with_spec(slots=(8, 0, 0)).for_batch(a).spec.slots == (8, 2, 1)
 
 
+@pytest.mark.slow
 def test_a_traced_effect_beyond_the_slots_is_reported_not_simulated():
     """A problem whose slots came from the paper scenario (none), then run on a traced
     batch with a payload item: the run is marked UNSIMULATED, never silently wrong; with

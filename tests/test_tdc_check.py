@@ -34,6 +34,7 @@ def runs():
     return {m: chk(m, keep_runs=True) for m in (None, 5.0, 120.0)}
 
 
+@pytest.mark.slow
 def test_default_problem_passes(runs):
     rep = runs[None]
     assert rep["holds"] and rep["failing"] == {
@@ -109,6 +110,7 @@ def test_nominal_params_scaling_keeps_com():
         )
 
 
+@pytest.mark.slow
 def test_xi_is_formed_as_the_controller_forms_it():
     """Straight line under a saturated Coulomb friction c (unknown to the model): the
     plant gives qdd = G (tau - c) exactly, so xi_k = -G(q_k) c for every k, whatever the

@@ -64,6 +64,7 @@ def test_bad_stored_file_falls_back_to_tracing(store):
     np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.slow
 def test_evaluate_through_a_stored_trace_is_bit_for_bit(store):
     prob = wmr_jax.Problem.build("circle", "smctd", t_final=1.0, sat="hard")
     batch, _ = wmr_jax.model.distributions.sample(

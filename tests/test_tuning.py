@@ -145,6 +145,7 @@ def test_objective_gradient_matches_central_fd_float64(x64):
     assert rel.max() <= 1e-4, (rel, grad, fd)
 
 
+@pytest.mark.slow
 # ----------------------------------------------------------------------------- NaN safety
 def test_nonfinite_gradient_never_reaches_parameters():
     prob = small_problem()
@@ -177,6 +178,7 @@ class _Kill(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
     kw = dict(steps=6, seed=1, eval_every=2, checkpoint_every=2)
     full = tune(**small_tune(out=str(tmp_path / "full"), **kw))
@@ -244,6 +246,7 @@ def test_early_stopping_on_heldout():
     assert res.history.shape[0] == 2  # step 0 sets the best, step 1 does not improve by 99 %
 
 
+@pytest.mark.slow
 def test_cma_resume_replays_generations(tmp_path):
     pytest.importorskip("cma")
     kw = dict(steps=4, seed=0, eval_every=1, checkpoint_every=1, tuner=CMA(popsize=4))
@@ -261,6 +264,7 @@ def test_cma_resume_replays_generations(tmp_path):
     assert res.report["simulations"] == 4 * 4 * 2
 
 
+@pytest.mark.slow
 def test_random_and_grid_stay_in_bounds():
     for cfg in (RandomSearch(popsize=3), Grid(popsize=3)):
         res = tune(**small_tune(steps=2, tuner=cfg))
