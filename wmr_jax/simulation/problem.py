@@ -35,13 +35,12 @@ def check_horizon(td: float, t_final: float) -> int:
     if t_final < td:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     ratio = t_final / td  # inf for t_final = 1e308 (int() would raise OverflowError)
-    n = int(round(ratio)) if ratio <= MAX_STEPS else ratio
-    if n > MAX_STEPS:
+    if not round(ratio) <= MAX_STEPS:
         raise ValueError(
-            f"t_final / td = {t_final:g} / {td:g} = {n:.3g} control steps exceeds "
+            f"t_final / td = {t_final:g} / {td:g} = {ratio:.3g} control steps exceeds "
             f"the limit of {MAX_STEPS:,} per run"
         )
-    return n
+    return int(round(ratio))
 
 
 @dataclasses.dataclass(frozen=True)
