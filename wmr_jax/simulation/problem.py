@@ -35,7 +35,7 @@ def check_horizon(td: float, t_final: float) -> int:
     if t_final < td:
         raise ValueError(f"t_final ({t_final}) must be at least td ({td})")
     ratio = t_final / td  # inf for t_final = 1e308 (int() would raise OverflowError)
-    if not round(ratio) <= MAX_STEPS:
+    if not ratio < MAX_STEPS + 0.5:  # also inf and nan
         raise ValueError(
             f"t_final / td = {t_final:g} / {td:g} = {ratio:.3g} control steps exceeds "
             f"the limit of {MAX_STEPS:,} per run"
