@@ -57,6 +57,7 @@ def test_pool_batches_are_the_indexed_samplers_next_scenarios():
     assert S.Sampler(Data(train), pool, None, place=lambda b: b)(2).tv_ref is None
 
 
+@pytest.mark.slow
 def test_resampling_adam_trains_step_k_on_batch_k_div_K():
     """Each step's training loss is the loss at that step's iterate on batch k // K
     (ema=0: the history holds the iterate itself, as gains)."""

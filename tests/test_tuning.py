@@ -228,6 +228,7 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
         tune(**small_tune(out=out, resume=True, **dict(kw, seed=2)))
 
 
+@pytest.mark.slow
 def test_load_run_returns_the_result(tmp_path):
     out = str(tmp_path / "r")
     res = tune(**small_tune(out=out, steps=2))
