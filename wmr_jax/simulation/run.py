@@ -97,19 +97,23 @@ def evaluate(
     actuator: bool | None = None,
     keep=(),
 ):
-    """Per-scenario metrics (dict of numpy (S,)) and status (numpy (S,)) of one set of gains;
-    with ``keep`` (scenario indices), also {i: the unbatched ``SimResult`` of scenario i,
-    its trajectory included}, as a third value.
+    """Per-scenario numpy metrics and status of one set of gains over a batch, on the host.
 
-    Runs in chunks of ``chunk`` scenarios (the last one padded by repetition), so one
-    compiled function serves every batch size. Default chunk: 16 per device, the chunk
-    spread over this process's devices (``spread``). A chunk computes its trajectories
-    when they take at most ``TRAJ_BYTES`` (the metrics are bitwise the same, the run time
-    a few per cent longer), so the runs ``keep`` asks for come out of the
-    same program; only those are kept. Above that, the metrics-only program runs and the
-    kept scenarios are run again with their trajectories. ``actuator``: as in
-    ``Problem.for_batch`` (True: one program for batches with and without actuator delay,
-    e.g. the points of a stress grid)."""
+    Args:
+      problem: what is simulated (``Problem.build``).
+      gains: one set of gains.
+      batch: the plants and scenarios (leading axis S).
+      chunk: scenarios per compiled call (default 16 per device, spread over this
+        process's devices); the last chunk is padded by repetition, so one program
+        serves every batch size.
+      actuator: as in ``Problem.for_batch`` (True: one program for batches with and
+        without actuator delay, e.g. the points of a stress grid).
+      keep: scenario indices whose runs, trajectories included, are returned too.
+
+    Returns (metrics: dict of (S,) arrays, status: (S,) ints), and with ``keep`` also
+    {i: the unbatched ``SimResult`` of scenario i}. A chunk computes its trajectories when
+    they take at most ``TRAJ_BYTES`` (the metrics are bitwise the same), so the kept runs
+    come out of the same program; above that the kept scenarios are run again."""
     n = batch.n
     chunk = 16 * _spread_devices() if chunk is None else chunk
     keep = _keep_indices(keep, n)
