@@ -38,7 +38,7 @@ def test_steps_and_evaluations_do_not_recompile(compiles):
     long = collections.Counter(compiles)
     # the training step and the held-out/test evaluation: one program each per run
     for run in (short, long):
-        assert run["jit(_adam_step)"] == 1 and run["jit(_evaluate_chunk)"] == 1, run
+        assert run["jit(_adam_step)"] == 1 and run["jit(simulate_batch)"] == 1, run
     # three times the steps and held-out evaluations compile nothing more (the small
     # eager operations on the reference arrays compile per new horizon, if at all)
     assert sum(long.values()) <= sum(short.values()), (short, long)
