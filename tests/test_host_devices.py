@@ -114,8 +114,9 @@ def test_two_devices_compile_the_training_step_and_the_evaluation_once(tmp_path)
     c = out["compiles"]
     assert out["steps"] == 4 and out["stress"]
     assert c.get("jit(_adam_step)") == 1, c
-    assert c.get("jit(simulate_batch)") == 1, c
-    assert not any("simulate_batch" in k for k in c), c
+    # one closed-loop program: evaluate's, no other for the tracking figures' runs
+    assert [k for k in c if "simulate_batch" in k] == ["jit(simulate_batch)"], c
+    assert c["jit(simulate_batch)"] == 1, c
     assert (tmp_path / "run" / "tracking_tuned.png").stat().st_size > 1000
 
 
