@@ -39,6 +39,16 @@ def _modules():
     return out
 
 
+def _from_module(base, node):
+    """The absolute module of ``from ... import`` ``node`` in a module whose package is
+    ``base`` (relative imports resolved)."""
+    if not node.level:
+        return node.module or ""
+    parts = base.split(".")
+    root = ".".join(parts[: len(parts) - node.level + 1])
+    return f"{root}.{node.module}" if node.module else root
+
+
 def _imports(name, path, is_pkg):
     tree = ast.parse(open(path, encoding="utf-8").read())
     base = name if is_pkg else name.rpartition(".")[0]
@@ -47,12 +57,7 @@ def _imports(name, path, is_pkg):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                parts = base.split(".")
-                root = ".".join(parts[: len(parts) - node.level + 1])
-                mod = f"{root}.{node.module}" if node.module else root
-            else:
-                mod = node.module
+            mod = _from_module(base, node)
             subs = {f"{mod}.{a.name}" for a in node.names}  # 'from pkg import module'
             found |= subs
             if not all(m in MODS for m in subs):  # names of the module itself
@@ -133,12 +138,7 @@ def test_every_import_of_the_packages_resolves():
         base = mod if path.endswith("__init__.py") else mod.rpartition(".")[0]
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
-                if node.level:
-                    parts = base.split(".")
-                    root = ".".join(parts[: len(parts) - node.level + 1])
-                    target = f"{root}.{node.module}" if node.module else root
-                else:
-                    target = node.module or ""
+                target = _from_module(base, node)
                 if target.split(".")[0] in ("wmr_jax", "tuning") and target not in MODS:
                     missing.append(f"{mod}: from {target} import ...")
     assert not missing, "\n".join(missing)
