@@ -26,6 +26,7 @@ import numpy as np
 import wmr_jax
 from wmr_jax import Batch, Gains, Problem, RobotParams
 from wmr_jax.model import distributions as _dists
+from wmr_jax.model import robot as _robot
 
 from . import report as _report
 from .report import TuneResult
@@ -54,12 +55,16 @@ def _count(owner, name, v, lo=1):
 class Scenarios:
     """The scenario distribution and the sizes of the three batches drawn from it."""
 
-    distribution: _dists.Distribution | str = "paper"  # a Distribution or a preset name
+    # a Distribution, a preset name (scaled to the robot), or None: the robot's default
+    # (wmr_jax.model.robot.distribution: 'paper' scaled to it, then its [uncertainty])
+    distribution: _dists.Distribution | str | None = None
     n_train: int = 16
     n_heldout: int = 32
     n_test: int | None = None  # None: n_heldout
     seed: int = 0
-    robot: RobotParams | None = None  # the true robot before each scenario's changes
+    # the true robot before each scenario's changes (None: Drishti); a Robot (robot file)
+    # brings its limits and [uncertainty]
+    robot: RobotParams | _robot.Robot | None = None
     actuator: bool = True  # presets add the drive's delay and lag ranges
     # (wmr_jax.model.distributions.ACTUATOR_RANGES)
 
@@ -67,9 +72,9 @@ class Scenarios:
         d = self.distribution
         if isinstance(d, str):
             _dists.preset(d)  # names the preset when unknown
-        elif not isinstance(d, _dists.Distribution):
+        elif d is not None and not isinstance(d, _dists.Distribution):
             raise ValueError(
-                "Scenarios.distribution must be a Distribution or a preset name, "
+                "Scenarios.distribution must be a Distribution, a preset name or None, "
                 f"got {type(d).__name__}"
             )
         for n in ("n_train", "n_heldout"):
@@ -77,19 +82,29 @@ class Scenarios:
         if self.n_test is not None:
             _count("Scenarios", "n_test", self.n_test)
         _count("Scenarios", "seed", self.seed, lo=0)
-        if self.robot is not None and not isinstance(self.robot, RobotParams):
+        if self.robot is not None and not isinstance(self.robot, (RobotParams, _robot.Robot)):
             raise ValueError(
-                f"Scenarios.robot must be a RobotParams, got {type(self.robot).__name__}"
+                f"Scenarios.robot must be a RobotParams or a Robot, got {type(self.robot).__name__}"
             )
+
+    @property
+    def robot_params(self) -> RobotParams | None:
+        """The true robot's RobotParams (None: Drishti)."""
+        r = _robot.as_robot(self.robot)
+        return None if r is None else r.params.validate()
 
     @property
     def test_size(self) -> int:
         return self.n_heldout if self.n_test is None else self.n_test
 
     def resolve(self, t_final: float) -> _dists.Distribution:
-        """The distribution itself; a preset name is placed on the problem's horizon."""
+        """The distribution itself with the robot's torque limit; a preset name (or None)
+        is scaled to the robot and placed on the problem's horizon
+        (``wmr_jax.model.robot.distribution``)."""
         d = self.distribution
-        return _dists.preset(d, t_final, actuator=self.actuator) if isinstance(d, str) else d
+        if isinstance(d, _dists.Distribution):
+            return _robot.with_limits(d, _robot.as_robot(self.robot))
+        return _robot.distribution(self.robot, d, t_final, actuator=self.actuator)
 
     def batches(self, t_final: float) -> tuple[Batch, Batch, Batch]:
         """(train, held-out, test) from consecutive index ranges of one seeded sequence."""
@@ -97,7 +112,7 @@ class Scenarios:
         sizes = (self.n_train, self.n_heldout, self.test_size)
         _dists.check_index_range(0, sum(sizes))
         starts = np.cumsum((0,) + sizes)
-        robot = self.robot.validate() if self.robot is not None else None
+        robot = self.robot_params
         everything = _dists.sample(dist, key, _dists.index_array(np.arange(starts[-1])), robot)[0]
         return tuple(
             everything.take(np.arange(a, a + n)) for a, n in zip(starts, sizes, strict=False)
@@ -131,12 +146,19 @@ class RunOptions:
     callback: Callable | None = None  # callback(k, info, heldout) after each step
     stress: tuple | None = DEFAULT_GRID  # the stress grid of the report (None: no report)
     plot_format: str = "png"  # figures: 'png', 'svg' or 'pdf'
+    record: tuple = ()  # ((key, value), ...) gains.json also keeps (the CLI's path file)
 
     def __post_init__(self):
         if self.plot_format not in ("png", "svg", "pdf"):
             raise ValueError(
                 f"RunOptions.plot_format must be png, svg or pdf, got {self.plot_format!r}"
             )
+
+
+def _robot_record(robot) -> dict | None:
+    """The true robot as the run's configuration records it (None: Drishti)."""
+    r = _robot.as_robot(robot)
+    return None if r is None else r.to_dict()
 
 
 def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dict:
@@ -149,7 +171,7 @@ def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dic
             "n_heldout": scenarios.n_heldout,
             "n_test": scenarios.test_size,
             "seed": scenarios.seed,
-            "robot": None if scenarios.robot is None else _report.robot_dict(scenarios.robot),
+            "robot": _robot_record(scenarios.robot),
         },
         "tuner": {"name": tuner.name, **dataclasses.asdict(tuner)},
         "objective": dataclasses.asdict(objective),
@@ -338,7 +360,13 @@ def _tune(
             track = ({"default": (run_b, default), "tuned": (run_a, tuned)}, tau_max)
         rep["total_s"] = time.perf_counter() - t_start
         _report.write_all(
-            rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format, early=early
+            rd.path,
+            result,
+            plots=run.plots,
+            tracks=track,
+            fmt=run.plot_format,
+            early=early,
+            record=dict(run.record),
         )
     return result
 

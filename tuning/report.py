@@ -7,7 +7,6 @@ code never switches the caller's backend.
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import math
 import os
@@ -57,8 +56,8 @@ class TuneResult(NamedTuple):
 
 
 def robot_dict(p) -> dict:
-    """A RobotParams as {field: float}."""
-    return {f.name: float(getattr(p, f.name)) for f in dataclasses.fields(p)}
+    """A RobotParams as {field: float} (float32 fields as the decimals they were given)."""
+    return p.to_dict()
 
 
 def describe_problem(problem) -> dict:
@@ -252,7 +251,7 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
     save_figure(fig, path, dpi=110)
 
 
-def gains_record(report: dict, gains: Gains) -> dict:
+def gains_record(report: dict, gains: Gains, extra: dict | None = None) -> dict:
     """gains.json (schema 1): the gains with what they were tuned for and how they did
     (sat 'hard': the controller they were selected and tested with, whatever saturation
     the training loss used)."""
@@ -269,14 +268,35 @@ def gains_record(report: dict, gains: Gains) -> dict:
         method=report["method"],
         seed=report["seed"],
         nominal=report["config"]["problem"]["nominal"],
+        **tuned_for(report),
         evaluation={
             "batch": "test",
             "n": t["n"],
             "diverged": t["diverged"],
             "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
+            # the improvement factor, over the scenarios both gains finished
+            "n_both": report["improvement"]["n_both"],
+            "default_mean_both_mm": report["improvement"]["before_mean"],
+            "tuned_mean_both_mm": report["improvement"]["after_mean"],
+            "ratio": report["improvement"]["factor"],
             "saturation": "hard",
         },
+        **(extra or {}),
     )
+
+
+def tuned_for(report: dict) -> dict:
+    """What the gains were tuned on, as gains.json records it (``wmr_jax.io.tuned_for``
+    reads it back): the true robot (None: Drishti) with its limits, the distribution, the
+    horizon and the seeded batches (scenarios n_train + n_heldout onwards are the test
+    batch), so that simulate, stress and montecarlo given the file default to them."""
+    sc = report["config"]["scenarios"]
+    return {
+        "robot": sc["robot"],
+        "distribution": sc["distribution"],
+        "t_final": report["config"]["problem"]["t_final"],
+        "batches": {k: sc[k] for k in ("seed", "n_train", "n_heldout", "n_test")},
+    }
 
 
 def _basic_plots(out, history, before, after, title, train_sat, fmt) -> dict:
@@ -316,12 +336,18 @@ def early_plots(out, history, before, after, title, train_sat, fmt="png"):
 
 
 def write_all(
-    out: str, result, plots: bool = True, tracks=None, fmt: str = "png", early=None
+    out: str,
+    result,
+    plots: bool = True,
+    tracks=None,
+    fmt: str = "png",
+    early=None,
+    record: dict | None = None,
 ) -> list:
     """Every file of a tuning run; returns the paths written. ``tracks``: ({name: (one
     unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures;
     ``early``: the joiner of ``early_plots`` when the loss and path-error figures are
-    being drawn already."""
+    being drawn already; ``record``: further fields of gains.json."""
     rep = result.report
     names = tuple(rep["config"]["search"]["names"])
     files = {
@@ -331,7 +357,7 @@ def write_all(
         "test_metrics": "test_metrics.npz",
     }
     files = {k: os.path.join(out, v) for k, v in files.items()}
-    write_json(files["gains"], gains_record(rep, result.gains))
+    write_json(files["gains"], gains_record(rep, result.gains, record))
     write_history(files["history"], result.history, names)
     save_npz(
         files["test_metrics"],

@@ -10,12 +10,17 @@ import json
 from .common import (
     add_model_args,
     add_shared,
-    distribution,
     gains_and_settings,
+    horizon,
     host_devices,
+    load_gains_arg,
     path_arg,
+    path_spec,
     positive_int,
+    robot_file,
     robots,
+    same_params,
+    scenario_distribution,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
@@ -45,6 +50,13 @@ def add_parser(sub):
             "the paper's hard sat, as in every reported evaluation)"
         },
         out={"help": "output directory (chunks, summary.json, CSV, plots)"},
+    )
+    p.add_argument(
+        "--baseline",
+        default=None,
+        metavar="GAINS.json|default",
+        help="also run these gains on the same scenarios and print the ratio of the mean avg "
+        "path errors (baseline / --gains) with its 95 %% interval (paired bootstrap)",
     )
     p.add_argument("--resume", action="store_true", help="continue the study in --out")
     p.add_argument(
@@ -79,14 +91,18 @@ def build(args):
 
     from tuning.studies import montecarlo as MC
 
+    r = robot_file(args)
     robot, nominal = robots(args)
-    path = path_arg(args.path, nominal)
-    # the slip/step events placed within this study's horizon
-    dist = distribution(args.dist, path.t_final if args.t_final is None else args.t_final)
+    spec = path_spec(args)
+    path = path_arg(spec, nominal, limits=None if r is None else r.limits)
+    t_final = horizon(args, path)
+    # the gains file's distribution, else the robot's default, its events placed within
+    # this study's horizon
+    dist = scenario_distribution(args, t_final)
     g, st = gains_and_settings(args, sat=args.sat)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
     return MC.Study(
-        path=args.path,
+        path=spec,
         gains=MC.gains_tuple(g),
         n=args.n,
         chunk=args.chunk,
@@ -95,19 +111,19 @@ def build(args):
         controller=st["controller"],
         sat=st.get("sat") or "hard",
         td=st["td"],
-        t_final=args.t_final,
+        t_final=None if t_final == path.t_final else t_final,
         substeps=args.substeps,
         dist=dist,
         dtype=dtype,
-        robot=MC.robot_tuple(robot if args.robot else None),
-        nominal=MC.robot_tuple(nominal if args.nominal else None),
+        robot=MC.robot_tuple(None if r is None else robot),
+        nominal=MC.robot_tuple(None if same_params(nominal, robot) else nominal),
     )
 
 
 def _print_summary(args, s):
     print(
-        f"{s['config']['controller']} on {args.path}: {s['n']} scenarios, {s['diverged']} diverged "
-        f"(excluded below)"
+        f"{s['config']['controller']} on {s['config']['path']}: {s['n']} scenarios, "
+        f"{s['diverged']} diverged (excluded below)"
     )
     print(f"{'':18s}{'mean':>9s}{'median':>9s}{'p95':>9s}{'p99':>9s}{'max':>9s}")
     for k, lab in (
@@ -128,7 +144,37 @@ def _print_summary(args, s):
     )
 
 
+def _print_ratio(args, cmp: dict) -> None:
+    if cmp["ratio"] is None:
+        print(f"baseline {args.baseline}: no scenario finished with both gains")
+        return
+    lo, hi = cmp["ci95"]
+    print(
+        f"baseline {args.baseline}: mean avg path error {cmp['baseline_mean']:.3f} mm vs "
+        f"{cmp['mean']:.3f} mm on the {cmp['n_both']} scenarios both finished: "
+        f"{cmp['ratio']:.2f}x (95 % paired bootstrap interval {lo:.2f}-{hi:.2f})"
+    )
+
+
+def _print_tuned_record(args) -> None:
+    """What the tune report said of these gains (the gains file's evaluation)."""
+    import wmr_jax.io
+
+    if args.gains in (None, "default"):
+        return
+    ev = wmr_jax.io.load_gains_file(args.gains)[1].get("evaluation")
+    if not isinstance(ev, dict) or ev.get("ratio") is None:
+        return
+    print(
+        f"the tune report: default {ev['default_mean_both_mm']:.3f} mm vs tuned "
+        f"{ev['tuned_mean_both_mm']:.3f} mm on the {ev['n_both']} of {ev['n']} test scenarios "
+        f"both finished: {ev['ratio']:.2f}x"
+    )
+
+
 def run(args) -> int:
+    import dataclasses
+
     import jax
 
     with host_devices(args.host_devices):
@@ -153,12 +199,23 @@ def run(args) -> int:
             sens_n=args.sens_n,
             plots=not args.no_plots,
         )
+    per = s.pop("per_scenario")
+    cmp = None
+    if args.baseline is not None:
+        base = dataclasses.replace(study, gains=MC.gains_tuple(load_gains_arg(args.baseline)))
+        with peer_errors():
+            sb = MC.run_study(base, None, progress=False, sens_n=0, plots=False)
+        cmp = MC.paired_ratio(sb.pop("per_scenario"), per)
+        s["baseline"] = {"gains": args.baseline, "summary": sb, "ratio": cmp}
     if jax.process_index() != 0:  # process 0 prints (and writes) for the run
         return 0
     if args.json:
         print(json.dumps(jsonable(s), allow_nan=False))
         return 0
     _print_summary(args, s)
+    if cmp is not None:
+        _print_ratio(args, cmp)
+    _print_tuned_record(args)
     sens = s.get("sensitivity")
     if sens and sens.get("n"):
         print(

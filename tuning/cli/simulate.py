@@ -8,17 +8,49 @@ from .common import (
     add_model_args,
     add_shared,
     gains_and_settings,
+    horizon,
     named,
     output_file,
     path_arg,
+    path_spec,
+    positive_int,
+    record,
+    robot_file,
     robots,
+    scenario_distribution,
 )
 
 
 def add_parser(sub):
     p = sub.add_parser("simulate", help="run one closed-loop simulation")
     add_model_args(p)
-    add_shared(p, "payload", "t_final", "substeps", "sat", "alloc")
+    add_shared(
+        p,
+        "payload",
+        "t_final",
+        "substeps",
+        "sat",
+        "alloc",
+        payload={
+            "default": None,
+            "help": "a built-in scenario (paper: section IV's payload; default: a scenario "
+            "of the gains file's distribution, else paper)",
+        },
+    )
+    named(
+        p,
+        "--dist",
+        "FILE.toml",
+        "draw the scenario from this distribution (the format of wmr montecarlo --dist; "
+        "default: the gains file's)",
+    )
+    p.add_argument(
+        "--scenario",
+        type=positive_int("--scenario", 0),
+        default=None,
+        help="scenario number K of the distribution's seeded sequence (default: the tuning "
+        "run's first test scenario, else 0 of --seed)",
+    )
     p.add_argument("--literal", action="store_true", help="paper-literal reference (docs/model.md)")
     add_shared(p, "seed", "dtype")
     named(
@@ -35,16 +67,18 @@ def add_parser(sub):
 def run(args) -> int:
     import wmr_jax
     import wmr_jax.io
-    from wmr_jax.model import scenario
 
     if args.plot:
         output_file("--plot", args.plot)
+    r = robot_file(args)
     robot, nominal = robots(args)
-    path = path_arg(args.path, nominal, literal=args.literal)
+    path = path_arg(
+        path_spec(args), nominal, literal=args.literal, limits=None if r is None else r.limits
+    )
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc)
-    t_final = path.t_final if args.t_final is None else args.t_final
+    t_final = horizon(args, path)
     wmr_jax.simulation.problem.check_horizon(st["td"], t_final)
-    sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
+    robot, sc, args.payload = _scenario(args, robot, t_final)
     res = wmr_jax.simulate(
         path,
         st["controller"],
@@ -71,6 +105,52 @@ def run(args) -> int:
     else:
         _print_table(out)
     return 0
+
+
+def _scenario(args, robot, t_final):
+    """(true plant, Scenario, its description): --payload's built-in scenario, else
+    scenario K of the distribution (--dist, else the gains file's: then by default the
+    tuning run's first test scenario, the one its figures show), else the paper's."""
+    import jax
+    import numpy as np
+
+    from wmr_jax.model import distributions as D
+    from wmr_jax.model import scenario
+
+    rec = record(args)
+    if args.payload is not None and args.dist is None and args.scenario is None:
+        sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
+        return robot, _limited(sc, robot_file(args)), args.payload
+    if args.payload is not None:
+        raise ValueError("give --payload (a built-in scenario) or --dist/--scenario, not both")
+    if args.dist is None and rec["distribution"] is None:
+        if args.scenario is not None:
+            raise ValueError("--scenario draws from a distribution: give --dist or tuned --gains")
+        sc = scenario.preset("paper", seed=args.seed, t_final=t_final)
+        return robot, _limited(sc, robot_file(args)), "paper"
+    dist = scenario_distribution(args, t_final)
+    b = rec["batches"]
+    if args.scenario is None and args.dist is None and b is not None:
+        seed, k = b["seed"], b["n_train"] + b["n_heldout"]
+        what = f"test scenario 0 of the tuning run (seed {seed}, scenario {k})"
+    else:
+        seed, k = args.seed, 0 if args.scenario is None else args.scenario
+        what = f"scenario {k} of the distribution (seed {seed})"
+    D.check_index_range(k, 1)
+    batch = D.sample(dist, jax.random.PRNGKey(seed), D.index_array(np.array([k])), robot)[0]
+    one = jax.tree_util.tree_map(lambda x: x[0], batch)
+    return one.params, one.scenario, what
+
+
+def _limited(sc, robot):
+    """A built-in scenario with the robot file's torque limit (the lower of the two)."""
+    import math
+
+    import jax.numpy as jnp
+
+    if robot is None or not math.isfinite(robot.limits.torque_max):
+        return sc
+    return sc._replace(tau_max=jnp.minimum(sc.tau_max, robot.limits.torque_max))
 
 
 def _result(res, args, path, st, t_final) -> dict:

@@ -17,8 +17,11 @@ from .common import (
     number,
     output_dir,
     positive_int,
+    record,
+    robot_file,
     robots,
     save_png,
+    scenario_distribution,
 )
 
 
@@ -28,15 +31,32 @@ def add_parser(sub):
     )
     add_model_args(p)
     p.add_argument("--baseline", default="default", help="gains.json to compare with, or 'default'")
-    add_shared(p, "payload", payload={"help": "scenario distribution"})
+    add_shared(
+        p,
+        "payload",
+        payload={
+            "default": None,
+            "help": "scenario distribution, scaled to the robot (default: the gains file's, "
+            "else the robot's, as wmr tune)",
+        },
+    )
+    named(p, "--dist", "FILE.toml", "distribution TOML (overrides --payload)")
     number(
         p,
         "--scenarios",
         positive_int,
-        32,
-        "scenarios (default 32: the test batch of a default wmr tune)",
+        None,
+        "scenarios (default: the gains file's test batch, else 32 as a default wmr tune's)",
     )
-    add_shared(p, "seed", "t_final")
+    add_shared(
+        p,
+        "seed",
+        "t_final",
+        seed={
+            "default": None,
+            "help": "scenario seed (default: the gains file's tuning run, its test batch; else 0)",
+        },
+    )
     named(
         p,
         "--grid",
@@ -70,13 +90,16 @@ def run(args) -> int:
         raise ValueError(f"stress point(s) {', '.join(too_long)}: delay exceeds td = {st['td']}")
     if args.out is not None:
         output_dir("--out", args.out)
+    rec = record(args)
+    dist = scenario_distribution(args, problem.t_final, preset=args.payload, actuator=True)
+    b = rec["batches"] if args.seed is None else None
     scen = Scenarios(
-        args.payload,
-        n_train=16,
-        n_heldout=32,
-        n_test=args.scenarios,
-        seed=args.seed,
-        robot=robot if args.robot else None,
+        dist,
+        n_train=16 if b is None else b["n_train"],
+        n_heldout=32 if b is None else b["n_heldout"],
+        n_test=args.scenarios or (32 if b is None else b["n_test"]),
+        seed=(args.seed or 0) if b is None else b["seed"],
+        robot=robot_file(args),
     )
     test = scen.batches(problem.t_final)[2]
     rep = stress.run(problem, {"default": base, "tuned": g}, test, grid)

@@ -14,8 +14,10 @@ from .common import (
     not_a_file,
     number,
     path_arg,
+    path_spec,
     positive_float,
     positive_int,
+    robot_file,
     robots,
     unit_float,
 )
@@ -43,7 +45,9 @@ def _scenario_args(p):
         "payload",
         payload={
             "choices": ("paper", "experiment", "none"),
-            "help": "scenario distribution (unmodelled effects on in all)",
+            "default": None,
+            "help": "scenario distribution, scaled to the robot (unmodelled effects on in "
+            "all; default: the robot file's [uncertainty] over paper)",
         },
     )
     number(p, "--scenarios", positive_int, 16, "training scenarios (default 16)")
@@ -240,9 +244,11 @@ def _problem_and_scenarios(args):
     import wmr_jax.io
     from tuning.autotune import Scenarios
 
-    robot, nominal = robots(args)
+    robot, nominal = robot_file(args), robots(args)[1]
+    spec = path_spec(args)
+    path = path_arg(spec, nominal, limits=None if robot is None else robot.limits)
     problem = wmr_jax.Problem.build(
-        path_arg(args.path, nominal),
+        path,
         args.controller or "smctd",
         td=args.td,
         t_final=args.t_final,
@@ -250,11 +256,13 @@ def _problem_and_scenarios(args):
         nominal=nominal,
     )
     scenarios = Scenarios(
-        distribution(args.dist, problem.t_final, default=args.payload),
+        # a --dist file as it is; a preset name (or None: the robot's default) is scaled to
+        # the robot and gets the drive's delay/lag ranges (Scenarios.resolve)
+        distribution(args.dist, problem.t_final) if args.dist else args.payload,
         n_train=args.scenarios,
         n_heldout=args.heldout,
         seed=args.seed,
-        robot=None if not args.robot else robot,
+        robot=robot,
         actuator=not args.no_actuator,
     )
     return problem, scenarios
@@ -278,7 +286,11 @@ def _objective(args):
 def _run_options(args):
     from tuning import autotune as T
 
+    record = ()
+    if path_spec(args).lower().endswith(".csv"):  # simulate/montecarlo --gains read it again
+        record = (("path_file", os.path.abspath(path_spec(args))),)
     return T.RunOptions(
+        record=record,
         out=args.out,
         resume=args.resume,
         force=args.force,

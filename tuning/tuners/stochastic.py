@@ -49,7 +49,7 @@ def draw_pool(scenarios, t_final: float, n_batches: int):
     n = (n_batches - 1) * scenarios.n_train
     _dists.check_index_range(start, n)
     dist, key = scenarios.resolve(t_final), jax.random.PRNGKey(scenarios.seed)
-    robot = scenarios.robot.validate() if scenarios.robot is not None else None
+    robot = scenarios.robot_params
     idx = _dists.index_array(np.arange(start, start + n))
     return jax.tree_util.tree_map(np.asarray, _dists.sample(dist, key, idx, robot)[0])
 

@@ -273,6 +273,57 @@ def load_gains_file(path) -> tuple[Gains, dict]:
         raise ValueError(f"gains file {str(path)!r}: {e}") from None
 
 
+def _distribution_record(d, where: str):
+    """A Distribution from gains.json's record (JSON: pairs as lists, inf as "inf")."""
+    from wmr_jax.model import distributions
+
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: distribution must be a table of keys, got {short_repr(d)}")
+    d = {k: (math.inf if v == "inf" else v) for k, v in d.items()}
+    try:
+        return distributions.from_dict(d)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+
+
+def tuned_for(meta: dict, file=None) -> dict:
+    """What a gains file says the gains were tuned on (``wmr tune`` records it):
+    {"robot": Robot or None (Drishti), "distribution": Distribution or None, "t_final":
+    float or None, "batches": {seed, n_train, n_heldout, n_test} or None, "path": the
+    path's name or None, "path_file": the CSV it was read from or None, "smooth": the
+    path's smoothing [m] or None}. Files written before the record hold only some."""
+    from wmr_jax.model.robot import Robot
+
+    where = f"gains file {str(file)!r}" if file else "gains file"
+    out: dict = {
+        "robot": None,
+        "distribution": None,
+        "t_final": None,
+        "batches": None,
+        "path": meta.get("path"),
+        "path_file": meta.get("path_file"),
+        "smooth": meta.get("smooth"),
+    }
+    if isinstance(meta.get("robot"), dict):
+        out["robot"] = Robot.from_dict(meta["robot"], f"{where} robot")
+    if meta.get("distribution") is not None:
+        out["distribution"] = _distribution_record(meta["distribution"], where)
+    if meta.get("t_final") is not None:
+        from wmr_jax._util import check_number
+
+        out["t_final"] = float(check_number(f"{where}: t_final", meta["t_final"], positive=True))
+    b = meta.get("batches")
+    if isinstance(b, dict):
+        keys = ("seed", "n_train", "n_heldout", "n_test")
+        if not all(isinstance(b.get(k), int) and b[k] >= 0 for k in keys):
+            raise ValueError(f"{where}: batches must hold integers {', '.join(keys)}")
+        out["batches"] = {k: b[k] for k in keys}
+    for k in ("path_file",):
+        if out[k] is not None and not isinstance(out[k], str):
+            raise ValueError(f"{where}: {k} must be a file name, got {short_repr(out[k])}")
+    return out
+
+
 def stored_settings(meta: dict, given: dict, *, force: bool = False, file=None) -> dict:
     """Settings to run a gains file with: each key of ``given`` (e.g. controller, td, sat,
     alloc; None = not given) takes the value stored in ``meta`` when not given, the given
