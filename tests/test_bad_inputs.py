@@ -246,6 +246,8 @@ CLI_TABLE = {
             ("{dir}", "{dir}"),
             ("{dir}/plot.bogus", "bogus"),
         ],
+        "--dist": DIST_FILE,
+        "--scenario": NONNEG_INT,
     },
     "reproduce": {
         "--out": OUT_DIR,
@@ -321,6 +323,10 @@ CLI_TABLE = {
         "--out": OUT_DIR,
         "--block": POS_INT,
         "--sens-n": NONNEG_INT,
+        "--baseline": [
+            ("{missing}", "{missing}"),
+            ("{gains_trunc}", "{gains_trunc}"),
+        ],
         "--host-devices": POS_INT + [("3", "--host-devices")],
         **DISTRIBUTED,
     },
@@ -376,6 +382,7 @@ CLI_TABLE = {
             ("{gains_eps0}", "eps"),
         ],
         "--payload": CHOICE,
+        "--dist": DIST_FILE,
         "--scenarios": POS_INT,
         "--seed": SEED,
         "--t-final": T_FINAL,

@@ -188,6 +188,7 @@ def run(args) -> int:
     from tuning.studies import montecarlo as MC
 
     study = build(args)
+    base_g = None if args.baseline is None else load_gains_arg(args.baseline)  # up front
     with peer_errors():
         s = MC.run_study(
             study,
@@ -202,7 +203,7 @@ def run(args) -> int:
     per = s.pop("per_scenario")
     cmp = None
     if args.baseline is not None:
-        base = dataclasses.replace(study, gains=MC.gains_tuple(load_gains_arg(args.baseline)))
+        base = dataclasses.replace(study, gains=MC.gains_tuple(base_g))
         with peer_errors():
             sb = MC.run_study(base, None, progress=False, sens_n=0, plots=False)
         cmp = MC.paired_ratio(sb.pop("per_scenario"), per)

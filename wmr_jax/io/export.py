@@ -272,11 +272,14 @@ def to_c_test(golden: dict, *, header: str = "wmr_gains.h") -> str:
 
 # ----------------------------------------------------------------------- from a file
 def _torque_max(meta: dict, given):
-    """The torque limit: given, else the gains file's (``torque_max`` or ``limits.torque_max``),
-    else None (no limit)."""
+    """The torque limit: given, else the gains file's (``torque_max``, ``limits.torque_max``
+    or the tuned robot's ``robot.limits.torque_max``), else None (no limit)."""
     if given is not None:
         return float(given)
     lim = meta.get("limits")
+    rob = meta.get("robot")
+    if not isinstance(lim, dict) and isinstance(rob, dict):  # wmr tune's robot record
+        lim = rob.get("limits")
     stored = lim.get("torque_max") if isinstance(lim, dict) else meta.get("torque_max")
     return None if stored is None or not math.isfinite(float(stored)) else float(stored)
 

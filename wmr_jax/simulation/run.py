@@ -198,7 +198,7 @@ def simulate(
     td: float = 0.1,
     t_final: float | None = None,
     substeps: int = 10,
-    sat: str = "smooth",
+    sat: str = "hard",
     alloc: str = "weighted",
     save: bool = True,
     q0=None,
@@ -216,9 +216,16 @@ def simulate(
       gains: ``Gains`` (default: the paper's), or a batch of G sets.
       scenario: a ``Scenario`` or a batch (leading axis S); default: the ideal plant.
       params: the true plant (default Drishti); may be batched along the scenario axis.
+      nominal: the controller's model (default: ``params`` when unbatched, as the CLI's
+        --nominal defaults to --robot; required with batched params).
+      sat: default 'hard', the paper's saturation and every CLI command's.
 
     Returns a ``SimResult`` whose leaves have leading axes (G, S) as batched; metrics
     also carry the Table I/II percentages."""
+    if nominal is None and params is not None:
+        if jnp.ndim(params.m) > 0:
+            raise ValueError("simulate: batched params need nominal= (the controller's model)")
+        nominal = params
     problem = build(
         path,
         controller,
