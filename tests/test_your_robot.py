@@ -166,7 +166,7 @@ def test_same_numbers_everywhere(tmp_path, capsys):
     assert rc == 0, err
     mine, theirs = json.loads(so)["points"], json.load(open(out / "stress.json"))["points"]
     assert [p["stress"] for p in mine] == [p["stress"] for p in theirs]
-    for a, b in zip(mine, theirs):
+    for a, b in zip(mine, theirs, strict=True):
         for who in ("default", "tuned"):
             assert a["summary"][who]["avg_path_err_mm"]["mean"] == pytest.approx(
                 b["summary"][who]["avg_path_err_mm"]["mean"], rel=1e-4
