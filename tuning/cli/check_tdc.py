@@ -16,6 +16,8 @@ from .common import (
     output_dir,
     positive_float,
     positive_int,
+    record,
+    robot_file,
     robots,
     save_png,
 )
@@ -97,9 +99,16 @@ def run(args) -> int:
     robot, nominal = robots(args)
     if args.nominal and args.nominal_mass is not None:
         raise ValueError("give --nominal FILE or --nominal-mass, not both")
-    if args.nominal_mass is not None or not (args.robot or args.nominal):
+    rec = record(args)
+    if args.nominal_mass is not None or not (args.robot or args.nominal or rec["nominal"]):
         nominal = tdc_check.nominal_params(args.nominal_mass)
-    dist = wmr_jax.model.distributions.from_toml(args.distribution) if args.distribution else None
+    # the further scenarios: --distribution, else those the gains were tuned on
+    dist = (
+        wmr_jax.model.distributions.from_toml(args.distribution)
+        if args.distribution
+        else rec["distribution"]
+    )
+    true = robot_file(args)
     not_a_file("--out", args.out)
     problem = make_problem(args, st, nominal, substeps=args.substeps)
     _check_skip(args.skip, problem)
@@ -108,7 +117,7 @@ def run(args) -> int:
             dist, st["td"], f"--distribution {args.distribution}: delay"
         )
     batch = tdc_check.CheckBatch(
-        args.payload, args.scenarios, args.seed, dist, robot if args.robot else None
+        args.payload, args.scenarios, args.seed, dist, None if true is None else true.params
     )
     if args.out is not None:
         output_dir("--out", args.out)
