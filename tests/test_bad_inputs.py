@@ -178,6 +178,7 @@ def MODEL(gains=True, controller=True, td=True):
             ("{csv_nan}", ("{csv_nan}", "t is not finite")),
             ("{csv_text}", ("{csv_text}", "column x")),
         ],
+        "--smooth": POS_FLOAT + [("0.001", "--smooth")],  # the built-in circle: not a CSV
     }
     if controller:
         t["--controller"] = [("bogus", "bogus")]
@@ -900,10 +901,11 @@ def _set(col, row, value):
 PATH_CASES = (  # (column or "file", content, text)
     [(c, _set(c, 5, v), c) for c in PATH_COLUMNS for v in ("abc", "nan", "inf", "")]
     + [("t", _set("t", 5, 0.5), "t must increase"), ("t", _set("t", 5, 1.0), "t must increase")]
-    + [("x", _set("x", 5, 50.0), "speed"), ("y", _set("y", 5, -50.0), "speed")]
+    # a spike: the first place the spline cannot be followed (a swing back or the speed)
+    + [("x", _set("x", 5, 50.0), ("speed", "cusp")), ("y", _set("y", 5, -50.0), ("speed", "cusp"))]
     + [
         (c, _csv([r for i, r in enumerate(_csv_rows())], h), "header")
-        for c, h in (("t", "x,y"), ("x", "t,y,z"), ("y", "t,x,x"), ("t", "t,x,y,z"))
+        for c, h in (("t", "x,y"), ("x", "t,y,z"), ("y", "t,x,x"), ("t", "t,time,x,y"))
     ]
     + [
         ("file", _csv(_csv_rows()[:3]), "at least 4"),
@@ -930,7 +932,7 @@ def test_path_csv_bad_value(col, content, text, tmp_path):
     with pytest.raises(ValueError) as e:
         wmr_jax.paths.from_csv(f)
     msg = str(e.value)
-    assert text in msg and f in msg, msg
+    assert any(x in msg for x in ((text,) if isinstance(text, str) else text)) and f in msg, msg
 
 
 def test_path_csv_base_is_good(tmp_path):

@@ -205,7 +205,9 @@ def test_bad_paths_are_refused_saying_where(tmp_path):
     yb[4] = np.nan
     cases.append((_bad(tmp_path, "nan.csv", t, ok_x, yb), r"line 6: y is not finite"))
     xc = 1.0 - (t - 5.0) ** 2 / 25.0  # forward then back along x: a cusp / stop at t = 5
-    cases.append((_bad(tmp_path, "cusp.csv", t, xc, 0 * t), r"near t = 5 s.*(speed|cusp)"))
+    cases.append(
+        (_bad(tmp_path, "cusp.csv", t, xc, 0 * t), r"near t = (4.9[0-9]*|5) s.*(speed|cusp)")
+    )
     xs = np.where(t < 4, 0.2 * t, 0.8)
     xs = np.where(t > 6, 0.8 + 0.2 * (t - 6), xs)
     cases.append((_bad(tmp_path, "stop.csv", t, xs, 0 * t), r"near t = [3-7].*(speed|cusp)"))
@@ -230,7 +232,8 @@ def test_bad_csv_files(tmp_path):
         return f
 
     cases = [
-        (write("hdr.csv", b"time,x,y\n0,0,0\n"), "header must name the columns t, x, y"),
+        (write("hdr.csv", b"a,x,y\n0,0,0\n"), r"header must name the columns t \(or time\), x, y"),
+        (write("two.csv", b"t,time,x,y\n0,0,0,0\n"), "the header names t twice"),
         (write("few.csv", b"t,x,y\n0,0,0\n1,1,0\n2,2,0\n"), "at least 4 waypoints"),
         (write("cols.csv", b"t,x,y\n0,0,0\n1,1\n"), "line 3: expected 3 values"),
         (write("num.csv", b"t,x,y\n0,0,0\n1,abc,0\n"), "line 3, column x: 'abc'"),

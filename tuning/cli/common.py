@@ -133,6 +133,14 @@ def add_model_args(p, *, controller=True, gains=True, td=True):
         f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y",
         default="circle",
     )
+    p.add_argument(
+        "--smooth",
+        type=positive_float("--smooth"),
+        default=None,
+        metavar="NOISE_M",
+        help="a recorded CSV path's position noise [m]: smooth it with a smoothing spline "
+        "whose residual RMS is NOISE_M (default: interpolate the samples as they are)",
+    )
     if controller:
         p.add_argument(
             "--controller",
@@ -172,17 +180,20 @@ def robots(args):
     return robot, nominal
 
 
-def path_arg(spec: str, nominal, literal: bool = False):
-    """A built-in path by name or a CSV file (made consistent with the nominal robot)."""
+def path_arg(spec: str, nominal, literal: bool = False, smooth: float | None = None):
+    """A built-in path by name or a CSV file (made consistent with the nominal robot;
+    ``smooth``: --smooth, its position noise [m])."""
     import wmr_jax
     import wmr_jax.io
 
     if spec in PATHS:
+        if smooth is not None:
+            raise ValueError("--smooth applies to a recorded path (a CSV file), not " + spec)
         return wmr_jax.paths.get(spec, literal=literal)
     if spec.lower().endswith(".csv"):
         if literal:
             raise ValueError("--literal applies to the built-in circle and lawn mower only")
-        return wmr_jax.paths.from_csv(spec, params=nominal)
+        return wmr_jax.paths.from_csv(spec, params=nominal, smooth=smooth)
     raise ValueError(f"unknown path {spec!r}; choose from {', '.join(PATHS)} or give a .csv file")
 
 
@@ -281,7 +292,7 @@ def make_problem(args, st: dict, nominal, **kw):
     import wmr_jax.io
 
     return wmr_jax.Problem.build(
-        path_arg(args.path, nominal),
+        path_arg(args.path, nominal, smooth=args.smooth),
         st["controller"],
         td=st["td"],
         t_final=args.t_final,

@@ -80,13 +80,14 @@ def build(args):
     from tuning.studies import montecarlo as MC
 
     robot, nominal = robots(args)
-    path = path_arg(args.path, nominal)
+    path = path_arg(args.path, nominal, smooth=args.smooth)
     # the slip/step events placed within this study's horizon
     dist = distribution(args.dist, path.t_final if args.t_final is None else args.t_final)
     g, st = gains_and_settings(args, sat=args.sat)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
     return MC.Study(
         path=args.path,
+        smooth=args.smooth,
         gains=MC.gains_tuple(g),
         n=args.n,
         chunk=args.chunk,

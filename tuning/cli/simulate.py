@@ -40,7 +40,7 @@ def run(args) -> int:
     if args.plot:
         output_file("--plot", args.plot)
     robot, nominal = robots(args)
-    path = path_arg(args.path, nominal, literal=args.literal)
+    path = path_arg(args.path, nominal, literal=args.literal, smooth=args.smooth)
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc)
     t_final = path.t_final if args.t_final is None else args.t_final
     wmr_jax.simulation.problem.check_horizon(st["td"], t_final)

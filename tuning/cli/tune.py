@@ -242,7 +242,7 @@ def _problem_and_scenarios(args):
 
     robot, nominal = robots(args)
     problem = wmr_jax.Problem.build(
-        path_arg(args.path, nominal),
+        path_arg(args.path, nominal, smooth=args.smooth),
         args.controller or "smctd",
         td=args.td,
         t_final=args.t_final,

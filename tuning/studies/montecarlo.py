@@ -59,6 +59,7 @@ class Study:
     """Everything that determines a study's results (written to DIR/run.json)."""
 
     path: str = "circle"  # a built-in path name or a CSV file (t, x, y)
+    smooth: float | None = None  # a CSV path's position noise [m] (paths.from_csv's smooth)
     gains: tuple = ()  # ((name, (5 floats)), ...) from gains_tuple()
     n: int = 1000
     chunk: int = 4096
@@ -101,7 +102,11 @@ class Study:
 
     def path_obj(self) -> wmr_jax.Path:
         if self.path.lower().endswith(".csv"):
-            return wmr_jax.paths.from_csv(self.path, params=self.robots()[1])
+            return wmr_jax.paths.from_csv(
+                self.path, params=self.robots()[1], smooth=self.smooth
+            )
+        if self.smooth is not None:
+            raise ValueError(f"smooth applies to a recorded path (a CSV file), not {self.path}")
         return wmr_jax.paths.get(self.path)
 
     def problem(self) -> wmr_jax.Problem:
@@ -126,6 +131,8 @@ class Study:
         d["robot"], d["nominal"] = dict(self.robot), dict(self.nominal)
         d["t_final"] = self.horizon
         d["format"] = FORMAT
+        if self.smooth is None:  # run.json as before smoothing existed (resumable)
+            del d["smooth"]
         return d
 
 
