@@ -329,7 +329,8 @@ CLI_TABLE = {
         **MODEL(controller=False, td=False),
         "--payload": CHOICE,
         "--scenarios": POS_INT,
-        "--distribution": DIST_FILE,
+        "--dist": DIST_FILE,
+        "--distribution": DIST_FILE[:1],  # the old name of --dist, a hidden alias
         "--gamma": NONNEG_FLOAT,
         "--nominal-mass": POS_FLOAT
         + [(["--nominal", "{robot_good}", "--nominal-mass", "30"], "--nominal-mass")],
@@ -404,11 +405,12 @@ NO_VALUE = {
         "--no-actuator",
         "--tune-w",
         "--no-plots",
-        "--quiet",
+        "--no-progress",
+        "--quiet",  # the old name of --no-progress, a hidden alias
         "--json",
         "--pareto",
     },
-    "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--json"},
+    "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--quiet", "--json"},
     "check-tdc": {"--force", "--json"},
     "export": set(),
     "stress": {"--force", "--json"},

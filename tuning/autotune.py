@@ -31,6 +31,7 @@ from . import report as _report
 from .report import TuneResult
 from .store import distributed as _dist
 from .store import memory as _memory
+from .store.progress import Progress
 from .store.rundir import RunDir
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
@@ -315,8 +316,16 @@ def _tune(
     )
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
+    phases = Progress(0, "tune", run.progress)  # a line as each phase after the loop starts
+    phases.t0 = t_start  # times since the run started
+    say = phases.phase
+    say(f"test scenarios: the default and the tuned gains on {test.n} each ...")
     (tb, run_b), (ta, run_a) = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
+    if rd is not None and run.plots:
+        say("figures: loss and path error (drawn while the rest runs) ...")
     early = _early_plots(rd, run, problem, tuner, history, tb, ta)
+    if run.stress:
+        say(f"stress report: {len(run.stress)} cases, default and tuned gains ...")
     rep = _report.tune_report(
         config,
         problem,
@@ -337,6 +346,7 @@ def _tune(
             tau_max = np.asarray(test.scenario.tau_max)[0]
             track = ({"default": (run_b, default), "tuned": (run_a, tuned)}, tau_max)
         rep["total_s"] = time.perf_counter() - t_start
+        say(f"writing gains.json, report.json{' and the figures' if run.plots else ''} ...")
         _report.write_all(
             rd.path, result, plots=run.plots, tracks=track, fmt=run.plot_format, early=early
         )

@@ -26,8 +26,26 @@ class UsageError(Exception):
     pass
 
 
+class _Help(argparse.HelpFormatter):
+    """Every option's help states its default: the text's own "(default: ...)" where it
+    explains one, else "(default: X)" added for a default that is not None or False."""
+
+    def _get_help_string(self, action):
+        h = action.help or ""
+        if h == argparse.SUPPRESS or "default" in h or not action.option_strings:
+            return h
+        if action.default is None or action.default is False or action.default == argparse.SUPPRESS:
+            return h  # (identity: a default of 0 is stated)
+        return h + " (default: %(default)s)"
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports errors in one line and exits 2 (no usage dump)."""
+    """argparse that reports errors in one line and exits 2 (no usage dump), with the
+    defaults in the help (``_Help``)."""
+
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", _Help)
+        super().__init__(*a, **kw)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 
@@ -42,14 +43,15 @@ def add_parser(sub):
         },
     )
     number(p, "--scenarios", positive_int, 8, "batch size (scenario 0 = the preset)")
-    p.add_argument("--distribution", default=None, help="TOML file of the scenario distribution")
+    p.add_argument("--dist", default=None, help="TOML file of the scenario distribution")
+    p.add_argument("--distribution", dest="dist", help=argparse.SUPPRESS)  # its old name
     number(p, "--gamma", nonneg_float, 0.0, "required margin gamma of (36) [m/s^2, rad/s^2]")
     number(
         p,
         "--nominal-mass",
         positive_float,
         None,
-        "the controller's nominal mass [kg] (chassis scaled; default 35)",
+        "the controller's nominal mass [kg] (chassis scaled; default: 35)",
     )
     p.add_argument(
         "--controller",
@@ -99,14 +101,12 @@ def run(args) -> int:
         raise ValueError("give --nominal FILE or --nominal-mass, not both")
     if args.nominal_mass is not None or not (args.robot or args.nominal):
         nominal = tdc_check.nominal_params(args.nominal_mass)
-    dist = wmr_jax.model.distributions.from_toml(args.distribution) if args.distribution else None
+    dist = wmr_jax.model.distributions.from_toml(args.dist) if args.dist else None
     not_a_file("--out", args.out)
     problem = make_problem(args, st, nominal, substeps=args.substeps)
     _check_skip(args.skip, problem)
     if dist is not None:
-        wmr_jax.model.distributions.check_delay(
-            dist, st["td"], f"--distribution {args.distribution}: delay"
-        )
+        wmr_jax.model.distributions.check_delay(dist, st["td"], f"--dist {args.dist}: delay")
     batch = tdc_check.CheckBatch(
         args.payload, args.scenarios, args.seed, dist, robot if args.robot else None
     )

@@ -71,13 +71,22 @@ SUBSTEPS_MAX = 1000  # RK4 substeps per control period: td / 1000 resolves any d
 # '_' written '-'). add_shared adds them; a command changes a keyword with add_shared(...,
 # name={...}).
 SHARED = {
-    "payload": dict(choices=PAYLOADS, default="paper"),
-    "seed": dict(type=positive_int("--seed", 0, SEED_MAX), default=0),
+    "payload": dict(
+        choices=PAYLOADS,
+        default="paper",
+        help="payload scenario: none, paper (the paper's payload) or experiment (its "
+        "experiment analogue)",
+    ),
+    "seed": dict(
+        type=positive_int("--seed", 0, SEED_MAX),
+        default=0,
+        help=f"random seed of the scenarios (0..{SEED_MAX})",
+    ),
     "t_final": dict(type=positive_float("--t-final"), default=None, help="duration [s]"),
     "substeps": dict(
         type=positive_int("--substeps", 1, SUBSTEPS_MAX),
         default=10,
-        help=f"RK4 substeps per control period (1..{SUBSTEPS_MAX}; default 10)",
+        help=f"RK4 substeps per control period (1..{SUBSTEPS_MAX}; default: 10)",
     ),
     "sat": dict(
         choices=("hard", "smooth"),
@@ -89,10 +98,21 @@ SHARED = {
         default=None,
         help="allocation (default: the gains file's, else weighted)",
     ),
-    "dtype": dict(choices=("float32", "float64"), default=None),
+    "dtype": dict(
+        choices=("float32", "float64"),
+        default=None,
+        help="floating-point precision (default: float32, or float64 with JAX_ENABLE_X64=1)",
+    ),
     "out": dict(default=None),
     "json": dict(action="store_true", help="print one JSON object"),
 }
+
+
+def no_progress(p) -> None:
+    """--no-progress (no progress lines on stderr); --quiet, its old name in tune, is a
+    hidden alias."""
+    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--quiet", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
 
 
 def add_shared(p, *names, **changes):
@@ -113,15 +133,16 @@ def named(p, flag: str, metavar: str, help: str, default=None):
     p.add_argument(flag, default=default, metavar=metavar, help=help)
 
 
-def add_model_args(p, *, controller=True, gains=True, td=True):
+def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
     """--robot, --nominal, --path (a built-in name or a CSV file), and optionally
     --controller, --gains, --td, --force (the controller and td default to the ones stored
-    in the gains file, else smctd and 0.1 s)."""
+    in the gains file, else smctd and 0.1 s); ``out``: whether the command has --out (the
+    --force help mentions it)."""
     named(
         p,
         "--robot",
         "FILE.toml",
-        "the true robot: a [robot] table (docs/your_robot.md); default Drishti",
+        "the true robot: a [robot] table (docs/your_robot.md) (default: Drishti)",
     )
     named(
         p, "--nominal", "FILE.toml", "the controller's model (default: the same robot as --robot)"
@@ -161,8 +182,8 @@ def add_model_args(p, *, controller=True, gains=True, td=True):
         p.add_argument(
             "--force",
             action="store_true",
-            help="run with a controller/td/sat that contradicts the gains file (only "
-            "that: it never replaces or deletes files in --out)",
+            help="run with a controller/td/sat that contradicts the gains file"
+            + (" (only that: it never replaces or deletes files in --out)" if out else ""),
         )
 
 

@@ -61,7 +61,7 @@ def add_flags(p) -> None:
         type=float,
         default=60.0,
         metavar="S",
-        help="seconds to wait for the other processes to join (default 60)",
+        help="seconds to wait for the other processes to join (default: 60)",
     )
 
 

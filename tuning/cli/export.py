@@ -61,7 +61,7 @@ def add_parser(sub):
         "--vectors",
         positive_int,
         6,
-        "golden vectors, controller steps (default 6: fewer leave out the wrap at step 5, the "
+        "golden vectors, controller steps (default: 6: fewer leave out the wrap at step 5, the "
         "torque limit at step 3 below 4)",
     )
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")

@@ -13,6 +13,7 @@ from .common import (
     distribution,
     gains_and_settings,
     host_devices,
+    no_progress,
     path_arg,
     positive_int,
     robots,
@@ -29,7 +30,7 @@ def add_parser(sub):
         "--chunk",
         type=positive_int("--chunk", 1),
         default=4096,
-        help="scenarios per compiled chunk (bounds memory; default 4096)",
+        help="scenarios per compiled chunk (bounds memory; default: 4096)",
     )
     p.add_argument("--dist", default=None, help="distribution TOML (keys of wmr_jax.Distribution)")
     add_shared(
@@ -52,7 +53,7 @@ def add_parser(sub):
         type=positive_int("--block", 1),
         default=256,
         help="scenarios per vectorised program (results are bit-identical across "
-        "--chunk and --resume at the same --block and device count; default 256)",
+        "--chunk and --resume at the same --block and device count; default: 256)",
     )
     p.add_argument(
         "--sens-n",
@@ -60,8 +61,8 @@ def add_parser(sub):
         default=256,
         help="scenarios used for the sensitivity gradient (0: skip)",
     )
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no plots")
+    no_progress(p)
     p.add_argument(
         "--host-devices",
         type=positive_int("--host-devices", 1),

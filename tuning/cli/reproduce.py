@@ -14,7 +14,9 @@ def add_parser(sub):
         action="store_true",
         help="paper-literal references (docs/model.md) instead of consistent ones",
     )
-    number(p, "--seeds", positive_int, None, "experiment-analogue scenarios (default 8, --quick 2)")
+    number(
+        p, "--seeds", positive_int, None, "experiment-analogue scenarios (default: 8, --quick 2)"
+    )
     p.add_argument(
         "--tuned",
         action="store_true",
@@ -28,7 +30,7 @@ def add_parser(sub):
         "reuse the tuned gains of an earlier --tuned run (no tuning; not with --quick)",
     )
     number(p, "--dpi", positive_int, None, "figure resolution", minimum=30)
-    add_shared(p, "dtype", dtype={"default": "float64"})
+    add_shared(p, "dtype", dtype={"default": "float64", "help": "floating-point precision"})
     p.set_defaults(func=run)
 
 

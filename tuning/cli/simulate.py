@@ -17,7 +17,7 @@ from .common import (
 
 def add_parser(sub):
     p = sub.add_parser("simulate", help="run one closed-loop simulation")
-    add_model_args(p)
+    add_model_args(p, out=False)
     add_shared(p, "payload", "t_final", "substeps", "sat", "alloc")
     p.add_argument("--literal", action="store_true", help="paper-literal reference (docs/model.md)")
     add_shared(p, "seed", "dtype")

@@ -34,7 +34,7 @@ def add_parser(sub):
         "--scenarios",
         positive_int,
         32,
-        "scenarios (default 32: the test batch of a default wmr tune)",
+        "scenarios (default: 32: the test batch of a default wmr tune)",
     )
     add_shared(p, "seed", "t_final")
     named(

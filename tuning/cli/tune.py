@@ -10,6 +10,7 @@ from .common import (
     distribution,
     host_devices,
     load_gains_arg,
+    no_progress,
     nonneg_float,
     not_a_file,
     number,
@@ -46,8 +47,8 @@ def _scenario_args(p):
             "help": "scenario distribution (unmodelled effects on in all)",
         },
     )
-    number(p, "--scenarios", positive_int, 16, "training scenarios (default 16)")
-    number(p, "--heldout", positive_int, 32, "held-out and test scenarios, each (default 32)")
+    number(p, "--scenarios", positive_int, 16, "training scenarios (default: 16)")
+    number(p, "--heldout", positive_int, 32, "held-out and test scenarios, each (default: 32)")
     add_shared(p, "seed")
     p.add_argument(
         "--dist",
@@ -57,7 +58,7 @@ def _scenario_args(p):
     add_shared(
         p, "t_final", t_final={"help": "horizon [s] (default: the path's, 25.1 s for the circle)"}
     )
-    number(p, "--td", positive_float, 0.1)
+    number(p, "--td", positive_float, 0.1, "control period [s]")
     p.add_argument(
         "--no-actuator",
         action="store_true",
@@ -76,7 +77,7 @@ def _objective_args(p):
     p.add_argument(
         "--metric", choices=("avg", "rms", "max"), default="avg", help="per-scenario path error"
     )
-    number(p, "--cvar-alpha", positive_float, 0.2)
+    number(p, "--cvar-alpha", positive_float, 0.2, "--objective cvar: the worst fraction, (0, 1]")
     number(p, "--tv-weight", nonneg_float, 0.0, "penalty on torque total variation [mm per N m]")
     number(
         p,
@@ -84,13 +85,13 @@ def _objective_args(p):
         nonneg_float,
         1.8,
         "chatter budget: the training batch's mean torque TV at most this x the "
-        "starting gains' (default 1.8; 0: off)",
+        "starting gains' (default: 1.8; 0: off)",
     )
     p.add_argument(
         "--train-sat",
         choices=("hard", "smooth"),
         default="hard",
-        help="saturation in the training loss (default hard, the evaluated "
+        help="saturation in the training loss (default: hard, the evaluated "
         "controller; smooth: the tanh surrogate)",
     )
     number(p, "--energy-weight", nonneg_float, 0.0, "penalty on control energy [mm per N^2 m^2 s]")
@@ -98,7 +99,7 @@ def _objective_args(p):
 
 def _search_args(p):
     """The tuner, the search space and when to stop."""
-    p.add_argument("--method", choices=METHODS, default="adam")
+    p.add_argument("--method", choices=METHODS, default="adam", help="the tuner")
     number(
         p,
         "--steps",
@@ -109,13 +110,13 @@ def _search_args(p):
     p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
     p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
     p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
-    number(p, "--lr", positive_float, None, "Adam step size in log-gain units (default 0.1)")
+    number(p, "--lr", positive_float, None, "Adam step size in log-gain units (default: 0.1)")
     number(
         p,
         "--resample",
         positive_int,
         None,
-        "Adam: fresh training scenarios every K steps (default 4; 0: one fixed batch)",
+        "Adam: fresh training scenarios every K steps (default: 4; 0: one fixed batch)",
         minimum=0,
     )
     number(
@@ -125,7 +126,13 @@ def _search_args(p):
         None,
         "Adam: score and return the average of the iterates with this decay (0: the iterate)",
     )
-    number(p, "--popsize", positive_int)
+    number(
+        p,
+        "--popsize",
+        positive_int,
+        None,
+        "cma/random/grid: candidates per step (default: 4 + 3 ln D, D the tuned gains)",
+    )
     number(
         p,
         "--budget-s",
@@ -133,15 +140,19 @@ def _search_args(p):
         None,
         "wall-clock budget in seconds (stops early; not bit-for-bit resumable)",
     )
-    for flag in ("--eval-every", "--patience", "--checkpoint-every"):
-        number(p, flag, positive_int)
+    for flag, text in (
+        ("--eval-every", "steps between held-out evaluations (default: 5)"),
+        ("--patience", "held-out evaluations without improvement before stopping (default: 6)"),
+        ("--checkpoint-every", "steps between checkpoints in OUT (default: 5)"),
+    ):
+        number(p, flag, positive_int, None, text)
 
 
 def _output_args(p):
     """Where the run writes, what it adds (stress report, Pareto front, figures), how it
     reports."""
     add_shared(
-        p, "out", out={"default": "tune-out", "help": "output directory (default ./tune-out)"}
+        p, "out", out={"default": "tune-out", "help": "output directory (default: ./tune-out)"}
     )
     p.add_argument("--resume", action="store_true", help="continue the run in OUT")
     p.add_argument("--force", action="store_true", help="overwrite an earlier run in OUT")
@@ -153,15 +164,17 @@ def _output_args(p):
         "weights in one compiled program (pareto.csv, pareto.png)",
     )
     add_shared(p, "dtype")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--plot-format", choices=("png", "svg", "pdf"), default="png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+    p.add_argument(
+        "--plot-format", choices=("png", "svg", "pdf"), default="png", help="figure format"
+    )
+    no_progress(p)
     number(
         p,
         "--host-devices",
         positive_int,
         None,
-        "split the CPU into this many JAX devices that share each batch (default 2 on a "
+        "split the CPU into this many JAX devices that share each batch (default: 2 on a "
         "machine of 2 or more cores, one process; 1: off)",
     )
     add_shared(p, "json", json={"help": "print report.json instead of the table"})
@@ -282,7 +295,7 @@ def _run_options(args):
         out=args.out,
         resume=args.resume,
         force=args.force,
-        progress=not args.quiet,
+        progress=not args.no_progress,
         plots=not args.no_plots,
         stress=None if args.no_stress else T.DEFAULT_GRID,
         plot_format=args.plot_format,

@@ -1,6 +1,8 @@
-"""Progress lines on stderr for long runs: a phase line (e.g. while XLA compiles), then a
-bar with the elapsed time and an ETA (redrawn with \\r on a terminal, a line every ~5 %
-otherwise)."""
+"""Progress lines on stderr for long runs: a phase line (e.g. while XLA compiles, and
+for each phase after the loop: test scenarios, stress report, figures), then a bar with
+the elapsed time and an ETA. Time-based: on a terminal the bar is redrawn with \\r at
+most every ``REDRAW_S``; on any other stream (a log file, a pipe) a line is written at
+most every ``INTERVAL_S`` seconds, plus the first update (compiling done) and the last."""
 
 from __future__ import annotations
 
@@ -8,15 +10,19 @@ import math
 import sys
 import time
 
+INTERVAL_S = 10.0  # a progress line in a log file at most this often
+REDRAW_S = 0.25  # a terminal's bar redrawn at most this often
+
 
 class Progress:
     def __init__(self, total: int, label: str, enabled: bool = True, stream=None, start: int = 0):
         self.total, self.label, self.enabled, self.start = total, label, enabled, start
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.every = max(1, total // 20)
         self.t0 = time.perf_counter()
-        self.t_first = None  # when the first unit finished (compilation is before it)
+        self.t_first = None  # when the first update came (compilation is before it)
+        self.done_first = start  # and how many units were done then
+        self.t_line = -math.inf  # when the bar was last written
 
     def _write(self, msg: str, redraw: bool):
         if not self.enabled:
@@ -25,30 +31,34 @@ class Progress:
         self.stream.flush()
 
     def phase(self, text: str):
-        """A one-off status line, e.g. 'compiling the closed loop ...'."""
+        """A one-off status line, e.g. 'compiling the closed loop ...', with the time
+        elapsed since this object was made."""
         if self.enabled:
             if self.tty:
-                self.stream.write("\r")
-            self._write(f"{self.label}: {text}", redraw=False)
+                self.stream.write("\r\033[K")
+            el = time.perf_counter() - self.t0
+            self._write(f"{self.label}: {text} [{el:.1f} s]", redraw=False)
 
     def eta(self, done: int) -> float:
-        """Seconds left, from the rate after the first unit (which includes compiling)."""
+        """Seconds left, from the rate after the first update (which includes compiling)."""
         now = time.perf_counter()
-        if self.t_first is None or done <= self.start + 1:
+        if self.t_first is None or done <= self.done_first:
             return math.nan
-        rate = (done - self.start - 1) / max(now - self.t_first, 1e-9)
+        rate = (done - self.done_first) / max(now - self.t_first, 1e-9)
         return (self.total - done) / rate
 
     def bar(self, done: int, fields: str):
         if self.t_first is None and done > self.start:
-            self.t_first = time.perf_counter()
+            self.t_first, self.done_first = time.perf_counter(), done
         if not self.enabled:
             return
-        if not self.tty and done % self.every and done != self.total and done != self.start + 1:
+        now = time.perf_counter()
+        if done < self.total and now - self.t_line < (REDRAW_S if self.tty else INTERVAL_S):
             return
+        self.t_line = now
         w = 24
         fill = int(w * done / max(self.total, 1))
-        el = time.perf_counter() - self.t0
+        el = now - self.t0
         eta = self.eta(done)
         eta_s = "eta    --" if not math.isfinite(eta) else f"eta {eta:5.0f} s"
         self._write(

@@ -102,9 +102,7 @@ class Study:
 
     def path_obj(self) -> wmr_jax.Path:
         if self.path.lower().endswith(".csv"):
-            return wmr_jax.paths.from_csv(
-                self.path, params=self.robots()[1], smooth=self.smooth
-            )
+            return wmr_jax.paths.from_csv(self.path, params=self.robots()[1], smooth=self.smooth)
         if self.smooth is not None:
             raise ValueError(f"smooth applies to a recorded path (a CSV file), not {self.path}")
         return wmr_jax.paths.get(self.path)
@@ -339,6 +337,8 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     t0 = time.perf_counter()
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
     summary = _out.summarize(res)
+    if sens_n > 0:
+        bar.phase(f"sensitivity gradient over {min(sens_n, study.n)} scenarios ...")
     summary["sensitivity"] = (
         _out.sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
     )
@@ -347,6 +347,7 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     t_sens = time.perf_counter() - t0
     t0 = time.perf_counter()
     if rd is not None and writer:
+        bar.phase(f"writing summary.json, the CSV{' and the plots' if plots else ''} ...")
         _out.write_outputs(rd.path, res, summary, prob, plots=plots, n_worst=n_worst)
     timing = {
         "wall_s": time.perf_counter() - t_start,
