@@ -4,24 +4,27 @@ CELLS = [
 
 The reason to pick up a tuning tool is to tune *your* system. This notebook describes a
 robot in a TOML file and a path in a CSV file (both written here), tunes the SMC-TD gains
-for them across payload and actuator scenarios, stress-tests the result against input
-delay, torque lag, model and gain errors, and exports the gains for firmware with golden
-vectors to check an embedded implementation against.""",
+for them across payload and actuator scenarios, shows the robot tracking its path with the
+default and the tuned gains, stress-tests the result against input delay, torque lag,
+model and gain errors, and exports the gains for firmware with golden vectors to check an
+embedded implementation against. Everything it writes goes to `runs/notebook4/` (next to
+the notebook), so the files are there to look at afterwards.""",
     """# Parameters: WMR_NOTEBOOK_QUICK=1 (set by the tests) selects a small problem.
 import os
 QUICK = os.environ.get("WMR_NOTEBOOK_QUICK") == "1"
 T_FINAL = 4.0 if QUICK else 30.0    # s of the path used
 STEPS = 3 if QUICK else 120         # Adam steps
 N_TRAIN, N_HELD = (2, 2) if QUICK else (16, 32)""",
-    """import tempfile
-import numpy as np
+    """import numpy as np
 import matplotlib.pyplot as plt
 import wmr_jax as W
 from wmr_jax.io import export
+from wmr_jax.io.plots import plot_compare
 from tuning import Adam, RunOptions, Scenarios, Stopping, tune
 from tuning.studies import stress
 
-work = tempfile.mkdtemp(prefix="wmr-own-robot-")""",
+work = os.path.join("runs", "notebook4")  # a named folder: each run replaces the last
+os.makedirs(work, exist_ok=True)""",
     """md:## The robot
 
 A `[robot]` table in physical quantities (SI units): mass, centre of mass, inertia about
@@ -69,8 +72,23 @@ the torque chatter within its budget.""",
     """problem = W.Problem.build(path, "smctd", sat="hard", nominal=robot)
 res = tune(problem, Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELD, robot=robot),
            tuner=Adam(), stopping=Stopping(steps=STEPS, eval_every=1 if QUICK else 5),
-           run=RunOptions(out=os.path.join(work, "run"), progress=False, plots=False))
+           run=RunOptions(out=os.path.join(work, "run"), force=True, progress=False,
+                          plots=False))
 print(res.table)""",
+    """md:## The robot on its path, before and after tuning
+
+One run with each set of gains on the same scenario (the paper's payload), with the
+evaluated controller (hard saturation): the tracked path against the reference, the path
+error and the wheel torques against time, on one set of axes each, the metrics in the
+legend.""",
+    """sc = W.model.scenario.paper()
+runs = {
+    name: W.simulate(path, "smctd", g, sc, params=robot, nominal=robot, sat="hard")
+    for name, g in (("default", res.default_gains), ("tuned", res.gains))
+}
+fig = plot_compare(runs, "your robot on your path: default and tuned gains")
+fig.savefig(os.path.join(work, "tracking.png"), dpi=90)
+fig""",
     """md:## Stress test
 
 Default vs tuned gains over the stress grid, on the test batch (as in every tuning run).""",

@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from wmr_jax import Gains
+from wmr_jax._util import clean_float, clean_floats
 from wmr_jax.io import gains_to_dict
 from wmr_jax.simulation.summary import improvement, summarize
 
@@ -57,8 +58,9 @@ class TuneResult(NamedTuple):
 
 
 def robot_dict(p) -> dict:
-    """A RobotParams as {field: float}."""
-    return {f.name: float(getattr(p, f.name)) for f in dataclasses.fields(p)}
+    """A RobotParams as {field: float}, float32 values as the user wrote them (0.1, not
+    0.10000000149011612)."""
+    return {f.name: clean_float(getattr(p, f.name), f.name) for f in dataclasses.fields(p)}
 
 
 def describe_problem(problem) -> dict:
@@ -76,7 +78,7 @@ def describe_problem(problem) -> dict:
 
 
 def gains_dict(g: Gains) -> dict:
-    return {k: np.asarray(getattr(g, k), float).tolist() for k in Gains._fields}
+    return {k: clean_floats(np.asarray(getattr(g, k))) for k in Gains._fields}
 
 
 def stress_line(rep: dict) -> str:
@@ -231,16 +233,18 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
     order = np.argsort(np.asarray(before["avg_path_err_mm"]))
     x = np.arange(order.size)
     for ax, key in zip(axs, ("avg_path_err_mm", "max_path_err_mm"), strict=False):
-        for d, dx, lab in ((before, -0.2, "default gains"), (after, 0.2, "tuned gains")):
+        for d, dx, name in ((before, -0.2, "default gains"), (after, 0.2, "tuned gains")):
             v = np.asarray(d[key], float)[order]
             div = np.asarray(d["status"])[order] != 0
-            ax.bar(x[~div] + dx, v[~div], 0.4, label=lab)
+            ok = v[~div]
+            lab = name + (f": mean {ok.mean():.3g} mm, max {ok.max():.3g} mm" if ok.size else "")
+            ax.bar(x[~div] + dx, ok, 0.4, label=lab)
             if div.any():
                 ax.plot(
                     x[div] + dx,
                     np.full(div.sum(), np.nanmax(v[~div]) if (~div).any() else 1.0),
                     "rx",
-                    label=f"{lab}: diverged",
+                    label=f"{name}: diverged",
                 )
         ax.set_yscale("log")
         ax.set(
@@ -354,13 +358,17 @@ def write_all(
         before, after = result.test_default, result.test_tuned
         files.update(_basic_plots(out, result.history, before, after, t, sat, fmt))
     if plots and tracks is not None:
-        from wmr_jax.io.plots import plot_run
+        from wmr_jax.io.plots import plot_compare, plot_run
 
         runs, tau_max = tracks
         for name, (res, g) in runs.items():
             files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
             fig = plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g)
             save_figure(fig, files[f"tracking_{name}"], dpi=90)
+        files["tracking_compare"] = os.path.join(out, f"tracking_compare.{fmt}")
+        title = f"{' and '.join(runs)} gains on one axis, test scenario 0"
+        fig = plot_compare({n: r for n, (r, _) in runs.items()}, title, tau_max=tau_max)
+        save_figure(fig, files["tracking_compare"], dpi=90)
     write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
     return list(files.values())
 

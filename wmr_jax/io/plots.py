@@ -78,3 +78,66 @@ def plot_run(res, title: str = "", *, tau_max=None, gains=None):
     fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def metrics_label(name: str, res) -> str:
+    """A legend entry with a run's metrics: avg and max path error [mm], torque total
+    variation [N m]."""
+    m = {k: float(np.asarray(v)) for k, v in res.metrics.items()}
+    return (
+        f"{name}: avg {m['avg_path_err_mm']:.3g} mm, max {m['max_path_err_mm']:.3g} mm, "
+        f"TV {m['torque_tv']:.3g} N m"
+    )
+
+
+def plot_compare(runs: dict, title: str = "", *, tau_max=None):
+    """Several unbatched runs with their trajectories (e.g. ``{"default": res_a, "tuned":
+    res_b}`` on the same path and scenario) on one set of axes per quantity: the tracked
+    path against the reference, the path error and the wheel torques (right solid, left
+    dashed) against time, each run's metrics in its legend entry (``metrics_label``);
+    torque-limit lines when ``tau_max`` is finite. Returns a Figure."""
+    from matplotlib.figure import Figure
+
+    if not runs:
+        raise ValueError("plot_compare needs at least one run")
+    for name, res in runs.items():
+        if res.q is None or np.ndim(res.q) != 2:
+            raise ValueError(
+                f"plot_compare: run {name!r} is not one unbatched run with its "
+                "trajectory (save=True)"
+            )
+    fig = Figure(figsize=(16.0, 4.8))
+    ax = fig.subplots(1, 3)
+    first = next(iter(runs.values()))
+    qr = np.asarray(first.ref.q)
+    ax[0].plot(qr[:, 0], qr[:, 1], "k--", lw=1, label="reference")
+    for i, (name, res) in enumerate(runs.items()):
+        c = f"C{i}"
+        q, t, tau = np.asarray(res.q), np.asarray(res.t), np.asarray(res.tau)
+        err = np.hypot(*(q - np.asarray(res.ref.q))[:, :2].T) * 1e3
+        lab = metrics_label(name, res)
+        ax[0].plot(q[:, 0], q[:, 1], c, label=lab)
+        ax[1].plot(t, err, c, label=lab)
+        ax[2].step(t[:-1], tau[:, 0], c, where="post", label=f"{name}: right wheel")
+        ax[2].step(t[:-1], tau[:, 1], c, ls="--", where="post", label=f"{name}: left wheel")
+    if tau_max is not None:
+        lim = np.broadcast_to(np.asarray(tau_max, dtype=float), (2,))
+        if np.all(np.isfinite(lim)):
+            for sign in (1, -1):
+                ax[2].axhline(
+                    sign * lim.max(),
+                    color="r",
+                    ls=":",
+                    lw=1,
+                    label="torque limit" if sign > 0 else None,
+                )
+    ax[0].set(xlabel="x [m]", ylabel="y [m]", title="tracked path")
+    ax[0].set_aspect("equal", adjustable="datalim")
+    ax[1].set(xlabel="time [s]", ylabel="path error [mm]", title="path error")
+    ax[2].set(xlabel="time [s]", ylabel="wheel torque [N m]", title="wheel torques")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,76 @@
+"""Figures compare default and tuned gains on one set of axes with the metrics in the
+legend; records print values as the user wrote them (issue 27 item 8)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import wmr_jax as W
+from tuning import report
+from wmr_jax.io.plots import metrics_label, plot_compare
+
+
+def _runs():
+    g = W.gains()
+    tuned = g._replace(lam=2.0 * np.asarray(g.lam))
+    kw = dict(t_final=2.0, td=0.1, sat="hard")
+    return {
+        "default": W.simulate("circle", "smctd", g, **kw),
+        "tuned": W.simulate("circle", "smctd", tuned, **kw),
+    }
+
+
+@pytest.mark.slow  # two closed-loop compiles (7-18 s on the shared 2-core machine)
+def test_compare_draws_both_runs_on_one_axis_with_their_metrics(tmp_path):
+    runs = _runs()
+    fig = plot_compare(runs, "t", tau_max=5.0)
+    path_ax, err_ax, tau_ax = fig.axes
+    assert len(path_ax.get_lines()) == 3  # the reference and both runs
+    assert len(err_ax.get_lines()) == 2 and len(tau_ax.get_lines()) >= 4
+    for ax in (path_ax, err_ax):
+        texts = [t.get_text() for t in ax.get_legend().get_texts()]
+        for name, res in runs.items():
+            m = float(res.metrics["avg_path_err_mm"])
+            assert any(t.startswith(name) and f"avg {m:.3g} mm" in t for t in texts), texts
+    # the two runs differ, so the legend entries do
+    assert metrics_label("a", runs["default"])[2:] != metrics_label("a", runs["tuned"])[2:]
+    # the error curve is the path error of the run
+    res = runs["tuned"]
+    err = np.hypot(*(np.asarray(res.q) - np.asarray(res.ref.q))[:, :2].T) * 1e3
+    np.testing.assert_allclose(err_ax.get_lines()[1].get_ydata(), err, rtol=1e-6)
+    ys = {ln.get_ydata()[0] for ln in tau_ax.get_lines() if len(set(ln.get_ydata())) == 1}
+    assert {-5.0, 5.0} <= ys
+    fig.savefig(tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_before_after_legend_states_the_means(tmp_path, monkeypatch):
+    rng = np.random.default_rng(1)
+    before = {
+        "avg_path_err_mm": rng.uniform(2, 4, 8),
+        "max_path_err_mm": rng.uniform(5, 9, 8),
+        "status": np.zeros(8, int),
+    }
+    after = {k: v / 3 if k != "status" else v for k, v in before.items()}
+    seen = {}
+
+    def keep(fig, path, dpi):
+        seen["fig"] = fig
+
+    monkeypatch.setattr(report, "save_figure", keep)
+    report.plot_before_after(str(tmp_path / "p.png"), before, after)
+    texts = [t.get_text() for t in seen["fig"].axes[0].get_legend().get_texts()]
+    assert f"default gains: mean {before['avg_path_err_mm'].mean():.3g} mm" in texts[0]
+    assert f"tuned gains: mean {after['avg_path_err_mm'].mean():.3g} mm" in texts[1]
+
+
+def test_records_hold_the_robot_as_written_not_float32_digits():
+    text = json.dumps(report.robot_dict(W.RobotParams.drishti()))
+    d = json.loads(text)
+    assert d["d"] == 0.1 and d["b"] == 0.414 and d["r"] == 0.096, d
+    assert "0.10000000149" not in text and "0.41400000" not in text
+    g = report.gains_dict(W.gains()._replace(w=np.asarray([1.0, 1.0, 0.01, 0.01, 0.01])))
+    assert g["w"][2] == 0.01, g
