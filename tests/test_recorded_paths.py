@@ -12,6 +12,7 @@ import pytest
 
 from wmr_jax import paths
 from wmr_jax.model.params import RobotParams
+from wmr_jax.paths._recorded import smooth_positions
 
 A, PERIOD, RATE, NOISE = 1.5, 40.0, 20.0, 1e-3  # the built-in figure-eight, 20 Hz, 1 mm
 
@@ -76,7 +77,7 @@ def test_smoothed_recording_is_accepted_and_close_to_the_true_curve(tmp_path):
 
 def test_smooth_positions_residual_equals_the_noise():
     t, x, _ = _recorded()
-    xs = paths._waypoints.smooth_positions(t, x, NOISE)
+    xs = smooth_positions(t, x, NOISE)
     assert np.sqrt(np.mean((xs - x) ** 2)) == pytest.approx(NOISE, rel=0.01)
 
 

@@ -279,9 +279,10 @@ def _placed(problem, param, objective, train_d, pool, tuner):
     return train_d, _stoch.Sampler(train_d, pool, ref if objective.tv_budget else None, place)
 
 
-def _stress(run, hard, default, tuned, test):
+def _stress(run, hard, default, tuned, test, say):
     if not run.stress:
         return None
+    say(f"stress report: {len(run.stress)} cases, default and tuned gains ...")
     rep = _stress_study.run(hard, {"default": default, "tuned": tuned}, test, run.stress)
     rep["line"] = _report.stress_line(rep)
     return rep
@@ -316,16 +317,10 @@ def _tune(
     )
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
-    phases = Progress(0, "tune", run.progress)  # a line as each phase after the loop starts
-    phases.t0 = t_start  # times since the run started
-    say = phases.phase
+    say = Progress(0, "tune", run.progress, t0=t_start).phase  # each phase after the loop
     say(f"test scenarios: the default and the tuned gains on {test.n} each ...")
     (tb, run_b), (ta, run_a) = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
-    if rd is not None and run.plots:
-        say("figures: loss and path error (drawn while the rest runs) ...")
-    early = _early_plots(rd, run, problem, tuner, history, tb, ta)
-    if run.stress:
-        say(f"stress report: {len(run.stress)} cases, default and tuned gains ...")
+    early = _early_plots(rd, run, problem, tuner, history, tb, ta, say)
     rep = _report.tune_report(
         config,
         problem,
@@ -336,7 +331,7 @@ def _tune(
         default=(default, tb),
         tuned=(tuned, ta),
         heldout_loss_default=heldout_loss(np.asarray(z0)),
-        stress=_stress(run, hard, default, tuned, test),
+        stress=_stress(run, hard, default, tuned, test, say),
         t_start=t_start,
     )
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
@@ -353,10 +348,11 @@ def _tune(
     return result
 
 
-def _early_plots(rd, run, problem, tuner, history, tb, ta):
+def _early_plots(rd, run, problem, tuner, history, tb, ta, say):
     """The loss and path-error figures, drawn while the stress report computes."""
     if rd is None or not run.plots:
         return None
+    say("figures: loss and path error (drawn while the rest runs) ...")
     title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
     return _report.early_plots(rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format)
 

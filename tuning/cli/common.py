@@ -109,8 +109,7 @@ SHARED = {
 
 
 def no_progress(p) -> None:
-    """--no-progress (no progress lines on stderr); --quiet, its old name in tune, is a
-    hidden alias."""
+    """--no-progress, and --quiet (its old name in tune) as a hidden alias."""
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.add_argument("--quiet", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
 
@@ -136,8 +135,7 @@ def named(p, flag: str, metavar: str, help: str, default=None):
 def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
     """--robot, --nominal, --path (a built-in name or a CSV file), and optionally
     --controller, --gains, --td, --force (the controller and td default to the ones stored
-    in the gains file, else smctd and 0.1 s); ``out``: whether the command has --out (the
-    --force help mentions it)."""
+    in the gains file, else smctd and 0.1 s); ``out``: whether the command has --out."""
     named(
         p,
         "--robot",
@@ -157,7 +155,6 @@ def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
     p.add_argument(
         "--smooth",
         type=positive_float("--smooth"),
-        default=None,
         metavar="NOISE_M",
         help="a recorded CSV path's position noise [m]: smooth it with a smoothing spline "
         "whose residual RMS is NOISE_M (default: interpolate the samples as they are)",
@@ -202,8 +199,7 @@ def robots(args):
 
 
 def path_arg(spec: str, nominal, literal: bool = False, smooth: float | None = None):
-    """A built-in path by name or a CSV file (made consistent with the nominal robot;
-    ``smooth``: --smooth, its position noise [m])."""
+    """A built-in path by name or a CSV file (consistent with the nominal robot; --smooth)."""
     import wmr_jax
     import wmr_jax.io
 

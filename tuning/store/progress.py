@@ -15,11 +15,14 @@ REDRAW_S = 0.25  # a terminal's bar redrawn at most this often
 
 
 class Progress:
-    def __init__(self, total: int, label: str, enabled: bool = True, stream=None, start: int = 0):
+    def __init__(
+        self, total: int, label: str, enabled: bool = True, stream=None, start: int = 0, t0=None
+    ):
+        """``t0``: the perf_counter time the elapsed times count from (default: now)."""
         self.total, self.label, self.enabled, self.start = total, label, enabled, start
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.t0 = time.perf_counter()
+        self.t0 = time.perf_counter() if t0 is None else t0
         self.t_first = None  # when the first update came (compilation is before it)
         self.done_first = start  # and how many units were done then
         self.t_line = -math.inf  # when the bar was last written

@@ -28,7 +28,6 @@ path gives the robot, not used.
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import math
 
@@ -36,11 +35,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from wmr_jax._files import read_text
-from wmr_jax._util import clean_float, float_dtype
+from wmr_jax._util import float_dtype
 from wmr_jax.model.params import RobotParams
+from wmr_jax.paths._checks import _DENSE, check_shape, heading, motion_problem
+from wmr_jax.paths._recorded import check_yaw, noise_hint, smooth_positions
 from wmr_jax.paths.reference import Path
 
-_DENSE = 8  # check points per spline interval
 MAX_ROWS = 100_000  # waypoints of a path file (a 0.1 s grid for 2.8 hours)
 
 
@@ -91,162 +91,6 @@ def _eval(xp, knots, coef, t):
     return (c0 + u * (c1 + u * (c2 + u * c3)), c1 + u * (2 * c2 + 3 * u * c3), 2 * c2 + 6 * u * c3)
 
 
-# ------------------------------------------------------------------------------ checks
-def _num(v) -> str:
-    """A number for a message, as the user wrote it (float32 values without their
-    float32 digits: 0.15, not 0.15000000596046448)."""
-    return repr(clean_float(v))
-
-
-def _check_shape(t, x, y, label_row):
-    n = t.size
-    if n < 4:
-        raise ValueError(f"path: need at least 4 waypoints for a smooth reference, got {n}")
-    for name, a in (("t", t), ("x", x), ("y", y)):
-        bad = np.flatnonzero(~np.isfinite(a))
-        if bad.size:
-            raise ValueError(f"path at {label_row(bad[0])}: {name} is not finite ({a[bad[0]]!r})")
-    dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        i = bad[0] + 1
-        raise ValueError(
-            f"path at {label_row(i)}: t must increase, got t = {t[i]!r} after {t[i - 1]!r}"
-        )
-
-
-def _first(mask):
-    k = np.flatnonzero(mask)
-    return int(k[0]) if k.size else None
-
-
-def _motion_problem(tt, vel, acc, p: RobotParams, v_max, min_speed, wheel_rate_max):
-    """(kappa, (index, message) of the earliest dense sample breaking a rule, or None).
-    The earliest, not the worst: the first place the robot cannot follow the path."""
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = (vel[:, 0] * acc[:, 1] - vel[:, 1] * acc[:, 0]) / speed**3
-    found = []  # (index, rule order, message)
-
-    k = _first(speed < min_speed)
-    if k is not None:
-        found.append(
-            (
-                k,
-                0,
-                f"speed {speed[k]:.3g} m/s is below min_speed = {_num(min_speed)} m/s: the "
-                "heading is undefined (a stop or a cusp)",
-            )
-        )
-    k = _first(speed > v_max)
-    if k is not None:
-        found.append((k, 1, f"speed {speed[k]:.4g} m/s is above v_max = {_num(v_max)} m/s"))
-    ang = np.arctan2(vel[:, 1], vel[:, 0])
-    turn = np.abs(np.angle(np.exp(1j * np.diff(ang))))
-    k = _first(turn > 0.5 * math.pi)
-    if k is not None:
-        found.append(
-            (
-                k,
-                2,
-                f"the direction of travel reverses ({math.degrees(turn[k]):.0f} degrees "
-                "between two close samples): a cusp",
-            )
-        )
-    d = float(np.asarray(p.d))
-    if d > 0:
-        k = _first(np.abs(kappa) * d >= 1.0)
-        if k is not None:
-            found.append(
-                (
-                    k,
-                    3,
-                    f"turn radius {1 / abs(kappa[k]):.3g} m is not above the tracked point's "
-                    f"offset d = {_num(p.d)} m: the robot cannot make it",
-                )
-            )
-    if d == 0 and wheel_rate_max is not None:  # heading = tangent: v = speed, w = kappa speed
-        b, r = float(np.asarray(p.b)), float(np.asarray(p.r))
-        wr = (speed + 0.5 * b * np.abs(kappa) * speed) / r
-        k = _first(wr > wheel_rate_max)
-        if k is not None:
-            found.append(
-                (
-                    k,
-                    4,
-                    f"wheel rate {wr[k]:.4g} rad/s is above wheel_rate_max = "
-                    f"{_num(wheel_rate_max)} rad/s",
-                )
-            )
-    if not found:
-        return kappa, None
-    k, _, msg = min(found)
-    return kappa, (k, msg)
-
-
-def _velocity(knots, coef):
-    """(x', y') at a scalar t: ``_eval``'s formula in plain floats (fast for long paths)."""
-    kn, cx, cy = knots.tolist(), coef[0].tolist(), coef[1].tolist()
-    last = len(kn) - 2
-
-    def vel(t):
-        i = min(max(bisect.bisect_right(kn, t) - 1, 0), last)
-        u = t - kn[i]
-        a, c = cx[i], cy[i]
-        return (a[1] + u * (2 * a[2] + 3 * u * a[3]), c[1] + u * (2 * c[2] + 3 * u * c[3]))
-
-    return vel
-
-
-def _heading(knots, coef, tt, kappa0, p: RobotParams, wheel_rate_max):
-    """Integrate the heading of (6) on the dense grid ``tt`` (d > 0): (phi at each sample
-    reached, (index, message) of the first sample where the axle would move backward or
-    a wheel rate passes ``wheel_rate_max``, or None)."""
-    d, b, r = (float(np.asarray(v)) for v in (p.d, p.b, p.r))
-    vel = _velocity(knots, coef)
-
-    v0 = vel(tt[0])
-    phi = math.atan2(v0[1], v0[0]) - math.asin(max(-1.0, min(1.0, d * kappa0)))
-    out = np.empty(tt.size)
-    for k in range(tt.size):
-        out[k] = phi
-        vk = vel(tt[k])
-        s, c = math.sin(phi), math.cos(phi)
-        v_ax = vk[0] * c + vk[1] * s
-        w = (-vk[0] * s + vk[1] * c) / d
-        if v_ax <= 0:
-            return out[: k + 1], (
-                k,
-                f"the axle would have to move backward (forward speed {v_ax:.3g} m/s): "
-                "the tracked point turns too sharply for this robot",
-            )
-        if wheel_rate_max is not None:
-            wr = max(abs(v_ax + 0.5 * b * w), abs(v_ax - 0.5 * b * w)) / r
-            if wr > wheel_rate_max:
-                return out[: k + 1], (
-                    k,
-                    f"wheel rate {wr:.4g} rad/s is above wheel_rate_max = "
-                    f"{_num(wheel_rate_max)} rad/s",
-                )
-        if k + 1 == tt.size:
-            break
-        h = tt[k + 1] - tt[k]
-        n = max(1, math.ceil(h * math.hypot(*vk) / (0.5 * d)))  # RK4 stable steps
-
-        def f(sx, ph):
-            vx, vy = vel(sx)
-            return (-vx * math.sin(ph) + vy * math.cos(ph)) / d
-
-        for j in range(n):
-            t0, hh = tt[k] + j * h / n, h / n
-            k1 = f(t0, phi)
-            k2 = f(t0 + hh / 2, phi + hh / 2 * k1)
-            k3 = f(t0 + hh / 2, phi + hh / 2 * k2)
-            k4 = f(t0 + hh, phi + hh * k3)
-            phi += hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return out, None
-
-
 # -------------------------------------------------------------------------------- path
 def _make_path(knots, coef, name, size_m, t_final, origin=(0.0, 0.0)):
 
@@ -294,94 +138,30 @@ def _make_path(knots, coef, name, size_m, t_final, origin=(0.0, 0.0)):
     return WaypointPath(name, size_m, t_final, rates=rates, z0=z0, xy=xy, origin=origin)
 
 
-YAW_TOL_DEG = 10.0  # a recorded yaw may differ this much from the model's heading
-
-
-def smooth_positions(t, v, noise: float):
-    """Values at ``t`` of the cubic smoothing spline of samples ``v`` (scipy's
-    ``make_smoothing_spline``) whose residual RMS equals ``noise`` (the discrepancy
-    principle: the spline removes as much as the stated noise, no more). The residual
-    grows with the penalty lam, so lam is found by bracketing in log10(lam); when even a
-    straight line is within the noise, the straightest spline tried is used."""
-    from scipy.interpolate import make_smoothing_spline
-    from scipy.optimize import brentq
-
-    t, v = np.asarray(t, float), np.asarray(v, float)
-    span, h = float(t[-1] - t[0]), float(np.min(np.diff(t)))
-    fits = {}
-
-    def resid(loglam):
-        fit = make_smoothing_spline(t, v, lam=10.0**loglam)(t)
-        fits[loglam] = fit
-        return math.log(max(float(np.sqrt(np.mean((fit - v) ** 2))), 1e-300) / noise)
-
-    lo, hi = math.log10(h**3) - 6.0, math.log10(span**3) + 6.0  # lam is in s^3
-    if resid(hi) <= 0:
-        return fits[hi]
-    if resid(lo) >= 0:
-        return fits[lo]
-    x = brentq(resid, lo, hi, xtol=1e-3)
-    return fits[x] if x in fits else make_smoothing_spline(t, v, lam=10.0**x)(t)
-
-
-def _gcv_noise(t, x, y) -> tuple[float, float]:
-    """(RMS, lag-1 autocorrelation) of the residual of scipy's smoothing spline with its
-    GCV penalty (which needs no noise level), for the coordinate with the larger
-    residual. Noise leaves a large residual that is uncorrelated from sample to sample;
-    a clean path with sharp features leaves a smooth one (autocorrelation near 1)."""
-    from scipy.interpolate import make_smoothing_spline
-
-    best = (0.0, 1.0)
-    for v in (x, y):
-        r = make_smoothing_spline(t, v)(t) - v
-        rms = float(np.sqrt(np.mean(r**2)))
-        if rms > best[0]:
-            best = (rms, float(np.sum(r[1:] * r[:-1]) / max(np.sum(r**2), 1e-300)))
-    return best
-
-
-def _noise_hint(t, x, y, retry) -> str:
-    """What to say about noise when unsmoothed samples are refused: whether they look
-    noisy (``_gcv_noise``: a residual of 1 um or more, lag-1 autocorrelation below 0.5)
-    and whether smoothing at that level (``retry(noise)``) is accepted."""
-    if t.size < 5:
-        return ""
-    sigma, rho = _gcv_noise(t, x, y)
-    sigma = float(f"{sigma:.2g}")
-    if sigma < 1e-6 or rho > 0.5:
-        return (
-            "; the positions do not look noisy, so --smooth will not help: the path itself "
-            "breaks this rule for this robot"
-        )
-    try:
-        retry(sigma)
-    except ValueError:
-        return (
-            f"; the positions look noisy (a smoothing spline leaves {sigma:.2g} m RMS), but "
-            f"smoothing by that much (--smooth {sigma:.2g}) is refused too"
-        )
-    return (
-        f"; the positions look noisy (a smoothing spline leaves {sigma:.2g} m RMS): smooth "
-        f"them with --smooth {sigma:.2g} (smooth={sigma:.2g} in from_csv / from_waypoints), "
-        "which is accepted"
-    )
-
-
-def _check_yaw(yaw, heading, t, label_row):
-    """A recorded heading [rad] against the heading the model gives the path (which the
-    reference uses: in this model the heading follows from the tracked point's path)."""
-    diff = np.angle(np.exp(1j * (np.asarray(yaw, float) - heading)))
-    k = _first(np.abs(diff) > math.radians(YAW_TOL_DEG))
-    if k is None:
-        return
-    unit = " (the values look like degrees)" if np.max(np.abs(yaw)) > 2 * math.pi + 0.1 else ""
-    raise ValueError(
-        f"path at {label_row(k)} (t = {t[k]:.4g} s): yaw {yaw[k]:.4g} rad differs by "
-        f"{math.degrees(abs(diff[k])):.0f} degrees (more than {YAW_TOL_DEG:g}) from the "
-        f"heading {heading[k]:.4g} rad that the path gives this robot{unit}: yaw must be the "
-        "robot's forward direction in radians and x, y the tracked point (offset d ahead of "
-        "the axle), not the axle midpoint"
-    )
+def _inputs(points, t, speed, smooth, yaw, label_row):
+    """(t, x, y, yaw) as float arrays, checked: the shapes, the speed when t is None,
+    ``smooth`` and a finite yaw."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"path: points must have shape (N, 2), got {pts.shape}")
+    x, y = pts[:, 0], pts[:, 1]
+    if t is None:
+        if speed is None or isinstance(speed, bool) or not (float(speed) > 0):
+            raise ValueError(f"path: give t or a positive speed, got t=None, speed={speed!r}")
+        t = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))]) / float(speed)
+    t = np.asarray(t, dtype=float)
+    if t.shape != x.shape:
+        raise ValueError(f"path: t has shape {t.shape}, points have {x.shape[0]} rows")
+    if smooth is not None and (isinstance(smooth, bool) or not (0 < float(smooth) < math.inf)):
+        raise ValueError(f"path: smooth must be a positive noise level in m, got {smooth!r}")
+    if yaw is not None:
+        yaw = np.asarray(yaw, dtype=float)
+        if yaw.shape != x.shape:
+            raise ValueError(f"path: yaw has shape {yaw.shape}, points have {x.shape[0]} rows")
+        bad = np.flatnonzero(~np.isfinite(yaw))
+        if bad.size:
+            raise ValueError(f"path at {label_row(bad[0])}: yaw is not finite ({yaw[bad[0]]!r})")
+    return t, x, y, yaw
 
 
 def from_waypoints(
@@ -420,30 +200,12 @@ def from_waypoints(
     Returns a ``Path``; heading from (6) (the tangent direction when d = 0), wheel rates
     (v +- b w / 2) / r, q-dot and q-double-dot from the spline's derivatives.
     A refusal names the first time the robot cannot follow the path and, for samples
-    not smoothed, whether they look noisy and whether ``smooth`` helps.
+    not smoothed, whether they look noisy and whether ``smooth`` helps. Over 60 lines: the
+    arguments' docs.
     """
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"path: points must have shape (N, 2), got {pts.shape}")
     label_row = _label_row or (lambda i: f"waypoint {int(i)}")
-    x, y = pts[:, 0], pts[:, 1]
-    if t is None:
-        if speed is None or isinstance(speed, bool) or not (float(speed) > 0):
-            raise ValueError(f"path: give t or a positive speed, got t=None, speed={speed!r}")
-        t = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))]) / float(speed)
-    t = np.asarray(t, dtype=float)
-    if t.shape != x.shape:
-        raise ValueError(f"path: t has shape {t.shape}, points have {x.shape[0]} rows")
-    if smooth is not None and (isinstance(smooth, bool) or not (0 < float(smooth) < math.inf)):
-        raise ValueError(f"path: smooth must be a positive noise level in m, got {smooth!r}")
-    if yaw is not None:
-        yaw = np.asarray(yaw, dtype=float)
-        if yaw.shape != x.shape:
-            raise ValueError(f"path: yaw has shape {yaw.shape}, points have {x.shape[0]} rows")
-        bad = np.flatnonzero(~np.isfinite(yaw))
-        if bad.size:
-            raise ValueError(f"path at {label_row(bad[0])}: yaw is not finite ({yaw[bad[0]]!r})")
-    _check_shape(t, x, y, label_row)
+    t, x, y, yaw = _inputs(points, t, speed, smooth, yaw, label_row)
+    check_shape(t, x, y, label_row)
     t = t - t[0]
     origin = (float(x[0]), float(y[0]))
     x, y = x - origin[0], y - origin[1]  # exact in float64 for map coordinates
@@ -462,36 +224,30 @@ def from_waypoints(
     tt = np.concatenate([(t[:-1, None] + u * np.diff(t)[:, None]).ravel(), t[-1:]])
     ex, ey = _eval(np, t, coef[0], tt), _eval(np, t, coef[1], tt)
     vel, acc = np.stack([ex[1], ey[1]], 1), np.stack([ex[2], ey[2]], 1)
-    kappa, problem = _motion_problem(tt, vel, acc, params, v_max, min_speed, wheel_rate_max)
+    kappa, problem = motion_problem(tt, vel, acc, params, v_max, min_speed, wheel_rate_max)
     if float(np.asarray(params.d)) > 0:  # up to the first motion problem: the earlier one
         stop = tt.size if problem is None else problem[0] + 1
-        heading, early = _heading(t, coef, tt[:stop], kappa[0], params, wheel_rate_max)
+        phi_ref, early = heading(t, coef, tt[:stop], kappa[0], params, wheel_rate_max)
         problem = early or problem
     else:
-        heading = np.arctan2(vel[:, 1], vel[:, 0])
+        phi_ref = np.arctan2(vel[:, 1], vel[:, 0])
     if problem is not None:
         k, msg = problem
         hint = ""
-        if smooth is None and _hint:
+        if smooth is None and _hint:  # would --smooth at the noise level be accepted?
             pts0 = np.stack([x + origin[0], y + origin[1]], 1)
-            hint = _noise_hint(
+            lim = dict(params=params, v_max=v_max, min_speed=min_speed)
+            hint = noise_hint(
                 t,
                 x,
                 y,
                 lambda s: from_waypoints(
-                    pts0,
-                    t,
-                    params=params,
-                    v_max=v_max,
-                    min_speed=min_speed,
-                    wheel_rate_max=wheel_rate_max,
-                    smooth=s,
-                    _hint=False,
+                    pts0, t, **lim, wheel_rate_max=wheel_rate_max, smooth=s, _hint=False
                 ),
             )
         raise ValueError(f"path {label(tt[k])}: {msg}{hint}")
     if yaw is not None:
-        _check_yaw(yaw, heading[::_DENSE], t, label_row)
+        check_yaw(yaw, phi_ref[::_DENSE], t, label_row)
     if size_m is None:
         size_m = float(max(np.ptp(x), np.ptp(y))) or 1.0
     return _make_path(t, coef, name, float(size_m), float(t[-1]), origin)
