@@ -32,6 +32,7 @@ from . import report as _report
 from .report import TuneResult
 from .store import distributed as _dist
 from .store import memory as _memory
+from .store.progress import Progress
 from .store.rundir import RunDir
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
@@ -300,9 +301,10 @@ def _placed(problem, param, objective, train_d, pool, tuner):
     return train_d, _stoch.Sampler(train_d, pool, ref if objective.tv_budget else None, place)
 
 
-def _stress(run, hard, default, tuned, test):
+def _stress(run, hard, default, tuned, test, say):
     if not run.stress:
         return None
+    say(f"stress report: {len(run.stress)} cases, default and tuned gains ...")
     rep = _stress_study.run(hard, {"default": default, "tuned": tuned}, test, run.stress)
     rep["line"] = _report.stress_line(rep)
     return rep
@@ -337,8 +339,10 @@ def _tune(
     )
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
+    say = Progress(0, "tune", run.progress, t0=t_start).phase  # each phase after the loop
+    say(f"test scenarios: the default and the tuned gains on {test.n} each ...")
     (tb, run_b), (ta, run_a) = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
-    early = _early_plots(rd, run, problem, tuner, history, tb, ta)
+    early = _early_plots(rd, run, problem, tuner, history, tb, ta, say)
     rep = _report.tune_report(
         config,
         problem,
@@ -349,7 +353,7 @@ def _tune(
         default=(default, tb),
         tuned=(tuned, ta),
         heldout_loss_default=heldout_loss(np.asarray(z0)),
-        stress=_stress(run, hard, default, tuned, test),
+        stress=_stress(run, hard, default, tuned, test, say),
         t_start=t_start,
     )
     result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
@@ -359,6 +363,7 @@ def _tune(
             tau_max = np.asarray(test.scenario.tau_max)[0]
             track = ({"default": (run_b, default), "tuned": (run_a, tuned)}, tau_max)
         rep["total_s"] = time.perf_counter() - t_start
+        say(f"writing gains.json, report.json{' and the figures' if run.plots else ''} ...")
         _report.write_all(
             rd.path,
             result,
@@ -371,10 +376,11 @@ def _tune(
     return result
 
 
-def _early_plots(rd, run, problem, tuner, history, tb, ta):
+def _early_plots(rd, run, problem, tuner, history, tb, ta, say):
     """The loss and path-error figures, drawn while the stress report computes."""
     if rd is None or not run.plots:
         return None
+    say("figures: loss and path error (drawn while the rest runs) ...")
     title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
     return _report.early_plots(rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 
@@ -44,14 +45,15 @@ def add_parser(sub):
         },
     )
     number(p, "--scenarios", positive_int, 8, "batch size (scenario 0 = the preset)")
-    p.add_argument("--distribution", default=None, help="TOML file of the scenario distribution")
+    p.add_argument("--dist", default=None, help="TOML file of the scenario distribution")
+    p.add_argument("--distribution", dest="dist", help=argparse.SUPPRESS)  # its old name
     number(p, "--gamma", nonneg_float, 0.0, "required margin gamma of (36) [m/s^2, rad/s^2]")
     number(
         p,
         "--nominal-mass",
         positive_float,
         None,
-        "the controller's nominal mass [kg] (chassis scaled; default 35)",
+        "the controller's nominal mass [kg] (chassis scaled; default: 35)",
     )
     p.add_argument(
         "--controller",
@@ -102,20 +104,14 @@ def run(args) -> int:
     rec = record(args)
     if args.nominal_mass is not None or not (args.robot or args.nominal or rec["nominal"]):
         nominal = tdc_check.nominal_params(args.nominal_mass)
-    # the further scenarios: --distribution, else those the gains were tuned on
-    dist = (
-        wmr_jax.model.distributions.from_toml(args.distribution)
-        if args.distribution
-        else rec["distribution"]
-    )
+    # the further scenarios: --dist, else those the gains were tuned on
+    dist = wmr_jax.model.distributions.from_toml(args.dist) if args.dist else rec["distribution"]
     true = robot_file(args)
     not_a_file("--out", args.out)
     problem = make_problem(args, st, nominal, substeps=args.substeps)
     _check_skip(args.skip, problem)
     if dist is not None:
-        wmr_jax.model.distributions.check_delay(
-            dist, st["td"], f"--distribution {args.distribution}: delay"
-        )
+        wmr_jax.model.distributions.check_delay(dist, st["td"], f"--dist {args.dist}: delay")
     batch = tdc_check.CheckBatch(
         args.payload, args.scenarios, args.seed, dist, None if true is None else true.params
     )

@@ -71,13 +71,22 @@ SUBSTEPS_MAX = 1000  # RK4 substeps per control period: td / 1000 resolves any d
 # '_' written '-'). add_shared adds them; a command changes a keyword with add_shared(...,
 # name={...}).
 SHARED = {
-    "payload": dict(choices=PAYLOADS, default="paper"),
-    "seed": dict(type=positive_int("--seed", 0, SEED_MAX), default=0),
+    "payload": dict(
+        choices=PAYLOADS,
+        default="paper",
+        help="payload scenario: none, paper (the paper's payload) or experiment (its "
+        "experiment analogue)",
+    ),
+    "seed": dict(
+        type=positive_int("--seed", 0, SEED_MAX),
+        default=0,
+        help=f"random seed of the scenarios (0..{SEED_MAX})",
+    ),
     "t_final": dict(type=positive_float("--t-final"), default=None, help="duration [s]"),
     "substeps": dict(
         type=positive_int("--substeps", 1, SUBSTEPS_MAX),
         default=10,
-        help=f"RK4 substeps per control period (1..{SUBSTEPS_MAX}; default 10)",
+        help=f"RK4 substeps per control period (1..{SUBSTEPS_MAX}; default: 10)",
     ),
     "sat": dict(
         choices=("hard", "smooth"),
@@ -89,10 +98,20 @@ SHARED = {
         default=None,
         help="allocation (default: the gains file's, else weighted)",
     ),
-    "dtype": dict(choices=("float32", "float64"), default=None),
+    "dtype": dict(
+        choices=("float32", "float64"),
+        default=None,
+        help="floating-point precision (default: float32, or float64 with JAX_ENABLE_X64=1)",
+    ),
     "out": dict(default=None),
     "json": dict(action="store_true", help="print one JSON object"),
 }
+
+
+def no_progress(p) -> None:
+    """--no-progress, and --quiet (its old name in tune) as a hidden alias."""
+    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--quiet", dest="no_progress", action="store_true", help=argparse.SUPPRESS)
 
 
 def add_shared(p, *names, **changes):
@@ -113,15 +132,15 @@ def named(p, flag: str, metavar: str, help: str, default=None):
     p.add_argument(flag, default=default, metavar=metavar, help=help)
 
 
-def add_model_args(p, *, controller=True, gains=True, td=True):
+def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
     """--robot, --nominal, --path (a built-in name or a CSV file), and optionally
     --controller, --gains, --td, --force (the controller and td default to the ones stored
-    in the gains file, else smctd and 0.1 s)."""
+    in the gains file, else smctd and 0.1 s); ``out``: whether the command has --out."""
     named(
         p,
         "--robot",
         "FILE.toml",
-        "the true robot: a [robot] table (docs/your_robot.md); default Drishti",
+        "the true robot: a [robot] table (docs/your_robot.md) (default: Drishti)",
     )
     named(
         p, "--nominal", "FILE.toml", "the controller's model (default: the same robot as --robot)"
@@ -132,6 +151,13 @@ def add_model_args(p, *, controller=True, gains=True, td=True):
         "NAME|FILE.csv",
         f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y (default: the "
         "gains file's, else circle)",
+    )
+    p.add_argument(
+        "--smooth",
+        type=positive_float("--smooth"),
+        metavar="NOISE_M",
+        help="a recorded CSV path's position noise [m]: smooth it with a smoothing spline "
+        "whose residual RMS is NOISE_M (default: interpolate the samples as they are)",
     )
     if controller:
         p.add_argument(
@@ -153,8 +179,8 @@ def add_model_args(p, *, controller=True, gains=True, td=True):
         p.add_argument(
             "--force",
             action="store_true",
-            help="run with a controller/td/sat that contradicts the gains file (only "
-            "that: it never replaces or deletes files in --out)",
+            help="run with a controller/td/sat that contradicts the gains file"
+            + (" (only that: it never replaces or deletes files in --out)" if out else ""),
         )
 
 
@@ -244,6 +270,18 @@ def path_spec(args) -> str:
     return "circle"
 
 
+def cli_path(args, nominal, literal: bool = False):
+    """The command's path: ``path_spec``, smoothed by --smooth (else, for the gains file's
+    own path, the smoothing it was tuned with) and checked against the robot's limits."""
+    r = robot_file(args)
+    smooth = getattr(args, "smooth", None)
+    if smooth is None and not args.path:
+        smooth = record(args).get("smooth")
+    return path_arg(
+        path_spec(args), nominal, literal, None if r is None else r.limits, smooth=smooth
+    )
+
+
 def horizon(args, path) -> float:
     """--t-final, else the gains file's horizon when the path is the tuned one, else the
     path's."""
@@ -282,15 +320,18 @@ def scenario_distribution(args, horizon_s: float, *, preset=None, actuator: bool
     return d
 
 
-def path_arg(spec: str, nominal, literal: bool = False, limits=None):
-    """A built-in path by name or a CSV file (made consistent with the nominal robot and
-    checked against the robot's ``limits``: v_max, wheel_speed_max)."""
+def path_arg(spec: str, nominal, literal: bool = False, limits=None, smooth: float | None = None):
+    """A built-in path by name or a CSV file (made consistent with the nominal robot,
+    smoothed by ``smooth`` [m] (--smooth), checked against the robot's ``limits``: v_max,
+    wheel_speed_max)."""
     import math
 
     import wmr_jax
     import wmr_jax.io
 
     if spec in PATHS:
+        if smooth is not None:
+            raise ValueError("--smooth applies to a recorded path (a CSV file), not " + spec)
         return wmr_jax.paths.get(spec, literal=literal)
     if spec.lower().endswith(".csv"):
         if literal:
@@ -301,7 +342,7 @@ def path_arg(spec: str, nominal, literal: bool = False, limits=None):
                 kw["v_max"] = limits.v_max
             if math.isfinite(limits.wheel_speed_max):
                 kw["wheel_rate_max"] = limits.wheel_speed_max
-        return wmr_jax.paths.from_csv(spec, params=nominal, **kw)
+        return wmr_jax.paths.from_csv(spec, params=nominal, smooth=smooth, **kw)
     raise ValueError(f"unknown path {spec!r}; choose from {', '.join(PATHS)} or give a .csv file")
 
 
@@ -399,8 +440,7 @@ def make_problem(args, st: dict, nominal, **kw):
     import wmr_jax
     import wmr_jax.io
 
-    r = robot_file(args)
-    path = path_arg(path_spec(args), nominal, limits=None if r is None else r.limits)
+    path = cli_path(args, nominal)
     return wmr_jax.Problem.build(
         path,
         st["controller"],

@@ -10,13 +10,15 @@ import json
 from .common import (
     add_model_args,
     add_shared,
+    cli_path,
     gains_and_settings,
     horizon,
     host_devices,
     load_gains_arg,
-    path_arg,
+    no_progress,
     path_spec,
     positive_int,
+    record,
     robot_file,
     robots,
     same_params,
@@ -34,7 +36,7 @@ def add_parser(sub):
         "--chunk",
         type=positive_int("--chunk", 1),
         default=4096,
-        help="scenarios per compiled chunk (bounds memory; default 4096)",
+        help="scenarios per compiled chunk (bounds memory; default: 4096)",
     )
     p.add_argument("--dist", default=None, help="distribution TOML (keys of wmr_jax.Distribution)")
     add_shared(
@@ -64,7 +66,7 @@ def add_parser(sub):
         type=positive_int("--block", 1),
         default=256,
         help="scenarios per vectorised program (results are bit-identical across "
-        "--chunk and --resume at the same --block and device count; default 256)",
+        "--chunk and --resume at the same --block and device count; default: 256)",
     )
     p.add_argument(
         "--sens-n",
@@ -72,8 +74,8 @@ def add_parser(sub):
         default=256,
         help="scenarios used for the sensitivity gradient (0: skip)",
     )
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no plots")
+    no_progress(p)
     p.add_argument(
         "--host-devices",
         type=positive_int("--host-devices", 1),
@@ -94,15 +96,17 @@ def build(args):
     r = robot_file(args)
     robot, nominal = robots(args)
     spec = path_spec(args)
-    path = path_arg(spec, nominal, limits=None if r is None else r.limits)
+    path = cli_path(args, nominal)
     t_final = horizon(args, path)
     # the gains file's distribution, else the robot's default, its events placed within
     # this study's horizon
     dist = scenario_distribution(args, t_final)
     g, st = gains_and_settings(args, sat=args.sat)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
+    smooth = args.smooth if args.smooth is not None or args.path else record(args).get("smooth")
     return MC.Study(
         path=spec,
+        smooth=smooth,
         gains=MC.gains_tuple(g),
         n=args.n,
         chunk=args.chunk,

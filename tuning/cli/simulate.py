@@ -7,12 +7,11 @@ import json
 from .common import (
     add_model_args,
     add_shared,
+    cli_path,
     gains_and_settings,
     horizon,
     named,
     output_file,
-    path_arg,
-    path_spec,
     positive_int,
     record,
     robot_file,
@@ -23,7 +22,7 @@ from .common import (
 
 def add_parser(sub):
     p = sub.add_parser("simulate", help="run one closed-loop simulation")
-    add_model_args(p)
+    add_model_args(p, out=False)
     add_shared(
         p,
         "payload",
@@ -70,11 +69,8 @@ def run(args) -> int:
 
     if args.plot:
         output_file("--plot", args.plot)
-    r = robot_file(args)
     robot, nominal = robots(args)
-    path = path_arg(
-        path_spec(args), nominal, literal=args.literal, limits=None if r is None else r.limits
-    )
+    path = cli_path(args, nominal, literal=args.literal)
     g, st = gains_and_settings(args, sat=args.sat, alloc=args.alloc)
     t_final = horizon(args, path)
     wmr_jax.simulation.problem.check_horizon(st["td"], t_final)
