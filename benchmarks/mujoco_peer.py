@@ -2,7 +2,7 @@
 ``wmr_jax.RobotParams.drishti()``, the nominal of ``wmr_jax.Problem.build()``) as an MJCF
 model, rolled out by ``mujoco.rollout`` over a batch of scenarios with MuJoCo's threads.
 
-The model (``MJCF``, filled in from the parameters by ``model()``): a chassis free body on a
+The model (``model()``: the MJCF of ``wmr_jax.io.export_mjcf.to_mjcf``): a chassis free body on a
 ground plane, two hinge-jointed wheels (b apart on the axle) driven by torque motors
 (``<motor>``: the torque acts between chassis and wheel, as tau in eq. (9) of
 docs/model.md §2), and one frictionless caster sphere 0.374 m behind the axle (the paper's
@@ -52,70 +52,22 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 import wmr_jax
+from wmr_jax.io.export_mjcf import to_mjcf
 
 H = 0.01  # timestep [s]: td / substeps of the benchmark (0.1 s / 10)
 SEGMENT = 100  # physics steps per rollout call
-CASTER_X, CASTER_R = -0.374, 0.04  # caster position (paper) and sphere radius [m]
-WHEEL_MASS, WHEEL_HALF_WIDTH = 1.5, 0.02  # each wheel [kg], half-width [m] (its inertia)
+WHEEL_MASS = 1.5  # each wheel [kg] (its inertia)
 CHASSIS_BOX = (0.60, 0.50, 0.20)  # for the roll/pitch inertias only [m]
-
-MJCF = """
-<mujoco model="wmr_drishti">
-  <option timestep="{h}" integrator="RK4"/>
-  <worldbody>
-    <geom name="ground" type="plane" size="0 0 1" condim="1"/>
-    <body name="chassis" pos="0 0 {r}">
-      <freejoint name="root"/>
-      <inertial pos="{xc} 0 0" mass="{mc}" diaginertia="{ixx} {iyy} {izz}"/>
-      <geom name="caster" type="sphere" size="{rc}" pos="{cx} 0 {cz}" condim="1"
-            contype="1" conaffinity="1" mass="0"/>
-      <body name="right_wheel" pos="0 {yr} 0">
-        <joint name="right" type="hinge" axis="0 1 0" armature="{arm}"/>
-        <inertial pos="0 0 0" mass="{mw}" diaginertia="{iwt} {iws} {iwt}"/>
-        <geom name="right_tyre" type="sphere" size="{r}" mass="0"/>
-      </body>
-      <body name="left_wheel" pos="0 {yl} 0">
-        <joint name="left" type="hinge" axis="0 1 0" armature="{arm}"/>
-        <inertial pos="0 0 0" mass="{mw}" diaginertia="{iwt} {iws} {iwt}"/>
-        <geom name="left_tyre" type="sphere" size="{r}" mass="0"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator>
-    <motor name="tau_r" joint="right"/>
-    <motor name="tau_l" joint="left"/>
-  </actuator>
-</mujoco>
-"""
-
-
-def _fields(p):
-    """The MJCF's numbers from RobotParams ``p`` (docs/model.md §1): the chassis gets the
-    mass, first moment and yaw inertia that the two wheels leave, so that the whole robot
-    has m, x_G = d - K/m and I_G = I - m (x_G - d)^2 (K_y = 0: laterally centred)."""
-    m, K, I, Iw, d, b, r = (float(getattr(p, f)) for f in ("m", "K", "I", "Iw", "d", "b", "r"))
-    if float(p.K_y) != 0.0:
-        raise ValueError(f"RobotParams.K_y must be 0 for the MuJoCo peer, got {float(p.K_y)}")
-    x_g = d - K / m
-    i_g = I - m * (x_g - d) ** 2
-    mw, hw = WHEEL_MASS, WHEEL_HALF_WIDTH
-    iws = 0.5 * mw * r**2  # solid wheel about its spin axis
-    iwt = mw * (3 * r**2 + (2 * hw) ** 2) / 12  # about a diameter
-    mc = m - 2 * mw
-    xc = m * x_g / mc  # wheels sit on the axle (x = 0)
-    izz = i_g - mc * (xc - x_g) ** 2 - 2 * (iwt + mw * (x_g**2 + (b / 2) ** 2))
-    lx, ly, lz = CHASSIS_BOX
-    return dict(
-        h=H, r=r, xc=xc, mc=mc, izz=izz, ixx=mc * (ly**2 + lz**2) / 12,
-        iyy=mc * (lx**2 + lz**2) / 12, rc=CASTER_R, cx=CASTER_X, cz=CASTER_R - r,
-        yr=-b / 2, yl=b / 2, arm=Iw - iws, mw=mw, iwt=iwt, iws=iws, hw=hw,
-    )  # fmt: skip
 
 
 def model(params=None) -> mujoco.MjModel:
-    """The MjModel of the robot ``params`` (default: wmr_jax's default, Drishti)."""
+    """The MjModel of the robot ``params`` (default: wmr_jax's default, Drishti): the MJCF
+    of ``wmr export --format mjcf`` (wmr_jax/io/export_mjcf.py), no torque limit."""
     p = wmr_jax.RobotParams.drishti() if params is None else params
-    return mujoco.MjModel.from_xml_string(MJCF.format(**_fields(p)))
+    if float(p.K_y) != 0.0:
+        raise ValueError(f"RobotParams.K_y must be 0 for the MuJoCo peer, got {float(p.K_y)}")
+    xml = to_mjcf(p, wheel_mass=WHEEL_MASS, chassis_box=CHASSIS_BOX, timestep=H)
+    return mujoco.MjModel.from_xml_string(xml)
 
 
 def circle_start(params=None, t_final=25.0):

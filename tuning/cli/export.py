@@ -13,7 +13,8 @@ from .common import named, number, positive_float, positive_int
 FORMAT_HELP = (
     "yaml: ROS 2 parameter file; yaml-golden: its golden vectors; c: C99 header with the "
     "SMC-TD/TDC law; c-test: C test main for that header; py: the law in NumPy with its "
-    "golden vectors, a script that checks itself (default: yaml)"
+    "golden vectors, a script that checks itself; mjcf: the robot as a MuJoCo model "
+    "(docs/mujoco.md) (default: yaml)"
 )
 
 
@@ -21,12 +22,20 @@ def add_parser(sub):
     p = sub.add_parser(
         "export", help="write gains as a ROS 2 parameter file or a C header with the law"
     )
-    p.add_argument("--gains", required=True, help="a gains.json written by wmr tune")
+    p.add_argument(
+        "--gains", default=None, help="a gains.json written by wmr tune (mjcf: or --robot)"
+    )
     p.add_argument(
         "--format",
-        choices=("yaml", "yaml-golden", "c", "c-test", "py"),
+        choices=("yaml", "yaml-golden", "c", "c-test", "py", "mjcf"),
         default="yaml",
         help=FORMAT_HELP,
+    )
+    named(
+        p,
+        "--robot",
+        "FILE.toml",
+        "mjcf only: the robot file (default: the gains file's robot, else its nominal)",
     )
     named(
         p,
@@ -87,12 +96,47 @@ def check_names(args) -> None:
 
 
 def run(args) -> int:
-    import wmr_jax
-    import wmr_jax.io
     from tuning.store.files import atomic_write_bytes
-    from wmr_jax.io.export import export_gains_file
 
     check_names(args)
+    if args.format == "mjcf":
+        text = _mjcf(args)
+    elif args.gains is None:
+        raise ValueError(f"--format {args.format} needs --gains")
+    elif args.robot:
+        raise ValueError("--robot applies to --format mjcf only (the law uses --nominal)")
+    else:
+        text = _law(args)
+    if args.out is None:
+        print(text, end="" if text.endswith("\n") else "\n")
+    else:
+        if os.path.isdir(args.out):
+            raise ValueError(f"--out {args.out!r} is a directory; give a file name")
+        atomic_write_bytes(args.out, text.encode())
+        print(f"wrote {args.out} ({args.format})")
+    return 0
+
+
+def _mjcf(args) -> str:
+    """The MJCF of --robot (else the gains file's robot) with the torque limit."""
+    import wmr_jax
+    from wmr_jax.io import read_toml
+    from wmr_jax.io.export_mjcf import CASTER_X, robot_and_limit, to_mjcf
+
+    if args.gains is None and not args.robot:
+        raise ValueError("--format mjcf needs --gains or --robot")
+    robot = wmr_jax.RobotParams.from_toml(args.robot) if args.robot else None
+    robot, tmax = robot_and_limit(args.gains, robot=robot, torque_max=args.torque_max)
+    table = read_toml(args.robot, "robot file").get("robot", {}) if args.robot else {}
+    caster = table.get("caster_x", CASTER_X) if isinstance(table, dict) else CASTER_X
+    return to_mjcf(robot, torque_max=tmax, caster_x=float(caster))
+
+
+def _law(args) -> str:
+    import wmr_jax
+    import wmr_jax.io
+    from wmr_jax.io.export import export_gains_file
+
     nominal = wmr_jax.RobotParams.from_toml(args.nominal) if args.nominal else None
     text = export_gains_file(
         args.gains,
@@ -105,11 +149,4 @@ def run(args) -> int:
         torque_max=args.torque_max,
         header=args.header,
     )
-    if args.out is None:
-        print(text, end="" if text.endswith("\n") else "\n")
-    else:
-        if os.path.isdir(args.out):
-            raise ValueError(f"--out {args.out!r} is a directory; give a file name")
-        atomic_write_bytes(args.out, text.encode())
-        print(f"wrote {args.out} ({args.format})")
-    return 0
+    return text
