@@ -37,6 +37,13 @@ def add_parser(sub):
         "scenarios (default 32: the test batch of a default wmr tune)",
     )
     add_shared(p, "seed", "t_final")
+    p.add_argument(
+        "--engine",
+        choices=("jax", "mujoco"),
+        default="jax",
+        help="jax: the reduced model (default); mujoco: the same scenarios and grid in MuJoCo "
+        "with the reduced model's figures beside them (docs/mujoco.md)",
+    )
     named(
         p,
         "--grid",
@@ -59,6 +66,8 @@ def run(args) -> int:
     from tuning.store.files import jsonable, write_json
     from tuning.studies import stress
 
+    if args.engine == "mujoco":
+        need_mujoco()
     not_a_file("--out", args.out)
     grid = stress.load_grid(args.grid) if args.grid else stress.DEFAULT_GRID
     robot, nominal = robots(args)
@@ -79,6 +88,8 @@ def run(args) -> int:
         robot=robot if args.robot else None,
     )
     test = scen.batches(problem.t_final)[2]
+    if args.engine == "mujoco":
+        return _mujoco(args, problem, {"default": base, "tuned": g}, test, grid)
     rep = stress.run(problem, {"default": base, "tuned": g}, test, grid)
     if args.out is not None:
         write_json(os.path.join(args.out, "stress.json"), rep)
@@ -89,4 +100,37 @@ def run(args) -> int:
         print(stress.table(rep))
         if args.out is not None:
             print(f"wrote {os.path.join(args.out, 'stress.json')} and stress.png")
+    return 0
+
+
+MUJOCO_MISSING = 'wmr stress --engine mujoco needs MuJoCo: pip install "wmr-jax[mujoco]"'
+
+
+def need_mujoco() -> None:
+    """ValueError (one line, exit 2) naming the extra when mujoco cannot be imported."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        raise ValueError(MUJOCO_MISSING) from None
+
+
+def _mujoco(args, problem, gains: dict, test, grid) -> int:
+    """The MuJoCo check (tuning/studies/mujoco_check.py) with the gains file's torque limit
+    (limits.torque_max) on both engines."""
+    from tuning.store.files import jsonable, write_json
+    from tuning.studies import mujoco_check
+    from wmr_jax.io import load_gains_file
+    from wmr_jax.io.export import _torque_max
+
+    meta = {} if args.gains in (None, "default") else load_gains_file(args.gains)[1]
+    test = mujoco_check.with_torque_limit(test, _torque_max(meta, None))
+    rep = mujoco_check.run(problem, gains, test, grid)
+    if args.out is not None:
+        write_json(os.path.join(args.out, "stress_mujoco.json"), rep)
+    if args.json:
+        print(json.dumps(jsonable(rep), allow_nan=False))
+    else:
+        print(mujoco_check.table(rep))
+        if args.out is not None:
+            print(f"wrote {os.path.join(args.out, 'stress_mujoco.json')}")
     return 0

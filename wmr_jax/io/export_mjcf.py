@@ -12,7 +12,8 @@ not got). Masses and inertias reproduce RobotParams (docs/model.md §1): total m
 centre of mass x_G = d - K/m ahead of the axle and y_G = -K_y/m left of it, yaw inertia
 I about P (parallel axis); each wheel is a solid disc of ``wheel_mass`` whose spin
 inertia plus the hinge's ``armature`` (the gearbox-reflected rotor) is Iw. Roll and pitch
-inertias, which the planar model has not got, come from a box of ``chassis_box``.
+inertias, which the planar model has not got, come from a box of ``chassis_box`` (each at
+least half the yaw inertia: MuJoCo refuses a body whose inertias break A + B >= C).
 
 The chassis body's origin is the axle midpoint Q, at height r; the tracked point P is
 d ahead of it. Optional, for the closed-loop check: payload slots (welded bodies of mass
@@ -74,11 +75,13 @@ def mass_layout(params: RobotParams, *, wheel_mass: float | None = None, chassis
             f"({izz:.6g}) after two {mw} kg wheels {b} m apart; give a lighter wheel_mass"
         )
     lx, ly, lz = (1.4 * b, 1.2 * b, 0.5 * b) if chassis_box is None else map(float, chassis_box)
+    ixx, iyy = max(mc * (ly**2 + lz**2) / 12, izz / 2), max(mc * (lx**2 + lz**2) / 12, izz / 2)
+    ixx, iyy = min(ixx, iyy + izz), min(iyy, ixx + izz)  # MuJoCo: A + B >= C for a body
     return {
         "chassis": {
             "mass": mc,
             "com": (xc, yc),
-            "inertia": (mc * (ly**2 + lz**2) / 12, mc * (lx**2 + lz**2) / 12, izz),
+            "inertia": (ixx, iyy, izz),
         },
         "wheel": {"mass": mw, "spin": iws, "transverse": iwt, "armature": arm},
         "r": r,

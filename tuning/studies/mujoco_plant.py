@@ -1,0 +1,180 @@
+"""One scenario of wmr_jax's distributions as a MuJoCo plant (docs/mujoco.md).
+
+``Plant(params, scenario, td, substeps)`` builds the MJCF of ``wmr_jax.io.export_mjcf``
+for the scenario's true robot (``params``: the drawn extra yaw inertia included) and maps
+the scenario onto it:
+
+- payload slots and the |sin| profile: welded bodies at (px, py) on the axle's height,
+  their ``body_mass`` set before every physics step from the slot's [t_on, t_off) and the
+  profile (quasi-static, as the reduced model: velocities are continuous across a mass
+  change). ``body_subtreemass`` is updated with them (``mj_comPos`` divides by it); the
+  constraint solver's ``invweight0`` (only a scaling of contact softness) stays the one
+  of the empty robot: no ``mj_setConst``, which would re-run the model at qpos0;
+- wheel friction: viscous as joint ``damping``, Coulomb as ``frictionloss`` (MuJoCo's dry
+  friction constraint where the reduced model has coulomb tanh(thd / 0.05 rad/s));
+- the wheel radius error as the tyre radii; the actuator's input delay as a shift of the
+  zero-order hold (the previous command acts for ``delay`` s of each interval: the
+  physics steps are split at that instant) and its lag as the actuators' exact filter
+  (``dyntype="filterexact"``); the torque limit as ``ctrlrange``/``forcerange``;
+- not mapped: slip and skid events (MuJoCo's own soft contacts slip instead), the
+  actuator's rate limit (distributions draw none).
+
+The physics step is h = td / substeps with RK4, the reduced model's RK4 substep.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from wmr_jax.io.export_mjcf import to_mjcf
+from wmr_jax.model.params import RobotParams
+
+TILT_MAX = 0.5  # rad: a chassis tilted further has fallen over (diverged)
+_WARNINGS = [  # the warnings that mean the physics went wrong (a full contact buffer does not)
+    (n, int(v))
+    for n, v in mujoco.mjtWarning.__members__.items()
+    if n not in ("mjWARN_CONTACTFULL", "mjNWARNING")
+]
+
+
+def _wrap(x: float) -> float:
+    return x - 2.0 * math.pi * round(x / (2.0 * math.pi))
+
+
+class Plant:
+    """The MuJoCo model and data of one scenario (module docstring); ``reset``, then
+    ``observe`` and ``advance`` every control interval."""
+
+    def __init__(self, params: RobotParams, sc, td: float, substeps: int, **mjcf):
+        self.p, self.td, self.h = params, float(td), float(td) / int(substeps)
+        r = float(params.r)
+        pl = sc.payload
+        self.pl = {k: np.asarray(getattr(pl, k), float) for k in pl._fields}
+        used = np.flatnonzero(self.pl["mass"] != 0)
+        self.slots = used
+        self.sin = float(self.pl["sin_amp"]) != 0.0
+        act = sc.actuator
+        if np.isfinite(float(np.asarray(act.rate_max))):
+            raise ValueError("the MuJoCo plant has no torque rate limit (scenario rate_max)")
+        self.delay, lag = float(np.asarray(act.delay)), float(np.asarray(act.tau_lag))
+        if not 0 <= self.delay <= self.td * (1 + 1e-12):
+            raise ValueError(f"actuator delay {self.delay} s outside [0, td = {self.td}]")
+        tmax = float(np.min(np.asarray(sc.tau_max)))
+        fr = sc.friction
+        xml = to_mjcf(
+            params,
+            torque_max=None if math.isinf(tmax) else tmax,
+            timestep=self.h,
+            payload_slots=len(used) + int(self.sin),
+            damping=tuple(np.asarray(fr.viscous, float)),
+            frictionloss=tuple(np.asarray(fr.coulomb, float)),
+            tau_lag=lag,
+            tyre_radius=tuple(r * (1.0 + np.asarray(sc.slip.r_err, float))),
+            **mjcf,
+        )
+        self.m = mujoco.MjModel.from_xml_string(xml)
+        self.d = mujoco.MjData(self.m)
+        self.ids = [self.m.body(f"payload{k}").id for k in range(len(used) + int(self.sin))]
+        pos = [(self.pl["px"][i], self.pl["py"][i]) for i in used]
+        if self.sin:
+            pos.append((float(self.pl["sin_px"]), float(self.pl["sin_py"])))
+        for bid, (x, y) in zip(self.ids, pos, strict=True):
+            self.m.body_pos[bid] = (x, y, 0.0)
+        self.chassis = self.m.body("chassis").id
+        self.base_mass = self.m.body_mass.copy()
+        self.u_prev = np.zeros(2)
+        self.phi = 0.0
+
+    def masses(self, t: float) -> np.ndarray:
+        """The payload bodies' masses at time t."""
+        pl = self.pl
+        on = (pl["t_on"][self.slots] <= t) & (t < pl["t_off"][self.slots])
+        m = np.where(on, pl["mass"][self.slots], 0.0)
+        if self.sin:
+            amp, f = float(pl["sin_amp"]), float(pl["sin_freq"])
+            m = np.append(m, amp * abs(math.sin(2.0 * math.pi * f * t)))
+        return m
+
+    def set_masses(self, t: float) -> None:
+        if not self.ids:
+            return
+        bm = self.base_mass.copy()
+        bm[self.ids] = self.masses(t)
+        self.m.body_mass[:] = bm
+        sub = bm.copy()  # subtree masses: children after parents in MuJoCo's order
+        for i in range(self.m.nbody - 1, 0, -1):
+            sub[self.m.body_parentid[i]] += sub[i]
+        self.m.body_subtreemass[:] = sub
+
+    def reset(self, q0, eta0, settle_s: float = 1.0) -> None:
+        """At rest on the contacts for ``settle_s`` (payload of t = 0 on), then placed at
+        q0 = (x_c, y_c, phi, theta_r, theta_l) with wheel rates eta0 and the rolling
+        velocities v = r (thd_r + thd_l) / 2, w = r (thd_r - thd_l) / b; time 0."""
+        m, d = self.m, self.d
+        mujoco.mj_resetData(m, d)
+        self.set_masses(0.0)
+        for _ in range(round(settle_s / m.opt.timestep)):
+            mujoco.mj_step(m, d)
+        dd, b, r = (float(getattr(self.p, f)) for f in ("d", "b", "r"))
+        x, y, phi, th_r, th_l = (float(v) for v in q0)
+        v, w = r * (eta0[0] + eta0[1]) / 2, r * (eta0[0] - eta0[1]) / b
+        yaw, quat = np.array([math.cos(phi / 2), 0, 0, math.sin(phi / 2)]), np.empty(4)
+        mujoco.mju_mulQuat(quat, yaw, d.qpos[3:7].copy())
+        c, s = math.cos(phi), math.sin(phi)
+        d.qpos[:] = [x - dd * c, y - dd * s, d.qpos[2], *quat, th_r, th_l]
+        d.qvel[:] = [v * c, v * s, 0.0, 0.0, 0.0, w, eta0[0], eta0[1]]
+        d.act[:] = 0.0
+        d.ctrl[:] = 0.0
+        d.time = 0.0
+        for wn in d.warning:
+            wn.number = 0
+        mujoco.mj_forward(m, d)
+        self.phi, self.u_prev = phi, np.zeros(2)
+
+    def observe(self):
+        """(q, qd) of the reduced model's coordinates: the tracked point P, the heading
+        (unwrapped continuously), the wheel angles, and their rates."""
+        d, dd = self.d, float(self.p.d)
+        w, qx, qy, qz = d.qpos[3:7]
+        self.phi += _wrap(
+            math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)) - self.phi
+        )
+        c, s = math.cos(self.phi), math.sin(self.phi)
+        rot = d.xmat[self.chassis].reshape(3, 3)
+        wz = float(rot[2] @ d.qvel[3:6])  # world yaw rate (qvel: body-frame angular velocity)
+        q = np.array([d.qpos[0] + dd * c, d.qpos[1] + dd * s, self.phi, d.qpos[7], d.qpos[8]])
+        qd = np.array([d.qvel[0] - wz * dd * s, d.qvel[1] + wz * dd * c, wz, d.qvel[6], d.qvel[7]])
+        return q, qd
+
+    def advance(self, u) -> str | None:
+        """One control interval under the command u (held; the previous one for the
+        delay first). Returns None, or why the physics failed (non-finite, MuJoCo's
+        warnings, the chassis fell over)."""
+        m, d = self.m, self.d
+        pieces = ((self.delay, self.u_prev), (self.td - self.delay, np.asarray(u, float)))
+        for span, cmd in pieces:
+            if span <= 1e-12:
+                continue
+            n = max(1, math.ceil(span / self.h - 1e-9))
+            m.opt.timestep = span / n
+            d.ctrl[:] = cmd
+            for _ in range(n):
+                self.set_masses(d.time + 0.5 * m.opt.timestep)
+                mujoco.mj_step(m, d)
+        self.u_prev = np.asarray(u, float).copy()
+        return self.failure()
+
+    def failure(self) -> str | None:
+        d = self.d
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            return "non-finite state"
+        warned = [n for n, i in _WARNINGS if d.warning[i].number > 0]
+        if warned:
+            return "MuJoCo warning " + ", ".join(warned)
+        qx, qy = d.qpos[4], d.qpos[5]
+        if 2 * math.asin(min(1.0, math.hypot(qx, qy))) > TILT_MAX:
+            return "chassis fell over"
+        return None
