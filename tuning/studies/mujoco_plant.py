@@ -14,8 +14,13 @@ the scenario onto it:
   friction constraint where the reduced model has coulomb tanh(thd / 0.05 rad/s));
 - the wheel radius error as the tyre radii; the actuator's input delay as a shift of the
   zero-order hold (the previous command acts for ``delay`` s of each interval: the
-  physics steps are split at that instant) and its lag as the actuators' exact filter
-  (``dyntype="filterexact"``); the torque limit as ``ctrlrange``/``forcerange``;
+  physics steps are split at that instant) and its lag filtered here, exactly: the
+  applied torque a follows the held command u as u - (u - a) exp(-s / tau_lag), and each
+  physics step gets that torque's mean over the step as its ``ctrl`` (MuJoCo's own
+  ``dyntype="filter"`` integrates the lag with the integrator's step, unstable under RK4
+  for tau_lag < h / 2.8, and ``filterexact`` is not exact under RK4: measured in MuJoCo
+  4.2, 0.395 after one step of h = tau where 1 - 1/e = 0.632); the torque limit as
+  ``ctrlrange``/``forcerange``;
 - not mapped: slip and skid events (MuJoCo's own soft contacts slip instead), the
   actuator's rate limit (distributions draw none).
 
@@ -59,7 +64,7 @@ class Plant:
         act = sc.actuator
         if np.isfinite(float(np.asarray(act.rate_max))):
             raise ValueError("the MuJoCo plant has no torque rate limit (scenario rate_max)")
-        self.delay, lag = float(np.asarray(act.delay)), float(np.asarray(act.tau_lag))
+        self.delay, self.lag = float(np.asarray(act.delay)), float(np.asarray(act.tau_lag))
         if not 0 <= self.delay <= self.td * (1 + 1e-12):
             raise ValueError(f"actuator delay {self.delay} s outside [0, td = {self.td}]")
         tmax = float(np.min(np.asarray(sc.tau_max)))
@@ -71,7 +76,6 @@ class Plant:
             payload_slots=len(used) + int(self.sin),
             damping=tuple(np.asarray(fr.viscous, float)),
             frictionloss=tuple(np.asarray(fr.coulomb, float)),
-            tau_lag=lag,
             tyre_radius=tuple(r * (1.0 + np.asarray(sc.slip.r_err, float))),
             **mjcf,
         )
@@ -85,7 +89,7 @@ class Plant:
             self.m.body_pos[bid] = (x, y, 0.0)
         self.chassis = self.m.body("chassis").id
         self.base_mass = self.m.body_mass.copy()
-        self.u_prev = np.zeros(2)
+        self.u_prev, self.applied = np.zeros(2), np.zeros(2)
         self.phi = 0.0
 
     def masses(self, t: float) -> np.ndarray:
@@ -132,7 +136,7 @@ class Plant:
         for wn in d.warning:
             wn.number = 0
         mujoco.mj_forward(m, d)
-        self.phi, self.u_prev = phi, np.zeros(2)
+        self.phi, self.u_prev, self.applied = phi, np.zeros(2), np.zeros(2)
 
     def observe(self):
         """(q, qd) of the reduced model's coordinates: the tracked point P, the heading
@@ -159,10 +163,13 @@ class Plant:
             if span <= 1e-12:
                 continue
             n = max(1, math.ceil(span / self.h - 1e-9))
-            m.opt.timestep = span / n
-            d.ctrl[:] = cmd
+            hs = m.opt.timestep = span / n
+            decay = math.exp(-hs / self.lag) if self.lag > 0 else 0.0
+            mean = self.lag / hs * (1.0 - decay) if self.lag > 0 else 0.0
             for _ in range(n):
-                self.set_masses(d.time + 0.5 * m.opt.timestep)
+                d.ctrl[:] = cmd - (cmd - self.applied) * mean  # the lagged torque's mean
+                self.applied = cmd - (cmd - self.applied) * decay
+                self.set_masses(d.time + 0.5 * hs)
                 mujoco.mj_step(m, d)
         self.u_prev = np.asarray(u, float).copy()
         return self.failure()

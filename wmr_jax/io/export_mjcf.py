@@ -19,7 +19,8 @@ The chassis body's origin is the axle midpoint Q, at height r; the tracked point
 d ahead of it. Optional, for the closed-loop check: payload slots (welded bodies of mass
 0 whose ``body_mass`` and ``body_pos`` a simulation sets), wheel viscous and Coulomb
 friction (joint ``damping``, ``frictionloss``), a first-order torque lag (actuator
-``dyntype="filterexact"``, ``dynprm`` = the time constant), per-wheel tyre radii.
+``dyntype="filter"`` under RK4, ``"filterexact"`` otherwise, ``dynprm`` = the time
+constant), per-wheel tyre radii.
 """
 
 from __future__ import annotations
@@ -124,8 +125,47 @@ def to_mjcf(
     empty payload bodies ``payload0`` ... (mass 0 until a simulation sets one);
     ``caster_radius`` defaults to min(0.04 m, r / 2)."""
     lay = mass_layout(params, wheel_mass=wheel_mass, chassis_box=chassis_box)
-    r, b = lay["r"], lay["b"]
+    r = lay["r"]
     caster_radius = min(CASTER_R, 0.5 * r) if caster_radius is None else float(caster_radius)
+    _check_options(r, caster_x, caster_radius, timestep, integrator, tau_lag, payload_slots)
+    tmax = math.inf if torque_max is None else float(torque_max)
+    if not tmax > 0:
+        raise ValueError(f"torque_max must be positive (N m), got {torque_max!r}")
+    damp, fric = _pair("damping", damping), _pair("frictionloss", frictionloss)
+    radii = (r, r) if tyre_radius is None else _pair("tyre_radius", tyre_radius)
+    if min(radii) <= caster_radius:
+        raise ValueError(f"tyre_radius must exceed the caster radius {caster_radius}, got {radii}")
+    ch = lay["chassis"]
+    ixx, iyy, izz = ch["inertia"]
+    L = [
+        f'<mujoco model="{name}">',
+        f"  <!-- wmr-jax export (docs/mujoco.md): RobotParams {_summary(params)} -->",
+        f'  <option timestep="{_n(timestep)}" integrator="{integrator}"/>',
+        "  <worldbody>",
+        '    <geom name="ground" type="plane" size="0 0 1" condim="1"/>',
+        "    <!-- the robot: copy this body and the actuators into your own scene -->",
+        f'    <body name="chassis" pos="0 0 {_n(r)}">',
+        '      <freejoint name="root"/>',
+        f'      <inertial pos="{_n(ch["com"][0])} {_n(ch["com"][1])} 0" mass="{_n(ch["mass"])}" '
+        f'diaginertia="{_n(ixx)} {_n(iyy)} {_n(izz)}"/>',
+        f'      <geom name="caster" type="sphere" size="{_n(caster_radius)}" '
+        f'pos="{_n(caster_x)} 0 {_n(caster_radius - r)}" condim="1" mass="0"/>',
+    ]
+    L += _wheels(lay, radii, damp, fric, payload_slots)
+    L += ["    </body>", "  </worldbody>", "  <actuator>"]
+    L += _actuators(tmax, tau_lag, integrator)
+    L += ["  </actuator>", "</mujoco>"]
+    return "\n".join(L) + "\n"
+
+
+def _summary(p: RobotParams) -> str:
+    return ", ".join(
+        f"{k}={float(getattr(p, k)) + 0.0:.6g}" for k in ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
+    )
+
+
+def _check_options(r, caster_x, caster_radius, timestep, integrator, tau_lag, payload_slots):
+    """ValueError naming the first option of ``to_mjcf`` that is out of range."""
     if not (isinstance(payload_slots, int) and payload_slots >= 0):
         raise ValueError(f"payload_slots must be an integer >= 0, got {payload_slots!r}")
     if not (math.isfinite(caster_x) and caster_x != 0 and 0 < caster_radius < r):
@@ -144,34 +184,12 @@ def to_mjcf(
         )
     if not (math.isfinite(tau_lag) and tau_lag >= 0):
         raise ValueError(f"tau_lag must be a non-negative number of seconds, got {tau_lag!r}")
-    tmax = math.inf if torque_max is None else float(torque_max)
-    if not tmax > 0:
-        raise ValueError(f"torque_max must be positive (N m), got {torque_max!r}")
-    damp, fric = _pair("damping", damping), _pair("frictionloss", frictionloss)
-    radii = (r, r) if tyre_radius is None else _pair("tyre_radius", tyre_radius)
-    if min(radii) <= caster_radius:
-        raise ValueError(f"tyre_radius must exceed the caster radius {caster_radius}, got {radii}")
-    ch, wh = lay["chassis"], lay["wheel"]
-    ixx, iyy, izz = ch["inertia"]
-    L = [
-        f'<mujoco model="{name}">',
-        "  <!-- wmr-jax export (docs/mujoco.md): RobotParams "
-        + ", ".join(
-            f"{k}={float(getattr(params, k)) + 0.0:.6g}"
-            for k in ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
-        )
-        + " -->",
-        f'  <option timestep="{_n(timestep)}" integrator="{integrator}"/>',
-        "  <worldbody>",
-        '    <geom name="ground" type="plane" size="0 0 1" condim="1"/>',
-        "    <!-- the robot: copy this body and the actuators into your own scene -->",
-        f'    <body name="chassis" pos="0 0 {_n(r)}">',
-        '      <freejoint name="root"/>',
-        f'      <inertial pos="{_n(ch["com"][0])} {_n(ch["com"][1])} 0" mass="{_n(ch["mass"])}" '
-        f'diaginertia="{_n(ixx)} {_n(iyy)} {_n(izz)}"/>',
-        f'      <geom name="caster" type="sphere" size="{_n(caster_radius)}" '
-        f'pos="{_n(caster_x)} 0 {_n(caster_radius - r)}" condim="1" mass="0"/>',
-    ]
+
+
+def _wheels(lay: dict, radii, damp, fric, payload_slots: int) -> list:
+    """The MJCF lines of the two wheel bodies and the empty payload bodies."""
+    wh, r, b = lay["wheel"], lay["r"], lay["b"]
+    L = []
     for i, (side, y) in enumerate((("right", -b / 2), ("left", b / 2))):
         L += [
             f'      <body name="{side}_wheel" pos="0 {_n(y)} {_n(radii[i] - r)}">',
@@ -183,28 +201,29 @@ def to_mjcf(
             f'        <geom name="{side}_tyre" type="sphere" size="{_n(radii[i])}" mass="0"/>',
             "      </body>",
         ]
-    L += [
+    return L + [
         f'      <body name="payload{k}" pos="0 0 0"><inertial pos="0 0 0" mass="0" '
         'diaginertia="0 0 0"/></body>'
         for k in range(payload_slots)
     ]
-    L += ["    </body>", "  </worldbody>", "  <actuator>"]
-    lim = (
-        ""
-        if math.isinf(tmax)
-        else (
+
+
+def _actuators(tmax: float, tau_lag: float, integrator: str) -> list:
+    """The MJCF lines of the two torque actuators (limits, lag)."""
+    lim = ""
+    if not math.isinf(tmax):
+        lim = (
             f' ctrllimited="true" ctrlrange="{_n(-tmax)} {_n(tmax)}" forcelimited="true" '
             f'forcerange="{_n(-tmax)} {_n(tmax)}"'
         )
-    )
-    dyn = "" if tau_lag == 0 else f' dyntype="filterexact" dynprm="{_n(tau_lag)}"'
-    for side in ("right", "left"):
-        L.append(
-            f'    <general name="tau_{side[0]}" joint="{side}" gainprm="1" '
-            f'biastype="none"{dyn}{lim}/>'
-        )
-    L += ["  </actuator>", "</mujoco>"]
-    return "\n".join(L) + "\n"
+    # MuJoCo's filterexact is exact under Euler and implicitfast only (not RK4, measured
+    # in 4.2); filter under RK4 needs timestep < 2.8 tau_lag to be stable
+    kind = "filter" if integrator == "RK4" else "filterexact"
+    dyn = "" if tau_lag == 0 else f' dyntype="{kind}" dynprm="{_n(tau_lag)}"'
+    return [
+        f'    <general name="tau_{side[0]}" joint="{side}" gainprm="1" biastype="none"{dyn}{lim}/>'
+        for side in ("right", "left")
+    ]
 
 
 def robot_and_limit(

@@ -1,0 +1,198 @@
+"""The second engine (docs/mujoco.md): the exported MJCF is the robot (mass properties
+measured by MuJoCo, physics against physics), the two engines agree under the same
+torques and, closed loop, on the default gains' error; what MuJoCo cannot run is refused.
+
+Skipped without mujoco (the optional extra: pip install "wmr-jax[mujoco]"; CI installs it
+through .[dev])."""
+
+from __future__ import annotations
+
+import builtins
+
+import jax
+import numpy as np
+import pytest
+from helpers import one_line_error
+
+import wmr_jax
+from wmr_jax.io.export_mjcf import to_mjcf
+from wmr_jax.model.scenario import nominal
+
+mujoco = pytest.importorskip("mujoco")
+
+from tuning.studies import mujoco_check as MC  # noqa: E402
+from tuning.studies.mujoco_plant import Plant  # noqa: E402
+
+P = wmr_jax.RobotParams.drishti()
+TD = 0.1
+
+
+def _host(sc):
+    return jax.tree_util.tree_map(np.asarray, sc)
+
+
+def _mass_properties(m):
+    """(total mass, COM (x, y) relative to the chassis origin Q, yaw inertia about P, spin
+    inertia of each wheel with its armature), from MuJoCo's own kinematics at qpos0."""
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    mass, com = m.body_mass, d.xipos
+    q = d.xpos[m.body("chassis").id]
+    g = (mass @ com) / mass.sum() - q
+    return mass.sum(), g[:2], d, q
+
+
+@pytest.mark.parametrize("robot", ["drishti", "lateral"])
+def test_the_mjcf_is_the_robot(robot):
+    p = P if robot == "drishti" else P.replace(K_y=0.4, K=3.0, I=2.9)
+    m = mujoco.MjModel.from_xml_string(to_mjcf(p, torque_max=7.5))
+    total, g, d, q = _mass_properties(m)
+    assert total == pytest.approx(float(p.m), rel=1e-12)
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(float(p.m), rel=1e-12)
+    assert g[0] == pytest.approx(float(p.d) - float(p.K) / float(p.m), abs=1e-12)
+    assert g[1] == pytest.approx(-float(p.K_y) / float(p.m), abs=1e-12)
+    p_pt = q[:2] + np.array([float(p.d), 0.0])
+    izz = sum(
+        (d.ximat[i].reshape(3, 3) @ np.diag(m.body_inertia[i]) @ d.ximat[i].reshape(3, 3).T)[2, 2]
+        + m.body_mass[i] * np.sum((d.xipos[i, :2] - p_pt) ** 2)
+        for i in range(1, m.nbody)
+    )
+    assert izz == pytest.approx(float(p.I), rel=1e-9)
+    for side in ("right", "left"):
+        spin = m.body_inertia[m.body(f"{side}_wheel").id][1]
+        spin += m.dof_armature[m.joint(side).dofadr[0]]
+        assert spin == pytest.approx(float(p.Iw), rel=1e-9)
+        assert m.geom(f"{side}_tyre").size[0] == pytest.approx(float(p.r), rel=1e-12)
+    wr, wl = d.xpos[m.body("right_wheel").id], d.xpos[m.body("left_wheel").id]
+    assert wl[1] - wr[1] == pytest.approx(float(p.b), rel=1e-12)
+    assert m.geom("caster").condim == 1  # frictionless
+    np.testing.assert_array_equal(m.actuator_ctrlrange, [[-7.5, 7.5]] * 2)
+    np.testing.assert_array_equal(m.actuator_forcerange, [[-7.5, 7.5]] * 2)
+
+
+def test_the_export_command_writes_a_loadable_model(tmp_path, capsys):
+    from tuning.cli import main
+
+    out = tmp_path / "robot.xml"
+    assert main(["export", "--format", "mjcf", "--robot", "examples/robot_20kg.toml",
+                 "--torque-max", "3", "--out", str(out)]) == 0  # fmt: skip
+    m = mujoco.MjModel.from_xml_path(str(out))
+    robot = wmr_jax.RobotParams.from_toml("examples/robot_20kg.toml")
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(float(robot.m), rel=1e-12)
+    assert m.geom("caster").pos[0] == pytest.approx(-0.30)  # the file's caster_x
+    assert m.actuator_forcerange[0, 1] == 3.0
+    capsys.readouterr()
+    err = one_line_error(capsys, ["export", "--format", "mjcf"])
+    assert "--gains or --robot" in err
+
+
+def test_the_cli_names_the_extra_without_mujoco(monkeypatch, capsys):
+    real = builtins.__import__
+
+    def no_mujoco(name, *a, **k):
+        if name == "mujoco" or name.startswith("mujoco."):
+            raise ImportError("No module named 'mujoco'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_mujoco)
+    err = one_line_error(capsys, ["stress", "--engine", "mujoco", "--scenarios", "1"])
+    assert 'pip install "wmr-jax[mujoco]"' in err
+
+
+def _open_loop(tau, t_final):
+    """P, phi and the wheel angles at every td under the constant torques ``tau`` from rest
+    at the origin, in MuJoCo and in the reduced model (float64), and MuJoCo's rolling
+    speed over r x the wheels' mean rate at the end (its contact slip)."""
+    n = round(t_final / TD)
+    plant = Plant(P, _host(nominal()), TD, 10)
+    plant.reset(np.zeros(5), np.zeros(2))
+    qs = [plant.observe()[0]]
+    for _ in range(n):
+        assert plant.advance(tau) is None
+        qs.append(plant.observe()[0])
+    d = plant.d
+    roll = np.hypot(d.qvel[0], d.qvel[1]) / (float(P.r) * (d.qvel[6] + d.qvel[7]) / 2)
+    with jax.enable_x64(True):
+        r = wmr_jax.simulate_open_loop(P, np.tile(tau, (n, 1)), TD, substeps=10)
+        return np.array(qs), np.asarray(r.q), roll
+
+
+@pytest.mark.slow  # 30 s: the reduced model's open loop compiles in float64
+def test_the_same_torques_move_both_engines_alike():
+    """3 s from rest. Straight (0.5, 0.5) N m: 0.76 m; MuJoCo's soft tyre contacts roll at
+    0.998 x r thd (each tyre sinks ~0.3 mm: measured 0.9978), so P lags by 0.23 mm
+    (bound 1 mm) and the heading stays 0. Turn (1.0, 0.3) N m: 0.67 m on an arc through
+    2.7 rad; measured 14 mm and 11 mrad apart at most (bound 30 mm, 25 mrad: under 1 % of
+    the angle turned), the yaw rate 0.2 % under the reduced model's."""
+    mj, red, roll = _open_loop((0.5, 0.5), 3.0)
+    assert red[-1, 0] > 0.7
+    assert 0.99 < roll < 1.0  # slips: slower than rolling, by under 1 %
+    assert np.max(np.hypot(*(mj[:, :2] - red[:, :2]).T)) < 1e-3
+    assert np.max(np.abs(mj[:, 2])) < 1e-9
+    mj, red, _ = _open_loop((1.0, 0.3), 3.0)
+    assert red[-1, 2] > 2.5
+    assert np.max(np.hypot(*(mj[:, :2] - red[:, :2]).T)) < 30e-3
+    assert np.max(np.abs(mj[:, 2] - red[:, 2])) < 25e-3 < 0.01 * red[-1, 2]
+
+
+def test_delay_and_lag_reach_the_wheels_as_the_reduced_model_writes_them():
+    """The applied torque after one interval from rest: the previous command (0) for the
+    delay, then the lag towards the new one, as wmr_jax.model.actuator.response writes it;
+    each physics step's torque is that response's mean over the step."""
+    from wmr_jax.model.actuator import Actuator, response
+
+    sc = _host(nominal())
+    u = np.array([0.8, -0.4])
+    for delay, lag in ((0.02, 0.03), (0.0, 0.001), (0.05, 0.0)):
+        act = sc.actuator._replace(delay=np.float64(delay), tau_lag=np.float64(lag))
+        plant = Plant(P, sc._replace(actuator=act), TD, 10)
+        plant.reset(np.zeros(5), np.zeros(2))
+        assert plant.advance(u) is None
+        with jax.enable_x64(True):
+            a = Actuator.make(delay, lag)
+            want = np.asarray(response(a, u, np.zeros(2), TD - delay))
+            h = plant.m.opt.timestep  # the last step's: from TD - h to TD
+            s_mid = TD - delay - h + np.linspace(0, h, 2001)[:, None]
+            last = np.mean(np.asarray(response(a, u, np.zeros(2), s_mid)), axis=0)
+        np.testing.assert_allclose(plant.applied, want, rtol=1e-12)
+        np.testing.assert_allclose(plant.d.actuator_force, last, rtol=1e-6)
+
+
+def test_payload_bodies_switch_on_and_off():
+    sc = _host(nominal())
+    pl = sc.payload._replace(
+        mass=sc.payload.mass.copy(), t_on=sc.payload.t_on.copy(), t_off=sc.payload.t_off.copy()
+    )
+    pl.mass[:2], pl.t_on[:2], pl.t_off[:2] = (6.0, 3.0), (0.0, 0.35), (np.inf, 0.55)
+    plant = Plant(P, sc._replace(payload=pl), TD, 10)
+    plant.reset(np.zeros(5), np.zeros(2))
+    seen = []
+    for _ in range(7):
+        assert plant.advance((0.2, 0.2)) is None
+        seen.append(mujoco.mj_getTotalmass(plant.m) - float(P.m))
+    np.testing.assert_allclose(seen, [6, 6, 6, 9, 9, 6, 6], atol=1e-9)  # during (0.35, 0.55)
+    assert plant.m.body_subtreemass[0] == pytest.approx(float(P.m) + 6.0)
+
+
+@pytest.mark.slow
+def test_the_closed_loops_agree_on_the_default_gains():
+    """Default gains, 5 s of the circle, 6 scenarios of the paper distribution with the
+    drive's delay and lag ranges but no slip events (MuJoCo has no slip model of its own
+    but its contact): measured MuJoCo / reduced 0.91-1.38 per scenario, TV 0.9-1.7x;
+    bounds 0.6-1.7 per scenario and 0.8-1.25 on the mean. A run whose error leaves the
+    bound is reported as diverged, not as an error."""
+    from tuning.autotune import Scenarios
+    from wmr_jax.model import distributions as D
+
+    pr = wmr_jax.Problem.build(t_final=5.0, sat="hard")
+    dist = D.Distribution(t_final=5.0, slip_prob=0.0, delay=(0, 0.03), tau_lag=(0, 0.03))
+    test = Scenarios(dist, n_train=16, n_heldout=32, n_test=6, seed=0).batches(5.0)[2]
+    r = MC.evaluate(pr, wmr_jax.gains(), test)
+    m, st = wmr_jax.evaluate(pr, wmr_jax.gains(), test, actuator=True)
+    assert np.all(r["status"] == 0) and np.all(np.asarray(st) == 0), r["reason"]
+    ratio = r["avg_path_err_mm"] / np.asarray(m["avg_path_err_mm"], float)
+    assert np.all((ratio > 0.6) & (ratio < 1.7)), ratio
+    assert 0.8 < np.mean(r["avg_path_err_mm"]) / np.mean(m["avg_path_err_mm"]) < 1.25
+    tight = wmr_jax.Problem.build(t_final=5.0, sat="hard", div_bound=1e-3)
+    out = MC.closed_loop(tight, wmr_jax.gains(), *MC.scenario_at(test, 0))
+    assert out["status"] == 2 and out["reason"] == "error above bound" and out["t_fail"] < 5
