@@ -38,7 +38,7 @@ KEYS = _stress.KEYS
 FLAG_RATIO = 3.0
 FLAG_RULE = (
     "flag: the tuned set is not better than the reference in MuJoCo (factor <= 1), "
-    f"diverges more often in MuJoCo than in the reduced model, or the reduced model's "
+    "diverges in more MuJoCo scenarios than the reference, or the reduced model's "
     f"factor exceeds MuJoCo's by more than {FLAG_RATIO:g}x"
 )
 
@@ -252,8 +252,9 @@ def flags(report: dict) -> list:
                 fr = rp["improvement"][name]["factor"]
                 if fr is not None and fm is not None and fm > 0 and fr / fm > FLAG_RATIO:
                     why.append(f"reduced model {fr / fm:.1f}x more optimistic")
-                if p["summary"][name]["diverged"] > rp["summary"][name]["diverged"]:
-                    why.append("diverges more often in MuJoCo")
+            ref_div = p["summary"][report["reference"]]["diverged"]
+            if p["summary"][name]["diverged"] > ref_div:
+                why.append(f"diverges more often than {report['reference']} in MuJoCo")
             if why:
                 out.append((p["stress"]["name"], name, "; ".join(why)))
     return out
