@@ -18,7 +18,6 @@ import numpy as np
 
 from wmr_jax import Gains
 from wmr_jax._util import clean_floats
-from wmr_jax.io import gains_to_dict
 from wmr_jax.simulation.summary import improvement, summarize
 
 from .store.files import (
@@ -29,7 +28,7 @@ from .store.files import (
     save_npz,
     write_json,
 )
-from .store.runfiles import check_run_gains, environment, read_history
+from .store.runfiles import check_run_gains, environment, gains_record, read_history
 from .studies.stress import plot as _stress_plot
 from .tuners.harness import HISTORY_COLUMNS
 
@@ -252,54 +251,6 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
         ax.legend(fontsize=8)
     fig.suptitle(title)
     save_figure(fig, path, dpi=110)
-
-
-def gains_record(report: dict, gains: Gains, extra: dict | None = None) -> dict:
-    """gains.json (schema 1): the gains with what they were tuned for and how they did
-    (sat 'hard': the controller they were selected and tested with, whatever saturation
-    the training loss used)."""
-    t = report["test_tuned"]
-    spec = report["config"]["problem"]["spec"]
-    return gains_to_dict(
-        gains,
-        controller=report["controller"],
-        td=report["td"],
-        path=report["path"],
-        sat="hard",
-        alloc=spec["alloc"],
-        substeps=spec["substeps"],
-        method=report["method"],
-        seed=report["seed"],
-        nominal=report["config"]["problem"]["nominal"],
-        **tuned_for(report),
-        evaluation={
-            "batch": "test",
-            "n": t["n"],
-            "diverged": t["diverged"],
-            "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
-            # the improvement factor, over the scenarios both gains finished
-            "n_both": report["improvement"]["n_both"],
-            "default_mean_both_mm": report["improvement"]["before_mean"],
-            "tuned_mean_both_mm": report["improvement"]["after_mean"],
-            "ratio": report["improvement"]["factor"],
-            "saturation": "hard",
-        },
-        **(extra or {}),
-    )
-
-
-def tuned_for(report: dict) -> dict:
-    """What the gains were tuned on, as gains.json records it (``wmr_jax.io.tuned_for``
-    reads it back): the true robot (None: Drishti) with its limits, the distribution, the
-    horizon and the seeded batches (scenarios n_train + n_heldout onwards are the test
-    batch), so that simulate, stress and montecarlo given the file default to them."""
-    sc = report["config"]["scenarios"]
-    return {
-        "robot": sc["robot"],
-        "distribution": sc["distribution"],
-        "t_final": report["config"]["problem"]["t_final"],
-        "batches": {k: sc[k] for k in ("seed", "n_train", "n_heldout", "n_test")},
-    }
 
 
 def _basic_plots(out, history, before, after, title, train_sat, fmt) -> dict:

@@ -10,17 +10,19 @@ from .common import (
     add_model_args,
     add_shared,
     gains_and_settings,
-    make_problem,
     nonneg_float,
     not_a_file,
     number,
     output_dir,
     positive_float,
     positive_int,
+    save_png,
+)
+from .resolve import (
+    make_problem,
     record,
     robot_file,
     robots,
-    save_png,
 )
 
 TDC_CONTROLLERS = ("smctd", "tdc")  # the controllers with a time-delay estimate

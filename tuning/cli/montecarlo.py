@@ -10,22 +10,24 @@ import json
 from .common import (
     add_model_args,
     add_shared,
-    cli_path,
     gains_and_settings,
-    horizon,
     host_devices,
     load_gains_arg,
     no_progress,
-    path_spec,
     positive_int,
+)
+from .distributed import add_flags as add_distributed_flags
+from .distributed import start as start_distributed
+from .resolve import (
+    cli_path,
+    horizon,
+    path_spec,
     record,
     robot_file,
     robots,
     same_params,
     scenario_distribution,
 )
-from .distributed import add_flags as add_distributed_flags
-from .distributed import start as start_distributed
 
 
 def add_parser(sub):
@@ -148,6 +150,26 @@ def _print_summary(args, s):
     )
 
 
+def _baseline(args, study, base_g, s: dict):
+    """--baseline: its gains on the study's scenarios (no files), the paired ratio into
+    ``s["baseline"]``; returns the ratio record (None without --baseline)."""
+    import dataclasses
+
+    from tuning.store.distributed import peer_errors
+    from tuning.studies import montecarlo as MC
+    from tuning.studies.mc_outputs import paired_ratio
+
+    per = s.pop("per_scenario")
+    if base_g is None:
+        return None
+    base = dataclasses.replace(study, gains=MC.gains_tuple(base_g))
+    with peer_errors():
+        sb = MC.run_study(base, None, progress=False, sens_n=0, plots=False)
+    cmp = paired_ratio(sb.pop("per_scenario"), per)
+    s["baseline"] = {"gains": args.baseline, "summary": sb, "ratio": cmp}
+    return cmp
+
+
 def _print_ratio(args, cmp: dict) -> None:
     if cmp["ratio"] is None:
         print(f"baseline {args.baseline}: no scenario finished with both gains")
@@ -177,8 +199,6 @@ def _print_tuned_record(args) -> None:
 
 
 def run(args) -> int:
-    import dataclasses
-
     import jax
 
     with host_devices(args.host_devices):
@@ -204,14 +224,7 @@ def run(args) -> int:
             sens_n=args.sens_n,
             plots=not args.no_plots,
         )
-    per = s.pop("per_scenario")
-    cmp = None
-    if args.baseline is not None:
-        base = dataclasses.replace(study, gains=MC.gains_tuple(base_g))
-        with peer_errors():
-            sb = MC.run_study(base, None, progress=False, sens_n=0, plots=False)
-        cmp = MC.paired_ratio(sb.pop("per_scenario"), per)
-        s["baseline"] = {"gains": args.baseline, "summary": sb, "ratio": cmp}
+    cmp = _baseline(args, study, base_g, s)
     if jax.process_index() != 0:  # process 0 prints (and writes) for the run
         return 0
     if args.json:

@@ -7,12 +7,14 @@ import json
 from .common import (
     add_model_args,
     add_shared,
-    cli_path,
     gains_and_settings,
-    horizon,
     named,
     output_file,
     positive_int,
+)
+from .resolve import (
+    cli_path,
+    horizon,
     record,
     robot_file,
     robots,

@@ -11,16 +11,18 @@ from .common import (
     add_shared,
     gains_and_settings,
     load_gains_arg,
-    make_problem,
     named,
     not_a_file,
     number,
     output_dir,
     positive_int,
+    save_png,
+)
+from .resolve import (
+    make_problem,
     record,
     robot_file,
     robots,
-    save_png,
     scenario_distribution,
 )
 

@@ -7,7 +7,6 @@ import os
 from .common import (
     add_model_args,
     add_shared,
-    cli_path,
     distribution,
     host_devices,
     load_gains_arg,
@@ -15,15 +14,18 @@ from .common import (
     nonneg_float,
     not_a_file,
     number,
-    path_spec,
     positive_float,
     positive_int,
-    robot_file,
-    robots,
     unit_float,
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
+from .resolve import (
+    cli_path,
+    path_spec,
+    robot_file,
+    robots,
+)
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 

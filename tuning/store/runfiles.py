@@ -1,5 +1,6 @@
-"""Reading a finished tuning run's files back (``tuning.load_run``) with errors that name
-the file, and the environment record of report.json."""
+"""A tuning run's files: gains.json's record of what the gains were tuned on, reading a
+finished run back (``tuning.load_run``) with errors that name the file, and the
+environment record of report.json."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import platform
 
 import numpy as np
 
-from wmr_jax.io import read_text
+from wmr_jax.controllers.base import Gains
+from wmr_jax.io import gains_to_dict, read_text
 
 
 def environment() -> dict:
@@ -67,3 +69,51 @@ def check_run_gains(out: str, rep: dict, gains, meta: dict) -> None:
             f"{os.path.join(out, 'gains.json')!r} is not this run's result: it differs from "
             f"report.json in {', '.join(differ)}"
         )
+
+
+def gains_record(report: dict, gains: Gains, extra: dict | None = None) -> dict:
+    """gains.json (schema 1): the gains with what they were tuned for and how they did
+    (sat 'hard': the controller they were selected and tested with, whatever saturation
+    the training loss used)."""
+    t = report["test_tuned"]
+    spec = report["config"]["problem"]["spec"]
+    return gains_to_dict(
+        gains,
+        controller=report["controller"],
+        td=report["td"],
+        path=report["path"],
+        sat="hard",
+        alloc=spec["alloc"],
+        substeps=spec["substeps"],
+        method=report["method"],
+        seed=report["seed"],
+        nominal=report["config"]["problem"]["nominal"],
+        **tuned_for(report),
+        evaluation={
+            "batch": "test",
+            "n": t["n"],
+            "diverged": t["diverged"],
+            "mean_avg_path_err_mm": t["avg_path_err_mm"]["mean"],
+            # the improvement factor, over the scenarios both gains finished
+            "n_both": report["improvement"]["n_both"],
+            "default_mean_both_mm": report["improvement"]["before_mean"],
+            "tuned_mean_both_mm": report["improvement"]["after_mean"],
+            "ratio": report["improvement"]["factor"],
+            "saturation": "hard",
+        },
+        **(extra or {}),
+    )
+
+
+def tuned_for(report: dict) -> dict:
+    """What the gains were tuned on, as gains.json records it (``wmr_jax.io.tuned_for``
+    reads it back): the true robot (None: Drishti) with its limits, the distribution, the
+    horizon and the seeded batches (scenarios n_train + n_heldout onwards are the test
+    batch), so that simulate, stress and montecarlo given the file default to them."""
+    sc = report["config"]["scenarios"]
+    return {
+        "robot": sc["robot"],
+        "distribution": sc["distribution"],
+        "t_final": report["config"]["problem"]["t_final"],
+        "batches": {k: sc[k] for k in ("seed", "n_train", "n_heldout", "n_test")},
+    }

@@ -395,35 +395,3 @@ def _chunks_of(study, rd, resume, fn, size, mesh, bar, stop_after):
         bar.bar(done, f"scenarios (chunk {c + 1}/{n_chunks})")
     bar.close()
     return chunks, computed
-
-
-def paired_ratio(base: dict, res: dict, key: str = "avg_path_err_mm", level: float = 0.95):
-    """mean(base) / mean(res) of ``key`` over the scenarios both finished, with a paired
-    bootstrap interval (BCa, scipy.stats.bootstrap: the same scenarios resampled for both,
-    so their common difficulty cancels). ``base``, ``res``: per-scenario arrays of two
-    studies of the same scenarios."""
-    from scipy import stats
-
-    ok = (np.asarray(base["status"]) == wmr_jax.OK) & (np.asarray(res["status"]) == wmr_jax.OK)
-    b = np.asarray(base[key], np.float64)[ok]
-    a = np.asarray(res[key], np.float64)[ok]
-    out = {"key": key, "n_both": int(ok.sum()), "n": int(ok.size), "ratio": None, "ci95": None}
-    if ok.sum() == 0 or a.mean() <= 0:
-        return out
-    out.update(
-        baseline_mean=float(b.mean()), mean=float(a.mean()), ratio=float(b.mean() / a.mean())
-    )
-    if ok.sum() >= 3:
-        ci = stats.bootstrap(
-            (b, a),
-            lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
-            paired=True,
-            vectorized=True,
-            confidence_level=level,
-            n_resamples=2000,
-            random_state=np.random.default_rng(0),
-        ).confidence_interval
-        out["ci95"] = [float(ci.low), float(ci.high)]
-    else:
-        out["ci95"] = [None, None]
-    return out

@@ -187,6 +187,16 @@ def _as_batch(params: RobotParams, scenario: Scenario) -> tuple[Batch, bool]:
     return Batch(widen(params, plant_b), widen(scenario, scen_b)), plant_b or scen_b
 
 
+def _nominal_for(params, nominal):
+    """simulate's nominal model: given, else the true plant (unbatched), as the CLI's
+    --nominal defaults to --robot."""
+    if nominal is not None or params is None:
+        return nominal
+    if jnp.ndim(params.m) > 0:
+        raise ValueError("simulate: batched params need nominal= (the controller's model)")
+    return params
+
+
 def simulate(
     path: Path | str = "circle",
     controller: str = "smctd",
@@ -222,10 +232,6 @@ def simulate(
 
     Returns a ``SimResult`` whose leaves have leading axes (G, S) as batched; metrics
     also carry the Table I/II percentages."""
-    if nominal is None and params is not None:
-        if jnp.ndim(params.m) > 0:
-            raise ValueError("simulate: batched params need nominal= (the controller's model)")
-        nominal = params
     problem = build(
         path,
         controller,
@@ -234,7 +240,7 @@ def simulate(
         substeps=substeps,
         sat=sat,
         alloc=alloc,
-        nominal=nominal,
+        nominal=_nominal_for(params, nominal),
         div_bound=div_bound,
         metrics_from=metrics_from,
         save=save,

@@ -1,0 +1,189 @@
+"""What a command simulates: the robot, the nominal model, the path, the horizon and the
+scenario distribution, from its flags, else from what the --gains file records of its
+tuning run (``wmr_jax.io.tuned_for``), else the defaults (docs/your_robot.md, "The same
+numbers everywhere")."""
+
+from __future__ import annotations
+
+from .common import PATHS, distribution
+
+
+def record(args) -> dict:
+    """What --gains says its gains were tuned on (``wmr_jax.io.tuned_for``; every entry
+    None for 'default' or a file without the record), read once per command."""
+    import wmr_jax.io
+
+    if getattr(args, "_record", None) is None:
+        spec = getattr(args, "gains", None)
+        meta = {} if spec in (None, "default") else wmr_jax.io.load_gains_file(spec)[1]
+        args._record = wmr_jax.io.tuned_for(meta, spec)
+        args._record["nominal"] = meta.get("nominal")
+    return args._record
+
+
+def same_params(a, b) -> bool:
+    """Whether two unbatched RobotParams agree (to float32 rounding)."""
+    da, db = a.to_dict(), b.to_dict()
+    return all(abs(da[k] - db[k]) <= 1e-6 * max(1.0, abs(db[k])) for k in da)
+
+
+def _contradicts(args, flag: str, what: str) -> None:
+    """Refuse a flag that contradicts the gains file's record, unless --force."""
+    if not getattr(args, "force", False):
+        raise ValueError(
+            f"{flag} contradicts the gains file {args.gains!r}: its gains were tuned on {what} "
+            "(leave the flag out to use it, or give --force to run anyway)"
+        )
+
+
+def robot_file(args):
+    """The true robot as a ``wmr_jax.model.robot.Robot`` (params, limits, uncertainty):
+    --robot, else the gains file's record, else None (Drishti). --robot contradicting the
+    record is refused unless --force."""
+    from wmr_jax.model import robot as R
+
+    rec = record(args)
+    if not getattr(args, "robot", None):
+        return rec["robot"]
+    mine = R.load(args.robot)
+    if rec["robot"] is not None and not same_params(mine.params, rec["robot"].params):
+        _contradicts(
+            args, "--robot", f"the robot recorded in it ({rec['robot'].name or 'another robot'})"
+        )
+    elif rec["robot"] is None and rec["distribution"] is not None:
+        if not same_params(mine.params, R.RobotParams.drishti()):
+            _contradicts(args, "--robot", "Drishti (the default robot)")
+    return mine
+
+
+def robots(args):
+    """(true robot, nominal model) as RobotParams: --robot / --nominal, else the gains
+    file's record, else Drishti; the nominal model defaults to the true robot."""
+    import wmr_jax
+    import wmr_jax.io
+
+    r = robot_file(args)
+    robot = wmr_jax.RobotParams.drishti() if r is None else r.params
+    rec = record(args)
+    stored = (
+        None
+        if not isinstance(rec.get("nominal"), dict)
+        else wmr_jax.RobotParams.from_dict(rec["nominal"], where="the gains file's nominal")
+    )
+    if args.nominal:
+        nominal = wmr_jax.RobotParams.from_toml(args.nominal)
+        if stored is not None and not same_params(nominal, stored):
+            _contradicts(args, "--nominal", "another nominal model")
+    elif stored is not None:
+        nominal = stored
+    else:
+        nominal = robot
+    return robot, nominal
+
+
+def path_spec(args) -> str:
+    """--path, else the gains file's path (the CSV it was read from, or a built-in name),
+    else the circle."""
+    if args.path:
+        return args.path
+    rec = record(args)
+    if rec.get("path_file"):
+        return rec["path_file"]
+    if rec.get("path") in PATHS:
+        return rec["path"]
+    return "circle"
+
+
+def cli_path(args, nominal, literal: bool = False):
+    """The command's path: ``path_spec``, smoothed by --smooth (else, for the gains file's
+    own path, the smoothing it was tuned with) and checked against the robot's limits."""
+    r = robot_file(args)
+    smooth = getattr(args, "smooth", None)
+    if smooth is None and not args.path:
+        smooth = record(args).get("smooth")
+    return path_arg(
+        path_spec(args), nominal, literal, None if r is None else r.limits, smooth=smooth
+    )
+
+
+def horizon(args, path) -> float:
+    """--t-final, else the gains file's horizon when the path is the tuned one, else the
+    path's."""
+    if args.t_final is not None:
+        return args.t_final
+    rec = record(args)
+    if rec.get("t_final") is not None and not args.path:
+        return rec["t_final"]
+    return path.t_final
+
+
+def scenario_distribution(args, horizon_s: float, *, preset=None, actuator: bool = False):
+    """The distribution a study draws from: --dist FILE, else the preset ``preset`` (the
+    --payload flag's value, scaled to the robot), else the gains file's record, else the
+    robot's default (``wmr_jax.model.robot.distribution``; ``actuator``: with the drive's
+    delay and lag ranges). A flag contradicting the record is refused unless --force."""
+    from wmr_jax.model import robot as R
+
+    rec = record(args)
+    robot = robot_file(args)
+    stored = rec["distribution"]
+    spec = getattr(args, "dist", None)
+    if spec:
+        d = distribution(spec, horizon_s)
+        d = R.with_limits(d, robot)
+        flag = "--dist"
+    elif preset is not None:
+        d = R.distribution(robot, preset, horizon_s, actuator=actuator)
+        flag = "--payload"
+    elif stored is not None:
+        return stored
+    else:
+        return R.distribution(robot, None, horizon_s, actuator=actuator)
+    if stored is not None and d != stored:
+        _contradicts(args, flag, "another scenario distribution")
+    return d
+
+
+def path_arg(spec: str, nominal, literal: bool = False, limits=None, smooth: float | None = None):
+    """A built-in path by name or a CSV file (made consistent with the nominal robot,
+    smoothed by ``smooth`` [m] (--smooth), checked against the robot's ``limits``: v_max,
+    wheel_speed_max)."""
+    import math
+
+    import wmr_jax
+    import wmr_jax.io
+
+    if spec in PATHS:
+        if smooth is not None:
+            raise ValueError("--smooth applies to a recorded path (a CSV file), not " + spec)
+        return wmr_jax.paths.get(spec, literal=literal)
+    if spec.lower().endswith(".csv"):
+        if literal:
+            raise ValueError("--literal applies to the built-in circle and lawn mower only")
+        kw = {}
+        if limits is not None:
+            if math.isfinite(limits.v_max):
+                kw["v_max"] = limits.v_max
+            if math.isfinite(limits.wheel_speed_max):
+                kw["wheel_rate_max"] = limits.wheel_speed_max
+        return wmr_jax.paths.from_csv(spec, params=nominal, smooth=smooth, **kw)
+    raise ValueError(f"unknown path {spec!r}; choose from {', '.join(PATHS)} or give a .csv file")
+
+
+def make_problem(args, st: dict, nominal, **kw):
+    """``wmr_jax.Problem.build`` for --path and --t-final (``path_spec``, ``horizon``) with
+    the resolved settings ``st`` of ``gains_and_settings`` (controller, td, sat, alloc)."""
+    import wmr_jax
+    import wmr_jax.io
+
+    path = cli_path(args, nominal)
+    return wmr_jax.Problem.build(
+        path,
+        st["controller"],
+        td=st["td"],
+        t_final=horizon(args, path),
+        sat=st["sat"],
+        alloc=st["alloc"],
+        nominal=nominal,
+        **kw,
+    )
