@@ -364,6 +364,8 @@ CLI_TABLE = {
             ("{missing_toml}", "{missing_toml}"),
             ("{robot_neg}", ("{robot_neg}", "m must be positive")),
         ],
+        # with the base's --format yaml: refused before the file is read
+        "--robot": [("{missing_toml}", "--robot applies to --format mjcf only")],
         "--node": ["1bad", "a//b", "a b"],
         "--header": ['a".h', "x.c", "../x.h"],
         "--torque-max": POS_FLOAT,
@@ -385,6 +387,7 @@ CLI_TABLE = {
         ],
         "--payload": CHOICE,
         "--dist": DIST_FILE,
+        "--engine": CHOICE,
         "--scenarios": POS_INT,
         "--seed": SEED,
         "--t-final": T_FINAL,

@@ -80,4 +80,6 @@ def test_help_prints_every_option_with_defaults(sub, capsys):
     out = capsys.readouterr().out
     assert "--quiet" not in out and "--distribution" not in out
     if sub in ("simulate", "tune", "montecarlo", "stress", "check-tdc"):
-        assert "(default: circle)" in out and "--smooth NOISE_M" in out, out
+        flat = " ".join(out.split())  # help lines wrap
+        assert "else circle)" in flat or "(default: circle)" in flat, out
+        assert "--smooth NOISE_M" in out, out

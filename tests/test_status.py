@@ -24,7 +24,10 @@ BATCH = [GOOD, STIFF, S.nominal(seed=1), WEAK]
 
 @pytest.fixture(scope="module")
 def batched():
-    return W.simulate("circle", "smctd", None, S.stack(BATCH), t_final=T_FINAL, div_bound=DIV)
+    # the smooth saturation: batched and unbatched programs round alike (under the hard
+    # sign the float32 round-off of two compilations can flip a step)
+    kw = dict(t_final=T_FINAL, div_bound=DIV, sat="smooth")
+    return W.simulate("circle", "smctd", None, S.stack(BATCH), **kw)
 
 
 def test_bad_scenarios_reported(batched):
@@ -45,7 +48,9 @@ def test_bad_scenarios_reported(batched):
 
 def test_good_scenarios_equal_their_unbatched_runs(batched):
     for i in (0, 2):
-        one = W.simulate("circle", "smctd", None, BATCH[i], t_final=T_FINAL, div_bound=DIV)
+        one = W.simulate(
+            "circle", "smctd", None, BATCH[i], t_final=T_FINAL, div_bound=DIV, sat="smooth"
+        )
         assert int(one.status) == W.OK
         for k, v in one.metrics.items():
             np.testing.assert_allclose(

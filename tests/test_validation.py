@@ -94,9 +94,15 @@ API_CASES = [
         "batched params vs scenarios",
         lambda: sim(
             params=jax.tree_util.tree_map(lambda x: jnp.stack([x, x, x]), P),
+            nominal=P,
             scenario=S.stack([S.nominal(), S.nominal()]),
         ),
         "same batch size",
+    ),
+    (
+        "batched params without nominal",
+        lambda: sim(params=jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), P)),
+        "batched params need nominal=",
     ),
     ("torques shape", lambda: W.simulate_open_loop(P, jnp.zeros((10, 3)), 0.01), "torques"),
     ("torques NaN", lambda: W.simulate_open_loop(P, jnp.full((10, 2), jnp.nan), 0.01), "torques"),

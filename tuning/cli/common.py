@@ -149,8 +149,8 @@ def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
         p,
         "--path",
         "NAME|FILE.csv",
-        f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y (default: the "
-        "gains file's, else circle)",
+        f"a built-in path ({', '.join(PATHS)}) or a CSV with columns t,x,y "
+        + ("(default: the gains file's, else circle)" if gains else "(default: circle)"),
     )
     p.add_argument(
         "--smooth",
@@ -179,7 +179,8 @@ def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
         p.add_argument(
             "--force",
             action="store_true",
-            help="run with a controller/td/sat that contradicts the gains file"
+            help="run with a controller, td, sat, robot, nominal model or distribution that "
+            "contradicts the gains file"
             + (" (only that: it never replaces or deletes files in --out)" if out else ""),
         )
 

@@ -190,8 +190,8 @@ def _as_batch(params: RobotParams, scenario: Scenario) -> tuple[Batch, bool]:
 def _nominal_for(params, nominal):
     """simulate's nominal model: given, else the true plant (unbatched), as the CLI's
     --nominal defaults to --robot."""
-    if nominal is not None or params is None:
-        return nominal
+    if nominal is not None or not isinstance(params, RobotParams):
+        return nominal  # (a wrong type is refused by _models, naming it)
     if jnp.ndim(params.m) > 0:
         raise ValueError("simulate: batched params need nominal= (the controller's model)")
     return params
