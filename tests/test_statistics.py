@@ -76,3 +76,30 @@ def test_summarize_reports_the_library_intervals_and_unbounded_ends():
     from wmr_jax import io
 
     assert io.jsonable(a)["p95_ci95"][1] == "inf"  # what summary.json holds
+
+
+def test_ratio_interval_covers_the_true_ratio():
+    """The paired bootstrap interval of mean(before) / mean(after) (the tune report's and
+    montecarlo --baseline's): on 30 paired scenarios whose difficulty is common to both
+    sets of gains (lognormal) and a true ratio of 3, it covers 3 in 90 % of 200 seeded
+    studies (measured; nominal 95 %: the bootstrap undercovers at small n, documented in
+    ``ratio_ci``), and is much narrower than for unpaired scenarios of the same spread
+    (the common difficulty cancels)."""
+    rng = np.random.default_rng(7)
+    hits, widths = 0, []
+    for _ in range(200):
+        hard = rng.lognormal(0.0, 0.5, 30)  # the scenario's difficulty, shared
+        after = hard * rng.lognormal(0.0, 0.3, 30)
+        before = 3.0 * hard * rng.lognormal(0.0, 0.3, 30)
+        lo, hi = S.ratio_ci(before, after)
+        hits += lo <= 3.0 <= hi
+        widths.append(hi - lo)
+    assert 0.85 <= hits / 200 <= 0.99
+    wide = []
+    for _ in range(20):
+        after = rng.lognormal(0.0, 0.5, 30) * rng.lognormal(0.0, 0.3, 30)
+        before = 3.0 * rng.lognormal(0.0, 0.5, 30) * rng.lognormal(0.0, 0.3, 30)
+        lo, hi = S.ratio_ci(before, after)
+        wide.append(hi - lo)
+    assert np.median(wide) > 1.5 * np.median(widths)
+    assert S.ratio_ci([1.0, 2.0], [1.0, 1.0]) is None  # below 3 pairs

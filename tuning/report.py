@@ -174,6 +174,8 @@ def table(report: dict) -> str:
     )
     imp = report["improvement"]
     fac = "undefined" if imp["factor"] is None else f"{imp['factor']:.2f}x"
+    ci = imp.get("factor_ci95")
+    fac += "" if ci is None else f" (95 % paired bootstrap interval {ci[0]:.2f}-{ci[1]:.2f})"
     lines.append(
         f"improvement (avg path error, on the {imp['n_both']} of {imp['n']} scenarios "
         f"where both finished): {fac}"

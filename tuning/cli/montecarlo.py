@@ -174,12 +174,16 @@ def _print_ratio(args, cmp: dict) -> None:
     if cmp["ratio"] is None:
         print(f"baseline {args.baseline}: no scenario finished with both gains")
         return
-    lo, hi = cmp["ci95"]
+    ci = cmp["ci95"]
     print(
         f"baseline {args.baseline}: mean avg path error {cmp['baseline_mean']:.3f} mm vs "
         f"{cmp['mean']:.3f} mm on the {cmp['n_both']} scenarios both finished: "
-        f"{cmp['ratio']:.2f}x (95 % paired bootstrap interval {lo:.2f}-{hi:.2f})"
+        f"{cmp['ratio']:.2f}x" + _ci(ci)
     )
+
+
+def _ci(ci) -> str:
+    return "" if ci is None else f" (95 % paired bootstrap interval {ci[0]:.2f}-{ci[1]:.2f})"
 
 
 def _print_tuned_record(args) -> None:
@@ -194,7 +198,7 @@ def _print_tuned_record(args) -> None:
     print(
         f"the tune report: default {ev['default_mean_both_mm']:.3f} mm vs tuned "
         f"{ev['tuned_mean_both_mm']:.3f} mm on the {ev['n_both']} of {ev['n']} test scenarios "
-        f"both finished: {ev['ratio']:.2f}x"
+        f"both finished: {ev['ratio']:.2f}x" + _ci(ev.get("ratio_ci95"))
     )
 
 

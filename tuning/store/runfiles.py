@@ -99,6 +99,7 @@ def gains_record(report: dict, gains: Gains, extra: dict | None = None) -> dict:
             "default_mean_both_mm": report["improvement"]["before_mean"],
             "tuned_mean_both_mm": report["improvement"]["after_mean"],
             "ratio": report["improvement"]["factor"],
+            "ratio_ci95": report["improvement"].get("factor_ci95"),
             "saturation": "hard",
         },
         **(extra or {}),

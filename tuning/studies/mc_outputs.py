@@ -174,33 +174,20 @@ def write_plots(out_dir: str, res: dict, prob, n_worst: int) -> None:
         _plot_worst(os.path.join(out_dir, "worst_paths.png"), res, prob, worst)
 
 
-def paired_ratio(base: dict, res: dict, key: str = "avg_path_err_mm", level: float = 0.95):
-    """mean(base) / mean(res) of ``key`` over the scenarios both finished, with a paired
-    bootstrap interval (BCa, scipy.stats.bootstrap: the same scenarios resampled for both,
-    so their common difficulty cancels). ``base``, ``res``: per-scenario arrays of two
-    studies of the same scenarios."""
-    from scipy import stats
+def paired_ratio(base: dict, res: dict, key: str = "avg_path_err_mm") -> dict:
+    """mean(base) / mean(res) of ``key`` over the scenarios both finished, with its paired
+    bootstrap interval (``wmr_jax.simulation.summary.improvement``, as the tune report's):
+    {"key", "n_both", "n", "baseline_mean", "mean", "ratio", "ci95"}. ``base``, ``res``:
+    per-scenario arrays (with "status") of two studies of the same scenarios."""
+    from wmr_jax.simulation.summary import improvement
 
-    ok = (np.asarray(base["status"]) == wmr_jax.OK) & (np.asarray(res["status"]) == wmr_jax.OK)
-    b = np.asarray(base[key], np.float64)[ok]
-    a = np.asarray(res[key], np.float64)[ok]
-    out = {"key": key, "n_both": int(ok.sum()), "n": int(ok.size), "ratio": None, "ci95": None}
-    if ok.sum() == 0 or a.mean() <= 0:
-        return out
-    out.update(
-        baseline_mean=float(b.mean()), mean=float(a.mean()), ratio=float(b.mean() / a.mean())
-    )
-    if ok.sum() >= 3:
-        ci = stats.bootstrap(
-            (b, a),
-            lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
-            paired=True,
-            vectorized=True,
-            confidence_level=level,
-            n_resamples=2000,
-            random_state=np.random.default_rng(0),
-        ).confidence_interval
-        out["ci95"] = [float(ci.low), float(ci.high)]
-    else:
-        out["ci95"] = [None, None]
-    return out
+    imp = improvement((base, base["status"]), (res, res["status"]), key)
+    return {
+        "key": key,
+        "n_both": imp["n_both"],
+        "n": imp["n"],
+        "baseline_mean": imp["before_mean"],
+        "mean": imp["after_mean"],
+        "ratio": imp["factor"],
+        "ci95": imp.get("factor_ci95"),
+    }

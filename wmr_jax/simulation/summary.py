@@ -11,7 +11,9 @@ the counts say how many did not run to the end. Intervals are 95 %, from ``scipy
   statistic can bound is infinite (the p95's upper end needs m >= 72: below that even the
   sample maximum lies under the 95th percentile with probability 0.95^m > 2.5 %);
 - divergence rate: Wilson score interval (right for rates near 0 or 1, unlike the
-  normal approximation).
+  normal approximation);
+- improvement factor (ratio of means over paired scenarios): the paired BCa bootstrap
+  (``ratio_ci``).
 An interval is None where it is undefined (no sample; one sample for the mean); an
 unbounded end is +-inf (written "inf" / "-inf" in JSON by ``io.jsonable``).
 CVaR_alpha is the mean of the worst ceil(alpha m) finished scenarios.
@@ -129,7 +131,8 @@ def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -
 
 
 def improvement(before: tuple, after: tuple, key: str = "avg_path_err_mm") -> dict:
-    """Ratio of mean ``key`` before / after over the scenarios where BOTH runs finished.
+    """Ratio of mean ``key`` before / after over the scenarios where BOTH runs finished,
+    with its paired bootstrap interval ``factor_ci95`` (``ratio_ci``).
 
     before, after: (metrics, status) pairs over the same scenarios. The factor is None
     (undefined) when no scenario finished in both, or the after-mean is 0."""
@@ -145,7 +148,34 @@ def improvement(before: tuple, after: tuple, key: str = "avg_path_err_mm") -> di
         "factor": None,
     }
     if n_both:
-        b = float(np.mean(np.asarray(mb[key], np.float64)[both]))
-        a = float(np.mean(np.asarray(ma[key], np.float64)[both]))
+        vb = np.asarray(mb[key], np.float64)[both]
+        va = np.asarray(ma[key], np.float64)[both]
+        b, a = float(np.mean(vb)), float(np.mean(va))
         out.update(before_mean=b, after_mean=a, factor=(b / a) if a > 0 else None)
+        if out["factor"] is not None:
+            out["factor_ci95"] = ratio_ci(vb, va)
     return out
+
+
+def ratio_ci(before, after, level: float = LEVEL) -> tuple[float, float] | None:
+    """Interval of mean(before) / mean(after) over paired scenarios: the paired BCa
+    bootstrap (scipy.stats.bootstrap, 2,000 resamples, seeded: the same scenarios resampled
+    for both, so their common difficulty cancels); None below 3 pairs or when every pair
+    is the same (no spread to resample). Like every bootstrap it undercovers at small n:
+    90 % measured at 30 lognormal pairs, 84 % when their spread is heavy-tailed
+    (tests/test_statistics.py)."""
+    vb, va = np.asarray(before, np.float64), np.asarray(after, np.float64)
+    if vb.size < 3 or (np.ptp(vb) == 0 and np.ptp(va) == 0):
+        return None
+    with np.errstate(all="ignore"):
+        ci = _st.bootstrap(
+            (vb, va),
+            lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
+            paired=True,
+            vectorized=True,
+            confidence_level=_level(level),
+            n_resamples=2000,
+            random_state=np.random.default_rng(0),
+        ).confidence_interval
+    lo, hi = float(ci.low), float(ci.high)
+    return None if not (math.isfinite(lo) and math.isfinite(hi)) else (lo, hi)
