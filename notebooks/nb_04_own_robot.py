@@ -95,6 +95,24 @@ Default vs tuned gains over the stress grid, on the test batch (as in every tuni
     """rep = res.report["stress"]
 print(stress.table(rep))
 stress.plot(rep)""",
+    """md:## The same gains in a second engine: MuJoCo
+
+The same law (the NumPy reference of the C export) closes the loop at t_d around MuJoCo's
+model of this robot (`wmr export --format mjcf`: a free chassis on soft frictional tyre
+contacts, a caster that carries load, payload bodies on the deck), on the same test
+scenarios and stress points, beside the reduced model's figures (docs/mujoco.md). Needs
+`pip install "wmr-jax[mujoco]"`.""",
+    """try:
+    from tuning.studies import mujoco_check
+    import mujoco  # noqa: F401
+except ImportError:
+    print('the MuJoCo check needs: pip install "wmr-jax[mujoco]"')
+else:
+    test = Scenarios("paper", n_train=N_TRAIN, n_heldout=N_HELD, n_test=2 if QUICK else 8,
+                     robot=robot).batches(problem.t_final)[2]
+    grid = stress.DEFAULT_GRID[:2] if QUICK else stress.DEFAULT_GRID
+    mj = mujoco_check.run(problem, {"default": res.default_gains, "tuned": res.gains}, test, grid)
+    print(mujoco_check.table(mj))""",
     """md:## Export for firmware
 
 A ROS 2 parameter file and a C header with the gains, t_d, the nominal model and golden
