@@ -106,6 +106,16 @@ def test_scaling_keeps_payload_fraction_and_footprint():
     assert ex.torque_limit == pytest.approx(25.0 * p["m"] * p["r"] / (35.0 * 0.096))
 
 
+def test_a_given_distribution_keeps_the_robots_torque_limit():
+    """A distribution of the user's own (--dist, or a Distribution in the API) is used as it
+    is, but the motors' limit is the robot's: the lower of the two."""
+    r = R.load(ROBOT_70)
+    assert Scenarios(W.Distribution(), robot=r).resolve(10.0).torque_limit == 6.0
+    tight = W.Distribution(torque_limit=4.0)
+    assert Scenarios(tight, robot=r).resolve(10.0).torque_limit == 4.0
+    assert math.isinf(Scenarios(W.Distribution()).resolve(10.0).torque_limit)  # Drishti
+
+
 def test_torque_limit_binds_in_the_plant():
     """The robot's torque_max reaches every scenario (Scenario.tau_max) and the closed
     loop never commands more; on this heavy robot it binds."""
