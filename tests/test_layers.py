@@ -22,7 +22,7 @@ LAYERS = [
     ("tuning.store",),
     ("tuning.studies",),
     ("tuning.tuners",),
-    ("tuning.autotune", "tuning.report"),
+    ("tuning.autotune", "tuning.report", "tuning.scheduled"),
     ("tuning.reproduce",),
     ("tuning.cli", "tuning.__main__"),
 ]

@@ -135,8 +135,13 @@ def gains_loss(problem: Problem, objective: Objective, gains: Gains, data):
 
 
 def z_loss(z, problem: Problem, param, objective: Objective, data):
-    """The loss in the tuner's coordinates z (``Parameterization``); traceable."""
-    return gains_loss(problem, objective, param.to_gains(z), data)
+    """The loss in the tuner's coordinates z (``Parameterization``; a ``schedule.Scheduled``
+    runs each scenario with its own gains and adds its smoothness prior); traceable."""
+    if not hasattr(param, "simulate"):
+        return gains_loss(problem, objective, param.to_gains(z), data)
+    data = data if isinstance(data, Data) else Data(data)
+    res = param.simulate(problem, z, data.batch)
+    return objective(res.metrics, res.status, data.tv_ref) + param.prior(z)
 
 
 def value(objective: Objective, metrics: dict, status, tv_ref=None) -> float:

@@ -1,0 +1,228 @@
+"""``tune_schedule``: gains scheduled on the carried payload mass, tuned in one program
+across the payload classes (``wmr tune --schedule K``; tuners/schedule.py).
+
+The run is ``tune``'s: the same three batches, the same resampled training batches and
+chatter references, the same harness (held-out selection, early stopping, budget); only
+the parameters differ: K x 15 log-gains (K knots over the distribution's payload mass
+range), each scenario run with the gains at its own carried mass, plus the smoothness
+prior in the training loss (not in the held-out loss, which selects on path error). The
+run directory holds gains.json (the fixed-gains fields are the schedule at the middle of
+the mass range, so readers of fixed gains still read it; the ``schedule`` key holds the
+knots and the K x 15 gains: ``load_schedule``), report.json and history.csv.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+import wmr_jax
+from wmr_jax.simulation.summary import improvement, summarize
+
+from . import autotune as _at
+from . import report as _report
+from .store.files import read_json, write_json
+from .store.rundir import RunDir
+from .store.runfiles import environment, gains_record
+from .tuners import TUNERS, Objective, Stopping
+from .tuners import get as get_tuner
+from .tuners import schedule as _sch
+from .tuners.base import Context
+from .tuners.harness import HISTORY_COLUMNS
+from .tuners.harness import run as run_harness
+from .tuners.objective import value as objective_value
+from .tuners.scenarios import Scenarios
+
+
+class ScheduleResult(NamedTuple):
+    schedule: _sch.GainSchedule  # the tuned schedule (best held-out iterate)
+    report: dict  # what report.json holds
+    test_default: dict  # per-scenario test metrics (numpy (S,)) and "status"
+    test_tuned: dict
+    test_mass: np.ndarray  # the test scenarios' carried masses [kg]
+    history: np.ndarray  # the harness's rows (tuners.harness.HISTORY_COLUMNS, then z)
+    out: str | None = None
+
+
+def _param(problem, scenarios, search, knots, smooth):
+    dist = scenarios.resolve(problem.t_final)
+    kn = _sch.knots_for(dist.payload_mass, knots)
+    inner = (search or _at.Search()).parameterization(problem.spec.controller)
+    return _sch.Scheduled(inner, tuple(kn), smooth), dist
+
+
+def tune_schedule(
+    problem=None,
+    scenarios: Scenarios | None = None,
+    *,
+    knots: int = 4,
+    smooth: float = _sch.DEFAULT_SMOOTH,
+    tuner="adam",
+    objective: Objective | None = None,
+    search=None,
+    stopping: Stopping | None = None,
+    run=None,
+) -> ScheduleResult:
+    """Tune a payload schedule of the gains on ``knots`` knots (K = 1: fixed gains, the
+    same loss as ``tune``'s). The arguments are ``tune``'s (run: ``RunOptions``; its
+    stress, plots and resume are not used: a schedule run writes no figures, no stress
+    report and cannot resume). Tuners: adam, lbfgs, cma, random (not grid)."""
+    t_start = time.perf_counter()
+    problem = wmr_jax.Problem.build(sat="hard") if problem is None else problem
+    scenarios = Scenarios() if scenarios is None else scenarios
+    tuner = get_tuner(tuner) if isinstance(tuner, str) else tuner
+    if type(tuner) not in TUNERS.values() or tuner.name == "grid":
+        raise ValueError("tune_schedule: tuner must be adam, lbfgs, cma or random")
+    objective = Objective() if objective is None else objective
+    stopping, run = stopping or Stopping(), run or _at.RunOptions()
+    param, dist = _param(problem, scenarios, search, knots, smooth)
+    steps = tuner.default_steps if stopping.steps is None else stopping.steps
+    inner = param.inner
+    config = _at._config(problem, scenarios, tuner, objective, inner, stopping, steps)
+    config["schedule"] = {"knots_kg": list(param.knots), "smooth": param.smooth}
+    config["search"]["names"] = param.names
+    args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)
+    if run.out is None:
+        return _tune(*args, None, t_start)
+    with RunDir(run.out, "tune", config, resume=False, force=run.force) as rd:
+        return _tune(*args, rd, t_start)
+
+
+def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t0):
+    problem, (train, heldout, test), pool = _at._batches(problem, scenarios, tuner, steps)
+    hard = problem.with_spec(sat="hard").for_batch(heldout)
+    train_d, heldout_d = _at._data(problem, hard, objective, param.inner, train, heldout)
+    train_d, sampler = _at._placed(problem, param.inner, objective, train_d, pool, tuner)
+    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
+    z0 = np.asarray(param.from_gains(param.inner.base))
+
+    def heldout_loss(z):
+        sched = param.to_schedule(jnp.asarray(z))
+        m, st = _sch.evaluate_schedule(hard, sched, heldout)
+        return objective_value(objective, m, st, heldout_d.tv_ref)
+
+    rr = run_harness(
+        tuner.build(ctx),
+        ctx,
+        stopping,
+        z0,
+        heldout_loss,
+        out_dir=None if rd is None else rd.path,
+        meta=config,
+        progress=run.progress,
+        callback=run.callback,
+        label=f"tune {tuner.name} schedule K={param.k}",
+    )
+    sched = param.to_schedule(jnp.asarray(rr.best_z))
+    m_b, s_b = wmr_jax.evaluate(hard, param.inner.base, test)
+    m_a, s_a = _sch.evaluate_schedule(hard, sched, test)
+    tb, ta = dict(m_b, status=s_b), dict(m_a, status=s_a)
+    mass = np.asarray(_sch.carried_mass(test), float)
+    rep = _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass)
+    rep["heldout_loss_default"] = heldout_loss(z0)
+    rep["total_s"] = time.perf_counter() - t0
+    result = ScheduleResult(sched, rep, tb, ta, mass, rr.history, None if rd is None else rd.path)
+    if rd is not None:
+        _write(rd.path, result, param, dict(run.record))
+    return result
+
+
+def class_edges(knots) -> np.ndarray:
+    """Payload classes for the report: K classes of equal width over the knots' range
+    (K = 1: one class; 4 classes when K < 4, so K = 1 is compared per class too)."""
+    kn = np.asarray(knots, float)
+    lo, hi = (kn[0], kn[-1]) if len(kn) > 1 else (0.0, 2 * kn[0])
+    return np.linspace(lo, hi, max(len(kn), 4) + 1) if hi > lo else np.array([lo, lo + 1])
+
+
+def _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass):
+    key = "avg_path_err_mm"
+    edges = class_edges(param.knots)
+    rows = _sch.by_class(mass, edges, {"default": tb[key], "scheduled": ta[key]})
+    c = rr.counters
+    return {
+        "schema": 1,
+        "kind": "schedule",
+        "config": config,
+        "controller": problem.spec.controller,
+        "path": problem.path_name,
+        "td": problem.spec.td,
+        "t_final": problem.t_final,
+        "method": tuner.name,
+        "seed": scenarios.seed,
+        "steps": steps,
+        "steps_done": int(rr.history.shape[0]),
+        "stop_reason": rr.stop_reason,
+        "test_default": summarize(tb, tb["status"]),
+        "test_tuned": summarize(ta, ta["status"]),
+        "improvement": improvement((tb, tb["status"]), (ta, ta["status"])),
+        "by_class": [
+            {
+                "mass_kg": [lo, hi],
+                "n": n,
+                "default_mm": m["default"],
+                "scheduled_mm": m["scheduled"],
+            }
+            for lo, hi, n, m in rows
+        ],
+        "heldout_loss_tuned": rr.best_heldout,
+        "wall_clock_s": rr.elapsed_s,
+        "simulations": int(c["sims"]),
+        "gradient_evaluations": int(c["grads"]),
+        "schedule": _sch.schedule_dict(sched),
+        "gains_default": _report.gains_dict(param.inner.base),
+        "gains_tuned": _report.gains_dict(_middle(sched)),
+        "environment": environment(),
+    }
+
+
+def _middle(sched) -> wmr_jax.Gains:
+    """The schedule at the middle of its mass range: gains.json's fixed-gains fields."""
+    kn = np.asarray(sched.knots, float)
+    return _sch._gains_at(sched, jnp.asarray(0.5 * (kn[0] + kn[-1]), sched.knots.dtype))
+
+
+def table(rep: dict) -> str:
+    """The per-class table: mean avg path error of the default and the scheduled gains."""
+    k = len(rep["schedule"]["knots_kg"])
+    lines = [
+        f"payload-scheduled gains, K = {k} knots, {rep['method']}, seed {rep['seed']}: "
+        f"test scenarios by carried payload mass (mean avg path error [mm])",
+        f"{'payload [kg]':>14} {'n':>4} {'default':>9} {'scheduled':>10} {'factor':>7}",
+    ]
+    for r in rep["by_class"]:
+        lo, hi = r["mass_kg"]
+        d, s = r["default_mm"], r["scheduled_mm"]
+        f = d / s if s and np.isfinite(s) and s > 0 else float("nan")
+        lines.append(f"{lo:6.2f}-{hi:<7.2f} {r['n']:>4} {d:9.3f} {s:10.3f} {f:6.1f}x")
+    a, b = rep["test_tuned"]["avg_path_err_mm"]["mean"], rep["test_default"]["avg_path_err_mm"]
+    lines.append(f"{'all':>14} {rep['test_tuned']['n']:>4} {b['mean']:9.3f} {a:10.3f}")
+    return "\n".join(lines)
+
+
+def _write(out, result, param, record):
+    rep = result.report
+    files = {"gains": "gains.json", "report": "report.json", "history": "history.csv"}
+    extra = dict(record, schedule=rep["schedule"])
+    write_json(
+        os.path.join(out, files["gains"]), gains_record(rep, _middle(result.schedule), extra)
+    )
+    h = np.asarray(result.history)[:, : len(HISTORY_COLUMNS)]  # the losses (z: report.json)
+    _report.write_history(os.path.join(out, files["history"]), h, ())
+    write_json(os.path.join(out, files["report"]), dict(rep, files=files))
+
+
+def load_schedule(path: str) -> tuple[_sch.GainSchedule, dict]:
+    """(the schedule, the rest of the file) of a gains.json written by ``tune_schedule``;
+    a file of fixed gains is a ValueError saying so."""
+    d = read_json(path, "gains file")
+    if not isinstance(d, dict) or "schedule" not in d:
+        raise ValueError(f"gains file {path!r} holds fixed gains, not a payload schedule")
+    return _sch.schedule_from_dict(d["schedule"], f"gains file {path!r}: schedule"), d
+
+
+__all__ = ["tune_schedule", "ScheduleResult", "load_schedule", "table", "class_edges"]
