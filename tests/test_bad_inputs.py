@@ -271,6 +271,7 @@ CLI_TABLE = {
         "--heldout": POS_INT,
         "--steps": POS_INT,
         "--resample": NONNEG_INT,
+        "--schedule": POS_INT,
         "--ema": ["abc", "nan", "-0.1", "1", "1.5"],
         "--method": CHOICE,
         "--seed": SEED,

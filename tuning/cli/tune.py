@@ -114,6 +114,14 @@ def _search_args(p):
         "iterations (default: adam 120, lbfgs 40, cma/random/grid 60)",
     )
     p.add_argument("--tune-w", action="store_true", help="also tune the allocation weights")
+    number(
+        p,
+        "--schedule",
+        positive_int,
+        None,
+        "gains scheduled on the carried payload mass, piecewise-linear on K knots over the "
+        "distribution's payload range (15 K gains; default: fixed gains)",
+    )
     p.add_argument("--bounds", default=None, help="e.g. lam=0.1:20,psi=0.001:20,eps=0.001:1")
     p.add_argument("--init", default="default", help="starting gains: gains.json or 'default'")
     number(p, "--lr", positive_float, None, "Adam step size in log-gain units (default: 0.1)")
@@ -337,6 +345,10 @@ def run(args) -> int:
     from tuning.store.files import jsonable
 
     cfg = build(args)
+    if args.schedule is not None:  # payload-scheduled gains (tuning/scheduled.py)
+        from .tune_schedule import run_schedule
+
+        return run_schedule(args, cfg)
     if jax.process_index() != 0:  # process 0 reports (and writes) for the run
         cfg["run"] = dataclasses.replace(cfg["run"], progress=False)
     with peer_errors():
