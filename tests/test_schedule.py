@@ -178,3 +178,13 @@ def test_cli_schedule_run_writes_a_schedule_that_reads_back(tmp_path, capsys):
     g, meta = W.io.load_gains_file(str(out / "gains.json"))  # still a gains file
     assert meta["schedule"]["knots_kg"] == [0.0, 6.0, 12.0]
     np.testing.assert_allclose(np.asarray(g.lam), np.asarray(sch.gains.lam)[1], rtol=1e-6)
+
+
+def test_export_refuses_a_schedule(tmp_path, capsys):
+    sch = _schedule(2)
+    path = tmp_path / "gains.json"
+    W.io.save_gains(str(path), W.gains(), controller="smctd", td=0.1, schedule=S.schedule_dict(sch))
+    back = S.schedule_from_dict(W.io.load_gains_file(str(path))[1]["schedule"])
+    np.testing.assert_allclose(np.asarray(back.gains.lam), np.asarray(sch.gains.lam), rtol=1e-6)
+    rc, out, err = run_cli(["export", "--gains", str(path), "--format", "c"], capsys)
+    assert rc == 2 and "scheduled on the payload mass" in err, err

@@ -137,6 +137,11 @@ def _law(args) -> str:
     import wmr_jax.io
     from wmr_jax.io.export import export_gains_file
 
+    if "schedule" in wmr_jax.io.load_gains_file(args.gains)[1]:  # wmr tune --schedule
+        raise ValueError(
+            f"--gains {args.gains!r} holds gains scheduled on the payload mass (wmr tune "
+            "--schedule); export writes fixed gains only (docs/tuning.md)"
+        )
     nominal = wmr_jax.RobotParams.from_toml(args.nominal) if args.nominal else None
     text = export_gains_file(
         args.gains,
