@@ -245,19 +245,7 @@ def _tune(
         m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
         return objective_value(objective, m, st, heldout_d.tv_ref)
 
-    rr = run_harness(
-        tuner.build(ctx),
-        ctx,
-        stopping,
-        z0,
-        heldout_loss,
-        out_dir=None if rd is None else rd.path,
-        resume=run.resume,
-        meta=config,
-        progress=run.progress,
-        callback=run.callback,
-        label=f"tune {tuner.name}",
-    )
+    rr = _harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, f"tune {tuner.name}")
     history = _history_gains(rr.history, param)
     default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
     say = Progress(0, "tune", run.progress, t0=t_start).phase  # each phase after the loop
@@ -288,6 +276,23 @@ def _tune(
         kw = dict(plots=run.plots, tracks=track, fmt=run.plot_format, early=early)
         _report.write_all(rd.path, result, record=dict(run.record), **kw)
     return result
+
+
+def _harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, label):
+    """The harness's run of ``tuner`` (built in ``ctx``) with the run's options."""
+    return run_harness(
+        tuner.build(ctx),
+        ctx,
+        stopping,
+        z0,
+        heldout_loss,
+        out_dir=None if rd is None else rd.path,
+        resume=run.resume,
+        meta=config,
+        progress=run.progress,
+        callback=run.callback,
+        label=label,
+    )
 
 
 def _early_plots(rd, run, problem, tuner, history, tb, ta, say):

@@ -21,19 +21,17 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
-from wmr_jax.simulation.summary import improvement, summarize
 
 from . import autotune as _at
 from . import report as _report
 from .store.files import read_json, write_json
 from .store.rundir import RunDir
-from .store.runfiles import environment, gains_record
+from .store.runfiles import gains_record
 from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
 from .tuners import schedule as _sch
 from .tuners.base import Context
 from .tuners.harness import HISTORY_COLUMNS
-from .tuners.harness import run as run_harness
 from .tuners.objective import value as objective_value
 from .tuners.scenarios import Scenarios
 
@@ -69,8 +67,8 @@ def tune_schedule(
 ) -> ScheduleResult:
     """Tune a payload schedule of the gains on ``knots`` knots (K = 1: fixed gains, the
     same loss as ``tune``'s). The arguments are ``tune``'s (run: ``RunOptions``; its
-    stress, plots and resume are not used: a schedule run writes no figures, no stress
-    report and cannot resume). Tuners: adam, lbfgs, cma, random (not grid)."""
+    stress and plots are not used: a schedule run writes no figures and no stress report;
+    it cannot resume). Tuners: adam, lbfgs, cma, random (not grid)."""
     t_start = time.perf_counter()
     problem = wmr_jax.Problem.build(sat="hard") if problem is None else problem
     scenarios = Scenarios() if scenarios is None else scenarios
@@ -79,6 +77,8 @@ def tune_schedule(
         raise ValueError("tune_schedule: tuner must be adam, lbfgs, cma or random")
     objective = Objective() if objective is None else objective
     stopping, run = stopping or Stopping(), run or _at.RunOptions()
+    if run.resume:
+        raise ValueError("tune_schedule: RunOptions.resume is not supported (start the run again)")
     param, dist = _param(problem, scenarios, search, knots, smooth)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     inner = param.inner
@@ -105,24 +105,14 @@ def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, con
         m, st = _sch.evaluate_schedule(hard, sched, heldout)
         return objective_value(objective, m, st, heldout_d.tv_ref)
 
-    rr = run_harness(
-        tuner.build(ctx),
-        ctx,
-        stopping,
-        z0,
-        heldout_loss,
-        out_dir=None if rd is None else rd.path,
-        meta=config,
-        progress=run.progress,
-        callback=run.callback,
-        label=f"tune {tuner.name} schedule K={param.k}",
-    )
+    label = f"tune {tuner.name} schedule K={param.k}"
+    rr = _at._harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, label)
     sched = param.to_schedule(jnp.asarray(rr.best_z))
     m_b, s_b = wmr_jax.evaluate(hard, param.inner.base, test)
     m_a, s_a = _sch.evaluate_schedule(hard, sched, test)
     tb, ta = dict(m_b, status=s_b), dict(m_a, status=s_a)
     mass = np.asarray(_sch.carried_mass(test), float)
-    rep = _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass)
+    rep = _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass, t0)
     rep["heldout_loss_default"] = heldout_loss(z0)
     rep["total_s"] = time.perf_counter() - t0
     result = ScheduleResult(sched, rep, tb, ta, mass, rr.history, None if rd is None else rd.path)
@@ -139,45 +129,31 @@ def class_edges(knots) -> np.ndarray:
     return np.linspace(lo, hi, max(len(kn), 4) + 1) if hi > lo else np.array([lo, lo + 1])
 
 
-def _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass):
+def _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass, t0):
+    """``tune``'s report.json (no stress report) with the schedule and the per-class
+    table of the test batch; gains_tuned is the schedule at the middle of its range."""
+    rep = _report.tune_report(
+        config,
+        problem,
+        scenarios,
+        method=tuner.name,
+        steps=steps,
+        rr=rr,
+        default=(param.inner.base, tb),
+        tuned=(_middle(sched), ta),
+        heldout_loss_default=None,
+        stress=None,
+        t_start=t0,
+    )
     key = "avg_path_err_mm"
-    edges = class_edges(param.knots)
-    rows = _sch.by_class(mass, edges, {"default": tb[key], "scheduled": ta[key]})
-    c = rr.counters
-    return {
-        "schema": 1,
-        "kind": "schedule",
-        "config": config,
-        "controller": problem.spec.controller,
-        "path": problem.path_name,
-        "td": problem.spec.td,
-        "t_final": problem.t_final,
-        "method": tuner.name,
-        "seed": scenarios.seed,
-        "steps": steps,
-        "steps_done": int(rr.history.shape[0]),
-        "stop_reason": rr.stop_reason,
-        "test_default": summarize(tb, tb["status"]),
-        "test_tuned": summarize(ta, ta["status"]),
-        "improvement": improvement((tb, tb["status"]), (ta, ta["status"])),
-        "by_class": [
-            {
-                "mass_kg": [lo, hi],
-                "n": n,
-                "default_mm": m["default"],
-                "scheduled_mm": m["scheduled"],
-            }
-            for lo, hi, n, m in rows
-        ],
-        "heldout_loss_tuned": rr.best_heldout,
-        "wall_clock_s": rr.elapsed_s,
-        "simulations": int(c["sims"]),
-        "gradient_evaluations": int(c["grads"]),
-        "schedule": _sch.schedule_dict(sched),
-        "gains_default": _report.gains_dict(param.inner.base),
-        "gains_tuned": _report.gains_dict(_middle(sched)),
-        "environment": environment(),
-    }
+    rows = _sch.by_class(mass, class_edges(param.knots), {"d": tb[key], "s": ta[key]})
+    rep["kind"] = "schedule"
+    rep["schedule"] = _sch.schedule_dict(sched)
+    rep["by_class"] = [
+        {"mass_kg": [lo, hi], "n": n, "default_mm": m["d"], "scheduled_mm": m["s"]}
+        for lo, hi, n, m in rows
+    ]
+    return rep
 
 
 def _middle(sched) -> wmr_jax.Gains:
