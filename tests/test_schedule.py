@@ -9,10 +9,12 @@ import pytest
 from helpers import run_cli
 
 import wmr_jax as W
+from tuning.scheduled import tune_schedule
 from tuning.tuners import Objective
 from tuning.tuners import schedule as S
 from tuning.tuners.objective import Data, z_loss
 from tuning.tuners.parameterize import Parameterization
+from tuning.tuners.scenarios import Scenarios
 
 
 def _schedule(k=4, seed=0):
@@ -110,6 +112,10 @@ def test_gradient_of_the_scheduled_loss_against_central_differences():
         np.testing.assert_allclose(dirs @ g, fd, rtol=1e-5, atol=1e-8 * np.abs(g).max())
 
 
+def _fixed_mass():
+    return Scenarios(distribution=W.Distribution(payload_mass=(5.0, 5.0)))
+
+
 @pytest.mark.parametrize(
     "call,text",
     [
@@ -122,10 +128,13 @@ def test_gradient_of_the_scheduled_loss_against_central_differences():
         (lambda: S.Scheduled(Parameterization(), (0.0, 1.0), smooth=-1.0), "smooth"),
         (lambda: S.schedule_from_dict({"knots_kg": [1.0, 0.0]}), "increasing"),
         (lambda: S.schedule_from_dict({"knots_kg": [0.0], "lam": [[1] * 4]}), "lam"),
+        (lambda: tune_schedule(knots=0), "K must be an integer >= 1"),
+        (lambda: tune_schedule(tuner="grid"), "adam, lbfgs, cma or random"),
+        (lambda: tune_schedule(None, _fixed_mass(), knots=3), "[5, 5] kg is empty"),
     ],
 )
 def test_bad_schedules_are_refused_naming_the_problem(call, text):
-    with pytest.raises(ValueError, match=None) as e:
+    with pytest.raises(ValueError) as e:
         call()
     assert text in str(e.value)
 

@@ -48,9 +48,10 @@ class ScheduleResult(NamedTuple):
 
 def _param(problem, scenarios, search, knots, smooth):
     dist = scenarios.resolve(problem.t_final)
+    _at._dists.check_delay(dist, problem.spec.td, "the distribution's delay")
     kn = _sch.knots_for(dist.payload_mass, knots)
     inner = (search or _at.Search()).parameterization(problem.spec.controller)
-    return _sch.Scheduled(inner, tuple(kn), smooth), dist
+    return _sch.Scheduled(inner, tuple(kn), smooth)
 
 
 def tune_schedule(
@@ -71,6 +72,8 @@ def tune_schedule(
     it cannot resume). Tuners: adam, lbfgs, cma, random (not grid)."""
     t_start = time.perf_counter()
     problem = wmr_jax.Problem.build(sat="hard") if problem is None else problem
+    if not isinstance(problem, wmr_jax.Problem):
+        raise ValueError(f"problem must be a wmr_jax.Problem, got {type(problem).__name__}")
     scenarios = Scenarios() if scenarios is None else scenarios
     tuner = get_tuner(tuner) if isinstance(tuner, str) else tuner
     if type(tuner) not in TUNERS.values() or tuner.name == "grid":
@@ -79,7 +82,8 @@ def tune_schedule(
     stopping, run = stopping or Stopping(), run or _at.RunOptions()
     if run.resume:
         raise ValueError("tune_schedule: RunOptions.resume is not supported (start the run again)")
-    param, dist = _param(problem, scenarios, search, knots, smooth)
+    param = _param(problem, scenarios, search, knots, smooth)
+    _at._memory.check_tune(problem, scenarios, tuner)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     inner = param.inner
     config = _at._config(problem, scenarios, tuner, objective, inner, stopping, steps)
