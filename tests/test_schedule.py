@@ -30,24 +30,25 @@ def _schedule(k=4, seed=0):
 
 def test_gains_at_is_exact_at_knots_and_linear_in_log_gain_between():
     sch = _schedule(4)
+    at_ = jax.jit(S.gains_at)  # one program per mass shape (eagerly: one per operation)
     kn = np.asarray(sch.knots)
     np.testing.assert_array_equal(kn, [0.0, 4.0, 8.0, 12.0])
-    at = S.gains_at(sch, jnp.asarray(kn))  # (4, 5) leaves: the knots themselves
+    at = at_(sch, jnp.asarray(kn))  # (4, 5) leaves: the knots themselves
     for f in W.Gains._fields:
         np.testing.assert_array_equal(np.asarray(getattr(at, f)), np.asarray(getattr(sch.gains, f)))
     # between knots 1 and 2 (4 and 8 kg): log g linear in the mass
     m = jnp.asarray([4.0, 5.0, 6.0, 7.5, 8.0])
-    lam = np.log(np.asarray(S.gains_at(sch, m).lam))
+    lam = np.log(np.asarray(at_(sch, m).lam))
     lo, hi = np.log(np.asarray(sch.gains.lam)[1]), np.log(np.asarray(sch.gains.lam)[2])
     t = ((np.asarray(m) - 4.0) / 4.0)[:, None]
     np.testing.assert_allclose(lam, (1 - t) * lo + t * hi, rtol=1e-5, atol=1e-6)
     assert not np.allclose(lo, hi)  # the interval is not flat: the check means something
     # outside the range: held at the end knots; an untuned (constant) leaf stays exact
-    out = S.gains_at(sch, jnp.asarray([-1.0, 20.0]))
+    out = at_(sch, jnp.asarray([-1.0, 20.0]))
     np.testing.assert_array_equal(np.asarray(out.eps)[0], np.asarray(sch.gains.eps)[0])
     np.testing.assert_array_equal(np.asarray(out.eps)[1], np.asarray(sch.gains.eps)[3])
     w = np.asarray(sch.gains.w)
-    np.testing.assert_array_equal(np.asarray(S.gains_at(sch, m).w), np.broadcast_to(w[0], (5, 5)))
+    np.testing.assert_array_equal(np.asarray(at_(sch, m).w), np.broadcast_to(w[0], (5, 5)))
 
 
 def test_k1_is_fixed_gains_at_every_mass():
