@@ -51,6 +51,20 @@ def test_gains_at_is_exact_at_knots_and_linear_in_log_gain_between():
     np.testing.assert_array_equal(np.asarray(at_(sch, m).w), np.broadcast_to(w[0], (5, 5)))
 
 
+def test_gains_at_derivatives_at_equal_knots():
+    """Every knot starts at the same gains: the derivative of the interpolated gain at
+    fraction t of an interval is (1 - t) on its lower knot and t on its upper one."""
+    g = W.gains()
+    lam = jnp.tile(jnp.asarray(g.lam)[None], (3, 1))
+
+    def f(lam):
+        gains = W.Gains(lam, *(jnp.tile(jnp.asarray(x)[None], (3, 1)) for x in g[1:]))
+        return S.gains_at(S.GainSchedule(jnp.asarray([0.0, 6.0, 12.0]), gains), 7.5).lam[0]
+
+    d = np.asarray(jax.jit(jax.grad(f))(lam))[:, 0]
+    np.testing.assert_allclose(d, [0.0, 0.75, 0.25], rtol=1e-5, atol=1e-7)
+
+
 def test_k1_is_fixed_gains_at_every_mass():
     g = W.gains()
     sch = S.GainSchedule(

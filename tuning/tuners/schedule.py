@@ -77,12 +77,13 @@ def carried_mass(batch: Batch) -> jax.Array:
 
 
 def _interp(a, b, t):
-    """Geometric interpolation of positive leaves a, b at t in [0, 1]: a at t = 0 and b at
-    t = 1 exactly, a where a == b."""
-    same = (a == b) | (a <= 0)
-    sa, sb = jnp.where(same, 1.0, a), jnp.where(same, 1.0, b)
-    geo = sa * (sb / sa) ** t
-    return jnp.where(same | (t <= 0), a, jnp.where(t >= 1, b, geo))
+    """Geometric interpolation of leaves a, b at t in [0, 1]: a at t = 0 and b at t = 1
+    exactly; linear where either is not positive (an untuned zero stays zero). Its
+    derivatives are those of a^(1-t) b^t also where a == b (every knot starts equal)."""
+    pos = (a > 0) & (b > 0)
+    sa, sb = jnp.where(pos, a, 1.0), jnp.where(pos, b, 1.0)
+    mid = jnp.where(pos, sa * (sb / sa) ** t, (1.0 - t) * a + t * b)
+    return jnp.where(t <= 0, a, jnp.where(t >= 1, b, mid))
 
 
 def gains_at(schedule: GainSchedule, mass) -> Gains:
