@@ -212,3 +212,11 @@ def test_export_refuses_a_schedule(tmp_path, capsys):
     np.testing.assert_allclose(np.asarray(back.gains.lam), np.asarray(sch.gains.lam), rtol=1e-6)
     rc, out, err = run_cli(["export", "--gains", str(path), "--format", "c"], capsys)
     assert rc == 2 and "scheduled on the payload mass" in err, err
+
+
+def test_report_classes_span_the_distribution_range():
+    from tuning.scheduled import class_edges
+
+    np.testing.assert_array_equal(class_edges((2.0, 10.0), 1), [2.0, 4.0, 6.0, 8.0, 10.0])
+    assert len(class_edges((0.0, 12.0), 10)) == 11
+    np.testing.assert_array_equal(class_edges((5.0, 5.0), 1), [5.0, 6.0])

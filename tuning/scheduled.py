@@ -125,12 +125,11 @@ def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, con
     return result
 
 
-def class_edges(knots) -> np.ndarray:
-    """Payload classes for the report: K classes of equal width over the knots' range
-    (K = 1: one class; 4 classes when K < 4, so K = 1 is compared per class too)."""
-    kn = np.asarray(knots, float)
-    lo, hi = (kn[0], kn[-1]) if len(kn) > 1 else (0.0, 2 * kn[0])
-    return np.linspace(lo, hi, max(len(kn), 4) + 1) if hi > lo else np.array([lo, lo + 1])
+def class_edges(mass_range, k: int) -> np.ndarray:
+    """Payload classes for the report: max(K, 4) classes of equal width over the
+    distribution's payload mass range (one class when the range is a single mass)."""
+    lo, hi = (float(x) for x in mass_range)
+    return np.linspace(lo, hi, max(k, 4) + 1) if hi > lo else np.array([lo, lo + 1.0])
 
 
 def _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass, t0):
@@ -150,7 +149,8 @@ def _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb,
         t_start=t0,
     )
     key = "avg_path_err_mm"
-    rows = _sch.by_class(mass, class_edges(param.knots), {"d": tb[key], "s": ta[key]})
+    edges = class_edges(scenarios.resolve(problem.t_final).payload_mass, param.k)
+    rows = _sch.by_class(mass, edges, {"d": tb[key], "s": ta[key]})
     rep["kind"] = "schedule"
     rep["schedule"] = _sch.schedule_dict(sched)
     rep["by_class"] = [
