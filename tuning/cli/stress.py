@@ -85,7 +85,6 @@ def add_parser(sub):
 
 def run(args) -> int:
     from tuning.autotune import Scenarios
-    from tuning.store.files import jsonable, write_json
     from tuning.studies import stress
 
     if args.engine == "mujoco":
@@ -117,14 +116,22 @@ def run(args) -> int:
         return _mujoco(args, problem, {"default": base, "tuned": g}, test, grid)
     rep = stress.run(problem, {"default": base, "tuned": g}, test, grid)
     if args.out is not None:
-        write_json(os.path.join(args.out, "stress.json"), rep)
         save_png(stress.plot(rep), os.path.join(args.out, "stress.png"), dpi=100)
+    return _emit(args, rep, stress.table, "stress.json", " and stress.png")
+
+
+def _emit(args, rep: dict, table, name: str, also: str = "") -> int:
+    """A stress report: DIR/``name`` with --out, then one JSON object or the table."""
+    from tuning.store.files import jsonable, write_json
+
+    if args.out is not None:
+        write_json(os.path.join(args.out, name), rep)
     if args.json:
         print(json.dumps(jsonable(rep), allow_nan=False))
     else:
-        print(stress.table(rep))
+        print(table(rep))
         if args.out is not None:
-            print(f"wrote {os.path.join(args.out, 'stress.json')} and stress.png")
+            print(f"wrote {os.path.join(args.out, name)}{also}")
     return 0
 
 
@@ -142,7 +149,6 @@ def need_mujoco() -> None:
 def _mujoco(args, problem, gains: dict, test, grid) -> int:
     """The MuJoCo check (tuning/studies/mujoco_check.py) with the gains file's torque limit
     (limits.torque_max) on both engines."""
-    from tuning.store.files import jsonable, write_json
     from tuning.studies import mujoco_check
     from wmr_jax.io import load_gains_file
     from wmr_jax.io.export import _torque_max
@@ -150,12 +156,4 @@ def _mujoco(args, problem, gains: dict, test, grid) -> int:
     meta = {} if args.gains in (None, "default") else load_gains_file(args.gains)[1]
     test = mujoco_check.with_torque_limit(test, _torque_max(meta, None))
     rep = mujoco_check.run(problem, gains, test, grid)
-    if args.out is not None:
-        write_json(os.path.join(args.out, "stress_mujoco.json"), rep)
-    if args.json:
-        print(json.dumps(jsonable(rep), allow_nan=False))
-    else:
-        print(mujoco_check.table(rep))
-        if args.out is not None:
-            print(f"wrote {os.path.join(args.out, 'stress_mujoco.json')}")
-    return 0
+    return _emit(args, rep, mujoco_check.table, "stress_mujoco.json")
