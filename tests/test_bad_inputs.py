@@ -622,7 +622,15 @@ def _toml(v):
     raise TypeError(v)
 
 
-MISSING = object()  # "delete this key"
+class _Missing:
+    """The "delete this key" marker (a fixed repr: test ids must be the same in every
+    pytest-xdist worker)."""
+
+    def __repr__(self):
+        return "MISSING"
+
+
+MISSING = _Missing()
 NAN, INF = float("nan"), float("inf")
 
 
