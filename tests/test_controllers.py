@@ -167,7 +167,7 @@ def test_weighted_allocation_is_exact_when_target_is_reachable():
 @pytest.mark.parametrize("alloc", ["weighted", "literal"])
 def test_smc_step_equals_eq24_by_hand(sat, alloc):
     rng = np.random.default_rng(2)
-    nominal = P().replace(K_y=0.4)  # exercise the lateral first moment too
+    nominal = P()._replace(K_y=0.4)  # exercise the lateral first moment too
     p = _np_params(nominal)
     ctrl = C.make("smc", nominal, 0.1, sat=sat, alloc=alloc)
     for _ in range(3):

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.usefixtures("x64")
 
 
 def _params(Ky=0.0):
-    return W.RobotParams.drishti().replace(K_y=Ky)
+    return W.RobotParams.drishti()._replace(K_y=Ky)
 
 
 def _random_states(n, seed=0):
@@ -250,7 +250,7 @@ def test_pure_spin_analytic():
     """Opposite torques, COM on the axle (m x_G = 0): the axle midpoint stays put,
     phi'' = 2 r tau / (b (h11 - h12)) and P circles Q at radius d."""
     base = _params()
-    p = base.replace(K=base.m * base.d)  # x_G = 0
+    p = base._replace(K=base.m * base.d)  # x_G = 0
     tau, n, dt = 1.5, 100, 0.02
     res = W.simulate_open_loop(p, jnp.tile(jnp.asarray([[tau, -tau]]), (n, 1)), dt, substeps=2)
     h11, h12, _ = D.reduced_inertia(p)
@@ -305,10 +305,10 @@ def test_payload_parallel_axis_matches_from_com():
 
 def test_params_validation_names_field():
     with pytest.raises(ValueError, match="RobotParams.m"):
-        W.RobotParams.drishti().replace(m=-1.0)
+        W.RobotParams.drishti()._replace(m=-1.0)
     with pytest.raises(ValueError, match="RobotParams.r"):
-        W.RobotParams.drishti().replace(r=0.0)
+        W.RobotParams.drishti()._replace(r=0.0)
     with pytest.raises(ValueError, match="RobotParams.Iw"):
-        W.RobotParams.drishti().replace(Iw=float("nan"))
+        W.RobotParams.drishti()._replace(Iw=float("nan"))
     with pytest.raises(ValueError, match=r"m\*I"):
-        W.RobotParams.drishti().replace(K=100.0)
+        W.RobotParams.drishti()._replace(K=100.0)

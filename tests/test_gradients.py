@@ -47,7 +47,7 @@ def _setup(remat=True):
             px=base.payload.px.at[0].set(theta[21]),
             t_off=base.payload.t_off.at[0].set(jnp.inf),
         )
-        plant = nom.replace(r=theta[22])
+        plant = nom._replace(r=theta[22])
         r = W.closed_loop(
             W.Problem.from_reference(ref, nom, spec), plant, g, base._replace(payload=pl)
         )

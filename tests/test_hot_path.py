@@ -64,7 +64,7 @@ def _events(rng):
 
 def _params(rng):
     p = W.RobotParams.drishti()
-    return p.replace(
+    return p._replace(
         m=p.m * rng.uniform(0.8, 1.2),
         I=p.I * rng.uniform(0.8, 1.2),
         K=p.K + rng.uniform(-0.5, 0.5),

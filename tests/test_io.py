@@ -106,7 +106,7 @@ def test_api_refuses_booleans_as_numbers():
     with pytest.raises(ValueError, match="gains.psi.*boolean"):
         W.gains(psi=[0.5, 0.5, True, 0.5, 0.5])
     with pytest.raises(ValueError, match="RobotParams.m.*boolean"):
-        W.RobotParams.drishti().replace(m=True)
+        W.RobotParams.drishti()._replace(m=True)
 
 
 def test_impossible_horizons_are_refused_before_any_work():

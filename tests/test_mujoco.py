@@ -44,7 +44,7 @@ def _mass_properties(m):
 
 @pytest.mark.parametrize("robot", ["drishti", "lateral"])
 def test_the_mjcf_is_the_robot(robot):
-    p = P if robot == "drishti" else P.replace(K_y=0.4, K=3.0, I=2.9)
+    p = P if robot == "drishti" else P._replace(K_y=0.4, K=3.0, I=2.9)
     m = mujoco.MjModel.from_xml_string(to_mjcf(p, torque_max=7.5))
     total, g, d, q = _mass_properties(m)
     assert total == pytest.approx(float(p.m), rel=1e-12)

@@ -160,7 +160,7 @@ def test_csv_sampled_from_the_circle_reproduces_the_circle(tmp_path):
 
 @pytest.mark.parametrize("d", [0.10, 0.0])
 def test_csv_path_is_constraint_consistent_with_exact_derivatives(d):
-    p = P().replace(d=d)
+    p = P()._replace(d=d)
     path = paths.from_csv(os.path.join(EXAMPLES, "path_s_curve.csv"), params=p)
     assert path.name == "path_s_curve" and path.t_final == 45.0
     td = 0.05

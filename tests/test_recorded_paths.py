@@ -104,7 +104,7 @@ def test_yaw_column_checked_against_the_model_heading(tmp_path, d):
     """t,x,y,yaw is accepted when yaw is the heading the path gives the robot, and refused
     (at the first sample off by more than YAW_TOL_DEG) when it is not."""
     R, w = 1.5, 0.25
-    robot = RobotParams.drishti().replace(d=d)
+    robot = RobotParams.drishti()._replace(d=d)
     t = np.arange(0.0, 20.01, 0.25)
     x, y = R * np.cos(w * t), R * np.sin(w * t)
     yaw = w * t + math.pi / 2 - math.asin(d / R)  # the axle's heading on the circle (docs §7)

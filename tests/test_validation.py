@@ -46,7 +46,7 @@ API_CASES = [
     ("params.K too big (M not PD)", lambda: rp(K=20.0), "m*I must exceed K**2"),
     ("params.m not a number", lambda: rp(m="heavy"), "RobotParams.m"),
     ("params.K None", lambda: rp(K=None), "RobotParams.K"),
-    ("nominal params bad", lambda: sim(nominal=P.replace(I=-2.0)), "RobotParams.I"),
+    ("nominal params bad", lambda: sim(nominal=P._replace(I=-2.0)), "RobotParams.I"),
     ("gains.lam shape (4,)", lambda: W.gains(lam=[1.0, 2.0, 3.0, 4.0]), "gains.lam"),
     ("gains.psi shape (2, 3, 5)", lambda: W.gains(psi=np.ones((2, 3, 5), np.float32)), "gains.psi"),
     ("gains.eps zero", lambda: W.gains(eps=0.0), "gains.eps"),

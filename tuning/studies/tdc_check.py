@@ -68,7 +68,7 @@ def nominal_params(mass: float | None = None) -> wmr_jax.RobotParams:
         return base
     check_number("nominal mass", mass, positive=True, noun="number of kg")
     s = float(mass) / NOMINAL_MASS
-    return base.replace(m=base.m * s, K=base.K * s, I=base.I * s)
+    return base._replace(m=base.m * s, K=base.K * s, I=base.I * s)
 
 
 # ------------------------------------------------------------------------------ (27)

@@ -348,7 +348,7 @@ def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:
         px=pl.px.at[..., 0:2].add(px),
         py=pl.py.at[..., 0].add(py).at[..., 1].add(-py),
     )
-    return Batch(params.replace(r=params.r + r), scen._replace(payload=pl))
+    return Batch(params._replace(r=params.r + r), scen._replace(payload=pl))
 
 
 PRESETS = ("paper", "experiment", "none")

@@ -1,4 +1,4 @@
-"""Robot parameters (eq. (9)): a frozen pytree with eager validation.
+"""Robot parameters (eq. (9)): a NamedTuple pytree with eager validation.
 
 Coordinates q = (x_c, y_c, phi, theta_r, theta_l); (x_c, y_c) is a fixed body point P at
 distance ``d`` ahead of the axle midpoint Q along the body x-axis (the tracked point).
@@ -13,7 +13,7 @@ off the body x-axis makes K_y non-zero; the paper's model has no such term.
 
 from __future__ import annotations
 
-import dataclasses
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -35,8 +35,31 @@ BOUNDS = {
 }
 
 
-@dataclasses.dataclass(frozen=True)
-class RobotParams:
+class _Fields(NamedTuple):
+    m: jax.Array
+    K: jax.Array
+    I: jax.Array
+    Iw: jax.Array
+    d: jax.Array
+    b: jax.Array
+    r: jax.Array
+    K_y: jax.Array = 0.0
+
+
+def _is_data(x) -> bool:
+    """A user's input or an array (converted and checked), not a placeholder that JAX
+    unflattens a tree with (object(), None, a dtype, a ShapeDtypeStruct, ...)."""
+    return isinstance(x, (int, float, complex, str, bytes, list, np.ndarray, np.generic, jax.Array))
+
+
+def _checked(cls, vals) -> "RobotParams":
+    """The fields converted to the working float dtype (``as_float``: ValueError naming a
+    field that is not numbers) and, when concrete, validated."""
+    vals = tuple(as_float(v, f"RobotParams.{f}") for f, v in zip(_FIELDS, vals, strict=True))
+    return _Fields.__new__(cls, *vals).validate()
+
+
+class RobotParams(_Fields):
     """Rigid-body parameters of the differential-drive WMR (SI units).
 
     m   total mass [kg] (chassis, wheels, rotors)
@@ -47,21 +70,26 @@ class RobotParams:
     b   axle length (wheel separation) [m]
     r   wheel radius [m]
     K_y lateral first moment, K_y = -m g_y [kg m]; 0 for a laterally centred robot
+
+    A NamedTuple pytree. Constructed with any field that is not a JAX array (Python or
+    numpy numbers), the fields are converted to the working float dtype and validated
+    (``validate``; traced fields are converted, not checked). A tree whose fields are all
+    JAX arrays or placeholders (object(), None, ShapeDtypeStruct) is kept as is: that is
+    how JAX rebuilds the pytree (the outputs of jit/vmap/grad, ``tree_map``; a gradient or
+    ``zeros_like`` is no robot), as the former custom unflatten did; ``validate()`` checks
+    it on demand. ``_replace`` always converts and validates.
     """
 
-    m: jax.Array
-    K: jax.Array
-    I: jax.Array
-    Iw: jax.Array
-    d: jax.Array
-    b: jax.Array
-    r: jax.Array
-    K_y: jax.Array = 0.0
+    __slots__ = ()
 
-    def __post_init__(self):
-        for f in _FIELDS:
-            object.__setattr__(self, f, as_float(getattr(self, f), f"RobotParams.{f}"))
-        self.validate()
+    def __new__(cls, m, K, I, Iw, d, b, r, K_y=0.0):  # noqa: E741 - the paper's symbol
+        vals = (m, K, I, Iw, d, b, r, K_y)
+        if all(isinstance(v, jax.Array) or not _is_data(v) for v in vals):
+            return super().__new__(cls, *vals)  # rebuilt by JAX (or traced): as is
+        return _checked(cls, vals)
+
+    def _replace(self, **kw) -> "RobotParams":
+        return _checked(type(self), tuple(super()._replace(**kw)))
 
     # -- validation -------------------------------------------------------------------
     def validate(self) -> "RobotParams":
@@ -102,9 +130,6 @@ class RobotParams:
     def mx(self):
         """First moment of mass about Q along the body x-axis: m x_G = m d - K."""
         return self.m * self.d - self.K
-
-    def replace(self, **kw) -> "RobotParams":
-        return dataclasses.replace(self, **kw)
 
     @classmethod
     def from_com(cls, *, m, x_com, y_com=0.0, I_com, Iw, d, b, r) -> "RobotParams":
@@ -174,17 +199,3 @@ class RobotParams:
             b=0.414,
             r=0.096,
         )
-
-
-def _flatten(p: RobotParams):
-    return tuple(getattr(p, f) for f in _FIELDS), None
-
-
-def _unflatten(_, children) -> RobotParams:
-    obj = object.__new__(RobotParams)
-    for f, c in zip(_FIELDS, children, strict=False):
-        object.__setattr__(obj, f, c)
-    return obj
-
-
-jax.tree_util.register_pytree_node(RobotParams, _flatten, _unflatten)
