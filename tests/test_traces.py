@@ -79,3 +79,23 @@ def test_evaluate_through_a_stored_trace_is_bit_for_bit(store):
     np.testing.assert_array_equal(s0, s1)
     for k in m0:
         np.testing.assert_array_equal(m0[k], m1[k], err_msg=k)
+
+
+def test_static_nodes_round_trip_as_data():
+    """The static NamedTuples of a pytree (register_static: Spec, Label) are leafless nodes
+    whose values are in the treedef: stored as data and read back as the same treedef."""
+    import json
+
+    prob = wmr_jax.Problem.build("circle", "smctd", t_final=1.0, sat="hard")
+    prob = prob.with_spec(slots=(1, 0, 2))  # a tuple inside a static value
+    t = jax.tree_util.tree_structure((prob, wmr_jax.gains()))
+    back = traces.data_to_tree(json.loads(json.dumps(traces.tree_to_data(t))))
+    assert back == t and "Spec[" in repr(back)
+    assert jax.tree_util.tree_leaves(prob.spec) == []
+    other = jax.tree_util.tree_structure(prob.with_spec(sat="smooth"))
+    assert other != jax.tree_util.tree_structure(prob)  # the static values key the tree
+
+
+def test_a_stored_tree_of_an_unknown_type_is_refused():
+    with pytest.raises(ValueError, match="unknown type"):
+        traces.data_to_tree(["wmr_jax.simulation.problem:Gone", None, []])

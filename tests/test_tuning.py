@@ -160,9 +160,7 @@ def test_nonfinite_gradient_never_reaches_parameters():
     assert not np.allclose(z1, np.asarray(z0))
     # poison the reference: the loss and gradient are NaN; the step must not apply them
     ref = prob.ref._replace(qdd=prob.ref.qdd * jnp.nan)
-    import dataclasses
-
-    mb = Adam().build(ctx._replace(problem=dataclasses.replace(prob, ref=ref)))
+    mb = Adam().build(ctx._replace(problem=prob._replace(ref=ref)))
     state2, info2 = mb.step(state, 1)
     assert info2.nonfinite == 1 and math.isnan(info2.train)
     z2 = np.asarray(state2[0])

@@ -111,8 +111,8 @@ def apply(stress: Stress, problem: Problem, gains: Gains, batch: Batch):
 
     if stress.nominal_scale != 1.0:
         n, s = problem.nominal, stress.nominal_scale
-        problem = dataclasses.replace(
-            problem, nominal=n._replace(m=scaled(n.m, s), K=scaled(n.K, s), I=scaled(n.I, s))
+        problem = problem._replace(
+            nominal=n._replace(m=scaled(n.m, s), K=scaled(n.K, s), I=scaled(n.I, s))
         )
     if stress.gains_scale != 1.0:
         k = stress.gains_scale

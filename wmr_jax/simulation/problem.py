@@ -5,14 +5,16 @@ options (``Spec``), the controller's nominal model and the initial state. The tr
 and scenarios are a ``scenario.Batch``; ``wmr_jax.closed_loop(problem, plant, gains,
 scenario)`` is the closed loop of one of them.
 
-``Problem`` is a pytree whose static fields (``spec``, ``size_m``, ``path_name``) are part
-of the compilation key, so a plain ``jax.jit`` caches correctly across problems.
+``Problem`` is a NamedTuple pytree whose static fields, ``spec`` (a ``Spec``) and
+``label`` (a ``Label``: ``size_m``, ``path_name``), are NamedTuples registered with
+``jax.tree_util.register_static``: leafless nodes whose values are part of the
+compilation key, so a plain ``jax.jit`` caches correctly across problems.
 ``Problem.build`` is the one validation path of every entry point.
 """
 
 from __future__ import annotations
 
-import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -43,8 +45,17 @@ def check_horizon(td: float, t_final: float) -> int:
     return int(round(ratio))
 
 
-@dataclasses.dataclass(frozen=True)
-class Problem:
+class Label(NamedTuple):
+    """The path's size and name (static, for reports: Table II percentages)."""
+
+    size_m: float = 1.0  # the path's size [m]
+    path_name: str = ""
+
+
+jax.tree_util.register_static(Label)
+
+
+class Problem(NamedTuple):
     """What is simulated: reference, controller spec, nominal model, initial state."""
 
     ref: Reference  # the reference sampled at the controller instants
@@ -54,8 +65,7 @@ class Problem:
     div_bound: jax.Array  # [m] a run whose path error exceeds this has diverged
     metrics_from: jax.Array  # [s] metrics count samples from this time on
     spec: Spec = Spec()  # static: controller, sat, alloc, td, substeps, save
-    size_m: float = 1.0  # static: the path's size (Table II percentages)
-    path_name: str = ""  # static: for reports
+    label: Label = Label()  # static: the path's size and name
 
     @classmethod
     def from_reference(
@@ -87,9 +97,18 @@ class Problem:
             jnp.asarray(div_bound, dt),
             jnp.asarray(metrics_from, dt),
             spec,
-            size_m,
-            path_name,
+            Label(size_m, path_name),
         )
+
+    @property
+    def size_m(self) -> float:
+        """The path's size [m] (static; Table II percentages)."""
+        return self.label.size_m
+
+    @property
+    def path_name(self) -> str:
+        """The path's name (static; for reports)."""
+        return self.label.path_name
 
     @property
     def t_final(self) -> float:
@@ -101,7 +120,7 @@ class Problem:
 
     def with_spec(self, **fields) -> "Problem":
         """The same problem with some ``Spec`` fields replaced (e.g. sat='hard')."""
-        return dataclasses.replace(self, spec=self.spec._replace(**fields))
+        return self._replace(spec=self.spec._replace(**fields))
 
     def for_batch(self, batch: Batch, *, actuator: bool | None = None) -> "Problem":
         """The problem with the model flags (sensor noise, actuator) decided from a concrete
@@ -141,13 +160,6 @@ def _cover(have, need) -> tuple:
     if have is None:
         return need
     return tuple(max(x, y) for x, y in zip(check_slots(have), need, strict=True))
-
-
-jax.tree_util.register_dataclass(
-    Problem,
-    data_fields=["ref", "nominal", "q0", "eta0", "div_bound", "metrics_from"],
-    meta_fields=["spec", "size_m", "path_name"],
-)
 
 
 def build(

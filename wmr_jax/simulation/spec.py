@@ -16,7 +16,8 @@ from wmr_jax.model.scenario import ALL_SLOTS, Scenario, active_slots
 
 
 class Spec(NamedTuple):
-    """Static description of the closed loop (hashable: part of the compilation key).
+    """Static description of the closed loop (hashable: part of the compilation key; a
+    pytree node with no leaves, ``jax.tree_util.register_static``).
 
     Model flags (static): ``noise`` (the sensing path: noise draws and quantisation of
     ``scenario.sensing``) and ``actuator`` (input delay, torque lag, rate limit of
@@ -65,6 +66,9 @@ class Spec(NamedTuple):
             actuator=is_active(scenario.actuator),
             slots=active_slots(scenario),
         )
+
+
+jax.tree_util.register_static(Spec)  # a leafless pytree node: its value is in the treedef
 
 
 def _flag(value, part, present, field, flag):

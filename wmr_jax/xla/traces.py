@@ -224,12 +224,18 @@ def tree_to_data(t):
 
 def data_to_tree(d):
     """The PyTreeDef of ``tree_to_data``'s data (ValueError/TypeError if it is not one; a
-    node type must be a registered pytree or a NamedTuple, else JAX's RuntimeError)."""
+    node type must be a registered pytree or a NamedTuple, else JAX's RuntimeError). A
+    leafless node whose aux data is a value of its type is a static node
+    (``jax.tree_util.register_static``, e.g. ``Spec``): rebuilt from that value."""
     if d == "*":
         return jax.tree_util.tree_structure(0)
     typ, aux, children = d
     kids = [data_to_tree(c) for c in children]
     nd = (_type_of(typ), _data_to_aux(aux))
+    if not kids and isinstance(nd[1], nd[0]):  # a static node (register_static): its value
+        t = jax.tree_util.tree_structure(nd[1])  # (a NamedTuple type would make a tuple node)
+        if t.node_data() == nd:
+            return t
     return jax.tree_util.PyTreeDef.from_node_data_and_children(
         jax.tree_util.default_registry, nd, kids
     )
