@@ -96,7 +96,7 @@ def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dic
             "robot": robot_record(scenarios.robot),
         },
         "tuner": {"name": tuner.name, **dataclasses.asdict(tuner)},
-        "objective": dataclasses.asdict(objective),
+        "objective": objective._asdict(),
         "search": {
             "init": _report.gains_dict(param.base),
             "bounds": [list(b) for b in param.bounds],

@@ -362,7 +362,7 @@ def run(args) -> int:
             cfg["problem"],
             cfg["scenarios"],
             search=cfg["search"],
-            objective=dataclasses.replace(cfg["objective"], tv_budget=None),
+            objective=cfg["objective"]._replace(tv_budget=None),
             out=args.out,
             fmt=args.plot_format,
         )

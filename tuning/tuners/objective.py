@@ -14,13 +14,13 @@ one. The same
 ``Objective.__call__`` scores traced results (training) and evaluated numpy metrics
 (held-out), so there is one loss.
 
-``Objective`` is a pytree with only static fields: pass it to ``jax.jit``-ed functions
-like any argument; equal objectives share a compiled function.
+``Objective`` is a static pytree (a NamedTuple registered with
+``jax.tree_util.register_static``: no leaves): pass it to ``jax.jit``-ed functions like
+any argument; equal objectives share a compiled function.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import NamedTuple
 
@@ -39,10 +39,7 @@ def _check_weight(name, v):
         raise ValueError(f"Objective.{name} must be a non-negative number, got {v!r}")
 
 
-@dataclasses.dataclass(frozen=True)
-class Objective:
-    """What the tuner minimises (all fields static)."""
-
+class _Fields(NamedTuple):
     metric: str = "avg"  # per-scenario path error: 'avg' | 'rms' | 'max'
     reduce: str = "mean"  # over scenarios: 'mean' | 'max' | 'cvar'
     cvar_alpha: float = 0.2  # worst fraction averaged by 'cvar'
@@ -53,27 +50,42 @@ class Objective:
     # x the reference (default) gains' mean TV on it
     budget_weight: float = 1000.0  # mm per unit of squared relative excess over the budget
 
-    def __post_init__(self):
-        if self.metric not in METRICS:
-            raise ValueError(
-                f"Objective.metric: unknown {self.metric!r}; choose from {', '.join(METRICS)}"
-            )
-        if self.reduce not in REDUCTIONS:
-            raise ValueError(
-                f"Objective.reduce: unknown {self.reduce!r}; choose from {', '.join(REDUCTIONS)}"
-            )
-        a = self.cvar_alpha
-        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 1.0:
-            raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
-        for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight"):
-            _check_weight(n, getattr(self, n))
-        b = self.tv_budget
-        if b is not None and (
-            isinstance(b, bool)
-            or not isinstance(b, (int, float))
-            or not (math.isfinite(b) and b > 0)
-        ):
-            raise ValueError(f"Objective.tv_budget must be a positive ratio or None, got {b!r}")
+
+def _validate(o: _Fields) -> None:
+    if o.metric not in METRICS:
+        raise ValueError(
+            f"Objective.metric: unknown {o.metric!r}; choose from {', '.join(METRICS)}"
+        )
+    if o.reduce not in REDUCTIONS:
+        raise ValueError(
+            f"Objective.reduce: unknown {o.reduce!r}; choose from {', '.join(REDUCTIONS)}"
+        )
+    a = o.cvar_alpha
+    if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 1.0:
+        raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
+    for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight"):
+        _check_weight(n, getattr(o, n))
+    b = o.tv_budget
+    if b is not None and (
+        isinstance(b, bool) or not isinstance(b, (int, float)) or not (math.isfinite(b) and b > 0)
+    ):
+        raise ValueError(f"Objective.tv_budget must be a positive ratio or None, got {b!r}")
+
+
+class Objective(_Fields):
+    """What the tuner minimises: a NamedTuple of static values (``register_static``: a
+    leafless pytree node, its value part of the compilation key). Constructing it (or
+    ``_replace``) validates the fields."""
+
+    __slots__ = ()
+
+    def __new__(cls, *args, **kw):
+        self = super().__new__(cls, *args, **kw)
+        _validate(self)
+        return self
+
+    def _replace(self, **kw) -> "Objective":
+        return type(self)(**{**self._asdict(), **kw})
 
     def per_scenario(self, metrics: dict, status):
         """e_s plus the divergence penalty, (S,)."""
@@ -110,9 +122,7 @@ class Objective:
         return out
 
 
-jax.tree_util.register_dataclass(
-    Objective, data_fields=[], meta_fields=[f.name for f in dataclasses.fields(Objective)]
-)
+jax.tree_util.register_static(Objective)
 
 
 class Data(NamedTuple):

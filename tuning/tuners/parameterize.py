@@ -15,7 +15,6 @@ phi and wheel-angle weights relative to them are free.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import NamedTuple
 
@@ -78,29 +77,57 @@ def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
     return Bounds(**b).validate()
 
 
-@dataclasses.dataclass(frozen=True)
-class Parameterization:
-    """Which gains are tuned, their bounds, and the fixed values of the rest.
-
-    ``base`` supplies every gain that is not tuned (TDC's psi, and w unless ``tune_w``).
-    A pytree: ``base`` is data, the rest static (part of the compilation key)."""
+class Layout(NamedTuple):
+    """The static part of a ``Parameterization`` (a leafless pytree node,
+    ``register_static``: part of the compilation key)."""
 
     controller: str = "smctd"
     tune_w: bool = False
     bounds: Bounds = Bounds()
-    base: Gains | None = None
 
-    def __post_init__(self):
-        if not isinstance(self.controller, str):
-            raise ValueError(f"controller must be a name, got {self.controller!r}")
-        if self.controller not in wmr_jax.controllers.CONTROLLERS:
+
+jax.tree_util.register_static(Layout)
+_BOUNDS = Bounds()
+
+
+class _Fields(NamedTuple):
+    layout: Layout
+    base: Gains
+
+
+class Parameterization(_Fields):
+    """Which gains are tuned, their bounds, and the fixed values of the rest.
+
+    ``base`` supplies every gain that is not tuned (TDC's psi, and w unless ``tune_w``).
+    A NamedTuple pytree: ``base`` is data, ``layout`` (controller, tune_w, bounds) static.
+    Built as ``Parameterization(controller, tune_w, bounds, base)``."""
+
+    __slots__ = ()
+
+    def __new__(cls, controller="smctd", tune_w=False, bounds=_BOUNDS, base=None):
+        if isinstance(controller, Layout):  # cls(layout, base): JAX rebuilding the pytree
+            return super().__new__(cls, controller, tune_w)
+        if not isinstance(controller, str):
+            raise ValueError(f"controller must be a name, got {controller!r}")
+        if controller not in wmr_jax.controllers.CONTROLLERS:
             raise ValueError(
-                f"unknown controller {self.controller!r}; choose from "
+                f"unknown controller {controller!r}; choose from "
                 f"{sorted(wmr_jax.controllers.CONTROLLERS)}"
             )
-        object.__setattr__(self, "bounds", Bounds(*self.bounds).validate())
-        if self.base is None:
-            object.__setattr__(self, "base", wmr_jax.gains())
+        layout = Layout(controller, tune_w, Bounds(*bounds).validate())
+        return super().__new__(cls, layout, wmr_jax.gains() if base is None else base)
+
+    @property
+    def controller(self) -> str:
+        return self.layout.controller
+
+    @property
+    def tune_w(self) -> bool:
+        return self.layout.tune_w
+
+    @property
+    def bounds(self) -> Bounds:
+        return self.layout.bounds
 
     # -- layout
     @property
@@ -179,11 +206,6 @@ class Parameterization:
         """n draws log-uniform inside the bounds (random search)."""
         u = jax.random.uniform(key, (n, self.dim), wmr_jax._util.float_dtype(), 1e-4, 1 - 1e-4)
         return jnp.log(u) - jnp.log1p(-u)
-
-
-jax.tree_util.register_dataclass(
-    Parameterization, data_fields=["base"], meta_fields=["controller", "tune_w", "bounds"]
-)
 
 
 @jax.jit

@@ -74,7 +74,7 @@ def run(
     objective: Objective | None = None,
 ) -> dict:
     """The front over ``front.weights``; returns a JSON-able dict (points, chosen)."""
-    objective = dataclasses.replace(objective or Objective(), tv_budget=None)
+    objective = (objective or Objective())._replace(tv_budget=None)
     front = front or Front()
     problem = problem.with_slots(train, heldout, test).for_batch(train)  # one slot layout
     hard = problem.with_spec(sat="hard").for_batch(heldout)

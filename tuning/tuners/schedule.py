@@ -23,7 +23,6 @@ interpolated at its own carried mass (``simulate_scheduled``: the vmap of
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import NamedTuple
 
@@ -110,24 +109,48 @@ def simulate_scheduled(problem, gains: Gains, batch: Batch):
     )
 
 
-@dataclasses.dataclass(frozen=True)
-class Scheduled:
-    """The tuner's coordinates of a ``GainSchedule``: z (K * D,), knot-major, each knot's
-    D numbers those of ``inner``; ``smooth`` weights the prior. A pytree (the knots and
-    the weight static)."""
+class Knots(NamedTuple):
+    """The static part of a ``Scheduled`` (``register_static``): the knots [kg] and the
+    weight of the smoothness prior."""
 
-    inner: Parameterization
-    knots: tuple  # kg, increasing
+    knots: tuple
     smooth: float = DEFAULT_SMOOTH
 
-    def __post_init__(self):
-        kn = tuple(float(x) for x in self.knots)
+
+jax.tree_util.register_static(Knots)
+
+
+class _Fields(NamedTuple):
+    inner: Parameterization
+    grid: Knots
+
+
+class Scheduled(_Fields):
+    """The tuner's coordinates of a ``GainSchedule``: z (K * D,), knot-major, each knot's
+    D numbers those of ``inner``; ``smooth`` weights the prior. A NamedTuple pytree:
+    ``inner`` is a pytree, ``grid`` (the knots and the weight) static. Built as
+    ``Scheduled(inner, knots, smooth)``."""
+
+    __slots__ = ()
+
+    def __new__(cls, inner, knots, smooth=DEFAULT_SMOOTH):
+        if isinstance(knots, Knots):  # cls(inner, grid): JAX rebuilding the pytree
+            return super().__new__(cls, inner, knots)
+        kn = tuple(float(x) for x in knots)
         if not kn or any(b <= a for a, b in zip(kn, kn[1:], strict=False)):
-            raise ValueError(f"Scheduled.knots must be increasing masses, got {self.knots!r}")
-        s = self.smooth
+            raise ValueError(f"Scheduled.knots must be increasing masses, got {knots!r}")
+        s = smooth
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not (s >= 0 and s < math.inf):
             raise ValueError(f"Scheduled.smooth must be a non-negative number, got {s!r}")
-        object.__setattr__(self, "knots", kn)
+        return super().__new__(cls, inner, Knots(kn, smooth))
+
+    @property
+    def knots(self) -> tuple:
+        return self.grid.knots
+
+    @property
+    def smooth(self) -> float:
+        return self.grid.smooth
 
     @property
     def k(self) -> int:
@@ -180,9 +203,6 @@ class Scheduled:
         return simulate_scheduled(
             problem, gains_at(self.to_schedule(z), carried_mass(batch)), batch
         )
-
-
-jax.tree_util.register_dataclass(Scheduled, data_fields=["inner"], meta_fields=["knots", "smooth"])
 
 
 _gains_at = jax.jit(gains_at)
