@@ -99,3 +99,16 @@ def test_static_nodes_round_trip_as_data():
 def test_a_stored_tree_of_an_unknown_type_is_refused():
     with pytest.raises(ValueError, match="unknown type"):
         traces.data_to_tree(["wmr_jax.simulation.problem:Gone", None, []])
+
+
+def test_a_stored_tree_of_another_version_of_a_type_is_refused():
+    """A tree stored when Problem was a dataclass (static fields as aux data, six children)
+    no longer fits the NamedTuple: refused (the store then traces again), never rebuilt
+    with wrong static values."""
+    spec = {"nt": "wmr_jax.simulation.spec:Spec", "v": list(wmr_jax.Spec())}
+    old = ["wmr_jax.simulation.problem:Problem", {"tuple": [spec, 3.0, "circle"]}, ["*"] * 6]
+    with pytest.raises(ValueError, match="does not fit"):
+        traces.data_to_tree(old)
+    plain = ["wmr_jax.simulation.spec:Spec", None, ["*"] * len(wmr_jax.Spec._fields)]
+    with pytest.raises(ValueError, match="does not fit"):  # Spec is static now
+        traces.data_to_tree(plain)

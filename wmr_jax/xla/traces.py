@@ -232,13 +232,34 @@ def data_to_tree(d):
     typ, aux, children = d
     kids = [data_to_tree(c) for c in children]
     nd = (_type_of(typ), _data_to_aux(aux))
-    if not kids and isinstance(nd[1], nd[0]):  # a static node (register_static): its value
-        t = jax.tree_util.tree_structure(nd[1])  # (a NamedTuple type would make a tuple node)
-        if t.node_data() == nd:
-            return t
+    if issubclass(nd[0], tuple) and hasattr(nd[0], "_fields"):  # a NamedTuple type
+        return _namedtuple_node(typ, nd, kids)
     return jax.tree_util.PyTreeDef.from_node_data_and_children(
         jax.tree_util.default_registry, nd, kids
     )
+
+
+def _namedtuple_node(typ, nd, kids):
+    """A NamedTuple node: static (``register_static``: no children, the aux data a value
+    of the type, rebuilt from it) or plain (no aux data, one child per field); anything
+    else is a tree stored by another version of the type (ValueError)."""
+    cls, aux = nd
+    if _is_static(cls):
+        if not kids and isinstance(aux, cls):
+            t = jax.tree_util.tree_structure(aux)
+            if t.node_data() == nd:
+                return t
+    elif aux is None and len(kids) == len(cls._fields):
+        return jax.tree_util.PyTreeDef.from_node_data_and_children(
+            jax.tree_util.default_registry, nd, kids
+        )
+    raise ValueError(f"stored tree does not fit {typ!r} (another version of the type)")
+
+
+def _is_static(cls) -> bool:
+    """Whether the NamedTuple type ``cls`` is registered with ``register_static``."""
+    probe = tuple.__new__(cls, (None,) * len(cls._fields))  # no __new__: no checks run
+    return isinstance(jax.tree_util.tree_structure(probe).node_data()[1], cls)
 
 
 def _export(fun, static, treedef, leaves):
