@@ -79,7 +79,15 @@ def configs():
     def long200(cfg):  # the default tuner for 200 steps
         return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping(steps=200))
 
+    def sub4(cfg):  # the whole run (training, held-out, test) at 4 RK4 substeps, not 10
+        return dict(cfg, problem=cfg["problem"].with_spec(substeps=4))
+
+    def sub4_200(cfg):  # as sub4, 200 steps
+        return dict(sub4(cfg), tuner=tuners.Adam(), stopping=tuners.Stopping(steps=200))
+
     return {
+        "sub4": sub4,
+        "sub4_200": sub4_200,
         "long200": long200,
         "rs_k1": rs_k1,
         "rs_k4": rs_k4,

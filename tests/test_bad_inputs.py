@@ -284,6 +284,7 @@ CLI_TABLE = {
         "--cvar-alpha": POS_FLOAT + ["1.5"],
         "--tv-weight": NONNEG_FLOAT,
         "--tv-budget": NONNEG_FLOAT,
+        "--train-substeps": NONNEG_INT + ["1001"],
         "--energy-weight": NONNEG_FLOAT,
         "--bounds": [
             "nonsense",

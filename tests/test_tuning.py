@@ -113,9 +113,32 @@ def test_objective_penalties_and_divergence():
         dict(cvar_alpha=0.0),
         dict(tv_weight=True),
         dict(metric="p99"),
+        dict(train_substeps=0),
+        dict(train_substeps=2.5),
+        dict(train_substeps=True),
     ):
         with pytest.raises(ValueError, match="Objective"):
             Objective(**bad)
+
+
+def test_training_at_fewer_substeps_is_the_same_problem_to_integration_error():
+    """The training loss runs 4 RK4 substeps per control period: the same reference,
+    controller instants and plant (with train_substeps = the problem's, the loss is the
+    problem's exactly), and at 4 substeps the loss differs from 10 by RK4 error only."""
+    prob = small_problem().with_spec(sat="hard")
+    batch, _, _ = Scenarios(n_train=2, n_heldout=1, seed=3).batches(prob.t_final)
+    prob = prob.with_slots(batch).for_batch(batch)
+    g = wmr_jax.gains(lam=[3.0] * 5, psi=[1.0] * 5, eps=[0.2] * 5)
+    fine, coarse = Objective(tv_budget=None, train_substeps=None), Objective(tv_budget=None)
+    assert coarse.training(prob).spec == prob.spec._replace(substeps=4)
+    assert coarse.training(prob).ref is prob.ref
+    assert Objective(train_substeps=20).training(prob) is prob  # never more than the problem's
+    exact = float(gains_loss(prob, fine, g, batch))
+    assert float(gains_loss(prob, Objective(tv_budget=None, train_substeps=10), g, batch)) == exact
+    four = float(gains_loss(prob, coarse, g, batch))
+    one = float(gains_loss(prob, Objective(tv_budget=None, train_substeps=1), g, batch))
+    assert four != exact and abs(four - exact) <= 1e-3 * exact, (four, exact)
+    assert abs(one - exact) > abs(four - exact)  # the error falls with the step
 
 
 # ------------------------------------------------------------------------------ gradients

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from .common import (
+    SUBSTEPS_MAX,
     add_model_args,
     add_shared,
     distribution,
@@ -99,6 +100,16 @@ def _objective_args(p):
         default="hard",
         help="saturation in the training loss (default: hard, the evaluated "
         "controller; smooth: the tanh surrogate)",
+    )
+    number(
+        p,
+        "--train-substeps",
+        positive_int,
+        4,
+        "RK4 substeps per control period in the training loss (default: 4; 0: the "
+        "evaluated 10; held-out, test and stress use 10)",
+        minimum=0,
+        maximum=SUBSTEPS_MAX,
     )
     number(p, "--energy-weight", nonneg_float, 0.0, "penalty on control energy [mm per N^2 m^2 s]")
 
@@ -302,6 +313,7 @@ def _objective(args):
         tv_weight=args.tv_weight,
         energy_weight=args.energy_weight,
         tv_budget=args.tv_budget or None,
+        train_substeps=args.train_substeps or None,
     )
 
 

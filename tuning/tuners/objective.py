@@ -9,8 +9,9 @@ with e_s the per-scenario path error in mm ('avg' | 'rms' | 'max' of the Euclide
 at the controller instants) and reduce 'mean' | 'max' | 'cvar' (mean of the worst
 ceil(alpha S) scenarios), plus the chatter budget (below). The training loss uses the
 problem's saturation (``wmr tune``: hard, which is Lipschitz, so its gradient exists almost
-everywhere; the tanh surrogate is available); held-out and test evaluations use the hard
-one. The same
+everywhere; the tanh surrogate is available) and ``Objective.train_substeps`` (4) RK4
+substeps per control period instead of the problem's 10; held-out and test evaluations use
+the hard saturation and the problem's substeps. The same
 ``Objective.__call__`` scores traced results (training) and evaluated numpy metrics
 (held-out), so there is one loss.
 
@@ -52,6 +53,18 @@ class Objective:
     tv_budget: float | None = 1.8  # chatter budget: the batch's mean torque TV at most this
     # x the reference (default) gains' mean TV on it
     budget_weight: float = 1000.0  # mm per unit of squared relative excess over the budget
+    train_substeps: int | None = 4  # RK4 substeps per control period in the training loss
+    # (at most the problem's; None: the problem's). Held-out, test and every report use the
+    # problem's (10): docs/tuning.md, "Training at 4 substeps"
+
+    def training(self, problem: Problem) -> Problem:
+        """The problem the training loss simulates: ``problem`` with at most
+        ``train_substeps`` RK4 substeps per control period (the same plant, controller and
+        reference; only the integrator's step inside a control period is longer)."""
+        k = self.train_substeps
+        if k is None or problem.spec.substeps <= k:
+            return problem
+        return problem.with_spec(substeps=k)
 
     def __post_init__(self):
         if self.metric not in METRICS:
@@ -67,6 +80,11 @@ class Objective:
             raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
         for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight"):
             _check_weight(n, getattr(self, n))
+        k = self.train_substeps
+        if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
+            raise ValueError(
+                f"Objective.train_substeps must be a positive integer or None, got {k!r}"
+            )
         b = self.tv_budget
         if b is not None and (
             isinstance(b, bool)
@@ -130,7 +148,7 @@ def gains_loss(problem: Problem, objective: Objective, gains: Gains, data):
     """Scalar loss of one set of gains on a batch (a ``Data`` or a plain ``Batch``;
     traceable, differentiable)."""
     data = data if isinstance(data, Data) else Data(data)
-    res = simulate_batch(problem, gains, data.batch)
+    res = simulate_batch(objective.training(problem), gains, data.batch)
     return objective(res.metrics, res.status, data.tv_ref)
 
 
@@ -140,7 +158,7 @@ def z_loss(z, problem: Problem, param, objective: Objective, data):
     if not hasattr(param, "simulate"):
         return gains_loss(problem, objective, param.to_gains(z), data)
     data = data if isinstance(data, Data) else Data(data)
-    res = param.simulate(problem, z, data.batch)
+    res = param.simulate(objective.training(problem), z, data.batch)
     return objective(res.metrics, res.status, data.tv_ref) + param.prior(z)
 
 

@@ -31,7 +31,7 @@ DEFAULT_WEIGHTS = (0.0, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0)
 
 
 def _loss(z, w, problem, param, objective, batch, tv_ref):
-    res = wmr_jax.simulate_batch(problem, param.to_gains(z), batch)
+    res = wmr_jax.simulate_batch(objective.training(problem), param.to_gains(z), batch)
     e = objective(res.metrics, res.status)
     return e + w * jnp.mean(res.metrics["torque_tv"] / jnp.maximum(tv_ref, 1e-9))
 
