@@ -231,14 +231,26 @@ def _stress(run, hard, default, tuned, test, say):
     return rep
 
 
+def setup(problem, scenarios, tuner, objective, param, steps, base_param=None):
+    """The tuner's ``Context`` and what the held-out and test evaluations need:
+    ``(ctx, hard, heldout, heldout_d, test)``. ``param`` is what the tuner searches (a
+    ``Parameterization`` or a ``schedule.Scheduled``), ``base_param`` the fixed-gain
+    parameterisation whose starting gains give the chatter budget's reference TV (default:
+    ``param``)."""
+    base_param = param if base_param is None else base_param
+    problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
+    hard = problem.with_spec(sat="hard").for_batch(heldout)
+    train_d, heldout_d = _data(problem, hard, objective, base_param, train, heldout)
+    train_d, sampler = _placed(problem, base_param, objective, train_d, pool, tuner)
+    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
+    return ctx, hard, heldout, heldout_d, test
+
+
 def _tune(
     problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
-    problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
-    hard = problem.with_spec(sat="hard").for_batch(heldout)
-    train_d, heldout_d = _data(problem, hard, objective, param, train, heldout)
-    train_d, sampler = _placed(problem, param, objective, train_d, pool, tuner)
-    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
+    ctx, hard, heldout, heldout_d, test = setup(problem, scenarios, tuner, objective, param, steps)
+    problem = ctx.problem
     z0 = np.asarray(param.from_gains(param.base))
 
     def heldout_loss(z):

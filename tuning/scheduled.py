@@ -30,7 +30,6 @@ from .store.runfiles import gains_record
 from .tuners import TUNERS, Objective, Stopping
 from .tuners import get as get_tuner
 from .tuners import schedule as _sch
-from .tuners.base import Context
 from .tuners.harness import HISTORY_COLUMNS
 from .tuners.objective import value as objective_value
 from .tuners.scenarios import Scenarios
@@ -97,11 +96,10 @@ def tune_schedule(
 
 
 def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t0):
-    problem, (train, heldout, test), pool = _at._batches(problem, scenarios, tuner, steps)
-    hard = problem.with_spec(sat="hard").for_batch(heldout)
-    train_d, heldout_d = _at._data(problem, hard, objective, param.inner, train, heldout)
-    train_d, sampler = _at._placed(problem, param.inner, objective, train_d, pool, tuner)
-    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
+    ctx, hard, heldout, heldout_d, test = _at.setup(
+        problem, scenarios, tuner, objective, param, steps, base_param=param.inner
+    )
+    problem = ctx.problem
     z0 = np.asarray(param.from_gains(param.inner.base))
 
     def heldout_loss(z):
