@@ -95,18 +95,13 @@ def initial_state(m: mujoco.MjModel, q0, eta0, params=None, settle_s=1.0) -> np.
     (thd_r, thd_l)): first settled on its contacts at rest for ``settle_s``, then placed
     with Q = P - d (cos phi, sin phi), turned by phi, and given the rolling velocities
     v = r (thd_r + thd_l) / 2, w = r (thd_r - thd_l) / b (docs/model.md §2)."""
+    from tuning.studies.mujoco_plant import place
+
     p = wmr_jax.RobotParams.drishti() if params is None else params
-    d, b, r = (float(getattr(p, f)) for f in ("d", "b", "r"))
     data = mujoco.MjData(m)
     for _ in range(round(settle_s / m.opt.timestep)):
         mujoco.mj_step(m, data)
-    x, y, phi, th_r, th_l = (float(v) for v in q0)
-    v, w = r * (eta0[0] + eta0[1]) / 2, r * (eta0[0] - eta0[1]) / b
-    yaw, quat = np.array([math.cos(phi / 2), 0, 0, math.sin(phi / 2)]), np.empty(4)
-    mujoco.mju_mulQuat(quat, yaw, data.qpos[3:7].copy())
-    c, s = math.cos(phi), math.sin(phi)
-    data.qpos[:] = [x - d * c, y - d * s, data.qpos[2], *quat, th_r, th_l]
-    data.qvel[:] = [v * c, v * s, 0.0, 0.0, 0.0, w, eta0[0], eta0[1]]
+    place(data, p, q0, eta0)
     data.time = 0.0
     return get_state(m, data)
 

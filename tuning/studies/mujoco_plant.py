@@ -49,6 +49,22 @@ def _wrap(x: float) -> float:
     return x - 2.0 * math.pi * round(x / (2.0 * math.pi))
 
 
+def place(data, params: RobotParams, q0, eta0) -> float:
+    """Put the settled robot of ``data`` at planar pose and wheel rates (q0, eta0) =
+    ((x_c, y_c, phi, theta_r, theta_l), (thd_r, thd_l)): Q = P - d (cos phi, sin phi),
+    turned by phi on top of its settled attitude, with the rolling velocities
+    v = r (thd_r + thd_l) / 2, w = r (thd_r - thd_l) / b (docs/model.md). Returns phi."""
+    dd, b, r = (float(getattr(params, f)) for f in ("d", "b", "r"))
+    x, y, phi, th_r, th_l = (float(v) for v in q0)
+    v, w = r * (eta0[0] + eta0[1]) / 2, r * (eta0[0] - eta0[1]) / b
+    yaw, quat = np.array([math.cos(phi / 2), 0, 0, math.sin(phi / 2)]), np.empty(4)
+    mujoco.mju_mulQuat(quat, yaw, data.qpos[3:7].copy())
+    c, s = math.cos(phi), math.sin(phi)
+    data.qpos[:] = [x - dd * c, y - dd * s, data.qpos[2], *quat, th_r, th_l]
+    data.qvel[:] = [v * c, v * s, 0.0, 0.0, 0.0, w, eta0[0], eta0[1]]
+    return phi
+
+
 class Plant:
     """The MuJoCo model and data of one scenario (module docstring); ``reset``, then
     ``observe`` and ``advance`` every control interval."""
@@ -122,14 +138,7 @@ class Plant:
         self.set_masses(0.0)
         for _ in range(round(settle_s / m.opt.timestep)):
             mujoco.mj_step(m, d)
-        dd, b, r = (float(getattr(self.p, f)) for f in ("d", "b", "r"))
-        x, y, phi, th_r, th_l = (float(v) for v in q0)
-        v, w = r * (eta0[0] + eta0[1]) / 2, r * (eta0[0] - eta0[1]) / b
-        yaw, quat = np.array([math.cos(phi / 2), 0, 0, math.sin(phi / 2)]), np.empty(4)
-        mujoco.mju_mulQuat(quat, yaw, d.qpos[3:7].copy())
-        c, s = math.cos(phi), math.sin(phi)
-        d.qpos[:] = [x - dd * c, y - dd * s, d.qpos[2], *quat, th_r, th_l]
-        d.qvel[:] = [v * c, v * s, 0.0, 0.0, 0.0, w, eta0[0], eta0[1]]
+        phi = place(d, self.p, q0, eta0)
         d.act[:] = 0.0
         d.ctrl[:] = 0.0
         d.time = 0.0
