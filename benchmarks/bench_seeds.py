@@ -85,7 +85,11 @@ def configs():
     def sub4_200(cfg):  # as sub4, 200 steps
         return dict(sub4(cfg), tuner=tuners.Adam(), stopping=tuners.Stopping(steps=200))
 
+    def lr2(cfg):  # the default with twice the step size
+        return dict(cfg, tuner=tuners.Adam(lr=0.2))
+
     return {
+        "lr2": lr2,
         "sub4": sub4,
         "sub4_200": sub4_200,
         "long200": long200,
