@@ -141,6 +141,19 @@ def test_api_simulate_nominal_defaults_to_the_robot():
         W.simulate("circle", params=batched, t_final=1.0)
 
 
+def test_api_tune_nominal_defaults_to_the_scenarios_robot():
+    """tuning.tune without a problem controls the scenarios' robot with its own model, as
+    wmr tune --robot does (Drishti when the scenarios have no robot)."""
+    from tuning.autotune import default_problem
+
+    robot = R.load(ROBOT_70)
+    p = default_problem(Scenarios(robot=robot))
+    assert p.nominal == robot.params and p.spec.sat == "hard"
+    assert default_problem(Scenarios()).nominal == W.RobotParams.drishti()
+    with pytest.raises(ValueError, match="scenarios must be a tuning.Scenarios"):
+        default_problem("paper")
+
+
 def test_a_path_faster_than_v_max_refused(tmp_path, capsys):
     lim = tmp_path / "slow.toml"
     lim.write_text(BODY + "[limits]\nv_max = 0.1\n")

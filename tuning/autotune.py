@@ -125,6 +125,15 @@ def _test_metrics(problem, gains, batch):
     return dict(m, status=st), runs[0]
 
 
+def default_problem(scenarios: Scenarios) -> Problem:
+    """``tune``'s problem when none is given: SMC-TD on the circle, hard saturation, the
+    controller's nominal model the scenarios' robot (Drishti when it has none), as
+    ``wmr tune --robot R.toml`` builds it."""
+    if not isinstance(scenarios, Scenarios):
+        raise ValueError(f"scenarios must be a tuning.Scenarios, got {type(scenarios).__name__}")
+    return wmr_jax.Problem.build(sat="hard", nominal=scenarios.robot_params)
+
+
 def tune(
     problem: Problem | None = None,
     scenarios: Scenarios | None = None,
@@ -137,8 +146,9 @@ def tune(
 ) -> TuneResult:
     """Tune the gains of ``problem``'s controller over seeded payload scenarios.
 
-    problem    what is simulated; its saturation is the training one (default: SMC-TD on
-               the circle, hard sat; evaluations always use the hard sat)
+    problem    what is simulated; its saturation is the training one (default:
+               ``default_problem(scenarios)``: SMC-TD on the circle, hard sat, the
+               scenarios' robot as the nominal model; evaluations always use the hard sat)
     scenarios  the distribution and batch sizes (``Scenarios``)
     tuner      a tuner config (``Adam()``, ``LBFGS()``, ``CMA()``, ``RandomSearch()``,
                ``Grid()``) or its name
@@ -146,10 +156,10 @@ def tune(
     stopping   ``Stopping`` (steps, held-out period, patience, budget); run: ``RunOptions``
     For SMC, psi is the switching gain G; for TDC psi is not tuned (no switching term)."""
     t_start = time.perf_counter()
-    problem = wmr_jax.Problem.build(sat="hard") if problem is None else problem
+    scenarios = Scenarios() if scenarios is None else scenarios
+    problem = default_problem(scenarios) if problem is None else problem
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a wmr_jax.Problem, got {type(problem).__name__}")
-    scenarios = Scenarios() if scenarios is None else scenarios
     tuner = get_tuner(tuner) if isinstance(tuner, str) else tuner
     if type(tuner) not in TUNERS.values():
         raise ValueError(f"tuner must be one of {', '.join(TUNERS)} (a config object or a name)")
