@@ -103,3 +103,10 @@ def test_ratio_interval_covers_the_true_ratio():
         wide.append(hi - lo)
     assert np.median(wide) > 1.5 * np.median(widths)
     assert S.ratio_ci([1.0, 2.0], [1.0, 1.0]) is None  # below 3 pairs
+
+
+def test_z95_is_the_normal_quantile():
+    """Z95 is written out (scipy.stats is imported on first use, not at import)."""
+    from scipy import stats
+
+    assert S.Z95 == float(stats.norm.ppf(0.975))

@@ -24,13 +24,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats as _st
 
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
 from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
 
 LEVEL = 0.95
-Z95 = float(_st.norm.ppf(0.975))  # 1.959963984540054
+
+
+def _st():
+    """scipy.stats, imported on first use (1.2 s of every command's start otherwise)."""
+    from scipy import stats
+
+    return stats
+
+
+Z95 = 1.959963984540054  # scipy.stats.norm.ppf(0.975) (tests/test_statistics.py)
 
 
 def _level(level: float) -> float:
@@ -45,7 +53,7 @@ def wilson(k: int, n: int, level: float = LEVEL) -> tuple[float, float] | None:
     n = 0."""
     if n <= 0:
         return None
-    ci = _st.binomtest(int(k), int(n)).proportion_ci(_level(level), method="wilson")
+    ci = _st().binomtest(int(k), int(n)).proportion_ci(_level(level), method="wilson")
     return (max(0.0, float(ci.low)), min(1.0, float(ci.high)))
 
 
@@ -56,7 +64,7 @@ def mean_ci(v, level: float = LEVEL) -> tuple[float, float] | None:
     if m < 2:
         return None
     mean, se = float(np.mean(v)), float(np.std(v, ddof=1)) / math.sqrt(m)
-    half = float(_st.t.ppf(0.5 + 0.5 * _level(level), m - 1)) * se
+    half = float(_st().t.ppf(0.5 + 0.5 * _level(level), m - 1)) * se
     return (mean - half, mean + half)
 
 
@@ -74,7 +82,7 @@ def quantile_ci(v_sorted, q: float, level: float = LEVEL) -> tuple[float, float]
         raise ValueError(f"quantile must lie in (0, 1), got {q!r}")
     tail = 0.5 * (1.0 - _level(level))
     j = np.arange(n + 1)
-    cdf, sf = _st.binom.cdf(j, n, q), _st.binom.sf(j, n, q)  # P(B <= j), P(B > j)
+    cdf, sf = _st().binom.cdf(j, n, q), _st().binom.sf(j, n, q)  # P(B <= j), P(B > j)
     low_ok = np.nonzero(cdf[:n] <= tail)[0]  # l - 1 = j: P(B <= l - 1) <= tail
     high_ok = np.nonzero(sf[:n] <= tail)[0]  # u - 1 = j: P(B >= u) <= tail
     lo = float(v_sorted[low_ok[-1]]) if low_ok.size else -math.inf  # x_(l), 0-based l - 1
@@ -168,14 +176,18 @@ def ratio_ci(before, after, level: float = LEVEL) -> tuple[float, float] | None:
     if vb.size < 3 or (np.ptp(vb) == 0 and np.ptp(va) == 0):
         return None
     with np.errstate(all="ignore"):
-        ci = _st.bootstrap(
-            (vb, va),
-            lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
-            paired=True,
-            vectorized=True,
-            confidence_level=_level(level),
-            n_resamples=2000,
-            random_state=np.random.default_rng(0),
-        ).confidence_interval
+        ci = (
+            _st()
+            .bootstrap(
+                (vb, va),
+                lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
+                paired=True,
+                vectorized=True,
+                confidence_level=_level(level),
+                n_resamples=2000,
+                random_state=np.random.default_rng(0),
+            )
+            .confidence_interval
+        )
     lo, hi = float(ci.low), float(ci.high)
     return None if not (math.isfinite(lo) and math.isfinite(hi)) else (lo, hi)
