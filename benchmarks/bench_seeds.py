@@ -88,7 +88,11 @@ def configs():
     def lr2(cfg):  # the default with twice the step size
         return dict(cfg, tuner=tuners.Adam(lr=0.2))
 
+    def ema7(cfg):  # the default with a shorter iterate average (decay 0.7)
+        return dict(cfg, tuner=tuners.Adam(ema=0.7))
+
     return {
+        "ema7": ema7,
         "lr2": lr2,
         "sub4": sub4,
         "sub4_200": sub4_200,
