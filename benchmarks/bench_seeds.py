@@ -91,7 +91,11 @@ def configs():
     def ema7(cfg):  # the default with a shorter iterate average (decay 0.7)
         return dict(cfg, tuner=tuners.Adam(ema=0.7))
 
+    def ema7_b17(cfg):  # ema7 with a budget margin: train at 1.7x, judged against 1.8x
+        return dict(ema7(cfg), objective=cfg["objective"]._replace(tv_budget=1.7))
+
     return {
+        "ema7_b17": ema7_b17,
         "ema7": ema7,
         "lr2": lr2,
         "sub4": sub4,
