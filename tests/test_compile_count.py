@@ -1,10 +1,9 @@
-"""A tuning run compiles each of its programs once (issue 15, item 3): the number of XLA
-compilations, counted with ``jax.monitoring``, does not grow with the number of steps
-or held-out evaluations, and no program name is compiled twice within one run.
+"""A tuning run compiles each of its programs once: the number of XLA compilations,
+counted with ``jax.monitoring``, does not grow with the number of steps, held-out
+evaluations or training batches, and no program name is compiled twice within one run.
 
-Each run uses a horizon of its own (the closed loop's reference differs), so its
-closed-loop programs cannot be reused from an earlier run in this process. A first run
-compiles the small eager operations (PRNG draws, broadcasts) that later runs reuse."""
+The run uses a horizon no other test uses (the closed loop's reference differs), so its
+closed-loop programs cannot come from an earlier test in this process."""
 
 import collections
 
@@ -15,30 +14,25 @@ import wmr_jax as W
 from tuning.tuners.objective import Objective
 
 
-def _tune(t_final: float, steps: int):
-    problem = W.Problem.build(t_final=t_final, sat="hard")
-    return T.tune(
-        problem,
-        T.Scenarios(n_train=2, n_heldout=2, n_test=2, actuator=False),
-        tuner="adam",
-        objective=Objective(tv_budget=None),
-        stopping=T.Stopping(steps=steps, eval_every=1, checkpoint_every=100),
-        run=T.RunOptions(progress=False, plots=False, stress=None),
-    )
-
-
 @pytest.mark.slow
 def test_steps_and_evaluations_do_not_recompile(compiles):
-    _tune(1.1, steps=6)  # compiles the eager operations (of every code path) too
-    compiles.clear()
-    _tune(1.2, steps=2)
-    short = collections.Counter(compiles)
-    compiles.clear()
-    _tune(1.3, steps=6)
-    long = collections.Counter(compiles)
-    # the training step and the held-out/test evaluation: one program each per run
-    for run in (short, long):
-        assert run["jit(_adam_step)"] == 1 and run["jit(simulate_batch)"] == 1, run
-    # three times the steps and held-out evaluations compile nothing more (the small
-    # eager operations on the reference arrays compile per new horizon, if at all)
-    assert sum(long.values()) <= sum(short.values()), (short, long)
+    """Nine steps, held-out every step, a fresh training batch every 4 steps (the default
+    resampling): after step 2 the run compiles nothing, through two resamplings and seven
+    more held-out evaluations; the training step and the held-out/test evaluation are one
+    program each."""
+    after = {}
+
+    def count(k, info, held):
+        after[k] = sum(compiles.values())
+
+    T.tune(
+        W.Problem.build(t_final=1.3, sat="hard"),
+        T.Scenarios(n_train=2, n_heldout=2, n_test=2, actuator=False),
+        tuner=T.Adam(resample=4),
+        objective=Objective(tv_budget=None),
+        stopping=T.Stopping(steps=9, eval_every=1, patience=100, checkpoint_every=100),
+        run=T.RunOptions(progress=False, plots=False, stress=None, callback=count),
+    )
+    assert sorted(after) == list(range(9)), after
+    assert compiles["jit(_adam_step)"] == 1 and compiles["jit(simulate_batch)"] == 1, compiles
+    assert after[1] > 0 and after[8] == after[1], (after, collections.Counter(compiles))
