@@ -270,11 +270,13 @@ def test_others_wait_for_a_slow_process_0(tmp_path, reference):
 
 
 @pytest.mark.slow
-def test_two_process_tuning_equals_one(tmp_path):
-    """Adam over a training batch sharded across 2 processes vs one process, same seed.
-    Not bit-identical: the mean over scenarios is summed in another order (per-device
-    partial sums, then an all-reduce). Measured: gains within 6e-7 relative after 3 steps
-    (float32); asserted to 1e-5."""
+def test_two_process_and_two_device_tuning_equal_one_device(tmp_path):
+    """``wmr tune`` (the default: 2 host devices on this machine kind) and Adam over a
+    training batch sharded across 2 processes, against one process on one device, same
+    seed: same steps, gains equal to round-off. Not bit-identical: the mean over
+    scenarios is summed in another order (per-device partial sums, then an all-reduce).
+    Measured: gains within 6e-7 relative after 3 steps (float32); asserted to 1e-5 for
+    the processes, 1e-4 for the devices (XLA vectorises a narrower batch per device)."""
     args = [
         "tune",
         "--scenarios",
@@ -292,14 +294,21 @@ def test_two_process_tuning_equals_one(tmp_path):
     two = _wmr(2, args, per_process=lambda i: ["--out", str(tmp_path / f"two{i}")])
     _all_ok(two)
     assert not os.path.exists(tmp_path / "two1")  # only process 0 writes
-    one = _run(_cmd([*args, "--out", str(tmp_path / "one")]))
-    assert one.returncode == 0, one.stderr[-2000:]
-    r2, r1 = _json(two[0][1]), _json(one.stdout)
-    assert r2["steps_done"] == r1["steps_done"] == 3
-    for k, v in r1["gains_tuned"].items():
-        np.testing.assert_allclose(r2["gains_tuned"][k], v, rtol=1e-5, err_msg=k)
-    assert r1["gains_tuned"] != r1["gains_default"]  # the comparison is not vacuous
-    np.testing.assert_allclose(r2["heldout_loss_tuned"], r1["heldout_loss_tuned"], rtol=1e-5)
+    runs = {"two processes": _json(two[0][1])}
+    for name, flags in (("two devices", []), ("one device", ["--host-devices", "1"])):
+        one = _run(_cmd([*args, *flags, "--out", str(tmp_path / name.replace(" ", "_"))]))
+        assert one.returncode == 0, one.stderr[-2000:]
+        runs[name] = _json(one.stdout)
+    ref = runs.pop("one device")
+    assert ref["gains_tuned"] != ref["gains_default"]  # the comparison is not vacuous
+    for name, rtol in (("two processes", 1e-5), ("two devices", 1e-4)):
+        r = runs[name]
+        assert r["steps_done"] == ref["steps_done"] == 3, name
+        for k, v in ref["gains_tuned"].items():
+            np.testing.assert_allclose(r["gains_tuned"][k], v, rtol=rtol, err_msg=f"{name} {k}")
+        np.testing.assert_allclose(
+            r["heldout_loss_tuned"], ref["heldout_loss_tuned"], rtol=rtol, err_msg=name
+        )
 
 
 # ------------------------------------------------------------------ bad configuration

@@ -1,8 +1,8 @@
 """A CPU split into host devices (``wmr_jax.xla.host_devices``; ``wmr tune`` splits into 2
 by default): ``wmr_jax.spread`` shards a batch over them, and evaluation, the training
-loss and its gradient, and a whole tuning run give the one-device numbers (to round-off:
-XLA vectorises a narrower batch per device). Each check runs in a fresh process, since the
-split must be asked for before JAX starts."""
+loss and its gradient give the one-device numbers (to round-off: XLA vectorises a
+narrower batch per device); a whole ``wmr tune`` run is compared in test_distributed.py.
+Each check runs in a fresh process, since the split must be asked for before JAX starts."""
 
 import os
 
@@ -15,7 +15,6 @@ from wmr_jax.xla import host_devices
 pytestmark = pytest.mark.slow  # spawns processes / runs the notebooks or a peer: the slow tier
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CLI = "import sys; from tuning.cli import main; sys.exit(main(sys.argv[1:]))"  # wmr ARGS
 
 SCRIPT = r"""
 import json, sys
@@ -126,45 +125,3 @@ def test_host_devices_bad_count_is_named():
             host_devices(bad, {})
     env = {"XLA_FLAGS": "--foo --xla_force_host_platform_device_count=4"}
     assert host_devices(3, env) == "--foo --xla_force_host_platform_device_count=3"
-
-
-@pytest.mark.slow
-def test_wmr_tune_on_two_host_devices_matches_one(tmp_path):
-    """``wmr tune`` (default: 2 host devices on this machine kind) against --host-devices
-    1: same steps, gains equal to round-off."""
-    small = [
-        "--t-final",
-        "2",
-        "--scenarios",
-        "4",
-        "--heldout",
-        "4",
-        "--steps",
-        "3",
-        "--eval-every",
-        "1",
-        "--no-stress",
-        "--no-plots",
-        "--quiet",
-        "--json",
-    ]
-    rep = {}
-    for n in (1, 2):
-        out = str(tmp_path / str(n))
-        rep[n] = python_json(
-            CLI,
-            "tune",
-            "--out",
-            out,
-            "--host-devices",
-            str(n),
-            *small,
-            env=_env(),
-            timeout=900,
-            cwd=ROOT,
-        )
-    assert rep[1]["steps_done"] == rep[2]["steps_done"] == 3
-    for k in ("lam", "psi", "eps"):
-        np.testing.assert_allclose(
-            rep[2]["gains_tuned"][k], rep[1]["gains_tuned"][k], rtol=1e-4, err_msg=k
-        )
