@@ -91,6 +91,27 @@ def test_summary_excludes_and_counts_diverged():
 
 
 @pytest.mark.slow
+def test_studies_of_other_gains_and_seeds_share_one_compiled_program(compiles):
+    """Gains, seed and problem are arguments of the chunk and sensitivity programs: a
+    study of other gains and another seed compiles neither again, and each study gives
+    the numbers of its own first run."""
+    from tuning.studies import mc_program
+
+    tuned = wmr_jax.gains()._replace(lam=wmr_jax.gains().lam * 1.5)
+    b = study(n=4, chunk=4, t_final=1.3, gains=MC.gains_tuple(tuned), seed=5)
+    mc_program._EXECUTABLES.clear()
+    compiles.clear()
+    fresh = run(b, sens_n=4)
+    other = run(study(n=4, chunk=4, t_final=1.3), sens_n=4)
+    again = run(b, sens_n=4)
+    assert compiles["jit(local)"] == 1 and compiles["jit(_mean_err)"] == 1, compiles
+    assert other["timing"]["compile_s"] < 0.5 * fresh["timing"]["compile_s"]
+    for k in ("avg_path_err_mm", "max_path_err_mm", "sensitivity"):
+        assert again[k] == fresh[k], k
+        assert other[k] != fresh[k], k  # other gains and scenarios: other numbers
+
+
+@pytest.mark.slow
 # ------------------------------------------------------------------ chunk / resume
 def test_chunked_equals_unchunked(chunked, tmp_path):
     _, s_chunked, r_chunked = chunked

@@ -4,6 +4,7 @@ rate, CVaR), the worst scenarios, sensitivities, and the files (npz, CSV, PNGs).
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 
@@ -62,18 +63,33 @@ def sensitivity(prob, res: dict, m: int) -> dict:
     if pos.size == 0:
         return {"n": 0, **{k: None for k in SENS_PARAMS}}
     batch = redraw(prob, res, pos)
-
-    def mean_err(delta):
-        r = prob.run(_dists.shift(batch, mass=delta[0], px=delta[1], py=delta[2], r=delta[3]))
-        ok = jax.lax.stop_gradient(r.status == wmr_jax.OK)
-        e = jnp.where(ok, r.metrics["avg_path_err_mm"], 0.0)
-        return jnp.sum(e) / jnp.maximum(jnp.sum(ok), 1)
-
     # a program run once: compiled for compile time (to round-off the default's result)
-    g = one_shot_jit(jax.jacfwd(mean_err))(jnp.zeros(4, prob.ref.t.dtype))
+    g = _programs()[0](prob.problem, prob.gains, batch, jnp.zeros(4, prob.ref.t.dtype))
     out = {"n": int(pos.size), "units": "mm per unit of the parameter"}
     out.update({k: float(v) for k, v in zip(SENS_PARAMS, np.asarray(g), strict=False)})
     return out
+
+
+def _mean_err(problem, gains, batch, delta):
+    """Mean avg path error [mm] over the scenarios of ``batch`` that finish, with the
+    shifts ``delta`` (mass, px, py, r) of ``distributions.shift``."""
+    b = _dists.shift(batch, mass=delta[0], px=delta[1], py=delta[2], r=delta[3])
+    r = wmr_jax.simulate_batch(problem, gains, b)
+    ok = jax.lax.stop_gradient(r.status == wmr_jax.OK)
+    e = jnp.where(ok, r.metrics["avg_path_err_mm"], 0.0)
+    return jnp.sum(e) / jnp.maximum(jnp.sum(ok), 1)
+
+
+def _saved_runs(problem, gains, batch):
+    return wmr_jax.simulate_batch(problem.with_spec(save=True), gains, batch)
+
+
+@functools.cache
+def _programs():
+    """(sensitivity, saved runs): programs of (problem, gains, batch, ...), run once per
+    study, so compiled for compile time; gains are arguments, so the default's and the
+    tuned study share them."""
+    return one_shot_jit(jax.jacfwd(_mean_err, argnums=3)), one_shot_jit(_saved_runs)
 
 
 def write_outputs(out_dir: str, res: dict, summary: dict, prob, *, plots=True, n_worst=4) -> None:
@@ -145,7 +161,7 @@ def _plot_vs_payload(path, res, ok):
 
 
 def _plot_worst(path, res, prob, worst):
-    r = one_shot_jit(lambda b: prob.run(b, save=True))(redraw(prob, res, worst))
+    r = _programs()[1](prob.problem, prob.gains, redraw(prob, res, worst))
     fig = _fig(figsize=(6, 6))
     ax = fig.add_subplot()
     ax.plot(

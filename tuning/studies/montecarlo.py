@@ -25,12 +25,10 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from typing import Callable
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding
-from jax.sharding import PartitionSpec as P
+from jax.sharding import Mesh
 
 import wmr_jax
 from wmr_jax.controllers.base import Gains
@@ -44,6 +42,16 @@ from ..store.rundir import RunDir
 from . import mc_chunks as _chunks
 from . import mc_outputs as _out
 from .mc_outputs import METRIC_KEYS, SENS_PARAMS  # noqa: F401 (re-exported)
+from .mc_program import (  # noqa: F401 (re-exported)
+    StudyProblem,
+    chunk_function,
+    chunk_size,
+    compile_chunk,
+    index_array,
+    mesh_for,
+    run_chunk,
+    study_gains,
+)
 
 FORMAT = 2  # version of the chunk/summary layout
 BYTES_PER_SCENARIO = 8 * (len(METRIC_KEYS) + 16)  # host memory of one scenario's results
@@ -143,96 +151,6 @@ def gains_tuple(g: Gains) -> tuple:
     return tuple(
         (k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in Gains._fields
     )
-
-
-def study_gains(study: Study) -> Gains:
-    return wmr_jax.gains(**{k: list(v) for k, v in study.gains}) if study.gains else wmr_jax.gains()
-
-
-# ---------------------------------------------------------------------------- compiled
-def mesh_for(devices=None) -> Mesh:
-    """A 1-D mesh over ``devices`` (default: all devices of all processes)."""
-    devices = jax.devices() if devices is None else list(devices)
-    return Mesh(np.array(devices), ("s",))
-
-
-class StudyProblem:
-    """The static pieces of a study: problem, gains, distribution and key."""
-
-    def __init__(self, study: Study):
-        self.study = study
-        self.problem = study.problem().with_spec(**_dists.model_flags(study.dist))
-        self.ref = self.problem.ref
-        self.gains = study_gains(study)
-        self.key = jax.random.PRNGKey(study.seed)
-        self.dist = study.dist
-        self.robot = study.robots()[0]
-
-    def sample(self, index) -> tuple:
-        return _dists.sample(self.dist, self.key, index, self.robot)
-
-    def run(self, batch: wmr_jax.Batch, save: bool = False):
-        """The closed loop over a batch (traceable)."""
-        return wmr_jax.simulate_batch(self.problem.with_spec(save=save), self.gains, batch)
-
-
-def chunk_function(prob: StudyProblem, mesh: Mesh) -> Callable:
-    """index (C/B, B) sharded over 's' -> dict of per-scenario arrays (C/B, B).
-
-    Each device maps (lax.map) one vmapped program of B scenarios over its blocks
-    (shard_map), so a scenario's result does not depend on how many blocks a chunk or a
-    device holds."""
-    shard = NamedSharding(mesh, P("s"))
-
-    def block(index):
-        batch, table = prob.sample(index)
-        res = prob.run(batch)
-        out = {k: res.metrics[k] for k in METRIC_KEYS}
-        out.update(status=res.status, t_fail=res.t_fail, index=index)
-        out.update({"param_" + k: v for k, v in table.items()})
-        return out
-
-    def local(index):
-        return jax.lax.map(block, index)
-
-    f = jax.shard_map(local, mesh=mesh, in_specs=P("s"), out_specs=P("s"), check_vma=False)
-
-    return jax.jit(f, in_shardings=shard, out_shardings=shard)
-
-
-def chunk_size(study: Study, n_dev: int) -> int:
-    """The padded chunk: a multiple of block x devices, at most one such unit over n."""
-    unit = study.block * n_dev
-    return -(-min(study.chunk, study.n) // unit) * unit
-
-
-def compile_chunk(study: Study, mesh: Mesh, size: int):
-    """(problem, executable, seconds) of the chunk function for chunks of ``size``."""
-    prob = StudyProblem(study)
-    fn = chunk_function(prob, mesh)
-    t0 = time.perf_counter()
-    exe = fn.lower(index_array(0, size, study.block, mesh)).compile()
-    return prob, exe, time.perf_counter() - t0
-
-
-def _to_host(x) -> np.ndarray:
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
-    return np.asarray(x)
-
-
-def index_array(start: int, size: int, block: int, mesh: Mesh):
-    """Scenario indices start .. start+size-1 as (size/block, block), sharded over 's'."""
-    shard = NamedSharding(mesh, P("s"))
-    full = np.arange(start, start + size, dtype=np.uint32).reshape(size // block, block)
-    return jax.make_array_from_callback(full.shape, shard, lambda idx: full[idx])
-
-
-def run_chunk(fn, start: int, size: int, block: int, mesh: Mesh) -> dict:
-    out = fn(index_array(start, size, block, mesh))
-    return {k: _to_host(v).reshape((size,) + np.shape(v)[2:]) for k, v in out.items()}
 
 
 # ------------------------------------------------------------------------------ files
