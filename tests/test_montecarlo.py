@@ -58,6 +58,17 @@ def test_indexed_sampler_depends_on_the_index_only():
     assert all(jax.tree_util.tree_leaves(same))
     # and scenarios differ from one index to the next
     assert len(np.unique(np.asarray(tab_b["payload_mass"]))) == 7
+    # drawn in blocks of DRAW_BLOCK (the last padded): a draw across a block boundary
+    # is the draw of each index alone, and inside a trace (one program of its own size)
+    n = TS.DRAW_BLOCK + 3
+    (_, sc_c), tab_c = TS.sample(DIST, key, jnp.arange(n))
+    (_, sc_t), tab_t = jax.jit(lambda i: TS.sample(DIST, key, i))(jnp.arange(n))
+    for k in tab_a:
+        np.testing.assert_array_equal(tab_c[k][2:5], tab_a[k])
+        np.testing.assert_array_equal(tab_c[k], tab_t[k])
+    assert np.shape(tab_c["payload_mass"]) == (n,)
+    same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b)), sc_c, sc_t)
+    assert all(jax.tree_util.tree_leaves(same))
 
 
 def test_shift_moves_the_carried_payload_and_wheel_radius():

@@ -38,21 +38,15 @@ def worst_indices(res: dict, k: int) -> np.ndarray:
     return order[:k]
 
 
-DRAW_BLOCK = 256  # the re-drawn scenarios (sensitivity, worst paths) in one compiled size
-
-
 def redraw(prob, res: dict, pos) -> "wmr_jax.Batch":
     """The scenarios at positions ``pos`` of the study's results, drawn again from their
-    indices (the draw is a pure function of the index). The index list is padded to a
-    multiple of DRAW_BLOCK, so the sensitivity's and the worst paths' draws share one
-    compiled program instead of compiling one per size."""
+    indices (the draw is a pure function of the index; ``distributions.sample`` draws in
+    blocks of one compiled size, so the sensitivity's and the worst paths' draws share
+    one program)."""
     idx = np.asarray(res["index"])[np.asarray(pos, dtype=np.int64)]
     if idx.size == 0:
         raise ValueError("redraw: no scenarios to draw (empty position list)")
-    size = -(-idx.size // DRAW_BLOCK) * DRAW_BLOCK
-    padded = np.concatenate([idx, np.full(size - idx.size, idx[-1], idx.dtype)])
-    batch, _ = prob.sample(_dists.index_array(padded))
-    return batch if size == idx.size else batch.take(np.arange(idx.size))
+    return prob.sample(_dists.index_array(idx))[0]
 
 
 def sensitivity(prob, res: dict, m: int) -> dict:

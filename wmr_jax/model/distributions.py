@@ -318,7 +318,28 @@ def sample(dist: Distribution, key, index, base_params: RobotParams | None = Non
         hash(dist)
     except TypeError:  # a field holds a list: draw eagerly (one dispatch per operation)
         return _sample(dist, key, index, base_params)
-    return _sample_jit(dist, key, index, base_params)
+    if isinstance(index, jax.core.Tracer) or np.ndim(index) != 1 or np.size(index) == 0:
+        return _sample_jit(dist, key, index, base_params)
+    return _sample_blocks(dist, key, np.asarray(index), base_params)
+
+
+DRAW_BLOCK = 256
+"""A concrete index array is drawn in blocks of this many scenarios (the last padded), so
+draws of every size (a tuning run's batches, its resampling pool, a study's re-drawn
+scenarios) run one compiled program per distribution instead of one per size."""
+
+
+def _sample_blocks(dist, key, index: np.ndarray, base_params):
+    n = index.size
+    size = -(-n // DRAW_BLOCK) * DRAW_BLOCK
+    padded = np.concatenate([index, np.full(size - n, index[-1], index.dtype)])
+    parts = [
+        jax.tree_util.tree_map(
+            np.asarray, _sample_jit(dist, key, jnp.asarray(padded[a : a + DRAW_BLOCK]), base_params)
+        )
+        for a in range(0, size, DRAW_BLOCK)
+    ]
+    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)[:n]), *parts)
 
 
 def _sample(dist, key, index, base_params):
