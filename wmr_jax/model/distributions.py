@@ -22,7 +22,7 @@ from wmr_jax._util import check_number, float_dtype, is_real
 from wmr_jax.model import disturbances as _dist
 from wmr_jax.model import scenario as _scen
 from wmr_jax.model.params import RobotParams
-from wmr_jax.model.scenario import Batch
+from wmr_jax.model.scenario import Batch, shift  # noqa: F401 (shift: re-exported)
 from wmr_jax.xla.traces import reusable
 
 
@@ -323,23 +323,20 @@ def sample(dist: Distribution, key, index, base_params: RobotParams | None = Non
     return _sample_blocks(dist, key, np.asarray(index), base_params)
 
 
+# a concrete index array is drawn in blocks of DRAW_BLOCK scenarios (the last padded): a
+# tuning run's batches, its resampling pool and a study's re-drawn scenarios, of any size,
+# run one compiled sampler per distribution instead of one per size
 DRAW_BLOCK = 256
-"""A concrete index array is drawn in blocks of this many scenarios (the last padded), so
-draws of every size (a tuning run's batches, its resampling pool, a study's re-drawn
-scenarios) run one compiled program per distribution instead of one per size."""
 
 
 def _sample_blocks(dist, key, index: np.ndarray, base_params):
-    n = index.size
-    size = -(-n // DRAW_BLOCK) * DRAW_BLOCK
-    padded = np.concatenate([index, np.full(size - n, index[-1], index.dtype)])
-    parts = [
-        jax.tree_util.tree_map(
-            np.asarray, _sample_jit(dist, key, jnp.asarray(padded[a : a + DRAW_BLOCK]), base_params)
-        )
-        for a in range(0, size, DRAW_BLOCK)
+    n, b = index.size, DRAW_BLOCK
+    padded = np.concatenate([index, np.full(-n % b, index[-1], index.dtype)])
+    draw = [
+        _sample_jit(dist, key, jnp.asarray(padded[a : a + b]), base_params)
+        for a in range(0, padded.size, b)
     ]
-    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)[:n]), *parts)
+    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.concatenate(xs)[:n]), *draw)
 
 
 def _sample(dist, key, index, base_params):
@@ -356,20 +353,6 @@ def _sample(dist, key, index, base_params):
 # a draw were each a dispatch, and each new batch size compiled each of them: 2.6 s of a
 # tuning run's three batches)
 _sample_jit = reusable(_sample, static_argnums=(0,))  # jax.jit, trace kept across runs
-
-
-def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:
-    """Shift the drawn carried payload (mass [kg], placement px/py [m]) and the true wheel
-    radius r [m] of a sampled batch (for sensitivities: d/d shift at 0 is the derivative
-    of a batch mean w.r.t. that parameter)."""
-    params, scen = batch
-    pl = scen.payload
-    pl = pl._replace(
-        mass=pl.mass.at[..., 0].add(mass),
-        px=pl.px.at[..., 0:2].add(px),
-        py=pl.py.at[..., 0].add(py).at[..., 1].add(-py),
-    )
-    return Batch(params._replace(r=params.r + r), scen._replace(payload=pl))
 
 
 PRESETS = ("paper", "experiment", "none")

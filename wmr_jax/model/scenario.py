@@ -209,3 +209,17 @@ class Batch(NamedTuple):
             return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
         idx = np.asarray(idx)
         return jax.device_put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], self))
+
+
+def shift(batch: Batch, *, mass=0.0, px=0.0, py=0.0, r=0.0) -> Batch:
+    """Shift the drawn carried payload (mass [kg], placement px/py [m]) and the true wheel
+    radius r [m] of a sampled batch (for sensitivities: d/d shift at 0 is the derivative
+    of a batch mean w.r.t. that parameter)."""
+    params, scen = batch
+    pl = scen.payload
+    pl = pl._replace(
+        mass=pl.mass.at[..., 0].add(mass),
+        px=pl.px.at[..., 0:2].add(px),
+        py=pl.py.at[..., 0].add(py).at[..., 1].add(-py),
+    )
+    return Batch(params._replace(r=params.r + r), scen._replace(payload=pl))
