@@ -1291,7 +1291,7 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
 
 # ------------------------------------------------------------------- Monte-Carlo chunks
 def chunk_fields():
-    """The arrays of a finished chunk (tuning/studies/montecarlo.py chunk_function): the
+    """The arrays of a finished chunk (tuning/studies/mc_program.py compile_chunk): the
     metrics, status, t_fail, index, the drawn parameters, and the study's identity."""
     return (
         set(mc_outputs.METRIC_KEYS)

@@ -23,7 +23,7 @@ def chunk_path(out_dir: str, c: int) -> str:
 
 
 def chunk_keys() -> tuple:
-    """The arrays of a finished chunk (what ``chunk_function`` returns)."""
+    """The arrays of a finished chunk (what ``mc_program.compile_chunk``'s function returns)."""
     return (
         METRIC_KEYS + ("status", "t_fail", "index") + tuple("param_" + k for k in _dists.TABLE_KEYS)
     )

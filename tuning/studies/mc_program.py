@@ -113,13 +113,6 @@ def _program_for(dist, mesh: Mesh):
     return _program(dist, mesh) if _hashable(dist) else _program.__wrapped__(dist, mesh)
 
 
-def chunk_function(prob: StudyProblem, mesh: Mesh):
-    """index (C/B, B) sharded over 's' -> dict of per-scenario arrays (C/B, B), for the
-    study of ``prob`` (the jitted program with the study's arguments bound)."""
-    fn, args = _program_for(prob.dist, mesh), _replicated(prob.args(), mesh)
-    return lambda index: fn(*args, index)
-
-
 _EXECUTABLES: collections.OrderedDict = collections.OrderedDict()
 
 

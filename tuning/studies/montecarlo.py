@@ -44,7 +44,6 @@ from . import mc_outputs as _out
 from .mc_outputs import METRIC_KEYS, SENS_PARAMS  # noqa: F401 (re-exported)
 from .mc_program import (  # noqa: F401 (re-exported)
     StudyProblem,
-    chunk_function,
     chunk_size,
     compile_chunk,
     index_array,

@@ -175,19 +175,16 @@ def ratio_ci(before, after, level: float = LEVEL) -> tuple[float, float] | None:
     vb, va = np.asarray(before, np.float64), np.asarray(after, np.float64)
     if vb.size < 3 or (np.ptp(vb) == 0 and np.ptp(va) == 0):
         return None
+    stats = _st()
     with np.errstate(all="ignore"):
-        ci = (
-            _st()
-            .bootstrap(
-                (vb, va),
-                lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
-                paired=True,
-                vectorized=True,
-                confidence_level=_level(level),
-                n_resamples=2000,
-                random_state=np.random.default_rng(0),
-            )
-            .confidence_interval
-        )
+        ci = stats.bootstrap(
+            (vb, va),
+            lambda x, y, axis=-1: np.mean(x, axis=axis) / np.mean(y, axis=axis),
+            paired=True,
+            vectorized=True,
+            confidence_level=_level(level),
+            n_resamples=2000,
+            random_state=np.random.default_rng(0),
+        ).confidence_interval
     lo, hi = float(ci.low), float(ci.high)
     return None if not (math.isfinite(lo) and math.isfinite(hi)) else (lo, hi)
