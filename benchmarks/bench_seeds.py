@@ -94,7 +94,38 @@ def configs():
     def ema7_b17(cfg):  # ema7 with a budget margin: train at 1.7x, judged against 1.8x
         return dict(ema7(cfg), objective=cfg["objective"]._replace(tv_budget=1.7))
 
+    def hybrid(cfg):  # CMA-ES for 40 generations, then Adam from the best held-out point
+        return dict(cfg, tuner=tuners.Hybrid(), stopping=tuners.Stopping())
+
+    def hyb60(cfg):  # CMA-ES for 60 generations, then Adam
+        t = tuners.Hybrid(explore=60)
+        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=180))
+
+    def adam(cfg):  # Adam() alone from the default gains (the default before the hybrid)
+        return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping())
+
+    def lrdec(cfg):  # the default with a cosine decay of the step to 0.2x
+        return dict(cfg, tuner=tuners.Adam(lr_end=0.2))
+
+    def b20(cfg):  # the default with a 2.0x chatter budget (how much the budget costs)
+        return dict(cfg, objective=cfg["objective"]._replace(tv_budget=2.0))
+
+    def n32(cfg):  # the default on training batches of 32
+        return dict(cfg, scenarios=dataclasses.replace(cfg["scenarios"], n_train=32))
+
+    def big64(cfg):  # a long run on batches of 64, decaying step: what the problem allows
+        sc = dataclasses.replace(cfg["scenarios"], n_train=64)
+        t = tuners.Adam(lr_end=0.2)
+        return dict(cfg, scenarios=sc, tuner=t, stopping=tuners.Stopping(steps=240))
+
     return {
+        "hybrid": hybrid,
+        "adam": adam,
+        "hyb60": hyb60,
+        "lrdec": lrdec,
+        "b20": b20,
+        "n32": n32,
+        "big64": big64,
         "ema7_b17": ema7_b17,
         "ema7": ema7,
         "lr2": lr2,

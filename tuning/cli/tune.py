@@ -28,7 +28,7 @@ from .resolve import (
     robots,
 )
 
-METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
+METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS but hybrid (no import)
 
 
 def add_parser(sub):
