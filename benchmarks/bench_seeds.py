@@ -94,14 +94,7 @@ def configs():
     def ema7_b17(cfg):  # ema7 with a budget margin: train at 1.7x, judged against 1.8x
         return dict(ema7(cfg), objective=cfg["objective"]._replace(tv_budget=1.7))
 
-    def hybrid(cfg):  # CMA-ES for 40 generations, then Adam from the best held-out point
-        return dict(cfg, tuner=tuners.Hybrid(), stopping=tuners.Stopping())
-
-    def hyb60(cfg):  # CMA-ES for 60 generations, then Adam
-        t = tuners.Hybrid(explore=60)
-        return dict(cfg, tuner=t, stopping=tuners.Stopping(steps=180))
-
-    def adam(cfg):  # Adam() alone from the default gains (the default before the hybrid)
+    def adam(cfg):  # Adam() with its default steps and stopping (as wmr tune --method adam)
         return dict(cfg, tuner=tuners.Adam(), stopping=tuners.Stopping())
 
     def lrdec(cfg):  # the default with a cosine decay of the step to 0.2x
@@ -119,9 +112,7 @@ def configs():
         return dict(cfg, scenarios=sc, tuner=t, stopping=tuners.Stopping(steps=240))
 
     return {
-        "hybrid": hybrid,
         "adam": adam,
-        "hyb60": hyb60,
         "lrdec": lrdec,
         "b20": b20,
         "n32": n32,

@@ -1104,8 +1104,6 @@ def _method(name):
     from tuning import tuners
 
     hyper = {"popsize": 4} if name in ("cma", "random", "grid") else {}
-    if name == "hybrid":  # one CMA-ES generation, then Adam
-        hyper = {"popsize": 4, "explore": 1}
     ctx = Context(None, None, _param(), SimpleNamespace(n=1), STEPS, 0)
     return tuners.get(name, **hyper).build(ctx), ctx
 
@@ -1148,8 +1146,8 @@ def _method_names():
 
     return tuple(
         m
-        for m in METHODS  # cma is an optional package (hybrid's first phase is CMA-ES)
-        if m not in ("cma", "hybrid") or importlib.util.find_spec("cma") is not None
+        for m in METHODS  # cma is an optional package
+        if m != "cma" or importlib.util.find_spec("cma") is not None
     )
 
 
@@ -1175,7 +1173,6 @@ _SEMANTIC = {  # bad values of the right type
     "h_history": [np.zeros((STEPS, 3))],
     "m_best_z": [np.full(_z0().shape, np.nan), np.zeros(_z0().size + 1)],
     "m_z": [np.full(_z0().shape, np.nan)],
-    "m_phase": [np.array(2), np.array(-1)],
 }
 
 

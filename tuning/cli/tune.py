@@ -28,7 +28,7 @@ from .resolve import (
     robots,
 )
 
-METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS but hybrid (no import)
+METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
 
 def add_parser(sub):

@@ -126,12 +126,11 @@ def check_tune(problem, scenarios, tuner) -> int:
     may use : the gradient of the training batch (a population
     tuner: its forward runs), the held-out/test evaluation chunks, every drawn scenario."""
     pop = getattr(tuner, "popsize", None)
-    grad = pop is None or getattr(tuner, "adam", None) is not None  # hybrid: both phases
     n_all = scenarios.n_train + scenarios.n_heldout + scenarios.test_size
     terms = run_terms(
         block=max(16, 0 if pop is None else (pop or 16) * scenarios.n_train),
         batch=n_all,
-        grad_batch=scenarios.n_train if grad else 0,
+        grad_batch=scenarios.n_train if pop is None else 0,
         steps=problem.n_steps,
         itemsize=8 if jax.config.read("jax_enable_x64") else 4,
         results=n_all,

@@ -145,11 +145,10 @@ class _Run:
         harness.update({f"c_{k}": v for k, v in self.counters.items()})
         return harness
 
-    def step(self, k: int, info, heldout_loss, o: Stopping, last: bool, may_stop=True) -> float:
+    def step(self, k: int, info, heldout_loss, o: Stopping, last: bool) -> float:
         """Count step ``k``'s work, score it on the held-out batch when due (keeping the
-        best, counting towards early stopping unless ``may_stop`` is false), stop after
-        too many non-finite retries, and append its history row. Returns its held-out
-        loss (NaN when not scored)."""
+        best, counting towards early stopping), stop after too many non-finite retries,
+        and append its history row. Returns its held-out loss (NaN when not scored)."""
         c = self.counters
         c["sims"] += info.sims
         c["grads"] += info.grads
@@ -163,7 +162,7 @@ class _Run:
                 self.best_z, self.best_val, self.since = np.asarray(info.z), held, 0
             else:
                 self.since += 1
-                if self.since >= o.patience and may_stop:
+                if self.since >= o.patience:
                     self.stop = "early stopping"
         if c["retries_in_row"] >= o.max_retries:
             self.stop = "non-finite"
@@ -208,9 +207,6 @@ def run(
 
     Every ``stopping.eval_every`` steps (and at the last step) the candidate is scored on
     the held-out batch with ``heldout_loss``; the best candidate so far is the result.
-    A method of two phases (tuners/hybrid.py) has ``switch_at``: before that step the
-    harness hands it the best candidate so far (``method.switch(state, best_z)``) and
-    the early-stopping count restarts; early stopping does not end the first phase.
     ``callback(k, info, heldout)`` is called after each step (it may raise to stop).
     """
     o = stopping
@@ -224,7 +220,6 @@ def run(
         if path is not None:
             ckpt.save(path, meta, st.arrays(k_next), method.to_arrays(state))
 
-    switch_at = getattr(method, "switch_at", None)
     bar = TuneProgress(ctx.steps, label, progress, start=k0)
     st.t0 = time.perf_counter()
     k = k0
@@ -232,11 +227,8 @@ def run(
         if o.budget_s is not None and st.elapsed() >= o.budget_s:
             st.stop = "budget"
             break
-        if k == switch_at:
-            state, st.since = method.switch(state, st.best_z), 0
         state, info = method.step(state, k)
-        last, may_stop = k == ctx.steps - 1, switch_at is None or k >= switch_at
-        held = st.step(k, info, heldout_loss, o, last=last, may_stop=may_stop)
+        held = st.step(k, info, heldout_loss, o, last=k == ctx.steps - 1)
         bar.update(k, info.train, held, st.best_val)
         k += 1
         if st.stop is not None or k % o.checkpoint_every == 0 or k == ctx.steps:
