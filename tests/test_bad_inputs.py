@@ -645,7 +645,7 @@ def gains_fields():
     """The keys of a schema-1 gains file: what the library writes, plus the run settings
     and the nominal model that readers take from it (simulate, montecarlo, export)."""
     doc = wmr_jax.io.gains_to_dict(wmr_jax.gains(), controller="smctd", td=0.1, path="circle")
-    return set(doc) | {"sat", "alloc", "nominal"}
+    return set(doc) | {"sat", "alloc", "nominal", "tv_reference"}
 
 
 def _gains_doc():
@@ -670,6 +670,10 @@ GAINS_CASES = (
     + _cases(
         "nominal", [{"m": -35.0}, 5, {**wmr_jax.RobotParams.drishti().to_dict(), "mass": 35.0}]
     )
+    + _cases(  # wmr tune --init: the chatter budget's reference gains of the run
+        "tv_reference",
+        [5, {"lam": 2.0}, {"lam": "x", "psi": 0.5, "eps": 0.5}, {"lam": -1, "psi": 1, "eps": 1}],
+    )
 )
 # keys only readers beyond load_gains_file interpret: tried through wmr_jax.io.export
 GAINS_VIA_EXPORT = {"sat", "alloc", "nominal"}
@@ -689,6 +693,8 @@ def _load_gains_case(path, field):
         from wmr_jax.io.export import export_gains_file
 
         return export_gains_file(path, "yaml", n=1)
+    if field == "tv_reference":  # read by wmr tune --init
+        return wmr_jax.io.tv_reference(wmr_jax.io.load_gains_file(path)[1], path)
     return wmr_jax.io.load_gains_file(path)
 
 

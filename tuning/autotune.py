@@ -49,17 +49,28 @@ from .tuners.scenarios import Scenarios, robot_record
 
 @dataclasses.dataclass(frozen=True)
 class Search:
-    """Where the tuner searches: the starting gains, the bounds, which gains are free."""
+    """Where the tuner searches: the starting gains, the bounds, which gains are free, and
+    the gains the chatter budget is relative to (``tv_reference``; None: ``init``). ``wmr
+    tune --init DIR/gains.json`` keeps the reference that run had (gains.json's
+    ``tv_reference``), so a run continued from tuned gains keeps its budget instead of
+    allowing ``tv_budget`` x the tuned gains' torque TV (docs/tuning.md)."""
 
     init: Gains | None = None  # None: the default gains
     bounds: Bounds = Bounds()
     tune_w: bool = False  # also tune the allocation weights of phi and the wheels
+    tv_reference: Gains | None = None  # the chatter budget's reference gains (None: init)
 
     def parameterization(self, controller: str) -> Parameterization:
         init = (
             wmr_jax.gains() if self.init is None else wmr_jax.controllers.validate_gains(self.init)
         )
         return Parameterization(controller, bool(self.tune_w), self.bounds, init)
+
+    def reference(self, controller: str) -> Parameterization:
+        """The parameterisation whose starting gains are the budget's reference."""
+        if self.tv_reference is None:
+            return self.parameterization(controller)
+        return dataclasses.replace(self, init=self.tv_reference).parameterization(controller)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +94,7 @@ class RunOptions:
             )
 
 
-def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dict:
+def _config(problem, scenarios, tuner, objective, param, stopping, steps, ref=None) -> dict:
     dist = scenarios.resolve(problem.t_final)
     return {
         "problem": _report.describe_problem(problem),
@@ -99,6 +110,7 @@ def _config(problem, scenarios, tuner, objective, param, stopping, steps) -> dic
         "objective": objective._asdict(),
         "search": {
             "init": _report.gains_dict(param.base),
+            "tv_reference": _report.gains_dict((param if ref is None else ref).base),
             "bounds": [list(b) for b in param.bounds],
             "tune_w": param.tune_w,
             "names": param.names,
@@ -172,8 +184,9 @@ def tune(
         scenarios.resolve(problem.t_final), problem.spec.td, "the distribution's delay"
     )
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
-    config = _config(problem, scenarios, tuner, objective, param, stopping, steps)
-    args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)
+    ref = search.reference(problem.spec.controller)
+    config = _config(problem, scenarios, tuner, objective, param, stopping, steps, ref)
+    args = (problem, scenarios, tuner, objective, (param, ref), stopping, run, steps, config)
     if run.out is None:
         if run.resume:
             raise ValueError("RunOptions.resume needs RunOptions.out (the run to continue)")
@@ -257,9 +270,12 @@ def setup(problem, scenarios, tuner, objective, param, steps, base_param=None):
 
 
 def _tune(
-    problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t_start
+    problem, scenarios, tuner, objective, params, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
-    ctx, hard, heldout, heldout_d, test = setup(problem, scenarios, tuner, objective, param, steps)
+    param, ref = params  # what the tuner searches; the chatter budget's reference
+    ctx, hard, heldout, heldout_d, test = setup(
+        problem, scenarios, tuner, objective, param, steps, base_param=ref
+    )
     problem = ctx.problem
     z0 = np.asarray(param.from_gains(param.base))
 

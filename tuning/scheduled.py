@@ -85,19 +85,21 @@ def tune_schedule(
     _at._memory.check_tune(problem, scenarios, tuner)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     inner = param.inner
-    config = _at._config(problem, scenarios, tuner, objective, inner, stopping, steps)
+    ref = (search or _at.Search()).reference(problem.spec.controller)
+    config = _at._config(problem, scenarios, tuner, objective, inner, stopping, steps, ref)
     config["schedule"] = {"knots_kg": list(param.knots), "smooth": param.smooth}
     config["search"]["names"] = param.names
-    args = (problem, scenarios, tuner, objective, param, stopping, run, steps, config)
+    args = (problem, scenarios, tuner, objective, (param, ref), stopping, run, steps, config)
     if run.out is None:
         return _tune(*args, None, t_start)
     with RunDir(run.out, "tune", config, resume=False, force=run.force) as rd:
         return _tune(*args, rd, t_start)
 
 
-def _tune(problem, scenarios, tuner, objective, param, stopping, run, steps, config, rd, t0):
+def _tune(problem, scenarios, tuner, objective, params, stopping, run, steps, config, rd, t0):
+    param, ref = params  # the schedule; the chatter budget's reference (fixed gains)
     ctx, hard, heldout, heldout_d, test = _at.setup(
-        problem, scenarios, tuner, objective, param, steps, base_param=param.inner
+        problem, scenarios, tuner, objective, param, steps, base_param=ref
     )
     problem = ctx.problem
     z0 = np.asarray(param.from_gains(param.inner.base))

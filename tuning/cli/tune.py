@@ -92,7 +92,7 @@ def _objective_args(p):
         nonneg_float,
         1.8,
         "chatter budget: the training batch's mean torque TV at most this x the "
-        "starting gains' (default: 1.8; 0: off)",
+        "starting gains' (--init DIR/gains.json: that run's reference; default: 1.8; 0: off)",
     )
     p.add_argument(
         "--train-sat",
@@ -236,7 +236,7 @@ def _init(args):
     import wmr_jax.io
 
     if args.init in (None, "default"):
-        return load_gains_arg(args.init)
+        return load_gains_arg(args.init), None
     g, meta = wmr_jax.io.load_gains_file(args.init)
     want = args.controller or "smctd"
     if meta.get("controller") not in (None, want):
@@ -244,7 +244,7 @@ def _init(args):
             f"--init {args.init!r} holds {meta['controller']} gains; this run tunes {want} "
             "(give --controller " + meta["controller"] + " or gains of " + want + ")"
         )
-    return g
+    return g, wmr_jax.io.tv_reference(meta, args.init)  # a tune run's budget reference
 
 
 def build(args):
@@ -255,7 +255,10 @@ def build(args):
     not_a_file("--out", args.out)
     problem, scenarios = _problem_and_scenarios(args)
     objective = _objective(args)
-    search = T.Search(init=_init(args), bounds=parse_bounds(args.bounds), tune_w=args.tune_w)
+    init, ref = _init(args)
+    search = T.Search(
+        init=init, bounds=parse_bounds(args.bounds), tune_w=args.tune_w, tv_reference=ref
+    )
     stop = {
         k: getattr(args, k)
         for k in ("eval_every", "patience", "checkpoint_every", "budget_s")

@@ -88,6 +88,7 @@ def gains_record(report: dict, gains: Gains, extra: dict | None = None) -> dict:
         method=report["method"],
         seed=report["seed"],
         nominal=report["config"]["problem"]["nominal"],
+        tv_reference=report["config"]["search"]["tv_reference"],  # the chatter budget's
         **tuned_for(report),
         evaluation={
             "batch": "test",

@@ -273,6 +273,26 @@ def load_gains_file(path) -> tuple[Gains, dict]:
         raise ValueError(f"gains file {str(path)!r}: {e}") from None
 
 
+def tv_reference(meta: dict, file=None) -> Gains | None:
+    """The gains a ``wmr tune`` run's chatter budget was relative to (gains.json's
+    ``tv_reference``: lam, psi, eps, w), or None in a file without one. ValueError names
+    the file and the key."""
+    ref = meta.get("tv_reference")
+    if ref is None:
+        return None
+    where = f"{str(file)!r}" if file else "gains file"
+    if not isinstance(ref, dict) or not all(k in ref for k in ("lam", "psi", "eps")):
+        raise ValueError(
+            f"gains file {where}: tv_reference must be a table with lam, psi, eps, got "
+            f"{short_repr(ref)}"
+        )
+    kw = {k: _vector(file, f"tv_reference.{k}", ref[k]) for k in Gains._fields if k in ref}
+    try:
+        return _make_gains(**kw)
+    except ValueError as e:
+        raise ValueError(f"gains file {where}: tv_reference: {e}") from None
+
+
 def _distribution_record(d, where: str):
     """A Distribution from gains.json's record (JSON: pairs as lists, inf as "inf")."""
     from wmr_jax.model import distributions
