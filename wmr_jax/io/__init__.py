@@ -280,17 +280,16 @@ def tv_reference(meta: dict, file=None) -> Gains | None:
     ref = meta.get("tv_reference")
     if ref is None:
         return None
-    where = f"{str(file)!r}" if file else "gains file"
+    where = f"gains file {str(file)!r}" if file else "gains file"
     if not isinstance(ref, dict) or not all(k in ref for k in ("lam", "psi", "eps")):
         raise ValueError(
-            f"gains file {where}: tv_reference must be a table with lam, psi, eps, got "
-            f"{short_repr(ref)}"
+            f"{where}: tv_reference must be a table with lam, psi, eps, got {short_repr(ref)}"
         )
     kw = {k: _vector(file, f"tv_reference.{k}", ref[k]) for k in Gains._fields if k in ref}
     try:
         return _make_gains(**kw)
     except ValueError as e:
-        raise ValueError(f"gains file {where}: tv_reference: {e}") from None
+        raise ValueError(f"{where}: tv_reference: {e}") from None
 
 
 def _distribution_record(d, where: str):
