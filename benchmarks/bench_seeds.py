@@ -2,6 +2,7 @@
 
     python benchmarks/bench_seeds.py --configs old,new,cma [--seeds 0,1,2,3,4]
                                      [--mc-n 256] [--mc-seed 4242] [--jsonl FILE]
+                                     [--budgets 1.4,1.8,2.2,3.0] [--extra 'FLAGS']
 
 Every configuration runs ``tuning.tune`` (the configuration objects ``wmr tune`` builds
 from its command line, with the changes the configuration names) for each seed in one
@@ -260,13 +261,16 @@ def table(rows):
     by = {}
     for r in rows:
         by.setdefault(r["config"], []).append(r)
-    out = [f"{'config':10s}{'seeds':>8s}  per-seed MC mean [mm]" + " " * 24 + "median  max/min"]
+    head = f"{'config':10s}{'seeds':>8s}  per-seed MC mean [mm]" + " " * 24 + "median  max/min"
+    out = [head + "  test TV/default"]
     for name, rs in by.items():
         v = [r["mc_mean_mm"] for r in rs]
         seeds = ",".join(str(r["seed"]) for r in rs)
         per = " ".join(f"{x:6.3f}" for x in v)
+        tv = [r["test_tv_ratio"] for r in rs]
         out.append(
             f"{name:10s}{seeds:>8s}  {per:44s}{statistics.median(v):7.3f}{max(v) / min(v):8.2f}"
+            f"  {min(tv):.2f}-{max(tv):.2f}"
         )
     return "\n".join(out)
 
@@ -280,6 +284,12 @@ def main(argv=None):
     ap.add_argument("--jsonl", default=None)
     ap.add_argument("--traj", type=int, default=0, help="score iterates on N fresh scenarios")
     ap.add_argument("--extra", default="", help="extra wmr tune flags, e.g. '--train-sat smooth'")
+    ap.add_argument(
+        "--budgets",
+        default=None,
+        help="chatter budgets, e.g. 1.4,1.8,2.2,3.0: every config at each (--tv-budget B), "
+        "rows named config@B (docs/tuning.md, the budget sets the floor)",
+    )
     args = ap.parse_args(argv)
     from tuning.cli.common import host_devices
 
@@ -289,11 +299,14 @@ def main(argv=None):
         jax.local_device_count()
     known = configs()
     rows = []
-    for name in args.configs.split(","):
+    budgets = [None] if args.budgets is None else args.budgets.split(",")
+    runs = [(n, b) for b in budgets for n in args.configs.split(",")]
+    for name, b in runs:
+        extra = args.extra.split() + ([] if b is None else ["--tv-budget", b])
         for seed in (int(s) for s in args.seeds.split(",")):
-            row = one(
-                name, known[name], seed, args.extra.split(), args.mc_n, args.mc_seed, args.traj
-            )
+            row = one(name, known[name], seed, extra, args.mc_n, args.mc_seed, args.traj)
+            if b is not None:
+                row["config"] = f"{name}@{b}"
             rows.append(row)
             short = {k: v for k, v in row.items() if k not in ("history", "trajectory")}
             print(json.dumps(short), file=sys.stderr, flush=True)
