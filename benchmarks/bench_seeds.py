@@ -112,7 +112,19 @@ def configs():
         t = tuners.Adam(lr_end=0.2)
         return dict(cfg, scenarios=sc, tuner=t, stopping=tuners.Stopping(steps=240))
 
+    def b64s40(cfg):  # fewer, larger steps: 40 steps on fresh batches of 64 (wall-clock)
+        sc = dataclasses.replace(cfg["scenarios"], n_train=64)
+        t = tuners.Adam(resample=1, ema=0.8)
+        return dict(cfg, scenarios=sc, tuner=t, stopping=tuners.Stopping(steps=40))
+
+    def b32s60(cfg):  # 60 steps on fresh batches of 32 every 2 steps
+        sc = dataclasses.replace(cfg["scenarios"], n_train=32)
+        t = tuners.Adam(resample=2, ema=0.85)
+        return dict(cfg, scenarios=sc, tuner=t, stopping=tuners.Stopping(steps=60))
+
     return {
+        "b64s40": b64s40,
+        "b32s60": b32s60,
         "adam": adam,
         "lrdec": lrdec,
         "b20": b20,
