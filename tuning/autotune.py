@@ -94,7 +94,7 @@ class RunOptions:
             )
 
 
-def _config(problem, scenarios, tuner, objective, param, stopping, steps, ref=None) -> dict:
+def _config(problem, scenarios, tuner, objective, param, stopping, steps, ref) -> dict:
     dist = scenarios.resolve(problem.t_final)
     return {
         "problem": _report.describe_problem(problem),
@@ -110,7 +110,7 @@ def _config(problem, scenarios, tuner, objective, param, stopping, steps, ref=No
         "objective": objective._asdict(),
         "search": {
             "init": _report.gains_dict(param.base),
-            "tv_reference": _report.gains_dict((param if ref is None else ref).base),
+            "tv_reference": _report.gains_dict(ref.base),
             "bounds": [list(b) for b in param.bounds],
             "tune_w": param.tune_w,
             "names": param.names,

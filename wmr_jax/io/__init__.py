@@ -262,15 +262,21 @@ def load_gains_file(path) -> tuple[Gains, dict]:
     d = read_json(path, "gains file")
     if not isinstance(d, dict):
         raise ValueError(f"gains file {str(path)!r}: expected a JSON object with lam, psi, eps")
-    missing = [k for k in ("lam", "psi", "eps") if k not in d]
-    if missing:
-        raise ValueError(f"gains file {str(path)!r}: missing key(s) {', '.join(missing)}")
-    kw = {k: _vector(path, k, d[k]) for k in Gains._fields if k in d}
+    kw = _gain_vectors(path, d)
     meta = _check_meta(path, d)
     try:
         return _make_gains(**kw), meta
     except ValueError as e:
         raise ValueError(f"gains file {str(path)!r}: {e}") from None
+
+
+def _gain_vectors(path, d: dict, prefix: str = "") -> dict:
+    """The gain vectors of a table ``d`` (lam, psi, eps required; w optional), each
+    checked by ``_vector``; ``prefix`` names a nested table in the messages."""
+    missing = [prefix + k for k in ("lam", "psi", "eps") if k not in d]
+    if missing:
+        raise ValueError(f"gains file {str(path)!r}: missing key(s) {', '.join(missing)}")
+    return {k: _vector(path, prefix + k, d[k]) for k in Gains._fields if k in d}
 
 
 def tv_reference(meta: dict, file=None) -> Gains | None:
@@ -281,11 +287,11 @@ def tv_reference(meta: dict, file=None) -> Gains | None:
     if ref is None:
         return None
     where = f"gains file {str(file)!r}" if file else "gains file"
-    if not isinstance(ref, dict) or not all(k in ref for k in ("lam", "psi", "eps")):
+    if not isinstance(ref, dict):
         raise ValueError(
             f"{where}: tv_reference must be a table with lam, psi, eps, got {short_repr(ref)}"
         )
-    kw = {k: _vector(file, f"tv_reference.{k}", ref[k]) for k in Gains._fields if k in ref}
+    kw = _gain_vectors(file, ref, "tv_reference.")
     try:
         return _make_gains(**kw)
     except ValueError as e:
