@@ -732,27 +732,13 @@ def dist_fields():
     return {f.name for f in dataclasses.fields(D.Distribution)}
 
 
-# the (lo, hi) range fields
-PAIR_FIELDS = [f.name for f in dataclasses.fields(D.Distribution) if isinstance(f.default, tuple)]
-_PAIR_BAD = ["abc", [True, 1.0], [NAN, 1.0], [0.0, 1.0, 2.0], 5.0, [1.0, 0.0]]
+# every declared quantity's own bad values (Quantity.bad_values), then the cases a
+# declaration cannot state (a wheel radius (1 + err) r <= 0, an infinite horizon)
 DIST_CASES = (
-    _cases("base", [5, "moon", True])
-    + [c for k in PAIR_FIELDS for c in _cases(k, _PAIR_BAD)]
-    + _cases("payload_mass", [[-1.0, 2.0]])
-    + _cases("inertia_delta", [[-1.0, 0.0]])
-    + _cases("step_mass", [[-1.0, 0.0]])
-    + _cases("viscous", [[-1.0, 0.0]])
-    + _cases("coulomb", [[-0.5, 0.0]])
-    + _cases("noise_pos", [[-1e-3, 0.0]])
-    + _cases("slip_kappa", [[0.5, 1.5], [-0.1, 0.5]])
-    + _cases("wheel_radius_err", [[-1.5, -1.2]])  # a wheel radius <= 0
-    + _cases("delay", [[-0.01, 0.0]])
-    + _cases("tau_lag", [[-0.01, 0.0]])
-    + _cases("step_prob", ["abc", True, NAN, 1.5, -0.1])
-    + _cases("slip_prob", ["abc", False, NAN, 2.0, -0.5])
-    + _cases("t_final", ["abc", True, NAN, 0.0, -1.0, INF])
-    + _cases("torque_limit", ["abc", True, NAN, 0.0, -1.0])
-    + _cases("encoders", [1, "yes"])
+    [c for q in D.QUANTITIES for c in _cases(q.name, q.bad_values())]
+    + _cases("base", [5, "moon", True])
+    + _cases("wheel_radius_err", [[-1.5, -1.2]])
+    + _cases("t_final", [INF])
 )
 DIST_FILE_CASES = [  # (id, bytes, text)
     *_toml_file_cases(b"payload_mass = [0, \n", b"step_prob = 0.5\n"),
@@ -821,21 +807,8 @@ ROBOT_CASES = (  # (form, key, value, text)
         ("field", "K_y", 50.0, "K_y"),
         ("field", "I", 0.5, "positive definite"),
     ]
-    + [("physical", k, v, k) for k in RF.PHYSICAL_KEYS for v in _NUM_BAD]
-    + [("physical", k, MISSING, k) for k in RF._PHYS_REQUIRED]
-    + [
-        ("physical", k, -1.0, k)
-        for k in (
-            "mass",
-            "inertia_com",
-            "wheel_inertia",
-            "rotor_inertia",
-            "gear_ratio",
-            "wheel_radius",
-            "track_width",
-            "point_offset",
-        )
-    ]
+    + [("physical", q.name, v, q.name) for q in RF.BODY for v in q.bad_values()]
+    + [("physical", q.name, MISSING, q.name) for q in RF.BODY if q.required]
     + [
         ("physical", "com_x", 0.3, "com_x"),
         ("physical", "com_y", 0.3, "com_y"),

@@ -249,17 +249,17 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, words, capsys):
 @pytest.mark.parametrize(
     "text, words",
     [
-        ("payload_mas = [0.0, 1.0]\n", "unknown distribution key(s): payload_mas"),
-        ("[distribution]\nwarp_drive = 1\n", "unknown distribution key(s): warp_drive"),
+        ("payload_mas = [0.0, 1.0]\n", "unknown key 'payload_mas'; did you mean payload_mass"),
+        ("[distribution]\nwarp_drive = 1\n", "unknown key 'warp_drive'"),
         ("payload_mass = [0.0, \n", "not valid TOML"),
         ("payload_mass = 5\n", "payload_mass must be a finite (lo, hi) pair"),
-        ('payload_mass = ["a", 2]\n', "payload_mass must be a (lo, hi) pair of numbers"),
+        ('payload_mass = ["a", 2]\n', "payload_mass must be a finite (lo, hi) pair (kg)"),
         ("slip_prob = 2.0\n", "slip_prob must be in [0, 1]"),
-        ('step_prob = "abc"\n', "step_prob must be in [0, 1]"),
-        ('t_final = "abc"\n', "t_final must be a positive number"),
+        ('step_prob = "abc"\n', "step_prob must be a number (-)"),
+        ('t_final = "abc"\n', "t_final must be a number (s)"),
         ("distribution = 5\n", "must be a table of keys"),
         ("encoders = 1\n", "encoders must be true or false"),
-        ("base = 3\n", "base must be 'paper' or 'none'"),
+        ("base = 3\n", "base must be one of 'paper', 'none'"),
     ],
 )
 def test_cli_bad_distribution_exits_2(text, words, tmp_path, capsys):

@@ -111,8 +111,8 @@ BAD = [
     ({k: v for k, v in PHYS.items() if k != "gear_ratio"}, "rotor_inertia and gear_ratio"),
     ({k: v for k, v in PHYS.items() if k != "mass"}, "missing key.*mass"),
     ({**PHYS, "com_y": 0.2}, "com_y .*outside the wheel track"),
-    ({**PHYS, "com_x": 0.05}, "support triangle"),
-    ({**PHYS, "com_x": -0.35}, "support triangle"),
+    ({**PHYS, "com_x": 0.05}, "support polygon"),
+    ({**PHYS, "com_x": -0.35}, "support polygon"),
     ({**PHYS, "m": 20.0}, "mixes RobotParams fields"),
     (
         {"m": 35, "K": 5.0, "I": 0.5, "Iw": 0.1, "d": 0.1, "b": 0.4, "r": 0.1},

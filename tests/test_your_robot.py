@@ -56,10 +56,13 @@ def test_limits_and_uncertainty_read(tmp_path):
 @pytest.mark.parametrize(
     "extra,needle",
     [
-        ("[limits]\ntorque = 6\n", "unknown key(s) torque"),
-        ("[limits]\ntorque_max = 0\n", "torque_max must be a positive"),
+        ("[limits]\ntorque = 6\n", "unknown key 'torque'; did you mean torque_max"),
+        ("[limits]\ntorque_max = 0\n", "torque_max must be positive"),
         ("[limits]\nv_max = 'fast'\n", "v_max must be a number"),
-        ("[uncertainty]\npayload_mas = [0, 1]\n", "unknown distribution key(s): payload_mas"),
+        (
+            "[uncertainty]\npayload_mas = [0, 1]\n",
+            "unknown key 'payload_mas'; did you mean payload_mass",
+        ),
         ("[uncertainty]\nt_final = 3\n", "t_final is not a key of [uncertainty]"),
         ("[uncertainty]\ntorque_limit = 3\n", "[limits] torque_max"),
         ("[uncertainty]\npayload_mass = [5, 1]\n", "lo > hi"),

@@ -18,8 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from wmr_jax._files import read_toml
-from wmr_jax._util import check_number, float_dtype, is_real
+from wmr_jax._util import float_dtype
 from wmr_jax.model import disturbances as _dist
+from wmr_jax.model import quantity as Q
 from wmr_jax.model import scenario as _scen
 from wmr_jax.model.params import RobotParams
 from wmr_jax.model.scenario import Batch, shift  # noqa: F401 (shift: re-exported)
@@ -28,76 +29,107 @@ from wmr_jax.xla.traces import reusable
 
 @dataclasses.dataclass(frozen=True)
 class Distribution:
-    """Uniform ranges (lo, hi) of the scenario parameters; probabilities in [0, 1].
+    """Uniform ranges (lo, hi) of the scenario quantities, event probabilities and the
+    static options of a scenario distribution: each field declares its ``Quantity``
+    (units, constraint, default, off value, how it scales to a robot), from which the
+    checks, ``off()``, the file keys, the draws and the report columns derive
+    (docs/extending.md; the table in docs/your_robot.md is generated from them).
 
     base: 'paper' keeps the |sin| payload profile of section IV on top of the sampled
     payload; 'none' starts from the ideal plant.
     """
 
-    base: str = "paper"
-    payload_mass: tuple = (0.0, 12.0)  # kg, one extra mass carried all run
-    payload_px: tuple = (-0.30, 0.20)  # m ahead of the axle
-    payload_py: tuple = (-0.15, 0.15)  # m left of the axle
-    inertia_delta: tuple = (0.0, 0.5)  # kg m^2 extra yaw inertia (distributed load)
-    step_prob: float = 0.5  # probability of a +-3 kg step event
-    step_mass: tuple = (2.0, 4.0)  # kg
-    viscous: tuple = (0.0, 0.8)  # N m s/rad per wheel
-    coulomb: tuple = (0.0, 0.8)  # N m per wheel
-    slip_prob: float = 0.5  # probability of one slip event
-    slip_kappa: tuple = (0.1, 0.5)
-    wheel_radius_err: tuple = (-0.01, 0.01)  # relative, per wheel
-    noise_pos: tuple = (0.0, 1e-3)  # m (and rad for phi) std
-    t_final: float = 25.0  # s, horizon over which events are placed
-    torque_limit: float = math.inf  # N m per wheel (inf: none)
-    encoders: bool = False  # Drishti's encoder quantisation and rate noise
-    delay: tuple = (0.0, 0.0)  # s, actuator input delay (docs/actuator.md)
-    tau_lag: tuple = (0.0, 0.0)  # s, first-order torque lag time constant
+    base: str = Q.field(
+        "paper", units="-", kind="choice", choices=("paper", "none"), off="none", static=True,
+        doc="'paper': the |sin| payload of section IV under the drawn one; 'none': ideal plant",
+    )  # fmt: skip
+    payload_mass: tuple = Q.field(
+        (0.0, 12.0), units="kg", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        scale="mass", doc="one extra mass carried all run",
+    )  # fmt: skip
+    payload_px: tuple = Q.field(
+        (-0.30, 0.20), units="m", kind="range", off=(0.0, 0.0), scale="length",
+        doc="the carried (and step) mass ahead of the axle",
+    )  # fmt: skip
+    payload_py: tuple = Q.field(
+        (-0.15, 0.15), units="m", kind="range", off=(0.0, 0.0), scale="width",
+        doc="the carried mass left of the axle midpoint (the step mass mirrored)",
+    )  # fmt: skip
+    inertia_delta: tuple = Q.field(
+        (0.0, 0.5), units="kg m^2", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        scale="inertia", doc="extra yaw inertia (a distributed load)",
+    )  # fmt: skip
+    step_prob: float = Q.field(
+        0.5, units="-", kind="prob", constraint="unit", off=0.0,
+        doc="probability of a step event (a mass put on, then taken off)",
+    )  # fmt: skip
+    step_mass: tuple = Q.field(
+        (2.0, 4.0), units="kg", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        scale="mass", gate="step_prob", doc="the step event's mass",
+    )  # fmt: skip
+    viscous: tuple = Q.field(
+        (0.0, 0.8), units="N m s/rad", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        scale="torque", doc="viscous wheel friction, per wheel",
+    )  # fmt: skip
+    coulomb: tuple = Q.field(
+        (0.0, 0.8), units="N m", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        scale="torque", doc="Coulomb wheel friction, per wheel",
+    )  # fmt: skip
+    slip_prob: float = Q.field(
+        0.5, units="-", kind="prob", constraint="unit", off=0.0,
+        doc="probability of one slip event (right wheel, 0.6 s)",
+    )  # fmt: skip
+    slip_kappa: tuple = Q.field(
+        (0.1, 0.5), units="-", kind="range", constraint="open_unit", off=(0.0, 0.0),
+        gate="slip_prob", doc="slip ratio of the slip event",
+    )  # fmt: skip
+    wheel_radius_err: tuple = Q.field(
+        (-0.01, 0.01), units="-", kind="range", constraint="above_minus_one", off=(0.0, 0.0),
+        per_wheel=True, doc="relative wheel-radius error, (1 + err) r",
+    )  # fmt: skip
+    noise_pos: tuple = Q.field(
+        (0.0, 1e-3), units="m", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        doc="pose measurement noise std (rad for the heading)",
+    )  # fmt: skip
+    t_final: float = Q.field(
+        25.0, units="s", constraint="positive", static=True,
+        doc="horizon over which events are placed",
+    )  # fmt: skip
+    torque_limit: float = Q.field(
+        math.inf, units="N m", constraint="positive", off=math.inf, static=True, scale="torque",
+        inf_ok=True,
+        doc="torque limit per wheel (inf: none)",
+    )  # fmt: skip
+    encoders: bool = Q.field(
+        False, units="-", kind="flag", off=False, static=True,
+        doc="Drishti's encoder quantisation and rate noise",
+    )  # fmt: skip
+    delay: tuple = Q.field(
+        (0.0, 0.0), units="s", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        doc="actuator input delay (docs/actuator.md)",
+    )  # fmt: skip
+    tau_lag: tuple = Q.field(
+        (0.0, 0.0), units="s", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        doc="first-order torque lag time constant",
+    )  # fmt: skip
 
     def __post_init__(self):
-        if not isinstance(self.base, str) or self.base not in ("paper", "none"):
-            raise ValueError(f"distribution base must be 'paper' or 'none', got {self.base!r}")
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.type == "tuple" or isinstance(v, tuple):
-                if (
-                    not isinstance(v, tuple)
-                    or len(v) != 2
-                    or not all(is_real(x) and math.isfinite(x) for x in v)
-                ):
-                    raise ValueError(
-                        f"distribution {f.name} must be a finite (lo, hi) pair, got {v!r}"
-                    )
-                if v[0] > v[1]:
-                    raise ValueError(f"distribution {f.name}: lo > hi in {v!r}")
-        for name in ("step_prob", "slip_prob"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
-                raise ValueError(f"distribution {name} must be in [0, 1], got {v!r}")
-        for name in (
-            "payload_mass",
-            "inertia_delta",
-            "step_mass",
-            "viscous",
-            "coulomb",
-            "noise_pos",
-            "delay",
-            "tau_lag",
-        ):
-            if getattr(self, name)[0] < 0:
-                raise ValueError(
-                    f"distribution {name} must be non-negative, got {getattr(self, name)!r}"
-                )
-        if not (0.0 <= self.slip_kappa[0] and self.slip_kappa[1] < 1.0):
-            raise ValueError(f"distribution slip_kappa must lie in [0, 1), got {self.slip_kappa!r}")
-        if not self.wheel_radius_err[0] > -1.0:
-            raise ValueError(
-                "distribution wheel_radius_err must be > -1 (a wheel radius "
-                f"(1 + err) r above 0), got {self.wheel_radius_err!r}"
-            )
-        check_number("distribution t_final", self.t_final, positive=True)
-        check_number("distribution torque_limit", self.torque_limit, positive=True, finite=False)
-        if not isinstance(self.encoders, bool):
-            raise ValueError(f"distribution encoders must be true or false, got {self.encoders!r}")
+        for q in QUANTITIES:
+            object.__setattr__(self, q.name, q.check(getattr(self, q.name), "distribution"))
+
+    @classmethod
+    def off(cls) -> "Distribution":
+        """Every effect off: the ideal plant, nothing drawn (the declarations' off values)."""
+        return cls(**{q.name: q.off for q in QUANTITIES if q.off is not None})
+
+    @classmethod
+    def quantities(cls) -> tuple:
+        """The declared quantities (``wmr_jax.model.quantity.Quantity``), in field order."""
+        return QUANTITIES
+
+
+QUANTITIES = Q.declared(Distribution)
+RANGES = tuple(q for q in QUANTITIES if q.kind == "range")
 
 
 def model_flags(dist: Distribution) -> dict:
@@ -111,21 +143,15 @@ def model_flags(dist: Distribution) -> dict:
 
 
 def from_dict(d: dict) -> Distribution:
-    """A Distribution from a dict of its field names; unknown keys and wrong types raise."""
+    """A Distribution from a dict of its quantities' names; unknown keys (with the closest
+    names) and wrong types raise ValueErrors naming the key."""
     if not isinstance(d, dict):
         raise ValueError(f"a distribution must be a table of keys, got {type(d).__name__}")
-    names = {f.name for f in dataclasses.fields(Distribution)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ValueError(f"unknown distribution key(s): {', '.join(unknown)}")
-    kw = {}
-    for k, v in d.items():
-        if isinstance(v, list):
-            if not all(is_real(x) for x in v):
-                raise ValueError(f"distribution {k} must be a (lo, hi) pair of numbers, got {v!r}")
-            v = tuple(float(x) for x in v)
-        kw[k] = v
-    return Distribution(**kw)
+    names = {q.name for q in QUANTITIES}
+    for k in d:
+        if k not in names:
+            raise Q.unknown_key("distribution", k, names)
+    return Distribution(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 def from_toml(path: str) -> Distribution:
@@ -141,39 +167,22 @@ def from_toml(path: str) -> Distribution:
     return from_dict(d)
 
 
-def _table(d) -> dict:
-    return {
-        "payload_mass": d["mass"],
-        "payload_px": d["px"],
-        "payload_py": d["py"],
-        "inertia_delta": d["dI"],
-        "step_mass": d["step_m"],
-        "viscous": d["visc"],
-        "coulomb": d["coul"],
-        "slip_kappa": d["kap"],
-        "wheel_radius_err_r": d["rerr"][..., 0],
-        "delay": d["delay"],
-        "tau_lag": d["tau_lag"],
-        "wheel_radius_err_l": d["rerr"][..., 1],
-        "noise_pos": d["noise"],
-    }
+def _columns(q) -> tuple:
+    return (q.name + "_r", q.name + "_l") if q.per_wheel else (q.name,)
 
 
-TABLE_KEYS = (
-    "payload_mass",
-    "payload_px",
-    "payload_py",
-    "inertia_delta",
-    "step_mass",
-    "viscous",
-    "coulomb",
-    "slip_kappa",
-    "wheel_radius_err_r",
-    "wheel_radius_err_l",
-    "noise_pos",
-    "delay",
-    "tau_lag",
-)
+TABLE_KEYS = tuple(c for q in RANGES for c in _columns(q))
+"""The drawn values' report and Monte-Carlo columns (one per range, two per wheel)."""
+
+
+def _table(x) -> dict:
+    out = {}
+    for q in RANGES:
+        if q.per_wheel:
+            out[q.name + "_r"], out[q.name + "_l"] = x[q.name][..., 0], x[q.name][..., 1]
+        else:
+            out[q.name] = x[q.name]
+    return out
 
 
 def _build(dist: Distribution, base_params: RobotParams, x: dict):
@@ -184,24 +193,26 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
     dt = float_dtype()
     base = _scen.paper() if dist.base == "paper" else _scen.nominal()
     pl = base.payload._replace(
-        mass=base.payload.mass.at[0].set(x["mass"]).at[1].set(x["step_m"]),
-        px=base.payload.px.at[0].set(x["px"]).at[1].set(x["px"]),
-        py=base.payload.py.at[0].set(x["py"]).at[1].set(-x["py"]),
+        mass=base.payload.mass.at[0].set(x["payload_mass"]).at[1].set(x["step_mass"]),
+        px=base.payload.px.at[0].set(x["payload_px"]).at[1].set(x["payload_px"]),
+        py=base.payload.py.at[0].set(x["payload_py"]).at[1].set(-x["payload_py"]),
         t_on=base.payload.t_on.at[0].set(0.0).at[1].set(x["step_t0"]),
         t_off=base.payload.t_off.at[0].set(jnp.inf).at[1].set(x["step_t1"]),
     )
     fr = _dist.Friction(
-        jnp.stack([x["visc"], x["visc"]]), jnp.stack([x["coul"], x["coul"]]), jnp.asarray(0.05, dt)
+        jnp.stack([x["viscous"], x["viscous"]]),
+        jnp.stack([x["coulomb"], x["coulomb"]]),
+        jnp.asarray(0.05, dt),
     )
     sl = _dist.Slip.off()
     sl = sl._replace(
         t0=sl.t0.at[0].set(x["slip_t0"]),
         dur=sl.dur.at[0].set(0.6),
-        kappa_r=sl.kappa_r.at[0].set(x["kap"]),
-        r_err=x["rerr"],
+        kappa_r=sl.kappa_r.at[0].set(x["slip_kappa"]),
+        r_err=x["wheel_radius_err"],
     )
     z = jnp.zeros((), dt)
-    noise_q = jnp.stack([x["noise"], x["noise"], x["noise"], z, z])
+    noise_q = jnp.stack([x["noise_pos"], x["noise_pos"], x["noise_pos"], z, z])
     if dist.encoders:
         enc = _dist.Sensing.drishti()
         sn = _dist.Sensing(noise_q, enc.noise_qd.astype(dt), enc.quant_q.astype(dt))
@@ -220,52 +231,42 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
     bp = base_params
     params = jax.tree_util.tree_unflatten(
         jax.tree_util.tree_structure(bp),
-        [bp.m, bp.K, bp.I + x["dI"], bp.Iw, bp.d, bp.b, bp.r, bp.K_y],
+        [bp.m, bp.K, bp.I + x["inertia_delta"], bp.Iw, bp.d, bp.b, bp.r, bp.K_y],
     )
     return params, scen
 
 
+def _uniform(key, rng, shape=()):
+    """lo + (hi - lo) u, u ~ U[0, 1) in float32 (the same draw in either dtype); a
+    zero-width range draws exactly lo."""
+    dt = float_dtype()
+    lo, hi = rng
+    if not hi > lo:
+        return jnp.full(shape, lo, dt)
+    u = jax.random.uniform(key, shape, jnp.float32).astype(dt)
+    return lo + (hi - lo) * u
+
+
 def _draw_one(dist: Distribution, key) -> dict:
-    """All drawn values of one scenario from its own key (scalars)."""
-    ks = jax.random.split(key, 16)
-    dt = float_dtype()
+    """All drawn values of one scenario (scalars; (2,) per wheel), each from the scenario
+    key folded with its name (``quantity.draw_key``): adding a quantity changes no other
+    quantity's draw. A gated range is its off value where its event did not happen."""
+    events = {
+        q.name: jax.random.bernoulli(Q.draw_key(key, q.name), jnp.float32(getattr(dist, q.name)))
+        for q in QUANTITIES
+        if q.kind == "prob"
+    }
+    x = {}
+    for q in RANGES:
+        v = _uniform(Q.draw_key(key, q.name), getattr(dist, q.name), (2,) if q.per_wheel else ())
+        x[q.name] = v if q.gate is None else jnp.where(events[q.gate], v, q.off[0])
     T = dist.t_final
-
-    def u(k, rng):
-        return jax.random.uniform(k, (), jnp.float32, rng[0], rng[1]).astype(dt)
-
-    step_on = jax.random.bernoulli(ks[4], jnp.float32(dist.step_prob))
-    slip_on = jax.random.bernoulli(ks[10], jnp.float32(dist.slip_prob))
-    step_t0 = u(ks[6], (0.1 * T, 0.6 * T))
-    return dict(
-        mass=u(ks[0], dist.payload_mass),
-        px=u(ks[1], dist.payload_px),
-        py=u(ks[2], dist.payload_py),
-        dI=u(ks[3], dist.inertia_delta),
-        step_m=jnp.where(step_on, u(ks[5], dist.step_mass), 0.0),
-        step_t0=step_t0,
-        step_t1=step_t0 + u(ks[7], (0.1 * T, 0.3 * T)),
-        visc=u(ks[8], dist.viscous),
-        coul=u(ks[9], dist.coulomb),
-        kap=jnp.where(slip_on, u(ks[11], dist.slip_kappa), 0.0),
-        slip_t0=u(ks[12], (0.1 * T, 0.9 * T)),
-        rerr=jax.random.uniform(ks[13], (2,), jnp.float32, *dist.wheel_radius_err).astype(dt),
-        noise=u(ks[14], dist.noise_pos),
-        key=ks[15],
-        **_draw_actuator(dist, key),
-    )
-
-
-def _draw_actuator(dist: Distribution, key) -> dict:
-    """Delay and lag from their own keys (fold_in), so adding them left every other draw
-    of a scenario as it was; a zero range draws exactly zero."""
-    dt = float_dtype()
-    out = {}
-    for j, name in enumerate(("delay", "tau_lag")):
-        lo, hi = getattr(dist, name)
-        u = jax.random.uniform(jax.random.fold_in(key, 1000 + j), (), jnp.float32)
-        out[name] = (lo + (hi - lo) * u.astype(dt)) if hi > lo else jnp.asarray(lo, dt)
-    return out
+    step_t0 = _uniform(Q.draw_key(key, "step_t0"), (0.1 * T, 0.6 * T))
+    x["step_t0"] = step_t0
+    x["step_t1"] = step_t0 + _uniform(Q.draw_key(key, "step_duration"), (0.1 * T, 0.3 * T))
+    x["slip_t0"] = _uniform(Q.draw_key(key, "slip_t0"), (0.1 * T, 0.9 * T))
+    x["key"] = Q.draw_key(key, "sensing")
+    return x
 
 
 def check_delay(dist: Distribution, td: float, where: str = "Distribution.delay") -> None:

@@ -19,20 +19,7 @@ import jax
 import numpy as np
 
 from wmr_jax._util import _fmt, as_float, is_concrete
-
-_FIELDS = ("m", "K", "I", "Iw", "d", "b", "r", "K_y")
-# physically sensible ranges (SI): outside them a robot is a typo or a unit error, and the
-# simulation would only report DIVERGED or meaningless errors (docs/reliability.md)
-BOUNDS = {
-    "m": (1e-3, 1e6, "kg"),
-    "I": (0.0, 1e8, "kg m^2"),
-    "Iw": (0.0, 1e6, "kg m^2"),
-    "d": (0.0, 100.0, "m"),
-    "b": (1e-3, 100.0, "m"),
-    "r": (1e-3, 10.0, "m"),
-    "K": (-1e8, 1e8, "kg m"),
-    "K_y": (-1e8, 1e8, "kg m"),
-}
+from wmr_jax.model._robot_file import _FIELDS, BOUNDS  # noqa: F401 (BOUNDS: public)
 
 
 class _Fields(NamedTuple):
@@ -101,12 +88,11 @@ class RobotParams(_Fields):
         for f in _FIELDS:
             if not np.all(np.isfinite(arr[f])):
                 raise ValueError(f"RobotParams.{f} must be finite, got {_fmt(arr[f])}")
-        for f in ("m", "I", "Iw", "b", "r"):
-            if np.any(arr[f] <= 0):
-                raise ValueError(f"RobotParams.{f} must be positive, got {_fmt(arr[f])}")
-        if np.any(arr["d"] < 0):
-            raise ValueError(f"RobotParams.d must be non-negative, got {_fmt(arr['d'])}")
-        for f, (lo, hi, unit) in BOUNDS.items():
+        for f, (_, _, _, c) in BOUNDS.items():
+            if c != "real" and np.any(arr[f] <= 0 if c == "positive" else arr[f] < 0):
+                noun = "positive" if c == "positive" else "non-negative"
+                raise ValueError(f"RobotParams.{f} must be {noun}, got {_fmt(arr[f])}")
+        for f, (lo, hi, unit, _) in BOUNDS.items():
             if np.any(arr[f] < lo) or np.any(arr[f] > hi):
                 raise ValueError(
                     f"RobotParams.{f} = {_fmt(arr[f])} {unit} is not physical: it must be "

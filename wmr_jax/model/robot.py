@@ -14,16 +14,12 @@ import dataclasses
 import math
 
 from wmr_jax._files import read_toml
+from wmr_jax.model import _robot_file as _rf
 from wmr_jax.model import distributions as _dists
-from wmr_jax.model._robot_file import MAX_ABS, read_toml_table
+from wmr_jax.model import quantity as Q
+from wmr_jax.model._robot_file import _check_keys, casters, read_toml_table
 from wmr_jax.model.distributions import Distribution
 from wmr_jax.model.params import RobotParams
-
-LIMIT_KEYS = {
-    "torque_max": "N m per wheel",
-    "wheel_speed_max": "rad/s",
-    "v_max": "m/s",
-}
 
 # Drishti's geometry that the presets' ranges are stated against (RobotParams.drishti())
 _CASTER_X = -0.374  # m, the paper's caster 0.374 m behind the axle
@@ -31,63 +27,89 @@ _CASTER_X = -0.374  # m, the paper's caster 0.374 m behind the axle
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
-    """What the drive can do; ``inf`` means not stated (no limit).
+    """What the drive can do, one declared quantity per field; ``inf``: not stated.
 
-    torque_max       N m per wheel: the motor's command is clipped to +-torque_max by the
-                     plant and the controller (``Scenario.tau_max``), in tuning, the stress
-                     report, Monte Carlo and every export
-    wheel_speed_max  rad/s: a path whose reference needs a faster wheel is refused
-    v_max            m/s of the tracked point: a path faster than this is refused
+    The motor line (``stall_torque``, ``no_load_speed``, both at the wheel, after the
+    gearbox) gives the available torque at wheel speed w as the voltage band
+    [-ts (1 + w / w0), ts (1 - w / w0)] intersected with +-``torque_max``;
+    ``wheel_speed_max`` defaults to ``no_load_speed``.
     """
 
-    torque_max: float = math.inf
-    wheel_speed_max: float = math.inf
-    v_max: float = math.inf
+    torque_max: float = Q.field(
+        math.inf, units="N m", constraint="positive", plausible=(1e-3, 1e5), inf_ok=True,
+        doc="the driver's torque limit per wheel: commands are clipped to +-torque_max",
+    )  # fmt: skip
+    wheel_speed_max: float = Q.field(
+        math.inf, units="rad/s", constraint="positive", plausible=(0.1, 1e4), inf_ok=True,
+        doc="a path whose reference needs a faster wheel is refused (default: no_load_speed)",
+    )  # fmt: skip
+    v_max: float = Q.field(
+        math.inf, units="m/s", constraint="positive", plausible=(1e-3, 100.0), inf_ok=True,
+        doc="a path faster than this at the tracked point is refused",
+    )  # fmt: skip
+    stall_torque: float = Q.field(
+        math.inf, units="N m", constraint="positive", plausible=(1e-3, 1e5), inf_ok=True,
+        doc="the motor's stall torque at the wheel (the motor line)",
+    )  # fmt: skip
+    no_load_speed: float = Q.field(
+        math.inf, units="rad/s", constraint="positive", plausible=(0.1, 1e4), inf_ok=True,
+        doc="the motor's no-load speed at the wheel (the motor line)",
+    )  # fmt: skip
 
     def __post_init__(self):
-        for k in LIMIT_KEYS:
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise ValueError(
-                    f"limits {k} must be a positive number ({LIMIT_KEYS[k]}), got {v!r}"
-                )
-            object.__setattr__(self, k, float(v))
+        for q in LIMITS:
+            object.__setattr__(self, q.name, float(q.check(getattr(self, q.name), "limits")))
+        if math.isfinite(self.stall_torque) != math.isfinite(self.no_load_speed):
+            raise ValueError(
+                "limits: stall_torque and no_load_speed go together (the motor line), "
+                f"got stall_torque = {self.stall_torque}, no_load_speed = {self.no_load_speed}"
+            )
+        if self.wheel_speed_max == math.inf:
+            object.__setattr__(self, "wheel_speed_max", self.no_load_speed)
 
     def to_dict(self) -> dict:
         """The stated limits only (the JSON of gains.json: no infinities)."""
-        return {k: getattr(self, k) for k in LIMIT_KEYS if math.isfinite(getattr(self, k))}
+        return {
+            q.name: getattr(self, q.name) for q in LIMITS if math.isfinite(getattr(self, q.name))
+        }
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "[limits]") -> "Limits":
         if not isinstance(table, dict):
             raise ValueError(f"{where}: expected a table of keys, got {type(table).__name__}")
-        unknown = sorted(set(table) - set(LIMIT_KEYS))
-        if unknown:
-            raise ValueError(
-                f"{where}: unknown key(s) {', '.join(unknown)}; the limits are "
-                + ", ".join(f"{k} [{u}]" for k, u in LIMIT_KEYS.items())
-            )
-        for k, v in table.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValueError(f"{where}: {k} must be a number, got {v!r}")
-            if not (0 < v <= MAX_ABS):
-                raise ValueError(
-                    f"{where}: {k} must be a positive finite number ({LIMIT_KEYS[k]}), got {v!r}"
-                )
-        return cls(**{k: float(v) for k, v in table.items()})
+        q = Q.by_name(LIMITS)
+        for k in table:
+            if k not in q:
+                raise Q.unknown_key(where, k, q)
+        return cls(**{k: q[k].check(v, where) for k, v in table.items()})
+
+
+LIMITS = Q.declared(Limits)
 
 
 @dataclasses.dataclass(frozen=True)
 class Robot:
-    """A robot file: ``params`` (the ``[robot]`` table), ``limits``, ``uncertainty`` (the
-    ``[uncertainty]`` table: keys of ``Distribution`` that replace the scaled default's),
-    ``caster_x`` [m] (from the physical form; sets the payload placement range), ``name``."""
+    """A robot file: ``params`` (the ``[robot]`` table as the model's RobotParams),
+    ``limits``, ``uncertainty`` (the ``[uncertainty]`` table: keys of ``Distribution``
+    that replace the scaled default's), and the support and naming keys of the physical
+    form (docs/your_robot.md): ``caster_x`` (the one-caster shorthand) or ``casters``
+    ((x, y), ...) [m], ``com_z`` [m] (None: not stated), ``mu`` [-], ``wheel_joints``
+    (left, right) names or None, ``name``. ``casters`` always holds the contact points
+    (``caster_x`` given: ((caster_x, 0),))."""
 
     params: RobotParams
     limits: Limits = Limits()
     uncertainty: tuple = ()  # ((key, value), ...): hashable, checked at load
     caster_x: float | None = None
     name: str | None = None
+    casters: tuple = ()
+    com_z: float | None = None
+    mu: float = _rf.PHYSICAL["mu"].default
+    wheel_joints: tuple | None = None
+
+    def __post_init__(self):
+        if self.caster_x is not None:  # the shorthand wins (dataclasses.replace keeps it)
+            object.__setattr__(self, "casters", ((float(self.caster_x), 0.0),))
 
     def to_dict(self) -> dict:
         """The record gains.json keeps: the fields, the stated limits, the rest if set."""
@@ -98,8 +120,13 @@ class Robot:
             }
         if self.caster_x is not None:
             d["caster_x"] = self.caster_x
-        if self.name:
-            d["name"] = self.name
+        elif self.casters:
+            d["casters"] = [list(p) for p in self.casters]
+        for k in ("com_z", "mu", "name"):
+            if getattr(self, k) is not None:
+                d[k] = getattr(self, k)
+        if self.wheel_joints:
+            d["wheel_joints"] = dict(zip(("left", "right"), self.wheel_joints, strict=True))
         return d
 
     @classmethod
@@ -109,13 +136,26 @@ class Robot:
             raise ValueError(f"{where}: expected a table with 'params', got {d!r}")
         unc = d.get("uncertainty") or {}
         _check_uncertainty(unc, f"{where} uncertainty")
+        support = {k: d[k] for k in _SUPPORT_KEYS if d.get(k) is not None}
         return cls(
             RobotParams.from_dict(d["params"], where=f"{where} params"),
             Limits.from_dict(d.get("limits") or {}, f"{where} limits"),
             _freeze(unc),
-            None if d.get("caster_x") is None else float(d["caster_x"]),
-            d.get("name"),
+            **_support(support, where),
         )
+
+
+_SUPPORT_KEYS = ("caster_x", "casters", "com_z", "mu", "wheel_joints", "name")
+
+
+def _support(table: dict, where: str) -> dict:
+    """The Robot keyword arguments of the support and naming keys of ``table``."""
+    v = _check_keys(where, {k: table[k] for k in _SUPPORT_KEYS if k in table})
+    casters(v, where)  # not both forms
+    kw = {k: v[k] for k in _SUPPORT_KEYS if k in v}
+    if "casters" in kw:
+        kw["casters"] = tuple(tuple(p) for p in kw["casters"])
+    return kw
 
 
 def _freeze(table: dict) -> tuple:
@@ -152,9 +192,7 @@ def load(path, table: str = "robot") -> Robot:
         lim = Limits.from_dict(doc["limits"], f"{where}: [limits]")
     unc = doc.get("uncertainty", {})
     _check_uncertainty(unc, f"{where}: [uncertainty]")
-    cx = rt.get("caster_x")
-    name = rt.get("name")
-    return Robot(params, lim, _freeze(unc), None if cx is None else float(cx), name)
+    return Robot(params, lim, _freeze(unc), **_support(rt, f"{where}: [{table}]"))
 
 
 def as_robot(robot) -> Robot | None:
@@ -181,7 +219,8 @@ def scale_factors(robot: Robot) -> dict:
     p, ref = robot.params.to_dict(), RobotParams.drishti().to_dict()  # decimals as given
     km = _ratio(p["m"], ref["m"])
     kb = _ratio(p["b"], ref["b"])
-    kl = _ratio(abs(robot.caster_x), -_CASTER_X) if robot.caster_x else kb
+    xs = [p[0] for p in robot.casters]
+    kl = _ratio(max(abs(x) for x in xs), -_CASTER_X) if xs else kb
     kt = _ratio(p["m"] * p["r"], ref["m"] * ref["r"])
     return {
         "mass": km,
@@ -189,32 +228,26 @@ def scale_factors(robot: Robot) -> dict:
         "width": kb,
         "torque": kt,
         "inertia": km * kl * kb,
-        "mirror": bool(robot.caster_x and robot.caster_x > 0),
+        "mirror": bool(xs) and sum(xs) > 0,
     }
 
 
 def scaled(dist: Distribution, robot: Robot) -> Distribution:
-    """``dist`` (ranges stated for Drishti) scaled to ``robot`` (``scale_factors``)."""
+    """``dist`` (ranges stated for Drishti) scaled to ``robot``: each quantity by the
+    factor its declaration names (``Quantity.scale``; ``scale_factors``); a length range
+    flips when the casters are ahead of the axle."""
     f = scale_factors(robot)
-
-    def mul(rng, k):
-        return (rng[0] * k, rng[1] * k)
-
-    px = mul(dist.payload_px, f["length"])
-    if f["mirror"]:
-        px = (-px[1], -px[0])
-    tl = dist.torque_limit * f["torque"] if math.isfinite(dist.torque_limit) else math.inf
-    return dataclasses.replace(
-        dist,
-        payload_mass=mul(dist.payload_mass, f["mass"]),
-        step_mass=mul(dist.step_mass, f["mass"]),
-        payload_px=px,
-        payload_py=mul(dist.payload_py, f["width"]),
-        inertia_delta=mul(dist.inertia_delta, f["inertia"]),
-        viscous=mul(dist.viscous, f["torque"]),
-        coulomb=mul(dist.coulomb, f["torque"]),
-        torque_limit=tl,
-    )
+    kw = {}
+    for q in _dists.QUANTITIES:
+        if q.scale is None:
+            continue
+        v, k = getattr(dist, q.name), f[q.scale]
+        if q.kind != "range":
+            kw[q.name] = v * k if math.isfinite(v) else v
+            continue
+        lo, hi = v[0] * k, v[1] * k
+        kw[q.name] = (-hi, -lo) if q.scale == "length" and f["mirror"] else (lo, hi)
+    return dataclasses.replace(dist, **kw)
 
 
 def with_limits(dist: Distribution, robot: Robot | None) -> Distribution:
