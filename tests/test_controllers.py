@@ -5,6 +5,10 @@ controller registry (a user's computed-torque PD law run through ``wmr_jax.simul
 The expected torques are written here in NumPy from the equations of docs/model.md
 §2-§5 (M, V, S and dS/dt of (9) from their formulas), never by calling the package."""
 
+import dataclasses
+import types
+from typing import ClassVar
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -162,6 +166,15 @@ def test_weighted_allocation_is_exact_when_target_is_reachable():
 
 
 # -------------------------------------------------------------------------- the laws
+def _bound(name, nominal, td, sat="smooth", alloc="weighted"):
+    """The controller's init and step with the nominal model and td bound."""
+    law = C.get(name, sat=sat, alloc=alloc)
+    return types.SimpleNamespace(
+        init=lambda obs: law.init(nominal, td, obs),
+        step=lambda st, obs, ref, g: law.step(nominal, td, st, obs, ref, g),
+    )
+
+
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parametrize("sat", ["smooth", "hard"])
 @pytest.mark.parametrize("alloc", ["weighted", "literal"])
@@ -169,7 +182,7 @@ def test_smc_step_equals_eq24_by_hand(sat, alloc):
     rng = np.random.default_rng(2)
     nominal = P()._replace(K_y=0.4)  # exercise the lateral first moment too
     p = _np_params(nominal)
-    ctrl = C.make("smc", nominal, 0.1, sat=sat, alloc=alloc)
+    ctrl = _bound("smc", nominal, 0.1, sat=sat, alloc=alloc)
     for _ in range(3):
         q, qd, eta, qr, qdr, qddr = _sample(rng, p)
         lam, psi, eps, w = _gains(rng)
@@ -199,7 +212,7 @@ def test_smctd_steps_equal_eq37_by_hand(name, alloc):
     nominal = P()
     p = _np_params(nominal)
     td = 0.05
-    ctrl = C.make(name, nominal, td, sat="hard", alloc=alloc)
+    ctrl = _bound(name, nominal, td, sat="hard", alloc=alloc)
     lam, psi, eps, w = _gains(rng)
     if name == "tdc":
         psi_eff = np.zeros(5)
@@ -229,86 +242,118 @@ def test_string_names_and_objects_build_the_same_controller():
     assert A.get("literal") is C.LITERAL and A.get(C.WEIGHTED) is C.WEIGHTED
     assert float(C.HARD(jnp.asarray(3.0))) == 1.0 and float(C.SMOOTH(jnp.asarray(0.0))) == 0.0
     with pytest.raises(ValueError, match="sat"):
-        C.make("smc", P(), 0.1, sat="tanh")
+        C.get("smc", sat="tanh")
     with pytest.raises(ValueError, match="allocation"):
-        C.make("smctd", P(), 0.1, alloc="uniform")
+        C.get("smctd", alloc="uniform")
+    with pytest.raises(ValueError, match="unknown controller 'pd'"):
+        C.get("pd")
+    assert C.get("smctd", sat="hard") == C.SMCTD(sat=C.HARD)  # equal configurations
+    assert hash(C.get("pid")) == hash(C.PID())
     with pytest.raises(ValueError, match="sat"):
         C.saturation(True)
     # hashable: usable as static configuration
     assert len({C.SMOOTH, C.HARD, C.WEIGHTED, C.LITERAL}) == 4
 
 
-# ---------------------------------------------------------------------- registry
-def computed_torque_pd(nominal, td, *, sat, alloc):
-    """The example of docs/your_robot.md: a = qdd^d - 2 lam ed - lam^2 e, tau = alloc(a - f_hat)."""
-    del td, sat
+# ------------------------------------------------------------- controllers as objects
+@dataclasses.dataclass(frozen=True)
+class ComputedTorquePD(C.Controller):
+    """The example of docs/extending.md: a = qdd^d - 2 lam ed - lam^2 e, tau = alloc(a - f_hat)."""
 
-    def init(obs0):
+    name: ClassVar[str] = "ctpd"
+    Gains: ClassVar[type] = C.Gains
+    GAINS: ClassVar[tuple] = C.SMC_GAINS
+
+    def init(self, nominal, td, obs0):
         return ()
 
-    def step(state, obs, ref, g):
+    def step(self, nominal, td, state, obs, ref, g):
         e = obs.q - ref.q
         e = e.at[2].set(jnp.arctan2(jnp.sin(e[2]), jnp.cos(e[2])))
         ed = obs.qd - ref.qd
         a = ref.qdd - 2.0 * g.lam * ed - g.lam**2 * e
-        tau = alloc.apply(nominal, obs.q[2], a - alloc.drift(nominal, obs.q, obs.qd), g.w)
-        return tau, state
-
-    return C.Controller("ctpd", init, step)
+        drift = self.alloc.drift(nominal, obs.q, obs.qd)
+        return self.alloc.apply(nominal, obs.q[2], a - drift, g.w), state
 
 
-def test_register_refuses_builtins_and_duplicates():
-    for name in C.BUILTINS:
-        with pytest.raises(ValueError, match="built-in"):
-            C.register(name, computed_torque_pd)
-    with pytest.raises(ValueError, match="callable"):
-        C.register("ctpd_x", 3)
-    with pytest.raises(ValueError, match="name"):
-        C.register(" ", computed_torque_pd)
-    C.register("ctpd_dup", computed_torque_pd)
-    try:
-        with pytest.raises(ValueError, match="already registered"):
-            C.register("ctpd_dup", computed_torque_pd)
-        C.register("ctpd_dup", computed_torque_pd, overwrite=True)
-    finally:
-        C.unregister("ctpd_dup")
-    assert "ctpd_dup" not in C.CONTROLLERS
-    with pytest.raises(ValueError, match="built in"):
-        C.unregister("smc")
-    C.register("bad_factory", lambda nominal, td, **kw: 42)
-    try:
-        with pytest.raises(ValueError, match="init"):
-            C.make("bad_factory", P(), 0.1)
-    finally:
-        C.unregister("bad_factory")
+def test_builtin_names_are_the_cli_choices():
+    from tuning.cli.common import CONTROLLERS
+
+    assert CONTROLLERS == tuple(C.BUILTINS)
+    for name, cls in C.BUILTINS.items():
+        assert (
+            cls.name == name and cls.GAINS and cls.Gains._fields == tuple(q.name for q in cls.GAINS)
+        ), name
+
+
+def test_gains_derive_from_the_declarations():
+    g = C.PID().gains(kp=9.0)
+    assert isinstance(g, C.PIDGains) and np.all(np.asarray(g.kp) == 9.0)
+    np.testing.assert_array_equal(np.asarray(g.kd), [4.0, 4.0, 0, 0, 0])
+    with pytest.raises(ValueError, match="pid has no gain"):
+        C.PID().gains(lam=1.0)
+    with pytest.raises(ValueError, match=r"gains.kd must be non-negative \(1/s\)"):
+        C.PID().gains(kd=-1.0)
+    with pytest.raises(ValueError, match="PIDGains"):
+        C.PID().validate(W.gains())
+
+
+def _critically_damped(res, lam, td, e0):
+    err = np.hypot(*(np.asarray(res.q - res.ref.q)[:, :2].T))
+    want = e0 * (1 + lam * res.t) * np.exp(-lam * np.asarray(res.t))
+    assert np.max(np.abs(err - want)) < e0 * lam * td / np.e
+    assert err[-1] < 0.01 * e0
 
 
 @pytest.mark.slow
-def test_registered_controller_runs_through_simulate():
-    """A computed-torque PD law on the exact nominal model, run by ``simulate`` by name.
+def test_a_users_controller_object_runs_through_simulate():
+    """A computed-torque PD law on the exact nominal model, passed as an object.
 
-    From an error-free start it tracks the consistent circle. From a start displaced by
-    5 cm, with the weights on (x, y) only, the x-y rows of G are solved exactly, so the
-    error follows the critically damped PD response e0 (1 + lam t) exp(-lam t). The
-    zero-order hold at td delays the torque by about td/2; the response's slope is at most
-    e0 lam / e, so the difference stays below e0 lam td / e (= 0.037 e0 here)."""
-    C.register("ctpd_sim", computed_torque_pd)
-    try:
-        res = W.simulate("circle", "ctpd_sim", W.gains(lam=2.0), t_final=2.0, td=0.05)
-        assert int(res.status) == W.OK
-        assert float(res.metrics["avg_path_err_mm"]) < 1.0
-        lam, td, e0 = 2.0, 0.05, 0.05
-        q0 = W.circle().sample(P(), td, td).q[0] + jnp.array([0.0, e0, 0.0, 0.0, 0.0])
-        res2 = W.simulate(
-            "circle", "ctpd_sim", W.gains(lam=lam, w=(1, 1, 0, 0, 0)), t_final=4.0, td=td, q0=q0
-        )
-        err = np.hypot(*(np.asarray(res2.q - res2.ref.q)[:, :2].T))
-        t = np.asarray(res2.t)
-        want = e0 * (1 + lam * t) * np.exp(-lam * t)
-        assert np.max(np.abs(err - want)) < e0 * lam * td / np.e
-        assert err[-1] < 0.01 * e0
-    finally:
-        C.unregister("ctpd_sim")
+    From a start displaced by 5 cm, with the weights on (x, y) only, the x-y rows of G are
+    solved exactly, so the error follows the critically damped PD response
+    e0 (1 + lam t) exp(-lam t). The zero-order hold at td delays the torque by about td/2;
+    the response's slope is at most e0 lam / e, so the difference stays below
+    e0 lam td / e (= 0.037 e0 here)."""
+    lam, td, e0 = 2.0, 0.05, 0.05
+    q0 = W.circle().sample(P(), td, td).q[0] + jnp.array([0.0, e0, 0.0, 0.0, 0.0])
+    g = W.gains(lam=lam, w=(1, 1, 0, 0, 0))
+    res = W.simulate("circle", ComputedTorquePD(), g, t_final=4.0, td=td, q0=q0)
+    _critically_damped(res, lam, td, e0)
+
+
+def _linear_pid_response(t, kp, ki, kd, e0):
+    """e(t) of e''' + kd e'' + kp e' + ki e = 0 for E = int e: the error of the PID on
+    the exact model, from e(0) = e0, de/dt(0) = 0, int e(0) = 0 (and de/dt)."""
+    from scipy.linalg import expm
+
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-ki, -kp, -kd]])
+    x = np.stack([expm(A * tk) @ np.array([0.0, e0, 0.0]) for tk in t])
+    return x[:, 1], x[:, 2]
+
+
+@pytest.mark.parametrize("ki", [0.0, 0.5])
+def test_pid_follows_its_linear_error_dynamics(ki):
+    """On the exact nominal model with the weights on (x, y) only, the PID's x-y rows are
+    solved exactly, so the tracked-point error obeys e'' + kd e' + kp e + ki int e = 0.
+    The zero-order hold at td delays the torque by about td/2, so the simulated error stays
+    within td * max|de/dt| of the analytic response (for ki = 0 the critically damped PD
+    response e0 (1 + lam t) exp(-lam t) with kp = lam^2, kd = 2 lam)."""
+    lam, td, e0 = 2.0, 0.05, 0.05
+    q0 = W.circle().sample(P(), td, td).q[0] + jnp.array([0.0, e0, 0.0, 0.0, 0.0])
+    pid = C.PID()
+    kp, kd = lam**2, 2 * lam
+    g = pid.gains(kp=(kp, kp, 0, 0, 0), ki=(ki, ki, 0, 0, 0), kd=(kd, kd, 0, 0, 0),
+                  w=(1, 1, 0, 0, 0))  # fmt: skip
+    res = W.simulate("circle", pid, g, t_final=6.0, td=td, q0=q0)
+    assert int(res.status) == W.OK
+    err = np.hypot(*(np.asarray(res.q - res.ref.q)[:, :2].T))
+    want, rate = _linear_pid_response(np.asarray(res.t), kp, ki, kd, e0)
+    if ki == 0.0:
+        t = np.asarray(res.t)
+        np.testing.assert_allclose(
+            want, e0 * (1 + lam * t) * np.exp(-lam * t), atol=1e-7
+        )  # t: float32
+    assert np.max(np.abs(err - np.abs(want))) < td * np.max(np.abs(rate))
 
 
 def test_plot_run_uses_the_object_api_and_draws_torques_with_limits(tmp_path):

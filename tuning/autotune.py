@@ -60,11 +60,12 @@ class Search:
     tune_w: bool = False  # also tune the allocation weights of phi and the wheels
     tv_reference: Gains | None = None  # the chatter budget's reference gains (None: init)
 
-    def parameterization(self, controller: str) -> Parameterization:
-        init = (
-            wmr_jax.gains() if self.init is None else wmr_jax.controllers.validate_gains(self.init)
-        )
-        return Parameterization(controller, bool(self.tune_w), self.bounds, init)
+    def parameterization(self, controller) -> Parameterization:
+        """The parameterisation of ``controller`` (a name or object) from ``init`` (None:
+        the controller's declared default gains)."""
+        law = wmr_jax.controllers.get(controller)
+        init = law.gains() if self.init is None else law.validate(self.init)
+        return Parameterization(law, bool(self.tune_w), self.bounds, init)
 
     def reference(self, controller: str) -> Parameterization:
         """The parameterisation whose starting gains are the budget's reference."""
@@ -111,7 +112,7 @@ def _config(problem, scenarios, tuner, objective, param, stopping, steps, ref) -
         "search": {
             "init": _report.gains_dict(param.base),
             "tv_reference": _report.gains_dict(ref.base),
-            "bounds": [list(b) for b in param.bounds],
+            "bounds": param.bounds_record,
             "tune_w": param.tune_w,
             "names": param.names,
         },
@@ -178,13 +179,13 @@ def tune(
     objective = Objective() if objective is None else objective
     search, stopping = search or Search(), stopping or Stopping()
     run = run or RunOptions()
-    param = search.parameterization(problem.spec.controller)
+    param = search.parameterization(problem.spec.controller_name)
     _memory.check_tune(problem, scenarios, tuner)
     _dists.check_delay(
         scenarios.resolve(problem.t_final), problem.spec.td, "the distribution's delay"
     )
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
-    ref = search.reference(problem.spec.controller)
+    ref = search.reference(problem.spec.controller_name)
     config = _config(problem, scenarios, tuner, objective, param, stopping, steps, ref)
     args = (problem, scenarios, tuner, objective, (param, ref), stopping, run, steps, config)
     if run.out is None:
@@ -338,7 +339,7 @@ def _early_plots(rd, run, problem, tuner, history, tb, ta, say):
     if rd is None or not run.plots:
         return None
     say("figures: loss and path error (drawn while the rest runs) ...")
-    title = f"{problem.spec.controller} on {problem.path_name}, {tuner.name}"
+    title = f"{problem.spec.controller_name} on {problem.path_name}, {tuner.name}"
     return _report.early_plots(rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format)
 
 
@@ -364,7 +365,7 @@ def pareto(
 
     problem = wmr_jax.Problem.build() if problem is None else problem
     scenarios = Scenarios() if scenarios is None else scenarios
-    param = (search or Search()).parameterization(problem.spec.controller)
+    param = (search or Search()).parameterization(problem.spec.controller_name)
     train, heldout, test = scenarios.batches(problem.t_final)
     rep = _pareto.run(
         problem,

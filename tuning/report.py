@@ -64,7 +64,7 @@ def describe_problem(problem) -> dict:
     """The configuration a problem was built from (JSON-able)."""
     return {
         "path": problem.path_name,
-        "spec": problem.spec._asdict(),
+        "spec": dict(problem.spec._asdict(), controller=problem.spec.controller_name),
         "t_final": problem.t_final,
         "size_m": problem.size_m,
         "div_bound_m": float(problem.div_bound),
@@ -75,7 +75,7 @@ def describe_problem(problem) -> dict:
 
 
 def gains_dict(g: Gains) -> dict:
-    return {k: clean_floats(np.asarray(getattr(g, k))) for k in Gains._fields}
+    return {k: clean_floats(np.asarray(getattr(g, k))) for k in g._fields}
 
 
 def stress_line(rep: dict) -> str:
@@ -111,7 +111,7 @@ def tune_report(
     return {
         "schema": 1,
         "config": config,
-        "controller": problem.spec.controller,
+        "controller": problem.spec.controller_name,
         "path": problem.path_name,
         "td": problem.spec.td,
         "t_final": problem.t_final,

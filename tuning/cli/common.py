@@ -7,7 +7,7 @@ import contextlib
 import os
 
 PATHS = ("circle", "lawnmower", "figure8")
-CONTROLLERS = ("smc", "smctd", "tdc")
+CONTROLLERS = ("smc", "smctd", "tdc", "pid")  # = wmr_jax.controllers.BUILTINS (no jax import)
 PAYLOADS = ("none", "paper", "experiment")
 
 
@@ -195,7 +195,7 @@ def gains_and_settings(args, *, sat=None, alloc=None, controllers=None):
     import wmr_jax.io
 
     if args.gains in (None, "default"):
-        g, meta, file = wmr_jax.gains(), {}, None
+        g, meta, file = None, {}, None
     else:
         g, meta = wmr_jax.io.load_gains_file(args.gains)
         file = args.gains
@@ -210,7 +210,7 @@ def gains_and_settings(args, *, sat=None, alloc=None, controllers=None):
     st["td"] = 0.1 if st["td"] is None else st["td"]
     st["sat"] = st["sat"] or "hard"
     st["alloc"] = st["alloc"] or "weighted"
-    allowed = sorted(wmr_jax.controllers.CONTROLLERS) if controllers is None else controllers
+    allowed = tuple(wmr_jax.controllers.BUILTINS) if controllers is None else controllers
     if st["controller"] not in allowed:
         src = (
             f" (stored in the gains file {file!r})" if given["controller"] is None and file else ""
@@ -219,6 +219,8 @@ def gains_and_settings(args, *, sat=None, alloc=None, controllers=None):
             f"controller {st['controller']!r}{src} is not accepted here; choose "
             f"from {', '.join(allowed)}"
         )
+    if g is None:  # no file: the controller's declared defaults
+        g = wmr_jax.controllers.get(st["controller"]).gains()
     return g, st
 
 

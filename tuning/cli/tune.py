@@ -10,7 +10,6 @@ from .common import (
     add_shared,
     distribution,
     host_devices,
-    load_gains_arg,
     no_progress,
     nonneg_float,
     not_a_file,
@@ -235,8 +234,8 @@ def _init(args):
     import wmr_jax
     import wmr_jax.io
 
-    if args.init in (None, "default"):
-        return load_gains_arg(args.init), None
+    if args.init in (None, "default"):  # the controller's declared defaults
+        return None, None
     g, meta = wmr_jax.io.load_gains_file(args.init)
     want = args.controller or "smctd"
     if meta.get("controller") not in (None, want):

@@ -33,9 +33,10 @@ def mesh_for(devices=None) -> Mesh:
     return Mesh(np.array(devices), ("s",))
 
 
-def study_gains(study) -> wmr_jax.Gains:
-    """The gains of ``study`` (``Study.gains``; () = the paper's defaults)."""
-    return wmr_jax.gains(**{k: list(v) for k, v in study.gains}) if study.gains else wmr_jax.gains()
+def study_gains(study):
+    """The gains of ``study`` (``Study.gains``; () = the controller's declared defaults)."""
+    law = wmr_jax.controllers.get(study.controller)
+    return law.gains(**{k: list(v) for k, v in study.gains})
 
 
 class StudyProblem:

@@ -148,7 +148,7 @@ def robot_tuple(p: wmr_jax.RobotParams | None) -> tuple:
 
 def gains_tuple(g: Gains) -> tuple:
     return tuple(
-        (k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in Gains._fields
+        (k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in g._fields
     )
 
 

@@ -81,9 +81,9 @@ def closed_loop(problem, gains, params: RobotParams, sc, *, settle_s: float = 1.
     "t_fail"}. ``problem``: the reference, nominal model, td, substeps, controller (smctd
     or tdc), sat and alloc; ``gains`` a ``Gains``; the torque limit is the scenario's."""
     spec = problem.spec
-    if spec.controller not in ("smctd", "tdc"):
+    if spec.controller_name not in ("smctd", "tdc"):
         raise ValueError(
-            f"the MuJoCo check runs the exported law (smctd or tdc), not {spec.controller!r}"
+            f"the MuJoCo check runs the exported law (smctd or tdc), not {spec.controller_name!r}"
         )
     ref = [np.asarray(a, np.float64) for a in (problem.ref.t, problem.ref.q)]
     ref_qd, ref_qdd = (np.asarray(a, np.float64) for a in (problem.ref.qd, problem.ref.qdd))
@@ -96,7 +96,7 @@ def closed_loop(problem, gains, params: RobotParams, sc, *, settle_s: float = 1.
         td,
         sat=spec.sat,
         alloc=spec.alloc,
-        controller=spec.controller,
+        controller=spec.controller_name,
         torque_max=None if math.isinf(tmax) else tmax,
     )
     plant = Plant(params, sc, td, spec.substeps)

@@ -115,9 +115,9 @@ def apply(stress: Stress, problem: Problem, gains: Gains, batch: Batch):
             nominal=n._replace(m=scaled(n.m, s), K=scaled(n.K, s), I=scaled(n.I, s))
         )
     if stress.gains_scale != 1.0:
-        k = stress.gains_scale
+        k, fixed = stress.gains_scale, problem.spec.controller.FIXED
         gains = gains._replace(
-            lam=scaled(gains.lam, k), psi=scaled(gains.psi, k), eps=scaled(gains.eps, k)
+            **{f: scaled(getattr(gains, f), k) for f in gains._fields if f not in fixed}
         )
     return problem, gains, batch
 

@@ -192,10 +192,10 @@ class CheckBatch:
 
 
 def _check_args(problem, gains, gamma, skip):
-    if problem.spec.controller not in ("smctd", "tdc"):
+    if problem.spec.controller_name not in ("smctd", "tdc"):
         raise ValueError(
             "check-tdc applies to the time-delay controllers 'smctd' and 'tdc', "
-            f"got {problem.spec.controller!r}"
+            f"got {problem.spec.controller_name!r}"
         )
     check_number("gamma", gamma, noun="finite number")
     check_number("skip", skip, noun="number of seconds")
@@ -274,7 +274,7 @@ def check(
     scen_batch, table = batch.build(problem.t_final)
     res = _runs(problem.with_spec(save=True), g, scen_batch)
     # for 'tdc' the switching gain is zero, so (36) can only hold with delta = gamma = 0
-    psi = np.zeros(5) if problem.spec.controller == "tdc" else np.asarray(g.psi, dtype=float)
+    psi = np.zeros(5) if problem.spec.controller_name == "tdc" else np.asarray(g.psi, dtype=float)
     need = psi - gamma  # (36): delta_i must not exceed psi_i - gamma
     t = np.asarray(problem.ref.t)
     rows, runs = zip(
@@ -295,7 +295,7 @@ def _report(problem, g, batch, rows, psi, need, gamma, skip) -> dict:
     spec = problem.spec
     return {
         "path": problem.path_name,
-        "controller": spec.controller,
+        "controller": spec.controller_name,
         "alloc": spec.alloc,
         "sat": spec.sat,
         "payload": batch.payload,

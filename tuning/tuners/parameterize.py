@@ -7,14 +7,16 @@ bounds), the map is smooth (no projection, so L-BFGS line searches and CMA-ES se
 smooth landscape), and a unit step in z is a relative change of the gain whatever its
 magnitude (Lambda ~ 1/s and eps ~ m/s live on the same scale in z).
 
-Layout of z: lam[5], psi[5] (not for TDC, whose law has no switching term), eps[5], and,
-when the allocation weights are tuned (off by default), w[2:5]: the weighted least-squares
-allocation is invariant to a common scale of w, so w_x = w_y = 1 stay fixed and only the
-phi and wheel-angle weights relative to them are free.
+Layout of z: each tuned gain of the controller's declarations on its declared
+coordinates, in declaration order; for SMC-TD lam[5], psi[5] (not for TDC, whose law has no
+switching term), eps[5], and, when the allocation weights are tuned (off by default),
+w[2:5]: the weighted least-squares allocation is invariant to a common scale of w, so
+w_x = w_y = 1 stay fixed and only the phi and wheel-angle weights relative to them are free.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -23,24 +25,33 @@ import jax.numpy as jnp
 import numpy as np
 
 import wmr_jax
-from wmr_jax import Gains
 
 COORDS = ("x", "y", "phi", "th_r", "th_l")
 
 
-class Bounds(NamedTuple):
-    """(lo, hi) per gain kind, lo > 0; the same for all five coordinates."""
+def _declared_bounds() -> dict:
+    """gain name -> its declared tuning bounds (the first built-in declaring it)."""
+    out: dict = {}
+    for c in wmr_jax.controllers.BUILTINS.values():
+        for q in c.GAINS:
+            out.setdefault(q.name, q.tune)
+    return out
 
-    lam: tuple = (0.05, 50.0)  # 1/s
-    psi: tuple = (1e-3, 50.0)  # m/s^2 (rad/s^2)
-    eps: tuple = (1e-3, 5.0)  # m/s (rad/s)
-    w: tuple = (1e-4, 10.0)  # relative to w_x = w_y = 1
 
-    def validate(self) -> "Bounds":
-        """Checked bounds with plain-float (hashable) pairs."""
+_DECLARED = _declared_bounds()
+
+
+@dataclasses.dataclass(frozen=True, init=False)
+class Bounds:
+    """Tuning bounds (lo, hi), 0 < lo < hi, per gain name, overriding the controller's
+    declared ones (``Quantity.tune``): ``Bounds(lam=(0.1, 20))``. Hashable (static);
+    ``bounds.lam`` reads a bound (the declared one when not overridden)."""
+
+    items: tuple  # ((name, (lo, hi)), ...), sorted by name
+
+    def __init__(self, **ranges):
         out = {}
-        for name in self._fields:
-            v = getattr(self, name)
+        for name, v in ranges.items():
             try:
                 if any(isinstance(x, bool) for x in v):
                     raise TypeError
@@ -50,12 +61,32 @@ class Bounds(NamedTuple):
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
                 raise ValueError(f"bounds.{name} must satisfy 0 < lo < hi (finite), got {v!r}")
             out[name] = (lo, hi)
-        return Bounds(**out)
+        object.__setattr__(self, "items", tuple(sorted(out.items())))
+
+    def __getattr__(self, name):
+        if name.startswith("_") or name == "items":
+            raise AttributeError(name)
+        given = dict(self.items)
+        if name in given:
+            return given[name]
+        if name in _DECLARED:
+            return _DECLARED[name]
+        raise AttributeError(f"no bounds for a gain {name!r}")
+
+    def of(self, q) -> tuple:
+        """The bounds of the declared gain ``q``: the override, else ``q.tune``."""
+        return dict(self.items).get(q.name, q.tune)
+
+    def validate(self) -> "Bounds":
+        return self
+
+    def _asdict(self) -> dict:
+        return dict(self.items)
 
 
 def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
-    """'lam=0.1:20,eps=0.001:1' -> Bounds (unnamed kinds keep their defaults)."""
-    b = (base or Bounds())._asdict()
+    """'lam=0.1:20,eps=0.001:1' -> Bounds (unnamed gains keep their declared bounds)."""
+    b = dict((base or Bounds()).items)
     if spec:
         for item in spec.split(","):
             item = item.strip()
@@ -63,9 +94,10 @@ def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
                 continue
             name, sep, rng = item.partition("=")
             name = name.strip()
-            if not sep or name not in b:
+            if not sep or name not in _DECLARED:
                 raise ValueError(
-                    f"--bounds: expected NAME=LO:HI with NAME in {', '.join(b)}, got {item!r}"
+                    f"--bounds: expected NAME=LO:HI with NAME a gain ({', '.join(_DECLARED)}), "
+                    f"got {item!r}"
                 )
             lo, sep, hi = rng.partition(":")
             try:
@@ -74,14 +106,14 @@ def parse_bounds(spec: str | None, base: Bounds | None = None) -> Bounds:
                 raise ValueError(
                     f"--bounds: {name} range must be LO:HI numbers, got {rng!r}"
                 ) from None
-    return Bounds(**b).validate()
+    return Bounds(**b)
 
 
 class Layout(NamedTuple):
     """The static part of a ``Parameterization`` (a leafless pytree node,
     ``register_static``: part of the compilation key)."""
 
-    controller: str = "smctd"
+    controller: object = "smctd"  # the controller object
     tune_w: bool = False
     bounds: Bounds = Bounds()
 
@@ -92,34 +124,45 @@ _BOUNDS = Bounds()
 
 class _Fields(NamedTuple):
     layout: Layout
-    base: Gains
+    base: object  # the controller's gains
 
 
 class Parameterization(_Fields):
-    """Which gains are tuned, their bounds, and the fixed values of the rest.
+    """Which gains are tuned, their bounds, and the fixed values of the rest, from the
+    controller's declarations: every gain with tuning bounds except those the controller
+    keeps fixed (``Controller.FIXED``: TDC's psi; the allocation weights w unless
+    ``tune_w``), on its declared coordinates.
 
-    ``base`` supplies every gain that is not tuned (TDC's psi, and w unless ``tune_w``).
-    A NamedTuple pytree: ``base`` is data, ``layout`` (controller, tune_w, bounds) static.
-    Built as ``Parameterization(controller, tune_w, bounds, base)``."""
+    ``base`` supplies every gain that is not tuned. A NamedTuple pytree: ``base`` is data,
+    ``layout`` (controller, tune_w, bounds) static. Built as
+    ``Parameterization(controller, tune_w, bounds, base)``; ``controller`` a name or a
+    ``Controller`` object."""
 
     __slots__ = ()
 
     def __new__(cls, controller="smctd", tune_w=False, bounds=_BOUNDS, base=None):
         if isinstance(controller, Layout):  # cls(layout, base): JAX rebuilding the pytree
             return super().__new__(cls, controller, tune_w)
-        if not isinstance(controller, str):
-            raise ValueError(f"controller must be a name, got {controller!r}")
-        if controller not in wmr_jax.controllers.CONTROLLERS:
+        law = wmr_jax.controllers.get(controller)
+        if not isinstance(bounds, Bounds):
+            bounds = Bounds(**dict(bounds))
+        unknown = sorted(set(dict(bounds.items)) - {q.name for q in law.GAINS})
+        if unknown:
             raise ValueError(
-                f"unknown controller {controller!r}; choose from "
-                f"{sorted(wmr_jax.controllers.CONTROLLERS)}"
+                f"bounds for {', '.join(unknown)}: {law.name} has no such gain; its gains "
+                f"are {', '.join(q.name for q in law.GAINS)}"
             )
-        layout = Layout(controller, tune_w, Bounds(*bounds).validate())
-        return super().__new__(cls, layout, wmr_jax.gains() if base is None else base)
+        layout = Layout(law, bool(tune_w), bounds)
+        return super().__new__(cls, layout, law.gains() if base is None else law.validate(base))
+
+    @property
+    def law(self):
+        """The controller object."""
+        return self.layout.controller
 
     @property
     def controller(self) -> str:
-        return self.layout.controller
+        return self.law.name
 
     @property
     def tune_w(self) -> bool:
@@ -130,18 +173,17 @@ class Parameterization(_Fields):
         return self.layout.bounds
 
     # -- layout
+    def _tuned(self) -> tuple:
+        fixed = tuple(k for k in self.law.FIXED if not (k == "w" and self.tune_w))
+        return tuple(q for q in self.law.GAINS if q.tune is not None and q.name not in fixed)
+
     @property
     def kinds(self) -> tuple:
-        k = ("lam",) + (() if self.controller == "tdc" else ("psi",)) + ("eps",)
-        return k + (("w",) if self.tune_w else ())
+        return tuple(q.name for q in self._tuned())
 
     def _slots(self):
         """(kind, coordinate index) for each entry of z."""
-        out = []
-        for k in self.kinds:
-            idx = range(2, 5) if k == "w" else range(5)
-            out += [(k, i) for i in idx]
-        return out
+        return [(q.name, i) for q in self._tuned() for i in q.coords]
 
     @property
     def dim(self) -> int:
@@ -151,40 +193,47 @@ class Parameterization(_Fields):
     def names(self) -> list:
         return [f"{k}_{COORDS[i]}" for k, i in self._slots()]
 
-    def _base(self) -> Gains:
+    @property
+    def bounds_record(self) -> dict:
+        """{gain: [lo, hi]} of the tuned gains (the run record)."""
+        return {q.name: list(self.bounds.of(q)) for q in self._tuned()}
+
+    def _base(self):
         return self.base
 
     def _lohi(self):
-        lo = np.array([math.log(getattr(self.bounds, k)[0]) for k, _ in self._slots()])
-        hi = np.array([math.log(getattr(self.bounds, k)[1]) for k, _ in self._slots()])
+        b = {q.name: self.bounds.of(q) for q in self._tuned()}
+        lo = np.array([math.log(b[k][0]) for k, _ in self._slots()])
+        hi = np.array([math.log(b[k][1]) for k, _ in self._slots()])
         return lo, hi
 
     # -- maps
-    def to_gains(self, z) -> Gains:
-        """z (..., D) -> Gains with leaves (..., 5). Traceable; a concrete z runs one
-        compiled program (eagerly, each of the ~15 operations compiles its own)."""
+    def to_gains(self, z):
+        """z (..., D) -> the controller's gains with leaves (..., 5). Traceable; a concrete
+        z runs one compiled program (eagerly, each of the ~15 operations compiles its own)."""
         if wmr_jax._util.is_concrete(z):
             return _to_gains(self, jnp.asarray(z))
         return self._to_gains(z)
 
-    def _to_gains(self, z) -> Gains:
+    def _to_gains(self, z):
         z = jnp.asarray(z)
         lo, hi = self._lohi()
         lo, hi = jnp.asarray(lo, z.dtype), jnp.asarray(hi, z.dtype)
         g = jnp.exp(lo + (hi - lo) * jax.nn.sigmoid(z))
         base = self._base()
+        coords = {q.name: q.coords for q in self._tuned()}
         out = {}
         j = 0
-        for k in Gains._fields:
+        for k in self.law.Gains._fields:
             b = jnp.broadcast_to(jnp.asarray(getattr(base, k), z.dtype), z.shape[:-1] + (5,))
-            if k in self.kinds:
-                idx = [2, 3, 4] if k == "w" else [0, 1, 2, 3, 4]
+            if k in coords:
+                idx = list(coords[k])
                 b = b.at[..., jnp.asarray(idx)].set(g[..., j : j + len(idx)])
                 j += len(idx)
             out[k] = b
-        return Gains(**out)
+        return self.law.Gains(**out)
 
-    def from_gains(self, g: Gains, dtype=None) -> jax.Array:
+    def from_gains(self, g, dtype=None) -> jax.Array:
         """Gains -> z (values are clipped just inside the bounds first)."""
         lo, hi = self._lohi()
         vals = []
@@ -196,10 +245,13 @@ class Parameterization(_Fields):
         z = np.log(u) - np.log1p(-u)
         return jnp.asarray(z, dtype or wmr_jax._util.float_dtype())
 
-    def uniform_z(self, lam, psi, eps) -> np.ndarray:
-        """z for all-coordinates-equal lam, psi, eps (the hand-tuning grid); w from base."""
+    def uniform_z(self, *values, **named) -> np.ndarray:
+        """z for gains equal on every tuned coordinate (the hand-tuning grid): values in
+        the order of ``kinds`` (e.g. lam, psi, eps for SMC-TD), or by name; the rest from
+        ``base``."""
+        named = {**dict(zip(self.kinds, values, strict=False)), **named}
         base = self._base()
-        g = Gains(jnp.full(5, lam), jnp.full(5, psi), jnp.full(5, eps), base.w)
+        g = base._replace(**{k: jnp.full(5, v) for k, v in named.items()})
         return np.asarray(self.from_gains(g))
 
     def sample_z(self, key, n: int) -> jax.Array:
@@ -209,5 +261,5 @@ class Parameterization(_Fields):
 
 
 @jax.jit
-def _to_gains(param: Parameterization, z) -> Gains:
+def _to_gains(param: Parameterization, z):
     return param._to_gains(z)

@@ -11,6 +11,7 @@ value (counted) so they never steer the search.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import ClassVar
 
@@ -147,16 +148,13 @@ class _GridRun(_Population):
     def __init__(self, cfg, ctx):
         super().__init__(cfg, ctx)
         p, n = ctx.param, cfg.n_grid
-        axes = {}
-        for kind in ("lam", "psi", "eps"):
-            lo, hi = getattr(p.bounds, kind)
-            axes[kind] = lo * (hi / lo) ** ((np.arange(n) + 0.5) / n)
-        psis = (
-            axes["psi"]
-            if p.controller != "tdc"
-            else np.array([float(np.asarray(p._base().psi)[0])])
-        )
-        pts = [(a, b, c) for a in axes["lam"] for b in psis for c in axes["eps"]]
+        axes = []
+        for q in p._tuned():
+            if q.name == "w":
+                continue
+            lo, hi = p.bounds.of(q)
+            axes.append(lo * (hi / lo) ** ((np.arange(n) + 0.5) / n))
+        pts = list(itertools.product(*axes))
         order = np.random.default_rng(ctx.seed).permutation(len(pts))
         self.points = np.stack([p.uniform_z(*pts[i]) for i in order])
 

@@ -1,101 +1,81 @@
-"""Controllers sharing one interface (init, step): SMC, SMC-TD, TDC, and registered ones.
+"""Controllers as objects: each declares its gains, its state and its step
+(``base.Controller``); SMC, SMC-TD and TDC (the sliding-mode family, gains ``Gains``) and
+a PID with feedforward (``PIDGains``).
 
-A controller factory has the signature ``factory(nominal, td, *, sat, alloc) -> Controller``
-(``sat`` a ``Saturation``, ``alloc`` an ``Allocation``; a factory may ignore them).
-``register(name, factory)`` adds a user's controller so that ``make(name, ...)`` (and
-therefore ``wmr_jax.simulate(controller=name)`` and the tuners) build it like the
-built-ins. docs/your_robot.md shows a computed-torque PD example.
+A controller object is static configuration (a frozen dataclass: its saturation and
+allocation), held by ``Spec`` and so part of every compilation key; the nominal model and
+the gains are traced inputs of its step. Your own controller is a subclass of
+``Controller`` passed as ``Problem.build(controller=MyLaw())``: no registry
+(docs/extending.md). The built-ins are also named ('smc', 'smctd', 'tdc', 'pid').
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from types import MappingProxyType
 
 from wmr_jax.controllers import allocation
 from wmr_jax.controllers.allocation import LITERAL, WEIGHTED, Allocation
 from wmr_jax.controllers.base import (
     DEFAULT_W,
     HARD,
+    SMC_GAINS,
     SMOOTH,
     Controller,
     Gains,
     Obs,
     RefSample,
     Saturation,
+    SlidingMode,
     gains,
     saturation,
     validate_gains,
 )
-from wmr_jax.controllers.smc import smc
-from wmr_jax.controllers.smctd import smctd, tdc
+from wmr_jax.controllers.pid import PID, PIDGains
+from wmr_jax.controllers.smc import SMC
+from wmr_jax.controllers.smctd import SMCTD, TDC
 
-BUILTINS = ("smc", "smctd", "tdc")
-CONTROLLERS: dict[str, Callable] = {"smc": smc, "smctd": smctd, "tdc": tdc}
+BUILTINS = MappingProxyType({c.name: c for c in (SMC, SMCTD, TDC, PID)})
+"""The built-in controllers by name (read-only)."""
 
 
-def register(name: str, factory: Callable, *, overwrite: bool = False) -> Callable:
-    """Add ``factory(nominal, td, *, sat, alloc) -> Controller`` under ``name``.
-
-    Refuses a built-in name ('smc', 'smctd', 'tdc') or an already registered one unless
-    ``overwrite=True``. Note: compiled closed loops are cached by controller name, so
-    re-registering a name in a running process should be followed by
-    ``jax.clear_caches()`` and a fresh ``simulate`` call path. Returns the factory (so it
-    can be used as a decorator through ``functools.partial``)."""
-    if not isinstance(name, str) or not name.strip() or name != name.strip():
+def get(controller, *, sat="smooth", alloc="weighted") -> Controller:
+    """A controller object from itself or a built-in name ('smc', 'smctd', 'tdc',
+    'pid'), built with ``sat`` and ``alloc`` (names or objects). ValueError names an
+    unknown controller, saturation or allocation."""
+    if isinstance(controller, Controller):
+        return controller
+    if isinstance(controller, type) and issubclass(controller, Controller):
+        return controller(sat=sat, alloc=alloc)
+    if not isinstance(controller, str) or controller not in BUILTINS:
         raise ValueError(
-            f"controller name must be a non-empty string without surrounding spaces, got {name!r}"
+            f"unknown controller {controller!r}; choose from {', '.join(BUILTINS)} "
+            "or pass a wmr_jax.controllers.Controller object"
         )
-    if not callable(factory):
-        raise ValueError(
-            f"controller factory for {name!r} must be callable, got {type(factory).__name__}"
-        )
-    if name in CONTROLLERS and not overwrite:
-        what = "a built-in controller" if name in BUILTINS else "already registered"
-        raise ValueError(f"controller name {name!r} is {what}; pass overwrite=True to replace it")
-    CONTROLLERS[name] = factory
-    return factory
+    return BUILTINS[controller](sat=sat, alloc=alloc)
 
 
-def unregister(name: str) -> None:
-    """Remove a user-registered controller (built-ins cannot be removed)."""
-    if name in BUILTINS:
-        raise ValueError(f"controller {name!r} is built in and cannot be unregistered")
-    if name not in CONTROLLERS:
-        raise ValueError(f"controller {name!r} is not registered")
-    del CONTROLLERS[name]
-
-
-def make(name: str, nominal, td: float, *, sat="smooth", alloc="weighted") -> Controller:
-    """Build a registered controller by name ('smc', 'smctd', 'tdc' or a user's).
-
-    ``sat`` ('smooth' | 'hard' | Saturation) and ``alloc`` ('weighted' | 'literal' |
-    Allocation) are converted to objects here, once."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; choose from {sorted(CONTROLLERS)}")
-    ctrl = CONTROLLERS[name](nominal, td, sat=saturation(sat), alloc=allocation.get(alloc))
-    if not (callable(getattr(ctrl, "init", None)) and callable(getattr(ctrl, "step", None))):
-        raise ValueError(
-            f"controller factory {name!r} must return a Controller with init "
-            f"and step, got {type(ctrl).__name__}"
-        )
-    return ctrl
+def name_of(controller) -> str:
+    """The name of a controller object or name."""
+    return controller if isinstance(controller, str) else controller.name
 
 
 __all__ = [
     "Controller",
+    "SlidingMode",
     "Gains",
+    "PIDGains",
     "Obs",
     "RefSample",
     "gains",
     "validate_gains",
-    "smc",
-    "smctd",
-    "tdc",
-    "make",
-    "register",
-    "unregister",
-    "CONTROLLERS",
+    "SMC",
+    "SMCTD",
+    "TDC",
+    "PID",
+    "SMC_GAINS",
     "BUILTINS",
+    "get",
+    "name_of",
     "DEFAULT_W",
     "Allocation",
     "WEIGHTED",

@@ -10,30 +10,27 @@ allocation object brings its own nominal drift: the reduced model's f_hat for
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+from typing import ClassVar, NamedTuple
 
-from wmr_jax.controllers import allocation
 from wmr_jax.controllers.allocation import reduced_drift as drift  # noqa: F401  (public name kept)
-from wmr_jax.controllers.base import Controller, Gains, Obs, RefSample, saturation, sliding_target
-from wmr_jax.model.params import RobotParams
+from wmr_jax.controllers.base import Gains, Obs, RefSample, SlidingMode, sliding_target
 
 
 class SMCState(NamedTuple):
     pass
 
 
-def smc(nominal: RobotParams, td: float, *, sat="smooth", alloc="weighted") -> Controller:
-    """SMC (24); ``sat``/``alloc`` are names or ``Saturation``/``Allocation`` objects."""
-    del td
-    satf = saturation(sat)
-    allo = allocation.get(alloc)
+@dataclasses.dataclass(frozen=True)
+class SMC(SlidingMode):
+    """SMC (24): computed torque on the nominal model plus the switching term."""
 
-    def init(obs0: Obs) -> SMCState:
+    name: ClassVar[str] = "smc"
+
+    def init(self, nominal, td: float, obs0: Obs) -> SMCState:
         return SMCState()
 
-    def step(state: SMCState, obs: Obs, ref: RefSample, g: Gains):
-        a_star, _ = sliding_target(obs, ref, g, satf, g.psi)
-        tau = allo.apply(nominal, obs.q[2], a_star - allo.drift(nominal, obs.q, obs.qd), g.w)
-        return tau, state
-
-    return Controller("smc", init, step)
+    def step(self, nominal, td: float, state: SMCState, obs: Obs, ref: RefSample, g: Gains):
+        a_star, _ = sliding_target(obs, ref, g, self.sat, g.psi)
+        drift_ = self.alloc.drift(nominal, obs.q, obs.qd)
+        return self.alloc.apply(nominal, obs.q[2], a_star - drift_, g.w), state

@@ -12,40 +12,46 @@ qdd_est = 0 and tau_{-1} = 0 (xi_hat = 0).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from wmr_jax.controllers import allocation
-from wmr_jax.controllers.base import Controller, Gains, Obs, RefSample, saturation, sliding_target
-from wmr_jax.model.params import RobotParams
+from wmr_jax.controllers.base import Gains, Obs, RefSample, SlidingMode, sliding_target
 
 
 class TDState(NamedTuple):
     qd_prev: jax.Array  # (5,) measured velocity at the previous sample
 
 
-def smctd(
-    nominal: RobotParams, td: float, *, sat="smooth", alloc="weighted", tdc: bool = False
-) -> Controller:
-    """SMC-TD with nominal (constant) inertia from ``nominal``; ``tdc=True`` drops the
-    switching term (plain time-delay control). ``sat``/``alloc``: names or objects."""
-    satf = saturation(sat)
-    allo = allocation.get(alloc)
+@dataclasses.dataclass(frozen=True)
+class SMCTD(SlidingMode):
+    """SMC-TD (37): time-delay estimation plus the switching term, nominal (constant)
+    inertia from the problem's nominal model."""
 
-    def init(obs0: Obs) -> TDState:
+    name: ClassVar[str] = "smctd"
+
+    def init(self, nominal, td: float, obs0: Obs) -> TDState:
         return TDState(obs0.qd)
 
-    def step(state: TDState, obs: Obs, ref: RefSample, g: Gains):
-        k = jnp.zeros_like(g.psi) if tdc else g.psi
-        a_star, _ = sliding_target(obs, ref, g, satf, k)
+    def _switch(self, g: Gains):
+        return g.psi
+
+    def step(self, nominal, td: float, state: TDState, obs: Obs, ref: RefSample, g: Gains):
+        a_star, _ = sliding_target(obs, ref, g, self.sat, self._switch(g))
         qdd_est = (obs.qd - state.qd_prev) / td
-        tau = obs.tau_prev + allo.apply(nominal, obs.q[2], a_star - qdd_est, g.w)
+        tau = obs.tau_prev + self.alloc.apply(nominal, obs.q[2], a_star - qdd_est, g.w)
         return tau, TDState(obs.qd)
 
-    return Controller("tdc" if tdc else "smctd", init, step)
 
+@dataclasses.dataclass(frozen=True)
+class TDC(SMCTD):
+    """Plain time-delay control: SMC-TD without the switching term (psi is not used, so
+    the tuners keep it fixed)."""
 
-def tdc(nominal: RobotParams, td: float, **kw) -> Controller:
-    return smctd(nominal, td, tdc=True, **kw)
+    name: ClassVar[str] = "tdc"
+    FIXED: ClassVar[tuple] = ("psi", "w")
+
+    def _switch(self, g: Gains):
+        return jnp.zeros_like(g.psi)

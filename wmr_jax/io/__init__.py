@@ -21,21 +21,42 @@ import tempfile
 
 import numpy as np
 
+from wmr_jax import controllers as _ctrl
 from wmr_jax._files import read_json, read_text, read_toml  # noqa: F401 (public here too)
 from wmr_jax._util import clean_floats, has_bool, short_repr
 from wmr_jax.controllers.base import Gains
-from wmr_jax.controllers.base import gains as _make_gains
 
 SCHEMA = 1
 COORDINATES = ("x_c", "y_c", "phi", "theta_r", "theta_l")
-UNITS = {
-    "lam": ["1/s"] * 5,
-    "psi": ["m/s^2", "m/s^2", "rad/s^2", "rad/s^2", "rad/s^2"],
-    "eps": ["m/s", "m/s", "rad/s", "rad/s", "rad/s"],
-    "w": ["-"] * 5,
-    "td": "s",
-}
-_RESERVED = ("schema", "coordinates", "units") + Gains._fields
+
+
+def units_of(controller) -> dict:
+    """The per-coordinate units of a controller's gains, from its declarations (a gain
+    stated in m-units for x and y is in rad-units for phi and the wheel angles)."""
+    c = _ctrl.get(controller)
+    out: dict = {}
+    for q in c.GAINS:
+        rot = "rad" + q.units[1:] if q.units.startswith("m") else q.units
+        out[q.name] = [q.units] * 2 + [rot] * 3
+    out["td"] = "s"
+    return out
+
+
+UNITS = units_of("smctd")  # the sliding-mode family's
+_RESERVED = ("schema", "coordinates", "units") + tuple(
+    sorted({q.name for c in _ctrl.BUILTINS.values() for q in c.GAINS})
+)
+
+
+def _controller_for(g=None, name=None):
+    """The built-in controller a gains file is about: its stored name, else the first
+    built-in whose gains type ``g`` is (the sliding-mode family: 'smctd')."""
+    if name is not None:
+        return _ctrl.get(name)
+    for c in _ctrl.BUILTINS.values():
+        if g is None or isinstance(g, c.Gains):
+            return c()
+    raise ValueError(f"gains must be a built-in controller's gains, got {type(g).__name__}")
 
 
 def _umask() -> int:
@@ -134,9 +155,11 @@ def gains_to_dict(g: Gains, /, **meta) -> dict:
     for k in ("controller", "td", "path"):
         if k in meta:
             d[k] = meta.pop(k)
+    ctrl = _controller_for(g, d.get("controller"))
+    ctrl.validate(g)
     d["coordinates"] = list(COORDINATES)
-    d["units"] = UNITS
-    for k in Gains._fields:
+    d["units"] = units_of(ctrl)
+    for k in ctrl.Gains._fields:
         d[k] = clean_floats(np.asarray(getattr(g, k)))
     d.update(meta)
     return jsonable(d)
@@ -191,10 +214,10 @@ def _check_settings(where: str, meta: dict) -> None:
     c = meta.get("controller")
     if c is not None and not isinstance(c, str):
         raise ValueError(f"{where}: controller must be a name, got {short_repr(c)}")
-    if c is not None and c not in _ctrl.CONTROLLERS:
+    if c is not None and c not in _ctrl.BUILTINS:
         raise ValueError(
-            f"{where}: controller {c!r} is not registered; choose from "
-            f"{sorted(_ctrl.CONTROLLERS)} (or register it before loading)"
+            f"{where}: controller {c!r} is not a built-in controller; choose from "
+            f"{', '.join(_ctrl.BUILTINS)}"
         )
     for key, names in (
         ("sat", tuple(_ctrl.base.SATURATIONS)),
@@ -213,8 +236,8 @@ def _check_settings(where: str, meta: dict) -> None:
         RobotParams.from_dict(nom, where=f"{where} nominal")
 
 
-def _check_meta(path, d: dict) -> dict:
-    meta = {k: v for k, v in d.items() if k not in Gains._fields}
+def _check_meta(path, d: dict, ctrl) -> dict:
+    meta = {k: v for k, v in d.items() if k not in ctrl.Gains._fields}
     where = f"gains file {str(path)!r}"
     sch = meta.get("schema", 0)
     if isinstance(sch, bool) or not isinstance(sch, int) or sch < 0:
@@ -227,9 +250,9 @@ def _check_meta(path, d: dict) -> dict:
             f"{where}: coordinates must be {list(COORDINATES)}, got "
             f"{short_repr(meta['coordinates'])}"
         )
-    if "units" in meta and meta["units"] != UNITS:
+    if "units" in meta and meta["units"] != units_of(ctrl):
         raise ValueError(
-            f"{where}: units must be the library's {short_repr(UNITS)} (or "
+            f"{where}: units must be the library's {short_repr(units_of(ctrl))} (or "
             f"absent), got {short_repr(meta['units'])}"
         )
     if meta.get("path") is not None and not isinstance(meta["path"], str):
@@ -262,21 +285,24 @@ def load_gains_file(path) -> tuple[Gains, dict]:
     d = read_json(path, "gains file")
     if not isinstance(d, dict):
         raise ValueError(f"gains file {str(path)!r}: expected a JSON object with lam, psi, eps")
-    kw = _gain_vectors(path, d)
-    meta = _check_meta(path, d)
+    _check_settings(f"gains file {str(path)!r}", {"controller": d.get("controller")})
+    ctrl = _controller_for(name=d.get("controller"))
+    kw = _gain_vectors(path, d, ctrl)
+    meta = _check_meta(path, d, ctrl)
     try:
-        return _make_gains(**kw), meta
+        return ctrl.gains(**kw), meta
     except ValueError as e:
         raise ValueError(f"gains file {str(path)!r}: {e}") from None
 
 
-def _gain_vectors(path, d: dict, prefix: str = "") -> dict:
-    """The gain vectors of a table ``d`` (lam, psi, eps required; w optional), each
-    checked by ``_vector``; ``prefix`` names a nested table in the messages."""
-    missing = [prefix + k for k in ("lam", "psi", "eps") if k not in d]
+def _gain_vectors(path, d: dict, ctrl, prefix: str = "") -> dict:
+    """The gain vectors of a table ``d`` (the controller's gains; the allocation weights
+    'w' optional), each checked by ``_vector``; ``prefix`` names a nested table."""
+    names = ctrl.Gains._fields
+    missing = [prefix + k for k in names if k not in d and k != "w"]
     if missing:
         raise ValueError(f"gains file {str(path)!r}: missing key(s) {', '.join(missing)}")
-    return {k: _vector(path, prefix + k, d[k]) for k in Gains._fields if k in d}
+    return {k: _vector(path, prefix + k, d[k]) for k in names if k in d}
 
 
 def tv_reference(meta: dict, file=None) -> Gains | None:
@@ -291,9 +317,10 @@ def tv_reference(meta: dict, file=None) -> Gains | None:
         raise ValueError(
             f"{where}: tv_reference must be a table with lam, psi, eps, got {short_repr(ref)}"
         )
-    kw = _gain_vectors(file, ref, "tv_reference.")
+    ctrl = _controller_for(name=meta.get("controller"))
+    kw = _gain_vectors(file, ref, ctrl, "tv_reference.")
     try:
-        return _make_gains(**kw)
+        return ctrl.gains(**kw)
     except ValueError as e:
         raise ValueError(f"{where}: tv_reference: {e}") from None
 

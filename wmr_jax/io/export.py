@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import re
+import types
 
 import jax
 import jax.numpy as jnp
@@ -102,12 +103,16 @@ def golden_vectors(
         raise ValueError(f"torque_max must be positive (N m), got {torque_max!r}")
     sat_name = _ctrl.saturation(sat).name
     alloc_name = _ctrl.allocation.get(alloc).name
-    gv = {k: np.asarray(clean_floats(np.asarray(getattr(gains, k))), float) for k in Gains._fields}
+    law = _ctrl.get(controller_name, sat=sat, alloc=alloc)
+    fields = law.Gains._fields
+    gv = {k: np.asarray(clean_floats(np.asarray(getattr(gains, k))), float) for k in fields}
     with jax.enable_x64(True):
         nominal64 = RobotParams(**nominal.to_dict())
-        g64 = Gains(*(jnp.asarray(gv[k], jnp.float64) for k in Gains._fields))
-        ctrl = _ctrl.make(controller_name, nominal64, td, sat=sat, alloc=alloc)
-        ctrl = ctrl._replace(step=jax.jit(ctrl.step))
+        g64 = law.Gains(*(jnp.asarray(gv[k], jnp.float64) for k in fields))
+        ctrl = types.SimpleNamespace(
+            init=lambda obs: law.init(nominal64, td, obs),
+            step=jax.jit(lambda st, obs, ref, g: law.step(nominal64, td, st, obs, ref, g)),
+        )
         obs, refs = _inputs(nominal64, n, seed, td)
         steps = _past_limit(ctrl, g64, obs, refs, tmax)
     for s in steps:
@@ -183,7 +188,7 @@ def _steps(ctrl, g64, obs, refs, tmax: float) -> list:
 
 def _content(gains: Gains, td: float, nominal: RobotParams) -> dict:
     return {
-        "gains": {k: clean_floats(np.asarray(getattr(gains, k))) for k in Gains._fields},
+        "gains": {k: clean_floats(np.asarray(getattr(gains, k))) for k in gains._fields},
         "td": check_time_step("td", td),
         "nominal": nominal.to_dict(),
     }

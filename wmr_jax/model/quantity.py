@@ -72,6 +72,8 @@ class Quantity:
       choices: the allowed values of a ``choice``.
       required: a file must state it.
       inf_ok: +inf is allowed and means "none" (a limit not stated).
+      tune: a gain's (lo, hi) bounds for the tuners' log-scaled parameterisation (None:
+        not tuned by default); ``coords`` the coordinates tuned.
     """
 
     name: str
@@ -89,6 +91,8 @@ class Quantity:
     choices: tuple = ()
     required: bool = False
     inf_ok: bool = False
+    tune: tuple | None = None
+    coords: tuple = ()
 
     def __post_init__(self):
         if self.kind not in KINDS:

@@ -15,9 +15,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from wmr_jax import controllers as _ctrl
 from wmr_jax._util import store_for
-from wmr_jax.controllers.base import Gains, Obs, RefSample
+from wmr_jax.controllers.base import Obs, RefSample
 from wmr_jax.model.disturbances import measure
 from wmr_jax.model.dynamics import reduced_qdot
 from wmr_jax.model.integrate import rk4_substeps_exo
@@ -125,15 +124,13 @@ def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):
     return new, t_fail, ok, jnp.where(ok, ex, 0.0), jnp.where(ok, ey, 0.0)
 
 
-def closed_loop(
-    problem: Problem, plant: RobotParams, gains: Gains, scenario: Scenario
-) -> SimResult:
+def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario) -> SimResult:
     """The closed loop of one scenario: controller every td (ZOH), RK4 substeps between.
 
     Args:
       problem: the reference, nominal model, initial state, bounds and static ``Spec``.
       plant: the true robot (its parameters before the scenario's payload).
-      gains: the controller's gains.
+      gains: the controller's gains (its ``Gains`` type, e.g. ``wmr_jax.Gains``).
       scenario: what the controller does not know (payload, friction, slip, sensing, ...).
 
     Pure and traceable. Per-step work is elementwise, with no matrix factorisations, so
@@ -148,7 +145,7 @@ def closed_loop(
     td, ns = spec.td, spec.substeps
     h = td / ns
     n = ref.t.shape[0] - 1
-    ctrl = _ctrl.make(spec.controller, nominal, td, sat=spec.sat, alloc=spec.alloc)
+    ctrl = spec.controller  # resolve made it an object
     fast = make_plant(plant, scenario, spec.slots)
     qd0 = qdot_at(fast, jnp.zeros((), dt), q0, eta0)
 
@@ -157,7 +154,7 @@ def closed_loop(
 
     qm0, qdm0 = sense(q0, qd0, 0)
     tau0 = jnp.zeros(2, dt)
-    cstate0 = ctrl.init(Obs(qm0, qdm0, tau0))
+    cstate0 = ctrl.init(nominal, td, Obs(qm0, qdm0, tau0))
     act = scenario.actuator
 
     def advance(y, t, tau_prev, tau, applied, a_t, store):
@@ -188,7 +185,7 @@ def closed_loop(
         qd = jnp.stack(reduced_qdot(a_t, y[:5], y[5:], store(sincos(y[2]))))
         qm, qdm = sense(q, qd, k)
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
-        tau_cmd, cstate_new = ctrl.step(cstate, Obs(qm, qdm, tau_prev), rk, gains)
+        tau_cmd, cstate_new = ctrl.step(nominal, td, cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
         y1, applied1 = advance(y, t, tau_prev, tau, applied, a_t, store)
         status, t_fail, ok, ex, ey = _check_status(

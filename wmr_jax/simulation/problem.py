@@ -164,7 +164,7 @@ def _cover(have, need) -> tuple:
 
 def build(
     path: Path | str = "circle",
-    controller: str = "smctd",
+    controller="smctd",
     *,
     td: float = 0.1,
     t_final: float | None = None,
@@ -186,8 +186,9 @@ def build(
     Args:
       path: a ``Path`` or a built-in name ('circle', 'lawnmower', 'figure8'); ``literal``
         picks the paper-literal circle / lawn mower.
-      controller: 'smc' | 'smctd' | 'tdc'; ``sat`` 'smooth' | 'hard' and ``alloc``
-        'weighted' | 'literal' its options.
+      controller: a ``Controller`` object, or a built-in's name 'smc' | 'smctd' | 'tdc' |
+        'pid' built with ``sat`` 'smooth' | 'hard' and ``alloc`` 'weighted' | 'literal'
+        (a given object keeps its own).
       td: the control period [s]; ``substeps`` RK4 substeps of the plant per period.
       t_final: the horizon [s] (default: the path's).
       nominal: the controller's model (default Drishti, 35 kg); the path is sampled for it.
@@ -210,9 +211,9 @@ def build(
     if nominal is not None and not isinstance(nominal, RobotParams):
         raise ValueError(f"nominal must be a wmr_jax.RobotParams, got {type(nominal).__name__}")
     nominal = RobotParams.drishti() if nominal is None else nominal.validate()
-    _ctrl.make(controller, nominal, td, sat=sat, alloc=alloc)  # eager name checks
+    ctrl = _ctrl.get(controller, sat=sat, alloc=alloc)  # eager checks of the names
     ref = p.sample(nominal, t_final, td) if ref is None else ref
-    spec = Spec(controller, sat, alloc, float(td), int(substeps), bool(save))
+    spec = Spec(ctrl, ctrl.sat.name, ctrl.alloc.name, float(td), int(substeps), bool(save))
     return Problem.from_reference(
         ref,
         nominal,

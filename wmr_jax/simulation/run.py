@@ -11,7 +11,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wmr_jax import controllers as _ctrl
 from wmr_jax._util import is_concrete
 from wmr_jax.controllers.base import Gains
 from wmr_jax.model.actuator import check_delay
@@ -44,9 +43,14 @@ def simulate_batch(problem: Problem, gains: Gains, batch: Batch) -> SimResult:
             batch.params, batch.scenario
         )
 
-    if jnp.ndim(gains.lam) > 1:
+    if _gains_batched(gains):
         return jax.vmap(over_batch)(gains)
     return over_batch(gains)
+
+
+def _gains_batched(gains) -> bool:
+    """Whether ``gains`` (any controller's gains: (5,) leaves) holds a batch of sets."""
+    return jnp.ndim(jax.tree_util.tree_leaves(gains)[0]) > 1
 
 
 _run = reusable(simulate_batch)  # the one jitted closed loop; its trace kept across runs
@@ -155,18 +159,22 @@ def _keep_indices(keep, n: int) -> list:
     return out
 
 
-def _models(params, gains, scenario):
+def _models(ctrl, params, gains, scenario):
     """The run's (params, gains, scenario): types checked, defaults filled in (Drishti,
-    the default gains, the ideal plant), values validated."""
+    the controller's default gains, the ideal plant), values validated."""
     for name, p, want in (
         ("params", params, RobotParams),
-        ("gains", gains, Gains),
+        ("gains", gains, ctrl.Gains),
         ("scenario", scenario, Scenario),
     ):
         if p is not None and not isinstance(p, want):
-            raise ValueError(f"{name} must be a wmr_jax.{want.__name__}, got {type(p).__name__}")
+            raise ValueError(
+                f"{name} must be a {want.__module__.split('.')[0]}.{want.__name__}"
+                f"{' (the gains of ' + ctrl.name + ')' if name == 'gains' else ''}, "
+                f"got {type(p).__name__}"
+            )
     params = RobotParams.drishti() if params is None else params.validate()
-    gains = _ctrl.gains() if gains is None else _ctrl.validate_gains(gains)
+    gains = ctrl.gains() if gains is None else ctrl.validate(gains)
     scenario = _nominal_scenario() if scenario is None else _validate_scenario(scenario)
     return params, gains, scenario
 
@@ -199,8 +207,8 @@ def _nominal_for(params, nominal):
 
 def simulate(
     path: Path | str = "circle",
-    controller: str = "smctd",
-    gains: Gains | None = None,
+    controller="smctd",
+    gains=None,
     scenario: Scenario | None = None,
     *,
     params: RobotParams | None = None,
@@ -223,7 +231,8 @@ def simulate(
     Args:
       path, controller, td, t_final, substeps, sat, alloc, nominal, div_bound,
         metrics_from, save, q0, eta0, literal, ref: as in ``Problem.build``.
-      gains: ``Gains`` (default: the paper's), or a batch of G sets.
+      gains: the controller's gains (``Gains`` for the sliding-mode family; default: the
+        controller's declared defaults), or a batch of G sets.
       scenario: a ``Scenario`` or a batch (leading axis S); default: the ideal plant.
       params: the true plant (default Drishti); may be batched along the scenario axis.
       nominal: the controller's model (default: ``params`` when unbatched, as the CLI's
@@ -249,11 +258,11 @@ def simulate(
         literal=literal,
         ref=ref,
     )
-    params, gains, scenario = _models(params, gains, scenario)
+    params, gains, scenario = _models(problem.spec.controller, params, gains, scenario)
     check_delay(scenario.actuator, problem.spec.td)
     batch, batched = _as_batch(params, scenario)
     res = _run(problem.for_batch(batch), gains, jax.device_put(batch))
     if not batched:
-        axis = 1 if jnp.ndim(gains.lam) > 1 else 0
+        axis = 1 if _gains_batched(gains) else 0
         res = jax.tree_util.tree_map(lambda x: jnp.squeeze(x, axis), res)
     return res._replace(metrics=with_percent(res.metrics, problem.size_m))

@@ -4,11 +4,13 @@ open flags from a scenario."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import numpy as np
 
+from wmr_jax import controllers as _ctrl
 from wmr_jax._util import is_concrete
 from wmr_jax.model.actuator import check_delay, is_active
 from wmr_jax.model.disturbances import has_noise
@@ -39,7 +41,7 @@ class Spec(NamedTuple):
     ``Status.UNSIMULATED``. To vary or differentiate such values, leave ``slots`` None (all
     slots for traced scenarios) or set enough of them."""
 
-    controller: str = "smctd"  # 'smc' | 'smctd' | 'tdc'
+    controller: object = "smctd"  # a Controller object (or a built-in's name)
     sat: str = "smooth"  # 'smooth' | 'hard'
     alloc: str = "weighted"  # 'weighted' | 'literal'
     td: float = 0.1
@@ -52,6 +54,11 @@ class Spec(NamedTuple):
     unroll: int = 1  # loop policy: unroll factor of the RK4 substep loop
     nest_min: int = 1024  # loop policy: horizons (control steps) above which the scan
     # is nested in blocks of ~sqrt(n) steps for reverse-mode memory (``scan_remat``)
+
+    @property
+    def controller_name(self) -> str:
+        """The controller's name ('smctd', ..., or a user's controller's ``name``)."""
+        return _ctrl.name_of(self.controller)
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, **fields) -> "Spec":
@@ -91,10 +98,24 @@ def resolve(spec: Spec, scenario: Scenario) -> Spec:
     if all(is_concrete(x) for x in jax.tree_util.tree_leaves(act)):
         check_delay(act, spec.td)
     return spec._replace(
+        controller=controller_of(spec),
         noise=_flag(spec.noise, scenario.sensing, has_noise, "sensing", "noise"),
         actuator=_flag(spec.actuator, act, is_active, "actuator", "actuator"),
         slots=_slots(spec.slots, scenario),
     )
+
+
+def controller_of(spec: Spec):
+    """The spec's controller object, its saturation and allocation those the spec names
+    (``spec.sat`` and ``spec.alloc`` are authoritative: a ``_replace`` of either applies)."""
+    c = _ctrl.get(spec.controller_name, sat=spec.sat, alloc=spec.alloc)
+    if (c.sat.name, c.alloc.name) != (_name(spec.sat), _name(spec.alloc)):
+        c = dataclasses.replace(c, sat=spec.sat, alloc=spec.alloc)
+    return c
+
+
+def _name(x) -> str:
+    return x if isinstance(x, str) else x.name
 
 
 _SLOT_NAMES = ("payload items", "slip events", "skid events")
