@@ -83,3 +83,17 @@ def test_help_prints_every_option_with_defaults(sub, capsys):
         flat = " ".join(out.split())  # help lines wrap
         assert "else circle)" in flat or "(default: circle)" in flat, out
         assert "--smooth NOISE_M" in out, out
+
+
+def test_no_prefix_abbreviations_and_did_you_mean(capsys):
+    """``--check`` is not read as ``--checkpoint-every`` (abbreviations are off), and a
+    mistyped flag is refused naming the closest flags (exit 2, one line)."""
+    with pytest.raises(SystemExit) as e:
+        cli.main(["tune", "--checkpoint", "5"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "unrecognized arguments: --checkpoint 5" in err and "\n" not in err
+    assert "did you mean --checkpoint-every" in err
+    with pytest.raises(SystemExit):
+        cli.main(["simulate", "--gain", "x"])
+    assert "did you mean --gains" in capsys.readouterr().err

@@ -276,10 +276,8 @@ class ComputedTorquePD(C.Controller):
         return self.alloc.apply(nominal, obs.q[2], a - drift, g.w), state
 
 
-def test_builtin_names_are_the_cli_choices():
-    from tuning.cli.common import CONTROLLERS
-
-    assert CONTROLLERS == tuple(C.BUILTINS)
+def test_builtins_are_discovered_with_their_declarations():
+    assert tuple(C.BUILTINS)[:3] == ("smc", "smctd", "tdc") and "pid" in C.BUILTINS
     for name, cls in C.BUILTINS.items():
         assert (
             cls.name == name and cls.GAINS and cls.Gains._fields == tuple(q.name for q in cls.GAINS)
@@ -322,8 +320,8 @@ def test_a_users_controller_object_runs_through_simulate():
 
 
 def _linear_pid_response(t, kp, ki, kd, e0):
-    """e(t) of e''' + kd e'' + kp e' + ki e = 0 for E = int e: the error of the PID on
-    the exact model, from e(0) = e0, de/dt(0) = 0, int e(0) = 0 (and de/dt)."""
+    """e(t) = E'(t) of E''' + kd E'' + kp E' + ki E = 0 (E the integral of the error):
+    the PID's error on the exact model from e(0) = e0, de/dt(0) = 0, E(0) = 0; and de/dt."""
     from scipy.linalg import expm
 
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-ki, -kp, -kd]])

@@ -121,3 +121,54 @@ def test_scaled_follows_the_declared_scale():
             lo, hi = getattr(D.Distribution(), q.name)
             assert getattr(d, q.name) == pytest.approx((lo * f[q.scale], hi * f[q.scale]))
     assert math.isinf(d.torque_limit)
+
+
+def test_the_docs_table_is_generated_from_the_declarations():
+    """docs/quantities.md is what ``python -m wmr_jax.io.quantities_doc`` writes."""
+    import os
+
+    from wmr_jax.io import quantities_doc
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "docs", "quantities.md"), encoding="utf-8") as f:
+        assert f.read() == quantities_doc.render(), (
+            "docs/quantities.md is stale: python -m wmr_jax.io.quantities_doc > docs/quantities.md"
+        )
+
+
+def test_friction_asymmetry_loads_the_right_wheel_and_turns_the_robot_right():
+    """The effect added through docs/extending.md: a drawn asymmetry a puts (1 + a) of the
+    drawn friction on the right wheel and (1 - a) on the left; under equal torques the
+    robot, driving straight ahead, then turns towards the more braked right wheel
+    (heading decreasing), by a rate that grows with a. Off (a = 0) it changes nothing,
+    bit for bit."""
+    import jax.numpy as jnp
+
+    import wmr_jax
+
+    off = D.Distribution.off()
+    base = dataclasses.replace(off, viscous=(0.6, 0.6), coulomb=(0.2, 0.2))
+    asym = dataclasses.replace(base, friction_asym=(0.3, 0.3))
+    key = jax.random.PRNGKey(5)
+    b0, t0 = D.sample(base, key, 4)
+    b1, t1 = D.sample(asym, key, 4)
+    v0 = np.asarray(b0.scenario.friction.viscous)
+    np.testing.assert_allclose(np.asarray(b1.scenario.friction.viscous), v0 * [1.3, 0.7])
+    np.testing.assert_allclose(
+        np.asarray(b1.scenario.friction.coulomb),
+        np.asarray(b0.scenario.friction.coulomb) * [1.3, 0.7],
+    )
+    for k in set(t0) - {"friction_asym"}:  # every other drawn value as it was
+        np.testing.assert_array_equal(np.asarray(t0[k]), np.asarray(t1[k]), err_msg=k)
+    same = D.sample(dataclasses.replace(base, friction_asym=(0.0, 0.0)), key, 4)[0]
+    np.testing.assert_array_equal(np.asarray(same.scenario.friction.viscous), v0)
+
+    p = wmr_jax.RobotParams.drishti()
+    torques = jnp.full((40, 2), 3.0)
+    heading = []
+    for a in (0.0, 0.2, 0.4):
+        d = dataclasses.replace(base, friction_asym=(a, a))
+        scen = jax.tree_util.tree_map(lambda x: x[0], D.sample(d, key, 1)[0].scenario)
+        res = wmr_jax.simulate_open_loop(p, torques, 0.05, scenario=scen, substeps=2)
+        heading.append(float(res.q[-1, 2] - res.q[0, 2]))
+    assert abs(heading[0]) < 1e-6 and 0 > heading[1] > heading[2], heading

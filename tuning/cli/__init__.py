@@ -41,14 +41,35 @@ class _Help(argparse.HelpFormatter):
 
 class _Parser(argparse.ArgumentParser):
     """argparse that reports errors in one line and exits 2 (no usage dump), with the
-    defaults in the help (``_Help``)."""
+    defaults in the help (``_Help``), no prefix abbreviations (``--check`` is never read
+    as ``--checkpoint-every``) and "did you mean" for a mistyped flag."""
 
     def __init__(self, *a, **kw):
         kw.setdefault("formatter_class", _Help)
+        kw.setdefault("allow_abbrev", False)
         super().__init__(*a, **kw)
 
     def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {message}{self._did_you_mean(message)}\n")
+
+    def _did_you_mean(self, message: str) -> str:
+        """'; did you mean --x?' for the first unrecognised flag close to a known one."""
+        import difflib
+
+        if not message.startswith("unrecognized arguments:"):
+            return ""
+        parsers = [self]
+        for a in self._actions:  # the subcommand named on the command line
+            if isinstance(a, argparse._SubParsersAction):
+                named = [p for name, p in a.choices.items() if name in sys.argv[1:]]
+                parsers += named or list(a.choices.values())
+        known = [s for p in parsers for a in p._actions for s in a.option_strings if s != "--help"]
+        for word in message.split(":", 1)[1].split():
+            flag = word.split("=", 1)[0]
+            near = difflib.get_close_matches(flag, known, n=2, cutoff=0.6)
+            if flag.startswith("--") and near:
+                return f"; did you mean {' or '.join(near)}?"
+        return ""
 
 
 def build_parser():

@@ -7,7 +7,6 @@ import contextlib
 import os
 
 PATHS = ("circle", "lawnmower", "figure8")
-CONTROLLERS = ("smc", "smctd", "tdc", "pid")  # = wmr_jax.controllers.BUILTINS (no jax import)
 PAYLOADS = ("none", "paper", "experiment")
 
 
@@ -163,8 +162,8 @@ def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
         p.add_argument(
             "--controller",
             default=None,
-            help="smc | smctd | tdc or a registered controller (default: the gains "
-            "file's, else smctd)",
+            help="a built-in controller: smc, smctd, tdc, pid, ... (docs/quantities.md) "
+            "(default: the gains file's, else smctd)",
         )
     if gains:
         p.add_argument("--gains", default="default", help="gains.json or 'default'")

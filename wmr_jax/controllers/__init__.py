@@ -11,6 +11,8 @@ the gains are traced inputs of its step. Your own controller is a subclass of
 
 from __future__ import annotations
 
+import importlib
+import pkgutil
 from types import MappingProxyType
 
 from wmr_jax.controllers import allocation
@@ -34,7 +36,27 @@ from wmr_jax.controllers.pid import PID, PIDGains
 from wmr_jax.controllers.smc import SMC
 from wmr_jax.controllers.smctd import SMCTD, TDC
 
-BUILTINS = MappingProxyType({c.name: c for c in (SMC, SMCTD, TDC, PID)})
+
+def _discover() -> dict:
+    """Every ``Controller`` subclass with a ``name`` defined in a module of this package:
+    a new controller is one new module here (docs/extending.md). The sliding-mode family
+    first (SMC-TD the default), then the others in module order."""
+    found = {}
+    for m in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        mod = importlib.import_module(f"{__name__}.{m.name}")
+        for obj in vars(mod).values():
+            if (
+                isinstance(obj, type)
+                and issubclass(obj, Controller)
+                and obj.__module__ == mod.__name__
+                and obj.name
+            ):
+                found[obj.name] = obj
+    first = [n for n in ("smc", "smctd", "tdc") if n in found]
+    return {n: found[n] for n in first + sorted(set(found) - set(first))}
+
+
+BUILTINS = MappingProxyType(_discover())
 """The built-in controllers by name (read-only)."""
 
 

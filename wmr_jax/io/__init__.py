@@ -51,6 +51,8 @@ _RESERVED = ("schema", "coordinates", "units") + tuple(
 def _controller_for(g=None, name=None):
     """The built-in controller a gains file is about: its stored name, else the first
     built-in whose gains type ``g`` is (the sliding-mode family: 'smctd')."""
+    if name is None and (g is None or isinstance(g, Gains)):
+        name = "smctd"  # a file without a controller: the sliding-mode family's default
     if name is not None:
         return _ctrl.get(name)
     for c in _ctrl.BUILTINS.values():

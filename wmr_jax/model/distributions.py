@@ -75,6 +75,10 @@ class Distribution:
         (0.0, 0.8), units="N m", kind="range", constraint="nonneg", off=(0.0, 0.0),
         scale="torque", doc="Coulomb wheel friction, per wheel",
     )  # fmt: skip
+    friction_asym: tuple = Q.field(
+        (0.0, 0.0), units="-", kind="range", constraint="abs_below_one", off=(0.0, 0.0),
+        doc="friction asymmetry a: right wheel (1 + a), left (1 - a) times the drawn friction",
+    )  # fmt: skip
     slip_prob: float = Q.field(
         0.5, units="-", kind="prob", constraint="unit", off=0.0,
         doc="probability of one slip event (right wheel, 0.6 s)",
@@ -199,11 +203,8 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
         t_on=base.payload.t_on.at[0].set(0.0).at[1].set(x["step_t0"]),
         t_off=base.payload.t_off.at[0].set(jnp.inf).at[1].set(x["step_t1"]),
     )
-    fr = _dist.Friction(
-        jnp.stack([x["viscous"], x["viscous"]]),
-        jnp.stack([x["coulomb"], x["coulomb"]]),
-        jnp.asarray(0.05, dt),
-    )
+    side = jnp.stack([1.0 + x["friction_asym"], 1.0 - x["friction_asym"]])  # right, left
+    fr = _dist.Friction(x["viscous"] * side, x["coulomb"] * side, jnp.asarray(0.05, dt))
     sl = _dist.Slip.off()
     sl = sl._replace(
         t0=sl.t0.at[0].set(x["slip_t0"]),

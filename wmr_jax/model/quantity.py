@@ -37,6 +37,7 @@ CONSTRAINTS = {
     "unit": ("in [0, 1]", lambda x: 0 <= x <= 1),
     "open_unit": ("in [0, 1)", lambda x: 0 <= x < 1),
     "above_minus_one": ("above -1", lambda x: x > -1),
+    "abs_below_one": ("in (-1, 1)", lambda x: -1 < x < 1),
 }
 # unit slips a plausible-range refusal names: (what the user probably typed, factor to SI)
 UNIT_SLIPS = {
@@ -211,7 +212,7 @@ class Quantity:
         """Values this quantity must refuse, each expressible in TOML (the generated
         bad-input test cases: tests/test_bad_inputs.py)."""
         neg = {"positive": -1.0, "nonneg": -1.0, "unit": -1.0, "open_unit": -1.0,
-               "above_minus_one": -1.5}.get(self.constraint)  # fmt: skip
+               "above_minus_one": -1.5, "abs_below_one": -1.0}.get(self.constraint)  # fmt: skip
         if self.kind in ("scalar", "prob"):
             out = ["x", True, math.nan, -math.inf]
             out += [neg] if neg is not None else []
@@ -295,8 +296,10 @@ def markdown_table(quantities) -> str:
         plaus = "-" if q.plausible is None else f"[{q.plausible[0]:g}, {q.plausible[1]:g}]"
         kind = q.kind + (", static" if q.static else "") + (", per wheel" if q.per_wheel else "")
         kind += f", if {q.gate}" if q.gate else ""
+        numeric = q.kind in ("scalar", "range", "prob", "points")
+        cons = CONSTRAINTS[q.constraint][0] if numeric else "-"
         rows.append(
-            f"| `{q.name}` | {q.units} | {kind} | {CONSTRAINTS[q.constraint][0]} | {plaus} | "
+            f"| `{q.name}` | {q.units} | {kind} | {cons} | {plaus} | "
             f"{_fmt_value(q.default)} | {_fmt_value(q.off)} | {q.doc} |"
         )
     return "\n".join(rows) + "\n"
