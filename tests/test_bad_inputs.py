@@ -121,7 +121,7 @@ def F(tmp_path_factory):
         "gains_eps0": _write(d / "eps0.json", '{"lam": 2, "psi": 0.5, "eps": 0}'),
         "gains_deep": _write(d / "deep.json", "[" * 100000),
         "gains_nostore": _write(d / "nostore.json", '{"lam": 2, "psi": 0.5, "eps": 0.5}'),
-        "gains_ctrl": _write(d / "ctrl.json", json.dumps(dict(g, controller="pid"))),
+        "gains_ctrl": _write(d / "ctrl.json", json.dumps(dict(g, controller="lqr"))),
         "gains_sat": _write(d / "sat.json", json.dumps(dict(g, sat="soft"))),
         "robot_good": _write(d / "robot.toml", _robot_toml()),
         "robot_neg": _write(d / "robot_neg.toml", _robot_toml(m=-35.0)),
@@ -190,7 +190,7 @@ def MODEL(gains=True, controller=True, td=True):
             ("{gains_bool}", ("{gains_bool}", "lam")),
             ("{gains_eps0}", ("{gains_eps0}", "eps")),
             ("{gains_deep}", "{gains_deep}"),
-            ("{gains_ctrl}", "pid"),
+            ("{gains_ctrl}", "lqr"),
             ("{gains_sat}", "soft"),
         ]
     if td:

@@ -47,7 +47,7 @@ def test_simulate_table_and_plot(capsys, tmp_path):
     "argv,needle",
     [
         (["simulate", "--path", "square"], "unknown path 'square'"),
-        (["simulate", "--controller", "pid"], "controller 'pid'"),
+        (["simulate", "--controller", "lqr"], "controller 'lqr'"),
         (["simulate", "--td", "0"], "--td must be positive"),
         (["simulate", "--td", "abc"], "--td must be a number"),
         (["simulate", "--t-final", "0.05"], "t_final (0.05) must be at least td"),

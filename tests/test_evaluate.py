@@ -84,6 +84,7 @@ def test_new_batch_sizes_compile_only_the_chunk_program(case, compiles):
     eager gather or reshard compiled a program per leaf shape, ~30 ms each: 3 s of the
     main job, docs/performance_log.md#the-main-jobs-small-programs-2026-12-17)."""
     prob, batch, g = case
+    prob = prob.with_slots(batch)  # every size's effects in one program (the tuner's way)
     wmr_jax.evaluate(prob, g, batch.take(np.arange(3)), chunk=4, keep=(1,))  # compiles
     compiles.clear()
     for n in (2, 5):  # new sizes: a partial chunk, a chunk and a padded one

@@ -47,9 +47,8 @@ def gains(lam=2.0, psi=0.5, eps=0.5, w=DEFAULT_W) -> Gains:
     Defaults follow the paper's simulation (Lambda = 2 everywhere); psi = eps = 0.5 and
     the allocation weights (1, 1, 0.01, 0.01, 0.01) are our choices (docs/model.md §5).
     """
-    from wmr_jax.controllers.smctd import SMCTD
-
-    return SMCTD().gains(lam=lam, psi=psi, eps=eps, w=w)
+    values = {"lam": lam, "psi": psi, "eps": eps, "w": w}
+    return _check_declared(_declared_gains(Gains, SMC_GAINS, values), SMC_GAINS, extra=_check_w)
 
 
 def _check_w(g) -> None:
@@ -158,6 +157,11 @@ class Controller:
         object.__setattr__(self, "sat", saturation(self.sat))
         object.__setattr__(self, "alloc", allocation.get(self.alloc))
 
+    def trace_data(self) -> dict:
+        """The configuration as JSON data (stored traces: ``type(self)(**trace_data())``
+        is an equal object): the saturation's and allocation's names."""
+        return {"sat": self.sat.name, "alloc": self.alloc.name}
+
     def init(self, nominal, td: float, obs0: Obs):
         """The controller state at t_0 from the first measurement."""
         raise NotImplementedError
@@ -175,14 +179,7 @@ class Controller:
                 f"{self.name} has no gain(s) {', '.join(sorted(unknown))}; its gains are "
                 + ", ".join(q.name for q in self.GAINS)
             )
-        dt = float_dtype()
-        out = []
-        for q in self.GAINS:
-            a = as_float(values.get(q.name, q.default), f"gains.{q.name}")
-            if a.ndim == 0:
-                a = jnp.asarray(np.full((5,), a, dt)) if is_concrete(a) else jnp.full((5,), a, dt)
-            out.append(a)
-        return self.validate(self.Gains(*out))
+        return self.validate(_declared_gains(self.Gains, self.GAINS, values))
 
     def validate(self, g):
         """Eager checks of gains ``g`` from the declarations: a ``self.Gains``, shapes
@@ -196,6 +193,19 @@ class Controller:
 
     def _check(self, g) -> None:
         """Further checks of concrete gains (a subclass's own)."""
+
+
+def _declared_gains(cls, quantities, values: dict):
+    """``cls`` with each declared gain from ``values`` or its default, scalars broadcast
+    to the five coordinates, in the working float dtype."""
+    dt = float_dtype()
+    out = []
+    for q in quantities:
+        a = as_float(values.get(q.name, q.default), f"gains.{q.name}")
+        if a.ndim == 0:
+            a = jnp.asarray(np.full((5,), a, dt)) if is_concrete(a) else jnp.full((5,), a, dt)
+        out.append(a)
+    return cls(*out)
 
 
 def _check_declared(g, quantities, extra=None):

@@ -49,16 +49,14 @@ _RESERVED = ("schema", "coordinates", "units") + tuple(
 
 
 def _controller_for(g=None, name=None):
-    """The built-in controller a gains file is about: its stored name, else the first
-    built-in whose gains type ``g`` is (the sliding-mode family: 'smctd')."""
+    """The built-in controller a gains file is about: its stored name, else 'smctd' for
+    sliding-mode gains (and no gains), else the first built-in whose gains type ``g`` is."""
     if name is None and (g is None or isinstance(g, Gains)):
-        name = "smctd"  # a file without a controller: the sliding-mode family's default
-    if name is not None:
-        return _ctrl.get(name)
-    for c in _ctrl.BUILTINS.values():
-        if g is None or isinstance(g, c.Gains):
-            return c()
-    raise ValueError(f"gains must be a built-in controller's gains, got {type(g).__name__}")
+        return _ctrl.get("smctd")
+    found = [c() for c in _ctrl.BUILTINS.values() if isinstance(g, c.Gains)]
+    if name is None and not found:
+        raise ValueError(f"gains must be a built-in controller's gains, got {type(g).__name__}")
+    return _ctrl.get(name) if name is not None else found[0]
 
 
 def _umask() -> int:

@@ -109,10 +109,7 @@ def golden_vectors(
     with jax.enable_x64(True):
         nominal64 = RobotParams(**nominal.to_dict())
         g64 = law.Gains(*(jnp.asarray(gv[k], jnp.float64) for k in fields))
-        ctrl = types.SimpleNamespace(
-            init=lambda obs: law.init(nominal64, td, obs),
-            step=jax.jit(lambda st, obs, ref, g: law.step(nominal64, td, st, obs, ref, g)),
-        )
+        ctrl = _bound(law, nominal64, td)
         obs, refs = _inputs(nominal64, n, seed, td)
         steps = _past_limit(ctrl, g64, obs, refs, tmax)
     for s in steps:
@@ -132,6 +129,15 @@ def golden_vectors(
         "steps": steps,
         "state_size": len(steps[0]["state"]),
     }
+
+
+def _bound(law, nominal, td):
+    """The controller's init(obs) and jitted step(state, obs, ref, gains) with the nominal
+    model and td bound."""
+    return types.SimpleNamespace(
+        init=lambda obs: law.init(nominal, td, obs),
+        step=jax.jit(lambda st, obs, ref, g: law.step(nominal, td, st, obs, ref, g)),
+    )
 
 
 def _past_limit(ctrl, g64, obs, refs, tmax: float) -> list:

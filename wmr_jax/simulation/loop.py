@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from wmr_jax._util import store_for
-from wmr_jax.controllers.base import Obs, RefSample
+from wmr_jax.controllers.base import Controller, Obs, RefSample
 from wmr_jax.model.disturbances import measure
 from wmr_jax.model.dynamics import reduced_qdot
 from wmr_jax.model.integrate import rk4_substeps_exo
@@ -145,7 +145,7 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
     td, ns = spec.td, spec.substeps
     h = td / ns
     n = ref.t.shape[0] - 1
-    ctrl = spec.controller  # resolve made it an object
+    ctrl: Controller = spec.controller  # type: ignore[assignment]  # resolve made it one
     fast = make_plant(plant, scenario, spec.slots)
     qd0 = qdot_at(fast, jnp.zeros((), dt), q0, eta0)
 

@@ -26,7 +26,7 @@ from wmr_jax.model.params import RobotParams
 from wmr_jax.model.scenario import Batch, active_slots
 from wmr_jax.paths import Path, Reference
 from wmr_jax.paths import get as _get_path
-from wmr_jax.simulation.spec import Spec, check_slots
+from wmr_jax.simulation.spec import Spec, check_slots, controller_of
 
 MAX_STEPS = 10_000_000  # control steps of one run (t_final / td)
 STORE_BYTES = 256 * 2**20  # reverse mode stores the steps below this (Problem.for_batch)
@@ -119,8 +119,10 @@ class Problem(NamedTuple):
         return int(self.ref.t.shape[0]) - 1
 
     def with_spec(self, **fields) -> "Problem":
-        """The same problem with some ``Spec`` fields replaced (e.g. sat='hard')."""
-        return self._replace(spec=self.spec._replace(**fields))
+        """The same problem with some ``Spec`` fields replaced (e.g. sat='hard'; the
+        controller object follows a new ``sat`` or ``alloc``)."""
+        spec = self.spec._replace(**fields)
+        return self._replace(spec=spec._replace(controller=controller_of(spec)))
 
     def for_batch(self, batch: Batch, *, actuator: bool | None = None) -> "Problem":
         """The problem with the model flags (sensor noise, actuator) decided from a concrete

@@ -231,8 +231,7 @@ def simulate(
     Args:
       path, controller, td, t_final, substeps, sat, alloc, nominal, div_bound,
         metrics_from, save, q0, eta0, literal, ref: as in ``Problem.build``.
-      gains: the controller's gains (``Gains`` for the sliding-mode family; default: the
-        controller's declared defaults), or a batch of G sets.
+      gains: the controller's gains (default: its declared ones), or a batch of G sets.
       scenario: a ``Scenario`` or a batch (leading axis S); default: the ideal plant.
       params: the true plant (default Drishti); may be batched along the scenario axis.
       nominal: the controller's model (default: ``params`` when unbatched, as the CLI's

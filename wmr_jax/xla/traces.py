@@ -198,6 +198,8 @@ def _aux_to_data(a):
         return {"nt": _type_name(type(a)), "v": [_aux_to_data(x) for x in a]}
     if isinstance(a, (tuple, list)):
         return {type(a).__name__: [_aux_to_data(x) for x in a]}
+    if callable(getattr(a, "trace_data", None)):  # configuration (e.g. a controller)
+        return {"cfg": _type_name(type(a)), "v": a.trace_data()}
     raise TypeError(f"cannot store {type(a).__name__} in an output tree")
 
 
@@ -209,6 +211,11 @@ def _data_to_aux(d):
         if not (issubclass(cls, tuple) and hasattr(cls, "_fields")):
             raise ValueError(f"stored tree names {d['nt']!r}, not a NamedTuple")
         return cls(*map(_data_to_aux, d["v"]))
+    if "cfg" in d:  # cls(**trace_data()) rebuilds an equal configuration object
+        cls = _type_of(d["cfg"])
+        if not callable(getattr(cls, "trace_data", None)) or not isinstance(d["v"], dict):
+            raise ValueError(f"stored tree names {d['cfg']!r}, not a configuration type")
+        return cls(**d["v"])
     ((kind, v),) = d.items()
     return {"tuple": tuple, "list": list}[kind](map(_data_to_aux, v))
 
