@@ -24,8 +24,9 @@ output tree is JSON data (``tree_to_data``) whose node types must be classes alr
 imported (a pytree type is looked up, never imported, and nothing is unpickled). Without
 the ``flatbuffers`` package the store cannot serialise a program: ``enable`` then warns
 once and leaves it off.
-Module-level settings changed while a program runs (``loop._NEST_MIN``, which tests and
-benchmarks set) are not part of the key: change them with the store off.
+Loop policy is part of the key (``Spec.unroll``, ``Spec.nest_min``); a configuration
+object in a tree (a controller) is stored as its ``trace_data()`` and rebuilt as
+``type(**data)``.
 """
 
 from __future__ import annotations
