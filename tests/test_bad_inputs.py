@@ -153,6 +153,16 @@ POS_INT = ["abc", "2.5", "0"]
 NONNEG_INT = ["abc", "2.5", "-1"]
 SEED = ["abc", "-1", "4294967296", "1180591620717411303424"]
 CHOICE = ["bogus"]
+# --set NAME=VALUE (tuning/cli/sets.py): a name, its kind's syntax and its declaration
+SET = [
+    ("payload_mas=0:1", "did you mean payload_mass"),
+    ("payload_mass=0", "LO:HI"),
+    ("payload_mass=a:b", "not a number"),
+    ("payload_mass=-1:2", "payload_mass must be non-negative"),
+    ("step_prob=2", "step_prob must be in [0, 1]"),
+    ("encoders=maybe", "true or false"),
+    ("nothing", "NAME=VALUE"),
+]
 
 
 def MODEL(gains=True, controller=True, td=True):
@@ -248,6 +258,7 @@ CLI_TABLE = {
             ("{dir}/plot.bogus", "bogus"),
         ],
         "--dist": DIST_FILE,
+        "--set": SET,
         "--scenario": NONNEG_INT,
     },
     "reproduce": {
@@ -277,6 +288,7 @@ CLI_TABLE = {
         "--seed": SEED,
         "--out": OUT_DIR,
         "--dist": DIST_FILE,
+        "--set": SET,
         "--t-final": T_FINAL,
         "--td": POS_FLOAT + [("1e-9", "control steps")],
         "--objective": CHOICE,
@@ -318,6 +330,7 @@ CLI_TABLE = {
         "--n": POS_INT + [("1000000000000", "scenario indices")],
         "--chunk": POS_INT,
         "--dist": DIST_FILE,
+        "--set": SET,
         "--seed": SEED,
         "--sat": CHOICE,
         "--t-final": T_FINAL,
@@ -389,6 +402,7 @@ CLI_TABLE = {
         ],
         "--payload": CHOICE,
         "--dist": DIST_FILE,
+        "--set": SET,
         "--engine": CHOICE,
         "--scenarios": POS_INT,
         "--seed": SEED,

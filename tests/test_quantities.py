@@ -172,3 +172,25 @@ def test_friction_asymmetry_loads_the_right_wheel_and_turns_the_robot_right():
         res = wmr_jax.simulate_open_loop(p, torques, 0.05, scenario=scen, substeps=2)
         heading.append(float(res.q[-1, 2] - res.q[0, 2]))
     assert abs(heading[0]) < 1e-6 and 0 > heading[1] > heading[2], heading
+
+
+def test_set_flags_parse_by_declaration_and_reach_the_distribution():
+    """``--set`` values are parsed by their quantity's kind and applied after the robot
+    scaling (tuning's Scenarios.resolve), so the study draws from them."""
+    from tuning.cli.sets import parse_sets
+    from tuning.tuners.scenarios import Scenarios
+
+    sets = parse_sets(["payload_mass=0:5", "step_prob=0.25", "encoders=true", "base=none"])
+    assert sets == (
+        ("payload_mass", (0.0, 5.0)),
+        ("step_prob", 0.25),
+        ("encoders", True),
+        ("base", "none"),
+    )
+    d = Scenarios(overrides=sets).resolve(25.0)
+    assert (d.payload_mass, d.step_prob, d.encoders, d.base) == ((0.0, 5.0), 0.25, True, "none")
+    assert d.delay == D.ACTUATOR_RANGES["delay"]  # the rest as the default resolves it
+    _, table = D.sample(d, jax.random.PRNGKey(0), 64)
+    assert float(np.max(table["payload_mass"])) <= 5.0
+    with pytest.raises(ValueError, match="did you mean payload_mass"):
+        Scenarios(overrides=(("payload_mas", (0.0, 1.0)),))

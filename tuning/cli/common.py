@@ -352,3 +352,16 @@ def host_devices(n, default=None):
             f"--host-devices {n}: JAX started with {jax.local_device_count()} devices "
             "(set XLA_FLAGS before it starts)"
         )
+
+
+def add_set(p) -> None:
+    """``--set NAME=VALUE`` (repeatable): a quantity of the scenario distribution set on
+    top of the one the command draws from (docs/quantities.md: a range as LO:HI)."""
+    p.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="NAME=VALUE",
+        help="set a distribution quantity, e.g. --set payload_mass=0:5 --set step_prob=0.2 "
+        "(ranges LO:HI; the names in docs/quantities.md; repeatable)",
+    )

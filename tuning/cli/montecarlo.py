@@ -9,6 +9,7 @@ import json
 
 from .common import (
     add_model_args,
+    add_set,
     add_shared,
     gains_and_settings,
     host_devices,
@@ -86,6 +87,7 @@ def add_parser(sub):
     )
     add_shared(p, "json")
     add_distributed_flags(p)
+    add_set(p)
     p.set_defaults(func=run)
 
 

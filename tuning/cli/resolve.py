@@ -118,6 +118,16 @@ def horizon(args, path) -> float:
 
 
 def scenario_distribution(args, horizon_s: float, *, preset=None, actuator: bool = False):
+    """``_scenario_distribution`` with the ``--set`` quantities applied."""
+    from wmr_jax.model import distributions
+
+    from .sets import parse_sets
+
+    d = _scenario_distribution(args, horizon_s, preset=preset, actuator=actuator)
+    return distributions.with_overrides(d, parse_sets(getattr(args, "set", None)))
+
+
+def _scenario_distribution(args, horizon_s: float, *, preset=None, actuator: bool = False):
     """The distribution a study draws from: --dist FILE, else the preset ``preset`` (the
     --payload flag's value, scaled to the robot), else the gains file's record, else the
     robot's default (``wmr_jax.model.robot.distribution``; ``actuator``: with the drive's

@@ -6,6 +6,7 @@ import json
 
 from .common import (
     add_model_args,
+    add_set,
     add_shared,
     gains_and_settings,
     named,
@@ -20,6 +21,7 @@ from .resolve import (
     robots,
     scenario_distribution,
 )
+from .sets import parse_sets
 
 
 def add_parser(sub):
@@ -62,6 +64,7 @@ def add_parser(sub):
         "limits and the sliding variables",
     )
     add_shared(p, "json")
+    add_set(p)
     p.set_defaults(func=run)
 
 
@@ -116,6 +119,9 @@ def _scenario(args, robot, t_final):
     from wmr_jax.model import scenario
 
     rec = record(args)
+    drawn = args.dist is not None or args.scenario is not None or rec["distribution"] is not None
+    if parse_sets(args.set) and not drawn:  # checked first: never silently unused
+        raise ValueError("--set changes a distribution: give --dist, --scenario or tuned --gains")
     if args.payload is not None and args.dist is None and args.scenario is None:
         sc = scenario.preset(args.payload, seed=args.seed, t_final=t_final)
         return robot, _limited(sc, robot_file(args)), args.payload

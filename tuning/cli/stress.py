@@ -8,6 +8,7 @@ import os
 
 from .common import (
     add_model_args,
+    add_set,
     add_shared,
     gains_and_settings,
     load_gains_arg,
@@ -80,6 +81,7 @@ def add_parser(sub):
         out={"help": "directory for stress.json and stress.png"},
         json={"help": "print the report as one JSON object"},
     )
+    add_set(p)
     p.set_defaults(func=run)
 
 

@@ -7,6 +7,7 @@ import os
 from .common import (
     SUBSTEPS_MAX,
     add_model_args,
+    add_set,
     add_shared,
     distribution,
     host_devices,
@@ -20,12 +21,8 @@ from .common import (
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
-from .resolve import (
-    cli_path,
-    path_spec,
-    robot_file,
-    robots,
-)
+from .resolve import cli_path, path_spec, robot_file, robots
+from .sets import parse_sets
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
 
@@ -38,6 +35,7 @@ def add_parser(sub):
     _search_args(p)
     _output_args(p)
     add_distributed_flags(p)
+    add_set(p)
     p.set_defaults(func=run)
 
 
@@ -294,6 +292,7 @@ def _problem_and_scenarios(args):
         # a --dist file as it is; a preset name (or None: the robot's default) is scaled to
         # the robot and gets the drive's delay/lag ranges (Scenarios.resolve)
         distribution(args.dist, problem.t_final) if args.dist else args.payload,
+        overrides=parse_sets(args.set),
         n_train=args.scenarios,
         n_heldout=args.heldout,
         seed=args.seed,

@@ -36,6 +36,7 @@ class Scenarios:
     robot: RobotParams | _robot.Robot | None = None
     actuator: bool = True  # presets add the drive's delay and lag ranges
     # (wmr_jax.model.distributions.ACTUATOR_RANGES)
+    overrides: tuple = ()  # ((quantity, value), ...) set on the resolved distribution
 
     def __post_init__(self):
         d = self.distribution
@@ -50,6 +51,7 @@ class Scenarios:
             _count("Scenarios", n, getattr(self, n))
         if self.n_test is not None:
             _count("Scenarios", "n_test", self.n_test)
+        _dists.with_overrides(_dists.Distribution(), self.overrides)  # names a bad one
         _count("Scenarios", "seed", self.seed, lo=0)
         if self.robot is not None and not isinstance(self.robot, (RobotParams, _robot.Robot)):
             raise ValueError(
@@ -72,8 +74,10 @@ class Scenarios:
         (``wmr_jax.model.robot.distribution``)."""
         d = self.distribution
         if isinstance(d, _dists.Distribution):
-            return _robot.with_limits(d, _robot.as_robot(self.robot))
-        return _robot.distribution(self.robot, d, t_final, actuator=self.actuator)
+            d = _robot.with_limits(d, _robot.as_robot(self.robot))
+        else:
+            d = _robot.distribution(self.robot, d, t_final, actuator=self.actuator)
+        return _dists.with_overrides(d, self.overrides)
 
     def batches(self, t_final: float) -> tuple[Batch, Batch, Batch]:
         """(train, held-out, test) from consecutive index ranges of one seeded sequence."""

@@ -30,14 +30,9 @@ from wmr_jax.xla.traces import reusable
 @dataclasses.dataclass(frozen=True)
 class Distribution:
     """Uniform ranges (lo, hi) of the scenario quantities, event probabilities and the
-    static options of a scenario distribution: each field declares its ``Quantity``
-    (units, constraint, default, off value, how it scales to a robot), from which the
-    checks, ``off()``, the file keys, the draws and the report columns derive
-    (docs/extending.md; the table in docs/your_robot.md is generated from them).
-
-    base: 'paper' keeps the |sin| payload profile of section IV on top of the sampled
-    payload; 'none' starts from the ideal plant.
-    """
+    static options of a scenario distribution: each field declares its ``Quantity``, from
+    which the checks, ``off()``, the file keys, the draws and the report columns derive
+    (docs/extending.md; docs/quantities.md is generated from them)."""
 
     base: str = Q.field(
         "paper", units="-", kind="choice", choices=("paper", "none"), off="none", static=True,
@@ -156,6 +151,15 @@ def from_dict(d: dict) -> Distribution:
         if k not in names:
             raise Q.unknown_key("distribution", k, names)
     return Distribution(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def with_overrides(dist: Distribution, overrides) -> Distribution:
+    """``dist`` with the quantities of ``overrides`` ((name, value), ...) replaced, each
+    checked by its declaration (ValueError naming it; an unknown name with the closest)."""
+    kw, names = dict(overrides), {q.name for q in QUANTITIES}
+    for k in set(kw) - names:
+        raise Q.unknown_key("distribution", k, names)
+    return dataclasses.replace(dist, **kw) if kw else dist
 
 
 def from_toml(path: str) -> Distribution:
