@@ -130,7 +130,8 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
     Args:
       problem: the reference, nominal model, initial state, bounds and static ``Spec``.
       plant: the true robot (its parameters before the scenario's payload).
-      gains: the controller's gains (its ``Gains`` type, e.g. ``wmr_jax.Gains``).
+      gains (NamedTuple): the controller's gains (its ``Gains`` type, e.g.
+        ``wmr_jax.Gains``).
       scenario: what the controller does not know (payload, friction, slip, sensing, ...).
 
     Pure and traceable. Per-step work is elementwise, with no matrix factorisations, so

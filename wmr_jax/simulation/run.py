@@ -112,7 +112,7 @@ def evaluate(
         serves every batch size.
       actuator: as in ``Problem.for_batch`` (True: one program for batches with and
         without actuator delay, e.g. the points of a stress grid).
-      keep: scenario indices whose runs, trajectories included, are returned too.
+      keep (Sequence[int]): scenario indices whose runs, trajectories included, are returned too.
 
     Returns (metrics: dict of (S,) arrays, status: (S,) ints), and with ``keep`` also
     {i: the unbatched ``SimResult`` of scenario i}. A chunk computes its trajectories when
@@ -228,10 +228,12 @@ def simulate(
 ) -> SimResult:
     """Run the closed loop: the convenience entry point.
 
+    ``path``, ``controller``, ``td``, ``t_final``, ``substeps``, ``alloc``, ``div_bound``,
+    ``metrics_from``, ``save``, ``q0``, ``eta0``, ``literal`` and ``ref`` are as in
+    ``Problem.build``.
+
     Args:
-      path, controller, td, t_final, substeps, sat, alloc, nominal, div_bound,
-        metrics_from, save, q0, eta0, literal, ref: as in ``Problem.build``.
-      gains: the controller's gains (default: its declared ones), or a batch of G sets.
+      gains (NamedTuple | None): the controller's gains (default: its declared ones), or a batch of G sets.
       scenario: a ``Scenario`` or a batch (leading axis S); default: the ideal plant.
       params: the true plant (default Drishti); may be batched along the scenario axis.
       nominal: the controller's model (default: ``params`` when unbatched, as the CLI's
