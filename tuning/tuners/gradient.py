@@ -72,7 +72,7 @@ class Adam:
     By default (``resample=4, ema=0.9``) every 4 steps train on a fresh batch of scenarios
     and the harness scores (and returns) the average of the iterates (stochastic.py;
     docs/tuning.md, "Why the answer depended on the seed"); ``resample=0, ema=0,
-    spike=1.5`` is the tuner before issue 25 (one fixed batch, the last iterate).
+    spike=1.5`` trains on one fixed batch and returns the last iterate.
 
     The guard: if the training loss exceeds ``spike`` x the best training loss seen (with
     resampling: x the running average of the training losses, or that average exceeds

@@ -13,9 +13,8 @@ iterates, ``m_k / (1 - beta^k)`` with ``m_k = beta m_{k-1} + (1 - beta) z_k``, w
 averages out the batch-to-batch noise of the steps.
 
 With resampling, each new batch gets its own chatter reference: the starting gains' torque
-TV on the same scenarios (one forward run of the batch), as the fixed batch has. A single
-reference for every batch (the held-out mean) was measured to make the squared budget
-penalty noisy and biased towards a tighter budget (docs/tuning.md).
+TV on the same scenarios (one forward run of the batch), as the fixed batch has
+(docs/tuning.md; docs/performance.md, "Measurements formerly in docstrings", has why).
 """
 
 from __future__ import annotations

@@ -204,7 +204,7 @@ class Batch(NamedTuple):
         """The scenarios ``idx`` (an index array) of the batch. Concrete (the usual case:
         evaluation chunks, batch splits) it is a gather on the host and one transfer, so
         nothing is compiled for each new batch size (an eager jnp gather compiles a
-        program per leaf shape, ~30 ms each); traced, a jnp gather."""
+        program per leaf shape); traced, a jnp gather."""
         if not all(map(is_concrete, jax.tree_util.tree_leaves((self, idx)))):
             return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
         idx = np.asarray(idx)

@@ -128,8 +128,7 @@ class Problem(NamedTuple):
         """The problem with the model flags (sensor noise, actuator) decided from a concrete
         batch: the fastest compiled path that still simulates every effect it holds; and
         ``spec.remat`` off when reverse mode can store the batch's steps in
-        ``STORE_BYTES`` (gradients ~20 % faster, one trace less: a tuning batch of 16
-        scenarios and 2,510 substeps needs ~28 MiB).
+        ``STORE_BYTES`` (no recomputation in the backward pass, one trace less).
 
         ``actuator=True`` keeps the actuator path even for a batch without delay or lag,
         so that batches with and without share one compiled program (its results at zero

@@ -233,7 +233,8 @@ def simulate(
     ``Problem.build``.
 
     Args:
-      gains (NamedTuple | None): the controller's gains (default: its declared ones), or a batch of G sets.
+      gains (NamedTuple | None): the controller's gains (default: its declared ones), or
+        a batch of G sets.
       scenario: a ``Scenario`` or a batch (leading axis S); default: the ideal plant.
       params: the true plant (default Drishti); may be batched along the scenario axis.
       nominal: the controller's model (default: ``params`` when unbatched, as the CLI's

@@ -32,7 +32,7 @@ LEVEL = 0.95
 
 
 def _st():
-    """scipy.stats, imported on first use (1.2 s of every command's start otherwise)."""
+    """scipy.stats, imported on first use (not in every command's start)."""
     from scipy import stats
 
     return stats
@@ -169,9 +169,8 @@ def ratio_ci(before, after, level: float = LEVEL) -> tuple[float, float] | None:
     """Interval of mean(before) / mean(after) over paired scenarios: the paired BCa
     bootstrap (scipy.stats.bootstrap, 2,000 resamples, seeded: the same scenarios resampled
     for both, so their common difficulty cancels); None below 3 pairs or when every pair
-    is the same (no spread to resample). Like every bootstrap it undercovers at small n:
-    90 % measured at 30 lognormal pairs, 84 % when their spread is heavy-tailed
-    (tests/test_statistics.py)."""
+    is the same (no spread to resample). Like every bootstrap it undercovers at small n
+    (its coverage: tests/test_statistics.py, docs/performance.md)."""
     vb, va = np.asarray(before, np.float64), np.asarray(after, np.float64)
     if vb.size < 3 or (np.ptp(vb) == 0 and np.ptp(va) == 0):
         return None

@@ -1,14 +1,11 @@
 """Opt-in XLA CPU flags: ``wmr_jax.xla.configure()`` before the first JAX computation.
 
-XLA's CPU fusion emitters (the default in the jax we pin, 0.10.2) expand a fused chain of
-RK4 stages by re-evaluating shared subexpressions at every use when the chain is not
-inside a loop body: with one RK4 substep per control period (the inner loop has trip
-count 1 and is removed) the vmapped closed loop ran ~1000x slower per substep than with
-two (docs/performance.md has the measurements and a minimal reproducer). The classic
-emitters (``--xla_cpu_use_fusion_emitters=false``) have no such cliff, but measured
-slower inside loop bodies, and the closed loop now avoids the cliff by itself (the state
-is carried as a tuple of scalars and the torque enters the stages through a barrier), so
-this is not applied by default: it is kept for experiments and the benchmark.
+``configure()`` selects XLA's classic CPU emitters (``CPU_FLAGS``:
+``--xla_cpu_use_fusion_emitters=false``) instead of the fusion emitters. It is not applied
+by default (the closed loop carries its state as a tuple of scalars and passes the torque
+into the RK4 stages through a barrier, so it does not need them); it is kept
+for experiments and the benchmark (docs/performance.md, "Measurements formerly in
+docstrings", has why).
 
 Flags only take effect if set before JAX creates its CPU backend (the first computation).
 A flag the user already set in ``XLA_FLAGS`` is left alone; ``WMR_JAX_NO_XLA_FLAGS=1``
@@ -117,12 +114,11 @@ def enable_compile_cache(
     to read the cache, so it is only set then).
 
     Call before the first compilation. The cache key covers the program, the JAX/jaxlib
-    versions, the backend and the XLA flags, so a changed model recompiles. On CPU,
-    jax issue #38445 reports entries rejected on reload on some hosts (LLVM tuning
-    attributes taken for CPU features); on this project's pinned jax (0.10.2) and CI's
-    machine kind they load (measured, docs/performance.md), and a rejected entry is only
-    recompiled, never wrong. The traced and lowered programs of ``wmr_jax.xla.traces.reusable``
-    functions are kept in ``path/traces`` (a second run skips tracing too)."""
+    versions, the backend and the XLA flags, so a changed model recompiles. An entry
+    that JAX rejects on reload (on CPU, some hosts take LLVM tuning attributes for CPU
+    features: docs/performance.md) is only recompiled, never wrong. The traced and
+    lowered programs of ``wmr_jax.xla.traces.reusable`` functions are kept in
+    ``path/traces`` (a second run skips tracing too)."""
     import jax
 
     if not isinstance(path, str) or not path.strip():

@@ -1,23 +1,19 @@
 """sin and cos for the hot path, as polynomials XLA vectorises on the CPU.
 
-XLA's CPU ``sin``/``cos`` cost 5.5-5.9 / 12.3 ns per element (float32 / float64) on the
-project's machine against 0.3 / 0.7 ns for ``tanh``: each element is a call into a scalar
-routine. The closed loop takes 6 sines and 4 cosines per RK4 substep (the heading in the
-kinematics at each stage, the |sin| payload at each stage time): about half of a
-substep's time. Here: Cody-Waite reduction by pi/2 in three parts with the rounding
-carried as a tail, and the Cephes minimax polynomials on [-pi/4, pi/4] (float32: the
-double set's first terms, degree 9/10; float64: degree 13/14), elementwise code that XLA
-fuses and vectorises (0.5 / 1.0 ns per element for both). Accuracy against float64
-``numpy`` (tests/test_trig.py): within 2 ulp of 1 for |x| <= 1e4 in float32 (0.8 ulp of
-the result on [-4, 4], where XLA's is 0.56) and for |x| <= 1e6 in float64; inf and nan
-give nan, like ``jnp.sin``. Derivatives are exact formulas (a ``custom_jvp``:
-d sin = cos dx).
+XLA's CPU ``sin``/``cos`` call a scalar routine for each element; the closed loop takes
+6 sines and 4 cosines per RK4 substep (the heading in the kinematics at each stage, the
+|sin| payload at each stage time). Here: Cody-Waite reduction by pi/2 in three parts with
+the rounding carried as a tail, and the Cephes minimax polynomials on [-pi/4, pi/4]
+(float32: the double set's first terms, degree 9/10; float64: degree 13/14), elementwise
+code that XLA fuses and vectorises. Accuracy against float64 ``numpy``
+(tests/test_trig.py): within 2 ulp of 1 for |x| <= 1e4 in float32 (0.8 ulp of the result
+on [-4, 4]) and for |x| <= 1e6 in float64; inf and nan give nan, like ``jnp.sin``.
+Derivatives are exact formulas (a ``custom_jvp``: d sin = cos dx).
 
 Use it where the result is stored once (``_util.materialize``): XLA's fusion copies cheap
-elementwise producers into every consumer, and the polynomial with them (in the
-allocation, whose sin/cos of the heading feed ~15 values, that made the evaluation 4x
-slower, so the allocation keeps ``jnp.sin``).
-docs/performance_log.md#sin-and-cos-as-polynomials-wmr_jax_trig
+elementwise producers into every consumer, and the polynomial with them, so the
+allocation, whose sin/cos of the heading feed ~15 values, keeps ``jnp.sin``. The costs
+per element: docs/performance.md, "Measurements formerly in docstrings".
 """
 
 from __future__ import annotations
