@@ -42,16 +42,30 @@ TABLE_ROWS = (
 
 
 class TuneResult(NamedTuple):
-    gains: Gains  # the tuned gains (best held-out iterate)
-    history: np.ndarray  # rows of tuners.harness.HISTORY_COLUMNS
-    report: dict  # what report.json holds
-    default_gains: Gains  # the starting gains
-    test_default: dict  # per-scenario test metrics (numpy (S,)) and "status"
+    """What ``tune`` returns (and ``load_run`` reads back).
+
+    Attributes:
+        gains: the tuned gains (the best held-out iterate).
+        history: one row per step, columns ``tuners.harness.HISTORY_COLUMNS``.
+        report: what report.json holds.
+        default_gains: the starting gains.
+        test_default: the starting gains' per-scenario test metrics (numpy (S,)) and
+            "status".
+        test_tuned: the same for the tuned gains.
+        out: the run directory (None when nothing was written).
+    """
+
+    gains: Gains
+    history: np.ndarray
+    report: dict
+    default_gains: Gains
+    test_default: dict
     test_tuned: dict
     out: str | None = None
 
     @property
     def table(self) -> str:
+        """The before/after table of the report, as ``wmr tune`` prints it."""
         return table(self.report)
 
 

@@ -60,12 +60,23 @@ class Stopping:
 
 
 class StepInfo(NamedTuple):
-    z: np.ndarray  # the candidate this step proposes for held-out evaluation
-    train: float  # training loss at z (nan when not finite)
-    grad_norm: float  # nan for gradient-free methods
-    sims: int  # closed-loop rollouts spent (forward or forward+backward)
-    grads: int  # gradient evaluations
-    nonfinite: int  # non-finite losses/gradients met (skipped or retried)
+    """What one step of a tuner reports to the harness.
+
+    Attributes:
+        z: the candidate this step proposes for held-out evaluation.
+        train: the training loss at z (nan when not finite).
+        grad_norm: the gradient's norm (nan for gradient-free methods).
+        sims: closed-loop rollouts spent (forward or forward+backward).
+        grads: gradient evaluations.
+        nonfinite: non-finite losses or gradients met (skipped or retried).
+    """
+
+    z: np.ndarray
+    train: float
+    grad_norm: float
+    sims: int
+    grads: int
+    nonfinite: int
 
 
 class Context(NamedTuple):

@@ -115,6 +115,7 @@ class Adam:
             raise ValueError(f"Adam.ema must be in [0, 1), got {e!r}")
 
     def build(self, ctx: Context) -> "_AdamRun":
+        """The running method for the harness (its init, step and checkpoint arrays)."""
         return _AdamRun(self, ctx)
 
 
@@ -328,6 +329,7 @@ class LBFGS:
         _positive_int("LBFGS", "linesearch_steps", self.linesearch_steps)
 
     def build(self, ctx: Context) -> "_LBFGSRun":
+        """The running method for the harness (its init, step and checkpoint arrays)."""
         return _LBFGSRun(self, ctx)
 
 

@@ -109,6 +109,8 @@ class Objective(_Fields):
         return jnp.where(jnp.asarray(status) == OK, e, e + self.div_penalty_mm)
 
     def reduce_scenarios(self, v):
+        """The risk of the per-scenario losses ``v`` (S,): their mean, their maximum, or
+        (``reduce='cvar'``) the mean of the worst ceil(cvar_alpha S) of them."""
         if self.reduce == "mean":
             return jnp.mean(v)
         if self.reduce == "max":

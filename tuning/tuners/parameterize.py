@@ -78,6 +78,7 @@ class Bounds:
         return dict(self.items).get(q.name, q.tune)
 
     def validate(self) -> "Bounds":
+        """The bounds themselves: they are checked when constructed."""
         return self
 
     def _asdict(self) -> dict:
@@ -162,14 +163,17 @@ class Parameterization(_Fields):
 
     @property
     def controller(self) -> str:
+        """The controller's name."""
         return self.law.name
 
     @property
     def tune_w(self) -> bool:
+        """Whether the allocation weights are tuned too."""
         return self.layout.tune_w
 
     @property
     def bounds(self) -> Bounds:
+        """The tuning bounds."""
         return self.layout.bounds
 
     # -- layout
@@ -179,6 +183,7 @@ class Parameterization(_Fields):
 
     @property
     def kinds(self) -> tuple:
+        """The names of the tuned gains, in declaration order."""
         return tuple(q.name for q in self._tuned())
 
     def _slots(self):
@@ -187,10 +192,12 @@ class Parameterization(_Fields):
 
     @property
     def dim(self) -> int:
+        """D: the number of entries of z."""
         return len(self._slots())
 
     @property
     def names(self) -> list:
+        """The name of each entry of z, ``gain_coordinate`` (e.g. ``lam_x``)."""
         return [f"{k}_{COORDS[i]}" for k, i in self._slots()]
 
     @property

@@ -47,6 +47,7 @@ class RandomSearch:
         _check_popsize("RandomSearch", self.popsize)
 
     def build(self, ctx: Context):
+        """The running method for the harness (its init, step and checkpoint arrays)."""
         return _RandomRun(self, ctx)
 
 
@@ -65,6 +66,7 @@ class Grid:
         _positive_int("Grid", "n_grid", self.n_grid, lo=2)
 
     def build(self, ctx: Context):
+        """The running method for the harness (its init, step and checkpoint arrays)."""
         return _GridRun(self, ctx)
 
 
@@ -86,6 +88,7 @@ class CMA:
         _positive_int("CMA", "resample", self.resample, lo=0)
 
     def build(self, ctx: Context):
+        """The running method for the harness (its init, step and checkpoint arrays)."""
         return _CMARun(self, ctx)
 
 

@@ -64,6 +64,7 @@ class Scenarios:
 
     @property
     def test_size(self) -> int:
+        """The size of the test batch (``n_test``; None: ``n_heldout``)."""
         return self.n_heldout if self.n_test is None else self.n_test
 
     def resolve(self, t_final: float) -> _dists.Distribution:

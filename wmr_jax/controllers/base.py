@@ -64,12 +64,28 @@ def validate_gains(g: Gains) -> Gains:
 
 
 class Obs(NamedTuple):
-    q: jax.Array  # (5,) measured coordinates
-    qd: jax.Array  # (5,) measured velocities
-    tau_prev: jax.Array  # (2,) torque applied over the last interval
+    """What the controller measures at a control instant.
+
+    Attributes:
+        q: (5,) the measured coordinates.
+        qd: (5,) the measured velocities.
+        tau_prev: (2,) the torque applied over the last interval [N m].
+    """
+
+    q: jax.Array
+    qd: jax.Array
+    tau_prev: jax.Array
 
 
 class RefSample(NamedTuple):
+    """The reference at one control instant.
+
+    Attributes:
+        q: (5,) the desired configuration.
+        qd: (5,) its velocity.
+        qdd: (5,) its acceleration.
+    """
+
     q: jax.Array
     qd: jax.Array
     qdd: jax.Array

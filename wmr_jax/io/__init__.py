@@ -131,6 +131,7 @@ _jsonable = jsonable  # the name earlier versions used
 
 
 def write_json(path: str, obj) -> None:
+    """Write ``obj`` (made JSON-safe by ``jsonable``) to ``path`` atomically."""
     text = json.dumps(jsonable(obj), indent=2, allow_nan=False) + "\n"
     atomic_write_bytes(path, text.encode())
 

@@ -23,9 +23,18 @@ from wmr_jax._util import _fmt, float_dtype
 
 
 class Actuator(NamedTuple):
-    delay: jax.Array  # () s, input delay in [0, td]
-    tau_lag: jax.Array  # () s, first-order torque lag time constant; 0 = none
-    rate_max: jax.Array  # () N m/s, torque rate limit (> 0); inf = none
+    """The drive between the controller's command and the wheel torque (a pytree; leaves
+    may carry a leading scenario axis).
+
+    Attributes:
+        delay: () input delay [s], in [0, td].
+        tau_lag: () first-order torque lag time constant [s]; 0: none.
+        rate_max: () torque rate limit [N m/s], > 0; inf: none.
+    """
+
+    delay: jax.Array
+    tau_lag: jax.Array
+    rate_max: jax.Array
 
     @classmethod
     def off(cls) -> "Actuator":
@@ -36,6 +45,8 @@ class Actuator(NamedTuple):
 
     @classmethod
     def make(cls, delay=0.0, tau_lag=0.0, rate_max=float("inf")) -> "Actuator":
+        """An actuator from numbers (or arrays) in the working float dtype; not validated
+        here (``scenario.validate`` checks it with the scenario)."""
         dt = float_dtype()
         return cls(jnp.asarray(delay, dt), jnp.asarray(tau_lag, dt), jnp.asarray(rate_max, dt))
 

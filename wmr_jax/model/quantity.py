@@ -254,6 +254,7 @@ def declared(cls) -> tuple[Quantity, ...]:
 
 
 def by_name(quantities) -> dict:
+    """{name: Quantity} of the declarations ``quantities``."""
     return {q.name: q for q in quantities}
 
 

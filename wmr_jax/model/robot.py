@@ -75,6 +75,12 @@ class Limits:
 
     @classmethod
     def from_dict(cls, table: dict, where: str = "[limits]") -> "Limits":
+        """The limits of a ``[limits]`` table, each key checked by its declaration.
+
+        Raises:
+            ValueError: an unknown key (with the closest known names) or a bad value,
+                naming ``where``.
+        """
         if not isinstance(table, dict):
             raise ValueError(f"{where}: expected a table of keys, got {type(table).__name__}")
         q = Q.by_name(LIMITS)

@@ -21,17 +21,32 @@ from wmr_jax.model.params import RobotParams
 
 
 class Scenario(NamedTuple):
+    """Everything the controller does not know about one run (a pytree; leaves may carry
+    leading batch axes). ``validate`` checks one eagerly.
+
+    Attributes:
+        payload: the payload items (mass, placement, on/off times).
+        friction: the wheel/gearbox friction.
+        slip: the longitudinal slip events.
+        skid: the lateral skid events.
+        sensing: the measurement noise and quantisation.
+        tau_max: (2,) actuator torque limit [N m]; inf: no limit.
+        key: (2,) uint32 PRNG key of the sensor noise.
+        actuator: input delay, torque lag, rate limit (``Actuator.off()``: none).
+    """
+
     payload: _payload.Payload
     friction: Friction
     slip: Slip
     skid: Skid
     sensing: Sensing
-    tau_max: jax.Array  # (2,) actuator torque limit [N m]; inf = no limit
-    key: jax.Array  # (2,) uint32 PRNG key for sensor noise
-    actuator: Actuator  # input delay, torque lag, rate limit (Actuator.off(): none)
+    tau_max: jax.Array
+    key: jax.Array
+    actuator: Actuator
 
     @property
     def batch_shape(self):
+        """The leading batch axes of the leaves (() for one scenario)."""
         return self.tau_max.shape[:-1]
 
 
@@ -198,6 +213,7 @@ class Batch(NamedTuple):
 
     @property
     def n(self) -> int:
+        """The number of scenarios S."""
         return int(self.scenario.tau_max.shape[0])
 
     def take(self, idx) -> "Batch":

@@ -23,10 +23,19 @@ MAX_STEPS = 10_000_000  # controller samples one reference may hold (10^7 x 5 x 
 
 
 class Reference(NamedTuple):
-    t: jax.Array  # (N+1,)
-    q: jax.Array  # (N+1, 5)
-    qd: jax.Array  # (N+1, 5)
-    qdd: jax.Array  # (N+1, 5)
+    """A path sampled at the controller instants t_0 .. t_N (``Path.sample``).
+
+    Attributes:
+        t: (N+1,) the instants [s].
+        q: (N+1, 5) the desired configuration (x_c, y_c, phi, theta_r, theta_l).
+        qd: (N+1, 5) its time derivative.
+        qdd: (N+1, 5) its second time derivative.
+    """
+
+    t: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    qdd: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,18 +32,33 @@ from wmr_jax.xla._trig import sincos
 
 
 class SimResult(NamedTuple):
-    metrics: dict  # Tables I/II metrics (mm, N m, ...), each shape batch
-    status: jax.Array  # int32 per scenario: wmr_jax.Status (0 ok, 1 non-finite, 2 bound,
-    # 3 an effect beyond spec.slots, not simulated)
-    t_fail: jax.Array  # time of divergence (inf when none)
-    t: jax.Array | None = None  # (N+1,)
-    q: jax.Array | None = None  # (..., N+1, 5) at the controller instants
-    qdot: jax.Array | None = None  # (..., N+1, 5)
-    tau: jax.Array | None = None  # (..., N, 2) commanded torque held over [t_k, t_k+1)
+    """One closed-loop run, or a batch of them (leading batch axes on the leaves). The
+    trajectories (``t`` .. ``ref``) are None unless ``Spec.save``.
+
+    Attributes:
+        metrics: the Tables I/II metrics (mm, N m, ...), each of the batch's shape.
+        status: int32 per scenario, a ``wmr_jax.Status`` (0 ok, 1 non-finite, 2 beyond
+            the divergence bound, 3 an effect beyond ``spec.slots``, not simulated).
+        t_fail: the time of divergence [s] (inf when none).
+        t: (N+1,) the controller instants [s].
+        q: (..., N+1, 5) the configuration at the controller instants.
+        qdot: (..., N+1, 5) its velocity.
+        tau: (..., N, 2) the commanded torque [N m] held over [t_k, t_k+1).
+        ref: the ``Reference`` the run tracked.
+    """
+
+    metrics: dict
+    status: jax.Array
+    t_fail: jax.Array
+    t: jax.Array | None = None
+    q: jax.Array | None = None
+    qdot: jax.Array | None = None
+    tau: jax.Array | None = None
     ref: Reference | None = None
 
     @property
     def diverged(self):
+        """Per scenario: whether the run did not finish (``status != OK``)."""
         return self.status != OK
 
 

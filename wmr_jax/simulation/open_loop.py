@@ -24,13 +24,23 @@ from wmr_jax.model.scenario import validate as _validate_scenario
 
 
 class OpenLoopResult(NamedTuple):
-    t: jax.Array  # (T+1,)
-    q: jax.Array  # (T+1, 5)
-    qdot: jax.Array  # (T+1, 5)
-    lam: jax.Array  # (T+1, 3) multipliers of (9) at the sample instants (torque of the
-    # following interval; the last sample uses the last torque; behind
-    # an actuator: the applied torque at the instant)
-    tau: jax.Array  # (T, 2) the given torques (commands)
+    """The plant under given torques (``simulate_open_loop``).
+
+    Attributes:
+        t: (T+1,) the sample instants [s].
+        q: (T+1, 5) the configuration.
+        qdot: (T+1, 5) its velocity.
+        lam: (T+1, 3) the multipliers of (9) at the sample instants (with the torque of
+            the following interval; the last sample uses the last torque; behind an
+            actuator: the applied torque at the instant).
+        tau: (T, 2) the given torques (commands) [N m].
+    """
+
+    t: jax.Array
+    q: jax.Array
+    qdot: jax.Array
+    lam: jax.Array
+    tau: jax.Array
 
 
 def _interval(plant, scenario, torques, h, substeps, actuated):

@@ -112,10 +112,12 @@ class Problem(NamedTuple):
 
     @property
     def t_final(self) -> float:
+        """The horizon [s]: the reference's last instant."""
         return float(np.asarray(self.ref.t)[-1])
 
     @property
     def n_steps(self) -> int:
+        """The number of control steps N."""
         return int(self.ref.t.shape[0]) - 1
 
     def with_spec(self, **fields) -> "Problem":

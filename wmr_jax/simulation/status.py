@@ -19,6 +19,7 @@ class Status(enum.IntEnum):
 
     @property
     def message(self) -> str:
+        """What the code means, in words (for reports and errors)."""
         return _MESSAGES[self]
 
 
