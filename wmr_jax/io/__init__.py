@@ -112,8 +112,7 @@ def atomic_write_bytes(path: str, data: bytes) -> None:
 
 
 def jsonable(x):
-    """Plain JSON types: arrays to lists (float32 values as they read), non-finite floats
-    to null / "inf" / "-inf"."""
+    """JSON types: arrays to lists (float32 as they read); nan, inf, -inf to null, "inf", "-inf"."""
     if isinstance(x, dict):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):

@@ -159,13 +159,11 @@ def from_dict(d: dict) -> Distribution:
 
 
 def from_toml(path: str) -> Distribution:
-    """The ``Distribution`` of a TOML file (its keys in a ``[distribution]`` table, or at
-    the top level), checked as ``from_dict`` checks a table.
+    """The ``Distribution`` of a TOML file (keys in a ``[distribution]`` table or at the
+    top level), checked by ``from_dict``.
 
     Raises:
-        ValueError: an unreadable file or a key outside the table (naming the file), an
-            unknown key or a bad value (naming the key).
-    """
+        ValueError: naming the file (unreadable, a key outside the table) or the key."""
     d = read_toml(path, "distribution file")
     if "distribution" in d:
         outside = sorted(set(d) - {"distribution"})

@@ -226,11 +226,7 @@ def simulate(
     literal: bool = False,
     ref: Reference | None = None,
 ) -> SimResult:
-    """Run the closed loop: the convenience entry point.
-
-    ``path``, ``controller``, ``td``, ``t_final``, ``substeps``, ``alloc``, ``div_bound``,
-    ``metrics_from``, ``save``, ``q0``, ``eta0``, ``literal`` and ``ref`` are as in
-    ``Problem.build``.
+    """Run the closed loop: the convenience entry point (other arguments: ``Problem.build``).
 
     Args:
       gains (NamedTuple | None): the controller's gains (default: its declared ones), or
