@@ -24,11 +24,12 @@ from wmr_jax.xla._trig import wrap_angle
 class Gains(NamedTuple):
     """Per-coordinate gains over (x_c, y_c, phi, theta_r, theta_l), each shape (5,).
 
-    lam  Lambda of the sliding surface s = ed + Lambda e (20) [1/s]
-    psi  switching gain: psi of SMC-TD (37), G of SMC (24), both at acceleration level
-         (SMC's force-level gain is M_hat G) [m/s^2 or rad/s^2]
-    eps  boundary-layer width of sat(s / eps) [m/s or rad/s]
-    w    torque-allocation weights (docs/model.md §5) [-]
+    Attributes:
+        lam: Lambda of the sliding surface s = ed + Lambda e (20) [1/s].
+        psi: switching gain: psi of SMC-TD (37), G of SMC (24), both at acceleration
+            level (SMC's force-level gain is M_hat G) [m/s^2 or rad/s^2].
+        eps: boundary-layer width of sat(s / eps) [m/s or rad/s].
+        w: torque-allocation weights (docs/model.md §5) [-].
     """
 
     lam: jax.Array

@@ -49,22 +49,24 @@ def _checked(cls, vals) -> "RobotParams":
 class RobotParams(_Fields):
     """Rigid-body parameters of the differential-drive WMR (SI units).
 
-    m   total mass [kg] (chassis, wheels, rotors)
-    K   first moment coupling of eq. (9), K = m (d - x_G) [kg m] (x_G: COM ahead of axle)
-    I   yaw inertia about the reference point P [kg m^2]
-    Iw  wheel spin inertia incl. gearbox-reflected rotor inertia [kg m^2]
-    d   reference point P ahead of the axle midpoint [m]
-    b   axle length (wheel separation) [m]
-    r   wheel radius [m]
-    K_y lateral first moment, K_y = -m g_y [kg m]; 0 for a laterally centred robot
+    Attributes:
+        m: total mass [kg] (chassis, wheels, rotors).
+        K: first moment coupling of eq. (9), K = m (d - x_G) [kg m] (x_G: COM ahead of
+            the axle).
+        I: yaw inertia about the reference point P [kg m^2].
+        Iw: wheel spin inertia incl. gearbox-reflected rotor inertia [kg m^2].
+        d: reference point P ahead of the axle midpoint [m].
+        b: axle length (wheel separation) [m].
+        r: wheel radius [m].
+        K_y: lateral first moment, K_y = -m g_y [kg m]; 0 for a laterally centred robot.
 
     A NamedTuple pytree. Constructed with any field that is not a JAX array (Python or
     numpy numbers), the fields are converted to the working float dtype and validated
     (``validate``; traced fields are converted, not checked). A tree whose fields are all
     JAX arrays or placeholders (object(), None, ShapeDtypeStruct) is kept as is: that is
     how JAX rebuilds the pytree (the outputs of jit/vmap/grad, ``tree_map``; a gradient or
-    ``zeros_like`` is no robot), as the former custom unflatten did; ``validate()`` checks
-    it on demand. ``_replace`` always converts and validates.
+    ``zeros_like`` is no robot); ``validate()`` checks it on demand. ``_replace`` always
+    converts and validates.
     """
 
     __slots__ = ()

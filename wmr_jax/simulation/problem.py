@@ -56,16 +56,28 @@ jax.tree_util.register_static(Label)
 
 
 class Problem(NamedTuple):
-    """What is simulated: reference, controller spec, nominal model, initial state."""
+    """What is simulated: reference, controller spec, nominal model, initial state
+    (``Problem.build`` validates one).
 
-    ref: Reference  # the reference sampled at the controller instants
-    nominal: RobotParams  # the controller's model
-    q0: jax.Array  # (5,) initial configuration
-    eta0: jax.Array  # (2,) initial wheel rates
-    div_bound: jax.Array  # [m] a run whose path error exceeds this has diverged
-    metrics_from: jax.Array  # [s] metrics count samples from this time on
-    spec: Spec = Spec()  # static: controller, sat, alloc, td, substeps, save
-    label: Label = Label()  # static: the path's size and name
+    Attributes:
+        ref: the reference sampled at the controller instants.
+        nominal: the controller's model.
+        q0: (5,) the initial configuration.
+        eta0: (2,) the initial wheel rates [rad/s].
+        div_bound: a run whose path error exceeds this [m] has diverged.
+        metrics_from: the metrics count samples from this time [s] on.
+        spec: static: controller, sat, alloc, td, substeps, save, model flags, slots.
+        label: static: the path's size and name.
+    """
+
+    ref: Reference
+    nominal: RobotParams
+    q0: jax.Array
+    eta0: jax.Array
+    div_bound: jax.Array
+    metrics_from: jax.Array
+    spec: Spec = Spec()
+    label: Label = Label()
 
     @classmethod
     def from_reference(

@@ -25,7 +25,7 @@ class Spec(NamedTuple):
     ``scenario.sensing``) and ``actuator`` (input delay, torque lag, rate limit of
     ``scenario.actuator``). None (default) decides from concrete scenario values and takes
     the general path for traced ones; False drops the effect from the compiled code (no
-    PRNG work or quantisation; today's loop without the actuator), and a
+    PRNG work or quantisation; no actuator state in the loop), and a
     scenario that has the effect then raises where its values are concrete.
     ``Spec.for_scenario`` sets the flags from a concrete (batch of) scenario(s).
 
@@ -39,21 +39,37 @@ class Spec(NamedTuple):
     left-out slot (e.g. a payload mass made a traced argument, on a problem whose slots
     came from a scenario without items) is not simulated and gets the status
     ``Status.UNSIMULATED``. To vary or differentiate such values, leave ``slots`` None (all
-    slots for traced scenarios) or set enough of them."""
+    slots for traced scenarios) or set enough of them.
 
-    controller: object = "smctd"  # a Controller object (or a built-in's name)
-    sat: str = "smooth"  # 'smooth' | 'hard'
-    alloc: str = "weighted"  # 'weighted' | 'literal'
+    Attributes:
+        controller: a ``Controller`` object (or a built-in's name).
+        sat: the saturation, 'smooth' | 'hard'.
+        alloc: the allocation, 'weighted' | 'literal'.
+        td: the control period [s].
+        substeps: RK4 substeps of the plant per control period.
+        save: keep the trajectory (False: metrics only).
+        noise: the sensing path: noise, quantisation (None: from the scenario).
+        actuator: the actuator path (None: from the scenario).
+        remat: reverse mode recomputes each control step (False: stores them).
+        slots: (payload items, slip events, skid events) evaluated (None: from the
+            scenario).
+        unroll: loop policy: the unroll factor of the RK4 substep loop.
+        nest_min: loop policy: horizons (control steps) above which the scan is nested
+            in blocks of ~sqrt(n) steps for reverse-mode memory (``scan_remat``).
+    """
+
+    controller: object = "smctd"
+    sat: str = "smooth"
+    alloc: str = "weighted"
     td: float = 0.1
     substeps: int = 10
-    save: bool = True  # keep the trajectory (else metrics only)
-    noise: bool | None = None  # sensing path: noise, quantisation (None: from the scenario)
-    actuator: bool | None = None  # actuator path (None: decide from the scenario)
-    remat: bool = True  # reverse mode recomputes each control step (False: stores them)
-    slots: tuple | None = None  # (payload items, slip events, skid events) evaluated
-    unroll: int = 1  # loop policy: unroll factor of the RK4 substep loop
-    nest_min: int = 1024  # loop policy: horizons (control steps) above which the scan
-    # is nested in blocks of ~sqrt(n) steps for reverse-mode memory (``scan_remat``)
+    save: bool = True
+    noise: bool | None = None
+    actuator: bool | None = None
+    remat: bool = True
+    slots: tuple | None = None
+    unroll: int = 1
+    nest_min: int = 1024
 
     @property
     def controller_name(self) -> str:
