@@ -24,11 +24,12 @@ from wmr_jax.xla._trig import wrap_angle
 class Gains(NamedTuple):
     """Per-coordinate gains over (x_c, y_c, phi, theta_r, theta_l), each shape (5,).
 
-    lam  Lambda of the sliding surface s = ed + Lambda e (20) [1/s]
-    psi  switching gain: psi of SMC-TD (37), G of SMC (24), both at acceleration level
-         (SMC's force-level gain is M_hat G) [m/s^2 or rad/s^2]
-    eps  boundary-layer width of sat(s / eps) [m/s or rad/s]
-    w    torque-allocation weights (docs/model.md §5) [-]
+    Attributes:
+        lam: Lambda of the sliding surface s = ed + Lambda e (20) [1/s].
+        psi: switching gain: psi of SMC-TD (37), G of SMC (24), both at acceleration
+            level (SMC's force-level gain is M_hat G) [m/s^2 or rad/s^2].
+        eps: boundary-layer width of sat(s / eps) [m/s or rad/s].
+        w: torque-allocation weights (docs/model.md §5) [-].
     """
 
     lam: jax.Array
@@ -64,12 +65,28 @@ def validate_gains(g: Gains) -> Gains:
 
 
 class Obs(NamedTuple):
-    q: jax.Array  # (5,) measured coordinates
-    qd: jax.Array  # (5,) measured velocities
-    tau_prev: jax.Array  # (2,) torque applied over the last interval
+    """What the controller measures at a control instant.
+
+    Attributes:
+        q: (5,) the measured coordinates.
+        qd: (5,) the measured velocities.
+        tau_prev: (2,) the torque applied over the last interval [N m].
+    """
+
+    q: jax.Array
+    qd: jax.Array
+    tau_prev: jax.Array
 
 
 class RefSample(NamedTuple):
+    """The reference at one control instant.
+
+    Attributes:
+        q: (5,) the desired configuration.
+        qd: (5,) its velocity.
+        qdd: (5,) its acceleration.
+    """
+
     q: jax.Array
     qd: jax.Array
     qdd: jax.Array

@@ -163,6 +163,11 @@ def with_overrides(dist: Distribution, overrides) -> Distribution:
 
 
 def from_toml(path: str) -> Distribution:
+    """The ``Distribution`` of a TOML file (keys in a ``[distribution]`` table or at the
+    top level), checked by ``from_dict``.
+
+    Raises:
+        ValueError: naming the file (unreadable, a key outside the table) or the key."""
     d = read_toml(path, "distribution file")
     if "distribution" in d:
         outside = sorted(set(d) - {"distribution"})

@@ -21,17 +21,32 @@ from wmr_jax.model.params import RobotParams
 
 
 class Scenario(NamedTuple):
+    """Everything the controller does not know about one run (a pytree; leaves may carry
+    leading batch axes). ``validate`` checks one eagerly.
+
+    Attributes:
+        payload: the payload items (mass, placement, on/off times).
+        friction: the wheel/gearbox friction.
+        slip: the longitudinal slip events.
+        skid: the lateral skid events.
+        sensing: the measurement noise and quantisation.
+        tau_max: (2,) actuator torque limit [N m]; inf: no limit.
+        key: (2,) uint32 PRNG key of the sensor noise.
+        actuator: input delay, torque lag, rate limit (``Actuator.off()``: none).
+    """
+
     payload: _payload.Payload
     friction: Friction
     slip: Slip
     skid: Skid
     sensing: Sensing
-    tau_max: jax.Array  # (2,) actuator torque limit [N m]; inf = no limit
-    key: jax.Array  # (2,) uint32 PRNG key for sensor noise
-    actuator: Actuator  # input delay, torque lag, rate limit (Actuator.off(): none)
+    tau_max: jax.Array
+    key: jax.Array
+    actuator: Actuator
 
     @property
     def batch_shape(self):
+        """The leading batch axes of the leaves (() for one scenario)."""
         return self.tau_max.shape[:-1]
 
 
@@ -198,13 +213,14 @@ class Batch(NamedTuple):
 
     @property
     def n(self) -> int:
+        """The number of scenarios S."""
         return int(self.scenario.tau_max.shape[0])
 
     def take(self, idx) -> "Batch":
         """The scenarios ``idx`` (an index array) of the batch. Concrete (the usual case:
         evaluation chunks, batch splits) it is a gather on the host and one transfer, so
         nothing is compiled for each new batch size (an eager jnp gather compiles a
-        program per leaf shape, ~30 ms each); traced, a jnp gather."""
+        program per leaf shape); traced, a jnp gather."""
         if not all(map(is_concrete, jax.tree_util.tree_leaves((self, idx)))):
             return jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], self)
         idx = np.asarray(idx)
