@@ -116,8 +116,8 @@ def test_a_directory_with_foreign_files_is_refused_whatever_the_flags(tmp_path):
     (d / "chunks").mkdir()
     (d / "chunks" / "notes.txt").write_text("mine")
     os.unlink(d / "chapter1.tex")
-    with pytest.raises(ValueError, match="chunks/notes.txt"):
-        RunDir(str(d), "tune", {}, force=True).__enter__()
+    with pytest.raises(ValueError, match="chunks/notes.txt"):  # a study's chunks folder
+        RunDir(str(d), "montecarlo", {}, force=True).__enter__()
     assert (d / "chunks" / "notes.txt").exists()
 
 
@@ -146,10 +146,10 @@ def test_tune_force_replaces_only_the_projects_own_run(tmp_path):
     from tuning.store.rundir import RunDir
 
     d = tmp_path / "r"
-    with RunDir(str(d), "tune", {"a": 1}) as rd:
-        for f in ("gains.json", "loss.png", "chunks/chunk_000000.npz"):
+    with RunDir(str(d), "montecarlo", {"a": 1}) as rd:
+        for f in ("summary.json", "errors.png", "chunks/chunk_000000.npz"):
             atomic_write_bytes(rd.file(f), b"x")
-    with RunDir(str(d), "tune", {"a": 2}, force=True):
+    with RunDir(str(d), "tune", {"a": 2}, force=True):  # the old run's manifest names them
         pass
     assert sorted(os.listdir(d)) == [".lock", "run.json"]
 

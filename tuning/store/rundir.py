@@ -22,43 +22,41 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import errno
 import fcntl
 import fnmatch
 import json
 import os
-import shutil
 import socket
-import stat
+
+from wmr_jax._files import open_checked, read_checked_json
 
 from . import files as _files
-from .files import atomic_write_bytes, canonical_json, identity, read_json, write_json
+from .files import atomic_write_bytes, canonical_json, identity, write_json
 
 RUN_FILE = "run.json"
 LOCK_FILE = ".lock"
-# every file the project writes in a run directory (tune, montecarlo); "/" ends a folder
-OWN_FILES = (
-    "run.json",
-    "checkpoint.npz",
-    "gains.json",
-    "history.csv",
-    "report.json",
-    "test_metrics.npz",
-    "stress.json",
-    "pareto.json",
-    "pareto.csv",
-    "timing.json",
-    "scenarios.npz",
-    "scenarios.csv",
-    "summary.json",
-    "chunks/chunk_*.npz",
-    ".tmp-*",
-) + tuple(
-    f"{stem}.{ext}"
-    for stem in ("loss", "path_error", "stress", "tracking_*", "pareto", "errors")
-    + ("error_vs_payload", "worst_paths")
-    for ext in ("png", "svg", "pdf")
-)
+MANIFEST_KEY = "manifest"  # run.json's list of the names (patterns) the run writes
+
+
+def _figures(*stems) -> tuple:
+    return tuple(f"{stem}.{ext}" for stem in stems for ext in ("png", "svg", "pdf"))
+
+
+# the files each command writes in its run directory (patterns; "/" inside a folder): a
+# run.json records its command's list as its manifest, and one written before the
+# manifest is read with its command's list here
+_COMMON = ("run.json", "timing.json", ".tmp-*")
+OUTPUTS = {
+    "tune": _COMMON
+    + ("checkpoint.npz", "gains.json", "history.csv", "report.json", "test_metrics.npz")
+    + ("stress.json", "pareto.json", "pareto.csv")
+    + _figures("loss", "path_error", "stress", "tracking_*", "pareto"),
+    "montecarlo": _COMMON
+    + ("scenarios.npz", "scenarios.csv", "summary.json", "chunks/chunk_*.npz")
+    + _figures("errors", "error_vs_payload", "worst_paths"),
+}
+# every file the project writes in a run directory (tune, montecarlo)
+OWN_FILES = tuple(dict.fromkeys(n for names in OUTPUTS.values() for n in names))
 
 
 class RunDirError(ValueError):
@@ -66,18 +64,13 @@ class RunDirError(ValueError):
 
 
 def _open_lock(path: str) -> int:
+    """DIR/.lock opened by ``open_checked`` (O_NOFOLLOW | O_NONBLOCK, created if missing,
+    never truncated before it is held): a regular file of one hard link, else refused."""
     lock = os.path.join(path, LOCK_FILE)
-    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
-    try:
-        fd = os.open(lock, flags, 0o666)  # no O_TRUNC: truncated only once held
-    except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise RunDirError(f"lock file {lock!r} is a symlink; refusing to use it") from None
-        raise RunDirError(f"cannot open lock file {lock!r}: {e.strerror}") from None
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
-        os.close(fd)
-        raise RunDirError(f"lock file {lock!r} is not a regular file; refusing to use it")
-    return fd
+    try:  # no O_TRUNC: emptied only once held, and only when it is no other file's name
+        return open_checked(lock, "lock file", flags=os.O_RDWR | os.O_CREAT, single_link=True)
+    except ValueError as e:
+        raise RunDirError(str(e)) from None
 
 
 def acquire_lock(path: str) -> int:
@@ -180,40 +173,66 @@ class RunDir:
         return False
 
     # -- contents
-    def _entries(self):
-        return [e for e in os.listdir(self.path) if e != LOCK_FILE and not e.startswith(".tmp-")]
+    def _outputs(self, old) -> tuple:
+        """The names the run in the directory may have written: its run.json's manifest,
+        for a run.json written before the manifest its command's outputs, for an
+        unreadable one this command's."""
+        names = old.get(MANIFEST_KEY) if isinstance(old, dict) else None
+        if isinstance(names, list) and all(isinstance(n, str) for n in names):
+            return tuple(names)
+        kind = old.get("kind") if isinstance(old, dict) else None
+        return OUTPUTS.get(kind if kind in OUTPUTS else self.kind, OWN_FILES)
 
-    def _foreign(self) -> str | None:
-        """The first file or folder in the directory that the project did not write."""
+    def _walk(self):
+        """(relative name, is a folder) of every entry in the directory but the lock (a
+        symlink counts as a file and is never followed)."""
         for d, dirs, names in os.walk(self.path):
             dirs.sort()
             rel = os.path.relpath(d, self.path)
-            for n in sorted(names) + [x for x in dirs if os.path.islink(os.path.join(d, x))]:
+            links = [x for x in dirs if os.path.islink(os.path.join(d, x))]
+            dirs[:] = [x for x in dirs if x not in links]
+            for n in sorted(names + links):
                 r = n if rel == "." else f"{rel}/{n}"
-                if r != LOCK_FILE and not any(fnmatch.fnmatchcase(r, p) for p in OWN_FILES):
-                    return r
-            bad = [x for x in dirs if rel != "." or x != "chunks"]
-            if bad:
-                return bad[0] if rel == "." else f"{rel}/{bad[0]}"
-        return None
+                if r != LOCK_FILE:
+                    yield r, False
+            for x in dirs:
+                yield (x if rel == "." else f"{rel}/{x}"), True
 
-    def _refuse_foreign(self):
-        f = self._foreign()
-        if f is not None:
+    def _foreign(self, outputs) -> list:
+        """The files and folders in the directory that ``outputs`` does not name (with no
+        run.json: all of them, the lock and temporary files aside)."""
+        folders = {n.split("/")[0] for n in outputs if "/" in n}
+        bad = []
+        for r, is_dir in self._walk():
+            if any(r.startswith(b + "/") for b in bad):
+                continue  # inside a foreign folder, named already
+            if is_dir:
+                ok = r in folders
+            else:
+                ok = any(fnmatch.fnmatchcase(r, p) for p in outputs)
+            if not ok and not (r.startswith(".tmp-") and not is_dir):
+                bad.append(r)
+        return bad
+
+    def _refuse_foreign(self, outputs, has_run: bool):
+        bad = self._foreign(outputs if has_run else ())
+        if bad:
+            shown = ", ".join(repr(b) for b in bad[:5])
+            more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+            why = "" if has_run else " (it holds no run.json: a folder wmr-jax did not make)"
             raise RunDirError(
-                f"{self.path!r} is not empty: it holds {f!r}, which wmr-jax did not write; "
-                "refusing to use the directory whatever the flags: choose another --out"
+                f"{self.path!r} is not empty: it holds {shown}{more}, which wmr-jax did not "
+                f"write{why}; refusing to use the directory whatever the flags: choose "
+                "another --out"
             )
 
     def _read_run_file(self, run_file):
+        """(run.json's record or None, the error that reading it gave or None)."""
         try:
-            old = read_json(run_file, "run file")
+            old = read_checked_json(run_file, "run file")
         except ValueError as e:
-            if self.force and not self.resume:
-                return None  # replaced below: --force needs no readable old run
-            hint = f" ({self.force_flag} replaces it)" if self.force_flag else ""
-            raise RunDirError(f"{e}{hint}") from None
-        return old if isinstance(old, dict) else {}
+            return None, e
+        return (old if isinstance(old, dict) else {}), None
 
     def _check_resume(self, old):
         if old.get("identity") == self.identity:
@@ -231,10 +250,17 @@ class RunDir:
         )
 
     def _check_contents(self):
+        """Refuse foreign files, check the old run, replace it (``force``: only the
+        files its manifest names), write run.json with this run's manifest."""
         run_file = os.path.join(self.path, RUN_FILE)
-        self._refuse_foreign()
-        if os.path.lexists(run_file):
-            old = self._read_run_file(run_file)
+        has_run = os.path.lexists(run_file)
+        old, err = self._read_run_file(run_file) if has_run else (None, None)
+        outputs = self._outputs(old)
+        self._refuse_foreign(outputs, has_run)
+        if has_run:
+            if err is not None and not (self.force and not self.resume):
+                hint = f" ({self.force_flag} replaces it)" if self.force_flag else ""
+                raise RunDirError(f"{err}{hint}") from None
             if self.resume:
                 self._check_resume(old)
             elif not self.force:
@@ -244,13 +270,24 @@ class RunDir:
                     f"it{hint}, or choose another --out"
                 )
         if self.force and not self.resume and self.writer:
-            for e in self._entries():  # all of them the project's (_refuse_foreign)
-                p = os.path.join(self.path, e)
-                shutil.rmtree(p) if os.path.isdir(p) and not os.path.islink(p) else os.unlink(p)
+            self._remove(outputs)
         if self.writer:
             self._probe_writable()
             record = {"kind": self.kind, "identity": self.identity, "config": self.config}
-            write_json(run_file, dict(record, program=self.program))
+            manifest = list(OUTPUTS.get(self.kind, OWN_FILES))
+            write_json(run_file, dict(record, program=self.program, **{MANIFEST_KEY: manifest}))
+
+    def _remove(self, outputs):
+        """Remove the files ``outputs`` names (never following a symlink), then the
+        folders they leave empty; nothing else (``_refuse_foreign`` ran first)."""
+        entries = list(self._walk())
+        for r, is_dir in entries:
+            if not is_dir and any(fnmatch.fnmatchcase(r, p) for p in outputs):
+                os.unlink(os.path.join(self.path, r))
+        for r, is_dir in reversed(entries):
+            if is_dir:
+                with contextlib.suppress(OSError):  # a folder not empty is kept
+                    os.rmdir(os.path.join(self.path, r))
 
     def _probe_writable(self):
         probe = os.path.join(self.path, ".tmp-probe")
