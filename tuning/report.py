@@ -17,13 +17,13 @@ from typing import NamedTuple
 import numpy as np
 
 from wmr_jax import Gains
+from wmr_jax._files import read_checked_json
 from wmr_jax._util import clean_floats
 from wmr_jax.simulation.summary import improvement, summarize
 
 from .store.files import (
     atomic_write_bytes,
     load_npz,
-    read_json,
     save_figure,
     save_npz,
     write_json,
@@ -357,17 +357,17 @@ def load_run(out: str):
     import wmr_jax
 
     path = os.path.join(out, "report.json")
-    rep = read_json(path, "report file")
+    rep = read_checked_json(path, "report file")
     if not isinstance(rep, dict) or rep.get("schema") != 1:
         raise ValueError(f"{out!r}: report.json is not a wmr-jax tuning report (schema 1)")
     try:
-        gains, meta = wmr_jax.io.load_gains_file(os.path.join(out, "gains.json"))
+        gains, meta = wmr_jax.io.load_gains_file(os.path.join(out, "gains.json"), checked=True)
         check_run_gains(out, rep, gains, meta)
         default = wmr_jax.gains(**rep["gains_default"])
     except KeyError as e:
         raise ValueError(f"report file {path!r} has no {e.args[0]!r} (a partial report)") from None
     hist = read_history(os.path.join(out, "history.csv"), HISTORY_COLUMNS)
-    tm = load_npz(os.path.join(out, "test_metrics.npz"))
+    tm = load_npz(os.path.join(out, "test_metrics.npz"), "test metrics file")
     tb = {k[len("default_") :]: v for k, v in tm.items() if k.startswith("default_")}
     ta = {k[len("tuned_") :]: v for k, v in tm.items() if k.startswith("tuned_")}
     return TuneResult(gains, hist, rep, default, tb, ta, out)

@@ -14,6 +14,8 @@ import zipfile
 
 import numpy as np
 
+from wmr_jax._files import MAX_ARRAY_BYTES, read_checked
+
 from .files import atomic_write_bytes, canonical_json
 
 FILENAME = "checkpoint.npz"
@@ -30,8 +32,9 @@ def save(path: str, meta: dict, harness: dict, method: dict) -> None:
 
 def load(path: str):
     """-> (meta, harness, method) or raise ValueError with a one-line reason."""
+    raw = io.BytesIO(read_checked(path, "checkpoint", MAX_ARRAY_BYTES))  # no link, no FIFO
     try:
-        with np.load(path, allow_pickle=False) as f:
+        with np.load(raw, allow_pickle=False) as f:
             data = {k: f[k] for k in f.files}
     except OSError as e:
         raise ValueError(f"cannot read checkpoint {path!r}: {e.strerror or e}") from None

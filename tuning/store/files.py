@@ -14,6 +14,7 @@ import zipfile
 
 import numpy as np
 
+from wmr_jax._files import MAX_ARRAY_BYTES, read_checked
 from wmr_jax.io import atomic_write_bytes, jsonable, read_json, write_json
 
 __all__ = [
@@ -35,10 +36,17 @@ def save_npz(path: str, arrays: dict) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_npz(path: str) -> dict:
-    """All arrays of an npz file (never unpickles); ValueError with a one-line reason."""
+def load_npz(path, what: str = "archive") -> dict:
+    """All arrays of an npz file (never unpickles); ValueError with a one-line reason. A
+    path is read by ``read_checked`` (a regular file of a run folder: no symlink, no
+    FIFO, at most ``MAX_ARRAY_BYTES``); a file object is read as it is."""
+    if isinstance(path, (str, os.PathLike)):
+        path = str(path)
+        data = io.BytesIO(read_checked(path, what, MAX_ARRAY_BYTES))
+    else:
+        data = path
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with np.load(data, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except OSError as e:
         raise ValueError(f"cannot read {path!r}: {e.strerror or e}") from None

@@ -10,8 +10,9 @@ import platform
 
 import numpy as np
 
+from wmr_jax._files import read_checked_text
 from wmr_jax.controllers.base import Gains
-from wmr_jax.io import gains_to_dict, read_text
+from wmr_jax.io import gains_to_dict
 
 
 def environment() -> dict:
@@ -36,7 +37,7 @@ def environment() -> dict:
 def read_history(path: str, columns) -> np.ndarray:
     """history.csv (its header starting with ``columns``) as an array; a bad file is a
     ValueError naming it and the line."""
-    text = read_text(path, "history file").splitlines()
+    text = read_checked_text(path, "history file").splitlines()
     header = text[0].split(",") if text else []
     if tuple(header[: len(columns)]) != tuple(columns):
         raise ValueError(f"history file {path!r}: the header must start {','.join(columns)}")

@@ -22,7 +22,7 @@ import tempfile
 import numpy as np
 
 from wmr_jax import controllers as _ctrl
-from wmr_jax._files import read_json, read_text, read_toml  # noqa: F401 (public here too)
+from wmr_jax._files import read_checked_json, read_json, read_text, read_toml  # noqa: F401
 from wmr_jax._util import clean_floats, has_bool, short_repr
 from wmr_jax.controllers.base import Gains
 
@@ -272,7 +272,7 @@ def _check_meta(path, d: dict, ctrl) -> dict:
     return meta
 
 
-def load_gains_file(path) -> tuple[Gains, dict]:
+def load_gains_file(path, *, checked: bool = False) -> tuple[Gains, dict]:
     """Read and validate a gains file: (gains, metadata).
 
     The metadata dict holds everything but the gains: "schema" (0 for files written
@@ -281,8 +281,10 @@ def load_gains_file(path) -> tuple[Gains, dict]:
     lam/eps > 0, psi/w >= 0; 'w' is optional (the standard allocation weights). The
     stored settings are checked too (each may be absent): controller a registered name,
     td > 0, sat 'hard' | 'smooth', alloc 'weighted' | 'literal', nominal a robot table,
-    path a string, units exactly ``UNITS``, coordinates exactly ``COORDINATES``."""
-    d = read_json(path, "gains file")
+    path a string, units exactly ``UNITS``, coordinates exactly ``COORDINATES``.
+    ``checked``: a file the tool wrote (a run folder's gains.json), read by
+    ``read_checked_json`` (no symlink, no FIFO, bounded)."""
+    d = (read_checked_json if checked else read_json)(path, "gains file")
     if not isinstance(d, dict):
         raise ValueError(f"gains file {str(path)!r}: expected a JSON object with lam, psi, eps")
     _check_settings(f"gains file {str(path)!r}", {"controller": d.get("controller")})

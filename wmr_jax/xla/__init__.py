@@ -18,7 +18,8 @@ makes ``configure`` a no-op.
 the same job loads its compiled programs instead of compiling them
 (docs/performance_log.md#compile-time-and-the-caches). The ``wmr`` command turns it on by
 default in ``default_cache_dir()`` (``$XDG_CACHE_HOME/wmr-jax``, else ``~/.cache/wmr-jax``),
-bounded in size; ``compile_cache_setting()`` reads ``WMR_COMPILE_CACHE`` (a directory, or
+bounded in size, in two subfolders it makes and marks (``_cache.py``: the folder itself and
+any file it holds are never touched); ``compile_cache_setting()`` reads ``WMR_COMPILE_CACHE`` (a directory, or
 ``0``/``off`` for none) and ``WMR_COMPILE_CACHE_MAX_MB`` (the bound, default
 ``DEFAULT_MAX_MB``; docs/tuning.md, "Compilation cache").
 
@@ -76,25 +77,6 @@ def compile_cache_setting(environ=os.environ) -> tuple[str | None, int]:
     return (raw or default_cache_dir(environ)), int(max_mb * 2**20)
 
 
-def prune(path: str, max_bytes: int) -> int:
-    """Delete the least recently modified files of the directory ``path`` (not its
-    subdirectories) until their total is at most ``max_bytes``; returns the bytes left."""
-    try:
-        entries = [e for e in os.scandir(path) if e.is_file(follow_symlinks=False)]
-    except OSError:
-        return 0
-    files = sorted(((e.stat().st_mtime, e.stat().st_size, e.path) for e in entries), reverse=True)
-    total = sum(f[1] for f in files)
-    while files and total > max_bytes:
-        _, size, p = files.pop()  # the oldest
-        try:
-            os.remove(p)
-            total -= size
-        except OSError:
-            pass
-    return total
-
-
 def _has_filelock() -> bool:
     try:
         import filelock  # noqa: F401
@@ -107,43 +89,51 @@ def _has_filelock() -> bool:
 def enable_compile_cache(
     path: str, min_compile_s: float = 0.1, max_bytes: int | None = None
 ) -> str:
-    """Use ``path`` (created if missing) as JAX's persistent compilation cache for every
-    program that takes at least ``min_compile_s`` to compile; returns the absolute path.
-    ``max_bytes`` bounds it (None: unbounded): three quarters go to JAX's compiled
-    programs, a quarter to the traced programs in ``path/traces``, each pruned here to
-    its share (the least recently written files first) when the cache is opened; with
-    the ``filelock`` package, JAX also evicts its least recently used entries while it
-    runs (``jax_compilation_cache_max_size``, which without ``filelock`` makes JAX refuse
-    to read the cache, so it is only set then).
+    """Use the folder ``path`` (created if missing) for JAX's persistent compilation cache,
+    for every program that takes at least ``min_compile_s`` to compile, and for the stored
+    traces; returns the absolute path. The folder itself is never used: JAX's compiled
+    programs go to ``path/compiled``, the traced programs of
+    ``wmr_jax.xla.traces.reusable`` functions to ``path/stored-traces``, subfolders this
+    makes and marks (``wmr_jax.xla._cache``; ValueError naming WMR_COMPILE_CACHE for a
+    subfolder of that name it did not make, or a symlink). ``max_bytes`` bounds them
+    (None: unbounded): three quarters go to JAX's compiled programs, a quarter to the
+    traces, each pruned to its share when the cache is opened (the least recently written
+    entries first, only entries named as JAX or the store names them, never through a
+    link); with the ``filelock`` package, JAX also evicts its least recently used entries
+    while it runs (``jax_compilation_cache_max_size``, which without ``filelock`` makes
+    JAX refuse to read the cache, so it is only set then).
 
     Call before the first compilation. The cache key covers the program, the JAX/jaxlib
     versions, the backend and the XLA flags, so a changed model recompiles. On CPU,
     jax issue #38445 reports entries rejected on reload on some hosts (LLVM tuning
     attributes taken for CPU features); on this project's pinned jax (0.10.2) and CI's
     machine kind they load (measured, docs/performance.md), and a rejected entry is only
-    recompiled, never wrong. The traced and lowered programs of ``wmr_jax.xla.traces.reusable``
-    functions are kept in ``path/traces`` (a second run skips tracing too)."""
+    recompiled, never wrong."""
     import jax
 
+    from wmr_jax.xla import _cache, traces
+
     if not isinstance(path, str) or not path.strip():
-        raise ValueError(f"the compile cache must be a directory path, got {path!r}")
+        raise ValueError(f"WMR_COMPILE_CACHE must be a directory path, got {path!r}")
     path = os.path.abspath(os.path.expanduser(path))
     try:
         os.makedirs(path, exist_ok=True)
     except OSError as e:
-        raise ValueError(f"cannot use {path!r} as the compile cache: {e.strerror or e}") from None
-    jax.config.update("jax_compilation_cache_dir", path)
+        raise ValueError(
+            f"WMR_COMPILE_CACHE: cannot use {path!r} as the compile cache: {e.strerror or e}"
+        ) from None
+    compiled = _cache.own_folder(path, _cache.COMPILED)
+    trace_dir = _cache.own_folder(path, _cache.TRACES)
+    big = float("inf")  # unbounded: only planted links and special files are removed
+    shares = (big, big) if max_bytes is None else (int(max_bytes) * 3 // 4, int(max_bytes) // 4)
+    _cache.prune(compiled, shares[0], _cache.COMPILED_NAMES)
+    _cache.prune(trace_dir, shares[1], _cache.TRACE_NAMES)
+    jax.config.update("jax_compilation_cache_dir", compiled)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    if max_bytes is not None:
-        prune(path, int(max_bytes) * 3 // 4)
-        if _has_filelock():
-            jax.config.update("jax_compilation_cache_max_size", int(max_bytes) * 3 // 4)
-    from wmr_jax.xla import traces
-
-    trace_dir = os.path.join(path, "traces")
-    if max_bytes is not None:
-        prune(trace_dir, int(max_bytes) // 4)
+    if max_bytes is not None and _has_filelock():
+        _cache.safe_jax_lockfile(compiled)
+        jax.config.update("jax_compilation_cache_max_size", int(max_bytes) * 3 // 4)
     traces.enable(trace_dir)  # and the traced programs (traces.py)
     return path
 

@@ -17,7 +17,10 @@ shape, dtype and sharding of every leaf, the static arguments, the JAX and jaxli
 versions, the x64 flag, ``XLA_FLAGS``, the devices, and a hash of the source of
 ``wmr_jax`` and of the package that defines the function. Anything that fails on the
 stored path (an unreadable file, an argument export does not support) falls back to the
-plain ``jax.jit`` call, so a stored program can cost time, not a wrong result.
+plain ``jax.jit`` call, so a stored program can cost time, not a wrong result. Every
+entry's tree file carries its key and the SHA-256 of its program: an entry swapped,
+moved or half written is a miss (traced again, the entry replaced); its files are read
+by ``wmr_jax._files.read_checked`` (no symlink, no FIFO, a size bound).
 
 Nothing read from the store runs code: the program is ``jax.export``'s flatbuffer, and the
 output tree is JSON data (``tree_to_data``) whose node types must be classes already
@@ -31,16 +34,19 @@ object in a tree (a controller) is stored as its ``trace_data()`` and rebuilt as
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
 import os
 import sys
-import threading
+import tempfile
 import warnings
 
 import jax
 import numpy as np
+
+from wmr_jax._files import read_checked
 
 _DIR: str | None = None
 _SOURCES: dict[str, str] = {}
@@ -154,23 +160,42 @@ def _key(fun, sig) -> str:
     return hashlib.sha256("\x00".join(parts).encode()).hexdigest()[:32]
 
 
+MAX_PROGRAM_BYTES = 1 << 30  # a stored program's .bin (read with this bound)
+MAX_TREE_BYTES = 16 << 20  # its .tree.json
+
+
+def _read_entry(path: str, key: str):
+    """(program, output tree) of the entry ``path`` (.bin and .tree.json): both read by
+    ``read_checked`` (never through a link, never waiting on a FIFO, bounded); the tree
+    file must carry ``key`` and the SHA-256 of the .bin it goes with, else ValueError
+    (an entry moved, swapped or half written is a miss, never another program)."""
+    rec = json.loads(read_checked(path + ".tree.json", "stored tree", MAX_TREE_BYTES))
+    if not isinstance(rec, dict) or rec.get("key") != key:
+        raise ValueError(f"stored trace {path!r} is not the entry of its key")
+    blob = read_checked(path + ".bin", "stored program", MAX_PROGRAM_BYTES)
+    if rec.get("sha256") != hashlib.sha256(blob).hexdigest():
+        raise ValueError(f"stored program {path!r} does not match its checksum")
+    out_tree = data_to_tree(rec["tree"])
+    return jax.export.deserialize(bytearray(blob)), out_tree
+
+
 def _load_or_export(fun, static, treedef, leaves, sig):
-    path = os.path.join(_DIR, _key(fun, sig))
+    key = _key(fun, sig)
+    path = os.path.join(_DIR, key)
     try:
-        with open(path + ".tree.json", "rb") as f:
-            out_tree = data_to_tree(json.loads(f.read()))
-        with open(path + ".bin", "rb") as f:
-            exp = jax.export.deserialize(bytearray(f.read()))
+        exp, out_tree = _read_entry(path, key)
     except (OSError, ValueError, TypeError, KeyError, RuntimeError, RecursionError):
-        exp, out_tree = _export(fun, static, treedef, leaves)
+        exp, out_tree = _export(fun, static, treedef, leaves)  # a miss: replace the entry
         try:
             data = tree_to_data(out_tree)
             stored = data_to_tree(data) == out_tree
         except (ValueError, TypeError, RuntimeError):
             stored = False  # not plain data: this process uses it, no other will
         if stored:
-            _write(path + ".bin", bytes(exp.serialize()))
-            _write(path + ".tree.json", json.dumps(data).encode())
+            blob = bytes(exp.serialize())
+            rec = {"key": key, "sha256": hashlib.sha256(blob).hexdigest(), "tree": data}
+            _write(path + ".bin", blob)
+            _write(path + ".tree.json", json.dumps(rec).encode())
     return jax.jit(exp.call), out_tree
 
 
@@ -289,7 +314,15 @@ def _export(fun, static, treedef, leaves):
 
 
 def _write(path: str, data: bytes) -> None:
-    tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"  # one writer per file
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
+    """Write to a new temporary file (``O_EXCL``: never through a planted name), then
+    rename it over ``path``."""
+    d, base = os.path.split(path)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=base + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
