@@ -111,8 +111,22 @@ def _compile_cache() -> str | None:
     return None if path is None else enable_compile_cache(path, max_bytes=max_bytes)
 
 
+def _parser_or_exit():
+    """``build_parser()`` after the checks JAX's import needs (JAX_ENABLE_X64 and JAX's
+    other truth-valued variables, which it reads at import): a bad value is one line and
+    exit 2."""
+    from .environment import check_before_jax
+
+    try:
+        check_before_jax()
+        return build_parser()
+    except ValueError as e:  # jax: "invalid truth value ... for environment 'JAX_...'"
+        print(f"wmr: error: {str(e).strip().splitlines()[0]}", file=sys.stderr)
+        sys.exit(2)
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
+    parser = _parser_or_exit()
     args = parser.parse_args(argv)
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
     try:
@@ -124,6 +138,14 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except (ValueError, OSError, UsageError) as e:
         msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"wmr {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:
+        from .environment import backend_error
+
+        msg = backend_error(e)
+        if msg is None:
+            raise
         print(f"wmr {args.command}: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

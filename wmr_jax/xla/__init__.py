@@ -34,12 +34,13 @@ from __future__ import annotations
 import os
 
 CPU_FLAGS = {"xla_cpu_use_fusion_emitters": "false"}
+NOT_SET = ("0", "n", "no", "f", "false", "off")  # WMR_JAX_NO_XLA_FLAGS values that do not set it
 
 
 def configure(environ=os.environ) -> str:
     """Append ``CPU_FLAGS`` to ``XLA_FLAGS`` (those not already given); returns the value."""
     current = environ.get("XLA_FLAGS", "")
-    if environ.get("WMR_JAX_NO_XLA_FLAGS", "") not in ("", "0"):
+    if environ.get("WMR_JAX_NO_XLA_FLAGS", "").strip().lower() not in ("", *NOT_SET):
         return current
     extra = [f"--{k}={v}" for k, v in CPU_FLAGS.items() if f"--{k}" not in current]
     if extra:
