@@ -18,7 +18,7 @@ import numpy as np
 
 from wmr_jax import Gains
 from wmr_jax._files import read_checked_json
-from wmr_jax._util import clean_floats
+from wmr_jax._util import clean_float, clean_floats
 from wmr_jax.simulation.summary import improvement, summarize
 
 from .store.files import (
@@ -67,8 +67,8 @@ def describe_problem(problem) -> dict:
         "spec": dict(problem.spec._asdict(), controller=problem.spec.controller_name),
         "t_final": problem.t_final,
         "size_m": problem.size_m,
-        "div_bound_m": float(problem.div_bound),
-        "metrics_from_s": float(problem.metrics_from),
+        "div_bound_m": clean_float(problem.div_bound),  # float32: the decimal given
+        "metrics_from_s": clean_float(problem.metrics_from),
         "nominal": robot_dict(problem.nominal),
         "dtype": str(problem.q0.dtype),
     }

@@ -31,6 +31,7 @@ import numpy as np
 from jax.sharding import Mesh
 
 import wmr_jax
+from wmr_jax._util import clean_floats
 from wmr_jax.controllers.base import Gains
 from wmr_jax.model import distributions as _dists
 
@@ -147,8 +148,10 @@ def robot_tuple(p: wmr_jax.RobotParams | None) -> tuple:
 
 
 def gains_tuple(g: Gains) -> tuple:
+    """The gains as a hashable record: float32 values as the shortest decimal that reads
+    back to them (a gains file's 2.0000002 stays 2.0000002, not 2.000000238418579)."""
     return tuple(
-        (k, tuple(float(x) for x in np.asarray(getattr(g, k)).reshape(-1))) for k in g._fields
+        (k, tuple(clean_floats(np.asarray(getattr(g, k)).reshape(-1)))) for k in g._fields
     )
 
 

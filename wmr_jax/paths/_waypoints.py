@@ -98,12 +98,13 @@ def _make_path(knots, coef, name, size_m, t_final, origin=(0.0, 0.0)):
     class WaypointPath(Path):
         """A spline path in the local frame of its first waypoint (``origin``: that
         point's map-frame position, to add back to a reported or plotted position);
-        refuses to be sampled past its last waypoint."""
+        refuses to be sampled more than one sample (``td``) past its last waypoint (a
+        horizon read back in float32, or rounded to the ``td`` grid, stays accepted)."""
 
         origin: tuple = (0.0, 0.0)
 
         def sample(self, params, t_final, td):
-            if t_final > self.t_final * (1 + 1e-9) + 1e-12:
+            if t_final > (self.t_final + float(td)) * (1 + 1e-9) + 1e-12:
                 raise ValueError(
                     f"t_final = {t_final} s is past the end of path "
                     f"{self.name!r} ({self.t_final} s)"

@@ -112,7 +112,13 @@ class Problem(NamedTuple):
 
     @property
     def t_final(self) -> float:
-        return float(np.asarray(self.ref.t)[-1])
+        """The horizon [s], the last reference instant, in float64: ``n_steps * td`` to 12
+        significant digits (the decimal given for a horizon on the ``td`` grid, e.g.
+        26.1, never its float32 26.100000381469727) when that is the stored instant in
+        the reference's dtype, else the stored instant."""
+        last = np.asarray(self.ref.t)[-1]
+        given = float(f"{self.n_steps * self.spec.td:.12g}")
+        return given if np.asarray(given, last.dtype) == last else float(last)
 
     @property
     def n_steps(self) -> int:
