@@ -217,7 +217,8 @@ def test_a_lock_hard_linked_to_a_users_file_is_refused_and_the_file_kept(tmp_pat
     with within(REFUSE_S), pytest.raises(ValueError, match=r"lock file .*\.lock' has 2 hard links"):
         RunDir(str(d), "tune", {}).__enter__()
     with within(REFUSE_S):
-        rc, _, err = run_cli(["montecarlo", "--n", "1", "--t-final", "0.3", "--out", str(d)], capsys)
+        argv = ["montecarlo", "--n", "1", "--t-final", "0.3", "--out", str(d)]
+        rc, _, err = run_cli(argv, capsys)
     one_line(rc, err, ".lock", "hard links")
     assert kept(before, tmp_path)
 
@@ -311,7 +312,9 @@ def test_wmr_simulate_with_swapped_stored_programs_prints_the_right_numbers(tmp_
     bins = sorted((cache / "stored-traces").glob("*.bin"))
     assert len(bins) >= 2
     blobs = [b.read_bytes() for b in bins]
-    for b, blob in zip(bins, blobs[1:] + blobs[:1]):  # every program in another's place
+    for b, blob in zip(
+        bins, blobs[1:] + blobs[:1], strict=True
+    ):  # every program in another's place
         b.write_bytes(blob)
     for c, a in runs.items():
         rc, out, err, s = wmr(a, env, tmp_path, RUN_S)
@@ -432,7 +435,9 @@ ENV_CASES = [
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env, name", ENV_CASES, ids=[n + "=" + list(e.values())[0] for e, n in ENV_CASES])
+@pytest.mark.parametrize(
+    "env, name", ENV_CASES, ids=[n + "=" + list(e.values())[0] for e, n in ENV_CASES]
+)
 def test_a_bad_environment_is_one_line_naming_the_variable(tmp_path, env, name):
     mine = tmp_path / "notes.txt"
     mine.write_text("mine")
@@ -467,7 +472,8 @@ def test_environment_checks_name_the_variable(monkeypatch):
         "it broke)"
     )
     assert E.backend_error(RuntimeError("another bug")) is None
-    log = "usage\nE1222 1 2 a.cc:63] Couldn't interpret value abc for flag f.\nF1222 3] Flags::Parse"
+    log = "usage\nE1222 1 2 a.cc:63] Couldn't interpret value abc for flag f.\n"
+    log += "F1222 3] Flags::Parse failed"
     assert E._xla_complaint(log) == "Couldn't interpret value abc for flag f."
 
 

@@ -26,6 +26,11 @@ _KINDS = (
 )
 
 
+def kind_of(mode: int) -> str:
+    """'a directory', 'a FIFO', ... for a file mode that is not a regular file's."""
+    return next((k for test, k in _KINDS if test(mode)), "a special file")
+
+
 def open_checked(path, what: str, *, flags: int = os.O_RDONLY, single_link: bool = False):
     """``os.open`` with ``O_NOFOLLOW | O_NONBLOCK`` (a symlink is refused, a FIFO never
     waited on), then checked on the open descriptor (no check-then-open race): a regular
@@ -42,8 +47,7 @@ def open_checked(path, what: str, *, flags: int = os.O_RDONLY, single_link: bool
     st = os.fstat(fd)
     problem = None
     if not stat.S_ISREG(st.st_mode):
-        kind = next((k for test, k in _KINDS if test(st.st_mode)), "a special file")
-        problem = f"is {kind}, not a regular file"
+        problem = f"is {kind_of(st.st_mode)}, not a regular file"
     elif single_link and st.st_nlink != 1:
         problem = f"has {st.st_nlink} hard links (another name of some file)"
     if problem is not None:

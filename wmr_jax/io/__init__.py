@@ -22,7 +22,7 @@ import tempfile
 import numpy as np
 
 from wmr_jax import controllers as _ctrl
-from wmr_jax._files import read_checked_json, read_json, read_text, read_toml  # noqa: F401
+from wmr_jax._files import kind_of, read_checked_json, read_json, read_text, read_toml  # noqa: F401
 from wmr_jax._util import clean_floats, has_bool, short_repr
 from wmr_jax.controllers.base import Gains
 
@@ -65,15 +65,6 @@ def _umask() -> int:
     return m
 
 
-_KINDS = (
-    (stat.S_ISDIR, "directory"),
-    (stat.S_ISCHR, "character device"),
-    (stat.S_ISBLK, "block device"),
-    (stat.S_ISFIFO, "FIFO"),
-    (stat.S_ISSOCK, "socket"),
-)
-
-
 def check_output(path: str) -> None:
     """Refuse (ValueError naming the path) to replace anything but a regular file: a
     directory, device node, FIFO or socket, or a symlink to one, is never renamed over."""
@@ -85,9 +76,10 @@ def check_output(path: str) -> None:
         raise ValueError(f"cannot write {str(path)!r}: {e.strerror}") from None
     if stat.S_ISREG(mode):
         return
-    kind = next((k for test, k in _KINDS if test(mode)), "special file")
     link = " (through a symlink)" if os.path.islink(path) else ""
-    raise ValueError(f"refusing to write {str(path)!r}: it is a {kind}{link}, not a regular file")
+    raise ValueError(
+        f"refusing to write {str(path)!r}: it is {kind_of(mode)}{link}, not a regular file"
+    )
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:

@@ -19,9 +19,10 @@ the same job loads its compiled programs instead of compiling them
 (docs/performance_log.md#compile-time-and-the-caches). The ``wmr`` command turns it on by
 default in ``default_cache_dir()`` (``$XDG_CACHE_HOME/wmr-jax``, else ``~/.cache/wmr-jax``),
 bounded in size, in two subfolders it makes and marks (``_cache.py``: the folder itself and
-any file it holds are never touched); ``compile_cache_setting()`` reads ``WMR_COMPILE_CACHE`` (a directory, or
-``0``/``off`` for none) and ``WMR_COMPILE_CACHE_MAX_MB`` (the bound, default
-``DEFAULT_MAX_MB``; docs/tuning.md, "Compilation cache").
+any file it holds are never touched); ``compile_cache_setting()`` reads
+``WMR_COMPILE_CACHE`` (a directory, or ``0``/``off`` for none) and
+``WMR_COMPILE_CACHE_MAX_MB`` (the bound, default ``DEFAULT_MAX_MB``; docs/tuning.md,
+"Compilation cache").
 
 ``host_devices(n)`` splits the CPU into ``n`` JAX devices (XLA's
 ``--xla_force_host_platform_device_count``), before JAX starts: ``evaluate`` and the tuner
