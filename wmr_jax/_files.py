@@ -31,29 +31,35 @@ def kind_of(mode: int) -> str:
     return next((k for test, k in _KINDS if test(mode)), "a special file")
 
 
-def open_checked(path, what: str, *, flags: int = os.O_RDONLY, single_link: bool = False):
+def open_checked(
+    path, what: str, *, flags: int = os.O_RDONLY, single_link: bool = False, reading=True
+):
     """``os.open`` with ``O_NOFOLLOW | O_NONBLOCK`` (a symlink is refused, a FIFO never
     waited on), then checked on the open descriptor (no check-then-open race): a regular
     file, and with ``single_link`` one hard link only (a lock that is another name of a
     user's file is never written). Returns the descriptor; ValueError naming ``what``
-    and the file otherwise (the descriptor closed)."""
+    and the file otherwise (the descriptor closed): "cannot read WHAT 'PATH': it is a
+    FIFO, ..." when ``reading``, else "WHAT 'PATH' is a FIFO, ...; refusing to use it"."""
     nofollow = os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
     try:
         fd = os.open(path, flags | nofollow, 0o666)
     except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise ValueError(f"{what} {str(path)!r} is a symlink; refusing to follow it") from None
-        raise ValueError(f"cannot read {what} {str(path)!r}: {e.strerror}") from None
-    st = os.fstat(fd)
-    problem = None
-    if not stat.S_ISREG(st.st_mode):
-        problem = f"is {kind_of(st.st_mode)}, not a regular file"
-    elif single_link and st.st_nlink != 1:
-        problem = f"has {st.st_nlink} hard links (another name of some file)"
-    if problem is not None:
+        if e.errno != errno.ELOOP:
+            raise ValueError(f"cannot read {what} {str(path)!r}: {e.strerror}") from None
+        fd, problem = None, "is a symlink (never followed)"
+    if fd is not None:
+        st = os.fstat(fd)
+        problem = None
+        if not stat.S_ISREG(st.st_mode):
+            problem = f"is {kind_of(st.st_mode)}, not a regular file"
+        elif single_link and st.st_nlink != 1:
+            problem = f"has {st.st_nlink} hard links (another name of some file)"
+        if problem is None:
+            return fd
         os.close(fd)
-        raise ValueError(f"{what} {str(path)!r} {problem}; refusing to use it")
-    return fd
+    if reading:
+        raise ValueError(f"cannot read {what} {str(path)!r}: it {problem}")
+    raise ValueError(f"{what} {str(path)!r} {problem}; refusing to use it")
 
 
 def read_checked(path, what: str, max_bytes: int = MAX_RECORD_BYTES) -> bytes:

@@ -68,7 +68,8 @@ def _open_lock(path: str) -> int:
     never truncated before it is held): a regular file of one hard link, else refused."""
     lock = os.path.join(path, LOCK_FILE)
     try:  # no O_TRUNC: emptied only once held, and only when it is no other file's name
-        return open_checked(lock, "lock file", flags=os.O_RDWR | os.O_CREAT, single_link=True)
+        flags = os.O_RDWR | os.O_CREAT
+        return open_checked(lock, "lock file", flags=flags, single_link=True, reading=False)
     except ValueError as e:
         raise RunDirError(str(e)) from None
 
