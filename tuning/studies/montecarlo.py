@@ -150,9 +150,7 @@ def robot_tuple(p: wmr_jax.RobotParams | None) -> tuple:
 def gains_tuple(g: Gains) -> tuple:
     """The gains as a hashable record: float32 values as the shortest decimal that reads
     back to them (a gains file's 2.0000002 stays 2.0000002, not 2.000000238418579)."""
-    return tuple(
-        (k, tuple(clean_floats(np.asarray(getattr(g, k)).reshape(-1)))) for k in g._fields
-    )
+    return tuple((k, tuple(clean_floats(np.asarray(getattr(g, k)).reshape(-1)))) for k in g._fields)
 
 
 # ------------------------------------------------------------------------------ files
