@@ -22,7 +22,7 @@ import tempfile
 import numpy as np
 
 from wmr_jax import controllers as _ctrl
-from wmr_jax._files import read_json, read_text, read_toml  # noqa: F401 (public here too)
+from wmr_jax._files import kind_of, read_checked_json, read_json, read_text, read_toml  # noqa: F401
 from wmr_jax._util import clean_floats, has_bool, short_repr
 from wmr_jax.controllers.base import Gains
 
@@ -65,15 +65,6 @@ def _umask() -> int:
     return m
 
 
-_KINDS = (
-    (stat.S_ISDIR, "directory"),
-    (stat.S_ISCHR, "character device"),
-    (stat.S_ISBLK, "block device"),
-    (stat.S_ISFIFO, "FIFO"),
-    (stat.S_ISSOCK, "socket"),
-)
-
-
 def check_output(path: str) -> None:
     """Refuse (ValueError naming the path) to replace anything but a regular file: a
     directory, device node, FIFO or socket, or a symlink to one, is never renamed over."""
@@ -85,9 +76,10 @@ def check_output(path: str) -> None:
         raise ValueError(f"cannot write {str(path)!r}: {e.strerror}") from None
     if stat.S_ISREG(mode):
         return
-    kind = next((k for test, k in _KINDS if test(mode)), "special file")
     link = " (through a symlink)" if os.path.islink(path) else ""
-    raise ValueError(f"refusing to write {str(path)!r}: it is a {kind}{link}, not a regular file")
+    raise ValueError(
+        f"refusing to write {str(path)!r}: it is {kind_of(mode)}{link}, not a regular file"
+    )
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
@@ -272,7 +264,7 @@ def _check_meta(path, d: dict, ctrl) -> dict:
     return meta
 
 
-def load_gains_file(path) -> tuple[Gains, dict]:
+def load_gains_file(path, *, checked: bool = False) -> tuple[Gains, dict]:
     """Read and validate a gains file: (gains, metadata).
 
     The metadata dict holds everything but the gains: "schema" (0 for files written
@@ -281,8 +273,10 @@ def load_gains_file(path) -> tuple[Gains, dict]:
     lam/eps > 0, psi/w >= 0; 'w' is optional (the standard allocation weights). The
     stored settings are checked too (each may be absent): controller a registered name,
     td > 0, sat 'hard' | 'smooth', alloc 'weighted' | 'literal', nominal a robot table,
-    path a string, units exactly ``UNITS``, coordinates exactly ``COORDINATES``."""
-    d = read_json(path, "gains file")
+    path a string, units exactly ``UNITS``, coordinates exactly ``COORDINATES``.
+    ``checked``: a file the tool wrote (a run folder's gains.json), read by
+    ``read_checked_json`` (no symlink, no FIFO, bounded)."""
+    d = (read_checked_json if checked else read_json)(path, "gains file")
     if not isinstance(d, dict):
         raise ValueError(f"gains file {str(path)!r}: expected a JSON object with lam, psi, eps")
     _check_settings(f"gains file {str(path)!r}", {"controller": d.get("controller")})
