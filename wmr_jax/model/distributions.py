@@ -164,10 +164,7 @@ def with_overrides(dist: Distribution, overrides) -> Distribution:
 
 def from_toml(path: str) -> Distribution:
     """The ``Distribution`` of a TOML file (keys in a ``[distribution]`` table or at the
-    top level), checked by ``from_dict``.
-
-    Raises:
-        ValueError: naming the file (unreadable, a key outside the table) or the key."""
+    top level), checked by ``from_dict``; ValueError names the file or the key."""
     d = read_toml(path, "distribution file")
     if "distribution" in d:
         outside = sorted(set(d) - {"distribution"})
@@ -180,11 +177,9 @@ def from_toml(path: str) -> Distribution:
     return from_dict(d)
 
 
-def _columns(q) -> tuple:
-    return (q.name + "_r", q.name + "_l") if q.per_wheel else (q.name,)
-
-
-TABLE_KEYS = tuple(c for q in RANGES for c in _columns(q))
+TABLE_KEYS = tuple(
+    c for q in RANGES for c in ((q.name + "_r", q.name + "_l") if q.per_wheel else (q.name,))
+)
 """The drawn values' report and Monte-Carlo columns (one per range, two per wheel)."""
 
 
