@@ -19,6 +19,7 @@ COMMANDS = {
     "check-tdc": "tuning.cli.check_tdc",
     "export": "tuning.cli.export",
     "stress": "tuning.cli.stress",
+    "import": "tuning.cli.imports",
 }
 
 

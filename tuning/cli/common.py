@@ -138,11 +138,15 @@ def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
     named(
         p,
         "--robot",
-        "FILE.toml",
-        "the true robot: a [robot] table (docs/your_robot.md) (default: Drishti)",
+        "FILE.toml|.urdf",
+        "the true robot: a [robot] table (docs/your_robot.md) or a .urdf/.xacro file "
+        "(docs/import.md) (default: Drishti)",
     )
     named(
-        p, "--nominal", "FILE.toml", "the controller's model (default: the same robot as --robot)"
+        p,
+        "--nominal",
+        "FILE.toml|.urdf",
+        "the controller's model (default: the same robot as --robot)",
     )
     named(
         p,

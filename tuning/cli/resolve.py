@@ -5,6 +5,10 @@ numbers everywhere")."""
 
 from __future__ import annotations
 
+import functools
+import os
+import sys
+
 from .common import PATHS, distribution
 
 
@@ -36,6 +40,38 @@ def _contradicts(args, flag: str, what: str) -> None:
         )
 
 
+URDF_SUFFIXES = (".urdf", ".xacro")
+
+
+def load_robot(path, *, with_import: bool = False):
+    """The robot file ``path`` as a ``wmr_jax.model.robot.Robot``: a TOML file, or a
+    .urdf/.xacro file through the importer (``wmr_jax.io.urdf_robot``: the same [robot]
+    table a ``wmr import urdf`` file holds, its defaults printed on stderr).
+    ``with_import``: (Robot, the ``Imported`` record or None)."""
+    from wmr_jax.model import robot as R
+
+    if not str(path).endswith(URDF_SUFFIXES):
+        r = R.load(path)
+        return (r, None) if with_import else r
+    try:
+        st = os.stat(path)
+        key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = (str(path), 0, 0)  # the importer names the missing file
+    r, imp = _imported(*key)
+    return (r, imp) if with_import else r
+
+
+@functools.lru_cache(maxsize=8)
+def _imported(path: str, _mtime: int, _size: int):
+    """A URDF robot, read (and its defaults printed) once per file version per process."""
+    from wmr_jax.io import urdf_robot
+
+    r, imp = urdf_robot.load(path)
+    print(f"wmr: {urdf_robot.defaults_note(imp)}", file=sys.stderr)
+    return r, imp
+
+
 def robot_file(args):
     """The true robot as a ``wmr_jax.model.robot.Robot`` (params, limits, uncertainty):
     --robot, else the gains file's record, else None (Drishti). --robot contradicting the
@@ -45,7 +81,7 @@ def robot_file(args):
     rec = record(args)
     if not getattr(args, "robot", None):
         return rec["robot"]
-    mine = R.load(args.robot)
+    mine = load_robot(args.robot)
     if rec["robot"] is not None and not same_params(mine.params, rec["robot"].params):
         _contradicts(
             args, "--robot", f"the robot recorded in it ({rec['robot'].name or 'another robot'})"
@@ -71,7 +107,7 @@ def robots(args):
         else wmr_jax.RobotParams.from_dict(rec["nominal"], where="the gains file's nominal")
     )
     if args.nominal:
-        nominal = wmr_jax.RobotParams.from_toml(args.nominal)
+        nominal = load_robot(args.nominal).params
         if stored is not None and not same_params(nominal, stored):
             _contradicts(args, "--nominal", "another nominal model")
     elif stored is not None:
