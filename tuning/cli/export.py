@@ -8,13 +8,17 @@ from __future__ import annotations
 import os
 import re
 
+from . import export_ros
 from .common import named, number, positive_float, positive_int
 
 FORMAT_HELP = (
     "yaml: ROS 2 parameter file; yaml-golden: its golden vectors; c: C99 header with the "
     "SMC-TD/TDC law; c-test: C test main for that header; py: the law in NumPy with its "
     "golden vectors, a script that checks itself; mjcf: the robot as a MuJoCo model "
-    "(docs/mujoco.md) (default: yaml)"
+    "(docs/mujoco.md); ros2_control: the controller_manager and diff_drive_controller "
+    "configuration with the law's node; path: the reference trajectory as CSV, or a bag of "
+    "nav_msgs/msg/Path (--out FILE.bag: ROS 1, another name: a ROS 2 bag folder) "
+    "(docs/import.md) (default: yaml)"
 )
 
 
@@ -27,20 +31,21 @@ def add_parser(sub):
     )
     p.add_argument(
         "--format",
-        choices=("yaml", "yaml-golden", "c", "c-test", "py", "mjcf"),
+        choices=("yaml", "yaml-golden", "c", "c-test", "py", "mjcf", "ros2_control", "path"),
         default="yaml",
         help=FORMAT_HELP,
     )
     named(
         p,
         "--robot",
-        "FILE.toml",
-        "mjcf only: the robot file (default: the gains file's robot, else its nominal)",
+        "FILE.toml|.urdf",
+        "mjcf, ros2_control, path: the robot file (default: the gains file's robot, else "
+        "its nominal)",
     )
     named(
         p,
         "--nominal",
-        "FILE.toml",
+        "FILE.toml|.urdf",
         "the controller's model (default: the gains file's, else Drishti)",
     )
     p.add_argument("--controller", default=None, help="only if the gains file does not store it")
@@ -73,6 +78,7 @@ def add_parser(sub):
         "golden vectors, controller steps (default: 6: fewer leave out the wrap at step 5, the "
         "torque limit at step 3 below 4)",
     )
+    export_ros.add_args(p)
     p.add_argument("--out", default=None, help="output file (default: print to stdout)")
     p.set_defaults(func=run)
 
@@ -101,10 +107,18 @@ def run(args) -> int:
     check_names(args)
     if args.format == "mjcf":
         text = _mjcf(args)
+    elif args.format == "ros2_control":
+        text = export_ros.ros2_control(args)
+    elif args.format == "path":
+        text = export_ros.reference(args)
+        if text is None:
+            return 0
     elif args.gains is None:
         raise ValueError(f"--format {args.format} needs --gains")
     elif args.robot:
-        raise ValueError("--robot applies to --format mjcf only (the law uses --nominal)")
+        raise ValueError(
+            "--robot applies to --format mjcf, ros2_control and path only (the law uses --nominal)"
+        )
     else:
         text = _law(args)
     if args.out is None:
@@ -119,16 +133,16 @@ def run(args) -> int:
 
 def _mjcf(args) -> str:
     """The MJCF of --robot (else the gains file's robot) with the torque limit."""
-    import wmr_jax
-    from wmr_jax.io import read_toml
     from wmr_jax.io.export_mjcf import CASTER_X, robot_and_limit, to_mjcf
 
     if args.gains is None and not args.robot:
         raise ValueError("--format mjcf needs --gains or --robot")
-    robot = wmr_jax.RobotParams.from_toml(args.robot) if args.robot else None
+    from .resolve import load_robot
+
+    mine = load_robot(args.robot) if args.robot else None
+    robot = None if mine is None else mine.params
     robot, tmax = robot_and_limit(args.gains, robot=robot, torque_max=args.torque_max)
-    table = read_toml(args.robot, "robot file").get("robot", {}) if args.robot else {}
-    caster = table.get("caster_x", CASTER_X) if isinstance(table, dict) else CASTER_X
+    caster = CASTER_X if mine is None or mine.caster_x is None else mine.caster_x
     return to_mjcf(robot, torque_max=tmax, caster_x=float(caster))
 
 
@@ -142,7 +156,9 @@ def _law(args) -> str:
             f"--gains {args.gains!r} holds gains scheduled on the payload mass (wmr tune "
             "--schedule); export writes fixed gains only (docs/tuning.md)"
         )
-    nominal = wmr_jax.RobotParams.from_toml(args.nominal) if args.nominal else None
+    from .resolve import load_robot
+
+    nominal = load_robot(args.nominal).params if args.nominal else None
     text = export_gains_file(
         args.gains,
         args.format,
