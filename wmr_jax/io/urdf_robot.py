@@ -100,7 +100,8 @@ def load(path, **kw):
 
 
 def _num(v: float) -> str:
-    return repr(float(f"{v:.6g}")) if v != 0 else "0.0"
+    """The value as TOML reads it back exactly (the robot of ``to_robot``)."""
+    return repr(float(v) + 0.0)
 
 
 def _pending_lines(imp: Imported) -> list:

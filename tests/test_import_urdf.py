@@ -1,0 +1,197 @@
+"""wmr import urdf and --robot FILE.urdf: a TurtleBot3-Burger-like xacro description
+(tests/data/tb3_like.urdf.xacro) against the values derived by hand from its numbers, the
+mass also by a plain xml.etree walk; refusals naming the URDF element; a missing extra."""
+
+import math
+import os
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from tests.helpers import one_line_error, run_cli
+
+pytest.importorskip("yourdfpy")
+pytest.importorskip("xacro")
+
+from wmr_jax.io import urdf, urdf_robot  # noqa: E402
+
+HERE = os.path.dirname(__file__)
+XACRO = os.path.join(HERE, "data", "tb3_like.urdf.xacro")
+PKG = os.path.join(HERE, "data", "tb3_like_description")
+PACKAGES = {"tb3_like_description": PKG}
+
+# The file's numbers (tb3_like.urdf.xacro and its common.xacro):
+R_WHEEL, WHEEL_Y, W_WHEEL, M_WHEEL = 0.033, 0.080, 0.018, 0.0285
+M_BASE, BASE_COM, BASE_Z, BASE_IZZ = 0.8255, (-0.032, 0.070), 0.010, 0.0020
+R_CASTER, M_CASTER, CASTER = 0.006, 0.005, (-0.081, 0.050)
+# By hand: the wheel joints sit at z = BASE_Z + 0.023 = 0.033 = R_WHEEL above base_footprint,
+# so the floor is base_footprint's z = 0 and the axle midpoint is its origin.
+MASS = M_BASE + 2 * M_WHEEL + 2 * M_CASTER  # every link, wheels included: 0.8925 kg
+COM_X = (M_BASE * BASE_COM[0] + 2 * M_CASTER * CASTER[0]) / MASS  # wheels at x = 0
+COM_Z = (M_BASE * (BASE_Z + BASE_COM[1]) + 2 * M_WHEEL * R_WHEEL + 2 * M_CASTER * R_CASTER) / MASS
+# yaw inertia about the COM: each link's own izz in the base frame (a wheel's yaw axis is
+# a diameter: m (3 r^2 + w^2) / 12; a ball's 2/5 m r^2) plus m times its squared distance
+INERTIA = (
+    BASE_IZZ
+    + M_BASE * (BASE_COM[0] - COM_X) ** 2
+    + 2 * (M_WHEEL * (3 * R_WHEEL**2 + W_WHEEL**2) / 12 + M_WHEEL * (COM_X**2 + WHEEL_Y**2))
+    + 2 * (0.4 * M_CASTER * R_CASTER**2 + M_CASTER * ((CASTER[0] - COM_X) ** 2 + CASTER[1] ** 2))
+)
+WHEEL_INERTIA = M_WHEEL * R_WHEEL**2 / 2  # a solid cylinder about its axis
+
+
+@pytest.fixture(scope="module")
+def imported():
+    return urdf.import_urdf(XACRO, packages=PACKAGES)
+
+
+def test_geometry_and_mass_match_the_hand_derivation(imported):
+    v = imported.values
+    assert v["wheel_radius"] == pytest.approx(R_WHEEL, rel=1e-9)
+    assert v["track_width"] == pytest.approx(2 * WHEEL_Y, rel=1e-9)
+    assert v["mass"] == pytest.approx(MASS, rel=1e-12)
+    assert v["com_x"] == pytest.approx(COM_X, rel=1e-9)
+    assert v["com_y"] == pytest.approx(0.0, abs=1e-12)
+    assert v["com_z"] == pytest.approx(COM_Z, rel=1e-6)  # cos(pi/2) rounding in the wheels
+    assert v["inertia_com"] == pytest.approx(INERTIA, rel=1e-9)
+    assert v["wheel_inertia"] == pytest.approx(WHEEL_INERTIA, rel=1e-9)
+    casters = sorted((round(x, 9), round(y, 9), n) for x, y, n in imported.casters)
+    assert casters == [
+        (CASTER[0], -CASTER[1], "caster_right_link"),
+        (CASTER[0], CASTER[1], "caster_left_link"),
+    ]
+    assert v["caster_x"] == pytest.approx(CASTER[0], rel=1e-9)
+    assert imported.wheel_joints == {"left": "wheel_left_joint", "right": "wheel_right_joint"}
+    # the left joint's axis is z rolled by -pi/2 (+y: forward), the right's by +pi/2 (-y)
+    assert imported.wheel_signs == {"left": 1, "right": -1}
+
+
+def _etree_masses(text: str) -> dict:
+    root = ET.fromstring(text)
+    return {
+        link.get("name"): float(m.get("value"))
+        for link in root.iter("link")
+        for m in link.iter("mass")
+    }
+
+
+def test_mass_is_the_sum_of_the_links_read_by_etree(imported):
+    masses = _etree_masses(urdf.expand(XACRO, packages=PACKAGES))
+    assert len(masses) == 5
+    assert imported.values["mass"] == pytest.approx(math.fsum(masses.values()), rel=1e-12)
+
+
+def test_xacro_argument_reaches_the_mass():
+    imp = urdf.import_urdf(XACRO, args={"base_mass": "1.5"}, packages=PACKAGES)
+    assert imp.values["mass"] == pytest.approx(MASS - M_BASE + 1.5, rel=1e-12)
+
+
+def test_cli_writes_a_robot_file_that_loads_to_the_same_robot(tmp_path, capsys, imported):
+    from wmr_jax.model import robot as R
+
+    out = tmp_path / "robot.toml"
+    rc, _, err = run_cli(
+        ["import", "urdf", XACRO, "--package", f"tb3_like_description={PKG}", "--out", str(out)],
+        capsys,
+    )
+    assert rc == 0, err
+    text = out.read_text()
+    for what in ("rotor_inertia", "gear_ratio", "mu", "torque_max", "wheel_speed_max"):
+        assert f"# {what} =" in text  # listed, to be filled in
+    assert "collision/geometry/cylinder radius of links wheel_left_link" in text
+    assert 'wheel_joints = {left = "wheel_left_joint"' in text
+    from_toml = R.load(str(out))
+    direct = urdf_robot.to_robot(imported)
+    assert from_toml.params.to_dict() == direct.params.to_dict()
+    assert from_toml.caster_x == direct.caster_x
+    assert direct.params.to_dict()["d"] == pytest.approx(0.25 * 2 * WHEEL_Y)  # the default
+
+
+def test_robot_flag_takes_a_urdf_like_its_toml(tmp_path, capsys):
+    from tuning.cli.resolve import load_robot
+
+    plain = tmp_path / "robot.urdf"
+    plain.write_text(urdf.expand(XACRO, packages=PACKAGES))
+    r = load_robot(str(plain))
+    assert "defaults used: point_offset" in capsys.readouterr().err
+    assert r.params.to_dict()["m"] == pytest.approx(MASS, rel=1e-6)
+    assert r.name == "tb3_like"
+
+
+def _urdf(tmp_path, body: str, name="r.urdf") -> str:
+    p = tmp_path / name
+    p.write_text(f'<?xml version="1.0"?><robot name="r">{body}</robot>')
+    return str(p)
+
+
+def _link(name, mass=1.0, xyz="0 0 0", geom=""):
+    return (
+        f'<link name="{name}"><inertial><origin xyz="{xyz}"/><mass value="{mass}"/>'
+        '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>'
+        f"{geom}</link>"
+    )
+
+
+def _joint(name, child, xyz, kind="continuous", rpy="-1.5707963267948966 0 0"):
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="base"/><child link="{child}"/>'
+        f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="0 0 1"/></joint>'
+    )
+
+
+WHEEL_GEOM = '<collision><geometry><cylinder radius="0.05" length="0.02"/></geometry></collision>'
+
+
+def test_no_differential_drive_is_refused_with_its_joints(tmp_path, capsys):
+    f = _urdf(
+        tmp_path,
+        _link("base")
+        + _link("a", geom=WHEEL_GEOM)
+        + _joint("j_a", "a", "0 0.1 0.05")
+        + _link("b")
+        + _joint("j_b", "b", "0 -0.1 0.05", kind="revolute"),
+    )
+    err = one_line_error(capsys, ["import", "urdf", f])
+    assert "no recognisable differential drive" in err and "j_a (continuous)" in err
+    assert "j_b (revolute)" in err
+
+
+def test_com_behind_the_casters_is_refused_naming_the_urdf_element(tmp_path, capsys):
+    ball = '<collision><geometry><sphere radius="0.01"/></geometry></collision>'
+    f = _urdf(
+        tmp_path,
+        _link("base", mass=5.0, xyz="-0.5 0 0.1")  # far behind the caster at x = -0.2
+        + _link("wl", 0.5, geom=WHEEL_GEOM)
+        + _joint("left", "wl", "0 0.15 0.05")
+        + _link("wr", 0.5, geom=WHEEL_GEOM)
+        + _joint("right", "wr", "0 -0.15 0.05")
+        + _link("c", 0.1, geom=ball)
+        + _joint("cj", "c", "-0.2 0 0.01", kind="fixed", rpy="0 0 0"),
+    )
+    err = one_line_error(capsys, ["import", "urdf", f])
+    assert "support triangle" in err and "com_x" in err and "inertial/origin" in err
+
+
+def test_missing_package_folder_is_named(capsys):
+    err = one_line_error(capsys, ["import", "urdf", XACRO])
+    assert "--package tb3_like_description=DIR" in err
+
+
+def test_missing_extra_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "yourdfpy", None)
+    f = _urdf(tmp_path, _link("base"))
+    err = one_line_error(capsys, ["import", "urdf", f])
+    assert 'pip install "wmr-jax[urdf]"' in err
+
+
+@pytest.mark.slow
+def test_tune_runs_on_robot_urdf(tmp_path, capsys):
+    plain = tmp_path / "robot.urdf"
+    plain.write_text(urdf.expand(XACRO, packages=PACKAGES))
+    argv = ["tune", "--robot", str(plain), "--t-final", "2", "--scenarios", "2"]
+    argv += ["--heldout", "2", "--steps", "2", "--no-stress", "--no-plots", "--no-progress"]
+    rc, out, err = run_cli(argv + ["--out", str(tmp_path / "run")], capsys)
+    assert rc == 0, err
+    assert (tmp_path / "run" / "gains.json").is_file()
+    assert "defaults used: point_offset" in err
