@@ -43,7 +43,14 @@ def add_parser(sub):
         help="auto: keep the samples if the robot follows them, else smooth at the noise "
         "level they show; none; or the position noise [m] (docs/your_robot.md) (default: auto)",
     )
-    number(b, "--still", positive_float, 0.005, "standstill: within this of the end [m]")
+    number(
+        b,
+        "--still",
+        positive_float,
+        0.01,  # wmr_jax.io.rosbag.STILL_M (not imported here: the parser builds without it)
+        "leading (trailing) samples within this of the first (last) position are standstill, "
+        "trimmed [m]",
+    )
     b.add_argument("--out", default=None, help="the path file (default: print to stdout)")
     b.set_defaults(func=run_path)
 

@@ -18,7 +18,7 @@ import numpy as np
 from wmr_jax.io._extras import need
 
 TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped")
-STILL_M = 0.005  # m: a sample this close to the first (last) position is standstill
+STILL_M = 0.01  # m: a sample this close to the first (last) position is standstill
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,7 +170,7 @@ def path_csv(t, x, y, yaw, header: list) -> str:
     """The path file: ``#`` comment lines ``header``, then t,x,y,yaw rows (t from 0)."""
     t = np.asarray(t, float) - float(t[0])
     lines = [f"# {h}" for h in header] + ["t,x,y,yaw"]
-    lines += [f"{a:.6f},{b:.6f},{c:.6f},{e:.6f}" for a, b, c, e in zip(t, x, y, yaw, strict=True)]
+    lines += [f"{a:.6f},{b:.7f},{c:.7f},{e:.7f}" for a, b, c, e in zip(t, x, y, yaw, strict=True)]
     return "\n".join(lines) + "\n"
 
 
