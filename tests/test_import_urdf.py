@@ -61,7 +61,6 @@ def test_geometry_and_mass_match_the_hand_derivation(imported):
         (CASTER[0], -CASTER[1], "caster_right_link"),
         (CASTER[0], CASTER[1], "caster_left_link"),
     ]
-    assert v["caster_x"] == pytest.approx(CASTER[0], rel=1e-9)
     assert imported.wheel_joints == {"left": "wheel_left_joint", "right": "wheel_right_joint"}
     # the left joint's axis is z rolled by -pi/2 (+y: forward), the right's by +pi/2 (-y)
     assert imported.wheel_signs == {"left": 1, "right": -1}
@@ -103,8 +102,9 @@ def test_cli_writes_a_robot_file_that_loads_to_the_same_robot(tmp_path, capsys, 
     assert 'wheel_joints = {left = "wheel_left_joint"' in text
     from_toml = R.load(str(out))
     direct = urdf_robot.to_robot(imported)
-    assert from_toml.params.to_dict() == direct.params.to_dict()
-    assert from_toml.caster_x == direct.caster_x
+    assert from_toml == direct  # params, casters, com_z, wheel_joints, name
+    assert from_toml.wheel_joints == ("wheel_left_joint", "wheel_right_joint")
+    assert from_toml.com_z == pytest.approx(COM_Z, rel=1e-6)
     assert direct.params.to_dict()["d"] == pytest.approx(0.25 * 2 * WHEEL_Y)  # the default
 
 
@@ -170,7 +170,23 @@ def test_com_behind_the_casters_is_refused_naming_the_urdf_element(tmp_path, cap
         + _joint("cj", "c", "-0.2 0 0.01", kind="fixed", rpy="0 0 0"),
     )
     err = one_line_error(capsys, ["import", "urdf", f])
-    assert "support triangle" in err and "com_x" in err and "inertial/origin" in err
+    assert "support polygon" in err and "com_x" in err and "inertial/origin" in err
+    assert "casters from the lowest collision geometry of links c" in err
+
+
+def test_wheel_radius_in_centimetres_is_refused_naming_the_cylinder(tmp_path, capsys):
+    cm = WHEEL_GEOM.replace('radius="0.05"', 'radius="3.3"')  # 3.3 cm typed as 3.3
+    f = _urdf(
+        tmp_path,
+        _link("base", mass=5.0, xyz="0 0 3.35")
+        + _link("wl", 0.5, geom=cm)
+        + _joint("left", "wl", "0 0.15 3.3")
+        + _link("wr", 0.5, geom=cm)
+        + _joint("right", "wr", "0 -0.15 3.3"),
+    )
+    err = one_line_error(capsys, ["import", "urdf", f])
+    assert "wheel_radius" in err and "centimetres" in err
+    assert "collision/geometry/cylinder radius of links wl, wr" in err
 
 
 def test_missing_package_folder_is_named(capsys):

@@ -71,17 +71,19 @@ def _reference(args, nominal, td: float):
     return path, path.sample(nominal, horizon(args, path), td)
 
 
-def _wheel_joints(args, imp) -> dict:
+def _wheel_joints(args, robot, imp) -> dict:
     if args.wheels:
         names = [w.strip() for w in args.wheels.split(",")]
         if len(names) != 2 or not all(names):
             raise ValueError(f"--wheels must be LEFT,RIGHT joint names, got {args.wheels!r}")
         return {"left": names[0], "right": names[1]}
+    if robot is not None and robot.wheel_joints:
+        return dict(zip(("left", "right"), robot.wheel_joints, strict=True))
     if imp is not None:
         return dict(imp.wheel_joints)
     raise ValueError(
-        "--format ros2_control needs the wheel joints' names: --robot FILE.urdf or "
-        "--wheels LEFT,RIGHT"
+        "--format ros2_control needs the wheel joints' names: [robot] wheel_joints of "
+        "--robot (or of the gains file's robot), --robot FILE.urdf, or --wheels LEFT,RIGHT"
     )
 
 
@@ -95,7 +97,7 @@ def ros2_control(args) -> str:
         raise ValueError("--format ros2_control needs --gains")
     td, nominal, robot, imp = _settings(args)
     export_ros2.update_rate(td)  # refused before anything is computed
-    joints = _wheel_joints(args, imp)
+    joints = _wheel_joints(args, robot, imp)
     _, ref = _reference(args, nominal, td)
     law = export_gains_file(
         args.gains,

@@ -46,7 +46,7 @@ class Imported:
     """What a URDF says of the robot, in the axle-midpoint frame (SI units).
 
     values       robot-file keys (mass, com_x, com_y, com_z, inertia_com, wheel_inertia,
-                 wheel_radius, track_width, and caster_x when the casters are on one side)
+                 wheel_radius, track_width)
     sources      key -> the URDF elements it came from (link, joint, element)
     wheel_joints {"left": joint name, "right": joint name}
     wheel_signs  {"left": +1 or -1, ...}: the forward sign of each joint's rotation
@@ -289,17 +289,15 @@ def import_urdf(
     links = ", ".join(p[0] for p in mp["parts"])
     src = {
         "mass": f"sum of inertial/mass of links {links}",
-        "com_x": f"mass-weighted inertial/origin of links {links}",
-        "inertia_com": f"inertial/inertia izz (rotated) + parallel-axis terms of links {links}",
+        "com_x": "mass-weighted inertial/origin of those links",
+        "inertia_com": "inertial/inertia izz (rotated) + parallel-axis terms of those links",
         "wheel_inertia": f"inertial/inertia of {jl.child} and {jr.child} about their joint axes",
         "wheel_radius": f"collision/geometry/cylinder radius of links {jl.child}, {jr.child}",
         "track_width": f"origin of joints {jl.name}, {jr.name} (y distance)",
     }
     src["com_y"] = src["com_z"] = src["com_x"]
-    xs = [c[0] for c in casters]
-    if casters and (all(x < 0 for x in xs) or all(x > 0 for x in xs)):
-        vals["caster_x"] = float(np.mean(xs))
-        src["caster_x"] = "mean x of the floor contacts of links " + ", ".join(
+    if casters:
+        src["casters"] = "the lowest collision geometry of links " + ", ".join(
             c[2] for c in casters
         )
     frames = {}

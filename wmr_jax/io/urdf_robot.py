@@ -15,8 +15,6 @@ import re
 
 from wmr_jax.io.urdf import Imported, import_urdf
 
-# keys the robot file does not take yet: written as comments (docs/import.md)
-PENDING = ("com_z", "casters", "wheel_joints")
 UNITS = {
     "mass": "kg",
     "com_x": "m ahead of the axle midpoint",
@@ -26,16 +24,25 @@ UNITS = {
     "wheel_inertia": "kg m^2 one wheel about its axle",
     "wheel_radius": "m",
     "track_width": "m",
-    "caster_x": "m ahead of the axle",
 }
 NOT_IN_URDF = (
     ("rotor_inertia", "kg m^2", "one motor rotor (datasheet); with gear_ratio"),
     ("gear_ratio", "-", "the gearbox reduction; rotor_inertia * gear_ratio^2 adds to Iw"),
-    ("mu", "-", "wheel-floor friction coefficient (about 0.6-0.9 for rubber on concrete)"),
+    ("mu", "-", "wheel-floor friction coefficient (default 0.8; about 0.6-0.9 for rubber)"),
 )
 NOT_IN_URDF_LIMITS = (
     ("torque_max", "N m per wheel", "at the wheel: the motor's rated torque x gear ratio"),
-    ("wheel_speed_max", "rad/s", "the motor's no-load speed / gear ratio"),
+    (
+        "stall_torque",
+        "N m",
+        "at the wheel: the motor's stall torque x gear ratio (with no_load_speed: the motor line)",
+    ),
+    ("no_load_speed", "rad/s", "at the wheel: the motor's no-load speed / gear ratio"),
+    (
+        "wheel_speed_max",
+        "rad/s",
+        "the fastest wheel speed a path may need (default: no_load_speed)",
+    ),
     ("v_max", "m/s", "of the tracked point"),
 )
 
@@ -46,9 +53,12 @@ def default_point_offset(imp: Imported) -> float:
 
 
 def robot_table(imp: Imported) -> dict:
-    """The ``[robot]`` table the robot file takes: the imported values (not PENDING),
-    ``point_offset`` (the default), ``name``."""
-    t = {k: v for k, v in imp.values.items() if k not in PENDING}
+    """The ``[robot]`` table the robot file takes: the imported values, ``casters`` (when
+    any), ``wheel_joints``, ``point_offset`` (the default), ``name``."""
+    t = dict(imp.values)
+    if imp.casters:
+        t["casters"] = [[x, y] for x, y, _ in imp.casters]
+    t["wheel_joints"] = dict(imp.wheel_joints)
     t["point_offset"] = default_point_offset(imp)
     t["name"] = imp.name
     return t
@@ -64,9 +74,7 @@ def refusal(imp: Imported, e: ValueError) -> ValueError:
     named = [k for k in imp.sources if _key(k, msg)]
     if not named:
         return ValueError(f"{imp.file} (imported URDF): {msg}")
-    shown = "; ".join(
-        f"{k} = {imp.values.get(k, float('nan')):.6g} from {imp.sources[k]}" for k in named
-    )
+    shown = "; ".join(f"{k} from {imp.sources[k]}" for k in named)
     return ValueError(f"{imp.file} (imported URDF): {msg} ({shown})")
 
 
@@ -77,11 +85,17 @@ def to_robot(imp: Imported):
     from wmr_jax.model.robot import Robot
 
     t = robot_table(imp)
-    try:
+    try:  # the declarations' checks: constraints, plausible ranges, the support polygon
         params = RobotParams.from_dict(t, where=f"{imp.file} [robot]")
     except ValueError as e:
         raise refusal(imp, e) from None
-    return Robot(params, caster_x=t.get("caster_x"), name=imp.name)
+    return Robot(
+        params,
+        name=imp.name,
+        casters=tuple((x, y) for x, y, _ in imp.casters),
+        com_z=imp.values["com_z"],
+        wheel_joints=(imp.wheel_joints["left"], imp.wheel_joints["right"]),
+    )
 
 
 def defaults_note(imp: Imported) -> str:
@@ -104,16 +118,18 @@ def _num(v: float) -> str:
     return repr(float(v) + 0.0)
 
 
-def _pending_lines(imp: Imported) -> list:
-    casters = ", ".join(f"[{_num(x)}, {_num(y)}]" for x, y, _ in imp.casters)
+def _support_lines(imp: Imported) -> list:
     signs = ", ".join(f"{s} {imp.wheel_signs[s]:+d}" for s in ("left", "right"))
-    L = [
-        f"# com_z = {_num(imp.values['com_z'])}  # {UNITS['com_z']}: {imp.sources['com_z']}",
-        f"# casters = [{casters}]  # m, axle frame: floor contacts of links "
-        + (", ".join(c[2] for c in imp.casters) or "none"),
-        f'# wheel_joints = {{left = "{imp.wheel_joints["left"]}", right = '
-        f'"{imp.wheel_joints["right"]}"}}  # forward sign of each joint: {signs}',
-    ]
+    L = []
+    if imp.casters:
+        pts = ", ".join(f"[{_num(x)}, {_num(y)}]" for x, y, _ in imp.casters)
+        L.append(f"casters = [{pts}]  # m, axle frame: {imp.sources['casters']}")
+    else:
+        L.append("# casters: no other link reaches the floor plane (no tip-over check)")
+    L.append(
+        f'wheel_joints = {{left = "{imp.wheel_joints["left"]}", right = '
+        f'"{imp.wheel_joints["right"]}"}}  # forward sign of each joint: {signs}'
+    )
     return L
 
 
@@ -127,15 +143,13 @@ def to_toml(imp: Imported, *, command: str = "") -> str:
         "[robot]",
         f'name = "{imp.name}"',
     ]
-    for k, v in t.items():
-        if k in ("name", "point_offset"):
-            continue
+    for k, v in imp.values.items():
         L.append(f"{k} = {_num(v)}  # {UNITS[k]}: {imp.sources[k]}")
+    L += _support_lines(imp)
     L.append(
         f"point_offset = {_num(t['point_offset'])}  # m: NOT from the URDF: the default "
         "track_width / 4; the tracked point ahead of the axle midpoint (set yours)"
     )
-    L += ["# Not yet keys of the robot file (docs/import.md):"] + _pending_lines(imp)
     L.append("# Not in a URDF: fill in from the drive's datasheet (default: absent):")
     L += [f"# {k} =   # {unit}: {how}" for k, unit, how in NOT_IN_URDF]
     L += ["", "[limits]", "# Not in a URDF (default: no limit):"]
