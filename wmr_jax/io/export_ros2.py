@@ -37,7 +37,7 @@ def update_rate(td: float) -> int:
     raise ValueError(
         f"td = {td:.6g} s is an update rate of {rate:.6g} Hz, and ros2_control's "
         f"controller_manager update_rate is an integer: the nearest valid td are "
-        f"{1.0 / hi:.6g} s ({hi} Hz) and {1.0 / lo:.6g} s ({lo} Hz)"
+        f"{1.0 / lo:.6g} s ({lo} Hz) and {1.0 / hi:.6g} s ({hi} Hz)"
     )
 
 
@@ -177,13 +177,15 @@ def reference_csv(ref, *, note: str = "") -> str:
     return "\n".join(L) + "\n"
 
 
-def _path_message(ts, ref, frame_id: str):
+def _path_message(ts, ref, frame_id: str, ros1: bool):
     T = ts.types
     t, q = np.asarray(ref.t, float), np.asarray(ref.q, float)
 
     def header(sec: float):
         s = int(math.floor(sec))
+        seq = {"seq": 0} if ros1 else {}  # ROS 1's Header has a sequence number
         return T["std_msgs/msg/Header"](
+            **seq,
             stamp=T["builtin_interfaces/msg/Time"](sec=s, nanosec=int(round((sec - s) * 1e9))),
             frame_id=frame_id,
         )
@@ -217,7 +219,7 @@ def write_reference_bag(out, ref, *, topic: str = "/wmr/reference_path", frame_i
         raise ValueError(f"--out {out!r} exists; a bag is written only to a new name")
     ros1 = str(out).endswith(".bag")
     ts = typesys.get_typestore(typesys.Stores.ROS1_NOETIC if ros1 else typesys.Stores.ROS2_HUMBLE)
-    msg = _path_message(ts, ref, frame_id)
+    msg = _path_message(ts, ref, frame_id, ros1)
     mtype = "nav_msgs/msg/Path"
     if ros1:
         W = need("rosbags.rosbag1", "writing a ROS bag").Writer
