@@ -6,7 +6,8 @@ What a URDF cannot say, and the defaults a URDF used directly takes (printed, an
 into the TOML so both give the same robot): ``point_offset`` = track_width / 4 (a tracked
 point ahead of the axle makes it directly actuated; choose yours), no rotor inertia or
 gearbox (``wheel_inertia`` is the wheel alone), no ``[limits]`` (the scenario
-distribution's torque limit is the preset's, scaled to the robot), no ``mu``.
+distribution's torque limit is the preset's, scaled to the robot), the robot file's default
+``mu``.
 """
 
 from __future__ import annotations
@@ -103,7 +104,8 @@ def defaults_note(imp: Imported) -> str:
     return (
         f"{imp.file}: not in a URDF, defaults used: point_offset = "
         f"{default_point_offset(imp):.4g} m (track_width / 4), no rotor inertia or gearbox, "
-        "no [limits] (wmr import urdf writes a robot file to fill them in; docs/import.md)"
+        "mu 0.8, no [limits] (wmr import urdf writes a robot file to fill them in; "
+        "docs/import.md)"
     )
 
 
