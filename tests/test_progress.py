@@ -53,15 +53,24 @@ def test_log_file_gets_a_line_every_interval_whatever_the_chunk_size(clock):
     assert "100000/100000" in lines[-1] and "\r" not in log.getvalue()
 
 
-def test_terminal_bar_is_redrawn_at_most_every_redraw_interval(clock):
+def test_terminal_bar_is_tqdm_redrawn_at_most_every_redraw_interval(clock, monkeypatch):
+    """On a terminal the bar is tqdm's (its own clock: patched to the same fake time)."""
+    import tqdm.std
+
+    monkeypatch.setattr(tqdm.std, "time", clock)
     tty = _Tty()
     bar = P.Progress(1000, "tune adam", stream=tty)
     for k in range(1, 1001):
         clock.t += 0.01
-        bar.bar(k, "")
+        bar.bar(k, "loss   1.000 mm")
+    assert type(bar._tqdm).__module__.startswith("tqdm")
     redraws = tty.getvalue().count("\r")
-    assert 1000 * 0.01 / P.REDRAW_S <= redraws <= 1000 * 0.01 / P.REDRAW_S + 2
-    assert "1000/1000" in tty.getvalue().split("\r")[-1]
+    assert 1000 * 0.01 / P.REDRAW_S - 2 <= redraws <= 1000 * 0.01 / P.REDRAW_S + 3
+    last = tty.getvalue().split("\r")[-1]
+    assert "1000/1000" in last and "tune adam" in last and "loss 1.000 mm" in last
+    bar.phase("stress report ...")  # printed above the bar, not into it
+    assert "tune adam: stress report ... [10.0 s]\n" in tty.getvalue()
+    bar.close()
 
 
 def test_phase_lines_state_the_elapsed_time_and_respect_enabled(clock):
@@ -73,3 +82,41 @@ def test_phase_lines_state_the_elapsed_time_and_respect_enabled(clock):
     quiet = io.StringIO()
     P.Progress(0, "tune", enabled=False, stream=quiet).phase("x")
     assert quiet.getvalue() == ""
+
+
+def test_heartbeat_fills_the_silence_of_a_log(monkeypatch):
+    """No write for EVERY_S: one heartbeat line naming the phase; a write resets it."""
+    import sys
+
+    from tuning.store import heartbeat as H
+
+    clock = _Clock()
+    err = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    hb = H.Heartbeat("wmr tune", clock=clock)  # its thread is not started: beat() by hand
+    sys.stderr = H._Tracked(err, hb)
+    H._active = hb
+    try:
+        P.Progress(0, "tune", stream=sys.stderr).phase("compiling the test program ...")
+        clock.t += H.EVERY_S - 0.1
+        assert not hb.beat()
+        clock.t += 0.2
+        assert hb.beat()
+        assert err.getvalue().splitlines()[-1] == "wmr tune: tune: compiling the test program, 8 s"
+        print("a line", file=sys.stderr)  # any write is output: the clock restarts
+        clock.t += 1.0
+        assert not hb.beat()
+    finally:
+        H._active = None
+
+
+def test_heartbeat_context_restores_the_streams_and_stops():
+    import sys
+
+    from tuning.store import heartbeat as H
+
+    out, err = sys.stdout, sys.stderr
+    with H.Heartbeat("wmr x") as hb:
+        assert isinstance(sys.stderr, H._Tracked) and H._active is hb
+    assert (sys.stdout, sys.stderr) == (out, err) and H._active is None
+    assert not hb._thread.is_alive()

@@ -112,10 +112,32 @@ def _compile_cache() -> str | None:
     return None if path is None else enable_compile_cache(path, max_bytes=max_bytes)
 
 
+# commands that run long: a heartbeat on stderr when it is not a terminal (unless
+# --no-progress), so a log is never silent for 10 s (tuning/store/heartbeat.py)
+HEARTBEAT = ("tune", "stress", "montecarlo", "reproduce", "check-tdc")
+
+
+def _heartbeat(args):
+    import contextlib
+
+    from tuning.store.heartbeat import Heartbeat, process_age
+
+    quiet = getattr(args, "no_progress", False)
+    tty = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+    if args.command not in HEARTBEAT or quiet or tty:
+        return contextlib.nullcontext()
+    return Heartbeat(f"wmr {args.command}", age=process_age())
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
+    with _heartbeat(args):
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         from .environment import check as check_environment
 

@@ -74,7 +74,8 @@ def add_parser(sub):
         "--sens-n",
         type=positive_int("--sens-n", 0),
         default=256,
-        help="scenarios used for the sensitivity gradient (0: skip)",
+        help="scenarios used for the sensitivity gradient, an optional study with its own "
+        "compilation whose cost the run prints (0: skip)",
     )
     p.add_argument("--no-plots", action="store_true", help="write no plots")
     no_progress(p)
@@ -243,7 +244,8 @@ def run(args) -> int:
         print(
             f"sensitivity of the mean avg path error over {sens['n']} scenarios: "
             + ", ".join(f"{k} {sens[k]:+.4g}" for k in MC.SENS_PARAMS)
-            + " (mm per unit)"
+            + f" (mm per unit; it took {s['timing']['sensitivity_s']:.1f} s: --sens-n 0 "
+            "skips it)"
         )
     t = s["timing"]
     print(

@@ -12,6 +12,7 @@ from .common import (
     gains_and_settings,
     load_gains_arg,
     named,
+    no_progress,
     not_a_file,
     number,
     output_dir,
@@ -80,6 +81,7 @@ def add_parser(sub):
         out={"help": "directory for stress.json and stress.png"},
         json={"help": "print the report as one JSON object"},
     )
+    no_progress(p)
     p.set_defaults(func=run)
 
 
@@ -114,7 +116,9 @@ def run(args) -> int:
     test = scen.batches(problem.t_final)[2]
     if args.engine == "mujoco":
         return _mujoco(args, problem, {"default": base, "tuned": g}, test, grid)
-    rep = stress.run(problem, {"default": base, "tuned": g}, test, grid)
+    rep = stress.run(
+        problem, {"default": base, "tuned": g}, test, grid, progress=not args.no_progress
+    )
     if args.out is not None:
         save_png(stress.plot(rep), os.path.join(args.out, "stress.png"), dpi=100)
     return _emit(args, rep, stress.table, "stress.json", " and stress.png")

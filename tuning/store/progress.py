@@ -1,14 +1,18 @@
-"""Progress lines on stderr for long runs: a phase line (e.g. while XLA compiles, and
-for each phase after the loop: test scenarios, stress report, figures), then a bar with
-the elapsed time and an ETA. Time-based: on a terminal the bar is redrawn with \\r at
-most every ``REDRAW_S``; on any other stream (a log file, a pipe) a line is written at
-most every ``INTERVAL_S`` seconds, plus the first update (compiling done) and the last."""
+"""Progress on stderr for long runs: a phase line (e.g. while XLA compiles, and for each
+phase after the loop: test scenarios, stress report, figures), then a bar with the
+elapsed time and an ETA. On a terminal the bar is tqdm's (redrawn at most every
+``REDRAW_S``); on any other stream (a log file, a pipe) a line is written at most every
+``INTERVAL_S`` seconds, plus the first update (compiling done) and the last. Each phase
+and bar update also names what runs for the heartbeat (``heartbeat.phase``), which fills
+the silences of a log in between."""
 
 from __future__ import annotations
 
 import math
 import sys
 import time
+
+from . import heartbeat
 
 INTERVAL_S = 10.0  # a progress line in a log file at most this often
 REDRAW_S = 0.25  # a terminal's bar redrawn at most this often
@@ -26,6 +30,7 @@ class Progress:
         self.t_first = None  # when the first update came (compilation is before it)
         self.done_first = start  # and how many units were done then
         self.t_line = -math.inf  # when the bar was last written
+        self._tqdm = None  # the terminal's bar, made at its first update
 
     def _write(self, msg: str, redraw: bool):
         if not self.enabled:
@@ -36,11 +41,16 @@ class Progress:
     def phase(self, text: str):
         """A one-off status line, e.g. 'compiling the closed loop ...', with the time
         elapsed since this object was made."""
+        heartbeat.phase(f"{self.label}: {text}")
         if self.enabled:
+            el = time.perf_counter() - self.t0
+            msg = f"{self.label}: {text} [{el:.1f} s]"
+            if self._tqdm is not None:
+                self._tqdm.write(msg, file=self.stream)
+                return
             if self.tty:
                 self.stream.write("\r\033[K")
-            el = time.perf_counter() - self.t0
-            self._write(f"{self.label}: {text} [{el:.1f} s]", redraw=False)
+            self._write(msg, redraw=False)
 
     def eta(self, done: int) -> float:
         """Seconds left, from the rate after the first update (which includes compiling)."""
@@ -53,7 +63,11 @@ class Progress:
     def bar(self, done: int, fields: str):
         if self.t_first is None and done > self.start:
             self.t_first, self.done_first = time.perf_counter(), done
+        heartbeat.phase(f"{self.label} {done}/{self.total} {fields}")
         if not self.enabled:
+            return
+        if self.tty:
+            self._terminal(done, fields)
             return
         now = time.perf_counter()
         if done < self.total and now - self.t_line < (REDRAW_S if self.tty else INTERVAL_S):
@@ -70,10 +84,29 @@ class Progress:
             redraw=True,
         )
 
+    def _terminal(self, done: int, fields: str):
+        """tqdm's bar: its own rate, elapsed time and ETA, our fields as its postfix."""
+        if self._tqdm is None:
+            from tqdm import tqdm
+
+            self._tqdm = tqdm(
+                total=self.total,
+                initial=self.start,
+                desc=self.label,
+                file=self.stream,
+                mininterval=REDRAW_S,
+                dynamic_ncols=True,
+                leave=True,
+            )
+        self._tqdm.set_postfix_str(" ".join(fields.split()), refresh=False)
+        self._tqdm.update(done - self._tqdm.n)
+        if done >= self.total:
+            self._tqdm.refresh()
+
     def close(self):
-        if self.enabled and self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._tqdm is not None:
+            self._tqdm.close()
+            self._tqdm = None
 
 
 class TuneProgress(Progress):

@@ -255,7 +255,12 @@ def _run(study, rd, resume, mesh, progress, sens_n, plots, n_worst, stop_after, 
     res = {k: np.concatenate([d[k] for d in chunks]) for k in chunks[0]}
     summary = _out.summarize(res)
     if sens_n > 0:
-        bar.phase(f"sensitivity gradient over {min(sens_n, study.n)} scenarios ...")
+        per = t_run / max(computed * size, 1)  # s per scenario of the chunks just run
+        bar.phase(
+            f"sensitivity gradient over {min(sens_n, study.n)} scenarios (optional: --sens-n 0 "
+            f"skips it; its own compilation, then a gradient pass: a forward pass of these "
+            f"scenarios took {per * min(sens_n, study.n):.1f} s) ..."
+        )
     summary["sensitivity"] = (
         _out.sensitivity(prob, res, min(sens_n, study.n)) if sens_n > 0 else None
     )

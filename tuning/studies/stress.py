@@ -170,14 +170,24 @@ def run(
     *,
     reference: str = "default",
     margin_for: str | None = "tuned",
+    progress: bool = False,
 ) -> dict:
     """Evaluate every named set of ``gains`` (e.g. {'default': g0, 'tuned': g1}) at every
     point of ``grid``; per point, each set's summary and the improvement of each set over
     ``reference`` (on the scenarios both finished). With ``margin_for``, that set's delay
-    margin."""
+    margin. ``progress``: a bar over the points on stderr (``store.progress``).
+
+    Over 60 lines: the report's assembly, point by point, then the margin."""
+    from tuning.store.progress import Progress
+
+    bar = Progress(len(grid), "stress", progress)
+    bar.phase(
+        f"{len(grid)} points x {len(gains)} gains on {batch.n} scenarios (the first point "
+        "compiles) ..."
+    )
     problem = problem.with_spec(sat="hard")
     points = []
-    for st in grid:
+    for i, st in enumerate(grid):
         runs = {name: _evaluate(st, problem, g, batch) for name, g in gains.items()}
         row = {
             "stress": dataclasses.asdict(st),
@@ -196,6 +206,8 @@ def run(
                 if n != reference
             }
         points.append(row)
+        bar.bar(i + 1, f"point {st.name}")
+    bar.close()
     out = {
         "grid": [dataclasses.asdict(s) for s in grid],
         "points": points,
@@ -206,6 +218,7 @@ def run(
     if margin_for is not None and margin_for in gains:
         none = next((p for p in points if p["stress"] == dataclasses.asdict(Stress("none"))), None)
         base = None if none is None else none["summary"][margin_for]["avg_path_err_mm"]["mean"]
+        bar.phase(f"delay margin of {margin_for!r} (bisection on the input delay) ...")
         out["delay_margin"] = {
             margin_for: delay_margin(problem, gains[margin_for], batch, base=base)
         }
