@@ -97,7 +97,7 @@ def test_heartbeat_fills_the_silence_of_a_log(monkeypatch):
     sys.stderr = H._Tracked(err, hb)
     H._active = hb
     try:
-        P.Progress(0, "tune", stream=sys.stderr).phase("compiling the test program ...")
+        P.Progress(0, "tune", stream=sys.stderr).phase("compiling the test program (32) ...")
         clock.t += H.EVERY_S - 0.1
         assert not hb.beat()
         clock.t += 0.2
@@ -118,5 +118,8 @@ def test_heartbeat_context_restores_the_streams_and_stops():
     out, err = sys.stdout, sys.stderr
     with H.Heartbeat("wmr x") as hb:
         assert isinstance(sys.stderr, H._Tracked) and H._active is hb
+    assert 0.0 <= H.process_age() < 3600.0  # this process, started minutes ago
+    aged = H.Heartbeat("wmr y", clock=lambda: 100.0, age=H.EVERY_S)
+    assert aged.beat()  # the silence before the heartbeat began counts
     assert (sys.stdout, sys.stderr) == (out, err) and H._active is None
     assert not hb._thread.is_alive()

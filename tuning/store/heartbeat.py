@@ -71,7 +71,8 @@ class Heartbeat:
         self.last = self.clock()
 
     def phase(self, text: str) -> None:
-        self.text = text.rstrip(" .")
+        """Name the phase (a parenthesis and trailing dots dropped: one short line)."""
+        self.text = text.split(" (")[0].rstrip(" .")
 
     def beat(self) -> bool:
         """Write the heartbeat line if the output has been silent for ``every``."""
