@@ -367,7 +367,9 @@ CLI_TABLE = {
             ("{robot_neg}", ("{robot_neg}", "m must be positive")),
         ],
         # with the base's --format yaml: refused before the file is read
-        "--robot": [("{missing_toml}", "--robot applies to --format mjcf only")],
+        "--robot": [
+            ("{missing_toml}", "--robot applies to --format mjcf, ros2_control and path only")
+        ],
         "--node": ["1bad", "a//b", "a b"],
         "--header": ['a".h', "x.c", "../x.h"],
         "--torque-max": POS_FLOAT,
@@ -379,7 +381,16 @@ CLI_TABLE = {
         + [("0.2", "contradicts")],
         "--vectors": POS_INT,
         "--out": [("{dir}", "{dir}"), ("{unwritable}", UNWRITABLE)],
+        "--ros-distro": CHOICE,
+        "--wheels": [
+            (["--format", "ros2_control", f"--wheels={v}"], "--wheels") for v in ("a", "a,")
+        ],
+        "--path": [(["--format", "path", "--path=bogus"], "bogus")],
+        "--smooth": POS_FLOAT,
+        "--t-final": T_FINAL,
     },
+    # its subcommands (import urdf, import path) are tested in tests/test_import_*.py
+    "import": {},
     "stress": {
         **MODEL(),
         "--baseline": [
@@ -425,7 +436,8 @@ NO_VALUE = {
     "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--quiet", "--json"},
     "check-tdc": {"--force", "--json"},
     "export": set(),
-    "stress": {"--force", "--json"},
+    "stress": {"--force", "--json", "--no-progress", "--quiet"},
+    "import": set(),
 }
 
 # a cheap, valid command line per subcommand; each case appends its bad argument(s)

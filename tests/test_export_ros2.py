@@ -234,3 +234,20 @@ def test_reference_as_csv_and_as_bags(tmp_path, capsys, gains_file):
         assert (last.position.x, last.position.y) == pytest.approx((a[-1, 1], a[-1, 2]), abs=1e-8)
         yaw = 2 * math.atan2(last.orientation.z, last.orientation.w)
         assert yaw == pytest.approx(a[-1, 3], abs=1e-7)
+
+
+def test_wheel_names_come_from_a_urdf_robot(tmp_path, capsys, gains_file):
+    pytest.importorskip("yourdfpy")
+    from wmr_jax.io import urdf
+
+    data = os.path.join(HERE, "data")
+    robot = tmp_path / "robot.urdf"
+    packages = {"tb3_like_description": os.path.join(data, "tb3_like_description")}
+    robot.write_text(urdf.expand(os.path.join(data, "tb3_like.urdf.xacro"), packages=packages))
+    argv = ["export", "--gains", gains_file, "--format", "ros2_control", "--robot", str(robot)]
+    rc, out, err = run_cli(argv, capsys)
+    assert rc == 0, err
+    params = check_schema(yaml.safe_load(out), "humble")
+    assert params["left_wheel_names"] == ["wheel_left_joint"]
+    assert params["right_wheel_names"] == ["wheel_right_joint"]
+    assert params["wheel_separation"] == 0.16 and params["wheel_radius"] == 0.033

@@ -142,7 +142,8 @@ def _mjcf(args) -> str:
     mine = load_robot(args.robot) if args.robot else None
     robot = None if mine is None else mine.params
     robot, tmax = robot_and_limit(args.gains, robot=robot, torque_max=args.torque_max)
-    caster = CASTER_X if mine is None or mine.caster_x is None else mine.caster_x
+    pts = () if mine is None else mine.casters  # the MJCF has one caster: at their mean x
+    caster = CASTER_X if not pts else sum(p[0] for p in pts) / len(pts)
     return to_mjcf(robot, torque_max=tmax, caster_x=float(caster))
 
 
