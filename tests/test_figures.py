@@ -74,3 +74,27 @@ def test_records_hold_the_robot_as_written_not_float32_digits():
     assert "0.10000000149" not in text and "0.41400000" not in text
     g = report.gains_dict(W.gains()._replace(w=np.asarray([1.0, 1.0, 0.01, 0.01, 0.01])))
     assert g["w"][2] == 0.01, g
+
+
+def test_torque_panel_is_scaled_to_the_data_with_the_limit_in_the_legend():
+    """A 25 N m limit over torques of about 1 N m: the axis spans the torques (10 % margin),
+    not the limit; the limit lines are still drawn and named with their value."""
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 2.0, 21)
+    tau = np.stack([np.sin(t[:-1]), 0.5 * np.cos(t[:-1])], 1)
+    q = np.zeros((21, 5))
+    q[:, 0] = t
+    metrics = {"avg_path_err_mm": 1.0, "max_path_err_mm": 2.0, "torque_tv": 3.0}
+    res = SimpleNamespace(q=q, t=t, tau=tau, ref=SimpleNamespace(q=q), metrics=metrics)
+    fig = plot_compare({"run": res}, tau_max=25.0)
+    tau_ax = fig.axes[2]
+    lo, hi = tau_ax.get_ylim()
+    span = tau.max() - tau.min()
+    assert lo == pytest.approx(tau.min() - 0.1 * span) and hi == pytest.approx(
+        tau.max() + 0.1 * span
+    )
+    ys = {ln.get_ydata()[0] for ln in tau_ax.get_lines() if len(set(ln.get_ydata())) == 1}
+    assert {-25.0, 25.0} <= ys
+    texts = [x.get_text() for x in tau_ax.get_legend().get_texts()]
+    assert "torque limit +-25 N m" in texts

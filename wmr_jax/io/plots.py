@@ -14,6 +14,16 @@ import numpy as np
 COORDS = ("x_c", "y_c", "phi", "theta_r", "theta_l")
 
 
+def scale_to_data(ax, values, margin: float = 0.1) -> None:
+    """The y axis scaled to ``values`` (a sequence of arrays) with ``margin`` of their range
+    on each side, not to the limit lines drawn on it: a limit far outside the data no longer
+    flattens the traces (it stays in the legend, with its value)."""
+    lo = min(float(np.min(v)) for v in values)
+    hi = max(float(np.max(v)) for v in values)
+    pad = margin * max(hi - lo, 1e-3 * max(abs(lo), abs(hi)), 1e-9)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
 def sliding_variables(res, gains) -> np.ndarray:
     """s = ed + Lambda e of (20) along an unbatched run, (N+1, 5), heading error wrapped."""
     q, qr = np.asarray(res.q), np.asarray(res.ref.q)
@@ -62,8 +72,11 @@ def plot_run(res, title: str = "", *, tau_max=None, gains=None):
                         color="r",
                         ls=ls,
                         lw=1,
-                        label=f"limit ({'right' if k == 0 else 'left'})" if sign > 0 else None,
+                        label=f"limit ({'right' if k == 0 else 'left'}) +-{lim[k]:g} N m"
+                        if sign > 0
+                        else None,
                     )
+    scale_to_data(ax[2], [tau])
     ax[2].set_xlabel("time [s]")
     ax[2].set_ylabel("wheel torque [N m]")
     ax[2].legend()
@@ -129,8 +142,9 @@ def plot_compare(runs: dict, title: str = "", *, tau_max=None):
                     color="r",
                     ls=":",
                     lw=1,
-                    label="torque limit" if sign > 0 else None,
+                    label=f"torque limit +-{lim.max():g} N m" if sign > 0 else None,
                 )
+    scale_to_data(ax[2], [np.asarray(r.tau) for r in runs.values()])
     ax[0].set(xlabel="x [m]", ylabel="y [m]", title="tracked path")
     ax[0].set_aspect("equal", adjustable="datalim")
     ax[1].set(xlabel="time [s]", ylabel="path error [mm]", title="path error")
