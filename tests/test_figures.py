@@ -98,3 +98,48 @@ def test_torque_panel_is_scaled_to_the_data_with_the_limit_in_the_legend():
     assert {-25.0, 25.0} <= ys
     texts = [x.get_text() for x in tau_ax.get_legend().get_texts()]
     assert "torque limit +-25 N m" in texts
+
+
+def _stress_report(factors: dict, diverged: dict):
+    import dataclasses
+
+    from tuning.studies.stress import DEFAULT_GRID
+
+    def summary(div):
+        m = {"mean": 1.0}
+        return {"avg_path_err_mm": m, "torque_tv": m, "diverged": div}
+
+    points = [
+        {
+            "stress": dataclasses.asdict(s),
+            "summary": {"default": summary(0), "tuned": summary(diverged.get(s.name, 0))},
+            "improvement": {"tuned": {"factor": factors.get(s.name, 3.0)}},
+            "tv_ratio": {"tuned": 1.0},
+        }
+        for s in DEFAULT_GRID
+    ]
+    return {"points": points, "reference": "default", "n_scenarios": 4}
+
+
+def test_stress_figure_maps_the_factor_over_delay_and_lag_with_flags(tmp_path):
+    """The heat map's cells are the grid's actuator points (delay x lag); a point where the
+    tuned gains are no better (factor < 1) or diverge is flagged in the map and the bars."""
+    from tuning.studies import stress_plot
+
+    rep = _stress_report({"delay 50 ms": 0.7, "lag 20 ms": 2.0}, {"lag 50 ms": 2})
+    delays, lags, fac, flags = stress_plot.actuator_grid(rep, "tuned")
+    assert delays == [0.0, 0.01, 0.02, 0.05] and lags == [0.0, 0.01, 0.02, 0.05]
+    assert fac[0, 3] == 0.7 and flags[0, 3] == "worse"  # delay 50 ms, no lag
+    assert fac[2, 0] == 2.0 and flags[2, 0] == ""  # lag 20 ms
+    assert flags[3, 0] == "2 div" and fac[2, 2] == 3.0  # lag 50 ms; delay 20 + lag 20
+    assert np.isnan(fac[1, 1])  # delay 10 ms with lag 10 ms is not in the grid
+    fig = stress_plot.plot(rep)
+    heat = fig.subfigs[0].axes[0]
+    cells = {t.get_text() for t in heat.texts}
+    assert {"0.7x\nworse", "2x", "3x\n2 div", "not in grid"} <= cells
+    assert heat.get_xlabel() == "input delay [ms]" and heat.get_ylabel() == "torque lag [ms]"
+    bars = fig.subfigs[0].axes[1]
+    assert {t.get_text() for t in bars.texts} == {"worse", "2 div"}
+    assert bars.get_legend() is not None
+    fig.savefig(tmp_path / "stress.png")
+    assert (tmp_path / "stress.png").stat().st_size > 5000

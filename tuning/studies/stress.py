@@ -25,6 +25,8 @@ from wmr_jax.io import read_toml
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
 from wmr_jax.simulation.summary import improvement, summarize
 
+from .stress_plot import plot  # noqa: F401,E402  (the report's figure: stress.png)
+
 KEYS = SUMMARY_KEYS  # what each stress point reports
 
 
@@ -282,38 +284,3 @@ def table(report: dict, names=None) -> str:
             f"{1000 * m['delay_margin_s']:.1f} ms (error < {m['ratio']:g} x unstressed)"
         )
     return "\n".join(lines)
-
-
-def plot(report: dict, names=None):
-    """Figure: mean avg path error and torque TV per stress point, per set of gains."""
-    from matplotlib.figure import Figure
-
-    names = names or list(report["points"][0]["summary"])
-    labels = [p["stress"]["name"] for p in report["points"]]
-    x = np.arange(len(labels))
-    fig = Figure(figsize=(12, 7), layout="tight")
-    axs = fig.subplots(2, 1, sharex=True)
-    w = 0.8 / max(len(names), 1)
-    for j, n in enumerate(names):
-        for ax, key in zip(axs, ("avg_path_err_mm", "torque_tv"), strict=False):
-            v = [p["summary"][n][key]["mean"] for p in report["points"]]
-            v = np.array([np.nan if a is None else a for a in v], float)
-            ax.bar(x + (j - (len(names) - 1) / 2) * w, v, w, label=n)
-            div = [p["summary"][n]["diverged"] for p in report["points"]]
-            for xi, d in zip(x, div, strict=False):
-                if d:
-                    ax.annotate(
-                        f"{d} div",
-                        (xi + (j - (len(names) - 1) / 2) * w, 0),
-                        color="red",
-                        fontsize=7,
-                        rotation=90,
-                    )
-    axs[0].set(ylabel="mean avg path error [mm]", yscale="log")
-    axs[1].set(ylabel="mean torque TV [N m]", yscale="log")
-    axs[1].set_xticks(x, labels, rotation=30, ha="right")
-    for ax in axs:
-        ax.grid(True, which="both", axis="y", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"stress report: {report['n_scenarios']} scenarios, hard saturation")
-    return fig
