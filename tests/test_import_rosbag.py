@@ -192,3 +192,12 @@ def test_tune_accepts_the_imported_path(tmp_path, capsys, robot_urdf):
     argv += ["--heldout", "2", "--steps", "2", "--no-stress", "--no-plots", "--no-progress"]
     rc, _, err = run_cli(argv + ["--out", str(tmp_path / "tuned")], capsys)
     assert rc == 0, err
+
+
+def test_missing_extra_is_one_line_naming_it(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "rosbags", None)
+    monkeypatch.setitem(sys.modules, "rosbags.highlevel", None)
+    err = one_line_error(capsys, ["import", "path", str(tmp_path / "none.bag")])
+    assert 'pip install "wmr-jax[ros]"' in err
