@@ -52,35 +52,18 @@ def _end_slope(t, y):
 
 
 def spline_coefficients(t, y):
-    """Clamped cubic spline through (t_i, y_i): per-interval (c0, c1, c2, c3), (n-1, 4)."""
+    """Clamped cubic spline through (t_i, y_i): per-interval (c0, c1, c2, c3), (n-1, 4),
+    the value c0 + c1 u + c2 u^2 + c3 u^3 at u = t - t_i. The end slopes are those of the
+    interpolating polynomial through the first (last) five points; the interior slopes
+    (C^2 at the knots) are scipy's ``CubicSpline`` with those first-derivative ends."""
+    from scipy.interpolate import CubicSpline
+
     t, y = np.asarray(t, float), np.asarray(y, float)
-    n = t.size
-    k = min(5, n)
+    k = min(5, t.size)
     s0 = _end_slope(t[:k], y[:k])
     s1 = -_end_slope(-t[::-1][:k], y[::-1][:k])
-    h = np.diff(t)
-    dl = np.diff(y) / h
-    m = np.empty(n)
-    m[0], m[-1] = s0, s1
-    if n > 2:  # tridiagonal system for the interior slopes (C^2 at the knots), Thomas
-        a = h[1:]  # sub-diagonal coefficient of m_{i-1}
-        b = 2.0 * (h[:-1] + h[1:])
-        c = h[:-1].copy()  # super-diagonal coefficient of m_{i+1}
-        rhs = 3.0 * (h[1:] * dl[:-1] + h[:-1] * dl[1:])
-        rhs[0] -= a[0] * s0
-        rhs[-1] -= c[-1] * s1
-        for i in range(1, n - 2):
-            w = a[i] / b[i - 1]
-            b[i] -= w * c[i - 1]
-            rhs[i] -= w * rhs[i - 1]
-        x = np.empty(n - 2)
-        x[-1] = rhs[-1] / b[-1]
-        for i in range(n - 4, -1, -1):
-            x[i] = (rhs[i] - c[i] * x[i + 1]) / b[i]
-        m[1:-1] = x
-    c2 = (3.0 * dl - 2.0 * m[:-1] - m[1:]) / h
-    c3 = (m[:-1] + m[1:] - 2.0 * dl) / h**2
-    return np.stack([y[:-1], m[:-1], c2, c3], axis=1)
+    spline = CubicSpline(t, y, bc_type=((1, s0), (1, s1)))
+    return np.ascontiguousarray(spline.c[::-1].T)
 
 
 def _eval(xp, knots, coef, t):
