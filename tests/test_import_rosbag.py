@@ -77,9 +77,17 @@ def _odometry(ts, t, x, y, yaw, seq=None):
     )
 
 
-def write_bag(path, kind: str, noise=0.0, extra_topic=False):
-    """A bag of /odom: kind 'db3', 'mcap' (ROS 2 folders) or 'bag' (ROS 1)."""
-    mtype = "nav_msgs/msg/Odometry"
+def _pose_stamped(ts, t, x, y, yaw, seq=None):
+    """The pose of an Odometry message as a PoseStamped (its frame is not in the message)."""
+    odo = _odometry(ts, t, x, y, yaw, seq)
+    return ts.types["geometry_msgs/msg/PoseStamped"](header=odo.header, pose=odo.pose.pose)
+
+
+def write_bag(path, kind: str, noise=0.0, extra_topic=False, pose=False):
+    """A bag of /odom (``pose``: PoseStamped on /pose): kind 'db3', 'mcap' (ROS 2 folders)
+    or 'bag' (ROS 1)."""
+    mtype = "geometry_msgs/msg/PoseStamped" if pose else "nav_msgs/msg/Odometry"
+    make = _pose_stamped if pose else _odometry
     t, x, y, yaw = _truth(noise)
     if kind == "bag":
         from rosbags.rosbag1 import Writer
@@ -93,13 +101,13 @@ def write_bag(path, kind: str, noise=0.0, extra_topic=False):
         plug = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
         w = Writer(path, version=8, storage_plugin=plug)
     with w:
-        conn = w.add_connection("/odom", mtype, typestore=ts)
+        conn = w.add_connection("/pose" if pose else "/odom", mtype, typestore=ts)
         if extra_topic:
             other = w.add_connection("/chatter", "std_msgs/msg/String", typestore=ts)
             msg = ts.types["std_msgs/msg/String"](data="hi")
             w.write(other, int(T0 * 1e9), getattr(ts, ser)(msg, "std_msgs/msg/String"))
         for k in range(t.size):
-            msg = _odometry(ts, t[k], x[k], y[k], yaw[k], seq=k if kind == "bag" else None)
+            msg = make(ts, t[k], x[k], y[k], yaw[k], seq=k if kind == "bag" else None)
             w.write(conn, int((T0 + t[k]) * 1e9), getattr(ts, ser)(msg, mtype))
     return str(path)
 
@@ -180,6 +188,24 @@ def test_frame_offset_places_the_logged_frame(tmp_path, capsys):
     t, x, y, yaw = _read(out)
     tx, ty = tracked(yaw, 0.10 - 0.03)
     assert np.max(np.hypot(x - tx, y - ty)) < 1e-6
+
+
+def test_pose_stamped_of_a_named_frame(tmp_path, capsys, robot_urdf):
+    """PoseStamped carries no child frame: --frame names it (here a caster link 81 mm
+    behind and 50 mm left of the axle midpoint), and the tracked point is placed from it."""
+    bag = write_bag(tmp_path / "run", "mcap", pose=True)
+    out = tmp_path / "p.csv"
+    argv = ["import", "path", bag, "--topic", "/pose", "--robot", robot_urdf]
+    argv += ["--frame", "caster_left_link", "--smooth", "none", "--out", str(out)]
+    rc, _, err = run_cli(argv, capsys)
+    assert rc == 0, err
+    t, x, y, yaw = _read(out)
+    # the logged poses are of the axle midpoint's path, taken as the caster's: the tracked
+    # point is then d + 0.081 ahead and 0.05 right of the logged position
+    c, s = np.cos(yaw), np.sin(yaw)
+    bx, by = tracked(yaw, 0.0)
+    ex, ey = bx + c * (D + 0.081) + s * 0.05, by + s * (D + 0.081) - c * 0.05
+    assert np.max(np.hypot(x - ex, y - ey)) < 1e-6
 
 
 @pytest.mark.slow
