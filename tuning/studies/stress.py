@@ -25,6 +25,8 @@ from wmr_jax.io import read_toml
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
 from wmr_jax.simulation.summary import improvement, summarize
 
+from .stress_plot import plot  # noqa: F401,E402  (the report's figure: stress.png)
+
 KEYS = SUMMARY_KEYS  # what each stress point reports
 
 
@@ -170,14 +172,24 @@ def run(
     *,
     reference: str = "default",
     margin_for: str | None = "tuned",
+    progress: bool = False,
 ) -> dict:
     """Evaluate every named set of ``gains`` (e.g. {'default': g0, 'tuned': g1}) at every
     point of ``grid``; per point, each set's summary and the improvement of each set over
     ``reference`` (on the scenarios both finished). With ``margin_for``, that set's delay
-    margin."""
+    margin. ``progress``: a bar over the points on stderr (``store.progress``).
+
+    Over 60 lines: the report's assembly, point by point, then the margin."""
+    from tuning.store.progress import Progress
+
+    bar = Progress(len(grid), "stress", progress)
+    bar.phase(
+        f"{len(grid)} points x {len(gains)} gains on {batch.n} scenarios (the first point "
+        "compiles) ..."
+    )
     problem = problem.with_spec(sat="hard")
     points = []
-    for st in grid:
+    for i, st in enumerate(grid):
         runs = {name: _evaluate(st, problem, g, batch) for name, g in gains.items()}
         row = {
             "stress": dataclasses.asdict(st),
@@ -196,6 +208,8 @@ def run(
                 if n != reference
             }
         points.append(row)
+        bar.bar(i + 1, f"point {st.name}")
+    bar.close()
     out = {
         "grid": [dataclasses.asdict(s) for s in grid],
         "points": points,
@@ -206,6 +220,7 @@ def run(
     if margin_for is not None and margin_for in gains:
         none = next((p for p in points if p["stress"] == dataclasses.asdict(Stress("none"))), None)
         base = None if none is None else none["summary"][margin_for]["avg_path_err_mm"]["mean"]
+        bar.phase(f"delay margin of {margin_for!r} (bisection on the input delay) ...")
         out["delay_margin"] = {
             margin_for: delay_margin(problem, gains[margin_for], batch, base=base)
         }
@@ -269,38 +284,3 @@ def table(report: dict, names=None) -> str:
             f"{1000 * m['delay_margin_s']:.1f} ms (error < {m['ratio']:g} x unstressed)"
         )
     return "\n".join(lines)
-
-
-def plot(report: dict, names=None):
-    """Figure: mean avg path error and torque TV per stress point, per set of gains."""
-    from matplotlib.figure import Figure
-
-    names = names or list(report["points"][0]["summary"])
-    labels = [p["stress"]["name"] for p in report["points"]]
-    x = np.arange(len(labels))
-    fig = Figure(figsize=(12, 7), layout="tight")
-    axs = fig.subplots(2, 1, sharex=True)
-    w = 0.8 / max(len(names), 1)
-    for j, n in enumerate(names):
-        for ax, key in zip(axs, ("avg_path_err_mm", "torque_tv"), strict=False):
-            v = [p["summary"][n][key]["mean"] for p in report["points"]]
-            v = np.array([np.nan if a is None else a for a in v], float)
-            ax.bar(x + (j - (len(names) - 1) / 2) * w, v, w, label=n)
-            div = [p["summary"][n]["diverged"] for p in report["points"]]
-            for xi, d in zip(x, div, strict=False):
-                if d:
-                    ax.annotate(
-                        f"{d} div",
-                        (xi + (j - (len(names) - 1) / 2) * w, 0),
-                        color="red",
-                        fontsize=7,
-                        rotation=90,
-                    )
-    axs[0].set(ylabel="mean avg path error [mm]", yscale="log")
-    axs[1].set(ylabel="mean torque TV [N m]", yscale="log")
-    axs[1].set_xticks(x, labels, rotation=30, ha="right")
-    for ax in axs:
-        ax.grid(True, which="both", axis="y", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"stress report: {report['n_scenarios']} scenarios, hard saturation")
-    return fig
