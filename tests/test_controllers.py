@@ -375,3 +375,30 @@ def test_plot_run_uses_the_object_api_and_draws_torques_with_limits(tmp_path):
     )
     fig.savefig(tmp_path / "run.svg")
     assert (tmp_path / "run.svg").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_wmr_tune_controller_pid_writes_a_run_and_simulates_it(tmp_path, capsys):
+    """The PID through the whole main job: tuned by name, its gains.json states the
+    controller and its gains with their declared units, the figures are drawn (no sliding
+    panel), and ``wmr simulate --gains`` runs it back with the tuned gains."""
+    import json
+
+    from helpers import run_cli
+
+    out = tmp_path / "pid"
+    rc, text, err = run_cli(
+        ["tune", "--controller", "pid", "--out", str(out), "--t-final", "3", "--steps", "3",
+         "--scenarios", "4", "--heldout", "4", "--no-stress", "--no-progress"],
+        capsys,
+    )  # fmt: skip
+    assert rc == 0, err
+    assert text.startswith("pid on circle")
+    g = json.loads((out / "gains.json").read_text())
+    assert g["controller"] == "pid" and set(C.PIDGains._fields) <= set(g)
+    assert g["units"]["kp"][0] == "1/s^2" and "lam" not in g
+    assert any(p.suffix == ".png" for p in out.iterdir())
+    rc, text, err = run_cli(
+        ["simulate", "--gains", str(out / "gains.json"), "--t-final", "3"], capsys
+    )
+    assert rc == 0, err

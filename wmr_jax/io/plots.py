@@ -36,13 +36,16 @@ def sliding_variables(res, gains) -> np.ndarray:
 def plot_run(res, title: str = "", *, tau_max=None, gains=None):
     """An unbatched ``SimResult`` (saved trajectory): the tracked path against the
     reference, the x / y / path errors, the wheel torques against time (with the limit
-    lines when ``tau_max`` (2,) or a scalar is finite) and, with ``gains``, the sliding
-    variables s / eps of (20) (|s / eps| <= 1 is the boundary layer). Returns a Figure."""
+    lines when ``tau_max`` (2,) or a scalar is finite) and, with sliding-mode ``gains``
+    (lam and eps: SMC, SMC-TD, TDC), the sliding variables s / eps of (20) (|s / eps| <= 1
+    is the boundary layer; other controllers' gains draw no such panel). Returns a Figure."""
     from matplotlib.figure import Figure
 
     if res.q is None or np.ndim(res.q) != 2:
         raise ValueError("plot_run needs one unbatched run with its trajectory (save=True)")
     q, qr, t = np.asarray(res.q), np.asarray(res.ref.q), np.asarray(res.t)
+    if not (hasattr(gains, "lam") and hasattr(gains, "eps")):
+        gains = None  # no sliding surface to draw
     npanel = 4 if gains is not None else 3
     fig = Figure(figsize=(5.0 * npanel, 4.5))
     ax = fig.subplots(1, npanel)
