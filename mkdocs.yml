@@ -39,6 +39,7 @@ nav:
   - Home: index.md
   - Guide:
       - Your robot and path: your_robot.md
+      - URDF, ROS bags, ros2_control: import.md
       - Tuning: tuning.md
       - Robustness: robustness.md
       - Monte Carlo: montecarlo.md

@@ -131,7 +131,10 @@ def _parser_or_exit():
 HEARTBEAT = ("tune", "stress", "montecarlo", "reproduce", "check-tdc")
 
 
-def _heartbeat(args):
+def _heartbeat(args, own_command_line: bool):
+    """The heartbeat of a long command; the silence before ``main`` counts (the process's
+    age) only when this is the process's own command line, not a call of ``main(argv)``
+    from a longer-running program (an API user, the tests)."""
     import contextlib
 
     from tuning.store.heartbeat import Heartbeat, process_age
@@ -140,14 +143,14 @@ def _heartbeat(args):
     tty = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     if args.command not in HEARTBEAT or quiet or tty:
         return contextlib.nullcontext()
-    return Heartbeat(f"wmr {args.command}", age=process_age())
+    return Heartbeat(f"wmr {args.command}", age=process_age() if own_command_line else 0.0)
 
 
 def main(argv=None) -> int:
     parser = _parser_or_exit()
     args = parser.parse_args(argv)
     args._argv = sys.argv[1:] if argv is None else list(argv)  # re-run by cli/distributed.py
-    with _heartbeat(args):
+    with _heartbeat(args, own_command_line=argv is None):
         return _run(args)
 
 

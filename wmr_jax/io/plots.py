@@ -44,8 +44,7 @@ def plot_run(res, title: str = "", *, tau_max=None, gains=None):
     if res.q is None or np.ndim(res.q) != 2:
         raise ValueError("plot_run needs one unbatched run with its trajectory (save=True)")
     q, qr, t = np.asarray(res.q), np.asarray(res.ref.q), np.asarray(res.t)
-    if not (hasattr(gains, "lam") and hasattr(gains, "eps")):
-        gains = None  # no sliding surface to draw
+    gains = gains if hasattr(gains, "lam") and hasattr(gains, "eps") else None  # s of (20)
     npanel = 4 if gains is not None else 3
     fig = Figure(figsize=(5.0 * npanel, 4.5))
     ax = fig.subplots(1, npanel)
