@@ -30,8 +30,10 @@ os.makedirs(work, exist_ok=True)""",
 A `[robot]` table in physical quantities (SI units): mass, centre of mass, inertia about
 the centre of mass, wheel and reflected rotor inertia, wheel radius, track width, the
 tracked point's offset ahead of the axle and the caster position (the centre of mass must
-lie inside the support triangle). `RobotParams.from_toml` converts it exactly to the
-model's parameters (m, K, I, I_w, d, b, r) and names the key of anything invalid.""",
+lie inside the support polygon). `W.load_robot` reads the whole file (a `Robot`: the
+rigid body, `[limits]`, `[uncertainty]`, the casters); its `params` are the model's
+parameters (m, K, I, I_w, d, b, r), converted exactly, and any invalid key is named with
+its units.""",
     """robot_toml = os.path.join(work, "robot.toml")
 with open(robot_toml, "w") as f:
     f.write('''[robot]
@@ -47,7 +49,7 @@ track_width = 0.35
 point_offset = 0.10
 caster_x = -0.30
 ''')
-robot = W.RobotParams.from_toml(robot_toml)
+robot = W.load_robot(robot_toml).params
 robot.to_dict()""",
     """md:## The path
 

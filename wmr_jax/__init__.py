@@ -1,7 +1,9 @@
 """wmr-jax: a differentiable simulator of a nonholonomic wheeled mobile robot with the
 SMC and SMC-TD controllers of Roy et al., for gradient-based gain tuning.
 
-Pipeline: ``RobotParams``, ``Path``/``Reference``, ``Scenario`` and ``Gains`` are pytrees;
+A robot file is read by ``load_robot`` (a ``Robot``: the rigid body ``RobotParams``, its
+``Limits``, ``[uncertainty]`` and supports). Pipeline: ``RobotParams``,
+``Path``/``Reference``, ``Scenario`` and ``Gains`` are pytrees;
 ``Problem`` fixes what is simulated; ``closed_loop(problem, plant, gains, scenario)`` is
 the one closed loop, ``simulate_batch`` its vmap, ``evaluate`` and ``simulate`` the host
 entry points. docs/architecture.md has the layers.
@@ -11,6 +13,8 @@ from wmr_jax.controllers import Controller, Gains, gains
 from wmr_jax.model.actuator import Actuator
 from wmr_jax.model.distributions import Distribution
 from wmr_jax.model.params import RobotParams
+from wmr_jax.model.robot import Limits, Robot
+from wmr_jax.model.robot import load as load_robot
 from wmr_jax.model.scenario import Batch, Scenario
 from wmr_jax.paths import Path, Reference, circle, figure8, lawnmower, planar
 from wmr_jax.simulation.loop import SimResult, closed_loop
@@ -26,6 +30,9 @@ __version__ = "0.1.0"
 __all__ = [
     "Actuator",
     "RobotParams",
+    "Robot",
+    "Limits",
+    "load_robot",
     "Gains",
     "gains",
     "Controller",

@@ -82,6 +82,23 @@ PHYSICAL_KEYS = {q.name: q.units for q in BODY if q.name not in TEXT_KEYS}
 MAX_ABS = Q.MAX_ABS
 
 
+def dropped_by_body(path, table: str) -> None:
+    """Warn when a robot file holds what the rigid body alone (``RobotParams``) leaves
+    out: its ``[limits]``, ``[uncertainty]`` or support keys (``wmr_jax.load_robot``)."""
+    import warnings
+
+    doc = read_toml(path, "robot file")
+    body = doc.get(table) if isinstance(doc.get(table), dict) else {}
+    extra = [f"[{k}]" for k in ("limits", "uncertainty") if k in doc and table == "robot"]
+    extra += [k for k in ("casters", "caster_x", "com_z", "mu", "wheel_joints") if k in body]
+    if extra:
+        warnings.warn(
+            f"{path}: RobotParams.from_toml reads the rigid body only, not its "
+            f"{', '.join(extra)}; wmr_jax.load_robot({str(path)!r}) reads the whole robot",
+            stacklevel=3,
+        )
+
+
 def read_toml_table(path, table: str) -> dict:
     """The table ``table`` of the TOML file ``path`` (errors name the file)."""
 

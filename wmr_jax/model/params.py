@@ -150,9 +150,13 @@ class RobotParams(_Fields):
 
     @classmethod
     def from_toml(cls, path, *, table: str = "robot") -> "RobotParams":
-        """Read the ``[table]`` (default ``[robot]``) of a TOML file (``from_dict`` format)."""
-        from wmr_jax.model._robot_file import read_toml_table
+        """The rigid body of the ``[table]`` (default ``[robot]``) of a TOML file
+        (``from_dict`` format). A robot file's ``[limits]`` and ``[uncertainty]`` and its
+        support keys are not part of RobotParams: ``wmr_jax.load_robot`` reads the whole
+        file (a ``Robot``); a file that has them warns, naming what this leaves out."""
+        from wmr_jax.model._robot_file import dropped_by_body, read_toml_table
 
+        dropped_by_body(path, table)
         return cls.from_dict(read_toml_table(path, table), where=f"{path}: [{table}]")
 
     def to_dict(self) -> dict:

@@ -189,10 +189,10 @@ def _check_uncertainty(table, where: str) -> None:
 def load(path, table: str = "robot") -> Robot:
     """A robot file: its ``[table]`` (default ``[robot]``), and ``[limits]`` and
     ``[uncertainty]`` when present. Errors are ValueErrors naming the file and the key."""
-    params = RobotParams.from_toml(path, table=table)
     doc = read_toml(path, "robot file")
     rt = read_toml_table(path, table)
     where = str(path)
+    params = RobotParams.from_dict(rt, where=f"{where}: [{table}]")
     lim = Limits()
     if "limits" in doc:
         lim = Limits.from_dict(doc["limits"], f"{where}: [limits]")
