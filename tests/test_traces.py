@@ -2,7 +2,9 @@
 jax.jit results bit for bit, is not traced again by a fresh process (a new wrapper with
 the in-process table empty), keys on what changes the program, and survives a bad file."""
 
+import dataclasses
 import os
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -10,6 +12,7 @@ import numpy as np
 import pytest
 
 import wmr_jax
+from wmr_jax import controllers as C
 from wmr_jax.xla import traces
 
 TRACED = []
@@ -112,3 +115,24 @@ def test_a_stored_tree_of_another_version_of_a_type_is_refused():
     plain = ["wmr_jax.simulation.spec:Spec", None, ["*"] * len(wmr_jax.Spec._fields)]
     with pytest.raises(ValueError, match="does not fit"):  # Spec is static now
         traces.data_to_tree(plain)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Clipped(C.SMCTD):
+    """A user's controller with a configuration field of its own (module level: a stored
+    tree names its type, looked up, never imported)."""
+
+    name: ClassVar[str] = "clipped"
+    limit: float = 3.0
+
+
+def test_a_controller_configuration_round_trips_as_data():
+    """A controller object in a static node is stored as its trace_data (every field, the
+    saturation and allocation by name) and rebuilt as an equal object, a subclass's own
+    configuration fields included."""
+    import json
+
+    for ctrl in (C.get("pid", sat="hard", alloc="literal"), _Clipped(sat="hard", limit=2.5)):
+        data = traces._aux_to_data(ctrl)
+        back = traces._data_to_aux(json.loads(json.dumps(data)))
+        assert back == ctrl and type(back) is type(ctrl)

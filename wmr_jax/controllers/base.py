@@ -176,8 +176,15 @@ class Controller:
 
     def trace_data(self) -> dict:
         """The configuration as JSON data (stored traces: ``type(self)(**trace_data())``
-        is an equal object): the saturation's and allocation's names."""
-        return {"sat": self.sat.name, "alloc": self.alloc.name}
+        is an equal object): every field, the saturation and allocation by name (a
+        subclass's own fields must be JSON values)."""
+        from wmr_jax.controllers.allocation import Allocation
+
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v.name if isinstance(v, (Saturation, Allocation)) else v
+        return out
 
     def init(self, nominal, td: float, obs0: Obs):
         """The controller state at t_0 from the first measurement."""
