@@ -15,13 +15,14 @@ import pytest
 from helpers import one_line_error
 
 import wmr_jax
-from wmr_jax.io.export_mjcf import to_mjcf
 from wmr_jax.model.scenario import nominal
 
 mujoco = pytest.importorskip("mujoco")
 
 from tuning.studies import mujoco_check as MC  # noqa: E402
 from tuning.studies.mujoco_plant import Plant  # noqa: E402
+from wmr_jax.io import export_mjcf  # noqa: E402
+from wmr_jax.io.export_mjcf import to_mjcf  # noqa: E402
 
 P = wmr_jax.RobotParams.drishti()
 TD = 0.1
@@ -44,44 +45,105 @@ def _mass_properties(m):
 
 @pytest.mark.parametrize("robot", ["drishti", "lateral"])
 def test_the_mjcf_is_the_robot(robot):
+    """MuJoCo's own kinematics of the export give back RobotParams (as its decimals:
+    ``to_dict``), and the XML text reads back to the very model the spec compiles."""
     p = P if robot == "drishti" else P._replace(K_y=0.4, K=3.0, I=2.9)
+    v = p.to_dict()
     m = mujoco.MjModel.from_xml_string(to_mjcf(p, torque_max=7.5))
     total, g, d, q = _mass_properties(m)
-    assert total == pytest.approx(float(p.m), rel=1e-12)
-    assert mujoco.mj_getTotalmass(m) == pytest.approx(float(p.m), rel=1e-12)
-    assert g[0] == pytest.approx(float(p.d) - float(p.K) / float(p.m), abs=1e-12)
-    assert g[1] == pytest.approx(-float(p.K_y) / float(p.m), abs=1e-12)
-    p_pt = q[:2] + np.array([float(p.d), 0.0])
+    assert total == pytest.approx(v["m"], rel=1e-12)
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(v["m"], rel=1e-12)
+    assert g[0] == pytest.approx(v["d"] - v["K"] / v["m"], abs=1e-12)
+    assert g[1] == pytest.approx(-v["K_y"] / v["m"], abs=1e-12)
+    p_pt = q[:2] + np.array([v["d"], 0.0])
     izz = sum(
         (d.ximat[i].reshape(3, 3) @ np.diag(m.body_inertia[i]) @ d.ximat[i].reshape(3, 3).T)[2, 2]
         + m.body_mass[i] * np.sum((d.xipos[i, :2] - p_pt) ** 2)
         for i in range(1, m.nbody)
     )
-    assert izz == pytest.approx(float(p.I), rel=1e-9)
+    assert izz == pytest.approx(v["I"], rel=1e-12)
     for side in ("right", "left"):
         spin = m.body_inertia[m.body(f"{side}_wheel").id][1]
-        spin += m.dof_armature[m.joint(side).dofadr[0]]
-        assert spin == pytest.approx(float(p.Iw), rel=1e-9)
-        assert m.geom(f"{side}_tyre").size[0] == pytest.approx(float(p.r), rel=1e-12)
+        spin += m.dof_armature[m.joint(f"{side}_wheel").dofadr[0]]
+        assert spin == pytest.approx(v["Iw"], rel=1e-12)
+        assert m.geom(f"{side}_tyre").size[0] == v["r"]
+        assert m.actuator(f"{side}_wheel").trnid[0] == m.joint(f"{side}_wheel").id
     wr, wl = d.xpos[m.body("right_wheel").id], d.xpos[m.body("left_wheel").id]
-    assert wl[1] - wr[1] == pytest.approx(float(p.b), rel=1e-12)
+    assert wl[1] - wr[1] == pytest.approx(v["b"], rel=1e-12)
     assert m.geom("caster").condim == 1  # frictionless
     np.testing.assert_array_equal(m.actuator_ctrlrange, [[-7.5, 7.5]] * 2)
     np.testing.assert_array_equal(m.actuator_forcerange, [[-7.5, 7.5]] * 2)
+    exact = export_mjcf.model(p, torque_max=7.5)
+    for f in ("body_mass", "body_inertia", "body_ipos", "body_pos", "geom_size", "geom_pos",
+              "dof_armature", "actuator_ctrlrange"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(m, f), getattr(exact, f), err_msg=f)
 
 
-def test_the_export_command_writes_a_loadable_model(tmp_path, capsys):
+def test_the_robot_file_names_carry_and_attach_without_warnings(tmp_path, monkeypatch):
+    """Names from the robot, two casters, the motor line as numerics, default classes; the
+    robot file (no option of its own) attaches to another scene with no warning and no
+    MUJOCO_LOG.TXT in the current folder, and float32 fields are written as their
+    decimals."""
+    import warnings
+
+    monkeypatch.chdir(tmp_path)
+    joints = {"left": "wheel_left_joint", "right": "wheel_right_joint"}
+    text = export_mjcf.robot_xml(
+        P, name="tb", wheel_joints=joints, casters=[(-0.177, 0.1), (-0.177, -0.1)],
+        motor=(1.5, 6.0), torque_max=1.2, com_z=0.15,
+    )  # fmt: skip
+    assert "<option" not in text and "floor" not in text and "00000" not in text
+    assert 'model="tb"' in text and 'class="wheel"' in text and 'class="motor"' in text
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        scene = mujoco.MjSpec()
+        scene.option.timestep = 0.005
+        robot = mujoco.MjSpec.from_string(text)
+        scene.worldbody.add_frame().attach_body(robot.body("chassis"), "r_", "")
+        m = scene.compile()
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert m.opt.timestep == 0.005 and m.nu == 2 and m.actuator("r_wheel_right_joint")
+    assert m.actuator(0).trnid[0] == m.joint("r_wheel_right_joint").id  # tau_r first
+    own = mujoco.MjModel.from_xml_string(text)
+    np.testing.assert_array_equal(own.numeric("stall_torque").data, [1.5])
+    np.testing.assert_array_equal(own.numeric("no_load_speed").data, [6.0])
+    np.testing.assert_array_equal(own.geom("caster1").pos, [-0.177, -0.1, 0.04 - 0.096])
+    np.testing.assert_array_equal(own.actuator_forcerange, [[-1.2, 1.2]] * 2)
+    d = mujoco.MjData(own)
+    mujoco.mj_forward(own, d)
+    z = (own.body_mass @ d.xipos[:, 2] - own.body_mass[2:4] @ d.xipos[2:4, 2]) / own.body_mass[1]
+    assert z == pytest.approx(0.15, abs=1e-12)  # the chassis' COM height
+    assert 'size="0.096"' in text and float(np.float32(0.096)) != 0.096  # r: float32
+
+
+def test_the_export_command_writes_robot_and_scene(tmp_path, capsys, monkeypatch):
+    """--robot keeps the file's name, caster and torque limit; the scene file includes the
+    robot file and loads with its floor; --gains of a run tuned with --robot reads the
+    run's robot record."""
     from tuning.cli import main
+    from tuning.tuners.scenarios import robot_record
+    from wmr_jax.model import robot as R
 
-    out = tmp_path / "robot.xml"
-    assert main(["export", "--format", "mjcf", "--robot", "examples/robot_20kg.toml",
-                 "--torque-max", "3", "--out", str(out)]) == 0  # fmt: skip
-    m = mujoco.MjModel.from_xml_path(str(out))
-    robot = wmr_jax.RobotParams.from_toml("examples/robot_20kg.toml")
-    assert mujoco.mj_getTotalmass(m) == pytest.approx(float(robot.m), rel=1e-12)
-    assert m.geom("caster").pos[0] == pytest.approx(-0.30)  # the file's caster_x
+    monkeypatch.chdir(tmp_path)
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    r70 = str(root / "examples" / "robot_70kg.toml")
+    assert main(["export", "--format", "mjcf", "--robot", r70, "--out", "robot.xml"]) == 0
+    assert "robot_scene.xml" in capsys.readouterr().out
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "robot_scene.xml"))
+    robot = R.load(r70)
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(float(robot.params.m), rel=1e-12)
+    assert m.geom("floor") and m.opt.timestep == 0.01
+    assert m.actuator_forcerange[0, 1] == 6.0  # the file's [limits] torque_max
+    assert m.geom("caster").pos[0] == -0.45  # the file's caster_x
+    gains = tmp_path / "gains.json"
+    wmr_jax.io.save_gains(gains, wmr_jax.gains(), controller="smctd", td=0.1,
+                          robot=robot_record(robot))  # fmt: skip
+    assert main(["export", "--format", "mjcf", "--gains", str(gains), "--torque-max", "3"]) == 0
+    m = mujoco.MjModel.from_xml_string(capsys.readouterr().out)
+    assert mujoco.mj_getTotalmass(m) == pytest.approx(float(robot.params.m), rel=1e-12)
     assert m.actuator_forcerange[0, 1] == 3.0
-    capsys.readouterr()
+    assert m.names.split(b"\0")[0].decode() == robot.name
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     err = one_line_error(capsys, ["export", "--format", "mjcf"])
     assert "--gains or --robot" in err
 

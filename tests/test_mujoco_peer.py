@@ -38,31 +38,33 @@ def mj():
 
 def test_the_model_is_the_default_robot(mj):
     """Mass properties from MuJoCo's own kinematics (xipos, ximat at qpos0), not from the
-    MJCF's arithmetic."""
+    MJCF's arithmetic; RobotParams' float32 fields enter the export as their decimals
+    (``to_dict``)."""
     assert mj.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and mj.opt.timestep == 0.01
     d = mujoco.MjData(mj)
     mujoco.mj_forward(mj, d)
+    v = P.to_dict()
     m_i, com = mj.body_mass, d.xipos  # per body (world body 0 has none)
-    assert mujoco.mj_getTotalmass(mj) == pytest.approx(float(P.m), rel=1e-12)
+    assert mujoco.mj_getTotalmass(mj) == pytest.approx(v["m"], rel=1e-12)
     q = d.xpos[mj.body("chassis").id]  # axle midpoint Q
     x_g = (m_i @ com)[0] / m_i.sum() - q[0]
-    assert x_g == pytest.approx(float(P.d) - float(P.K) / float(P.m), abs=1e-12)  # -0.05 m
-    p_pt = q + np.array([float(P.d), 0.0, 0.0])  # the tracked point P
+    assert x_g == pytest.approx(v["d"] - v["K"] / v["m"], abs=1e-12)  # -0.05 m
+    p_pt = q + np.array([v["d"], 0.0, 0.0])  # the tracked point P
     izz = sum(
         (d.ximat[i].reshape(3, 3) @ np.diag(mj.body_inertia[i]) @ d.ximat[i].reshape(3, 3).T)[2, 2]
         + m_i[i] * np.sum((com[i, :2] - p_pt[:2]) ** 2)
         for i in range(1, mj.nbody)
     )
-    assert izz == pytest.approx(float(P.I), rel=1e-9)
+    assert izz == pytest.approx(v["I"], rel=1e-12)
     wr, wl = d.xpos[mj.body("right_wheel").id], d.xpos[mj.body("left_wheel").id]
-    assert wl[1] - wr[1] == pytest.approx(float(P.b), rel=1e-12) and wl[0] == wr[0] == q[0]
+    assert wl[1] - wr[1] == pytest.approx(v["b"], rel=1e-12) and wl[0] == wr[0] == q[0]
     for side in ("right", "left"):
-        assert mj.geom(f"{side}_tyre").size[0] == pytest.approx(float(P.r), rel=1e-12)
+        assert mj.geom(f"{side}_tyre").size[0] == pytest.approx(v["r"], rel=1e-12)
         spin = (
             mj.body_inertia[mj.body(f"{side}_wheel").id][1]
-            + mj.dof_armature[mj.joint(side).dofadr[0]]
+            + mj.dof_armature[mj.joint(f"{side}_wheel").dofadr[0]]
         )
-        assert spin == pytest.approx(float(P.Iw), rel=1e-6)  # Iw is float32 in RobotParams
+        assert spin == pytest.approx(v["Iw"], rel=1e-12)
     assert mj.geom("caster").condim == 1  # frictionless
 
 

@@ -1,7 +1,8 @@
 """wmr export: carry tuned gains to the robot: a ROS 2 parameter file and its golden
 vectors (two YAML files), or a C99 header with the law itself and a test main that checks
 it against golden vectors (controller inputs and the torques the JAX controller computes
-for them). One file per call: --format picks which (docs/your_robot.md)."""
+for them), or the robot as a MuJoCo model (a robot file and the scene that includes it).
+One format per call: --format picks which (docs/your_robot.md, docs/mujoco.md)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,11 @@ FORMAT_HELP = (
     "configuration with the law's node; path: the reference trajectory as CSV, or a bag of "
     "nav_msgs/msg/Path (--out FILE.bag: ROS 1, another name: a ROS 2 bag folder) "
     "(docs/import.md) (default: yaml)"
+)
+
+OUT_HELP = (
+    "output file (default: print to stdout); mjcf: the robot file, and beside it "
+    "NAME_scene.xml, the scene (option, floor, light) that includes it"
 )
 
 
@@ -79,7 +85,7 @@ def add_parser(sub):
         "torque limit at step 3 below 4)",
     )
     export_ros.add_args(p)
-    p.add_argument("--out", default=None, help="output file (default: print to stdout)")
+    p.add_argument("--out", default=None, help=OUT_HELP)
     p.set_defaults(func=run)
 
 
@@ -106,8 +112,8 @@ def run(args) -> int:
 
     check_names(args)
     if args.format == "mjcf":
-        text = _mjcf(args)
-    elif args.format == "ros2_control":
+        return _mjcf(args)
+    if args.format == "ros2_control":
         text = export_ros.ros2_control(args)
     elif args.format == "path":
         text = export_ros.reference(args)
@@ -124,27 +130,45 @@ def run(args) -> int:
     if args.out is None:
         print(text, end="" if text.endswith("\n") else "\n")
     else:
-        if os.path.isdir(args.out):
-            raise ValueError(f"--out {args.out!r} is a directory; give a file name")
+        _check_out(args.out)
         atomic_write_bytes(args.out, text.encode())
         print(f"wrote {args.out} ({args.format})")
     return 0
 
 
-def _mjcf(args) -> str:
-    """The MJCF of --robot (else the gains file's robot) with the torque limit."""
-    from wmr_jax.io.export_mjcf import CASTER_X, robot_and_limit, to_mjcf
+def _check_out(path: str) -> None:
+    if os.path.isdir(path):
+        raise ValueError(f"--out {path!r} is a directory; give a file name")
+
+
+def scene_name(path: str) -> str:
+    """The scene file written beside the robot file ``path``: robot.xml -> robot_scene.xml."""
+    stem, ext = os.path.splitext(path)
+    return f"{stem}_scene{ext or '.xml'}"
+
+
+def _mjcf(args) -> int:
+    """The robot of --robot (else the gains file's robot) with its torque limit: printed,
+    or with --out the robot file and a scene file that includes it."""
+    from tuning.store.files import atomic_write_bytes
+    from wmr_jax.io.export_mjcf import export_target, robot_xml, scene_xml
 
     if args.gains is None and not args.robot:
         raise ValueError("--format mjcf needs --gains or --robot")
     from .resolve import load_robot
 
     mine = load_robot(args.robot) if args.robot else None
-    robot = None if mine is None else mine.params
-    robot, tmax = robot_and_limit(args.gains, robot=robot, torque_max=args.torque_max)
-    pts = () if mine is None else mine.casters  # the MJCF has one caster: at their mean x
-    caster = CASTER_X if not pts else sum(p[0] for p in pts) / len(pts)
-    return to_mjcf(robot, torque_max=tmax, caster_x=float(caster))
+    params, opts = export_target(args.gains, robot=mine, torque_max=args.torque_max)
+    text = robot_xml(params, **opts)
+    if args.out is None:
+        print(text, end="")
+        return 0
+    _check_out(args.out)
+    scene = scene_name(args.out)
+    atomic_write_bytes(args.out, text.encode())
+    atomic_write_bytes(scene, scene_xml(os.path.basename(args.out), name=opts["name"]).encode())
+    print(f"wrote {args.out} (mjcf: the robot) and {scene} (the scene that includes it)")
+    return 0
 
 
 def _law(args) -> str:

@@ -161,5 +161,5 @@ def _mujoco(args, problem, gains: dict, test, grid) -> int:
 
     meta = {} if args.gains in (None, "default") else load_gains_file(args.gains)[1]
     test = mujoco_check.with_torque_limit(test, _torque_max(meta, None))
-    rep = mujoco_check.run(problem, gains, test, grid)
+    rep = mujoco_check.run(problem, gains, test, grid, log_dir=args.out)
     return _emit(args, rep, mujoco_check.table, "stress_mujoco.json")

@@ -29,6 +29,7 @@ import numpy as np
 from tuning.studies import stress as _stress
 from tuning.studies.mujoco_plant import Plant
 from wmr_jax.controllers.law_numpy import NOMINAL_KEYS, Law
+from wmr_jax.io.export_mjcf import log_to
 from wmr_jax.model.params import RobotParams
 from wmr_jax.simulation.metrics import KEYS as METRIC_KEYS
 from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
@@ -153,19 +154,21 @@ def _metrics(exy, ep, taus, t, t0, td) -> dict:
     return vals
 
 
-def evaluate(problem, gains, batch, *, threads: int = 1) -> dict:
+def evaluate(problem, gains, batch, *, threads: int = 1, log_dir=None) -> dict:
     """Every scenario of ``batch`` in MuJoCo: {metric: (S,), "status": (S,), "reason":
-    [S]} (``threads`` > 1: a thread pool; MuJoCo releases the GIL in mj_step)."""
+    [S]} (``threads`` > 1: a thread pool; MuJoCo releases the GIL in mj_step). MuJoCo's
+    log file goes to ``log_dir`` (None: no file)."""
     jobs = [scenario_at(batch, i) for i in range(batch.n)]
 
     def one(job):
         return closed_loop(problem, gains, *job)
 
-    if threads > 1:
-        with cf.ThreadPoolExecutor(threads) as ex:
-            res = list(ex.map(one, jobs))
-    else:
-        res = [one(j) for j in jobs]
+    with log_to(log_dir):
+        if threads > 1:
+            with cf.ThreadPoolExecutor(threads) as ex:
+                res = list(ex.map(one, jobs))
+        else:
+            res = [one(j) for j in jobs]
     out = {k: np.array([r[k] for r in res]) for k in METRIC_KEYS}
     out["status"] = np.array([r["status"] for r in res], np.int32)
     out["reason"] = [r["reason"] for r in res]
@@ -198,10 +201,12 @@ def run(
     reference: str = "default",
     threads: int = 1,
     reduced: bool = True,
+    log_dir=None,
 ) -> dict:
     """Every named set of ``gains`` at every point of ``grid`` in MuJoCo over the
     scenarios of ``batch`` (hard saturation, as the stress report), with the reduced
-    model's report for the same scenarios and points (``reduced``) and the flags."""
+    model's report for the same scenarios and points (``reduced``) and the flags.
+    MuJoCo's log file goes to ``log_dir`` (None: no file)."""
     problem = problem.with_spec(sat="hard")
     t0 = time.perf_counter()
     points = []
@@ -209,7 +214,7 @@ def run(
         runs = {}
         for name, g in gains.items():
             p, g2, b2 = _stress.apply(st, problem, g, batch)
-            runs[name] = evaluate(p, g2, b2, threads=threads)
+            runs[name] = evaluate(p, g2, b2, threads=threads, log_dir=log_dir)
         points.append(dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference)))
     out = {
         "engine": "mujoco",

@@ -1,6 +1,6 @@
 """One scenario of wmr_jax's distributions as a MuJoCo plant (docs/mujoco.md).
 
-``Plant(params, scenario, td, substeps)`` builds the MJCF of ``wmr_jax.io.export_mjcf``
+``Plant(params, scenario, td, substeps)`` builds the model of ``wmr_jax.io.export_mjcf``
 for the scenario's true robot (``params``: the drawn extra yaw inertia included) and maps
 the scenario onto it:
 
@@ -34,7 +34,7 @@ import math
 import mujoco
 import numpy as np
 
-from wmr_jax.io.export_mjcf import to_mjcf
+from wmr_jax.io import export_mjcf
 from wmr_jax.model.params import RobotParams
 
 TILT_MAX = 0.5  # rad: a chassis tilted further has fallen over (diverged)
@@ -85,7 +85,7 @@ class Plant:
             raise ValueError(f"actuator delay {self.delay} s outside [0, td = {self.td}]")
         tmax = float(np.min(np.asarray(sc.tau_max)))
         fr = sc.friction
-        xml = to_mjcf(
+        self.m = export_mjcf.model(
             params,
             torque_max=None if math.isinf(tmax) else tmax,
             timestep=self.h,
@@ -95,7 +95,6 @@ class Plant:
             tyre_radius=tuple(r * (1.0 + np.asarray(sc.slip.r_err, float))),
             **mjcf,
         )
-        self.m = mujoco.MjModel.from_xml_string(xml)
         self.d = mujoco.MjData(self.m)
         self.ids = [self.m.body(f"payload{k}").id for k in range(len(used) + int(self.sin))]
         pos = [(self.pl["px"][i], self.pl["py"][i]) for i in used]
