@@ -179,3 +179,62 @@ def test_bad_supports_are_refused():
         S.supports(0.4, [(0.0, 0.5)])
     with pytest.raises(ValueError, match="at least one finite caster"):
         S.supports(0.4, [])
+
+
+@pytest.mark.slow  # MuJoCo; about 1 s
+def test_normal_forces_agree_with_mujoco_standing_and_braking():
+    """The exported robot (Drishti with K_y = 0.35 kg m, COM 0.3 m high, one caster at
+    (-0.374, 0.05)) in MuJoCo: contact normal forces at rest and 0.3 s into a -3 N m
+    brake from 1.5 m/s, against ours from the same masses and MuJoCo's wheel rates and
+    accelerations (wheel spin J = the wheel body's own inertia: MuJoCo's armature has no
+    momentum). Measured within 4.5e-4 W (the soft contacts tilt the chassis); bound 1e-3 W.
+    A -6 N m brake lifts MuJoCo's caster (its force 0) where ours is negative (tipped)."""
+    mujoco = pytest.importorskip("mujoco")
+    import wmr_jax
+    from wmr_jax.io import export_mjcf as E
+
+    p = wmr_jax.RobotParams.drishti()._replace(K_y=0.35)
+    casters, com_z = [(-0.374, 0.05)], 0.3
+    m = E.model(p, casters=casters, com_z=com_z, timestep=0.002)
+    m.opt.gravity[:] = [0.0, 0.0, -G]
+    d = mujoco.MjData(m)
+    lay = E.mass_layout(p)
+    ch, wh, b, r = lay["chassis"], lay["wheel"], lay["b"], lay["r"]
+    mass = np.array([ch["mass"], wh["mass"], wh["mass"]])
+    pos = np.array([[ch["com"][0], ch["com"][1], com_z], [0, -b / 2, r], [0, b / 2, r]])
+    sup = S.supports(b, casters)
+    ids = [m.geom(n).id for n in ("right_tyre", "left_tyre", "caster")]
+
+    def mujoco_forces():
+        out, f = np.zeros(3), np.zeros(6)
+        for i in range(d.ncon):
+            mujoco.mj_contactForce(m, d, i, f)
+            c = d.contact[i]
+            out += [f[0] * (g in (c.geom1, c.geom2)) for g in ids]
+        return out
+
+    def ours():
+        thd, thdd = d.qvel[6:8].copy(), d.qacc[6:8].copy()
+        ld = S.load(mass, *pos.T, S.motion(r, b, thd, thdd), wh["spin"], thd, thdd)
+        return np.asarray(S.normal_forces(sup, ld)), float(ld.weight), ld
+
+    for _ in range(1000):
+        mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)
+    n, w, _ = ours()
+    np.testing.assert_allclose(mujoco_forces(), n, atol=1e-3 * w)
+    assert n.min() > 0.1 * w
+    d.qvel[0], d.qvel[6:8] = 1.5, 1.5 / r
+    for tau, steps in ((-3.0, 150), (-6.0, 150)):
+        for _ in range(steps):
+            d.ctrl[:] = tau
+            mujoco.mj_step(m, d)
+        mujoco.mj_forward(m, d)
+        assert d.qvel[0] > 0.3  # still moving forward, braking
+        n, w, ld = ours()
+        mj = mujoco_forces()
+        if tau == -3.0:
+            np.testing.assert_allclose(mj, n, atol=1e-3 * w)
+            assert 0 < n[2] < 0.5 * w / 3  # the caster unloads under the brake
+        else:
+            assert mj[2] == 0.0 and n[2] < 0 and bool(S.tipped(sup, ld))
