@@ -111,8 +111,8 @@ def test_the_robot_file_names_carry_and_attach_without_warnings(tmp_path, monkey
     np.testing.assert_array_equal(own.actuator_forcerange, [[-1.2, 1.2]] * 2)
     d = mujoco.MjData(own)
     mujoco.mj_forward(own, d)
-    z = (own.body_mass @ d.xipos[:, 2] - own.body_mass[2:4] @ d.xipos[2:4, 2]) / own.body_mass[1]
-    assert z == pytest.approx(0.15, abs=1e-12)  # the chassis' COM height
+    z = (own.body_mass @ d.xipos[:, 2]) / own.body_mass.sum()
+    assert z == pytest.approx(0.15, abs=1e-12)  # the robot's COM height, wheels included
     assert 'size="0.096"' in text and float(np.float32(0.096)) != 0.096  # r: float32
 
 
@@ -146,6 +146,28 @@ def test_the_export_command_writes_robot_and_scene(tmp_path, capsys, monkeypatch
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     err = one_line_error(capsys, ["export", "--format", "mjcf"])
     assert "--gains or --robot" in err
+
+
+def test_the_robot_file_keys_reach_the_export(tmp_path, capsys):
+    """casters, com_z, wheel_joints and the motor line of a robot file."""
+    from tuning.cli import main
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    text = (root / "examples" / "robot_20kg.toml").read_text()
+    text = text.replace("caster_x = -0.30", "casters = [[-0.3, 0.1], [-0.3, -0.1]]")
+    text = text.replace(
+        "[robot]", '[robot]\ncom_z = 0.2\nwheel_joints = {left = "l_j", right = "r_j"}'
+    )
+    path = tmp_path / "two_casters.toml"
+    path.write_text(text + "\n[limits]\nstall_torque = 4.0\nno_load_speed = 12.0\n")
+    assert main(["export", "--format", "mjcf", "--robot", str(path)]) == 0
+    m = mujoco.MjModel.from_xml_string(capsys.readouterr().out)
+    assert [m.actuator(i).name for i in range(2)] == ["r_j", "l_j"]
+    np.testing.assert_array_equal(m.geom("caster1").pos[:2], [-0.3, -0.1])
+    assert m.numeric("stall_torque").data[0] == 4.0 and m.nnumeric == 2
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert (m.body_mass @ d.xipos[:, 2]) / m.body_mass.sum() == pytest.approx(0.2, abs=1e-12)
 
 
 def test_the_cli_names_the_extra_without_mujoco(monkeypatch, capsys):

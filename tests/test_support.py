@@ -199,9 +199,10 @@ def test_normal_forces_agree_with_mujoco_standing_and_braking():
     m.opt.gravity[:] = [0.0, 0.0, -G]
     d = mujoco.MjData(m)
     lay = E.mass_layout(p)
-    ch, wh, b, r = lay["chassis"], lay["wheel"], lay["b"], lay["r"]
-    mass = np.array([ch["mass"], wh["mass"], wh["mass"]])
-    pos = np.array([[ch["com"][0], ch["com"][1], com_z], [0, -b / 2, r], [0, b / 2, r]])
+    wh, b, r = lay["wheel"], lay["b"], lay["r"]
+    v = p.to_dict()
+    mass = np.array([v["m"]])  # the whole robot at its COM (straight motion: exact)
+    pos = np.array([[v["d"] - v["K"] / v["m"], -v["K_y"] / v["m"], com_z]])
     sup = S.supports(b, casters)
     ids = [m.geom(n).id for n in ("right_tyre", "left_tyre", "caster")]
 

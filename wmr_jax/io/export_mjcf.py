@@ -184,7 +184,9 @@ def _build(mujoco, spec, o: dict) -> None:
     body = spec.worldbody.add_body(name="chassis", pos=[0.0, 0.0, r])
     body.add_freejoint(name="root")
     body.explicitinertial, body.mass = True, ch["mass"]
-    body.ipos, body.inertia = [*ch["com"], o["com_z"] - r], list(ch["inertia"])
+    m, mw = ch["mass"] + 2 * lay["wheel"]["mass"], lay["wheel"]["mass"]
+    zc = (m * o["com_z"] - 2 * mw * r) / ch["mass"]  # the whole robot's COM at com_z
+    body.ipos, body.inertia = [*ch["com"], zc - r], list(ch["inertia"])
     for k, (x, y) in enumerate(o["casters"]):
         cr = o["caster_radius"]
         name = "caster" if len(o["casters"]) == 1 else f"caster{k}"
@@ -217,14 +219,14 @@ def robot_spec(params: RobotParams, **options):
     Options: ``name`` (the model's name, default "wmr"); ``torque_max`` [N m per wheel]
     (None or inf: no limit); ``casters`` [(x, y), ...] [m, axle frame] (default Drishti's
     one caster 0.374 m behind the axle) and ``caster_radius`` (default min(0.04 m, r/2));
-    ``com_z`` [m] the chassis centre of mass above the floor (default r); ``wheel_joints``
-    {"left", "right"} joint names; ``motor`` (stall_torque [N m], no_load_speed [rad/s]) at
-    the wheel or None; ``wheel_mass`` [kg] and ``chassis_box`` (lx, ly, lz) [m]
-    (``mass_layout``); ``damping`` [N m s/rad] and ``frictionloss`` [N m] (a number or a
-    (right, left) pair); ``tau_lag`` [s] > 0 a first-order torque lag (``dyntype`` filter
-    under ``integrator`` RK4, filterexact otherwise); ``tyre_radius`` (right, left) [m]
-    (default r); ``payload_slots`` empty welded bodies ``payload0`` ... Raises ValueError
-    naming the first bad option, or saying that mujoco is missing."""
+    ``com_z`` [m] the robot's centre of mass (wheels included) above the floor (default r);
+    ``wheel_joints`` {"left", "right"} joint names; ``motor`` (stall_torque [N m],
+    no_load_speed [rad/s]) at the wheel or None; ``wheel_mass`` [kg] and ``chassis_box``
+    (lx, ly, lz) [m] (``mass_layout``); ``damping`` [N m s/rad] and ``frictionloss`` [N m]
+    (a number or a (right, left) pair); ``tau_lag`` [s] > 0 a first-order torque lag
+    (``dyntype`` filter under ``integrator`` RK4, filterexact otherwise); ``tyre_radius``
+    (right, left) [m] (default r); ``payload_slots`` empty welded bodies ``payload0`` ...
+    Raises ValueError naming the first bad option, or saying that mujoco is missing."""
     mujoco = _mujoco()
     o = _options(params, dict(options))
     spec = mujoco.MjSpec()
@@ -279,12 +281,20 @@ def robot_xml(params: RobotParams, **options) -> str:
 
 
 def _robot_options(robot) -> dict:
-    """The ``robot_spec`` options a robot file states (``wmr_jax.model.robot.Robot``)."""
+    """The ``robot_spec`` options a robot file states (``wmr_jax.model.robot.Robot``):
+    name, casters, com_z, wheel joint names, the torque limit and the motor line."""
     opts: dict = {"name": robot.name or "wmr"}
-    if robot.caster_x is not None:
-        opts["casters"] = [(robot.caster_x, 0.0)]
-    if math.isfinite(robot.limits.torque_max):
-        opts["torque_max"] = robot.limits.torque_max
+    if robot.casters:
+        opts["casters"] = [tuple(c) for c in robot.casters]
+    if robot.com_z is not None:
+        opts["com_z"] = robot.com_z
+    if robot.wheel_joints:
+        opts["wheel_joints"] = dict(zip(("left", "right"), robot.wheel_joints, strict=True))
+    lim = robot.limits
+    if math.isfinite(lim.torque_max):
+        opts["torque_max"] = lim.torque_max
+    if math.isfinite(lim.stall_torque):
+        opts["motor"] = (lim.stall_torque, lim.no_load_speed)
     return opts
 
 
