@@ -280,3 +280,59 @@ def test_the_closed_loops_agree_on_the_default_gains():
     tight = wmr_jax.Problem.build(t_final=5.0, sat="hard", div_bound=1e-3)
     out = MC.closed_loop(tight, wmr_jax.gains(), *MC.scenario_at(test, 0))
     assert out["status"] == 2 and out["reason"] == "error above bound" and out["t_fail"] < 5
+
+
+@pytest.mark.parametrize("where", ["ahead", "beside"])
+def test_a_robot_that_falls_over_is_tipped(where):
+    """30 kg ahead of Drishti's axle (its only caster is behind) pitches it onto its nose;
+    30 kg 0.6 m to its left rolls it over the left wheel: both end TIPPED ("fell")."""
+    from wmr_jax.simulation.status import TIPPED
+
+    sc = _host(nominal())
+    pl = sc.payload._replace(mass=sc.payload.mass.copy(), px=sc.payload.px.copy(),
+                             py=sc.payload.py.copy(), t_off=sc.payload.t_off.copy())  # fmt: skip
+    pl.mass[0], pl.t_off[0] = 30.0, np.inf
+    pl.px[0], pl.py[0] = (0.3, 0.0) if where == "ahead" else (0.0, 0.6)
+    plant = Plant(P, sc._replace(payload=pl), TD, 10)
+    plant.reset(np.zeros(5), np.zeros(2), settle_s=0.0)
+    for _ in range(30):
+        bad = plant.advance((0.0, 0.0))
+        if bad is not None:
+            break
+    assert bad is not None and bad[0] == TIPPED and bad[1].startswith("fell"), bad
+    plant = Plant(P, sc, TD, 10)  # no payload: it stands
+    plant.reset(np.zeros(5), np.zeros(2))
+    assert all(plant.advance((0.0, 0.0)) is None for _ in range(10))
+
+
+def test_the_agreement_band_and_its_flags():
+    from tuning.studies import mujoco_band as B
+
+    mj = {"avg_path_err_mm": np.array([1.0, 2.0, 3.0, 9.0]), "status": np.array([0, 0, 0, 4])}
+    red = {"avg_path_err_mm": np.array([1.0, 1.0, 1.0, 1.0]), "status": np.zeros(4, int)}
+    b = B.band(mj, red, floor_mm=0.6)  # bound 1.5 x 1 + 0.6 = 2.1 mm
+    assert b["outside"] == [2] and b["compared"] == 3
+    assert b["worst"] == pytest.approx(3.0 / 2.1)
+    point = {"summary": {"tuned": {"diverged": 1}}, "band": {"tuned": b},
+             "diverged_reasons": {"tuned": ["fell: roll 0.40 rad, pitch 0.01 rad"]}}  # fmt: skip
+    why = B.verdict(point, "tuned")
+    assert len(why) == 2 and "fell or diverged" in why[0] and "outside the agreement" in why[1]
+
+
+@pytest.mark.slow  # about 20 s: the reduced model's stress program compiles
+def test_the_check_reports_statuses_band_and_flags():
+    from tuning.autotune import Scenarios
+    from tuning.studies import stress as ST
+    from wmr_jax.model import distributions as D
+
+    pr = wmr_jax.Problem.build(t_final=3.0, sat="hard")
+    dist = D.Distribution(t_final=3.0, slip_prob=0.0)
+    test = Scenarios(dist, n_train=16, n_heldout=32, n_test=2, seed=0).batches(3.0)[2]
+    g = wmr_jax.gains()
+    rep = MC.run(pr, {"default": g, "tuned": g._replace(lam=g.lam * 1.5)}, test,
+                 (ST.Stress("none"),))  # fmt: skip
+    p = rep["points"][0]
+    assert set(p["status_counts"]) == {"default", "tuned"}
+    assert sum(p["status_counts"]["tuned"].values()) == 2
+    assert rep["floor_mm"]["tuned"] > 0 and p["band"]["tuned"]["compared"] <= 2
+    assert "band" in MC.table(rep) and "agreement band" in MC.table(rep)

@@ -104,6 +104,8 @@ def test_stress_report_against_direct_evaluation_and_cli(tmp_path, capsys):
     assert none == pytest.approx(float(np.mean(m["avg_path_err_mm"])), rel=1e-6)
     late = rep["points"][1]["summary"]["tuned"]
     assert late["diverged"] > 0 or late["avg_path_err_mm"]["mean"] > none
+    counts = rep["points"][1]["status_counts"]["tuned"]
+    assert sum(counts.values()) == 2 and 2 - counts["ok"] == late["diverged"]
     g = tmp_path / "grid.toml"
     g.write_text('[[stress]]\nname = "none"\n[[stress]]\nname = "lag 20 ms"\ntau_lag = 0.02\n')
     out = tmp_path / "st"

@@ -7,8 +7,9 @@ MuJoCo: payload bodies and their time profiles, wheel damping and frictionloss, 
 delay, filter lag, torque limits). The metrics are the reduced model's
 (wmr_jax/simulation/metrics.py): the path error of the tracked point P sampled after every
 hold interval, torque TV and energy of the applied commands; a run is diverged when its
-path error leaves ``problem.div_bound`` (ERROR_BOUND) or its physics fails (non-finite,
-MuJoCo's warnings, fallen over: NONFINITE, with the reason kept).
+path error leaves ``problem.div_bound`` (ERROR_BOUND) or its physics fails (non-finite or
+MuJoCo's warnings: NONFINITE; the chassis fell over: TIPPED, ``mujoco_plant.FALL_ANGLE``
+and ``WHEEL_OFF_S``), with the reason kept.
 
 ``run`` evaluates named sets of gains over the same scenarios and the same stress grid as
 ``tuning.studies.stress`` (``stress.apply`` makes each point), next to the reduced model's
@@ -26,21 +27,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tuning.studies import mujoco_band as _band
 from tuning.studies import stress as _stress
 from tuning.studies.mujoco_plant import Plant
 from wmr_jax.controllers.law_numpy import NOMINAL_KEYS, Law
 from wmr_jax.io.export_mjcf import log_to
 from wmr_jax.model.params import RobotParams
 from wmr_jax.simulation.metrics import KEYS as METRIC_KEYS
-from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, status_counts
 from wmr_jax.simulation.summary import improvement, summarize
 
 KEYS = _stress.KEYS
 FLAG_RATIO = 3.0
 FLAG_RULE = (
     "flag: the tuned set is not better than the reference in MuJoCo (factor <= 1), "
-    "diverges in more MuJoCo scenarios than the reference, or the reduced model's "
-    f"factor exceeds MuJoCo's by more than {FLAG_RATIO:g}x"
+    "falls (TIPPED) or diverges in any MuJoCo scenario, leaves the agreement band in "
+    f"any scenario, or the reduced model's factor exceeds MuJoCo's by more than "
+    f"{FLAG_RATIO:g}x"
 )
 
 
@@ -111,9 +114,10 @@ def closed_loop(problem, gains, params: RobotParams, sc, *, settle_s: float = 1.
         if measure is not None:
             q, qd = measure(q, qd, k)
         tau = law.step(q, qd, rq[k], ref_qd[k], ref_qdd[k])
-        reason = "non-finite torque" if not np.all(np.isfinite(tau)) else plant.advance(tau)
-        if reason is not None:
-            status, t_fail = NONFINITE, t[k + 1]
+        bad = (NONFINITE, "non-finite torque") if not np.all(np.isfinite(tau)) else None
+        bad = bad or plant.advance(tau)
+        if bad is not None:
+            (status, reason), t_fail = bad, t[k + 1]
             break
         q1 = plant.observe()[0]
         ex, ey = q1[0] - rq[k + 1, 0], q1[1] - rq[k + 1, 1]
@@ -152,6 +156,21 @@ def _metrics(exy, ep, taus, t, t0, td) -> dict:
     }
     assert set(vals) == set(METRIC_KEYS)
     return vals
+
+
+def ideal_floor(problem, gains, batch, *, log_dir=None) -> float:
+    """MuJoCo's avg path error [mm] of ``gains`` on the ideal plant (``scenario.nominal``:
+    no payload, friction, delay, noise) of the nominal robot, under the torque limit of
+    ``batch``'s first scenario: the floor of the agreement band (mujoco_band.py)."""
+    from wmr_jax.model.scenario import nominal
+
+    sc = jax.tree_util.tree_map(np.asarray, nominal())
+    sc = sc._replace(tau_max=np.asarray(batch.scenario.tau_max)[0])
+    params = RobotParams(
+        **{f: float(np.asarray(getattr(problem.nominal, f))) for f in NOMINAL_KEYS}
+    )
+    with log_to(log_dir):
+        return float(closed_loop(problem, gains, params, sc)["avg_path_err_mm"])
 
 
 def evaluate(problem, gains, batch, *, threads: int = 1, log_dir=None) -> dict:
@@ -209,13 +228,20 @@ def run(
     MuJoCo's log file goes to ``log_dir`` (None: no file)."""
     problem = problem.with_spec(sat="hard")
     t0 = time.perf_counter()
+    others = [n for n in gains if n != reference]
+    floor = {n: ideal_floor(problem, gains[n], batch, log_dir=log_dir) for n in others}
     points = []
     for st in grid:
         runs = {}
         for name, g in gains.items():
             p, g2, b2 = _stress.apply(st, problem, g, batch)
             runs[name] = evaluate(p, g2, b2, threads=threads, log_dir=log_dir)
-        points.append(dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference)))
+        point = dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference))
+        point["status_counts"] = {n: status_counts(r["status"]) for n, r in runs.items()}
+        if reduced:
+            red = {n: _stress._evaluate(st, problem, gains[n], batch) for n in others}
+            point["band"] = {n: _band.band(runs[n], red[n], floor[n]) for n in others}
+        points.append(point)
     out = {
         "engine": "mujoco",
         "mujoco_version": _mujoco_version(),
@@ -225,6 +251,8 @@ def run(
         "td": problem.spec.td,
         "seconds": time.perf_counter() - t0,
         "flag_rule": FLAG_RULE,
+        "band_rule": _band.BAND_RULE,
+        "floor_mm": floor,
     }
     if reduced:
         t1 = time.perf_counter()
@@ -257,9 +285,7 @@ def flags(report: dict) -> list:
                 fr = rp["improvement"][name]["factor"]
                 if fr is not None and fm is not None and fm > 0 and fr / fm > FLAG_RATIO:
                     why.append(f"reduced model {fr / fm:.1f}x more optimistic")
-            ref_div = p["summary"][report["reference"]]["diverged"]
-            if p["summary"][name]["diverged"] > ref_div:
-                why.append(f"diverges more often than {report['reference']} in MuJoCo")
+            why += _band.verdict(p, name)
             if why:
                 out.append((p["stress"]["name"], name, "; ".join(why)))
     return out
@@ -280,6 +306,7 @@ def table(report: dict, names=None) -> str:
     flagged = {(a, b) for a, b, _ in report.get("flags", [])}
     head = f"{'stress':26s}" + "".join(f"{'red ' + n:>12s}" for n in names) + f"{'red x':>8s}"
     head += "".join(f"{'mj ' + n:>12s}" for n in names) + f"{'mj x':>8s}{'mj TV':>7s}{'div':>5s}"
+    head += f"{'band':>6s}"
     lines = [head]
     for i, p in enumerate(report["points"]):
         nm = p["stress"]["name"]
@@ -292,9 +319,14 @@ def table(report: dict, names=None) -> str:
             cells += f"{_f(f, 1):>8s}"
         tv = p.get("tv_ratio", {}).get(other)
         div = "/".join(str(p["summary"][n]["diverged"]) for n in names)
-        cells += f"{_f(tv, 2):>7s}{div:>5s}" + ("  FLAG" if (nm, other) in flagged else "")
+        b = p.get("band", {}).get(other)
+        cells += f"{_f(tv, 2):>7s}{div:>5s}{'-' if b is None else len(b['outside']):>6}"
+        cells += "  FLAG" if (nm, other) in flagged else ""
         lines.append(cells)
     lines.append(FLAG_RULE)
+    if report.get("floor_mm"):
+        floors = ", ".join(f"{n} {v:.3f} mm" for n, v in report["floor_mm"].items())
+        lines.append(_band.BAND_RULE + f"; floor {floors}; band: scenarios outside")
     for nm, n, why in report.get("flags", []):
         lines.append(f"  {nm}: {n}: {why}")
     s = f"MuJoCo {report['mujoco_version']}: {report['n_scenarios']} scenarios x "

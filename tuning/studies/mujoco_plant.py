@@ -36,8 +36,10 @@ import numpy as np
 
 from wmr_jax.io import export_mjcf
 from wmr_jax.model.params import RobotParams
+from wmr_jax.simulation.status import NONFINITE, TIPPED
 
-TILT_MAX = 0.5  # rad: a chassis tilted further has fallen over (diverged)
+FALL_ANGLE = 0.35  # rad (20 deg): a chassis rolled or pitched further has fallen (TIPPED)
+WHEEL_OFF_S = 0.1  # s: a tyre out of contact with the floor this long has fallen (TIPPED)
 _WARNINGS = [  # the warnings that mean the physics went wrong (a full contact buffer does not)
     (n, int(v))
     for n, v in mujoco.mjtWarning.__members__.items()
@@ -103,6 +105,8 @@ class Plant:
         for bid, (x, y) in zip(self.ids, pos, strict=True):
             self.m.body_pos[bid] = (x, y, 0.0)
         self.chassis = self.m.body("chassis").id
+        self.tyres = [self.m.geom(f"{side}_tyre").id for side in ("right", "left")]
+        self.off_since = [None, None]  # when each tyre lost the floor (None: on it)
         self.base_mass = self.m.body_mass.copy()
         self.u_prev, self.applied = np.zeros(2), np.zeros(2)
         self.phi = 0.0
@@ -145,6 +149,7 @@ class Plant:
             wn.number = 0
         mujoco.mj_forward(m, d)
         self.phi, self.u_prev, self.applied = phi, np.zeros(2), np.zeros(2)
+        self.off_since = [None, None]
 
     def observe(self):
         """(q, qd) of the reduced model's coordinates: the tracked point P, the heading
@@ -161,10 +166,9 @@ class Plant:
         qd = np.array([d.qvel[0] - wz * dd * s, d.qvel[1] + wz * dd * c, wz, d.qvel[6], d.qvel[7]])
         return q, qd
 
-    def advance(self, u) -> str | None:
+    def advance(self, u) -> tuple[int, str] | None:
         """One control interval under the command u (held; the previous one for the
-        delay first). Returns None, or why the physics failed (non-finite, MuJoCo's
-        warnings, the chassis fell over)."""
+        delay first). Returns None, or ``failure()``'s (status, why)."""
         m, d = self.m, self.d
         pieces = ((self.delay, self.u_prev), (self.td - self.delay, np.asarray(u, float)))
         for span, cmd in pieces:
@@ -179,17 +183,39 @@ class Plant:
                 self.applied = cmd - (cmd - self.applied) * decay
                 self.set_masses(d.time + 0.5 * hs)
                 mujoco.mj_step(m, d)
+                self._track_contacts()
         self.u_prev = np.asarray(u, float).copy()
         return self.failure()
 
-    def failure(self) -> str | None:
+    def _track_contacts(self) -> None:
+        """Note when each tyre leaves the floor (its contacts after a physics step)."""
+        d = self.d
+        touching = set(d.contact.geom1.tolist()) | set(d.contact.geom2.tolist())
+        for i, g in enumerate(self.tyres):
+            if g in touching:
+                self.off_since[i] = None
+            elif self.off_since[i] is None:
+                self.off_since[i] = d.time
+
+    def attitude(self) -> tuple[float, float]:
+        """(roll, pitch) [rad] of the chassis: the elevation of its y and x axes."""
+        rot = self.d.xmat[self.chassis].reshape(3, 3)
+        return math.asin(max(-1.0, min(1.0, rot[2, 1]))), -math.asin(max(-1.0, min(1.0, rot[2, 0])))
+
+    def failure(self) -> tuple[int, str] | None:
+        """None, or (status, why): NONFINITE for a non-finite state or MuJoCo's warnings,
+        TIPPED when the chassis rolled or pitched beyond ``FALL_ANGLE`` or a tyre was off
+        the floor for ``WHEEL_OFF_S``."""
         d = self.d
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            return "non-finite state"
+            return NONFINITE, "non-finite state"
         warned = [n for n, i in _WARNINGS if d.warning[i].number > 0]
         if warned:
-            return "MuJoCo warning " + ", ".join(warned)
-        qx, qy = d.qpos[4], d.qpos[5]
-        if 2 * math.asin(min(1.0, math.hypot(qx, qy))) > TILT_MAX:
-            return "chassis fell over"
+            return NONFINITE, "MuJoCo warning " + ", ".join(warned)
+        roll, pitch = self.attitude()
+        if max(abs(roll), abs(pitch)) > FALL_ANGLE:
+            return TIPPED, f"fell: roll {roll:.2f} rad, pitch {pitch:.2f} rad"
+        for side, t0 in zip(("right", "left"), self.off_since, strict=True):
+            if t0 is not None and d.time - t0 >= WHEEL_OFF_S:
+                return TIPPED, f"fell: the {side} wheel off the floor for {WHEEL_OFF_S:g} s"
         return None

@@ -23,6 +23,7 @@ from wmr_jax import Batch, Gains, Problem
 from wmr_jax._util import check_number
 from wmr_jax.io import read_toml
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
+from wmr_jax.simulation.status import status_counts
 from wmr_jax.simulation.summary import improvement, summarize
 
 from .stress_plot import plot  # noqa: F401,E402  (the report's figure: stress.png)
@@ -194,6 +195,7 @@ def run(
         row = {
             "stress": dataclasses.asdict(st),
             "summary": {n: summarize(r, r["status"], KEYS) for n, r in runs.items()},
+            "status_counts": {n: status_counts(r["status"]) for n, r in runs.items()},
         }
         ref = runs.get(reference)
         if ref is not None:

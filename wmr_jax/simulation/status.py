@@ -1,7 +1,10 @@
 """Per-scenario status codes of the closed loop, with messages (like diffrax's RESULTS).
 
 A closed loop never raises on a value-dependent failure inside compiled code: each scenario
-carries an int32 code, frozen at its first failure (docs/model.md, "Divergence").
+carries an int32 code, frozen at its first failure (docs/model.md, "Divergence"). TIPPED
+ends a scenario like a divergence; TRACTION is recorded and the run goes on (a later
+failure replaces it). The MuJoCo check (tuning/studies/mujoco_check.py) gives its runs the
+same codes (a chassis that falls over: TIPPED).
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ class Status(enum.IntEnum):
     NONFINITE = 1  # a state or torque became NaN/inf
     ERROR_BOUND = 2  # the path error left the divergence bound
     UNSIMULATED = 3  # a payload/slip/skid effect in a slot that spec.slots leaves out
+    TIPPED = 4  # the robot tipped over (a support lost its load; MuJoCo: fell over)
+    TRACTION = 5  # a driven wheel asked for more than friction gives (the run goes on)
 
     @property
     def message(self) -> str:
@@ -28,6 +33,8 @@ _MESSAGES = {
     Status.NONFINITE: "non-finite state",
     Status.ERROR_BOUND: "error above bound",
     Status.UNSIMULATED: "effect beyond spec.slots, not simulated",
+    Status.TIPPED: "tipped over",
+    Status.TRACTION: "lost traction",
 }
 
 
@@ -44,4 +51,14 @@ def message(code) -> str:
 # plain-int constants and the name table, kept for today's callers
 OK, NONFINITE, ERROR_BOUND = int(Status.OK), int(Status.NONFINITE), int(Status.ERROR_BOUND)
 UNSIMULATED = int(Status.UNSIMULATED)
+TIPPED, TRACTION = int(Status.TIPPED), int(Status.TRACTION)
 STATUS_NAMES = {int(s): s.message for s in Status}
+
+
+def status_counts(codes) -> dict:
+    """{message: count} of an array of status codes, every code listed (JSON's
+    ``status_counts``)."""
+    import numpy as np
+
+    a = np.asarray(codes).ravel()
+    return {s.message: int(np.sum(a == int(s))) for s in Status}
