@@ -75,13 +75,16 @@ def test_bad_tables_refused_naming_the_key(tmp_path, extra, needle):
 
 
 def test_drishti_scales_to_the_presets_exactly():
-    """Every factor is 1 for Drishti: its studies are what they were before scaling."""
+    """Every factor is 1 for Drishti: as a robot file its studies are the presets, with
+    the payload placed where the loaded robot stands (placement.shrunk, 0.02 m)."""
+    from wmr_jax.model import placement
+
     drishti = R.Robot(W.RobotParams.drishti(), caster_x=-0.374)
+    assert placement.margin_for(drishti, 1.0) == 0.02
     for name in D.PRESETS:
         for act in (False, True):
-            assert R.distribution(drishti, name, 12.0, actuator=act) == D.preset(
-                name, 12.0, actuator=act
-            )
+            want = placement.shrunk(D.preset(name, 12.0, actuator=act), drishti, 0.02)
+            assert R.distribution(drishti, name, 12.0, actuator=act) == want
     # and from a RobotParams alone (no caster: the length scale is the track's)
     assert R.distribution(W.RobotParams.drishti(), "paper", 12.0) == D.preset("paper", 12.0)
 
@@ -100,9 +103,9 @@ def test_scaling_keeps_payload_fraction_and_footprint():
     assert d.payload_py[1] / p["b"] == pytest.approx(ref.payload_py[1] / 0.414)
     assert d.coulomb[1] / (p["m"] * p["r"]) == pytest.approx(ref.coulomb[1] / (35.0 * 0.096))
     assert d.torque_limit == 6.0  # the robot's own limit, stated in its file
-    ahead = dataclasses.replace(r, caster_x=0.45)
-    da = R.distribution(ahead, "paper", 10.0)
-    assert da.payload_px == pytest.approx((-d.payload_px[1], -d.payload_px[0]))
+    ahead = dataclasses.replace(r, caster_x=0.45)  # (its own COM behind: not shrunk)
+    da, d0 = R.distribution(ahead, "paper", 10.0), R.scaled(ref, r)
+    assert da.payload_px == pytest.approx((-d0.payload_px[1], -d0.payload_px[0]))
     # the experiment preset's 25 N m is Drishti's: scaled when the robot states no limit
     free = dataclasses.replace(r, limits=R.Limits())
     ex = R.distribution(free, "experiment", 10.0)

@@ -16,6 +16,7 @@ import math
 from wmr_jax._files import read_toml
 from wmr_jax.model import _robot_file as _rf
 from wmr_jax.model import distributions as _dists
+from wmr_jax.model import placement as _placement
 from wmr_jax.model import quantity as Q
 from wmr_jax.model._robot_file import _check_keys, casters, read_toml_table
 from wmr_jax.model.distributions import Distribution
@@ -270,15 +271,20 @@ def distribution(
     Drishti): ``preset`` ('paper', 'experiment', 'none'; None: 'paper' and then the robot's
     ``[uncertainty]`` keys) scaled to the robot, with its stated torque limit replacing
     the preset's (a preset's own limit, Drishti's 25 N m, is scaled when the robot states
-    none). ``actuator``: the delay and lag ranges of ``distributions.ACTUATOR_RANGES``."""
+    none). ``actuator``: the delay and lag ranges of ``distributions.ACTUATOR_RANGES``.
+    With casters the payload placement is narrowed until the loaded robot's centre of
+    mass keeps ``placement.margin_for`` inside the support polygon at rest
+    (``placement.shrunk``); ``[uncertainty]`` keys that tip it over are refused."""
     r = as_robot(robot)
     d = _dists.preset(preset or "paper", t_final, actuator=actuator)
     if r is None:
         return d
-    d = scaled(d, r)
+    margin = _placement.margin_for(r, scale_factors(r)["length"]) if r.casters else 0.0
+    d = _placement.shrunk(scaled(d, r), r, margin)  # the loaded robot stands at rest
     if math.isfinite(r.limits.torque_max):
         d = dataclasses.replace(d, torque_limit=r.limits.torque_max)
     if preset is None and r.uncertainty:
         kw = dict(r.uncertainty)
         d = dataclasses.replace(d, **kw)
+        _placement.check(d, r, f"robot {r.name!r}: [uncertainty]" if r.name else "[uncertainty]")
     return d
