@@ -319,7 +319,7 @@ def test_the_agreement_band_and_its_flags():
     assert len(why) == 2 and "fell or diverged" in why[0] and "outside the agreement" in why[1]
 
 
-@pytest.mark.slow  # about 20 s: the reduced model's stress program compiles
+@pytest.mark.slow  # about 30 s: the reduced model's programs compile
 def test_the_check_reports_statuses_band_and_flags():
     from tuning.autotune import Scenarios
     from tuning.studies import stress as ST
@@ -329,9 +329,15 @@ def test_the_check_reports_statuses_band_and_flags():
     dist = D.Distribution(t_final=3.0, slip_prob=0.0)
     test = Scenarios(dist, n_train=16, n_heldout=32, n_test=2, seed=0).batches(3.0)[2]
     g = wmr_jax.gains()
+    from tuning.cli.stress import _support_model
+
     rep = MC.run(pr, {"default": g, "tuned": g._replace(lam=g.lam * 1.5)}, test,
-                 (ST.Stress("none"),))  # fmt: skip
+                 (ST.Stress("none"),), support=_support_model(None))  # fmt: skip
     p = rep["points"][0]
+    agree = p["support"]["tuned"]["agreement"]
+    assert sum(p["support"]["tuned"]["status_counts"].values()) == 2
+    assert set(agree) == {"both", "reduced_only", "mujoco_only"}
+    assert "tipped (tuned) at none: both engines" in MC.table(rep)
     assert set(p["status_counts"]) == {"default", "tuned"}
     assert sum(p["status_counts"]["tuned"].values()) == 2
     assert rep["floor_mm"]["tuned"] > 0 and p["band"]["tuned"]["compared"] <= 2

@@ -239,3 +239,37 @@ def test_normal_forces_agree_with_mujoco_standing_and_braking():
             assert 0 < n[2] < 0.5 * w / 3  # the caster unloads under the brake
         else:
             assert mj[2] == 0.0 and n[2] < 0 and bool(S.tipped(sup, ld))
+
+
+@pytest.mark.slow  # the closed loop compiles (about 10 s)
+def test_the_check_of_saved_runs_finds_tipping_and_traction():
+    """Drishti as a robot file with its COM 0.3 m high, the paper distribution without
+    payloads, 2 s of the circle: with 40 kg carried 0.3 m ahead of the axle (its caster is
+    behind) the run is TIPPED from the first intervals; the same runs with mu = 0.01
+    lose traction; the unloaded robot with mu = 0.8 is OK."""
+    import dataclasses
+
+    import wmr_jax as W
+    from wmr_jax.model import distributions as D
+    from wmr_jax.model import robot as R
+    from wmr_jax.model.scenario import Batch
+    from wmr_jax.simulation import support_check as SC
+    from wmr_jax.simulation.status import OK, TIPPED, TRACTION
+
+    p = W.RobotParams.drishti()
+    dist = D.preset("none", 2.0)
+    batch, _ = D.sample(dist, jax.random.PRNGKey(0), 2)
+    pl = batch.scenario.payload
+    pl = pl._replace(mass=pl.mass.at[1, 0].set(40.0), px=pl.px.at[1, 0].set(0.3),
+                     t_off=pl.t_off.at[1, 0].set(np.inf))  # fmt: skip
+    batch = Batch(batch.params, batch.scenario._replace(payload=pl))
+    res = W.simulate("circle", "smctd", scenario=batch.scenario, params=batch.params,
+                     nominal=p, t_final=2.0, save=True, sat="hard")  # fmt: skip
+    robot = R.Robot(p, caster_x=-0.374, com_z=0.3)
+    out = SC.check(SC.SupportModel.of(robot, spin=0.0069), batch, res, 0.1)
+    assert out["status"].tolist() == [OK, TIPPED], out
+    assert out["t_tip"][1] <= 0.3 and out["min_margin"][0] > 0.02
+    slippery = dataclasses.replace(robot, mu=0.01)
+    out = SC.check(SC.SupportModel.of(slippery, spin=0.0069), batch, res, 0.1)
+    assert out["status"][0] == TRACTION and out["traction_s"][0] >= SC.DWELL
+    assert out["max_traction"][0] > 1

@@ -117,7 +117,7 @@ def run(args) -> int:
     )
     test = scen.batches(problem.t_final)[2]
     if args.engine == "mujoco":
-        return _mujoco(args, problem, {"default": base, "tuned": g}, test, grid)
+        return _mujoco(args, problem, {"default": base, "tuned": g}, test, grid, robot_file(args))
     rep = stress.run(
         problem, {"default": base, "tuned": g}, test, grid, progress=not args.no_progress
     )
@@ -141,6 +141,22 @@ def _emit(args, rep: dict, table, name: str, also: str = "") -> int:
     return 0
 
 
+def _support_model(robot):
+    """The reduced model's support check of the robot as MuJoCo models it: Drishti's caster
+    when no robot is given, payloads at the axle's height, the MJCF wheel's own spin."""
+    import wmr_jax
+    from wmr_jax.io.export_mjcf import mass_layout
+    from wmr_jax.model import robot as R
+    from wmr_jax.simulation.support_check import SupportModel
+
+    if robot is None:
+        robot = R.Robot(wmr_jax.RobotParams.drishti(), caster_x=R._CASTER_X)
+    if not robot.casters:
+        return None
+    p = robot.params
+    return SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"], payload_z=float(p.r))
+
+
 MUJOCO_MISSING = 'wmr stress --engine mujoco needs MuJoCo: pip install "wmr-jax[mujoco]"'
 
 
@@ -152,14 +168,18 @@ def need_mujoco() -> None:
         raise ValueError(MUJOCO_MISSING) from None
 
 
-def _mujoco(args, problem, gains: dict, test, grid) -> int:
+def _mujoco(args, problem, gains: dict, test, grid, robot) -> int:
     """The MuJoCo check (tuning/studies/mujoco_check.py) with the gains file's torque limit
-    (limits.torque_max) on both engines."""
+    (limits.torque_max) on both engines, the robot's casters and centre-of-mass height."""
     from tuning.studies import mujoco_check
     from wmr_jax.io import load_gains_file
     from wmr_jax.io.export import _torque_max
+    from wmr_jax.io.export_mjcf import plant_options
 
     meta = {} if args.gains in (None, "default") else load_gains_file(args.gains)[1]
     test = mujoco_check.with_torque_limit(test, _torque_max(meta, None))
-    rep = mujoco_check.run(problem, gains, test, grid, log_dir=args.out)
+    mjcf = plant_options(robot)
+    rep = mujoco_check.run(
+        problem, gains, test, grid, log_dir=args.out, mjcf=mjcf, support=_support_model(robot)
+    )
     return _emit(args, rep, mujoco_check.table, "stress_mujoco.json")

@@ -55,3 +55,18 @@ def verdict(point: dict, name: str) -> list:
             f"{b['worst']:.2f}x its bound, floor {b['floor_mm']:.3f} mm)"
         )
     return why
+
+
+def tip_agreement(mj_status, red_status) -> dict:
+    """Which scenarios fell over in MuJoCo (TIPPED) and which the reduced model's support
+    check (``wmr_jax.simulation.support_check``) calls TIPPED: indices in both, in the
+    reduced model only, in MuJoCo only."""
+    from wmr_jax.simulation.status import TIPPED
+
+    mj = np.asarray(mj_status) == TIPPED
+    red = np.asarray(red_status) == TIPPED
+    return {
+        "both": np.flatnonzero(mj & red).tolist(),
+        "reduced_only": np.flatnonzero(red & ~mj).tolist(),
+        "mujoco_only": np.flatnonzero(mj & ~red).tolist(),
+    }

@@ -80,10 +80,14 @@ def _sensing(sc, n: int):
     return measure
 
 
-def closed_loop(problem, gains, params: RobotParams, sc, *, settle_s: float = 1.0) -> dict:
+def closed_loop(
+    problem, gains, params: RobotParams, sc, *, settle_s: float = 1.0, mjcf=None
+) -> dict:
     """One scenario in MuJoCo: {metric: value for metrics.KEYS, "status", "reason",
     "t_fail"}. ``problem``: the reference, nominal model, td, substeps, controller (smctd
-    or tdc), sat and alloc; ``gains`` a ``Gains``; the torque limit is the scenario's."""
+    or tdc), sat and alloc; ``gains`` a ``Gains``; the torque limit is the scenario's;
+    ``mjcf`` the robot's own model options (``export_mjcf.plant_options``: casters,
+    com_z; None: Drishti's)."""
     spec = problem.spec
     if spec.controller_name not in ("smctd", "tdc"):
         raise ValueError(
@@ -103,7 +107,7 @@ def closed_loop(problem, gains, params: RobotParams, sc, *, settle_s: float = 1.
         controller=spec.controller_name,
         torque_max=None if math.isinf(tmax) else tmax,
     )
-    plant = Plant(params, sc, td, spec.substeps)
+    plant = Plant(params, sc, td, spec.substeps, **(mjcf or {}))
     plant.reset(np.asarray(problem.q0, float), np.asarray(problem.eta0, float), settle_s)
     measure = _sensing(sc, n)
     bound, t0 = float(problem.div_bound), float(problem.metrics_from)
@@ -158,7 +162,7 @@ def _metrics(exy, ep, taus, t, t0, td) -> dict:
     return vals
 
 
-def ideal_floor(problem, gains, batch, *, log_dir=None) -> float:
+def ideal_floor(problem, gains, batch, *, log_dir=None, mjcf=None) -> float:
     """MuJoCo's avg path error [mm] of ``gains`` on the ideal plant (``scenario.nominal``:
     no payload, friction, delay, noise) of the nominal robot, under the torque limit of
     ``batch``'s first scenario: the floor of the agreement band (mujoco_band.py)."""
@@ -170,17 +174,17 @@ def ideal_floor(problem, gains, batch, *, log_dir=None) -> float:
         **{f: float(np.asarray(getattr(problem.nominal, f))) for f in NOMINAL_KEYS}
     )
     with log_to(log_dir):
-        return float(closed_loop(problem, gains, params, sc)["avg_path_err_mm"])
+        return float(closed_loop(problem, gains, params, sc, mjcf=mjcf)["avg_path_err_mm"])
 
 
-def evaluate(problem, gains, batch, *, threads: int = 1, log_dir=None) -> dict:
+def evaluate(problem, gains, batch, *, threads: int = 1, log_dir=None, mjcf=None) -> dict:
     """Every scenario of ``batch`` in MuJoCo: {metric: (S,), "status": (S,), "reason":
     [S]} (``threads`` > 1: a thread pool; MuJoCo releases the GIL in mj_step). MuJoCo's
     log file goes to ``log_dir`` (None: no file)."""
     jobs = [scenario_at(batch, i) for i in range(batch.n)]
 
     def one(job):
-        return closed_loop(problem, gains, *job)
+        return closed_loop(problem, gains, *job, mjcf=mjcf)
 
     with log_to(log_dir):
         if threads > 1:
@@ -221,26 +225,32 @@ def run(
     threads: int = 1,
     reduced: bool = True,
     log_dir=None,
+    mjcf=None,
+    support=None,
 ) -> dict:
     """Every named set of ``gains`` at every point of ``grid`` in MuJoCo over the
     scenarios of ``batch`` (hard saturation, as the stress report), with the reduced
     model's report for the same scenarios and points (``reduced``) and the flags.
-    MuJoCo's log file goes to ``log_dir`` (None: no file)."""
+    MuJoCo's log file goes to ``log_dir`` (None: no file); ``mjcf`` the robot's model
+    options (``closed_loop``); ``support`` a ``support_check.SupportModel``: the reduced
+    model's tip-over check of the same runs and its agreement with MuJoCo's falls."""
     problem = problem.with_spec(sat="hard")
     t0 = time.perf_counter()
     others = [n for n in gains if n != reference]
-    floor = {n: ideal_floor(problem, gains[n], batch, log_dir=log_dir) for n in others}
+    floor = {n: ideal_floor(problem, gains[n], batch, log_dir=log_dir, mjcf=mjcf) for n in others}
     points = []
     for st in grid:
         runs = {}
         for name, g in gains.items():
             p, g2, b2 = _stress.apply(st, problem, g, batch)
-            runs[name] = evaluate(p, g2, b2, threads=threads, log_dir=log_dir)
+            runs[name] = evaluate(p, g2, b2, threads=threads, log_dir=log_dir, mjcf=mjcf)
         point = dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference))
         point["status_counts"] = {n: status_counts(r["status"]) for n, r in runs.items()}
         if reduced:
             red = {n: _stress._evaluate(st, problem, gains[n], batch) for n in others}
             point["band"] = {n: _band.band(runs[n], red[n], floor[n]) for n in others}
+        if support is not None:
+            point["support"] = _support(st, problem, gains, batch, support, runs)
         points.append(point)
     out = {
         "engine": "mujoco",
@@ -261,6 +271,24 @@ def run(
         )
         out["reduced_seconds"] = time.perf_counter() - t1
     out["flags"] = flags(out)
+    return out
+
+
+def _support(st, problem, gains: dict, batch, support, runs: dict) -> dict:
+    """Per set: the reduced model's support check of the runs at stress point ``st``
+    (status counts) and which scenarios fell in one engine and not the other."""
+    from wmr_jax.simulation import support_check
+    from wmr_jax.simulation.run import simulate_batch
+
+    out = {}
+    for name, g in gains.items():
+        p, g2, b2 = _stress.apply(st, problem, g, batch)
+        res = simulate_batch(p.with_spec(save=True).for_batch(b2, actuator=True), g2, b2)
+        chk = support_check.check(support, b2, res, p.spec.td)
+        out[name] = {
+            "status_counts": status_counts(chk["status"]),
+            "agreement": _band.tip_agreement(runs[name]["status"], chk["status"]),
+        }
     return out
 
 
@@ -329,6 +357,13 @@ def table(report: dict, names=None) -> str:
         lines.append(_band.BAND_RULE + f"; floor {floors}; band: scenarios outside")
     for nm, n, why in report.get("flags", []):
         lines.append(f"  {nm}: {n}: {why}")
+    for p in report["points"]:
+        a = p.get("support", {}).get(other, {}).get("agreement")
+        if a is not None:
+            lines.append(
+                f"  tipped ({other}) at {p['stress']['name']}: both engines {len(a['both'])}, "
+                f"reduced only {len(a['reduced_only'])}, MuJoCo only {len(a['mujoco_only'])}"
+            )
     s = f"MuJoCo {report['mujoco_version']}: {report['n_scenarios']} scenarios x "
     s += f"{len(report['points'])} points x {len(names)} sets in {report['seconds']:.1f} s"
     if "reduced_seconds" in report:

@@ -280,14 +280,21 @@ def robot_xml(params: RobotParams, **options) -> str:
     return xml_of(spec, f"wmr-jax export (docs/mujoco.md): RobotParams {_summary(params)}")
 
 
+def plant_options(robot) -> dict:
+    """The ``robot_spec`` options that a simulation of ``robot`` (a ``robot.Robot``, or
+    None for Drishti) needs beyond RobotParams: its casters and centre-of-mass height."""
+    opts: dict = {}
+    if robot is not None and robot.casters:
+        opts["casters"] = [tuple(c) for c in robot.casters]
+    if robot is not None and robot.com_z is not None:
+        opts["com_z"] = robot.com_z
+    return opts
+
+
 def _robot_options(robot) -> dict:
     """The ``robot_spec`` options a robot file states (``wmr_jax.model.robot.Robot``):
     name, casters, com_z, wheel joint names, the torque limit and the motor line."""
-    opts: dict = {"name": robot.name or "wmr"}
-    if robot.casters:
-        opts["casters"] = [tuple(c) for c in robot.casters]
-    if robot.com_z is not None:
-        opts["com_z"] = robot.com_z
+    opts: dict = {"name": robot.name or "wmr", **plant_options(robot)}
     if robot.wheel_joints:
         opts["wheel_joints"] = dict(zip(("left", "right"), robot.wheel_joints, strict=True))
     lim = robot.limits
