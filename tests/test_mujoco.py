@@ -114,6 +114,10 @@ def test_the_robot_file_names_carry_and_attach_without_warnings(tmp_path, monkey
     z = (own.body_mass @ d.xipos[:, 2]) / own.body_mass.sum()
     assert z == pytest.approx(0.15, abs=1e-12)  # the robot's COM height, wheels included
     assert 'size="0.096"' in text and float(np.float32(0.096)) != 0.096  # r: float32
+    with pytest.raises(ValueError, match="unknown MJCF option"):
+        export_mjcf.robot_xml(P, caster=[(-0.2, 0.0)])
+    with pytest.raises(ValueError, match="collinear|casters must be finite"):
+        export_mjcf.robot_xml(P, casters=[(0.0, 0.1)])
 
 
 def test_the_export_command_writes_robot_and_scene(tmp_path, capsys, monkeypatch):
@@ -181,6 +185,10 @@ def test_the_cli_names_the_extra_without_mujoco(monkeypatch, capsys):
     monkeypatch.setattr(builtins, "__import__", no_mujoco)
     err = one_line_error(capsys, ["stress", "--engine", "mujoco", "--scenarios", "1"])
     assert 'pip install "wmr-jax[mujoco]"' in err
+    err = one_line_error(
+        capsys, ["export", "--format", "mjcf", "--robot", "examples/robot_20kg.toml"]
+    )
+    assert 'MJCF export needs MuJoCo: pip install "wmr-jax[mujoco]"' in err
 
 
 def _open_loop(tau, t_final):

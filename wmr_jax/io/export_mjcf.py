@@ -103,9 +103,19 @@ def _pair(name: str, v, *, nonneg: bool = True) -> tuple[float, float]:
     return a  # type: ignore[return-value]
 
 
+OPTIONS = ("name", "torque_max", "casters", "caster_radius", "com_z", "wheel_joints", "motor",
+           "wheel_mass", "chassis_box", "damping", "frictionloss", "tau_lag", "integrator",
+           "tyre_radius", "payload_slots")  # fmt: skip
+
+
 def _options(params: RobotParams, o: dict) -> dict:
     """The checked options of ``robot_spec`` (its docstring), defaults filled in;
-    ValueError naming the first option out of range."""
+    ValueError naming an unknown option or the first one out of range."""
+    unknown = sorted(set(o) - set(OPTIONS))
+    if unknown:
+        raise ValueError(
+            f"unknown MJCF option(s) {', '.join(unknown)}; known: {', '.join(OPTIONS)}"
+        )
     lay = mass_layout(
         params, wheel_mass=o.pop("wheel_mass", None), chassis_box=o.pop("chassis_box", None)
     )
