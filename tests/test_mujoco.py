@@ -345,7 +345,8 @@ def test_the_check_reports_statuses_band_and_flags():
     agree = p["support"]["tuned"]["agreement"]
     assert sum(p["support"]["tuned"]["status_counts"].values()) == 2
     assert set(agree) == {"both", "reduced_only", "mujoco_only"}
-    assert "tipped (tuned) at none: both engines" in MC.table(rep)
+    tips = [ln for ln in MC.table(rep).splitlines() if ln.startswith("  tipped (tuned")]
+    assert len(tips) == 1 and ("no scenario" in tips[0] or "at none: both engines" in tips[0])
     assert set(p["status_counts"]) == {"default", "tuned"}
     assert sum(p["status_counts"]["tuned"].values()) == 2
     assert rep["floor_mm"]["tuned"] > 0 and p["band"]["tuned"]["compared"] <= 2

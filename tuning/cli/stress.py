@@ -180,6 +180,7 @@ def _mujoco(args, problem, gains: dict, test, grid, robot) -> int:
     test = mujoco_check.with_torque_limit(test, _torque_max(meta, None))
     mjcf = plant_options(robot)
     rep = mujoco_check.run(
-        problem, gains, test, grid, log_dir=args.out, mjcf=mjcf, support=_support_model(robot)
-    )
+        problem, gains, test, grid, log_dir=args.out, mjcf=mjcf,
+        support=_support_model(robot), progress=True,
+    )  # fmt: skip
     return _emit(args, rep, mujoco_check.table, "stress_mujoco.json")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import math
+import sys
 import time
 
 import jax
@@ -227,13 +228,15 @@ def run(
     log_dir=None,
     mjcf=None,
     support=None,
+    progress: bool = False,
 ) -> dict:
     """Every named set of ``gains`` at every point of ``grid`` in MuJoCo over the
     scenarios of ``batch`` (hard saturation, as the stress report), with the reduced
     model's report for the same scenarios and points (``reduced``) and the flags.
     MuJoCo's log file goes to ``log_dir`` (None: no file); ``mjcf`` the robot's model
     options (``closed_loop``); ``support`` a ``support_check.SupportModel``: the reduced
-    model's tip-over check of the same runs and its agreement with MuJoCo's falls."""
+    model's tip-over check of the same runs and its agreement with MuJoCo's falls;
+    ``progress``: a line on stderr per point."""
     problem = problem.with_spec(sat="hard")
     t0 = time.perf_counter()
     others = [n for n in gains if n != reference]
@@ -252,6 +255,9 @@ def run(
         if support is not None:
             point["support"] = _support(st, problem, gains, batch, support, runs)
         points.append(point)
+        if progress:
+            print(f"MuJoCo: point {len(points)}/{len(grid)} ({st.name}) done "
+                  f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
     out = {
         "engine": "mujoco",
         "mujoco_version": _mujoco_version(),
@@ -319,6 +325,21 @@ def flags(report: dict) -> list:
     return out
 
 
+def _tip_lines(report: dict, other) -> list:
+    """The tip-over agreement of set ``other``: a line per point where either engine had a
+    scenario tip over, or one line saying none did."""
+    rows, seen = [], False
+    for p in report["points"]:
+        a = p.get("support", {}).get(other, {}).get("agreement")
+        seen = seen or a is not None
+        if a is not None and any(a.values()):
+            rows.append(
+                f"  tipped ({other}) at {p['stress']['name']}: both engines {len(a['both'])}, "
+                f"reduced only {len(a['reduced_only'])}, MuJoCo only {len(a['mujoco_only'])}"
+            )
+    return rows or ([f"  tipped ({other}): no scenario in either engine"] if seen else [])
+
+
 def _f(v, nd=2):
     return "n/a" if v is None else f"{v:.{nd}f}"
 
@@ -357,13 +378,7 @@ def table(report: dict, names=None) -> str:
         lines.append(_band.BAND_RULE + f"; floor {floors}; band: scenarios outside")
     for nm, n, why in report.get("flags", []):
         lines.append(f"  {nm}: {n}: {why}")
-    for p in report["points"]:
-        a = p.get("support", {}).get(other, {}).get("agreement")
-        if a is not None:
-            lines.append(
-                f"  tipped ({other}) at {p['stress']['name']}: both engines {len(a['both'])}, "
-                f"reduced only {len(a['reduced_only'])}, MuJoCo only {len(a['mujoco_only'])}"
-            )
+    lines += _tip_lines(report, other)
     s = f"MuJoCo {report['mujoco_version']}: {report['n_scenarios']} scenarios x "
     s += f"{len(report['points'])} points x {len(names)} sets in {report['seconds']:.1f} s"
     if "reduced_seconds" in report:
