@@ -230,13 +230,11 @@ def run(
     support=None,
     progress: bool = False,
 ) -> dict:
-    """Every named set of ``gains`` at every point of ``grid`` in MuJoCo over the
-    scenarios of ``batch`` (hard saturation, as the stress report), with the reduced
-    model's report for the same scenarios and points (``reduced``) and the flags.
-    MuJoCo's log file goes to ``log_dir`` (None: no file); ``mjcf`` the robot's model
-    options (``closed_loop``); ``support`` a ``support_check.SupportModel``: the reduced
-    model's tip-over check of the same runs and its agreement with MuJoCo's falls;
-    ``progress``: a line on stderr per point."""
+    """Every named set of ``gains`` at every point of ``grid`` in MuJoCo over the scenarios
+    of ``batch`` (hard saturation, as the stress report), with the reduced model's report
+    (``reduced``) and the flags. MuJoCo's log goes to ``log_dir`` (None: no file); ``mjcf``
+    the robot's model options (``closed_loop``); ``support`` a ``SupportModel``: the reduced
+    model's tip-over check and its agreement with MuJoCo; ``progress``: a line per point."""
     problem = problem.with_spec(sat="hard")
     t0 = time.perf_counter()
     others = [n for n in gains if n != reference]
@@ -252,15 +250,14 @@ def run(
         if reduced:
             red = {n: _stress._evaluate(st, problem, gains[n], batch) for n in others}
             point["band"] = {n: _band.band(runs[n], red[n], floor[n]) for n in others}
-        if support is not None:
-            point["support"] = _support(st, problem, gains, batch, support, runs)
+        point.update(_support(st, problem, gains, batch, support, runs))
         points.append(point)
         if progress:
             print(f"MuJoCo: point {len(points)}/{len(grid)} ({st.name}) done "
                   f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
     out = {
         "engine": "mujoco",
-        "mujoco_version": _mujoco_version(),
+        "mujoco_version": __import__("mujoco").__version__,
         "points": points,
         "n_scenarios": batch.n,
         "reference": reference,
@@ -281,11 +278,14 @@ def run(
 
 
 def _support(st, problem, gains: dict, batch, support, runs: dict) -> dict:
-    """Per set: the reduced model's support check of the runs at stress point ``st``
-    (status counts) and which scenarios fell in one engine and not the other."""
+    """{"support": per set, the reduced model's support check of the runs at stress point
+    ``st`` (status counts) and which scenarios fell in one engine and not the other};
+    {} without a ``support`` model."""
     from wmr_jax.simulation import support_check
     from wmr_jax.simulation.run import simulate_batch
 
+    if support is None:
+        return {}
     out = {}
     for name, g in gains.items():
         p, g2, b2 = _stress.apply(st, problem, g, batch)
@@ -295,13 +295,7 @@ def _support(st, problem, gains: dict, batch, support, runs: dict) -> dict:
             "status_counts": status_counts(chk["status"]),
             "agreement": _band.tip_agreement(runs[name]["status"], chk["status"]),
         }
-    return out
-
-
-def _mujoco_version() -> str:
-    import mujoco
-
-    return mujoco.__version__
+    return {"support": out}
 
 
 def flags(report: dict) -> list:
