@@ -2,9 +2,9 @@
 
 A closed loop never raises on a value-dependent failure inside compiled code: each scenario
 carries an int32 code, frozen at its first failure (docs/model.md, "Divergence"). TIPPED
-ends a scenario like a divergence; TRACTION is recorded and the run goes on (a later
-failure replaces it). The MuJoCo check (tuning/studies/mujoco_check.py) gives its runs the
-same codes (a chassis that falls over: TIPPED).
+and TRACTION are given by the support check of saved runs (``support_check.py``) and by
+the MuJoCo check (tuning/studies/mujoco_check.py: a chassis that falls over is TIPPED);
+the closed loop itself does not produce them (yet).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ class Status(enum.IntEnum):
     ERROR_BOUND = 2  # the path error left the divergence bound
     UNSIMULATED = 3  # a payload/slip/skid effect in a slot that spec.slots leaves out
     TIPPED = 4  # the robot tipped over (a support lost its load; MuJoCo: fell over)
-    TRACTION = 5  # a driven wheel asked for more than friction gives (the run goes on)
+    TRACTION = 5  # a driven wheel asked for more than friction gives
 
     @property
     def message(self) -> str:
