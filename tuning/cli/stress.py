@@ -181,6 +181,6 @@ def _mujoco(args, problem, gains: dict, test, grid, robot) -> int:
     mjcf = plant_options(robot)
     rep = mujoco_check.run(
         problem, gains, test, grid, log_dir=args.out, mjcf=mjcf,
-        support=_support_model(robot), progress=True,
+        support=_support_model(robot), progress=not args.no_progress,
     )  # fmt: skip
     return _emit(args, rep, mujoco_check.table, "stress_mujoco.json")
