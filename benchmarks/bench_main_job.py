@@ -1,5 +1,11 @@
 """Where the main job's time goes: python benchmarks/bench_main_job.py [wmr tune flags]
 
+``--fresh N``: instead, run ``wmr tune --out TMP --quiet [flags]`` in 2 N fresh processes
+sharing one private compile cache (``WMR_COMPILE_CACHE``): N cold (the cache emptied
+before each) then N warm (the cache the last cold run filled), and print the median of
+each of the run's time budget (report.json's ``time_budget``: seconds per phase and the
+share of ``tune``'s wall-clock they account for) and of the process's wall-clock.
+
 Runs ``wmr tune --out TMP --quiet`` (the default problem unless flags are given) once, in
 this process and cold (nothing compiled before it), and prints a table: the wall time,
 the phases of ``tuning.autotune`` (reference torque TV, tuning loop, test evaluations,
@@ -66,7 +72,7 @@ def _count_compiles():
 
 def _time_phases():
     for mod, name, label in (
-        (A, "_data", "reference torque TV (starting gains)"),
+        (A, "setup", "setup: batches, reference torque TV"),
         (A, "run_harness", "tuning loop (compile + steps + held-out)"),
         (A, "_test_metrics", "test evaluations"),
         (A, "_stress", "stress report"),
@@ -118,7 +124,55 @@ def _hlo_rows(top: int = 12):
             print(f"  {src[:50]:<50}{n:>8}{unfused[src]:>9}")
 
 
+def _fresh_run(argv, cache, out) -> dict:
+    """One ``wmr tune`` in a fresh process: its wall-clock and report.json's time budget."""
+    import json
+    import subprocess
+
+    env = dict(os.environ, WMR_COMPILE_CACHE=cache)
+    cmd = [sys.executable, "-m", "tuning", "tune", "--out", out, "--force", "--quiet", *argv]
+    t = time.perf_counter()
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, cwd=root)
+    wall = time.perf_counter() - t
+    with open(os.path.join(out, "report.json")) as f:
+        return dict(json.load(f)["time_budget"], process_s=wall)
+
+
+def fresh(n: int, argv) -> None:
+    """``--fresh N``: the median time budget of N cold and N warm fresh processes."""
+    import statistics
+
+    tmp = tempfile.mkdtemp(prefix="wmr-bench-main-")
+    cache, out, runs = os.path.join(tmp, "cache"), os.path.join(tmp, "run"), {}
+    try:
+        for kind in ("cold", "warm"):
+            for _ in range(n):
+                if kind == "cold":
+                    shutil.rmtree(cache, ignore_errors=True)
+                runs.setdefault(kind, []).append(_fresh_run(argv, cache, out))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    names = list(dict.fromkeys(k for rs in runs.values() for r in rs for k in r["phases"]))
+    print(f"wmr tune {' '.join(argv)}: median of {n} fresh processes each")
+    print(f"{'seconds':<28}{'cold':>9}{'warm':>9}")
+
+    def row(label, get):
+        vals = [statistics.median(get(r) for r in runs[k]) for k in ("cold", "warm")]
+        print(f"{label:<28}" + "".join(f"{v:>9.2f}" for v in vals))
+
+    row("process wall-clock", lambda r: r["process_s"])
+    row("tune wall-clock", lambda r: r["wall_s"])
+    for name in names:
+        row("  " + name, lambda r, _n=name: r["phases"].get(_n, 0.0))
+    row("share of tune accounted", lambda r: r["accounted"])
+    row("share of process", lambda r: sum(r["phases"].values()) / r["process_s"])
+
+
 def main(argv):
+    if "--fresh" in argv:
+        i = argv.index("--fresh")
+        return fresh(int(argv[i + 1]), argv[:i] + argv[i + 2 :])
     argv = [a for a in argv if a != "--hlo"]
     if KERNELS:
         argv = [a for a in argv if a != "--kernels"] + ["--steps", "3", "--no-stress"]

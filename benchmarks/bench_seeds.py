@@ -122,7 +122,16 @@ def configs():
         t = tuners.Adam(resample=2, ema=0.85)
         return dict(cfg, scenarios=sc, tuner=t, stopping=tuners.Stopping(steps=60))
 
+    def edge(mode):  # the default, then the search to the chatter budget's edge (issue 39)
+        def t(cfg):
+            return dict(cfg, stopping=dataclasses.replace(cfg["stopping"], edge=mode))
+
+        return t
+
     return {
+        "edge_ray": edge("ray"),
+        "edge_travel": edge("travel"),
+        "edge_off": edge("off"),
         "b64s40": b64s40,
         "b32s60": b32s60,
         "adam": adam,
@@ -250,6 +259,8 @@ def one(name, transform, seed, extra, mc_n, mc_seed, traj=0) -> dict:
         "total_s": wall,
         "test_factor": rep["improvement"]["factor"],
         "test_tv_ratio": tv_t / tv_d,
+        "budget": rep.get("budget"),
+        "edge": rep.get("edge"),
     }
     if rep.get("stress"):
         w = rep["stress"]["worst"]

@@ -316,6 +316,7 @@ CLI_TABLE = {
         "--lr": POS_FLOAT + [(["--method", "cma", "--lr", "0.1"], "--lr")],
         "--popsize": POS_INT + [(["--method", "adam", "--popsize", "4"], "--popsize")],
         "--budget-s": POS_FLOAT,
+        "--edge": CHOICE,
         "--eval-every": POS_INT,
         "--patience": POS_INT,
         "--checkpoint-every": POS_INT,

@@ -31,17 +31,17 @@ from . import report as _report
 from .report import TuneResult
 from .store import distributed as _dist
 from .store import memory as _memory
+from .store import timing as _timing
 from .store.progress import Progress
 from .store.rundir import RunDir
 from .studies import stress as _stress_study
 from .studies.stress import DEFAULT_GRID
 from .tuners import TUNERS, Objective, Stopping
+from .tuners import edge as _edge
 from .tuners import get as get_tuner
-from .tuners import stochastic as _stoch
-from .tuners.base import Context
+from .tuners.batches import setup
 from .tuners.harness import HISTORY_COLUMNS
 from .tuners.harness import run as run_harness
-from .tuners.objective import Data
 from .tuners.objective import value as objective_value
 from .tuners.parameterize import Bounds, Parameterization
 from .tuners.scenarios import Scenarios, robot_record
@@ -204,48 +204,6 @@ def tune(
         return _tune(*args, rd if writer else None, t_start)
 
 
-def _data(problem, hard, objective, param, train, heldout):
-    """The training and held-out ``Data``: with a chatter budget, each carries the
-    reference (starting) gains' torque TV per scenario, in its own saturation."""
-    if objective.tv_budget is None:
-        return Data(train), Data(heldout)
-    m_tr, _ = wmr_jax.evaluate(problem, param.base, train)
-    m_ho, _ = wmr_jax.evaluate(hard, param.base, heldout)
-    return Data(train, jnp.asarray(m_tr["torque_tv"])), Data(heldout, m_ho["torque_tv"])
-
-
-def _batches(problem, scenarios, tuner, steps):
-    """(the training problem, (train, held-out, test), the pool of fresh training batches
-    or None): one slot layout (Spec.slots) for every batch, so one evaluation program."""
-    train, heldout, test = scenarios.batches(problem.t_final)
-    k_res = getattr(tuner, "resample", 0)  # fresh training batches (tuners/stochastic.py)
-    pool = _stoch.draw_pool(scenarios, problem.t_final, _stoch.pool_size(steps, k_res or steps))
-    extra = () if pool is None else (pool,)
-    problem = problem.with_slots(train, heldout, test, *extra).for_batch(train)
-    if pool is not None:  # the model flags (noise, actuator) every training batch needs
-        s = problem.for_batch(pool).spec
-        problem = problem.with_spec(
-            noise=problem.spec.noise or s.noise, actuator=problem.spec.actuator or s.actuator
-        )
-    return problem, (train, heldout, test), pool
-
-
-def _placed(problem, param, objective, train_d, pool, tuner):
-    """The training data placed for the loss and gradient (sharded over all processes,
-    else over this process's devices when there are several: wmr_jax.xla.host_devices),
-    and the resampling tuner's Sampler (None without one), whose batches carry the
-    starting gains' torque TV on their own scenarios (tuners/stochastic.py)."""
-    place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
-    train_d = train_d._replace(batch=place(train_d.batch))
-    if not getattr(tuner, "resample", 0):
-        return train_d, None
-
-    def ref(batch):
-        return np.asarray(wmr_jax.evaluate(problem, param.base, batch)[0]["torque_tv"])
-
-    return train_d, _stoch.Sampler(train_d, pool, ref if objective.tv_budget else None, place)
-
-
 def _stress(run, hard, default, tuned, test, say):
     if not run.stress:
         return None
@@ -255,65 +213,91 @@ def _stress(run, hard, default, tuned, test, say):
     return rep
 
 
-def setup(problem, scenarios, tuner, objective, param, steps, base_param=None):
-    """The tuner's ``Context`` and what the held-out and test evaluations need:
-    ``(ctx, hard, heldout, heldout_d, test)``. ``param`` is what the tuner searches (a
-    ``Parameterization`` or a ``schedule.Scheduled``), ``base_param`` the fixed-gain
-    parameterisation whose starting gains give the chatter budget's reference TV (default:
-    ``param``)."""
-    base_param = param if base_param is None else base_param
-    problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
-    hard = problem.with_spec(sat="hard").for_batch(heldout)
-    train_d, heldout_d = _data(problem, hard, objective, base_param, train, heldout)
-    train_d, sampler = _placed(problem, base_param, objective, train_d, pool, tuner)
-    ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
-    return ctx, hard, heldout, heldout_d, test
-
-
 def _tune(
     problem, scenarios, tuner, objective, params, stopping, run, steps, config, rd, t_start
 ) -> TuneResult:
     param, ref = params  # what the tuner searches; the chatter budget's reference
-    ctx, hard, heldout, heldout_d, test = setup(
-        problem, scenarios, tuner, objective, param, steps, base_param=ref
-    )
-    problem = ctx.problem
+    tb = _timing.Budget()
+    with tb.phase("setup"):
+        ctx, hard, heldout, heldout_d, test, train_d = setup(
+            problem, scenarios, tuner, objective, param, steps, base_param=ref
+        )
     z0 = np.asarray(param.from_gains(param.base))
 
-    def heldout_loss(z):
-        m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
-        return objective_value(objective, m, st, heldout_d.tv_ref)
+    def heldout_score(z):  # (held-out loss, torque TV ratio)
+        with tb.phase("held-out"):
+            m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
+            ratio = math.nan if heldout_d.tv_ref is None else _edge.tv_ratio(m, heldout_d.tv_ref)
+            return objective_value(objective, m, st, heldout_d.tv_ref), ratio
 
-    rr = _harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, f"tune {tuner.name}")
-    history = _history_gains(rr.history, param)
-    default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
-    say = Progress(0, "tune", run.progress, t0=t_start).phase  # each phase after the loop
-    say(f"test scenarios: the default and the tuned gains on {test.n} each ...")
-    (tb, run_b), (ta, run_a) = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
-    early = _early_plots(rd, run, problem, tuner, history, tb, ta, say)
-    rep = _report.tune_report(
-        config,
-        problem,
-        scenarios,
-        method=tuner.name,
-        steps=steps,
-        rr=rr,
-        default=(default, tb),
-        tuned=(tuned, ta),
-        heldout_loss_default=heldout_loss(np.asarray(z0)),
-        stress=_stress(run, hard, default, tuned, test, say),
-        t_start=t_start,
+    def train_ratio(z):
+        with tb.phase("held-out"):
+            m, _ = wmr_jax.evaluate(ctx.problem, param.to_gains(jnp.asarray(z)), train_d.batch)
+            return _edge.tv_ratio(m, train_d.tv_ref)
+
+    def heldout_loss(z):
+        return heldout_score(z)[0]
+
+    with tb.phase("training"):
+        rr = _harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, f"tune {tuner.name}")
+    rr, edge, budget = _edge.finish(
+        stopping, objective.tv_budget, rr, z0, len(HISTORY_COLUMNS), heldout_score, train_ratio
     )
-    result = TuneResult(tuned, history, rep, default, tb, ta, None if rd is None else rd.path)
-    if rd is not None:
-        track = None
-        if run.plots:  # test scenario 0 with each set of gains
-            tau_max = np.asarray(test.scenario.tau_max)[0]
-            track = ({"default": (run_b, default), "tuned": (run_a, tuned)}, tau_max)
+    h0 = heldout_loss(z0)
+    with tb.phase("test"):
+        say = Progress(0, "tune", run.progress, t0=t_start).phase  # each phase after the loop
+        say(f"test scenarios: the default and the tuned gains on {test.n} each ...")
+        default, tuned = param.base, param.to_gains(jnp.asarray(rr.best_z))
+        tests = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
+    history = _history_gains(rr.history, param)
+    with tb.phase("figures"):
+        early = _early_plots(rd, run, ctx.problem, tuner, history, tests[0][0], tests[1][0], say)
+    with tb.phase("stress"):
+        stress = _stress(run, hard, default, tuned, test, say)
+    with tb.phase("writing"):
+        rep = _report.tune_report(
+            config,
+            ctx.problem,
+            scenarios,
+            method=tuner.name,
+            steps=steps,
+            rr=rr,
+            default=(default, tests[0][0]),
+            tuned=(tuned, tests[1][0]),
+            heldout_loss_default=h0,
+            stress=stress,
+            t_start=t_start,
+        )
+    rep.update(edge=edge, budget=budget)
+    out = None if rd is None else rd.path
+    result = TuneResult(tuned, history, rep, default, tests[0][0], tests[1][0], out)
+    return _write(rd, run, result, tests, test, early, say, tb, t_start)
+
+
+def _write(rd, run, result, tests, test, early, say, tb, t_start) -> TuneResult:
+    """``result`` with its run directory's files written (when there is one) and the time
+    budget in its report (report.json's ``time_budget``)."""
+    rep = result.report
+
+    def budget():
         rep["total_s"] = time.perf_counter() - t_start
-        say(f"writing gains.json, report.json{' and the figures' if run.plots else ''} ...")
-        kw = dict(plots=run.plots, tracks=track, fmt=run.plot_format, early=early)
-        _report.write_all(rd.path, result, record=dict(run.record), **kw)
+        rep["time_budget"] = tb.record(rep["total_s"])
+        return rep["time_budget"]
+
+    if rd is None:
+        budget()
+        return result
+    track = None
+    if run.plots:  # test scenario 0 with each set of gains
+        tau_max = np.asarray(test.scenario.tau_max)[0]
+        (_, run_b), (_, run_a) = tests
+        track = (
+            {"default": (run_b, result.default_gains), "tuned": (run_a, result.gains)},
+            tau_max,
+        )
+    say(f"writing gains.json, report.json{' and the figures' if run.plots else ''} ...")
+    kw = dict(plots=run.plots, tracks=track, fmt=run.plot_format, early=early)
+    _report.write_all(rd.path, result, record=dict(run.record), timer=tb, budget=budget, **kw)
     return result
 
 

@@ -7,7 +7,7 @@ code never switches the caller's backend.
 
 from __future__ import annotations
 
-import io
+import contextlib
 import math
 import os
 import threading
@@ -22,14 +22,21 @@ from wmr_jax._util import clean_float, clean_floats
 from wmr_jax.simulation.summary import improvement, summarize
 
 from .store.files import (
-    atomic_write_bytes,
     load_npz,
     save_figure,
     save_npz,
     write_json,
 )
-from .store.runfiles import check_run_gains, environment, gains_record, read_history
+from .store.runfiles import (
+    check_run_gains,
+    environment,
+    gains_record,
+    read_history,
+    write_history,
+)
+from .store.timing import line as timing_line
 from .studies.stress import plot as _stress_plot
+from .tuners.edge import budget_line
 from .tuners.harness import HISTORY_COLUMNS
 
 TABLE_ROWS = (
@@ -200,24 +207,10 @@ def table(report: dict) -> str:
         f"wall-clock {report['wall_clock_s']:.1f} s, {report['simulations']} training "
         f"rollouts, {report['steps_done']} steps, stop: {report['stop_reason']}"
     )
+    lines.append(budget_line(report.get("budget"), report.get("edge")))
+    if report.get("time_budget"):
+        lines.append(timing_line(report["time_budget"]))
     return "\n".join(ln for ln in lines if ln)
-
-
-def write_history(path: str, history: np.ndarray, names=()) -> None:
-    """history.csv: one row per step; ``names`` columns hold the step's candidate gains."""
-    buf = io.StringIO()
-    h = np.asarray(history, float).reshape(-1, len(HISTORY_COLUMNS) + len(names))
-    buf.write(",".join(HISTORY_COLUMNS + tuple(names)) + "\n")
-    for row in h:
-        vals = []
-        for j, v in enumerate(row):
-            c = (HISTORY_COLUMNS + tuple(names))[j]
-            if c in ("step", "sims", "nonfinite"):
-                vals.append(str(int(v)))
-            else:
-                vals.append("" if not math.isfinite(v) else f"{v:.6g}")
-        buf.write(",".join(vals) + "\n")
-    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def _figure(**kw):
@@ -313,12 +306,17 @@ def write_all(
     fmt: str = "png",
     early=None,
     record: dict | None = None,
+    timer=None,
+    budget=None,
 ) -> list:
     """Every file of a tuning run; returns the paths written. ``tracks``: ({name: (one
     unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures;
     ``early``: the joiner of ``early_plots`` when the loss and path-error figures are
-    being drawn already; ``record``: further fields of gains.json."""
+    being drawn already; ``record``: further fields of gains.json; ``timer``: a
+    ``store.timing.Budget`` (phases "writing" and "figures"); ``budget()``: called before
+    report.json is written (the report's time budget)."""
     rep = result.report
+    phase = timer.phase if timer is not None else lambda _name: contextlib.nullcontext()
     names = tuple(rep["config"]["search"]["names"])
     files = {
         "gains": "gains.json",
@@ -327,18 +325,30 @@ def write_all(
         "test_metrics": "test_metrics.npz",
     }
     files = {k: os.path.join(out, v) for k, v in files.items()}
-    write_json(files["gains"], gains_record(rep, result.gains, record))
-    write_history(files["history"], result.history, names)
-    save_npz(
-        files["test_metrics"],
-        {
-            **{f"default_{k}": v for k, v in result.test_default.items()},
-            **{f"tuned_{k}": v for k, v in result.test_tuned.items()},
-        },
-    )
-    if rep.get("stress"):
-        files["stress"] = os.path.join(out, "stress.json")
-        write_json(files["stress"], rep["stress"])
+    with phase("writing"):
+        write_json(files["gains"], gains_record(rep, result.gains, record))
+        write_history(files["history"], result.history, HISTORY_COLUMNS, names)
+        save_npz(
+            files["test_metrics"],
+            {
+                **{f"default_{k}": v for k, v in result.test_default.items()},
+                **{f"tuned_{k}": v for k, v in result.test_tuned.items()},
+            },
+        )
+        if rep.get("stress"):
+            files["stress"] = os.path.join(out, "stress.json")
+            write_json(files["stress"], rep["stress"])
+    with phase("figures"):
+        _figures(out, result, files, plots, tracks, fmt, early)
+    if budget is not None:
+        budget()
+    write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
+    return list(files.values())
+
+
+def _figures(out, result, files, plots, tracks, fmt, early) -> None:
+    """The run's figures (added to ``files``): stress, loss and path error, tracking."""
+    rep = result.report
     if plots and rep.get("stress"):
         files["stress_plot"] = os.path.join(out, f"stress.{fmt}")
         save_figure(_stress_plot(rep["stress"]), files["stress_plot"], dpi=100)
@@ -361,8 +371,6 @@ def write_all(
         title = f"{' and '.join(runs)} gains on one axis, test scenario 0"
         fig = plot_compare({n: r for n, (r, _) in runs.items()}, title, tau_max=tau_max)
         save_figure(fig, files["tracking_compare"], dpi=90)
-    write_json(files["report"], dict(rep, files={k: os.path.basename(v) for k, v in files.items()}))
-    return list(files.values())
 
 
 def load_run(out: str):

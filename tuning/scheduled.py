@@ -98,7 +98,7 @@ def tune_schedule(
 
 def _tune(problem, scenarios, tuner, objective, params, stopping, run, steps, config, rd, t0):
     param, ref = params  # the schedule; the chatter budget's reference (fixed gains)
-    ctx, hard, heldout, heldout_d, test = _at.setup(
+    ctx, hard, heldout, heldout_d, test, _ = _at.setup(
         problem, scenarios, tuner, objective, param, steps, base_param=ref
     )
     problem = ctx.problem
@@ -192,7 +192,7 @@ def _write(out, result, param, record):
         os.path.join(out, files["gains"]), gains_record(rep, _middle(result.schedule), extra)
     )
     h = np.asarray(result.history)[:, : len(HISTORY_COLUMNS)]  # the losses (z: report.json)
-    _report.write_history(os.path.join(out, files["history"]), h, ())
+    _report.write_history(os.path.join(out, files["history"]), h, HISTORY_COLUMNS)
     write_json(os.path.join(out, files["report"]), dict(rep, files=files))
 
 

@@ -162,6 +162,13 @@ def _search_args(p):
         None,
         "wall-clock budget in seconds (stops early; not bit-for-bit resumable)",
     )
+    p.add_argument(
+        "--edge",
+        choices=("off", "ray", "travel"),
+        default=None,
+        help="after the loop, search to the chatter budget's edge along the ray from the "
+        "start ('ray') or the last steps' direction ('travel'); default: off",
+    )
     for flag, text in (
         ("--eval-every", "steps between held-out evaluations (default: 5)"),
         ("--patience", "held-out evaluations without improvement before stopping (default: 6)"),
@@ -258,7 +265,7 @@ def build(args):
     )
     stop = {
         k: getattr(args, k)
-        for k in ("eval_every", "patience", "checkpoint_every", "budget_s")
+        for k in ("eval_every", "patience", "checkpoint_every", "budget_s", "edge")
         if getattr(args, k) is not None
     }
     return dict(

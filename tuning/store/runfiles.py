@@ -4,6 +4,7 @@ environment record of report.json."""
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import platform
@@ -12,7 +13,7 @@ import numpy as np
 
 from wmr_jax._files import read_checked_text
 from wmr_jax.controllers.base import Gains
-from wmr_jax.io import gains_to_dict
+from wmr_jax.io import atomic_write_bytes, gains_to_dict
 
 
 def environment() -> dict:
@@ -32,6 +33,24 @@ def environment() -> dict:
         "platform": jax.default_backend(),
         "devices": jax.device_count(),
     }
+
+
+def write_history(path: str, history: np.ndarray, columns, names=()) -> None:
+    """history.csv: one row per step, the harness's ``columns`` then ``names``, the
+    columns of the step's candidate gains."""
+    cols = tuple(columns) + tuple(names)
+    buf = io.StringIO()
+    h = np.asarray(history, float).reshape(-1, len(cols))
+    buf.write(",".join(cols) + "\n")
+    for row in h:
+        vals = []
+        for c, v in zip(cols, row, strict=True):
+            if c in ("step", "sims", "nonfinite"):
+                vals.append(str(int(v)))
+            else:
+                vals.append("" if not math.isfinite(v) else f"{v:.6g}")
+        buf.write(",".join(vals) + "\n")
+    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def read_history(path: str, columns) -> np.ndarray:
