@@ -76,10 +76,10 @@ def test_finish_without_a_budget_or_search_leaves_the_result():
     def fail(z):
         raise AssertionError("no evaluation without a budget")
 
-    out, edge, budget = E.finish(Stopping(edge="ray"), None, rr, np.zeros(2), NC, fail, fail)
+    out, edge, budget = E.finish("ray", None, rr, np.zeros(2), NC, fail, fail)
     assert out is rr and budget == {"tv_budget": None, "binding": False}
     out, edge, budget = E.finish(
-        Stopping(), 1.8, rr, np.zeros(2), NC, lambda z: (1.0, 1.8), lambda z: 1.62
+        "off", 1.8, rr, np.zeros(2), NC, lambda z: (1.0, 1.8), lambda z: 1.62
     )
     assert out is rr and edge == {"mode": "off"}
     assert budget["binding"] and budget["heldout_over_budget"] == pytest.approx(1.0)
@@ -90,6 +90,22 @@ def test_finish_without_a_budget_or_search_leaves_the_result():
 def test_stopping_refuses_an_unknown_edge_mode():
     with pytest.raises(ValueError, match="Stopping.edge: unknown 'far'"):
         Stopping(edge="far")
+
+
+def test_the_edge_search_is_adams_default_and_off_for_the_others():
+    from tuning.tuners import CMA, LBFGS, Adam
+
+    assert E.mode(Stopping(), Adam()) == "ray"
+    assert E.mode(Stopping(), CMA()) == "off" and E.mode(Stopping(), LBFGS()) == "off"
+    assert E.mode(Stopping(edge="off"), Adam()) == "off"
+    assert E.mode(Stopping(edge="travel"), CMA()) == "travel"
+
+
+def test_a_schedule_refuses_the_edge_search():
+    from tuning.scheduled import tune_schedule
+
+    with pytest.raises(ValueError, match="Stopping.edge is for fixed gains"):
+        tune_schedule(stopping=Stopping(edge="ray"))
 
 
 def test_time_budget_takes_compiles_out_of_their_phase():
@@ -116,3 +132,39 @@ def test_time_budget_ignores_compiles_outside_its_phases():
     scale = float(np.random.default_rng().uniform(3, 4))
     jax.jit(lambda x: x * scale)(jnp.ones(2)).block_until_ready()
     assert b.seconds["compile"] == 0.0 and not math.isnan(b.record(1.0)["accounted"])
+
+
+@pytest.mark.slow
+def test_tune_reports_the_budget_the_edge_search_and_the_time_budget():
+    """A tiny run with the edge search: its held-out TV ratio recomputed from the gains,
+    the chosen point inside the budget, and phases covering the wall-clock."""
+    import dataclasses
+
+    from helpers import small_tune
+
+    import wmr_jax
+    from tuning import tune
+
+    kw = small_tune(steps=3)
+    kw["stopping"] = dataclasses.replace(kw["stopping"], edge="ray")
+    res = tune(**kw)
+    rep = res.report
+    edge, budget = rep["edge"], rep["budget"]
+    assert edge["mode"] == "ray" and edge["evals"] >= 1
+    assert edge["heldout_loss_after"] == pytest.approx(rep["heldout_loss_tuned"])
+    assert edge["heldout_loss_after"] <= edge["heldout_loss_before"]
+    hard = kw["problem"].with_spec(sat="hard")
+    train, heldout, test = kw["scenarios"].batches(hard.t_final)
+    hard = hard.with_slots(train, heldout, test).for_batch(heldout)
+    tv = [
+        np.mean(wmr_jax.evaluate(hard, g, heldout)[0]["torque_tv"])
+        for g in (res.gains, res.default_gains)
+    ]
+    assert budget["heldout_tv_ratio"] == pytest.approx(tv[0] / tv[1], rel=1e-4)
+    assert budget["heldout_over_budget"] == pytest.approx(tv[0] / tv[1] / 1.8, rel=1e-4)
+    if edge["t"] > 0:
+        assert budget["heldout_over_budget"] <= 1.0
+    tb = rep["time_budget"]
+    assert {"compile", "setup", "training", "held-out", "test", "writing"} <= set(tb["phases"])
+    assert 0.9 <= tb["accounted"] <= 1.0 + 1e-3
+    assert "time budget [s]: compile" in res.table and "chatter budget 1.8x" in res.table

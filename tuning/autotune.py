@@ -223,17 +223,7 @@ def _tune(
             problem, scenarios, tuner, objective, param, steps, base_param=ref
         )
     z0 = np.asarray(param.from_gains(param.base))
-
-    def heldout_score(z):  # (held-out loss, torque TV ratio)
-        with tb.phase("held-out"):
-            m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
-            ratio = math.nan if heldout_d.tv_ref is None else _edge.tv_ratio(m, heldout_d.tv_ref)
-            return objective_value(objective, m, st, heldout_d.tv_ref), ratio
-
-    def train_ratio(z):
-        with tb.phase("held-out"):
-            m, _ = wmr_jax.evaluate(ctx.problem, param.to_gains(jnp.asarray(z)), train_d.batch)
-            return _edge.tv_ratio(m, train_d.tv_ref)
+    heldout_score, train_ratio = _scorers(tb, ctx, hard, (heldout, heldout_d), train_d, param)
 
     def heldout_loss(z):
         return heldout_score(z)[0]
@@ -241,7 +231,13 @@ def _tune(
     with tb.phase("training"):
         rr = _harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, f"tune {tuner.name}")
     rr, edge, budget = _edge.finish(
-        stopping, objective.tv_budget, rr, z0, len(HISTORY_COLUMNS), heldout_score, train_ratio
+        _edge.mode(stopping, tuner),
+        objective.tv_budget,
+        rr,
+        z0,
+        len(HISTORY_COLUMNS),
+        heldout_score,
+        train_ratio,
     )
     h0 = heldout_loss(z0)
     with tb.phase("test"):
@@ -272,6 +268,25 @@ def _tune(
     out = None if rd is None else rd.path
     result = TuneResult(tuned, history, rep, default, tests[0][0], tests[1][0], out)
     return _write(rd, run, result, tests, test, early, say, tb, t_start)
+
+
+def _scorers(tb, ctx, hard, held, train_d, param):
+    """``heldout_score(z)`` -> (held-out loss, held-out torque TV ratio) and
+    ``train_ratio(z)`` -> the training batch's torque TV ratio, timed as "held-out"."""
+    heldout, heldout_d = held
+
+    def heldout_score(z):
+        with tb.phase("held-out"):
+            m, st = wmr_jax.evaluate(hard, param.to_gains(jnp.asarray(z)), heldout)
+            ratio = math.nan if heldout_d.tv_ref is None else _edge.tv_ratio(m, heldout_d.tv_ref)
+            return objective_value(ctx.objective, m, st, heldout_d.tv_ref), ratio
+
+    def train_ratio(z):
+        with tb.phase("held-out"):
+            m, _ = wmr_jax.evaluate(ctx.problem, param.to_gains(jnp.asarray(z)), train_d.batch)
+            return _edge.tv_ratio(m, train_d.tv_ref)
+
+    return heldout_score, train_ratio
 
 
 def _write(rd, run, result, tests, test, early, say, tb, t_start) -> TuneResult:

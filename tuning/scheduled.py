@@ -24,6 +24,7 @@ import wmr_jax
 
 from . import autotune as _at
 from . import report as _report
+from .store import timing as _timing
 from .store.files import read_json, write_json
 from .store.rundir import RunDir
 from .store.runfiles import gains_record
@@ -81,6 +82,8 @@ def tune_schedule(
     stopping, run = stopping or Stopping(), run or _at.RunOptions()
     if run.resume:
         raise ValueError("tune_schedule: RunOptions.resume is not supported (start the run again)")
+    if stopping.edge not in (None, "off"):
+        raise ValueError("tune_schedule: Stopping.edge is for fixed gains (give edge='off')")
     param = _param(problem, scenarios, search, knots, smooth)
     _at._memory.check_tune(problem, scenarios, tuner)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
@@ -98,30 +101,40 @@ def tune_schedule(
 
 def _tune(problem, scenarios, tuner, objective, params, stopping, run, steps, config, rd, t0):
     param, ref = params  # the schedule; the chatter budget's reference (fixed gains)
-    ctx, hard, heldout, heldout_d, test, _ = _at.setup(
-        problem, scenarios, tuner, objective, param, steps, base_param=ref
-    )
+    timer = _timing.Budget()
+    with timer.phase("setup"):
+        ctx, hard, heldout, heldout_d, test, _ = _at.setup(
+            problem, scenarios, tuner, objective, param, steps, base_param=ref
+        )
     problem = ctx.problem
     z0 = np.asarray(param.from_gains(param.inner.base))
 
     def heldout_loss(z):
-        sched = param.to_schedule(jnp.asarray(z))
-        m, st = _sch.evaluate_schedule(hard, sched, heldout)
-        return objective_value(objective, m, st, heldout_d.tv_ref)
+        with timer.phase("held-out"):
+            sched = param.to_schedule(jnp.asarray(z))
+            m, st = _sch.evaluate_schedule(hard, sched, heldout)
+            return objective_value(objective, m, st, heldout_d.tv_ref)
 
     label = f"tune {tuner.name} schedule K={param.k}"
-    rr = _at._harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, label)
-    sched = param.to_schedule(jnp.asarray(rr.best_z))
-    m_b, s_b = wmr_jax.evaluate(hard, param.inner.base, test)
-    m_a, s_a = _sch.evaluate_schedule(hard, sched, test)
-    tb, ta = dict(m_b, status=s_b), dict(m_a, status=s_a)
-    mass = np.asarray(_sch.carried_mass(test), float)
-    rep = _report_dict(config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass, t0)
+    with timer.phase("training"):
+        rr = _at._harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, label)
+    with timer.phase("test"):
+        sched = param.to_schedule(jnp.asarray(rr.best_z))
+        m_b, s_b = wmr_jax.evaluate(hard, param.inner.base, test)
+        m_a, s_a = _sch.evaluate_schedule(hard, sched, test)
+        tb, ta = dict(m_b, status=s_b), dict(m_a, status=s_a)
+        mass = np.asarray(_sch.carried_mass(test), float)
+    with timer.phase("writing"):
+        rep = _report_dict(
+            config, problem, scenarios, tuner, steps, rr, param, sched, tb, ta, mass, t0
+        )
     rep["heldout_loss_default"] = heldout_loss(z0)
-    rep["total_s"] = time.perf_counter() - t0
     result = ScheduleResult(sched, rep, tb, ta, mass, rr.history, None if rd is None else rd.path)
-    if rd is not None:
-        _write(rd.path, result, param, dict(run.record))
+    with timer.phase("writing"):
+        rep["total_s"] = time.perf_counter() - t0
+        rep["time_budget"] = timer.record(rep["total_s"])
+        if rd is not None:
+            _write(rd.path, result, param, dict(run.record))
     return result
 
 
@@ -181,6 +194,8 @@ def table(rep: dict) -> str:
         lines.append(f"{lo:6.2f}-{hi:<7.2f} {r['n']:>4} {d:9.3f} {s:10.3f} {f:6.1f}x")
     a, b = rep["test_tuned"]["avg_path_err_mm"]["mean"], rep["test_default"]["avg_path_err_mm"]
     lines.append(f"{'all':>14} {rep['test_tuned']['n']:>4} {b['mean']:9.3f} {a:10.3f}")
+    if rep.get("time_budget"):
+        lines.append(_timing.line(rep["time_budget"]))
     return "\n".join(lines)
 
 

@@ -156,18 +156,10 @@ def _search_args(p):
         "cma/random/grid: candidates per step (default: 4 + 3 ln D, D the tuned gains)",
     )
     number(
-        p,
-        "--budget-s",
-        positive_float,
-        None,
-        "wall-clock budget in seconds (stops early; not bit-for-bit resumable)",
+        p, "--budget-s", positive_float, None, "wall-clock budget [s]; not bit-for-bit resumable"
     )
     p.add_argument(
-        "--edge",
-        choices=("off", "ray", "travel"),
-        default=None,
-        help="after the loop, search to the chatter budget's edge along the ray from the "
-        "start ('ray') or the last steps' direction ('travel'); default: off",
+        "--edge", choices=("off", "ray", "travel"), help="then search to the TV budget's edge"
     )
     for flag, text in (
         ("--eval-every", "steps between held-out evaluations (default: 5)"),

@@ -50,8 +50,9 @@ class Stopping:
     budget_s: float | None = None  # wall-clock budget (a run stopped by it is resumable,
     # but not bit for bit: use steps for reproducible runs)
     max_retries: int = 5  # consecutive non-finite steps before stopping
-    edge: str = "off"  # after the loop, search to the chatter budget's edge (tuners/edge.py):
-    # 'off', 'ray' (from the start through the chosen point) or 'travel' (the last steps' way)
+    edge: str | None = None  # after the loop, search to the chatter budget's edge
+    # (tuners/edge.py): 'off', 'ray' (from the start through the chosen point) or 'travel'
+    # (the last steps' way); None: the tuner's default_edge (Adam 'ray', the others 'off')
 
     def __post_init__(self):
         if self.steps is not None:
@@ -62,7 +63,7 @@ class Stopping:
             raise ValueError(f"Stopping.min_delta must be in [0, 1), got {self.min_delta!r}")
         if self.budget_s is not None:
             _positive("Stopping", "budget_s", self.budget_s)
-        if self.edge not in EDGE_MODES:
+        if self.edge is not None and self.edge not in EDGE_MODES:
             raise ValueError(
                 f"Stopping.edge: unknown {self.edge!r}; choose from {', '.join(EDGE_MODES)}"
             )

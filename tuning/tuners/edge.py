@@ -56,20 +56,26 @@ def tv_ratio(metrics: dict, tv_ref) -> float:
     return float(np.mean(np.asarray(metrics["torque_tv"])) / max(np.mean(tv_ref), 1e-9))
 
 
-def finish(stopping, budget, rr, z0, n_cols: int, score: Callable, train_ratio: Callable):
-    """The harness's RunResult ``rr`` with the edge search's point (``stopping.edge``;
-    none without a chatter ``budget``), and report.json's records ``(edge, budget)``.
-    ``score(z)`` -> (held-out loss, held-out torque TV ratio); ``train_ratio(z)`` -> the
-    training batch's torque TV ratio."""
-    edge = {"mode": stopping.edge}
-    if stopping.edge != "off" and budget is not None:
+def mode(stopping, tuner) -> str:
+    """The edge search a run does: ``stopping.edge``, or when None the tuner's
+    ``default_edge`` ('off' for a tuner without one)."""
+    return getattr(tuner, "default_edge", "off") if stopping.edge is None else stopping.edge
+
+
+def finish(edge_mode, budget, rr, z0, n_cols: int, score: Callable, train_ratio: Callable):
+    """The harness's RunResult ``rr`` with the edge search's point (``edge_mode``, from
+    ``mode``; none without a chatter ``budget``), and report.json's records ``(edge,
+    budget)``. ``score(z)`` -> (held-out loss, held-out torque TV ratio);
+    ``train_ratio(z)`` -> the training batch's torque TV ratio."""
+    edge = {"mode": edge_mode}
+    if edge_mode != "off" and budget is not None:
 
         def inside(z):
             loss, ratio = score(z)
             return loss, ratio / budget
 
         z, loss, edge = search(
-            stopping.edge, z0, rr.best_z, rr.best_heldout, rr.history, n_cols, inside
+            edge_mode, z0, rr.best_z, rr.best_heldout, rr.history, n_cols, inside
         )
         rr = rr._replace(best_z=z, best_heldout=loss)
     if budget is None:

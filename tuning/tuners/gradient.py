@@ -92,6 +92,7 @@ class Adam:
     drift: float = 1.5  # resample: rollback when the running loss > drift x its best (0: off)
     name: ClassVar[str] = "adam"
     default_steps: ClassVar[int] = 120
+    default_edge: ClassVar[str] = "ray"  # Stopping.edge=None: the edge search (edge.py)
     gradient: ClassVar[bool] = True
 
     def __post_init__(self):
