@@ -285,15 +285,17 @@ def table(rows):
     for r in rows:
         by.setdefault(r["config"], []).append(r)
     head = f"{'config':10s}{'seeds':>8s}  per-seed MC mean [mm]" + " " * 24 + "median  max/min"
-    out = [head + "  test TV/default"]
+    out = [head + "  test TV/default  held-out TV/budget"]
     for name, rs in by.items():
         v = [r["mc_mean_mm"] for r in rs]
         seeds = ",".join(str(r["seed"]) for r in rs)
         per = " ".join(f"{x:6.3f}" for x in v)
         tv = [r["test_tv_ratio"] for r in rs]
+        ho = [(r.get("budget") or {}).get("heldout_over_budget") for r in rs]
+        ho_s = " ".join("n/a" if x is None else f"{x:.3f}" for x in ho)
         out.append(
             f"{name:10s}{seeds:>8s}  {per:44s}{statistics.median(v):7.3f}{max(v) / min(v):8.2f}"
-            f"  {min(tv):.2f}-{max(tv):.2f}"
+            f"  {min(tv):.2f}-{max(tv):.2f}       {ho_s}"
         )
     return "\n".join(out)
 
