@@ -2,7 +2,7 @@
 record of whether the budget binds at the end.
 
 A gradient tuner with the budget as a quadratic penalty (``Objective.budget_excess``)
-stops where its held-out selection stops it, often inside the budget while accuracy still
+stops where its held-out selection stops it, which can be inside the budget while accuracy still
 improves towards it. ``search`` moves the chosen point ``zb`` along one direction ``u``
 (unit length in z, log-gain units): ``z(t) = zb + t u`` for t = ``EDGE_STEP``, 2x, 4x, ...
 (doubling) until the held-out torque TV exceeds the budget, the held-out loss rises, or
