@@ -92,7 +92,7 @@ def _one_period_late(p, sc, ref, g, substeps):
     """The loop with the controller one period late, built from the reference pieces:
     the command computed at t_k acts on [t_k+1, t_k+2)."""
     td = 0.1
-    ctrl = C.make("smctd", p, td)
+    law = C.get("smctd")
     h = td / substeps
     plant = make_plant(p, sc)
 
@@ -100,13 +100,14 @@ def _one_period_late(p, sc, ref, g, substeps):
         q, eta, cs, u_prev = carry
         qd = qdot_at(plant, ref.t[k], q, eta)
         qm, qdm = measure(sc.sensing, sc.key, q, qd, k, noise=False)
-        u, cs = ctrl.step(cs, Obs(qm, qdm, u_prev), RefSample(ref.q[k], ref.qd[k], ref.qdd[k]), g)
+        rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
+        u, cs = law.step(p, td, cs, Obs(qm, qdm, u_prev), rk, g)
         u = jnp.clip(u, -sc.tau_max, sc.tau_max)
         q1, eta1 = rk4_substeps(plant_rhs(p, sc, u_prev), ref.t[k], (q, eta), h, substeps)
         return (q1, eta1, cs, u), (q1, u)
 
     q0, eta0 = ref.q[0], ref.qd[0, 3:5]
-    cs0 = ctrl.init(Obs(q0, qdot_at(plant, ref.t[0], q0, eta0), jnp.zeros(2)))
+    cs0 = law.init(p, td, Obs(q0, qdot_at(plant, ref.t[0], q0, eta0), jnp.zeros(2)))
     _, (qs, us) = jax.lax.scan(body, (q0, eta0, cs0, jnp.zeros(2)), jnp.arange(ref.t.shape[0] - 1))
     return jnp.concatenate([q0[None], qs]), us
 

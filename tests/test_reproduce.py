@@ -195,7 +195,7 @@ def test_tuned_plumbing_with_a_stub_tuner(tmp_path, labelled):
         assert isinstance(problem, wmr_jax.Problem)
         assert scenarios.distribution == "experiment" and scenarios.n_train == 4
         assert kw["stopping"].steps == 40 and not kw["run"].progress
-        calls.append((problem.path_name, problem.spec.controller))
+        calls.append((problem.path_name, problem.spec.controller_name))
         return Res(wmr_jax.gains(lam=3.0, psi=0.7, eps=0.3))
 
     out = str(tmp_path / "tuned")

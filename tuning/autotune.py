@@ -179,13 +179,13 @@ def tune(
     objective = Objective() if objective is None else objective
     search, stopping = search or Search(), stopping or Stopping()
     run = run or RunOptions()
-    param = search.parameterization(problem.spec.controller_name)
+    param = search.parameterization(problem.spec.controller)
     _memory.check_tune(problem, scenarios, tuner)
     _dists.check_delay(
         scenarios.resolve(problem.t_final), problem.spec.td, "the distribution's delay"
     )
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
-    ref = search.reference(problem.spec.controller_name)
+    ref = search.reference(problem.spec.controller)
     config = _config(problem, scenarios, tuner, objective, param, stopping, steps, ref)
     args = (problem, scenarios, tuner, objective, (param, ref), stopping, run, steps, config)
     if run.out is None:
@@ -364,7 +364,7 @@ def pareto(
 
     problem = wmr_jax.Problem.build() if problem is None else problem
     scenarios = Scenarios() if scenarios is None else scenarios
-    param = (search or Search()).parameterization(problem.spec.controller_name)
+    param = (search or Search()).parameterization(problem.spec.controller)
     train, heldout, test = scenarios.batches(problem.t_final)
     rep = _pareto.run(
         problem,

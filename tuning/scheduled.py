@@ -50,7 +50,7 @@ def _param(problem, scenarios, search, knots, smooth):
     dist = scenarios.resolve(problem.t_final)
     _at._dists.check_delay(dist, problem.spec.td, "the distribution's delay")
     kn = _sch.knots_for(dist.payload_mass, knots)
-    inner = (search or _at.Search()).parameterization(problem.spec.controller_name)
+    inner = (search or _at.Search()).parameterization(problem.spec.controller)
     return _sch.Scheduled(inner, tuple(kn), smooth)
 
 
@@ -88,7 +88,7 @@ def tune_schedule(
     _at._memory.check_tune(problem, scenarios, tuner)
     steps = tuner.default_steps if stopping.steps is None else stopping.steps
     inner = param.inner
-    ref = (search or _at.Search()).reference(problem.spec.controller_name)
+    ref = (search or _at.Search()).reference(problem.spec.controller)
     config = _at._config(problem, scenarios, tuner, objective, inner, stopping, steps, ref)
     config["schedule"] = {"knots_kg": list(param.knots), "smooth": param.smooth}
     config["search"]["names"] = param.names

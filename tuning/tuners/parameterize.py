@@ -144,7 +144,11 @@ class Parameterization(_Fields):
     def __new__(cls, controller="smctd", tune_w=False, bounds=_BOUNDS, base=None):
         if isinstance(controller, Layout):  # cls(layout, base): JAX rebuilding the pytree
             return super().__new__(cls, controller, tune_w)
-        law = wmr_jax.controllers.get(controller)
+        # the gains' layout does not depend on the saturation or allocation: one layout
+        # (and one compiled map) for a controller however its problem evaluates it
+        law = dataclasses.replace(
+            wmr_jax.controllers.get(controller), sat="smooth", alloc="weighted"
+        )
         if not isinstance(bounds, Bounds):
             bounds = Bounds(**dict(bounds))
         unknown = sorted(set(dict(bounds.items)) - {q.name for q in law.GAINS})

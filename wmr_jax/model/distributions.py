@@ -242,14 +242,14 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
 
 
 def _uniform(key, rng, shape=()):
-    """lo + (hi - lo) u, u ~ U[0, 1) in float32 (the same draw in either dtype); a
-    zero-width range draws exactly lo."""
+    """lo + (hi - lo) u, u ~ U[0, 1), in float32 arithmetic (the same draw in either
+    dtype); a zero-width range draws exactly lo."""
     dt = float_dtype()
     lo, hi = rng
     if not hi > lo:
         return jnp.full(shape, lo, dt)
-    u = jax.random.uniform(key, shape, jnp.float32).astype(dt)
-    return lo + (hi - lo) * u
+    u = jax.random.uniform(key, shape, jnp.float32)
+    return (jnp.float32(lo) + jnp.float32(hi - lo) * u).astype(dt)  # float32 arithmetic
 
 
 def _draw_one(dist: Distribution, key) -> dict:

@@ -124,7 +124,7 @@ def resolve(spec: Spec, scenario: Scenario) -> Spec:
 def controller_of(spec: Spec):
     """The spec's controller object, its saturation and allocation those the spec names
     (``spec.sat`` and ``spec.alloc`` are authoritative: a ``_replace`` of either applies)."""
-    c = _ctrl.get(spec.controller_name, sat=spec.sat, alloc=spec.alloc)
+    c = _ctrl.get(spec.controller, sat=spec.sat, alloc=spec.alloc)
     if (c.sat.name, c.alloc.name) != (_name(spec.sat), _name(spec.alloc)):
         c = dataclasses.replace(c, sat=spec.sat, alloc=spec.alloc)
     return c
