@@ -83,6 +83,9 @@ from jax.sharding import PartitionSpec as P  # noqa: E402
 sys.path.insert(
     0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests")
 )
+sys.path.insert(
+    0, os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+)  # this checkout's code, not an installed copy
 import numpy_reference as NR  # noqa: E402
 
 import wmr_jax  # noqa: E402
