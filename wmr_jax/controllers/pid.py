@@ -18,7 +18,7 @@ from typing import ClassVar, NamedTuple
 
 import jax
 
-from wmr_jax.controllers.base import DEFAULT_W, Controller, Obs, RefSample, gain
+from wmr_jax.controllers.base import DEFAULT_W, Controller, Obs, RefSample, _check_w, gain
 from wmr_jax.xla._trig import wrap_angle
 
 
@@ -68,6 +68,4 @@ class PID(Controller):
         return self.alloc.apply(nominal, obs.q[2], a_star - drift, g.w), PIDState(e_int)
 
     def _check(self, g) -> None:
-        w = g.w[..., 0] + g.w[..., 1]
-        if not bool((w > 0).all()):
-            raise ValueError("gains.w: the x and y weights must not both be zero")
+        _check_w(g)
