@@ -82,15 +82,19 @@ PHYSICAL_KEYS = {q.name: q.units for q in BODY if q.name not in TEXT_KEYS}
 MAX_ABS = Q.MAX_ABS
 
 
-def dropped_by_body(path, table: str) -> None:
-    """Warn when a robot file holds what the rigid body alone (``RobotParams``) leaves
-    out: its ``[limits]``, ``[uncertainty]`` or support keys (``wmr_jax.load_robot``)."""
+SUPPORT_KEYS = ("caster_x", "casters", "com_z", "mu", "wheel_joints")
+"""The physical keys RobotParams does not hold (the ``Robot``'s support and naming)."""
+
+
+def dropped_by_body(path, table: str, doc: dict) -> None:
+    """Warn when a robot file (its parsed ``doc``) holds what the rigid body alone
+    (``RobotParams``) leaves out: ``[limits]``, ``[uncertainty]`` or support keys
+    (``wmr_jax.load_robot``)."""
     import warnings
 
-    doc = read_toml(path, "robot file")
     body = doc.get(table) if isinstance(doc.get(table), dict) else {}
     extra = [f"[{k}]" for k in ("limits", "uncertainty") if k in doc and table == "robot"]
-    extra += [k for k in ("casters", "caster_x", "com_z", "mu", "wheel_joints") if k in body]
+    extra += [k for k in SUPPORT_KEYS if k in body]
     if extra:
         warnings.warn(
             f"{path}: RobotParams.from_toml reads the rigid body only, not its "
@@ -99,10 +103,10 @@ def dropped_by_body(path, table: str) -> None:
         )
 
 
-def read_toml_table(path, table: str) -> dict:
-    """The table ``table`` of the TOML file ``path`` (errors name the file)."""
-
-    doc = read_toml(path, "robot file")
+def read_toml_table(path, table: str, doc: dict | None = None) -> dict:
+    """The table ``table`` of the TOML file ``path`` (errors name the file); ``doc``: the
+    file already parsed (read here when None)."""
+    doc = read_toml(path, "robot file") if doc is None else doc
     if table not in doc:
         raise ValueError(f"robot file {str(path)!r} has no [{table}] table")
     if not isinstance(doc[table], dict):

@@ -154,10 +154,13 @@ class RobotParams(_Fields):
         (``from_dict`` format). A robot file's ``[limits]`` and ``[uncertainty]`` and its
         support keys are not part of RobotParams: ``wmr_jax.load_robot`` reads the whole
         file (a ``Robot``); a file that has them warns, naming what this leaves out."""
+        from wmr_jax._files import read_toml
         from wmr_jax.model._robot_file import dropped_by_body, read_toml_table
 
-        dropped_by_body(path, table)
-        return cls.from_dict(read_toml_table(path, table), where=f"{path}: [{table}]")
+        doc = read_toml(path, "robot file")
+        body = read_toml_table(path, table, doc)
+        dropped_by_body(path, table, doc)
+        return cls.from_dict(body, where=f"{path}: [{table}]")
 
     def to_dict(self) -> dict:
         """The fields as plain floats (unbatched parameters only); float32 fields become the

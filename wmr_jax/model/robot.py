@@ -152,7 +152,7 @@ class Robot:
         )
 
 
-_SUPPORT_KEYS = ("caster_x", "casters", "com_z", "mu", "wheel_joints", "name")
+_SUPPORT_KEYS = _rf.SUPPORT_KEYS + ("name",)
 
 
 def _support(table: dict, where: str) -> dict:
@@ -191,7 +191,7 @@ def load(path, table: str = "robot") -> Robot:
     """A robot file: its ``[table]`` (default ``[robot]``), and ``[limits]`` and
     ``[uncertainty]`` when present. Errors are ValueErrors naming the file and the key."""
     doc = read_toml(path, "robot file")
-    rt = read_toml_table(path, table)
+    rt = read_toml_table(path, table, doc)
     where = str(path)
     params = RobotParams.from_dict(rt, where=f"{where}: [{table}]")
     lim = Limits()
