@@ -41,7 +41,7 @@ def main(argv=None) -> None:
     batch, _ = D.sample(dist, jax.random.PRNGKey(0), a.scenarios)
     res = W.simulate("circle", "smctd", scenario=batch.scenario, params=batch.params,
                      nominal=p, t_final=a.t_final, save=True, sat="hard")  # fmt: skip
-    model = SC.SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"], payload_z=float(p.r))
+    model = SC.SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"])
     red = SC.check(model, batch, res, 0.1, tip_s=a.tip_s)
     problem = W.Problem.build(t_final=a.t_final, sat="hard")
     t0 = time.perf_counter()

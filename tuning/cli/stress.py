@@ -154,7 +154,7 @@ def _support_model(robot):
     if not robot.casters:
         return None
     p = robot.params
-    return SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"], payload_z=float(p.r))
+    return SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"])
 
 
 MUJOCO_MISSING = 'wmr stress --engine mujoco needs MuJoCo: pip install "wmr-jax[mujoco]"'

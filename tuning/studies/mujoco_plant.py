@@ -99,11 +99,13 @@ class Plant:
         )
         self.d = mujoco.MjData(self.m)
         self.ids = [self.m.body(f"payload{k}").id for k in range(len(used) + int(self.sin))]
-        pos = [(self.pl["px"][i], self.pl["py"][i]) for i in used]
+        pz = self.pl["pz"] if np.ndim(self.pl["pz"]) else np.full_like(self.pl["px"], r)
+        pos = [(self.pl["px"][i], self.pl["py"][i], pz[i]) for i in used]
         if self.sin:
-            pos.append((float(self.pl["sin_px"]), float(self.pl["sin_py"])))
-        for bid, (x, y) in zip(self.ids, pos, strict=True):
-            self.m.body_pos[bid] = (x, y, 0.0)
+            sz = float(self.pl["sin_pz"]) if np.isfinite(self.pl["sin_pz"]) else r
+            pos.append((float(self.pl["sin_px"]), float(self.pl["sin_py"]), sz))
+        for bid, (x, y, z) in zip(self.ids, pos, strict=True):
+            self.m.body_pos[bid] = (x, y, z - r)  # the chassis frame is at the axle's height
         self.chassis = self.m.body("chassis").id
         self.tyres = [self.m.geom(f"{side}_tyre").id for side in ("right", "left")]
         self.off_since = [None, None]  # when each tyre lost the floor (None: on it)

@@ -42,10 +42,11 @@ import math
 from wmr_jax.io import _mjcf_xml
 from wmr_jax.io._mjcf_xml import INTEGRATORS, _mujoco, check_step, xml_of
 from wmr_jax.model.params import RobotParams
+from wmr_jax.model import support as _support
 
 MISSING, log_to, scene_xml = _mjcf_xml.MISSING, _mjcf_xml.log_to, _mjcf_xml.scene_xml
 CASTER_X, CASTER_R = -0.374, 0.04  # Drishti's caster position (paper) and sphere radius [m]
-WHEEL_MASS_FRACTION = 0.05  # each wheel's share of m when wheel_mass is not given
+WHEEL_MASS_FRACTION = _support.WHEEL_MASS_FRACTION  # a wheel's share of m (no wheel_mass)
 PAYLOAD_SLOTS = 0
 SIDES = ("right", "left")  # the model's order: tau = (tau_r, tau_l)
 
@@ -60,7 +61,7 @@ def mass_layout(params: RobotParams, *, wheel_mass: float | None = None, chassis
     m, K, I, Iw, d, b, r, Ky = (p[f] for f in ("m", "K", "I", "Iw", "d", "b", "r", "K_y"))
     x_g, y_g = d - K / m, -Ky / m  # COM relative to the axle midpoint Q
     i_g = I - m * ((x_g - d) ** 2 + y_g**2)  # yaw inertia about the COM
-    mw = min(WHEEL_MASS_FRACTION * m, Iw / r**2) if wheel_mass is None else float(wheel_mass)
+    mw = _support.wheel_mass(params) if wheel_mass is None else float(wheel_mass)
     if not (mw > 0 and 2 * mw < m):
         raise ValueError(f"wheel_mass must be positive and below m / 2 = {m / 2} kg, got {mw}")
     hw = 0.2 * r  # half width of the wheel disc (its transverse inertia only)

@@ -50,6 +50,15 @@ class Distribution:
         (-0.15, 0.15), units="m", kind="range", off=(0.0, 0.0), scale="width",
         doc="the carried mass left of the axle midpoint (the step mass mirrored)",
     )  # fmt: skip
+    payload_pz: tuple = Q.field(
+        (0.10, 0.30), units="m", kind="range", constraint="nonneg", off=(0.0, 0.0),
+        scale="height", doc="height above the floor of the carried, step and |sin| masses "
+        "(tip-over and traction only; the planar dynamics do not see it)",
+    )  # fmt: skip
+    sin_mass: float = Q.field(
+        10.0, units="kg", constraint="nonneg", off=0.0, static=True, scale="mass",
+        doc="with base 'paper': the |sin| payload's amplitude (section IV; 0 to this mass)",
+    )  # fmt: skip
     inertia_delta: tuple = Q.field(
         (0.0, 0.5), units="kg m^2", kind="range", constraint="nonneg", off=(0.0, 0.0),
         scale="inertia", doc="extra yaw inertia (a distributed load)",
@@ -197,10 +206,17 @@ def _build(dist: Distribution, base_params: RobotParams, x: dict):
     """One (true plant params, Scenario) from the drawn values x (scalars, one scenario).
 
     Slot 0 of the payload is the carried mass at (px, py); slot 1 the step mass at
-    (px, -py) during [step_t0, step_t1); slip event 0 is the slip event (right wheel)."""
+    (px, -py) during [step_t0, step_t1); both, and the |sin| mass (amplitude
+    ``sin_mass``), at the height ``payload_pz``; slip event 0 is the slip event (right
+    wheel)."""
     dt = float_dtype()
     base = _scen.paper() if dist.base == "paper" else _scen.nominal()
+    pz = jnp.zeros_like(base.payload.px).at[0].set(x["payload_pz"]).at[1].set(x["payload_pz"])
+    amp = dist.sin_mass if dist.base == "paper" else 0.0
     pl = base.payload._replace(
+        sin_amp=jnp.asarray(amp, dt),
+        pz=pz,
+        sin_pz=jnp.asarray(x["payload_pz"], dt),
         mass=base.payload.mass.at[0].set(x["payload_mass"]).at[1].set(x["step_mass"]),
         px=base.payload.px.at[0].set(x["payload_px"]).at[1].set(x["payload_px"]),
         py=base.payload.py.at[0].set(x["payload_py"]).at[1].set(-x["payload_py"]),

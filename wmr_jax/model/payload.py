@@ -2,7 +2,8 @@
 
 A payload is a set of point masses carried on the body, each present during
 [t_on, t_off), plus an optional |sin| mass profile (section IV of the paper).
-Positions (px, py) are in the body frame relative to the axle midpoint (forward, left).
+Positions (px, py) are in the body frame relative to the axle midpoint (forward, left);
+heights (pz) above the floor, for the support check only.
 
 Time variation is quasi-static: the parameters change, the wheel rates (the generalized
 velocities eta) are continuous across a change; momentum is not re-balanced.
@@ -32,21 +33,29 @@ class Payload(NamedTuple):
     sin_freq: jax.Array  # () Hz, m_p(t) = sin_amp |sin(2 pi sin_freq t)|
     sin_px: jax.Array  # () m
     sin_py: jax.Array  # () m
+    # heights above the floor [m]: the planar dynamics never read them; the support check
+    # does (tip-over: wmr_jax.model.support). None (a Payload built positionally without
+    # them): the support check refuses the payload
+    pz: jax.Array | None = None  # (N_ITEMS,)
+    sin_pz: jax.Array | None = None  # ()
 
 
 def none() -> Payload:
     """No payload at all."""
     z = jnp.zeros(N_ITEMS, float_dtype())
     s = jnp.zeros((), float_dtype())
-    return Payload(z, z, z, z, z, s, s, s, s)
+    return Payload(z, z, z, z, z, s, s, s, s, z, s)
 
 
-def sinusoid(amp: float = 10.0, freq: float = 0.05, px: float = -0.05, py: float = 0.0) -> Payload:
+def sinusoid(
+    amp: float = 10.0, freq: float = 0.05, px: float = -0.05, py: float = 0.0, pz: float = 0.0
+) -> Payload:
     """Section IV: |sin| payload variation on top of the 35 kg nominal robot.
 
     The paper's Fig. 2 is missing from the text; we choose amplitude 10 kg (0 to 29 % of the
     nominal mass) and a |sin| period of 1/(2 freq) = 10 s, placed at the chassis COM
-    (0.05 m behind the axle) so that mass and inertia change but the COM barely moves.
+    (0.05 m behind the axle) so that mass and inertia change but the COM barely moves;
+    ``pz`` its height above the floor [m] (the support check only; 0: on the floor).
     """
     dt = float_dtype()
     return none()._replace(
@@ -54,11 +63,13 @@ def sinusoid(amp: float = 10.0, freq: float = 0.05, px: float = -0.05, py: float
         sin_freq=jnp.asarray(freq, dt),
         sin_px=jnp.asarray(px, dt),
         sin_py=jnp.asarray(py, dt),
+        sin_pz=jnp.asarray(pz, dt),
     )
 
 
-def items(mass, px, py, t_on, t_off) -> Payload:
-    """Point masses present during [t_on, t_off); pads to N_ITEMS slots."""
+def items(mass, px, py, t_on, t_off, pz=0.0) -> Payload:
+    """Point masses present during [t_on, t_off), at heights ``pz`` above the floor [m]
+    (the support check only; a scalar for all); pads to N_ITEMS slots."""
     dt = float_dtype()
     arrs = [jnp.asarray(a, dt).reshape(-1) for a in (mass, px, py, t_on, t_off)]
     n = arrs[0].shape[0]
@@ -70,9 +81,11 @@ def items(mass, px, py, t_on, t_off) -> Payload:
     def pad(a):
         return jnp.concatenate([a, jnp.zeros(N_ITEMS - n, dt)])
 
+    z = jnp.broadcast_to(jnp.asarray(pz, dt).reshape(-1), (n,))
     return none()._replace(
-        mass=pad(arrs[0]), px=pad(arrs[1]), py=pad(arrs[2]), t_on=pad(arrs[3]), t_off=pad(arrs[4])
-    )
+        mass=pad(arrs[0]), px=pad(arrs[1]), py=pad(arrs[2]), t_on=pad(arrs[3]), t_off=pad(arrs[4]),
+        pz=pad(z),
+    )  # fmt: skip
 
 
 def experiment(

@@ -34,7 +34,7 @@ def _robot(robot):
 def _masses(dist):
     """The (carried, step, |sin|) masses [kg] at their largest, and the |sin| point."""
     sin = _payload.sinusoid()
-    amp = float(sin.sin_amp) if dist.base == "paper" else 0.0
+    amp = float(dist.sin_mass) if dist.base == "paper" else 0.0
     step = dist.step_mass[1] if dist.step_prob > 0 else 0.0
     return (dist.payload_mass[1], step, amp), (float(sin.sin_px), float(sin.sin_py))
 

@@ -67,7 +67,7 @@ class Quantity:
       off: the value that turns the effect off (ranges: a zero-width range).
       static: part of the compiled program's key (not a traced input).
       scale: how a default stated for Drishti scales to a robot ('mass', 'length',
-        'width', 'torque', 'inertia'), or None.
+        'width', 'torque', 'inertia', 'height'), or None.
       gate: the name of the ``prob`` quantity whose event switches this range on.
       per_wheel: drawn once per wheel (right, left): two report columns ``name_r``, ``name_l``.
       choices: the allowed values of a ``choice``.

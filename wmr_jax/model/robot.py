@@ -222,14 +222,18 @@ def scale_factors(robot: Robot) -> dict:
     mass (payload and step masses): m / m_D; length (payload ahead of/behind the axle):
     |caster_x| / 0.374 m, else b / b_D; width (payload left/right): b / b_D; torque
     (wheel friction, an unstated torque limit): m r / (m_D r_D); inertia: mass x length x
-    width. ``mirror``: the caster is ahead of the axle (the placement range flips)."""
+    width; height (payload height): com_z / com_z_D (Drishti's centre of mass at its
+    wheel radius, 0.096 m, as its MJCF has it; a robot without com_z: its wheel radius).
+    ``mirror``: the caster is ahead of the axle (the placement range flips)."""
     p, ref = robot.params.to_dict(), RobotParams.drishti().to_dict()  # decimals as given
     km = _ratio(p["m"], ref["m"])
     kb = _ratio(p["b"], ref["b"])
     xs = [p[0] for p in robot.casters]
     kl = _ratio(max(abs(x) for x in xs), -_CASTER_X) if xs else kb
     kt = _ratio(p["m"] * p["r"], ref["m"] * ref["r"])
+    kz = _ratio(p["r"] if robot.com_z is None else robot.com_z, ref["r"])
     return {
+        "height": kz,
         "mass": km,
         "length": kl,
         "width": kb,

@@ -58,7 +58,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wmr_jax._util import safe_norm2
+
 G = 9.81  # m/s^2, as MuJoCo's default gravity
+TIP_TOLERANCE = 0.0  # m: a zero-moment point this far outside the polygon has tipped
+TIP_S = 0.2  # s in a row outside the polygon that make a run TIPPED (a shorter dip: the
+# caster lifts and lands again)
+TRACTION_S = 0.2  # s of lost traction (summed over the run) that make a run TRACTION
 
 
 class Supports(NamedTuple):
@@ -224,7 +230,7 @@ def wheel_forces(ld: Load, n_wheels, tau, thdd, Iw, r):
 def traction_ratio(fx, fy, n_wheels, mu):
     """sqrt(Fx^2 + Fy^2) / (mu N) per wheel: above 1 the friction cone is exceeded (the
     wheel slips); inf where the wheel carries no load and a force is asked of it."""
-    f = jnp.sqrt(fx**2 + fy**2)
+    f = safe_norm2(fx, fy)  # a finite gradient at zero force (the tuning penalty)
     cap = mu * n_wheels
     pos = cap > 0
     return jnp.where(pos, f / jnp.where(pos, cap, 1.0), jnp.where(f > 0, jnp.inf, 0.0))
@@ -240,3 +246,100 @@ def torque_band(w, stall_torque, no_load_speed, torque_max=jnp.inf):
     lo = jnp.where(line, -ts_ * (1 + w / w0_), -jnp.inf)
     hi = jnp.where(line, ts_ * (1 - w / w0_), jnp.inf)
     return jnp.maximum(lo, -torque_max), jnp.minimum(hi, torque_max)
+
+
+WHEEL_MASS_FRACTION = 0.05  # each wheel's share of m when no wheel mass is stated
+
+
+def wheel_mass(params) -> float:
+    """Each driven wheel's mass [kg] when the robot file states none: 5 % of m, at most
+    Iw / r^2 (a ring of the reflected inertia), the rule the MJCF export uses."""
+    p = params.to_dict()
+    return min(WHEEL_MASS_FRACTION * p["m"], p["Iw"] / p["r"] ** 2)
+
+
+def wheel_spin(params) -> float:
+    """Each wheel's own spin momentum per unit rate J_w [kg m^2] (module docstring): a
+    solid disc of ``wheel_mass`` and radius r (the rotor's share, n J_rotor, is not
+    known to RobotParams: its reflected n^2 J_rotor is in Iw)."""
+    return 0.5 * wheel_mass(params) * params.to_dict()["r"] ** 2
+
+
+class Model(NamedTuple):
+    """What the closed loop's support check needs beyond RobotParams (a pytree of
+    arrays; ``Problem.support``): the ``Supports``, the robot's centre-of-mass height
+    ``com_z`` [m], the wheel-floor friction ``mu``, each wheel's spin momentum per unit
+    rate ``spin`` [kg m^2] and ``safe`` [m], the tip margin below which the tuning loss
+    starts to penalise (``margin_penalty``). Payload heights come with each scenario
+    (``Payload.pz``)."""
+
+    supports: Supports
+    com_z: jax.Array
+    mu: jax.Array
+    spin: jax.Array
+    safe: jax.Array
+
+    @classmethod
+    def of(cls, robot, *, spin: float | None = None, safe: float | None = None) -> "Model":
+        """The model of a ``robot.Robot`` with casters: ``com_z`` default the wheel
+        radius, ``spin`` default ``wheel_spin``, ``safe`` default the rest margin the
+        placement keeps (``placement.margin_for``)."""
+        from wmr_jax.model import placement, robot as _robot
+
+        if not robot.casters:
+            raise ValueError("the support check needs the robot's casters (caster_x or casters)")
+        p = robot.params.to_dict()
+        z = p["r"] if robot.com_z is None else float(robot.com_z)
+        j = wheel_spin(robot.params) if spin is None else float(spin)
+        if safe is None:
+            safe = placement.margin_for(robot, _robot.scale_factors(robot)["length"])
+        dt = jnp.asarray(robot.params.m).dtype
+        return cls(
+            supports(p["b"], robot.casters),
+            jnp.asarray(z, dt),
+            jnp.asarray(float(robot.mu), dt),
+            jnp.asarray(j, dt),
+            jnp.asarray(max(float(safe), 1e-4), dt),
+        )
+
+
+def masses(params, pl, t):
+    """(mass, x, y, z) of the point masses at time t: the robot's own centre of mass
+    (at ``com_z``: filled by ``interval``) and each payload item present, the |sin| mass
+    last. ``pl`` a ``Payload`` with heights (``pz``)."""
+    if pl.pz is None or pl.sin_pz is None:
+        raise ValueError("the support check needs the payload's heights (Payload.pz, sin_pz)")
+    m = params.m
+    xg, yg = params.d - params.K / m, -params.K_y / m
+    on = (pl.t_on <= t) & (t < pl.t_off)
+    m_sin = pl.sin_amp * jnp.abs(jnp.sin(2 * jnp.pi * pl.sin_freq * t))
+    mass = jnp.concatenate([m[None], jnp.where(on, pl.mass, 0.0), m_sin[None]])
+    x = jnp.concatenate([xg[None], pl.px, pl.sin_px[None]])
+    y = jnp.concatenate([yg[None], pl.py, pl.sin_py[None]])
+    z = jnp.concatenate([jnp.zeros(1, pl.pz.dtype), pl.pz, pl.sin_pz[None]])
+    return mass, x, y, z
+
+
+def interval(model: Model, params, pl, t, thd, thdd, tau):
+    """(tip margin [m], the larger wheel's traction ratio) of the loaded robot at time t
+    with wheel rates thd, their rates thdd (right, left) and wheel torques tau [N m]
+    (``params`` the robot before its payload ``pl``)."""
+    mass, x, y, z = masses(params, pl, t)
+    z = z.at[0].set(model.com_z)
+    ld = load(mass, x, y, z, motion(params.r, params.b, thd, thdd), model.spin, thd, thdd)
+    n = normal_forces(model.supports, ld)
+    fx, fy = wheel_forces(ld, n[:2], tau, thdd, params.Iw, params.r)
+    return tip_margin(model.supports, ld), jnp.max(traction_ratio(fx, fy, n[:2], model.mu))
+
+
+TRACTION_SAFE = 0.8  # the traction ratio above which the tuning loss starts to penalise
+
+
+def penalty(model: Model, margin, ratio):
+    """The smooth per-instant penalty of the tuning loss (dimensionless, 0 when safe):
+    ((safe - margin) / safe)^2 below the ``safe`` margin plus ((ratio - 0.8) / 0.2)^2
+    above a traction ratio of 0.8 (``TRACTION_SAFE``); finite for an unloaded wheel."""
+    short = jnp.maximum(model.safe - margin, 0.0) / model.safe
+    ratio = jnp.where(jnp.isfinite(ratio), ratio, 2.0)
+    over = jnp.maximum(ratio - TRACTION_SAFE, 0.0) / (1.0 - TRACTION_SAFE)
+    return short * short + over * over

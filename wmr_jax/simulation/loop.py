@@ -22,12 +22,13 @@ from wmr_jax.model.dynamics import reduced_qdot
 from wmr_jax.model.integrate import rk4_substeps_exo
 from wmr_jax.model.params import RobotParams
 from wmr_jax.model.plant import actuated_interval, make_plant, qdot_at
+from wmr_jax.model import support as _sup
 from wmr_jax.model.scenario import Scenario, slot_masks
 from wmr_jax.paths import Reference
 from wmr_jax.simulation.metrics import finalize, init_acc, update
 from wmr_jax.simulation.problem import Problem
 from wmr_jax.simulation.spec import resolve
-from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, UNSIMULATED
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, TIPPED, TRACTION, UNSIMULATED
 from wmr_jax.xla._trig import sincos
 
 
@@ -139,6 +140,70 @@ def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):
     return new, t_fail, ok, jnp.where(ok, ex, 0.0), jnp.where(ok, ey, 0.0)
 
 
+class SupportAcc(NamedTuple):
+    """The support check's carry (``Problem.support``): consecutive control intervals with
+    the zero-moment point outside the polygon, intervals over the friction cone, the least
+    margin [m] and the largest traction ratio so far, the tuning penalty's sum and this
+    interval's penalty."""
+
+    run: jax.Array
+    slip: jax.Array
+    min_margin: jax.Array
+    max_ratio: jax.Array
+    pen: jax.Array
+    last_pen: jax.Array
+
+
+def _support_acc0(dt) -> SupportAcc:
+    z = jnp.zeros((), dt)
+    return SupportAcc(jnp.zeros((), jnp.int32), z, jnp.full((), jnp.inf, dt), z, z, z)
+
+
+def _support_step(sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t, td):
+    """The support check of the interval [t, t + td) (docs/model.md §8): its motion at the
+    midpoint (wheel rates the mean of the two instants', accelerations their difference
+    over td, the held torque), the payload present then. A run whose zero-moment point
+    stays outside the polygon (beyond ``support.TIP_TOLERANCE``) for ``support.TIP_S``
+    in a row is TIPPED at the interval's end: it ends like a divergence."""
+    thd = 0.5 * jnp.stack([y[5] + y1[5], y[6] + y1[6]])
+    thdd = jnp.stack([y1[5] - y[5], y1[6] - y[6]]) / td
+    margin, ratio = _sup.interval(sup, plant, scenario.payload, t + 0.5 * td, thd, thdd, tau)
+    k_tip = max(1, round(_sup.TIP_S / td))
+    outside = ok & (margin < -_sup.TIP_TOLERANCE)
+    run = jnp.where(outside, sacc.run + 1, 0)
+    tip = ok & (run >= k_tip)
+    status = jnp.where(tip, TIPPED, status)
+    t_fail = jnp.where(tip, t + td, t_fail)
+    pen = jnp.where(ok, _sup.penalty(sup, margin, ratio), 0.0)
+    ok = ok & ~tip
+    return (
+        SupportAcc(
+            run=run,
+            slip=sacc.slip + jnp.where(ok & (ratio > 1.0), 1.0, 0.0),
+            min_margin=jnp.minimum(sacc.min_margin, jnp.where(ok, margin, jnp.inf)),
+            max_ratio=jnp.maximum(sacc.max_ratio, jnp.where(ok, ratio, 0.0)),
+            pen=sacc.pen,
+            last_pen=pen,
+        ),
+        status,
+        t_fail,
+        ok,
+    )
+
+
+def _support_final(sacc: SupportAcc, status, td, n):
+    """(status with TRACTION for a finished run over the cone for ``support.TRACTION_S``
+    in all, the support metrics)."""
+    slip_s = sacc.slip * td
+    status = jnp.where((status == OK) & (slip_s >= _sup.TRACTION_S), TRACTION, status)
+    return status, {
+        "tip_margin_min_m": sacc.min_margin,
+        "traction_max": sacc.max_ratio,
+        "traction_s": slip_s,
+        "support_penalty": sacc.pen / jnp.maximum(n, 1.0),
+    }
+
+
 def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario) -> SimResult:
     """The closed loop of one scenario: controller every td (ZOH), RK4 substeps between.
 
@@ -162,6 +227,7 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
     h = td / ns
     n = ref.t.shape[0] - 1
     ctrl: Controller = spec.controller  # type: ignore[assignment]  # resolve made it one
+    sup = problem.support
     fast = make_plant(plant, scenario, spec.slots)
     qd0 = qdot_at(fast, jnp.zeros((), dt), q0, eta0)
 
@@ -193,7 +259,7 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
         # the plant state is carried as a tuple of scalars (x, y, phi, th_r, th_l, thd_r,
         # thd_l): under vmap each is a contiguous batch vector, and the RK4 stages never
         # read from or write into a stacked (batch, 7) array
-        y, cstate, tau_prev, applied, acc, status, t_fail = carry
+        y, cstate, tau_prev, applied, acc, status, t_fail, sacc = carry
         q, _eta = jnp.stack(y[:5]), jnp.stack(y[5:])
         t = ref.t[k]
         store = store_for(k)  # compute once what XLA's CPU fusion would repeat
@@ -207,6 +273,11 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
         status, t_fail, ok, ex, ey = _check_status(
             status, t_fail, tau, y1, ref.q[k + 1], ref.t[k + 1], div_bound
         )
+        if sup is not None:
+            sacc, status, t_fail, ok = _support_step(
+                sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t, td
+            )
+            ex, ey = jnp.where(ok, ex, 0.0), jnp.where(ok, ey, 0.0)
         # freeze a failed run on its last finite state so nothing downstream turns NaN
         y1 = tuple(jnp.where(ok, a, b) for a, b in zip(y1, y, strict=False))
         tau = jnp.where(ok, tau, tau_prev)
@@ -214,11 +285,13 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
         cstate_new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cstate_new, cstate)
         weight = jnp.where(ok & (ref.t[k + 1] >= metrics_from), 1.0, 0.0).astype(dt)
         acc = update(acc, ex, ey, tau, tau_prev, td, weight, k == 0)
+        if sup is not None:
+            sacc = sacc._replace(pen=sacc.pen + weight * sacc.last_pen)
         out = None
         if spec.save:
             q1, eta1 = jnp.stack(y1[:5]), jnp.stack(y1[5:])
             out = (q1, qdot_at(fast, ref.t[k + 1], q1, eta1), tau)
-        return (y1, cstate_new, tau, applied1, acc, status, t_fail), out
+        return (y1, cstate_new, tau, applied1, acc, status, t_fail, sacc), out
 
     # the applied torque at t_0 is zero, like the command before t_0
     y0 = tuple(q0[i] for i in range(5)) + (eta0[0], eta0[1])
@@ -231,11 +304,16 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
         init_acc(dt),
         jnp.where(beyond, UNSIMULATED, OK).astype(jnp.int32),
         jnp.where(beyond, 0.0, jnp.inf).astype(dt),
+        None if sup is None else _support_acc0(dt),
     )
     carry0 = _carry_start(carry0, gains, scenario.tau_max[0])
     carry, outs = scan_remat(body, carry0, n, spec.remat, spec.nest_min)
-    acc, status, t_fail = carry[-3:]
-    res = SimResult(finalize(acc), status, t_fail)
+    acc, status, t_fail, sacc = carry[-4:]
+    metrics = finalize(acc)
+    if sup is not None:
+        status, more = _support_final(sacc, status, td, acc.n)
+        metrics.update(more)
+    res = SimResult(metrics, status, t_fail)
     if spec.save:
         qs, qds, taus = outs
         res = res._replace(

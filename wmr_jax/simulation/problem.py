@@ -22,6 +22,7 @@ import numpy as np
 
 from wmr_jax import controllers as _ctrl
 from wmr_jax._util import as_float, check_number, check_positive_int, check_time_step, is_concrete
+from wmr_jax.model import support as _support
 from wmr_jax.model.params import RobotParams
 from wmr_jax.model.scenario import Batch, active_slots
 from wmr_jax.paths import Path, Reference
@@ -68,6 +69,9 @@ class Problem(NamedTuple):
         metrics_from: the metrics count samples from this time [s] on.
         spec: static: controller, sat, alloc, td, substeps, save, model flags, slots.
         label: static: the path's size and name.
+        support: the robot's supports (``wmr_jax.model.support.Model``): the loop then
+            checks tip-over and traction every step (``Status.TIPPED``,
+            ``Status.TRACTION``); None: no check (a planar model that cannot tip).
     """
 
     ref: Reference
@@ -78,6 +82,7 @@ class Problem(NamedTuple):
     metrics_from: jax.Array
     spec: Spec = Spec()
     label: Label = Label()
+    support: _support.Model | None = None
 
     @classmethod
     def from_reference(
@@ -92,6 +97,7 @@ class Problem(NamedTuple):
         metrics_from=0.0,
         size_m: float = 1.0,
         path_name: str = "",
+        support: _support.Model | None = None,
     ) -> "Problem":
         """A ``Problem`` around a reference already sampled on the control grid (no checks:
         traceable; ``build`` validates). q0, eta0 default to the reference's start."""
@@ -110,6 +116,7 @@ class Problem(NamedTuple):
             jnp.asarray(metrics_from, dt),
             spec,
             Label(size_m, path_name),
+            support,
         )
 
     @property
@@ -199,6 +206,7 @@ def build(
     eta0=None,
     literal: bool = False,
     ref: Reference | None = None,
+    support=None,
 ) -> Problem:
     """A ``Problem`` for a path and a controller: the one validation path of every entry
     point (ValueError names the argument). Over 60 lines: the arguments' docs.
@@ -218,6 +226,8 @@ def build(
       q0, eta0: the initial configuration (5,) and wheel rates (2,) (default: the
         reference's start).
       ref: a reference already sampled on the control grid, used instead of sampling.
+      support: tip-over and traction checked every step: a ``wmr_jax.Robot`` with
+        casters (its ``model.support.Model``) or a ``Model``; None: not checked.
     """
     p = _get_path(path, literal=literal) if isinstance(path, str) else path
     if not isinstance(p, Path):
@@ -244,6 +254,19 @@ def build(
         metrics_from=float(metrics_from),
         size_m=float(p.size_m),
         path_name=p.name,
+        support=_support_of(support),
+    )
+
+
+def _support_of(support):
+    """The loop's support model of ``support`` (a Robot with casters, a Model, None)."""
+    if support is None or isinstance(support, _support.Model):
+        return support
+    if hasattr(support, "casters"):
+        return _support.Model.of(support)
+    raise ValueError(
+        f"support must be a wmr_jax.Robot with casters or a support Model, got "
+        f"{type(support).__name__}"
     )
 
 

@@ -7,16 +7,14 @@ loop's own status is kept beside this check's.
 Per interval [t_k, t_k+1) the motion is taken at its midpoint: wheel rates the mean of
 the two instants', accelerations their difference over td, the commanded torque held
 over the interval (clipped to the scenario's limit; the actuator's delay and lag are not
-followed), the payload present at the midpoint (each item at height ``payload_z``, the
-|sin| mass too). A run is TIPPED when the zero-moment point stays outside the support
+followed), the payload present at the midpoint (each item at its height ``Payload.pz``).
+A run is TIPPED when the zero-moment point stays outside the support
 polygon by more than ``tolerance`` [m] for ``tip_s`` [s] in a row; TRACTION when a driven
 wheel's force exceeds mu N (``support.traction_ratio`` > 1) for ``dwell`` [s] in all;
 TIPPED wins.
 """
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,51 +23,16 @@ import numpy as np
 from wmr_jax.model import support as _s
 from wmr_jax.simulation.status import OK, TIPPED, TRACTION
 
-TOLERANCE = 0.0  # m: a zero-moment point this far outside the polygon has tipped
-TIP_S = 0.2  # s in a row outside the polygon that make a run TIPPED (a shorter dip: the
-# caster lifts and lands again)
-DWELL = 0.2  # s of lost traction (summed over the run) that make a run TRACTION
+TOLERANCE, TIP_S, DWELL = _s.TIP_TOLERANCE, _s.TIP_S, _s.TRACTION_S  # the loop's rules
 
 
-class SupportModel(NamedTuple):
-    """What the check needs beyond RobotParams: the supports (``support.supports``),
-    the robot's centre-of-mass height ``com_z`` [m], the wheel-floor friction ``mu``, each
-    wheel's spin momentum per unit rate ``spin`` [kg m^2] (wheel inertia plus rotor inertia
-    times gear ratio) and the payload height ``payload_z`` [m]."""
-
-    supports: _s.Supports
-    com_z: float
-    mu: float
-    spin: float
-    payload_z: float
-
-    @classmethod
-    def of(cls, robot, *, spin: float, payload_z: float | None = None) -> "SupportModel":
-        """The model of a ``robot.Robot`` with casters (``com_z`` default: the wheel
-        radius; ``payload_z`` default: ``com_z``)."""
-        p = robot.params.to_dict()
-        if not robot.casters:
-            raise ValueError("the support check needs the robot's casters (caster_x or casters)")
-        z = p["r"] if robot.com_z is None else robot.com_z
-        pz = z if payload_z is None else float(payload_z)
-        return cls(_s.supports(p["b"], robot.casters), z, float(robot.mu), float(spin), pz)
+SupportModel = _s.Model  # the support model: wmr_jax.model.support.Model
 
 
-def _interval(model: SupportModel, params, pl, tau_max, t, qd0, qd1, tau, td):
+def _interval(model, params, pl, tau_max, t, qd0, qd1, tau, td):
     """(tip margin [m], largest traction ratio) of one interval of one scenario."""
-    m, d, b, r = params.m, params.d, params.b, params.r
-    xg, yg = d - params.K / m, -params.K_y / m
-    on = (pl.t_on <= t) & (t < pl.t_off)
-    m_sin = pl.sin_amp * jnp.abs(jnp.sin(2 * jnp.pi * pl.sin_freq * t))
-    mass = jnp.concatenate([m[None], jnp.where(on, pl.mass, 0.0), m_sin[None]])
-    x = jnp.concatenate([xg[None], pl.px, pl.sin_px[None]])
-    y = jnp.concatenate([yg[None], pl.py, pl.sin_py[None]])
-    z = jnp.concatenate([jnp.full(1, model.com_z), jnp.full(pl.mass.shape[0] + 1, model.payload_z)])
     thd, thdd = 0.5 * (qd0[3:5] + qd1[3:5]), (qd1[3:5] - qd0[3:5]) / td
-    ld = _s.load(mass, x, y, z, _s.motion(r, b, thd, thdd), model.spin, thd, thdd)
-    n = _s.normal_forces(model.supports, ld)
-    fx, fy = _s.wheel_forces(ld, n[:2], jnp.clip(tau, -tau_max, tau_max), thdd, params.Iw, r)
-    return _s.tip_margin(model.supports, ld), jnp.max(_s.traction_ratio(fx, fy, n[:2], model.mu))
+    return _s.interval(model, params, pl, t, thd, thdd, jnp.clip(tau, -tau_max, tau_max))
 
 
 def _first_run(flags: np.ndarray, k: int) -> np.ndarray:
