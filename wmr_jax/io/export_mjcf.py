@@ -41,8 +41,8 @@ import math
 
 from wmr_jax.io import _mjcf_xml
 from wmr_jax.io._mjcf_xml import INTEGRATORS, _mujoco, check_step, xml_of
-from wmr_jax.model.params import RobotParams
 from wmr_jax.model import support as _support
+from wmr_jax.model.params import RobotParams
 
 MISSING, log_to, scene_xml = _mjcf_xml.MISSING, _mjcf_xml.log_to, _mjcf_xml.scene_xml
 CASTER_X, CASTER_R = -0.374, 0.04  # Drishti's caster position (paper) and sphere radius [m]

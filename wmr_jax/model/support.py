@@ -284,7 +284,8 @@ class Model(NamedTuple):
         """The model of a ``robot.Robot`` with casters: ``com_z`` default the wheel
         radius, ``spin`` default ``wheel_spin``, ``safe`` default the rest margin the
         placement keeps (``placement.margin_for``)."""
-        from wmr_jax.model import placement, robot as _robot
+        from wmr_jax.model import placement
+        from wmr_jax.model import robot as _robot
 
         if not robot.casters:
             raise ValueError("the support check needs the robot's casters (caster_x or casters)")

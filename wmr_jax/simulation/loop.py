@@ -17,12 +17,12 @@ from jax import lax
 
 from wmr_jax._util import store_for
 from wmr_jax.controllers.base import Controller, Obs, RefSample
+from wmr_jax.model import support as _sup
 from wmr_jax.model.disturbances import measure
 from wmr_jax.model.dynamics import reduced_qdot
 from wmr_jax.model.integrate import rk4_substeps_exo
 from wmr_jax.model.params import RobotParams
 from wmr_jax.model.plant import actuated_interval, make_plant, qdot_at
-from wmr_jax.model import support as _sup
 from wmr_jax.model.scenario import Scenario, slot_masks
 from wmr_jax.paths import Reference
 from wmr_jax.simulation.metrics import finalize, init_acc, update
