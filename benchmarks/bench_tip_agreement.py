@@ -22,7 +22,7 @@ import numpy as np
 import wmr_jax as W
 from tuning.studies import mujoco_check as MC
 from tuning.studies.mujoco_band import tip_agreement
-from wmr_jax.io.export_mjcf import mass_layout, plant_options
+from wmr_jax.io.export_mjcf import plant_options
 from wmr_jax.model import distributions as D
 from wmr_jax.model import robot as R
 from wmr_jax.simulation import support_check as SC
@@ -41,7 +41,7 @@ def main(argv=None) -> None:
     batch, _ = D.sample(dist, jax.random.PRNGKey(0), a.scenarios)
     res = W.simulate("circle", "smctd", scenario=batch.scenario, params=batch.params,
                      nominal=p, t_final=a.t_final, save=True, sat="hard")  # fmt: skip
-    model = SC.SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"])
+    model = R.support_model(robot)
     red = SC.check(model, batch, res, 0.1, tip_s=a.tip_s)
     problem = W.Problem.build(t_final=a.t_final, sat="hard")
     t0 = time.perf_counter()

@@ -266,10 +266,10 @@ def test_the_check_of_saved_runs_finds_tipping_and_traction():
     res = W.simulate("circle", "smctd", scenario=batch.scenario, params=batch.params,
                      nominal=p, t_final=2.0, save=True, sat="hard")  # fmt: skip
     robot = R.Robot(p, caster_x=-0.374, com_z=0.3)
-    out = SC.check(SC.SupportModel.of(robot, spin=0.0069), batch, res, 0.1)
+    out = SC.check(R.support_model(robot, spin=0.0069), batch, res, 0.1)
     assert out["status"].tolist() == [OK, TIPPED], out
     assert out["t_tip"][1] <= 0.3 and out["min_margin"][0] > 0.02
     slippery = dataclasses.replace(robot, mu=0.01)
-    out = SC.check(SC.SupportModel.of(slippery, spin=0.0069), batch, res, 0.1)
+    out = SC.check(R.support_model(slippery, spin=0.0069), batch, res, 0.1)
     assert out["status"][0] == TRACTION and out["traction_s"][0] >= SC.DWELL
     assert out["max_traction"][0] > 1

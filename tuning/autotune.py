@@ -26,6 +26,7 @@ import numpy as np
 import wmr_jax
 from wmr_jax import Gains, Problem
 from wmr_jax.model import distributions as _dists
+from wmr_jax.model import robot as _robot
 
 from . import report as _report
 from .report import TuneResult
@@ -140,11 +141,14 @@ def _test_metrics(problem, gains, batch):
 
 def default_problem(scenarios: Scenarios) -> Problem:
     """``tune``'s problem when none is given: SMC-TD on the circle, hard saturation, the
-    controller's nominal model the scenarios' robot (Drishti when it has none), as
-    ``wmr tune --robot R.toml`` builds it."""
+    controller's nominal model the scenarios' robot (Drishti when it has none), tip-over
+    and traction checked on its supports (``robot.support_model``), as ``wmr tune
+    --robot R.toml`` builds it."""
     if not isinstance(scenarios, Scenarios):
         raise ValueError(f"scenarios must be a tuning.Scenarios, got {type(scenarios).__name__}")
-    return wmr_jax.Problem.build(sat="hard", nominal=scenarios.robot_params)
+    return wmr_jax.Problem.build(
+        sat="hard", nominal=scenarios.robot_params, support=_robot.support_model(scenarios.robot)
+    )
 
 
 def tune(

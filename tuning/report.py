@@ -193,6 +193,10 @@ def table(report: dict) -> str:
         f"{'diverged scenarios':24s}{b['diverged']:12d}{a['diverged']:12d}{'':9s}"
         + (f"{w['diverged']:21d}" if w else "")
     )
+    for lab, k in (("  of which tipped over", "tipped"), ("  of which lost traction", "traction")):
+        if b.get(k) or a.get(k) or (w and w.get(k)):
+            ws = f"{w.get(k, 0):21d}" if w else ""
+            lines.append(f"{lab:24s}{b.get(k, 0):12d}{a.get(k, 0):12d}{'':9s}{ws}")
     imp = report["improvement"]
     fac = "undefined" if imp["factor"] is None else f"{imp['factor']:.2f}x"
     ci = imp.get("factor_ci95")

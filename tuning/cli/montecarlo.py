@@ -126,6 +126,7 @@ def build(args):
         dtype=dtype,
         robot=MC.robot_tuple(None if r is None else robot),
         nominal=MC.robot_tuple(None if same_params(nominal, robot) else nominal),
+        support=MC.support_tuple(r),
     )
 
 

@@ -218,11 +218,14 @@ def path_arg(spec: str, nominal, literal: bool = False, limits=None, smooth: flo
 
 def make_problem(args, st: dict, nominal, **kw):
     """``wmr_jax.Problem.build`` for --path and --t-final (``path_spec``, ``horizon``) with
-    the resolved settings ``st`` of ``gains_and_settings`` (controller, td, sat, alloc)."""
+    the resolved settings ``st`` of ``gains_and_settings`` (controller, td, sat, alloc),
+    tip-over and traction checked on the robot's supports (``robot.support_model``)."""
     import wmr_jax
     import wmr_jax.io
+    from wmr_jax.model.robot import support_model
 
     path = cli_path(args, nominal)
+    kw.setdefault("support", support_model(robot_file(args)))
     return wmr_jax.Problem.build(
         path,
         st["controller"],

@@ -142,19 +142,11 @@ def _emit(args, rep: dict, table, name: str, also: str = "") -> int:
 
 
 def _support_model(robot):
-    """The reduced model's support check of the robot as MuJoCo models it: Drishti's caster
-    when no robot is given, payloads at the axle's height, the MJCF wheel's own spin."""
-    import wmr_jax
-    from wmr_jax.io.export_mjcf import mass_layout
+    """The reduced model's support check of the robot as MuJoCo models it (Drishti's
+    caster when no robot is given; the MJCF wheel's own spin: ``support.wheel_spin``)."""
     from wmr_jax.model import robot as R
-    from wmr_jax.simulation.support_check import SupportModel
 
-    if robot is None:
-        robot = R.Robot(wmr_jax.RobotParams.drishti(), caster_x=R._CASTER_X)
-    if not robot.casters:
-        return None
-    p = robot.params
-    return SupportModel.of(robot, spin=mass_layout(p)["wheel"]["spin"])
+    return R.support_model(robot)
 
 
 MUJOCO_MISSING = 'wmr stress --engine mujoco needs MuJoCo: pip install "wmr-jax[mujoco]"'

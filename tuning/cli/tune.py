@@ -276,6 +276,7 @@ def _problem_and_scenarios(args):
     import wmr_jax
     import wmr_jax.io
     from tuning.autotune import Scenarios
+    from wmr_jax.model.robot import support_model
 
     robot, nominal = robot_file(args), robots(args)[1]
     path = cli_path(args, nominal)
@@ -286,6 +287,7 @@ def _problem_and_scenarios(args):
         t_final=args.t_final,
         sat=args.train_sat,
         nominal=nominal,
+        support=support_model(robot),
     )
     scenarios = Scenarios(
         # a --dist file as it is; a preset name (or None: the robot's default) is scaled to

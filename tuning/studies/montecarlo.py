@@ -53,7 +53,7 @@ from .mc_program import (  # noqa: F401 (re-exported)
     study_gains,
 )
 
-FORMAT = 2  # version of the chunk/summary layout
+FORMAT = 3  # version of the chunk/summary layout (3: tip-over and traction in the loop)
 BYTES_PER_SCENARIO = 8 * (len(METRIC_KEYS) + 16)  # host memory of one scenario's results
 
 
@@ -82,6 +82,8 @@ class Study:
     dtype: str = "float32"
     robot: tuple = ()  # ((field, value), ...) of the true robot; () = Drishti
     nominal: tuple = ()  # the controller's model; () = the robot
+    support: tuple | None = ()  # the robot's supports as support_tuple() records them; ()
+    # = Drishti's when robot is () (none otherwise); None: tip-over and traction unchecked
 
     def __post_init__(self):
         _int("n", self.n, 1)
@@ -124,7 +126,20 @@ class Study:
             substeps=self.substeps,
             sat=self.sat,
             nominal=self.robots()[1],
+            support=self.support_model(),
         )
+
+    def support_model(self):
+        """The loop's support model (``Problem.support``) of ``support`` (None: none)."""
+        if self.support is None or (self.support == () and self.robot):
+            return None
+        from wmr_jax.model import robot as _robot
+
+        if self.support == ():
+            return _robot.support_model(None)
+        kw = dict(self.support)
+        r = _robot.Robot(self.robots()[0], casters=kw["casters"], com_z=kw["com_z"], mu=kw["mu"])
+        return _robot.support_model(r)
 
     @property
     def horizon(self) -> float:
@@ -135,6 +150,7 @@ class Study:
         d["gains"] = {k: list(v) for k, v in self.gains}
         d["dist"] = dataclasses.asdict(self.dist)
         d["robot"], d["nominal"] = dict(self.robot), dict(self.nominal)
+        d["support"] = None if self.support is None else dict(self.support)
         d["t_final"] = self.horizon
         d["format"] = FORMAT
         if self.smooth is None:  # run.json as before smoothing existed (resumable)
@@ -145,6 +161,17 @@ class Study:
 def robot_tuple(p: wmr_jax.RobotParams | None) -> tuple:
     """A hashable record of a robot for ``Study.robot`` / ``Study.nominal``."""
     return () if p is None else tuple(sorted(p.to_dict().items()))
+
+
+def support_tuple(robot) -> tuple | None:
+    """A hashable record of a ``Robot``'s supports for ``Study.support`` (None: the robot
+    states no casters; a robot of None: Drishti's, ())."""
+    if robot is None:
+        return ()
+    if not robot.casters:
+        return None
+    casters = tuple(tuple(float(v) for v in p) for p in robot.casters)
+    return (("casters", casters), ("com_z", robot.com_z), ("mu", float(robot.mu)))
 
 
 def gains_tuple(g: Gains) -> tuple:

@@ -7,7 +7,10 @@ The loss of one set of gains on a batch of S scenarios is
 
 with e_s the per-scenario path error in mm ('avg' | 'rms' | 'max' of the Euclidean error
 at the controller instants) and reduce 'mean' | 'max' | 'cvar' (mean of the worst
-ceil(alpha S) scenarios), plus the chatter budget (below). The training loss uses the
+ceil(alpha S) scenarios), plus the chatter budget (below) and, on a problem with
+``support`` (tip-over and traction checked in the loop), ``support_weight`` times the
+mean support penalty: a smooth margin penalty that grows before a scenario tips or
+slips (a TIPPED or TRACTION scenario also counts as diverged, exactly). The training loss uses the
 problem's saturation (``wmr tune``: hard, which is Lipschitz, so its gradient exists almost
 everywhere; the tanh surrogate is available) and ``Objective.train_substeps`` (4) RK4
 substeps per control period instead of the problem's 10; held-out and test evaluations use
@@ -50,6 +53,9 @@ class _Fields(NamedTuple):
     tv_budget: float | None = 1.8  # chatter budget: the batch's mean torque TV at most this
     # x the reference (default) gains' mean TV on it
     budget_weight: float = 1000.0  # mm per unit of squared relative excess over the budget
+    support_weight: float = 100.0  # mm per unit of the support penalty (a problem with
+    # ``support``: the time-mean of the squared shortfall of the tip margin below its safe
+    # margin and of the traction ratio over 0.8; model.support.penalty)
     train_substeps: int | None = 4  # RK4 substeps per control period in the training loss
     # (at most the problem's; None: the problem's). Held-out, test and every report use the
     # problem's (10): docs/tuning.md, "Training at 4 substeps"
@@ -67,7 +73,7 @@ def _validate(o: _Fields) -> None:
     a = o.cvar_alpha
     if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 1.0:
         raise ValueError(f"Objective.cvar_alpha must be in (0, 1], got {a!r}")
-    for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight"):
+    for n in ("tv_weight", "energy_weight", "div_penalty_mm", "budget_weight", "support_weight"):
         _check_weight(n, getattr(o, n))
     k = o.train_substeps
     if k is not None and (isinstance(k, bool) or not isinstance(k, int) or k < 1):
@@ -133,6 +139,8 @@ class Objective(_Fields):
             out = out + self.tv_weight * jnp.mean(jnp.asarray(metrics["torque_tv"]))
         if self.energy_weight:
             out = out + self.energy_weight * jnp.mean(jnp.asarray(metrics["control_energy"]))
+        if self.support_weight and "support_penalty" in metrics:
+            out = out + self.support_weight * jnp.mean(jnp.asarray(metrics["support_penalty"]))
         if self.tv_budget is not None:
             if tv_ref is None:
                 raise ValueError("Objective.tv_budget needs the reference torque TV per scenario")

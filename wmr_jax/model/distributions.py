@@ -22,6 +22,7 @@ from wmr_jax._util import float_dtype
 from wmr_jax.model import disturbances as _dist
 from wmr_jax.model import quantity as Q
 from wmr_jax.model import scenario as _scen
+from wmr_jax.model._index import MAX_INDEX, check_index_range, index_array  # noqa: F401
 from wmr_jax.model.params import RobotParams
 from wmr_jax.model.scenario import Batch, shift  # noqa: F401 (shift: re-exported)
 from wmr_jax.xla.traces import reusable
@@ -299,24 +300,6 @@ def check_delay(dist: Distribution, td: float, where: str = "Distribution.delay"
         raise ValueError(
             f"{where} = {tuple(float(v) for v in dist.delay)} s reaches past the control "
             f"period td = {float(td):g} s (an input delay must be in [0, td])"
-        )
-
-
-def index_array(index):
-    """Scenario indices as the sampler's uint32 array (``check_index_range`` refuses
-    studies beyond 2^32 scenarios, which 32-bit fold_in keys could not tell apart)."""
-    return jnp.asarray(index, jnp.uint32)
-
-
-MAX_INDEX = 2**32 - 1
-
-
-def check_index_range(start: int, n: int) -> None:
-    """Refuse index ranges the sampler cannot address distinctly (fold_in takes 32 bits)."""
-    if start < 0 or start + n - 1 > MAX_INDEX:
-        raise ValueError(
-            f"scenario indices {start}..{start + n - 1} exceed the sampler's "
-            f"range 0..{MAX_INDEX} (fold_in keys are 32-bit)"
         )
 
 

@@ -13,11 +13,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax.numpy as jnp
+
 from wmr_jax._files import read_toml
 from wmr_jax.model import _robot_file as _rf
 from wmr_jax.model import distributions as _dists
 from wmr_jax.model import placement as _placement
 from wmr_jax.model import quantity as Q
+from wmr_jax.model import support as _sup
 from wmr_jax.model._robot_file import _check_keys, casters, read_toml_table
 from wmr_jax.model.distributions import Distribution
 from wmr_jax.model.params import RobotParams
@@ -268,6 +271,34 @@ def with_limits(dist: Distribution, robot: Robot | None) -> Distribution:
     return dataclasses.replace(dist, torque_limit=min(dist.torque_limit, robot.limits.torque_max))
 
 
+def drishti() -> Robot:
+    """Drishti, the paper's robot, as a robot file would state it: ``RobotParams.drishti``
+    and its one caster 0.374 m behind the axle (centre of mass at the wheel radius, as its
+    MJCF has it: the paper states no height)."""
+    return Robot(RobotParams.drishti(), caster_x=_CASTER_X)
+
+
+def support_model(robot, *, spin: float | None = None, safe: float | None = None):
+    """The closed loop's support model (``Problem.support``, a ``support.Model``) of
+    ``robot`` (a Robot, a RobotParams or None for Drishti): None when the robot states no
+    casters (its tip-over and traction cannot be checked). ``com_z`` defaults to the wheel
+    radius, ``spin`` to ``support.wheel_spin``, ``safe`` to the rest margin the placement
+    keeps (``placement.margin_for``)."""
+    r = as_robot(robot) or drishti()
+    if not r.casters:
+        return None
+    p = r.params.to_dict()
+    z = p["r"] if r.com_z is None else float(r.com_z)
+    j = _sup.wheel_spin(r.params) if spin is None else float(spin)
+    if safe is None:
+        safe = _placement.margin_for(r, scale_factors(r)["length"])
+    dt = jnp.asarray(r.params.m).dtype
+    return _sup.Model(
+        _sup.supports(p["b"], r.casters),
+        *(jnp.asarray(v, dt) for v in (z, float(r.mu), j, max(float(safe), 1e-4))),
+    )
+
+
 def distribution(
     robot, preset: str | None = None, t_final: float = 25.0, *, actuator: bool = False
 ) -> Distribution:
@@ -276,13 +307,11 @@ def distribution(
     ``[uncertainty]`` keys) scaled to the robot, with its stated torque limit replacing
     the preset's (a preset's own limit, Drishti's 25 N m, is scaled when the robot states
     none). ``actuator``: the delay and lag ranges of ``distributions.ACTUATOR_RANGES``.
-    With casters the payload placement is narrowed until the loaded robot's centre of
-    mass keeps ``placement.margin_for`` inside the support polygon at rest
-    (``placement.shrunk``); ``[uncertainty]`` keys that tip it over are refused."""
-    r = as_robot(robot)
+    With casters (Drishti's too) the payload placement is narrowed until the loaded
+    robot's centre of mass keeps ``placement.margin_for`` inside the support polygon at
+    rest (``placement.shrunk``); ``[uncertainty]`` keys that tip it over are refused."""
+    r = as_robot(robot) or drishti()
     d = _dists.preset(preset or "paper", t_final, actuator=actuator)
-    if r is None:
-        return d
     margin = _placement.margin_for(r, scale_factors(r)["length"]) if r.casters else 0.0
     d = _placement.shrunk(scaled(d, r), r, margin)  # the loaded robot stands at rest
     if math.isfinite(r.limits.torque_max):

@@ -270,38 +270,14 @@ class Model(NamedTuple):
     arrays; ``Problem.support``): the ``Supports``, the robot's centre-of-mass height
     ``com_z`` [m], the wheel-floor friction ``mu``, each wheel's spin momentum per unit
     rate ``spin`` [kg m^2] and ``safe`` [m], the tip margin below which the tuning loss
-    starts to penalise (``margin_penalty``). Payload heights come with each scenario
-    (``Payload.pz``)."""
+    starts to penalise (``penalty``). Payload heights come with each scenario
+    (``Payload.pz``). ``robot.support_model`` builds one from a robot file."""
 
     supports: Supports
     com_z: jax.Array
     mu: jax.Array
     spin: jax.Array
     safe: jax.Array
-
-    @classmethod
-    def of(cls, robot, *, spin: float | None = None, safe: float | None = None) -> "Model":
-        """The model of a ``robot.Robot`` with casters: ``com_z`` default the wheel
-        radius, ``spin`` default ``wheel_spin``, ``safe`` default the rest margin the
-        placement keeps (``placement.margin_for``)."""
-        from wmr_jax.model import placement
-        from wmr_jax.model import robot as _robot
-
-        if not robot.casters:
-            raise ValueError("the support check needs the robot's casters (caster_x or casters)")
-        p = robot.params.to_dict()
-        z = p["r"] if robot.com_z is None else float(robot.com_z)
-        j = wheel_spin(robot.params) if spin is None else float(spin)
-        if safe is None:
-            safe = placement.margin_for(robot, _robot.scale_factors(robot)["length"])
-        dt = jnp.asarray(robot.params.m).dtype
-        return cls(
-            supports(p["b"], robot.casters),
-            jnp.asarray(z, dt),
-            jnp.asarray(float(robot.mu), dt),
-            jnp.asarray(j, dt),
-            jnp.asarray(max(float(safe), 1e-4), dt),
-        )
 
 
 def masses(params, pl, t):

@@ -263,7 +263,11 @@ def _support_of(support):
     if support is None or isinstance(support, _support.Model):
         return support
     if hasattr(support, "casters"):
-        return _support.Model.of(support)
+        from wmr_jax.model.robot import support_model
+
+        model = support_model(support)
+        if model is not None:
+            return model
     raise ValueError(
         f"support must be a wmr_jax.Robot with casters or a support Model, got "
         f"{type(support).__name__}"

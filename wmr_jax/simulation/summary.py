@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
-from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
+from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, TIPPED, TRACTION
 
 LEVEL = 0.95
 
@@ -117,7 +117,8 @@ def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -
     """Counts and per-metric statistics over the scenarios that finished (status OK).
 
     metrics: name -> (S,) per-scenario values; status: (S,) codes of ``wmr_jax.simulation.status``.
-    Returns {"n", "ok", "diverged", "nonfinite", "error_bound", "divergence_rate",
+    Returns {"n", "ok", "diverged" (every status but OK), "nonfinite", "error_bound",
+    "tipped", "traction", "divergence_rate",
     "divergence_rate_ci95", "cvar_alpha", name: stats(...) for each key in ``keys``}."""
     status = np.asarray(status).ravel()
     ok = status == OK
@@ -128,6 +129,8 @@ def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -
         "diverged": n - n_ok,
         "nonfinite": int(np.sum(status == NONFINITE)),
         "error_bound": int(np.sum(status == ERROR_BOUND)),
+        "tipped": int(np.sum(status == TIPPED)),
+        "traction": int(np.sum(status == TRACTION)),
         "divergence_rate": (n - n_ok) / n if n else None,
         "divergence_rate_ci95": wilson(n - n_ok, n),
         "cvar_alpha": alpha,
