@@ -195,16 +195,29 @@ def yardstick(gains, n: int, seed: int) -> dict:
     import wmr_jax
     from tuning.studies import montecarlo as MC
 
+    from wmr_jax.model import robot as R
+
     path = wmr_jax.Problem.build().t_final
-    study = MC.Study(
-        gains=MC.gains_tuple(gains),
-        n=n,
-        seed=seed,
-        dist=dataclasses.replace(wmr_jax.Distribution(), t_final=float(path)),
-        dtype="float64" if jax.config.jax_enable_x64 else "float32",
-    )
-    s = MC.run_study(study, None, progress=False, sens_n=0, plots=False)
-    return {"mc_mean_mm": s["avg_path_err_mm"]["mean"], "mc_diverged": s["diverged"]}
+    out = {}
+    # mc_*: the yardstick of every figure before issue 36 (the paper preset as it was,
+    # payloads up to 0.20 m ahead of the axle, tip-over unchecked); mc_default_*: today's
+    # default distribution (placement narrowed to keep Drishti standing), tip-over and
+    # traction checked in the loop
+    for tag, dist, support in (
+        ("mc", wmr_jax.Distribution(), None),
+        ("mc_default", R.distribution(None), ()),
+    ):
+        study = MC.Study(
+            gains=MC.gains_tuple(gains),
+            n=n,
+            seed=seed,
+            dist=dataclasses.replace(dist, t_final=float(path)),
+            dtype="float64" if jax.config.jax_enable_x64 else "float32",
+            support=support,
+        )
+        s = MC.run_study(study, None, progress=False, sens_n=0, plots=False)
+        out[f"{tag}_mean_mm"], out[f"{tag}_diverged"] = s["avg_path_err_mm"]["mean"], s["diverged"]
+    return out
 
 
 def trajectory(res, cfg, n: int, every: int) -> list:
@@ -292,6 +305,7 @@ def table(rows):
     out = [head + "  test TV/default  held-out TV/budget"]
     for name, rs in by.items():
         v = [r["mc_mean_mm"] for r in rs]
+        v2 = " ".join(f"{r.get('mc_default_mean_mm', float('nan')):6.3f}" for r in rs)
         seeds = ",".join(str(r["seed"]) for r in rs)
         per = " ".join(f"{x:6.3f}" for x in v)
         tv = [r["test_tv_ratio"] for r in rs]
@@ -301,6 +315,9 @@ def table(rows):
             f"{name:10s}{seeds:>8s}  {per:44s}{statistics.median(v):7.3f}{max(v) / min(v):8.2f}"
             f"  {min(tv):.2f}-{max(tv):.2f}       {ho_s}"
         )
+        v2s = [r["mc_default_mean_mm"] for r in rs if "mc_default_mean_mm" in r]
+        if v2s:
+            out.append(f"{'  default':10s}{'':8s}  {v2:44s}{statistics.median(v2s):7.3f}")
     return "\n".join(out)
 
 

@@ -360,7 +360,8 @@ def host_devices(n, default=None):
 
 def add_set(p) -> None:
     """``--set NAME=VALUE`` (repeatable): a quantity of the scenario distribution set on
-    top of the one the command draws from (docs/quantities.md: a range as LO:HI)."""
+    top of the one the command draws from (docs/quantities.md: a range as LO:HI); and
+    ``--allow-tipping``, which runs a --dist or --set that tips the robot at rest."""
     p.add_argument(
         "--set",
         action="append",
@@ -368,4 +369,10 @@ def add_set(p) -> None:
         metavar="NAME=VALUE",
         help="set a distribution quantity, e.g. --set payload_mass=0:5 --set step_prob=0.2 "
         "(ranges LO:HI; the names in docs/quantities.md; repeatable)",
+    )
+    p.add_argument(
+        "--allow-tipping",
+        action="store_true",
+        help="run a --dist or --set whose payloads tip the robot over at rest (refused "
+        "otherwise); each scenario that tips is reported TIPPED",
     )

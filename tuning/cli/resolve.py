@@ -160,7 +160,20 @@ def scenario_distribution(args, horizon_s: float, *, preset=None, actuator: bool
     from .sets import parse_sets
 
     d = _scenario_distribution(args, horizon_s, preset=preset, actuator=actuator)
-    return distributions.with_overrides(d, parse_sets(getattr(args, "set", None)))
+    d = distributions.with_overrides(d, parse_sets(getattr(args, "set", None)))
+    check_standing(args, d)
+    return d
+
+
+def check_standing(args, d) -> None:
+    """Refuse a --dist or --set distribution whose payloads tip the robot over at rest
+    (``robot.check_standing``: the offending corner named) unless --allow-tipping."""
+    from wmr_jax.model import robot as R
+
+    if getattr(args, "allow_tipping", False):
+        return
+    if getattr(args, "dist", None) or getattr(args, "set", None):
+        R.check_standing(d, robot_file(args), "--dist/--set (--allow-tipping runs it)")
 
 
 def _scenario_distribution(args, horizon_s: float, *, preset=None, actuator: bool = False):

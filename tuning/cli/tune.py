@@ -276,6 +276,7 @@ def _problem_and_scenarios(args):
     import wmr_jax
     import wmr_jax.io
     from tuning.autotune import Scenarios
+    from tuning.cli.resolve import check_standing
     from wmr_jax.model.robot import support_model
 
     robot, nominal = robot_file(args), robots(args)[1]
@@ -300,6 +301,7 @@ def _problem_and_scenarios(args):
         robot=robot,
         actuator=not args.no_actuator,
     )
+    check_standing(args, scenarios.resolve(problem.t_final))
     return problem, scenarios
 
 

@@ -278,6 +278,15 @@ def drishti() -> Robot:
     return Robot(RobotParams.drishti(), caster_x=_CASTER_X)
 
 
+def check_standing(dist: Distribution, robot, where: str) -> None:
+    """ValueError naming the corner (``placement.check``) where the payloads of ``dist``
+    tip ``robot`` (a Robot, RobotParams or None: Drishti) over at rest; nothing for a
+    robot without casters."""
+    r = as_robot(robot) or drishti()
+    if r.casters:
+        _placement.check(dist, r, where)
+
+
 def support_model(robot, *, spin: float | None = None, safe: float | None = None):
     """The closed loop's support model (``Problem.support``, a ``support.Model``) of
     ``robot`` (a Robot, a RobotParams or None for Drishti): None when the robot states no
