@@ -194,7 +194,6 @@ def yardstick(gains, n: int, seed: int) -> dict:
 
     import wmr_jax
     from tuning.studies import montecarlo as MC
-
     from wmr_jax.model import robot as R
 
     path = wmr_jax.Problem.build().t_final
