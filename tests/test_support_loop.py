@@ -147,3 +147,19 @@ def test_drishtis_default_distribution_keeps_every_corner_inside_its_margin():
     worst = min(mg for mg, _ in PL.corners(d, DRISHTI))
     assert worst >= PL.margin_for(DRISHTI, 1.0) - 1e-12
     assert d.payload_px[1] < 0.20, "the paper preset's +0.20 m tipped Drishti: narrowed"
+
+
+def test_the_motor_line_bounds_the_applied_torque_by_the_wheel_speed():
+    """A weak DC motor (stall 0.04 N m, no-load 12 rad/s at the wheel) gives at most
+    ts (1 - w/w0) forward and -ts (1 + w/w0) braking at wheel speed w: every applied
+    torque lies in the band of the wheel's speed at its control instant, and the band
+    binds (the circle at constant speed asks about 0.05 N m of the default gains)."""
+    batch = _batch()
+    p = W.Problem.build(sat="hard", t_final=T_FINAL, substeps=2, save=True, motor=(0.04, 12.0))
+    res = W.simulate_batch(p.for_batch(batch), W.gains(), batch)
+    tau, w = np.asarray(res.tau), np.asarray(res.qdot)[:, :-1, 3:5]
+    lo, hi = -0.04 * (1 + w / 12.0), 0.04 * (1 - w / 12.0)
+    assert np.all(tau <= hi + 1e-5) and np.all(tau >= lo - 1e-5)
+    assert np.any(np.isclose(tau, hi, atol=1e-5) | np.isclose(tau, lo, atol=1e-5))
+    with pytest.raises(ValueError, match="motor must be"):
+        W.Problem.build(motor=(3.0, -1.0))

@@ -97,6 +97,7 @@ def build(args):
     import jax
 
     from tuning.studies import montecarlo as MC
+    from wmr_jax.model.robot import motor_line
 
     r = robot_file(args)
     robot, nominal = robots(args)
@@ -127,6 +128,7 @@ def build(args):
         robot=MC.robot_tuple(None if r is None else robot),
         nominal=MC.robot_tuple(None if same_params(nominal, robot) else nominal),
         support=MC.support_tuple(r),
+        motor=motor_line(r),
     )
 
 

@@ -235,10 +235,11 @@ def make_problem(args, st: dict, nominal, **kw):
     tip-over and traction checked on the robot's supports (``robot.support_model``)."""
     import wmr_jax
     import wmr_jax.io
-    from wmr_jax.model.robot import support_model
+    from wmr_jax.model.robot import motor_line, support_model
 
     path = cli_path(args, nominal)
     kw.setdefault("support", support_model(robot_file(args)))
+    kw.setdefault("motor", motor_line(robot_file(args)))
     return wmr_jax.Problem.build(
         path,
         st["controller"],

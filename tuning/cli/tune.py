@@ -277,7 +277,7 @@ def _problem_and_scenarios(args):
     import wmr_jax.io
     from tuning.autotune import Scenarios
     from tuning.cli.resolve import check_standing
-    from wmr_jax.model.robot import support_model
+    from wmr_jax.model.robot import motor_line, support_model
 
     robot, nominal = robot_file(args), robots(args)[1]
     path = cli_path(args, nominal)
@@ -289,6 +289,7 @@ def _problem_and_scenarios(args):
         sat=args.train_sat,
         nominal=nominal,
         support=support_model(robot),
+        motor=motor_line(robot),
     )
     scenarios = Scenarios(
         # a --dist file as it is; a preset name (or None: the robot's default) is scaled to

@@ -84,6 +84,7 @@ class Study:
     nominal: tuple = ()  # the controller's model; () = the robot
     support: tuple | None = ()  # the robot's supports as support_tuple() records them; ()
     # = Drishti's when robot is () (none otherwise); None: tip-over and traction unchecked
+    motor: tuple | None = None  # (stall torque [N m], no-load speed [rad/s]) at the wheel
 
     def __post_init__(self):
         _int("n", self.n, 1)
@@ -127,6 +128,7 @@ class Study:
             sat=self.sat,
             nominal=self.robots()[1],
             support=self.support_model(),
+            motor=self.motor,
         )
 
     def support_model(self):

@@ -287,6 +287,15 @@ def check_standing(dist: Distribution, robot, where: str) -> None:
         _placement.check(dist, r, where)
 
 
+def motor_line(robot) -> tuple | None:
+    """(stall_torque, no_load_speed) of the robot's ``[limits]`` (``Problem.motor``),
+    None when it states no motor line (or for Drishti)."""
+    r = as_robot(robot)
+    if r is None or not math.isfinite(r.limits.stall_torque):
+        return None
+    return (r.limits.stall_torque, r.limits.no_load_speed)
+
+
 def support_model(robot, *, spin: float | None = None, safe: float | None = None):
     """The closed loop's support model (``Problem.support``, a ``support.Model``) of
     ``robot`` (a Robot, a RobotParams or None for Drishti): None when the robot states no

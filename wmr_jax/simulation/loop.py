@@ -269,6 +269,9 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
         rk = RefSample(ref.q[k], ref.qd[k], ref.qdd[k])
         tau_cmd, cstate_new = ctrl.step(nominal, td, cstate, Obs(qm, qdm, tau_prev), rk, gains)
         tau = jnp.clip(tau_cmd, -scenario.tau_max, scenario.tau_max)
+        if problem.motor is not None:  # what the motor gives at this wheel speed
+            lo, hi = _sup.torque_band(jnp.stack(y[5:7]), problem.motor[0], problem.motor[1])
+            tau = jnp.clip(tau, lo, hi)
         y1, applied1 = advance(y, t, tau_prev, tau, applied, a_t, store)
         status, t_fail, ok, ex, ey = _check_status(
             status, t_fail, tau, y1, ref.q[k + 1], ref.t[k + 1], div_bound

@@ -72,6 +72,10 @@ class Problem(NamedTuple):
         support: the robot's supports (``wmr_jax.model.support.Model``): the loop then
             checks tip-over and traction every step (``Status.TIPPED``,
             ``Status.TRACTION``); None: no check (a planar model that cannot tip).
+        motor: (2,) the motor line (stall torque [N m], no-load speed [rad/s], both at
+            the wheel): the plant applies at most the torque band of the wheel's speed
+            at each control instant (``support.torque_band``); None: only the
+            scenario's ``tau_max``.
     """
 
     ref: Reference
@@ -83,6 +87,7 @@ class Problem(NamedTuple):
     spec: Spec = Spec()
     label: Label = Label()
     support: _support.Model | None = None
+    motor: jax.Array | None = None
 
     @classmethod
     def from_reference(
@@ -98,6 +103,7 @@ class Problem(NamedTuple):
         size_m: float = 1.0,
         path_name: str = "",
         support: _support.Model | None = None,
+        motor=None,
     ) -> "Problem":
         """A ``Problem`` around a reference already sampled on the control grid (no checks:
         traceable; ``build`` validates). q0, eta0 default to the reference's start."""
@@ -117,6 +123,7 @@ class Problem(NamedTuple):
             spec,
             Label(size_m, path_name),
             support,
+            None if motor is None else jnp.asarray(motor, dt),
         )
 
     @property
@@ -207,6 +214,7 @@ def build(
     literal: bool = False,
     ref: Reference | None = None,
     support=None,
+    motor=None,
 ) -> Problem:
     """A ``Problem`` for a path and a controller: the one validation path of every entry
     point (ValueError names the argument). Over 60 lines: the arguments' docs.
@@ -228,6 +236,8 @@ def build(
       ref: a reference already sampled on the control grid, used instead of sampling.
       support: tip-over and traction checked every step: a ``wmr_jax.Robot`` with
         casters (its ``model.support.Model``) or a ``Model``; None: not checked.
+      motor: (stall torque [N m], no-load speed [rad/s]) at the wheel, the DC motor's
+        line (``robot.motor_line``); None: the torque limit alone.
     """
     p = _get_path(path, literal=literal) if isinstance(path, str) else path
     if not isinstance(p, Path):
@@ -255,7 +265,21 @@ def build(
         size_m=float(p.size_m),
         path_name=p.name,
         support=_support_of(support),
+        motor=_motor(motor),
     )
+
+
+def _motor(motor):
+    """(stall torque, no-load speed), both finite and positive, or None."""
+    if motor is None:
+        return None
+    v = np.asarray(motor, np.float64).reshape(-1)
+    if v.shape != (2,) or not (np.all(np.isfinite(v)) and np.all(v > 0)):
+        raise ValueError(
+            "motor must be (stall_torque [N m], no_load_speed [rad/s]), both finite and "
+            f"positive, got {motor!r}"
+        )
+    return tuple(float(x) for x in v)
 
 
 def _support_of(support):
