@@ -434,7 +434,7 @@ CLI_TABLE = {
 # options that take no value (nothing bad to give them): asserted against the parser
 NO_VALUE = {
     "wmr": {"--version"},
-    "simulate": {"--force", "--literal", "--json"},
+    "simulate": {"--force", "--literal", "--json", "--allow-tipping"},
     "reproduce": {"--quick", "--literal", "--tuned"},
     "tune": {
         "--resume",
@@ -447,11 +447,20 @@ NO_VALUE = {
         "--quiet",  # the old name of --no-progress, a hidden alias
         "--json",
         "--pareto",
+        "--allow-tipping",
     },
-    "montecarlo": {"--force", "--resume", "--no-plots", "--no-progress", "--quiet", "--json"},
+    "montecarlo": {
+        "--force",
+        "--resume",
+        "--no-plots",
+        "--no-progress",
+        "--quiet",
+        "--json",
+        "--allow-tipping",
+    },  # fmt: skip
     "check-tdc": {"--force", "--json"},
     "export": set(),
-    "stress": {"--force", "--json", "--no-progress", "--quiet"},
+    "stress": {"--force", "--json", "--no-progress", "--quiet", "--allow-tipping"},
     "import": set(),
 }
 
@@ -564,6 +573,16 @@ EXTRA_CLI_CASES = [  # not about one option
     ("montecarlo without --n", ["montecarlo"], ("--n",)),
     ("export without --gains", ["export"], ("--gains",)),
     ("reproduce without --out", ["reproduce"], ("--out",)),
+    (  # a payload range ahead of Drishti's axle tips it at rest: refused, the corner named
+        "tune tipping --set",
+        ["tune", "--t-final", "0.3", "--set", "payload_px=0.1:0.3", "--out", "{tmp}/r"],
+        ("--set", "--allow-tipping", "tip the robot over at rest", "outside the support polygon"),
+    ),
+    (
+        "montecarlo tipping --set",
+        ["montecarlo", "--n", "2", "--set", "payload_px=0.1:0.3", "--out", "{tmp}/m"],
+        ("tip the robot over at rest",),
+    ),
 ]
 
 

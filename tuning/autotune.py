@@ -147,10 +147,7 @@ def default_problem(scenarios: Scenarios) -> Problem:
     if not isinstance(scenarios, Scenarios):
         raise ValueError(f"scenarios must be a tuning.Scenarios, got {type(scenarios).__name__}")
     return wmr_jax.Problem.build(
-        sat="hard",
-        nominal=scenarios.robot_params,
-        support=_robot.support_model(scenarios.robot),
-        motor=_robot.motor_line(scenarios.robot),
+        sat="hard", nominal=scenarios.robot_params, **_robot.problem_physics(scenarios.robot)
     )
 
 

@@ -235,11 +235,10 @@ def make_problem(args, st: dict, nominal, **kw):
     tip-over and traction checked on the robot's supports (``robot.support_model``)."""
     import wmr_jax
     import wmr_jax.io
-    from wmr_jax.model.robot import motor_line, support_model
+    from wmr_jax.model.robot import problem_physics
 
     path = cli_path(args, nominal)
-    kw.setdefault("support", support_model(robot_file(args)))
-    kw.setdefault("motor", motor_line(robot_file(args)))
+    kw = {**problem_physics(robot_file(args)), **kw}
     return wmr_jax.Problem.build(
         path,
         st["controller"],

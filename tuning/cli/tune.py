@@ -21,7 +21,7 @@ from .common import (
 )
 from .distributed import add_flags as add_distributed_flags
 from .distributed import start as start_distributed
-from .resolve import cli_path, path_spec, robot_file, robots
+from .resolve import check_standing, cli_path, path_spec, robot_file, robots
 from .sets import parse_sets
 
 METHODS = ("adam", "lbfgs", "cma", "random", "grid")  # tuning.tuners.METHODS (no import here)
@@ -276,8 +276,7 @@ def _problem_and_scenarios(args):
     import wmr_jax
     import wmr_jax.io
     from tuning.autotune import Scenarios
-    from tuning.cli.resolve import check_standing
-    from wmr_jax.model.robot import motor_line, support_model
+    from wmr_jax.model.robot import problem_physics
 
     robot, nominal = robot_file(args), robots(args)[1]
     path = cli_path(args, nominal)
@@ -288,8 +287,7 @@ def _problem_and_scenarios(args):
         t_final=args.t_final,
         sat=args.train_sat,
         nominal=nominal,
-        support=support_model(robot),
-        motor=motor_line(robot),
+        **problem_physics(robot),
     )
     scenarios = Scenarios(
         # a --dist file as it is; a preset name (or None: the robot's default) is scaled to

@@ -287,6 +287,12 @@ def check_standing(dist: Distribution, robot, where: str) -> None:
         _placement.check(dist, r, where)
 
 
+def problem_physics(robot) -> dict:
+    """``Problem.build``'s keyword arguments of what ``robot`` (None: Drishti) states
+    beyond its rigid body: ``support`` (``support_model``) and ``motor`` (``motor_line``)."""
+    return {"support": support_model(robot), "motor": motor_line(robot)}
+
+
 def motor_line(robot) -> tuple | None:
     """(stall_torque, no_load_speed) of the robot's ``[limits]`` (``Problem.motor``),
     None when it states no motor line (or for Drishti)."""
