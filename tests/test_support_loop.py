@@ -163,3 +163,19 @@ def test_the_motor_line_bounds_the_applied_torque_by_the_wheel_speed():
     assert np.any(np.isclose(tau, hi, atol=1e-5) | np.isclose(tau, lo, atol=1e-5))
     with pytest.raises(ValueError, match="motor must be"):
         W.Problem.build(motor=(3.0, -1.0))
+
+
+def test_the_wheels_spin_momentum_takes_the_rotor_once_through_the_gear(tmp_path):
+    """J_w = wheel_inertia + n J_rotor (the momentum), not Iw = wheel_inertia + n^2
+    J_rotor (the reflected inertia the torque balance uses); kept in the gains record."""
+    f = tmp_path / "r.toml"
+    f.write_text(
+        "[robot]\nmass = 20.0\ncom_x = -0.05\ninertia_com = 0.8\nwheel_inertia = 0.002\n"
+        "rotor_inertia = 1.0e-5\ngear_ratio = 50.0\nwheel_radius = 0.08\n"
+        "track_width = 0.4\ncaster_x = -0.3\n"
+    )
+    r = R.load(f)
+    assert r.wheel_spin == pytest.approx(0.002 + 50.0 * 1e-5)
+    assert float(r.params.Iw) == pytest.approx(0.002 + 2500.0 * 1e-5)
+    assert float(R.support_model(r).spin) == pytest.approx(0.0025)
+    assert R.Robot.from_dict(r.to_dict()).wheel_spin == r.wheel_spin

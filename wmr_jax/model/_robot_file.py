@@ -178,6 +178,17 @@ def _from_physical(where: str, v: dict) -> dict:
     }  # + 0.0: no -0.0
 
 
+def wheel_spin(table: dict) -> float | None:
+    """Each wheel's own spin momentum per unit rate [kg m^2] of a physical-form table:
+    ``wheel_inertia + gear_ratio * rotor_inertia`` (the rotor turns n times faster: the
+    momentum takes n J_rotor, the reflected inertia n^2 J_rotor); None for the field form."""
+    if "wheel_inertia" not in table:
+        return None
+    return float(table["wheel_inertia"]) + float(table.get("rotor_inertia", 0.0)) * float(
+        table.get("gear_ratio", 0.0)
+    )
+
+
 def params_kwargs(table: dict, where: str = "[robot]") -> dict:
     """RobotParams keyword arguments from a ``[robot]`` table (either form)."""
     v = _check_keys(where, table)

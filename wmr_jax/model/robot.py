@@ -116,6 +116,7 @@ class Robot:
     com_z: float | None = None
     mu: float = _rf.PHYSICAL["mu"].default
     wheel_joints: tuple | None = None
+    wheel_spin: float | None = None  # kg m^2, each wheel's own spin momentum per unit rate
 
     def __post_init__(self):
         if self.caster_x is not None:  # the shorthand wins (dataclasses.replace keeps it)
@@ -132,7 +133,7 @@ class Robot:
             d["caster_x"] = self.caster_x
         elif self.casters:
             d["casters"] = [list(p) for p in self.casters]
-        for k in ("com_z", "mu", "name"):
+        for k in ("com_z", "mu", "name", "wheel_spin"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
         if self.wheel_joints:
@@ -151,6 +152,7 @@ class Robot:
             RobotParams.from_dict(d["params"], where=f"{where} params"),
             Limits.from_dict(d.get("limits") or {}, f"{where} limits"),
             _freeze(unc),
+            wheel_spin=d.get("wheel_spin"),
             **_support(support, where),
         )
 
@@ -202,7 +204,8 @@ def load(path, table: str = "robot") -> Robot:
         lim = Limits.from_dict(doc["limits"], f"{where}: [limits]")
     unc = doc.get("uncertainty", {})
     _check_uncertainty(unc, f"{where}: [uncertainty]")
-    return Robot(params, lim, _freeze(unc), **_support(rt, f"{where}: [{table}]"))
+    kw = _support(rt, f"{where}: [{table}]")
+    return Robot(params, lim, _freeze(unc), wheel_spin=_rf.wheel_spin(rt), **kw)
 
 
 def as_robot(robot) -> Robot | None:
@@ -306,14 +309,19 @@ def support_model(robot, *, spin: float | None = None, safe: float | None = None
     """The closed loop's support model (``Problem.support``, a ``support.Model``) of
     ``robot`` (a Robot, a RobotParams or None for Drishti): None when the robot states no
     casters (its tip-over and traction cannot be checked). ``com_z`` defaults to the wheel
-    radius, ``spin`` to ``support.wheel_spin``, ``safe`` to the rest margin the placement
+    radius, ``spin`` to the robot file's (``Robot.wheel_spin``), else
+    ``support.wheel_spin``, ``safe`` to the rest margin the placement
     keeps (``placement.margin_for``)."""
     r = as_robot(robot) or drishti()
     if not r.casters:
         return None
     p = r.params.to_dict()
     z = p["r"] if r.com_z is None else float(r.com_z)
-    j = _sup.wheel_spin(r.params) if spin is None else float(spin)
+    j = (
+        (_sup.wheel_spin(r.params) if r.wheel_spin is None else r.wheel_spin)
+        if spin is None
+        else spin
+    )
     if safe is None:
         safe = _placement.margin_for(r, scale_factors(r)["length"])
     dt = jnp.asarray(r.params.m).dtype
