@@ -211,3 +211,56 @@ def test_tune_runs_on_robot_urdf(tmp_path, capsys):
     assert rc == 0, err
     assert (tmp_path / "run" / "gains.json").is_file()
     assert "defaults used: point_offset" in err
+
+
+# ------------------------------------------------ casters from collision meshes
+def _mesh_robot(tmp_path, mesh_xml: str, caster_xyz="-0.2 0.03 0.02") -> str:
+    """Two wheels of radius 0.05 on an axle 0.05 above the floor and one caster link
+    whose collision is ``mesh_xml``, at ``caster_xyz`` in the base frame."""
+    return _urdf(
+        tmp_path,
+        _link("base", mass=5.0, xyz="-0.05 0 0.1")
+        + _link("wl", 0.5, geom=WHEEL_GEOM)
+        + _joint("left", "wl", "0 0.15 0.05")
+        + _link("wr", 0.5, geom=WHEEL_GEOM)
+        + _joint("right", "wr", "0 -0.15 0.05")
+        + _link("c", 0.1, geom=f"<collision><geometry>{mesh_xml}</geometry></collision>")
+        + _joint("cj", "c", caster_xyz, kind="fixed", rpy="0 0 0"),
+    )
+
+
+def _box_stl(path, extents, centre) -> None:
+    trimesh = pytest.importorskip("trimesh")
+    box = trimesh.creation.box(extents=extents)
+    box.apply_translation(centre)
+    box.export(str(path))
+
+
+def test_caster_from_a_mesh_in_millimetres(tmp_path):
+    # a 20 x 10 x 40 mm block, centred 5 mm ahead of its frame and 20 mm below it, in
+    # millimetres (scale 0.001): its flat bottom is 40 mm below its frame; at z = 0.065
+    # that is 25 mm above the floor, out of the 5 mm tolerance: no floor contact
+    _box_stl(tmp_path / "caster.stl", (20.0, 10.0, 40.0), (5.0, 0.0, -20.0))
+    mesh = '<mesh filename="caster.stl" scale="0.001 0.001 0.001"/>'
+    above = urdf.import_urdf(_mesh_robot(tmp_path, mesh, caster_xyz="-0.2 0.03 0.065"))
+    assert above.casters == ()
+    # at z = 0.04 the bottom is on the floor: a caster at its centre, 5 mm ahead of x
+    on = urdf.import_urdf(_mesh_robot(tmp_path, mesh, caster_xyz="-0.2 0.03 0.04"))
+    ((x, y, link),) = on.casters
+    assert link == "c"
+    assert x == pytest.approx(-0.2 + 0.005, abs=1e-9) and y == pytest.approx(0.03, abs=1e-9)
+
+
+def test_caster_mesh_through_package_uri_and_a_missing_file(tmp_path, capsys):
+    pkg = tmp_path / "my_description"
+    (pkg / "meshes").mkdir(parents=True)
+    _box_stl(pkg / "meshes" / "ball.stl", (0.02, 0.02, 0.02), (0.0, 0.0, 0.0))
+    mesh = '<mesh filename="package://my_description/meshes/ball.stl"/>'
+    f = _mesh_robot(tmp_path, mesh, caster_xyz="-0.2 0 0.01")
+    imp = urdf.import_urdf(f, packages={"my_description": str(pkg)})
+    assert [(round(x, 9), round(y, 9), n) for x, y, n in imp.casters] == [(-0.2, 0.0, "c")]
+    err = one_line_error(capsys, ["import", "urdf", f])  # no --package
+    assert "link c" in err and "--package my_description=DIR" in err
+    gone = _mesh_robot(tmp_path, '<mesh filename="meshes/gone.stl"/>')
+    err = one_line_error(capsys, ["import", "urdf", gone])
+    assert "link c" in err and "gone.stl" in err and "does not exist" in err

@@ -16,8 +16,9 @@ z up, REP 103):
   measured from it). ``track_width`` is the centres' lateral distance; the centres must share
   x and z within ``floor_tol``.
 - **casters**: every link other than the wheels whose lowest collision geometry (sphere,
-  box or cylinder; meshes are not read) reaches the floor plane within ``floor_tol``
-  (default 5 mm) is a floor contact, at that geometry's x, y.
+  box, cylinder or mesh: its lowest vertex, ``wmr_jax.io.urdf_mesh``) reaches the floor
+  plane within ``floor_tol`` (default 5 mm) is a floor contact, at the x, y of that
+  lowest point (of a box's or a mesh's flat bottom: its centre, the vertices' mean).
 - **mass** is every link's ``inertial/mass`` (wheels included), the centre of mass their
   mass-weighted ``inertial/origin``, ``inertia_com`` the yaw (z) inertia of all links about
   the vertical through it (each link's ``inertia`` rotated into the root frame plus its mass
@@ -34,6 +35,7 @@ import os
 
 import numpy as np
 
+from wmr_jax.io import urdf_mesh
 from wmr_jax.io._extras import need
 
 FLOOR_TOL = 0.005  # m: a geometry this close to the floor plane touches it
@@ -165,8 +167,9 @@ def _wheel(u, joint, where: str) -> dict:
     )
 
 
-def _lowest(geom, T: np.ndarray):
-    """(lowest z, x, y of that point) of a collision geometry at pose T, None for a mesh."""
+def _lowest(geom, T: np.ndarray, mesh):
+    """(lowest z, x, y of that point) of a collision geometry at pose T; ``mesh(filename)``:
+    a mesh's vertices."""
     c = T[:3, 3]
     if geom.sphere is not None:
         return c[2] - geom.sphere.radius, c[0], c[1]
@@ -182,19 +185,33 @@ def _lowest(geom, T: np.ndarray):
         half, r = geom.cylinder.length / 2.0, geom.cylinder.radius
         low = c[2] - abs(a[2]) * half - r * math.sqrt(max(0.0, 1.0 - a[2] ** 2))
         return low, c[0], c[1]
+    if geom.mesh is not None:
+        return urdf_mesh.lowest(mesh(geom.mesh.filename), geom.mesh.scale, T)
     return None
 
 
-def _casters(u, wheel_links, floor: float, tol: float) -> list:
+def _casters(u, wheel_links, floor: float, tol: float, where: str, packages: dict) -> list:
+    """(x, y, link) of the floor contacts (module docstring) in the root frame; a mesh's
+    file is found by ``urdf_mesh.mesh_file`` (relative names beside the file ``where``)."""
+    base_dir = os.path.dirname(os.path.abspath(where))
     out = []
     for name, link in u.link_map.items():
         if name in wheel_links or not link.collisions:
             continue
         T = u.get_transform(name, u.base_link)
+
+        def mesh(filename, link=name):
+            try:
+                f = urdf_mesh.mesh_file(filename, base_dir=base_dir, packages=packages, link=link)
+                return urdf_mesh.vertices(f, link)
+            except ValueError as e:
+                raise ValueError(f"{where}: {e}") from None
+
         lows = []
         for c in link.collisions:
             if c.geometry is not None:
-                low = _lowest(c.geometry, T @ (np.eye(4) if c.origin is None else c.origin))
+                pose = T @ (np.eye(4) if c.origin is None else c.origin)
+                low = _lowest(c.geometry, pose, mesh)
                 if low is not None:
                     lows.append(low)
         if lows and min(lows)[0] <= floor + tol:
@@ -274,7 +291,7 @@ def import_urdf(
         spin.append(w["axis"] @ I @ w["axis"] + mi * off @ off)
     casters = [
         (x - mid[0], y - mid[1], n)
-        for x, y, n in _casters(u, {jl.child, jr.child}, floor, floor_tol)
+        for x, y, n in _casters(u, {jl.child, jr.child}, floor, floor_tol, where, packages or {})
     ]
     vals = {
         "mass": m,
