@@ -264,3 +264,65 @@ def test_caster_mesh_through_package_uri_and_a_missing_file(tmp_path, capsys):
     gone = _mesh_robot(tmp_path, '<mesh filename="meshes/gone.stl"/>')
     err = one_line_error(capsys, ["import", "urdf", gone])
     assert "link c" in err and "gone.stl" in err and "does not exist" in err
+
+
+# ------------------------------------- --arg / --package on every command with --robot
+ROBOT_COMMANDS = (
+    ["simulate"],
+    ["tune"],
+    ["montecarlo", "--n", "4"],
+    ["stress"],
+    ["check-tdc"],
+    ["export", "--format", "ros2_control"],
+    ["import", "path", "log"],
+)
+
+
+@pytest.mark.parametrize("cmd", ROBOT_COMMANDS, ids=lambda c: c[0])
+def test_package_and_arg_reach_the_robot_on_every_command(cmd, capsys):
+    from tuning.cli import build_parser
+    from tuning.cli.resolve import load_robot
+
+    argv = cmd + ["--robot", XACRO, "--package", f"tb3_like_description={PKG}"]
+    args = build_parser().parse_args(argv + ["--arg", "base_mass:=1.5"])
+    r = load_robot(args.robot, cli=args)
+    assert r.params.to_dict()["m"] == pytest.approx(MASS - M_BASE + 1.5, rel=1e-6)
+    args = build_parser().parse_args(argv)
+    assert load_robot(args.robot, cli=args).params.to_dict()["m"] == pytest.approx(MASS, rel=1e-6)
+
+
+def test_robot_file_resolves_find_with_package_and_refuses_it_unused(tmp_path, capsys):
+    from tuning.cli import build_parser
+    from tuning.cli.resolve import robot_file
+
+    args = build_parser().parse_args(
+        ["check-tdc", "--robot", XACRO, "--package", f"tb3_like_description={PKG}"]
+    )
+    assert robot_file(args).wheel_joints == ("wheel_left_joint", "wheel_right_joint")
+    err = one_line_error(capsys, ["check-tdc", "--robot", XACRO])
+    assert "$(find tb3_like_description)" in err and "--package tb3_like_description=DIR" in err
+    toml = tmp_path / "r.toml"
+    toml.write_text(urdf_robot.to_toml(urdf.import_urdf(XACRO, packages=PACKAGES)))
+    err = one_line_error(capsys, ["check-tdc", "--robot", str(toml), "--package", "a=b"])
+    assert "--package applies to a --robot or --nominal .urdf/.xacro file" in err
+    err = one_line_error(capsys, ["check-tdc", "--robot", XACRO, "--arg", "m=1"])
+    assert "--arg must be NAME:=VALUE" in err
+
+
+def test_every_parser_with_robot_has_package_and_arg():
+    import argparse
+
+    from tuning.cli import build_parser
+
+    def walk(p, name):
+        opts = {o for a in p._actions for o in a.option_strings}
+        yield name, opts
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sub, sp in a.choices.items():
+                    yield from walk(sp, f"{name} {sub}")
+
+    with_robot = [(n, o) for n, o in walk(build_parser(), "wmr") if "--robot" in o]
+    assert len(with_robot) >= len(ROBOT_COMMANDS)
+    for name, opts in with_robot:
+        assert {"--package", "--arg"} <= opts, name

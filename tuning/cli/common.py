@@ -6,6 +6,8 @@ import argparse
 import contextlib
 import os
 
+from .urdf_flags import add_xacro_args
+
 PATHS = ("circle", "lawnmower", "figure8")
 PAYLOADS = ("none", "paper", "experiment")
 
@@ -148,6 +150,7 @@ def add_model_args(p, *, controller=True, gains=True, td=True, out=True):
         "FILE.toml|.urdf",
         "the controller's model (default: the same robot as --robot)",
     )
+    add_xacro_args(p)
     named(
         p,
         "--path",

@@ -11,6 +11,7 @@ import re
 
 from . import export_ros
 from .common import named, number, positive_float, positive_int
+from .urdf_flags import add_xacro_args, check_used
 
 FORMAT_HELP = (
     "yaml: ROS 2 parameter file; yaml-golden: its golden vectors; c: C99 header with the "
@@ -84,6 +85,7 @@ def add_parser(sub):
         "golden vectors, controller steps (default: 6: fewer leave out the wrap at step 5, the "
         "torque limit at step 3 below 4)",
     )
+    add_xacro_args(p)
     export_ros.add_args(p)
     p.add_argument("--out", default=None, help=OUT_HELP)
     p.set_defaults(func=run)
@@ -111,6 +113,7 @@ def run(args) -> int:
     from tuning.store.files import atomic_write_bytes
 
     check_names(args)
+    check_used(args)
     if args.format == "mjcf":
         return _mjcf(args)
     if args.format == "ros2_control":
@@ -157,7 +160,7 @@ def _mjcf(args) -> int:
         raise ValueError("--format mjcf needs --gains or --robot")
     from .resolve import load_robot
 
-    mine = load_robot(args.robot) if args.robot else None
+    mine = load_robot(args.robot, cli=args) if args.robot else None
     params, opts = export_target(args.gains, robot=mine, torque_max=args.torque_max)
     text = robot_xml(params, **opts)
     if args.out is None:
@@ -183,7 +186,7 @@ def _law(args) -> str:
         )
     from .resolve import load_robot
 
-    nominal = load_robot(args.nominal).params if args.nominal else None
+    nominal = load_robot(args.nominal, cli=args).params if args.nominal else None
     text = export_gains_file(
         args.gains,
         args.format,

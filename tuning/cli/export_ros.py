@@ -53,10 +53,10 @@ def _settings(args):
     td = wmr_jax.io.stored_settings(meta, {"td": args.td}, file=args.gains)["td"]
     if td is None:
         raise ValueError(f"--format {args.format}: the gains file does not store td; give --td")
-    imp = load_robot(args.robot, with_import=True)[1] if args.robot else None
+    imp = load_robot(args.robot, with_import=True, cli=args)[1] if args.robot else None
     robot = robot_file(args)  # --robot (checked against the gains file's record), else it
     if args.nominal:
-        nominal = load_robot(args.nominal).params
+        nominal = load_robot(args.nominal, cli=args).params
     elif isinstance(record(args).get("nominal"), dict):
         nominal = wmr_jax.RobotParams.from_dict(record(args)["nominal"], where="gains nominal")
     else:

@@ -8,6 +8,7 @@ import shlex
 import sys
 
 from .common import named, nonneg_float, number, positive_float
+from .urdf_flags import add_xacro_args, check_used, xacro_options
 
 
 def add_parser(sub):
@@ -23,6 +24,7 @@ def add_parser(sub):
     b.add_argument("log", metavar="LOG", help="a ROS 2 bag folder (.db3, .mcap) or a ROS 1 .bag")
     b.add_argument("--topic", default="/odom", help="Odometry or PoseStamped topic")
     named(b, "--robot", "FILE.toml|.urdf", "the robot (default: Drishti)")
+    add_xacro_args(b)
     b.add_argument(
         "--frame",
         default=None,
@@ -57,20 +59,7 @@ def add_parser(sub):
 
 def add_urdf_args(p):
     """--arg, --package, --wheels, --floor-tol of a URDF import."""
-    p.add_argument(
-        "--arg",
-        action="append",
-        default=[],
-        metavar="NAME:=VALUE",
-        help="a xacro argument (repeatable)",
-    )
-    p.add_argument(
-        "--package",
-        action="append",
-        default=[],
-        metavar="NAME=DIR",
-        help="the folder of a package that $(find NAME) refers to (repeatable)",
-    )
+    add_xacro_args(p, robot_flags=False)
     p.add_argument(
         "--wheels",
         default=None,
@@ -86,16 +75,6 @@ def add_urdf_args(p):
     )
 
 
-def _pairs(values, sep: str, flag: str) -> dict:
-    out = {}
-    for v in values:
-        k, s, val = v.partition(sep)
-        if not s or not k or not val:
-            raise ValueError(f"{flag} must be NAME{sep}VALUE, got {v!r}")
-        out[k] = val
-    return out
-
-
 def urdf_kwargs(args) -> dict:
     """import_urdf keyword arguments from --arg, --package, --wheels, --floor-tol."""
     wheels = None
@@ -104,8 +83,7 @@ def urdf_kwargs(args) -> dict:
         if len(wheels) != 2 or not all(wheels):
             raise ValueError(f"--wheels must be LEFT,RIGHT joint names, got {args.wheels!r}")
     return {
-        "args": _pairs(args.arg, ":=", "--arg"),
-        "packages": _pairs(args.package, "=", "--package"),
+        **xacro_options(args),
         "wheels": wheels,
         "floor_tol": args.floor_tol,
     }
@@ -153,9 +131,10 @@ def run_path(args) -> int:
     from .resolve import load_robot
 
     smooth = _smooth(args.smooth)
+    check_used(args)
     robot, imp = (wmr_jax.RobotParams.drishti(), None)
     if args.robot:
-        r, imp = load_robot(args.robot, with_import=True)
+        r, imp = load_robot(args.robot, with_import=True, cli=args)
         robot = r.params
     poses = rosbag.read_poses(args.log, args.topic, frame=args.frame)
     if args.frame_offset is not None:

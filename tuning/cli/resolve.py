@@ -10,6 +10,7 @@ import os
 import sys
 
 from .common import PATHS, distribution
+from .urdf_flags import URDF_SUFFIXES, check_used, xacro_options
 
 
 def record(args) -> dict:
@@ -40,13 +41,11 @@ def _contradicts(args, flag: str, what: str) -> None:
         )
 
 
-URDF_SUFFIXES = (".urdf", ".xacro")
-
-
-def load_robot(path, *, with_import: bool = False):
+def load_robot(path, *, with_import: bool = False, cli=None):
     """The robot file ``path`` as a ``wmr_jax.model.robot.Robot``: a TOML file, or a
     .urdf/.xacro file through the importer (``wmr_jax.io.urdf_robot``: the same [robot]
-    table a ``wmr import urdf`` file holds, its defaults printed on stderr).
+    table a ``wmr import urdf`` file holds, its defaults printed on stderr), read with the
+    command ``cli``'s --arg and --package (``urdf_flags.xacro_options``).
     ``with_import``: (Robot, the ``Imported`` record or None)."""
     from wmr_jax.model import robot as R
 
@@ -58,16 +57,19 @@ def load_robot(path, *, with_import: bool = False):
         key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
     except OSError:
         key = (str(path), 0, 0)  # the importer names the missing file
-    r, imp = _imported(*key)
+    opts = xacro_options(cli)
+    frozen = tuple(tuple(sorted(opts[k].items())) for k in ("args", "packages"))
+    r, imp = _imported(*key, *frozen)
     return (r, imp) if with_import else r
 
 
 @functools.lru_cache(maxsize=8)
-def _imported(path: str, _mtime: int, _size: int):
-    """A URDF robot, read (and its defaults printed) once per file version per process."""
+def _imported(path: str, _mtime: int, _size: int, xargs: tuple, packages: tuple):
+    """A URDF robot, read (and its defaults printed) once per file version and xacro
+    options per process."""
     from wmr_jax.io import urdf_robot
 
-    r, imp = urdf_robot.load(path)
+    r, imp = urdf_robot.load(path, args=dict(xargs), packages=dict(packages))
     print(f"wmr: {urdf_robot.defaults_note(imp)}", file=sys.stderr)
     return r, imp
 
@@ -78,10 +80,11 @@ def robot_file(args):
     record is refused unless --force."""
     from wmr_jax.model import robot as R
 
+    check_used(args)
     rec = record(args)
     if not getattr(args, "robot", None):
         return rec["robot"]
-    mine = load_robot(args.robot)
+    mine = load_robot(args.robot, cli=args)
     if rec["robot"] is not None and not same_params(mine.params, rec["robot"].params):
         _contradicts(
             args, "--robot", f"the robot recorded in it ({rec['robot'].name or 'another robot'})"
@@ -107,7 +110,7 @@ def robots(args):
         else wmr_jax.RobotParams.from_dict(rec["nominal"], where="the gains file's nominal")
     )
     if args.nominal:
-        nominal = load_robot(args.nominal).params
+        nominal = load_robot(args.nominal, cli=args).params
         if stored is not None and not same_params(nominal, stored):
             _contradicts(args, "--nominal", "another nominal model")
     elif stored is not None:

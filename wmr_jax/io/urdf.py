@@ -99,8 +99,8 @@ def expand(path, args: dict | None = None, packages: dict | None = None) -> str:
     except Exception as e:  # xacro's own errors (XacroException, NameError, KeyError, ...)
         if missing:
             raise ValueError(
-                f"{path}: $(find {missing[0]}) needs the package's folder: wmr import urdf "
-                f"... --package {missing[0]}=DIR"
+                f"{path}: $(find {missing[0]}) needs the package's folder: "
+                f"--package {missing[0]}=DIR"
             ) from None
         msg = " ".join(str(e).split())
         raise ValueError(f"{path}: xacro: {msg}") from None
