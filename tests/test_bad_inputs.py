@@ -165,6 +165,11 @@ SET = [
 ]
 
 
+# --arg, --package (tuning/cli/urdf_flags.py) with no .urdf/.xacro --robot or --nominal:
+# refused, not ignored (their syntax with a URDF: tests/test_import_urdf.py)
+XACRO_FLAGS = {"--arg": ["x", "base_mass:=1"], "--package": ["x", "pkg=/tmp"]}
+
+
 def MODEL(gains=True, controller=True, td=True):
     """The options of tuning.cli.common.add_model_args."""
     t = {
@@ -189,6 +194,7 @@ def MODEL(gains=True, controller=True, td=True):
             ("{csv_text}", ("{csv_text}", "column x")),
         ],
         "--smooth": POS_FLOAT + [("0.001", "--smooth")],  # the built-in circle: not a CSV
+        **XACRO_FLAGS,
     }
     if controller:
         t["--controller"] = [("bogus", "bogus")]
@@ -402,6 +408,7 @@ CLI_TABLE = {
         "--path": [(["--format", "path", "--path=bogus"], "bogus")],
         "--smooth": POS_FLOAT,
         "--t-final": T_FINAL,
+        **XACRO_FLAGS,
     },
     # its subcommands (import urdf, import path) are tested in tests/test_import_*.py
     "import": {},

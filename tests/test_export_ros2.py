@@ -251,3 +251,82 @@ def test_wheel_names_come_from_a_urdf_robot(tmp_path, capsys, gains_file):
     assert params["left_wheel_names"] == ["wheel_left_joint"]
     assert params["right_wheel_names"] == ["wheel_right_joint"]
     assert params["wheel_separation"] == 0.16 and params["wheel_radius"] == 0.033
+
+
+def _two_wheel_urdf(path, right_axis: str) -> str:
+    """Wheels of radius 0.05 on joints 0.15 m left and right of the base, axes as given
+    (no joint rotation: the axis is in the base frame), one ball caster behind."""
+    link = (
+        '<link name="{n}"><inertial><mass value="{m}"/><inertia ixx="0.01" ixy="0" ixz="0" '
+        'iyy="0.01" iyz="0" izz="0.01"/></inertial>{g}</link>'
+    )
+    cyl = (
+        '<collision><origin rpy="1.5707963267948966 0 0"/><geometry>'
+        '<cylinder radius="0.05" length="0.02"/></geometry></collision>'
+    )
+
+    def joint(n, child, y, axis, kind="continuous", z=0.05):
+        return (
+            f'<joint name="{n}" type="{kind}"><parent link="base"/><child link="{child}"/>'
+            f'<origin xyz="{"-0.2" if kind == "fixed" else "0"} {y} {z}"/>'
+            f'<axis xyz="{axis}"/></joint>'
+        )
+
+    ball = '<collision><geometry><sphere radius="0.01"/></geometry></collision>'
+    body = (
+        link.format(n="base", m=5.0, g="")
+        + link.format(n="wl", m=0.5, g=cyl)
+        + joint("left_j", "wl", 0.15, "0 1 0")
+        + link.format(n="wr", m=0.5, g=cyl)
+        + joint("right_j", "wr", -0.15, right_axis)
+        + link.format(n="c", m=0.1, g=ball)
+        + joint("cj", "c", 0, "0 0 1", kind="fixed", z=0.01)
+    )
+    path.write_text(f'<?xml version="1.0"?><robot name="r">{body}</robot>')
+    return str(path)
+
+
+@pytest.mark.parametrize("right_axis,sign", [("0 1 0", 1), ("0 -1 0", -1)])
+def test_wheel_signs_reach_the_robot_file_and_the_exports(
+    tmp_path, capsys, gains_file, right_axis, sign
+):
+    pytest.importorskip("yourdfpy")
+    from wmr_jax.io import urdf, urdf_robot
+
+    f = _two_wheel_urdf(tmp_path / "r.urdf", right_axis)
+    imp = urdf.import_urdf(f)
+    assert imp.wheel_signs == {"left": 1, "right": sign}
+    toml = tmp_path / "r.toml"
+    toml.write_text(urdf_robot.to_toml(imp))
+    assert f"wheel_signs = {{left = 1, right = {sign}}}" in toml.read_text()
+    assert W.load_robot(str(toml)).wheel_signs == (1, sign) == urdf_robot.to_robot(imp).wheel_signs
+    for robot in (f, str(toml)):  # the URDF itself and its robot file
+        argv = ["export", "--gains", gains_file, "--format", "ros2_control", "--robot", robot]
+        rc, out, err = run_cli(argv, capsys)
+        assert rc == 0, err
+        check_schema(yaml.safe_load(out), "humble")  # the signs are comments there
+        law = yaml.safe_load(out)["wmr_controller"]["ros__parameters"]
+        assert (law["wheel_sign_left"], law["wheel_sign_right"]) == (1.0, float(sign))
+        flipped = "a positive velocity of right_j rolls the wheel BACKWARD" in out
+        assert flipped == (sign == -1)
+    c = io.export.export_gains_file(gains_file, "c", wheel_signs={"left": 1, "right": sign})
+    assert f"#define WMR_WHEEL_SIGN_RIGHT WMR_R({float(sign)!r})" in c
+    assert "#define WMR_WHEEL_SIGN_LEFT WMR_R(1.0)" in c
+
+
+def test_wheel_signs_default_from_the_gains_files_robot(tmp_path, gains_file):
+    import json
+
+    from wmr_jax.model.robot import Robot
+
+    doc = json.loads(open(gains_file).read())
+    doc["robot"] = Robot(W.RobotParams.drishti(), wheel_signs=(-1, 1)).to_dict()
+    f = tmp_path / "g2.json"
+    f.write_text(json.dumps(doc))
+    law = yaml.safe_load(io.export.export_gains_file(str(f), "yaml"))
+    assert law["wmr_controller"]["ros__parameters"]["wheel_sign_left"] == -1.0
+    plain = yaml.safe_load(io.export.export_gains_file(gains_file, "yaml"))
+    assert "wheel_sign_left" not in plain["wmr_controller"]["ros__parameters"]
+    assert "(not stated in the robot file: 1 assumed)" in io.export.export_gains_file(
+        gains_file, "c"
+    )

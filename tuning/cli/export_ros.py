@@ -99,6 +99,7 @@ def ros2_control(args) -> str:
     export_ros2.update_rate(td)  # refused before anything is computed
     joints = _wheel_joints(args, robot, imp)
     _, ref = _reference(args, nominal, td)
+    signs = _wheel_signs(args, robot, imp)
     law = export_gains_file(
         args.gains,
         "yaml",
@@ -107,6 +108,7 @@ def ros2_control(args) -> str:
         node=args.node,
         n=args.vectors,
         torque_max=args.torque_max,
+        wheel_signs=signs,
     )
     return export_ros2.to_ros2_control(
         td=td,
@@ -116,7 +118,19 @@ def ros2_control(args) -> str:
         limits=None if robot is None else robot.limits,
         law_yaml=law,
         distro=args.ros_distro,
+        wheel_signs=signs,
     )
+
+
+def _wheel_signs(args, robot, imp) -> dict | None:
+    """The wheel joints' forward signs: the robot's ``wheel_signs`` (a robot file, the
+    gains file's robot, a URDF's joint axes), None when none states them or --wheels
+    names other joints."""
+    if args.wheels:
+        return None
+    if robot is not None and robot.wheel_signs:
+        return dict(zip(("left", "right"), robot.wheel_signs, strict=True))
+    return dict(imp.wheel_signs) if imp is not None else None
 
 
 def reference(args) -> str | None:

@@ -192,12 +192,31 @@ def _steps(ctrl, g64, obs, refs, tmax: float) -> list:
     return steps
 
 
-def _content(gains: Gains, td: float, nominal: RobotParams) -> dict:
+def _content(gains: Gains, td: float, nominal: RobotParams, wheel_signs=None) -> dict:
+    """``wheel_signs``: {"left", "right"} forward signs of the wheel joints, or None."""
     return {
         "gains": {k: clean_floats(np.asarray(getattr(gains, k))) for k in gains._fields},
         "td": check_time_step("td", td),
         "nominal": nominal.to_dict(),
+        "wheel_signs": None if wheel_signs is None else _signs(wheel_signs),
     }
+
+
+def _signs(s) -> dict:
+    if not isinstance(s, dict) or any(s.get(k) not in (1, -1) for k in ("left", "right")):
+        raise ValueError(f"wheel_signs must be {{left: 1 or -1, right: 1 or -1}}, got {s!r}")
+    return {"left": int(s["left"]), "right": int(s["right"])}
+
+
+def _sign_lines(signs) -> list:
+    """The law node's wheel signs (robot file ``wheel_signs``), as doubles."""
+    if signs is None:
+        return ["    # wheel signs not stated: a positive joint velocity/effort is forward"]
+    return [
+        "    # the joints' forward signs: effort = sign * torque, wheel rate = sign * joint rate",
+        f"    wheel_sign_left: {_num(float(signs['left']))}",
+        f"    wheel_sign_right: {_num(float(signs['right']))}",
+    ]
 
 
 # ------------------------------------------------------------------------------- YAML
@@ -216,14 +235,21 @@ def check_node(node: str) -> str:
 
 
 def to_yaml(
-    gains: Gains, td: float, nominal: RobotParams, golden: dict, *, node: str = "wmr_controller"
+    gains: Gains,
+    td: float,
+    nominal: RobotParams,
+    golden: dict,
+    *,
+    node: str = "wmr_controller",
+    wheel_signs=None,
 ) -> str:
     """A ROS 2 parameter file ``node: {ros__parameters: {...}}``: controller, sat, alloc,
     ``update_rate`` [Hz] = 1 / td, diff_drive_controller's ``wheel_separation`` and
-    ``wheel_radius``, ``torque_max`` (absent: no limit), the gains and the other model
-    parameters under ``nominal`` by name (ROS_NOMINAL). Every number is a double. ``golden``
+    ``wheel_radius``, ``torque_max`` (absent: no limit), ``wheel_sign_left``/``_right``
+    (``wheel_signs``, when stated), the gains and the other model parameters under
+    ``nominal`` by name (ROS_NOMINAL). Every number is a double. ``golden``
     (``golden_vectors``) gives the settings; its vectors go to ``to_golden_yaml``."""
-    c, node = _content(gains, td, nominal), check_node(node)
+    c, node = _content(gains, td, nominal, wheel_signs), check_node(node)
     tmax = golden.get("torque_max")
     L = [
         f"# wmr-jax export: {golden['controller']} parameters (golden vectors: a separate file,"
@@ -242,6 +268,7 @@ def to_yaml(
         if tmax is None
         else f"    torque_max: {_num(tmax)}  # N m per wheel"
     )
+    L += _sign_lines(c["wheel_signs"])
     L += ["    coordinates: [" + ", ".join(f'"{k}"' for k in COORDINATES) + "]", "    gains:"]
     L += [f"      {k}: {_seq(v)}" for k, v in c["gains"].items()]
     L.append("    nominal:  # the controller's model besides wheel_separation and wheel_radius")
@@ -271,9 +298,11 @@ def to_golden_yaml(golden: dict) -> str:
     return "\n".join(L) + "\n"
 
 
-def to_c_header(gains: Gains, td: float, nominal: RobotParams, golden: dict) -> str:
+def to_c_header(
+    gains: Gains, td: float, nominal: RobotParams, golden: dict, wheel_signs=None
+) -> str:
     """The C99 header with the law (``export_c.to_c_header``) for these gains."""
-    return export_c.to_c_header(_content(gains, td, nominal), golden)
+    return export_c.to_c_header(_content(gains, td, nominal, wheel_signs), golden)
 
 
 def to_c_test(golden: dict, *, header: str = "wmr_gains.h") -> str:
@@ -309,6 +338,7 @@ def export_gains_file(
     node: str = "wmr_controller",
     torque_max: float | None = None,
     header: str = "wmr_gains.h",
+    wheel_signs=None,
 ) -> str:
     """The text of one export of a gains file, ``fmt`` one of FORMATS: 'yaml' (the ROS 2
     parameter file, node ``node``), 'yaml-golden' (its golden vectors), 'c' (the C header
@@ -319,7 +349,8 @@ def export_gains_file(
     argument that contradicts a stored value is refused; with neither, controller and td
     are required and sat/alloc default to 'hard'/'weighted'. ``nominal`` defaults to the
     model stored in the file (the one the gains were tuned with), else Drishti;
-    ``torque_max`` [N m per wheel] to the file's (``limits.torque_max``), else no limit."""
+    ``torque_max`` [N m per wheel] to the file's (``limits.torque_max``), else no limit;
+    ``wheel_signs`` ({left, right} of 1/-1) to the tuned robot's (``robot.wheel_signs``)."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     check_node(node)
@@ -333,6 +364,8 @@ def export_gains_file(
     if nominal is None and isinstance(meta.get("nominal"), dict):
         nominal = RobotParams.from_dict(meta["nominal"], where=f"{str(gains_path)!r} nominal")
     nominal = RobotParams.drishti() if nominal is None else nominal
+    if wheel_signs is None and isinstance(meta.get("robot"), dict):
+        wheel_signs = meta["robot"].get("wheel_signs")
     gold = golden_vectors(
         vals["controller"],
         nominal,
@@ -345,11 +378,11 @@ def export_gains_file(
         torque_max=_torque_max(meta, torque_max),
     )
     if fmt == "yaml":
-        return to_yaml(g, vals["td"], nominal, gold, node=node)
+        return to_yaml(g, vals["td"], nominal, gold, node=node, wheel_signs=wheel_signs)
     if fmt == "yaml-golden":
         return to_golden_yaml(gold)
     if fmt == "c":
-        return to_c_header(g, vals["td"], nominal, gold)
+        return to_c_header(g, vals["td"], nominal, gold, wheel_signs)
     if fmt == "py":
         return export_py.to_python(_content(g, vals["td"], nominal), gold)
     return to_c_test(gold, header=header)

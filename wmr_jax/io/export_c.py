@@ -183,6 +183,20 @@ def _check_law(golden: dict) -> None:
         )
 
 
+def _sign_lines(signs) -> list:
+    """The wheel joints' forward signs (the robot file's ``wheel_signs``; 1, 1 if not
+    stated): the law works in the model's wheel sense (positive: forward)."""
+    s = signs or {"left": 1, "right": 1}
+    stated = "" if signs else " (not stated in the robot file: 1 assumed)"
+    return [
+        f"/* The wheel joints' forward signs{stated}: the law's wheel rates and torques are",
+        "   the model's (positive: forward); a joint's effort = sign * torque, and the",
+        "   model's wheel rate = sign * the joint's velocity (docs/import.md). */",
+        f"#define WMR_WHEEL_SIGN_RIGHT WMR_R({_num(float(s['right']))})",
+        f"#define WMR_WHEEL_SIGN_LEFT WMR_R({_num(float(s['left']))})",
+    ]
+
+
 def to_c_header(content: dict, golden: dict) -> str:
     """The header: configuration macros, the gains and the nominal model as ``static const
     wmr_real`` and the law. ``content``: export._content's gains, td, nominal."""
@@ -216,6 +230,7 @@ def to_c_header(content: dict, golden: dict) -> str:
         f"#define WMR_ALLOC_WEIGHTED {int(golden['alloc'] == 'weighted')}",
         f"#define WMR_SWITCH WMR_R({_num(0.0 if golden['controller'] == 'tdc' else 1.0)})",
         f"#define WMR_HAS_TORQUE_MAX {int(tmax is not None)}",
+        *_sign_lines(c.get("wheel_signs")),
         f"static const wmr_real WMR_TD = WMR_R({_num(check_time_step('td', c['td']))}); /* s */",
     ]
     if tmax is not None:

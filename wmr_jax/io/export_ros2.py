@@ -111,6 +111,24 @@ def _limit_lines(axis: str, vals: tuple, distro: str) -> list:
     return L
 
 
+def _sign_comment(joints: dict, signs: dict | None) -> list:
+    """diff_drive_controller has no per-wheel sign: it sends each wheel joint +v/r to go
+    forward. A joint whose positive rotation rolls its wheel backward (sign -1: its axis
+    points right, -y) must be flipped where ros2_control users flip it: the joint's axis in
+    the URDF, or the command and state of that joint in the hardware interface."""
+    if signs is None:
+        return ["    # wheel joints' forward signs not stated: both taken as +1 (axis +y)"]
+    back = [joints[s] for s in ("left", "right") if signs[s] == -1]
+    if not back:
+        return ["    # both wheel joints roll forward for a positive velocity (axis +y)"]
+    return [
+        f"    # WARNING: a positive velocity of {' and '.join(back)} rolls the wheel BACKWARD",
+        "    # (wheel_signs -1: the joint axis points -y). diff_drive_controller has no",
+        "    # per-wheel sign: flip that joint's axis in the URDF (to +y), or negate its",
+        "    # command and state in your hardware interface.",
+    ]
+
+
 def to_ros2_control(
     *,
     td: float,
@@ -121,13 +139,15 @@ def to_ros2_control(
     law_yaml: str = "",
     distro: str = "humble",
     controller: str = "diff_drive_controller",
+    wheel_signs: dict | None = None,
 ) -> str:
     """The parameter file: ``controller_manager`` (``update_rate`` = 1/td, an integer,
     ``update_rate``; the controller and its ``type``), the diff_drive_controller's node
     (``left_wheel_names``/``right_wheel_names`` from ``wheel_joints`` {left, right},
     ``wheel_separation``, ``wheel_radius`` of ``nominal``, the linear.x and angular.z
-    limits of ``drive_limits`` with the key set of ``distro``), then ``law_yaml`` (the
-    tuned law's own node, ``export.to_yaml``)."""
+    limits of ``drive_limits`` with the key set of ``distro``; ``wheel_signs`` {left,
+    right}: a joint of sign -1 is named in a comment, ``_sign_comment``), then
+    ``law_yaml`` (the tuned law's own node, ``export.to_yaml``)."""
     if distro not in DISTROS:
         raise ValueError(f"ros distro must be one of {', '.join(DISTROS)}, got {distro!r}")
     for side in ("left", "right"):
@@ -150,6 +170,7 @@ def to_ros2_control(
         "  ros__parameters:",
         f'    left_wheel_names: ["{wheel_joints["left"]}"]',
         f'    right_wheel_names: ["{wheel_joints["right"]}"]',
+        *_sign_comment(wheel_joints, wheel_signs),
         f"    wheel_separation: {_num(nominal.to_dict()['b'])}  # m",
         f"    wheel_radius: {_num(nominal.to_dict()['r'])}  # m",
         "    linear:",

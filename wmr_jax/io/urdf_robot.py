@@ -55,11 +55,12 @@ def default_point_offset(imp: Imported) -> float:
 
 def robot_table(imp: Imported) -> dict:
     """The ``[robot]`` table the robot file takes: the imported values, ``casters`` (when
-    any), ``wheel_joints``, ``point_offset`` (the default), ``name``."""
+    any), ``wheel_joints``, ``wheel_signs``, ``point_offset`` (the default), ``name``."""
     t = dict(imp.values)
     if imp.casters:
         t["casters"] = [[x, y] for x, y, _ in imp.casters]
     t["wheel_joints"] = dict(imp.wheel_joints)
+    t["wheel_signs"] = dict(imp.wheel_signs)
     t["point_offset"] = default_point_offset(imp)
     t["name"] = imp.name
     return t
@@ -96,6 +97,7 @@ def to_robot(imp: Imported):
         casters=tuple((x, y) for x, y, _ in imp.casters),
         com_z=imp.values["com_z"],
         wheel_joints=(imp.wheel_joints["left"], imp.wheel_joints["right"]),
+        wheel_signs=(imp.wheel_signs["left"], imp.wheel_signs["right"]),
     )
 
 
@@ -121,16 +123,18 @@ def _num(v: float) -> str:
 
 
 def _support_lines(imp: Imported) -> list:
-    signs = ", ".join(f"{s} {imp.wheel_signs[s]:+d}" for s in ("left", "right"))
     L = []
     if imp.casters:
         pts = ", ".join(f"[{_num(x)}, {_num(y)}]" for x, y, _ in imp.casters)
         L.append(f"casters = [{pts}]  # m, axle frame: {imp.sources['casters']}")
     else:
         L.append("# casters: no other link reaches the floor plane (no tip-over check)")
+    j, s = imp.wheel_joints, imp.wheel_signs
+    L.append(f'wheel_joints = {{left = "{j["left"]}", right = "{j["right"]}"}}  # URDF joint names')
     L.append(
-        f'wheel_joints = {{left = "{imp.wheel_joints["left"]}", right = '
-        f'"{imp.wheel_joints["right"]}"}}  # forward sign of each joint: {signs}'
+        f"wheel_signs = {{left = {s['left']}, right = {s['right']}}}  # -: 1 where a "
+        "positive joint rotation rolls the wheel forward: the sign of the axis's y "
+        f"component of joints {j['left']}, {j['right']} in the root frame"
     )
     return L
 

@@ -71,18 +71,22 @@ BODY = (
        constraint="positive", plausible=(0.01, 3.0), default=0.8),
     _q("wheel_joints", "-", "the wheel joints' names (URDF/MJCF); the model's order is "
        "right, left", kind="names", choices=("left", "right")),
+    _q("wheel_signs", "-", "each wheel joint's forward sign: 1 where a positive joint "
+       "rotation rolls the wheel forward (its axis points left, +y), -1 where it rolls it "
+       "backward (axis -y); the model's wheel rate and torque are the joint's times it "
+       "(default: 1, 1)", kind="signs", choices=("left", "right")),
     _q("name", "-", "the robot's name", kind="text"),
     _q("notes", "-", "free text", kind="text"),
 )  # fmt: skip
 """The physical form of the ``[robot]`` table, one declaration per key (docs/your_robot.md)."""
 
 PHYSICAL = Q.by_name(BODY)
-TEXT_KEYS = tuple(q.name for q in BODY if q.kind in ("text", "names"))
+TEXT_KEYS = tuple(q.name for q in BODY if q.kind in ("text", "names", "signs"))
 PHYSICAL_KEYS = {q.name: q.units for q in BODY if q.name not in TEXT_KEYS}
 MAX_ABS = Q.MAX_ABS
 
 
-SUPPORT_KEYS = ("caster_x", "casters", "com_z", "mu", "wheel_joints")
+SUPPORT_KEYS = ("caster_x", "casters", "com_z", "mu", "wheel_joints", "wheel_signs")
 """The physical keys RobotParams does not hold (the ``Robot``'s support and naming)."""
 
 

@@ -13,8 +13,9 @@ test cases (``bad_values``).
 
 Kinds: ``scalar`` (a number), ``range`` (a uniform (lo, hi) pair, drawn per scenario),
 ``prob`` (a probability in [0, 1], drawn as a Bernoulli event), ``flag`` (true/false),
-``choice`` (one of ``choices``), ``points`` (a list of [x, y] pairs, any length) and
-``names`` (a table of strings, e.g. ``wheel_joints = {left = "...", right = "..."}``).
+``choice`` (one of ``choices``), ``points`` (a list of [x, y] pairs, any length),
+``names`` (a table of strings, e.g. ``wheel_joints = {left = "...", right = "..."}``) and
+``signs`` (a table of +1/-1, e.g. ``wheel_signs = {left = 1, right = -1}``).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from typing import Any
 import jax
 
 MAX_ABS = 1e12  # no quantity in SI units comes near (and squares stay finite)
-KINDS = ("scalar", "range", "prob", "flag", "choice", "points", "names", "text")
+KINDS = ("scalar", "range", "prob", "flag", "choice", "points", "names", "signs", "text")
 CONSTRAINTS = {
     "real": ("a real number", lambda x: True),
     "positive": ("positive", lambda x: x > 0),
@@ -177,7 +178,7 @@ class Quantity:
             return v
         if self.kind == "points":
             return self._points(v, where)
-        if self.kind == "names":
+        if self.kind in ("names", "signs"):
             return self._names(v, where)
         if not isinstance(v, str):
             raise ValueError(f"{where}: {self.name} must be a string, got {v!r}")
@@ -204,9 +205,12 @@ class Quantity:
                 f"{', '.join(keys)}, got {v!r}"
             )
         for k in keys:
-            if not isinstance(v[k], str) or not v[k].strip():
+            if self.kind == "signs":
+                if isinstance(v[k], bool) or v[k] not in (1, -1):
+                    raise ValueError(f"{where}: {self.name}.{k} must be 1 or -1, got {v[k]!r}")
+            elif not isinstance(v[k], str) or not v[k].strip():
                 raise ValueError(f"{where}: {self.name}.{k} must be a non-empty string")
-        return tuple(v[k] for k in keys)
+        return tuple(int(v[k]) if self.kind == "signs" else v[k] for k in keys)
 
     def bad_values(self) -> list:
         """Values this quantity must refuse, each expressible in TOML (the generated

@@ -101,8 +101,9 @@ class Robot:
     that replace the scaled default's), and the support and naming keys of the physical
     form (docs/your_robot.md): ``caster_x`` (the one-caster shorthand) or ``casters``
     ((x, y), ...) [m], ``com_z`` [m] (None: not stated), ``mu`` [-], ``wheel_joints``
-    (left, right) names or None, ``name``. ``casters`` always holds the contact points
-    (``caster_x`` given: ((caster_x, 0),))."""
+    (left, right) names or None, ``wheel_signs`` (left, right) forward signs of those
+    joints (1 or -1; None: not stated, taken as 1, 1), ``name``. ``casters`` always holds
+    the contact points (``caster_x`` given: ((caster_x, 0),))."""
 
     params: RobotParams
     limits: Limits = Limits()
@@ -113,6 +114,7 @@ class Robot:
     com_z: float | None = None
     mu: float = _rf.PHYSICAL["mu"].default
     wheel_joints: tuple | None = None
+    wheel_signs: tuple | None = None
 
     def __post_init__(self):
         if self.caster_x is not None:  # the shorthand wins (dataclasses.replace keeps it)
@@ -132,8 +134,9 @@ class Robot:
         for k in ("com_z", "mu", "name"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
-        if self.wheel_joints:
-            d["wheel_joints"] = dict(zip(("left", "right"), self.wheel_joints, strict=True))
+        for k in ("wheel_joints", "wheel_signs"):
+            if getattr(self, k):
+                d[k] = dict(zip(("left", "right"), getattr(self, k), strict=True))
         return d
 
     @classmethod
