@@ -330,3 +330,35 @@ def test_wheel_signs_default_from_the_gains_files_robot(tmp_path, gains_file):
     assert "(not stated in the robot file: 1 assumed)" in io.export.export_gains_file(
         gains_file, "c"
     )
+
+
+@pytest.mark.parametrize("distro,version", [("humble", 5), ("jazzy", 9)])
+def test_reference_bag_metadata_version_per_distro(tmp_path, capsys, gains_file, distro, version):
+    """Humble's rosbag2 (0.15.x, bag_metadata.hpp version 5) decodes the fields of 5, with
+    offered_qos_profiles a YAML string; Jazzy's (0.26.x) writes 9. No ROS install here:
+    the file is checked against those versions' fields, and rosbags reads it back."""
+    pytest.importorskip("rosbags")
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = tmp_path / distro
+    argv = ["export", "--gains", gains_file, "--format", "path", "--t-final", "1"]
+    rc, _, err = run_cli(argv + ["--ros-distro", distro, "--out", str(bag)], capsys)
+    assert rc == 0, err
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == version and info["storage_identifier"] == "sqlite3"
+    [db] = info["relative_file_paths"]
+    assert db.endswith(".db3") and (bag / db).is_file()
+    [topic] = info["topics_with_message_count"]
+    meta = topic["topic_metadata"]
+    assert meta["type"] == "nav_msgs/msg/Path" and topic["message_count"] == 1
+    if distro == "humble":  # exactly the fields of version 5
+        assert set(info) == set(X._V5_KEYS)
+        assert set(meta) == set(X._V5_TOPIC) and isinstance(meta["offered_qos_profiles"], str)
+    else:
+        assert "type_description_hash" in meta and "ros_distro" in info
+    store = Stores.ROS2_HUMBLE if distro == "humble" else Stores.ROS2_JAZZY
+    with AnyReader([bag], default_typestore=get_typestore(store)) as reader:
+        [(conn, _, raw)] = list(reader.messages())
+        msg = reader.deserialize(raw, conn.msgtype)
+    assert len(msg.poses) == 11  # t = 0, 0.1, ..., 1 s

@@ -14,7 +14,8 @@ def add_args(p) -> None:
         "--ros-distro",
         choices=("humble", "jazzy"),
         default="humble",
-        help="ros2_control: the diff_drive_controller key set of this distro",
+        help="ros2_control: the diff_drive_controller key set of this distro; path: a ROS 2 "
+        "bag in the metadata version its rosbag2 writes (humble 5, jazzy 9)",
     )
     p.add_argument(
         "--wheels",
@@ -141,7 +142,11 @@ def reference(args) -> str | None:
     td, nominal, _, _ = _settings(args)
     path, ref = _reference(args, nominal, td)
     if args.out is not None and not args.out.endswith(".csv"):
-        export_ros2.write_reference_bag(args.out, ref)
-        print(f"wrote {args.out} (nav_msgs/msg/Path on /wmr/reference_path)", file=sys.stderr)
+        export_ros2.write_reference_bag(args.out, ref, distro=args.ros_distro)
+        fmt = "ROS 1" if args.out.endswith(".bag") else f"ROS 2 {args.ros_distro}"
+        print(
+            f"wrote {args.out} ({fmt} bag: nav_msgs/msg/Path on /wmr/reference_path)",
+            file=sys.stderr,
+        )
         return None
     return export_ros2.reference_csv(ref, note=f"path {path.name}, td = {td:g} s")

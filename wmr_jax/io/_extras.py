@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 
-EXTRAS = {"yourdfpy": "urdf", "xacro": "urdf", "trimesh": "urdf", "rosbags": "ros"}
+EXTRAS = {"yourdfpy": "urdf", "xacro": "urdf", "trimesh": "urdf", "rosbags": "ros", "ruamel": "ros"}
 
 
 class MissingExtra(ValueError):

@@ -227,19 +227,64 @@ def _path_message(ts, ref, frame_id: str, ros1: bool):
     return T["nav_msgs/msg/Path"](header=header(0.0), poses=poses)
 
 
-def write_reference_bag(out, ref, *, topic: str = "/wmr/reference_path", frame_id="odom"):
-    """One ``nav_msgs/msg/Path`` message (the reference's poses, stamped from 0) in a bag:
-    a ROS 1 bag when ``out`` ends in .bag, else a ROS 2 bag folder (sqlite3 storage,
-    rosbag2 format 8). ``out`` must not exist."""
+# rosbag2's metadata.yaml version each distro writes (rosbag2_storage bag_metadata.hpp:
+# humble 0.15.x: 5; jazzy 0.26.x: 9). Humble reads any version number but decodes the
+# fields of 5 (offered_qos_profiles a YAML string) and fails on 9's QoS lists.
+BAG_VERSION = {"humble": 5, "jazzy": 9}
+_V5_KEYS = ("version", "storage_identifier", "duration", "starting_time", "message_count",
+            "topics_with_message_count", "compression_format", "compression_mode",
+            "relative_file_paths", "files")  # fmt: skip
+_V5_TOPIC = ("name", "type", "serialization_format", "offered_qos_profiles")
+
+
+def _as_version_5(folder) -> None:
+    """Rewrite a version 8 bag's metadata.yaml (rosbags' Writer) as Humble's version 5:
+    the same fields less the later ones (custom_data, ros_distro, the topics'
+    type_description_hash). The sqlite3 file is left as rosbags writes it (its extra
+    tables and columns are not read by Humble's sqlite3 plugin, which selects by name)."""
     import os
 
     from wmr_jax.io._extras import need
 
+    yaml = need("ruamel.yaml", "writing a ROS bag").YAML(typ="safe")
+    yaml.default_flow_style = False
+    path = os.path.join(folder, "metadata.yaml")
+    with open(path, encoding="utf-8") as f:
+        info = yaml.load(f)["rosbag2_bagfile_information"]
+    if info["version"] != 8:
+        raise AssertionError(f"{path}: expected rosbags' version 8, got {info['version']}")
+    out = {k: info[k] for k in _V5_KEYS}
+    out["version"] = 5
+    out["topics_with_message_count"] = [
+        {"topic_metadata": {k: t["topic_metadata"][k] for k in _V5_TOPIC},
+         "message_count": t["message_count"]}
+        for t in info["topics_with_message_count"]
+    ]  # fmt: skip
+    with open(path, "w", encoding="utf-8") as f:
+        yaml.dump({"rosbag2_bagfile_information": out}, f)
+
+
+def write_reference_bag(
+    out, ref, *, topic: str = "/wmr/reference_path", frame_id="odom", distro: str = "humble"
+):
+    """One ``nav_msgs/msg/Path`` message (the reference's poses, stamped from 0) in a bag:
+    a ROS 1 bag when ``out`` ends in .bag, else a ROS 2 bag folder (sqlite3 storage) in
+    the metadata version ``distro``'s rosbag2 writes (``BAG_VERSION``: Humble 5, Jazzy 9).
+    ``out`` must not exist."""
+    import os
+
+    from wmr_jax.io._extras import need
+
+    if distro not in BAG_VERSION:
+        raise ValueError(f"ros distro must be one of {', '.join(BAG_VERSION)}, got {distro!r}")
     typesys = need("rosbags.typesys", "writing a ROS bag")
     if os.path.exists(out):
         raise ValueError(f"--out {out!r} exists; a bag is written only to a new name")
     ros1 = str(out).endswith(".bag")
-    ts = typesys.get_typestore(typesys.Stores.ROS1_NOETIC if ros1 else typesys.Stores.ROS2_HUMBLE)
+    S = typesys.Stores
+    ts = typesys.get_typestore(
+        S.ROS1_NOETIC if ros1 else S.ROS2_HUMBLE if distro == "humble" else S.ROS2_JAZZY
+    )
     msg = _path_message(ts, ref, frame_id, ros1)
     mtype = "nav_msgs/msg/Path"
     if ros1:
@@ -247,8 +292,11 @@ def write_reference_bag(out, ref, *, topic: str = "/wmr/reference_path", frame_i
         with W(out) as w:
             conn = w.add_connection(topic, mtype, typestore=ts)
             w.write(conn, 1, ts.serialize_ros1(msg, mtype))
-    else:
-        W = need("rosbags.rosbag2", "writing a ROS bag").Writer
-        with W(out, version=8) as w:
-            conn = w.add_connection(topic, mtype, typestore=ts)
-            w.write(conn, 1, ts.serialize_cdr(msg, mtype))
+        return
+    W = need("rosbags.rosbag2", "writing a ROS bag").Writer
+    version = BAG_VERSION[distro]
+    with W(out, version=8 if version == 5 else version) as w:  # rosbags writes 8 or 9
+        conn = w.add_connection(topic, mtype, typestore=ts)
+        w.write(conn, 1, ts.serialize_cdr(msg, mtype))
+    if version == 5:
+        _as_version_5(out)
