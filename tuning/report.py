@@ -227,7 +227,7 @@ def plot_losses(path: str, history: np.ndarray, title: str = "", train_sat: str 
     m = np.isfinite(h[:, 2])
     ax.plot(h[m, 0], h[m, 2], "o-", ms=3, label="held-out (hard sat)")
     ax.set_yscale("log")
-    ax.set(xlabel="step", ylabel="objective [mm]", title=title)
+    ax.set(xlabel="tuning step [-]", ylabel="objective [mm]", title=title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     save_figure(fig, path, dpi=110)
@@ -254,7 +254,8 @@ def plot_before_after(path: str, before: dict, after: dict, title: str = "") -> 
                 )
         ax.set_yscale("log")
         ax.set(
-            xlabel="test scenario (sorted by default error)", ylabel=f"{key[:3]} path error [mm]"
+            xlabel="test scenario, sorted by default error [-]",
+            ylabel=f"{key[:3]} path error [mm]",
         )
         ax.grid(True, which="both", axis="y", alpha=0.3)
         ax.legend(fontsize=8)

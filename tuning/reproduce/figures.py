@@ -312,7 +312,7 @@ def fig_seed_spread(runs, lit, save):
             {"avg_x_err_mm": "avg |x_c error| [mm]", "avg_path_err_mm": "avg path error [mm]"}[k]
         )
         ax.set_title(pname + lit, fontsize=10)
-    axs[0].legend(fontsize=7)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     save(fig, "experiment_seeds.png")
 
@@ -331,7 +331,7 @@ def fig_tuned(runs, lit, save):
         ax.set_xlabel("reference path [-]")
         ax.set_ylabel("avg path error [mm]")
         ax.set_title(f"{study}{lit}", fontsize=10)
-    axs[0].legend(fontsize=7)
+        ax.legend(fontsize=7)
     fig.suptitle("Paper settings vs both controllers tuned with the same tuner", fontsize=10)
     fig.tight_layout()
     save(fig, "tuned_comparison.png")

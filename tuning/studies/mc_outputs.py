@@ -125,8 +125,8 @@ def _plot_errors(path, res, ok):
         if v.size:
             ax[0].hist(v, bins=min(60, max(5, v.size // 5)), alpha=0.6, label=lab)
             ax[1].plot(v, np.arange(1, v.size + 1) / v.size, label=lab)
-    ax[0].set(xlabel="error [mm]", ylabel="scenarios")
-    ax[1].set(xlabel="error [mm]", ylabel="fraction of scenarios (CDF)")
+    ax[0].set(xlabel="error [mm]", ylabel="scenarios [count]")
+    ax[1].set(xlabel="error [mm]", ylabel="fraction of scenarios, CDF [-]")
     ax[0].legend(), ax[1].legend()
     fig.suptitle(f"{res['status'].size} scenarios, {int(np.sum(~ok))} diverged (excluded)")
     save_figure(fig, path, dpi=110)

@@ -79,7 +79,7 @@ def _heat(ax, fig, report: dict, name: str) -> None:
     bar = fig.colorbar(im, ax=ax)
     ticks = np.arange(-math.floor(span), math.floor(span) + 1)
     bar.set_ticks(ticks, labels=[f"{2.0**t:g}x" for t in ticks])
-    bar.set_label("improvement factor (1x: no better)")
+    bar.set_label("improvement factor [x better] (1x: no better)")
 
 
 def _factors(ax, report: dict, name: str) -> None:
@@ -103,7 +103,8 @@ def _factors(ax, report: dict, name: str) -> None:
             )
     ax.set_yticks(y, labels)
     ax.invert_yaxis()
-    ax.set(xlabel="improvement factor [x better]", title="every stress point")
+    ax.set(xlabel="improvement factor [x better]", ylabel="stress point [-]")
+    ax.set_title("every stress point")
     ax.legend(fontsize=8, loc="best", framealpha=0.9)
 
 
@@ -120,6 +121,7 @@ def _absolute(axs, report: dict, names) -> None:
     axs[1].set(ylabel="mean torque TV [N m]", yscale="log")
     for ax in axs:
         ax.set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
+        ax.set_xlabel("stress point [-]")
         ax.grid(True, which="both", axis="y", alpha=0.3)
         ax.legend(fontsize=8)
 

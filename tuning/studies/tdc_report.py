@@ -103,7 +103,8 @@ def plot(rep: dict):
     ax[2].bar(x + 0.2, need, 0.4, label="psi - gamma")
     ax[2].set_xticks(x, rep["coords"])
     ax[2].set_yscale("log")
-    ax[2].set_ylabel("[m/s^2, rad/s^2]")
+    ax[2].set_xlabel("coordinate [-]")
+    ax[2].set_ylabel("delta, psi - gamma [m/s^2, rad/s^2]")
     ax[2].set_title("(36): need delta <= psi - gamma")
     ax[2].legend(fontsize=8)
     fig.suptitle(
