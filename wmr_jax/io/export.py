@@ -324,6 +324,12 @@ def _torque_max(meta: dict, given):
     return None if stored is None or not math.isfinite(float(stored)) else float(stored)
 
 
+def _wheel_signs(meta: dict, given):
+    """The wheel signs: given, else the gains file's tuned robot's (``robot.wheel_signs``)."""
+    rob = meta.get("robot")
+    return given if given is not None or not isinstance(rob, dict) else rob.get("wheel_signs")
+
+
 def export_gains_file(
     gains_path,
     fmt: str,
@@ -348,9 +354,8 @@ def export_gains_file(
     controller, td, sat and alloc default to the values stored in the file (schema 1); an
     argument that contradicts a stored value is refused; with neither, controller and td
     are required and sat/alloc default to 'hard'/'weighted'. ``nominal`` defaults to the
-    model stored in the file (the one the gains were tuned with), else Drishti;
-    ``torque_max`` [N m per wheel] to the file's (``limits.torque_max``), else no limit;
-    ``wheel_signs`` ({left, right} of 1/-1) to the tuned robot's (``robot.wheel_signs``)."""
+    model stored in the file (the one the gains were tuned with), else Drishti; torque_max
+    [N m per wheel] and wheel_signs ({left, right}: 1/-1) to the file's, else none."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     check_node(node)
@@ -364,8 +369,6 @@ def export_gains_file(
     if nominal is None and isinstance(meta.get("nominal"), dict):
         nominal = RobotParams.from_dict(meta["nominal"], where=f"{str(gains_path)!r} nominal")
     nominal = RobotParams.drishti() if nominal is None else nominal
-    if wheel_signs is None and isinstance(meta.get("robot"), dict):
-        wheel_signs = meta["robot"].get("wheel_signs")
     gold = golden_vectors(
         vals["controller"],
         nominal,
@@ -377,12 +380,13 @@ def export_gains_file(
         alloc=vals["alloc"],
         torque_max=_torque_max(meta, torque_max),
     )
+    signs = _wheel_signs(meta, wheel_signs)
     if fmt == "yaml":
-        return to_yaml(g, vals["td"], nominal, gold, node=node, wheel_signs=wheel_signs)
+        return to_yaml(g, vals["td"], nominal, gold, node=node, wheel_signs=signs)
     if fmt == "yaml-golden":
         return to_golden_yaml(gold)
     if fmt == "c":
-        return to_c_header(g, vals["td"], nominal, gold, wheel_signs)
+        return to_c_header(g, vals["td"], nominal, gold, signs)
     if fmt == "py":
         return export_py.to_python(_content(g, vals["td"], nominal), gold)
     return to_c_test(gold, header=header)
