@@ -320,7 +320,11 @@ def test_wheel_signs_default_from_the_gains_files_robot(tmp_path, gains_file):
     from wmr_jax.model.robot import Robot
 
     doc = json.loads(open(gains_file).read())
-    doc["robot"] = Robot(W.RobotParams.drishti(), wheel_signs=(-1, 1)).to_dict()
+    robot = Robot(W.RobotParams.drishti(), wheel_signs=(-1, 1))
+    doc["robot"] = robot.to_dict()
+    assert Robot.from_dict(doc["robot"]) == robot  # the record keeps them
+    with pytest.raises(ValueError, match="wheel_signs.left must be 1 or -1, got 2"):
+        Robot.from_dict(dict(doc["robot"], wheel_signs={"left": 2, "right": 1}))
     f = tmp_path / "g2.json"
     f.write_text(json.dumps(doc))
     law = yaml.safe_load(io.export.export_gains_file(str(f), "yaml"))
