@@ -211,3 +211,118 @@ def test_tune_runs_on_robot_urdf(tmp_path, capsys):
     assert rc == 0, err
     assert (tmp_path / "run" / "gains.json").is_file()
     assert "defaults used: point_offset" in err
+
+
+# ------------------------------------------------ casters from collision meshes
+def _mesh_robot(tmp_path, mesh_xml: str, caster_xyz="-0.2 0.03 0.02") -> str:
+    """Two wheels of radius 0.05 on an axle 0.05 above the floor and one caster link
+    whose collision is ``mesh_xml``, at ``caster_xyz`` in the base frame."""
+    return _urdf(
+        tmp_path,
+        _link("base", mass=5.0, xyz="-0.05 0 0.1")
+        + _link("wl", 0.5, geom=WHEEL_GEOM)
+        + _joint("left", "wl", "0 0.15 0.05")
+        + _link("wr", 0.5, geom=WHEEL_GEOM)
+        + _joint("right", "wr", "0 -0.15 0.05")
+        + _link("c", 0.1, geom=f"<collision><geometry>{mesh_xml}</geometry></collision>")
+        + _joint("cj", "c", caster_xyz, kind="fixed", rpy="0 0 0"),
+    )
+
+
+def _box_stl(path, extents, centre) -> None:
+    trimesh = pytest.importorskip("trimesh")
+    box = trimesh.creation.box(extents=extents)
+    box.apply_translation(centre)
+    box.export(str(path))
+
+
+def test_caster_from_a_mesh_in_millimetres(tmp_path):
+    # a 20 x 10 x 40 mm block, centred 5 mm ahead of its frame and 20 mm below it, in
+    # millimetres (scale 0.001): its flat bottom is 40 mm below its frame; at z = 0.065
+    # that is 25 mm above the floor, out of the 5 mm tolerance: no floor contact
+    _box_stl(tmp_path / "caster.stl", (20.0, 10.0, 40.0), (5.0, 0.0, -20.0))
+    mesh = '<mesh filename="caster.stl" scale="0.001 0.001 0.001"/>'
+    above = urdf.import_urdf(_mesh_robot(tmp_path, mesh, caster_xyz="-0.2 0.03 0.065"))
+    assert above.casters == ()
+    # at z = 0.04 the bottom is on the floor: a caster at its centre, 5 mm ahead of x
+    on = urdf.import_urdf(_mesh_robot(tmp_path, mesh, caster_xyz="-0.2 0.03 0.04"))
+    ((x, y, link),) = on.casters
+    assert link == "c"
+    assert x == pytest.approx(-0.2 + 0.005, abs=1e-9) and y == pytest.approx(0.03, abs=1e-9)
+
+
+def test_caster_mesh_through_package_uri_and_a_missing_file(tmp_path, capsys):
+    pkg = tmp_path / "my_description"
+    (pkg / "meshes").mkdir(parents=True)
+    _box_stl(pkg / "meshes" / "ball.stl", (0.02, 0.02, 0.02), (0.0, 0.0, 0.0))
+    mesh = '<mesh filename="package://my_description/meshes/ball.stl"/>'
+    f = _mesh_robot(tmp_path, mesh, caster_xyz="-0.2 0 0.01")
+    imp = urdf.import_urdf(f, packages={"my_description": str(pkg)})
+    assert [(round(x, 9), round(y, 9), n) for x, y, n in imp.casters] == [(-0.2, 0.0, "c")]
+    err = one_line_error(capsys, ["import", "urdf", f])  # no --package
+    assert "link c" in err and "--package my_description=DIR" in err
+    gone = _mesh_robot(tmp_path, '<mesh filename="meshes/gone.stl"/>')
+    err = one_line_error(capsys, ["import", "urdf", gone])
+    assert "link c" in err and "gone.stl" in err and "does not exist" in err
+
+
+# ------------------------------------- --arg / --package on every command with --robot
+ROBOT_COMMANDS = (
+    ["simulate"],
+    ["tune"],
+    ["montecarlo", "--n", "4"],
+    ["stress"],
+    ["check-tdc"],
+    ["export", "--format", "ros2_control"],
+    ["import", "path", "log"],
+)
+
+
+@pytest.mark.parametrize("cmd", ROBOT_COMMANDS, ids=lambda c: c[0])
+def test_package_and_arg_reach_the_robot_on_every_command(cmd, capsys):
+    from tuning.cli import build_parser
+    from tuning.cli.resolve import load_robot
+
+    argv = cmd + ["--robot", XACRO, "--package", f"tb3_like_description={PKG}"]
+    args = build_parser().parse_args(argv + ["--arg", "base_mass:=1.5"])
+    r = load_robot(args.robot, cli=args)
+    assert r.params.to_dict()["m"] == pytest.approx(MASS - M_BASE + 1.5, rel=1e-6)
+    args = build_parser().parse_args(argv)
+    assert load_robot(args.robot, cli=args).params.to_dict()["m"] == pytest.approx(MASS, rel=1e-6)
+
+
+def test_robot_file_resolves_find_with_package_and_refuses_it_unused(tmp_path, capsys):
+    from tuning.cli import build_parser
+    from tuning.cli.resolve import robot_file
+
+    args = build_parser().parse_args(
+        ["check-tdc", "--robot", XACRO, "--package", f"tb3_like_description={PKG}"]
+    )
+    assert robot_file(args).wheel_joints == ("wheel_left_joint", "wheel_right_joint")
+    err = one_line_error(capsys, ["check-tdc", "--robot", XACRO])
+    assert "$(find tb3_like_description)" in err and "--package tb3_like_description=DIR" in err
+    toml = tmp_path / "r.toml"
+    toml.write_text(urdf_robot.to_toml(urdf.import_urdf(XACRO, packages=PACKAGES)))
+    err = one_line_error(capsys, ["check-tdc", "--robot", str(toml), "--package", "a=b"])
+    assert "--package applies to a --robot or --nominal .urdf/.xacro file" in err
+    err = one_line_error(capsys, ["check-tdc", "--robot", XACRO, "--arg", "m=1"])
+    assert "--arg must be NAME:=VALUE" in err
+
+
+def test_every_parser_with_robot_has_package_and_arg():
+    import argparse
+
+    from tuning.cli import build_parser
+
+    def walk(p, name):
+        opts = {o for a in p._actions for o in a.option_strings}
+        yield name, opts
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sub, sp in a.choices.items():
+                    yield from walk(sp, f"{name} {sub}")
+
+    with_robot = [(n, o) for n, o in walk(build_parser(), "wmr") if "--robot" in o]
+    assert len(with_robot) >= len(ROBOT_COMMANDS)
+    for name, opts in with_robot:
+        assert {"--package", "--arg"} <= opts, name

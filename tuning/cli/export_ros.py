@@ -14,7 +14,8 @@ def add_args(p) -> None:
         "--ros-distro",
         choices=("humble", "jazzy"),
         default="humble",
-        help="ros2_control: the diff_drive_controller key set of this distro",
+        help="ros2_control: the diff_drive_controller key set of this distro; path: a ROS 2 "
+        "bag in the metadata version its rosbag2 writes (humble 5, jazzy 9)",
     )
     p.add_argument(
         "--wheels",
@@ -53,10 +54,10 @@ def _settings(args):
     td = wmr_jax.io.stored_settings(meta, {"td": args.td}, file=args.gains)["td"]
     if td is None:
         raise ValueError(f"--format {args.format}: the gains file does not store td; give --td")
-    imp = load_robot(args.robot, with_import=True)[1] if args.robot else None
+    imp = load_robot(args.robot, with_import=True, cli=args)[1] if args.robot else None
     robot = robot_file(args)  # --robot (checked against the gains file's record), else it
     if args.nominal:
-        nominal = load_robot(args.nominal).params
+        nominal = load_robot(args.nominal, cli=args).params
     elif isinstance(record(args).get("nominal"), dict):
         nominal = wmr_jax.RobotParams.from_dict(record(args)["nominal"], where="gains nominal")
     else:
@@ -99,6 +100,7 @@ def ros2_control(args) -> str:
     export_ros2.update_rate(td)  # refused before anything is computed
     joints = _wheel_joints(args, robot, imp)
     _, ref = _reference(args, nominal, td)
+    signs = _wheel_signs(args, robot, imp)
     law = export_gains_file(
         args.gains,
         "yaml",
@@ -107,6 +109,7 @@ def ros2_control(args) -> str:
         node=args.node,
         n=args.vectors,
         torque_max=args.torque_max,
+        wheel_signs=signs,
     )
     return export_ros2.to_ros2_control(
         td=td,
@@ -116,7 +119,19 @@ def ros2_control(args) -> str:
         limits=None if robot is None else robot.limits,
         law_yaml=law,
         distro=args.ros_distro,
+        wheel_signs=signs,
     )
+
+
+def _wheel_signs(args, robot, imp) -> dict | None:
+    """The wheel joints' forward signs: the robot's ``wheel_signs`` (a robot file, the
+    gains file's robot, a URDF's joint axes), None when none states them or --wheels
+    names other joints."""
+    if args.wheels:
+        return None
+    if robot is not None and robot.wheel_signs:
+        return dict(zip(("left", "right"), robot.wheel_signs, strict=True))
+    return dict(imp.wheel_signs) if imp is not None else None
 
 
 def reference(args) -> str | None:
@@ -127,7 +142,11 @@ def reference(args) -> str | None:
     td, nominal, _, _ = _settings(args)
     path, ref = _reference(args, nominal, td)
     if args.out is not None and not args.out.endswith(".csv"):
-        export_ros2.write_reference_bag(args.out, ref)
-        print(f"wrote {args.out} (nav_msgs/msg/Path on /wmr/reference_path)", file=sys.stderr)
+        export_ros2.write_reference_bag(args.out, ref, distro=args.ros_distro)
+        fmt = "ROS 1" if args.out.endswith(".bag") else f"ROS 2 {args.ros_distro}"
+        print(
+            f"wrote {args.out} ({fmt} bag: nav_msgs/msg/Path on /wmr/reference_path)",
+            file=sys.stderr,
+        )
         return None
     return export_ros2.reference_csv(ref, note=f"path {path.name}, td = {td:g} s")

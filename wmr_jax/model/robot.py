@@ -104,8 +104,9 @@ class Robot:
     that replace the scaled default's), and the support and naming keys of the physical
     form (docs/your_robot.md): ``caster_x`` (the one-caster shorthand) or ``casters``
     ((x, y), ...) [m], ``com_z`` [m] (None: not stated), ``mu`` [-], ``wheel_joints``
-    (left, right) names or None, ``name``. ``casters`` always holds the contact points
-    (``caster_x`` given: ((caster_x, 0),))."""
+    (left, right) names or None, ``wheel_signs`` (left, right) forward signs of those
+    joints (1 or -1; None: not stated, taken as 1, 1), ``name``. ``casters`` always holds
+    the contact points (``caster_x`` given: ((caster_x, 0),))."""
 
     params: RobotParams
     limits: Limits = Limits()
@@ -116,6 +117,7 @@ class Robot:
     com_z: float | None = None
     mu: float = _rf.PHYSICAL["mu"].default
     wheel_joints: tuple | None = None
+    wheel_signs: tuple | None = None
     wheel_spin: float | None = None  # kg m^2, each wheel's own spin momentum per unit rate
 
     def __post_init__(self):
@@ -136,8 +138,9 @@ class Robot:
         for k in ("com_z", "mu", "name", "wheel_spin"):
             if getattr(self, k) is not None:
                 d[k] = getattr(self, k)
-        if self.wheel_joints:
-            d["wheel_joints"] = dict(zip(("left", "right"), self.wheel_joints, strict=True))
+        for k in ("wheel_joints", "wheel_signs"):
+            if getattr(self, k):
+                d[k] = dict(zip(("left", "right"), getattr(self, k), strict=True))
         return d
 
     @classmethod
@@ -317,11 +320,8 @@ def support_model(robot, *, spin: float | None = None, safe: float | None = None
         return None
     p = r.params.to_dict()
     z = p["r"] if r.com_z is None else float(r.com_z)
-    j = (
-        (_sup.wheel_spin(r.params) if r.wheel_spin is None else r.wheel_spin)
-        if spin is None
-        else spin
-    )
+    j = r.wheel_spin if spin is None else spin
+    j = _sup.wheel_spin(r.params) if j is None else float(j)
     if safe is None:
         safe = _placement.margin_for(r, scale_factors(r)["length"])
     dt = jnp.asarray(r.params.m).dtype
