@@ -83,6 +83,7 @@ def refusal(imp: Imported, e: ValueError) -> ValueError:
 def to_robot(imp: Imported):
     """The ``Robot`` of ``robot_table(imp)`` (no limits, no uncertainty). Raises ValueError
     naming the URDF elements of a refused value."""
+    from wmr_jax.model._robot_file import wheel_spin
     from wmr_jax.model.params import RobotParams
     from wmr_jax.model.robot import Robot
 
@@ -98,6 +99,7 @@ def to_robot(imp: Imported):
         com_z=imp.values["com_z"],
         wheel_joints=(imp.wheel_joints["left"], imp.wheel_joints["right"]),
         wheel_signs=(imp.wheel_signs["left"], imp.wheel_signs["right"]),
+        wheel_spin=wheel_spin(t),
     )
 
 
