@@ -71,6 +71,7 @@ def add_parser(sub):
 def run(args) -> int:
     import wmr_jax
     import wmr_jax.io
+    from wmr_jax.model.robot import problem_physics
 
     if args.plot:
         output_file("--plot", args.plot)
@@ -92,6 +93,7 @@ def run(args) -> int:
         substeps=args.substeps,
         sat=st["sat"],
         alloc=st["alloc"],
+        **problem_physics(robot_file(args)),
     )
     out = _result(res, args, path, st, t_final)
     if args.plot:
@@ -179,10 +181,19 @@ def _result(res, args, path, st, t_final) -> dict:
     return out
 
 
+def _outcome(out: dict) -> str:
+    """'' for a run that finished, else its status and time (tipped over at 0.2 s)."""
+    if not out["diverged"]:
+        return ""
+    word = {"tipped over": "TIPPED", "lost traction": "TRACTION"}.get(out["status"], "DIVERGED")
+    when = f" at {out['t_fail']:g} s" if "t_fail" in out else ""
+    return f"  {word}: {out['status']}{when}"
+
+
 def _print_table(out: dict) -> None:
     print(
         f"{out['controller']} on {out['path']} (payload {out['payload']}, td {out['td']} s, "
-        f"{out['t_final']:g} s){'  DIVERGED: ' + out['status'] if out['diverged'] else ''}"
+        f"{out['t_final']:g} s){_outcome(out)}"
     )
     print(f"{'':12s}{'avg [mm]':>10s}{'max [mm]':>10s}{'avg [%]':>9s}{'max [%]':>9s}")
     for lab, k in (("x error", "x_err"), ("y error", "y_err"), ("path error", "path_err")):

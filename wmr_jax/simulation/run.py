@@ -225,8 +225,11 @@ def simulate(
     metrics_from: float = 0.0,
     literal: bool = False,
     ref: Reference | None = None,
+    support=None,
+    motor=None,
 ) -> SimResult:
-    """Run the closed loop: the convenience entry point (other arguments: ``Problem.build``).
+    """Run the closed loop: the convenience entry point (other arguments: ``Problem.build``,
+    ``support`` and ``motor`` included: tip-over, traction and the motor line).
 
     Args:
       gains (NamedTuple | None): the controller's gains (default: its declared ones), or
@@ -255,6 +258,8 @@ def simulate(
         eta0=eta0,
         literal=literal,
         ref=ref,
+        support=support,
+        motor=motor,
     )
     params, gains, scenario = _models(problem.spec.controller, params, gains, scenario)
     check_delay(scenario.actuator, problem.spec.td)
