@@ -229,7 +229,8 @@ def simulate(
     motor=None,
 ) -> SimResult:
     """Run the closed loop: the convenience entry point (other arguments: ``Problem.build``,
-    ``support`` and ``motor`` included: tip-over, traction and the motor line).
+    ``support`` and ``motor`` included: tip-over, traction and the motor line). Over 60
+    lines: ``Problem.build``'s keyword arguments, passed through.
 
     Args:
       gains (NamedTuple | None): the controller's gains (default: its declared ones), or
