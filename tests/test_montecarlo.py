@@ -101,6 +101,53 @@ def test_summary_excludes_and_counts_diverged():
     assert all_div["diverged"] == 5 and all_div["avg_path_err_mm"]["mean"] is None
 
 
+def test_status_fractions_of_every_failure_with_wilson_intervals(tmp_path):
+    """Each failure status' fraction of a synthetic status array (the codes the closed
+    loop will give once tip-over and traction are in it): the count, count / n and the
+    Wilson interval of that count; diverged = non-finite + error bound; "failed" every
+    code but OK; the printed table and the bar figure of them."""
+    from wmr_jax.simulation.status import Status
+    from wmr_jax.simulation.summary import status_fractions, wilson
+
+    codes = [Status.OK] * 9 + [Status.NONFINITE, Status.ERROR_BOUND, Status.ERROR_BOUND]
+    codes += [Status.UNSIMULATED, Status.TIPPED, Status.TIPPED, Status.TRACTION]
+    status = np.array([int(c) for c in codes])  # n = 16
+    want = {"tipped": 2, "traction": 1, "diverged": 3, "unsimulated": 1, "failed": 7}
+    fr = status_fractions(status)
+    assert set(fr) == set(want)
+    for k, c in want.items():
+        assert fr[k] == {"count": c, "fraction": c / 16, "ci95": wilson(c, 16)}, k
+    res = {"status": status, "avg_path_err_mm": np.ones(16), "max_path_err_mm": np.ones(16)}
+    s = mc_outputs.summarize(res)
+    assert s["status_fractions"] == fr and s["diverged"] == 7  # the old key: every non-OK
+    assert s["status_counts"] == {"ok": 9, "non-finite state": 1, "error above bound": 2,
+                                  "effect beyond spec.slots, not simulated": 1,
+                                  "tipped over": 2, "lost traction": 1}  # fmt: skip
+    lines = mc_outputs.fraction_lines(fr)
+    assert lines[1].split()[:3] == ["tipped", "2", "0.1250"]
+    assert lines[1].endswith(f"{wilson(2, 16)[0]:.4f}-{wilson(2, 16)[1]:.4f}")
+    assert status_fractions(np.zeros(0, int))["tipped"] == {"count": 0, "fraction": None,
+                                                            "ci95": None}  # fmt: skip
+    mc_outputs._plot_status(str(tmp_path / "status.png"), res)
+    assert (tmp_path / "status.png").stat().st_size > 0
+
+
+def test_stress_status_lines_name_each_failure_fraction():
+    from tuning.studies.stress import status_lines
+    from wmr_jax.simulation.summary import status_fractions
+
+    ok = {"stress": {"name": "none"}, "status_fractions": {"tuned": status_fractions([0, 0])}}
+    assert status_lines({"points": [ok]}) == [
+        "status: no scenario tipped, lost traction, diverged or went unsimulated"
+    ]
+    bad = {"stress": {"name": "delay 50 ms"},
+           "status_fractions": {"tuned": status_fractions([0, 4, 5, 1])}}  # fmt: skip
+    (line,) = status_lines({"points": [ok, bad]})
+    assert line.startswith("  status at delay 50 ms, tuned: tipped 1 (25.0 %")
+    assert "lost" not in line and "traction 1" in line and "diverged 1" in line
+    assert "unsimulated" not in line
+
+
 @pytest.mark.slow
 def test_studies_of_other_gains_and_seeds_share_one_compiled_program(compiles):
     """Gains, seed and problem are arguments of the chunk and sensitivity programs: a
@@ -307,6 +354,9 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
     s = json.loads(out)
     for k in ("n", "diverged", "divergence_rate_ci95", "avg_path_err_mm", "max_path_err_mm"):
         assert k in s
+    fr = s["status_fractions"]
+    assert fr["failed"]["count"] == s["diverged"] and sum(s["status_counts"].values()) == 12
+    assert fr["failed"]["ci95"] == pytest.approx(s["divergence_rate_ci95"])
     a = s["avg_path_err_mm"]
     assert s["n"] == 12 and 0 < a["mean"] <= a["max"]
     assert a["mean_ci95"][0] < a["mean"] < a["mean_ci95"][1] and a["cvar"] >= a["mean"]
@@ -319,6 +369,7 @@ def test_cli_full_study_json_files_plots_sensitivity(tmp_path, capsys):
         "errors.png",
         "error_vs_payload.png",
         "worst_paths.png",
+        "status.png",
     ):
         assert (d / f).stat().st_size > 0, f
     sens = s["sensitivity"]

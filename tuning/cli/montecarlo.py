@@ -151,6 +151,9 @@ def _print_summary(args, s):
     print(
         f"divergence rate {s['divergence_rate']:.4f} (95 % Wilson interval {ci[0]:.4f}-{ci[1]:.4f})"
     )
+    from tuning.studies.mc_outputs import fraction_lines
+
+    print("\n".join(fraction_lines(s["status_fractions"])))
 
 
 def _baseline(args, study, base_g, s: dict):

@@ -1,6 +1,7 @@
 """What a Monte-Carlo study reports: the summary (``wmr_jax.simulation.summary``: diverged scenarios
-excluded and counted, intervals of the mean and p95, Wilson interval of the divergence
-rate, CVaR), the worst scenarios, sensitivities, and the files (npz, CSV, PNGs)."""
+excluded and counted, intervals of the mean and p95, Wilson intervals of the divergence
+rate and of each failure status' fraction, CVaR), the worst scenarios, sensitivities, and
+the files (npz, CSV, PNGs: errors, error vs payload, worst paths, status fractions)."""
 
 from __future__ import annotations
 
@@ -175,9 +176,60 @@ def _plot_worst(path, res, prob, worst):
     save_figure(fig, path, dpi=110)
 
 
+FRACTION_LABELS = {
+    "tipped": "tipped",
+    "traction": "lost traction",
+    "diverged": "diverged",
+    "unsimulated": "unsimulated",
+    "failed": "any failure",
+}
+
+
+def fraction_lines(fr: dict, indent: str = "") -> list:
+    """A status's fraction table (``summary.status_fractions``): per failure group the
+    count, the fraction and its 95 % Wilson interval."""
+    lines = [f"{indent}{'status':16s}{'count':>7s}{'fraction':>10s}  95 % Wilson interval"]
+    for k, lab in FRACTION_LABELS.items():
+        f = fr[k]
+        ci = "n/a" if f["ci95"] is None else f"{f['ci95'][0]:.4f}-{f['ci95'][1]:.4f}"
+        frac = "n/a" if f["fraction"] is None else f"{f['fraction']:.4f}"
+        lines.append(f"{indent}{lab:16s}{f['count']:7d}{frac:>10s}  {ci}")
+    return lines
+
+
+def plot_fractions(ax, fractions: dict) -> None:
+    """Bars of each set's failure fractions (``{set: status_fractions}``) with their 95 %
+    Wilson intervals as error bars, on ``ax``."""
+    keys = list(FRACTION_LABELS)
+    x = np.arange(len(keys))
+    width = 0.8 / max(len(fractions), 1)
+    for j, (name, fr) in enumerate(fractions.items()):
+        f = 100 * np.array([fr[k]["fraction"] or 0.0 for k in keys])
+        ci = 100 * np.array([fr[k]["ci95"] or (0.0, 0.0) for k in keys]).reshape(-1, 2)
+        err = np.maximum(np.stack([f - ci[:, 0], ci[:, 1] - f]), 0.0)
+        pos = x + (j - 0.5 * (len(fractions) - 1)) * width
+        ax.bar(pos, f, width, yerr=err, capsize=3, label=name)
+        for p_, v, k in zip(pos, f, keys, strict=True):
+            ax.annotate(str(fr[k]["count"]), (p_, v), ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(x, [FRACTION_LABELS[k] for k in keys])
+    ax.set(ylabel="scenarios [%]", xlabel="status (error bars: 95 % Wilson; labels: counts)")
+    ax.legend(fontsize=8)
+
+
+def _plot_status(path, res) -> None:
+    from wmr_jax.simulation.summary import status_fractions
+
+    fig = _fig(figsize=(7, 4))
+    ax = fig.add_subplot()
+    plot_fractions(ax, {"these gains": status_fractions(res["status"])})
+    ax.set_title(f"failure statuses of {res['status'].size} scenarios (the study's gains)")
+    save_figure(fig, path, dpi=110)
+
+
 def write_plots(out_dir: str, res: dict, prob, n_worst: int) -> None:
     ok = res["status"] == wmr_jax.OK
     _plot_errors(os.path.join(out_dir, "errors.png"), res, ok)
+    _plot_status(os.path.join(out_dir, "status.png"), res)
     _plot_vs_payload(os.path.join(out_dir, "error_vs_payload.png"), res, ok)
     worst = worst_indices(res, n_worst)
     if worst.size:

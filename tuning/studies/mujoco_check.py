@@ -36,7 +36,7 @@ from wmr_jax.io.export_mjcf import log_to
 from wmr_jax.model.params import RobotParams
 from wmr_jax.simulation.metrics import KEYS as METRIC_KEYS
 from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, status_counts
-from wmr_jax.simulation.summary import improvement, summarize
+from wmr_jax.simulation.summary import improvement, status_fractions, summarize
 
 KEYS = _stress.KEYS
 FLAG_RATIO = 3.0
@@ -247,6 +247,7 @@ def run(
             runs[name] = evaluate(p, g2, b2, threads=threads, log_dir=log_dir, mjcf=mjcf)
         point = dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference))
         point["status_counts"] = {n: status_counts(r["status"]) for n, r in runs.items()}
+        point["status_fractions"] = {n: status_fractions(r["status"]) for n, r in runs.items()}
         if reduced:
             red = {n: _stress._evaluate(st, problem, gains[n], batch) for n in others}
             point["band"] = {n: _band.band(runs[n], red[n], floor[n]) for n in others}
@@ -372,7 +373,7 @@ def table(report: dict, names=None) -> str:
         lines.append(_band.BAND_RULE + f"; floor {floors}; band: scenarios outside")
     for nm, n, why in report.get("flags", []):
         lines.append(f"  {nm}: {n}: {why}")
-    lines += _tip_lines(report, other)
+    lines += _tip_lines(report, other) + _stress.status_lines(report)
     s = f"MuJoCo {report['mujoco_version']}: {report['n_scenarios']} scenarios x "
     s += f"{len(report['points'])} points x {len(names)} sets in {report['seconds']:.1f} s"
     if "reduced_seconds" in report:

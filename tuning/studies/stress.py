@@ -24,7 +24,7 @@ from wmr_jax._util import check_number
 from wmr_jax.io import read_toml
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
 from wmr_jax.simulation.status import status_counts
-from wmr_jax.simulation.summary import improvement, summarize
+from wmr_jax.simulation.summary import improvement, status_fractions, summarize
 
 from .stress_plot import plot  # noqa: F401,E402  (the report's figure: stress.png)
 
@@ -196,6 +196,7 @@ def run(
             "stress": dataclasses.asdict(st),
             "summary": {n: summarize(r, r["status"], KEYS) for n, r in runs.items()},
             "status_counts": {n: status_counts(r["status"]) for n, r in runs.items()},
+            "status_fractions": {n: status_fractions(r["status"]) for n, r in runs.items()},
         }
         ref = runs.get(reference)
         if ref is not None:
@@ -256,6 +257,24 @@ def worst_point(report: dict, name: str | None) -> dict | None:
     }
 
 
+def status_lines(report: dict) -> list:
+    """A line per point and set that had a failed scenario: the fraction of each failure
+    status with its 95 % Wilson interval (``summary.status_fractions``); one line saying
+    so when none failed."""
+    rows = []
+    for p in report["points"]:
+        for n, fr in p.get("status_fractions", {}).items():
+            bad = [k for k in ("tipped", "traction", "diverged", "unsimulated") if fr[k]["count"]]
+            cells = [
+                f"{k} {fr[k]['count']} ({100 * fr[k]['fraction']:.1f} %, 95 % Wilson "
+                f"{100 * fr[k]['ci95'][0]:.1f}-{100 * fr[k]['ci95'][1]:.1f} %)"
+                for k in bad
+            ]
+            if cells:
+                rows.append(f"  status at {p['stress']['name']}, {n}: " + ", ".join(cells))
+    return rows or ["status: no scenario tipped, lost traction, diverged or went unsimulated"]
+
+
 def _fmt(v, nd=2):
     return "n/a" if v is None else f"{v:.{nd}f}"
 
@@ -285,4 +304,5 @@ def table(report: dict, names=None) -> str:
             f"delay margin of {n}: {'>= ' if m['at_least'] else ''}"
             f"{1000 * m['delay_margin_s']:.1f} ms (error < {m['ratio']:g} x unstressed)"
         )
+    lines += status_lines(report)
     return "\n".join(lines)

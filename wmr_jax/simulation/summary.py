@@ -10,8 +10,9 @@ the counts say how many did not run to the end. Intervals are 95 %, from ``scipy
   P(B < l) <= 2.5 % and P(B >= u) <= 2.5 % for B ~ Binomial(m, q); an end no order
   statistic can bound is infinite (the p95's upper end needs m >= 72: below that even the
   sample maximum lies under the 95th percentile with probability 0.95^m > 2.5 %);
-- divergence rate: Wilson score interval (right for rates near 0 or 1, unlike the
-  normal approximation);
+- divergence rate and the fraction of each failure status (``status_fractions``: tipped,
+  traction, diverged = non-finite + error bound, unsimulated, and all of them): Wilson
+  score interval (right for rates near 0 or 1, unlike the normal approximation);
 - improvement factor (ratio of means over paired scenarios): the paired BCa bootstrap
   (``ratio_ci``).
 An interval is None where it is undefined (no sample; one sample for the mean); an
@@ -26,7 +27,15 @@ import math
 import numpy as np
 
 from wmr_jax.simulation.metrics import SUMMARY_KEYS
-from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK
+from wmr_jax.simulation.status import (
+    ERROR_BOUND,
+    NONFINITE,
+    OK,
+    TIPPED,
+    TRACTION,
+    UNSIMULATED,
+    status_counts,
+)
 
 LEVEL = 0.95
 
@@ -112,13 +121,39 @@ def stats(v, *, alpha: float = 0.2) -> dict:
 
 DEFAULT_KEYS = SUMMARY_KEYS
 
+# the failure statuses a report gives a fraction of, grouped (written against the Status
+# enum: TIPPED ends a run like a divergence; TRACTION runs to the end, its metrics valid,
+# but counts as failed here)
+FAILURES = (
+    ("tipped", (TIPPED,)),
+    ("traction", (TRACTION,)),
+    ("diverged", (NONFINITE, ERROR_BOUND)),
+    ("unsimulated", (UNSIMULATED,)),
+)
+
+
+def status_fractions(status, level: float = LEVEL) -> dict:
+    """The fraction of the scenarios in each failure group of ``FAILURES`` and of all of
+    them ("failed": every status but OK), each {"count", "fraction", "ci95"} (the Wilson
+    interval at ``level``); fraction and ci95 None when there is no scenario."""
+    a = np.asarray(status).ravel()
+    n = int(a.size)
+    counts = {name: int(np.sum(np.isin(a, codes))) for name, codes in FAILURES}
+    counts["failed"] = int(np.sum(a != OK))
+    return {
+        name: {"count": k, "fraction": k / n if n else None, "ci95": wilson(k, n, level)}
+        for name, k in counts.items()
+    }
+
 
 def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -> dict:
     """Counts and per-metric statistics over the scenarios that finished (status OK).
 
     metrics: name -> (S,) per-scenario values; status: (S,) codes of ``wmr_jax.simulation.status``.
-    Returns {"n", "ok", "diverged", "nonfinite", "error_bound", "divergence_rate",
-    "divergence_rate_ci95", "cvar_alpha", name: stats(...) for each key in ``keys``}."""
+    Returns {"n", "ok", "diverged" (every scenario not OK), "nonfinite", "error_bound",
+    "divergence_rate", "divergence_rate_ci95", "status_counts" ({message: count}),
+    "status_fractions" (``status_fractions``), "cvar_alpha", name: stats(...) for each
+    key in ``keys``}."""
     status = np.asarray(status).ravel()
     ok = status == OK
     n, n_ok = int(status.size), int(np.sum(ok))
@@ -130,6 +165,8 @@ def summarize(metrics: dict, status, keys=DEFAULT_KEYS, *, alpha: float = 0.2) -
         "error_bound": int(np.sum(status == ERROR_BOUND)),
         "divergence_rate": (n - n_ok) / n if n else None,
         "divergence_rate_ci95": wilson(n - n_ok, n),
+        "status_counts": status_counts(status),
+        "status_fractions": status_fractions(status),
         "cvar_alpha": alpha,
     }
     for k in keys:
