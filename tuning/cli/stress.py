@@ -183,4 +183,18 @@ def _mujoco(args, problem, gains: dict, test, grid, robot) -> int:
         problem, gains, test, grid, log_dir=args.out, mjcf=mjcf,
         support=_support_model(robot), progress=not args.no_progress,
     )  # fmt: skip
-    return _emit(args, rep, mujoco_check.table, "stress_mujoco.json")
+    figs = mujoco_figures(args.out, rep, problem, gains, test, mjcf)
+    return _emit(
+        args, rep, mujoco_check.table, "stress_mujoco.json", "".join(f", {f}" for f in figs)
+    )
+
+
+def mujoco_figures(out, rep: dict, problem, gains: dict, test, mjcf, fmt: str = "png") -> list:
+    """The MuJoCo check's figures in ``out`` (None: none): both engines per scenario and
+    the worst scenario's trajectories (``mujoco_report.write_figures``)."""
+    from tuning.studies import mujoco_check, mujoco_report
+
+    if out is None:
+        return []
+    traj = mujoco_check.worst_runs(problem, gains, test, rep, log_dir=out, mjcf=mjcf)
+    return mujoco_report.write_figures(out, rep, traj, fmt)

@@ -49,11 +49,12 @@ _COMMON = ("run.json", "timing.json", ".tmp-*")
 OUTPUTS = {
     "tune": _COMMON
     + ("checkpoint.npz", "gains.json", "history.csv", "report.json", "test_metrics.npz")
-    + ("stress.json", "pareto.json", "pareto.csv")
-    + _figures("loss", "path_error", "stress", "tracking_*", "pareto"),
+    + ("stress.json", "pareto.json", "pareto.csv", "mujoco_check.json", "MUJOCO_LOG.TXT")
+    + _figures("loss", "path_error", "stress", "tracking_*", "pareto")
+    + _figures("mujoco_engines", "mujoco_worst"),
     "montecarlo": _COMMON
     + ("scenarios.npz", "scenarios.csv", "summary.json", "chunks/chunk_*.npz")
-    + _figures("errors", "error_vs_payload", "worst_paths"),
+    + _figures("errors", "error_vs_payload", "worst_paths", "status"),
 }
 # every file the project writes in a run directory (tune, montecarlo)
 OWN_FILES = tuple(dict.fromkeys(n for names in OUTPUTS.values() for n in names))

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import math
-import sys
 import time
 
 import jax
@@ -38,14 +37,10 @@ from wmr_jax.simulation.metrics import KEYS as METRIC_KEYS
 from wmr_jax.simulation.status import ERROR_BOUND, NONFINITE, OK, status_counts
 from wmr_jax.simulation.summary import improvement, status_fractions, summarize
 
+from . import mujoco_report as _report
+from .mujoco_report import FLAG_RATIO, FLAG_RULE, flags, table  # noqa: F401 (re-exported)
+
 KEYS = _stress.KEYS
-FLAG_RATIO = 3.0
-FLAG_RULE = (
-    "flag: the tuned set is not better than the reference in MuJoCo (factor <= 1), "
-    "falls (TIPPED) or diverges in any MuJoCo scenario, leaves the agreement band in "
-    f"any scenario, or the reduced model's factor exceeds MuJoCo's by more than "
-    f"{FLAG_RATIO:g}x"
-)
 
 
 def scenario_at(batch, i: int):
@@ -81,14 +76,13 @@ def _sensing(sc, n: int):
     return measure
 
 
-def closed_loop(
-    problem, gains, params: RobotParams, sc, *, settle_s: float = 1.0, mjcf=None
-) -> dict:
+def closed_loop(problem, gains, params, sc, *, settle_s=1.0, mjcf=None, record=False) -> dict:
     """One scenario in MuJoCo: {metric: value for metrics.KEYS, "status", "reason",
-    "t_fail"}. ``problem``: the reference, nominal model, td, substeps, controller (smctd
-    or tdc), sat and alloc; ``gains`` a ``Gains``; the torque limit is the scenario's;
-    ``mjcf`` the robot's own model options (``export_mjcf.plant_options``: casters,
-    com_z; None: Drishti's)."""
+    "t_fail"; ``record``: "xy", P at t = 0 and after each hold}. ``problem``: the
+    reference, nominal model, td, substeps, controller (smctd or tdc), sat and alloc;
+    ``gains`` a ``Gains``; ``params`` the true ``RobotParams``; the torque limit is the
+    scenario's; ``mjcf`` the robot's own model options (``export_mjcf.plant_options``:
+    casters, com_z; None: Drishti's)."""
     spec = problem.spec
     if spec.controller_name not in ("smctd", "tdc"):
         raise ValueError(
@@ -113,7 +107,7 @@ def closed_loop(
     measure = _sensing(sc, n)
     bound, t0 = float(problem.div_bound), float(problem.metrics_from)
     ep, exy, taus = [], [], []
-    status, reason, t_fail = OK, None, math.inf
+    status, reason, t_fail, xy = OK, None, math.inf, [plant.observe()[0][:2]]
     for k in range(n):
         q, qd = plant.observe()
         if measure is not None:
@@ -125,6 +119,7 @@ def closed_loop(
             (status, reason), t_fail = bad, t[k + 1]
             break
         q1 = plant.observe()[0]
+        xy.append(q1[:2])
         ex, ey = q1[0] - rq[k + 1, 0], q1[1] - rq[k + 1, 1]
         if not ex * ex + ey * ey <= bound**2:
             status, reason, t_fail = ERROR_BOUND, "error above bound", t[k + 1]
@@ -136,7 +131,8 @@ def closed_loop(
     out = _metrics(
         np.array(exy).reshape(-1, 2), np.array(ep), np.array(taus).reshape(-1, 2), t, t0, td
     )
-    return dict(out, status=status, reason=reason, t_fail=t_fail)
+    rec = {"xy": np.array(xy)} if record else {}
+    return dict(out, status=status, reason=reason, t_fail=t_fail, **rec)
 
 
 def _metrics(exy, ep, taus, t, t0, td) -> dict:
@@ -178,21 +174,24 @@ def ideal_floor(problem, gains, batch, *, log_dir=None, mjcf=None) -> float:
         return float(closed_loop(problem, gains, params, sc, mjcf=mjcf)["avg_path_err_mm"])
 
 
-def evaluate(problem, gains, batch, *, threads: int = 1, log_dir=None, mjcf=None) -> dict:
+def evaluate(
+    problem, gains, batch, *, threads: int = 1, log_dir=None, mjcf=None, tick=None
+) -> dict:
     """Every scenario of ``batch`` in MuJoCo: {metric: (S,), "status": (S,), "reason":
     [S]} (``threads`` > 1: a thread pool; MuJoCo releases the GIL in mj_step). MuJoCo's
-    log file goes to ``log_dir`` (None: no file)."""
+    log file goes to ``log_dir`` (None: no file); ``tick(k)`` is called with the number
+    of scenarios done after each (in this thread)."""
     jobs = [scenario_at(batch, i) for i in range(batch.n)]
 
     def one(job):
         return closed_loop(problem, gains, *job, mjcf=mjcf)
 
-    with log_to(log_dir):
-        if threads > 1:
-            with cf.ThreadPoolExecutor(threads) as ex:
-                res = list(ex.map(one, jobs))
-        else:
-            res = [one(j) for j in jobs]
+    res = []
+    with log_to(log_dir), cf.ThreadPoolExecutor(max(threads, 1)) as ex:
+        for r in ex.map(one, jobs) if threads > 1 else map(one, jobs):
+            res.append(r)
+            if tick is not None:
+                tick(len(res))
     out = {k: np.array([r[k] for r in res]) for k in METRIC_KEYS}
     out["status"] = np.array([r["status"] for r in res], np.int32)
     out["reason"] = [r["reason"] for r in res]
@@ -232,30 +231,29 @@ def run(
 ) -> dict:
     """Every named set of ``gains`` at every point of ``grid`` in MuJoCo over the scenarios
     of ``batch`` (hard saturation, as the stress report), with the reduced model's report
-    (``reduced``) and the flags. MuJoCo's log goes to ``log_dir`` (None: no file); ``mjcf``
-    the robot's model options (``closed_loop``); ``support`` a ``SupportModel``: the reduced
-    model's tip-over check and its agreement with MuJoCo; ``progress``: a line per point."""
+    (``reduced``; then each point's ``scenarios``: every scenario's error and status in
+    both engines, and the report's ``worst`` scenario) and the flags. MuJoCo's log goes to
+    ``log_dir`` (None: no file); ``mjcf`` the robot's model options (``closed_loop``);
+    ``support`` a ``SupportModel``: the reduced model's tip-over check and its agreement
+    with MuJoCo; ``progress``: a bar over the MuJoCo runs (``store.progress``: tqdm on a
+    terminal, a line every 10 s and the heartbeat's phase otherwise)."""
+    from tuning.store.progress import Progress
+
     problem = problem.with_spec(sat="hard")
     t0 = time.perf_counter()
     others = [n for n in gains if n != reference]
-    floor = {n: ideal_floor(problem, gains[n], batch, log_dir=log_dir, mjcf=mjcf) for n in others}
+    bar = Progress(len(others) + len(grid) * len(gains) * batch.n, "mujoco", progress)
+    bar.phase(f"the ideal plant's floor of {', '.join(others) or 'no set'} ...")
+    floor = {}
+    for n in others:
+        floor[n] = ideal_floor(problem, gains[n], batch, log_dir=log_dir, mjcf=mjcf)
+        bar.bar(len(floor), f"floor of {n}")
+    ctx = dict(threads=threads, log_dir=log_dir, mjcf=mjcf, support=support, done=len(floor))
     points = []
     for st in grid:
-        runs = {}
-        for name, g in gains.items():
-            p, g2, b2 = _stress.apply(st, problem, g, batch)
-            runs[name] = evaluate(p, g2, b2, threads=threads, log_dir=log_dir, mjcf=mjcf)
-        point = dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference))
-        point["status_counts"] = {n: status_counts(r["status"]) for n, r in runs.items()}
-        point["status_fractions"] = {n: status_fractions(r["status"]) for n, r in runs.items()}
-        if reduced:
-            red = {n: _stress._evaluate(st, problem, gains[n], batch) for n in others}
-            point["band"] = {n: _band.band(runs[n], red[n], floor[n]) for n in others}
-        point.update(_support(st, problem, gains, batch, support, runs))
-        points.append(point)
-        if progress:
-            print(f"MuJoCo: point {len(points)}/{len(grid)} ({st.name}) done "
-                  f"[{time.perf_counter() - t0:.0f} s]", file=sys.stderr, flush=True)  # fmt: skip
+        points.append(_point(st, problem, gains, batch, reference, floor if reduced else None,
+                             bar, ctx))  # fmt: skip
+    bar.close()
     out = {
         "engine": "mujoco",
         "mujoco_version": __import__("mujoco").__version__,
@@ -274,8 +272,31 @@ def run(
             problem, gains, batch, grid, reference=reference, margin_for=None
         )
         out["reduced_seconds"] = time.perf_counter() - t1
+        out["worst"] = _report.worst(out, next(iter(others), reference))
     out["flags"] = flags(out)
     return out
+
+
+def _point(st, problem, gains: dict, batch, reference: str, floor, bar, ctx: dict) -> dict:
+    """One stress point of ``run``: every set in MuJoCo (a bar update per scenario), the
+    comparison, the statuses and, with the band's ``floor`` (None: no reduced model),
+    every scenario's reduced-model error and the band."""
+    runs = {}
+    for name, g in gains.items():
+        p, g2, b2 = _stress.apply(st, problem, g, batch)
+        done, what = ctx["done"], f"point {st.name}, {name}"
+        kw = {k: ctx[k] for k in ("threads", "log_dir", "mjcf")}
+        runs[name] = evaluate(p, g2, b2, tick=lambda k, d=done, w=what: bar.bar(d + k, w), **kw)
+        ctx["done"] = done + batch.n
+    point = dict(stress=_stress.dataclasses.asdict(st), **_compare(runs, reference))
+    point["status_counts"] = {n: status_counts(r["status"]) for n, r in runs.items()}
+    point["status_fractions"] = {n: status_fractions(r["status"]) for n, r in runs.items()}
+    if floor is not None:
+        red = {n: _stress._evaluate(st, problem, g, batch) for n, g in gains.items()}
+        point["band"] = {n: _band.band(runs[n], red[n], floor[n]) for n in floor}
+        point["scenarios"] = _report.per_scenario(runs, red)
+    point.update(_support(st, problem, gains, batch, ctx["support"], runs))
+    return point
 
 
 def _support(st, problem, gains: dict, batch, support, runs: dict) -> dict:
@@ -299,87 +320,31 @@ def _support(st, problem, gains: dict, batch, support, runs: dict) -> dict:
     return {"support": out}
 
 
-def flags(report: dict) -> list:
-    """[(point name, set, why)] by ``FLAG_RULE``."""
-    out = []
-    red = report.get("reduced", {}).get("points")
-    for i, p in enumerate(report["points"]):
-        for name, imp in p.get("improvement", {}).items():
-            fm = imp["factor"]
-            why = []
-            if fm is None or fm <= 1:
-                why.append("not better than " + report["reference"] + " in MuJoCo")
-            if red is not None:
-                rp = red[i]
-                fr = rp["improvement"][name]["factor"]
-                if fr is not None and fm is not None and fm > 0 and fr / fm > FLAG_RATIO:
-                    why.append(f"reduced model {fr / fm:.1f}x more optimistic")
-            why += _band.verdict(p, name)
-            if why:
-                out.append((p["stress"]["name"], name, "; ".join(why)))
-    return out
+def worst_runs(problem, gains: dict, batch, report: dict, *, log_dir=None, mjcf=None):
+    """The report's worst scenario (``mujoco_report.worst``) run again with its
+    trajectory in both engines: {"t" [s], "reference", "reduced", "mujoco" ((n, 2) of the
+    tracked point P [m]), "reduced_status", "mujoco_status" (messages)}; None when the
+    report has no worst scenario."""
+    from wmr_jax.simulation.run import simulate_batch
+    from wmr_jax.simulation.status import message
 
-
-def _tip_lines(report: dict, other) -> list:
-    """The tip-over agreement of set ``other``: a line per point where either engine had a
-    scenario tip over, or one line saying none did."""
-    rows, seen = [], False
-    for p in report["points"]:
-        a = p.get("support", {}).get(other, {}).get("agreement")
-        seen = seen or a is not None
-        if a is not None and any(a.values()):
-            rows.append(
-                f"  tipped ({other}) at {p['stress']['name']}: both engines {len(a['both'])}, "
-                f"reduced only {len(a['reduced_only'])}, MuJoCo only {len(a['mujoco_only'])}"
-            )
-    return rows or ([f"  tipped ({other}): no scenario in either engine"] if seen else [])
-
-
-def _f(v, nd=2):
-    return "n/a" if v is None else f"{v:.{nd}f}"
-
-
-def table(report: dict, names=None) -> str:
-    """Per stress point: each set's mean avg path error [mm] in the reduced model and in
-    MuJoCo, the factor of the first non-reference set over the reference in each, its TV
-    ratio in MuJoCo, MuJoCo's divergences and the flag."""
-    names = names or list(report["points"][0]["summary"])
-    ref = report["reference"]
-    other = next((n for n in names if n != ref), None)
-    red = report.get("reduced", {}).get("points")
-    flagged = {(a, b) for a, b, _ in report.get("flags", [])}
-    head = f"{'stress':26s}" + "".join(f"{'red ' + n:>12s}" for n in names) + f"{'red x':>8s}"
-    head += "".join(f"{'mj ' + n:>12s}" for n in names) + f"{'mj x':>8s}{'mj TV':>7s}{'div':>5s}"
-    head += f"{'band':>6s}"
-    lines = [head]
-    for i, p in enumerate(report["points"]):
-        nm = p["stress"]["name"]
-        cells = f"{nm:26s}"
-        for src in (red[i] if red else None, p):
-            for n in names:
-                v = None if src is None else src["summary"][n]["avg_path_err_mm"]["mean"]
-                cells += f"{_f(v, 3):>12s}"
-            f = None if src is None or other is None else src["improvement"][other]["factor"]
-            cells += f"{_f(f, 1):>8s}"
-        tv = p.get("tv_ratio", {}).get(other)
-        div = "/".join(str(p["summary"][n]["diverged"]) for n in names)
-        b = p.get("band", {}).get(other)
-        cells += f"{_f(tv, 2):>7s}{div:>5s}{'-' if b is None else len(b['outside']):>6}"
-        cells += "  FLAG" if (nm, other) in flagged else ""
-        lines.append(cells)
-    lines.append(FLAG_RULE)
-    if report.get("floor_mm"):
-        floors = ", ".join(f"{n} {v:.3f} mm" for n, v in report["floor_mm"].items())
-        lines.append(_band.BAND_RULE + f"; floor {floors}; band: scenarios outside")
-    for nm, n, why in report.get("flags", []):
-        lines.append(f"  {nm}: {n}: {why}")
-    lines += _tip_lines(report, other) + _stress.status_lines(report)
-    s = f"MuJoCo {report['mujoco_version']}: {report['n_scenarios']} scenarios x "
-    s += f"{len(report['points'])} points x {len(names)} sets in {report['seconds']:.1f} s"
-    if "reduced_seconds" in report:
-        s += f"; reduced model {report['reduced_seconds']:.1f} s"
-    lines.append(s)
-    return "\n".join(lines)
+    w = report.get("worst")
+    if w is None:
+        return None
+    p, g, b = _stress.apply(_stress.Stress(**w["stress"]), problem.with_spec(sat="hard"),
+                            gains[w["set"]], batch)  # fmt: skip
+    with log_to(log_dir):
+        mj = closed_loop(p, g, *scenario_at(b, w["scenario"]), mjcf=mjcf, record=True)
+    red = simulate_batch(p.with_spec(save=True).for_batch(b, actuator=True), g, b)
+    i = w["scenario"]
+    return {
+        "t": np.asarray(problem.ref.t, float),
+        "reference": np.asarray(problem.ref.q, float)[:, :2],
+        "reduced": np.asarray(red.q[i], float)[:, :2],
+        "mujoco": mj["xy"],
+        "reduced_status": message(np.asarray(red.status)[i]),
+        "mujoco_status": message(mj["status"]),
+    }
 
 
 def with_torque_limit(batch, torque_max: float | None):
