@@ -324,6 +324,12 @@ CLI_TABLE = {
         "--plot-format": CHOICE,
         "--train-sat": CHOICE,
         "--host-devices": POS_INT + [("3", "--host-devices")],
+        "--check": CHOICE + [(["--check", "mujoco", "--controller", "smc"], "smctd or tdc")],
+        "--check-scenarios": POS_INT
+        + [
+            ("2", "applies to --check mujoco"),
+            (["--check", "mujoco", "--check-scenarios", "2"], "exceeds the test batch"),
+        ],
         **DISTRIBUTED,
     },
     "montecarlo": {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+from . import tune_after as after
 from .common import (
     SUBSTEPS_MAX,
     add_model_args,
@@ -199,6 +200,7 @@ def _output_args(p):
         "machine of 2 or more cores, one process; 1: off)",
     )
     add_shared(p, "json", json={"help": "print report.json instead of the table"})
+    after.add_args(p)
 
 
 def _tuner(args):
@@ -345,6 +347,7 @@ def run(args) -> int:
 
     from tuning.store.distributed import settings
 
+    after.refuse(args)  # --check: before the tune
     one = settings(args.coordinator, args.num_processes, args.process_id).num_processes == 1
     with host_devices(args.host_devices, default=min(2, os.cpu_count() or 1) if one else None):
         joined = start_distributed(args, "tune")  # before JAX starts
@@ -367,23 +370,8 @@ def run(args) -> int:
         res = tune(**cfg)
     if jax.process_index() != 0:
         return 0
-    if args.pareto:
-        from tuning.autotune import pareto
-
-        fr = pareto(
-            cfg["problem"],
-            cfg["scenarios"],
-            search=cfg["search"],
-            objective=cfg["objective"]._replace(tv_budget=None),
-            out=args.out,
-            fmt=args.plot_format,
-        )
-        c = fr["points"][fr["chosen"]]
-        print(
-            f"Pareto front: {len(fr['points'])} chatter weights; chosen weight {c['weight']:g}: "
-            f"test {c['test_avg_path_err_mm']:.3f} mm, torque TV {c['test_torque_tv']:.1f} N m "
-            f"(pareto.csv, pareto.{args.plot_format})"
-        )
+    after.pareto(args, cfg)
+    checked = after.check(args, cfg, res)  # --check mujoco: report.json's mujoco key
     if args.json:
         print(json.dumps(jsonable(res.report), allow_nan=False))
     else:
@@ -394,4 +382,5 @@ def run(args) -> int:
             f"wrote {os.path.join(args.out, 'gains.json')} (use: wmr simulate --gains ...), "
             f"report.json, {stress_json}history.csv{figs}"
         )
+        after.print_check(checked, args.out)
     return 0

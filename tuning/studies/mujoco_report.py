@@ -263,3 +263,88 @@ def write_figures(out_dir: str, report: dict, traj: dict | None, fmt: str = "png
         names.append(f"mujoco_worst.{fmt}")
         save_figure(worst_figure(report, traj), os.path.join(out_dir, names[1]), dpi=110)
     return names
+
+
+# ------------------------------------------------------------------ the verdict of a tune
+def record(report: dict, name: str = "tuned") -> dict:
+    """What a tune's report.json keeps of the MuJoCo check of set ``name`` against the
+    reference (``wmr tune --check mujoco``): per point each set's statuses, MuJoCo's and
+    the reduced model's factor and the band; the falls and divergences of every set over
+    the grid, the scenarios outside the band, the flags, the worst scenario and the
+    verdict ("pass" or "flagged")."""
+    red = report.get("reduced", {}).get("points")
+    sets = list(report["points"][0]["summary"])
+    falls, diverged, outside, points = dict.fromkeys(sets, 0), dict.fromkeys(sets, 0), [], []
+    for i, p in enumerate(report["points"]):
+        nm = p["stress"]["name"]
+        for s in sets:
+            st = p["status_fractions"][s]
+            falls[s] += st["tipped"]["count"]
+            diverged[s] += st["diverged"]["count"]
+        b = p.get("band", {}).get(name)
+        outside += [[nm, int(k)] for k in (b["outside"] if b else [])]
+        fr = None if red is None else red[i].get("improvement", {}).get(name, {}).get("factor")
+        points.append({
+            "name": nm,
+            "status_counts": p["status_counts"],
+            "mujoco_factor": p.get("improvement", {}).get(name, {}).get("factor"),
+            "reduced_factor": fr,
+            "mean_mm": {s: p["summary"][s]["avg_path_err_mm"]["mean"] for s in sets},
+            "band": b,
+        })  # fmt: skip
+    flags = [list(f) for f in report.get("flags", []) if f[1] == name]
+    return {
+        "set": name,
+        "reference": report["reference"],
+        "mujoco_version": report["mujoco_version"],
+        "n_scenarios": report["n_scenarios"],
+        "seconds": report["seconds"],
+        "points": points,
+        "falls": falls,
+        "diverged": diverged,
+        "floor_mm": report.get("floor_mm", {}).get(name),
+        "outside_band": outside,
+        "band_rule": report["band_rule"],
+        "flag_rule": report["flag_rule"],
+        "flags": flags,
+        "worst": report.get("worst"),
+        "verdict": "flagged" if flags else "pass",
+    }
+
+
+def report_flags(rec: dict) -> list:
+    """The lines a tune's report adds to its ``flags``: a fall or divergence of the
+    checked set in MuJoCo, and scenarios outside the agreement band."""
+    n, s = rec["n_scenarios"] * len(rec["points"]), rec["set"]
+    out = []
+    if rec["falls"][s] or rec["diverged"][s]:
+        out.append(f"MuJoCo: the {s} gains fell in {rec['falls'][s]} and diverged in "
+                   f"{rec['diverged'][s]} of {n} runs (scenarios x stress points)")  # fmt: skip
+    if rec["outside_band"]:
+        out.append(f"MuJoCo: {len(rec['outside_band'])} of {n} runs of the {s} gains outside "
+                   "the agreement band")  # fmt: skip
+    return out
+
+
+def verdict_lines(rec: dict) -> list:
+    """The printed verdict of ``record``: factors in both engines over the grid, falls,
+    divergences, the band, then each flag."""
+    s, ref = rec["set"], rec["reference"]
+
+    def span(key):
+        v = [p[key] for p in rec["points"] if p[key] is not None]
+        return "n/a" if not v else f"{min(v):.1f}-{max(v):.1f}x"
+
+    n = len(rec["points"])
+    lines = [
+        f"MuJoCo check ({rec['n_scenarios']} scenarios x {n} stress points, "
+        f"{rec['seconds']:.0f} s): {s} vs {ref}: MuJoCo {span('mujoco_factor')}, reduced "
+        f"model {span('reduced_factor')} better",
+        "  falls (TIPPED): " + ", ".join(f"{k} {v}" for k, v in rec["falls"].items())
+        + "; diverged: " + ", ".join(f"{k} {v}" for k, v in rec["diverged"].items()),
+        f"  agreement band (floor {_f(rec['floor_mm'], 3)} mm): "
+        f"{len(rec['outside_band'])} runs outside",
+        f"  verdict: {rec['verdict']}",
+    ]  # fmt: skip
+    lines += [f"  FLAG {nm}: {why}" for nm, _, why in rec["flags"]]
+    return lines
