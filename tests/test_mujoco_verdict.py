@@ -159,7 +159,7 @@ def test_tune_check_refusals_name_the_flag_or_the_extra(monkeypatch, capsys):
     assert err.endswith('wmr tune --check mujoco needs MuJoCo: pip install "wmr-jax[mujoco]"')
 
 
-@pytest.mark.slow  # about 2 min on 2 cores: a tiny tune, then 1 scenario x 12 points in MuJoCo
+@pytest.mark.slow  # 161 s on 2 shared cores: a tiny tune, then 1 scenario x 12 points in MuJoCo
 def test_tune_check_mujoco_writes_its_verdict_and_no_log_in_the_cwd(tmp_path, monkeypatch, capsys):
     """``wmr tune --check mujoco``: mujoco_check.json, the figures, report.json's mujoco key
     (statuses per set and point, falls, the band, flags, the worst scenario) and the

@@ -322,9 +322,10 @@ def _support(st, problem, gains: dict, batch, support, runs: dict) -> dict:
 
 def worst_runs(problem, gains: dict, batch, report: dict, *, log_dir=None, mjcf=None):
     """The report's worst scenario (``mujoco_report.worst``) run again with its
-    trajectory in both engines: {"t" [s], "reference", "reduced", "mujoco" ((n, 2) of the
-    tracked point P [m]), "reduced_status", "mujoco_status" (messages)}; None when the
-    report has no worst scenario."""
+    trajectory in both engines: {"t" [s], "t0" (the metrics' window's start),
+    "reference", "reduced", "mujoco" ((n, 2) of the tracked point P [m]),
+    "reduced_status", "mujoco_status" (messages)}; None when the report has no worst
+    scenario."""
     from wmr_jax.simulation.run import simulate_batch
     from wmr_jax.simulation.status import message
 
@@ -339,6 +340,7 @@ def worst_runs(problem, gains: dict, batch, report: dict, *, log_dir=None, mjcf=
     i = w["scenario"]
     return {
         "t": np.asarray(problem.ref.t, float),
+        "t0": float(problem.metrics_from),
         "reference": np.asarray(problem.ref.q, float)[:, :2],
         "reduced": np.asarray(red.q[i], float)[:, :2],
         "mujoco": mj["xy"],

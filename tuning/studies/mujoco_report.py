@@ -185,6 +185,17 @@ def _kind(sm: int, sr: int) -> int:
     return 3 if sr != OK else 0
 
 
+def _log_axes(ax) -> None:
+    """Log axes labelled at 1, 2, 5 x 10^k as plain numbers (no crowded minor labels)."""
+    from matplotlib import ticker
+
+    ax.set(xscale="log", yscale="log")
+    for a in (ax.xaxis, ax.yaxis):
+        a.set_major_locator(ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        a.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        a.set_minor_formatter(ticker.NullFormatter())
+
+
 def engines_figure(report: dict):
     """Both engines per scenario: for each set, MuJoCo's avg path error against the
     reduced model's in every scenario at every point (log axes), the statuses marked, the
@@ -213,30 +224,48 @@ def engines_figure(report: dict):
         if floor is not None:
             ax.plot(x, _band.BAND_RATIO * x + floor, "C2--", lw=1.2,
                     label=f"band: {_band.BAND_RATIO:g} x reduced + {floor:.3f} mm")  # fmt: skip
-        ax.set(xscale="log", yscale="log", title=f"{name}: {len(sc)} points x "
+        _log_axes(ax)
+        ax.set(title=f"{name}: {len(sc)} points x "
                f"{report['n_scenarios']} scenarios", xlabel="reduced model: avg path error [mm]",
                ylabel="MuJoCo: avg path error [mm]")  # fmt: skip
         ax.legend(fontsize=7)
     return fig
 
 
-def worst_figure(report: dict, traj: dict):
-    """The worst scenario (``worst``) in a top view: the reference, the reduced model's
-    and MuJoCo's paths of the tracked point (left), and the path error in each engine
-    over time (right). ``traj``: ``mujoco_check.worst_runs``'s record."""
-    w = report["worst"]
-    fig = _fig(figsize=(11, 4.8))
-    ax, ax_e = fig.subplots(1, 2)
-    t, ref = np.asarray(traj["t"]), np.asarray(traj["reference"])
+def _paths(ax, traj: dict) -> None:
+    """The reference and both engines' paths of P on ``ax`` (an X where a run failed)."""
+    ref = np.asarray(traj["reference"])
     ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1.2, label="reference")
     for key, col, lab in (("reduced", "C0", "reduced model"), ("mujoco", "C1", "MuJoCo")):
-        xy = np.asarray(traj[key])
-        status = traj[key + "_status"]
+        xy, status = np.asarray(traj[key]), traj[key + "_status"]
         ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.2, label=f"{lab} ({status})")
         ax.plot(xy[-1, 0], xy[-1, 1], "X" if status != "ok" else "o", color=col, ms=7)
-        m = min(len(xy), len(ref))
-        ax_e.plot(t[:m], 1e3 * np.hypot(*(xy[:m] - ref[:m]).T), color=col, lw=1, label=lab)
     ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal")
+
+
+def worst_figure(report: dict, traj: dict):
+    """The worst scenario (``worst``) in a top view: the reference, the reduced model's
+    and MuJoCo's paths of the tracked point (left; middle: zoomed where MuJoCo's error is
+    largest), and the path error in each engine over time (right). ``traj``:
+    ``mujoco_check.worst_runs``'s record."""
+    w = report["worst"]
+    fig = _fig(figsize=(15, 4.8))
+    ax, ax_z, ax_e = fig.subplots(1, 3)
+    t, ref = np.asarray(traj["t"]), np.asarray(traj["reference"])
+    err = {}
+    for key, col, lab in (("reduced", "C0", "reduced model"), ("mujoco", "C1", "MuJoCo")):
+        xy = np.asarray(traj[key])
+        m = min(len(xy), len(ref))
+        err[key] = 1e3 * np.hypot(*(xy[:m] - ref[:m]).T)
+        ax_e.plot(t[:m], err[key], color=col, lw=1, label=lab)
+    _paths(ax, traj)
+    _paths(ax_z, traj)
+    e = np.where(t[: err["mujoco"].size] >= float(traj.get("t0", 0.0)), err["mujoco"], -1.0)
+    k = int(np.argmax(e)) if e.size else 0  # inside the metrics' window
+    half = max(4e-3 * float(e[k]) if e.size else 0.0, 0.01)  # m: 4x the error, >= 1 cm
+    ax_z.set(xlim=(ref[k, 0] - half, ref[k, 0] + half), ylim=(ref[k, 1] - half, ref[k, 1] + half))
+    ax_z.locator_params(nbins=4)
+    ax_z.set_title(f"zoomed at MuJoCo's largest error (t = {t[k]:.1f} s)", fontsize=9)
     ax.set_title(f"worst scenario: #{w['scenario']} at {w['point']}, {w['set']} gains",
                  fontsize=9)  # fmt: skip
     ax.legend(fontsize=8)
