@@ -22,7 +22,7 @@ import numpy as np
 import wmr_jax as W
 from tuning.studies import mujoco_check as MC
 from tuning.studies.mujoco_band import tip_agreement
-from wmr_jax.io.export_mjcf import mass_layout, plant_options
+from wmr_jax.io.export_mjcf import log_to, mass_layout, plant_options
 from wmr_jax.model import distributions as D
 from wmr_jax.model import robot as R
 from wmr_jax.simulation import support_check as SC
@@ -45,8 +45,9 @@ def main(argv=None) -> None:
     red = SC.check(model, batch, res, 0.1, tip_s=a.tip_s)
     problem = W.Problem.build(t_final=a.t_final, sat="hard")
     t0 = time.perf_counter()
-    mj = [MC.closed_loop(problem, W.gains(), *MC.scenario_at(batch, i), mjcf=plant_options(robot))
-          for i in range(a.scenarios)]  # fmt: skip
+    with log_to(None):  # MuJoCo's log nowhere (never MUJOCO_LOG.TXT in the current folder)
+        mj = [MC.closed_loop(problem, W.gains(), *MC.scenario_at(batch, i),
+                             mjcf=plant_options(robot)) for i in range(a.scenarios)]  # fmt: skip
     agree = tip_agreement([o["status"] for o in mj], red["status"])
     print(f"com_z {a.com_z} m, tip_s {a.tip_s} s, {a.scenarios} scenarios "
           f"(MuJoCo {time.perf_counter() - t0:.0f} s):")  # fmt: skip

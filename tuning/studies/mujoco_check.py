@@ -82,7 +82,7 @@ def closed_loop(problem, gains, params, sc, *, settle_s=1.0, mjcf=None, record=F
     reference, nominal model, td, substeps, controller (smctd or tdc), sat and alloc;
     ``gains`` a ``Gains``; ``params`` the true ``RobotParams``; the torque limit is the
     scenario's; ``mjcf`` the robot's own model options (``export_mjcf.plant_options``:
-    casters, com_z; None: Drishti's)."""
+    casters, com_z; None: Drishti's). MuJoCo's log: wherever the caller's ``log_to`` says."""
     spec = problem.spec
     if spec.controller_name not in ("smctd", "tdc"):
         raise ValueError(
