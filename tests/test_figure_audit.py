@@ -141,6 +141,7 @@ def test_montecarlo_figures(monkeypatch, tmp_path):
         "errors.png",
         "error_vs_payload.png",
         "worst_paths.png",
+        "status.png",
     }
     _assert_passes(seen)
 
