@@ -212,7 +212,7 @@ def plot_fractions(ax, fractions: dict) -> None:
         for p_, v, k in zip(pos, f, keys, strict=True):
             ax.annotate(str(fr[k]["count"]), (p_, v), ha="center", va="bottom", fontsize=7)
     ax.set_xticks(x, [FRACTION_LABELS[k] for k in keys])
-    ax.set(ylabel="scenarios [%]", xlabel="failure status [-] (error bars: 95 % Wilson; labels: counts)")
+    ax.set(ylabel="scenarios [%]", xlabel="failure status [-] (bars: 95 % Wilson; labels: counts)")
     ax.legend(fontsize=8)
 
 
