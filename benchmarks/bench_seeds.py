@@ -203,7 +203,7 @@ def yardstick(gains, n: int, seed: int) -> dict:
     # default distribution (placement narrowed to keep Drishti standing), tip-over and
     # traction checked in the loop
     for tag, dist, support in (
-        ("mc", wmr_jax.Distribution(), None),
+        ("mc", wmr_jax.Distribution(payload_px=(-0.30, 0.20)), None),
         ("mc_default", R.distribution(None), ()),
     ):
         study = MC.Study(

@@ -4,6 +4,8 @@ every drawn scenario inside the support polygon, and a range that tips refused."
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
@@ -37,11 +39,12 @@ def test_drishtis_worst_corner_by_hand():
     """12 kg carried at (0.2, -0.15) m and the 4 kg step at (0.2, 0.15) m on 35 kg at
     (-0.05, 0): x = (35 (-0.05) + 16 (0.2)) / 51 = 0.02843 m, y = (12 (-0.15) + 4 (0.15))
     / 51 = -0.02353 m; the wheel line x = 0 is the nearest edge: 0.02843 m outside."""
+    old = dataclasses.replace(D.preset("paper", 10.0), payload_px=(-0.30, 0.20))  # before 36
     with pytest.raises(ValueError) as e:
-        PL.check(D.preset("paper", 10.0), DRISHTI, "here")
+        PL.check(old, DRISHTI, "here")
     msg = str(e.value)
     assert "(0.0284, -0.0235) m, 0.0284 m outside" in msg and msg.startswith("here:")
-    mg, c = min(PL.corners(D.preset("paper", 10.0), DRISHTI), key=lambda t: t[0])
+    mg, c = min(PL.corners(old, DRISHTI), key=lambda t: t[0])
     assert mg == pytest.approx(-(35 * -0.05 + 16 * 0.2) / 51, rel=1e-12)
     assert (c["payload_mass"], c["step_mass"], c["sin_mass"]) == (12.0, 4.0, 0.0)
 
@@ -54,14 +57,17 @@ def test_the_default_distribution_keeps_every_drawn_scenario_standing(tmp_path, 
     f = tmp_path / "r.toml"
     f.write_text(text)
     r = R.load(f)
-    raw = R.scaled(D.preset("paper", 10.0), r)
-    assert min(m for m, _ in PL.corners(raw, r)) < 0  # today's scaled default tips
-    d = R.distribution(r, None, 10.0)
+    wide = dataclasses.replace(D.preset("paper", 10.0), payload_px=(-0.30, 0.20))  # before 36
+    raw = R.scaled(wide, r)
+    assert min(m for m, _ in PL.corners(raw, r)) < 0  # the old default, scaled, tips
     margin = PL.margin_for(r, R.scale_factors(r)["length"])
     assert 0 < margin <= PL.REST_MARGIN
+    d = PL.shrunk(raw, r, margin)  # what R.distribution does to the scaled default
     worst = min(m for m, _ in PL.corners(d, r))
     assert worst >= margin - 1e-12 and worst == pytest.approx(margin, abs=1e-9)
     assert d.payload_px[0] == raw.payload_px[0] and d.payload_px[1] < raw.payload_px[1]
+    today = R.distribution(r, None, 10.0)  # today's default (+0.045 m on Drishti), scaled
+    assert min(m for m, _ in PL.corners(today, r)) >= margin - 1e-12
     batch, _ = D.sample(d, jax.random.PRNGKey(0), 256)
     p, pl = r.params.to_dict(), jax.tree_util.tree_map(np.asarray, batch.scenario.payload)
     poly = support_polygon(p["b"], r.casters)

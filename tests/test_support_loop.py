@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import wmr_jax as W
+from wmr_jax.model import distributions as D
 from wmr_jax.model import payload as P
 from wmr_jax.model import robot as R
 from wmr_jax.model import scenario as SC
@@ -146,7 +147,8 @@ def test_drishtis_default_distribution_keeps_every_corner_inside_its_margin():
     d = R.distribution(None)
     worst = min(mg for mg, _ in PL.corners(d, DRISHTI))
     assert worst >= PL.margin_for(DRISHTI, 1.0) - 1e-12
-    assert d.payload_px[1] < 0.20, "the paper preset's +0.20 m tipped Drishti: narrowed"
+    assert d.payload_px[1] < 0.20, "the +0.20 m of before tipped Drishti"
+    assert d == D.preset("paper", 25.0), "the declared default stands: nothing narrowed"
 
 
 def test_the_motor_line_bounds_the_applied_torque_by_the_wheel_speed():

@@ -44,8 +44,9 @@ class Distribution:
         scale="mass", doc="one extra mass carried all run",
     )  # fmt: skip
     payload_px: tuple = Q.field(
-        (-0.30, 0.20), units="m", kind="range", off=(0.0, 0.0), scale="length",
-        doc="the carried (and step) mass ahead of the axle",
+        (-0.30, 0.045), units="m", kind="range", off=(0.0, 0.0), scale="length",
+        doc="the carried (and step) mass ahead of the axle (+0.045 m keeps Drishti standing "
+        "with 12 + 4 kg; the +0.20 m of before tipped it)",
     )  # fmt: skip
     payload_py: tuple = Q.field(
         (-0.15, 0.15), units="m", kind="range", off=(0.0, 0.0), scale="width",
