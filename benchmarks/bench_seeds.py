@@ -3,6 +3,7 @@
     python benchmarks/bench_seeds.py --configs old,new,cma [--seeds 0,1,2,3,4]
                                      [--mc-n 256] [--mc-seed 4242] [--jsonl FILE]
                                      [--budgets 1.4,1.8,2.2,3.0] [--extra 'FLAGS']
+    python benchmarks/bench_seeds.py --configs edge_ray,cma_eq --budget-from edge_ray
 
 Every configuration runs ``tuning.tune`` (the configuration objects ``wmr tune`` builds
 from its command line, with the changes the configuration names) for each seed in one
@@ -12,6 +13,12 @@ yardstick of issue 25, ``wmr montecarlo --gains G --n 256 --seed 4242`` (the sam
 avg path error over the scenarios that finished. One JSON line per run goes to ``--jsonl``
 (partial results survive an interrupted sweep); the table gives per-seed values and the
 median, min, max and max/min over seeds. Timings on a shared machine are noisy.
+
+``--budget-from CONFIG``: CMA-ES at equal wall-clock (issue 39): ``cma_eq`` gets, per
+seed, the tuning loop's wall-clock (report.json's ``wall_clock_s``, what ``wmr tune``
+prints as "wall-clock") of CONFIG's run of the same seed in this invocation, instead of
+``BUDGET_S``; list CONFIG before ``cma_eq``. The table then adds the median over seeds
+of cma_eq's error over CONFIG's and the generations each ran.
 """
 
 from __future__ import annotations
@@ -43,8 +50,8 @@ def configs():
     def cma(cfg):  # CMA-ES as wmr tune --method cma runs it (early stopping)
         return dict(cfg, tuner=tuners.CMA(), stopping=tuners.Stopping())
 
-    def cma_eq(cfg):  # CMA-ES for BUDGET_S seconds of tuning, no early stopping
-        return dict(cfg, tuner=tuners.CMA(), stopping=_budget())
+    def cma_eq(cfg):  # CMA-ES for BUDGET_S seconds of tuning (or --budget-from), no early stop
+        return dict(cfg, tuner=tuners.CMA(), stopping=_budget(cfg["_seed"]))
 
     def no_early(cfg):  # old Adam, all 120 steps scored, no early stopping
         return dict(cfg, tuner=fixed, stopping=tuners.Stopping(steps=120, patience=10**6))
@@ -166,12 +173,18 @@ def configs():
     }
 
 
-def _budget():
+BUDGET_FROM: dict = {}  # seed -> seconds, for cma_eq with --budget-from (main)
+
+
+def _budget(seed=None):
     import os
 
     from tuning import tuners
 
-    return tuners.Stopping(steps=10**6, patience=10**6, budget_s=float(os.environ["BUDGET_S"]))
+    s = BUDGET_FROM.get(seed) if BUDGET_FROM else float(os.environ["BUDGET_S"])
+    if s is None:
+        raise SystemExit(f"--budget-from: no run of seed {seed} before cma_eq")
+    return tuners.Stopping(steps=10**6, patience=10**6, budget_s=float(s))
 
 
 def base_config(seed: int, extra: list[str]):
@@ -243,7 +256,8 @@ def trajectory(res, cfg, n: int, every: int) -> list:
 def one(name, transform, seed, extra, mc_n, mc_seed, traj=0) -> dict:
     from tuning import tune
 
-    cfg = transform(base_config(seed, extra))
+    cfg = dict(base_config(seed, extra), _seed=seed)
+    cfg = {k: v for k, v in transform(cfg).items() if k != "_seed"}
     t0 = time.perf_counter()
     res = tune(**cfg)
     wall = time.perf_counter() - t0
@@ -260,6 +274,7 @@ def one(name, transform, seed, extra, mc_n, mc_seed, traj=0) -> dict:
         "best_heldout": best,
         "best_step": _best_step(hist, best),
         "tune_s": rep["wall_clock_s"],
+        "budget_s": cfg["stopping"].budget_s,
         "total_s": wall,
         "test_factor": rep["improvement"]["factor"],
         "test_tv_ratio": tv_t / tv_d,
@@ -304,6 +319,25 @@ def table(rows):
     return "\n".join(out)
 
 
+def equal_time(rows, ref: str) -> str:
+    """``--budget-from``: per seed, cma_eq's error over ``ref``'s at ``ref``'s wall-clock."""
+    a = {r["seed"]: r for r in rows if r["config"] == ref}
+    c = {r["seed"]: r for r in rows if r["config"] == "cma_eq" and r["seed"] in a}
+    out = [f"{'seed':>4s}{'W [s]':>8s}{ref + ' mm':>14s}{'cma mm':>9s}{'ratio':>7s}{'gens':>6s}"]
+    out[0] += f"{'TV ' + ref:>14s}{'TV cma':>8s}"
+    ratios = []
+    for s, r in sorted(c.items()):
+        ratios.append(r["mc_mean_mm"] / a[s]["mc_mean_mm"])
+        out.append(
+            f"{s:4d}{r['budget_s']:8.1f}{a[s]['mc_mean_mm']:14.3f}{r['mc_mean_mm']:9.3f}"
+            f"{ratios[-1]:7.3f}{r['steps_done']:6d}{a[s]['test_tv_ratio']:14.2f}"
+            f"{r['test_tv_ratio']:8.2f}"
+        )
+    if ratios:
+        out.append(f"median cma/{ref}: {statistics.median(ratios):.3f}, min {min(ratios):.3f}")
+    return "\n".join(out)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", default="old,new,cma")
@@ -312,6 +346,11 @@ def main(argv=None):
     ap.add_argument("--mc-seed", type=int, default=4242)
     ap.add_argument("--jsonl", default=None)
     ap.add_argument("--traj", type=int, default=0, help="score iterates on N fresh scenarios")
+    ap.add_argument(
+        "--budget-from",
+        default=None,
+        help="cma_eq gets, per seed, this config's tuning wall-clock (listed before it)",
+    )
     ap.add_argument("--extra", default="", help="extra wmr tune flags, e.g. '--train-sat smooth'")
     ap.add_argument(
         "--budgets",
@@ -337,12 +376,16 @@ def main(argv=None):
             if b is not None:
                 row["config"] = f"{name}@{b}"
             rows.append(row)
+            if name == args.budget_from:
+                BUDGET_FROM[seed] = row["tune_s"]
             short = {k: v for k, v in row.items() if k not in ("history", "trajectory")}
             print(json.dumps(short), file=sys.stderr, flush=True)
             if args.jsonl:
                 with open(args.jsonl, "a") as f:
                     f.write(json.dumps(row) + "\n")
     print(table(rows))
+    if args.budget_from:
+        print(equal_time(rows, args.budget_from))
     return 0
 
 

@@ -218,12 +218,14 @@ def _tune(
 ) -> TuneResult:
     param, ref = params  # what the tuner searches; the chatter budget's reference
     tb = _timing.Budget()
-    with tb.phase("setup"):
-        ctx, hard, heldout, heldout_d, test, train_d = setup(
-            problem, scenarios, tuner, objective, param, steps, base_param=ref
-        )
     z0 = np.asarray(param.from_gains(param.base))
+    with tb.phase("setup"):  # the tuner's step compiles meanwhile, in a thread (precompile)
+        ctx, hard, heldout, heldout_d, test, train_d, join = setup(
+            problem, scenarios, tuner, objective, param, steps, base_param=ref, z0=z0
+        )
     heldout_score, train_ratio = _scorers(tb, ctx, hard, (heldout, heldout_d), train_d, param)
+    with tb.phase("compile"):  # what is left of the step's compile in the thread
+        join()
 
     def heldout_loss(z):
         return heldout_score(z)[0]

@@ -102,12 +102,14 @@ def tune_schedule(
 def _tune(problem, scenarios, tuner, objective, params, stopping, run, steps, config, rd, t0):
     param, ref = params  # the schedule; the chatter budget's reference (fixed gains)
     timer = _timing.Budget()
-    with timer.phase("setup"):
-        ctx, hard, heldout, heldout_d, test, _ = _at.setup(
-            problem, scenarios, tuner, objective, param, steps, base_param=ref
-        )
-    problem = ctx.problem
     z0 = np.asarray(param.from_gains(param.inner.base))
+    with timer.phase("setup"):  # the tuner's step compiles meanwhile (tuners/precompile.py)
+        ctx, hard, heldout, heldout_d, test, _, join = _at.setup(
+            problem, scenarios, tuner, objective, param, steps, base_param=ref, z0=z0
+        )
+    with timer.phase("compile"):
+        join()
+    problem = ctx.problem
 
     def heldout_loss(z):
         with timer.phase("held-out"):

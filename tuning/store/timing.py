@@ -9,8 +9,8 @@ own, and the share of the wall-clock the phases account for.
 Compile time is what JAX reports to ``jax.monitoring`` for tracing, lowering and the
 backend compile (or the persistent cache's load) of each program: it is taken out of the
 phase it happened in and counted under "compile". Only the thread that opened the phase
-is timed; work in other threads (figures drawn in the background) counts where the
-main thread waits for it.
+is timed, its compiles included; work in other threads (figures drawn, the tuner's step
+compiled in the background) counts where the main thread waits for it.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ _registered = False
 
 
 def _on_event(event: str, duration: float, **_kw) -> None:
-    if event in COMPILE_EVENTS and _active:
+    if event in COMPILE_EVENTS and _active and _active[-1].thread == threading.get_ident():
         _active[-1]._compiled(float(duration))
 
 
@@ -49,6 +49,7 @@ class Budget:
 
     def __init__(self):
         _register()
+        self.thread = threading.get_ident()  # the thread whose phases (and compiles) count
         self.seconds: dict = {"compile": 0.0}
         self._stack: list = []  # [name, start, time in nested phases and compiles]
 

@@ -11,6 +11,7 @@ import numpy as np
 import wmr_jax
 
 from ..store import distributed as _dist
+from . import precompile as _pre
 from . import stochastic as _stoch
 from .base import Context
 from .objective import Data
@@ -42,13 +43,18 @@ def _batches(problem, scenarios, tuner, steps):
     return problem, (train, heldout, test), pool
 
 
-def _placed(problem, param, objective, train_d, pool, tuner):
-    """The training data placed for the loss and gradient (sharded over all processes,
-    else over this process's devices when there are several: wmr_jax.xla.host_devices),
-    and the resampling tuner's Sampler (None without one), whose batches carry the
-    starting gains' torque TV on their own scenarios (tuners/stochastic.py)."""
-    place = _dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread
-    train_d = train_d._replace(batch=place(train_d.batch))
+def _place(batch):
+    """A training batch placed for the loss and gradient (sharded over all processes,
+    else over this process's devices when there are several: wmr_jax.xla.host_devices)."""
+    return (_dist.shard_batch if jax.process_count() > 1 else wmr_jax.spread)(batch)
+
+
+def _placed(problem, param, objective, train_d, placed, pool, tuner):
+    """The training data on ``placed`` (its batch placed by ``_place``), and the
+    resampling tuner's Sampler (None without one), whose batches carry the starting
+    gains' torque TV on their own scenarios (tuners/stochastic.py)."""
+    place = _place
+    train_d = train_d._replace(batch=placed)
     if not getattr(tuner, "resample", 0):
         return train_d, None
 
@@ -58,18 +64,26 @@ def _placed(problem, param, objective, train_d, pool, tuner):
     return train_d, _stoch.Sampler(train_d, pool, ref if objective.tv_budget else None, place)
 
 
-def setup(problem, scenarios, tuner, objective, param, steps, base_param=None):
+def setup(problem, scenarios, tuner, objective, param, steps, base_param=None, z0=None):
     """The tuner's ``Context`` and what the held-out and test evaluations need:
-    ``(ctx, hard, heldout, heldout_d, test, train_d)`` (train_d: the training ``Data``
-    as drawn, not placed on the devices). ``param`` is what the tuner searches (a
-    ``Parameterization`` or a ``schedule.Scheduled``), ``base_param`` the fixed-gain
-    parameterisation whose starting gains give the chatter budget's reference TV (default:
-    ``param``)."""
+    ``(ctx, hard, heldout, heldout_d, test, train_d, join)`` (train_d: the training
+    ``Data`` as drawn, not placed on the devices). With ``z0`` (the tuner's start), the
+    tuner's step compiles in a background thread while the reference torque TV's
+    evaluation program compiles here (``precompile``); ``join()`` waits for it (call it
+    before the first step; it re-raises the thread's error), a no-op without ``z0``.
+    ``param`` is what the tuner searches (a ``Parameterization`` or a
+    ``schedule.Scheduled``), ``base_param`` the fixed-gain parameterisation whose
+    starting gains give the chatter budget's reference TV (default: ``param``)."""
     base_param = param if base_param is None else base_param
     problem, (train, heldout, test), pool = _batches(problem, scenarios, tuner, steps)
     hard = problem.with_spec(sat="hard").for_batch(heldout)
+    placed, join = _place(train), lambda: None
+    if z0 is not None and _pre.wanted(steps):
+        stand_in = _pre.placeholder(placed, objective.tv_budget is not None)
+        c0 = Context(problem, objective, param, stand_in, steps, scenarios.seed)
+        join = _pre.background(lambda: _pre.first_step(tuner, c0, z0), "wmr-precompile")
     train_d, heldout_d = _data(problem, hard, objective, base_param, train, heldout)
     train_u = train_d  # unplaced: its evaluation reuses the reference TV's program
-    train_d, sampler = _placed(problem, base_param, objective, train_d, pool, tuner)
+    train_d, sampler = _placed(problem, base_param, objective, train_d, placed, pool, tuner)
     ctx = Context(problem, objective, param, train_d, steps, scenarios.seed, sampler)
-    return ctx, hard, heldout, heldout_d, test, train_u
+    return ctx, hard, heldout, heldout_d, test, train_u, join

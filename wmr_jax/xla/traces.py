@@ -41,6 +41,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 import warnings
 
 import jax
@@ -49,6 +50,8 @@ import numpy as np
 from wmr_jax._files import read_checked
 
 _DIR: str | None = None
+_MISS = threading.Lock()  # guards _MISSING
+_MISSING: dict = {}  # signature -> the lock of its trace (one thread traces it, others wait)
 _SOURCES: dict[str, str] = {}
 
 
@@ -137,7 +140,12 @@ def _stored_call(fun, calls, static_argnums, static_argnames, args, kwargs):
     sig = (treedef, specs, repr(static))
     hit = calls.get(sig)
     if hit is None:
-        hit = calls[sig] = _load_or_export(fun, static, treedef, leaves, sig)
+        with _MISS:
+            lock = _MISSING.setdefault((id(calls), sig), threading.Lock())
+        with lock:  # a second thread with the same signature waits, then finds it
+            hit = calls.get(sig)
+            if hit is None:
+                hit = calls[sig] = _load_or_export(fun, static, treedef, leaves, sig)
     run, out_tree = hit
     return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
 
