@@ -249,7 +249,9 @@ def _tune(
         tests = _test_metrics(hard, default, test), _test_metrics(hard, tuned, test)
     history = _history_gains(rr.history, param)
     with tb.phase("figures"):
-        early = _early_plots(rd, run, ctx.problem, tuner, history, tests[0][0], tests[1][0], say)
+        tau_max = np.asarray(test.scenario.tau_max)[0]  # test scenario 0's (tracking figures)
+        gains = (default, tuned, tau_max)
+        early = _early_plots(rd, run, ctx.problem, tuner, history, tests, gains, say)
     with tb.phase("stress"):
         stress = _stress(run, hard, default, tuned, test, say)
     with tb.phase("writing"):
@@ -269,7 +271,7 @@ def _tune(
     rep.update(edge=edge, budget=budget)
     out = None if rd is None else rd.path
     result = TuneResult(tuned, history, rep, default, tests[0][0], tests[1][0], out)
-    return _write(rd, run, result, tests, test, early, say, tb, t_start)
+    return _write(rd, run, result, early, say, tb, t_start)
 
 
 def _scorers(tb, ctx, hard, held, train_d, param):
@@ -291,7 +293,7 @@ def _scorers(tb, ctx, hard, held, train_d, param):
     return heldout_score, train_ratio
 
 
-def _write(rd, run, result, tests, test, early, say, tb, t_start) -> TuneResult:
+def _write(rd, run, result, early, say, tb, t_start) -> TuneResult:
     """``result`` with its run directory's files written (when there is one) and the time
     budget in its report (report.json's ``time_budget``)."""
     rep = result.report
@@ -304,16 +306,8 @@ def _write(rd, run, result, tests, test, early, say, tb, t_start) -> TuneResult:
     if rd is None:
         budget()
         return result
-    track = None
-    if run.plots:  # test scenario 0 with each set of gains
-        tau_max = np.asarray(test.scenario.tau_max)[0]
-        (_, run_b), (_, run_a) = tests
-        track = (
-            {"default": (run_b, result.default_gains), "tuned": (run_a, result.gains)},
-            tau_max,
-        )
     say(f"writing gains.json, report.json{' and the figures' if run.plots else ''} ...")
-    kw = dict(plots=run.plots, tracks=track, fmt=run.plot_format, early=early)
+    kw = dict(plots=run.plots, tracks=None, fmt=run.plot_format, early=early)
     _report.write_all(rd.path, result, record=dict(run.record), timer=tb, budget=budget, **kw)
     return result
 
@@ -335,13 +329,18 @@ def _harness(tuner, ctx, stopping, z0, heldout_loss, rd, run, config, label):
     )
 
 
-def _early_plots(rd, run, problem, tuner, history, tb, ta, say):
-    """The loss and path-error figures, drawn while the stress report computes."""
+def _early_plots(rd, run, problem, tuner, history, tests, gains, say):
+    """The loss, path-error and tracking figures (test scenario 0 with each set of
+    ``gains``: default, tuned, then its torque limits), drawn while the stress report
+    computes."""
     if rd is None or not run.plots:
         return None
-    say("figures: loss and path error (drawn while the rest runs) ...")
+    say("figures: loss, path error and tracking (drawn while the rest runs) ...")
     title = f"{problem.spec.controller_name} on {problem.path_name}, {tuner.name}"
-    return _report.early_plots(rd.path, history, tb, ta, title, problem.spec.sat, run.plot_format)
+    (tb, run_b), (ta, run_a) = tests
+    tracks = ({"default": (run_b, gains[0]), "tuned": (run_a, gains[1])}, gains[2])
+    sat, fmt = problem.spec.sat, run.plot_format
+    return _report.early_plots(rd.path, history, tb, ta, title, sat, fmt, tracks=tracks)
 
 
 def improvement_factor(report: dict) -> float:

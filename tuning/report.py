@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import threading
 import time
 from typing import NamedTuple
 
@@ -38,6 +37,7 @@ from .store.timing import line as timing_line
 from .studies.stress import plot as _stress_plot
 from .tuners.edge import budget_line
 from .tuners.harness import HISTORY_COLUMNS
+from .tuners.precompile import background
 
 TABLE_ROWS = (
     ("avg path error [mm]", "avg_path_err_mm"),
@@ -273,29 +273,36 @@ def _basic_plots(out, history, before, after, title, train_sat, fmt) -> dict:
     return files
 
 
-def early_plots(out, history, before, after, title, train_sat, fmt="png"):
-    """Draw the loss and path-error figures in a background thread (while the caller
-    computes the stress report: JAX releases the GIL as it runs); returns a function that
-    waits for them and returns their paths, or raises what the thread raised. Figures are
+def _tracking_plots(out, tracks, fmt) -> dict:
+    """The tracking figures of ``tracks`` (see ``write_all``): one per set of gains, and
+    every set on one axis."""
+    from wmr_jax.io.plots import plot_compare, plot_run
+
+    runs, tau_max = tracks
+    files = {}
+    for name, (res, g) in runs.items():
+        files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
+        fig = plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g)
+        save_figure(fig, files[f"tracking_{name}"], dpi=90)
+    files["tracking_compare"] = os.path.join(out, f"tracking_compare.{fmt}")
+    title = f"{' and '.join(runs)} gains on one axis, test scenario 0"
+    fig = plot_compare({n: r for n, (r, _) in runs.items()}, title, tau_max=tau_max)
+    save_figure(fig, files["tracking_compare"], dpi=90)
+    return files
+
+
+def early_plots(out, history, before, after, title, train_sat, fmt="png", tracks=None):
+    """Draw the loss and path-error figures, and the tracking figures of ``tracks`` (as
+    ``write_all``'s), in a background thread (while the caller computes the stress
+    report: JAX releases the GIL as it runs); returns a function that waits for them and
+    returns their paths, or raises what the thread raised. Figures are
     ``matplotlib.figure.Figure`` objects of their own (no pyplot state is shared)."""
-    box = {}
 
     def work():
-        try:
-            box["files"] = _basic_plots(out, history, before, after, title, train_sat, fmt)
-        except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
-            box["error"] = e
+        files = _basic_plots(out, history, before, after, title, train_sat, fmt)
+        return files if tracks is None else dict(files, **_tracking_plots(out, tracks, fmt))
 
-    th = threading.Thread(target=work, name="wmr-plots", daemon=True)
-    th.start()
-
-    def join():
-        th.join()
-        if "error" in box:
-            raise box["error"]
-        return box["files"]
-
-    return join
+    return background(work, "wmr-plots")
 
 
 def write_all(
@@ -311,10 +318,11 @@ def write_all(
 ) -> list:
     """Every file of a tuning run; returns the paths written. ``tracks``: ({name: (one
     unbatched SimResult with its trajectory, gains)}, tau_max) for the tracking figures;
-    ``early``: the joiner of ``early_plots`` when the loss and path-error figures are
-    being drawn already; ``record``: further fields of gains.json; ``timer``: a
-    ``store.timing.Budget`` (phases "writing" and "figures"); ``budget()``: called before
-    report.json is written (the report's time budget)."""
+    ``early``: the joiner of ``early_plots`` when the loss and path-error figures (and
+    the tracking figures of its ``tracks``: pass None here then) are being drawn
+    already; ``record``: further fields of gains.json; ``timer``: a ``store.timing.Budget``
+    (phases "writing" and "figures"); ``budget()``: called before report.json is written
+    (the report's time budget)."""
     rep = result.report
     phase = timer.phase if timer is not None else lambda _name: contextlib.nullcontext()
     names = tuple(rep["config"]["search"]["names"])
@@ -359,18 +367,8 @@ def _figures(out, result, files, plots, tracks, fmt, early) -> None:
         sat = rep["config"]["problem"]["spec"]["sat"]
         before, after = result.test_default, result.test_tuned
         files.update(_basic_plots(out, result.history, before, after, t, sat, fmt))
-    if plots and tracks is not None:
-        from wmr_jax.io.plots import plot_compare, plot_run
-
-        runs, tau_max = tracks
-        for name, (res, g) in runs.items():
-            files[f"tracking_{name}"] = os.path.join(out, f"tracking_{name}.{fmt}")
-            fig = plot_run(res, title=f"{name} gains, test scenario 0", tau_max=tau_max, gains=g)
-            save_figure(fig, files[f"tracking_{name}"], dpi=90)
-        files["tracking_compare"] = os.path.join(out, f"tracking_compare.{fmt}")
-        title = f"{' and '.join(runs)} gains on one axis, test scenario 0"
-        fig = plot_compare({n: r for n, (r, _) in runs.items()}, title, tau_max=tau_max)
-        save_figure(fig, files["tracking_compare"], dpi=90)
+    if plots and tracks is not None:  # not drawn already (early_plots)
+        files.update(_tracking_plots(out, tracks, fmt))
 
 
 def load_run(out: str):
