@@ -3,8 +3,10 @@
 ``--fresh N``: instead, run ``wmr tune --out TMP --quiet [flags]`` in 2 N fresh processes
 sharing one private compile cache (``WMR_COMPILE_CACHE``): N cold (the cache emptied
 before each) then N warm (the cache the last cold run filled), and print the median of
-each of the run's time budget (report.json's ``time_budget``: seconds per phase and the
-share of ``tune``'s wall-clock they account for) and of the process's wall-clock.
+each of the run's time budget (report.json's ``time_budget``: seconds per phase, "startup"
+(the process before ``tune``: interpreter, imports) first, and the share of the wall-clock
+from the process's start to the report they account for) and of the process's wall-clock
+(to its exit).
 
 Runs ``wmr tune --out TMP --quiet`` (the default problem unless flags are given) once, in
 this process and cold (nothing compiled before it), and prints a table: the wall time,
@@ -162,10 +164,10 @@ def fresh(n: int, argv) -> None:
         print(f"{label:<28}" + "".join(f"{v:>9.2f}" for v in vals))
 
     row("process wall-clock", lambda r: r["process_s"])
-    row("tune wall-clock", lambda r: r["wall_s"])
+    row("budget's wall-clock", lambda r: r["wall_s"])  # with startup: the process's
     for name in names:
         row("  " + name, lambda r, _n=name: r["phases"].get(_n, 0.0))
-    row("share of tune accounted", lambda r: r["accounted"])
+    row("share accounted", lambda r: r["accounted"])
     row("share of process", lambda r: sum(r["phases"].values()) / r["process_s"])
 
 

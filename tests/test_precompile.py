@@ -3,6 +3,7 @@ the real first step then compiles nothing of its own, an error in the thread sur
 the caller, and compiles in other threads do not count in a run's time budget."""
 
 import threading
+import time
 from types import SimpleNamespace
 
 import jax
@@ -84,3 +85,12 @@ def test_compiles_in_another_thread_are_not_in_the_budget():
     with budget.phase("work"):
         f(jnp.arange(9.0)).block_until_ready()  # a new shape: compiled in this thread
     assert budget.seconds["compile"] > 0.0
+
+
+def test_startup_is_a_phase_of_the_process_wall_clock():
+    rec = timing.Budget().record(2.0, startup_s=1.5)
+    assert list(rec["phases"])[0] == "startup" and rec["phases"]["startup"] == 1.5
+    assert rec["wall_s"] == 3.5 and rec["accounted"] == pytest.approx(1.5 / 3.5, abs=1e-4)
+    assert "startup" not in timing.Budget().record(2.0)["phases"]
+    age = time.perf_counter() - timing.process_start()  # this process: pytest's start
+    assert 0 < age < 24 * 3600

@@ -87,6 +87,9 @@ class RunOptions:
     stress: tuple | None = DEFAULT_GRID  # the stress grid of the report (None: no report)
     plot_format: str = "png"  # figures: 'png', 'svg' or 'pdf'
     record: tuple = ()  # ((key, value), ...) gains.json also keeps (the CLI's path file)
+    # time.perf_counter() at the process's start (wmr tune's: timing.process_start()): the
+    # time budget then has a "startup" phase and covers the process's wall-clock
+    started: float | None = None
 
     def __post_init__(self):
         if self.plot_format not in ("png", "svg", "pdf"):
@@ -300,7 +303,8 @@ def _write(rd, run, result, early, say, tb, t_start) -> TuneResult:
 
     def budget():
         rep["total_s"] = time.perf_counter() - t_start
-        rep["time_budget"] = tb.record(rep["total_s"])
+        startup = None if run.started is None else t_start - run.started
+        rep["time_budget"] = tb.record(rep["total_s"], startup)
         return rep["time_budget"]
 
     if rd is None:

@@ -355,6 +355,7 @@ def run(args) -> int:
     from tuning.autotune import tune
     from tuning.store.distributed import peer_errors
     from tuning.store.files import jsonable
+    from tuning.store.timing import process_start
 
     cfg = build(args)
     if args.schedule is not None:  # payload-scheduled gains (tuning/scheduled.py)
@@ -363,6 +364,7 @@ def run(args) -> int:
         return run_schedule(args, cfg)
     if jax.process_index() != 0:  # process 0 reports (and writes) for the run
         cfg["run"] = dataclasses.replace(cfg["run"], progress=False)
+    cfg["run"] = dataclasses.replace(cfg["run"], started=process_start())  # "startup"
     with peer_errors():
         res = tune(**cfg)
     if jax.process_index() != 0:

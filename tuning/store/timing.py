@@ -5,6 +5,7 @@ own, and the share of the wall-clock the phases account for.
     with budget.phase("training"):
         ...                       # nested phases count for themselves, not their parent
     budget.record(wall_s)         # {"phases": {name: s}, "wall_s": ..., "accounted": ...}
+    budget.record(wall_s, startup_s=time.perf_counter() - process_start() - wall_s)
 
 Compile time is what JAX reports to ``jax.monitoring`` for tracing, lowering and the
 backend compile (or the persistent cache's load) of each program: it is taken out of the
@@ -16,6 +17,7 @@ compiled in the background) counts where the main thread waits for it.
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 import time
 
@@ -26,6 +28,7 @@ COMPILE_EVENTS = (
     "/jax/core/compile/jaxpr_to_mlir_module_duration",
     "/jax/core/compile/backend_compile_duration",
 )
+_IMPORTED = time.perf_counter()
 _active: list = []  # the Budgets being recorded (innermost last)
 _lock = threading.Lock()
 _registered = False
@@ -76,15 +79,35 @@ class Budget:
                 self._stack[-1][2] += took
             self.seconds[name] = self.seconds.get(name, 0.0) + max(took - frame[2], 0.0)
 
-    def record(self, wall_s: float) -> dict:
+    def record(self, wall_s: float, startup_s: float | None = None) -> dict:
         """report.json's ``time_budget``: seconds per phase, the wall-clock they are a part
-        of, and the share of it they account for."""
-        total = sum(self.seconds.values())
+        of, and the share of it they account for. With ``startup_s`` (the process's
+        seconds before the run: interpreter, imports, argument parsing), a first phase
+        "startup" and the wall-clock is the process's."""
+        phases = dict(self.seconds)
+        if startup_s is not None:
+            phases = {"startup": max(startup_s, 0.0), **phases}
+            wall_s += max(startup_s, 0.0)
+        total = sum(phases.values())
         return {
-            "phases": {k: round(v, 3) for k, v in self.seconds.items()},
+            "phases": {k: round(v, 3) for k, v in phases.items()},
             "wall_s": round(wall_s, 3),
             "accounted": round(total / wall_s, 4) if wall_s > 0 else None,
         }
+
+
+def process_start() -> float:
+    """``time.perf_counter()`` at this process's start: from /proc/self/stat's start time
+    (Linux, 10 ms resolution), else when this module was imported."""
+    try:
+        with open("/proc/self/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        started = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # s after boot
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - started
+    except (OSError, ValueError, IndexError, AttributeError):
+        return _IMPORTED
+    now = time.perf_counter()
+    return now - age if 0 <= age < now - _IMPORTED + 3600 else _IMPORTED
 
 
 def line(record: dict) -> str:
