@@ -93,6 +93,21 @@ def test_new_batch_sizes_compile_only_the_chunk_program(case, compiles):
     assert dict(compiles) == {}, dict(compiles)
 
 
+def test_padded_chunk_changes_no_metric(case):
+    """The held-out, test and stress evaluations share one chunk program, the smaller
+    batches padded by repetition (issue 39): a scenario's metrics in a padded chunk are
+    those of an unpadded chunk of it (to float rounding; here bit for bit). After the
+    test above, in the same program (chunk 4, the slot layout of ``batch``)."""
+    prob, batch, g = case
+    prob = prob.with_slots(batch)
+    m, st = wmr_jax.evaluate(prob, g, batch, chunk=4)  # 4 + (1 padded with 3 repeats)
+    alone = [wmr_jax.evaluate(prob, g, batch.take(np.full(4, i)), chunk=4) for i in (0, 4)]
+    for i, (mi, sti) in zip((0, 4), alone, strict=True):
+        assert int(st[i]) == int(sti[0])
+        for k in m:
+            np.testing.assert_allclose(m[k][i], mi[k][0], rtol=1e-13, atol=0, err_msg=k)
+
+
 def test_concrete_take_is_a_host_gather_and_traced_take_a_jnp_one(case):
     prob, batch, g = case
     idx = np.array([4, 0, 4])
