@@ -368,21 +368,24 @@ def main(argv=None):
     known = configs()
     rows = []
     budgets = [None] if args.budgets is None else args.budgets.split(",")
-    runs = [(n, b) for b in budgets for n in args.configs.split(",")]
-    for name, b in runs:
+    names, seeds = args.configs.split(","), [int(s) for s in args.seeds.split(",")]
+    if args.budget_from:  # seed by seed: each cma_eq right after the run it is timed by
+        runs = [(n, b, s) for b in budgets for s in seeds for n in names]
+    else:
+        runs = [(n, b, s) for b in budgets for n in names for s in seeds]
+    for name, b, seed in runs:
         extra = args.extra.split() + ([] if b is None else ["--tv-budget", b])
-        for seed in (int(s) for s in args.seeds.split(",")):
-            row = one(name, known[name], seed, extra, args.mc_n, args.mc_seed, args.traj)
-            if b is not None:
-                row["config"] = f"{name}@{b}"
-            rows.append(row)
-            if name == args.budget_from:
-                BUDGET_FROM[seed] = row["tune_s"]
-            short = {k: v for k, v in row.items() if k not in ("history", "trajectory")}
-            print(json.dumps(short), file=sys.stderr, flush=True)
-            if args.jsonl:
-                with open(args.jsonl, "a") as f:
-                    f.write(json.dumps(row) + "\n")
+        row = one(name, known[name], seed, extra, args.mc_n, args.mc_seed, args.traj)
+        if b is not None:
+            row["config"] = f"{name}@{b}"
+        rows.append(row)
+        if name == args.budget_from:
+            BUDGET_FROM[seed] = row["tune_s"]
+        short = {k: v for k, v in row.items() if k not in ("history", "trajectory")}
+        print(json.dumps(short), file=sys.stderr, flush=True)
+        if args.jsonl:
+            with open(args.jsonl, "a") as f:
+                f.write(json.dumps(row) + "\n")
     print(table(rows))
     if args.budget_from:
         print(equal_time(rows, args.budget_from))
