@@ -29,7 +29,7 @@ Normal forces (``normal_forces``): the three equations A N = (W, M_x, M_y) with 
 y_k; x_k]. With three supports A is square and the forces are exact statics. With more
 the rule is the minimum-norm solution N = A^T (A A^T)^-1 (W, M_x, M_y), which is also the
 equal-compliance one (a rigid chassis on identical springs: N_k linear in (x_k, y_k)).
-The 3 x 3 inverse is written out (adjugate).
+The matrix A^T (A A^T)^-1 depends on the robot only: ``supports`` computes it once.
 
 Tip-over (``tip_margin``): the signed distance [m] of the zero-moment point inside the
 support polygon (the convex hull of the supports; positive inside). With three supports
@@ -73,6 +73,7 @@ class Supports(NamedTuple):
     xy: jax.Array  # (n, 2): right wheel, left wheel, casters
     edge_n: jax.Array  # (E, 2): inward unit normals of the polygon's edges
     edge_c: jax.Array  # (E,): edge_n . p - edge_c is p's distance inside each edge
+    solve: jax.Array  # (n, 3): A^T (A A^T)^-1, N = solve (W, M_x, M_y) (normal_forces)
 
 
 class Motion(NamedTuple):
@@ -134,7 +135,10 @@ def supports(b: float, casters) -> Supports:
         raise ValueError(f"the supports {xy.tolist()} are collinear: they hold no polygon")
     d = np.roll(hull, -1, axis=0) - hull
     n = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.hypot(d[:, 0], d[:, 1])[:, None]
-    return Supports(jnp.asarray(xy), jnp.asarray(n), jnp.asarray(np.sum(n * hull, axis=1)))
+    a = np.stack([np.ones(len(xy)), xy[:, 1], xy[:, 0]])  # (3, n): A N = (W, M_x, M_y)
+    solve = a.T @ np.linalg.inv(a @ a.T)  # host float64, once per robot
+    c = np.sum(n * hull, axis=1)
+    return Supports(*(jnp.asarray(v) for v in (xy, n, c, solve)))
 
 
 def motion(r, b, thd, thdd) -> Motion:
@@ -174,26 +178,12 @@ def load(mass, x, y, z, mo: Motion, spin, thd, thdd, g: float = G) -> Load:
     )
 
 
-def _solve3(a, rhs):
-    """a^-1 rhs for a symmetric 3 x 3 matrix ``a`` (written out: adjugate / determinant)."""
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    c11 = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
-    c12 = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
-    c22 = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-    adj = jnp.array([[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]])
-    return adj @ rhs / det
-
-
 def normal_forces(sup: Supports, ld: Load):
     """The support normal forces N (n,) [N] in ``Supports.xy``'s order: exact with three
     supports, the minimum-norm (equal-compliance) solution with more (module
     docstring). Negative: that support would have to pull."""
-    a = jnp.stack([jnp.ones_like(sup.xy[:, 0]), sup.xy[:, 1], sup.xy[:, 0]])  # (3, n)
-    lam = _solve3(a @ a.T, jnp.stack([ld.weight, ld.mx, ld.my]))
-    return a.T @ lam
+    rhs = jnp.stack([ld.weight, ld.mx, ld.my])
+    return jnp.sum(sup.solve.astype(rhs.dtype) * rhs, axis=-1)  # written out: no dot call
 
 
 def zmp(ld: Load):
@@ -280,12 +270,17 @@ class Model(NamedTuple):
     safe: jax.Array
 
 
-def masses(params, pl, t):
+def masses(params, pl, t, n_items: int | None = None):
     """(mass, x, y, z) of the point masses at time t: the robot's own centre of mass
     (at ``com_z``: filled by ``interval``) and each payload item present, the |sin| mass
-    last. ``pl`` a ``Payload`` with heights (``pz``)."""
+    last. ``pl`` a ``Payload`` with heights (``pz``); ``n_items``: its first slots only
+    (``Spec.slots``: the others hold no mass)."""
     if pl.pz is None or pl.sin_pz is None:
         raise ValueError("the support check needs the payload's heights (Payload.pz, sin_pz)")
+    k = pl.mass.shape[-1] if n_items is None else n_items
+    pl = pl._replace(
+        **{f: getattr(pl, f)[..., :k] for f in ("mass", "px", "py", "pz", "t_on", "t_off")}
+    )
     m = params.m
     xg, yg = params.d - params.K / m, -params.K_y / m
     on = (pl.t_on <= t) & (t < pl.t_off)
@@ -297,11 +292,11 @@ def masses(params, pl, t):
     return mass, x, y, z
 
 
-def interval(model: Model, params, pl, t, thd, thdd, tau):
+def interval(model: Model, params, pl, t, thd, thdd, tau, n_items: int | None = None):
     """(tip margin [m], the larger wheel's traction ratio) of the loaded robot at time t
     with wheel rates thd, their rates thdd (right, left) and wheel torques tau [N m]
-    (``params`` the robot before its payload ``pl``)."""
-    mass, x, y, z = masses(params, pl, t)
+    (``params`` the robot before its payload ``pl``; ``n_items``: as ``masses``)."""
+    mass, x, y, z = masses(params, pl, t, n_items)
     z = z.at[0].set(model.com_z)
     ld = load(mass, x, y, z, motion(params.r, params.b, thd, thdd), model.spin, thd, thdd)
     n = normal_forces(model.supports, ld)
