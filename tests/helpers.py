@@ -66,6 +66,20 @@ def run_cli(argv, capsys):
     return rc, cap.out, cap.err
 
 
+def hide_mujoco(monkeypatch) -> None:
+    """Make ``import mujoco`` fail for the rest of the test (the missing extra)."""
+    import builtins
+
+    real = builtins.__import__
+
+    def no_mujoco(name, *a, **k):
+        if name == "mujoco" or name.startswith("mujoco."):
+            raise ImportError("No module named 'mujoco'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_mujoco)
+
+
 def one_line_error(capsys, argv) -> str:
     """Run the CLI, expect exit 2 and exactly one line on stderr; return it."""
     rc = main(argv)

@@ -7,12 +7,10 @@ through .[dev])."""
 
 from __future__ import annotations
 
-import builtins
-
 import jax
 import numpy as np
 import pytest
-from helpers import one_line_error
+from helpers import hide_mujoco, one_line_error
 
 import wmr_jax
 from wmr_jax.model.scenario import nominal
@@ -175,14 +173,7 @@ def test_the_robot_file_keys_reach_the_export(tmp_path, capsys):
 
 
 def test_the_cli_names_the_extra_without_mujoco(monkeypatch, capsys):
-    real = builtins.__import__
-
-    def no_mujoco(name, *a, **k):
-        if name == "mujoco" or name.startswith("mujoco."):
-            raise ImportError("No module named 'mujoco'")
-        return real(name, *a, **k)
-
-    monkeypatch.setattr(builtins, "__import__", no_mujoco)
+    hide_mujoco(monkeypatch)
     err = one_line_error(capsys, ["stress", "--engine", "mujoco", "--scenarios", "1"])
     assert 'pip install "wmr-jax[mujoco]"' in err
     err = one_line_error(

@@ -8,12 +8,11 @@ report. Skipped without mujoco (the optional extra)."""
 
 from __future__ import annotations
 
-import builtins
 import json
 
 import numpy as np
 import pytest
-from helpers import one_line_error, run_cli
+from helpers import hide_mujoco, one_line_error, run_cli
 
 mujoco = pytest.importorskip("mujoco")
 
@@ -147,14 +146,7 @@ def test_tune_check_refusals_name_the_flag_or_the_extra(monkeypatch, capsys):
     flags are in tests/test_bad_inputs.py)."""
     err = one_line_error(capsys, ["tune", "--check", "mujoco", "--schedule", "3"])
     assert "--schedule" in err
-    real = builtins.__import__
-
-    def no_mujoco(name, *a, **k):
-        if name == "mujoco" or name.startswith("mujoco."):
-            raise ImportError("No module named 'mujoco'")
-        return real(name, *a, **k)
-
-    monkeypatch.setattr(builtins, "__import__", no_mujoco)
+    hide_mujoco(monkeypatch)
     err = one_line_error(capsys, ["tune", "--check", "mujoco"])
     assert err.endswith('wmr tune --check mujoco needs MuJoCo: pip install "wmr-jax[mujoco]"')
 
