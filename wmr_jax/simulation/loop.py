@@ -143,20 +143,18 @@ def _check_status(status, t_fail, tau, y1, ref_q1, t1, div_bound):
 class SupportAcc(NamedTuple):
     """The support check's carry (``Problem.support``): consecutive control intervals with
     the zero-moment point outside the polygon, intervals over the friction cone, the least
-    margin [m] and the largest traction ratio so far, the tuning penalty's sum and this
-    interval's penalty."""
+    margin [m] and the largest traction ratio so far, the tuning penalty's sum."""
 
     run: jax.Array
     slip: jax.Array
     min_margin: jax.Array
     max_ratio: jax.Array
     pen: jax.Array
-    last_pen: jax.Array
 
 
 def _support_acc0(dt) -> SupportAcc:
     z = jnp.zeros((), dt)
-    return SupportAcc(jnp.zeros((), jnp.int32), z, jnp.full((), jnp.inf, dt), z, z, z)
+    return SupportAcc(jnp.zeros((), jnp.int32), z, jnp.full((), jnp.inf, dt), z, z)
 
 
 def _support_step(sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t, td, n_items):
@@ -165,7 +163,8 @@ def _support_step(sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t,
     over td, the held torque), the payload present then. A run whose zero-moment point
     stays outside the polygon (beyond ``support.TIP_TOLERANCE``) for ``support.TIP_S``
     in a row is TIPPED at the interval's end: it ends like a divergence. ``n_items``: the
-    payload slots the plant evaluates (``Spec.slots``)."""
+    payload slots the plant evaluates (``Spec.slots``). Returns the carry (its penalty sum
+    untouched), status, t_fail, ok and this interval's penalty."""
     thd = 0.5 * jnp.stack([y[5] + y1[5], y[6] + y1[6]])
     thdd = jnp.stack([y1[5] - y[5], y1[6] - y[6]]) / td
     margin, ratio = _sup.interval(
@@ -186,11 +185,11 @@ def _support_step(sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t,
             min_margin=jnp.minimum(sacc.min_margin, jnp.where(ok, margin, jnp.inf)),
             max_ratio=jnp.maximum(sacc.max_ratio, jnp.where(ok, ratio, 0.0)),
             pen=sacc.pen,
-            last_pen=pen,
         ),
         status,
         t_fail,
         ok,
+        pen,
     )
 
 
@@ -280,7 +279,7 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
             status, t_fail, tau, y1, ref.q[k + 1], ref.t[k + 1], div_bound
         )
         if sup is not None:
-            sacc, status, t_fail, ok = _support_step(
+            sacc, status, t_fail, ok, pen = _support_step(
                 sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t, td, spec.slots[0]
             )
             ex, ey = jnp.where(ok, ex, 0.0), jnp.where(ok, ey, 0.0)
@@ -292,7 +291,7 @@ def closed_loop(problem: Problem, plant: RobotParams, gains, scenario: Scenario)
         weight = jnp.where(ok & (ref.t[k + 1] >= metrics_from), 1.0, 0.0).astype(dt)
         acc = update(acc, ex, ey, tau, tau_prev, td, weight, k == 0)
         if sup is not None:
-            sacc = sacc._replace(pen=sacc.pen + weight * sacc.last_pen)
+            sacc = sacc._replace(pen=sacc.pen + weight * pen)
         out = None
         if spec.save:
             q1, eta1 = jnp.stack(y1[:5]), jnp.stack(y1[5:])
