@@ -270,11 +270,11 @@ class Model(NamedTuple):
     safe: jax.Array
 
 
-def masses(params, pl, t, com_z, n_items: int | None = None):
+def masses(params, pl, t, n_items: int | None = None):
     """(mass, x, y, z) of the point masses at time t: the robot's own centre of mass
-    (at height ``com_z``) and each payload item present, the |sin| mass last. ``pl`` a
-    ``Payload`` with heights (``pz``); ``n_items``: its first slots only (``Spec.slots``:
-    the others hold no mass)."""
+    (at ``com_z``: filled by ``interval``) and each payload item present, the |sin| mass
+    last. ``pl`` a ``Payload`` with heights (``pz``); ``n_items``: its first slots only
+    (``Spec.slots``: the others hold no mass)."""
     if pl.pz is None or pl.sin_pz is None:
         raise ValueError("the support check needs the payload's heights (Payload.pz, sin_pz)")
     k = pl.mass.shape[-1] if n_items is None else n_items
@@ -288,18 +288,16 @@ def masses(params, pl, t, com_z, n_items: int | None = None):
     mass = jnp.concatenate([m[None], jnp.where(on, pl.mass, 0.0), m_sin[None]])
     x = jnp.concatenate([xg[None], pl.px, pl.sin_px[None]])
     y = jnp.concatenate([yg[None], pl.py, pl.sin_py[None]])
-    z = jnp.concatenate([jnp.full(1, com_z, pl.pz.dtype), pl.pz, pl.sin_pz[None]])
+    z = jnp.concatenate([jnp.zeros(1, pl.pz.dtype), pl.pz, pl.sin_pz[None]])
     return mass, x, y, z
 
 
-def interval(model: Model, params, pl, t, eta0, eta1, td, tau, n_items: int | None = None):
-    """(tip margin [m], the larger wheel's traction ratio) of the loaded robot over the
-    control interval [t, t + td) from wheel rates eta0 to eta1 (right, left) under the held
-    wheel torques tau [N m]: the motion at its midpoint, rates the mean of the two
-    instants', accelerations their difference over td, the payload present at t + td / 2
+def interval(model: Model, params, pl, t, thd, thdd, tau, n_items: int | None = None):
+    """(tip margin [m], the larger wheel's traction ratio) of the loaded robot at time t
+    with wheel rates thd, their rates thdd (right, left) and wheel torques tau [N m]
     (``params`` the robot before its payload ``pl``; ``n_items``: as ``masses``)."""
-    thd, thdd = 0.5 * (eta0 + eta1), (eta1 - eta0) / td
-    mass, x, y, z = masses(params, pl, t + 0.5 * td, model.com_z, n_items)
+    mass, x, y, z = masses(params, pl, t, n_items)
+    z = z.at[0].set(model.com_z)
     ld = load(mass, x, y, z, motion(params.r, params.b, thd, thdd), model.spin, thd, thdd)
     n = normal_forces(model.supports, ld)
     fx, fy = wheel_forces(ld, n[:2], tau, thdd, params.Iw, params.r)

@@ -158,15 +158,18 @@ def _support_acc0(dt) -> SupportAcc:
 
 
 def _support_step(sup, plant, scenario, sacc, status, t_fail, ok, y, y1, tau, t, td, n_items):
-    """The support check of the interval [t, t + td) (docs/model.md §8;
-    ``support.interval``: the motion at its midpoint, the held torque). A run whose
-    zero-moment point stays outside the polygon (beyond ``support.TIP_TOLERANCE``) for
-    ``support.TIP_S`` in a row is TIPPED at the interval's end: it ends like a
-    divergence. ``n_items``: the payload slots the plant evaluates (``Spec.slots``).
-    Returns the carry (its penalty sum untouched), status, t_fail, ok and this
-    interval's penalty."""
-    eta0, eta1 = jnp.stack(y[5:7]), jnp.stack(y1[5:7])
-    margin, ratio = _sup.interval(sup, plant, scenario.payload, t, eta0, eta1, td, tau, n_items)
+    """The support check of the interval [t, t + td) (docs/model.md §8): its motion at the
+    midpoint (wheel rates the mean of the two instants', accelerations their difference
+    over td, the held torque), the payload present then. A run whose zero-moment point
+    stays outside the polygon (beyond ``support.TIP_TOLERANCE``) for ``support.TIP_S``
+    in a row is TIPPED at the interval's end: it ends like a divergence. ``n_items``: the
+    payload slots the plant evaluates (``Spec.slots``). Returns the carry (its penalty sum
+    untouched), status, t_fail, ok and this interval's penalty."""
+    thd = 0.5 * jnp.stack([y[5] + y1[5], y[6] + y1[6]])
+    thdd = jnp.stack([y1[5] - y[5], y1[6] - y[6]]) / td
+    margin, ratio = _sup.interval(
+        sup, plant, scenario.payload, t + 0.5 * td, thd, thdd, tau, n_items
+    )
     k_tip = max(1, round(_sup.TIP_S / td))
     outside = ok & (margin < -_sup.TIP_TOLERANCE)
     run = jnp.where(outside, sacc.run + 1, 0)

@@ -2,10 +2,9 @@
 
 A closed loop never raises on a value-dependent failure inside compiled code: each scenario
 carries an int32 code, frozen at its first failure (docs/model.md, "Divergence"). TIPPED
-and TRACTION come from the closed loop of a ``Problem`` with ``support`` (tip-over and
-traction checked every interval, docs/model.md §8), from the support check of saved runs
-(``support_check.py``) and from the MuJoCo check (tuning/studies/mujoco_check.py: a
-chassis that falls over is TIPPED).
+and TRACTION are given by the support check of saved runs (``support_check.py``) and by
+the MuJoCo check (tuning/studies/mujoco_check.py: a chassis that falls over is TIPPED);
+the closed loop itself does not produce them (yet).
 """
 
 from __future__ import annotations

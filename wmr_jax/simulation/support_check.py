@@ -1,10 +1,8 @@
 """Tip-over and traction of simulated runs, after the fact (issue 36, part 2): the support
 normal forces and the friction cone of ``wmr_jax.model.support`` evaluated on the saved
 trajectories of a batch (``simulate_batch`` with ``spec.save``), one value per control
-interval. The closed loop of a ``Problem`` with ``support`` applies the same rules
-while it runs (``loop._support_step``: TIPPED ends the run there); this check evaluates
-them on saved runs, with the tolerance and durations as arguments (the MuJoCo
-comparison, ``benchmarks/bench_tip_agreement.py``).
+interval. Not yet inside the closed loop: a run is not stopped at its tip-over, and the
+loop's own status is kept beside this check's.
 
 Per interval [t_k, t_k+1) the motion is taken at its midpoint: wheel rates the mean of
 the two instants', accelerations their difference over td, the commanded torque held
@@ -32,10 +30,9 @@ SupportModel = _s.Model  # the support model: wmr_jax.model.support.Model
 
 
 def _interval(model, params, pl, tau_max, t, qd0, qd1, tau, td):
-    """(tip margin [m], largest traction ratio) of the interval [t, t + td) of one
-    scenario (``support.interval``, as the closed loop evaluates it)."""
-    tau = jnp.clip(tau, -tau_max, tau_max)
-    return _s.interval(model, params, pl, t, qd0[3:5], qd1[3:5], td, tau)
+    """(tip margin [m], largest traction ratio) of one interval of one scenario."""
+    thd, thdd = 0.5 * (qd0[3:5] + qd1[3:5]), (qd1[3:5] - qd0[3:5]) / td
+    return _s.interval(model, params, pl, t, thd, thdd, jnp.clip(tau, -tau_max, tau_max))
 
 
 def _first_run(flags: np.ndarray, k: int) -> np.ndarray:
@@ -60,11 +57,12 @@ def check(
     [s] in all; intervals after the loop's own failure (``res.t_fail``) do not count."""
     t_all = np.asarray(res.t)
     t = jnp.asarray(t_all.reshape(-1, t_all.shape[-1])[0])  # one time grid for the batch
+    mid = 0.5 * (t[1:] + t[:-1])
 
     def one(params, sc, qd, tau, t_fail):
         f = jax.vmap(lambda tk, a, b_, u: _interval(model, params, sc.payload, sc.tau_max,
                                                      tk, a, b_, u, td))  # fmt: skip
-        margin, ratio = f(t[:-1], qd[:-1], qd[1:], tau)
+        margin, ratio = f(mid, qd[:-1], qd[1:], tau)
         live = t[1:] <= t_fail
         return jnp.where(live, margin, jnp.inf), jnp.where(live, ratio, 0.0)
 
