@@ -139,7 +139,9 @@ class Study:
 
         if self.support == ():
             return _robot.support_model(None)
-        return _robot.support_model(_robot.Robot(self.robots()[0], **dict(self.support)))
+        kw = dict(self.support)
+        r = _robot.Robot(self.robots()[0], casters=kw["casters"], com_z=kw["com_z"], mu=kw["mu"])
+        return _robot.support_model(r)
 
     @property
     def horizon(self) -> float:
@@ -171,8 +173,7 @@ def support_tuple(robot) -> tuple | None:
     if not robot.casters:
         return None
     casters = tuple(tuple(float(v) for v in p) for p in robot.casters)
-    kw = {"casters": casters, "com_z": robot.com_z, "mu": float(robot.mu)}
-    return tuple(kw.items()) + ((("wheel_spin", robot.wheel_spin),) if robot.wheel_spin else ())
+    return (("casters", casters), ("com_z", robot.com_z), ("mu", float(robot.mu)))
 
 
 def gains_tuple(g: Gains) -> tuple:
